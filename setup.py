@@ -1,0 +1,116 @@
+"""pcr_ros: ament_python package (colcon) that is also a plain pip-installable Python package.
+
+Two install layouts must both let ``ros2 run pcr_ros <exe>`` find ``<prefix>/lib/pcr_ros/<exe>``:
+
+* colcon / ``setup.py install``: setup.cfg sends the console scripts to ``$base/lib/pcr_ros``.
+* ``pip install .`` (wheel): console scripts go to ``<prefix>/bin``; small launchers shipped as
+  data files in ``<prefix>/lib/pcr_ros`` forward to them (scripts/ros_launchers/).
+"""
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+try:  # setuptools >= 59 ships its own install_data
+    from setuptools.command.install_data import install_data as _install_data
+except ImportError:  # pragma: no cover
+    from distutils.command.install_data import install_data as _install_data
+
+PACKAGE = "pcr_ros"
+HERE = os.path.dirname(os.path.abspath(__file__))
+#: ``ros2 run pcr_ros <exe>`` executables -> entry points.
+EXECUTABLES = {
+    "inverse_node": "pcr_ros.inverse_node:main",
+    "simulator_node": "pcr_ros.simulator_node:main",
+    "trajectory_node": "pcr_ros.trajectory_node:main",
+    "bringup": "pcr_ros.bringup:main",
+}
+LAUNCHER_DIR = os.path.join("lib", PACKAGE)
+
+
+class install_data(_install_data):
+    """Skip the lib/pcr_ros launchers when the console scripts are installed there already (colcon)."""
+
+    def finalize_options(self):
+        super().finalize_options()
+        install = self.get_finalized_command("install")
+        scripts_dir = os.path.normpath(os.path.abspath(install.install_scripts))
+        launcher_dir = os.path.normpath(os.path.abspath(os.path.join(self.install_dir, LAUNCHER_DIR)))
+        if scripts_dir == launcher_dir:
+            self.data_files = [
+                entry for entry in self.data_files
+                if not (isinstance(entry, tuple) and os.path.normpath(entry[0]) == LAUNCHER_DIR)
+            ]
+
+
+try:
+    from setuptools.command.editable_wheel import editable_wheel as _editable_wheel
+except ImportError:  # pragma: no cover - setuptools < 64 has no PEP 660 editable installs
+    _editable_wheel = None
+
+CMDCLASS = {"install_data": install_data}
+if _editable_wheel is not None:
+
+    class editable_wheel(_editable_wheel):
+        """Install data_files in ``pip install -e .`` too.
+
+        setuptools' editable_wheel asks ``distribution.has_data()``, which does not exist (the method is
+        ``has_data_files``), so the ament marker and the lib/pcr_ros launchers would be left out.
+        """
+
+        def _run_install(self, category):
+            super()._run_install(category)
+            dist = self.distribution
+            if category == "data" and not hasattr(dist, "has_data") and dist.has_data_files():
+                self.run_command("install_data")
+
+    CMDCLASS["editable_wheel"] = editable_wheel
+
+
+def _files(pattern):
+    return sorted(p for p in glob(pattern) if os.path.isfile(p))
+
+
+if os.path.isdir(HERE):
+    os.chdir(HERE)  # data_files and package_data are relative to this file
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    description="Real-time inverse statics of a tendon-driven parallel continuum robot, with ROS 2 nodes",
+    long_description=open("README.md").read() if os.path.exists("README.md") else "",
+    long_description_content_type="text/markdown",
+    license="Apache-2.0",
+    maintainer="pcr_ros developers",
+    maintainer_email="pcr@example.com",
+    python_requires=">=3.10",
+    packages=find_packages(include=["pcr_core", "pcr_core.*", "pcr_ros", "pcr_ros.*"]),
+    package_data={"pcr_core": ["models/*"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", _files("launch/*.launch.py")),
+        (f"share/{PACKAGE}/msgs_doc", _files("msgs_doc/*.md")),
+        (LAUNCHER_DIR, [f"scripts/ros_launchers/{name}" for name in EXECUTABLES]),
+    ],
+    install_requires=[
+        "numpy",
+        "scipy",
+        "pyyaml",
+        "tqdm",
+        "matplotlib",
+        "torch==2.13.0",
+        "dask[distributed]",
+    ],
+    extras_require={
+        # ROS 2 Jazzy from PyPI wheels; users of an apt/colcon Jazzy install already have these.
+        "ros": ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp"],
+        "test": ["pytest"],
+    },
+    zip_safe=False,
+    cmdclass=CMDCLASS,
+    entry_points={
+        "console_scripts": ["pcr=pcr_core.cli.main:main"]
+        + [f"{name}={target}" for name, target in EXECUTABLES.items()],
+    },
+)
