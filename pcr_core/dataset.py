@@ -1,0 +1,505 @@
+"""Forward-statics datasets: random tensions -> physics -> platform pose (the paper's data).
+
+Paper mode: ``n`` samples of nine tensions drawn uniformly in ``robot.tension_bounds`` and solved by
+``robot.solve_batch`` (``accurate`` preset by default). Every sample is kept; non-converged ones
+carry ``converged = False`` and are counted in the summary (training uses converged rows only).
+
+On disk (a directory, readable with numpy + json alone)::
+
+    DIR/manifest.json          spec (n, seed, chunk size, robot fingerprint, bounds) + finished chunks
+    DIR/chunks/chunk_00000.npz tensions (m, 9) N, positions (m, 3) m, rotations (m, 3, 3),
+                               converged (m,) bool, iterations (m,) int64, residual_norm (m,)
+    DIR/metadata.json          written when complete: robot description + config, preset, seed,
+                               bounds, code version, timings, counts, dataset fingerprint
+
+Reproducibility: chunk ``i`` (rows ``i*chunk_size ...``) draws its tensions from
+``numpy.random.default_rng(SeedSequence(seed, spawn_key=(i,)))`` (= ``SeedSequence(seed).spawn(k)[i]``),
+so the arrays depend on ``(n, seed, chunk_size, robot)`` only, never on the number of workers, the
+executor, or the order in which chunks finish. Chunk files are written atomically with fixed zip
+timestamps, so the same settings give byte-identical files. A killed run resumes: re-running the
+same command reuses every chunk listed in the manifest whose checksum matches.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import math
+import os
+import subprocess
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pcr_core.errors import PCRInputError
+
+DATASET_FORMAT = "pcr_dataset"
+DATASET_FORMAT_VERSION = 1
+DEFAULT_N = 2000
+DEFAULT_CHUNK_SIZE = 250
+DEFAULT_PRESET = "accurate"
+#: Arrays of a chunk, in file order.
+ARRAY_NAMES = ("tensions", "positions", "rotations", "converged", "iterations", "residual_norm")
+MODES = ("paper",)  # "inverse" (physics-inverse labels) arrives with ParallelRobot.inverse
+
+
+# --------------------------------------------------------------------------------------------- io
+def write_npz(path, arrays: dict) -> str:
+    """Write ``arrays`` as an uncompressed ``.npz`` deterministically and atomically.
+
+    Fixed zip timestamps and entry order make equal arrays give byte-identical files. Written to a
+    temporary name then ``os.replace``d, so a kill never leaves a half file under ``path``.
+    Returns the sha256 of the file.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.ascontiguousarray(arr), allow_pickle=False)
+    digest = file_sha256(tmp)
+    os.replace(tmp, path)
+    return digest
+
+
+def read_npz(path, names=None) -> dict:
+    """Read a ``.npz`` without pickles; any unreadable/corrupt/truncated file -> PCRInputError."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            keys = list(data.files) if names is None else list(names)
+            missing = [k for k in keys if k not in data.files]
+            if missing:
+                raise PCRInputError(f"{path}: missing arrays {missing}")
+            return {k: np.asarray(data[k]) for k in keys}
+    except PCRInputError:
+        raise
+    except FileNotFoundError:
+        raise PCRInputError(f"{path}: no such file") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise PCRInputError(f"{path}: corrupt or truncated .npz file ({type(exc).__name__}: {exc})") from None
+
+
+def write_json(path, obj) -> None:
+    """Atomic JSON write (sorted keys, indented)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def read_json(path) -> dict:
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise PCRInputError(f"{path}: no such file") from None
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise PCRInputError(f"{path}: unreadable JSON ({exc})") from None
+
+
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def arrays_fingerprint(arrays: dict, names=ARRAY_NAMES) -> str:
+    """sha256 over name, dtype, shape and bytes of each array (independent of chunking)."""
+    h = hashlib.sha256()
+    for name in names:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def code_version() -> dict:
+    """Package version and, when run from a git checkout, the commit (+ dirty flag)."""
+    out = {"package": None, "git_commit": None, "git_dirty": None}
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            out["package"] = version("pcr_ros")
+        except PackageNotFoundError:
+            pass
+    except ImportError:  # pragma: no cover
+        pass
+    root = Path(__file__).resolve().parent.parent
+    if (root / ".git").exists():
+        try:
+            commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                                    text=True, timeout=5)
+            if commit.returncode == 0:
+                out["git_commit"] = commit.stdout.strip()
+                dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "pcr_core"],
+                                       capture_output=True, text=True, timeout=5)
+                out["git_dirty"] = bool(dirty.stdout.strip()) if dirty.returncode == 0 else None
+        except (OSError, subprocess.SubprocessError):
+            pass
+    return out
+
+
+# ---------------------------------------------------------------------------------------- chunks
+def chunk_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """Seed of chunk ``index``: ``SeedSequence(seed).spawn(k)[index]`` for any k > index."""
+    return np.random.SeedSequence(int(seed), spawn_key=(int(index),))
+
+
+def chunk_tensions(seed: int, index: int, size: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(size, 9) tensions (N), uniform in [lo, hi] per tendon, for chunk ``index``."""
+    rng = np.random.default_rng(chunk_seed(seed, index))
+    lo = np.asarray(lo, float)
+    hi = np.asarray(hi, float)
+    return lo + (hi - lo) * rng.random((int(size), lo.shape[0]))
+
+
+def solve_chunk(robot, index: int, size: int, seed: int, lo, hi) -> dict:
+    """Worker task: draw chunk ``index``'s tensions and solve them. Returns arrays + wall time (s).
+
+    Module-level (picklable) so process pools and Dask workers can run it.
+    """
+    t0 = time.perf_counter()
+    tensions = chunk_tensions(seed, index, size, lo, hi)
+    batch = robot.solve_batch(tensions)
+    arrays = {
+        "tensions": tensions,
+        "positions": np.asarray(batch.positions, dtype=np.float64).reshape(size, 3),
+        "rotations": np.asarray(batch.rotations, dtype=np.float64).reshape(size, 3, 3),
+        "converged": np.asarray(batch.converged, dtype=bool).reshape(size),
+        "iterations": np.asarray(batch.iterations, dtype=np.int64).reshape(size),
+        "residual_norm": np.asarray(batch.residual_norm, dtype=np.float64).reshape(size),
+    }
+    return {"index": int(index), "arrays": arrays, "time_s": time.perf_counter() - t0, "pid": os.getpid()}
+
+
+def chunk_ranges(n: int, chunk_size: int) -> list:
+    """[(index, start, stop)] covering range(n)."""
+    return [(i, s, min(n, s + chunk_size)) for i, s in enumerate(range(0, n, chunk_size))]
+
+
+def chunk_filename(index: int) -> str:
+    return f"chunks/chunk_{index:05d}.npz"
+
+
+# ----------------------------------------------------------------------------------------- spec
+def _robot_record(robot, preset):
+    lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
+    return {
+        "preset": preset,
+        "fingerprint": robot.fingerprint(),
+        "config": robot.config.to_dict(),
+        "describe": robot.describe(),
+    }, lo, hi
+
+
+def _spec(robot, preset, n, seed, chunk_size, mode):
+    record, lo, hi = _robot_record(robot, preset)
+    return {
+        "format": DATASET_FORMAT,
+        "format_version": DATASET_FORMAT_VERSION,
+        "mode": mode,
+        "n": int(n),
+        "seed": int(seed),
+        "chunk_size": int(chunk_size),
+        "tension_bounds": {"lo": lo.tolist(), "hi": hi.tolist(), "unit": "N"},
+        "robot_fingerprint": record["fingerprint"],
+        "preset": preset,
+        "arrays": list(ARRAY_NAMES),
+    }, record
+
+
+_SPEC_KEYS = ("format", "format_version", "mode", "n", "seed", "chunk_size", "tension_bounds",
+              "robot_fingerprint")
+
+
+@dataclass
+class GenerationSummary:
+    out: str
+    n: int
+    n_converged: int
+    n_nonconverged: int
+    n_chunks: int
+    chunks_computed: int
+    chunks_reused: int
+    fingerprint: str
+    wall_time_s: float
+    executor: str
+    workers: int | None
+    metadata: dict = field(repr=False, default_factory=dict)
+
+    def to_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d.pop("metadata")
+        return d
+
+
+# ------------------------------------------------------------------------------------ executors
+def _limit_threads_env():
+    """Environment for worker processes: one BLAS/OpenMP thread each (the pool gives parallelism)."""
+    keys = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {k: os.environ.get(k) for k in keys}
+    for k in keys:
+        os.environ.setdefault(k, "1")
+    return saved
+
+
+def _restore_env(saved):
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+class _InlineExecutor(cf.Executor):
+    """Runs tasks in the calling process (workers=1): no pickling, same results."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        fut = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - delivered through the future
+            fut.set_exception(exc)
+        return fut
+
+
+def open_executor(workers=None, scheduler=None):
+    """-> (executor, close(), description, n_workers). ``scheduler``: Dask distributed address."""
+    if scheduler:
+        try:
+            from dask.distributed import Client
+        except ImportError as exc:  # pragma: no cover
+            raise PCRInputError(f"--scheduler needs dask[distributed]: {exc}") from None
+        try:
+            client = Client(scheduler, timeout=30)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise PCRInputError(f"cannot connect to Dask scheduler {scheduler!r}: {exc}") from None
+        executor = client.get_executor(pure=False)
+        n = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
+
+        def close():
+            executor.shutdown(wait=True)
+            client.close()
+
+        return executor, close, f"dask:{scheduler}", n or None
+    n = int(workers) if workers else (os.cpu_count() or 1)
+    if n < 1:
+        raise PCRInputError(f"--workers must be >= 1, got {workers}")
+    if n == 1:
+        ex = _InlineExecutor()
+        return ex, lambda: None, "inline", 1
+    import multiprocessing
+
+    saved = _limit_threads_env()
+    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+
+    def close():
+        ex.shutdown(wait=True, cancel_futures=True)
+        _restore_env(saved)
+
+    return ex, close, "process_pool", n
+
+
+# ------------------------------------------------------------------------------------- generate
+def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset: str = DEFAULT_PRESET,
+                     chunk_size: int = DEFAULT_CHUNK_SIZE, workers=None, scheduler=None,
+                     mode: str = "paper", progress: bool = True) -> GenerationSummary:
+    """Generate (or resume) a dataset in directory ``out``. See the module docstring."""
+    if mode not in MODES:
+        raise PCRInputError(
+            f"dataset mode {mode!r} is not available; this version supports {MODES} "
+            "('inverse' labels need the physics-consistent inverse, ParallelRobot.inverse)")
+    n, chunk_size = int(n), int(chunk_size)
+    if n < 1:
+        raise PCRInputError(f"--n must be >= 1, got {n}")
+    if chunk_size < 1:
+        raise PCRInputError(f"--chunk-size must be >= 1, got {chunk_size}")
+    if robot is None:
+        from pcr_core import ParallelRobot
+
+        robot = ParallelRobot.from_preset(preset)
+    out = Path(out)
+    spec, robot_record = _spec(robot, preset, n, seed, chunk_size, mode)
+    lo = np.asarray(spec["tension_bounds"]["lo"])
+    hi = np.asarray(spec["tension_bounds"]["hi"])
+    manifest_path = out / "manifest.json"
+    done = {}
+    if manifest_path.exists():
+        old = read_json(manifest_path)
+        diff = [k for k in _SPEC_KEYS if old.get("spec", {}).get(k) != spec[k]]
+        if diff:
+            raise PCRInputError(
+                f"{out} already holds a dataset made with different settings ({', '.join(diff)}); "
+                "use another --out or delete it")
+        for key, rec in old.get("chunks", {}).items():
+            f = out / rec["file"]
+            if f.exists() and file_sha256(f) == rec["sha256"]:
+                done[int(key)] = rec
+    (out / "chunks").mkdir(parents=True, exist_ok=True)
+    for stale in (out / "chunks").glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+    manifest = {"spec": spec, "chunks": {str(k): v for k, v in sorted(done.items())}, "complete": False}
+    write_json(manifest_path, manifest)
+
+    ranges = chunk_ranges(n, chunk_size)
+    todo = [(i, s, e) for i, s, e in ranges if i not in done]
+    reused = len(ranges) - len(todo)
+    t0 = time.perf_counter()
+    desc, n_workers = "none", None
+    if todo:
+        from tqdm import tqdm
+
+        executor, close, desc, n_workers = open_executor(workers, scheduler)
+        bar = tqdm(total=n, initial=sum(done[i]["n"] for i in done), unit="sample", desc="pcr generate",
+                   disable=not progress, dynamic_ncols=True)
+        try:
+            futures = [executor.submit(solve_chunk, robot, i, e - s, spec["seed"], lo, hi)
+                       for i, s, e in todo]
+            for fut in cf.as_completed(futures):
+                res = fut.result()
+                i = res["index"]
+                arrays = res["arrays"]
+                digest = write_npz(out / chunk_filename(i), arrays)
+                rec = {
+                    "file": chunk_filename(i),
+                    "sha256": digest,
+                    "n": int(arrays["tensions"].shape[0]),
+                    "n_converged": int(arrays["converged"].sum()),
+                    "time_s": float(res["time_s"]),
+                }
+                manifest["chunks"][str(i)] = rec
+                manifest["chunks"] = dict(sorted(manifest["chunks"].items(), key=lambda kv: int(kv[0])))
+                write_json(manifest_path, manifest)
+                bar.update(rec["n"])
+                bar.set_postfix(nonconverged=sum(c["n"] - c["n_converged"] for c in manifest["chunks"].values()))
+        finally:
+            bar.close()
+            close()
+    wall = time.perf_counter() - t0
+
+    data = load_arrays(out, manifest)
+    n_conv = int(data["converged"].sum())
+    chunk_recs = manifest["chunks"].values()
+    metadata = {
+        "spec": spec,
+        "robot": robot_record,
+        "summary": {
+            "n": n,
+            "n_converged": n_conv,
+            "n_nonconverged": n - n_conv,
+            "fingerprint": arrays_fingerprint(data),
+            "iterations_mean": float(data["iterations"].mean()),
+            "iterations_max": int(data["iterations"].max()),
+        },
+        "timings": {
+            "wall_time_s_this_run": wall,
+            "chunks_computed_this_run": len(todo),
+            "chunks_reused_this_run": reused,
+            "solve_time_s_total": float(sum(c["time_s"] for c in chunk_recs)),
+            "solve_time_s_per_sample": float(sum(c["time_s"] for c in chunk_recs) / n),
+            "executor": desc,
+            "workers": n_workers,
+        },
+        "code_version": code_version(),
+        "created_unix": time.time(),
+    }
+    write_json(out / "metadata.json", metadata)
+    manifest["complete"] = True
+    manifest["fingerprint"] = metadata["summary"]["fingerprint"]
+    write_json(manifest_path, manifest)
+    return GenerationSummary(
+        out=str(out), n=n, n_converged=n_conv, n_nonconverged=n - n_conv, n_chunks=len(ranges),
+        chunks_computed=len(todo), chunks_reused=reused, fingerprint=metadata["summary"]["fingerprint"],
+        wall_time_s=wall, executor=desc, workers=n_workers, metadata=metadata,
+    )
+
+
+# ----------------------------------------------------------------------------------------- load
+def load_arrays(out, manifest=None) -> dict:
+    """Concatenate all chunks of a dataset directory (checksums verified)."""
+    out = Path(out)
+    manifest = manifest or read_json(out / "manifest.json")
+    spec = manifest.get("spec", {})
+    if spec.get("format") != DATASET_FORMAT:
+        raise PCRInputError(f"{out}: not a pcr dataset (manifest format {spec.get('format')!r})")
+    ranges = chunk_ranges(int(spec["n"]), int(spec["chunk_size"]))
+    missing = [i for i, _, _ in ranges if str(i) not in manifest.get("chunks", {})]
+    if missing:
+        raise PCRInputError(
+            f"{out}: dataset incomplete ({len(ranges) - len(missing)} of {len(ranges)} chunks); "
+            "re-run the same `pcr generate` command to resume")
+    parts = {k: [] for k in ARRAY_NAMES}
+    for i, s, e in ranges:
+        rec = manifest["chunks"][str(i)]
+        f = out / rec["file"]
+        if not f.exists():
+            raise PCRInputError(f"{f}: chunk file missing; re-run `pcr generate` to recompute it")
+        if file_sha256(f) != rec["sha256"]:
+            raise PCRInputError(f"{f}: checksum mismatch (corrupt chunk); delete it and re-run `pcr generate`")
+        arrs = read_npz(f, ARRAY_NAMES)
+        if arrs["tensions"].shape[0] != e - s:
+            raise PCRInputError(f"{f}: expected {e - s} rows, found {arrs['tensions'].shape[0]}")
+        for k in ARRAY_NAMES:
+            parts[k].append(arrs[k])
+    return {k: np.concatenate(v, axis=0) for k, v in parts.items()}
+
+
+@dataclass
+class Dataset:
+    """A loaded dataset: arrays (see ``ARRAY_NAMES``) + its metadata record."""
+
+    path: str
+    arrays: dict
+    metadata: dict
+
+    @property
+    def n(self) -> int:
+        return int(self.arrays["tensions"].shape[0])
+
+    @property
+    def fingerprint(self) -> str:
+        return self.metadata["summary"]["fingerprint"]
+
+    @property
+    def robot_fingerprint(self) -> str:
+        return self.metadata["spec"]["robot_fingerprint"]
+
+    @property
+    def tension_bounds(self):
+        tb = self.metadata["spec"]["tension_bounds"]
+        return np.asarray(tb["lo"], float), np.asarray(tb["hi"], float)
+
+    def __getattr__(self, name):
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+
+def load_dataset(path) -> Dataset:
+    """Load a complete dataset directory written by ``generate_dataset`` (``pcr generate``)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise PCRInputError(f"{path}: not a dataset directory (expected manifest.json + chunks/)")
+    manifest = read_json(path / "manifest.json")
+    if not manifest.get("complete"):
+        raise PCRInputError(f"{path}: dataset incomplete; re-run the same `pcr generate` command to resume")
+    arrays = load_arrays(path, manifest)
+    metadata = read_json(path / "metadata.json")
+    fp = arrays_fingerprint(arrays)
+    if fp != metadata.get("summary", {}).get("fingerprint"):
+        raise PCRInputError(f"{path}: arrays do not match the fingerprint in metadata.json")
+    return Dataset(str(path), arrays, metadata)
+
+
+def chunk_count(n: int, chunk_size: int) -> int:
+    return int(math.ceil(n / chunk_size))

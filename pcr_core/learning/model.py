@@ -1,0 +1,322 @@
+"""``InverseModel``: platform target (x, y, z) in m, base frame -> nine tendon tensions in N.
+
+Runtime inference is pure numpy (no torch): the stored weights with the input and output
+normalisation folded into the first and last layers. Behaviour, by design:
+
+- ``predict((3,))`` -> (9,), ``predict((N, 3))`` -> (N, 9); tension order
+  [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2].
+- Outputs are clipped to the model's tension bounds (the robot's ``tension_bounds``), so a
+  prediction is always a valid command.
+- NaN/inf, wrong shape or non-numeric targets raise ``PCRInputError``.
+- Targets outside the training workspace (convex hull of the training positions + a 1 mm margin,
+  see ``workspace``) are *not* silently extrapolated: by default ``predict`` raises
+  ``OutsideWorkspaceError`` (a ``PCRInputError``). With ``outside="allow"`` it predicts anyway and
+  ``return_info=True`` reports the flag per target; ``in_workspace(target)`` tests without predicting.
+"""
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+from scipy.special import expit
+
+from pcr_core.errors import PCRInputError
+from pcr_core.learning.architecture import Architecture, forward_numpy
+from pcr_core.learning.model_file import load_model_file, resolve_model_path
+from pcr_core.learning.normalization import Normalization
+from pcr_core.learning.workspace import Workspace
+
+
+class OutsideWorkspaceError(PCRInputError):
+    """The target lies outside the training workspace; the ANN would extrapolate."""
+
+
+class ModelMismatchError(PCRInputError):
+    """The model was trained for a different robot (fingerprint differs)."""
+
+
+def _relu_(h):
+    return np.maximum(h, 0.0, out=h)
+
+
+def _sigmoid_(h):
+    return expit(h, out=h)
+
+
+def _tanh_(h):
+    return np.tanh(h, out=h)
+
+
+def _identity_(h):
+    return h
+
+
+_INPLACE = {"relu": _relu_, "sigmoid": _sigmoid_, "tanh": _tanh_, "identity": _identity_}
+
+
+#: Rows per block in batch inference (keeps the hidden activations in cache).
+_BLOCK = 4096
+
+
+class _Buffers(threading.local):
+    """Per-thread work arrays and pre-bound steps of the single-query path.
+
+    Each hidden buffer carries a trailing constant 1 so that ``[W | b] . [h; 1] = W h + b`` is one
+    BLAS call; ``layers`` holds, per hidden layer, the bound ``dot``, its input and output buffers
+    and the in-place activation.
+    """
+
+    def __init__(self, w_aug, acts, zeros, n_facets):
+        self.x_aug = np.ones(4)
+        self.x0 = self.x_aug[:3]
+        self.dist = np.empty(n_facets)
+        self.h = [np.ones(w.shape[0] + 1) for w in w_aug]
+        self.last = self.h[-1] if self.h else self.x_aug
+        layers = []
+        prev = self.x_aug
+        for w, act, zero, h in zip(w_aug, acts, zeros, self.h):
+            view = h[:-1]
+            ufunc = {"relu": None, "sigmoid": expit, "tanh": np.tanh}[act]
+            layers.append((w.dot, prev, view, zero if act == "relu" else None, ufunc))
+            prev = h
+        self.layers = tuple(layers)
+
+
+def default_model_path() -> Path:
+    """The shipped default model: ``pcr_core/models/default/model.npz``."""
+    from pcr_core.models import default_model_path as _p
+
+    return _p()
+
+
+class InverseModel:
+    """Trained inverse statics ANN (see module docstring). Build with ``InverseModel.load``."""
+
+    def __init__(self, weights, biases, architecture: Architecture, input_norm: Normalization,
+                 output_norm: Normalization, tension_lo, tension_hi, workspace: Workspace,
+                 metadata: dict | None = None, path=None):
+        self.architecture = architecture
+        self.input_norm = input_norm
+        self.output_norm = output_norm
+        self.tension_lo = np.asarray(tension_lo, float).copy()
+        self.tension_hi = np.asarray(tension_hi, float).copy()
+        self.workspace = workspace
+        self.metadata = dict(metadata or {})
+        self.path = None if path is None else str(path)
+        self.weights = [np.asarray(w, float) for w in weights]
+        self.biases = [np.asarray(b, float) for b in biases]
+        if self.tension_lo.shape != (architecture.n_outputs,) or self.tension_hi.shape != self.tension_lo.shape:
+            raise PCRInputError("tension bounds must have one entry per output")
+        # Fold z_in = (x - o_in) / s_in into layer 0 and y = z_out * s_out + o_out into the last layer.
+        ws = [w.copy() for w in self.weights]
+        bs = [b.copy() for b in self.biases]
+        ws[0] = ws[0] / input_norm.scale[None, :]
+        bs[0] = bs[0] - ws[0] @ input_norm.offset
+        bs[-1] = bs[-1] * output_norm.scale + output_norm.offset
+        ws[-1] = ws[-1] * output_norm.scale[:, None]
+        self._w = [np.ascontiguousarray(w) for w in ws]  # (out, in): single query W @ x
+        self._wt = [np.ascontiguousarray(w.T) for w in ws]  # (in, out): batch X @ W^T
+        self._b = bs
+        self._acts = [_INPLACE[a] for a in architecture.layer_activations]
+        self._layers = list(zip(self._w, self._b, self._acts))
+        self._ws_n = workspace.normals
+        self._ws_d = workspace.offsets
+        # single-query fast path: biases appended as a last column, inputs carry a trailing 1
+        self._w_aug = [np.ascontiguousarray(np.hstack([w, b[:, None]])) for w, b in zip(ws[:-1], bs[:-1])]
+        self._w_last = np.ascontiguousarray(np.hstack([ws[-1], bs[-1][:, None]]))
+        self._ws_aug = np.ascontiguousarray(np.hstack([self._ws_n, self._ws_d[:, None]]))
+        self._act_names = list(architecture.activations)
+        self._zeros = [np.zeros(h) for h in architecture.hidden]
+        self._n_out = architecture.n_outputs
+        self._tls = _Buffers(self._w_aug, self._act_names, self._zeros, self._ws_n.shape[0])
+
+    # ------------------------------------------------------------------------------ construction
+    @classmethod
+    def load(cls, path=None, robot=None) -> "InverseModel":
+        """Load a model file (``.npz`` or its directory); ``None`` = the shipped default.
+
+        With ``robot``, its ``fingerprint()`` must equal the model's, else ``ModelMismatchError``.
+        """
+        p = resolve_model_path(default_model_path() if path is None else path)
+        weights, biases, arrays, meta = load_model_file(p)
+        try:
+            arch = Architecture.from_dict(meta["architecture"])
+            in_norm = Normalization.from_dict(meta["input_normalization"])
+            out_norm = Normalization.from_dict(meta["output_normalization"])
+            lo = np.asarray(meta["tension_bounds"]["lo"], float)
+            hi = np.asarray(meta["tension_bounds"]["hi"], float)
+            ws = Workspace.from_record(meta["workspace"], arrays)
+        except (KeyError, TypeError) as exc:
+            raise PCRInputError(f"{p}: incomplete model metadata ({exc})") from None
+        if in_norm.dim != arch.n_inputs or out_norm.dim != arch.n_outputs:
+            raise PCRInputError(f"{p}: normalisation dimensions do not match {arch.describe()}")
+        model = cls(weights, biases, arch, in_norm, out_norm, lo, hi, ws, meta, p)
+        if robot is not None:
+            model.check_robot(robot)
+        return model
+
+    # ---------------------------------------------------------------------------------- metadata
+    @property
+    def robot_fingerprint(self) -> str | None:
+        return self.metadata.get("robot", {}).get("fingerprint")
+
+    @property
+    def tension_bounds(self):
+        return self.tension_lo.copy(), self.tension_hi.copy()
+
+    def check_robot(self, robot) -> None:
+        """Raise ``ModelMismatchError`` unless ``robot`` is the robot this model was trained for."""
+        fp = robot.fingerprint()
+        if fp != self.robot_fingerprint:
+            raise ModelMismatchError(
+                f"inverse model {self.path or ''} was trained for robot fingerprint "
+                f"{str(self.robot_fingerprint)[:16]}..., but the robot in use has {fp[:16]}...; "
+                "retrain the model for this robot (pcr generate + pcr train)")
+        lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
+        if not (np.array_equal(lo, self.tension_lo) and np.array_equal(hi, self.tension_hi)):
+            raise ModelMismatchError("model tension bounds differ from the robot's tension_bounds")
+
+    def make_robot(self):
+        """The ``ParallelRobot`` the model was trained for (rebuilt from the stored config)."""
+        from pcr_core import ParallelRobot, RobotConfig
+
+        rec = self.metadata.get("robot", {})
+        if "config" not in rec:
+            raise PCRInputError("model metadata has no robot config")
+        robot = ParallelRobot(RobotConfig.from_dict(rec["config"]))
+        self.check_robot(robot)
+        return robot
+
+    # --------------------------------------------------------------------------------- inference
+    def _as_array(self, target) -> np.ndarray:
+        if type(target) is np.ndarray and target.dtype.kind in "iuf":
+            return target
+        try:
+            x = np.asarray(target, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise PCRInputError(f"target must be numeric (x, y, z) in m, got {target!r}") from None
+        return x
+
+    def _validate(self, target) -> np.ndarray:
+        x = self._as_array(target)
+        if x.shape != (3,) and (x.ndim != 2 or x.shape[1] != 3):
+            raise PCRInputError(f"target must have shape (3,) or (N, 3), got {x.shape}")
+        if x.ndim == 1:
+            if not np.all(np.isfinite(x)):
+                raise PCRInputError(f"target contains NaN or inf: {x.tolist()}")
+        elif not np.all(np.isfinite(x)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(x), axis=1))[0])
+            raise PCRInputError(f"target row {bad} contains NaN or inf: {x[bad].tolist()}")
+        return x.astype(np.float64, copy=False)
+
+    def in_workspace(self, target) -> bool | np.ndarray:
+        """Inside the training workspace? (3,) -> bool, (N, 3) -> (N,) bool."""
+        x = self._validate(target)
+        if x.ndim == 1:
+            return bool(self.workspace.signed_distance(x)[0] <= 0.0)
+        return self._distance_many(x) <= 0.0
+
+    def predict(self, target, return_info: bool = False, outside: str = "raise"):
+        """Tensions (N) for target(s) in m. See the module docstring for shapes and policies.
+
+        ``outside``: ``"raise"`` (default) or ``"allow"``. ``return_info=True`` returns
+        ``(tensions, info)`` with ``info["in_workspace"]`` (bool or (N,) bool) and
+        ``info["clipped"]`` (whether any output of a target was clipped to the bounds).
+        The single-target call with default arguments takes a fast path (no allocation except the
+        result, preallocated per-thread buffers); it is thread-safe.
+        """
+        x = self._as_array(target)
+        if x.shape == (3,) and not return_info and outside == "raise":
+            return self._predict_one(x)
+        if outside not in ("raise", "allow"):
+            raise PCRInputError(f"outside must be 'raise' or 'allow', got {outside!r}")
+        x = self._validate(x)
+        single = x.ndim == 1
+        x2 = x.reshape(-1, 3)
+        y, dist, clipped = self._predict_many(x2, need_clipped=return_info)
+        inside = dist <= 0.0
+        if outside == "raise" and not inside.all():
+            bad = int(np.flatnonzero(~inside)[0])
+            self._outside(x2[bad], dist[bad], n_bad=int((~inside).sum()), row=None if single else bad)
+        if single:
+            y, inside, clipped = y[0], bool(inside[0]), None if clipped is None else bool(clipped[0])
+        if not return_info:
+            return y
+        return y, {"in_workspace": inside, "clipped": clipped}
+
+    def _predict_one(self, x: np.ndarray) -> np.ndarray:
+        tls = self._tls
+        x0 = tls.x0
+        x0[...] = x
+        d = self._ws_aug.dot(tls.x_aug, out=tls.dist)
+        i = d.argmax()
+        if not d[i] <= 0.0:  # outside, or NaN/inf in the target
+            x = self._validate(x)
+            self._outside(x, float(d[i]))
+        maximum = np.maximum
+        for dot, prev, view, zero, ufunc in tls.layers:
+            dot(prev, view)  # view = W prev + b
+            if zero is not None:
+                maximum(view, zero, out=view)  # ReLU
+            else:
+                ufunc(view, view)  # Sigmoid / tanh, in place
+        out = np.empty(self._n_out)
+        self._w_last.dot(tls.last, out=out)
+        np.maximum(out, self.tension_lo, out=out)
+        np.minimum(out, self.tension_hi, out=out)
+        return out
+
+    def _distance_many(self, x2: np.ndarray) -> np.ndarray:
+        out = np.empty(x2.shape[0])
+        for s in range(0, x2.shape[0], _BLOCK):
+            blk = x2[s:s + _BLOCK]
+            out[s:s + _BLOCK] = (blk @ self._ws_n.T + self._ws_d).max(axis=1)
+        return out
+
+    def _predict_many(self, x2: np.ndarray, need_clipped: bool = False):
+        """Clipped outputs (N, 9), hull distances (N,) and (optionally) per-row clipped flags.
+
+        Processed in row blocks so that the hidden activations stay in cache.
+        """
+        n = x2.shape[0]
+        y = np.empty((n, self._n_out))
+        dist = np.empty(n)
+        clipped = np.zeros(n, dtype=bool) if need_clipped else None
+        lo, hi = self.tension_lo, self.tension_hi
+        for s in range(0, n, _BLOCK):
+            blk = x2[s:s + _BLOCK]
+            d = blk @ self._ws_n.T
+            d += self._ws_d
+            d.max(axis=1, out=dist[s:s + _BLOCK])
+            h = blk
+            for wt, b, act in zip(self._wt, self._b, self._acts):
+                h = h @ wt
+                h += b
+                act(h)
+            if need_clipped:
+                clipped[s:s + _BLOCK] = ((h < lo) | (h > hi)).any(axis=1)
+            out = y[s:s + _BLOCK]
+            np.maximum(h, lo, out=out)
+            np.minimum(out, hi, out=out)
+        return y, dist, clipped
+
+    def _outside(self, x, dist, n_bad=1, row=None):
+        where = "" if row is None else f"{n_bad} target(s) outside, first at row {row}: "
+        raise OutsideWorkspaceError(
+            f"{where}target ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}) m is outside the training workspace "
+            f"(by {dist * 1e3:.3g} mm beyond the hull + {self.workspace.margin * 1e3:g} mm margin; box "
+            f"lo {np.round(self.workspace.lo, 4).tolist()} hi {np.round(self.workspace.hi, 4).tolist()} m); "
+            "the ANN would extrapolate")
+
+    def predict_reference(self, target) -> np.ndarray:
+        """Unfolded reference path (normalise -> forward -> denormalise -> clip); for tests."""
+        x = np.atleast_2d(self._validate(target))
+        z = forward_numpy(self.weights, self.biases, self.architecture.layer_activations,
+                          self.input_norm.normalize(x))
+        y = np.clip(self.output_norm.denormalize(z), self.tension_lo, self.tension_hi)
+        return y[0] if np.ndim(target) == 1 else y
+
+    def __repr__(self):
+        return (f"InverseModel({self.architecture.describe()}, robot {str(self.robot_fingerprint)[:12]}, "
+                f"path={self.path!r})")
