@@ -31,7 +31,7 @@ stamp_value() {
 venv_ok() {
     [ -x "$PY" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$(stamp_value)" ] \
         && "$PY" -c "import rclpy, torch, numpy, scipy, pcr_core, pcr_ros, pytest" >/dev/null 2>&1 \
-        && [ -x "$VENV/lib/pcr_ros/inverse_node" ] \
+        && "$PY" -m pip show -q pcr_ros >/dev/null 2>&1 && [ -x "$VENV/lib/pcr_ros/inverse_node" ] \
         && [ -f "$VENV/share/ament_index/resource_index/packages/pcr_ros" ]
 }
 

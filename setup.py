@@ -85,7 +85,9 @@ setup(
     maintainer_email="pcr@example.com",
     python_requires=">=3.10",
     packages=find_packages(include=["pcr_core", "pcr_core.*", "pcr_ros", "pcr_ros.*"]),
-    package_data={"pcr_core": ["models/*"]},
+    # shipped model files (pcr_core/models/<name>/...), whatever their extension
+    package_data={"pcr_core": ["models/*", "models/**/*"]},
+    exclude_package_data={"": ["*.pyc", "__pycache__/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -96,6 +98,7 @@ setup(
     install_requires=[
         "numpy",
         "scipy",
+        "numba",
         "pyyaml",
         "tqdm",
         "matplotlib",

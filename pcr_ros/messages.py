@@ -1,0 +1,146 @@
+"""Message conversion: numpy <-> ROS messages, tension layout, input checks (no node state here).
+
+Units: metres, newtons, seconds. Frames: positions in the robot base frame (``frame_id`` parameter,
+default ``pcr_base``). Tension order everywhere: [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2].
+"""
+from __future__ import annotations
+
+import numpy as np
+
+N_LEGS = 3
+TENDONS_PER_LEG = 3
+N_TENSIONS = N_LEGS * TENDONS_PER_LEG
+#: Label of each tension, in order (JointState names, CSV headers).
+TENSION_NAMES = tuple(f"leg{i}_t{j}" for i in range(N_LEGS) for j in range(TENDONS_PER_LEG))
+
+
+class BadMessage(ValueError):
+    """A message that must be rejected (reason in the text); the node keeps its state."""
+
+
+def point_array(msg) -> np.ndarray:
+    """(3,) float array from a geometry_msgs Point (or anything with x, y, z); finite or BadMessage."""
+    p = np.array([msg.x, msg.y, msg.z], dtype=float)
+    if not np.all(np.isfinite(p)):
+        raise BadMessage(f"target has NaN/inf coordinates: {p.tolist()}")
+    return p
+
+
+def tension_array(msg) -> np.ndarray:
+    """(9,) float array from a std_msgs Float64MultiArray; length and finiteness checked (not bounds)."""
+    t = np.asarray(msg.data, dtype=float)
+    offset = int(getattr(getattr(msg, "layout", None), "data_offset", 0) or 0)
+    if offset:
+        t = t[offset:]
+    if t.shape != (N_TENSIONS,):
+        raise BadMessage(f"expected {N_TENSIONS} tensions, got {t.size}")
+    if not np.all(np.isfinite(t)):
+        raise BadMessage(f"tensions contain NaN/inf: {np.round(t, 6).tolist()}")
+    return t
+
+
+def check_bounds(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, what: str = "tensions") -> None:
+    """BadMessage unless lo <= t <= hi elementwise."""
+    bad = (t < lo) | (t > hi)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BadMessage(f"{what}: {TENSION_NAMES[i]}={t[i]:.6g} N outside "
+                         f"[{lo[i]:g}, {hi[i]:g}] N ({int(bad.sum())} value(s) out of bounds)")
+
+
+def tension_layout():
+    """MultiArrayLayout [leg (3), tendon (3)], row-major: data[3 * leg + tendon]."""
+    from std_msgs.msg import MultiArrayDimension, MultiArrayLayout
+
+    return MultiArrayLayout(
+        dim=[MultiArrayDimension(label="leg", size=N_LEGS, stride=N_TENSIONS),
+             MultiArrayDimension(label="tendon", size=TENDONS_PER_LEG, stride=TENDONS_PER_LEG)],
+        data_offset=0)
+
+
+def tensions_msg(t: np.ndarray):
+    from std_msgs.msg import Float64MultiArray
+
+    msg = Float64MultiArray(layout=tension_layout())
+    msg.data = [float(v) for v in t]
+    return msg
+
+
+def joint_state_msg(t: np.ndarray, stamp, frame_id: str):
+    """sensor_msgs/JointState: name = TENSION_NAMES, effort = tensions (N)."""
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.name = list(TENSION_NAMES)
+    msg.effort = [float(v) for v in t]
+    return msg
+
+
+def point_stamped_msg(p: np.ndarray, stamp, frame_id: str):
+    from geometry_msgs.msg import PointStamped
+
+    msg = PointStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.point.x, msg.point.y, msg.point.z = (float(v) for v in p)
+    return msg
+
+
+def pose_stamped_msg(p: np.ndarray, rotation: np.ndarray, stamp, frame_id: str):
+    from geometry_msgs.msg import PoseStamped
+    from scipy.spatial.transform import Rotation
+
+    msg = PoseStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in p)
+    x, y, z, w = Rotation.from_matrix(np.asarray(rotation, float)).as_quat()
+    msg.pose.orientation.x, msg.pose.orientation.y = float(x), float(y)
+    msg.pose.orientation.z, msg.pose.orientation.w = float(z), float(w)
+    return msg
+
+
+def robot_markers_msg(backbones: np.ndarray, platform_position: np.ndarray, stamp, frame_id: str,
+                      rod_diameter: float = 0.01, platform_diameter: float = 0.05):
+    """MarkerArray for RViz: one LINE_STRIP per leg backbone (ids 0..2) and a platform disc (id 3)."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    colours = ((0.85, 0.33, 0.1), (0.0, 0.45, 0.74), (0.47, 0.67, 0.19))
+    markers = []
+    for i, pts in enumerate(np.asarray(backbones, float)):
+        m = Marker()
+        m.header.stamp, m.header.frame_id = stamp, frame_id
+        m.ns, m.id, m.type, m.action = "pcr_legs", i, Marker.LINE_STRIP, Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = rod_diameter
+        m.color.r, m.color.g, m.color.b = colours[i % 3]
+        m.color.a = 1.0
+        m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pts]
+        markers.append(m)
+    m = Marker()
+    m.header.stamp, m.header.frame_id = stamp, frame_id
+    m.ns, m.id, m.type, m.action = "pcr_platform", N_LEGS, Marker.CYLINDER, Marker.ADD
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in platform_position)
+    m.pose.orientation.w = 1.0
+    m.scale.x = m.scale.y = platform_diameter
+    m.scale.z = 0.005
+    m.color.r = m.color.g = m.color.b = 0.6
+    m.color.a = 0.8
+    markers.append(m)
+    return MarkerArray(markers=markers)
+
+
+def diagnostic_array_msg(stamp, name: str, hardware_id: str, level: str, message: str, values: dict):
+    """diagnostic_msgs/DiagnosticArray with one status; level in {'ok', 'warn', 'error'}."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    lv = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
+    status = DiagnosticStatus(level=lv[level], name=name, message=message, hardware_id=hardware_id)
+    status.values = [KeyValue(key=str(k), value=(f"{v:.6g}" if isinstance(v, float) else str(v)))
+                     for k, v in values.items()]
+    arr = DiagnosticArray(status=[status])
+    arr.header.stamp = stamp
+    return arr

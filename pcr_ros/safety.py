@@ -1,0 +1,46 @@
+"""Last gate before a tension command leaves the node: finite, within bounds, slew-rate limited."""
+from __future__ import annotations
+
+import numpy as np
+
+
+class TensionGuard:
+    """Clamp commands to [lo, hi] and to ``max_rate`` N/s of change from the previous command.
+
+    The previous command starts at ``lo`` (a robot starts slack) at construction time, so the first
+    command is limited too. ``max_rate == 0`` disables the slew limit.
+    """
+
+    def __init__(self, lo, hi, max_rate: float, now_s: float):
+        self.configure(lo, hi, max_rate)
+        self.last = self.lo.copy()
+        self.last_time = float(now_s)
+
+    def configure(self, lo, hi, max_rate: float) -> None:
+        lo = np.asarray(lo, float).reshape(-1)
+        hi = np.asarray(hi, float).reshape(-1)
+        if lo.shape != hi.shape or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) \
+                or np.any(lo > hi):
+            raise ValueError("tension bounds must be finite with lo <= hi")
+        if not (np.isfinite(max_rate) and max_rate >= 0):
+            raise ValueError("max slew rate must be finite and >= 0")
+        self.lo, self.hi, self.max_rate = lo, hi, float(max_rate)
+
+    def limit(self, t: np.ndarray, now_s: float) -> tuple[np.ndarray, bool]:
+        """(safe command, whether it was slew-limited). ``t`` must be finite (checked by the caller)."""
+        out = np.clip(np.asarray(t, float), self.lo, self.hi)
+        limited = False
+        if self.max_rate > 0:
+            dt = max(float(now_s) - self.last_time, 0.0)
+            step = self.max_rate * dt
+            lo_s, hi_s = self.last - step, self.last + step
+            limited = bool(np.any(out < lo_s) or np.any(out > hi_s))
+            out = np.clip(out, lo_s, hi_s)
+            out = np.clip(out, self.lo, self.hi)  # previous command may predate a bounds change
+        if not np.all(np.isfinite(out)):  # cannot happen with finite input; never publish NaN
+            raise ValueError("non-finite command")
+        return out, limited
+
+    def commit(self, t: np.ndarray, now_s: float) -> None:
+        self.last = np.asarray(t, float).copy()
+        self.last_time = float(now_s)

@@ -1,0 +1,134 @@
+"""simulator_node: nine tendon tensions (N) -> platform pose, by the GVS forward statics of pcr_core.
+
+Subscribes ``tensions`` (std_msgs/Float64MultiArray); each valid command is solved warm-started from
+the previous equilibrium and published as ``platform_position`` (geometry_msgs/PointStamped, with the
+optional measurement noise), ``platform_pose`` (geometry_msgs/PoseStamped, noise-free) and, at
+``marker_rate_hz``, ``robot_markers`` (visualization_msgs/MarkerArray: leg backbones + platform).
+Invalid arrays (wrong length, NaN/inf, outside the robot's tension bounds) and non-converged solves
+are rejected with a throttled warning; the last state stays. Contract: msgs_doc/README.md.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, PoseStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
+
+from pcr_ros import messages as M
+from pcr_ros.params import Param, Validator, declare
+from pcr_ros.robot_source import default_robot
+from pcr_ros.runtime import StartupError, run_nodes
+
+PARAMS = (
+    Param("robot", "", "simulated robot: '' = the robot the shipped model was trained for (the 'accurate' "
+          "preset if no model is installed), a preset (accurate, paper) or a YAML/JSON config file",
+          read_only=True),
+    Param("frame_id", "pcr_base", "frame of all published poses and markers (robot base)"),
+    Param("noise_std", 0.0, "standard deviation of the Gaussian noise added to platform_position "
+          "(per axis), m", range=(0.0, 0.01)),
+    Param("seed", 0, "seed of the measurement noise", range=(0, 2**31 - 1), read_only=True),
+    Param("marker_rate_hz", 10.0, "largest publish rate of robot_markers, Hz (0 = off)", range=(0.0, 100.0)),
+    Param("marker_points", 20, "points per leg backbone marker", range=(2, 200)),
+    Param("qos_depth", 10, "queue depth of every topic (reliable, keep-last)", range=(1, 10000), read_only=True),
+    Param("diagnostics_period", 1.0, "period of /diagnostics, s", range=(0.05, 60.0), read_only=True),
+)
+TITLE = "simulator_node: std_msgs/Float64MultiArray tensions -> platform_position / platform_pose / robot_markers"
+WARN_THROTTLE_S = 2.0
+
+
+class SimulatorNode(Node):
+    """See the module docstring; parameters: PARAMS."""
+
+    def __init__(self, node_name: str = "simulator_node", **kwargs):
+        super().__init__(node_name, **kwargs)
+        try:
+            v = declare(self, PARAMS)
+            self.robot = default_robot(v["robot"])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        self.params = Validator(self, PARAMS, v)
+        self.lo, self.hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
+        self.rng = np.random.default_rng(v["seed"])
+        self.eq = self.robot.solve(self.lo)  # slack robot
+        self.counts = dict(received=0, solved=0, rejected=0, not_converged=0, cold_restarts=0)
+        self._times = []
+        self._last_marker = -np.inf
+        qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_position = self.create_publisher(PointStamped, "platform_position", qos)
+        self.pub_pose = self.create_publisher(PoseStamped, "platform_pose", qos)
+        self.pub_markers = self.create_publisher(MarkerArray, "robot_markers", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Float64MultiArray, "tensions", self._on_tensions, qos)
+        self.create_timer(v["diagnostics_period"], self._diagnostics)
+        self.get_logger().info(f"ready: robot {self.robot.fingerprint()[:12]}, slack platform at "
+                               f"{np.round(self.eq.position, 4).tolist()} m")
+
+    def _reject(self, reason: str, key: str = "rejected"):
+        self.counts[key] += 1
+        self.get_logger().warn(f"{key}: {reason}; keeping the last state", throttle_duration_sec=WARN_THROTTLE_S)
+
+    def _on_tensions(self, msg):
+        self.counts["received"] += 1
+        try:
+            t = M.tension_array(msg)
+            M.check_bounds(t, self.lo, self.hi)
+        except M.BadMessage as exc:
+            return self._reject(str(exc))
+        t0 = time.perf_counter()
+        try:
+            eq = self.robot.solve(t, guess=self.eq)
+            if not eq.converged:
+                self.counts["cold_restarts"] += 1
+                eq = self.robot.solve(t)
+        except Exception as exc:  # never crash on a message
+            return self._reject(f"{type(exc).__name__}: {exc}", "not_converged")
+        self._times.append(time.perf_counter() - t0)
+        if not eq.converged or not np.all(np.isfinite(eq.position)):
+            return self._reject(f"statics did not converge (residual {eq.residual_norm:.3g})", "not_converged")
+        self.eq = eq
+        self.counts["solved"] += 1
+        self._publish(eq)
+
+    def _publish(self, eq):
+        v = self.params.values
+        stamp = self.get_clock().now().to_msg()
+        measured = eq.position
+        if v["noise_std"] > 0:
+            measured = measured + self.rng.normal(0.0, v["noise_std"], 3)
+        self.pub_position.publish(M.point_stamped_msg(measured, stamp, v["frame_id"]))
+        self.pub_pose.publish(M.pose_stamped_msg(eq.position, eq.rotation, stamp, v["frame_id"]))
+        rate = v["marker_rate_hz"]
+        now = time.monotonic()
+        if rate > 0 and now - self._last_marker >= 1.0 / rate:
+            self._last_marker = now
+            legs = self.robot.backbones(eq, n_points=v["marker_points"])
+            self.pub_markers.publish(M.robot_markers_msg(legs, eq.position, stamp, v["frame_id"]))
+
+    def _diagnostics(self):
+        times = np.asarray(self._times) * 1e3
+        self._times = []
+        c = self.counts
+        bad = c["rejected"] or c["not_converged"]
+        values = dict(c)
+        values.update(solve_ms_mean=float(times.mean()) if times.size else 0.0,
+                      solve_ms_max=float(times.max()) if times.size else 0.0,
+                      solves_in_window=int(times.size),
+                      position_m=str(np.round(self.eq.position, 6).tolist()))
+        self.pub_diag.publish(M.diagnostic_array_msg(
+            self.get_clock().now().to_msg(), f"{self.get_fully_qualified_name()}: simulator", "pcr_ros",
+            "warn" if bad else "ok", "some commands were rejected (see counts)" if bad else "running", values))
+
+
+def main(argv=None) -> int:
+    return run_nodes([SimulatorNode], argv, TITLE, PARAMS)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

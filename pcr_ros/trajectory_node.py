@@ -1,0 +1,229 @@
+"""trajectory_node: streams setpoints on ``target`` and measures how well ``platform_position`` tracks them.
+
+Publishes ``target`` (geometry_msgs/Point, m, base frame) at ``rate_hz`` along a periodic path
+(circle, figure8, helix, line, waypoints; see pcr_ros.trajectories). It holds the first setpoint
+until the first measurement arrives (``wait_for_measurement``) and for ``settle_time``, then runs
+``cycles`` periods. Each ``platform_position`` (geometry_msgs/PointStamped) is compared with the latest
+setpoint: ``tracking_error`` (geometry_msgs/Vector3Stamped, measured - target, m) per sample,
+``tracking_stats`` (std_msgs/Float64MultiArray: [overall rms, max, cycle0 rms, max, ...], m) after every
+cycle, a summary log line, and optionally a CSV and a PNG at the end; then the process exits
+(``exit_when_done``). Contract: msgs_doc/README.md.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from pcr_ros import messages as M
+from pcr_ros.params import Param, Validator, declare
+from pcr_ros.robot_source import default_robot
+from pcr_ros.runtime import StartupError, run_nodes
+from pcr_ros.tracking import TrackingLog
+from pcr_ros.trajectories import SHAPES, load_waypoints, path
+
+PARAMS = (
+    Param("shape", "circle", "setpoint path", choices=SHAPES),
+    Param("centre", None, "path centre (x, y, z), m, base frame; unset = the robot's rest position", length=3),
+    Param("size", 0.01, "circle/helix radius, figure8 half-width, line amplitude, m", range=(0.0, 0.1)),
+    Param("period", 4.0, "duration of one cycle, s", range=(0.1, 3600.0)),
+    Param("cycles", 3, "cycles to run (0 = until stopped)", range=(0, 1000000)),
+    Param("rate_hz", 50.0, "setpoint publish rate, Hz", range=(1.0, 2000.0)),
+    Param("settle_time", 1.0, "hold the first setpoint this long before the first cycle, s", range=(0.0, 60.0)),
+    Param("wait_for_measurement", True, "hold the first setpoint until platform_position is received"),
+    Param("helix_turns", 2, "helix: turns per cycle", range=(1, 100)),
+    Param("helix_height", 0.01, "helix: height climbed and descended per cycle, m", range=(0.0, 0.1)),
+    Param("line_direction", None, "line: direction (x, y, z); unset = x axis", length=3),
+    Param("waypoints_file", "", "waypoints: CSV (x,y,z rows, m) or YAML (list of [x, y, z]) file, base frame"),
+    Param("frame_id", "pcr_base", "base frame; measurements in another non-empty frame are rejected"),
+    Param("output_csv", "", "write the samples to this CSV file at the end ('' = no)"),
+    Param("output_plot", "", "write a PNG of target vs achieved path and error at the end ('' = no)"),
+    Param("exit_when_done", True, "end the process after the last cycle"),
+    Param("robot", "", "robot whose rest position is the default centre ('' = the shipped model's robot)",
+          read_only=True),
+    Param("qos_depth", 10, "queue depth of every topic (reliable, keep-last)", range=(1, 10000), read_only=True),
+)
+TITLE = "trajectory_node: setpoints on target (geometry_msgs/Point), tracking error from platform_position"
+WARN_THROTTLE_S = 2.0
+
+
+class TrajectoryNode(Node):
+    """See the module docstring; parameters: PARAMS."""
+
+    def __init__(self, node_name: str = "trajectory_node", **kwargs):
+        super().__init__(node_name, **kwargs)
+        try:
+            v = declare(self, PARAMS)
+            self.rest = np.asarray(default_robot(v["robot"]).rest_position, float)
+            self._waypoints = None
+            reason = self._check(v)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        if reason:
+            raise StartupError(reason)
+        self._apply(v, set())
+        self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
+        self.log = TrackingLog()
+        self.stage = "waiting" if v["wait_for_measurement"] else "settling"
+        self.phase = 0.0  # cycles completed (fractional)
+        self._t_stage = time.monotonic()
+        self._t_last = None
+        self._t0 = None  # start of the first cycle
+        self.target = self._setpoint(0.0)
+        self._target_cycle = 0
+        self._cycles_reported = 0
+        self.rejected = 0
+        self.summary = None
+        self.exit_code = 0
+        if v["exit_when_done"]:
+            self.finished = Future()
+        qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_target = self.create_publisher(Point, "target", qos)
+        self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos)
+        self.pub_stats = self.create_publisher(Float64MultiArray, "tracking_stats", qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(PointStamped, "platform_position", self._on_measurement, qos)
+        self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)
+        self.get_logger().info(
+            f"ready: {v['shape']} size {v['size'] * 1e3:g} mm about {np.round(self._centre, 4).tolist()} m, "
+            f"period {v['period']:g} s, {v['cycles'] or 'endless'} cycles at {v['rate_hz']:g} Hz")
+
+    # ---------------------------------------------------------------------------- parameters
+    def _check(self, v: dict) -> str | None:
+        if v["shape"] == "waypoints":
+            if not v["waypoints_file"]:
+                return "shape 'waypoints' needs waypoints_file"
+            self._pending_waypoints = load_waypoints(v["waypoints_file"])  # ValueError -> rejected
+        if v["shape"] == "line" and v["line_direction"] is not None and not np.any(v["line_direction"]):
+            return "line_direction must not be zero"
+        if hasattr(self, "params") and v["rate_hz"] != self.params.values["rate_hz"]:
+            return "rate_hz is fixed after start-up"
+        return None
+
+    def _apply(self, v: dict, changed: set) -> None:
+        if v["shape"] == "waypoints":
+            self._waypoints = getattr(self, "_pending_waypoints", None)
+        self._centre = self.rest if v["centre"] is None else np.asarray(v["centre"], float)
+        self._direction = (1.0, 0.0, 0.0) if v["line_direction"] is None else tuple(v["line_direction"])
+
+    def _setpoint(self, phase: float, v: dict | None = None) -> np.ndarray:
+        v = self.params.values if v is None else v
+        return path(v["shape"], phase, self._centre, v["size"], turns=v["helix_turns"],
+                    height=v["helix_height"], direction=self._direction, waypoints=self._waypoints)
+
+    # --------------------------------------------------------------------------------- loop
+    def _tick(self):
+        v = self.params.values
+        now = time.monotonic()
+        if self.stage == "settling" and now - self._t_stage >= v["settle_time"]:
+            self.stage, self._t0, self._t_last = "running", now, now
+        if self.stage == "running":
+            self.phase += (now - self._t_last) / v["period"]
+            self._t_last = now
+            if v["cycles"] and self.phase >= v["cycles"]:
+                return self._finish()
+            self._report_cycles(int(self.phase))
+        if self.stage == "done":
+            return
+        self.target = self._setpoint(self.phase)
+        self._target_cycle = int(self.phase)
+        self.pub_target.publish(Point(x=float(self.target[0]), y=float(self.target[1]), z=float(self.target[2])))
+
+    def _on_measurement(self, msg):
+        v = self.params.values
+        frame = msg.header.frame_id
+        try:
+            if frame and frame != v["frame_id"]:
+                raise M.BadMessage(f"measurement in frame {frame!r}, expected {v['frame_id']!r}")
+            measured = M.point_array(msg.point)
+        except M.BadMessage as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected measurement: {exc}", throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        if self.stage == "waiting":
+            self.stage, self._t_stage = "settling", time.monotonic()
+            return
+        if self.stage != "running":
+            return
+        err = measured - self.target
+        self.log.add(time.monotonic() - self._t0, self._target_cycle, self.target, measured)
+        out = Vector3Stamped()
+        out.header.stamp = self.get_clock().now().to_msg()
+        out.header.frame_id = v["frame_id"]
+        out.vector.x, out.vector.y, out.vector.z = (float(e) for e in err)
+        self.pub_error.publish(out)
+
+    def _report_cycles(self, completed: int):
+        if completed <= self._cycles_reported:
+            return
+        self._cycles_reported = completed
+        s = self.log.summary()
+        done = [c for c in s["cycles"] if c["cycle"] < completed]
+        if done:
+            c = done[-1]
+            self.get_logger().info(f"cycle {c['cycle']}: tracking RMS {c['rms_m'] * 1e3:.3f} mm, "
+                                   f"max {c['max_m'] * 1e3:.3f} mm ({c['samples']} samples)")
+        self._publish_stats(s, completed)
+
+    def _publish_stats(self, s: dict, completed: int):
+        cycles = [c for c in s["cycles"] if c["cycle"] < completed]
+        data = [s["rms_m"], s["max_m"]] + [x for c in cycles for x in (c["rms_m"], c["max_m"])]
+        rows = len(data) // 2
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label="overall_then_cycles", size=rows, stride=2 * rows),
+                          MultiArrayDimension(label="rms_max_m", size=2, stride=2)]
+        msg.data = [float(x) for x in data]
+        self.pub_stats.publish(msg)
+        values = {"samples": s["samples"], "rms_mm": s["rms_m"] * 1e3, "max_mm": s["max_m"] * 1e3,
+                  "cycles_completed": completed, "rejected_measurements": self.rejected}
+        self.pub_diag.publish(M.diagnostic_array_msg(
+            self.get_clock().now().to_msg(), f"{self.get_fully_qualified_name()}: tracking", "pcr_ros",
+            "ok", self.stage, values))
+
+    def _finish(self):
+        v = self.params.values
+        self.stage = "done"
+        self.timer.cancel()
+        self._report_cycles(v["cycles"])
+        self.summary = s = self.log.summary()
+        s.update(shape=v["shape"], size_m=v["size"], period_s=v["period"], rate_hz=v["rate_hz"],
+                 cycles_requested=v["cycles"])
+        self._publish_stats(s, v["cycles"])
+        if not s["samples"]:
+            self.get_logger().error("no platform_position received while running: nothing tracked")
+            self.exit_code = 1
+        else:
+            self.get_logger().info(
+                f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
+                f"{s['max_m'] * 1e3:.3f} mm; per cycle RMS [mm]: "
+                + ", ".join(f"{c['rms_m'] * 1e3:.3f}" for c in s["cycles"]))
+        try:
+            if v["output_csv"] and len(self.log):
+                s["csv"] = str(self.log.write_csv(v["output_csv"]))
+            if v["output_plot"] and len(self.log):
+                s["plot"] = str(self.log.write_plot(
+                    v["output_plot"], f"{v['shape']} {v['size'] * 1e3:g} mm, {v['period']:g} s, "
+                    f"{v['rate_hz']:g} Hz"))
+        except OSError as exc:
+            self.get_logger().error(f"cannot write outputs: {exc}")
+            self.exit_code = 1
+        self.get_logger().info("summary " + json.dumps({k: s[k] for k in s if k != "cycles"}))
+        if getattr(self, "finished", None) is not None and not self.finished.done():
+            self.finished.set_result(s)
+
+
+def main(argv=None) -> int:
+    return run_nodes([TrajectoryNode], argv, TITLE, PARAMS)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

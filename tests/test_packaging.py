@@ -1,0 +1,174 @@
+"""Install layouts: what ``ros2 run pcr_ros <exe>`` needs (ament index -> <prefix>/lib/pcr_ros/<exe>).
+
+ros2cli is not on the registries, so the look-up it does is done here with ament_index_python, after
+(a) a plain ``pip install`` of the package (wheel) into a fresh prefix, (b) a colcon-style
+``setup.py install`` (what colcon's ament_python build runs), and (c) in the venv running the tests.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXECUTABLES = ("inverse_node", "simulator_node", "trajectory_node", "bringup")
+PY_VER = f"python{sys.version_info.major}.{sys.version_info.minor}"
+IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "install", "log", "out", "*.egg-info",
+                                "__pycache__", ".pytest_cache", "*.pyc", "docs", "tests")
+
+
+def _source_copy(tmp: Path) -> Path:
+    """The package sources, copied (an in-tree build would leave build/ behind)."""
+    src = tmp / "src"
+    shutil.copytree(ROOT, src, ignore=IGNORE)
+    return src
+
+
+def _package_prefix(prefix: Path) -> Path:
+    from ament_index_python.packages import get_package_prefix
+
+    old = os.environ.get("AMENT_PREFIX_PATH")
+    os.environ["AMENT_PREFIX_PATH"] = str(prefix)
+    try:
+        return Path(get_package_prefix("pcr_ros"))
+    finally:
+        if old is None:
+            del os.environ["AMENT_PREFIX_PATH"]
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = old
+
+
+def _run_help(exe: Path, pythonpath: Path | None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    if pythonpath is not None:
+        env["PYTHONPATH"] = str(pythonpath)
+    return subprocess.run([str(exe), "--help"], env=env, capture_output=True, text=True, timeout=120,
+                          cwd="/")
+
+
+def _check_executables(prefix: Path, pythonpath: Path | None):
+    found = _package_prefix(prefix)
+    assert found == prefix
+    assert (found / "share/ament_index/resource_index/packages/pcr_ros").is_file()
+    assert (found / "share/pcr_ros/package.xml").is_file()
+    assert (found / "share/pcr_ros/launch/pcr.launch.py").is_file()
+    for name in EXECUTABLES:
+        exe = found / "lib" / "pcr_ros" / name
+        assert exe.is_file(), exe
+        assert os.access(exe, os.X_OK), f"{exe} is not executable"
+        res = _run_help(exe, pythonpath)
+        assert res.returncode == 0, (name, res.stdout, res.stderr)
+        assert name in res.stdout, res.stdout  # the node's own help, not some other program's
+        if name != "bringup":
+            assert "ROS parameters" in res.stdout
+
+
+def _import_location(python_cmd: list[str], pythonpath: Path, module: str) -> Path:
+    out = subprocess.run(python_cmd + ["-c", f"import {module}; print({module}.__file__)"],
+                         env=dict(os.environ, PYTHONPATH=str(pythonpath)), capture_output=True, text=True,
+                         check=True, cwd="/").stdout.strip()
+    return Path(out)
+
+
+@pytest.fixture(scope="module")
+def pip_prefix(tmp_path_factory):
+    """``pip install --no-deps <copy of the sources>`` into a fresh prefix (dependencies: this venv)."""
+    tmp = tmp_path_factory.mktemp("pip")
+    src = _source_copy(tmp)
+    prefix = tmp / "prefix"
+    res = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation",
+                          "--no-warn-script-location", "--ignore-installed", "--prefix", str(prefix), str(src)],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return src, prefix
+
+
+def test_pip_install_ros2_run_lookup(pip_prefix):
+    src, prefix = pip_prefix
+    site = prefix / "lib" / PY_VER / "site-packages"
+    # the executables run the installed copy, not the source tree
+    assert _import_location([sys.executable], site, "pcr_ros").is_relative_to(site)
+    _check_executables(prefix, site)
+    # a plain wheel puts console scripts in bin/, the lib/pcr_ros launchers forward to them
+    for name in EXECUTABLES + ("pcr",):
+        assert os.access(prefix / "bin" / name, os.X_OK)
+
+
+def test_pip_install_ships_model_files(pip_prefix):
+    src, prefix = pip_prefix
+    site = prefix / "lib" / PY_VER / "site-packages"
+    shipped = [p.relative_to(src) for p in (src / "pcr_core" / "models").rglob("*")
+               if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc"]
+    assert shipped, "no model files in pcr_core/models"
+    for rel in shipped:
+        assert (site / rel).is_file(), f"{rel} missing from the wheel install"
+
+
+def test_launcher_falls_back_to_python_module(tmp_path):
+    """Without <prefix>/bin/<exe> (a partial install) the launcher runs ``python3 -m pcr_ros.<exe>``."""
+    prefix = tmp_path / "prefix"
+    (prefix / "lib" / "pcr_ros").mkdir(parents=True)
+    (prefix / "bin").mkdir()
+    wrapper = prefix / "bin" / "python3"  # this interpreter, venv included
+    wrapper.write_text(f'#!/bin/sh\nexec "{sys.executable}" "$@"\n')
+    wrapper.chmod(0o755)
+    launcher = prefix / "lib" / "pcr_ros" / "trajectory_node"
+    shutil.copy2(ROOT / "scripts" / "ros_launchers" / "trajectory_node", launcher)
+    res = _run_help(launcher, ROOT)
+    assert res.returncode == 0, res.stderr
+    assert "trajectory_node" in res.stdout
+
+
+def test_launchers_are_one_executable_per_entry_point():
+    launchers = ROOT / "scripts" / "ros_launchers"
+    assert sorted(p.name for p in launchers.iterdir()) == sorted(EXECUTABLES)
+    texts = {p.read_text() for p in launchers.iterdir()}
+    assert len(texts) == 1, "launchers differ (they are one script, named per executable)"
+    for p in launchers.iterdir():
+        assert p.stat().st_mode & stat.S_IXUSR
+    setup_py = (ROOT / "setup.py").read_text()
+    for name in EXECUTABLES:
+        assert f'"{name}": "pcr_ros.{name}:main"' in setup_py
+
+
+def test_colcon_style_install(tmp_path):
+    """What colcon's ament_python build does: setup.py install --prefix install/pcr_ros, scripts dir
+    from setup.cfg ($base/lib/pcr_ros), PYTHONPATH = install/pcr_ros/lib/pythonX.Y/site-packages."""
+    src = _source_copy(tmp_path)
+    build = tmp_path / "build" / "pcr_ros"
+    install = tmp_path / "install" / "pcr_ros"
+    site = install / "lib" / PY_VER / "site-packages"
+    site.mkdir(parents=True)
+    build.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, PYTHONPATH=str(site))
+    res = subprocess.run(
+        [sys.executable, "setup.py", "egg_info", "--egg-base", str(build), "build", "--build-base",
+         str(build / "build"), "install", "--prefix", str(install), "--record", str(build / "install.log"),
+         "--single-version-externally-managed"],
+        cwd=src, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert (install / "share/ament_index/resource_index/packages/pcr_ros").is_file()
+    assert not (install / "bin").exists(), "colcon layout: console scripts belong in lib/pcr_ros"
+    for name in EXECUTABLES:
+        text = (install / "lib" / "pcr_ros" / name).read_text()
+        # the console script itself (interpreter shebang), not the pip launcher
+        assert text.startswith("#!") and "python" in text.splitlines()[0], text[:200]
+    _check_executables(install, site)
+
+
+def test_installed_venv_layout():
+    """The venv running the tests (./run.sh setup installs pcr_ros there, editable)."""
+    from importlib import metadata
+
+    try:
+        metadata.distribution("pcr_ros")
+    except metadata.PackageNotFoundError:
+        pytest.skip("pcr_ros is not pip-installed in this interpreter (run ./run.sh setup)")
+    prefix = Path(sysconfig.get_paths()["data"])
+    _check_executables(prefix, None)
