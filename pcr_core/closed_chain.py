@@ -1,0 +1,481 @@
+"""Closed-chain statics of the parallel robot: three GVS legs, spherical joints, one rigid platform.
+
+Unknowns (the solver state, one row per configuration)::
+
+    x = [q_0, q_1, q_2 (leg strain coordinates), p (platform position, m),
+         phi (platform rotation vector), lambda_0, lambda_1, lambda_2 (force on each leg tip, N)]
+
+Residual rows (all in the base frame):
+
+- leg i:       K q_i - L sum_k W_k Phi_k^T (F_tendon + F_tip(lambda_i) + F_weight) = 0
+- platform:    -sum_i lambda_i + f_ext = 0,   -sum_i (R a_i) x lambda_i + m_ext = 0
+- joint i:     p_tip,i - (p + R a_i) = 0   (spherical joint: position only, rotations free)
+
+Rows are scaled to be dimensionless for the convergence test; Newton uses the exact Jacobian, with
+the platform rotation updated on SO(3) (``R <- exp(skew(dtheta)) R``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from pcr_core.config import RobotConfig
+from pcr_core.errors import ConvergenceError, PCRInputError
+from pcr_core.lie import so3_exp
+from pcr_core.newton import NewtonResult
+from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, rod_equations, tendon_offsets
+from pcr_core.strain_basis import StrainBasis
+
+#: configurations solved together in one vectorised Newton run by ``solve_batch``
+BATCH_CHUNK = 512
+
+
+@dataclass
+class Equilibrium:
+    """Static equilibrium of the robot for one tension vector (SI units, base frame)."""
+
+    tensions: np.ndarray     # (9,) N
+    position: np.ndarray     # (3,) platform centre, m
+    rotation: np.ndarray     # (3, 3) platform orientation
+    tip_forces: np.ndarray   # (3, 3) row i: force the platform applies on leg i's tip, N
+    converged: bool
+    iterations: int
+    residual_norm: float     # max |scaled residual|
+    state: np.ndarray        # (nx,) solver state; pass the Equilibrium as ``guess`` to warm-start
+    solve_time_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"position": self.position.tolist(), "rotation": self.rotation.tolist(),
+                "converged": self.converged, "iterations": self.iterations,
+                "residual_norm": self.residual_norm, "tip_forces": self.tip_forces.tolist(),
+                "solve_time_s": self.solve_time_s}
+
+
+@dataclass
+class BatchEquilibrium:
+    """Equilibria of N tension vectors (row i belongs to ``tensions[i]``)."""
+
+    tensions: np.ndarray      # (N, 9)
+    positions: np.ndarray     # (N, 3)
+    rotations: np.ndarray     # (N, 3, 3)
+    tip_forces: np.ndarray    # (N, 3, 3)
+    converged: np.ndarray     # (N,) bool
+    iterations: np.ndarray    # (N,)
+    residual_norm: np.ndarray  # (N,)
+    states: np.ndarray        # (N, nx)
+    solve_time_s: float = 0.0
+
+    def __len__(self):
+        return self.positions.shape[0]
+
+    def __getitem__(self, i) -> Equilibrium:
+        return Equilibrium(self.tensions[i], self.positions[i], self.rotations[i], self.tip_forces[i],
+                           bool(self.converged[i]), int(self.iterations[i]),
+                           float(self.residual_norm[i]), self.states[i])
+
+
+class ParallelRobot:
+    """The three-leg tendon-driven parallel continuum robot (GVS legs, rigid platform)."""
+
+    n_legs = 3
+    n_tensions = 9
+
+    def __init__(self, config: RobotConfig | None = None, tol: float = 1e-10, max_iter: int = 50):
+        self.config = config if config is not None else RobotConfig()
+        self.config.validate()
+        c = self.config
+        self.tol, self.max_iter = float(tol), int(max_iter)
+        self.material = Material(c.rod_radius, c.youngs_modulus, c.poisson_ratio, c.density)
+        self.basis = StrainBasis.from_mapping(c.orders)
+        self.rod = RodModel(c.leg_length, self.material, self.basis, int(c.n_gauss),
+                            tendon_offsets(c.tendon_offset, c.tendon_angles_deg), c.gravity)
+        phi = np.deg2rad(np.asarray(c.leg_angles_deg, dtype=float))
+        radial = np.stack([np.cos(phi), np.sin(phi), np.zeros(3)], axis=-1)
+        self.base_frames = np.tile(np.eye(4), (3, 1, 1))                  # (3, 4, 4)
+        self.base_frames[:, :3, 0] = radial
+        self.base_frames[:, :3, 1] = np.cross([0.0, 0.0, 1.0], radial)
+        self.base_frames[:, :3, 3] = c.base_radius * radial
+        self.attachments = c.platform_radius * radial                     # (3, 3) platform frame
+        self.gravity = np.asarray(c.gravity, dtype=float)
+        self.platform_force = (np.asarray(c.external_force, dtype=float)
+                               + c.platform_mass * self.gravity)
+        self.platform_moment = np.asarray(c.external_moment, dtype=float)
+        n = self.rod.dof
+        self.n_dof = n
+        self.nx = 3 * n + 15
+        self._sl_q = slice(0, 3 * n)
+        self._sl_p = slice(3 * n, 3 * n + 3)
+        self._sl_r = slice(3 * n + 3, 3 * n + 6)
+        self._sl_l = slice(3 * n + 6, 3 * n + 15)
+        EI = self.material.youngs_modulus * self.material.second_moment
+        L = c.leg_length
+        self.row_scale = np.concatenate([np.tile(1.0 / np.diag(self.rod.K), 3),
+                                         np.full(3, L**2 / EI), np.full(3, L / EI),
+                                         np.full(9, 1.0 / L)])
+        self.rest_position = np.array([0.0, 0.0, L])
+        rod = self.rod
+        self._model = (self.base_frames, self.attachments, self.platform_force, self.platform_moment,
+                       rod.h, rod.phi1, rod.phi2, rod.phi, rod.phiW, rod.K, rod.offsets, rod.weights,
+                       rod.distal)
+
+    # ------------------------------------------------------------------ construction / info
+    @classmethod
+    def from_preset(cls, name: str = "accurate", **kwargs) -> "ParallelRobot":
+        return cls(RobotConfig.from_preset(name), **kwargs)
+
+    @classmethod
+    def from_file(cls, path, **kwargs) -> "ParallelRobot":
+        return cls(RobotConfig.from_file(path), **kwargs)
+
+    @property
+    def leg_length(self) -> float:
+        return self.config.leg_length
+
+    @property
+    def tension_bounds(self):
+        """(lower (9,), upper (9,)) tension bounds in N."""
+        return (np.full(9, float(self.config.tension_min)), np.full(9, float(self.config.tension_max)))
+
+    def fingerprint(self) -> str:
+        return self.config.fingerprint()
+
+    def describe(self) -> dict:
+        m = self.material
+        return {
+            "config": self.config.to_dict(),
+            "fingerprint": self.fingerprint(),
+            "derived": {
+                "shear_modulus_Pa": m.shear_modulus, "EI_Nm2": m.youngs_modulus * m.second_moment,
+                "EA_N": m.youngs_modulus * m.area, "GIx_Nm2": m.shear_modulus * 2 * m.second_moment,
+                "dof_per_leg": self.n_dof, "dof_total": 3 * self.n_dof + 6,
+                "unknowns": self.nx, "quadrature_points": int(self.config.n_gauss),
+                "rest_position_m": self.rest_position.tolist(),
+            },
+            "tension_order": [f"leg{i}_t{k}" for i in range(3) for k in range(3)],
+        }
+
+    def __getstate__(self):
+        return {"config": self.config, "tol": self.tol, "max_iter": self.max_iter}
+
+    def __setstate__(self, state):
+        self.__init__(state["config"], tol=state["tol"], max_iter=state["max_iter"])
+
+    # ------------------------------------------------------------------ input checks
+    def check_tensions(self, tensions, batch: bool = False) -> np.ndarray:
+        """Validate tensions (9,) or (N, 9) in N; raise PCRInputError (nothing changes) if bad."""
+        try:
+            T = np.array(tensions, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise PCRInputError(f"tensions must be numbers: {exc}") from exc
+        if batch:
+            if T.ndim != 2 or T.shape[1] != 9:
+                raise PCRInputError(f"tensions must have shape (N, 9), got {T.shape}")
+        elif T.shape != (9,):
+            raise PCRInputError(f"expected 9 tensions (3 legs x 3 tendons), got shape {T.shape}")
+        if not np.all(np.isfinite(T)):
+            raise PCRInputError("tensions contain NaN or inf")
+        lo, hi = self.config.tension_min, self.config.tension_max
+        eps = 1e-9 * max(1.0, hi)
+        if np.any(T < lo - eps) or np.any(T > hi + eps):
+            raise PCRInputError(f"tensions must lie in [{lo}, {hi}] N; got min {T.min():.6g}, "
+                                f"max {T.max():.6g}")
+        return np.clip(T, lo, hi)
+
+    def _guess_states(self, guess, N: int) -> np.ndarray:
+        if guess is None:
+            x = np.zeros((N, self.nx))
+            x[:, self._sl_p] = self.rest_position
+            return x
+        if isinstance(guess, Equilibrium):
+            guess = guess.state
+        elif isinstance(guess, BatchEquilibrium):
+            guess = guess.states
+        g = np.array(guess, dtype=float)
+        if g.ndim == 1:
+            g = np.broadcast_to(g, (N, g.size)).copy()
+        if g.shape != (N, self.nx) or not np.all(np.isfinite(g)):
+            raise PCRInputError(f"guess must be an Equilibrium or a finite state of shape ({self.nx},) "
+                                f"or ({N}, {self.nx}); got {g.shape}")
+        return g
+
+    # ------------------------------------------------------------------ residual
+    def unpack(self, x: np.ndarray):
+        """State (N, nx) -> q (N, 3, n), p (N, 3), R (N, 3, 3), lambda (N, 3, 3)."""
+        N = x.shape[0]
+        return (x[:, self._sl_q].reshape(N, 3, self.n_dof), x[:, self._sl_p],
+                so3_exp(x[:, self._sl_r]), x[:, self._sl_l].reshape(N, 3, 3))
+
+    def residual(self, x: np.ndarray, tensions: np.ndarray, jacobian: bool = True):
+        """Unscaled residual (N, nx), Jacobian (N, nx, nx) and tension derivative (N, nx, 9).
+
+        x (N, nx) states, tensions (N, 9) N. The Jacobian is with respect to the step coordinates
+        (the rotation as a world-frame increment), see :meth:`retract`.
+        """
+        x = np.ascontiguousarray(x, dtype=float)
+        N = x.shape[0]
+        r = np.empty((N, self.nx))
+        jac = np.empty((N, self.nx, self.nx))
+        dT = np.empty((N, self.nx, 9))
+        kernel = _chain_parallel if 3 * N >= PARALLEL_MIN_RODS else _chain_serial
+        kernel(x, np.ascontiguousarray(tensions, dtype=float), self._model, r, jac, dT)
+        return (r, jac, dT) if jacobian else (r, None, None)
+
+    def retract(self, x: np.ndarray, dx: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+        """Apply steps: ``x + alpha dx``, the rotation updated as R <- exp(skew(alpha dtheta)) R."""
+        out = np.empty_like(x)
+        _retract_kernel(np.ascontiguousarray(x), np.ascontiguousarray(dx), np.ascontiguousarray(alpha),
+                        self._sl_r.start, out)
+        return out
+
+    # ------------------------------------------------------------------ public solves
+    def solve(self, tensions, guess=None, raise_on_failure: bool = False) -> Equilibrium:
+        """Equilibrium for one tension vector (9,) in N; warm-starts from ``guess`` if given.
+
+        Without a guess the solve starts from the straight rest state. Non-convergence is reported
+        in ``converged`` (or raised as ConvergenceError with ``raise_on_failure``).
+        """
+        T = self.check_tensions(tensions)
+        x0 = self._guess_states(guess, 1)
+        t0 = time.perf_counter()
+        res = _batched_newton(self, x0, T[None])
+        elapsed = time.perf_counter() - t0
+        eq = self._equilibria(res, T[None], elapsed)[0]
+        eq.solve_time_s = elapsed
+        if raise_on_failure and not eq.converged:
+            raise ConvergenceError(f"equilibrium did not converge in {eq.iterations} iterations "
+                                   f"(residual {eq.residual_norm:.3g})", eq)
+        return eq
+
+    def solve_batch(self, tensions, guess=None, chunk: int = BATCH_CHUNK) -> BatchEquilibrium:
+        """Equilibria for tensions (N, 9), vectorised over the batch (single process)."""
+        T = self.check_tensions(tensions, batch=True)
+        N = T.shape[0]
+        x0 = self._guess_states(guess, N)
+        t0 = time.perf_counter()
+        parts = [_batched_newton(self, x0[i:i + chunk], T[i:i + chunk]) for i in range(0, N, chunk)]
+        elapsed = time.perf_counter() - t0
+        res = _concat(parts)
+        return self._equilibria(res, T, elapsed, batch=True)
+
+    def _equilibria(self, res, T, elapsed, batch=False):
+        x = res.x
+        N = x.shape[0]
+        _, p, R, lam = self.unpack(x)
+        out = BatchEquilibrium(T.copy(), p.copy(), R, lam.copy(), res.converged.copy(),
+                               res.iterations.copy(), res.residual_norm.copy(), x.copy(), elapsed)
+        return out if batch else [out[i] for i in range(N)]
+
+    def backbones(self, eq, n_points: int = 20) -> np.ndarray:
+        """Leg centrelines (3, n_points, 3), m, base frame, base to tip, for plots and RViz."""
+        state = eq.state if isinstance(eq, Equilibrium) else np.asarray(eq, dtype=float)
+        q = state[self._sl_q].reshape(3, self.n_dof)
+        return np.stack([self.rod.backbone(q[i], self.base_frames[i], max(2, int(n_points)))
+                         for i in range(3)])
+
+
+def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray):
+    """Newton on every configuration (compiled; in parallel for large batches)."""
+    N = x0.shape[0]
+    X = np.array(x0, dtype=float, order="C", copy=True)
+    R = np.empty_like(X)
+    JAC = np.empty((N, robot.nx, robot.nx))
+    DT = np.empty((N, robot.nx, 9))
+    conv = np.zeros(N, dtype=np.bool_)
+    iters = np.zeros(N, dtype=np.int64)
+    norms = np.zeros(N)
+    kernel = _solve_parallel if 3 * N >= PARALLEL_MIN_RODS else _solve_serial
+    kernel(X, np.ascontiguousarray(T, dtype=float), robot._model, robot.row_scale, robot._sl_r.start,
+           robot.tol, robot.max_iter, R, JAC, DT, conv, iters, norms)
+    return NewtonResult(X, conv, iters, norms, JAC)
+
+
+def _concat(parts):
+    return NewtonResult(*(np.concatenate([getattr(p, f) for p in parts])
+                          for f in ("x", "converged", "iterations", "residual_norm", "jacobian")))
+
+
+# ---------------------------------------------------------------------- compiled kernels
+@njit(cache=True)
+def _so3_exp_into(phi, R):
+    """Rodrigues: R = exp(skew(phi))."""
+    th2 = phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2
+    th = np.sqrt(th2)
+    if th < 1e-6:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
+    x, y, z = phi[0], phi[1], phi[2]
+    R[0, 0] = 1.0 - b * (y * y + z * z)
+    R[1, 1] = 1.0 - b * (x * x + z * z)
+    R[2, 2] = 1.0 - b * (x * x + y * y)
+    R[0, 1], R[1, 0] = -a * z + b * x * y, a * z + b * x * y
+    R[0, 2], R[2, 0] = a * y + b * x * z, -a * y + b * x * z
+    R[1, 2], R[2, 1] = -a * x + b * y * z, a * x + b * y * z
+
+
+@njit(cache=True)
+def _so3_log_into(R, out):
+    """Rotation vector of R (angle < pi)."""
+    c = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    th = np.arccos(c)
+    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * np.sin(th))
+    out[0] = f * (R[2, 1] - R[1, 2])
+    out[1] = f * (R[0, 2] - R[2, 0])
+    out[2] = f * (R[1, 0] - R[0, 1])
+
+
+@njit(cache=True)
+def _retract_one(x, dx, alpha, r0, out):
+    """out = x + alpha dx, except the rotation vector: R <- exp(skew(alpha dtheta)) R."""
+    R, Rd = np.empty((3, 3)), np.empty((3, 3))
+    for j in range(x.size):
+        out[j] = x[j] + alpha * dx[j]
+    _so3_exp_into(x[r0:r0 + 3], R)
+    _so3_exp_into(alpha * dx[r0:r0 + 3], Rd)
+    _so3_log_into(Rd @ R, out[r0:r0 + 3])
+
+
+@njit(cache=True)
+def _retract_kernel(x, dx, alpha, r0, out):
+    for i in range(x.shape[0]):
+        _retract_one(x[i], dx[i], alpha[i], r0, out[i])
+
+
+@njit(cache=True)
+def _skew_into(v, out):
+    out[0, 0], out[1, 1], out[2, 2] = 0.0, 0.0, 0.0
+    out[0, 1], out[0, 2] = -v[2], v[1]
+    out[1, 0], out[1, 2] = v[2], -v[0]
+    out[2, 0], out[2, 1] = -v[1], v[0]
+
+
+@njit(cache=True)
+def _chain_eval(xs, Ti, model, ri, ji, di):
+    """Residual rows ri (nx,), Jacobian ji (nx, nx) and tension derivative di (nx, 9) of one
+    configuration (see the module docstring)."""
+    base_frames, attachments, f_ext, m_ext, h, phi1, phi2, phi, phiW, K, offsets, weights, distal = model
+    n = K.shape[0]
+    ji[:, :] = 0.0
+    di[:, :] = 0.0
+    p0, r0, l0 = 3 * n, 3 * n + 3, 3 * n + 6
+    R = np.empty((3, 3))
+    _so3_exp_into(xs[r0:r0 + 3], R)
+    zero3 = np.zeros(3)
+    S, Sl = np.empty((3, 3)), np.empty((3, 3))
+    ri[p0:p0 + 3] = f_ext
+    ri[r0:r0 + 3] = m_ext
+    for leg in range(3):
+        q0 = leg * n
+        c = l0 + 3 * leg
+        lam = xs[c:c + 3].copy()
+        rl, jqq, jqf, jqt, p_tip, _, C_tip = rod_equations(
+            xs[q0:q0 + n].copy(), base_frames[leg], h, phi1, phi2, phi, phiW, K, offsets,
+            Ti[3 * leg:3 * leg + 3].copy(), lam, zero3, weights, distal)
+        aw = R @ attachments[leg]
+        ri[q0:q0 + n] = rl
+        ji[q0:q0 + n, q0:q0 + n] = jqq
+        ji[q0:q0 + n, c:c + 3] = jqf
+        di[q0:q0 + n, 3 * leg:3 * leg + 3] = jqt
+        # platform: -sum lambda + f_ext = 0;  -sum (R a) x lambda + m_ext = 0
+        ri[p0:p0 + 3] -= lam
+        ri[r0 + 0] -= aw[1] * lam[2] - aw[2] * lam[1]
+        ri[r0 + 1] -= aw[2] * lam[0] - aw[0] * lam[2]
+        ri[r0 + 2] -= aw[0] * lam[1] - aw[1] * lam[0]
+        for a in range(3):
+            ji[p0 + a, c + a] = -1.0
+            ji[c + a, p0 + a] = -1.0
+        _skew_into(aw, S)
+        ji[r0:r0 + 3, c:c + 3] = -S
+        ji[c:c + 3, r0:r0 + 3] = S
+        # d(moment)/dtheta = -skew(lambda) skew(R a)
+        _skew_into(lam, Sl)
+        ji[r0:r0 + 3, r0:r0 + 3] -= Sl @ S
+        # joint: p_tip - (p + R a) = 0
+        ri[c:c + 3] = p_tip - xs[p0:p0 + 3] - aw
+        ji[c:c + 3, q0:q0 + n] = C_tip
+
+
+@njit(cache=True)
+def _chain_serial(x, T, model, r, jac, dT):
+    for i in range(x.shape[0]):
+        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i])
+
+
+@njit(cache=True, parallel=True)
+def _chain_parallel(x, T, model, r, jac, dT):
+    for i in prange(x.shape[0]):
+        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i])
+
+
+@njit(cache=True)
+def _max_abs_scaled(r, scale):
+    m = 0.0
+    for j in range(r.size):
+        v = abs(r[j] * scale[j])
+        if not np.isfinite(v):
+            return np.inf
+        m = max(m, v)
+    return m
+
+
+@njit(cache=True)
+def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT):
+    """Damped Newton (Armijo backtracking on 0.5 |scaled r|^2) for one configuration, in place.
+
+    x holds the start state on entry and the solution on exit; r, jac, dT the residual and its
+    derivatives there. Returns (converged, iterations, max |scaled r|).
+    """
+    nx = x.size
+    _chain_eval(x, Ti, model, r, jac, dT)
+    norm = _max_abs_scaled(r, scale)
+    xt, rt, jt, dTt = np.empty(nx), np.empty(nx), np.empty((nx, nx)), np.empty((nx, 9))
+    js, rs = np.empty((nx, nx)), np.empty(nx)
+    it = 0
+    while norm > tol and it < max_iter and np.isfinite(norm):
+        for a in range(nx):
+            rs[a] = -r[a] * scale[a]
+            for b in range(nx):
+                js[a, b] = jac[a, b] * scale[a]
+        try:
+            dx = np.linalg.solve(js, rs)
+        except Exception:
+            break
+        if not np.all(np.isfinite(dx)):
+            break
+        merit0 = 0.5 * np.dot(rs, rs)
+        alpha = 1.0
+        accepted = False
+        for _ in range(13):
+            _retract_one(x, dx, alpha, r0, xt)
+            _chain_eval(xt, Ti, model, rt, jt, dTt)
+            merit = 0.0
+            for a in range(nx):
+                merit += 0.5 * (rt[a] * scale[a]) ** 2
+            if np.isfinite(merit) and (merit <= (1.0 - 2e-4 * alpha) * merit0
+                                       or np.sqrt(2.0 * merit) <= tol):
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            break
+        x[:], r[:], jac[:, :], dT[:, :] = xt, rt, jt, dTt
+        it += 1
+        norm = _max_abs_scaled(r, scale)
+    return norm <= tol, it, norm
+
+
+@njit(cache=True)
+def _solve_serial(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms):
+    for i in range(X.shape[0]):
+        conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
+                                                  JAC[i], DT[i])
+
+
+@njit(cache=True, parallel=True)
+def _solve_parallel(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms):
+    for i in prange(X.shape[0]):
+        conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
+                                                  JAC[i], DT[i])

@@ -1,0 +1,153 @@
+"""Lie-group kinematics on SO(3) and SE(3).
+
+Conventions (see docs/model.md): a twist or strain is ``xi = [omega; v]`` (angular part first);
+``hat(xi) = [[skew(omega), v], [0, 0]]``; ``ad(xi) = [[skew(omega), 0], [skew(v), skew(omega)]]``.
+The numpy functions accept arbitrary leading (batch) axes; the compiled kernels (numba) below work
+on one element and write into caller-provided arrays.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# Constant tensors so that skew / ad are a single matrix product (no per-element assignment).
+_SKEW = np.zeros((3, 3, 3))
+_SKEW[0, 2, 1], _SKEW[0, 1, 2] = 1.0, -1.0
+_SKEW[1, 0, 2], _SKEW[1, 2, 0] = 1.0, -1.0
+_SKEW[2, 1, 0], _SKEW[2, 0, 1] = 1.0, -1.0
+_SKEW_FLAT = _SKEW.reshape(3, 9)
+
+#: below this rotation angle (rad) the closed forms switch to their Taylor limits
+SMALL_ANGLE = 1e-2
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """``skew(v) @ w == cross(v, w)``; ``v`` (..., 3) -> (..., 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    return (v @ _SKEW_FLAT).reshape(v.shape[:-1] + (3, 3))
+
+
+def _series_coefficients(theta: np.ndarray, exact, limits):
+    """Evaluate closed-form coefficients with Taylor limits below SMALL_ANGLE (theta (...,))."""
+    small = theta <= SMALL_ANGLE
+    safe = np.where(small, 1.0, theta)
+    s, c = np.sin(safe), np.cos(safe)
+    return [np.where(small, lim, f(safe, s, c)) for f, lim in zip(exact, limits)]
+
+
+_EXP_COEFFS = (
+    lambda t, s, c: (1.0 - c) / t**2,
+    lambda t, s, c: (t - s) / t**3,
+)
+_EXP_LIMITS = (0.5, 1.0 / 6.0)
+
+def so3_exp(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrix exp(skew(phi)) (Rodrigues), ``phi`` (..., 3) -> (..., 3, 3)."""
+    theta = np.linalg.norm(phi, axis=-1)
+    a1, a2 = _series_coefficients(theta, _EXP_COEFFS, _EXP_LIMITS)
+    S = skew(phi)
+    # sin(t)/t = 1 - t^2 (t - sin t)/t^3
+    sinc = 1.0 - theta**2 * a2
+    return np.eye(3) + sinc[..., None, None] * S + a1[..., None, None] * (S @ S)
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector of R (..., 3, 3) -> (..., 3), valid for angles < pi."""
+    cos_t = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos_t)
+    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                  R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    small = theta < 1e-8
+    factor = np.where(small, 0.5, theta / (2.0 * np.sin(np.where(small, 1.0, theta))))
+    return factor[..., None] * w
+
+
+# ---------------------------------------------------------------------- compiled single-element kernels
+# Scalar (one element at a time) versions for the compiled statics kernels; same conventions.
+# They write into caller-provided arrays so that the hot loops do not allocate.
+from numba import njit  # noqa: E402
+
+
+@njit(cache=True)
+def mm_into(a, b, out):
+    """out = a @ b for small dense matrices."""
+    n, k = a.shape
+    m = b.shape[1]
+    for i in range(n):
+        for j in range(m):
+            out[i, j] = 0.0
+        for l in range(k):
+            ail = a[i, l]
+            if ail != 0.0:
+                for j in range(m):
+                    out[i, j] += ail * b[l, j]
+
+
+@njit(cache=True)
+def cross_cols_add(v, M, out, sign):
+    """out += sign * (v x each column of M), i.e. sign * skew(v) @ M, for M (3, n)."""
+    for j in range(M.shape[1]):
+        out[0, j] += sign * (v[1] * M[2, j] - v[2] * M[1, j])
+        out[1, j] += sign * (v[2] * M[0, j] - v[0] * M[2, j])
+        out[2, j] += sign * (v[0] * M[1, j] - v[1] * M[0, j])
+
+
+@njit(cache=True)
+def _skew_block(out, ro, co, x, y, z):
+    out[ro + 0, co + 1], out[ro + 0, co + 2] = -z, y
+    out[ro + 1, co + 0], out[ro + 1, co + 2] = z, -x
+    out[ro + 2, co + 0], out[ro + 2, co + 1] = -y, x
+
+
+@njit(cache=True)
+def ad_into(xi, out):
+    """out = ad(xi) = [[W, 0], [V, W]] (6, 6), W = skew(omega), V = skew(v), xi = [omega; v]."""
+    out[:, :] = 0.0
+    _skew_block(out, 0, 0, xi[0], xi[1], xi[2])
+    _skew_block(out, 3, 3, xi[0], xi[1], xi[2])
+    _skew_block(out, 3, 0, xi[3], xi[4], xi[5])
+
+
+@njit(cache=True)
+def exp_tangent_into(omega, E, T, work):
+    """E = exp(hat(omega)) (4, 4) and T = tangent operator (6, 6), closed form.
+
+    ``work`` is a (4, 6, 6) scratch array. Below 1e-2 rad the coefficients use their Taylor
+    series to second order.
+    """
+    theta = np.sqrt(omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
+    t2 = theta * theta
+    if theta <= 1e-2:
+        a1 = 0.5 - t2 / 24.0
+        a2 = 1.0 / 6.0 - t2 / 120.0
+        f1, f2 = 0.5, 1.0 / 6.0
+        f3 = 1.0 / 24.0 - t2 / 360.0
+        f4 = 1.0 / 120.0 - t2 / 2520.0
+    else:
+        s, c = np.sin(theta), np.cos(theta)
+        a1 = (1.0 - c) / t2
+        a2 = (theta - s) / (t2 * theta)
+        f1 = (4.0 - 4.0 * c - theta * s) / (2.0 * t2)
+        f2 = (4.0 * theta - 5.0 * s + theta * c) / (2.0 * t2 * theta)
+        f3 = (2.0 - 2.0 * c - theta * s) / (2.0 * t2 * t2)
+        f4 = (2.0 * theta - 3.0 * s + theta * c) / (2.0 * t2 * t2 * theta)
+    A, A2, A3, A4 = work[0], work[1], work[2], work[3]
+    ad_into(omega, A)
+    mm_into(A, A, A2)
+    mm_into(A2, A, A3)
+    mm_into(A2, A2, A4)
+    for i in range(6):
+        for j in range(6):
+            T[i, j] = f1 * A[i, j] + f2 * A2[i, j] + f3 * A3[i, j] + f4 * A4[i, j]
+        T[i, i] += 1.0
+    # exp: the upper-left 3x3 blocks of ad powers are the powers of skew(omega); the translation
+    # column is (I + a1 W + a2 W^2) v, with W = skew(omega)
+    for i in range(3):
+        for j in range(3):
+            E[i, j] = A[i, j] + a1 * A2[i, j] + a2 * A3[i, j]
+        E[i, i] += 1.0
+    for i in range(3):
+        acc = omega[3 + i]
+        for j in range(3):
+            acc += (a1 * A[i, j] + a2 * A2[i, j]) * omega[3 + j]
+        E[i, 3] = acc
+    E[3, 0], E[3, 1], E[3, 2], E[3, 3] = 0.0, 0.0, 0.0, 1.0

@@ -1,0 +1,459 @@
+"""One Cosserat rod in the GVS formulation: kinematics, stiffness and generalised loads.
+
+Frames and units: SI (m, N, Pa). The rod's body frame has z along the centreline; at the base it
+coincides with the frame ``g0`` (4x4). Strains ``xi = Phi(X) q + xi*`` (see
+:mod:`pcr_core.strain_basis`). Forward kinematics is SoRoSim's 4th-order Zanna-Magnus scheme on
+the quadrature grid, giving the pose ``g`` and body Jacobian ``J`` (``delta g = g hat(J delta q)``)
+at every quadrature point.
+
+Equilibrium is the Galerkin projection of the internal wrench balance::
+
+    r(q) = K q - L sum_k W_k Phi_k^T F(X_k) = 0
+
+where ``F(X)`` is the body-frame wrench that the loads distal to section X apply to it (tendons,
+a world-frame dead tip wrench, the rod's weight). In the continuum limit this equals SoRoSim's
+``B u + J(L)^T F_tip``; in this form its derivative in q needs only the first-order Jacobians, so
+the Newton Jacobian is exact. The kernels are compiled with numba (cached on disk).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pcr_core.errors import ConvergenceError, PCRInputError
+from pcr_core.lie import cross_cols_add, exp_tangent_into, mm_into
+from pcr_core.newton import newton_solve
+from pcr_core.strain_basis import XI_REF, StrainBasis, quadrature
+from pcr_core.tendons import tendon_section
+
+_C1 = 0.5 - np.sqrt(3.0) / 6.0
+_C2 = 0.5 + np.sqrt(3.0) / 6.0
+_ZANNA = np.sqrt(3.0) / 12.0
+
+
+@dataclass(frozen=True)
+class Material:
+    """Linear elastic material and solid circular section."""
+
+    radius: float = 0.03          # m
+    youngs_modulus: float = 1e6   # Pa
+    poisson_ratio: float = 0.5
+    density: float = 1000.0       # kg/m^3
+
+    @property
+    def shear_modulus(self) -> float:
+        return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+
+    @property
+    def area(self) -> float:
+        return np.pi * self.radius**2
+
+    @property
+    def second_moment(self) -> float:
+        return np.pi * self.radius**4 / 4.0
+
+    def sigma(self) -> np.ndarray:
+        """Sigma = diag(EI, EI, G Ix, GA, GA, EA) for xi = [kappa; nu] (no shear factor)."""
+        E, G, A, I = self.youngs_modulus, self.shear_modulus, self.area, self.second_moment
+        return np.diag([E * I, E * I, G * 2.0 * I, G * A, G * A, E * A])
+
+
+def tendon_offsets(offset: float, angles_deg) -> np.ndarray:
+    """Body-frame offsets (nt, 3) of straight tendons at angle psi_k from body x about body z."""
+    psi = np.deg2rad(np.asarray(angles_deg, dtype=float))
+    return np.stack([offset * np.cos(psi), offset * np.sin(psi), np.zeros_like(psi)], axis=-1)
+
+
+@njit(cache=True)
+def _strain_into(phi_k, q, xi):
+    """xi = Phi_k q + xi* for Phi_k (6, n)."""
+    for a in range(6):
+        acc = XI_REF[a]
+        for j in range(q.size):
+            acc += phi_k[a, j] * q[j]
+        xi[a] = acc
+
+
+@njit(cache=True)
+def rod_kinematics(q, g0, h, phi1, phi2, jacobian):
+    """4th-order Zanna-Magnus forward kinematics of one rod.
+
+    q (n,) strain coordinates; g0 (4, 4) base pose; h (I,) interval lengths (m); phi1, phi2
+    (I, 6, n) the basis at the two collocation points of each interval.
+    Returns g (I+1, 4, 4) and body Jacobians J (I+1, 6, n) (zeros unless ``jacobian``).
+    """
+    n = q.size
+    P = h.size + 1
+    g = np.empty((P, 4, 4))
+    J = np.zeros((P, 6, n))
+    g[0] = g0
+    xi1, xi2, omega = np.empty(6), np.empty(6), np.empty(6)
+    E, T, work = np.empty((4, 4)), np.empty((6, 6)), np.empty((4, 6, 6))
+    Z, A = np.empty((6, n)), np.empty((6, n))
+    for k in range(P - 1):
+        hk = h[k]
+        c2 = _ZANNA * hk * hk
+        _strain_into(phi1[k], q, xi1)
+        _strain_into(phi2[k], q, xi2)
+        # Omega = h/2 (xi1 + xi2) + c h^2 ad(xi1) xi2
+        w1, v1, w2, v2 = xi1[:3], xi1[3:], xi2[:3], xi2[3:]
+        for i in range(3):
+            i1, i2 = (i + 1) % 3, (i + 2) % 3
+            omega[i] = 0.5 * hk * (w1[i] + w2[i]) + c2 * (w1[i1] * w2[i2] - w1[i2] * w2[i1])
+            omega[3 + i] = (0.5 * hk * (v1[i] + v2[i])
+                            + c2 * (v1[i1] * w2[i2] - v1[i2] * w2[i1] + w1[i1] * v2[i2] - w1[i2] * v2[i1]))
+        exp_tangent_into(omega, E, T, work)
+        mm_into(g[k], E, g[k + 1])
+        if not jacobian:
+            continue
+        # Z = dOmega/dq = h/2 (Phi1 + Phi2) + c h^2 (ad(xi1) Phi2 - ad(xi2) Phi1), column by column
+        p1, p2 = phi1[k], phi2[k]
+        for j in range(n):
+            for i in range(3):
+                i1, i2 = (i + 1) % 3, (i + 2) % 3
+                Z[i, j] = (0.5 * hk * (p1[i, j] + p2[i, j])
+                           + c2 * (w1[i1] * p2[i2, j] - w1[i2] * p2[i1, j]
+                                   - w2[i1] * p1[i2, j] + w2[i2] * p1[i1, j]))
+                Z[3 + i, j] = (0.5 * hk * (p1[3 + i, j] + p2[3 + i, j])
+                               + c2 * (v1[i1] * p2[i2, j] - v1[i2] * p2[i1, j]
+                                       + w1[i1] * p2[3 + i2, j] - w1[i2] * p2[3 + i1, j]
+                                       - v2[i1] * p1[i2, j] + v2[i2] * p1[i1, j]
+                                       - w2[i1] * p1[3 + i2, j] + w2[i2] * p1[3 + i1, j]))
+        mm_into(T, Z, A)
+        A += J[k]
+        # J_{k+1} = Ad(E)^-1 A,  Ad(E)^-1 = [[R^T, 0], [-R^T skew(p), R^T]]
+        px, py, pz = E[0, 3], E[1, 3], E[2, 3]
+        for j in range(n):
+            a0, a1, a2 = A[0, j], A[1, j], A[2, j]
+            b0 = A[3, j] - (py * a2 - pz * a1)
+            b1 = A[4, j] - (pz * a0 - px * a2)
+            b2 = A[5, j] - (px * a1 - py * a0)
+            for i in range(3):
+                J[k + 1, i, j] = E[0, i] * a0 + E[1, i] * a1 + E[2, i] * a2
+                J[k + 1, 3 + i, j] = E[0, i] * b0 + E[1, i] * b1 + E[2, i] * b2
+    return g, J
+
+
+@njit(cache=True)
+def _rotate_T(R, v, out):
+    """out = R^T v."""
+    for i in range(3):
+        out[i] = R[0, i] * v[0] + R[1, i] * v[1] + R[2, i] * v[2]
+
+
+@njit(cache=True)
+def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment,
+                  weights, distal):
+    """Residual of one rod's equilibrium and its derivatives.
+
+    Loads: tendon tensions (nt,) N; a world-frame dead wrench ``force``, ``moment`` (3,) at the tip;
+    the weight lumped at the quadrature points ``weights`` (P, 3) N (zeros for none), section k
+    carrying ``distal[k, m]`` of the lumped force at point m.
+
+    Returns r (n,), dr/dq (n, n), dr/dforce (n, 3), dr/dtensions (n, nt), tip position (3,),
+    tip rotation (3, 3), and the world tip-velocity Jacobian R_tip J_v,tip (3, n).
+    """
+    n = q.size
+    nt = offsets.shape[0]
+    g, J = rod_kinematics(q, g0, h, phi1, phi2, True)
+    P = g.shape[0]
+    r = np.zeros(n)
+    for i in range(n):
+        for j in range(n):
+            r[i] += K[i, j] * q[j]
+    jqq = K.copy()
+    jqf = np.zeros((n, 3))
+    jqt = np.zeros((n, nt))
+    p_tip = g[P - 1, :3, 3].copy()
+    R_tip = g[P - 1, :3, :3].copy()
+    C_tip = np.empty((3, n))
+    mm_into(R_tip, J[P - 1, 3:], C_tip)
+    fxC = np.zeros((3, n))                       # force x (world tip velocity)
+    cross_cols_add(force, C_tip, fxC, 1.0)
+    has_weight = False
+    for m in range(P):
+        if weights[m, 0] != 0.0 or weights[m, 1] != 0.0 or weights[m, 2] != 0.0:
+            has_weight = True
+    xi, F, dFxi = np.empty(6), np.empty(6), np.empty((6, 6))
+    phia, dF, dFf = np.empty((nt, 6)), np.empty((6, n)), np.empty((6, 3))
+    mom, m_b, f_b, rv = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for k in range(1, P - 1):                    # the end points carry no quadrature weight
+        wk = phiW[k]                             # (n, 6) = L W_k Phi_k^T
+        R = g[k, :3, :3]
+        Jw, Jv = J[k, :3], J[k, 3:]
+        # tendons (local in the strain)
+        F[:] = 0.0
+        dFxi[:, :] = 0.0
+        _strain_into(phi[k], q, xi)
+        tendon_section(xi, offsets, tensions, F, dFxi, phia)
+        mm_into(dFxi, phi[k], dF)
+        # dead tip wrench: F = [R^T (r x f + m); R^T f], r = p_tip - p_k
+        for i in range(3):
+            rv[i] = p_tip[i] - g[k, i, 3]
+        mom[0] = rv[1] * force[2] - rv[2] * force[1] + moment[0]
+        mom[1] = rv[2] * force[0] - rv[0] * force[2] + moment[1]
+        mom[2] = rv[0] * force[1] - rv[1] * force[0] + moment[2]
+        _rotate_T(R, mom, m_b)
+        _rotate_T(R, force, f_b)
+        for i in range(3):
+            F[i] += m_b[i]
+            F[3 + i] += f_b[i]
+        cross_cols_add(m_b, Jw, dF[:3], 1.0)
+        cross_cols_add(f_b, Jv, dF[:3], 1.0)
+        cross_cols_add(f_b, Jw, dF[3:], 1.0)
+        for i in range(3):                       # dF_top -= R^T (f x C_tip)
+            for j in range(n):
+                dF[i, j] -= R[0, i] * fxC[0, j] + R[1, i] * fxC[1, j] + R[2, i] * fxC[2, j]
+        # dF/dforce = [R^T skew(r); R^T];  (R^T skew(r))_ij = (R[:, i] x r)_j
+        for i in range(3):
+            ci = R[:, i]
+            dFf[i, 0] = ci[1] * rv[2] - ci[2] * rv[1]
+            dFf[i, 1] = ci[2] * rv[0] - ci[0] * rv[2]
+            dFf[i, 2] = ci[0] * rv[1] - ci[1] * rv[0]
+            for j in range(3):
+                dFf[3 + i, j] = R[j, i]
+        if has_weight:
+            _add_weight(k, g, J, weights, distal, F, dF)
+        # project: r -= wk F, jqq -= wk dF, jqf -= wk dFf, jqt += wk phia^T
+        for a in range(n):
+            for c in range(6):
+                w = wk[a, c]
+                if w == 0.0:
+                    continue
+                r[a] -= w * F[c]
+                for j in range(n):
+                    jqq[a, j] -= w * dF[c, j]
+                for j in range(3):
+                    jqf[a, j] -= w * dFf[c, j]
+                for j in range(nt):
+                    jqt[a, j] += w * phia[j, c]
+    return r, jqq, jqf, jqt, p_tip, R_tip, C_tip
+
+
+@njit(cache=True)
+def _add_weight(k, g, J, weights, distal, F, dF):
+    """Add the internal wrench of the lumped weight at section k and its q-derivative."""
+    n = J.shape[2]
+    P = g.shape[0]
+    R = g[k, :3, :3]
+    pk = g[k, :3, 3]
+    G = np.zeros(3)
+    Hm = np.zeros(3)
+    S = np.zeros((3, n))
+    vel = np.empty((3, n))
+    for m in range(P):
+        c = distal[k, m]
+        if c == 0.0:
+            continue
+        fm = weights[m]
+        pm = g[m, :3, 3]
+        G += c * fm
+        Hm[0] += c * (pm[1] * fm[2] - pm[2] * fm[1])
+        Hm[1] += c * (pm[2] * fm[0] - pm[0] * fm[2])
+        Hm[2] += c * (pm[0] * fm[1] - pm[1] * fm[0])
+        mm_into(g[m, :3, :3], J[m, 3:], vel)
+        cross_cols_add(fm, vel, S, c)           # sum_m c_km f_m x (dp_m)
+    w = Hm - np.array([pk[1] * G[2] - pk[2] * G[1], pk[2] * G[0] - pk[0] * G[2],
+                       pk[0] * G[1] - pk[1] * G[0]])
+    mg, fg = np.empty(3), np.empty(3)
+    _rotate_T(R, w, mg)
+    _rotate_T(R, G, fg)
+    F[:3] += mg
+    F[3:] += fg
+    Jw, Jv = J[k, :3], J[k, 3:]
+    mm_into(R, Jv, vel)                          # dp_k (world)
+    Gxv = np.zeros((3, n))
+    cross_cols_add(G, vel, Gxv, 1.0)
+    tmp = np.empty((3, n))
+    # d(w) = -sum_m c f_m x dp_m ... written as: sum_m c dp_m x f_m - dp_k x G = -S + G x dp_k
+    mm_into(R.T, Gxv - S, tmp)
+    cross_cols_add(mg, Jw, dF[:3], 1.0)
+    dF[:3] += tmp
+    cross_cols_add(fg, Jw, dF[3:], 1.0)
+
+
+@njit(cache=True)
+def _rods_serial(Q, G0, h, phi1, phi2, phi, phiW, K, offsets, Tn, Fo, Mo, weights, distal,
+                 r, jqq, jqf, jqt, pt, Rt, Ct):
+    for i in range(Q.shape[0]):
+        out = rod_equations(Q[i], G0[i], h, phi1, phi2, phi, phiW, K, offsets, Tn[i], Fo[i], Mo[i],
+                            weights, distal)
+        r[i], jqq[i], jqf[i], jqt[i], pt[i], Rt[i], Ct[i] = out
+
+
+#: batches at least this large run the rod kernels on all cores
+PARALLEL_MIN_RODS = 48
+
+
+class RodModel:
+    """Discretised GVS rod: basis on the quadrature grid, stiffness, tendons, compiled equations."""
+
+    def __init__(self, length: float, material: Material, basis: StrainBasis, n_gauss: int,
+                 offsets, gravity=(0.0, 0.0, 0.0)):
+        self.length, self.material, self.basis, self.n_gauss = float(length), material, basis, int(n_gauss)
+        self.offsets = np.ascontiguousarray(np.atleast_2d(np.asarray(offsets, dtype=float)))
+        self.X, self.W = quadrature(self.n_gauss)
+        L = self.length
+        self.phi = np.ascontiguousarray(basis.evaluate(self.X))               # (P, 6, n)
+        self.h, self.phi1, self.phi2 = _zanna_grid(basis, self.X, L)
+        self.sigma = material.sigma()
+        self.phiW = np.ascontiguousarray(L * self.W[:, None, None] * np.swapaxes(self.phi, 1, 2))
+        self.K = np.einsum("pna,ab,pbm->nm", self.phiW, self.sigma, self.phi)
+        # lumped weight: section k carries the points beyond it and half of its own
+        idx = np.arange(self.X.size)
+        self.distal = (idx[None, :] > idx[:, None]) + 0.5 * np.eye(self.X.size)
+        self.set_gravity(gravity)
+
+    def set_gravity(self, gravity) -> None:
+        """World gravity (3,) m/s^2 -> weight lumped at the quadrature points (P, 3) N."""
+        mat = self.material
+        self.weights = np.ascontiguousarray(
+            (mat.density * mat.area * self.length * self.W)[:, None] * np.asarray(gravity, dtype=float))
+
+    @property
+    def dof(self) -> int:
+        return self.basis.dof
+
+    @property
+    def n_points(self) -> int:
+        return self.X.size
+
+    def equations(self, q, g0, tensions, force, moment=None):
+        """Residuals and derivatives of M rods at once (all arrays with leading axis M).
+
+        Returns a dict: r (M, n), dq (M, n, n), dforce (M, n, 3), dtension (M, n, nt),
+        tip_position (M, 3), tip_rotation (M, 3, 3), tip_velocity (M, 3, n).
+        """
+        q = np.ascontiguousarray(q, dtype=float)
+        M, n = q.shape
+        nt = self.offsets.shape[0]
+        g0 = np.ascontiguousarray(np.broadcast_to(g0, (M, 4, 4)), dtype=float)
+        force = np.ascontiguousarray(force, dtype=float)
+        moment = np.zeros((M, 3)) if moment is None else np.ascontiguousarray(moment, dtype=float)
+        out = dict(r=np.empty((M, n)), dq=np.empty((M, n, n)), dforce=np.empty((M, n, 3)),
+                   dtension=np.empty((M, n, nt)), tip_position=np.empty((M, 3)),
+                   tip_rotation=np.empty((M, 3, 3)), tip_velocity=np.empty((M, 3, n)))
+        _rods_serial(q, g0, self.h, self.phi1, self.phi2, self.phi, self.phiW, self.K, self.offsets,
+               np.ascontiguousarray(tensions, dtype=float), force, moment, self.weights,
+               self.distal, *out.values())
+        return out
+
+    def kinematics(self, q, g0, jacobian=True):
+        """Poses (P, 4, 4) and body Jacobians (P, 6, n) at the quadrature points of one rod."""
+        return rod_kinematics(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(g0, dtype=float),
+                              self.h, self.phi1, self.phi2, jacobian)
+
+    def backbone(self, q, g0, n_points: int) -> np.ndarray:
+        """Centreline points (n_points, 3) at uniform arc length, base to tip, of one rod."""
+        h, phi1, phi2 = _zanna_grid(self.basis, np.linspace(0.0, 1.0, int(n_points)), self.length)
+        g, _ = rod_kinematics(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(g0, dtype=float),
+                              h, phi1, phi2, False)
+        return g[:, :3, 3].copy()
+
+
+def _zanna_grid(basis: StrainBasis, X: np.ndarray, length: float):
+    """Interval lengths (m) and the basis at the two Zanna collocation points of each interval."""
+    Xa, Xb = X[:-1], X[1:]
+    return ((Xb - Xa) * length, np.ascontiguousarray(basis.evaluate(Xa + _C1 * (Xb - Xa))),
+            np.ascontiguousarray(basis.evaluate(Xa + _C2 * (Xb - Xa))))
+
+
+# ---------------------------------------------------------------------- public single-rod API
+@dataclass
+class RodSolution:
+    """Equilibrium of a clamped rod (base at the origin, tangent +z, world = base frame)."""
+
+    tip_position: np.ndarray   # (3,) m
+    tip_rotation: np.ndarray   # (3, 3)
+    q: np.ndarray              # (dof,) strain coordinates
+    converged: bool
+    iterations: int
+    residual_norm: float
+
+    @property
+    def tip_pose(self) -> np.ndarray:
+        g = np.eye(4)
+        g[:3, :3], g[:3, 3] = self.tip_rotation, self.tip_position
+        return g
+
+
+DEFAULT_ROD_ORDERS = {"bend_x": 4, "bend_y": 4, "torsion": 2, "shear_x": 2, "shear_y": 2,
+                      "elongation": 2}
+
+
+class Rod:
+    """A clamped tendon-driven Cosserat rod (the leg of the robot on its own).
+
+    The rod is clamped at the origin with its tangent along +z and body x along world x. Three
+    tendons (by default) at ``tendon_offset`` and angles ``tendon_angles_deg`` from body x. Tip loads
+    are world-frame dead loads; ``gravity`` (m/s^2, world) adds the rod's own weight.
+    """
+
+    def __init__(self, length=0.3, radius=0.03, youngs_modulus=1e6, poisson_ratio=0.5,
+                 density=1000.0, tendon_offset=0.02, tendon_angles_deg=(0.0, 120.0, 240.0),
+                 orders=None, n_gauss=None, gravity=(0.0, 0.0, 0.0)):
+        basis = StrainBasis.from_mapping(orders or DEFAULT_ROD_ORDERS)
+        if n_gauss is None:
+            n_gauss = max(basis.max_order + 3, 5)
+        for name, value in (("length", length), ("radius", radius),
+                            ("youngs_modulus", youngs_modulus)):
+            if not np.isfinite(value) or value <= 0:
+                raise PCRInputError(f"{name} must be a positive finite number, got {value}")
+        self.model = RodModel(float(length), Material(radius, youngs_modulus, poisson_ratio, density),
+                              basis, int(n_gauss), tendon_offsets(tendon_offset, tendon_angles_deg),
+                              gravity)
+
+    @property
+    def n_tendons(self) -> int:
+        return self.model.offsets.shape[0]
+
+    def _vector(self, value, size, name):
+        v = np.zeros(size) if value is None else np.asarray(value, dtype=float).reshape(-1)
+        if v.shape != (size,) or not np.all(np.isfinite(v)):
+            raise PCRInputError(f"{name} must be {size} finite numbers, got {value!r}")
+        return v
+
+    def residual(self, q, tensions, tip_force, tip_moment):
+        """Equilibrium residual r (dof,) and Jacobian dr/dq (dof, dof) of the clamped rod."""
+        out = self.model.equations(np.atleast_2d(q), np.eye(4), np.atleast_2d(tensions),
+                                   np.atleast_2d(tip_force), np.atleast_2d(tip_moment))
+        return out["r"][0], out["dq"][0]
+
+    def solve(self, tensions=None, tip_force=None, tip_moment=None, guess=None, tol=1e-11,
+              max_iter=60, raise_on_failure=False) -> RodSolution:
+        """Static equilibrium under tendon tensions (N, >= 0) and a world-frame dead tip wrench.
+
+        Starts from the straight rest state, or from ``guess`` (a RodSolution or q).
+        """
+        T = self._vector(tensions, self.n_tendons, "tensions")
+        if np.any(T < 0):
+            raise PCRInputError(f"tendon tensions must be >= 0 (tendons only pull), got {T}")
+        f = self._vector(tip_force, 3, "tip_force")
+        mo = self._vector(tip_moment, 3, "tip_moment")
+        m = self.model
+        scale = 1.0 / np.diag(m.K)
+
+        def fun(x, rows):
+            out = m.equations(x, np.eye(4), np.broadcast_to(T, (len(rows), T.size)),
+                              np.broadcast_to(f, (len(rows), 3)), np.broadcast_to(mo, (len(rows), 3)))
+            return out["r"] * scale, out["dq"] * scale[:, None]
+
+        if isinstance(guess, RodSolution):
+            guess = guess.q
+        x0 = np.zeros((1, m.dof)) if guess is None else np.asarray(guess, dtype=float).reshape(1, -1)
+        if x0.shape != (1, m.dof) or not np.all(np.isfinite(x0)):
+            raise PCRInputError(f"guess must be {m.dof} finite strain coordinates")
+        res = newton_solve(fun, lambda x, dx, a: x + a[:, None] * dx, x0, tol=tol, max_iter=max_iter)
+        q = res.x[0]
+        g, _ = m.kinematics(q, np.eye(4), jacobian=False)
+        sol = RodSolution(g[-1, :3, 3].copy(), g[-1, :3, :3].copy(), q, bool(res.converged[0]),
+                          int(res.iterations[0]), float(res.residual_norm[0]))
+        if raise_on_failure and not sol.converged:
+            raise ConvergenceError(f"rod equilibrium did not converge (residual {sol.residual_norm:.3g})", sol)
+        return sol
+
+    def backbone(self, solution: RodSolution, n_points: int = 20) -> np.ndarray:
+        """Centreline points (n_points, 3), m, base to tip."""
+        return self.model.backbone(solution.q, np.eye(4), n_points)
