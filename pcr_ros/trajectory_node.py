@@ -31,13 +31,17 @@ from pcr_ros.trajectories import SHAPES, load_waypoints, path
 
 PARAMS = (
     Param("shape", "circle", "setpoint path", choices=SHAPES),
-    Param("centre", None, "path centre (x, y, z), m, base frame; unset = the robot's rest position", length=3),
+    Param("centre", None, "path centre (x, y, z), m, base frame; unset = x, y of the robot's rest position "
+          "and z in the middle of the heights at which the whole path lies inside the inverse model's "
+          "training workspace (the rest position itself is the top of the workspace)", length=3),
     Param("size", 0.01, "circle/helix radius, figure8 half-width, line amplitude, m", range=(0.0, 0.1)),
     Param("period", 4.0, "duration of one cycle, s", range=(0.1, 3600.0)),
     Param("cycles", 3, "cycles to run (0 = until stopped)", range=(0, 1000000)),
     Param("rate_hz", 50.0, "setpoint publish rate, Hz", range=(1.0, 2000.0)),
     Param("settle_time", 1.0, "hold the first setpoint this long before the first cycle, s", range=(0.0, 60.0)),
     Param("wait_for_measurement", True, "hold the first setpoint until platform_position is received"),
+    Param("measurement_timeout", 30.0, "give up (exit code 1) if no platform_position arrives within this "
+          "time of start-up, s", range=(0.1, 3600.0)),
     Param("helix_turns", 2, "helix: turns per cycle", range=(1, 100)),
     Param("helix_height", 0.01, "helix: height climbed and descended per cycle, m", range=(0.0, 0.1)),
     Param("line_direction", None, "line: direction (x, y, z); unset = x axis", length=3),
@@ -46,7 +50,7 @@ PARAMS = (
     Param("output_csv", "", "write the samples to this CSV file at the end ('' = no)"),
     Param("output_plot", "", "write a PNG of target vs achieved path and error at the end ('' = no)"),
     Param("exit_when_done", True, "end the process after the last cycle"),
-    Param("robot", "", "robot whose rest position is the default centre ('' = the shipped model's robot)",
+    Param("model_path", "", "inverse model whose workspace places the default centre ('' = the shipped model)",
           read_only=True),
     Param("qos_depth", 10, "queue depth of every topic (reliable, keep-last)", range=(1, 10000), read_only=True),
 )
@@ -61,13 +65,16 @@ class TrajectoryNode(Node):
         super().__init__(node_name, **kwargs)
         try:
             v = declare(self, PARAMS)
-            self.rest = np.asarray(default_robot(v["robot"]).rest_position, float)
+            self._model = _try_model(v["model_path"])
+            robot = default_robot("") if self._model is None else self._model.make_robot()
+            self.rest = np.asarray(robot.rest_position, float)
             self._waypoints = None
             reason = self._check(v)
         except ValueError as exc:
             raise StartupError(str(exc)) from None
         if reason:
             raise StartupError(reason)
+        self.params = None
         self._apply(v, set())
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         self.log = TrackingLog()
@@ -103,15 +110,38 @@ class TrajectoryNode(Node):
             self._pending_waypoints = load_waypoints(v["waypoints_file"])  # ValueError -> rejected
         if v["shape"] == "line" and v["line_direction"] is not None and not np.any(v["line_direction"]):
             return "line_direction must not be zero"
-        if hasattr(self, "params") and v["rate_hz"] != self.params.values["rate_hz"]:
+        if getattr(self, "params", None) is not None and v["rate_hz"] != self.params.values["rate_hz"]:
             return "rate_hz is fixed after start-up"
         return None
 
     def _apply(self, v: dict, changed: set) -> None:
         if v["shape"] == "waypoints":
             self._waypoints = getattr(self, "_pending_waypoints", None)
-        self._centre = self.rest if v["centre"] is None else np.asarray(v["centre"], float)
         self._direction = (1.0, 0.0, 0.0) if v["line_direction"] is None else tuple(v["line_direction"])
+        if v["centre"] is not None:
+            self._centre = np.asarray(v["centre"], float)
+        else:
+            self._centre = self.rest
+            self._centre = self._workspace_centre(v)
+
+    def _workspace_centre(self, v: dict) -> np.ndarray:
+        """Default centre: rest x, y; z mid-way in the heights where the whole path is in the workspace."""
+        if self._model is None or v["shape"] == "waypoints":
+            return self.rest
+        lo, hi = self._model.workspace.lo[2], self._model.workspace.hi[2]
+        s = np.linspace(0.0, 1.0, 200, endpoint=False)
+        ok = []
+        for z in np.linspace(lo, hi, 41):
+            c = np.array([self.rest[0], self.rest[1], z])
+            pts = path(v["shape"], s, c, v["size"], turns=v["helix_turns"], height=v["helix_height"],
+                       direction=self._direction)
+            if bool(np.all(self._model.in_workspace(pts))):
+                ok.append(z)
+        if not ok:
+            self.get_logger().warn("no height puts the whole path inside the model's workspace; centring it "
+                                   "on the rest position (targets outside will be refused by inverse_node)")
+            return self.rest
+        return np.array([self.rest[0], self.rest[1], 0.5 * (min(ok) + max(ok))])
 
     def _setpoint(self, phase: float, v: dict | None = None) -> np.ndarray:
         v = self.params.values if v is None else v
@@ -122,6 +152,11 @@ class TrajectoryNode(Node):
     def _tick(self):
         v = self.params.values
         now = time.monotonic()
+        if self.stage == "waiting" and now - self._t_stage > v["measurement_timeout"]:
+            self.get_logger().error(f"no platform_position within {v['measurement_timeout']:g} s: is the "
+                                    "simulator (or robot) running and connected?")
+            self.exit_code = 1
+            return self._finish()
         if self.stage == "settling" and now - self._t_stage >= v["settle_time"]:
             self.stage, self._t0, self._t_last = "running", now, now
         if self.stage == "running":
@@ -217,6 +252,17 @@ class TrajectoryNode(Node):
         self.get_logger().info("summary " + json.dumps({k: s[k] for k in s if k != "cycles"}))
         if getattr(self, "finished", None) is not None and not self.finished.done():
             self.finished.set_result(s)
+
+
+def _try_model(path: str):
+    from pcr_ros.robot_source import load_model
+
+    try:
+        return load_model(path)
+    except ValueError:
+        if path:
+            raise
+        return None
 
 
 def main(argv=None) -> int:

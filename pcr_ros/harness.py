@@ -1,0 +1,168 @@
+"""Run installed node executables as separate processes and talk to them over DDS.
+
+Used by the ROS integration tests and ``pcr bench ros``: ``executable(name)`` does the look-up that
+``ros2 run pcr_ros <name>`` does (ament index -> <prefix>/lib/pcr_ros/<name>); ``NodeProcess`` starts
+it with ``--ros-args``; ``Probe`` is an in-process rclpy node on its own context and domain.
+"""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+from pathlib import Path
+
+
+def executable(name: str) -> Path:
+    """<prefix>/lib/pcr_ros/<name> via the ament index (AMENT_PREFIX_PATH, else this interpreter's prefix)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    if not os.environ.get("AMENT_PREFIX_PATH"):
+        os.environ["AMENT_PREFIX_PATH"] = sysconfig.get_paths()["data"]
+    try:
+        prefix = Path(get_package_prefix("pcr_ros"))
+    except PackageNotFoundError as exc:
+        raise FileNotFoundError(f"pcr_ros is not in the ament index ({exc}); run ./run.sh setup") from None
+    exe = prefix / "lib" / "pcr_ros" / name
+    if not os.access(exe, os.X_OK):
+        raise FileNotFoundError(f"{exe} missing or not executable")
+    return exe
+
+
+def random_domain_id() -> int:
+    """A DDS domain for one test session / benchmark run (avoids cross-talk with other runs here)."""
+    return random.SystemRandom().randint(20, 200)
+
+
+def ros_env(domain_id: int) -> dict:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("MPLBACKEND", "Agg")
+    return env
+
+
+def _param_arg(name: str, value) -> str:
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ",".join(repr(float(x)) for x in value) + "]"
+    elif isinstance(value, float):
+        text = repr(value)
+    elif isinstance(value, str):
+        text = value if value else "''"
+    else:
+        text = str(value)
+    return f"{name}:={text}"
+
+
+class NodeProcess:
+    """One node executable in its own process; logs go to a temporary file (``log``)."""
+
+    def __init__(self, name: str, domain_id: int, params: dict | None = None, namespace: str = "",
+                 remaps: dict | None = None, extra_args=()):
+        self.name = name
+        cmd = [str(executable(name)), *extra_args, "--ros-args"]
+        if namespace:
+            cmd += ["-r", f"__ns:={namespace}"]
+        for src, dst in (remaps or {}).items():
+            cmd += ["-r", f"{src}:={dst}"]
+        for k, v in (params or {}).items():
+            cmd += ["-p", _param_arg(k, v)]
+        self.cmd = cmd
+        self._logfile = tempfile.NamedTemporaryFile(prefix=f"pcr_{name}_", suffix=".log", delete=False)
+        self.log_path = Path(self._logfile.name)
+        self.proc = subprocess.Popen(cmd, env=ros_env(domain_id), stdout=self._logfile,
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    @property
+    def log(self) -> str:
+        self._logfile.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def wait(self, timeout: float) -> int:
+        return self.proc.wait(timeout=timeout)
+
+    def stop(self, timeout: float = 15.0) -> int:
+        """SIGINT (Ctrl-C), then SIGKILL if it does not end within ``timeout``."""
+        if self.alive:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        self._logfile.close()
+        return self.proc.returncode
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+class Probe:
+    """An rclpy node on a private context (domain ``domain_id``) with a spin-until helper."""
+
+    def __init__(self, domain_id: int, name: str = "pcr_probe"):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(f"{name}_{os.getpid()}", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(end - time.monotonic(), 0.0)))
+
+    def spin_until(self, predicate, timeout: float, step=None) -> bool:
+        """Spin until ``predicate()`` is true (returns True) or ``timeout`` s pass (False);
+        ``step()`` is called between spins (e.g. to re-publish)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            if step is not None:
+                step()
+            self.executor.spin_once(timeout_sec=0.02)
+        return bool(predicate())
+
+    def wait_for_subscriber(self, publisher, timeout: float = 30.0) -> bool:
+        return self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout)
+
+    def wait_for_publisher(self, subscription_topic: str, timeout: float = 30.0) -> bool:
+        return self.spin_until(lambda: self.node.count_publishers(subscription_topic) > 0, timeout)
+
+    def call(self, client, request, timeout: float = 10.0):
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {client.srv_name} not available")
+        future = client.call_async(request)
+        if not self.spin_until(future.done, timeout):
+            raise TimeoutError(f"service {client.srv_name} did not answer")
+        return future.result()
+
+    def close(self) -> None:
+        import rclpy
+
+        try:
+            self.executor.shutdown()
+            self.node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.context)
+
+

@@ -1,0 +1,156 @@
+"""Node-independent pieces of pcr_ros: parameter specs vs msgs_doc, message conversion, the tension
+guard, trajectory shapes and waypoint files, tracking statistics. Fast; real code, no ROS graph."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcr_ros import inverse_node, messages as M, simulator_node, trajectory_node
+from pcr_ros.params import Param
+from pcr_ros.safety import TensionGuard
+from pcr_ros.tracking import TrackingLog
+from pcr_ros.trajectories import SHAPES, load_waypoints, path
+
+ROOT = Path(__file__).resolve().parents[1]
+NODES = (inverse_node, simulator_node, trajectory_node)
+
+
+@pytest.mark.parametrize("node", NODES, ids=lambda m: m.__name__.split(".")[-1])
+def test_msgs_doc_lists_every_parameter_exactly(node):
+    doc = (ROOT / "msgs_doc" / "README.md").read_text()
+    for p in node.PARAMS:
+        assert p.doc_row() in doc, f"msgs_doc/README.md is out of date for {p.name}:\n{p.doc_row()}"
+        assert p.description and p.check(p.default) is None, p.name
+
+
+@pytest.mark.parametrize("node", NODES, ids=lambda m: m.__name__.split(".")[-1])
+def test_descriptors_carry_type_range_and_description(node):
+    from rcl_interfaces.msg import ParameterType
+
+    for p in node.PARAMS:
+        d = p.descriptor()
+        assert d.description == p.description and d.read_only == p.read_only
+        if p.range is not None and p.type is float:
+            r = d.floating_point_range[0]
+            assert (r.from_value, r.to_value) == p.range
+            assert d.type == ParameterType.PARAMETER_DOUBLE
+        if p.range is not None and p.type is int:
+            assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == p.range
+
+
+def test_param_check_rejects_with_reasons():
+    p = Param("rate", 50.0, "a rate, Hz", range=(1.0, 100.0))
+    assert p.check(10.0) is None and p.check(10) is None
+    assert "outside" in p.check(1000.0)
+    assert "finite" in p.check(math.nan) and "finite" in p.check(math.inf)
+    assert "must be float" in p.check("fast")
+    assert "must be float" in p.check(True)
+    c = Param("mode", "ann", "mode", choices=("ann", "physics"))
+    assert "not one of" in c.check("magic")
+    a = Param("centre", None, "centre", length=3)
+    assert a.check(None) is None and a.check([0.0, 0.0, 0.3]) is None
+    assert a.check([0.0, 0.3]) and a.check([0.0, math.nan, 0.3])
+
+
+def test_tension_message_round_trip_and_layout():
+    t = np.arange(9, dtype=float)
+    msg = M.tensions_msg(t)
+    assert [d.label for d in msg.layout.dim] == ["leg", "tendon"]
+    assert [(d.size, d.stride) for d in msg.layout.dim] == [(3, 9), (3, 3)]
+    np.testing.assert_array_equal(M.tension_array(msg), t)
+    msg.data = [1.0] * 8
+    with pytest.raises(M.BadMessage, match="expected 9"):
+        M.tension_array(msg)
+    msg.data = [1.0] * 8 + [math.nan]
+    with pytest.raises(M.BadMessage, match="NaN"):
+        M.tension_array(msg)
+    lo, hi = np.zeros(9), np.full(9, 20.0)
+    with pytest.raises(M.BadMessage, match="leg2_t2"):
+        M.check_bounds(np.r_[np.ones(8), 25.0], lo, hi)
+    with pytest.raises(M.BadMessage, match="leg0_t0"):
+        M.check_bounds(np.r_[-1.0, np.ones(8)], lo, hi)
+    assert M.TENSION_NAMES[3] == "leg1_t0"
+
+
+def test_point_conversion_rejects_non_finite():
+    from geometry_msgs.msg import Point
+
+    np.testing.assert_array_equal(M.point_array(Point(x=1.0, y=2.0, z=3.0)), [1, 2, 3])
+    for bad in (math.nan, math.inf, -math.inf):
+        with pytest.raises(M.BadMessage):
+            M.point_array(Point(x=0.0, y=bad, z=0.3))
+
+
+def test_pose_quaternion_from_rotation():
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_euler("xyz", [0.1, -0.2, 0.3]).as_matrix()
+    from builtin_interfaces.msg import Time
+
+    msg = M.pose_stamped_msg(np.array([0.0, 0.0, 0.3]), R, Time(sec=1), "pcr_base")
+    assert msg.header.frame_id == "pcr_base" and msg.header.stamp.sec == 1
+    q = msg.pose.orientation
+    np.testing.assert_allclose(Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix(), R, atol=1e-12)
+
+
+def test_guard_bounds_and_slew_rate():
+    g = TensionGuard(np.zeros(9), np.full(9, 20.0), max_rate=100.0, now_s=0.0)
+    out, limited = g.limit(np.full(9, 50.0), 0.05)  # 5 N allowed after 50 ms from the slack start
+    assert limited and np.allclose(out, 5.0)
+    g.commit(out, 0.05)
+    out, limited = g.limit(np.full(9, 6.0), 0.10)
+    assert not limited and np.allclose(out, 6.0)
+    g.configure(np.zeros(9), np.full(9, 4.0), 0.0)  # tighter bounds win over the slew history
+    out, _ = g.limit(np.full(9, 6.0), 0.11)
+    assert np.all(out <= 4.0)
+    with pytest.raises(ValueError):
+        g.configure(np.zeros(9), -np.ones(9), 1.0)
+
+
+@pytest.mark.parametrize("shape", [s for s in SHAPES if s != "waypoints"])
+def test_shapes_are_closed_sized_and_centred(shape):
+    c = np.array([0.001, -0.002, 0.29])
+    s = np.linspace(0.0, 1.0, 401)
+    p = path(shape, s, c, 0.01)
+    assert p.shape == (401, 3) and np.all(np.isfinite(p))
+    np.testing.assert_allclose(p[0], p[-1], atol=1e-12)
+    np.testing.assert_allclose(p.mean(axis=0)[:2], c[:2], atol=2e-4)
+    assert 0.004 < np.abs(p - c).max() <= 0.0100001 + 1e-12
+    if shape == "circle":
+        np.testing.assert_allclose(np.linalg.norm(p[:, :2] - c[:2], axis=1), 0.01)
+        np.testing.assert_allclose(p[:, 2], c[2])
+
+
+def test_waypoints_csv_yaml_and_bad_files(tmp_path):
+    csv = tmp_path / "w.csv"
+    csv.write_text("x,y,z\n0,0,0.3\n0.01,0,0.3\n0.01,0.01,0.3\n")
+    yml = tmp_path / "w.yaml"
+    yml.write_text("waypoints:\n  - [0, 0, 0.3]\n  - [0.01, 0, 0.3]\n  - [0.01, 0.01, 0.3]\n")
+    a, b = load_waypoints(csv), load_waypoints(yml)
+    np.testing.assert_array_equal(a, b)
+    p = path("waypoints", np.linspace(0, 1, 9), None, 0.0, waypoints=a)
+    np.testing.assert_allclose(p[0], a[0]) and np.testing.assert_allclose(p[-1], a[0])
+    for text in ("0,0\n1,1\n", "0,0,nan\n0,0,1\n", "a,b,c\nx,y,z\n"):
+        csv.write_text(text)
+        with pytest.raises(ValueError):
+            load_waypoints(csv)
+    with pytest.raises(ValueError):
+        load_waypoints(tmp_path / "missing.csv")
+
+
+def test_tracking_log_statistics_and_outputs(tmp_path):
+    log = TrackingLog()
+    for i in range(10):
+        log.add(0.1 * i, i // 5, np.zeros(3), np.array([0.003 if i < 5 else 0.004, 0.0, 0.0]))
+    s = log.summary()
+    assert s["samples"] == 10 and math.isclose(s["max_m"], 0.004)
+    assert math.isclose(s["rms_m"], math.sqrt((5 * 0.003 ** 2 + 5 * 0.004 ** 2) / 10))
+    assert [c["cycle"] for c in s["cycles"]] == [0, 1]
+    assert math.isclose(s["cycles"][0]["rms_m"], 0.003)
+    csv = log.write_csv(tmp_path / "t.csv")
+    assert np.loadtxt(csv, delimiter=",", skiprows=1).shape == (10, 9)
+    png = log.write_plot(tmp_path / "t.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
