@@ -99,6 +99,7 @@ setup(
         "numpy",
         "scipy",
         "numba",
+        "quadprog",
         "pyyaml",
         "tqdm",
         "matplotlib",

@@ -25,7 +25,6 @@ from numba import njit, prange
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.lie import so3_exp
-from pcr_core.newton import NewtonResult
 from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, rod_equations, tendon_offsets
 from pcr_core.strain_basis import StrainBasis
 
@@ -241,9 +240,7 @@ class ParallelRobot:
         x0 = self._guess_states(guess, 1)
         t0 = time.perf_counter()
         res = _batched_newton(self, x0, T[None])
-        elapsed = time.perf_counter() - t0
-        eq = self._equilibria(res, T[None], elapsed)[0]
-        eq.solve_time_s = elapsed
+        eq = self._equilibrium(res, T, time.perf_counter() - t0)
         if raise_on_failure and not eq.converged:
             raise ConvergenceError(f"equilibrium did not converge in {eq.iterations} iterations "
                                    f"(residual {eq.residual_norm:.3g})", eq)
@@ -260,6 +257,15 @@ class ParallelRobot:
         res = _concat(parts)
         return self._equilibria(res, T, elapsed, batch=True)
 
+    def _solve_raw(self, T: np.ndarray, state=None) -> "ChainSolution":
+        """Compiled solve of one validated tension vector from a state (or rest); internal."""
+        return _batched_newton(self, self._guess_states(state, 1), T[None])
+
+    def _equilibrium(self, res, T, elapsed) -> Equilibrium:
+        eq = self._equilibria(res, T[None], elapsed)[0]
+        eq.solve_time_s = elapsed
+        return eq
+
     def _equilibria(self, res, T, elapsed, batch=False):
         x = res.x
         N = x.shape[0]
@@ -267,6 +273,23 @@ class ParallelRobot:
         out = BatchEquilibrium(T.copy(), p.copy(), R, lam.copy(), res.converged.copy(),
                                res.iterations.copy(), res.residual_norm.copy(), x.copy(), elapsed)
         return out if batch else [out[i] for i in range(N)]
+
+    def state_sensitivity(self, jacobian: np.ndarray, tension_jacobian: np.ndarray) -> np.ndarray:
+        """d(state)/d(tensions) (..., nx, 9) by the implicit function theorem: -J^-1 dr/dT."""
+        return -np.linalg.solve(jacobian, tension_jacobian)
+
+    def sensitivity(self, eq: Equilibrium):
+        """Platform sensitivities at an equilibrium: d(position)/dT (3, 9) in m/N and
+        d(rotation)/dT (3, 9) in rad/N (world-frame rotation increments)."""
+        _, jac, dT = self.residual(eq.state[None], eq.tensions[None])
+        dx = self.state_sensitivity(jac[0], dT[0])
+        return dx[self._sl_p], dx[self._sl_r]
+
+    def inverse(self, target, guess=None, **options):
+        """Tensions that put the platform on ``target`` (3,) m with least effort; see
+        :func:`pcr_core.inverse.solve_inverse` for the options and the result."""
+        from pcr_core.inverse import solve_inverse
+        return solve_inverse(self, target, guess=guess, **options)
 
     def backbones(self, eq, n_points: int = 20) -> np.ndarray:
         """Leg centrelines (3, n_points, 3), m, base frame, base to tip, for plots and RViz."""
@@ -276,7 +299,19 @@ class ParallelRobot:
                          for i in range(3)])
 
 
-def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray):
+@dataclass
+class ChainSolution:
+    """Raw output of the compiled Newton solver for a batch (internal)."""
+
+    x: np.ndarray                 # (N, nx) states
+    converged: np.ndarray         # (N,)
+    iterations: np.ndarray        # (N,)
+    residual_norm: np.ndarray     # (N,) max |scaled residual|
+    jacobian: np.ndarray          # (N, nx, nx) unscaled dr/dx at the solution
+    tension_jacobian: np.ndarray  # (N, nx, 9) dr/dT at the solution
+
+
+def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray) -> ChainSolution:
     """Newton on every configuration (compiled; in parallel for large batches)."""
     N = x0.shape[0]
     X = np.array(x0, dtype=float, order="C", copy=True)
@@ -289,12 +324,13 @@ def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray):
     kernel = _solve_parallel if 3 * N >= PARALLEL_MIN_RODS else _solve_serial
     kernel(X, np.ascontiguousarray(T, dtype=float), robot._model, robot.row_scale, robot._sl_r.start,
            robot.tol, robot.max_iter, R, JAC, DT, conv, iters, norms)
-    return NewtonResult(X, conv, iters, norms, JAC)
+    return ChainSolution(X, conv, iters, norms, JAC, DT)
 
 
-def _concat(parts):
-    return NewtonResult(*(np.concatenate([getattr(p, f) for p in parts])
-                          for f in ("x", "converged", "iterations", "residual_norm", "jacobian")))
+def _concat(parts) -> ChainSolution:
+    return ChainSolution(*(np.concatenate([getattr(p, f) for p in parts])
+                           for f in ("x", "converged", "iterations", "residual_norm", "jacobian",
+                                     "tension_jacobian")))
 
 
 # ---------------------------------------------------------------------- compiled kernels
