@@ -1,0 +1,211 @@
+"""Validation of the single GVS rod (pcr_core.Rod) against closed forms and classic benchmarks.
+
+Real solver throughout. SI units; the rod is clamped at the origin with its tangent along +z.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pcr_core import PCRInputError, Rod
+from pcr_core.strain_basis import MODES
+
+L, R_ROD, E, NU, D = 0.3, 0.03, 1e6, 0.5, 0.02
+EI = E * math.pi * R_ROD**4 / 4.0
+EA = E * math.pi * R_ROD**2
+
+PAPER_ORDERS = {"bend_x": 0, "bend_y": 0, "elongation": 0}
+HIGH_ORDERS = {m: 6 for m in MODES}
+#: bases holding constants: the paper's, the Rod default, a high order
+BASES = {"paper": PAPER_ORDERS, "default": None, "high": HIGH_ORDERS}
+
+#: Bisshopp & Drucker (1945): alpha = P L^2 / (E I) -> (tip deflection / L, axial shortening / L)
+BISSHOPP_DRUCKER = {1: (0.30172, 0.05643), 2: (0.49346, 0.16064), 5: (0.71379, 0.38763),
+                    10: (0.81061, 0.55500)}
+
+
+def all_modes(order: int) -> dict:
+    return {m: order for m in MODES}
+
+
+def stiffen_axial(rod: Rod, factor: float = 1e6) -> Rod:
+    """Make G A and E A ``factor`` times larger (inextensible, unshearable limit).
+
+    Rod has no option for this, so the section stiffness of the discretised model is scaled and the
+    generalised stiffness recomputed exactly as RodModel does (K = L sum_k W_k Phi_k^T Sigma Phi_k).
+    """
+    m = rod.model
+    m.sigma = m.sigma.copy()
+    m.sigma[3:, 3:] *= factor
+    m.K = np.einsum("pna,ab,pbm->nm", m.phiW, m.sigma, m.phi)
+    return rod
+
+
+def strain_field(rod: Rod, q) -> np.ndarray:
+    """xi - xi* at the quadrature points (P, 6)."""
+    return np.einsum("pan,n->pa", rod.model.phi, q)
+
+
+def one_tendon_tip(T: float, angle_deg: float = 0.0) -> np.ndarray:
+    kappa, eps = T * D / EI, -T / EA
+    rho = (1.0 + eps) / kappa
+    radial = rho * (1.0 - math.cos(kappa * L))
+    a = math.radians(angle_deg)
+    return np.array([radial * math.cos(a), radial * math.sin(a), rho * math.sin(kappa * L)])
+
+
+def test_closed_form_reference_values():
+    """The closed form itself: the numbers quoted in the issue and the design note."""
+    assert EI == pytest.approx(0.636173, rel=1e-6)
+    assert EA == pytest.approx(2827.43, abs=0.005)
+    np.testing.assert_allclose(one_tendon_tip(10.0), [0.014087, 0.0, 0.298496], atol=1e-6)
+
+
+@pytest.mark.parametrize("basis", list(BASES))
+def test_one_tendon_constant_curvature(basis):
+    rod = Rod(orders=BASES[basis])
+    sol = rod.solve(tensions=(10.0, 0.0, 0.0))
+    assert sol.converged
+    np.testing.assert_allclose(sol.tip_position, one_tendon_tip(10.0), atol=1e-6)
+    # the strain field is constant: bend about body y (toward tendon 0 at body x) and stretch only
+    xi = strain_field(rod, sol.q)
+    expected = np.array([0.0, 10.0 * D / EI, 0.0, 0.0, 0.0, -10.0 / EA])
+    np.testing.assert_allclose(xi, np.broadcast_to(expected, xi.shape), atol=1e-10)
+    # the tip tangent turned by kappa L about world y
+    th = 10.0 * D / EI * L
+    np.testing.assert_allclose(sol.tip_rotation[:, 2], [math.sin(th), 0.0, math.cos(th)], atol=1e-9)
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_tendons_bend_toward_their_own_angle(k):
+    rod = Rod()
+    T = [0.0, 0.0, 0.0]
+    T[k] = 10.0
+    sol = rod.solve(tensions=T)
+    assert sol.converged
+    np.testing.assert_allclose(sol.tip_position, one_tendon_tip(10.0, 120.0 * k), atol=1e-6)
+    xi = strain_field(rod, sol.q)
+    assert np.ptp(xi, axis=0).max() < 1e-10
+
+
+def test_three_equal_tendons_compress_without_bending():
+    rod = Rod()
+    sol = rod.solve(tensions=(4.0, 4.0, 4.0))
+    np.testing.assert_allclose(sol.tip_position, [0.0, 0.0, L * (1.0 - 12.0 / EA)], atol=1e-12)
+    np.testing.assert_allclose(sol.tip_rotation, np.eye(3), atol=1e-12)
+
+
+@pytest.mark.parametrize("stiff", [False, True], ids=["EA finite", "EA x 1e6"])
+def test_pure_tip_moment_quarter_circle(stiff):
+    """M L / (E I) = pi / 2 bends the rod into a quarter circle: tip at (2L/pi, 0, 2L/pi).
+
+    A pure moment produces no axial force, so the result is the inextensible closed form even with
+    the finite E A; the stiffened rod checks the inextensible limit itself.
+    """
+    rod = Rod()
+    if stiff:
+        stiffen_axial(rod)
+    sol = rod.solve(tip_moment=(0.0, math.pi / 2 * EI / L, 0.0))
+    assert sol.converged
+    np.testing.assert_allclose(sol.tip_position, [2 * L / math.pi, 0.0, 2 * L / math.pi], atol=1e-9)
+    # tip tangent along +x (turned by pi/2 about y)
+    np.testing.assert_allclose(sol.tip_rotation[:, 2], [1.0, 0.0, 0.0], atol=1e-9)
+    xi = strain_field(rod, sol.q)
+    np.testing.assert_allclose(xi[:, 1], math.pi / (2 * L), rtol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def stiff_rod_order4():
+    return stiffen_axial(Rod(orders=all_modes(4)))
+
+
+@pytest.mark.parametrize("alpha", sorted(BISSHOPP_DRUCKER))
+def test_bisshopp_drucker_cantilever(alpha, stiff_rod_order4):
+    """Large deflection under a perpendicular dead tip load, converged order, within 0.2 %."""
+    P = alpha * EI / L**2
+    sol = stiff_rod_order4.solve(tip_force=(P, 0.0, 0.0))
+    assert sol.converged
+    deflection, shortening = sol.tip_position[0] / L, (L - sol.tip_position[2]) / L
+    ref_d, ref_s = BISSHOPP_DRUCKER[alpha]
+    assert deflection == pytest.approx(ref_d, rel=2e-3)
+    assert shortening == pytest.approx(ref_s, rel=2e-3)
+    assert abs(sol.tip_position[1]) < 1e-12
+
+
+def test_bisshopp_drucker_default_rod_orders():
+    """The Rod's default basis is also converged to 0.2 % over the whole table."""
+    rod = stiffen_axial(Rod())
+    for alpha, (ref_d, ref_s) in BISSHOPP_DRUCKER.items():
+        sol = rod.solve(tip_force=(alpha * EI / L**2, 0.0, 0.0))
+        assert sol.tip_position[0] / L == pytest.approx(ref_d, rel=2e-3)
+        assert (L - sol.tip_position[2]) / L == pytest.approx(ref_s, rel=2e-3)
+
+
+def test_bisshopp_drucker_error_decreases_with_order():
+    """alpha = 1: order 0 (constant strain) is poor (0.2319), higher orders converge."""
+    P = EI / L**2
+    errors = []
+    deflections = []
+    for order in range(5):
+        sol = stiffen_axial(Rod(orders=all_modes(order))).solve(tip_force=(P, 0.0, 0.0))
+        assert sol.converged
+        deflections.append(sol.tip_position[0] / L)
+        errors.append(abs(deflections[-1] - BISSHOPP_DRUCKER[1][0]))
+    assert deflections[0] == pytest.approx(0.2319, abs=5e-4)
+    assert deflections[1] == pytest.approx(0.3017, abs=1e-3)
+    assert all(b < a for a, b in zip(errors, errors[1:])), errors
+    assert errors[-1] < 1e-4 * BISSHOPP_DRUCKER[1][0]
+
+
+def test_tip_force_along_axis_compresses_linearly():
+    rod = Rod()
+    sol = rod.solve(tip_force=(0.0, 0.0, -5.0))
+    np.testing.assert_allclose(sol.tip_position, [0.0, 0.0, L * (1.0 - 5.0 / EA)], atol=1e-12)
+
+
+def test_rod_jacobian_matches_finite_differences():
+    rod = Rod(orders={"bend_x": 2, "bend_y": 3, "torsion": 1, "shear_x": 1, "shear_y": 2,
+                      "elongation": 1})
+    rng = np.random.default_rng(3)
+    q = rng.normal(0.0, 0.3, rod.model.dof)
+    args = ((6.0, 2.0, 0.5), (0.4, -0.3, -1.0), (0.01, -0.02, 0.005))
+    _, jac = rod.residual(q, *args)
+    h = 1e-6
+    fd = np.empty_like(jac)
+    for j in range(q.size):
+        e = np.zeros_like(q)
+        e[j] = h
+        fd[:, j] = (rod.residual(q + e, *args)[0] - rod.residual(q - e, *args)[0]) / (2 * h)
+    np.testing.assert_allclose(jac, fd, atol=1e-7 * np.abs(jac).max())
+
+
+def test_warm_start_reaches_same_equilibrium():
+    rod = Rod()
+    first = rod.solve(tensions=(5.0, 1.0, 0.0), tip_force=(0.2, 0.0, 0.0))
+    cold = rod.solve(tensions=(5.5, 1.0, 0.2), tip_force=(0.2, 0.0, 0.0))
+    warm = rod.solve(tensions=(5.5, 1.0, 0.2), tip_force=(0.2, 0.0, 0.0), guess=first)
+    assert warm.converged and warm.iterations <= cold.iterations
+    np.testing.assert_allclose(warm.tip_position, cold.tip_position, atol=1e-10)
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(tensions=(1.0, float("nan"), 0.0)),
+    dict(tensions=(1.0, 2.0)),
+    dict(tensions=(-1.0, 0.0, 0.0)),
+    dict(tip_force=(0.0, float("inf"), 0.0)),
+    dict(tip_moment=(0.0, 0.0)),
+])
+def test_rod_bad_input_raises(kwargs):
+    with pytest.raises(PCRInputError):
+        Rod().solve(**kwargs)
+
+
+def test_backbone_ends():
+    rod = Rod()
+    sol = rod.solve(tensions=(8.0, 0.0, 3.0))
+    pts = rod.backbone(sol, n_points=15)
+    assert pts.shape == (15, 3)
+    np.testing.assert_allclose(pts[0], 0.0, atol=1e-15)
+    np.testing.assert_allclose(pts[-1], sol.tip_position, atol=1e-12)
