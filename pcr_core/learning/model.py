@@ -1,7 +1,8 @@
 """``InverseModel``: platform target (x, y, z) in m, base frame -> nine tendon tensions in N.
 
-Runtime inference is pure numpy (no torch): the stored weights with the input and output
-normalisation folded into the first and last layers. Behaviour, by design:
+Runtime inference needs no torch: the stored weights, with the input and output normalisation
+folded into the first and last layers, run in one compiled numba call for a single target
+(``kernels``; a few microseconds) and in blocked numpy BLAS for batches. Behaviour, by design:
 
 - ``predict((3,))`` -> (9,), ``predict((N, 3))`` -> (N, 9); tension order
   [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2].
@@ -15,7 +16,6 @@ normalisation folded into the first and last layers. Behaviour, by design:
 """
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ from scipy.special import expit
 
 from pcr_core.errors import PCRInputError
 from pcr_core.learning.architecture import Architecture, forward_numpy
+from pcr_core.learning.kernels import pack, predict_one
 from pcr_core.learning.model_file import load_model_file, resolve_model_path
 from pcr_core.learning.normalization import Normalization
 from pcr_core.learning.workspace import Workspace
@@ -59,30 +60,6 @@ _INPLACE = {"relu": _relu_, "sigmoid": _sigmoid_, "tanh": _tanh_, "identity": _i
 _BLOCK = 4096
 
 
-class _Buffers(threading.local):
-    """Per-thread work arrays and pre-bound steps of the single-query path.
-
-    Each hidden buffer carries a trailing constant 1 so that ``[W | b] . [h; 1] = W h + b`` is one
-    BLAS call; ``layers`` holds, per hidden layer, the bound ``dot``, its input and output buffers
-    and the in-place activation.
-    """
-
-    def __init__(self, w_aug, acts, zeros, n_facets):
-        self.x_aug = np.ones(4)
-        self.x0 = self.x_aug[:3]
-        self.dist = np.empty(n_facets)
-        self.h = [np.ones(w.shape[0] + 1) for w in w_aug]
-        self.last = self.h[-1] if self.h else self.x_aug
-        layers = []
-        prev = self.x_aug
-        for w, act, zero, h in zip(w_aug, acts, zeros, self.h):
-            view = h[:-1]
-            ufunc = {"relu": None, "sigmoid": expit, "tanh": np.tanh}[act]
-            layers.append((w.dot, prev, view, zero if act == "relu" else None, ufunc))
-            prev = h
-        self.layers = tuple(layers)
-
-
 def default_model_path() -> Path:
     """The shipped default model: ``pcr_core/models/default/model.npz``."""
     from pcr_core.models import default_model_path as _p
@@ -115,21 +92,17 @@ class InverseModel:
         bs[0] = bs[0] - ws[0] @ input_norm.offset
         bs[-1] = bs[-1] * output_norm.scale + output_norm.offset
         ws[-1] = ws[-1] * output_norm.scale[:, None]
-        self._w = [np.ascontiguousarray(w) for w in ws]  # (out, in): single query W @ x
         self._wt = [np.ascontiguousarray(w.T) for w in ws]  # (in, out): batch X @ W^T
         self._b = bs
         self._acts = [_INPLACE[a] for a in architecture.layer_activations]
-        self._layers = list(zip(self._w, self._b, self._acts))
         self._ws_n = workspace.normals
         self._ws_d = workspace.offsets
-        # single-query fast path: biases appended as a last column, inputs carry a trailing 1
-        self._w_aug = [np.ascontiguousarray(np.hstack([w, b[:, None]])) for w, b in zip(ws[:-1], bs[:-1])]
-        self._w_last = np.ascontiguousarray(np.hstack([ws[-1], bs[-1][:, None]]))
-        self._ws_aug = np.ascontiguousarray(np.hstack([self._ws_n, self._ws_d[:, None]]))
-        self._act_names = list(architecture.activations)
-        self._zeros = [np.zeros(h) for h in architecture.hidden]
+        # single-query path: one compiled call (hull test + forward + clip), see ``kernels``
+        self._kp, self._kmeta = pack(ws, bs, architecture.layer_activations, self._ws_n, self._ws_d,
+                                     self.tension_lo, self.tension_hi)
         self._n_out = architecture.n_outputs
-        self._tls = _Buffers(self._w_aug, self._act_names, self._zeros, self._ws_n.shape[0])
+        predict_one(np.ascontiguousarray(0.5 * (workspace.lo + workspace.hi)), self._kp, self._kmeta,
+                    np.empty(self._n_out))  # compile / load the cached kernel now, not on first use
 
     # ------------------------------------------------------------------------------ construction
     @classmethod
@@ -223,9 +196,16 @@ class InverseModel:
         ``outside``: ``"raise"`` (default) or ``"allow"``. ``return_info=True`` returns
         ``(tensions, info)`` with ``info["in_workspace"]`` (bool or (N,) bool) and
         ``info["clipped"]`` (whether any output of a target was clipped to the bounds).
-        The single-target call with default arguments takes a fast path (no allocation except the
-        result, preallocated per-thread buffers); it is thread-safe.
+        The single-target call with default arguments is one compiled call (``kernels``, numba);
+        batches use numpy BLAS in row blocks. Thread-safe.
         """
+        if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
+                and not return_info and outside == "raise"):
+            out = np.empty(self._n_out)  # fast path: one compiled call
+            d = predict_one(target, self._kp, self._kmeta, out)
+            if not d <= 0.0:  # outside, or NaN/inf in the target
+                self._outside(self._validate(target), float(d))
+            return out
         x = self._as_array(target)
         if x.shape == (3,) and not return_info and outside == "raise":
             return self._predict_one(x)
@@ -246,25 +226,12 @@ class InverseModel:
         return y, {"in_workspace": inside, "clipped": clipped}
 
     def _predict_one(self, x: np.ndarray) -> np.ndarray:
-        tls = self._tls
-        x0 = tls.x0
-        x0[...] = x
-        d = self._ws_aug.dot(tls.x_aug, out=tls.dist)
-        i = d.argmax()
-        if not d[i] <= 0.0:  # outside, or NaN/inf in the target
-            x = self._validate(x)
-            self._outside(x, float(d[i]))
-        maximum = np.maximum
-        for dot, prev, view, zero, ufunc in tls.layers:
-            dot(prev, view)  # view = W prev + b
-            if zero is not None:
-                maximum(view, zero, out=view)  # ReLU
-            else:
-                ufunc(view, view)  # Sigmoid / tanh, in place
+        if x.dtype != np.float64 or not x.flags.c_contiguous:
+            x = np.ascontiguousarray(x, dtype=np.float64)
         out = np.empty(self._n_out)
-        self._w_last.dot(tls.last, out=out)
-        np.maximum(out, self.tension_lo, out=out)
-        np.minimum(out, self.tension_hi, out=out)
+        d = predict_one(x, self._kp, self._kmeta, out)
+        if not d <= 0.0:  # outside, or NaN/inf in the target
+            self._outside(self._validate(x), float(d))
         return out
 
     def _distance_many(self, x2: np.ndarray) -> np.ndarray:

@@ -1,0 +1,264 @@
+"""``pcr generate``, ``pcr train``, ``pcr evaluate``, ``pcr inverse``, ``pcr bench ann``.
+
+No torch at import time: ``pcr train`` imports it inside its handler; the other commands never do.
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from pcr_core.errors import PCRInputError
+
+DEFAULT_DATA = "data/paper"
+
+
+def _robot(args):
+    from pcr_core import ParallelRobot
+
+    if getattr(args, "robot", None):
+        return ParallelRobot.from_file(args.robot), str(args.robot)
+    return ParallelRobot.from_preset(args.preset), args.preset
+
+
+def _vec3(text: str):
+    try:
+        vals = [float(v) for v in str(text).replace(" ", "").split(",")]
+    except ValueError:
+        raise PCRInputError(f"--target must be x,y,z in m, got {text!r}") from None
+    if len(vals) != 3:
+        raise PCRInputError(f"--target must have three comma-separated values (m), got {text!r}")
+    return vals
+
+
+def _print_json(obj):
+    json.dump(obj, sys.stdout, indent=2, sort_keys=True, default=str)
+    sys.stdout.write("\n")
+
+
+# ------------------------------------------------------------------------------------- generate
+def cmd_generate(args) -> int:
+    from pcr_core.dataset import generate_dataset
+
+    robot, preset = _robot(args)
+    s = generate_dataset(args.out, n=args.n, seed=args.seed, robot=robot, preset=preset,
+                         chunk_size=args.chunk_size, workers=args.workers, scheduler=args.scheduler,
+                         mode=args.mode, progress=not args.no_progress)
+    if args.json:
+        _print_json(s.to_dict())
+    else:
+        print(f"{s.n} samples in {s.out}: {s.n_converged} converged, {s.n_nonconverged} non-converged "
+              f"(kept, flagged)")
+        print(f"{s.n_chunks} chunks: {s.chunks_computed} computed, {s.chunks_reused} reused; "
+              f"{s.wall_time_s:.1f} s on {s.executor} ({s.workers or '-'} workers)")
+        print(f"fingerprint {s.fingerprint}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------- train
+def cmd_train(args) -> int:
+    from pcr_core.dataset import load_dataset
+    from pcr_core.learning.architecture import Architecture
+    from pcr_core.learning.split import parse_fractions
+    from pcr_core.learning.training import TrainConfig, train_from_dataset
+
+    arch = Architecture.parse(args.hidden, args.activations)
+    cfg = TrainConfig(seed=args.seed, architecture=arch, fractions=parse_fractions(args.split),
+                      max_epochs=args.epochs, patience=args.patience, learning_rate=args.lr,
+                      batch_size=args.batch_size, weight_decay=args.weight_decay)
+    ds = load_dataset(args.dataset)
+    res, meta, path = train_from_dataset(ds, cfg, out=args.out, progress=not args.no_progress,
+                                         workspace_margin=args.margin)
+    out = {
+        "model": str(path),
+        "architecture": arch.describe(),
+        "best_val_mse_n2": res.best_val_mse,
+        "best_epoch": res.best_epoch,
+        "epochs_run": res.epochs_run,
+        "val_mse_predict_mean_baseline_n2": meta["metrics"]["val_mse_predict_mean_baseline_n2"],
+        "split_sizes": res.split.sizes(),
+        "n_nonconverged_excluded": meta["dataset"]["n_nonconverged"],
+        "wall_time_s": res.wall_time_s,
+    }
+    if args.json:
+        _print_json(out)
+    else:
+        print(f"model {out['model']} ({out['architecture']})")
+        print(f"best validation MSE {res.best_val_mse:.5g} N^2 at epoch {res.best_epoch} "
+              f"(paper: 0.62467 at epoch 62); predict-the-mean baseline "
+              f"{out['val_mse_predict_mean_baseline_n2']:.4g} N^2")
+        print(f"split {out['split_sizes']}; {out['n_nonconverged_excluded']} non-converged samples excluded; "
+              f"{res.epochs_run} epochs in {res.wall_time_s:.1f} s")
+    return 0
+
+
+# ------------------------------------------------------------------------------------- evaluate
+def cmd_evaluate(args) -> int:
+    from pathlib import Path
+
+    from pcr_core.dataset import load_dataset
+    from pcr_core.learning.evaluation import evaluate_model
+    from pcr_core.learning.model import InverseModel
+    from pcr_core.learning.plots import evaluation_plots
+    from pcr_core.learning.report import markdown_report, write_reports
+
+    model = InverseModel.load(args.model)
+    robot = model.make_robot()
+    ds = None
+    data = args.data
+    if data is None:
+        stored = model.metadata.get("dataset", {}).get("path")
+        if stored and Path(stored, "manifest.json").exists():
+            data = stored
+    if data is not None:
+        ds = load_dataset(data)
+    report, arrays = evaluate_model(model, robot, ds, n_fresh=args.fresh, seed=args.seed,
+                                    timing_samples=args.timing_samples, batch_n=args.batch,
+                                    progress=not args.no_progress)
+    plots = {} if args.no_plots else evaluation_plots(report, arrays, args.out)
+    files = write_reports(report, plots, args.out)
+    if args.json:
+        slim = {k: v for k, v in report.items() if k != "history"}
+        slim["files"] = {**files, "plots": plots}
+        _print_json(slim)
+    else:
+        print(markdown_report(report), end="")
+        if ds is None:
+            print("\n(no dataset given/found: test-split metrics skipped; pass --data DIR)")
+        print(f"\nreports: {files['json']}, {files['markdown']}; {len(plots)} plots in {args.out}")
+    return 0
+
+
+# -------------------------------------------------------------------------------------- inverse
+def cmd_inverse(args) -> int:
+    import numpy as np
+
+    target = np.asarray(_vec3(args.target))
+    if args.mode != "ann":
+        from pcr_core import ParallelRobot
+
+        robot = ParallelRobot.from_preset("accurate")
+        if not hasattr(robot, "inverse"):
+            raise PCRInputError(f"--mode {args.mode} needs the physics-consistent inverse "
+                                "(ParallelRobot.inverse), which this version of pcr_core does not have; "
+                                "use --mode ann")
+        guess = None
+        if args.mode == "ann+refine":
+            from pcr_core.learning.model import InverseModel
+
+            model = InverseModel.load(args.model, robot=robot)
+            guess = model.predict(target, outside="allow")
+        res = robot.inverse(target, guess=guess)
+        out = {"mode": args.mode, "target_m": target.tolist(), "tensions_n": np.asarray(res.tensions).tolist(),
+               "position_m": np.asarray(res.position).tolist(), "error_mm": float(res.error) * 1e3,
+               "reachable": bool(res.reachable), "converged": bool(res.converged)}
+    else:
+        from pcr_core.learning.model import InverseModel
+
+        model = InverseModel.load(args.model)
+        tensions, info = model.predict(target, return_info=True,
+                                       outside="allow" if args.allow_outside else "raise")
+        out = {"mode": "ann", "model": model.path, "target_m": target.tolist(), "tensions_n": tensions.tolist(),
+               "in_workspace": bool(info["in_workspace"]), "clipped": bool(info["clipped"])}
+        if args.check:
+            robot = model.make_robot()
+            eq = robot.solve(tensions)
+            err = float(np.linalg.norm(np.asarray(eq.position) - target))
+            out.update({"position_m": np.asarray(eq.position).tolist(), "error_mm": err * 1e3,
+                        "error_pct_leg": err / robot.leg_length * 100, "converged": bool(eq.converged)})
+    if args.json:
+        _print_json(out)
+    else:
+        print("tensions (N): " + " ".join(f"{t:.4f}" for t in out["tensions_n"]))
+        if "in_workspace" in out and not out["in_workspace"]:
+            print("warning: target outside the training workspace (extrapolated, --allow-outside)")
+        if "position_m" in out:
+            p = out["position_m"]
+            print(f"re-simulated position (m): {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}; "
+                  f"error {out['error_mm']:.3f} mm" + ("" if out.get("converged", True) else " (NOT converged)"))
+    return 0
+
+
+# ---------------------------------------------------------------------------------------- bench
+def cmd_bench_ann(args) -> int:
+    from pcr_core.learning.bench import bench_ann, format_table
+    from pcr_core.learning.model import InverseModel
+
+    model = InverseModel.load(args.model)
+    robot = model.make_robot()
+    res = bench_ann(model, robot, n_single=args.single, n_batch=args.batch, n_physics=args.physics)
+    if args.json:
+        _print_json(res)
+    else:
+        print(format_table(res))
+    return 0
+
+
+# ------------------------------------------------------------------------------------- register
+def register(subparsers, bench_subparsers) -> None:
+    g = subparsers.add_parser("generate", help="forward dataset: random tensions -> physics -> platform pose")
+    g.add_argument("--n", type=int, default=2000, help="number of samples (default 2000, as the paper)")
+    g.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    g.add_argument("--out", default=DEFAULT_DATA, help=f"output directory (default {DEFAULT_DATA}); "
+                   "re-running the same command resumes")
+    g.add_argument("--preset", default="accurate", help="robot preset (default accurate)")
+    g.add_argument("--robot", help="robot YAML/JSON file (overrides --preset)")
+    g.add_argument("--chunk-size", type=int, default=250, help="samples per chunk file (default 250)")
+    g.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask distributed scheduler address (e.g. tcp://host:8786) instead of local processes")
+    g.add_argument("--mode", choices=("paper",), default="paper",
+                   help="paper: uniform random tensions (the 'inverse' label mode comes with the physics inverse)")
+    g.add_argument("--json", action="store_true", help="print the summary as JSON")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.set_defaults(func=cmd_generate)
+
+    t = subparsers.add_parser("train", help="train the inverse ANN (x, y, z) -> nine tensions")
+    t.add_argument("dataset", help="dataset directory from `pcr generate`")
+    t.add_argument("--out", default="out/model", help="model directory or .npz file (default out/model)")
+    t.add_argument("--seed", type=int, default=0, help="split + initialisation + shuffling seed (default 0)")
+    t.add_argument("--hidden", default="40,30,20,9", help="hidden layer widths (default the paper's 40,30,20,9)")
+    t.add_argument("--activations", default=None,
+                   help="one per hidden layer: relu|sigmoid|tanh|identity (default relu,...,relu,sigmoid)")
+    t.add_argument("--epochs", type=int, default=2000, help="maximum epochs (default 2000)")
+    t.add_argument("--patience", type=int, default=100, help="early-stopping patience, epochs (default 100)")
+    t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
+    t.add_argument("--batch-size", type=int, default=32, help="mini-batch size (default 32)")
+    t.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay (default 0)")
+    t.add_argument("--split", default="0.7,0.15,0.15", help="train,val,test fractions (default 0.7,0.15,0.15)")
+    t.add_argument("--margin", type=float, default=None, help="workspace hull margin, m (default 0.001)")
+    t.add_argument("--json", action="store_true")
+    t.add_argument("--no-progress", action="store_true")
+    t.set_defaults(func=cmd_train)
+
+    e = subparsers.add_parser("evaluate", help="evaluate an inverse model against the physics (+ plots)")
+    e.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
+    e.add_argument("--data", default=None, help="the training dataset (test split); default: the path stored "
+                   "in the model, if present")
+    e.add_argument("--fresh", type=int, default=500, help="fresh random targets (default 500)")
+    e.add_argument("--seed", type=int, default=12345, help="seed of the fresh targets (default 12345)")
+    e.add_argument("--timing-samples", type=int, default=100, help="samples for the paper-style timing (100)")
+    e.add_argument("--batch", type=int, default=1_000_000, help="batch size for the throughput (default 1e6)")
+    e.add_argument("--out", default="out/evaluation", help="report + plot directory (default out/evaluation)")
+    e.add_argument("--no-plots", action="store_true")
+    e.add_argument("--json", action="store_true")
+    e.add_argument("--no-progress", action="store_true")
+    e.set_defaults(func=cmd_evaluate)
+
+    i = subparsers.add_parser("inverse", help="nine tensions (N) for a platform target x,y,z (m)")
+    i.add_argument("--target", required=True, help="x,y,z in m, base frame (e.g. 0.005,0,0.297)")
+    i.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
+    i.add_argument("--mode", choices=("ann", "physics", "ann+refine"), default="ann",
+                   help="ann (default); physics / ann+refine need ParallelRobot.inverse")
+    i.add_argument("--check", action="store_true", help="re-simulate the tensions; print position + error")
+    i.add_argument("--allow-outside", action="store_true",
+                   help="predict even outside the training workspace (flagged)")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_inverse)
+
+    b = bench_subparsers.add_parser("ann", help="ANN latency / throughput vs warm physics (same run)")
+    b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
+    b.add_argument("--single", type=int, default=20000, help="single-query calls (default 20000)")
+    b.add_argument("--batch", type=int, default=1_000_000, help="batch size (default 1e6)")
+    b.add_argument("--physics", type=int, default=50, help="warm physics solves (default 50)")
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(func=cmd_bench_ann)
