@@ -86,7 +86,8 @@ class NodeProcess:
 
     @property
     def log(self) -> str:
-        self._logfile.flush()
+        if not self._logfile.closed:
+            self._logfile.flush()
         return self.log_path.read_text(errors="replace")
 
     def wait(self, timeout: float) -> int:

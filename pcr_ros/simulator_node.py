@@ -55,6 +55,9 @@ class SimulatorNode(Node):
         self.lo, self.hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
         self.rng = np.random.default_rng(v["seed"])
         self.eq = self.robot.solve(self.lo)  # slack robot
+        # warm up (compiles the kernels) so that the first command is not delayed
+        self.robot.solve(self.lo, guess=self.eq)
+        self.robot.backbones(self.eq, n_points=v["marker_points"])
         self.counts = dict(received=0, solved=0, rejected=0, not_converged=0, cold_restarts=0)
         self._times = []
         self._last_marker = -np.inf

@@ -1,0 +1,302 @@
+"""inverse_node and simulator_node as separate processes (their installed executables, found like
+``ros2 run`` does), driven over real DDS by an in-process rclpy probe on a random domain.
+
+Bounds: ``POSITION_TOL_M`` is the re-simulated position error allowed for targets inside the shipped
+model's workspace (README "ROS 2 nodes" documents it next to the model's own accuracy).
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+
+import numpy as np
+import pytest
+
+from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+
+MODEL_PATH = os.environ.get("PCR_TEST_MODEL_PATH", "")  # '' = the shipped model (what we ship is tested)
+POSITION_TOL_M = 2e-3
+
+
+@pytest.fixture(scope="module")
+def domain():
+    return random_domain_id()
+
+
+@pytest.fixture(scope="module")
+def probe(domain):
+    p = Probe(domain)
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope="module")
+def model():
+    from pcr_core import InverseModel
+
+    return InverseModel.load(MODEL_PATH or None)
+
+
+@pytest.fixture(scope="module")
+def robot(model):
+    return model.make_robot()
+
+
+def _targets(model, n=6):
+    """Targets well inside the training workspace: around the middle of its box."""
+    lo, hi = model.workspace.lo, model.workspace.hi
+    mid = 0.5 * (lo + hi)
+    rng = np.random.default_rng(7)
+    out = []
+    while len(out) < n:
+        p = mid + rng.uniform(-0.25, 0.25, 3) * (hi - lo)
+        if model.in_workspace(p):
+            out.append(p)
+    return out
+
+
+class Topics:
+    """Probe-side publishers/subscriptions for one node namespace, recording what arrives."""
+
+    def __init__(self, probe, ns):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Point, PointStamped
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        n = probe.node
+        self.probe, self.ns = probe, ns
+        self.tensions, self.states, self.positions, self.diagnostics = [], [], [], []
+        self.pub_target = n.create_publisher(Point, f"{ns}/target", qos)
+        self.pub_tensions = n.create_publisher(Float64MultiArray, f"{ns}/tensions", qos)
+        n.create_subscription(Float64MultiArray, f"{ns}/tensions", self.tensions.append, qos)
+        n.create_subscription(JointState, f"{ns}/tension_state", self.states.append, qos)
+        n.create_subscription(PointStamped, f"{ns}/platform_position", self.positions.append, qos)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 100)
+
+    def target(self, p):
+        from geometry_msgs.msg import Point
+
+        self.pub_target.publish(Point(x=float(p[0]), y=float(p[1]), z=float(p[2])))
+
+    def send_tensions(self, values):
+        from std_msgs.msg import Float64MultiArray
+
+        msg = Float64MultiArray()
+        msg.data = [float(v) for v in values]
+        self.pub_tensions.publish(msg)
+
+    def latest_diag(self, node_name: str) -> dict:
+        for arr in reversed(self.diagnostics):
+            for st in arr.status:
+                if st.name.startswith(f"{self.ns}/{node_name}"):
+                    return {kv.key: kv.value for kv in st.values}
+        return {}
+
+
+def _answer(topics, p, timeout=10.0):
+    """Publish target p until one tensions message arrives; return it as an array."""
+    n0 = len(topics.tensions)
+    last = [0.0]
+
+    def step():
+        if time.monotonic() - last[0] > 0.5:
+            last[0] = time.monotonic()
+            topics.target(p)
+
+    assert topics.probe.spin_until(lambda: len(topics.tensions) > n0, timeout, step), "no tensions received"
+    return np.asarray(topics.tensions[-1].data)
+
+
+def _assert_safe(msgs, lo=0.0, hi=20.0):
+    for m in msgs:
+        t = np.asarray(m.data)
+        assert t.shape == (9,) and np.all(np.isfinite(t)), t
+        assert np.all(t >= lo) and np.all(t <= hi), t
+
+
+def test_inverse_node_answers_with_bounded_tensions_that_reach_the_target(domain, probe, model, robot):
+    ns = "/inv_answer"
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        for p in _targets(model):
+            _answer(topics, p)
+            probe.spin_for(0.3)  # a second answer after the slew limit has had time to settle
+            t = _answer(topics, p)
+            msg = topics.tensions[-1]
+            assert [d.label for d in msg.layout.dim] == ["leg", "tendon"]
+            assert t.shape == (9,) and np.all(np.isfinite(t)) and np.all((t >= 0) & (t <= 20)), t
+            eq = robot.solve(t)
+            assert eq.converged
+            err = np.linalg.norm(eq.position - p)
+            assert err <= POSITION_TOL_M, f"target {p}: re-simulated error {err * 1e3:.3f} mm"
+        probe.spin_until(lambda: len(topics.states) >= len(topics.tensions), 5)
+        st = topics.states[-1]
+        assert list(st.name) == [f"leg{i}_t{j}" for i in range(3) for j in range(3)]
+        np.testing.assert_array_equal(st.effort, topics.tensions[-1].data)
+        assert st.header.frame_id == "pcr_base"
+        assert node.alive
+        assert node.stop() == 0, node.log  # Ctrl-C: clean exit
+
+
+def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
+    ns = "/inv_bad"
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "diagnostics_period": 0.2},
+                     namespace=ns) as node:
+        topics = Topics(probe, ns)
+        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        good = _targets(model, 1)[0]
+        _answer(topics, good)
+        n_before = len(topics.tensions)
+        invalid = [(math.nan, 0.0, 0.3), (0.0, math.inf, 0.3), (0.0, 0.0, -math.inf), (1e6, 0.0, 0.0),
+                   (0.0, -1e300, 0.3), (0.0, 0.0, 5.0)]
+        rest = np.asarray(model.make_robot().rest_position)
+        unreachable = [rest + [0.0, 0.0, 0.05], rest + [0.08, 0.0, -0.02], rest + [0.0, -0.1, -0.05]]
+        for _ in range(5):
+            for p in invalid + unreachable:
+                topics.target(p)
+                probe.spin_for(0.005)  # paced: a keep-last queue of depth 10 would drop a burst
+        probe.spin_for(1.5)
+        assert len(topics.tensions) == n_before, "a bad target produced a command"
+        assert node.alive, node.log
+        t = _answer(topics, good)
+        assert np.all(np.isfinite(t))
+        _assert_safe(topics.tensions)
+        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("unreachable", 0))
+                         >= 5 * len(unreachable), 5)
+        d = topics.latest_diag("inverse_node")
+        assert int(d["unreachable"]) >= 5 * len(unreachable), d
+        assert int(d["rejected"]) >= 5 * len(invalid), d
+        log = node.log
+        warnings = len(re.findall(r"\[WARN\].*(rejected|unreachable) target", log))
+        assert 1 <= warnings < 10, f"warnings not throttled ({warnings}):\n{log}"
+        assert node.stop() == 0
+
+
+def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe, robot):
+    ns = "/sim_bad"
+    with NodeProcess("simulator_node", domain, {"diagnostics_period": 0.2}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        assert probe.wait_for_subscriber(topics.pub_tensions, 30), node.log
+        good = np.array([3.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0])
+        last = [0.0]
+
+        def resend():
+            if time.monotonic() - last[0] > 0.5:
+                last[0] = time.monotonic()
+                topics.send_tensions(good)
+
+        assert probe.spin_until(lambda: topics.positions, 60, resend), node.log  # first solve compiles
+        p_good = topics.positions[-1].point
+        expected = robot.solve(good).position
+        np.testing.assert_allclose([p_good.x, p_good.y, p_good.z], expected, atol=1e-6)
+        assert topics.positions[-1].header.frame_id == "pcr_base"
+        # idle again (its diagnostics timer ran after the solve) before the burst of bad arrays
+        assert probe.spin_until(lambda: topics.latest_diag("simulator_node").get("solved") not in (None, "0"), 10)
+        n_before = len(topics.positions)
+        bad = [[1.0] * 8, [1.0] * 10, [], [math.nan] + [1.0] * 8, [1.0] * 8 + [math.inf],
+               [-1.0] + [1.0] * 8, [1.0] * 4 + [25.0] + [1.0] * 4, [1e308] * 9]
+        for _ in range(5):
+            for b in bad:
+                topics.send_tensions(b)
+                probe.spin_for(0.005)
+        probe.spin_for(1.5)
+        assert len(topics.positions) == n_before, "a bad tension array moved the simulated robot"
+        assert node.alive, node.log
+        probe.spin_until(lambda: int(topics.latest_diag("simulator_node").get("rejected", 0))
+                         >= 5 * len(bad), 5)
+        d = topics.latest_diag("simulator_node")
+        assert int(d["rejected"]) >= 5 * len(bad), d
+        other = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0])
+        topics.send_tensions(other)
+        assert probe.spin_until(lambda: len(topics.positions) > n_before, 10)
+        p = topics.positions[-1].point
+        np.testing.assert_allclose([p.x, p.y, p.z], robot.solve(other).position, atol=1e-6)
+        for m in topics.positions:
+            assert all(math.isfinite(v) for v in (m.point.x, m.point.y, m.point.z))
+        warnings = len(re.findall(r"\[WARN\].*rejected", node.log))
+        assert 1 <= warnings < 10, node.log
+        assert node.stop() == 0
+
+
+def _set(probe, clients, **values):
+    """SetParameters for one value, SetParametersAtomically for several (all or nothing)."""
+    from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+    from rclpy.parameter import Parameter
+
+    single = len(values) == 1
+    req = SetParameters.Request() if single else SetParametersAtomically.Request()
+    req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    res = probe.call(clients[0] if single else clients[1], req)
+    return res.results if single else [res.result]
+
+
+def _get(probe, client, *names):
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    res = probe.call(client, GetParameters.Request(names=list(names)))
+    return dict(zip(names, (parameter_value_to_python(v) for v in res.values)))
+
+
+def test_inverse_node_refuses_invalid_parameters_with_a_reason(domain, probe, model, robot, tmp_path):
+    from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
+
+    from pcr_ros.robot_source import has_physics_inverse
+
+    ns = "/inv_params"
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"PK\x03\x04 this is not a model" * 10)
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        setc = (probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters"),
+                probe.node.create_client(SetParametersAtomically,
+                                         f"{ns}/inverse_node/set_parameters_atomically"))
+        getc = probe.node.create_client(GetParameters, f"{ns}/inverse_node/get_parameters")
+        names = ("mode", "tension_min", "tension_max", "max_slew_rate", "qos_depth", "model_path",
+                 "integral_gain")
+        before = _get(probe, getc, *names)
+        invalid = [
+            {"mode": "bogus"},
+            {"tension_min": 25.0},  # above the robot's bound / above tension_max
+            {"tension_max": 50.0},  # within the declared range, beyond the robot's 20 N
+            {"tension_min": 15.0, "tension_max": 10.0},
+            {"max_slew_rate": -1.0},
+            {"max_slew_rate": math.nan},
+            {"max_slew_rate": "fast"},  # wrong type
+            {"integral_gain": 1e9},
+            {"qos_depth": 20},  # read-only
+            {"model_path": str(tmp_path / "missing.npz")},
+            {"model_path": str(corrupt)},
+        ]
+        if not has_physics_inverse(robot):
+            invalid.append({"mode": "physics"})
+        for change in invalid:
+            results = _set(probe, setc, **change)
+            assert not any(r.successful for r in results), change
+            assert all(r.reason for r in results if not r.successful), change
+        assert _get(probe, getc, *names) == before
+        assert node.alive, node.log
+        # a valid change is applied, and obeyed
+        assert all(r.successful for r in _set(probe, setc, tension_max=12.0))
+        assert _get(probe, getc, "tension_max")["tension_max"] == 12.0
+        for p in _targets(model, 3):
+            _answer(topics, p)
+        _assert_safe(topics.tensions, 0.0, 12.0)
+        assert node.stop() == 0
+
+
+@pytest.mark.parametrize("override", ["mode:=bogus", "tension_max:=50.0", "max_slew_rate:=-5.0",
+                                      "model_path:=/nonexistent/model.npz"])
+def test_inverse_node_refuses_invalid_start_up_parameters(domain, override):
+    name, value = override.split(":=")
+    proc = NodeProcess("inverse_node", domain, {name: value if name in ("mode", "model_path") else float(value)})
+    rc = proc.wait(60)
+    assert rc == 2, proc.log
+    assert name in proc.log or "model" in proc.log, proc.log
+    proc.stop()
