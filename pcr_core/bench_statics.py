@@ -1,0 +1,330 @@
+"""Benchmarks of the closed-chain statics: ``pcr bench statics`` and ``pcr bench convergence``.
+
+Statics: on seeded random tension vectors (uniform in the bounds) time cold solves (from the
+straight rest state), warm solves (a path of small tension steps, each warm-started from the
+previous equilibrium), a SoRoSim-style baseline in the same process (the same scaled residual solved
+by ``scipy.optimize.fsolve`` with a finite-difference Jacobian from the rest state) and the
+``solve_batch`` throughput. Times are wall-clock seconds per solve (``time.perf_counter`` around the
+public call, input checks included). Convergence: platform position against strain orders and
+Gauss points versus a high-order reference, and the Bisshopp-Drucker cantilever error versus order.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import numpy as np
+
+from pcr_core.config import RobotConfig
+from pcr_core.strain_basis import MODES
+
+#: the paper's SoRoSim static solve (s): mean and std
+PAPER_SOLVE_S = {"mean": 0.256, "std": 0.470}
+
+TARGETS = (  # (key, description, limit, kind)
+    ("accurate_cold_median_ms", "accurate cold median <= 5 ms", 5.0, "max"),
+    ("accurate_warm_median_ms", "accurate warm median <= 1 ms", 1.0, "max"),
+    ("paper_cold_median_ms", "paper cold median <= 1 ms", 1.0, "max"),
+    ("accurate_speedup_vs_fsolve", ">= 20x faster than fsolve (accurate, cold medians)", 20.0, "min"),
+    ("accurate_batch_solves_per_s", "solve_batch >= 2000 solves/s (accurate)", 2000.0, "min"),
+)
+
+
+def _stats(times_s) -> dict:
+    t = np.asarray(times_s, dtype=float) * 1e3
+    return {"n": int(t.size), "mean_ms": float(t.mean()), "std_ms": float(t.std(ddof=1)) if t.size > 1 else 0.0,
+            "median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),
+            "max_ms": float(t.max())}
+
+
+def random_tensions(robot, n: int, seed: int) -> np.ndarray:
+    lo, hi = robot.tension_bounds
+    return np.random.default_rng(seed).uniform(lo, hi, size=(int(n), 9))
+
+
+def tension_path(robot, n: int, seed: int, step: float = 0.2) -> np.ndarray:
+    """A random walk of ``n`` tension vectors with steps uniform in [-step, step] N, in the bounds."""
+    lo, hi = robot.tension_bounds
+    rng = np.random.default_rng(seed + 1)
+    path = np.empty((int(n), 9))
+    path[0] = rng.uniform(lo, hi)
+    for i in range(1, int(n)):
+        path[i] = np.clip(path[i - 1] + rng.uniform(-step, step, 9), lo, hi)
+    return path
+
+
+def _warm_up(robot) -> None:
+    """Compile (or load from the cache) every kernel the timings use."""
+    T = random_tensions(robot, 20, 12345)
+    eq = robot.solve(T[0])
+    robot.solve(T[1], guess=eq)
+    robot.solve_batch(T[:3])
+    robot.solve_batch(T)
+    robot.residual(eq.state[None], T[:1], jacobian=False)
+
+
+def rest_state(robot) -> np.ndarray:
+    """The solver state of the straight rest pose (q = 0, platform at rest, no tip forces)."""
+    return robot.solve(np.full(9, robot.tension_bounds[0][0])).state.copy()
+
+
+def fsolve_baseline(robot, T: np.ndarray, x0: np.ndarray):
+    """SoRoSim-style solve: scipy fsolve (MINPACK hybrd, finite-difference Jacobian) on the scaled
+    residual ``robot.residual(x, T)[0] * robot.row_scale`` from the rest state ``x0``, the state
+    (rotation vector included) treated as a plain vector. Returns (position, ok, n evaluations)."""
+    from scipy.optimize import fsolve
+
+    scale = robot.row_scale
+    T1 = T[None]
+
+    def fun(x):
+        return robot.residual(x[None], T1, jacobian=False)[0][0] * scale
+
+    x, info, ier, _ = fsolve(fun, x0, full_output=True, xtol=1e-12)
+    return robot.unpack(x[None])[1][0].copy(), bool(ier == 1), int(info["nfev"])
+
+
+def _time_preset(name: str, n: int, seed: int, progress) -> dict:
+    from pcr_core.closed_chain import ParallelRobot
+
+    robot = ParallelRobot.from_preset(name)
+    _warm_up(robot)
+    Ts = random_tensions(robot, n, seed)
+    cold_t, cold = [], []
+    for T in progress(Ts, desc=f"{name}: cold"):
+        t0 = time.perf_counter()
+        eq = robot.solve(T)
+        cold_t.append(time.perf_counter() - t0)
+        cold.append(eq)
+    path = tension_path(robot, n + 1, seed)
+    prev = robot.solve(path[0])
+    warm_t, warm_iters, warm_ok = [], [], []
+    for T in progress(path[1:], desc=f"{name}: warm"):
+        t0 = time.perf_counter()
+        prev = robot.solve(T, guess=prev)
+        warm_t.append(time.perf_counter() - t0)
+        warm_iters.append(prev.iterations)
+        warm_ok.append(prev.converged)
+    x0 = rest_state(robot)
+    fs_t, fs_ok, fs_err, fs_nfev = [], [], [], []
+    for T, eq in progress(list(zip(Ts, cold)), desc=f"{name}: fsolve"):
+        t0 = time.perf_counter()
+        p, ok, nfev = fsolve_baseline(robot, T, x0)
+        fs_t.append(time.perf_counter() - t0)
+        fs_ok.append(ok)
+        fs_nfev.append(nfev)
+        fs_err.append(float(np.linalg.norm(p - eq.position)))
+    fs_err = np.asarray(fs_err)
+    fs_ok = np.asarray(fs_ok)
+    cold_stats, warm_stats, fs_stats = _stats(cold_t), _stats(warm_t), _stats(fs_t)
+    return {
+        "preset": name, "unknowns": robot.nx, "dof": 3 * robot.n_dof + 6,
+        "cold": {**cold_stats, "converged": int(sum(e.converged for e in cold)),
+                 "mean_iterations": float(np.mean([e.iterations for e in cold]))},
+        "warm": {**warm_stats, "converged": int(sum(warm_ok)), "mean_iterations": float(np.mean(warm_iters)),
+                 "step_N": 0.2},
+        "fsolve": {**fs_stats, "converged": int(fs_ok.sum()), "mean_nfev": float(np.mean(fs_nfev)),
+                   "max_position_diff_m": float(fs_err[fs_ok].max()) if fs_ok.any() else None,
+                   "agree_1um": int(np.sum(fs_ok & (fs_err < 1e-6)))},
+        "speedup_vs_fsolve": {"median": fs_stats["median_ms"] / cold_stats["median_ms"],
+                              "mean": fs_stats["mean_ms"] / cold_stats["mean_ms"]},
+        "speedup_vs_paper": {"mean": PAPER_SOLVE_S["mean"] * 1e3 / cold_stats["mean_ms"]},
+    }
+
+
+def _batch_throughput(name: str, n: int, seed: int) -> dict:
+    import numba
+
+    from pcr_core.closed_chain import ParallelRobot
+
+    robot = ParallelRobot.from_preset(name)
+    _warm_up(robot)
+    Ts = random_tensions(robot, n, seed + 2)
+    t0 = time.perf_counter()
+    batch = robot.solve_batch(Ts)
+    dt = time.perf_counter() - t0
+    return {"preset": name, "n": int(n), "wall_s": dt, "solves_per_s": n / dt,
+            "converged": int(batch.converged.sum()), "threads": int(numba.get_num_threads())}
+
+
+def _progress(enabled: bool):
+    if not enabled:
+        return lambda it, desc=None: it
+    from tqdm import tqdm
+
+    return lambda it, desc=None: tqdm(it, desc=desc, leave=False)
+
+
+def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool = False) -> dict:
+    """The statics benchmark (see the module docstring); returns a JSON-able dict."""
+    prog = _progress(progress)
+    presets = {name: _time_preset(name, n, seed, prog) for name in ("accurate", "paper")}
+    batch = _batch_throughput("accurate", batch_n, seed)
+    acc, pap = presets["accurate"], presets["paper"]
+    values = {
+        "accurate_cold_median_ms": acc["cold"]["median_ms"],
+        "accurate_warm_median_ms": acc["warm"]["median_ms"],
+        "paper_cold_median_ms": pap["cold"]["median_ms"],
+        "accurate_speedup_vs_fsolve": acc["speedup_vs_fsolve"]["median"],
+        "accurate_batch_solves_per_s": batch["solves_per_s"],
+    }
+    targets = []
+    for key, desc, limit, kind in TARGETS:
+        v = values[key]
+        targets.append({"key": key, "target": desc, "value": v, "limit": limit,
+                        "pass": bool(v <= limit if kind == "max" else v >= limit)})
+    return {"benchmark": "statics", "n": int(n), "seed": int(seed), "presets": presets,
+            "batch": batch, "paper_reference_s": PAPER_SOLVE_S, "targets": targets,
+            "all_pass": all(t["pass"] for t in targets), "machine": _machine()}
+
+
+def _machine() -> dict:
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = None
+    return {"python": platform.python_version(), "cpu_count": os.cpu_count(), "loadavg": load,
+            "processor": platform.processor() or platform.machine()}
+
+
+def format_statics(res: dict) -> str:
+    """A readable table of :func:`run_statics` results."""
+    lines = [f"statics benchmark: n = {res['n']} random tension vectors (seed {res['seed']}), "
+             "times per solve in ms", "",
+             f"{'preset':<9} {'solver':<22} {'mean':>9} {'std':>9} {'median':>9} {'p95':>9} "
+             f"{'conv':>8} {'iters':>6}"]
+    for name, p in res["presets"].items():
+        for key, label in (("cold", "Newton cold (rest)"), ("warm", "Newton warm (path)"),
+                           ("fsolve", "fsolve FD (SoRoSim-like)")):
+            s = p[key]
+            it = s.get("mean_iterations", s.get("mean_nfev"))
+            lines.append(f"{name:<9} {label:<22} {s['mean_ms']:9.3f} {s['std_ms']:9.3f} "
+                         f"{s['median_ms']:9.3f} {s['p95_ms']:9.3f} {s['converged']:>4}/{s['n']:<3} "
+                         f"{it:6.1f}")
+        fs = p["fsolve"]
+        lines.append(f"{'':<9} speed-up vs fsolve: {p['speedup_vs_fsolve']['median']:.1f}x (median), "
+                     f"{p['speedup_vs_fsolve']['mean']:.1f}x (mean); vs paper 256 ms mean: "
+                     f"{p['speedup_vs_paper']['mean']:.0f}x; fsolve = Newton within 1 um: "
+                     f"{fs['agree_1um']}/{fs['n']}")
+    lines.append(f"{'paper':<9} {'SoRoSim (reported)':<22} {256.0:9.3f} {470.0:9.3f}")
+    b = res["batch"]
+    lines += ["", f"solve_batch ({b['preset']}): {b['n']} configurations in {b['wall_s']:.3f} s = "
+              f"{b['solves_per_s']:.0f} solves/s on {b['threads']} threads ({b['converged']} converged)",
+              "", "targets:"]
+    for t in res["targets"]:
+        lines.append(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['target']:<55} {t['value']:.4g}")
+    m = res["machine"]
+    if m.get("loadavg"):
+        lines.append(f"machine: {m['cpu_count']} CPUs, load average {m['loadavg'][0]:.2f} "
+                     f"(other processes may have been running)")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------- convergence
+def convergence_tensions(robot, n_random: int = 48, seed: int = 0) -> np.ndarray:
+    """Random tension vectors plus extremes: zero, all max, each tendon alone at max, each leg's
+    three at max, one tendon per leg at max (each pattern)."""
+    lo, hi = robot.tension_bounds
+    ext = [lo.copy(), hi.copy()]
+    for j in range(9):
+        t = lo.copy()
+        t[j] = hi[j]
+        ext.append(t)
+    for leg in range(3):
+        t = lo.copy()
+        t[3 * leg:3 * leg + 3] = hi[3 * leg:3 * leg + 3]
+        ext.append(t)
+    for k in range(3):
+        t = lo.copy()
+        t[k::3] = hi[k::3]
+        ext.append(t)
+    return np.vstack([random_tensions(robot, n_random, seed), np.array(ext)])
+
+
+def _orders_all(order: int) -> dict:
+    return {m: int(order) for m in MODES}
+
+
+def convergence_cases() -> list:
+    """(label, config) of the discretisations compared against the reference."""
+    cases = [("paper (bx,by,el order 0; 5 Gauss)", RobotConfig.from_preset("paper"))]
+    for o in range(5):
+        cases.append((f"all modes order {o}; 5 Gauss",
+                      RobotConfig(name=f"all{o}", orders=_orders_all(o), n_gauss=5)))
+    acc = RobotConfig.from_preset("accurate")
+    for ng in (3, 5, 8):
+        label = f"accurate preset{'' if ng == acc.n_gauss else ''}; {ng} Gauss"
+        cases.append((label, RobotConfig(name="accurate", orders=dict(acc.orders), n_gauss=ng)))
+    cases.append(("all modes order 2; 8 Gauss", RobotConfig(name="all2", orders=_orders_all(2), n_gauss=8)))
+    return cases
+
+
+#: the reference discretisation of the convergence study
+REFERENCE = {"orders": _orders_all(6), "n_gauss": 10}
+
+BISSHOPP_DRUCKER = {1: (0.30172, 0.05643), 2: (0.49346, 0.16064), 5: (0.71379, 0.38763),
+                    10: (0.81061, 0.55500)}
+
+
+def bisshopp_drucker_errors(orders=range(7), stiffen: float = 1e6) -> list:
+    """Relative error of tip deflection and axial shortening vs Bisshopp & Drucker, all modes at
+    each order, G A and E A multiplied by ``stiffen`` (inextensible limit)."""
+    from pcr_core.rod import Rod
+
+    rows = []
+    for o in orders:
+        rod = Rod(orders=_orders_all(o))
+        m = rod.model
+        m.sigma = m.sigma.copy()
+        m.sigma[3:, 3:] *= stiffen
+        m.K = np.einsum("pna,ab,pbm->nm", m.phiW, m.sigma, m.phi)
+        EI, L = m.sigma[0, 0], m.length
+        row = {"order": int(o), "n_gauss": int(m.n_gauss)}
+        for alpha, (ref_d, ref_s) in BISSHOPP_DRUCKER.items():
+            sol = rod.solve(tip_force=(alpha * EI / L**2, 0.0, 0.0))
+            d, s = sol.tip_position[0] / L, (L - sol.tip_position[2]) / L
+            row[f"alpha{alpha}"] = {"deflection": d, "shortening": s, "converged": sol.converged,
+                                    "err_deflection": d / ref_d - 1.0, "err_shortening": s / ref_s - 1.0}
+        rows.append(row)
+    return rows
+
+
+def run_convergence(n_random: int = 48, seed: int = 0, progress: bool = False) -> dict:
+    from pcr_core.closed_chain import ParallelRobot
+
+    prog = _progress(progress)
+    ref_robot = ParallelRobot(RobotConfig(name="reference", **REFERENCE))
+    Ts = convergence_tensions(ref_robot, n_random, seed)
+    ref = ref_robot.solve_batch(Ts)
+    ok = ref.converged.copy()
+    rows = []
+    for label, cfg in prog(convergence_cases(), desc="discretisations"):
+        robot = ParallelRobot(cfg)
+        b = robot.solve_batch(Ts)
+        good = ok & b.converged
+        d = np.linalg.norm(b.positions - ref.positions, axis=1)[good] * 1e3
+        rows.append({"case": label, "orders": {m: int(cfg.orders.get(m, -1)) for m in MODES},
+                     "n_gauss": int(cfg.n_gauss), "dof_per_leg": robot.n_dof,
+                     "max_mm": float(d.max()), "median_mm": float(np.median(d)),
+                     "converged": int(b.converged.sum()), "compared": int(good.sum())})
+    return {"benchmark": "convergence", "n_tensions": int(len(Ts)), "n_random": int(n_random),
+            "seed": int(seed), "reference": REFERENCE, "reference_converged": int(ok.sum()),
+            "position_vs_reference": rows, "bisshopp_drucker": bisshopp_drucker_errors()}
+
+
+def format_convergence(res: dict) -> str:
+    lines = [f"convergence: platform position vs the reference (all modes order 6, 10 Gauss points) "
+             f"over {res['n_tensions']} tension vectors ({res['n_random']} random + extremes)", "",
+             f"{'discretisation':<38} {'dof/leg':>7} {'max mm':>10} {'median mm':>10} {'conv':>7}"]
+    for r in res["position_vs_reference"]:
+        lines.append(f"{r['case']:<38} {r['dof_per_leg']:>7} {r['max_mm']:10.4f} {r['median_mm']:10.4f} "
+                     f"{r['converged']:>3}/{res['n_tensions']}")
+    lines += ["", "Bisshopp-Drucker cantilever (EA, GA x 1e6): relative error of tip deflection / "
+              "axial shortening, all modes at order n", "",
+              f"{'order':>5} " + " ".join(f"{'alpha=' + str(a):>19}" for a in BISSHOPP_DRUCKER)]
+    for r in res["bisshopp_drucker"]:
+        cells = [f"{r[f'alpha{a}']['err_deflection']:+9.2e}/{r[f'alpha{a}']['err_shortening']:+9.2e}"
+                 for a in BISSHOPP_DRUCKER]
+        lines.append(f"{r['order']:>5} " + " ".join(f"{c:>19}" for c in cells))
+    return "\n".join(lines)

@@ -1,0 +1,152 @@
+"""``pcr solve``, ``pcr describe``, ``pcr bench statics``, ``pcr bench convergence``.
+
+Physics only: nothing here imports torch (or rclpy); heavy modules are imported inside handlers.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from pcr_core.errors import PCRInputError
+
+
+def _robot(args):
+    from pcr_core.closed_chain import ParallelRobot
+
+    kwargs = {}
+    if getattr(args, "max_iter", None) is not None:
+        if args.max_iter < 1:
+            raise PCRInputError(f"--max-iter must be >= 1, got {args.max_iter}")
+        kwargs["max_iter"] = args.max_iter
+    if getattr(args, "config", None):
+        return ParallelRobot.from_file(args.config, **kwargs)
+    return ParallelRobot.from_preset(args.preset, **kwargs)
+
+
+def _tensions(text: str):
+    parts = [p for p in str(text).replace(" ", "").split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise PCRInputError(f"--tensions must be 9 comma-separated numbers (N), got {text!r}") from None
+    if len(values) != 9:
+        raise PCRInputError(f"--tensions needs 9 values (leg0 t0..t2, leg1 t0..t2, leg2 t0..t2), "
+                            f"got {len(values)}")
+    return values
+
+
+def _print_json(obj, out=None):
+    text = json.dumps(obj, indent=2, sort_keys=True, default=float)
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(text + "\n")
+    return text
+
+
+def _add_robot_args(p):
+    p.add_argument("--preset", default="accurate", choices=("accurate", "paper"),
+                   help="model preset (default: accurate)")
+    p.add_argument("--config", metavar="FILE", help="robot parameters from a YAML/JSON file "
+                   "(overrides --preset; a 'preset' key in the file selects the base)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+# ------------------------------------------------------------------------------------ handlers
+def cmd_solve(args) -> int:
+    robot = _robot(args)
+    eq = robot.solve(_tensions(args.tensions))
+    out = {"tensions_N": eq.tensions.tolist(), "preset": robot.config.name,
+           "fingerprint": robot.fingerprint(), **eq.to_dict()}
+    out["position_m"] = out.pop("position")
+    if args.json:
+        print(_print_json(out))
+    else:
+        p = eq.position
+        print(f"position (m):   {p[0]: .9f} {p[1]: .9f} {p[2]: .9f}")
+        print("rotation:       " + "\n                ".join(
+            " ".join(f"{v: .9f}" for v in row) for row in eq.rotation))
+        print(f"converged:      {eq.converged}")
+        print(f"iterations:     {eq.iterations}")
+        print(f"residual_norm:  {eq.residual_norm:.3e}")
+        print(f"solve_time_s:   {eq.solve_time_s:.6f}")
+    if not eq.converged:
+        print(f"pcr: error: equilibrium did not converge in {eq.iterations} iterations "
+              f"(residual {eq.residual_norm:.3g})", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_describe(args) -> int:
+    robot = _robot(args)
+    d = robot.describe()
+    if args.json:
+        print(_print_json(d))
+        return 0
+    cfg, der = d["config"], d["derived"]
+    print(f"robot {cfg['name']!r}  fingerprint {d['fingerprint']}")
+    for key, value in cfg.items():
+        print(f"  {key:<20} {value}")
+    print("derived:")
+    for key, value in der.items():
+        print(f"  {key:<20} {value}")
+    print("tension order: " + ", ".join(d["tension_order"]))
+    return 0
+
+
+def _positive(name, value):
+    if value < 1:
+        raise PCRInputError(f"{name} must be >= 1, got {value}")
+
+
+def cmd_bench_statics(args) -> int:
+    from pcr_core import bench_statics
+
+    _positive("--n", args.n)
+    _positive("--batch-n", args.batch_n)
+    res = bench_statics.run_statics(n=args.n, seed=args.seed, batch_n=args.batch_n,
+                                    progress=not args.no_progress)
+    text = _print_json(res, args.out)
+    print(text if args.json else bench_statics.format_statics(res))
+    return 0
+
+
+def cmd_bench_convergence(args) -> int:
+    from pcr_core import bench_statics
+
+    _positive("--n", args.n)
+    res = bench_statics.run_convergence(n_random=args.n, seed=args.seed, progress=not args.no_progress)
+    text = _print_json(res, args.out)
+    print(text if args.json else bench_statics.format_convergence(res))
+    return 0
+
+
+# ------------------------------------------------------------------------------------ register
+def register(subparsers, bench_subparsers) -> None:
+    p = subparsers.add_parser("solve", help="forward statics: nine tensions -> platform pose")
+    p.add_argument("--tensions", required=True, metavar="T0,...,T8",
+                   help="nine tensions in N: leg0 t0,t1,t2, leg1 t0,t1,t2, leg2 t0,t1,t2")
+    _add_robot_args(p)
+    p.add_argument("--max-iter", type=int, default=None, help="Newton iteration limit (default 50)")
+    p.set_defaults(func=cmd_solve)
+
+    p = subparsers.add_parser("describe", help="robot parameters and discretisation")
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_describe)
+
+    for name, func, n_default, helptext in (
+            ("statics", cmd_bench_statics, 100, "solve times: Newton cold/warm vs scipy fsolve, "
+             "solve_batch throughput, against the targets of issue 2"),
+            ("convergence", cmd_bench_convergence, 48, "platform position vs strain orders and "
+             "Gauss points; Bisshopp-Drucker error vs order")):
+        b = bench_subparsers.add_parser(name, help=helptext)
+        b.add_argument("--n", type=int, default=n_default,
+                       help=f"random tension vectors (default {n_default})")
+        b.add_argument("--seed", type=int, default=0)
+        if name == "statics":
+            b.add_argument("--batch-n", type=int, default=2000,
+                           help="configurations for the solve_batch throughput (default 2000)")
+        b.add_argument("--json", action="store_true", help="print JSON instead of the table")
+        b.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
+        b.add_argument("--no-progress", action="store_true", help="no progress bars")
+        b.set_defaults(func=func)

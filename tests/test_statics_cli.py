@@ -1,0 +1,136 @@
+"""The physics CLI: ``pcr solve``, ``pcr describe``, ``pcr bench statics|convergence``.
+
+Real subprocesses for the torch-free check and the exit codes; the benchmarks run in-process with
+tiny sizes to check their output structure only (numbers live in the benchmark, not in tests).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pcr_core import ParallelRobot
+from pcr_core.cli.main import main
+
+#: runs the CLI in a fresh interpreter and reports whether torch (or rclpy) got imported
+WRAPPER = """
+import json, sys
+from pcr_core.cli.main import main
+rc = main(sys.argv[1:])
+sys.stdout.flush()
+print(json.dumps({"rc": rc, "torch": "torch" in sys.modules, "rclpy": "rclpy" in sys.modules}),
+      file=sys.stderr)
+"""
+
+
+def run_cli(*args):
+    proc = subprocess.run([sys.executable, "-c", WRAPPER, *args], capture_output=True, text=True,
+                          timeout=300)
+    report = json.loads(proc.stderr.strip().splitlines()[-1]) if proc.returncode == 0 else None
+    return proc, report
+
+
+def test_solve_json_matches_library_and_imports_no_torch():
+    T = [5.0, 0.0, 1.0, 0.0, 2.0, 0.0, 3.0, 0.0, 0.0]
+    proc, report = run_cli("solve", "--tensions", ",".join(map(str, T)), "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert report == {"rc": 0, "torch": False, "rclpy": False}
+    out = json.loads(proc.stdout)
+    for key in ("position_m", "rotation", "converged", "iterations", "residual_norm", "solve_time_s"):
+        assert key in out
+    eq = ParallelRobot.from_preset("accurate").solve(T)
+    np.testing.assert_allclose(out["position_m"], eq.position, atol=1e-12)
+    np.testing.assert_allclose(out["rotation"], eq.rotation, atol=1e-12)
+    assert out["converged"] is True
+
+
+@pytest.mark.parametrize("command", [["describe", "--json"], ["describe", "--preset", "paper"],
+                                     ["solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--preset", "paper"]])
+def test_physics_commands_import_no_torch(command):
+    proc, report = run_cli(*command)
+    assert proc.returncode == 0, proc.stderr
+    assert report["rc"] == 0 and not report["torch"] and not report["rclpy"]
+
+
+@pytest.mark.parametrize("tensions", ["1,2,3", "1,2,3,4,5,6,7,8,nan", "1,2,3,4,5,6,7,8,25",
+                                      "1,2,3,4,5,6,7,8,-1", "1,2,3,4,5,6,7,8,x"])
+def test_solve_bad_input_exits_2_with_message(tensions):
+    entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
+    proc = subprocess.run([sys.executable, "-c", entry, "solve", f"--tensions={tensions}"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("pcr: error:") and "Traceback" not in proc.stderr
+    assert proc.stdout == ""
+
+
+def test_solve_text_output_and_config_file(tmp_path, capsys):
+    cfg = tmp_path / "robot.yaml"
+    cfg.write_text("preset: paper\ntension_max: 15.0\n")
+    assert main(["solve", "--tensions", "1,1,1,1,1,1,1,1,1", "--config", str(cfg)]) == 0
+    text = capsys.readouterr().out
+    for label in ("position (m):", "rotation:", "converged:", "iterations:", "residual_norm:",
+                  "solve_time_s:"):
+        assert label in text
+    assert main(["solve", "--tensions", "16,1,1,1,1,1,1,1,1", "--config", str(cfg)]) == 2
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert main(["describe", "--config", str(bad)]) == 2
+    assert "pcr: error:" in capsys.readouterr().err
+
+
+def test_solve_not_converged_exits_nonzero(capsys):
+    """One Newton step is not enough from rest at the bounds: reported, exit code 1."""
+    assert main(["solve", "--tensions", "20,0,0,0,20,0,0,0,20", "--json", "--max-iter", "1"]) == 1
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["converged"] is False
+    assert "did not converge" in captured.err
+    assert main(["solve", "--tensions", "20,0,0,0,20,0,0,0,20", "--max-iter", "0"]) == 2
+
+
+def test_describe_json(capsys):
+    assert main(["describe", "--json", "--preset", "paper"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["config"]["orders"] == {"bend_x": 0, "bend_y": 0, "elongation": 0}
+    assert d["derived"]["dof_total"] == 15
+    assert d["fingerprint"] == ParallelRobot.from_preset("paper").fingerprint()
+
+
+def test_bench_statics_structure(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "statics", "--n", "3", "--batch-n", "20", "--json", "--out", str(out),
+                 "--no-progress"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res == json.loads(out.read_text())
+    assert set(res["presets"]) == {"accurate", "paper"}
+    for p in res["presets"].values():
+        for solver in ("cold", "warm", "fsolve"):
+            assert {"mean_ms", "std_ms", "median_ms", "p95_ms", "converged", "n"} <= set(p[solver])
+            assert p[solver]["n"] == 3 and p[solver]["converged"] == 3
+        assert p["fsolve"]["max_position_diff_m"] < 1e-6       # the baseline finds the same pose
+        assert p["speedup_vs_fsolve"]["median"] > 0
+    assert res["batch"]["n"] == 20 and res["batch"]["converged"] == 20
+    assert [t["key"] for t in res["targets"]] == [
+        "accurate_cold_median_ms", "accurate_warm_median_ms", "paper_cold_median_ms",
+        "accurate_speedup_vs_fsolve", "accurate_batch_solves_per_s"]
+    assert res["paper_reference_s"] == {"mean": 0.256, "std": 0.470}
+    assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress"]) == 0
+    table = capsys.readouterr().out
+    assert "fsolve" in table and "targets:" in table and ("PASS" in table or "FAIL" in table)
+    assert main(["bench", "statics", "--n", "0"]) == 2
+
+
+def test_bench_convergence_structure(capsys):
+    assert main(["bench", "convergence", "--n", "2", "--json", "--no-progress"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["n_tensions"] == 2 + 17 and res["reference_converged"] == res["n_tensions"]
+    cases = {r["case"]: r for r in res["position_vs_reference"]}
+    assert any(c.startswith("paper") for c in cases) and any(c.startswith("accurate") for c in cases)
+    for r in res["position_vs_reference"]:
+        assert 0.0 <= r["median_mm"] <= r["max_mm"]
+    orders = [r["order"] for r in res["bisshopp_drucker"]]
+    assert orders == list(range(7))
+    errs = [abs(r["alpha1"]["err_deflection"]) for r in res["bisshopp_drucker"]]
+    assert errs[0] > 0.2 and errs[-1] < 2e-3
