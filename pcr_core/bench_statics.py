@@ -318,7 +318,7 @@ def format_convergence(res: dict) -> str:
              f"over {res['n_tensions']} tension vectors ({res['n_random']} random + extremes)", "",
              f"{'discretisation':<38} {'dof/leg':>7} {'max mm':>10} {'median mm':>10} {'conv':>7}"]
     for r in res["position_vs_reference"]:
-        lines.append(f"{r['case']:<38} {r['dof_per_leg']:>7} {r['max_mm']:10.4f} {r['median_mm']:10.4f} "
+        lines.append(f"{r['case']:<38} {r['dof_per_leg']:>7} {r['max_mm']:10.2e} {r['median_mm']:10.2e} "
                      f"{r['converged']:>3}/{res['n_tensions']}")
     lines += ["", "Bisshopp-Drucker cantilever (EA, GA x 1e6): relative error of tip deflection / "
               "axial shortening, all modes at order n", "",
