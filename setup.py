@@ -100,6 +100,7 @@ setup(
         "scipy",
         "numba",
         "quadprog",
+        "quadprog",
         "pyyaml",
         "tqdm",
         "matplotlib",

@@ -79,6 +79,7 @@ class InverseNode(Node):
         self._times = []  # compute times of this diagnostics window, s
         self.last_target = None  # uncorrected, m
         self.last_tensions = None
+        self._last_result = None  # physics mode warm start
         self.integral = np.zeros(3)  # correction added to the target, m
         self._last_meas = None  # monotonic time of the previous measurement
         qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
@@ -117,6 +118,8 @@ class InverseNode(Node):
             self.model, self._pending_model = self._pending_model, None
         self.guard.configure(np.full(M.N_TENSIONS, v["tension_min"]),
                              np.full(M.N_TENSIONS, v["tension_max"]), v["max_slew_rate"])
+        if changed & {"mode", "model_path"}:
+            self._last_result = None
         if changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
             self.integral[:] = 0.0
             self._last_meas = None
@@ -185,12 +188,13 @@ class InverseNode(Node):
                 raise _Unreachable(str(exc)) from None
         if mode == "ann+refine":
             guess = self.model.predict(corrected, outside="allow")
-        else:
-            guess = self.last_tensions
+        else:  # tracking warm start: the previous InverseResult (tensions + equilibrium)
+            guess = self._last_result
         res = self.robot.inverse(corrected, guess=guess)
-        if not (bool(getattr(res, "reachable", True)) and bool(getattr(res, "converged", True))):
-            raise _Unreachable(f"target {np.round(corrected, 4).tolist()} m not reachable "
-                               f"(closest error {float(getattr(res, 'error', np.nan)) * 1e3:.3g} mm)")
+        if not bool(res.reachable):  # final error above the inverse's reach tolerance
+            raise _Unreachable(f"target {np.round(corrected, 4).tolist()} m not reachable (closest point "
+                               f"{float(res.error) * 1e3:.3g} mm away)")
+        self._last_result = res
         return np.asarray(res.tensions, float)
 
     # --------------------------------------------------------------------- measurements

@@ -87,6 +87,7 @@ class TrajectoryNode(Node):
         self._target_cycle = 0
         self._cycles_reported = 0
         self.rejected = 0
+        self.setpoints = 0  # published while running
         self.summary = None
         self.exit_code = 0
         if v["exit_when_done"]:
@@ -170,6 +171,8 @@ class TrajectoryNode(Node):
         self.target = self._setpoint(self.phase)
         self._target_cycle = int(self.phase)
         self.pub_target.publish(Point(x=float(self.target[0]), y=float(self.target[1]), z=float(self.target[2])))
+        if self.stage == "running":
+            self.setpoints += 1
 
     def _on_measurement(self, msg):
         v = self.params.values
@@ -200,11 +203,13 @@ class TrajectoryNode(Node):
             return
         self._cycles_reported = completed
         s = self.log.summary()
-        done = [c for c in s["cycles"] if c["cycle"] < completed]
-        if done:
-            c = done[-1]
+        just = [c for c in s["cycles"] if c["cycle"] == completed - 1]
+        if just:
+            c = just[0]
             self.get_logger().info(f"cycle {c['cycle']}: tracking RMS {c['rms_m'] * 1e3:.3f} mm, "
                                    f"max {c['max_m'] * 1e3:.3f} mm ({c['samples']} samples)")
+        else:
+            self.get_logger().warn(f"cycle {completed - 1}: no platform_position received")
         self._publish_stats(s, completed)
 
     def _publish_stats(self, s: dict, completed: int):
@@ -229,11 +234,14 @@ class TrajectoryNode(Node):
         self._report_cycles(v["cycles"])
         self.summary = s = self.log.summary()
         s.update(shape=v["shape"], size_m=v["size"], period_s=v["period"], rate_hz=v["rate_hz"],
-                 cycles_requested=v["cycles"])
+                 cycles_requested=v["cycles"], setpoints=self.setpoints)
         self._publish_stats(s, v["cycles"])
         if not s["samples"]:
             self.get_logger().error("no platform_position received while running: nothing tracked")
             self.exit_code = 1
+        elif s["samples"] < 0.9 * self.setpoints:
+            self.get_logger().warn(f"only {s['samples']} measurements for {self.setpoints} setpoints: "
+                                   "targets refused (see inverse_node diagnostics) or messages lost")
         else:
             self.get_logger().info(
                 f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "

@@ -1,0 +1,98 @@
+"""Closed loop over DDS: trajectory_node -> inverse_node -> simulator_node -> trajectory_node, three
+separate processes (installed executables), a 10 mm circle at 50 Hz for three periods.
+
+Documented bounds (README "ROS 2 nodes"): tracking RMS <= ANN_RMS_BOUND_M with the ANN alone, <=
+INTEGRAL_RMS_BOUND_M and clearly below the ANN alone with the integral correction, and <=
+PHYSICS_RMS_BOUND_M with the physics-consistent inverse.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+
+MODEL_PATH = os.environ.get("PCR_TEST_MODEL_PATH", "")
+RADIUS_M, RATE_HZ, PERIOD_S, CYCLES = 0.01, 50.0, 2.0, 3
+ANN_RMS_BOUND_M = 1.5e-3
+INTEGRAL_RMS_BOUND_M = 1.0e-3
+PHYSICS_RMS_BOUND_M = 0.2e-3
+
+
+@pytest.fixture(scope="module")
+def probe():
+    p = Probe(random_domain_id())
+    yield p
+    p.close()
+
+
+def _loop(probe, tmp_path, ns, inverse_params):
+    from std_msgs.msg import Float64MultiArray
+
+    domain = probe.context.get_domain_id()
+    stats = []
+    probe.node.create_subscription(Float64MultiArray, f"{ns}/tracking_stats", stats.append, 50)
+    csv = tmp_path / f"{ns.strip('/')}.csv"
+    inv = NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, **inverse_params}, namespace=ns)
+    sim = NodeProcess("simulator_node", domain, {}, namespace=ns)
+    traj = NodeProcess("trajectory_node", domain, {
+        "shape": "circle", "size": RADIUS_M, "rate_hz": RATE_HZ, "period": PERIOD_S, "cycles": CYCLES,
+        "settle_time": 0.5, "output_csv": str(csv), "model_path": MODEL_PATH}, namespace=ns)
+    try:
+        done = probe.spin_until(lambda: not traj.alive, 120)
+        assert done, traj.log
+        assert traj.proc.returncode == 0, traj.log
+        assert inv.alive and sim.alive, inv.log + sim.log
+        probe.spin_until(lambda: stats and len(stats[-1].data) == 2 * (CYCLES + 1), 5)
+    finally:
+        rc_inv, rc_sim = inv.stop(), sim.stop()
+        traj.stop()
+    assert rc_inv == 0 and rc_sim == 0, inv.log + sim.log
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    err = rows[:, 8]
+    assert np.all(np.isfinite(rows))
+    # the target really was the 10 mm circle, and nearly every setpoint got a measurement back
+    xy = rows[:, 2:4]
+    centre = 0.5 * (xy.max(axis=0) + xy.min(axis=0))
+    np.testing.assert_allclose(np.linalg.norm(xy - centre, axis=1), RADIUS_M, rtol=0.01)
+    assert np.ptp(rows[:, 4]) < 1e-12  # horizontal circle
+    expected = CYCLES * PERIOD_S * RATE_HZ
+    assert 0.9 * expected <= len(rows) <= 1.1 * expected, len(rows)
+    rms = float(np.sqrt(np.mean(err ** 2)))
+    last = float(np.sqrt(np.mean(err[rows[:, 1] == CYCLES - 1] ** 2)))
+    final = np.asarray(stats[-1].data)
+    assert final.shape == (2 * (CYCLES + 1),)
+    np.testing.assert_allclose(final[0], rms, rtol=1e-6)  # published stats == the samples
+    np.testing.assert_allclose(final[1], err.max(), rtol=1e-6)
+    return {"rms": rms, "last_cycle_rms": last, "max": float(err.max()), "log": traj.log}
+
+
+@pytest.fixture(scope="module")
+def ann_loop(probe, tmp_path_factory):
+    return _loop(probe, tmp_path_factory.mktemp("ann"), "/loop_ann", {})
+
+
+def test_closed_loop_ann_tracks_the_circle(ann_loop):
+    assert ann_loop["rms"] <= ANN_RMS_BOUND_M, ann_loop
+    assert "tracking RMS" in ann_loop["log"]
+
+
+def test_integral_correction_tightens_tracking(probe, tmp_path, ann_loop):
+    fb = _loop(probe, tmp_path, "/loop_integral", {"feedback_enabled": True})
+    assert fb["rms"] <= INTEGRAL_RMS_BOUND_M, fb
+    assert fb["rms"] < 0.8 * ann_loop["rms"], (fb, ann_loop)
+    assert fb["last_cycle_rms"] < 0.8 * ann_loop["last_cycle_rms"], (fb, ann_loop)
+
+
+def test_closed_loop_physics_inverse(probe, tmp_path):
+    from pcr_core import InverseModel
+
+    from pcr_ros.robot_source import has_physics_inverse
+
+    robot = InverseModel.load(MODEL_PATH or None).make_robot()
+    if not has_physics_inverse(robot):
+        pytest.skip("pcr_core has no ParallelRobot.inverse yet")
+    res = _loop(probe, tmp_path, "/loop_physics", {"mode": "physics"})
+    assert res["rms"] <= PHYSICS_RMS_BOUND_M, res
