@@ -133,7 +133,8 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
     }
 
 
-def _batch_throughput(name: str, n: int, seed: int) -> dict:
+def _batch_throughput(name: str, n: int, seed: int, repeats: int = 3) -> dict:
+    """``solve_batch`` on ``n`` random configurations, ``repeats`` times; solves/s of the median run."""
     import numba
 
     from pcr_core.closed_chain import ParallelRobot
@@ -141,11 +142,16 @@ def _batch_throughput(name: str, n: int, seed: int) -> dict:
     robot = ParallelRobot.from_preset(name)
     _warm_up(robot)
     Ts = random_tensions(robot, n, seed + 2)
-    t0 = time.perf_counter()
-    batch = robot.solve_batch(Ts)
-    dt = time.perf_counter() - t0
-    return {"preset": name, "n": int(n), "wall_s": dt, "solves_per_s": n / dt,
-            "converged": int(batch.converged.sum()), "threads": int(numba.get_num_threads())}
+    walls, converged = [], 0
+    for _ in range(int(repeats)):
+        t0 = time.perf_counter()
+        batch = robot.solve_batch(Ts)
+        walls.append(time.perf_counter() - t0)
+        converged = int(batch.converged.sum())
+    dt = float(np.median(walls))
+    return {"preset": name, "n": int(n), "repeats": int(repeats), "wall_s": dt, "wall_s_runs": walls,
+            "solves_per_s": n / dt, "best_solves_per_s": n / min(walls), "converged": converged,
+            "threads": int(numba.get_num_threads())}
 
 
 def _progress(enabled: bool):
@@ -209,8 +215,9 @@ def format_statics(res: dict) -> str:
                      f"{fs['agree_1um']}/{fs['n']}")
     lines.append(f"{'paper':<9} {'SoRoSim (reported)':<22} {256.0:9.3f} {470.0:9.3f}")
     b = res["batch"]
-    lines += ["", f"solve_batch ({b['preset']}): {b['n']} configurations in {b['wall_s']:.3f} s = "
-              f"{b['solves_per_s']:.0f} solves/s on {b['threads']} threads ({b['converged']} converged)",
+    lines += ["", f"solve_batch ({b['preset']}): {b['n']} configurations in {b['wall_s']:.3f} s "
+              f"(median of {b['repeats']} runs) = {b['solves_per_s']:.0f} solves/s on {b['threads']} "
+              f"threads (best run {b['best_solves_per_s']:.0f}/s; {b['converged']} converged)",
               "", "targets:"]
     for t in res["targets"]:
         lines.append(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['target']:<55} {t['value']:.4g}")
