@@ -261,6 +261,10 @@ class ParallelRobot:
         """Compiled solve of one validated tension vector from a state (or rest); internal."""
         return _batched_newton(self, self._guess_states(state, 1), T[None])
 
+    def _solve_raw_batch(self, T: np.ndarray, states: np.ndarray) -> "ChainSolution":
+        """Compiled solve of validated tensions (N, 9) from states (N, nx); internal."""
+        return _batched_newton(self, states, T)
+
     def _equilibrium(self, res, T, elapsed) -> Equilibrium:
         eq = self._equilibria(res, T[None], elapsed)[0]
         eq.solve_time_s = elapsed

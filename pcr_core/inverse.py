@@ -9,10 +9,14 @@ Problem (SI units, base frame)::
 
 ``T_pre`` is a small pretension (default 0.5 N) that keeps every tendon taut; the cost is the
 effort above it. Nine tensions and three coordinates leave six degrees of redundancy: the cost
-resolves them. The solver is a Gauss-Newton SQP: each iteration solves the forward statics
-(warm-started), gets ``dp/dT = -[dr/dx]^-1 dr/dT`` from the same Jacobian the forward solver uses
-(implicit function theorem), and solves the bounded, equality-constrained QP of the linearised
-problem exactly (quadprog, a dual active-set method). When the linearised target cannot be met
+resolves them. The solver is an SQP: each iteration solves the forward statics (warm-started),
+gets ``dp/dT = -[dr/dx]^-1 dr/dT`` from the same Jacobian the forward solver uses (implicit
+function theorem), and solves the bounded, equality-constrained QP of the local model exactly
+(quadprog, a dual active-set method), within a trust region. The QP's Hessian is the
+Lagrangian's (cost plus constraint curvature, by finite differences of the sensitivities),
+made positive definite on the constraint null space; the problem is not convex (on-axis targets
+have a symmetric saddle and two cheaper twisted minima), so cold starts check the second-order
+condition and leave a saddle along its negative curvature. When the linearised target cannot be met
 within the bounds the step minimises the remaining position error instead, so an unreachable target
 converges to the closest reachable position, flagged ``reachable = False``. Tensions are always
 within the bounds; the solver never raises on an unreachable target or a failed iteration.
@@ -66,6 +70,7 @@ class InverseResult:
     active_upper: np.ndarray  # (9,) bool, tension at its upper bound
     equilibrium: object       # the forward Equilibrium at ``tensions`` (warm start for the next query)
     solve_time_s: float = 0.0
+    hessian: np.ndarray = None  # (9, 9) Lagrangian Hessian model (carried to the next tracking query)
 
     @property
     def bounds_active(self) -> bool:
@@ -93,14 +98,44 @@ def check_target(target) -> np.ndarray:
     return p
 
 
+@dataclass
+class _Problem:
+    """One inverse query, validated."""
+
+    p_star: np.ndarray
+    R_star: np.ndarray | None
+    cost: EffortCost
+    lo: np.ndarray
+    hi: np.ndarray
+    tol: float
+
+
+@dataclass
+class _Run:
+    """State of one SQP run."""
+
+    T: np.ndarray
+    sol: object                  # ChainSolution at T
+    B: np.ndarray                # (9, 9) Hessian model of the Lagrangian
+    nu: np.ndarray               # equality multipliers (dcost / dconstraint)
+    iterations: int = 0
+    converged: bool = False
+    feasible: bool = True
+
+
 def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | None = None,
-                  tol: float = 1e-9, reach_tol: float = 1e-6, max_iter: int = 40) -> InverseResult:
+                  tol: float = 1e-9, reach_tol: float = 1e-6, max_iter: int = 60,
+                  second_order: bool = True) -> InverseResult:
     """Least-effort tensions placing the platform at ``target`` (3,) m (and at ``rotation`` (3, 3)).
 
-    guess : a previous InverseResult (tracking warm start: its tensions and equilibrium), or
-            tensions (9,) N (e.g. from the ANN), or None (cold: all tendons at the pretension).
+    guess : a previous InverseResult (tracking warm start: its tensions, equilibrium and Hessian
+            model), or tensions (9,) N (e.g. from the ANN), or None (cold: all at the pretension).
     tol : position accuracy the SQP converges to (m); reach_tol : a final error above it marks the
           target unreachable (m).
+    second_order : on starts without a previous result, check the second-order optimality condition
+          at the first KKT point and, at a saddle (e.g. the symmetric solution of an on-axis target,
+          where twisting the platform is cheaper than compressing the legs), descend along the
+          negative-curvature direction on both sides and keep the cheaper minimum.
     """
     t0 = time.perf_counter()
     p_star = check_target(target)
@@ -114,10 +149,11 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
     cost = cost or EffortCost()
     lo_cfg, hi = robot.tension_bounds
     lo = np.maximum(lo_cfg, min(cost.pretension, hi[0]))
-    x_state = None
-    if isinstance(guess, InverseResult):
-        T = guess.tensions.copy()
-        x_state = guess.equilibrium.state
+    prob = _Problem(p_star, R_star, cost, lo, hi, float(tol))
+    x_state, B = None, None
+    tracking = isinstance(guess, InverseResult)
+    if tracking:
+        T, x_state, B = guess.tensions.copy(), guess.equilibrium.state, guess.hessian
     elif guess is not None:
         T = np.array(guess, dtype=float).reshape(-1)
         if T.shape != (9,) or not np.all(np.isfinite(T)):
@@ -125,48 +161,158 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
     else:
         T = lo.copy()
     T = np.clip(T, lo, hi)
-    W = cost.weights
-    scale = 1.0 / robot.leg_length                       # constraint rows in units of leg length
-    n_rows = 3 if R_star is None else 6
-
     sol = robot._solve_raw(T, x_state)
     if not sol.converged[0]:                             # bad warm start: fall back to a cold solve
         sol = robot._solve_raw(T, None)
-    it, converged, last_err = 0, False, np.inf
-    for it in range(1, max_iter + 1):
-        x = sol.x[0]
-        dx_dT = robot.state_sensitivity(sol.jacobian[0], sol.tension_jacobian[0])
-        S = dx_dT[robot._sl_p]
-        e = p_star - x[robot._sl_p]
-        if R_star is not None:
-            Rp = _rotation(x[robot._sl_r])
-            S = np.vstack([S, dx_dT[robot._sl_r] * robot.leg_length])
-            e = np.concatenate([e, so3_log(R_star @ Rp.T) * robot.leg_length])
-        step, feasible = _qp_step(S * scale, e * scale, T, lo, hi, W, cost.pretension)
-        err = float(np.linalg.norm(e[:3]))
-        if np.max(np.abs(step)) <= 1e-7 * hi[0] and (err <= tol or not feasible
-                                                      or err >= last_err * 0.999):
-            converged = True
+    nu0 = np.zeros(3 if R_star is None else 6)
+    if B is not None:                                    # tracking: the previous Hessian model
+        run = _sqp(robot, prob, _Run(T, sol, B, nu0), max_iter, refresh=4)
+    else:
+        # Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model
+        run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights), nu0), 3)
+        if run.feasible:
+            run.converged = False
+            run = (_second_order(robot, prob, run, max_iter) if second_order else
+                   _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4))
+        elif not run.converged:
+            run = _sqp(robot, prob, run, max_iter)
+    eq = robot._equilibrium(run.sol, run.T, 0.0)
+    err = float(np.linalg.norm(eq.position - p_star))
+    rot_err = 0.0 if R_star is None else float(np.linalg.norm(so3_log(R_star @ eq.rotation.T)))
+    reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
+    eps = 1e-9 * hi
+    T = run.T
+    return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
+                         bool(reachable), bool(run.converged and eq.converged), run.iterations,
+                         cost(T), T <= lo + eps, T >= hi - eps, eq, time.perf_counter() - t0,
+                         hessian=run.B)
+
+
+def _constraints(robot, prob: _Problem, sol, i=0):
+    """Constraint Jacobian S (m, 9) and error e (m,) in units of leg length at solution row i."""
+    x = sol.x[i]
+    dx_dT = robot.state_sensitivity(sol.jacobian[i], sol.tension_jacobian[i])
+    S, e = dx_dT[robot._sl_p], prob.p_star - x[robot._sl_p]
+    L = robot.leg_length
+    if prob.R_star is not None:
+        Rp = _rotation(x[robot._sl_r])
+        S = np.vstack([S, dx_dT[robot._sl_r] * L])
+        e = np.concatenate([e, so3_log(prob.R_star @ Rp.T) * L])
+    return S / L, e / L
+
+
+def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
+         max_step: float = 5.0) -> _Run:
+    """SQP iterations from ``run``: an exact bounded QP per step on the Hessian model ``run.B``,
+    steps limited to ``max_step`` N (a trust region; the statics is smooth and mildly nonlinear),
+    and (``refresh`` > 0) the Hessian model recomputed when ``refresh`` steps have not converged."""
+    W, Tp = prob.cost.weights, prob.cost.pretension
+    S, e = _constraints(robot, prob, run.sol)
+    last_err, since_refresh = np.inf, 0
+    for _ in range(max_iter):
+        grad = W * (run.T - Tp)
+        step, nu, feasible = _qp_step(run.B, grad, S, e, run.T, prob.lo, prob.hi)
+        run.feasible, run.nu = feasible, nu
+        err = float(np.linalg.norm(e[:3])) * robot.leg_length
+        size = np.max(np.abs(step))
+        # converged: on target with no worthwhile effort decrease left (flat directions of the
+        # cost need not be resolved further), or at the closest point of an unreachable target
+        gain = -(grad @ step + 0.5 * step @ run.B @ step)
+        if (err <= prob.tol and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(run.T), 1.0))) \
+                or (size <= 1e-7 * prob.hi[0] and (not feasible or err >= last_err * 0.999)):
+            run.converged = True
             break
         last_err = min(last_err, err)
-        # take the step; halve it while the forward statics fails to converge
-        for _ in range(6):
-            T_new = np.clip(T + step, lo, hi)
-            new = robot._solve_raw(T_new, sol.x[0])
+        step *= min(1.0, max_step / max(size, 1e-300))
+        for _ in range(6):          # halve the step while the forward statics fails to converge
+            T_new = np.clip(run.T + step, prob.lo, prob.hi)
+            new = robot._solve_raw(T_new, run.sol.x[0])
             if new.converged[0]:
                 break
             step = 0.5 * step
         else:
             break
-        T, sol = T_new, new
-    eq = robot._equilibrium(sol, T, 0.0)
-    err = float(np.linalg.norm(eq.position - p_star))
-    rot_err = 0.0 if R_star is None else float(np.linalg.norm(so3_log(R_star @ eq.rotation.T)))
-    reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
-    eps = 1e-9 * hi
-    return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
-                         bool(reachable), bool(converged and eq.converged), it, cost(T),
-                         T <= lo + eps, T >= hi - eps, eq, time.perf_counter() - t0)
+        run.T, run.sol = T_new, new
+        S, e = _constraints(robot, prob, new)
+        run.iterations += 1
+        since_refresh += 1
+        if refresh and since_refresh >= refresh:
+            run.B = _positive_model(_lagrangian_hessian(robot, prob, run), S)
+            since_refresh = 0
+    return run
+
+
+def _lagrangian_hessian(robot, prob: _Problem, run: _Run, h: float = 1e-3) -> np.ndarray:
+    """W - d(S^T nu)/dT by forward differences of the implicit-function sensitivities (9 solves)."""
+    T = run.T
+    Tp = T[None, :] + h * np.eye(9)
+    Tp = np.where(Tp > prob.hi, T[None, :] - h * np.eye(9), Tp)      # stay inside the box
+    dh = (Tp - T[None, :]).sum(axis=1)
+    batch = robot._solve_raw_batch(Tp, np.repeat(run.sol.x, 9, axis=0))
+    S0, _ = _constraints(robot, prob, run.sol)
+    H = np.diag(prob.cost.weights).astype(float)
+    for j in range(9):
+        Sj, _ = _constraints(robot, prob, batch, j)
+        H[:, j] -= (Sj - S0).T @ run.nu / dh[j]
+    return 0.5 * (H + H.T)
+
+
+def _refreshed(robot, prob: _Problem, run: _Run) -> _Run:
+    S, _ = _constraints(robot, prob, run.sol)
+    run.B = _positive_model(_lagrangian_hessian(robot, prob, run), S)
+    return run
+
+
+def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
+    """Converge with the exact Hessian model; at a saddle of the Lagrangian (negative curvature in
+    the null space of the active constraints) descend along that direction on both sides and keep
+    the cheaper minimum."""
+    H = _lagrangian_hessian(robot, prob, run)
+    S, _ = _constraints(robot, prob, run.sol)
+    B = _positive_model(H, S)
+    free = (run.T > prob.lo + 1e-9) & (run.T < prob.hi - 1e-9)
+    w0 = np.inf
+    if free.sum() > S.shape[0]:
+        Sf = S[:, free]
+        Z = np.linalg.svd(Sf)[2][Sf.shape[0]:].T                       # null space of S_free
+        w, V = np.linalg.eigh(Z.T @ H[np.ix_(free, free)] @ Z)
+        w0 = w[0]
+    if not w0 < -1e-6 * np.max(prob.cost.weights):
+        run.B = B
+        return _sqp(robot, prob, run, max_iter, refresh=4)
+    v = np.zeros(9)
+    v[free] = Z @ V[:, 0]
+    best = None
+    for sign in (1.0, -1.0):
+        T0 = np.clip(run.T + sign * v / np.max(np.abs(v)), prob.lo, prob.hi)
+        sol = robot._solve_raw(T0, run.sol.x[0])
+        if not sol.converged[0]:
+            continue
+        cand = _sqp(robot, prob, _Run(T0, sol, B.copy(), run.nu.copy(), run.iterations), max_iter,
+                    refresh=4)
+        if cand.converged and cand.feasible and (best is None or prob.cost(cand.T) < prob.cost(best.T)):
+            best = cand
+    if best is None:
+        run.B = B
+        return _sqp(robot, prob, run, max_iter, refresh=4)
+    return best
+
+
+def _positive_model(H, S, floor=1e-3):
+    """A positive definite Hessian model from H: null-space eigenvalues clipped to ``floor``,
+    plus an augmented-Lagrangian term c S^T S (which leaves the equality-constrained step alone)."""
+    Z = np.linalg.svd(S)[2][S.shape[0]:].T
+    w, V = np.linalg.eigh(Z.T @ H @ Z)
+    fl = floor * np.max(np.abs(np.diag(H)))
+    B = H + Z @ V @ np.diag(np.maximum(w, fl) - w) @ V.T @ Z.T
+    Sn = S / np.linalg.norm(S, axis=1, keepdims=True)
+    c = fl
+    for _ in range(40):
+        Bc = B + c * Sn.T @ Sn
+        if np.linalg.eigvalsh(Bc)[0] > 0.1 * fl:
+            return 0.5 * (Bc + Bc.T)
+        c *= 4.0
+    return np.diag(np.diag(np.abs(H)) + fl)
 
 
 def _rotation(phi):
@@ -174,26 +320,25 @@ def _rotation(phi):
     return so3_exp(phi)
 
 
-def _qp_step(S, e, T, lo, hi, W, pretension):
-    """Step d of the linearised problem (exact QP):
+def _qp_step(B, grad, S, e, T, lo, hi):
+    """Step d of the QP model of the problem (exact, quadprog)::
 
-    min 1/2 (T + d - T_pre)^T W (T + d - T_pre)  s.t.  S d = e,  lo <= T + d <= hi.
+        min 1/2 d^T B d + grad^T d   s.t.  S d = e,  lo <= T + d <= hi
 
-    If the equality cannot be met within the bounds, minimise |S d - e|^2 (plus a tiny effort term
-    that picks the least-effort step among the closest ones) instead. Returns (d, feasible).
+    Returns (d, nu, feasible) with nu the equality multipliers. If the linearised target cannot be
+    met within the bounds, minimise |S d - e|^2 (plus a tiny effort term that picks the least-effort
+    step among the closest ones) instead.
     """
-    n = T.size
+    n, m = T.size, S.shape[0]
     C = np.hstack([S.T, np.eye(n), -np.eye(n)])
     b = np.concatenate([e, lo - T, T - hi])
-    G = np.diag(W)
-    a = -W * (T - pretension)
     try:
-        d = quadprog.solve_qp(G, a, C, b, S.shape[0])[0]
-        return d, True
+        sol = quadprog.solve_qp(B, -grad, C, b, m)
+        return sol[0], sol[4][:m].copy(), True
     except ValueError:            # constraints inconsistent: the linearised target is out of reach
         pass
-    mu = 1e-8 * np.trace(S.T @ S) / max(np.sum(W), 1e-300)
-    G = S.T @ S + mu * np.diag(W)
-    a = S.T @ e - mu * W * (T - pretension)
-    d = quadprog.solve_qp(G, a, C[:, S.shape[0]:], b[S.shape[0]:], 0)[0]
-    return d, False
+    mu = 1e-8 * np.trace(S.T @ S) / max(np.trace(B), 1e-300)
+    G = S.T @ S + mu * B
+    a = S.T @ e - mu * grad
+    d = quadprog.solve_qp(G, a, C[:, m:], b[m:], 0)[0]
+    return d, np.zeros(m), False

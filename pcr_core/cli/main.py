@@ -13,6 +13,7 @@ import sys
 #: Modules that contribute sub-commands, in help order.
 COMMAND_MODULES = (
     "pcr_core.cli.statics",
+    "pcr_core.cli.workspace",
     "pcr_core.cli.learning",
     "pcr_core.cli.ros",
 )

@@ -1,0 +1,202 @@
+"""Reachable workspace of the platform for the tension bounds: boundary, volume, membership.
+
+The set of equilibrium platform positions over the tension box is estimated from
+
+- support points: for each of ``n_directions`` unit directions u, the tensions maximising
+  u . p(T) over the box (a vertex of the box, found by iterating T_j = T_max if (dp/dT^T u)_j > 0
+  else T_min with the implicit-function sensitivities until it stops changing), and
+- random tensions drawn towards the faces and corners of the box (Beta(0.3, 0.3)),
+
+then the convex hull of all positions (scipy.spatial). The hull is exact on its support points; a
+non-convex dent in the true set would be covered by it, so "inside the hull" is a fast pre-check
+and the physics inverse has the final word (it reports ``reachable``).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import ConvexHull, Delaunay
+
+from pcr_core.errors import PCRInputError
+
+FORMAT = "pcr-workspace-1"
+#: default lower tension bound of the workspace: the inverse's pretension floor (N)
+DEFAULT_MIN_TENSION = 0.5
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """n nearly uniform unit vectors (n, 3)."""
+    i = np.arange(n) + 0.5
+    phi = np.arccos(1.0 - 2.0 * i / n)
+    theta = np.pi * (1.0 + 5.0**0.5) * i
+    return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], axis=-1)
+
+
+@dataclass
+class Workspace:
+    """Convex-hull model of the reachable platform positions (m, base frame)."""
+
+    points: np.ndarray          # (M, 3) sampled equilibrium positions
+    tensions: np.ndarray        # (M, 9) their tensions
+    fingerprint: str            # robot fingerprint this workspace belongs to
+    metadata: dict
+
+    def __post_init__(self):
+        self.hull = ConvexHull(self.points)
+        self._delaunay = Delaunay(self.points[self.hull.vertices])
+
+    @property
+    def volume(self) -> float:
+        """Hull volume, m^3."""
+        return float(self.hull.volume)
+
+    @property
+    def bounds(self):
+        """(min (3,), max (3,)) of the hull, m."""
+        return self.points.min(axis=0), self.points.max(axis=0)
+
+    def signed_distance(self, p) -> np.ndarray:
+        """Signed distance to the hull planes (m): < 0 inside; exact outside near a face,
+        a lower bound elsewhere. p (3,) or (N, 3)."""
+        p = np.atleast_2d(np.asarray(p, dtype=float))
+        eq = self.hull.equations                         # unit normals n, offsets c: n.p + c <= 0
+        return (p @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+
+    def contains(self, p, margin: float = 0.0) -> np.ndarray:
+        """True where p lies inside the hull shrunk by ``margin`` (m). p (3,) or (N, 3)."""
+        d = self.signed_distance(p)
+        out = d <= -margin
+        return out[0] if np.ndim(p) == 1 else out
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = dict(self.metadata, format=FORMAT, fingerprint=self.fingerprint,
+                    volume_m3=self.volume, bounds_m=[b.tolist() for b in self.bounds])
+        v = self.hull.vertices                           # the hull is all that is kept
+        with open(path, "wb") as fh:
+            np.savez_compressed(fh, points=self.points[v], tensions=self.tensions[v],
+                                metadata=np.array(json.dumps(meta)))
+        return path
+
+    @classmethod
+    def load(cls, path, robot=None) -> "Workspace":
+        """Load a saved workspace; with ``robot`` its fingerprint must match."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["metadata"]))
+                ws = cls(z["points"], z["tensions"], meta["fingerprint"], meta)
+        except Exception as exc:  # missing, truncated or corrupt file
+            raise PCRInputError(f"cannot load workspace {path}: {exc}") from exc
+        if meta.get("format") != FORMAT:
+            raise PCRInputError(f"{path} is not a pcr workspace file")
+        if robot is not None and ws.fingerprint != robot.fingerprint():
+            raise PCRInputError(f"workspace {path} was computed for another robot "
+                                f"(fingerprint {ws.fingerprint[:12]}, robot {robot.fingerprint()[:12]})")
+        return ws
+
+
+def tension_box(robot, min_tension=None):
+    """The tension box (lo (9,), hi (9,)) N; ``min_tension`` raises the lower bound (the inverse's
+    pretension floor, so that the workspace is the one the inverse can reach)."""
+    lo, hi = robot.tension_bounds
+    if min_tension is not None:
+        lo = np.maximum(lo, min(float(min_tension), hi[0]))
+    return lo, hi
+
+
+def support_tensions(robot, directions: np.ndarray, lo, hi, max_iter: int = 8) -> np.ndarray:
+    """Box-vertex tensions maximising u . p(T) for each direction u (D, 3) -> (D, 9)."""
+    T = np.tile(0.5 * (lo + hi), (directions.shape[0], 1))
+    for _ in range(max_iter):
+        batch = robot.solve_batch(T)
+        _, jac, dT = robot.residual(batch.states, T)
+        dp = robot.state_sensitivity(jac, dT)[:, robot._sl_p]          # (D, 3, 9)
+        grad = np.einsum("dk,dkj->dj", directions, dp)
+        T_new = np.where(grad > 0, hi, lo)
+        if np.array_equal(T_new, T):
+            break
+        T = T_new
+    return T
+
+
+def compute_workspace(robot, n_directions: int = 400, n_random: int = 4000, seed: int = 0,
+                      min_tension=DEFAULT_MIN_TENSION, progress: bool = False) -> Workspace:
+    """Sample the reachable set and build its hull (see the module docstring).
+
+    ``min_tension`` (N, default: the inverse's pretension) raises the lower tension bound; pass
+    None for the full [T_min, T_max] box.
+    """
+    rng = np.random.default_rng(seed)
+    lo, hi = tension_box(robot, min_tension)
+    T_support = support_tensions(robot, fibonacci_sphere(n_directions), lo, hi)
+    T_random = lo + (hi - lo) * rng.beta(0.3, 0.3, size=(n_random, 9))
+    T = np.vstack([T_support, T_random, 0.5 * (lo + hi)[None]])
+    chunks = np.array_split(np.arange(T.shape[0]), max(1, T.shape[0] // 500))
+    if progress:
+        from tqdm import tqdm
+        chunks = tqdm(chunks, desc="workspace", unit="chunk")
+    pos, ok = [], []
+    for idx in chunks:
+        b = robot.solve_batch(T[idx])
+        pos.append(b.positions)
+        ok.append(b.converged)
+    pos, ok = np.vstack(pos), np.concatenate(ok)
+    meta = {"n_directions": int(n_directions), "n_random": int(n_random), "seed": int(seed),
+            "non_converged": int((~ok).sum()), "tension_box_N": [float(lo[0]), float(hi[0])],
+            "preset": robot.config.name}
+    return Workspace(pos[ok], T[ok], robot.fingerprint(), meta)
+
+
+def default_workspace_path() -> Path:
+    return Path(__file__).resolve().parent / "models" / "workspace_default.npz"
+
+
+def load_default_workspace(robot) -> Workspace | None:
+    """The shipped workspace of the default robot, or None if the robot differs / it is missing."""
+    path = default_workspace_path()
+    if not path.exists():
+        return None
+    try:
+        return Workspace.load(path, robot)
+    except PCRInputError:
+        return None
+
+
+def plot_workspace(ws: Workspace, path, n_slices: int = 3) -> Path:
+    """3-D view of the hull and x-y slices at several heights (PNG)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    mm = 1e3
+    P = ws.points * mm
+    fig = plt.figure(figsize=(12, 4.5))
+    ax = fig.add_subplot(1, n_slices + 1, 1, projection="3d")
+    ax.plot_trisurf(P[:, 0], P[:, 1], P[:, 2], triangles=ws.hull.simplices, alpha=0.25,
+                    color="tab:blue", edgecolor="none")
+    ax.scatter(*P[ws.hull.vertices].T, s=2, color="k")
+    ax.set_xlabel("x [mm]"), ax.set_ylabel("y [mm]"), ax.set_zlabel("z [mm]")
+    ax.set_title(f"reachable workspace\nvolume {ws.volume * 1e9:.0f} mm^3")
+    lo, hi = ws.bounds
+    zs = np.linspace(lo[2], hi[2], n_slices + 2)[1:-1]
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 160), np.linspace(lo[1], hi[1], 160))
+    for k, z in enumerate(zs):
+        a = fig.add_subplot(1, n_slices + 1, k + 2)
+        pts = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, z)], axis=-1)
+        inside = ws.contains(pts).reshape(gx.shape)
+        a.contourf(gx * mm, gy * mm, inside.astype(float), levels=[0.5, 1.5], colors=["tab:blue"], alpha=0.5)
+        a.set_aspect("equal")
+        a.set_title(f"slice z = {z * mm:.2f} mm")
+        a.set_xlabel("x [mm]"), a.set_ylabel("y [mm]")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

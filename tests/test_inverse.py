@@ -1,0 +1,177 @@
+"""Physics-consistent inverse statics and the reachable workspace (real solver, no mocks)."""
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from pcr_core import ParallelRobot, PCRInputError
+from pcr_core.inverse import EffortCost
+from pcr_core.workspace import (Workspace, compute_workspace, default_workspace_path,
+                                load_default_workspace)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return ParallelRobot.from_preset("accurate")
+
+
+@pytest.fixture(scope="module")
+def samples(robot):
+    """Reachable targets: equilibria of random tensions above the pretension floor."""
+    rng = np.random.default_rng(11)
+    T = rng.uniform(0.5, 20.0, (6, 9))
+    batch = robot.solve_batch(T)
+    assert batch.converged.all()
+    return T, batch.positions
+
+
+@pytest.fixture(scope="module")
+def small_workspace(robot):
+    return compute_workspace(robot, n_directions=60, n_random=300, seed=1)
+
+
+def in_bounds(robot, T):
+    lo, hi = robot.tension_bounds
+    return np.all(np.isfinite(T)) and np.all(T >= lo - 1e-12) and np.all(T <= hi + 1e-12)
+
+
+def test_reachable_targets_are_met_exactly(robot, samples):
+    _, targets = samples
+    for p in targets:
+        res = robot.inverse(p)
+        assert res.reachable and res.converged
+        assert res.error < 1e-8
+        assert in_bounds(robot, res.tensions)
+        assert np.all(res.tensions >= 0.5 - 1e-12)      # pretension floor
+        # re-simulate from scratch: the tensions really put the platform on the target
+        check = robot.solve(res.tensions)
+        assert np.linalg.norm(check.position - p) < 1e-8
+
+
+def test_effort_is_minimised_kkt(robot, samples):
+    """Stationarity of the Lagrangian with sign-correct bound multipliers."""
+    _, targets = samples
+    res = robot.inverse(targets[0])
+    dp, _ = robot.sensitivity(res.equilibrium)
+    grad = EffortCost().weights * (res.tensions - 0.5)
+    free = ~(res.active_lower | res.active_upper)
+    # on the free tensions the cost gradient lies in the row space of dp/dT
+    nu, *_ = np.linalg.lstsq(dp[:, free].T, grad[free], rcond=None)
+    assert np.linalg.norm(dp[:, free].T @ nu - grad[free]) < 1e-6 * max(1.0, np.linalg.norm(grad))
+    mu = grad - dp.T @ nu                                  # bound multipliers
+    assert np.all(mu[res.active_lower] >= -1e-6)           # lower bounds push up
+    assert np.all(mu[res.active_upper] <= 1e-6)
+
+
+def test_cost_no_worse_than_general_optimiser(robot, samples):
+    """SLSQP on the same problem (forward solves inside) finds no cheaper feasible tensions."""
+    T_data, targets = samples
+    p_star = targets[1]
+    res = robot.inverse(p_star)
+    cost = EffortCost()
+
+    def constraint(T):
+        return (robot.solve(np.clip(T, 0.0, 20.0)).position - p_star) * 1e3
+
+    opt = minimize(cost, T_data[1], method="SLSQP", bounds=[(0.5, 20.0)] * 9,
+                   constraints=[{"type": "eq", "fun": constraint}], options={"ftol": 1e-10, "maxiter": 200})
+    assert opt.success
+    assert np.linalg.norm(constraint(opt.x)) < 1e-3        # SLSQP met the target to 1 um
+    assert res.cost <= opt.fun * (1 + 1e-6) + 1e-9
+    assert res.cost < cost(T_data[1])                       # and beats the sampled tensions
+
+
+def test_tracking_warm_start_equals_cold(robot, samples):
+    _, targets = samples
+    prev = robot.inverse(targets[2])
+    for k in range(1, 6):
+        p = targets[2] + 1e-3 * np.array([np.cos(k), np.sin(k), 0.0]) * 0.5
+        prev = robot.inverse(p, guess=prev)
+        assert prev.reachable
+    cold = robot.inverse(prev.target)
+    assert cold.reachable and np.linalg.norm(cold.position - prev.position) < 1e-9
+    # the effort minimum can be one of two mirror-image twisted solutions (opposite platform
+    # twist); tracking stays on its branch, the cold solve takes the cheaper one: equal effort
+    assert cold.cost <= prev.cost * (1 + 1e-9)
+    assert abs(cold.cost - prev.cost) <= 1e-4 * cold.cost
+    # restarted on the cold solution, tracking returns it unchanged
+    again = robot.inverse(cold.target, guess=cold)
+    assert np.abs(again.tensions - cold.tensions).max() < 1e-6
+
+
+def test_ann_style_guess(robot, samples):
+    T_data, targets = samples
+    res = robot.inverse(targets[3], guess=T_data[3] + 0.3)
+    assert res.reachable and res.error < 1e-8
+
+
+def test_unreachable_targets_flagged_with_closest_point(robot, small_workspace):
+    c = small_workspace.points.mean(axis=0)
+    for target in (c + np.array([0.06, 0.0, 0.0]), c + np.array([0.0, 0.0, 0.02]),
+                   np.array([5.0, -3.0, 100.0])):
+        res = robot.inverse(target)
+        assert not res.reachable
+        assert in_bounds(robot, res.tensions)
+        assert np.isclose(res.error, np.linalg.norm(res.position - target))
+        # no sampled reachable position is closer to the target than the returned one
+        d_samples = np.linalg.norm(small_workspace.points - target, axis=1).min()
+        assert res.error <= d_samples + 1e-6
+        # and the returned point is an equilibrium of the returned tensions
+        assert np.linalg.norm(robot.solve(res.tensions).position - res.position) < 1e-9
+
+
+def test_orientation_target(robot, samples):
+    T_data, _ = samples
+    eq = robot.solve(T_data[4])
+    res = robot.inverse(eq.position, rotation=eq.rotation)
+    assert res.reachable
+    assert res.error < 1e-8 and res.rotation_error < 1e-7
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0, 0.3], [0, np.inf, 0.3], [0, 0.3], [[0, 0, 0.3]] * 2, "abc"])
+def test_bad_targets_raise(robot, bad):
+    with pytest.raises(PCRInputError):
+        robot.inverse(bad)
+
+
+def test_bad_options_raise(robot):
+    with pytest.raises(PCRInputError):
+        robot.inverse([0, 0, 0.298], rotation=np.ones((3, 3)))
+    with pytest.raises(PCRInputError):
+        EffortCost(pretension=-1.0)
+    with pytest.raises(PCRInputError):
+        robot.inverse([0, 0, 0.298], guess=[1.0] * 8)
+
+
+def test_workspace_contains_its_samples_and_round_trips(robot, small_workspace, tmp_path):
+    ws = small_workspace
+    assert ws.contains(ws.points, margin=-1e-9).all()
+    assert ws.volume > 0
+    lo, hi = ws.bounds
+    assert np.all(lo < hi)
+    path = ws.save(tmp_path / "ws.npz")
+    back = Workspace.load(path, robot)
+    assert np.isclose(back.volume, ws.volume)
+    assert not back.contains(hi + 0.01)
+
+
+def test_workspace_file_errors(robot, small_workspace, tmp_path):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a workspace")
+    with pytest.raises(PCRInputError):
+        Workspace.load(bad)
+    path = small_workspace.save(tmp_path / "ws.npz")
+    trunc = tmp_path / "trunc.npz"
+    trunc.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(PCRInputError):
+        Workspace.load(trunc)
+    other = ParallelRobot.from_preset("paper")
+    with pytest.raises(PCRInputError, match="another robot"):
+        Workspace.load(path, other)
+
+
+def test_shipped_workspace_matches_default_robot(robot, samples):
+    assert default_workspace_path().exists()
+    ws = load_default_workspace(robot)
+    assert ws is not None
+    _, targets = samples
+    assert ws.contains(targets).all()          # equilibria of in-box tensions lie inside
