@@ -253,6 +253,8 @@ class ParallelRobot:
         x0 = self._guess_states(guess, N)
         t0 = time.perf_counter()
         parts = [_batched_newton(self, x0[i:i + chunk], T[i:i + chunk]) for i in range(0, N, chunk)]
+        if not parts:                                       # an empty batch
+            parts = [_batched_newton(self, x0, T)]
         elapsed = time.perf_counter() - t0
         res = _concat(parts)
         return self._equilibria(res, T, elapsed, batch=True)

@@ -25,6 +25,43 @@ ACCURATE_ORDERS = {"bend_x": 1, "bend_y": 1, "torsion": 1, "shear_x": 1, "shear_
                    "elongation": 1}
 
 
+_VECTORS = ("leg_angles_deg", "tendon_angles_deg", "gravity", "external_force", "external_moment")
+
+
+def _number(key, value, integer=False):
+    """A finite number from a config value (numeric strings such as YAML's '1e6' accepted)."""
+    if isinstance(value, bool) or value is None or isinstance(value, (list, dict, tuple)):
+        raise PCRInputError(f"{key} must be a number, got {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise PCRInputError(f"{key} must be a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise PCRInputError(f"{key} must be finite, got {value!r}")
+    if integer:
+        if x != int(x):
+            raise PCRInputError(f"{key} must be an integer, got {value!r}")
+        return int(x)
+    return x
+
+
+def _coerce(key, value):
+    """Type-check and convert one configuration entry (raises PCRInputError)."""
+    if key == "name":
+        return str(value)
+    if key in _VECTORS:
+        if not isinstance(value, (list, tuple)):
+            raise PCRInputError(f"{key} must be a list of 3 numbers, got {value!r}")
+        return tuple(_number(key, v) for v in value)
+    if key == "orders":
+        if not isinstance(value, dict):
+            raise PCRInputError(f"orders must map strain modes {MODES} to integers, got {value!r}")
+        return {str(m): _number(f"orders.{m}", o, integer=True) for m, o in value.items()}
+    if key == "n_gauss":
+        return _number(key, value, integer=True)
+    return _number(key, value)
+
+
 @dataclass
 class RobotConfig:
     """All parameters of the three-leg tendon-driven PCR. Every field has the paper's default."""
@@ -80,10 +117,7 @@ class RobotConfig:
         if unknown:
             raise PCRInputError(f"unknown robot parameters {unknown}; known: {sorted(known)}")
         values = dataclasses.asdict(base)
-        values.update(data)
-        for key in ("leg_angles_deg", "tendon_angles_deg", "gravity", "external_force",
-                    "external_moment"):
-            values[key] = tuple(float(v) for v in values[key])
+        values.update({key: _coerce(key, value) for key, value in data.items()})
         return cls(**values)
 
     @classmethod

@@ -270,8 +270,6 @@ def test_bad_batch_and_guess_raise(accurate):
     assert isinstance(PCRInputError("x"), ValueError)
 
 
-@pytest.mark.xfail(strict=True, reason="core bug: solve_batch of an empty (0, 9) array raises "
-                   "ValueError('need at least one array to concatenate') from _concat")
 def test_empty_batch(accurate):
     batch = accurate.solve_batch(np.zeros((0, 9)))
     assert len(batch) == 0 and batch.positions.shape == (0, 3)
@@ -329,19 +327,11 @@ def test_config_from_yaml_and_json(tmp_path):
     ("preset.json", '{"preset": "nope"}'),
     ("orders.json", '{"orders": {"bend_z": 1}}'),
     ("bounds.json", '{"tension_min": 5, "tension_max": 1}'),
-    pytest.param("null_orders.yaml", "orders:\n", marks=pytest.mark.xfail(
-        strict=True, reason="core bug: config.from_dict lets None through; validate() raises "
-        "TypeError ('NoneType' object is not iterable), not PCRInputError")),
-    pytest.param("null_angles.yaml", "leg_angles_deg:\n", marks=pytest.mark.xfail(
-        strict=True, reason="core bug: TypeError instead of PCRInputError in from_dict")),
-    pytest.param("text_gravity.json", '{"gravity": "abc"}', marks=pytest.mark.xfail(
-        strict=True, reason="core bug: float() in from_dict raises a bare ValueError, not "
-        "PCRInputError (the CLI then prints a traceback)")),
-    pytest.param("text_order.json", '{"orders": {"bend_x": "a"}}', marks=pytest.mark.xfail(
-        strict=True, reason="core bug: int() in validate() raises a bare ValueError")),
-    pytest.param("fractional_gauss.json", '{"n_gauss": 5.5}', marks=pytest.mark.xfail(
-        strict=True, reason="core bug: non-integer n_gauss accepted (used as int(5.5) = 5 while "
-        "the fingerprint records 5.5)")),
+    ("null_orders.yaml", "orders:\n"),
+    ("null_angles.yaml", "leg_angles_deg:\n"),
+    ("text_gravity.json", '{"gravity": "abc"}'),
+    ("text_order.json", '{"orders": {"bend_x": "a"}}'),
+    ("fractional_gauss.json", '{"n_gauss": 5.5}'),
 ])
 def test_bad_config_files_raise(tmp_path, name, text):
     path = tmp_path / name
@@ -350,9 +340,6 @@ def test_bad_config_files_raise(tmp_path, name, text):
         ParallelRobot.from_file(path)
 
 
-@pytest.mark.xfail(strict=True, reason="core bug: PyYAML reads '1e6' (no dot / exponent sign, "
-                   "YAML 1.1) as a string and RobotConfig rejects it ('must be a positive finite "
-                   "number, got '1e6''); config.from_dict should coerce numeric strings")
 def test_yaml_plain_scientific_notation_accepted(tmp_path):
     path = tmp_path / "robot.yaml"
     path.write_text("youngs_modulus: 2e6\n")
