@@ -209,3 +209,21 @@ def test_backbone_ends():
     assert pts.shape == (15, 3)
     np.testing.assert_allclose(pts[0], 0.0, atol=1e-15)
     np.testing.assert_allclose(pts[-1], sol.tip_position, atol=1e-12)
+
+
+def test_galerkin_form_matches_sorosim_tip_projection():
+    """Our internal-wrench (Galerkin) residual and SoRoSim's K q = J(L)^T F_tip agree up to the
+    quadrature error: at our equilibrium the SoRoSim residual shrinks as Gauss points are added."""
+    f = np.array([5 * EI / L**2, 0.0, -3.0])      # N, world frame
+    m = np.array([0.0, 0.2, 0.05])                # N m, world frame
+    mismatch = []
+    for n_gauss in (5, 8, 12):
+        rod = Rod(orders=all_modes(2), n_gauss=n_gauss)
+        sol = rod.solve(tip_force=f, tip_moment=m)
+        assert sol.converged
+        g, J = rod.model.kinematics(sol.q, np.eye(4))
+        R = g[-1, :3, :3]
+        generalised = J[-1].T @ np.concatenate([R.T @ m, R.T @ f])   # body-frame tip wrench
+        Kq = rod.model.K @ sol.q
+        mismatch.append(np.abs(Kq - generalised).max() / np.abs(Kq).max())
+    assert mismatch[0] < 1e-3 and all(b < 0.5 * a for a, b in zip(mismatch, mismatch[1:])), mismatch
