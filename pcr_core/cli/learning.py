@@ -114,7 +114,7 @@ def cmd_evaluate(args) -> int:
     report, arrays = evaluate_model(model, robot, ds, n_fresh=args.fresh, seed=args.seed,
                                     timing_samples=args.timing_samples, batch_n=args.batch,
                                     progress=not args.no_progress)
-    plots = {} if args.no_plots else evaluation_plots(report, arrays, args.out)
+    plots = {} if args.no_plots else evaluation_plots(report, arrays, args.plots_out or args.out)
     files = write_reports(report, plots, args.out)
     if args.json:
         slim = {k: v for k, v in report.items() if k != "history"}
@@ -124,7 +124,7 @@ def cmd_evaluate(args) -> int:
         print(markdown_report(report), end="")
         if ds is None:
             print("\n(no dataset given/found: test-split metrics skipped; pass --data DIR)")
-        print(f"\nreports: {files['json']}, {files['markdown']}; {len(plots)} plots in {args.out}")
+        print(f"\nreports: {files['json']}, {files['markdown']}; {len(plots)} plots in {args.plots_out or args.out}")
     return 0
 
 
@@ -206,7 +206,7 @@ def register(subparsers, bench_subparsers) -> None:
     g.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask distributed scheduler address (e.g. tcp://host:8786) instead of local processes")
-    g.add_argument("--mode", choices=("paper",), default="paper",
+    g.add_argument("--mode", choices=("paper", "inverse"), default="paper",
                    help="paper: uniform random tensions (the 'inverse' label mode comes with the physics inverse)")
     g.add_argument("--json", action="store_true", help="print the summary as JSON")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -225,7 +225,7 @@ def register(subparsers, bench_subparsers) -> None:
     t.add_argument("--batch-size", type=int, default=32, help="mini-batch size (default 32)")
     t.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay (default 0)")
     t.add_argument("--split", default="0.7,0.15,0.15", help="train,val,test fractions (default 0.7,0.15,0.15)")
-    t.add_argument("--margin", type=float, default=None, help="workspace hull margin, m (default 0.001)")
+    t.add_argument("--margin", type=float, default=None, help="workspace hull margin, m (default 0.0005)")
     t.add_argument("--json", action="store_true")
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=cmd_train)
@@ -239,6 +239,7 @@ def register(subparsers, bench_subparsers) -> None:
     e.add_argument("--timing-samples", type=int, default=100, help="samples for the paper-style timing (100)")
     e.add_argument("--batch", type=int, default=1_000_000, help="batch size for the throughput (default 1e6)")
     e.add_argument("--out", default="out/evaluation", help="report + plot directory (default out/evaluation)")
+    e.add_argument("--plots-out", default=None, help="directory for the PNGs (default: --out)")
     e.add_argument("--no-plots", action="store_true")
     e.add_argument("--json", action="store_true")
     e.add_argument("--no-progress", action="store_true")

@@ -111,3 +111,10 @@ def predict_one(x, p, meta, out):
     b = np.empty(w)
     _forward(p, meta, x[0], x[1], x[2], a, b, out)
     return d
+
+
+@njit(cache=True)
+def hull_distances(x, p, meta, out):
+    """x (N, 3) -> out (N,): largest hull distance of each row (m), as in ``predict_one``."""
+    for r in range(x.shape[0]):
+        out[r] = _hull_distance(p, meta, x[r, 0], x[r, 1], x[r, 2])

@@ -9,7 +9,7 @@ folded into the first and last layers, run in one compiled numba call for a sing
 - Outputs are clipped to the model's tension bounds (the robot's ``tension_bounds``), so a
   prediction is always a valid command.
 - NaN/inf, wrong shape or non-numeric targets raise ``PCRInputError``.
-- Targets outside the training workspace (convex hull of the training positions + a 1 mm margin,
+- Targets outside the training workspace (convex hull of the training positions + a 0.5 mm margin,
   see ``workspace``) are *not* silently extrapolated: by default ``predict`` raises
   ``OutsideWorkspaceError`` (a ``PCRInputError``). With ``outside="allow"`` it predicts anyway and
   ``return_info=True`` reports the flag per target; ``in_workspace(target)`` tests without predicting.
@@ -23,7 +23,7 @@ from scipy.special import expit
 
 from pcr_core.errors import PCRInputError
 from pcr_core.learning.architecture import Architecture, forward_numpy
-from pcr_core.learning.kernels import pack, predict_one
+from pcr_core.learning.kernels import hull_distances, pack, predict_one
 from pcr_core.learning.model_file import load_model_file, resolve_model_path
 from pcr_core.learning.normalization import Normalization
 from pcr_core.learning.workspace import Workspace
@@ -213,7 +213,7 @@ class InverseModel:
             raise PCRInputError(f"outside must be 'raise' or 'allow', got {outside!r}")
         x = self._validate(x)
         single = x.ndim == 1
-        x2 = x.reshape(-1, 3)
+        x2 = np.ascontiguousarray(x.reshape(-1, 3))
         y, dist, clipped = self._predict_many(x2, need_clipped=return_info)
         inside = dist <= 0.0
         if outside == "raise" and not inside.all():
@@ -236,9 +236,7 @@ class InverseModel:
 
     def _distance_many(self, x2: np.ndarray) -> np.ndarray:
         out = np.empty(x2.shape[0])
-        for s in range(0, x2.shape[0], _BLOCK):
-            blk = x2[s:s + _BLOCK]
-            out[s:s + _BLOCK] = (blk @ self._ws_n.T + self._ws_d).max(axis=1)
+        hull_distances(np.ascontiguousarray(x2, dtype=np.float64), self._kp, self._kmeta, out)
         return out
 
     def _predict_many(self, x2: np.ndarray, need_clipped: bool = False):
@@ -253,9 +251,7 @@ class InverseModel:
         lo, hi = self.tension_lo, self.tension_hi
         for s in range(0, n, _BLOCK):
             blk = x2[s:s + _BLOCK]
-            d = blk @ self._ws_n.T
-            d += self._ws_d
-            d.max(axis=1, out=dist[s:s + _BLOCK])
+            hull_distances(blk, self._kp, self._kmeta, dist[s:s + _BLOCK])
             h = blk
             for wt, b, act in zip(self._wt, self._b, self._acts):
                 h = h @ wt

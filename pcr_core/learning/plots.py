@@ -21,7 +21,7 @@ def loss_curves(history: dict, best_epoch: int, path, paper=(62, 0.62467)) -> Pa
     tr = np.asarray(history["train_mse_n2"])
     va = np.asarray(history["val_mse_n2"])
     ep = np.arange(1, tr.size + 1)
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
     ax.plot(ep, tr, label="training MSE")
     ax.plot(ep, va, label="validation MSE")
     if best_epoch:
@@ -47,7 +47,7 @@ def predicted_vs_simulated(targets: np.ndarray, achieved: np.ndarray, path, titl
     plt = _plt()
     t = np.asarray(targets) * 1e3
     a = np.asarray(achieved) * 1e3
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), dpi=110)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), dpi=100)
     for i, (ax, name) in enumerate(zip(axes, "xyz")):
         ax.scatter(t[:, i], a[:, i], s=6, alpha=0.6)
         lo = min(t[:, i].min(), a[:, i].min())
@@ -69,7 +69,7 @@ def predicted_vs_simulated(targets: np.ndarray, achieved: np.ndarray, path, titl
 def tensions_pred_vs_true(pred: np.ndarray, true: np.ndarray, path, title: str) -> Path:
     """Predicted vs generating tension, all nine tendons pooled (shows the ill-posedness)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 5), dpi=110)
+    fig, ax = plt.subplots(figsize=(5.5, 5), dpi=100)
     ax.scatter(np.asarray(true).ravel(), np.asarray(pred).ravel(), s=3, alpha=0.3)
     lo = float(min(np.min(true), np.min(pred)))
     hi = float(max(np.max(true), np.max(pred)))
@@ -91,7 +91,7 @@ def workspace_3d(positions: np.ndarray, converged: np.ndarray, path) -> Path:
     plt = _plt()
     p = np.asarray(positions) * 1e3
     c = np.asarray(converged, bool)
-    fig = plt.figure(figsize=(7.5, 6.5), dpi=110)
+    fig = plt.figure(figsize=(7.5, 6.5), dpi=100)
     ax = fig.add_subplot(projection="3d")
     sc = ax.scatter(p[c, 0], p[c, 1], p[c, 2], c=p[c, 2], s=4, cmap="viridis", alpha=0.8)
     if (~c).any():
@@ -99,9 +99,9 @@ def workspace_3d(positions: np.ndarray, converged: np.ndarray, path) -> Path:
         ax.legend()
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
+    ax.set_zlabel("z (mm)", labelpad=10)
     ax.set_title(f"Workspace sampled by random tensions ({int(c.sum())} samples)")
-    fig.colorbar(sc, ax=ax, shrink=0.6, label="z (mm)")
+    fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.12, label="z (mm)")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -111,7 +111,7 @@ def workspace_3d(positions: np.ndarray, converged: np.ndarray, path) -> Path:
 def error_histogram(errors_mm: dict, path) -> Path:
     """Histogram of position errors after re-simulation (mm), one series per target set."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=100)
     for name, e in errors_mm.items():
         ax.hist(np.asarray(e), bins=40, alpha=0.55, label=f"{name} (median {np.median(e):.3g} mm)")
     ax.set_xlabel("distance from target after re-simulation (mm)")

@@ -1,6 +1,7 @@
 """JSON + markdown reports of an evaluation."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pcr_core.dataset import write_json
@@ -15,6 +16,7 @@ def _fmt(v, nd=4):
 
 
 def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str:
+    """Markdown summary; figure links are relative to directory ``rel_to`` (default: bare names)."""
     m = report["model"]
     tr = m["training"]
     lines = [
@@ -67,7 +69,7 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
     if plots:
         lines += ["", "## Figures", ""]
         for name, p in plots.items():
-            rel = Path(p).name if rel_to is None else Path(p).relative_to(rel_to)
+            rel = Path(p).name if rel_to is None else Path(os.path.relpath(Path(p).resolve(), Path(rel_to).resolve()))
             lines.append(f"![{name}]({rel})")
     return "\n".join(lines) + "\n"
 
@@ -78,5 +80,5 @@ def write_reports(report: dict, plots: dict, out_dir) -> dict:
     full = dict(report)
     full["plots"] = plots
     write_json(out / "report.json", full)
-    (out / "report.md").write_text(markdown_report(report, plots))
+    (out / "report.md").write_text(markdown_report(report, plots, rel_to=out))
     return {"json": str(out / "report.json"), "markdown": str(out / "report.md")}

@@ -16,7 +16,7 @@ import numpy as np
 from pcr_core.errors import PCRInputError
 
 #: Default tolerance around the hull, m.
-DEFAULT_MARGIN_M = 1e-3
+DEFAULT_MARGIN_M = 5e-4
 
 
 @dataclass(frozen=True)
