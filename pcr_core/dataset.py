@@ -1,8 +1,14 @@
-"""Forward-statics datasets: random tensions -> physics -> platform pose (the paper's data).
+"""Datasets of platform positions and tensions: the paper's, and a well-posed one.
 
 Paper mode: ``n`` samples of nine tensions drawn uniformly in ``robot.tension_bounds`` and solved by
 ``robot.solve_batch`` (``accurate`` preset by default). Every sample is kept; non-converged ones
 carry ``converged = False`` and are counted in the summary (training uses converged rows only).
+
+Inverse mode: ``n`` targets drawn uniformly inside the reachable workspace (its hull shrunk by
+``INVERSE_MARGIN``; :mod:`pcr_core.workspace`), each labelled with the least-effort tensions of the
+physics inverse (``robot.inverse``), so that every sample is the effort-optimal tension vector for
+its position; ``converged`` is True where the inverse reached the target, ``residual_norm`` holds the
+position error (m).
 
 On disk (a directory, readable with numpy + json alone)::
 
@@ -43,7 +49,10 @@ DEFAULT_CHUNK_SIZE = 250
 DEFAULT_PRESET = "accurate"
 #: Arrays of a chunk, in file order.
 ARRAY_NAMES = ("tensions", "positions", "rotations", "converged", "iterations", "residual_norm")
-MODES = ("paper",)  # "inverse" (physics-inverse labels) arrives with ParallelRobot.inverse
+MODES = ("paper", "inverse")
+#: inverse mode: targets are drawn this far (m) inside the reachable-workspace hull (the convex
+#: hull overestimates the slightly non-convex set near its bottom faces by up to ~0.3 mm)
+INVERSE_MARGIN = 5e-4
 
 
 # --------------------------------------------------------------------------------------------- io
@@ -177,6 +186,27 @@ def solve_chunk(robot, index: int, size: int, seed: int, lo, hi) -> dict:
         "converged": np.asarray(batch.converged, dtype=bool).reshape(size),
         "iterations": np.asarray(batch.iterations, dtype=np.int64).reshape(size),
         "residual_norm": np.asarray(batch.residual_norm, dtype=np.float64).reshape(size),
+    }
+    return {"index": int(index), "arrays": arrays, "time_s": time.perf_counter() - t0, "pid": os.getpid()}
+
+
+def inverse_chunk(robot, index: int, size: int, seed: int, lo, hi, workspace=None) -> dict:
+    """Worker task of the inverse mode: targets uniform in the workspace hull, physics labels."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(chunk_seed(seed, index))
+    pmin, pmax = workspace.bounds
+    targets = np.empty((0, 3))
+    while targets.shape[0] < size:
+        cand = pmin + (pmax - pmin) * rng.random((4 * size, 3))
+        targets = np.vstack([targets, cand[workspace.contains(cand, margin=INVERSE_MARGIN)]])
+    rows = [robot.inverse(p) for p in targets[:size]]
+    arrays = {
+        "tensions": np.array([r.tensions for r in rows]).reshape(size, 9),
+        "positions": np.array([r.position for r in rows]).reshape(size, 3),
+        "rotations": np.array([r.rotation for r in rows]).reshape(size, 3, 3),
+        "converged": np.array([r.reachable and r.converged for r in rows], dtype=bool).reshape(size),
+        "iterations": np.array([r.iterations for r in rows], dtype=np.int64).reshape(size),
+        "residual_norm": np.array([r.error for r in rows], dtype=np.float64).reshape(size),
     }
     return {"index": int(index), "arrays": arrays, "time_s": time.perf_counter() - t0, "pid": os.getpid()}
 
@@ -315,9 +345,7 @@ def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset:
                      mode: str = "paper", progress: bool = True) -> GenerationSummary:
     """Generate (or resume) a dataset in directory ``out``. See the module docstring."""
     if mode not in MODES:
-        raise PCRInputError(
-            f"dataset mode {mode!r} is not available; this version supports {MODES} "
-            "('inverse' labels need the physics-consistent inverse, ParallelRobot.inverse)")
+        raise PCRInputError(f"dataset mode {mode!r} is not available; choose one of {MODES}")
     n, chunk_size = int(n), int(chunk_size)
     if n < 1:
         raise PCRInputError(f"--n must be >= 1, got {n}")
@@ -362,8 +390,15 @@ def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset:
         bar = tqdm(total=n, initial=sum(done[i]["n"] for i in done), unit="sample", desc="pcr generate",
                    disable=not progress, dynamic_ncols=True)
         try:
-            futures = [executor.submit(solve_chunk, robot, i, e - s, spec["seed"], lo, hi)
-                       for i, s, e in todo]
+            if mode == "inverse":
+                from pcr_core.workspace import compute_workspace, load_default_workspace
+
+                ws = load_default_workspace(robot) or compute_workspace(robot)
+                futures = [executor.submit(inverse_chunk, robot, i, e - s, spec["seed"], lo, hi, ws)
+                           for i, s, e in todo]
+            else:
+                futures = [executor.submit(solve_chunk, robot, i, e - s, spec["seed"], lo, hi)
+                           for i, s, e in todo]
             for fut in cf.as_completed(futures):
                 res = fut.result()
                 i = res["index"]

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import ConvexHull, Delaunay
+from scipy.spatial import ConvexHull
 
 from pcr_core.errors import PCRInputError
 
@@ -46,7 +46,13 @@ class Workspace:
 
     def __post_init__(self):
         self.hull = ConvexHull(self.points)
-        self._delaunay = Delaunay(self.points[self.hull.vertices])
+
+    def __getstate__(self):                      # the hull is rebuilt (scipy's is not picklable)
+        return {"points": self.points, "tensions": self.tensions, "fingerprint": self.fingerprint,
+                "metadata": self.metadata}
+
+    def __setstate__(self, state):
+        self.__init__(**state)
 
     @property
     def volume(self) -> float:
