@@ -136,21 +136,26 @@ def cmd_inverse(args) -> int:
     if args.mode != "ann":
         from pcr_core import ParallelRobot
 
-        robot = ParallelRobot.from_preset("accurate")
-        if not hasattr(robot, "inverse"):
-            raise PCRInputError(f"--mode {args.mode} needs the physics-consistent inverse "
-                                "(ParallelRobot.inverse), which this version of pcr_core does not have; "
-                                "use --mode ann")
         guess = None
         if args.mode == "ann+refine":
             from pcr_core.learning.model import InverseModel
 
-            model = InverseModel.load(args.model, robot=robot)
-            guess = model.predict(target, outside="allow")
+            model = InverseModel.load(args.model)
+            robot = model.make_robot()
+            guess = model.predict(target, outside="allow" if args.allow_outside else "raise")
+        else:
+            robot = ParallelRobot.from_preset("accurate")
+        if not hasattr(robot, "inverse"):
+            raise PCRInputError(f"--mode {args.mode} needs the physics-consistent inverse "
+                                "(ParallelRobot.inverse), which this version of pcr_core does not have; "
+                                "use --mode ann")
         res = robot.inverse(target, guess=guess)
         out = {"mode": args.mode, "target_m": target.tolist(), "tensions_n": np.asarray(res.tensions).tolist(),
                "position_m": np.asarray(res.position).tolist(), "error_mm": float(res.error) * 1e3,
+               "error_pct_leg": float(res.error) / robot.leg_length * 100,
                "reachable": bool(res.reachable), "converged": bool(res.converged)}
+        if guess is not None:
+            out["ann_tensions_n"] = np.asarray(guess).tolist()
     else:
         from pcr_core.learning.model import InverseModel
 
@@ -171,6 +176,8 @@ def cmd_inverse(args) -> int:
         print("tensions (N): " + " ".join(f"{t:.4f}" for t in out["tensions_n"]))
         if "in_workspace" in out and not out["in_workspace"]:
             print("warning: target outside the training workspace (extrapolated, --allow-outside)")
+        if out.get("reachable") is False:
+            print("warning: target not reachable; tensions reach the closest point")
         if "position_m" in out:
             p = out["position_m"]
             print(f"re-simulated position (m): {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}; "
@@ -207,7 +214,7 @@ def register(subparsers, bench_subparsers) -> None:
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask distributed scheduler address (e.g. tcp://host:8786) instead of local processes")
     g.add_argument("--mode", choices=("paper", "inverse"), default="paper",
-                   help="paper: uniform random tensions (the 'inverse' label mode comes with the physics inverse)")
+                   help="paper: uniform random tensions; inverse: targets in the workspace labelled by the physics inverse")
     g.add_argument("--json", action="store_true", help="print the summary as JSON")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate)
