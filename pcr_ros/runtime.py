@@ -25,37 +25,55 @@ def user_args(argv: Sequence[str]) -> list[str]:
     return remove_ros_args(args=list(argv))[1:]
 
 
+#: Executor of a node process: env PCR_ROS_EXECUTOR = single (default) | multi.
+EXECUTOR_ENV = "PCR_ROS_EXECUTOR"
+
+
+def make_executor(kind: str, n_nodes: int):
+    """rclpy executor: 'single' (SingleThreadedExecutor) or 'multi' (MultiThreadedExecutor).
+    (rclpy.experimental.EventsExecutor of Jazzy delivered no message in our tests: not offered.)"""
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
+    if kind == "multi":
+        return MultiThreadedExecutor(num_threads=n_nodes + 1)
+    if kind in ("", "single"):
+        return SingleThreadedExecutor()
+    raise StartupError(f"{EXECUTOR_ENV}={kind!r}: use single or multi")
+
+
 def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str = "",
-              specs: Sequence[Param] = (), multithreaded: bool = False) -> int:
+              specs: Sequence[Param] = (), executor: str | None = None) -> int:
     """Create the nodes, spin them until Ctrl-C / SIGTERM or until a node's ``finished`` future is done.
 
     A node may expose ``finished`` (rclpy Future) and ``exit_code`` (int): the process then ends
-    when its job is done (trajectory node after its cycles).
+    when its job is done (trajectory node after its cycles). ``executor``: see ``make_executor``
+    (default: env PCR_ROS_EXECUTOR, else single).
     """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
         print(help_text(title, specs))
         return 0
     import rclpy
-    from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
-                                 SingleThreadedExecutor)
+    import os
+
+    from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=argv)
     nodes = []
     rc = 0
     try:
+        kind = os.environ.get(EXECUTOR_ENV, "single") if executor is None else executor
+        ex = make_executor(kind.strip().lower(), len(factories))
         for make in factories:
             nodes.append(make())
-        executor = MultiThreadedExecutor(num_threads=len(nodes) + 1) if multithreaded \
-            else SingleThreadedExecutor()
         for node in nodes:
-            executor.add_node(node)
+            ex.add_node(node)
         finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
         if finishing:
-            executor.spin_until_future_complete(finishing[0].finished)
+            ex.spin_until_future_complete(finishing[0].finished)
             rc = int(getattr(finishing[0], "exit_code", 0) or 0)
         else:
-            executor.spin()
+            ex.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:

@@ -84,10 +84,12 @@ def test_point_conversion_rejects_non_finite():
             M.point_array(Point(x=0.0, y=bad, z=0.3))
 
 
-def test_pose_quaternion_from_rotation():
+@pytest.mark.parametrize("euler", [[0.1, -0.2, 0.3], [3.0, 0.1, -0.2], [0.0, 3.1, 0.0], [0.0, 0.0, -3.1],
+                                   [0.0, 0.0, 0.0]])
+def test_pose_quaternion_from_rotation(euler):
     from scipy.spatial.transform import Rotation
 
-    R = Rotation.from_euler("xyz", [0.1, -0.2, 0.3]).as_matrix()
+    R = Rotation.from_euler("xyz", euler).as_matrix()
     from builtin_interfaces.msg import Time
 
     msg = M.pose_stamped_msg(np.array([0.0, 0.0, 0.3]), R, Time(sec=1), "pcr_base")

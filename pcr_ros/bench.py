@@ -1,0 +1,235 @@
+"""``pcr bench ros``: end-to-end latency target -> tensions with inverse_node in its own process, and
+the simulator node's warm-started solve rate. A benchmark (numbers), not a test.
+
+Latency is measured two ways, both over DDS on this machine, at each send rate:
+
+- ``point``: geometry_msgs/Point on ``target`` -> std_msgs/Float64MultiArray on ``tensions`` (the
+  contract topics). Messages carry no id, so the i-th answer is paired with the i-th target; valid only
+  when nothing was dropped (else reported as n/a).
+- ``stamped``: geometry_msgs/PointStamped on ``target_stamped`` -> sensor_msgs/JointState on
+  ``tension_state`` (published by the same callback right after ``tensions``), paired by the echoed
+  stamp: exact per message, drops counted exactly.
+
+Sender and receiver are one rclpy node of this process, single-threaded: between two sends it
+waits in the executor, so an answer is timestamped as soon as it arrives (no GIL hand-off).
+"""
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+
+from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+
+
+def _circle_targets(model, n: int) -> np.ndarray:
+    """n distinct targets on a 10 mm circle inside the model's workspace (one turn)."""
+    lo, hi = model.workspace.lo, model.workspace.hi
+    c = 0.5 * (lo + hi)
+    s = np.arange(n) / n * 2 * np.pi
+    pts = np.stack([c[0] + 0.01 * np.cos(s), c[1] + 0.01 * np.sin(s), np.full(n, c[2])], axis=1)
+    inside = model.in_workspace(pts)
+    return pts if np.all(inside) else np.repeat(c[None, :], n, axis=0) + 1e-6 * np.arange(n)[:, None]
+
+
+class _Receiver:
+    """Subscriptions recording perf_counter receive times (spun by ``_send``)."""
+
+    def __init__(self, probe: Probe, ns: str):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.plain, self.stamped = [], {}
+        probe.node.create_subscription(Float64MultiArray, f"{ns}/tensions",
+                                       lambda m: self.plain.append(time.perf_counter()), qos)
+        probe.node.create_subscription(JointState, f"{ns}/tension_state", self._on_state, qos)
+
+    def _on_state(self, msg):
+        self.stamped[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = time.perf_counter()
+
+
+def _send(probe: Probe, publish, n: int, rate_hz: float, drain_s: float = 1.0):
+    """Publish n messages at rate_hz, handling arrivals in between (executor waits until the next send
+    is due); then drain. Returns the send times (perf_counter)."""
+    period = 1.0 / rate_hz
+    t0 = time.perf_counter() + 0.05
+    sent = np.empty(n)
+    spin = probe.executor.spin_once
+    for i in range(n):
+        due = t0 + i * period
+        while True:
+            left = due - time.perf_counter()
+            if left <= 0:
+                break
+            spin(timeout_sec=left)
+        sent[i] = time.perf_counter()
+        publish(i)
+    end = time.perf_counter() + drain_s
+    while time.perf_counter() < end:
+        spin(timeout_sec=0.05)
+    return sent
+
+
+def _stats(lat_s) -> dict:
+    lat = np.asarray(lat_s) * 1e3
+    if not lat.size:
+        return dict(median_ms=None, p99_ms=None, max_ms=None)
+    return dict(median_ms=float(np.median(lat)), p99_ms=float(np.percentile(lat, 99)),
+                max_ms=float(lat.max()))
+
+
+def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_path: str = "",
+                  progress=None) -> list[dict]:
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import Point, PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from pcr_ros.robot_source import load_model
+
+    model = load_model(model_path)
+    domain = random_domain_id()
+    ns = "/bench_ros"
+    node = NodeProcess("inverse_node", domain, {"model_path": model_path}, namespace=ns)
+    probe = Probe(domain, "pcr_bench")
+    rows = []
+    try:
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        pub_p = probe.node.create_publisher(Point, f"{ns}/target", qos)
+        pub_s = probe.node.create_publisher(PointStamped, f"{ns}/target_stamped", qos)
+        if not probe.spin_until(lambda: pub_p.get_subscription_count() and pub_s.get_subscription_count()
+                                and probe.node.count_publishers(f"{ns}/tensions")
+                                and probe.node.count_publishers(f"{ns}/tension_state"), 60):
+            raise RuntimeError("inverse_node did not come up:\n" + node.log)
+        probe.spin_for(0.5)
+        rx = _Receiver(probe, ns)
+        for rate in rates:
+            n = max(int(rate * duration_s), 10)
+            targets = _circle_targets(model, n)
+            for path in ("point", "stamped"):
+                rx.plain.clear()
+                rx.stamped.clear()
+                if path == "point":
+                    def pub(i, _t=targets):
+                        pub_p.publish(Point(x=float(_t[i, 0]), y=float(_t[i, 1]), z=float(_t[i, 2])))
+                else:
+                    def pub(i, _t=targets):
+                        m = PointStamped()
+                        m.header.stamp = Time(sec=1, nanosec=i)  # an id, echoed back
+                        m.header.frame_id = "pcr_base"
+                        m.point.x, m.point.y, m.point.z = (float(v) for v in _t[i])
+                        pub_s.publish(m)
+                sent = _send(probe, pub, n, rate)
+                if path == "point":
+                    got = np.asarray(rx.plain[:n])
+                    dropped = n - len(rx.plain)
+                    lat = got - sent[:len(got)] if dropped == 0 else []
+                else:
+                    ids = [k[1] for k in rx.stamped if k[0] == 1 and 0 <= k[1] < n]
+                    dropped = n - len(ids)
+                    lat = [rx.stamped[(1, i)] - sent[i] for i in ids]
+                row = dict(rate_hz=float(rate), path=path, sent=n, received=n - dropped,
+                           dropped=int(dropped), **_stats(lat))
+                rows.append(row)
+                if progress:
+                    progress(row)
+                probe.spin_for(0.3)
+    finally:
+        probe.close()
+        node.stop()
+    return rows
+
+
+def bench_simulator(n_solves: int = 1000, input_rate_hz: float = 1000.0, duration_s: float = 3.0,
+                    model_path: str = "") -> dict:
+    """In-process warm-started solve rate along ANN commands for a 10 mm circle, and the simulator node's
+    throughput when commands arrive at ``input_rate_hz``."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from geometry_msgs.msg import PointStamped
+    from std_msgs.msg import Float64MultiArray
+
+    from pcr_ros.robot_source import load_model
+
+    model = load_model(model_path)
+    robot = model.make_robot()
+    tensions = model.predict(_circle_targets(model, n_solves))
+    eq = robot.solve(tensions[0])
+    robot.solve(tensions[1], guess=eq)  # compiled
+    t0 = time.perf_counter()
+    iters = []
+    for t in tensions:
+        eq = robot.solve(t, guess=eq)
+        iters.append(eq.iterations)
+    warm = time.perf_counter() - t0
+    cold_t0 = time.perf_counter()
+    for t in tensions[:50]:
+        robot.solve(t)
+    cold = (time.perf_counter() - cold_t0) / 50
+    out = dict(in_process_warm_solve_hz=n_solves / warm, in_process_warm_solve_ms=warm / n_solves * 1e3,
+               in_process_cold_solve_ms=cold * 1e3, mean_newton_iterations=float(np.mean(iters)))
+
+    domain = random_domain_id()
+    ns = "/bench_sim"
+    node = NodeProcess("simulator_node", domain, {"marker_rate_hz": 10.0}, namespace=ns)
+    probe = Probe(domain, "pcr_bench_sim")
+    try:
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        pub = probe.node.create_publisher(Float64MultiArray, f"{ns}/tensions", qos)
+        got = []
+        probe.node.create_subscription(PointStamped, f"{ns}/platform_position",
+                                       lambda m: got.append(time.perf_counter()), qos)
+        if not probe.spin_until(lambda: pub.get_subscription_count() > 0
+                                and probe.node.count_publishers(f"{ns}/platform_position") > 0, 60):
+            raise RuntimeError("simulator_node did not come up:\n" + node.log)
+        probe.spin_for(0.5)
+        n = int(input_rate_hz * duration_s)
+        seq = np.resize(tensions, (n, 9))
+
+        def send(i):
+            msg = Float64MultiArray()
+            msg.data = seq[i].tolist()
+            pub.publish(msg)
+
+        sent = _send(probe, send, n, input_rate_hz)
+        span = (got[-1] - sent[0]) if got else float("nan")
+        out.update(node_input_rate_hz=input_rate_hz, node_commands=n, node_answered=len(got),
+                   node_dropped=n - len(got), node_output_rate_hz=len(got) / span if got else 0.0)
+    finally:
+        probe.close()
+        node.stop()
+    return out
+
+
+def run(rates, duration_s: float, model_path: str = "", sim_rate_hz: float = 1000.0, progress=None) -> dict:
+    inverse = bench_inverse(rates, duration_s, model_path, progress)
+    simulator = bench_simulator(input_rate_hz=sim_rate_hz, duration_s=duration_s, model_path=model_path)
+    import os
+
+    return dict(inverse_latency=inverse, simulator=simulator,
+                environment=dict(python=platform.python_version(), machine=platform.machine(),
+                                 cpus=os.cpu_count(), rmw=os.environ.get("RMW_IMPLEMENTATION",
+                                                                          "rmw_fastrtps_cpp (default)")),
+                targets=dict(median_ms=1.0, p99_ms=3.0, dropped_at_500hz=0, simulator_warm_solve_hz=500.0))
+
+
+def format_table(res: dict) -> str:
+    def f(v, fmt="{:.3f}"):
+        return "n/a" if v is None else fmt.format(v)
+
+    lines = ["inverse_node end-to-end latency (target -> tensions, separate process, DDS)",
+             f"{'rate [Hz]':>10} {'path':>8} {'sent':>6} {'dropped':>8} {'median [ms]':>12} {'p99 [ms]':>9} "
+             f"{'max [ms]':>9}"]
+    for r in res["inverse_latency"]:
+        lines.append(f"{r['rate_hz']:>10.0f} {r['path']:>8} {r['sent']:>6} {r['dropped']:>8} "
+                     f"{f(r['median_ms']):>12} {f(r['p99_ms']):>9} {f(r['max_ms']):>9}")
+    s = res["simulator"]
+    lines += ["", "simulator (GVS forward statics, warm-started along ANN commands for a 10 mm circle)",
+              f"  in-process warm solve: {s['in_process_warm_solve_hz']:.0f} Hz "
+              f"({s['in_process_warm_solve_ms']:.3f} ms, {s['mean_newton_iterations']:.2f} Newton iterations; "
+              f"cold {s['in_process_cold_solve_ms']:.2f} ms)",
+              f"  simulator_node at {s['node_input_rate_hz']:.0f} Hz input: {s['node_answered']}/{s['node_commands']}"
+              f" answered ({s['node_dropped']} dropped), {s['node_output_rate_hz']:.0f} Hz out",
+              "targets: median <= 1 ms, p99 <= 3 ms, no drops at 500 Hz; simulator warm solve >= 500 Hz"]
+    return "\n".join(lines)
