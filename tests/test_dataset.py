@@ -119,7 +119,7 @@ def test_corrupt_chunk_is_detected_on_load_and_settings_mismatch_is_refused(tmp_
         load_dataset(out)
     with pytest.raises(PCRInputError):
         load_dataset(tmp_path / "nothing")
-    for bad in (dict(n=0), dict(chunk_size=0), dict(mode="inverse")):
+    for bad in (dict(n=0), dict(chunk_size=0), dict(mode="bogus")):
         kw = dict(n=10, seed=0, robot=robot, chunk_size=5, workers=1, progress=False) | bad
         with pytest.raises(PCRInputError):
             generate_dataset(tmp_path / "bad", **kw)
