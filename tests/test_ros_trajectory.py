@@ -1,0 +1,106 @@
+"""trajectory_node in its own process with the probe closing the loop (it answers each setpoint with a
+measurement, sometimes a bad one); and topic remapping of simulator_node."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+
+
+@pytest.fixture(scope="module")
+def probe():
+    p = Probe(random_domain_id())
+    yield p
+    p.close()
+
+
+def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_path):
+    from geometry_msgs.msg import Point, PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+
+    waypoints = np.array([[0.0, 0.0, 0.296], [0.004, 0.0, 0.296], [0.004, 0.004, 0.297]])
+    wp = tmp_path / "wp.yaml"
+    wp.write_text("waypoints:\n" + "".join(f"  - [{x}, {y}, {z}]\n" for x, y, z in waypoints))
+    ns = "/traj_wp"
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    offset = np.array([0.0005, 0.0, 0.0])  # the "robot" misses every setpoint by 0.5 mm in x
+    targets, stats = [], []
+    pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position", qos)
+    count = [0]
+
+    def answer(p: Point):
+        targets.append([p.x, p.y, p.z])
+        count[0] += 1
+        m = PointStamped()
+        m.header.frame_id = "pcr_base"
+        x, y, z = np.array([p.x, p.y, p.z]) + offset
+        if count[0] % 10 == 5:
+            x = math.nan  # bad measurement: must be ignored
+        elif count[0] % 10 == 7:
+            m.header.frame_id = "some_other_frame"  # wrong frame: must be ignored
+            x += 1.0
+        m.point.x, m.point.y, m.point.z = float(x), float(y), float(z)
+        pub.publish(m)
+
+    probe.node.create_subscription(Point, f"{ns}/target", answer, qos)
+    probe.node.create_subscription(Float64MultiArray, f"{ns}/tracking_stats", stats.append, qos)
+    csv, png = tmp_path / "wp.csv", tmp_path / "wp.png"
+    traj = NodeProcess("trajectory_node", probe.context.get_domain_id(), {
+        "shape": "waypoints", "waypoints_file": str(wp), "period": 1.5, "cycles": 2, "rate_hz": 40.0,
+        "settle_time": 0.2, "output_csv": str(csv), "output_plot": str(png)}, namespace=ns)
+    try:
+        assert probe.spin_until(lambda: not traj.alive, 60), traj.log
+        probe.spin_for(0.3)
+    finally:
+        traj.stop()
+    assert traj.proc.returncode == 0, traj.log
+    pts = np.asarray(targets)
+    assert np.all(np.isfinite(pts))
+    # every setpoint lies on the closed polyline through the waypoints
+    closed = np.vstack([waypoints, waypoints[:1]])
+    d = np.min([np.linalg.norm(np.cross(pts - a, b - a), axis=1) / np.linalg.norm(b - a)
+                for a, b in zip(closed[:-1], closed[1:])], axis=0)
+    assert d.max() < 1e-9
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(rows[:, 8], 0.0005, rtol=1e-6)  # bad measurements were not counted
+    assert set(rows[:, 1].astype(int)) == {0, 1}
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    final = np.asarray(stats[-1].data)
+    np.testing.assert_allclose(final, 0.0005, rtol=1e-6)  # [rms, max, c0 rms, c0 max, c1 rms, c1 max]
+    assert final.shape == (6,)
+    assert "rejected measurement" in traj.log and "NaN" in traj.log
+
+
+def test_trajectory_node_without_measurements_gives_up_with_exit_code_1(probe):
+    traj = NodeProcess("trajectory_node", probe.context.get_domain_id(),
+                       {"measurement_timeout": 1.0, "cycles": 1}, namespace="/traj_alone")
+    rc = traj.wait(60)
+    assert rc == 1, traj.log
+    assert "no platform_position" in traj.log
+    traj.stop()
+
+
+def test_simulator_topics_can_be_remapped(probe):
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    got = []
+    pub = probe.node.create_publisher(Float64MultiArray, "/remapped/command", qos)
+    probe.node.create_subscription(PointStamped, "/remapped/measured", got.append, qos)
+    sim = NodeProcess("simulator_node", probe.context.get_domain_id(), {"frame_id": "robot_base"},
+                      remaps={"tensions": "/remapped/command", "platform_position": "/remapped/measured"})
+    try:
+        assert probe.wait_for_subscriber(pub, 30), sim.log
+        msg = Float64MultiArray()
+        msg.data = [2.0] + [0.0] * 8
+        assert probe.spin_until(lambda: got, 30, lambda: (pub.publish(msg), probe.spin_for(0.3))), sim.log
+        assert got[-1].header.frame_id == "robot_base"
+        assert got[-1].point.z < 0.3
+    finally:
+        assert sim.stop() == 0
