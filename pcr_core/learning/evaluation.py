@@ -14,6 +14,7 @@ state per sample vs one single-query ANN inference; plus batch throughput.
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -148,8 +149,11 @@ def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 1
     from pcr_core.learning.training import training_rows
 
     model.check_robot(robot)
+    shown = model.path
+    if shown and os.path.abspath(shown).startswith(os.getcwd() + os.sep):
+        shown = os.path.relpath(shown)  # no machine-specific prefix in committed reports
     report = {
-        "model": {"path": model.path, "architecture": model.architecture.describe(),
+        "model": {"path": shown, "architecture": model.architecture.describe(),
                   "robot_fingerprint": model.robot_fingerprint,
                   "training": {k: model.metadata.get("metrics", {}).get(k)
                                for k in ("best_val_mse_n2", "best_epoch", "val_mse_predict_mean_baseline_n2")}},

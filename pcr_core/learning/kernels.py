@@ -114,7 +114,24 @@ def predict_one(x, p, meta, out):
 
 
 @njit(cache=True)
-def hull_distances(x, p, meta, out):
-    """x (N, 3) -> out (N,): largest hull distance of each row (m), as in ``predict_one``."""
-    for r in range(x.shape[0]):
-        out[r] = _hull_distance(p, meta, x[r, 0], x[r, 1], x[r, 2])
+def hull_distances(xt, normals, offsets, out):
+    """xt (3, N) (targets as columns) -> out (N,): largest hull distance per target (m).
+
+    Facet-outer, target-inner loop: the inner loop is a SIMD-friendly multiply-add + select. A NaN
+    coordinate gives a NaN distance (never <= 0, so the target counts as outside).
+    """
+    n = xt.shape[1]
+    x0 = xt[0]
+    x1 = xt[1]
+    x2 = xt[2]
+    for r in range(n):
+        out[r] = -np.inf
+    for k in range(normals.shape[0]):
+        a = normals[k, 0]
+        b = normals[k, 1]
+        c = normals[k, 2]
+        e = offsets[k]
+        for r in range(n):
+            d = a * x0[r] + b * x1[r] + c * x2[r] + e
+            if not d <= out[r]:
+                out[r] = d

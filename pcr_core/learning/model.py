@@ -236,7 +236,7 @@ class InverseModel:
 
     def _distance_many(self, x2: np.ndarray) -> np.ndarray:
         out = np.empty(x2.shape[0])
-        hull_distances(np.ascontiguousarray(x2, dtype=np.float64), self._kp, self._kmeta, out)
+        hull_distances(np.ascontiguousarray(np.asarray(x2, dtype=np.float64).T), self._ws_n, self._ws_d, out)
         return out
 
     def _predict_many(self, x2: np.ndarray, need_clipped: bool = False):
@@ -251,7 +251,7 @@ class InverseModel:
         lo, hi = self.tension_lo, self.tension_hi
         for s in range(0, n, _BLOCK):
             blk = x2[s:s + _BLOCK]
-            hull_distances(blk, self._kp, self._kmeta, dist[s:s + _BLOCK])
+            hull_distances(np.ascontiguousarray(blk.T), self._ws_n, self._ws_d, dist[s:s + _BLOCK])
             h = blk
             for wt, b, act in zip(self._wt, self._b, self._acts):
                 h = h @ wt
