@@ -35,10 +35,19 @@ from pcr_core.lie import so3_log
 
 @dataclass
 class EffortCost:
-    """Effort cost 1/2 sum_j w_j (T_j - pretension)^2 (N^2); tensions are kept >= pretension."""
+    """Effort cost 1/2 sum_j w_j (T_j - pretension)^2 (N^2) + 1/2 twist_weight psi^2.
+
+    Tensions are kept >= pretension. ``psi`` (rad) is the platform rotation about the base z axis.
+    Pure effort minimisation (twist_weight = 0) twists the platform: lowering it by bending the
+    legs tangentially is cheaper than compressing them, so on-axis targets have two mirror-image
+    minima and the least-effort map jumps between them. The default twist weight (1e5 N^2/rad^2,
+    about 30 N^2 per degree) keeps the platform untwisted and the map unique and continuous, at a
+    few percent more effort.
+    """
 
     pretension: float = 0.5                    # N
     weights: np.ndarray = field(default_factory=lambda: np.ones(9))
+    twist_weight: float = 1e5                  # N^2 / rad^2
 
     def __post_init__(self):
         self.weights = np.broadcast_to(np.asarray(self.weights, dtype=float), (9,)).copy()
@@ -46,10 +55,12 @@ class EffortCost:
             raise PCRInputError("pretension must be a finite number >= 0 N")
         if not np.all(np.isfinite(self.weights)) or np.any(self.weights <= 0):
             raise PCRInputError("cost weights must be 9 positive finite numbers")
+        if not np.isfinite(self.twist_weight) or self.twist_weight < 0:
+            raise PCRInputError("twist_weight must be a finite number >= 0 N^2/rad^2")
 
-    def __call__(self, T: np.ndarray) -> float:
+    def __call__(self, T: np.ndarray, twist: float = 0.0) -> float:
         d = T - self.pretension
-        return 0.5 * float(np.sum(self.weights * d * d))
+        return 0.5 * float(np.sum(self.weights * d * d)) + 0.5 * self.twist_weight * twist**2
 
 
 @dataclass
@@ -65,7 +76,7 @@ class InverseResult:
     reachable: bool           # the target was met to ``reach_tol``
     converged: bool           # the SQP converged (to the target or to the closest point)
     iterations: int
-    cost: float               # effort cost, N^2
+    cost: float               # effort cost (incl. the twist penalty), N^2
     active_lower: np.ndarray  # (9,) bool, tension at its lower bound
     active_upper: np.ndarray  # (9,) bool, tension at its upper bound
     equilibrium: object       # the forward Equilibrium at ``tensions`` (warm start for the next query)
@@ -119,6 +130,8 @@ class _Run:
     B: np.ndarray                # (9, 9) Hessian model of the Lagrangian
     nu: np.ndarray               # equality multipliers (dcost / dconstraint)
     iterations: int = 0
+    twist: float = 0.0           # platform rotation about z at T (rad)
+    twist_grad: np.ndarray = None  # d twist / dT (9,) rad/N
     converged: bool = False
     feasible: bool = True
 
@@ -169,7 +182,8 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
         run = _sqp(robot, prob, _Run(T, sol, B, nu0), max_iter, refresh=4)
     else:
         # Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model
-        run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights), nu0), 3)
+        g = _constraints(robot, prob, sol)[3]
+        run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights) + _twist_model(prob, g), nu0), 3)
         if run.feasible:
             run.converged = False
             run = (_second_order(robot, prob, run, max_iter) if second_order else
@@ -184,21 +198,29 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
     T = run.T
     return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
                          bool(reachable), bool(run.converged and eq.converged), run.iterations,
-                         cost(T), T <= lo + eps, T >= hi - eps, eq, time.perf_counter() - t0,
+                         cost(T, run.twist), T <= lo + eps, T >= hi - eps, eq, time.perf_counter() - t0,
                          hessian=run.B)
 
 
 def _constraints(robot, prob: _Problem, sol, i=0):
-    """Constraint Jacobian S (m, 9) and error e (m,) in units of leg length at solution row i."""
+    """Constraint Jacobian S (m, 9) and error e (m,) in units of leg length at solution row i, the
+    platform twist psi (rad, rotation about base z) and d psi / dT (9,)."""
     x = sol.x[i]
     dx_dT = robot.state_sensitivity(sol.jacobian[i], sol.tension_jacobian[i])
     S, e = dx_dT[robot._sl_p], prob.p_star - x[robot._sl_p]
     L = robot.leg_length
+    phi = x[robot._sl_r]
     if prob.R_star is not None:
-        Rp = _rotation(x[robot._sl_r])
+        Rp = _rotation(phi)
         S = np.vstack([S, dx_dT[robot._sl_r] * L])
         e = np.concatenate([e, so3_log(prob.R_star @ Rp.T) * L])
-    return S / L, e / L
+    # psi = phi_z; world-frame increments dtheta change it as dpsi = dtheta_z (small tilts)
+    return S / L, e / L, float(phi[2]), dx_dT[robot._sl_r][2].copy()
+
+
+def _twist_model(prob: _Problem, g):
+    """Gauss-Newton Hessian of the twist penalty: k g g^T."""
+    return prob.cost.twist_weight * np.outer(g, g)
 
 
 def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
@@ -206,11 +228,11 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
     """SQP iterations from ``run``: an exact bounded QP per step on the Hessian model ``run.B``,
     steps limited to ``max_step`` N (a trust region; the statics is smooth and mildly nonlinear),
     and (``refresh`` > 0) the Hessian model recomputed when ``refresh`` steps have not converged."""
-    W, Tp = prob.cost.weights, prob.cost.pretension
-    S, e = _constraints(robot, prob, run.sol)
+    W, Tp, k = prob.cost.weights, prob.cost.pretension, prob.cost.twist_weight
+    S, e, run.twist, run.twist_grad = _constraints(robot, prob, run.sol)
     last_err, since_refresh = np.inf, 0
     for _ in range(max_iter):
-        grad = W * (run.T - Tp)
+        grad = W * (run.T - Tp) + k * run.twist * run.twist_grad
         step, nu, feasible = _qp_step(run.B, grad, S, e, run.T, prob.lo, prob.hi)
         run.feasible, run.nu = feasible, nu
         err = float(np.linalg.norm(e[:3])) * robot.leg_length
@@ -218,7 +240,7 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         # converged: on target with no worthwhile effort decrease left (flat directions of the
         # cost need not be resolved further), or at the closest point of an unreachable target
         gain = -(grad @ step + 0.5 * step @ run.B @ step)
-        if (err <= prob.tol and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(run.T), 1.0))) \
+        if (err <= prob.tol and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(run.T, run.twist), 1.0))) \
                 or (size <= 1e-7 * prob.hi[0] and (not feasible or err >= last_err * 0.999)):
             run.converged = True
             break
@@ -233,7 +255,7 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         else:
             break
         run.T, run.sol = T_new, new
-        S, e = _constraints(robot, prob, new)
+        S, e, run.twist, run.twist_grad = _constraints(robot, prob, new)
         run.iterations += 1
         since_refresh += 1
         if refresh and since_refresh >= refresh:
@@ -243,22 +265,23 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
 
 
 def _lagrangian_hessian(robot, prob: _Problem, run: _Run, h: float = 1e-3) -> np.ndarray:
-    """W - d(S^T nu)/dT by forward differences of the implicit-function sensitivities (9 solves)."""
+    """W + k g g^T - d(S^T nu)/dT: the twist penalty by Gauss-Newton, the constraint curvature by
+    forward differences of the implicit-function sensitivities (9 solves)."""
     T = run.T
     Tp = T[None, :] + h * np.eye(9)
     Tp = np.where(Tp > prob.hi, T[None, :] - h * np.eye(9), Tp)      # stay inside the box
     dh = (Tp - T[None, :]).sum(axis=1)
     batch = robot._solve_raw_batch(Tp, np.repeat(run.sol.x, 9, axis=0))
-    S0, _ = _constraints(robot, prob, run.sol)
-    H = np.diag(prob.cost.weights).astype(float)
+    S0, _, _, g0 = _constraints(robot, prob, run.sol)
+    H = np.diag(prob.cost.weights).astype(float) + _twist_model(prob, g0)
     for j in range(9):
-        Sj, _ = _constraints(robot, prob, batch, j)
+        Sj, _, _, _ = _constraints(robot, prob, batch, j)
         H[:, j] -= (Sj - S0).T @ run.nu / dh[j]
     return 0.5 * (H + H.T)
 
 
 def _refreshed(robot, prob: _Problem, run: _Run) -> _Run:
-    S, _ = _constraints(robot, prob, run.sol)
+    S = _constraints(robot, prob, run.sol)[0]
     run.B = _positive_model(_lagrangian_hessian(robot, prob, run), S)
     return run
 
@@ -268,7 +291,7 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
     the null space of the active constraints) descend along that direction on both sides and keep
     the cheaper minimum."""
     H = _lagrangian_hessian(robot, prob, run)
-    S, _ = _constraints(robot, prob, run.sol)
+    S = _constraints(robot, prob, run.sol)[0]
     B = _positive_model(H, S)
     free = (run.T > prob.lo + 1e-9) & (run.T < prob.hi - 1e-9)
     w0 = np.inf
@@ -290,7 +313,8 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
             continue
         cand = _sqp(robot, prob, _Run(T0, sol, B.copy(), run.nu.copy(), run.iterations), max_iter,
                     refresh=4)
-        if cand.converged and cand.feasible and (best is None or prob.cost(cand.T) < prob.cost(best.T)):
+        if cand.converged and cand.feasible and (best is None or prob.cost(cand.T, cand.twist)
+                                                 < prob.cost(best.T, best.twist)):
             best = cand
     if best is None:
         run.B = B

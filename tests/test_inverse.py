@@ -5,6 +5,7 @@ from scipy.optimize import minimize
 
 from pcr_core import ParallelRobot, PCRInputError
 from pcr_core.inverse import EffortCost
+from pcr_core.lie import so3_log
 from pcr_core.workspace import (Workspace, compute_workspace, default_workspace_path,
                                 load_default_workspace)
 
@@ -51,8 +52,10 @@ def test_effort_is_minimised_kkt(robot, samples):
     """Stationarity of the Lagrangian with sign-correct bound multipliers."""
     _, targets = samples
     res = robot.inverse(targets[0])
-    dp, _ = robot.sensitivity(res.equilibrium)
-    grad = EffortCost().weights * (res.tensions - 0.5)
+    dp, drot = robot.sensitivity(res.equilibrium)
+    cost = EffortCost()
+    twist = so3_log(res.rotation)[2]
+    grad = cost.weights * (res.tensions - 0.5) + cost.twist_weight * twist * drot[2]
     free = ~(res.active_lower | res.active_upper)
     # on the free tensions the cost gradient lies in the row space of dp/dT
     nu, *_ = np.linalg.lstsq(dp[:, free].T, grad[free], rcond=None)
@@ -72,12 +75,27 @@ def test_cost_no_worse_than_general_optimiser(robot, samples):
     def constraint(T):
         return (robot.solve(np.clip(T, 0.0, 20.0)).position - p_star) * 1e3
 
-    opt = minimize(cost, T_data[1], method="SLSQP", bounds=[(0.5, 20.0)] * 9,
+    def objective(T):
+        eq = robot.solve(np.clip(T, 0.0, 20.0))
+        return cost(T, so3_log(eq.rotation)[2])
+
+    opt = minimize(objective, T_data[1], method="SLSQP", bounds=[(0.5, 20.0)] * 9,
                    constraints=[{"type": "eq", "fun": constraint}], options={"ftol": 1e-10, "maxiter": 200})
     assert opt.success
     assert np.linalg.norm(constraint(opt.x)) < 1e-3        # SLSQP met the target to 1 um
     assert res.cost <= opt.fun * (1 + 1e-6) + 1e-9
-    assert res.cost < cost(T_data[1])                       # and beats the sampled tensions
+    assert res.cost < objective(T_data[1])                  # and beats the sampled tensions
+
+
+def test_pure_effort_twists_and_is_cheaper(robot, samples):
+    """Without the twist penalty the least-effort solution twists the platform (two mirror minima;
+    the symmetric solution is a saddle) and costs less effort than the untwisted one."""
+    _, targets = samples
+    flat = robot.inverse(targets[1])
+    pure = robot.inverse(targets[1], cost=EffortCost(twist_weight=0.0))
+    assert flat.reachable and pure.reachable
+    assert abs(so3_log(flat.rotation)[2]) < abs(so3_log(pure.rotation)[2])
+    assert EffortCost(twist_weight=0.0)(pure.tensions) < EffortCost(twist_weight=0.0)(flat.tensions)
 
 
 def test_tracking_warm_start_equals_cold(robot, samples):
@@ -89,13 +107,7 @@ def test_tracking_warm_start_equals_cold(robot, samples):
         assert prev.reachable
     cold = robot.inverse(prev.target)
     assert cold.reachable and np.linalg.norm(cold.position - prev.position) < 1e-9
-    # the effort minimum can be one of two mirror-image twisted solutions (opposite platform
-    # twist); tracking stays on its branch, the cold solve takes the cheaper one: equal effort
-    assert cold.cost <= prev.cost * (1 + 1e-9)
-    assert abs(cold.cost - prev.cost) <= 1e-4 * cold.cost
-    # restarted on the cold solution, tracking returns it unchanged
-    again = robot.inverse(cold.target, guess=cold)
-    assert np.abs(again.tensions - cold.tensions).max() < 1e-6
+    assert np.abs(cold.tensions - prev.tensions).max() < 1e-6
 
 
 def test_ann_style_guess(robot, samples):

@@ -1,4 +1,4 @@
-"""``pcr workspace``: the reachable platform workspace (hull, volume, plots)."""
+"""``pcr workspace`` (the reachable platform workspace: hull, volume, plots) and ``pcr bench inverse``."""
 from __future__ import annotations
 
 import json
@@ -17,6 +17,32 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
+    b = bench_sub.add_parser("inverse", help="physics / ANN / ANN+refine inverse: accuracy and latency")
+    b.add_argument("--preset", default="accurate")
+    b.add_argument("--model", action="append", default=[],
+                   help="ANN model to include (repeatable; 'default' = the shipped model)")
+    b.add_argument("--n", type=int, default=50, help="fresh targets (default 50)")
+    b.add_argument("--track-points", type=int, default=200, help="points of the tracking circle")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--json", action="store_true")
+    b.add_argument("--out", help="also write the JSON result to this file")
+    b.set_defaults(func=bench_inverse)
+
+
+def bench_inverse(args) -> int:
+    from pcr_core import bench_inverse as bench
+    from pcr_core.closed_chain import ParallelRobot
+    from pcr_core.errors import PCRInputError
+
+    if args.n < 1 or args.track_points < 2:
+        raise PCRInputError("--n must be >= 1 and --track-points >= 2")
+    robot = ParallelRobot.from_preset(args.preset)
+    models = [None if m == "default" else m for m in args.model]
+    result = bench.run(robot, models, args.n, args.seed, args.track_points)
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2) if args.json else bench.table(result))
+    return 0
 
 
 def run(args) -> int:

@@ -1,0 +1,140 @@
+"""Benchmark of the inverse statics: physics, ANN and ANN+refine on the same fresh targets.
+
+Targets are drawn uniformly inside the reachable workspace (hull shrunk by 0.5 mm; seeded). For every
+method the tensions are re-simulated with the forward statics and the distance of the platform from
+the target is reported (the number that matters to a user), with the query time. A tracking run
+(a circle, each query warm-started from the previous result) gives the control-loop latency.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+TARGETS = {"physics_error_mm": 0.01, "physics_warm_median_ms": 2.0, "physics_cold_median_ms": 20.0,
+           "wellposed_ann_median_mm": 0.3, "wellposed_ann_p95_mm": 1.0}
+
+
+def _stats(values, scale=1.0) -> dict:
+    v = np.asarray(values, dtype=float) * scale
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
+            "max": float(v.max())}
+
+
+def fresh_targets(robot, workspace, n: int, seed: int, margin: float = 5e-4) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    lo, hi = workspace.bounds
+    out = np.empty((0, 3))
+    while out.shape[0] < n:
+        c = lo + (hi - lo) * rng.random((8 * n, 3))
+        out = np.vstack([out, c[workspace.contains(c, margin=margin)]])
+    return out[:n]
+
+
+def resimulated_error(robot, targets, tensions) -> np.ndarray:
+    lo, hi = robot.tension_bounds
+    batch = robot.solve_batch(np.clip(tensions, lo, hi))
+    err = np.linalg.norm(batch.positions - targets, axis=1)
+    return np.where(batch.converged, err, np.inf)
+
+
+def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -> dict:
+    from pcr_core.workspace import compute_workspace, load_default_workspace
+
+    ws = load_default_workspace(robot) or compute_workspace(robot)
+    targets = fresh_targets(robot, ws, n, seed)
+    robot.inverse(targets[0])                                   # JIT warm-up
+    out = {"n_targets": int(n), "seed": int(seed), "targets": TARGETS, "methods": {}}
+
+    def record(name, tensions, times, extra=None):
+        err = resimulated_error(robot, targets, np.asarray(tensions))
+        out["methods"][name] = {"error_mm": _stats(err, 1e3), "time_ms": _stats(times, 1e3),
+                                "within_0.01mm": float(np.mean(err <= 1e-5)), **(extra or {})}
+
+    res, times = [], []
+    for p in targets:
+        t0 = time.perf_counter()
+        res.append(robot.inverse(p))
+        times.append(time.perf_counter() - t0)
+    record("physics (cold)", [r.tensions for r in res], times,
+           {"reachable": float(np.mean([r.reachable for r in res])),
+            "iterations_median": float(np.median([r.iterations for r in res]))})
+
+    for path in models:
+        from pcr_core.learning.model import InverseModel
+
+        model = InverseModel.load(path, robot=robot)
+        mode = _dataset_mode(model)
+        label = f"ann [{mode}: {model.architecture.describe()}]"
+        pred, t_ann = [], []
+        for p in targets:
+            t0 = time.perf_counter()
+            pred.append(model.predict(p, outside="allow"))
+            t_ann.append(time.perf_counter() - t0)
+        record(label, pred, t_ann)
+        ref, t_ref = [], []
+        for p, g in zip(targets, pred):
+            t0 = time.perf_counter()
+            ref.append(robot.inverse(p, guess=g).tensions)
+            t_ref.append(time.perf_counter() - t0)
+        record(label.replace("ann [", "ann+refine [", 1), ref, t_ref)
+
+    # tracking: a circle through the middle of the workspace, warm-started query after query
+    lo, hi = ws.bounds
+    centre = np.array([0.0, 0.0, 0.5 * (lo[2] + hi[2])])
+    radius = 0.25 * min(hi[0] - lo[0], hi[1] - lo[1])
+    th = np.linspace(0.0, 2.0 * np.pi, track_points, endpoint=False)
+    path = centre + radius * np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
+    prev, t_track, e_track = robot.inverse(path[0]), [], []
+    for p in path[1:]:
+        t0 = time.perf_counter()
+        prev = robot.inverse(p, guess=prev)
+        t_track.append(time.perf_counter() - t0)
+        e_track.append(prev.error)
+    out["tracking"] = {"radius_mm": radius * 1e3, "centre_mm": (centre * 1e3).tolist(),
+                       "points": int(track_points), "time_ms": _stats(t_track, 1e3),
+                       "error_mm": _stats(e_track, 1e3)}
+    phys = out["methods"]["physics (cold)"]
+    checks = {
+        "physics error <= 0.01 mm (max)": (phys["error_mm"]["max"], TARGETS["physics_error_mm"]),
+        "physics warm (tracking) median <= 2 ms": (out["tracking"]["time_ms"]["median"],
+                                                   TARGETS["physics_warm_median_ms"]),
+        "physics cold median <= 20 ms": (phys["time_ms"]["median"], TARGETS["physics_cold_median_ms"]),
+    }
+    for name, m in out["methods"].items():
+        if name.startswith("ann+refine"):
+            checks[f"{name} error <= 0.01 mm (max)"] = (m["error_mm"]["max"], TARGETS["physics_error_mm"])
+        elif name.startswith("ann [inverse"):
+            checks[f"{name} median <= 0.3 mm"] = (m["error_mm"]["median"], TARGETS["wellposed_ann_median_mm"])
+            checks[f"{name} p95 <= 1 mm"] = (m["error_mm"]["p95"], TARGETS["wellposed_ann_p95_mm"])
+    out["checks"] = {k: {"value": v, "target": t, "pass": bool(v <= t)} for k, (v, t) in checks.items()}
+    return out
+
+
+def table(result: dict) -> str:
+    lines = [f"Inverse statics on {result['n_targets']} fresh workspace targets (seed {result['seed']}); "
+             "errors after re-simulating the tensions",
+             "",
+             "| method | error median (mm) | p95 | max | within 0.01 mm | time median (ms) | p95 |",
+             "|---|---|---|---|---|---|---|"]
+    for name, m in result["methods"].items():
+        e, t = m["error_mm"], m["time_ms"]
+        lines.append(f"| {name} | {e['median']:.2e} | {e['p95']:.2e} | {e['max']:.2e} | "
+                     f"{100 * m['within_0.01mm']:.0f}% | {t['median']:.3f} | {t['p95']:.3f} |")
+    tr = result["tracking"]
+    lines += ["", f"Tracking a {tr['radius_mm']:.1f} mm circle ({tr['points']} points, warm-started): "
+              f"median {tr['time_ms']['median']:.2f} ms, p95 {tr['time_ms']['p95']:.2f} ms, "
+              f"max error {tr['error_mm']['max']:.1e} mm", ""]
+    for k, c in result["checks"].items():
+        lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {k}: {c['value']:.4g}")
+    return "\n".join(lines)
+
+
+def _dataset_mode(model) -> str:
+    """'paper' or 'inverse': the mode of the dataset the model was trained on."""
+    ds = model.metadata.get("dataset", {})
+    for rec in (ds, ds.get("spec", {}), ds.get("manifest", {}).get("spec", {})):
+        if isinstance(rec, dict) and rec.get("mode"):
+            return str(rec["mode"])
+    return "paper"
