@@ -108,7 +108,8 @@ def time_paper_style(model, robot, tensions: np.ndarray, targets: np.ndarray) ->
     if targets.shape[0] == 0:
         raise PCRInputError("no in-workspace targets to time")
     phys, ann = [], []
-    model.predict(targets[0])  # warm caches
+    model.predict(targets[0])  # warm both (compiled code loaded, caches filled), then time
+    robot.solve(tensions[0])
     for t, x in zip(tensions, targets):
         t0 = time.perf_counter()
         robot.solve(t)

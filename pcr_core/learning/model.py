@@ -56,8 +56,10 @@ def _identity_(h):
 _INPLACE = {"relu": _relu_, "sigmoid": _sigmoid_, "tanh": _tanh_, "identity": _identity_}
 
 
-#: Rows per block in batch inference (keeps the hidden activations in cache).
-_BLOCK = 4096
+#: Rows per block in batch inference: the hidden activations stay in cache, and the GEMMs stay
+#: below OpenBLAS's multithreading threshold, so a batch runs on the calling thread (on a loaded
+#: 2-core machine, threaded small GEMMs cost ~3x the CPU time for the same work).
+_BLOCK = 256
 
 
 def default_model_path() -> Path:

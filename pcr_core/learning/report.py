@@ -51,6 +51,12 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
             f"{_fmt(p['mean_mm'], 3)} | {_fmt(p['median_mm'], 3)} | {_fmt(p['p95_mm'], 3)} | "
             f"{_fmt(p['max_mm'], 3)} | {_fmt(p['mean_pct_leg'], 3)} | {_fmt(p['p95_pct_leg'], 3)} | "
             f"{r['n_outside_workspace']} | {r['n_resim_nonconverged']} |")
+        q = r.get("position_inside_workspace")
+        if q and q.get("n"):
+            lines.append(
+                f"| {label}, inside workspace only | {q['n']} | - | - | {_fmt(q['mean_mm'], 3)} | "
+                f"{_fmt(q['median_mm'], 3)} | {_fmt(q['p95_mm'], 3)} | {_fmt(q['max_mm'], 3)} | "
+                f"{_fmt(q['mean_pct_leg'], 3)} | {_fmt(q['p95_pct_leg'], 3)} | 0 | - |")
     tm = report.get("timing")
     if tm:
         lines += [
