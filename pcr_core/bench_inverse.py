@@ -1,6 +1,7 @@
 """Benchmark of the inverse statics: physics, ANN and ANN+refine on the same fresh targets.
 
-Targets are drawn uniformly inside the reachable workspace (hull shrunk by 0.5 mm; seeded). For every
+Targets are drawn uniformly inside the reachable workspace (hull shrunk by 0.5 mm; seeded) and kept
+where the physics inverse confirms them reachable (the hull slightly overestimates the set). For every
 method the tensions are re-simulated with the forward statics and the distance of the platform from
 the target is reported (the number that matters to a user), with the query time. A tracking run
 (a circle, each query warm-started from the previous result) gives the control-loop latency.
@@ -57,9 +58,14 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -
         t0 = time.perf_counter()
         res.append(robot.inverse(p))
         times.append(time.perf_counter() - t0)
+    # the convex hull slightly overestimates the reachable set: keep the targets the physics
+    # confirms reachable (the others are counted and reported)
+    keep = np.array([r.reachable for r in res])
+    out["n_unreachable_excluded"] = int((~keep).sum())
+    targets, res, times = targets[keep], [r for r, k in zip(res, keep) if k], list(np.asarray(times)[keep])
+    out["n_targets"] = int(keep.sum())
     record("physics (cold)", [r.tensions for r in res], times,
-           {"reachable": float(np.mean([r.reachable for r in res])),
-            "iterations_median": float(np.median([r.iterations for r in res]))})
+           {"iterations_median": float(np.median([r.iterations for r in res]))})
 
     for path in models:
         from pcr_core.learning.model import InverseModel
@@ -113,7 +119,8 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -
 
 
 def table(result: dict) -> str:
-    lines = [f"Inverse statics on {result['n_targets']} fresh workspace targets (seed {result['seed']}); "
+    lines = [f"Inverse statics on {result['n_targets']} fresh reachable workspace targets (seed {result['seed']}; "
+             f"{result['n_unreachable_excluded']} drawn targets the physics found unreachable excluded); "
              "errors after re-simulating the tensions",
              "",
              "| method | error median (mm) | p95 | max | within 0.01 mm | time median (ms) | p95 |",

@@ -165,6 +165,8 @@ class ParallelRobot:
     # ------------------------------------------------------------------ input checks
     def check_tensions(self, tensions, batch: bool = False) -> np.ndarray:
         """Validate tensions (9,) or (N, 9) in N; raise PCRInputError (nothing changes) if bad."""
+        if np.iscomplexobj(tensions):
+            raise PCRInputError("tensions must be real numbers")
         try:
             T = np.array(tensions, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -172,16 +174,21 @@ class ParallelRobot:
         if batch:
             if T.ndim != 2 or T.shape[1] != 9:
                 raise PCRInputError(f"tensions must have shape (N, 9), got {T.shape}")
+            if T.shape[0] == 0:
+                return T
         elif T.shape != (9,):
             raise PCRInputError(f"expected 9 tensions (3 legs x 3 tendons), got shape {T.shape}")
-        if not np.all(np.isfinite(T)):
-            raise PCRInputError("tensions contain NaN or inf")
         lo, hi = self.config.tension_min, self.config.tension_max
         eps = 1e-9 * max(1.0, hi)
-        if np.any(T < lo - eps) or np.any(T > hi + eps):
-            raise PCRInputError(f"tensions must lie in [{lo}, {hi}] N; got min {T.min():.6g}, "
-                                f"max {T.max():.6g}")
-        return np.clip(T, lo, hi)
+        t_min, t_max = T.min(), T.max()
+        if not (np.isfinite(t_min) and np.isfinite(t_max)):         # NaN propagates to min/max
+            raise PCRInputError("tensions contain NaN or inf")
+        if t_min < lo - eps or t_max > hi + eps:
+            raise PCRInputError(f"tensions must lie in [{lo}, {hi}] N; got min {t_min:.6g}, "
+                                f"max {t_max:.6g}")
+        if t_min < lo or t_max > hi:
+            np.clip(T, lo, hi, out=T)
+        return T
 
     def _guess_states(self, guess, N: int) -> np.ndarray:
         if guess is None:
@@ -257,7 +264,7 @@ class ParallelRobot:
             parts = [_batched_newton(self, x0, T)]
         elapsed = time.perf_counter() - t0
         res = _concat(parts)
-        return self._equilibria(res, T, elapsed, batch=True)
+        return self._equilibria(res, T, elapsed)
 
     def _solve_raw(self, T: np.ndarray, state=None) -> "ChainSolution":
         """Compiled solve of one validated tension vector from a state (or rest); internal."""
@@ -268,17 +275,21 @@ class ParallelRobot:
         return _batched_newton(self, states, T)
 
     def _equilibrium(self, res, T, elapsed) -> Equilibrium:
-        eq = self._equilibria(res, T[None], elapsed)[0]
-        eq.solve_time_s = elapsed
-        return eq
+        x = res.x[0]
+        R = np.empty((1, 3, 3))
+        _so3_exp_batch(res.x[:, self._sl_r], R)
+        return Equilibrium(T.copy(), x[self._sl_p].copy(), R[0], x[self._sl_l].reshape(3, 3).copy(),
+                           bool(res.converged[0]), int(res.iterations[0]), float(res.residual_norm[0]),
+                           x.copy(), elapsed)
 
-    def _equilibria(self, res, T, elapsed, batch=False):
+    def _equilibria(self, res, T, elapsed) -> BatchEquilibrium:
         x = res.x
         N = x.shape[0]
-        _, p, R, lam = self.unpack(x)
-        out = BatchEquilibrium(T.copy(), p.copy(), R, lam.copy(), res.converged.copy(),
-                               res.iterations.copy(), res.residual_norm.copy(), x.copy(), elapsed)
-        return out if batch else [out[i] for i in range(N)]
+        R = np.empty((N, 3, 3))
+        _so3_exp_batch(np.ascontiguousarray(x[:, self._sl_r]), R)
+        return BatchEquilibrium(T.copy(), x[:, self._sl_p].copy(), R, x[:, self._sl_l].reshape(N, 3, 3).copy(),
+                                res.converged.copy(), res.iterations.copy(), res.residual_norm.copy(),
+                                x.copy(), elapsed)
 
     def state_sensitivity(self, jacobian: np.ndarray, tension_jacobian: np.ndarray) -> np.ndarray:
         """d(state)/d(tensions) (..., nx, 9) by the implicit function theorem: -J^-1 dr/dT."""
@@ -356,6 +367,12 @@ def _so3_exp_into(phi, R):
     R[0, 1], R[1, 0] = -a * z + b * x * y, a * z + b * x * y
     R[0, 2], R[2, 0] = a * y + b * x * z, -a * y + b * x * z
     R[1, 2], R[2, 1] = -a * x + b * y * z, a * x + b * y * z
+
+
+@njit(cache=True)
+def _so3_exp_batch(phis, out):
+    for i in range(phis.shape[0]):
+        _so3_exp_into(phis[i], out[i])
 
 
 @njit(cache=True)
