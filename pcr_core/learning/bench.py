@@ -6,6 +6,7 @@ previous equilibrium (the best case for physics in a control loop).
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -66,6 +67,8 @@ def bench_ann(model, robot, n_single: int = 20000, n_batch: int = 1_000_000, n_p
         "warm_physics": phys,
         "speedup_vs_warm_physics": float(speedup),
         "targets": TARGETS,
+        "load_average_1min": float(os.getloadavg()[0]),
+        "cpu_count": os.cpu_count(),
     }
     res["pass"] = {
         "single_query": single["median_us"] <= TARGETS["single_query_us_max"],
@@ -89,6 +92,8 @@ def format_table(res: dict) -> str:
         ("speed-up vs warm physics", f"{res['speedup_vs_warm_physics']:.0f}x", ">= 100x", mark(ok["speedup"])),
         (f"ANN batch ({b['n']:.0e} targets)", f"{b['queries_per_s']:.3g} /s", ">= 1e6 /s", mark(ok["batch"])),
     ]
+    rows.append(("machine load (1-min average, cores)", f"{res['load_average_1min']:.2f} on {res['cpu_count']}",
+                 "", ""))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
     head = ("metric", "value", "target", "")
     w = [max(w[i], len(head[i])) for i in range(4)]

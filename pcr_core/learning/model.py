@@ -56,6 +56,11 @@ def _identity_(h):
 _INPLACE = {"relu": _relu_, "sigmoid": _sigmoid_, "tanh": _tanh_, "identity": _identity_}
 
 
+_NDARRAY = np.ndarray
+_SHAPE3 = (3,)
+_F64 = np.dtype(np.float64)
+_empty = np.empty
+
 #: Rows per block in batch inference: the hidden activations stay in cache, and the GEMMs stay
 #: below OpenBLAS's multithreading threshold, so a batch runs on the calling thread (on a loaded
 #: 2-core machine, threaded small GEMMs cost ~3x the CPU time for the same work).
@@ -201,9 +206,9 @@ class InverseModel:
         The single-target call with default arguments is one compiled call (``kernels``, numba);
         batches use numpy BLAS in row blocks. Thread-safe.
         """
-        if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
-                and not return_info and outside == "raise"):
-            out = np.empty(self._n_out)  # fast path: one compiled call
+        if (type(target) is _NDARRAY and target.shape == _SHAPE3 and target.dtype is _F64
+                and return_info is False and outside == "raise"):
+            out = _empty(self._n_out)  # fast path: one compiled call
             d = predict_one(target, self._kp, self._kmeta, out)
             if not d <= 0.0:  # outside, or NaN/inf in the target
                 self._outside(self._validate(target), float(d))
