@@ -73,16 +73,16 @@ def test_generate_train_evaluate_small(pipeline, capsys):
     assert "not the one this model was trained on" in capsys.readouterr().err
 
 
-def test_train_other_architecture_by_flag(pipeline, capsys, tmp_path):
-    if not (pipeline["data"] / "metadata.json").exists():
-        pytest.skip("needs the pipeline dataset")
-    assert main(["train", str(pipeline["data"]), "--out", str(tmp_path / "m.npz"), "--hidden", "16,8",
+def test_train_other_architecture_by_flag(capsys, tmp_path):
+    data = tmp_path / "d"
+    assert main(["generate", "--n", "60", "--seed", "4", "--out", str(data), "--workers", "1", "--no-progress"]) == 0
+    assert main(["train", str(data), "--out", str(tmp_path / "m.npz"), "--hidden", "16,8",
                  "--activations", "tanh,sigmoid", "--epochs", "3", "--no-progress", "--json"]) == 0
     capsys.readouterr()
     model = InverseModel.load(tmp_path / "m.npz")
     assert model.architecture.layer_sizes == (3, 16, 8, 9)
     assert model.architecture.activations == ("tanh", "sigmoid")
-    assert main(["train", str(pipeline["data"]), "--out", str(tmp_path / "x"), "--hidden", "16,8",
+    assert main(["train", str(data), "--out", str(tmp_path / "x"), "--hidden", "16,8",
                  "--activations", "relu", "--no-progress"]) == 2
     assert "activations" in capsys.readouterr().err
 
