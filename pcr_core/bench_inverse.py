@@ -72,7 +72,8 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -
 
         model = InverseModel.load(path, robot=robot)
         mode = _dataset_mode(model)
-        label = f"ann [{mode}: {model.architecture.describe()}]"
+        n_data = model.metadata.get("dataset", {}).get("n_samples", "?")
+        label = f"ann [{mode} data, n={n_data}: {model.architecture.describe()}]"
         pred, t_ann = [], []
         for p in targets:
             t0 = time.perf_counter()

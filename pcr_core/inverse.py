@@ -98,6 +98,8 @@ class InverseResult:
 
 def check_target(target) -> np.ndarray:
     """A target position (3,) in m; NaN/inf or a wrong shape raise PCRInputError."""
+    if np.iscomplexobj(target):
+        raise PCRInputError("target must be real numbers")
     try:
         p = np.array(target, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
