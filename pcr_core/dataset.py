@@ -302,6 +302,17 @@ class _InlineExecutor(cf.Executor):
         return fut
 
 
+def _results_as_completed(executor, tasks):
+    """Yield task results as they finish; inline: one task at a time (each saved before the next)."""
+    if isinstance(executor, _InlineExecutor):
+        for fn, args in tasks:
+            yield fn(*args)
+        return
+    futures = [executor.submit(fn, *args) for fn, args in tasks]
+    for fut in cf.as_completed(futures):
+        yield fut.result()
+
+
 def open_executor(workers=None, scheduler=None):
     """-> (executor, close(), description, n_workers). ``scheduler``: Dask distributed address."""
     if scheduler:
@@ -340,6 +351,40 @@ def open_executor(workers=None, scheduler=None):
 
 
 # ------------------------------------------------------------------------------------- generate
+#: The manifest is rewritten at most this often (s) while chunks finish, and always at the end; a
+#: chunk file written after the last rewrite is adopted on resume once verified (``_adopt_orphans``).
+MANIFEST_INTERVAL_S = 1.0
+
+
+def _write_manifest(path, manifest):
+    manifest["chunks"] = dict(sorted(manifest["chunks"].items(), key=lambda kv: int(kv[0])))
+    write_json(path, manifest)
+
+
+def _adopt_orphans(out, spec, done, lo, hi) -> dict:
+    """Chunk files missing from the manifest whose tensions are exactly the ones chunk ``i`` draws.
+
+    Files are written atomically, so a present file is complete; the tension check proves it is
+    this chunk of this dataset (same seed, size, bounds). Anything else is recomputed.
+    """
+    adopted = {}
+    for i, s_, e in chunk_ranges(spec["n"], spec["chunk_size"]):
+        f = out / chunk_filename(i)
+        if i in done or not f.exists():
+            continue
+        try:
+            arrs = read_npz(f, ARRAY_NAMES)
+        except PCRInputError:
+            continue
+        if arrs["tensions"].shape != (e - s_, lo.shape[0]) or any(arrs[k].shape[0] != e - s_ for k in ARRAY_NAMES):
+            continue
+        if not np.array_equal(arrs["tensions"], chunk_tensions(spec["seed"], i, e - s_, lo, hi)):
+            continue
+        adopted[i] = {"file": chunk_filename(i), "sha256": file_sha256(f), "n": e - s_,
+                      "n_converged": int(arrs["converged"].sum()), "time_s": None}
+    return adopted
+
+
 def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset: str = DEFAULT_PRESET,
                      chunk_size: int = DEFAULT_CHUNK_SIZE, workers=None, scheduler=None,
                      mode: str = "paper", progress: bool = True) -> GenerationSummary:
@@ -373,6 +418,8 @@ def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset:
             if f.exists() and file_sha256(f) == rec["sha256"]:
                 done[int(key)] = rec
     (out / "chunks").mkdir(parents=True, exist_ok=True)
+    if mode == "paper":  # chunk files written after the last manifest update (kill in between)
+        done.update(_adopt_orphans(out, spec, done, lo, hi))
     for stale in (out / "chunks").glob(".*.tmp"):
         stale.unlink(missing_ok=True)
     manifest = {"spec": spec, "chunks": {str(k): v for k, v in sorted(done.items())}, "complete": False}
@@ -394,13 +441,12 @@ def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset:
                 from pcr_core.workspace import compute_workspace, load_default_workspace
 
                 ws = load_default_workspace(robot) or compute_workspace(robot)
-                futures = [executor.submit(inverse_chunk, robot, i, e - s, spec["seed"], lo, hi, ws)
-                           for i, s, e in todo]
+                tasks = [(inverse_chunk, (robot, i, e - s, spec["seed"], lo, hi, ws)) for i, s, e in todo]
             else:
-                futures = [executor.submit(solve_chunk, robot, i, e - s, spec["seed"], lo, hi)
-                           for i, s, e in todo]
-            for fut in cf.as_completed(futures):
-                res = fut.result()
+                tasks = [(solve_chunk, (robot, i, e - s, spec["seed"], lo, hi)) for i, s, e in todo]
+            n_bad = sum(c["n"] - c["n_converged"] for c in manifest["chunks"].values())
+            last_write = time.perf_counter()
+            for res in _results_as_completed(executor, tasks):
                 i = res["index"]
                 arrays = res["arrays"]
                 digest = write_npz(out / chunk_filename(i), arrays)
@@ -412,13 +458,16 @@ def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset:
                     "time_s": float(res["time_s"]),
                 }
                 manifest["chunks"][str(i)] = rec
-                manifest["chunks"] = dict(sorted(manifest["chunks"].items(), key=lambda kv: int(kv[0])))
-                write_json(manifest_path, manifest)
+                n_bad += rec["n"] - rec["n_converged"]
+                if time.perf_counter() - last_write >= MANIFEST_INTERVAL_S:
+                    _write_manifest(manifest_path, manifest)
+                    last_write = time.perf_counter()
                 bar.update(rec["n"])
-                bar.set_postfix(nonconverged=sum(c["n"] - c["n_converged"] for c in manifest["chunks"].values()))
+                bar.set_postfix(nonconverged=n_bad)
         finally:
             bar.close()
             close()
+            _write_manifest(manifest_path, manifest)
     wall = time.perf_counter() - t0
 
     data = load_arrays(out, manifest)
@@ -439,8 +488,8 @@ def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset:
             "wall_time_s_this_run": wall,
             "chunks_computed_this_run": len(todo),
             "chunks_reused_this_run": reused,
-            "solve_time_s_total": float(sum(c["time_s"] for c in chunk_recs)),
-            "solve_time_s_per_sample": float(sum(c["time_s"] for c in chunk_recs) / n),
+            "solve_time_s_total": float(sum(c.get("time_s") or 0.0 for c in chunk_recs)),
+            "solve_time_s_per_sample": float(sum(c.get("time_s") or 0.0 for c in chunk_recs) / n),
             "executor": desc,
             "workers": n_workers,
         },

@@ -191,3 +191,22 @@ def test_dask_local_cluster_gives_the_same_dataset(tmp_path, reference, robot):
     assert s.executor.startswith("dask:") and s.workers == 2
     assert s.fingerprint == ref.fingerprint
     assert _chunk_hashes(tmp_path / "dask") == _chunk_hashes(ref_out)
+
+
+def test_chunk_files_missing_from_the_manifest_are_verified_then_adopted(tmp_path, reference, robot):
+    ref_out, ref = reference
+    out = tmp_path / "d"
+    generate_dataset(out, n=60, seed=7, robot=robot, chunk_size=20, workers=1, progress=False)
+    other = tmp_path / "o"
+    generate_dataset(other, n=60, seed=99, robot=robot, chunk_size=20, workers=1, progress=False)
+    # as if killed after writing chunks 0 and 1 but before the manifest listed them; chunk 1's file
+    # is a well-formed chunk of another dataset, which must not be adopted
+    man = json.loads((out / "manifest.json").read_text())
+    del man["chunks"]["0"], man["chunks"]["1"]
+    man["complete"] = False
+    (out / "manifest.json").write_text(json.dumps(man))
+    (out / "chunks" / "chunk_00001.npz").write_bytes((other / "chunks" / "chunk_00001.npz").read_bytes())
+    s = generate_dataset(out, n=60, seed=7, robot=robot, chunk_size=20, workers=1, progress=False)
+    assert (s.chunks_computed, s.chunks_reused) == (1, 2)
+    assert s.fingerprint == ref.fingerprint
+    assert _chunk_hashes(out) == _chunk_hashes(ref_out)
