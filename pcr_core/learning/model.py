@@ -108,8 +108,10 @@ class InverseModel:
         self._kp, self._kmeta = pack(ws, bs, architecture.layer_activations, self._ws_n, self._ws_d,
                                      self.tension_lo, self.tension_hi)
         self._n_out = architecture.n_outputs
-        predict_one(np.ascontiguousarray(0.5 * (workspace.lo + workspace.hi)), self._kp, self._kmeta,
-                    np.empty(self._n_out))  # compile / load the cached kernel now, not on first use
+        centre = np.ascontiguousarray(0.5 * (workspace.lo + workspace.hi))
+        # compile / load the cached kernels now, not on the first query
+        predict_one(centre, self._kp, self._kmeta, np.empty(self._n_out))
+        hull_distances(np.ascontiguousarray(centre[:, None]), self._ws_n, self._ws_d, np.empty(1))
 
     # ------------------------------------------------------------------------------ construction
     @classmethod
