@@ -34,21 +34,31 @@ def _circle_targets(model, n: int) -> np.ndarray:
 
 
 class _Receiver:
-    """Subscriptions recording perf_counter receive times (spun by ``_send``)."""
+    """One subscription (``tensions`` or ``tension_state``) recording perf_counter receive times
+    (spun by ``_send``); only the topic being measured is subscribed."""
 
-    def __init__(self, probe: Probe, ns: str):
+    def __init__(self, probe: Probe, ns: str, path: str):
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.plain, self.stamped = [], {}
-        probe.node.create_subscription(Float64MultiArray, f"{ns}/tensions",
-                                       lambda m: self.plain.append(time.perf_counter()), qos)
-        probe.node.create_subscription(JointState, f"{ns}/tension_state", self._on_state, qos)
+        self._node = probe.node
+        if path == "point":
+            self._sub = probe.node.create_subscription(
+                Float64MultiArray, f"{ns}/tensions", lambda m: self.plain.append(time.perf_counter()), qos)
+        else:
+            self._sub = probe.node.create_subscription(JointState, f"{ns}/tension_state", self._on_state, qos)
+        # matched both ways before the first send
+        probe.spin_until(lambda: self._sub.get_publisher_count() > 0, 10)
+        probe.spin_for(0.3)
 
     def _on_state(self, msg):
         self.stamped[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = time.perf_counter()
+
+    def close(self):
+        self._node.destroy_subscription(self._sub)
 
 
 def _send(probe: Probe, publish, n: int, rate_hz: float, drain_s: float = 1.0):
@@ -104,13 +114,11 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                                 and probe.node.count_publishers(f"{ns}/tension_state"), 60):
             raise RuntimeError("inverse_node did not come up:\n" + node.log)
         probe.spin_for(0.5)
-        rx = _Receiver(probe, ns)
         for rate in rates:
             n = max(int(rate * duration_s), 10)
             targets = _circle_targets(model, n)
             for path in ("point", "stamped"):
-                rx.plain.clear()
-                rx.stamped.clear()
+                rx = _Receiver(probe, ns, path)
                 if path == "point":
                     def pub(i, _t=targets):
                         pub_p.publish(Point(x=float(_t[i, 0]), y=float(_t[i, 1]), z=float(_t[i, 2])))
@@ -122,6 +130,7 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                         m.point.x, m.point.y, m.point.z = (float(v) for v in _t[i])
                         pub_s.publish(m)
                 sent = _send(probe, pub, n, rate)
+                rx.close()
                 if path == "point":
                     got = np.asarray(rx.plain[:n])
                     dropped = n - len(rx.plain)

@@ -5,6 +5,8 @@ default ``pcr_base``). Tension order everywhere: [leg0 t0, leg0 t1, leg0 t2, leg
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 N_LEGS = 3
@@ -12,6 +14,7 @@ TENDONS_PER_LEG = 3
 N_TENSIONS = N_LEGS * TENDONS_PER_LEG
 #: Label of each tension, in order (JointState names, CSV headers).
 TENSION_NAMES = tuple(f"leg{i}_t{j}" for i in range(N_LEGS) for j in range(TENDONS_PER_LEG))
+_NAMES = list(TENSION_NAMES)
 
 
 class BadMessage(ValueError):
@@ -20,10 +23,10 @@ class BadMessage(ValueError):
 
 def point_array(msg) -> np.ndarray:
     """(3,) float array from a geometry_msgs Point (or anything with x, y, z); finite or BadMessage."""
-    p = np.array([msg.x, msg.y, msg.z], dtype=float)
-    if not np.all(np.isfinite(p)):
-        raise BadMessage(f"target has NaN/inf coordinates: {p.tolist()}")
-    return p
+    x, y, z = float(msg.x), float(msg.y), float(msg.z)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise BadMessage(f"target has NaN/inf coordinates: {[x, y, z]}")
+    return np.array((x, y, z))
 
 
 def tension_array(msg) -> np.ndarray:
@@ -58,11 +61,18 @@ def tension_layout():
         data_offset=0)
 
 
+_LAYOUT = None
+
+
 def tensions_msg(t: np.ndarray):
+    """Float64MultiArray with the tension layout (the layout object is built once and shared)."""
+    global _LAYOUT
     from std_msgs.msg import Float64MultiArray
 
-    msg = Float64MultiArray(layout=tension_layout())
-    msg.data = [float(v) for v in t]
+    if _LAYOUT is None:
+        _LAYOUT = tension_layout()
+    msg = Float64MultiArray(layout=_LAYOUT)
+    msg.data = t.tolist()
     return msg
 
 
@@ -73,8 +83,8 @@ def joint_state_msg(t: np.ndarray, stamp, frame_id: str):
     msg = JointState()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
-    msg.name = list(TENSION_NAMES)
-    msg.effort = [float(v) for v in t]
+    msg.name = _NAMES
+    msg.effort = t.tolist()
     return msg
 
 

@@ -28,16 +28,16 @@ class TensionGuard:
 
     def limit(self, t: np.ndarray, now_s: float) -> tuple[np.ndarray, bool]:
         """(safe command, whether it was slew-limited). ``t`` must be finite (checked by the caller)."""
-        out = np.clip(np.asarray(t, float), self.lo, self.hi)
+        # np.minimum/np.maximum: a fraction of np.clip's overhead on 9 values (hot path)
+        out = np.minimum(np.maximum(np.asarray(t, float), self.lo), self.hi)
         limited = False
         if self.max_rate > 0:
-            dt = max(float(now_s) - self.last_time, 0.0)
-            step = self.max_rate * dt
-            lo_s, hi_s = self.last - step, self.last + step
-            limited = bool(np.any(out < lo_s) or np.any(out > hi_s))
-            out = np.clip(out, lo_s, hi_s)
-            out = np.clip(out, self.lo, self.hi)  # previous command may predate a bounds change
-        if not np.all(np.isfinite(out)):  # cannot happen with finite input; never publish NaN
+            step = self.max_rate * max(float(now_s) - self.last_time, 0.0)
+            slewed = np.minimum(np.maximum(out, self.last - step), self.last + step)
+            limited = not np.array_equal(slewed, out)
+            # previous command may predate a bounds change
+            out = np.minimum(np.maximum(slewed, self.lo), self.hi)
+        if not np.isfinite(out).all():  # cannot happen with finite input; never publish NaN
             raise ValueError("non-finite command")
         return out, limited
 
