@@ -226,7 +226,7 @@ class ParallelRobot:
         jac = np.empty((N, self.nx, self.nx))
         dT = np.empty((N, self.nx, 9))
         kernel = _chain_parallel if 3 * N >= PARALLEL_MIN_RODS else _chain_serial
-        kernel(x, np.ascontiguousarray(tensions, dtype=float), self._model, r, jac, dT)
+        kernel(x, np.ascontiguousarray(tensions, dtype=float), self._model, r, jac, dT, bool(jacobian))
         return (r, jac, dT) if jacobian else (r, None, None)
 
     def retract(self, x: np.ndarray, dx: np.ndarray, alpha: np.ndarray) -> np.ndarray:
@@ -412,9 +412,9 @@ def _skew_into(v, out):
 
 
 @njit(cache=True)
-def _chain_eval(xs, Ti, model, ri, ji, di):
+def _chain_eval(xs, Ti, model, ri, ji, di, derivatives=True):
     """Residual rows ri (nx,), Jacobian ji (nx, nx) and tension derivative di (nx, 9) of one
-    configuration (see the module docstring)."""
+    configuration (see the module docstring); without ``derivatives`` ji and di are left zero."""
     base_frames, attachments, f_ext, m_ext, h, phi1, phi2, phi, phiW, K, offsets, weights, distal = model
     n = K.shape[0]
     ji[:, :] = 0.0
@@ -432,7 +432,7 @@ def _chain_eval(xs, Ti, model, ri, ji, di):
         lam = xs[c:c + 3].copy()
         rl, jqq, jqf, jqt, p_tip, _, C_tip = rod_equations(
             xs[q0:q0 + n].copy(), base_frames[leg], h, phi1, phi2, phi, phiW, K, offsets,
-            Ti[3 * leg:3 * leg + 3].copy(), lam, zero3, weights, distal)
+            Ti[3 * leg:3 * leg + 3].copy(), lam, zero3, weights, distal, derivatives)
         aw = R @ attachments[leg]
         ri[q0:q0 + n] = rl
         ji[q0:q0 + n, q0:q0 + n] = jqq
@@ -458,15 +458,15 @@ def _chain_eval(xs, Ti, model, ri, ji, di):
 
 
 @njit(cache=True)
-def _chain_serial(x, T, model, r, jac, dT):
+def _chain_serial(x, T, model, r, jac, dT, derivatives):
     for i in range(x.shape[0]):
-        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i])
+        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives)
 
 
 @njit(cache=True, parallel=True)
-def _chain_parallel(x, T, model, r, jac, dT):
+def _chain_parallel(x, T, model, r, jac, dT, derivatives):
     for i in prange(x.shape[0]):
-        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i])
+        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives)
 
 
 @njit(cache=True)

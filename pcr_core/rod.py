@@ -145,7 +145,7 @@ def _rotate_T(R, v, out):
 
 @njit(cache=True)
 def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment,
-                  weights, distal):
+                  weights, distal, derivatives=True):
     """Residual of one rod's equilibrium and its derivatives.
 
     Loads: tendon tensions (nt,) N; a world-frame dead wrench ``force``, ``moment`` (3,) at the tip;
@@ -153,11 +153,12 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
     carrying ``distal[k, m]`` of the lumped force at point m.
 
     Returns r (n,), dr/dq (n, n), dr/dforce (n, 3), dr/dtensions (n, nt), tip position (3,),
-    tip rotation (3, 3), and the world tip-velocity Jacobian R_tip J_v,tip (3, n).
+    tip rotation (3, 3), and the world tip-velocity Jacobian R_tip J_v,tip (3, n). Without
+    ``derivatives`` only r and the tip pose are computed (the derivative outputs are zeros).
     """
     n = q.size
     nt = offsets.shape[0]
-    g, J = rod_kinematics(q, g0, h, phi1, phi2, True)
+    g, J = rod_kinematics(q, g0, h, phi1, phi2, derivatives)
     P = g.shape[0]
     r = np.zeros(n)
     for i in range(n):
@@ -168,10 +169,11 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
     jqt = np.zeros((n, nt))
     p_tip = g[P - 1, :3, 3].copy()
     R_tip = g[P - 1, :3, :3].copy()
-    C_tip = np.empty((3, n))
-    mm_into(R_tip, J[P - 1, 3:], C_tip)
+    C_tip = np.zeros((3, n))
     fxC = np.zeros((3, n))                       # force x (world tip velocity)
-    cross_cols_add(force, C_tip, fxC, 1.0)
+    if derivatives:
+        mm_into(R_tip, J[P - 1, 3:], C_tip)
+        cross_cols_add(force, C_tip, fxC, 1.0)
     has_weight = False
     for m in range(P):
         if weights[m, 0] != 0.0 or weights[m, 1] != 0.0 or weights[m, 2] != 0.0:
@@ -188,7 +190,6 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
         dFxi[:, :] = 0.0
         _strain_into(phi[k], q, xi)
         tendon_section(xi, offsets, tensions, F, dFxi, phia)
-        mm_into(dFxi, phi[k], dF)
         # dead tip wrench: F = [R^T (r x f + m); R^T f], r = p_tip - p_k
         for i in range(3):
             rv[i] = p_tip[i] - g[k, i, 3]
@@ -200,6 +201,14 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
         for i in range(3):
             F[i] += m_b[i]
             F[3 + i] += f_b[i]
+        if not derivatives:
+            if has_weight:
+                _add_weight(k, g, J, weights, distal, F, dF, False)
+            for a in range(n):
+                for c in range(6):
+                    r[a] -= wk[a, c] * F[c]
+            continue
+        mm_into(dFxi, phi[k], dF)
         cross_cols_add(m_b, Jw, dF[:3], 1.0)
         cross_cols_add(f_b, Jv, dF[:3], 1.0)
         cross_cols_add(f_b, Jw, dF[3:], 1.0)
@@ -215,7 +224,7 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
             for j in range(3):
                 dFf[3 + i, j] = R[j, i]
         if has_weight:
-            _add_weight(k, g, J, weights, distal, F, dF)
+            _add_weight(k, g, J, weights, distal, F, dF, True)
         # project: r -= wk F, jqq -= wk dF, jqf -= wk dFf, jqt += wk phia^T
         for a in range(n):
             for c in range(6):
@@ -229,12 +238,14 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
                     jqf[a, j] -= w * dFf[c, j]
                 for j in range(nt):
                     jqt[a, j] += w * phia[j, c]
+    if not derivatives:
+        jqq[:, :] = 0.0
     return r, jqq, jqf, jqt, p_tip, R_tip, C_tip
 
 
 @njit(cache=True)
-def _add_weight(k, g, J, weights, distal, F, dF):
-    """Add the internal wrench of the lumped weight at section k and its q-derivative."""
+def _add_weight(k, g, J, weights, distal, F, dF, derivatives):
+    """Add the internal wrench of the lumped weight at section k (and its q-derivative)."""
     n = J.shape[2]
     P = g.shape[0]
     R = g[k, :3, :3]
@@ -253,8 +264,9 @@ def _add_weight(k, g, J, weights, distal, F, dF):
         Hm[0] += c * (pm[1] * fm[2] - pm[2] * fm[1])
         Hm[1] += c * (pm[2] * fm[0] - pm[0] * fm[2])
         Hm[2] += c * (pm[0] * fm[1] - pm[1] * fm[0])
-        mm_into(g[m, :3, :3], J[m, 3:], vel)
-        cross_cols_add(fm, vel, S, c)           # sum_m c_km f_m x (dp_m)
+        if derivatives:
+            mm_into(g[m, :3, :3], J[m, 3:], vel)
+            cross_cols_add(fm, vel, S, c)       # sum_m c_km f_m x (dp_m)
     w = Hm - np.array([pk[1] * G[2] - pk[2] * G[1], pk[2] * G[0] - pk[0] * G[2],
                        pk[0] * G[1] - pk[1] * G[0]])
     mg, fg = np.empty(3), np.empty(3)
@@ -262,6 +274,8 @@ def _add_weight(k, g, J, weights, distal, F, dF):
     _rotate_T(R, G, fg)
     F[:3] += mg
     F[3:] += fg
+    if not derivatives:
+        return
     Jw, Jv = J[k, :3], J[k, 3:]
     mm_into(R, Jv, vel)                          # dp_k (world)
     Gxv = np.zeros((3, n))
@@ -279,7 +293,7 @@ def _rods_serial(Q, G0, h, phi1, phi2, phi, phiW, K, offsets, Tn, Fo, Mo, weight
                  r, jqq, jqf, jqt, pt, Rt, Ct):
     for i in range(Q.shape[0]):
         out = rod_equations(Q[i], G0[i], h, phi1, phi2, phi, phiW, K, offsets, Tn[i], Fo[i], Mo[i],
-                            weights, distal)
+                            weights, distal, True)
         r[i], jqq[i], jqf[i], jqt[i], pt[i], Rt[i], Ct[i] = out
 
 
