@@ -1,4 +1,2 @@
-"""The ``pcr`` command line. Each area registers its sub-commands in its own module."""
-from pcr_core.cli.main import main
-
-__all__ = ["main"]
+"""The ``pcr`` command line (entry point ``pcr_core.cli.main:main``). Each area registers its
+sub-commands in its own module."""
