@@ -79,15 +79,20 @@ def _forward(p, meta, x0, x1, x2, a, b, out):
             row = off + i * n_out
             for j in range(n_out):
                 b[j] += p[row + j] * ai
-        for j in range(n_out):
-            s = b[j]
-            if act == 1:
-                s = s if s > 0.0 else 0.0
-            elif act == 2:
-                s = 1.0 / (1.0 + math.exp(-s)) if s >= 0.0 else math.exp(s) / (1.0 + math.exp(s))
-            elif act == 3:
-                s = math.tanh(s)
-            a[j] = s
+        if act == 1:  # ReLU
+            for j in range(n_out):
+                v = b[j]
+                a[j] = v if v > 0.0 else 0.0
+        elif act == 2:  # Sigmoid, overflow-safe on both sides
+            for j in range(n_out):
+                v = b[j]
+                a[j] = 1.0 / (1.0 + math.exp(-v)) if v >= 0.0 else math.exp(v) / (1.0 + math.exp(v))
+        elif act == 3:
+            for j in range(n_out):
+                a[j] = math.tanh(b[j])
+        else:
+            for j in range(n_out):
+                a[j] = b[j]
     n_last = meta[_HEAD + 4 * (n_layers - 1) + 1]
     lo = meta[3]
     hi = meta[4]
