@@ -181,3 +181,15 @@ def test_corrupt_truncated_or_foreign_model_files_raise_pcr_input_error(tmp_path
     # the directory form and a copy elsewhere load
     shutil.copy(src, tmp_path / "model.npz")
     assert InverseModel.load(tmp_path).robot_fingerprint == InverseModel.load(src).robot_fingerprint
+
+
+def test_views_read_only_and_float32_targets_take_the_same_answer(model):
+    c = 0.5 * (model.workspace.lo + model.workspace.hi)
+    ref = model.predict(c.copy())
+    strided = np.column_stack([c, np.ones(3), np.ones(3)])[:, 0]  # non-contiguous view
+    ro = c.copy()
+    ro.flags.writeable = False
+    for x in (strided, ro, list(c), tuple(c)):
+        np.testing.assert_allclose(model.predict(x), ref, rtol=0, atol=1e-12)
+    c32 = c.astype(np.float32)  # a (slightly) different target
+    np.testing.assert_allclose(model.predict(c32), model.predict(c32.astype(np.float64)), rtol=0, atol=1e-12)

@@ -105,9 +105,14 @@ def _forward(p, meta, x0, x1, x2, a, b, out):
         out[j] = v
 
 
-@njit(cache=True, fastmath={"reassoc", "contract"})
+@njit("float64(float64[::1], float64[::1], int64[::1], float64[::1])", cache=True,
+      fastmath={"reassoc", "contract"})
 def predict_one(x, p, meta, out):
-    """x (3,) m -> out (n_out,) N, clipped. Returns the hull distance (outputs valid iff <= 0)."""
+    """x (3,) m -> out (n_out,) N, clipped. Returns the hull distance (outputs valid iff <= 0).
+
+    Compiled eagerly for C-contiguous writable float64 arrays only (other layouts raise
+    TypeError; ``InverseModel`` copies them first), so no call ever triggers a compilation.
+    """
     d = _hull_distance(p, meta, x[0], x[1], x[2])
     if not d <= 0.0:
         return d

@@ -211,7 +211,10 @@ class InverseModel:
         if (type(target) is _NDARRAY and target.shape == _SHAPE3 and target.dtype is _F64
                 and return_info is False and outside == "raise"):
             out = _empty(self._n_out)  # fast path: one compiled call
-            d = predict_one(target, self._kp, self._kmeta, out)
+            try:
+                d = predict_one(target, self._kp, self._kmeta, out)
+            except TypeError:  # non-contiguous or read-only view: copy, see _predict_one
+                return self._predict_one(target)
             if not d <= 0.0:  # outside, or NaN/inf in the target
                 self._outside(self._validate(target), float(d))
             return out
@@ -235,8 +238,8 @@ class InverseModel:
         return y, {"in_workspace": inside, "clipped": clipped}
 
     def _predict_one(self, x: np.ndarray) -> np.ndarray:
-        if x.dtype != np.float64 or not x.flags.c_contiguous:
-            x = np.ascontiguousarray(x, dtype=np.float64)
+        if x.dtype != np.float64 or not x.flags.c_contiguous or not x.flags.writeable:
+            x = np.array(x, dtype=np.float64, order="C")  # a fresh, writable, contiguous copy
         out = np.empty(self._n_out)
         d = predict_one(x, self._kp, self._kmeta, out)
         if not d <= 0.0:  # outside, or NaN/inf in the target
