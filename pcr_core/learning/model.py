@@ -90,6 +90,8 @@ class InverseModel:
         self.path = None if path is None else str(path)
         self.weights = [np.asarray(w, float) for w in weights]
         self.biases = [np.asarray(b, float) for b in biases]
+        if architecture.n_inputs != 3:
+            raise PCRInputError(f"an inverse model maps (x, y, z) targets: 3 inputs, not {architecture.n_inputs}")
         if self.tension_lo.shape != (architecture.n_outputs,) or self.tension_hi.shape != self.tension_lo.shape:
             raise PCRInputError("tension bounds must have one entry per output")
         # Fold z_in = (x - o_in) / s_in into layer 0 and y = z_out * s_out + o_out into the last layer.
