@@ -102,10 +102,23 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
     model = load_model(model_path)
     domain = random_domain_id()
     ns = "/bench_ros"
-    node = NodeProcess("inverse_node", domain, {"model_path": model_path}, namespace=ns)
+    node = NodeProcess("inverse_node", domain, {"model_path": model_path, "diagnostics_period": 0.5},
+                       namespace=ns)
     probe = Probe(domain, "pcr_bench")
     rows = []
+    diag = []  # (compute_ms_mean, messages) windows of our inverse_node
     try:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        def on_diag(arr):
+            for st in arr.status:
+                if st.name.startswith(f"{ns}/inverse_node"):
+                    kv = {k.key: k.value for k in st.values}
+                    n = int(kv.get("messages_in_window", 0))
+                    if n:
+                        diag.append((float(kv["compute_ms_mean"]), n))
+
+        probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         pub_p = probe.node.create_publisher(Point, f"{ns}/target", qos)
         pub_s = probe.node.create_publisher(PointStamped, f"{ns}/target_stamped", qos)
@@ -119,6 +132,7 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
             targets = _circle_targets(model, n)
             for path in ("point", "stamped"):
                 rx = _Receiver(probe, ns, path)
+                diag.clear()
                 if path == "point":
                     def pub(i, _t=targets):
                         pub_p.publish(Point(x=float(_t[i, 0]), y=float(_t[i, 1]), z=float(_t[i, 2])))
@@ -139,8 +153,11 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                     ids = [k[1] for k in rx.stamped if k[0] == 1 and 0 <= k[1] < n]
                     dropped = n - len(ids)
                     lat = [rx.stamped[(1, i)] - sent[i] for i in ids]
+                probe.spin_for(0.6)  # last diagnostics window
+                w = np.asarray(diag, float).reshape(-1, 2)
+                compute = float((w[:, 0] * w[:, 1]).sum() / w[:, 1].sum()) if len(w) else None
                 row = dict(rate_hz=float(rate), path=path, sent=n, received=n - dropped,
-                           dropped=int(dropped), **_stats(lat))
+                           dropped=int(dropped), **_stats(lat), node_compute_ms=compute)
                 rows.append(row)
                 if progress:
                     progress(row)
@@ -212,14 +229,17 @@ def bench_simulator(n_solves: int = 1000, input_rate_hz: float = 1000.0, duratio
 
 
 def run(rates, duration_s: float, model_path: str = "", sim_rate_hz: float = 1000.0, progress=None) -> dict:
-    inverse = bench_inverse(rates, duration_s, model_path, progress)
-    simulator = bench_simulator(input_rate_hz=sim_rate_hz, duration_s=duration_s, model_path=model_path)
     import os
 
+    load_before = os.getloadavg()[0]
+    inverse = bench_inverse(rates, duration_s, model_path, progress)
+    simulator = bench_simulator(input_rate_hz=sim_rate_hz, duration_s=duration_s, model_path=model_path)
     return dict(inverse_latency=inverse, simulator=simulator,
                 environment=dict(python=platform.python_version(), machine=platform.machine(),
                                  cpus=os.cpu_count(), rmw=os.environ.get("RMW_IMPLEMENTATION",
-                                                                          "rmw_fastrtps_cpp (default)")),
+                                                                          "rmw_fastrtps_cpp (default)"),
+                                 load_average_1min_before=load_before,
+                                 load_average_1min_after=os.getloadavg()[0]),
                 targets=dict(median_ms=1.0, p99_ms=3.0, dropped_at_500hz=0, simulator_warm_solve_hz=500.0))
 
 
@@ -229,10 +249,11 @@ def format_table(res: dict) -> str:
 
     lines = ["inverse_node end-to-end latency (target -> tensions, separate process, DDS)",
              f"{'rate [Hz]':>10} {'path':>8} {'sent':>6} {'dropped':>8} {'median [ms]':>12} {'p99 [ms]':>9} "
-             f"{'max [ms]':>9}"]
+             f"{'max [ms]':>9} {'node compute [ms]':>18}"]
     for r in res["inverse_latency"]:
         lines.append(f"{r['rate_hz']:>10.0f} {r['path']:>8} {r['sent']:>6} {r['dropped']:>8} "
-                     f"{f(r['median_ms']):>12} {f(r['p99_ms']):>9} {f(r['max_ms']):>9}")
+                     f"{f(r['median_ms']):>12} {f(r['p99_ms']):>9} {f(r['max_ms']):>9} "
+                     f"{f(r.get('node_compute_ms')):>18}")
     s = res["simulator"]
     lines += ["", "simulator (GVS forward statics, warm-started along ANN commands for a 10 mm circle)",
               f"  in-process warm solve: {s['in_process_warm_solve_hz']:.0f} Hz "
@@ -240,5 +261,7 @@ def format_table(res: dict) -> str:
               f"cold {s['in_process_cold_solve_ms']:.2f} ms)",
               f"  simulator_node at {s['node_input_rate_hz']:.0f} Hz input: {s['node_answered']}/{s['node_commands']}"
               f" answered ({s['node_dropped']} dropped), {s['node_output_rate_hz']:.0f} Hz out",
+              f"load average (1 min) before / after: {res['environment']['load_average_1min_before']:.2f} / "
+              f"{res['environment']['load_average_1min_after']:.2f} on {res['environment']['cpus']} CPUs",
               "targets: median <= 1 ms, p99 <= 3 ms, no drops at 500 Hz; simulator warm solve >= 500 Hz"]
     return "\n".join(lines)

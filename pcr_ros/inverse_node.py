@@ -166,8 +166,9 @@ class InverseNode(Node):
         self.counts["slew_limited"] += int(limited)
         self.last_target, self.last_tensions = target, safe
         self.pub.publish(M.tensions_msg(safe))
-        self.pub_state.publish(M.joint_state_msg(
-            safe, stamp if stamp is not None else self.get_clock().now().to_msg(), v["frame_id"]))
+        if self.pub_state.get_subscription_count():  # skip building it when nobody listens
+            self.pub_state.publish(M.joint_state_msg(
+                safe, stamp if stamp is not None else self.get_clock().now().to_msg(), v["frame_id"]))
         self.counts["published"] += 1
         self._times.append(time.perf_counter() - t0)
 
