@@ -43,7 +43,8 @@ PARAMS = (
     Param("max_target_distance", 0.2, "targets farther than this from the robot's rest position are "
           "rejected as invalid, m", range=(0.0, 10.0)),
     Param("feedback_enabled", False, "integral correction from the measured platform_position"),
-    Param("integral_gain", 5.0, "integral gain of the correction, 1/s", range=(0.0, 100.0)),
+    Param("integral_gain", 20.0, "integral gain of the correction, 1/s (the step per measurement is capped at "
+          "0.5 x the error, which keeps the loop stable at any measurement rate)", range=(0.0, 100.0)),
     Param("integral_limit", 0.01, "anti-windup: largest correction per axis, m", range=(0.0, 0.1)),
     Param("feedback_timeout", 0.5, "measurements older than this stop the integration, s", range=(0.01, 10.0)),
     Param("qos_depth", 10, "queue depth of every topic (reliable, keep-last)", range=(1, 10000), read_only=True),
@@ -51,6 +52,8 @@ PARAMS = (
 )
 TITLE = "inverse_node: geometry_msgs/Point targets -> nine tendon tensions (std_msgs/Float64MultiArray)"
 WARN_THROTTLE_S = 2.0
+#: Largest fraction of the error integrated per measurement (a one-sample-delay integrator is stable below 1).
+MAX_INTEGRAL_STEP = 0.5
 
 
 class InverseNode(Node):
@@ -220,7 +223,8 @@ class InverseNode(Node):
             return  # stale: restart integration at the next measurement
         error = self.last_target - measured
         lim = v["integral_limit"]
-        self.integral = np.clip(self.integral + v["integral_gain"] * error * dt, -lim, lim)
+        step = min(v["integral_gain"] * dt, MAX_INTEGRAL_STEP)
+        self.integral = np.clip(self.integral + step * error, -lim, lim)
 
     # ---------------------------------------------------------------------- diagnostics
     def _diagnostics(self):

@@ -16,9 +16,10 @@ from pcr_ros.harness import NodeProcess, Probe, random_domain_id
 
 MODEL_PATH = os.environ.get("PCR_TEST_MODEL_PATH", "")
 RADIUS_M, RATE_HZ, PERIOD_S, CYCLES = 0.01, 50.0, 2.0, 3
-ANN_RMS_BOUND_M = 1.5e-3
-INTEGRAL_RMS_BOUND_M = 1.0e-3
-PHYSICS_RMS_BOUND_M = 0.2e-3
+ANN_RMS_BOUND_M = 1.5e-3  # ~ the shipped model's p95 re-simulated position error
+INTEGRAL_RMS_BOUND_M = 0.5e-3
+INTEGRAL_RATIO_BOUND = 0.6  # integral RMS / ANN-alone RMS
+PHYSICS_RMS_BOUND_M = 1e-5  # the inverse and the simulator share the statics: exact up to tolerances
 
 
 @pytest.fixture(scope="module")
@@ -82,8 +83,8 @@ def test_closed_loop_ann_tracks_the_circle(ann_loop):
 def test_integral_correction_tightens_tracking(probe, tmp_path, ann_loop):
     fb = _loop(probe, tmp_path, "/loop_integral", {"feedback_enabled": True})
     assert fb["rms"] <= INTEGRAL_RMS_BOUND_M, fb
-    assert fb["rms"] < 0.8 * ann_loop["rms"], (fb, ann_loop)
-    assert fb["last_cycle_rms"] < 0.8 * ann_loop["last_cycle_rms"], (fb, ann_loop)
+    assert fb["rms"] < INTEGRAL_RATIO_BOUND * ann_loop["rms"], (fb, ann_loop)
+    assert fb["last_cycle_rms"] < INTEGRAL_RATIO_BOUND * ann_loop["last_cycle_rms"], (fb, ann_loop)
 
 
 def test_closed_loop_physics_inverse(probe, tmp_path):
