@@ -300,3 +300,78 @@ def test_inverse_node_refuses_invalid_start_up_parameters(domain, override):
     assert rc == 2, proc.log
     assert name in proc.log or "model" in proc.log, proc.log
     proc.stop()
+
+
+@pytest.mark.parametrize("mode", ["ann+refine", "physics"])
+def test_inverse_node_physics_modes_reach_the_target(domain, probe, model, robot, mode):
+    from pcr_ros.robot_source import has_physics_inverse
+
+    if not has_physics_inverse(robot):
+        pytest.skip("pcr_core has no ParallelRobot.inverse yet")
+    ns = "/inv_" + mode.replace("+", "_")
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": mode}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        for p in _targets(model, 3):
+            _answer(topics, p)
+            probe.spin_for(0.3)
+            t = _answer(topics, p)
+            assert np.all((t >= 0) & (t <= 20))
+            err = np.linalg.norm(robot.solve(t).position - p)
+            assert err <= 1e-5, f"{mode}: {err * 1e3:.4f} mm"
+        assert node.stop() == 0
+
+
+def test_inverse_node_slew_rate_limit(domain, probe, model):
+    ns = "/inv_slew"
+    rate = 2.0  # N/s
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "max_slew_rate": rate,
+                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        a, b = _targets(model, 2)
+        recv = []
+        for i in range(20):
+            n0 = len(topics.tensions)
+            topics.target(a if i % 2 else b)
+            assert probe.spin_until(lambda: len(topics.tensions) > n0, 5)
+            recv.append(time.monotonic())
+            probe.spin_for(0.05)
+        t = np.array([m.data for m in topics.tensions])
+        steps = np.abs(np.diff(t, axis=0)).max(axis=1)
+        allowed = rate * (np.diff(recv) + 0.05)  # receive-time jitter margin
+        assert np.all(steps <= allowed), (steps, allowed)
+        free = [model.predict(a), model.predict(b)]
+        assert min(np.abs(t[-1] - f).max() for f in free) > 0.1  # really limited, not converged
+        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("slew_limited", 0)) >= 15, 5)
+        assert int(topics.latest_diag("inverse_node")["slew_limited"]) >= 15
+        assert node.stop() == 0
+
+
+def test_simulator_measurement_noise(domain, probe, robot):
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    ns = "/sim_noise"
+    std = 1e-4
+    with NodeProcess("simulator_node", domain, {"noise_std": std, "seed": 3}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        poses = []
+        probe.node.create_subscription(PoseStamped, f"{ns}/platform_pose", poses.append,
+                                       QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        assert probe.wait_for_subscriber(topics.pub_tensions, 30), node.log
+        t = np.array([2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0])
+        assert probe.spin_until(lambda: topics.positions, 30, lambda: (topics.send_tensions(t),
+                                                                       probe.spin_for(0.3)))
+        for _ in range(200):
+            topics.send_tensions(t)
+            probe.spin_for(0.005)
+        probe.spin_until(lambda: len(topics.positions) >= 150 and len(poses) >= 150, 10)
+        meas = np.array([[m.point.x, m.point.y, m.point.z] for m in topics.positions])
+        true = robot.solve(t).position
+        pose = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in poses])
+        np.testing.assert_allclose(pose, np.broadcast_to(true, pose.shape), atol=1e-9)  # pose: noise-free
+        dev = meas - true
+        assert 0.7 * std < dev.std() < 1.3 * std, dev.std()
+        assert np.abs(dev.mean(axis=0)).max() < 4 * std / np.sqrt(len(dev))
+        assert node.stop() == 0
