@@ -30,8 +30,9 @@ MODES = ("ann", "ann+refine", "physics")
 
 PARAMS = (
     Param("model_path", "", "inverse model file (.npz or its directory); '' = the shipped default model"),
-    Param("mode", "ann", "ann: ANN prediction; ann+refine: ANN guess refined by robot.inverse (physics "
-          "consistent); physics: robot.inverse warm-started from the previous answer", choices=MODES),
+    Param("mode", "ann", "ann: ANN prediction; ann+refine: robot.inverse (physics consistent) started from "
+          "the ANN guess (from the previous answer while the target moves less than 2 mm); physics: "
+          "robot.inverse warm-started from the previous answer", choices=MODES),
     Param("robot", "", "robot for the physics modes: '' = the robot the model was trained for, a preset "
           "(accurate, paper) or a YAML/JSON config file", read_only=True),
     Param("frame_id", "pcr_base", "base frame of targets and measurements; stamped messages in another "
@@ -54,6 +55,8 @@ TITLE = "inverse_node: geometry_msgs/Point targets -> nine tendon tensions (std_
 WARN_THROTTLE_S = 2.0
 #: Largest fraction of the error integrated per measurement (a one-sample-delay integrator is stable below 1).
 MAX_INTEGRAL_STEP = 0.5
+#: ann+refine: targets within this distance of the previous one warm-start from its answer, m.
+WARM_RADIUS_M = 0.002
 
 
 class InverseNode(Node):
@@ -190,10 +193,11 @@ class InverseNode(Node):
                 return self.model.predict(target)
             except OutsideWorkspaceError as exc:
                 raise _Unreachable(str(exc)) from None
-        if mode == "ann+refine":
-            guess = self.model.predict(corrected, outside="allow")
+        prev = self._last_result
+        if mode == "ann+refine" and (prev is None or np.linalg.norm(corrected - prev.target) > WARM_RADIUS_M):
+            guess = self.model.predict(corrected, outside="allow")  # a jump: start from the ANN
         else:  # tracking warm start: the previous InverseResult (tensions + equilibrium)
-            guess = self._last_result
+            guess = prev
         res = self.robot.inverse(corrected, guess=guess)
         if not bool(res.reachable):  # final error above the inverse's reach tolerance
             raise _Unreachable(f"target {np.round(corrected, 4).tolist()} m not reachable (closest point "
