@@ -172,3 +172,19 @@ def test_installed_venv_layout():
         pytest.skip("pcr_ros is not pip-installed in this interpreter (run ./run.sh setup)")
     prefix = Path(sysconfig.get_paths()["data"])
     _check_executables(prefix, None)
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    quick = readme.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    block = re.search(r"```bash\n(.*?)```", quick, re.S).group(1)
+    commands = [line.split("#", 1)[0].strip() for line in block.splitlines() if line.split("#", 1)[0].strip()]
+    assert commands == ["./run.sh demo", "./run.sh test"], commands
+    ci = ROOT / ".ci" / "run"
+    assert os.access(ci, os.X_OK)
+    ci_cmds = [line.strip() for line in ci.read_text().splitlines()
+               if line.strip() and not line.lstrip().startswith(("#", "set ", "cd "))]
+    assert ci_cmds == [f"exec {commands[1]}"], ci_cmds
+    assert os.access(ROOT / "run.sh", os.X_OK)
