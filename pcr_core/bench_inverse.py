@@ -8,7 +8,6 @@ the target is reported (the number that matters to a user), with the query time.
 """
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np

@@ -24,7 +24,7 @@ from numba import njit, prange
 
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
-from pcr_core.lie import so3_exp
+from pcr_core.lie import skew_into, so3_exp, so3_exp_batch, so3_exp_into, so3_log_into
 from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, rod_equations, tendon_offsets
 from pcr_core.strain_basis import StrainBasis
 
@@ -277,7 +277,7 @@ class ParallelRobot:
     def _equilibrium(self, res, T, elapsed) -> Equilibrium:
         x = res.x[0]
         R = np.empty((1, 3, 3))
-        _so3_exp_batch(res.x[:, self._sl_r], R)
+        so3_exp_batch(res.x[:, self._sl_r], R)
         return Equilibrium(T.copy(), x[self._sl_p].copy(), R[0], x[self._sl_l].reshape(3, 3).copy(),
                            bool(res.converged[0]), int(res.iterations[0]), float(res.residual_norm[0]),
                            x.copy(), elapsed)
@@ -286,7 +286,7 @@ class ParallelRobot:
         x = res.x
         N = x.shape[0]
         R = np.empty((N, 3, 3))
-        _so3_exp_batch(np.ascontiguousarray(x[:, self._sl_r]), R)
+        so3_exp_batch(np.ascontiguousarray(x[:, self._sl_r]), R)
         return BatchEquilibrium(T.copy(), x[:, self._sl_p].copy(), R, x[:, self._sl_l].reshape(N, 3, 3).copy(),
                                 res.converged.copy(), res.iterations.copy(), res.residual_norm.copy(),
                                 x.copy(), elapsed)
@@ -352,63 +352,20 @@ def _concat(parts) -> ChainSolution:
 
 # ---------------------------------------------------------------------- compiled kernels
 @njit(cache=True)
-def _so3_exp_into(phi, R):
-    """Rodrigues: R = exp(skew(phi))."""
-    th2 = phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2
-    th = np.sqrt(th2)
-    if th < 1e-6:
-        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-    else:
-        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
-    x, y, z = phi[0], phi[1], phi[2]
-    R[0, 0] = 1.0 - b * (y * y + z * z)
-    R[1, 1] = 1.0 - b * (x * x + z * z)
-    R[2, 2] = 1.0 - b * (x * x + y * y)
-    R[0, 1], R[1, 0] = -a * z + b * x * y, a * z + b * x * y
-    R[0, 2], R[2, 0] = a * y + b * x * z, -a * y + b * x * z
-    R[1, 2], R[2, 1] = -a * x + b * y * z, a * x + b * y * z
-
-
-@njit(cache=True)
-def _so3_exp_batch(phis, out):
-    for i in range(phis.shape[0]):
-        _so3_exp_into(phis[i], out[i])
-
-
-@njit(cache=True)
-def _so3_log_into(R, out):
-    """Rotation vector of R (angle < pi)."""
-    c = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
-    th = np.arccos(c)
-    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * np.sin(th))
-    out[0] = f * (R[2, 1] - R[1, 2])
-    out[1] = f * (R[0, 2] - R[2, 0])
-    out[2] = f * (R[1, 0] - R[0, 1])
-
-
-@njit(cache=True)
 def _retract_one(x, dx, alpha, r0, out):
     """out = x + alpha dx, except the rotation vector: R <- exp(skew(alpha dtheta)) R."""
     R, Rd = np.empty((3, 3)), np.empty((3, 3))
     for j in range(x.size):
         out[j] = x[j] + alpha * dx[j]
-    _so3_exp_into(x[r0:r0 + 3], R)
-    _so3_exp_into(alpha * dx[r0:r0 + 3], Rd)
-    _so3_log_into(Rd @ R, out[r0:r0 + 3])
+    so3_exp_into(x[r0:r0 + 3], R)
+    so3_exp_into(alpha * dx[r0:r0 + 3], Rd)
+    so3_log_into(Rd @ R, out[r0:r0 + 3])
 
 
 @njit(cache=True)
 def _retract_kernel(x, dx, alpha, r0, out):
     for i in range(x.shape[0]):
         _retract_one(x[i], dx[i], alpha[i], r0, out[i])
-
-
-@njit(cache=True)
-def _skew_into(v, out):
-    out[0, 0], out[1, 1], out[2, 2] = 0.0, 0.0, 0.0
-    out[0, 1], out[0, 2] = -v[2], v[1]
-    out[1, 0], out[1, 2] = v[2], -v[0]
-    out[2, 0], out[2, 1] = -v[1], v[0]
 
 
 @njit(cache=True)
@@ -421,7 +378,7 @@ def _chain_eval(xs, Ti, model, ri, ji, di, derivatives=True):
     di[:, :] = 0.0
     p0, r0, l0 = 3 * n, 3 * n + 3, 3 * n + 6
     R = np.empty((3, 3))
-    _so3_exp_into(xs[r0:r0 + 3], R)
+    so3_exp_into(xs[r0:r0 + 3], R)
     zero3 = np.zeros(3)
     S, Sl = np.empty((3, 3)), np.empty((3, 3))
     ri[p0:p0 + 3] = f_ext
@@ -446,11 +403,11 @@ def _chain_eval(xs, Ti, model, ri, ji, di, derivatives=True):
         for a in range(3):
             ji[p0 + a, c + a] = -1.0
             ji[c + a, p0 + a] = -1.0
-        _skew_into(aw, S)
+        skew_into(aw, S)
         ji[r0:r0 + 3, c:c + 3] = -S
         ji[c:c + 3, r0:r0 + 3] = S
         # d(moment)/dtheta = -skew(lambda) skew(R a)
-        _skew_into(lam, Sl)
+        skew_into(lam, Sl)
         ji[r0:r0 + 3, r0:r0 + 3] -= Sl @ S
         # joint: p_tip - (p + R a) = 0
         ri[c:c + 3] = p_tip - xs[p0:p0 + 3] - aw

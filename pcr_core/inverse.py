@@ -30,7 +30,7 @@ import numpy as np
 import quadprog
 
 from pcr_core.errors import PCRInputError
-from pcr_core.lie import so3_log
+from pcr_core.lie import so3_exp, so3_log
 
 
 @dataclass
@@ -213,7 +213,7 @@ def _constraints(robot, prob: _Problem, sol, i=0):
     L = robot.leg_length
     phi = x[robot._sl_r]
     if prob.R_star is not None:
-        Rp = _rotation(phi)
+        Rp = so3_exp(phi)
         S = np.vstack([S, dx_dT[robot._sl_r] * L])
         e = np.concatenate([e, so3_log(prob.R_star @ Rp.T) * L])
     # psi = phi_z; world-frame increments dtheta change it as dpsi = dtheta_z (small tilts)
@@ -339,11 +339,6 @@ def _positive_model(H, S, floor=1e-3):
             return 0.5 * (Bc + Bc.T)
         c *= 4.0
     return np.diag(np.diag(np.abs(H)) + fl)
-
-
-def _rotation(phi):
-    from pcr_core.lie import so3_exp
-    return so3_exp(phi)
 
 
 def _qp_step(B, grad, S, e, T, lo, hi):

@@ -151,3 +151,46 @@ def exp_tangent_into(omega, E, T, work):
             acc += (a1 * A[i, j] + a2 * A2[i, j]) * omega[3 + j]
         E[i, 3] = acc
     E[3, 0], E[3, 1], E[3, 2], E[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@njit(cache=True)
+def so3_exp_into(phi, R):
+    """Rodrigues: R = exp(skew(phi))."""
+    th2 = phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2
+    th = np.sqrt(th2)
+    if th < 1e-6:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
+    x, y, z = phi[0], phi[1], phi[2]
+    R[0, 0] = 1.0 - b * (y * y + z * z)
+    R[1, 1] = 1.0 - b * (x * x + z * z)
+    R[2, 2] = 1.0 - b * (x * x + y * y)
+    R[0, 1], R[1, 0] = -a * z + b * x * y, a * z + b * x * y
+    R[0, 2], R[2, 0] = a * y + b * x * z, -a * y + b * x * z
+    R[1, 2], R[2, 1] = -a * x + b * y * z, a * x + b * y * z
+
+
+@njit(cache=True)
+def so3_exp_batch(phis, out):
+    for i in range(phis.shape[0]):
+        so3_exp_into(phis[i], out[i])
+
+
+@njit(cache=True)
+def so3_log_into(R, out):
+    """Rotation vector of R (angle < pi)."""
+    c = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    th = np.arccos(c)
+    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * np.sin(th))
+    out[0] = f * (R[2, 1] - R[1, 2])
+    out[1] = f * (R[0, 2] - R[2, 0])
+    out[2] = f * (R[1, 0] - R[0, 1])
+
+
+@njit(cache=True)
+def skew_into(v, out):
+    out[0, 0], out[1, 1], out[2, 2] = 0.0, 0.0, 0.0
+    out[0, 1], out[0, 2] = -v[2], v[1]
+    out[1, 0], out[1, 2] = v[2], -v[0]
+    out[2, 0], out[2, 1] = -v[1], v[0]
