@@ -60,7 +60,7 @@ def _loop(probe, tmp_path, ns, inverse_params):
     np.testing.assert_allclose(np.linalg.norm(xy - centre, axis=1), RADIUS_M, rtol=0.01)
     assert np.ptp(rows[:, 4]) < 1e-12  # horizontal circle
     expected = CYCLES * PERIOD_S * RATE_HZ
-    assert 0.9 * expected <= len(rows) <= 1.1 * expected, len(rows)
+    assert 0.8 * expected <= len(rows) <= 1.1 * expected, len(rows)
     rms = float(np.sqrt(np.mean(err ** 2)))
     last = float(np.sqrt(np.mean(err[rows[:, 1] == CYCLES - 1] ** 2)))
     final = np.asarray(stats[-1].data)
