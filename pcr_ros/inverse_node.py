@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pcr_ros import messages as M
 from pcr_ros.params import Param, Validator, declare
-from pcr_ros.robot_source import has_physics_inverse, load_model, load_robot
+from pcr_ros.robot_source import has_physics_inverse, load_model, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.safety import TensionGuard
 
@@ -57,6 +57,10 @@ WARN_THROTTLE_S = 2.0
 MAX_INTEGRAL_STEP = 0.5
 #: ann+refine: targets within this distance of the previous one warm-start from its answer, m.
 WARM_RADIUS_M = 0.002
+#: physics modes: targets farther than this outside the reachable-workspace hull are classified
+#: unreachable without solving, m (the hull can fall slightly inside the true set between its
+#: support points, hence the slack)
+WORKSPACE_SLACK_M = 0.0005
 
 
 class InverseNode(Node):
@@ -86,6 +90,7 @@ class InverseNode(Node):
         self.last_target = None  # uncorrected, m
         self.last_tensions = None
         self._last_result = None  # physics mode warm start
+        self.workspace = load_workspace(self.robot)  # classifies targets before the physics inverse
         self.integral = np.zeros(3)  # correction added to the target, m
         self._last_meas = None  # monotonic time of the previous measurement
         qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
@@ -193,6 +198,10 @@ class InverseNode(Node):
                 return self.model.predict(target)
             except OutsideWorkspaceError as exc:
                 raise _Unreachable(str(exc)) from None
+        outside = float(self.workspace.signed_distance(corrected)[0])
+        if outside > WORKSPACE_SLACK_M:
+            raise _Unreachable(f"target {np.round(corrected, 4).tolist()} m is {outside * 1e3:.3g} mm outside "
+                               "the reachable workspace")
         prev = self._last_result
         if mode == "ann+refine" and (prev is None or np.linalg.norm(corrected - prev.target) > WARM_RADIUS_M):
             guess = self.model.predict(corrected, outside="allow")  # a jump: start from the ANN

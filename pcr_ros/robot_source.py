@@ -42,6 +42,14 @@ def default_robot(spec: str = ""):
         return load_robot("accurate")
 
 
+def load_workspace(robot):
+    """Reachable workspace of ``robot`` (pcr_core.workspace): the shipped one when it matches the
+    robot's fingerprint, else computed now (a few seconds)."""
+    from pcr_core.workspace import compute_workspace, load_default_workspace
+
+    return load_default_workspace(robot) or compute_workspace(robot)
+
+
 def has_physics_inverse(robot) -> bool:
     """True once pcr_core provides ``ParallelRobot.inverse`` (modes physics and ann+refine)."""
     return callable(getattr(robot, "inverse", None))

@@ -322,6 +322,37 @@ def test_inverse_node_physics_modes_reach_the_target(domain, probe, model, robot
         assert node.stop() == 0
 
 
+def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, probe, model, robot):
+    """Physics mode: targets outside the reachable workspace are unreachable (classified by the
+    workspace hull before solving), nothing is published for them, and good targets still work."""
+    from pcr_core.workspace import load_default_workspace
+
+    ws = load_default_workspace(robot)
+    lo, hi = ws.bounds
+    centre = 0.5 * (lo + hi)
+    outside = [centre + [0.0, 0.0, 0.004 + (hi[2] - lo[2])], centre + [0.02 + (hi[0] - lo[0]), 0.0, 0.0],
+               centre + [0.0, -0.02 - (hi[1] - lo[1]), 0.0]]
+    assert not ws.contains(np.array(outside), margin=-1e-3).any()
+    ns = "/inv_ws"
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
+                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        good = _targets(model, 1)[0]
+        _answer(topics, good)
+        n_before = len(topics.tensions)
+        for p in outside:
+            topics.target(p)
+            probe.spin_for(0.02)
+        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("unreachable", 0)) >= 3, 5)
+        assert int(topics.latest_diag("inverse_node")["unreachable"]) >= 3
+        assert len(topics.tensions) == n_before, "an unreachable target produced a command"
+        assert "outside the reachable workspace" in node.log, node.log
+        t = _answer(topics, good + [0.0005, 0.0, 0.0])
+        assert np.linalg.norm(robot.solve(t).position - (good + [0.0005, 0.0, 0.0])) <= 1e-5
+        assert node.stop() == 0
+
+
 def test_inverse_node_slew_rate_limit(domain, probe, model):
     ns = "/inv_slew"
     rate = 2.0  # N/s
