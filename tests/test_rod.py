@@ -227,3 +227,20 @@ def test_galerkin_form_matches_sorosim_tip_projection():
         Kq = rod.model.K @ sol.q
         mismatch.append(np.abs(Kq - generalised).max() / np.abs(Kq).max())
     assert mismatch[0] < 1e-3 and all(b < 0.5 * a for a, b in zip(mismatch, mismatch[1:])), mismatch
+
+
+def test_self_weight_cantilever_converges_to_timoshenko():
+    """Horizontal cantilever under its own weight (small deflection): the weight is lumped at the
+    quadrature points, a first-order scheme that converges to q L^4/(8 EI) + q L^2/(2 GA)."""
+    rho, L, r, E = 10.0, 0.3, 0.03, 1e6
+    A, I, G = np.pi * r * r, np.pi * r**4 / 4, E / 3.0
+    q = rho * A * 9.81
+    ref = q * L**4 / (8 * E * I) + q * L**2 / (2 * G * A)
+    orders = {"bend_x": 4, "bend_y": 4, "torsion": 2, "shear_x": 2, "shear_y": 2, "elongation": 2}
+    errs = []
+    for ng in (5, 12, 40):
+        sol = Rod(density=rho, gravity=(-9.81, 0.0, 0.0), orders=orders, n_gauss=ng).solve()
+        assert sol.converged
+        errs.append(abs(-sol.tip_position[0] - ref) / ref)
+    assert errs[0] > errs[1] > errs[2]
+    assert errs[0] < 0.03 and errs[2] < 0.002
