@@ -243,21 +243,27 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         # cost need not be resolved further), or at the closest point of an unreachable target
         gain = -(grad @ step + 0.5 * step @ run.B @ step)
         if (err <= prob.tol and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(run.T, run.twist), 1.0))) \
-                or (size <= 1e-7 * prob.hi[0] and (not feasible or err >= last_err * 0.999)):
+                or (size <= 1e-7 * prob.hi[0] and (not feasible or err >= last_err * 0.999)) \
+                or (not feasible and last_err - err < max(1e-9, 1e-6 * err)):   # closest point
             run.converged = True
             break
         last_err = min(last_err, err)
         step *= min(1.0, max_step / max(size, 1e-300))
-        for _ in range(6):          # halve the step while the forward statics fails to converge
+        # halve the step while the forward statics fails to converge and, out of reach (the step
+        # minimises the remaining error), while the error does not decrease
+        for _ in range(8):
             T_new = np.clip(run.T + step, prob.lo, prob.hi)
             new = robot._solve_raw(T_new, run.sol.x[0])
             if new.converged[0]:
-                break
+                S_new, e_new, tw, tw_grad = _constraints(robot, prob, new)
+                if feasible or np.linalg.norm(e_new[:3]) < np.linalg.norm(e[:3]):
+                    break
             step = 0.5 * step
         else:
+            run.converged = not feasible        # no decrease left: the closest reachable point
             break
         run.T, run.sol = T_new, new
-        S, e, run.twist, run.twist_grad = _constraints(robot, prob, new)
+        S, e, run.twist, run.twist_grad = S_new, e_new, tw, tw_grad
         run.iterations += 1
         since_refresh += 1
         if refresh and since_refresh >= refresh:
