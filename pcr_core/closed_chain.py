@@ -119,6 +119,9 @@ class ParallelRobot:
         self._model = (self.base_frames, self.attachments, self.platform_force, self.platform_moment,
                        rod.h, rod.phi1, rod.phi2, rod.phi, rod.phiW, rod.K, rod.offsets, rod.weights,
                        rod.distal)
+        # load the compiled single-solve kernels now (from numba's disk cache, ~0.5 s once per
+        # process) so that the first solve's time is the solve's
+        _batched_newton(self, self._guess_states(None, 1), np.zeros((1, 9)))
 
     # ------------------------------------------------------------------ construction / info
     @classmethod
