@@ -23,13 +23,8 @@ def _stats(values, scale=1.0) -> dict:
 
 
 def fresh_targets(robot, workspace, n: int, seed: int, margin: float = 5e-4) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    lo, hi = workspace.bounds
-    out = np.empty((0, 3))
-    while out.shape[0] < n:
-        c = lo + (hi - lo) * rng.random((8 * n, 3))
-        out = np.vstack([out, c[workspace.contains(c, margin=margin)]])
-    return out[:n]
+    """n seeded targets (n, 3) uniform in the workspace hull shrunk by ``margin`` (m)."""
+    return workspace.sample(n, np.random.default_rng(seed), margin)
 
 
 def resimulated_error(robot, targets, tensions) -> np.ndarray:

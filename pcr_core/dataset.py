@@ -194,12 +194,8 @@ def inverse_chunk(robot, index: int, size: int, seed: int, lo, hi, workspace=Non
     """Worker task of the inverse mode: targets uniform in the workspace hull, physics labels."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(chunk_seed(seed, index))
-    pmin, pmax = workspace.bounds
-    targets = np.empty((0, 3))
-    while targets.shape[0] < size:
-        cand = pmin + (pmax - pmin) * rng.random((4 * size, 3))
-        targets = np.vstack([targets, cand[workspace.contains(cand, margin=INVERSE_MARGIN)]])
-    rows = [robot.inverse(p) for p in targets[:size]]
+    targets = workspace.sample(size, rng, INVERSE_MARGIN, batch=4 * size)
+    rows = [robot.inverse(p) for p in targets]
     arrays = {
         "tensions": np.array([r.tensions for r in rows]).reshape(size, 9),
         "positions": np.array([r.position for r in rows]).reshape(size, 3),

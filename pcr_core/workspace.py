@@ -77,6 +77,17 @@ class Workspace:
         out = d <= -margin
         return out[0] if np.ndim(p) == 1 else out
 
+    def sample(self, n: int, rng: np.random.Generator, margin: float = 0.0, batch: int | None = None):
+        """n points (n, 3) uniform inside the hull shrunk by ``margin`` (m): rejection sampling in the
+        bounding box, ``batch`` candidates per round (default 8 n)."""
+        lo, hi = self.bounds
+        batch = int(batch or 8 * n)
+        out = np.empty((0, 3))
+        while out.shape[0] < n:
+            c = lo + (hi - lo) * rng.random((batch, 3))
+            out = np.vstack([out, c[self.contains(c, margin=margin)]])
+        return out[:n]
+
     # ------------------------------------------------------------------ persistence
     def save(self, path) -> Path:
         path = Path(path)
