@@ -1,66 +1,81 @@
 """inverse_node: platform targets (m, base frame) -> nine tendon tensions (N).
 
-Subscribes ``target`` (geometry_msgs/Point) and ``target_stamped`` (geometry_msgs/PointStamped);
-publishes ``tensions`` (std_msgs/Float64MultiArray, layout [leg 3, tendon 3]) and ``tension_state``
-(sensor_msgs/JointState, effort = tensions, header stamp copied from a stamped target), and
-``/diagnostics``. With ``feedback_enabled`` it integrates the error between the target and the measured
-``platform_position`` (PointStamped) and adds it to the target, driving the model's residual error out.
+Subscribes ``target`` (geometry_msgs/Point), ``target_stamped`` (geometry_msgs/PointStamped) and, with
+``feedback_enabled``, ``platform_position`` (PointStamped); publishes ``tensions``
+(std_msgs/Float64MultiArray, layout [leg 3, tendon 3]), ``tension_state`` (sensor_msgs/JointState,
+effort = tensions, header stamp = the stamp of the target the command answers: its age) and
+``/diagnostics``. The inverse itself is ``pcr_core.inverse_modes.InverseSolver``; this node adds the
+safety layer (bounds, slew limit, command timeout), the integral correction and the bookkeeping.
 Contract: msgs_doc/README.md.
 """
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 
 import numpy as np
-
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PointStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver, Unreachable
 from pcr_ros import messages as M
+from pcr_ros import node_common as nc
 from pcr_ros.params import Param, Validator, declare
-from pcr_ros.robot_source import has_physics_inverse, load_model, load_robot, load_workspace
+from pcr_ros.robot_source import load_model, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.safety import TensionGuard
-
-MODES = ("ann", "ann+refine", "physics")
 
 PARAMS = (
     Param("model_path", "", "inverse model file (.npz or its directory); '' = the shipped default model"),
     Param("mode", "ann", "ann: ANN prediction; ann+refine: robot.inverse (physics consistent) started from "
           "the ANN guess (from the previous answer while the target moves less than 2 mm); physics: "
-          "robot.inverse warm-started from the previous answer", choices=MODES),
+          "robot.inverse warm-started from the previous answer", choices=INVERSE_MODES),
     Param("robot", "", "robot for the physics modes: '' = the robot the model was trained for, a preset "
           "(accurate, paper) or a YAML/JSON config file", read_only=True),
-    Param("frame_id", "pcr_base", "base frame of targets and measurements; stamped messages in another "
-          "non-empty frame are rejected"),
+    nc.frame_param("base frame of targets and measurements; stamped messages in another non-empty frame "
+                   "are rejected"),
     Param("tension_min", 0.0, "lowest tension ever published, N (within the robot's bounds)", range=(0.0, 1000.0)),
     Param("tension_max", 20.0, "highest tension ever published, N (within the robot's bounds)", range=(0.0, 1000.0)),
-    Param("max_slew_rate", 200.0, "largest tension change rate, N/s (0 = no limit); the first command "
-          "is limited from tension_min at node start", range=(0.0, 1.0e6)),
+    Param("max_slew_rate", 200.0, "largest tension change rate, N/s (0 = no limit): one published step is at "
+          "most max_slew_rate / hold_rate_hz, whatever the pause before it, and the rest is ramped at "
+          "hold_rate_hz; the first command is limited from tension_min", range=(0.0, 1.0e6)),
     Param("max_target_distance", 0.2, "targets farther than this from the robot's rest position are "
           "rejected as invalid, m", range=(0.0, 10.0)),
+    Param("max_solve_time", 0.1, "physics modes: time budget of one inverse solve, s; a target not solved "
+          "within it is unreachable (counted in timed_out)", range=(0.001, 10.0)),
+    Param("command_timeout", 0.5, "no valid target for this long -> timeout_action, s (0 = off)",
+          range=(0.0, 3600.0)),
+    Param("timeout_action", "hold", "hold: keep publishing the last tensions at hold_rate_hz; release: ramp "
+          "every tension to tension_min at the slew limit", choices=("hold", "release")),
+    Param("hold_rate_hz", 50.0, "rate of the slew ramp and of re-publication while timed out, Hz",
+          range=(1.0, 1000.0), read_only=True),
     Param("feedback_enabled", False, "integral correction from the measured platform_position"),
     Param("integral_gain", 20.0, "integral gain of the correction, 1/s (the step per measurement is capped at "
           "0.5 x the error, which keeps the loop stable at any measurement rate)", range=(0.0, 100.0)),
     Param("integral_limit", 0.01, "anti-windup: largest correction per axis, m", range=(0.0, 0.1)),
-    Param("feedback_timeout", 0.5, "measurements older than this stop the integration, s", range=(0.01, 10.0)),
-    Param("qos_depth", 10, "queue depth of every topic (reliable, keep-last)", range=(1, 10000), read_only=True),
-    Param("diagnostics_period", 1.0, "period of /diagnostics, s", range=(0.05, 60.0), read_only=True),
+    Param("feedback_timeout", 0.5, "the integrator runs only while the last target and the previous "
+          "measurement are younger than this, s", range=(0.01, 10.0)),
+    Param("measurement_gate", 0.02, "measurements farther than this from the target are outliers (not "
+          "integrated, counted), m", range=(1e-4, 1.0)),
+    nc.qos_depth_param(),
+    nc.diagnostics_param(),
 )
 TITLE = "inverse_node: geometry_msgs/Point targets -> nine tendon tensions (std_msgs/Float64MultiArray)"
-WARN_THROTTLE_S = 2.0
 #: Largest fraction of the error integrated per measurement (a one-sample-delay integrator is stable below 1).
 MAX_INTEGRAL_STEP = 0.5
-#: ann+refine: targets within this distance of the previous one warm-start from its answer, m.
-WARM_RADIUS_M = 0.002
-#: physics modes: targets farther than this outside the reachable-workspace hull are classified
-#: unreachable without solving, m (the hull can fall slightly inside the true set between its
-#: support points, hence the slack)
-WORKSPACE_SLACK_M = 0.0005
+#: Stamped targets win: while target_stamped messages arrive (the last within this time, s), plain
+#: ``target`` messages are ignored (trajectory_node publishes each setpoint on both).
+STAMPED_PRIORITY_S = 0.5
+#: Answered targets remembered for pairing measurements by stamp.
+PAIRING_HISTORY = 1024
+#: Saturation warning: more than this fraction of one second's commands clipped by the bounds.
+CLIP_WARN_FRACTION = 0.1
+
+COUNTS = ("received", "published", "rejected", "unreachable", "timed_out", "failed", "unstamped_ignored", "clipped",
+          "slew_limited", "held", "timeouts", "skipped", "measurements", "outliers")
 
 
 class InverseNode(Node):
@@ -73,40 +88,57 @@ class InverseNode(Node):
             self.model = load_model(v["model_path"])
             self.robot = load_robot(v["robot"], self.model)
             self.model.check_robot(self.robot)
+            self._pending_model = None
             reason = self._check(v)
         except ValueError as exc:
             raise StartupError(str(exc)) from None
         if reason:
             raise StartupError(reason)
-        self._pending_model = None
+        self.workspace = load_workspace(self.robot) if v["mode"] != "ann" else None
+        self.solver = self._make_solver(v)
+        now = time.monotonic()
         self.guard = TensionGuard(np.full(M.N_TENSIONS, v["tension_min"]),
                                   np.full(M.N_TENSIONS, v["tension_max"]),
-                                  v["max_slew_rate"], time.monotonic())
+                                  v["max_slew_rate"], now, max_interval=1.0 / v["hold_rate_hz"])
         self.rest = np.asarray(self.robot.rest_position, float)
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
-        self.counts = dict(received=0, published=0, rejected=0, unreachable=0, slew_limited=0,
-                           failed=0, measurements=0)
-        self._times = []  # compute times of this diagnostics window, s
+        self.counts = dict.fromkeys(COUNTS, 0)
+        self.report = nc.Reporter(self, self.counts)
+        self.compute = nc.Window()
+        self.ages = nc.Window()
+        self.skips = {"target": nc.SkipCounter(), "target_stamped": nc.SkipCounter()}
         self.last_target = None  # uncorrected, m
-        self.last_tensions = None
-        self._last_result = None  # physics mode warm start
-        self.workspace = load_workspace(self.robot)  # classifies targets before the physics inverse
+        self.goal = None  # command the node is heading to (bounded answer), N
+        self.command = None  # last published command, N
+        self.goal_stamp = None  # stamp of the target that produced the goal
+        self.t_target = None  # monotonic time of the last valid target
+        self.timed_out = False
+        self._last_stamped = -np.inf  # monotonic time of the last target_stamped
+        self._clip_window = [now, 0, 0]  # start, commands, clipped
         self.integral = np.zeros(3)  # correction added to the target, m
         self._last_meas = None  # monotonic time of the previous measurement
-        qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
-        self.pub = self.create_publisher(Float64MultiArray, "tensions", qos)
-        self.pub_state = self.create_publisher(JointState, "tension_state", qos)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Point, "target", self._on_point, qos)
-        self.create_subscription(PointStamped, "target_stamped", self._on_stamped, qos)
-        self.create_subscription(PointStamped, "platform_position", self._on_measurement, qos)
+        self._answered = OrderedDict()  # (sec, nanosec) stamp of an answered target -> that target
+        qin, qout = nc.input_qos(v["qos_depth"]), nc.output_qos(v["qos_depth"])
+        self.pub = self.create_publisher(Float64MultiArray, "tensions", qout)
+        self.pub_state = self.create_publisher(JointState, "tension_state", qout)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", nc.DIAGNOSTICS_DEPTH)
+        self.create_subscription(Point, "target", self._on_point, qin)
+        self.create_subscription(PointStamped, "target_stamped", self._on_stamped, qin)
+        self.create_subscription(PointStamped, "platform_position", self._on_measurement, qin)
+        self.create_timer(1.0 / v["hold_rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
             f"ready: mode {v['mode']}, model {self.model.path}, tensions in "
             f"[{v['tension_min']:g}, {v['tension_max']:g}] N, slew {v['max_slew_rate']:g} N/s, "
+            f"command timeout {v['command_timeout']:g} s ({v['timeout_action']}), "
             f"feedback {'on' if v['feedback_enabled'] else 'off'}")
 
     # ------------------------------------------------------------------------ parameters
+    def _make_solver(self, v: dict) -> InverseSolver:
+        if v["mode"] != "ann" and self.workspace is None:
+            self.workspace = load_workspace(self.robot)
+        return InverseSolver(v["mode"], self.model, self.robot, self.workspace, v["max_solve_time"])
+
     def _check(self, v: dict) -> str | None:
         lo, hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
         if not v["tension_min"] < v["tension_max"]:
@@ -114,9 +146,6 @@ class InverseNode(Node):
         if v["tension_min"] < lo.max() or v["tension_max"] > hi.min():
             return (f"[tension_min, tension_max] = [{v['tension_min']:g}, {v['tension_max']:g}] N must lie "
                     f"within the robot's bounds [{lo.max():g}, {hi.min():g}] N")
-        if v["mode"] != "ann" and not has_physics_inverse(self.robot):
-            return (f"mode {v['mode']!r} needs ParallelRobot.inverse (physics-consistent inverse), which "
-                    "this pcr_core does not provide yet; use mode 'ann'")
         current = getattr(self, "params", None)
         if current is not None and v["model_path"] != current.values["model_path"]:
             model = load_model(v["model_path"])  # ValueError -> rejected with its reason
@@ -127,142 +156,182 @@ class InverseNode(Node):
     def _apply(self, v: dict, changed: set) -> None:
         if "model_path" in changed and self._pending_model is not None:
             self.model, self._pending_model = self._pending_model, None
+        if changed & {"mode", "model_path", "max_solve_time"}:
+            self.solver = self._make_solver(v)
         self.guard.configure(np.full(M.N_TENSIONS, v["tension_min"]),
                              np.full(M.N_TENSIONS, v["tension_max"]), v["max_slew_rate"])
-        if changed & {"mode", "model_path"}:
-            self._last_result = None
-        if changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
+        bounds = bool(changed & {"tension_min", "tension_max"})
+        if bounds or changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
             self.integral[:] = 0.0
             self._last_meas = None
+        if "integral_limit" in changed:
+            self.integral = np.clip(self.integral, -v["integral_limit"], v["integral_limit"])
+        if bounds and self.command is not None:
+            # the held command obeys the new bounds at once (bounds win over the slew limit)
+            self.goal = self.guard.clip(self.goal)
+            if self.timed_out and v["timeout_action"] == "release":
+                self.goal = self.guard.lo.copy()
+            self._send(self.guard.clip(self.command), time.monotonic(), v)
 
     # -------------------------------------------------------------------------- targets
-    def _on_point(self, msg):
+    def _on_point(self, msg, info):
+        self.skips["target"].update(info)
+        if time.monotonic() - self._last_stamped < STAMPED_PRIORITY_S:
+            self.counts["unstamped_ignored"] += 1  # the same setpoints arrive stamped
+            return
         self._handle(msg, None)
 
-    def _on_stamped(self, msg):
+    def _on_stamped(self, msg, info):
+        self.skips["target_stamped"].update(info)
+        self._last_stamped = time.monotonic()
         frame = msg.header.frame_id
-        if frame and frame != self.params.values["frame_id"]:
+        if not nc.frame_ok(frame, self.params.values["frame_id"]):
             self.counts["received"] += 1
-            return self._reject(f"target in frame {frame!r}, expected "
-                                f"{self.params.values['frame_id']!r} (no TF lookup here)")
+            return self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
+                                      f"{self.params.values['frame_id']!r} (no TF lookup here)")
         self._handle(msg.point, msg.header.stamp)
-
-    def _reject(self, reason: str, key: str = "rejected"):
-        self.counts[key] += 1
-        self.get_logger().warn(f"{key} target: {reason}", throttle_duration_sec=WARN_THROTTLE_S)
 
     def _handle(self, point, stamp):
         t0 = time.perf_counter()
+        now = time.monotonic()
         self.counts["received"] += 1
         try:
             target = M.point_array(point)
         except M.BadMessage as exc:
-            return self._reject(str(exc))
+            return self.report.reject("rejected", lambda: f"target: {exc}")
         v = self.params.values
         dist = float(np.linalg.norm(target - self.rest))
         if dist > v["max_target_distance"]:
-            return self._reject(f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest "
-                                f"position (max_target_distance {v['max_target_distance']:g} m)")
+            return self.report.reject("rejected", lambda: (
+                f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest position "
+                f"(max_target_distance {v['max_target_distance']:g} m)"))
+        feedback = v["feedback_enabled"]
         try:
-            tensions = self._solve(target, v)
-        except _Unreachable as exc:
-            return self._reject(str(exc), "unreachable")
+            answer = self.solver.solve(target + self.integral if feedback else target,
+                                       fallback=target if feedback else None)
+        except Unreachable as exc:
+            return self.report.reject("timed_out" if exc.timed_out else "unreachable", f"target: {exc.reason}")
         except Exception as exc:  # a solver failure must not take the node down
-            return self._reject(f"{type(exc).__name__}: {exc}", "failed")
+            return self.report.reject("failed", f"target: {type(exc).__name__}: {exc}")
+        tensions = answer.tensions
         if tensions.shape != (M.N_TENSIONS,) or not np.all(np.isfinite(tensions)):
-            return self._reject("inverse returned a non-finite command", "failed")
-        now = time.monotonic()
-        safe, limited = self.guard.limit(tensions, now)
-        self.guard.commit(safe, now)
+            return self.report.reject("failed", "target: inverse returned a non-finite command")
+        if self.timed_out:
+            self.timed_out = False
+            self.get_logger().info("command timeout over: tracking targets again")
+            self._diagnostics()
+        self.last_target, self.t_target = target, now
+        self.goal_stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
+        self._answered[(self.goal_stamp.sec, self.goal_stamp.nanosec)] = target
+        if len(self._answered) > PAIRING_HISTORY:
+            self._answered.popitem(last=False)
+        self.goal = self.guard.clip(tensions)
+        self._count_clipped(not np.array_equal(self.goal, tensions), now)
+        self._step(now, v)
+        self.compute.add(time.perf_counter() - t0)
+
+    def _count_clipped(self, clipped: bool, now: float) -> None:
+        w = self._clip_window
+        if now - w[0] >= 1.0:
+            if w[1] and w[2] > CLIP_WARN_FRACTION * w[1]:
+                self.report.warn("clipped", f"{w[2]} of the last {w[1]} commands were clipped to "
+                                 f"[tension_min, tension_max] = [{self.guard.lo[0]:g}, {self.guard.hi[0]:g}] N")
+            w[:] = [now, 0, 0]
+        w[1] += 1
+        w[2] += int(clipped)
+        self.counts["clipped"] += int(clipped)
+
+    # -------------------------------------------------------------------- command output
+    def _step(self, now: float, v: dict) -> None:
+        """One slew-limited step from the published command towards the goal, published."""
+        safe, limited = self.guard.limit(self.goal, now)
         self.counts["slew_limited"] += int(limited)
-        self.last_target, self.last_tensions = target, safe
-        self.pub.publish(M.tensions_msg(safe))
-        if self.pub_state.get_subscription_count():  # skip building it when nobody listens
-            self.pub_state.publish(M.joint_state_msg(
-                safe, stamp if stamp is not None else self.get_clock().now().to_msg(), v["frame_id"]))
+        self._send(safe, now, v)
+
+    def _send(self, command: np.ndarray, now: float, v: dict) -> None:
+        self.guard.commit(command, now)
+        self.command = command
+        self.pub.publish(M.tensions_msg(command))
+        self._publish_state(command, self.goal_stamp, v)
         self.counts["published"] += 1
-        self._times.append(time.perf_counter() - t0)
 
-    def _solve(self, target: np.ndarray, v: dict) -> np.ndarray:
-        from pcr_core.learning.model import OutsideWorkspaceError
+    def _publish_state(self, command, stamp, v: dict) -> None:
+        if stamp is not None and self.pub_state.get_subscription_count():  # built only when listened to
+            self.pub_state.publish(M.joint_state_msg(command, stamp, v["frame_id"]))
+            self.ages.add(nc.stamp_s(self.get_clock().now().to_msg()) - nc.stamp_s(stamp))
 
-        corrected = target + self.integral if v["feedback_enabled"] else target
-        mode = v["mode"]
-        if mode == "ann":
-            try:
-                return self.model.predict(corrected)
-            except OutsideWorkspaceError as exc:
-                if corrected is target:
-                    raise _Unreachable(str(exc)) from None
-            try:  # the correction pushed it out: the uncorrected target is the best we can do
-                return self.model.predict(target)
-            except OutsideWorkspaceError as exc:
-                raise _Unreachable(str(exc)) from None
-        outside = float(self.workspace.signed_distance(corrected)[0])
-        if outside > WORKSPACE_SLACK_M:
-            raise _Unreachable(f"target {np.round(corrected, 4).tolist()} m is {outside * 1e3:.3g} mm outside "
-                               "the reachable workspace")
-        prev = self._last_result
-        if mode == "ann+refine" and (prev is None or np.linalg.norm(corrected - prev.target) > WARM_RADIUS_M):
-            guess = self.model.predict(corrected, outside="allow")  # a jump: start from the ANN
-        else:  # tracking warm start: the previous InverseResult (tensions + equilibrium)
-            guess = prev
-        res = self.robot.inverse(corrected, guess=guess)
-        if not bool(res.reachable):  # final error above the inverse's reach tolerance
-            raise _Unreachable(f"target {np.round(corrected, 4).tolist()} m not reachable (closest point "
-                               f"{float(res.error) * 1e3:.3g} mm away)")
-        self._last_result = res
-        return np.asarray(res.tensions, float)
+    def _tick(self):
+        """hold_rate_hz: command timeout, the slew ramp towards the goal, re-publication while timed out."""
+        if self.command is None:
+            return
+        v = self.params.values
+        now = time.monotonic()
+        if v["command_timeout"] > 0 and not self.timed_out and now - self.t_target > v["command_timeout"]:
+            self.timed_out = True
+            self.counts["timeouts"] += 1
+            self.get_logger().warning(
+                f"command timeout: no valid target for {now - self.t_target:.3g} s (command_timeout "
+                f"{v['command_timeout']:g} s): {'holding the last tensions' if v['timeout_action'] == 'hold' else 'releasing to tension_min'}")
+            self._diagnostics()
+        if self.timed_out and v["timeout_action"] == "release":
+            self.goal = self.guard.lo.copy()
+        if not np.array_equal(self.command, self.goal):
+            self._step(now, v)
+        elif self.timed_out:
+            self.counts["held"] += 1
+            self._send(self.command, now, v)
 
     # --------------------------------------------------------------------- measurements
-    def _on_measurement(self, msg):
+    def _on_measurement(self, msg, info):
         v = self.params.values
         if not v["feedback_enabled"]:
             return
         self.counts["measurements"] += 1
         frame = msg.header.frame_id
+        if not nc.frame_ok(frame, v["frame_id"]):
+            return self.report.reject("rejected", lambda: f"measurement in frame {frame!r}, expected "
+                                      f"{v['frame_id']!r}")
         try:
-            if frame and frame != v["frame_id"]:
-                raise M.BadMessage(f"measurement in frame {frame!r}, expected {v['frame_id']!r}")
             measured = M.point_array(msg.point)
         except M.BadMessage as exc:
-            return self._reject(str(exc))
+            return self.report.reject("rejected", lambda: f"measurement: {exc}")
         now = time.monotonic()
         prev, self._last_meas = self._last_meas, now
-        if self.last_target is None or prev is None:
+        if self.last_target is None or prev is None or self.timed_out:
             return
         dt = now - prev
-        if dt > v["feedback_timeout"]:
-            return  # stale: restart integration at the next measurement
-        error = self.last_target - measured
+        if dt > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
+            return  # stale measurements or targets: the integrator is frozen
+        # the target this measurement answers (its stamp travelled target -> tension_state -> simulator);
+        # a measurement with an unknown stamp (another clock, no stamp) is compared with the latest target
+        st = msg.header.stamp
+        target = self._answered.get((st.sec, st.nanosec), self.last_target)
+        error = target - measured
+        if float(np.abs(error).max()) > v["measurement_gate"]:
+            return self.report.reject("outliers", lambda: (
+                f"measurement {np.round(measured, 4).tolist()} m is more than measurement_gate "
+                f"{v['measurement_gate']:g} m from the target: not integrated"))
         lim = v["integral_limit"]
         step = min(v["integral_gain"] * dt, MAX_INTEGRAL_STEP)
         self.integral = np.clip(self.integral + step * error, -lim, lim)
 
     # ---------------------------------------------------------------------- diagnostics
     def _diagnostics(self):
-        times = np.asarray(self._times) * 1e3
-        self._times = []
         c = self.counts
-        level = "ok"
-        message = "running"
-        if c["rejected"] or c["unreachable"] or c["failed"]:
+        c["skipped"] = sum(s.skipped for s in self.skips.values())
+        v = self.params.values
+        level, message = "ok", "running"
+        if self.timed_out:
+            level, message = "warn", f"command timeout ({v['timeout_action']})"
+        elif c["rejected"] or c["unreachable"] or c["failed"] or c["timed_out"]:
             level, message = "warn", "some targets were rejected (see counts)"
         values = dict(c)
-        values.update(mode=self.params.values["mode"], model=self.model.path,
-                      compute_ms_mean=float(times.mean()) if times.size else 0.0,
-                      compute_ms_max=float(times.max()) if times.size else 0.0,
-                      compute_ms_last=float(times[-1]) if times.size else 0.0,
-                      messages_in_window=int(times.size),
+        n = len(self.compute)
+        values.update(self.compute.take("compute_ms"))
+        values.update(self.ages.take("command_age_ms"))
+        values.update(mode=v["mode"], model=self.model.path, messages_in_window=n, timed_out_now=self.timed_out,
                       correction_mm=str(np.round(self.integral * 1e3, 3).tolist()))
-        self.pub_diag.publish(M.diagnostic_array_msg(
-            self.get_clock().now().to_msg(), f"{self.get_fully_qualified_name()}: inverse", "pcr_ros",
-            level, message, values))
-
-
-
-class _Unreachable(Exception):
-    pass
+        nc.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
 
 
 def main(argv=None) -> int:

@@ -42,6 +42,22 @@ def tension_array(msg) -> np.ndarray:
     return t
 
 
+def joint_state_tensions(msg) -> np.ndarray:
+    """(9,) tensions from a sensor_msgs JointState's ``effort`` (in TENSION_NAMES order; with ``name``
+    given in another order it is reordered); length, names and finiteness checked (not bounds)."""
+    t = np.asarray(msg.effort, dtype=float)
+    names = list(msg.name)
+    if t.shape != (N_TENSIONS,):
+        raise BadMessage(f"expected {N_TENSIONS} efforts (tensions), got {t.size}")
+    if names and names != _NAMES:
+        if sorted(names) != sorted(_NAMES):
+            raise BadMessage(f"joint names must be {', '.join(_NAMES)}, got {names}")
+        t = t[[names.index(n) for n in _NAMES]]
+    if not np.all(np.isfinite(t)):
+        raise BadMessage(f"tensions contain NaN/inf: {np.round(t, 6).tolist()}")
+    return t
+
+
 def check_bounds(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, what: str = "tensions") -> None:
     """BadMessage unless lo <= t <= hi elementwise."""
     bad = (t < lo) | (t > hi)

@@ -149,7 +149,6 @@ class Validator:
         self._cross_check = cross_check
         self._apply = apply
         self._node = node
-        self.rejected = 0
         node.add_on_set_parameters_callback(self)
 
     def __call__(self, parameters):
@@ -186,6 +185,5 @@ class Validator:
     def _reject(self, reason: str):
         from rcl_interfaces.msg import SetParametersResult
 
-        self.rejected += 1
-        self._node.get_logger().warn(f"rejected parameter change: {reason}")
+        self._node.get_logger().warning(f"rejected parameter change: {reason}")
         return SetParametersResult(successful=False, reason=reason)

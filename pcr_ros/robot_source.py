@@ -48,8 +48,3 @@ def load_workspace(robot):
     from pcr_core.workspace import compute_workspace, load_default_workspace
 
     return load_default_workspace(robot) or compute_workspace(robot)
-
-
-def has_physics_inverse(robot) -> bool:
-    """True once pcr_core provides ``ParallelRobot.inverse`` (modes physics and ann+refine)."""
-    return callable(getattr(robot, "inverse", None))

@@ -1,6 +1,14 @@
-"""Process entry points: ``--help`` without ROS, rclpy init/spin, clean shutdown on Ctrl-C / SIGTERM."""
+"""Process entry points: ``--help`` without ROS, rclpy init/spin, clean shutdown on Ctrl-C / SIGTERM.
+
+Signals: SIGINT and SIGTERM end a node process with exit code 0 at any moment. While the modules
+import (before ``main``), ``pcr_ros/__init__`` has already installed handlers that exit 0; from then
+on the first signal raises ``Shutdown`` in the main thread (wherever it is: construction, spin) and
+every later signal is ignored, so the teardown (nodes' ``close()``: files written, nodes destroyed,
+rclpy shut down) always completes, whatever ``ros2 launch`` sends on Ctrl-C.
+"""
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Callable, Sequence
 
@@ -11,6 +19,34 @@ class StartupError(Exception):
     """A node cannot start (invalid start-up parameter, unreadable model file): exit 2 with the reason."""
 
 
+class Shutdown(BaseException):
+    """SIGINT / SIGTERM received (BaseException: library code catching ``Exception`` lets it through)."""
+
+
+_stopping = False
+
+
+def _on_signal(signum, frame):
+    global _stopping
+    if _stopping:
+        return  # a second signal (e.g. launch's own SIGINT after the group's) must not cut the teardown
+    _stopping = True
+    raise Shutdown(signum)
+
+
+def install_signal_handlers() -> None:
+    """Python-level SIGINT/SIGTERM handlers (before ``rclpy.init``, which chains its own to them)."""
+    global _stopping
+    _stopping = False
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+
+
+def _ignore_signals() -> None:
+    global _stopping
+    _stopping = True
+
+
 def wants_help(argv: Sequence[str]) -> bool:
     args = list(argv[1:])
     if "--ros-args" in args:
@@ -18,15 +54,10 @@ def wants_help(argv: Sequence[str]) -> bool:
     return "-h" in args or "--help" in args
 
 
-def user_args(argv: Sequence[str]) -> list[str]:
-    """Arguments before/after --ros-args ... (ROS arguments stripped), program name excluded."""
-    from rclpy.utilities import remove_ros_args
-
-    return remove_ros_args(args=list(argv))[1:]
-
-
 #: Executor of a node process: env PCR_ROS_EXECUTOR = single (default) | multi.
 EXECUTOR_ENV = "PCR_ROS_EXECUTOR"
+#: Garbage-collector policy of a node process: env PCR_ROS_GC = timer (default) | freeze | default.
+GC_ENV = "PCR_ROS_GC"
 
 
 def make_executor(kind: str, n_nodes: int):
@@ -46,47 +77,88 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
     """Create the nodes, spin them until Ctrl-C / SIGTERM or until a node's ``finished`` future is done.
 
     A node may expose ``finished`` (rclpy Future) and ``exit_code`` (int): the process then ends
-    when its job is done (trajectory node after its cycles). ``executor``: see ``make_executor``
-    (default: env PCR_ROS_EXECUTOR, else single).
+    when its job is done (trajectory node after its cycles), and ``close()``, called after spinning
+    stops (also on a signal), e.g. to write its files. ``executor``: see ``make_executor`` (default:
+    env PCR_ROS_EXECUTOR, else single).
     """
+    import os
+
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
         print(help_text(title, specs))
         return 0
-    import rclpy
-    import os
-
-    from rclpy.executors import ExternalShutdownException
-
-    rclpy.init(args=argv)
     nodes = []
     rc = 0
+    in_main = _in_main_thread()
+    if in_main:
+        install_signal_handlers()
+    from pcr_ros.node_common import GC
+
+    initialised = False
     try:
-        kind = os.environ.get(EXECUTOR_ENV, "single") if executor is None else executor
-        ex = make_executor(kind.strip().lower(), len(factories))
-        for make in factories:
-            nodes.append(make())
-        for node in nodes:
-            ex.add_node(node)
-        finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
-        if finishing:
-            ex.spin_until_future_complete(finishing[0].finished)
-            rc = int(getattr(finishing[0], "exit_code", 0) or 0)
-        else:
-            ex.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        import rclpy
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            rclpy.init(args=argv)
+            initialised = True
+            kind = os.environ.get(EXECUTOR_ENV, "single") if executor is None else executor
+            ex = make_executor(kind.strip().lower(), len(factories))
+            for make in factories:
+                nodes.append(make())
+            for node in nodes:
+                ex.add_node(node)
+            policy = os.environ.get(GC_ENV, "timer").strip().lower()
+            if policy != "default":
+                GC.start(nodes[0] if nodes else None, policy)
+            finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
+            if finishing:
+                ex.spin_until_future_complete(finishing[0].finished)
+                rc = int(getattr(finishing[0], "exit_code", 0) or 0)
+            else:
+                ex.spin()
+        except (KeyboardInterrupt, ExternalShutdownException, Shutdown):
+            pass
+        except StartupError as exc:
+            print(f"{title.split(':')[0] or 'pcr_ros'}: error: {exc}", file=sys.stderr)
+            rc = 2
+        except Exception:
+            if not (initialised and not rclpy.ok()):
+                raise
+            # rclpy's own signal handler shut the context down under a node being built (RCLError)
+    except Shutdown:
         pass
-    except StartupError as exc:
-        print(f"{title.split(':')[0] or 'pcr_ros'}: error: {exc}", file=sys.stderr)
-        rc = 2
     finally:
+        if in_main:
+            _ignore_signals()
+        GC.stop()
         for node in reversed(nodes):
             try:
                 close = getattr(node, "close", None)
                 if close is not None:
-                    close()
+                    rc = max(rc, int(close() or 0))
+            except Exception as exc:  # a close() failure is reported, never a traceback at exit
+                print(f"{title.split(':')[0] or 'pcr_ros'}: error while closing: {exc}", file=sys.stderr)
+                rc = rc or 1
+            try:
                 node.destroy_node()
             except Exception:  # shutting down: nothing useful left to do with it
                 pass
-        rclpy.try_shutdown()
+        try:
+            import rclpy
+
+            rclpy.try_shutdown()
+        except Exception:
+            pass
+        if in_main:  # until the process ends (or the next run_nodes of bringup --demo): exit 0
+            from pcr_ros import _exit_quietly
+
+            signal.signal(signal.SIGINT, _exit_quietly)
+            signal.signal(signal.SIGTERM, _exit_quietly)
     return rc
+
+
+def _in_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()

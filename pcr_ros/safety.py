@@ -7,11 +7,16 @@ import numpy as np
 class TensionGuard:
     """Clamp commands to [lo, hi] and to ``max_rate`` N/s of change from the previous command.
 
-    The previous command starts at ``lo`` (a robot starts slack) at construction time, so the first
-    command is limited too. ``max_rate == 0`` disables the slew limit.
+    The allowed step is ``max_rate * min(time since the previous command, max_interval)``: idle time
+    banks no step, so after any pause one command moves at most ``max_rate * max_interval`` (the
+    node ramps the rest on a timer). The previous command starts at ``lo`` (a robot starts slack) at
+    construction time, so the first command is limited too. ``max_rate == 0`` disables the slew limit.
     """
 
-    def __init__(self, lo, hi, max_rate: float, now_s: float):
+    def __init__(self, lo, hi, max_rate: float, now_s: float, max_interval: float = 0.02):
+        if not (np.isfinite(max_interval) and max_interval > 0):
+            raise ValueError("max_interval must be > 0 s")
+        self.max_interval = float(max_interval)
         self.configure(lo, hi, max_rate)
         self.last = self.lo.copy()
         self.last_time = float(now_s)
@@ -32,7 +37,7 @@ class TensionGuard:
         out = np.minimum(np.maximum(np.asarray(t, float), self.lo), self.hi)
         limited = False
         if self.max_rate > 0:
-            step = self.max_rate * max(float(now_s) - self.last_time, 0.0)
+            step = self.max_rate * min(max(float(now_s) - self.last_time, 0.0), self.max_interval)
             slewed = np.minimum(np.maximum(out, self.last - step), self.last + step)
             limited = not np.array_equal(slewed, out)
             # previous command may predate a bounds change
@@ -40,6 +45,10 @@ class TensionGuard:
         if not np.isfinite(out).all():  # cannot happen with finite input; never publish NaN
             raise ValueError("non-finite command")
         return out, limited
+
+    def clip(self, t: np.ndarray) -> np.ndarray:
+        """``t`` within [lo, hi] (bounds win over the slew limit, e.g. after a bounds change)."""
+        return np.minimum(np.maximum(np.asarray(t, float), self.lo), self.hi)
 
     def commit(self, t: np.ndarray, now_s: float) -> None:
         self.last = np.asarray(t, float).copy()

@@ -1,28 +1,32 @@
 """trajectory_node: streams setpoints on ``target`` and measures how well ``platform_position`` tracks them.
 
-Publishes ``target`` (geometry_msgs/Point, m, base frame) at ``rate_hz`` along a periodic path
-(circle, figure8, helix, line, waypoints; see pcr_ros.trajectories). It holds the first setpoint
-until the first measurement arrives (``wait_for_measurement``) and for ``settle_time``, then runs
-``cycles`` periods. Each ``platform_position`` (geometry_msgs/PointStamped) is compared with the latest
-setpoint: ``tracking_error`` (geometry_msgs/Vector3Stamped, measured - target, m) per sample,
-``tracking_stats`` (std_msgs/Float64MultiArray: [overall rms, max, cycle0 rms, max, ...], m) after every
-cycle, a summary log line, and optionally a CSV and a PNG at the end; then the process exits
-(``exit_when_done``). Contract: msgs_doc/README.md.
+Publishes ``target`` (geometry_msgs/Point, m, base frame) and ``target_stamped`` (PointStamped, the
+same setpoint with its publication stamp) at ``rate_hz`` along a periodic path (circle, figure8, helix,
+line, waypoints; see pcr_ros.trajectories). It holds the first setpoint until the first measurement
+arrives (``wait_for_measurement``) and for ``settle_time``, then runs ``cycles`` periods. Each
+``platform_position`` (geometry_msgs/PointStamped) is compared with the latest setpoint and, through
+its header stamp, with the setpoint that produced it (pcr_ros.tracking): ``tracking_error``
+(geometry_msgs/Vector3Stamped, measured - latest setpoint, m) per sample, ``tracking_stats``
+(std_msgs/Float64MultiArray: [overall rms, max, cycle0 rms, max, ...], m) after every cycle, and a
+summary log line, CSV and PNG when the run ends: after the last cycle or on SIGINT/SIGTERM (written
+after spinning stops, never in a callback); then the process exits (``exit_when_done``).
+Contract: msgs_doc/README.md.
 """
 from __future__ import annotations
 
 import json
 import time
+from collections import OrderedDict
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from pcr_ros import messages as M
+from pcr_ros import node_common as nc
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.robot_source import default_robot
 from pcr_ros.runtime import StartupError, run_nodes
@@ -46,16 +50,24 @@ PARAMS = (
     Param("helix_height", 0.01, "helix: height climbed and descended per cycle, m", range=(0.0, 0.1)),
     Param("line_direction", None, "line: direction (x, y, z); unset = x axis", length=3),
     Param("waypoints_file", "", "waypoints: CSV (x,y,z rows, m) or YAML (list of [x, y, z]) file, base frame"),
-    Param("frame_id", "pcr_base", "base frame; measurements in another non-empty frame are rejected"),
-    Param("output_csv", "", "write the samples to this CSV file at the end ('' = no)"),
-    Param("output_plot", "", "write a PNG of target vs achieved path and error at the end ('' = no)"),
+    nc.frame_param("base frame; measurements in another non-empty frame are rejected"),
+    Param("measurement_gate", 0.1, "measurements farther than this from the latest setpoint are rejected "
+          "(outliers), m", range=(1e-4, 10.0)),
+    Param("output_csv", "", "write the samples to this CSV file at the end, also when stopped by a signal "
+          "('' = no)"),
+    Param("output_plot", "", "write a PNG of target vs achieved path and error at the end, also when "
+          "stopped by a signal ('' = no)"),
     Param("exit_when_done", True, "end the process after the last cycle"),
     Param("model_path", "", "inverse model whose workspace places the default centre ('' = the shipped model)",
           read_only=True),
-    Param("qos_depth", 10, "queue depth of every topic (reliable, keep-last)", range=(1, 10000), read_only=True),
+    nc.qos_depth_param(),
+    nc.diagnostics_param(),
 )
 TITLE = "trajectory_node: setpoints on target (geometry_msgs/Point), tracking error from platform_position"
-WARN_THROTTLE_S = 2.0
+#: Setpoints remembered for stamp pairing (at 2 kHz: 2 s of history).
+PAIRING_HISTORY = 4096
+#: Results depth of tracking_error / tracking_stats (every sample and every cycle's statistics count).
+RESULTS_DEPTH = 100
 
 
 class TrajectoryNode(Node):
@@ -86,19 +98,26 @@ class TrajectoryNode(Node):
         self.target = self._setpoint(0.0)
         self._target_cycle = 0
         self._cycles_reported = 0
-        self.rejected = 0
+        self._sent = OrderedDict()  # setpoint stamp (ns) -> setpoint, for pairing measurements
+        self.counts = dict.fromkeys(("rejected", "outliers", "unpaired", "skipped"), 0)
+        self.report = nc.Reporter(self, self.counts)
+        self.skips = nc.SkipCounter()
         self.setpoints = 0  # published while running
         self.summary = None
         self.exit_code = 0
+        self._closed = False
         if v["exit_when_done"]:
             self.finished = Future()
-        qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
-        self.pub_target = self.create_publisher(Point, "target", qos)
-        self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos)
-        self.pub_stats = self.create_publisher(Float64MultiArray, "tracking_stats", qos)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(PointStamped, "platform_position", self._on_measurement, qos)
+        qout = nc.output_qos(v["qos_depth"])
+        self.pub_target = self.create_publisher(Point, "target", qout)
+        self.pub_target_stamped = self.create_publisher(PointStamped, "target_stamped", qout)
+        self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", nc.output_qos(RESULTS_DEPTH))
+        self.pub_stats = self.create_publisher(Float64MultiArray, "tracking_stats", nc.output_qos(RESULTS_DEPTH))
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", nc.DIAGNOSTICS_DEPTH)
+        self.create_subscription(PointStamped, "platform_position", self._on_measurement,
+                                 nc.input_qos(v["qos_depth"]))
         self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)
+        self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
             f"ready: {v['shape']} size {v['size'] * 1e3:g} mm about {np.round(self._centre, 4).tolist()} m, "
             f"period {v['period']:g} s, {v['cycles'] or 'endless'} cycles at {v['rate_hz']:g} Hz")
@@ -122,7 +141,6 @@ class TrajectoryNode(Node):
         if v["centre"] is not None:
             self._centre = np.asarray(v["centre"], float)
         else:
-            self._centre = self.rest
             self._centre = self._workspace_centre(v)
 
     def _workspace_centre(self, v: dict) -> np.ndarray:
@@ -170,28 +188,48 @@ class TrajectoryNode(Node):
             return
         self.target = self._setpoint(self.phase)
         self._target_cycle = int(self.phase)
-        self.pub_target.publish(Point(x=float(self.target[0]), y=float(self.target[1]), z=float(self.target[2])))
+        x, y, z = (float(c) for c in self.target)
+        self.pub_target.publish(Point(x=x, y=y, z=z))
+        stamp = self.get_clock().now().to_msg()
+        msg = PointStamped()
+        msg.header.stamp, msg.header.frame_id = stamp, v["frame_id"]
+        msg.point.x, msg.point.y, msg.point.z = x, y, z
+        self.pub_target_stamped.publish(msg)
+        self._sent[stamp.sec * 1_000_000_000 + stamp.nanosec] = self.target
+        if len(self._sent) > PAIRING_HISTORY:
+            self._sent.popitem(last=False)
         if self.stage == "running":
             self.setpoints += 1
 
-    def _on_measurement(self, msg):
+    def _on_measurement(self, msg, info):
+        self.skips.update(info)
         v = self.params.values
         frame = msg.header.frame_id
+        if not nc.frame_ok(frame, v["frame_id"]):
+            return self.report.reject("rejected", lambda: f"measurement in frame {frame!r}, expected "
+                                      f"{v['frame_id']!r}")
         try:
-            if frame and frame != v["frame_id"]:
-                raise M.BadMessage(f"measurement in frame {frame!r}, expected {v['frame_id']!r}")
             measured = M.point_array(msg.point)
         except M.BadMessage as exc:
-            self.rejected += 1
-            self.get_logger().warn(f"rejected measurement: {exc}", throttle_duration_sec=WARN_THROTTLE_S)
-            return
+            return self.report.reject("rejected", lambda: f"measurement: {exc}")
         if self.stage == "waiting":
             self.stage, self._t_stage = "settling", time.monotonic()
             return
         if self.stage != "running":
             return
         err = measured - self.target
-        self.log.add(time.monotonic() - self._t0, self._target_cycle, self.target, measured)
+        if float(np.linalg.norm(err)) > v["measurement_gate"]:
+            return self.report.reject("outliers", lambda: (
+                f"measurement {np.round(measured, 4).tolist()} m is more than measurement_gate "
+                f"{v['measurement_gate']:g} m from the setpoint"))
+        st = msg.header.stamp
+        paired = self._sent.get(st.sec * 1_000_000_000 + st.nanosec)
+        latency = None
+        if paired is None:
+            self.counts["unpaired"] += 1
+        else:
+            latency = nc.stamp_s(self.get_clock().now().to_msg()) - nc.stamp_s(st)
+        self.log.add(time.monotonic() - self._t0, self._target_cycle, self.target, measured, paired, latency)
         out = Vector3Stamped()
         out.header.stamp = self.get_clock().now().to_msg()
         out.header.frame_id = v["frame_id"]
@@ -206,47 +244,84 @@ class TrajectoryNode(Node):
         just = [c for c in s["cycles"] if c["cycle"] == completed - 1]
         if just:
             c = just[0]
+            paired = (f", paired (model) RMS {c['model_rms_m'] * 1e3:.4f} mm" if "model_rms_m" in c else "")
             self.get_logger().info(f"cycle {c['cycle']}: tracking RMS {c['rms_m'] * 1e3:.3f} mm, "
-                                   f"max {c['max_m'] * 1e3:.3f} mm ({c['samples']} samples)")
+                                   f"max {c['max_m'] * 1e3:.3f} mm{paired} ({c['samples']} samples)")
         else:
-            self.get_logger().warn(f"cycle {completed - 1}: no platform_position received")
+            self.get_logger().warning(f"cycle {completed - 1}: no platform_position received")
         self._publish_stats(s, completed)
 
     def _publish_stats(self, s: dict, completed: int):
+        """tracking_stats (only with samples: never NaN) and /diagnostics."""
         cycles = [c for c in s["cycles"] if c["cycle"] < completed]
-        data = [s["rms_m"], s["max_m"]] + [x for c in cycles for x in (c["rms_m"], c["max_m"])]
-        rows = len(data) // 2
-        msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label="overall_then_cycles", size=rows, stride=2 * rows),
-                          MultiArrayDimension(label="rms_max_m", size=2, stride=2)]
-        msg.data = [float(x) for x in data]
-        self.pub_stats.publish(msg)
-        values = {"samples": s["samples"], "rms_mm": s["rms_m"] * 1e3, "max_mm": s["max_m"] * 1e3,
-                  "cycles_completed": completed, "rejected_measurements": self.rejected}
-        self.pub_diag.publish(M.diagnostic_array_msg(
-            self.get_clock().now().to_msg(), f"{self.get_fully_qualified_name()}: tracking", "pcr_ros",
-            "ok", self.stage, values))
+        if s["samples"]:
+            data = [s["rms_m"], s["max_m"]] + [x for c in cycles for x in (c["rms_m"], c["max_m"])]
+            rows = len(data) // 2
+            msg = Float64MultiArray()
+            msg.layout.dim = [MultiArrayDimension(label="overall_then_cycles", size=rows, stride=2 * rows),
+                              MultiArrayDimension(label="rms_max_m", size=2, stride=2)]
+            msg.data = [float(x) for x in data]
+            self.pub_stats.publish(msg)
+        self._diagnostics(s, completed)
+
+    def _diagnostics(self, s: dict | None = None, completed: int | None = None):
+        s = self.log.summary() if s is None else s
+        self.counts["skipped"] = self.skips.skipped
+        values = {"samples": s["samples"], "paired": s["paired"], "setpoints": self.setpoints,
+                  "cycles_completed": self._cycles_reported if completed is None else completed,
+                  "rejected_measurements": self.counts["rejected"], **self.counts}
+        for key in ("rms_m", "max_m", "model_rms_m", "model_max_m"):
+            if key in s:
+                values[key.replace("_m", "_mm")] = s[key] * 1e3
+        for key in ("latency_ms_p50", "latency_ms_p99"):
+            if key in s:
+                values[key] = s[key]
+        level, message = "ok", self.stage
+        if self.stage == "running" and not s["samples"] and time.monotonic() - self._t0 > 1.0:
+            level, message = "warn", "running: no samples (no platform_position within measurement_gate)"
+        nc.publish_diagnostics(self, self.pub_diag, "tracking", level, message, values)
 
     def _finish(self):
+        """The run is over (last cycle, measurement timeout): statistics now; files in ``close``."""
         v = self.params.values
         self.stage = "done"
         self.timer.cancel()
         self._report_cycles(v["cycles"])
-        self.summary = s = self.log.summary()
-        s.update(shape=v["shape"], size_m=v["size"], period_s=v["period"], rate_hz=v["rate_hz"],
-                 cycles_requested=v["cycles"], setpoints=self.setpoints)
+        s = self.log.summary()
         self._publish_stats(s, v["cycles"])
         if not s["samples"]:
             self.get_logger().error("no platform_position received while running: nothing tracked")
             self.exit_code = 1
-        elif s["samples"] < 0.9 * self.setpoints:
-            self.get_logger().warn(f"only {s['samples']} measurements for {self.setpoints} setpoints: "
-                                   "targets refused (see inverse_node diagnostics) or messages lost")
+        if getattr(self, "finished", None) is not None and not self.finished.done():
+            self.finished.set_result(True)
+
+    def close(self) -> int:
+        """After spinning stopped (end of run, Ctrl-C, SIGTERM): summary line, CSV and PNG. Exit code."""
+        if self._closed:
+            return self.exit_code
+        self._closed = True
+        v = self.params.values
+        interrupted = self.stage != "done"
+        if interrupted:
+            self.stage = "done"
+            self._report_cycles(int(self.phase))
+        s = self.log.summary()
+        s.update(shape=v["shape"], size_m=v["size"], period_s=v["period"], rate_hz=v["rate_hz"],
+                 cycles_requested=v["cycles"], cycles_completed=int(self.phase), setpoints=self.setpoints,
+                 interrupted=interrupted)
+        log = self.get_logger()
+        if not s["samples"]:
+            log.warning("no samples: no tracking statistic" + (" (stopped)" if interrupted else ""))
         else:
-            self.get_logger().info(
-                f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
-                f"{s['max_m'] * 1e3:.3f} mm; per cycle RMS [mm]: "
-                + ", ".join(f"{c['rms_m'] * 1e3:.3f}" for c in s["cycles"]))
+            if s["samples"] < 0.9 * self.setpoints:
+                log.warning(f"only {s['samples']} measurements for {self.setpoints} setpoints: targets refused "
+                            "(see inverse_node diagnostics) or messages skipped")
+            paired = (f", paired (model) RMS {s['model_rms_m'] * 1e3:.4f} mm, max {s['model_max_m'] * 1e3:.4f} "
+                      f"mm, latency p50 {s['latency_ms_p50']:.2f} ms p99 {s['latency_ms_p99']:.2f} ms"
+                      if "model_rms_m" in s else "")
+            log.info(f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
+                     f"{s['max_m'] * 1e3:.3f} mm{paired}; per cycle RMS [mm]: "
+                     + ", ".join(f"{c['rms_m'] * 1e3:.3f}" for c in s["cycles"]))
         try:
             if v["output_csv"] and len(self.log):
                 s["csv"] = str(self.log.write_csv(v["output_csv"]))
@@ -255,11 +330,11 @@ class TrajectoryNode(Node):
                     v["output_plot"], f"{v['shape']} {v['size'] * 1e3:g} mm, {v['period']:g} s, "
                     f"{v['rate_hz']:g} Hz"))
         except OSError as exc:
-            self.get_logger().error(f"cannot write outputs: {exc}")
+            log.error(f"cannot write outputs: {exc}")
             self.exit_code = 1
-        self.get_logger().info("summary " + json.dumps({k: s[k] for k in s if k != "cycles"}))
-        if getattr(self, "finished", None) is not None and not self.finished.done():
-            self.finished.set_result(s)
+        log.info("summary " + json.dumps({k: s[k] for k in s if k != "cycles"}))
+        self.summary = s
+        return self.exit_code
 
 
 def _try_model(path: str):

@@ -1,9 +1,11 @@
 """Closed loop over DDS: trajectory_node -> inverse_node -> simulator_node -> trajectory_node, three
 separate processes (installed executables), a 10 mm circle at 50 Hz for three periods.
 
-Documented bounds (README "ROS 2 nodes"): tracking RMS <= ANN_RMS_BOUND_M with the ANN alone, <=
-INTEGRAL_RMS_BOUND_M and clearly below the ANN alone with the integral correction, and <=
-PHYSICS_RMS_BOUND_M with the physics-consistent inverse.
+Documented bounds (README "ROS 2 nodes") on the stamp-paired ("model") error, the measurement against
+the setpoint that produced it, which does not depend on scheduling: RMS <= ANN_RMS_BOUND_M with the ANN
+alone, <= INTEGRAL_RMS_BOUND_M and clearly below the ANN alone with the integral correction, and <=
+PHYSICS_RMS_BOUND_M with the physics-consistent inverse. The error against the latest setpoint (lag
+included) is checked for consistency only.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ RADIUS_M, RATE_HZ, PERIOD_S, CYCLES = 0.01, 50.0, 2.0, 3
 ANN_RMS_BOUND_M = 1.5e-3  # ~ the shipped model's p95 re-simulated position error
 INTEGRAL_RMS_BOUND_M = 0.5e-3
 INTEGRAL_RATIO_BOUND = 0.6  # integral RMS / ANN-alone RMS
-PHYSICS_RMS_BOUND_M = 1e-5  # the inverse and the simulator share the statics: exact up to tolerances
+PHYSICS_RMS_BOUND_M = 1e-6  # the inverse and the simulator share the statics: exact up to tolerances
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +55,11 @@ def _loop(probe, tmp_path, ns, inverse_params):
     assert rc_inv == 0 and rc_sim == 0, inv.log + sim.log
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     err = rows[:, 8]
-    assert np.all(np.isfinite(rows))
+    assert np.all(np.isfinite(rows[:, :9]))
+    paired = np.isfinite(rows[:, 9])
+    assert paired.mean() >= 0.95, paired.mean()  # every stamped setpoint's measurement comes back paired
+    model = rows[paired, 9]
+    assert np.all(rows[paired, 10] > 0)  # latency, ms
     # the target really was the 10 mm circle, and nearly every setpoint got a measurement back
     xy = rows[:, 2:4]
     centre = 0.5 * (xy.max(axis=0) + xy.min(axis=0))
@@ -61,13 +67,15 @@ def _loop(probe, tmp_path, ns, inverse_params):
     assert np.ptp(rows[:, 4]) < 1e-12  # horizontal circle
     expected = CYCLES * PERIOD_S * RATE_HZ
     assert 0.8 * expected <= len(rows) <= 1.1 * expected, len(rows)
-    rms = float(np.sqrt(np.mean(err ** 2)))
-    last = float(np.sqrt(np.mean(err[rows[:, 1] == CYCLES - 1] ** 2)))
+    rms = float(np.sqrt(np.mean(model ** 2)))
+    last = float(np.sqrt(np.mean(model[rows[paired, 1] == CYCLES - 1] ** 2)))
     final = np.asarray(stats[-1].data)
     assert final.shape == (2 * (CYCLES + 1),)
-    np.testing.assert_allclose(final[0], rms, rtol=1e-6)  # published stats == the samples
+    np.testing.assert_allclose(final[0], np.sqrt(np.mean(err ** 2)), rtol=1e-6)  # stats == the samples
     np.testing.assert_allclose(final[1], err.max(), rtol=1e-6)
-    return {"rms": rms, "last_cycle_rms": last, "max": float(err.max()), "log": traj.log}
+    assert "paired (model) RMS" in traj.log and "latency p50" in traj.log
+    print(f"{ns}: paired RMS {rms:.3g} m, last cycle {last:.3g} m, latest-setpoint RMS {np.sqrt(np.mean(err ** 2)):.3g} m")
+    return {"rms": rms, "last_cycle_rms": last, "max": float(model.max()), "log": traj.log}
 
 
 @pytest.fixture(scope="module")
@@ -88,12 +96,5 @@ def test_integral_correction_tightens_tracking(probe, tmp_path, ann_loop):
 
 
 def test_closed_loop_physics_inverse(probe, tmp_path):
-    from pcr_core import InverseModel
-
-    from pcr_ros.robot_source import has_physics_inverse
-
-    robot = InverseModel.load(MODEL_PATH or None).make_robot()
-    if not has_physics_inverse(robot):
-        pytest.skip("pcr_core has no ParallelRobot.inverse yet")
     res = _loop(probe, tmp_path, "/loop_physics", {"mode": "physics"})
     assert res["rms"] <= PHYSICS_RMS_BOUND_M, res

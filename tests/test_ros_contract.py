@@ -99,7 +99,7 @@ def test_pose_quaternion_from_rotation(euler):
 
 
 def test_guard_bounds_and_slew_rate():
-    g = TensionGuard(np.zeros(9), np.full(9, 20.0), max_rate=100.0, now_s=0.0)
+    g = TensionGuard(np.zeros(9), np.full(9, 20.0), max_rate=100.0, now_s=0.0, max_interval=0.05)
     out, limited = g.limit(np.full(9, 50.0), 0.05)  # 5 N allowed after 50 ms from the slack start
     assert limited and np.allclose(out, 5.0)
     g.commit(out, 0.05)
@@ -110,6 +110,16 @@ def test_guard_bounds_and_slew_rate():
     assert np.all(out <= 4.0)
     with pytest.raises(ValueError):
         g.configure(np.zeros(9), -np.ones(9), 1.0)
+
+
+def test_guard_pause_banks_no_step():
+    """Idle time does not accumulate: after a 10 s pause one step is still max_rate * max_interval."""
+    g = TensionGuard(np.zeros(9), np.full(9, 20.0), max_rate=1.0, now_s=0.0, max_interval=0.02)
+    out, limited = g.limit(np.full(9, 10.0), 10.0)
+    assert limited and np.allclose(out, 0.02)
+    g.commit(out, 10.0)
+    out, _ = g.limit(np.full(9, 10.0), 10.01)  # 10 ms later: 0.01 N more
+    assert np.allclose(out, 0.03)
 
 
 @pytest.mark.parametrize("shape", [s for s in SHAPES if s != "waypoints"])
@@ -143,6 +153,23 @@ def test_waypoints_csv_yaml_and_bad_files(tmp_path):
         load_waypoints(tmp_path / "missing.csv")
 
 
+def test_tracking_log_without_samples_has_no_statistic():
+    s = TrackingLog().summary()
+    assert s == {"samples": 0, "paired": 0, "cycles": []}
+
+
+def test_tracking_log_paired_errors_and_latency():
+    log = TrackingLog()
+    for i in range(4):  # the measurement answers the previous setpoint exactly (one period of lag)
+        log.add(0.1 * i, 0, np.array([0.001 * (i + 1), 0, 0]), np.array([0.001 * i, 0, 0]),
+                paired=np.array([0.001 * i, 0, 0]), latency_s=0.002 * (i + 1))
+    log.add(0.5, 0, np.zeros(3), np.array([0.0, 0.0, 0.0005]))  # unpaired
+    s = log.summary()
+    assert s["samples"] == 5 and s["paired"] == 4
+    assert s["model_max_m"] == 0.0 and s["max_m"] == pytest.approx(0.001)
+    assert s["latency_ms_p50"] == pytest.approx(5.0) and s["latency_ms_p99"] <= 8.0
+
+
 def test_tracking_log_statistics_and_outputs(tmp_path):
     log = TrackingLog()
     for i in range(10):
@@ -152,7 +179,8 @@ def test_tracking_log_statistics_and_outputs(tmp_path):
     assert math.isclose(s["rms_m"], math.sqrt((5 * 0.003 ** 2 + 5 * 0.004 ** 2) / 10))
     assert [c["cycle"] for c in s["cycles"]] == [0, 1]
     assert math.isclose(s["cycles"][0]["rms_m"], 0.003)
+    assert s["paired"] == 0 and "model_rms_m" not in s and "latency_ms_p50" not in s
     csv = log.write_csv(tmp_path / "t.csv")
-    assert np.loadtxt(csv, delimiter=",", skiprows=1).shape == (10, 9)
+    assert np.loadtxt(csv, delimiter=",", skiprows=1).shape == (10, 11)
     png = log.write_plot(tmp_path / "t.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -112,6 +112,20 @@ def _answer(topics, p, timeout=10.0):
     return np.asarray(topics.tensions[-1].data)
 
 
+def _settled(topics, p, timeout=20.0):
+    """Publish target p until the published command stops changing (the slew ramp is over); return it."""
+    _answer(topics, p, timeout)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        n0 = len(topics.tensions)
+        topics.target(p)
+        topics.probe.spin_for(0.2)
+        recent = [np.asarray(m.data) for m in topics.tensions[n0 - 1:]]
+        if len(recent) > 1 and all(np.array_equal(r, recent[0]) for r in recent):
+            return recent[-1]
+    raise AssertionError("the command did not settle")
+
+
 def _assert_safe(msgs, lo=0.0, hi=20.0):
     for m in msgs:
         t = np.asarray(m.data)
@@ -151,7 +165,7 @@ def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
         good = _targets(model, 1)[0]
-        _answer(topics, good)
+        held = _settled(topics, good)
         n_before = len(topics.tensions)
         invalid = [(math.nan, 0.0, 0.3), (0.0, math.inf, 0.3), (0.0, 0.0, -math.inf), (1e6, 0.0, 0.0),
                    (0.0, -1e300, 0.3), (0.0, 0.0, 5.0)]
@@ -160,18 +174,22 @@ def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
         for _ in range(5):
             for p in invalid + unreachable:
                 topics.target(p)
-                probe.spin_for(0.005)  # paced: a keep-last queue of depth 10 would drop a burst
+                probe.spin_for(0.005)  # paced: "latest wins" (depth 1) may still skip a few
         probe.spin_for(1.5)
-        assert len(topics.tensions) == n_before, "a bad target produced a command"
+        for m in topics.tensions[n_before:]:  # only the held command (timeout hold) was re-published
+            np.testing.assert_array_equal(m.data, held, "a bad target changed the command")
         assert node.alive, node.log
         t = _answer(topics, good)
         assert np.all(np.isfinite(t))
         _assert_safe(topics.tensions)
-        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("unreachable", 0))
-                         >= 5 * len(unreachable), 5)
+        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("received", 0))
+                         + int(topics.latest_diag("inverse_node").get("skipped", 0)) >= 5 * 9 + 2, 5)
         d = topics.latest_diag("inverse_node")
-        assert int(d["unreachable"]) >= 5 * len(unreachable), d
-        assert int(d["rejected"]) >= 5 * len(invalid), d
+        sent = 5 * (len(invalid) + len(unreachable))
+        # latest wins: a message overwritten before the node took it is counted as skipped instead
+        assert int(d["unreachable"]) + int(d["rejected"]) + int(d["skipped"]) >= sent, d
+        assert int(d["unreachable"]) >= 0.6 * 5 * len(unreachable), d
+        assert int(d["rejected"]) >= 0.6 * 5 * len(invalid), d
         log = node.log
         warnings = len(re.findall(r"\[WARN\].*(rejected|unreachable) target", log))
         assert 1 <= warnings < 10, f"warnings not throttled ({warnings}):\n{log}"
@@ -208,10 +226,12 @@ def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe,
         probe.spin_for(1.5)
         assert len(topics.positions) == n_before, "a bad tension array moved the simulated robot"
         assert node.alive, node.log
-        probe.spin_until(lambda: int(topics.latest_diag("simulator_node").get("rejected", 0))
-                         >= 5 * len(bad), 5)
+        def accounted(d):  # latest wins: an overwritten message is counted as skipped
+            return int(d.get("rejected", 0)) + int(d.get("skipped", 0))
+
+        probe.spin_until(lambda: accounted(topics.latest_diag("simulator_node")) >= 5 * len(bad), 5)
         d = topics.latest_diag("simulator_node")
-        assert int(d["rejected"]) >= 5 * len(bad), d
+        assert accounted(d) >= 5 * len(bad) and int(d["rejected"]) >= 0.6 * 5 * len(bad), d
         other = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0])
         topics.send_tensions(other)
         assert probe.spin_until(lambda: len(topics.positions) > n_before, 10)
@@ -247,8 +267,6 @@ def _get(probe, client, *names):
 def test_inverse_node_refuses_invalid_parameters_with_a_reason(domain, probe, model, robot, tmp_path):
     from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 
-    from pcr_ros.robot_source import has_physics_inverse
-
     ns = "/inv_params"
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"PK\x03\x04 this is not a model" * 10)
@@ -274,8 +292,6 @@ def test_inverse_node_refuses_invalid_parameters_with_a_reason(domain, probe, mo
             {"model_path": str(tmp_path / "missing.npz")},
             {"model_path": str(corrupt)},
         ]
-        if not has_physics_inverse(robot):
-            invalid.append({"mode": "physics"})
         for change in invalid:
             results = _set(probe, setc, **change)
             assert not any(r.successful for r in results), change
@@ -304,10 +320,6 @@ def test_inverse_node_refuses_invalid_start_up_parameters(domain, override):
 
 @pytest.mark.parametrize("mode", ["ann+refine", "physics"])
 def test_inverse_node_physics_modes_reach_the_target(domain, probe, model, robot, mode):
-    from pcr_ros.robot_source import has_physics_inverse
-
-    if not has_physics_inverse(robot):
-        pytest.skip("pcr_core has no ParallelRobot.inverse yet")
     ns = "/inv_" + mode.replace("+", "_")
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": mode}, namespace=ns) as node:
         topics = Topics(probe, ns)
@@ -339,14 +351,15 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
         good = _targets(model, 1)[0]
-        _answer(topics, good)
+        held = _settled(topics, good)
         n_before = len(topics.tensions)
         for p in outside:
             topics.target(p)
             probe.spin_for(0.02)
         probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("unreachable", 0)) >= 3, 5)
         assert int(topics.latest_diag("inverse_node")["unreachable"]) >= 3
-        assert len(topics.tensions) == n_before, "an unreachable target produced a command"
+        for m in topics.tensions[n_before:]:  # only the held command was re-published
+            np.testing.assert_array_equal(m.data, held, "an unreachable target produced a command")
         assert "outside the reachable workspace" in node.log, node.log
         t = _answer(topics, good + [0.0005, 0.0, 0.0])
         assert np.linalg.norm(robot.solve(t).position - (good + [0.0005, 0.0, 0.0])) <= 1e-5
@@ -354,28 +367,49 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
 
 
 def test_inverse_node_slew_rate_limit(domain, probe, model):
+    """Every published step is at most max_slew_rate / hold_rate_hz (whatever the timing), commands
+    are really limited, and a long pause banks no step."""
     ns = "/inv_slew"
-    rate = 2.0  # N/s
+    rate, hold = 2.0, 50.0  # N/s, Hz
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "max_slew_rate": rate,
-                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+                                              "hold_rate_hz": hold, "diagnostics_period": 0.2},
+                     namespace=ns) as node:
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
         a, b = _targets(model, 2)
-        recv = []
         for i in range(20):
             n0 = len(topics.tensions)
             topics.target(a if i % 2 else b)
             assert probe.spin_until(lambda: len(topics.tensions) > n0, 5)
-            recv.append(time.monotonic())
             probe.spin_for(0.05)
         t = np.array([m.data for m in topics.tensions])
-        steps = np.abs(np.diff(t, axis=0)).max(axis=1)
-        allowed = rate * (np.diff(recv) + 0.05)  # receive-time jitter margin
-        assert np.all(steps <= allowed), (steps, allowed)
+        steps = np.abs(np.diff(np.vstack([np.zeros(9), t]), axis=0)).max(axis=1)
+        assert steps.max() <= rate / hold + 1e-12, steps.max()
         free = [model.predict(a), model.predict(b)]
         assert min(np.abs(t[-1] - f).max() for f in free) > 0.1  # really limited, not converged
         probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("slew_limited", 0)) >= 15, 5)
         assert int(topics.latest_diag("inverse_node")["slew_limited"]) >= 15
+        assert node.stop() == 0
+
+
+def test_inverse_node_slew_limit_holds_after_a_pause(domain, probe, model):
+    """Issue 8: with max_slew_rate 1 N/s, one target, a pause, then a far target: no step > 0.1 N
+    (idle time used to bank an unlimited step)."""
+    ns = "/inv_pause"
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "max_slew_rate": 1.0},
+                     namespace=ns) as node:
+        topics = Topics(probe, ns)
+        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        a, b = _targets(model, 2)
+        _answer(topics, a)
+        probe.spin_for(3.0)  # the pause (held, then timed out: hold keeps re-publishing)
+        n0 = len(topics.tensions)
+        topics.target(b)
+        probe.spin_for(1.0)
+        t = np.array([m.data for m in topics.tensions])
+        steps = np.abs(np.diff(np.vstack([np.zeros(9), t]), axis=0)).max(axis=1)
+        assert steps.max() <= 0.1, steps.max()
+        assert np.abs(t[-1] - t[n0 - 1]).max() > 0.2  # it did move towards b, on the ramp
         assert node.stop() == 0
 
 

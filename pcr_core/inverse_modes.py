@@ -1,0 +1,165 @@
+"""One inverse facade for every caller (inverse_node, ``pcr inverse``): the three inverse modes, their
+warm-start rules, the reachable-workspace pre-check and the physics time budget, written once.
+
+Modes (``INVERSE_MODES``):
+
+- ``ann``: ``InverseModel.predict`` (microseconds); a target outside the model's training workspace
+  is refused (``Unreachable``).
+- ``ann+refine``: ``ParallelRobot.inverse`` (physics-consistent, least effort) started from the ANN
+  guess; while the target moves less than ``WARM_RADIUS_M`` from the previous answer's target, the
+  previous answer (tensions + equilibrium + Hessian model) is the warm start instead.
+- ``physics``: ``ParallelRobot.inverse`` warm-started from the previous answer (cold from the slack
+  robot for the first target).
+
+Both physics modes first classify the target with the reachable workspace: farther than
+``WORKSPACE_SLACK_M`` outside its hull -> ``Unreachable`` without solving (the hull can fall slightly
+inside the true set between its support points, hence the slack); inside, the inverse has the last
+word (not reachable -> ``Unreachable``). ``max_solve_time`` (s) bounds one physics solve: a solve that
+runs out of it is ``Unreachable`` with ``timed_out = True`` (the warm start is kept).
+
+No ROS here (pcr_core never imports rclpy).
+"""
+from __future__ import annotations
+
+import inspect
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+INVERSE_MODES = ("ann", "ann+refine", "physics")
+#: ann+refine: targets within this distance of the previous answer's target warm-start from it, m.
+WARM_RADIUS_M = 0.002
+#: physics modes: targets farther than this outside the reachable-workspace hull are refused, m.
+WORKSPACE_SLACK_M = 0.0005
+
+
+class Unreachable(Exception):
+    """The target is refused or not reachable (``reason`` says why; ``timed_out``: out of time)."""
+
+    def __init__(self, reason: str, timed_out: bool = False):
+        super().__init__(reason)
+        self.reason = reason
+        self.timed_out = timed_out
+
+
+@dataclass
+class InverseAnswer:
+    """Tensions (9,) N for a target. ``error_m`` / ``rotation_error_rad``: the physics inverse's own
+    residual (None in mode ann, which has no physics estimate); ``result``: the InverseResult (physics
+    modes) or None."""
+
+    tensions: np.ndarray
+    reachable: bool
+    error_m: float | None
+    rotation_error_rad: float | None
+    solve_time_s: float
+    timed_out: bool = False
+    result: object = None
+
+
+def _accepts(fn, name: str) -> bool:
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return name in params
+
+
+class InverseSolver:
+    """``solve(target, orientation=None)`` in one of ``INVERSE_MODES`` (see the module docstring).
+
+    model: InverseModel (modes ann, ann+refine); robot: ParallelRobot (physics modes; default: the
+    model's robot); workspace: reachable workspace of the robot (physics modes; default: the shipped
+    one when it matches the robot, else computed now, a few seconds); max_solve_time: s, None = none.
+    """
+
+    def __init__(self, mode: str, model=None, robot=None, workspace=None, max_solve_time: float | None = None):
+        if mode not in INVERSE_MODES:
+            raise ValueError(f"mode {mode!r} is not one of {', '.join(INVERSE_MODES)}")
+        if mode != "physics" and model is None:
+            raise ValueError(f"mode {mode!r} needs an inverse model")
+        if max_solve_time is not None and not (np.isfinite(max_solve_time) and max_solve_time > 0):
+            raise ValueError(f"max_solve_time must be > 0 s or None, got {max_solve_time!r}")
+        self.mode = mode
+        self.model = model
+        self.max_solve_time = None if max_solve_time is None else float(max_solve_time)
+        self.robot = robot
+        self.workspace = workspace
+        if mode != "ann":
+            if self.robot is None:
+                self.robot = model.make_robot()
+            if self.workspace is None:
+                from pcr_core.workspace import compute_workspace, load_default_workspace
+
+                self.workspace = load_default_workspace(self.robot) or compute_workspace(self.robot)
+            inv = self.robot.inverse
+            # ParallelRobot.inverse(target, guess, orientation, max_time) (shared interface 1); older
+            # pcr_core spells the orientation `rotation` and has no time budget: the budget is then
+            # checked after the solve (a slow solve is still classified timed out, but not cut short)
+            self._native_budget = _accepts(inv, "max_time")
+            self._orientation_kw = "orientation" if _accepts(inv, "orientation") else "rotation"
+        self._last = None  # previous InverseResult (warm start)
+
+    def reset(self) -> None:
+        """Forget the warm start (next physics solve starts from the ANN or cold)."""
+        self._last = None
+
+    def solve(self, target, orientation=None, fallback=None) -> InverseAnswer:
+        """Tensions for ``target`` (3,) m, base frame (``orientation``: None, (3, 3) or quaternion
+        (x, y, z, w), physics modes only). ``fallback``: a second target tried when ``target`` is
+        refused for being outside a workspace (e.g. the uncorrected target of an integral correction).
+        Raises ``Unreachable``."""
+        try:
+            return self._solve(np.asarray(target, float), orientation)
+        except Unreachable as exc:
+            if fallback is None or exc.timed_out:
+                raise
+            return self._solve(np.asarray(fallback, float), orientation)
+
+    def _solve(self, target: np.ndarray, orientation) -> InverseAnswer:
+        t0 = time.perf_counter()
+        if self.mode == "ann":
+            if orientation is not None:
+                raise Unreachable("mode 'ann' has no orientation input; use ann+refine or physics")
+            from pcr_core.learning.model import OutsideWorkspaceError
+
+            try:
+                tensions = self.model.predict(target)
+            except OutsideWorkspaceError as exc:
+                raise Unreachable(str(exc)) from None
+            return InverseAnswer(np.asarray(tensions, float), True, None, None, time.perf_counter() - t0)
+        outside = float(self.workspace.signed_distance(target)[0])
+        if outside > WORKSPACE_SLACK_M:
+            raise Unreachable(f"target {np.round(target, 4).tolist()} m is {outside * 1e3:.3g} mm outside "
+                              "the reachable workspace")
+        prev = self._last
+        if self.mode == "ann+refine" and (prev is None or np.linalg.norm(target - prev.target) > WARM_RADIUS_M):
+            guess = self.model.predict(target, outside="allow")  # a jump: start from the ANN
+        else:
+            guess = prev  # tracking warm start (None: cold)
+        options = {}
+        if orientation is not None:
+            R = np.asarray(orientation, float)
+            if self._orientation_kw == "rotation" and R.shape == (4,):  # older pcr_core: matrices only
+                from scipy.spatial.transform import Rotation
+
+                R = Rotation.from_quat(R).as_matrix()
+            options[self._orientation_kw] = R
+        if self._native_budget and self.max_solve_time is not None:
+            options["max_time"] = self.max_solve_time
+        res = self.robot.inverse(target, guess=guess, **options)
+        elapsed = time.perf_counter() - t0
+        timed_out = bool(getattr(res, "timed_out", False)) or (
+            self.max_solve_time is not None and elapsed > self.max_solve_time)
+        if timed_out:
+            if getattr(res, "equilibrium", None) is not None:
+                self._last = res  # progress so far: the next (re-sent) target continues from it
+            raise Unreachable(f"target {np.round(target, 4).tolist()} m: no answer within max_solve_time "
+                              f"{self.max_solve_time * 1e3:.3g} ms ({elapsed * 1e3:.3g} ms)", timed_out=True)
+        if not bool(res.reachable):
+            raise Unreachable(f"target {np.round(target, 4).tolist()} m not reachable (closest point "
+                              f"{float(res.error) * 1e3:.3g} mm away)")
+        self._last = res
+        return InverseAnswer(np.asarray(res.tensions, float), True, float(res.error),
+                             float(getattr(res, "rotation_error", 0.0)), elapsed, False, res)

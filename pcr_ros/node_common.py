@@ -1,0 +1,206 @@
+"""Plumbing shared by the three nodes: common parameters, QoS, cheap throttled rejects, the frame
+check, per-window statistics, skipped-message counts, /diagnostics and garbage-collector control.
+
+QoS policy (msgs_doc/README.md, "QoS"): commands and measurements are *latest wins*. Their
+subscriptions are best-effort, volatile, keep-last ``qos_depth`` (default 1), so they match both
+reliable and best-effort (sensor-data) publishers and a busy node works on the newest message, never
+on a queue of stale ones. What the node's own publishers send is reliable keep-last ``qos_depth``
+(a reliable publisher serves reliable and best-effort subscribers).
+
+Garbage collection (measured with ``pcr bench jitter``; numbers in docs/realtime.md): after the nodes
+are built, ``GcControl.start`` collects once, moves every surviving object to the permanent
+generation (``gc.freeze()``) and disables the automatic collector; a timer collects the young
+generations every ``GC_PERIOD_S`` and the whole (unfrozen) heap every ``GC_FULL_EVERY`` ticks, between
+messages. Each pause is timed through ``gc.callbacks`` and reported in /diagnostics (``gc_*``).
+"""
+from __future__ import annotations
+
+import gc
+import time
+
+import numpy as np
+
+from pcr_ros import messages as M
+from pcr_ros.params import Param
+
+#: At most one warning per call site (key) every this many seconds.
+WARN_THROTTLE_S = 2.0
+#: Young-generation collection period, s, and a full collection every this many periods.
+GC_PERIOD_S = 0.5
+GC_FULL_EVERY = 60
+
+
+def qos_depth_param(default: int = 1) -> Param:
+    return Param("qos_depth", default, "history depth of every topic (keep-last); 1 = latest wins: a busy "
+                 "node works on the newest command or measurement", range=(1, 10000), read_only=True)
+
+
+def diagnostics_param() -> Param:
+    return Param("diagnostics_period", 1.0, "period of /diagnostics, s (also published at once on a "
+                 "timeout or a recovery)", range=(0.05, 60.0), read_only=True)
+
+
+def frame_param(description: str) -> Param:
+    return Param("frame_id", "pcr_base", description)
+
+
+def input_qos(depth: int):
+    """Command / measurement subscription: best-effort (matches reliable and best-effort publishers),
+    volatile, keep-last ``depth``."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
+                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+
+
+def output_qos(depth: int):
+    """What a node publishes: reliable, volatile, keep-last ``depth``."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+#: /diagnostics and robot_markers: reliable keep-last 10 (RViz and diagnostic aggregators' default).
+DIAGNOSTICS_DEPTH = 10
+
+
+def frame_ok(frame: str, expected: str) -> bool:
+    """A stamped input is accepted in the expected frame or with an empty frame_id (no TF look-up)."""
+    return not frame or frame == expected
+
+
+class Reporter:
+    """Counts and throttled warnings for refused inputs and notable events.
+
+    ``reject(key, reason)`` increments ``counts[key]`` and logs "<key> <reason>" (``reason``: a string or
+    a callable that builds it) at most once per key every ``WARN_THROTTLE_S``: the time check comes first, so a refused
+    message costs a dict update and a clock read, not rclpy's logger (which inspects the call stack on
+    every call, even when its own throttle suppresses the output).
+    """
+
+    def __init__(self, node, counts: dict, throttle_s: float = WARN_THROTTLE_S):
+        self.counts = counts
+        self._logger = node.get_logger()
+        self._throttle = float(throttle_s)
+        self._next = {}
+
+    def reject(self, key: str, reason, suffix: str = "") -> None:
+        self.counts[key] += 1
+        self.warn(key, reason, suffix)
+
+    def warn(self, key: str, reason, suffix: str = "") -> None:
+        now = time.monotonic()
+        if now < self._next.get(key, 0.0):
+            return
+        self._next[key] = now + self._throttle
+        text = reason() if callable(reason) else str(reason)
+        self._logger.warning(f"{key} {text}{suffix}")
+
+
+class Window:
+    """Durations (or any samples) of one diagnostics window; ``take()`` returns stats in ms and resets."""
+
+    __slots__ = ("_values",)
+
+    def __init__(self):
+        self._values = []
+
+    def add(self, seconds: float) -> None:
+        self._values.append(seconds)
+
+    def __len__(self):
+        return len(self._values)
+
+    def take(self, prefix: str) -> dict:
+        v, self._values = np.asarray(self._values) * 1e3, []
+        if not v.size:
+            return {f"{prefix}_mean": 0.0, f"{prefix}_max": 0.0, f"{prefix}_last": 0.0, f"{prefix}_p99": 0.0}
+        return {f"{prefix}_mean": float(v.mean()), f"{prefix}_max": float(v.max()),
+                f"{prefix}_last": float(v[-1]), f"{prefix}_p99": float(np.percentile(v, 99))}
+
+
+class SkipCounter:
+    """Messages a keep-last subscription never delivered, from the publication sequence numbers
+    (rmw message info): a jump of k counts k - 1 skipped. A number that goes back (another publisher,
+    a restarted one) restarts the count from it."""
+
+    __slots__ = ("skipped", "_last")
+
+    def __init__(self):
+        self.skipped = 0
+        self._last = None
+
+    def update(self, info) -> None:
+        seq = info.get("publication_sequence_number") if info else None
+        if seq is None:
+            return
+        last, self._last = self._last, seq
+        if last is not None and seq > last + 1:
+            self.skipped += seq - last - 1
+
+
+def stamp_s(stamp) -> float:
+    """builtin_interfaces/Time -> seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def publish_diagnostics(node, pub, what: str, level: str, message: str, values: dict) -> None:
+    """One DiagnosticStatus named '<node fqn>: <what>' with ``values`` and the process's GC figures."""
+    values = dict(values)
+    values.update(GC.stats())
+    pub.publish(M.diagnostic_array_msg(node.get_clock().now().to_msg(),
+                                       f"{node.get_fully_qualified_name()}: {what}", "pcr_ros", level,
+                                       message, values))
+
+
+class GcControl:
+    """Process-wide collector policy and pause statistics (see the module docstring)."""
+
+    def __init__(self):
+        self.pauses = 0
+        self.pause_s_total = 0.0
+        self.pause_s_max = 0.0
+        self.collected = 0
+        self._t = None
+        self._ticks = 0
+        self._started = False
+
+    def _callback(self, phase, info):
+        if phase == "start":
+            self._t = time.perf_counter()
+        elif self._t is not None:
+            dt = time.perf_counter() - self._t
+            self._t = None
+            self.pauses += 1
+            self.pause_s_total += dt
+            self.pause_s_max = max(self.pause_s_max, dt)
+            self.collected += int(info.get("collected", 0))
+
+    def start(self, node=None, policy: str = "timer") -> None:
+        """Freeze the start-up heap; ``policy`` 'timer': automatic collection off, collections on a
+        timer of ``node``; 'freeze': automatic collection stays on (after the freeze)."""
+        if not self._started:
+            gc.callbacks.append(self._callback)
+            self._started = True
+        gc.collect()
+        gc.freeze()
+        if policy == "timer" and node is not None:
+            gc.disable()
+            node.create_timer(GC_PERIOD_S, self._tick)
+        else:
+            gc.enable()
+
+    def _tick(self) -> None:
+        self._ticks += 1
+        gc.collect(2 if self._ticks % GC_FULL_EVERY == 0 else 1)
+
+    def stop(self) -> None:
+        gc.enable()
+
+    def stats(self) -> dict:
+        return {"gc_pauses": self.pauses, "gc_pause_ms_max": self.pause_s_max * 1e3,
+                "gc_pause_ms_total": self.pause_s_total * 1e3, "gc_frozen_objects": gc.get_freeze_count()}
+
+
+GC = GcControl()
