@@ -305,11 +305,13 @@ class ParallelRobot:
         dx = self.state_sensitivity(jac[0], dT[0])
         return dx[self._sl_p], dx[self._sl_r]
 
-    def inverse(self, target, guess=None, **options):
-        """Tensions that put the platform on ``target`` (3,) m with least effort; see
-        :func:`pcr_core.inverse.solve_inverse` for the options and the result."""
+    def inverse(self, target, guess=None, orientation=None, max_time=None, **options):
+        """Tensions that put the platform on ``target`` (3,) m (and, if given, at ``orientation``:
+        a rotation (3, 3) or a quaternion (x, y, z, w)) with least effort, within ``max_time`` s;
+        see :func:`pcr_core.inverse.solve_inverse` for the options and the result."""
         from pcr_core.inverse import solve_inverse
-        return solve_inverse(self, target, guess=guess, **options)
+        return solve_inverse(self, target, guess=guess, orientation=orientation, max_time=max_time,
+                             **options)
 
     def backbones(self, eq, n_points: int = 20) -> np.ndarray:
         """Leg centrelines (3, n_points, 3), m, base frame, base to tip, for plots and RViz."""

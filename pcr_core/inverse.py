@@ -20,6 +20,11 @@ condition and leave a saddle along its negative curvature. When the linearised t
 within the bounds the step minimises the remaining position error instead, so an unreachable target
 converges to the closest reachable position, flagged ``reachable = False``. Tensions are always
 within the bounds; the solver never raises on an unreachable target or a failed iteration.
+
+Time budget: with ``max_time`` (s) the SQP stops at the first check after the budget is spent
+(checks sit between iterations, so the overrun is at most one iteration, about one forward solve
+or one Hessian refresh) and returns its current iterate, a converged forward equilibrium within the
+bounds, with ``reachable = False`` and ``timed_out = True``.
 """
 from __future__ import annotations
 
@@ -30,7 +35,7 @@ import numpy as np
 import quadprog
 
 from pcr_core.errors import PCRInputError
-from pcr_core.lie import so3_exp, so3_log
+from pcr_core.lie import rotation_from_orientation, so3_exp, so3_log
 
 
 @dataclass
@@ -82,6 +87,7 @@ class InverseResult:
     equilibrium: object       # the forward Equilibrium at ``tensions`` (warm start for the next query)
     solve_time_s: float = 0.0
     hessian: np.ndarray = None  # (9, 9) Lagrangian Hessian model (carried to the next tracking query)
+    timed_out: bool = False   # the time budget ran out (then reachable is False)
 
     @property
     def bounds_active(self) -> bool:
@@ -93,7 +99,20 @@ class InverseResult:
                 "rotation_error_rad": self.rotation_error, "reachable": self.reachable,
                 "converged": self.converged, "iterations": self.iterations, "cost": self.cost,
                 "active_lower": self.active_lower.tolist(), "active_upper": self.active_upper.tolist(),
-                "solve_time_s": self.solve_time_s}
+                "solve_time_s": self.solve_time_s, "timed_out": self.timed_out}
+
+
+def check_max_time(max_time) -> float:
+    """A time budget in s: None (no budget) -> inf; otherwise a positive finite number."""
+    if max_time is None:
+        return np.inf
+    try:
+        t = float(max_time)
+    except (TypeError, ValueError) as exc:
+        raise PCRInputError(f"max_time must be a number of seconds: {exc}") from exc
+    if not np.isfinite(t) or t <= 0:
+        raise PCRInputError(f"max_time must be a positive finite number of seconds, got {max_time!r}")
+    return t
 
 
 def check_target(target) -> np.ndarray:
@@ -121,6 +140,10 @@ class _Problem:
     lo: np.ndarray
     hi: np.ndarray
     tol: float
+    deadline: float = np.inf     # time.perf_counter() value at which the budget runs out
+
+    def out_of_time(self) -> bool:
+        return time.perf_counter() > self.deadline
 
 
 @dataclass
@@ -136,12 +159,17 @@ class _Run:
     twist_grad: np.ndarray = None  # d twist / dT (9,) rad/N
     converged: bool = False
     feasible: bool = True
+    timed_out: bool = False
 
 
-def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | None = None,
-                  tol: float = 1e-9, reach_tol: float = 1e-6, max_iter: int = 60,
-                  second_order: bool = True) -> InverseResult:
-    """Least-effort tensions placing the platform at ``target`` (3,) m (and at ``rotation`` (3, 3)).
+def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
+                  cost: EffortCost | None = None, tol: float = 1e-9, reach_tol: float = 1e-6,
+                  max_iter: int = 60, second_order: bool = True, rotation=None) -> InverseResult:
+    """Least-effort tensions placing the platform at ``target`` (3,) m (and at ``orientation``).
+
+    orientation : None, a rotation matrix (3, 3) or a quaternion (x, y, z, w) (normalised; see
+            :func:`pcr_core.lie.rotation_from_orientation`). ``rotation`` is its older name.
+    max_time : time budget in s (None: none); see the module docstring.
 
     guess : a previous InverseResult (tracking warm start: its tensions, equilibrium and Hessian
             model), or tensions (9,) N (e.g. from the ANN), or None (cold: all at the pretension).
@@ -154,17 +182,16 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
     """
     t0 = time.perf_counter()
     p_star = check_target(target)
-    R_star = None
-    if rotation is not None:
-        R_star = np.array(rotation, dtype=float)
-        if R_star.shape != (3, 3) or not np.all(np.isfinite(R_star)):
-            raise PCRInputError("rotation must be a finite 3x3 rotation matrix")
-        if not np.allclose(R_star @ R_star.T, np.eye(3), atol=1e-6):
-            raise PCRInputError("rotation is not orthonormal")
+    budget = check_max_time(max_time)
+    if orientation is not None and rotation is not None:
+        raise PCRInputError("give orientation or rotation, not both")
+    if orientation is None:
+        orientation = rotation
+    R_star = None if orientation is None else rotation_from_orientation(orientation)
     cost = cost or EffortCost()
     lo_cfg, hi = robot.tension_bounds
     lo = np.maximum(lo_cfg, min(cost.pretension, hi[0]))
-    prob = _Problem(p_star, R_star, cost, lo, hi, float(tol))
+    prob = _Problem(p_star, R_star, cost, lo, hi, float(tol), t0 + budget)
     x_state, B = None, None
     tracking = isinstance(guess, InverseResult)
     if tracking:
@@ -186,7 +213,9 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
         # Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model
         g = _constraints(robot, prob, sol)[3]
         run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights) + _twist_model(prob, g), nu0), 3)
-        if run.feasible:
+        if run.timed_out:
+            pass
+        elif run.feasible:
             run.converged = False
             run = (_second_order(robot, prob, run, max_iter) if second_order else
                    _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4))
@@ -195,13 +224,14 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
     eq = robot._equilibrium(run.sol, run.T, 0.0)
     err = float(np.linalg.norm(eq.position - p_star))
     rot_err = 0.0 if R_star is None else float(np.linalg.norm(so3_log(R_star @ eq.rotation.T)))
-    reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
+    reachable = (err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
+                 and not run.timed_out)
     eps = 1e-9 * hi
     T = run.T
     return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
                          bool(reachable), bool(run.converged and eq.converged), run.iterations,
                          cost(T, run.twist), T <= lo + eps, T >= hi - eps, eq, time.perf_counter() - t0,
-                         hessian=run.B)
+                         hessian=run.B, timed_out=run.timed_out)
 
 
 def _constraints(robot, prob: _Problem, sol, i=0):
@@ -247,6 +277,9 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
                 or (not feasible and last_err - err < max(1e-9, 1e-6 * err)):   # closest point
             run.converged = True
             break
+        if prob.out_of_time():
+            run.timed_out, run.converged = True, False
+            break
         last_err = min(last_err, err)
         step *= min(1.0, max_step / max(size, 1e-300))
         # halve the step while the forward statics fails to converge and, out of reach (the step
@@ -266,7 +299,7 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         S, e, run.twist, run.twist_grad = S_new, e_new, tw, tw_grad
         run.iterations += 1
         since_refresh += 1
-        if refresh and since_refresh >= refresh:
+        if refresh and since_refresh >= refresh and not prob.out_of_time():
             run.B = _positive_model(_lagrangian_hessian(robot, prob, run), S)
             since_refresh = 0
     return run
@@ -298,6 +331,9 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
     """Converge with the exact Hessian model; at a saddle of the Lagrangian (negative curvature in
     the null space of the active constraints) descend along that direction on both sides and keep
     the cheaper minimum."""
+    if prob.out_of_time():
+        run.timed_out = True
+        return run
     H = _lagrangian_hessian(robot, prob, run)
     S = _constraints(robot, prob, run.sol)[0]
     B = _positive_model(H, S)
@@ -321,6 +357,9 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
             continue
         cand = _sqp(robot, prob, _Run(T0, sol, B.copy(), run.nu.copy(), run.iterations), max_iter,
                     refresh=4)
+        if cand.timed_out:                   # out of time: the better of what we have
+            (cand if best is None else best).timed_out = True
+            return cand if best is None else best
         if cand.converged and cand.feasible and (best is None or prob.cost(cand.T, cand.twist)
                                                  < prob.cost(best.T, best.twist)):
             best = cand

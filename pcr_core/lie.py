@@ -194,3 +194,36 @@ def skew_into(v, out):
     out[0, 1], out[0, 2] = -v[2], v[1]
     out[1, 0], out[1, 2] = v[2], -v[0]
     out[2, 0], out[2, 1] = -v[1], v[0]
+
+
+def rotation_from_orientation(orientation) -> np.ndarray:
+    """A target orientation as a rotation matrix (3, 3) (base frame).
+
+    ``orientation``: a rotation matrix (3, 3) (orthonormal to 1e-6, det +1) or a quaternion
+    (x, y, z, w) (scalar last, the ROS / geometry_msgs order), normalised here. Non-finite values,
+    a zero-norm quaternion, a non-orthonormal matrix or a wrong shape raise PCRInputError.
+    """
+    from pcr_core.errors import PCRInputError
+    if np.iscomplexobj(orientation):
+        raise PCRInputError("orientation must be real numbers")
+    try:
+        a = np.array(orientation, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise PCRInputError(f"orientation must be a 3x3 rotation or a quaternion (x, y, z, w): {exc}") \
+            from exc
+    if not np.all(np.isfinite(a)):
+        raise PCRInputError("orientation contains NaN or inf")
+    if a.shape == (4,):
+        n = float(np.linalg.norm(a))
+        if not n > 1e-12:
+            raise PCRInputError("orientation quaternion has zero norm")
+        x, y, z, w = a / n
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    if a.shape != (3, 3):
+        raise PCRInputError(f"orientation must be a 3x3 rotation or a quaternion (x, y, z, w), "
+                            f"got shape {a.shape}")
+    if not np.allclose(a @ a.T, np.eye(3), atol=1e-6) or np.linalg.det(a) < 0:
+        raise PCRInputError("orientation matrix is not a rotation (orthonormal, det +1)")
+    return a

@@ -187,3 +187,49 @@ def test_shipped_workspace_matches_default_robot(robot, samples):
     assert ws is not None
     _, targets = samples
     assert ws.contains(targets).all()          # equilibria of in-box tensions lie inside
+
+
+def _quaternion(R):
+    """(x, y, z, w) of a rotation matrix (scipy, an independent implementation)."""
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_matrix(R).as_quat()
+
+
+def test_orientation_as_quaternion_equals_matrix(robot, samples):
+    T_data, _ = samples
+    eq = robot.solve(T_data[4])
+    by_matrix = robot.inverse(eq.position, orientation=eq.rotation)
+    q = 3.7 * _quaternion(eq.rotation)                     # not normalised: normalised by inverse
+    by_quat = robot.inverse(eq.position, orientation=q)
+    assert by_matrix.reachable and by_quat.reachable and not by_quat.timed_out
+    assert np.abs(by_quat.tensions - by_matrix.tensions).max() < 1e-9
+    assert by_quat.rotation_error < 1e-7
+
+
+@pytest.mark.parametrize("bad", [[0.0, 0.0, 0.0, 0.0], [np.nan, 0, 0, 1], [0, 0, np.inf, 1],
+                                 [0, 0, 1], np.eye(3) * 2.0, np.diag([1.0, 1.0, -1.0]), "abc"])
+def test_bad_orientations_refused(robot, bad):
+    with pytest.raises(PCRInputError):
+        robot.inverse([0, 0, 0.298], orientation=bad)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, np.nan, np.inf, "soon"])
+def test_bad_time_budget_refused(robot, bad):
+    with pytest.raises(PCRInputError):
+        robot.inverse([0, 0, 0.298], max_time=bad)
+
+
+def test_time_budget_returns_best_so_far(robot, samples):
+    """A budget far below one SQP iteration: the iterate so far, flagged, within the bounds and
+    an equilibrium of its tensions; a generous budget changes nothing."""
+    _, targets = samples
+    free = robot.inverse(targets[5])
+    assert free.reachable and not free.timed_out
+    short = robot.inverse(targets[5], max_time=1e-9)
+    assert short.timed_out and not short.reachable
+    assert in_bounds(robot, short.tensions)
+    assert np.linalg.norm(robot.solve(short.tensions).position - short.position) < 1e-9
+    assert short.to_dict()["timed_out"] is True
+    roomy = robot.inverse(targets[5], max_time=60.0)
+    assert roomy.reachable and not roomy.timed_out
+    assert np.abs(roomy.tensions - free.tensions).max() < 1e-12
