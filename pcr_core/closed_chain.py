@@ -24,12 +24,44 @@ from numba import njit, prange
 
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
+from pcr_core.inverse import solve_inverse
+from pcr_core.newton import ARMIJO, MAX_HALVINGS
 from pcr_core.lie import skew_into, so3_exp, so3_exp_batch, so3_exp_into, so3_log_into
 from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, rod_equations, tendon_offsets
 from pcr_core.strain_basis import StrainBasis
 
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
 BATCH_CHUNK = 512
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Where each unknown sits in the solver state x (nx,) (see the module docstring).
+
+    q : all leg strain coordinates, leg i at ``leg(i)`` (n_dof each); p : platform position (m);
+    r : platform rotation vector (rad, base frame; Newton steps on it are world-frame increments);
+    l : the joint forces, leg i's (N, the force the platform applies on its tip) at ``tip_force(i)``.
+    """
+
+    n_legs: int
+    n_dof: int          # strain coordinates per leg
+    q: slice
+    p: slice
+    r: slice
+    l: slice
+    nx: int
+
+    @classmethod
+    def for_legs(cls, n_legs: int, n_dof: int) -> "StateLayout":
+        nq = n_legs * n_dof
+        return cls(n_legs, n_dof, slice(0, nq), slice(nq, nq + 3), slice(nq + 3, nq + 6),
+                   slice(nq + 6, nq + 6 + 3 * n_legs), nq + 6 + 3 * n_legs)
+
+    def leg(self, i: int) -> slice:
+        return slice(i * self.n_dof, (i + 1) * self.n_dof)
+
+    def tip_force(self, i: int) -> slice:
+        return slice(self.l.start + 3 * i, self.l.start + 3 * i + 3)
 
 
 @dataclass
@@ -104,11 +136,9 @@ class ParallelRobot:
         self.platform_moment = np.asarray(c.external_moment, dtype=float)
         n = self.rod.dof
         self.n_dof = n
-        self.nx = 3 * n + 15
-        self._sl_q = slice(0, 3 * n)
-        self._sl_p = slice(3 * n, 3 * n + 3)
-        self._sl_r = slice(3 * n + 3, 3 * n + 6)
-        self._sl_l = slice(3 * n + 6, 3 * n + 15)
+        #: the solver state's named slices (see StateLayout)
+        self.layout = StateLayout.for_legs(self.n_legs, n)
+        self.nx = self.layout.nx
         EI = self.material.youngs_modulus * self.material.second_moment
         L = c.leg_length
         self.row_scale = np.concatenate([np.tile(1.0 / np.diag(self.rod.K), 3),
@@ -116,6 +146,11 @@ class ParallelRobot:
                                          np.full(9, 1.0 / L)])
         self.rest_position = np.array([0.0, 0.0, L])
         rod = self.rod
+        # the compiled kernels' model, a positional tuple (numba): base frames (3, 4, 4), platform
+        # attachments a_i (3, 3) (platform frame, m), platform force (3,) N and moment (3,) N m
+        # (base frame), then the rod's quadrature data: interval lengths h, the basis at the two
+        # Zanna collocation points phi1/phi2, at the quadrature points phi, L W_k Phi_k^T phiW,
+        # the stiffness K, tendon offsets, lumped weights and their distal-section map
         self._model = (self.base_frames, self.attachments, self.platform_force, self.platform_moment,
                        rod.h, rod.phi1, rod.phi2, rod.phi, rod.phiW, rod.K, rod.offsets, rod.weights,
                        rod.distal)
@@ -196,7 +231,7 @@ class ParallelRobot:
     def _guess_states(self, guess, N: int) -> np.ndarray:
         if guess is None:
             x = np.zeros((N, self.nx))
-            x[:, self._sl_p] = self.rest_position
+            x[:, self.layout.p] = self.rest_position
             return x
         if isinstance(guess, Equilibrium):
             guess = guess.state
@@ -214,8 +249,9 @@ class ParallelRobot:
     def unpack(self, x: np.ndarray):
         """State (N, nx) -> q (N, 3, n), p (N, 3), R (N, 3, 3), lambda (N, 3, 3)."""
         N = x.shape[0]
-        return (x[:, self._sl_q].reshape(N, 3, self.n_dof), x[:, self._sl_p],
-                so3_exp(x[:, self._sl_r]), x[:, self._sl_l].reshape(N, 3, 3))
+        L = self.layout
+        return (x[:, L.q].reshape(N, 3, self.n_dof), x[:, L.p], so3_exp(x[:, L.r]),
+                x[:, L.l].reshape(N, 3, 3))
 
     def residual(self, x: np.ndarray, tensions: np.ndarray, jacobian: bool = True):
         """Unscaled residual (N, nx), Jacobian (N, nx, nx) and tension derivative (N, nx, 9).
@@ -236,7 +272,7 @@ class ParallelRobot:
         """Apply steps: ``x + alpha dx``, the rotation updated as R <- exp(skew(alpha dtheta)) R."""
         out = np.empty_like(x)
         _retract_kernel(np.ascontiguousarray(x), np.ascontiguousarray(dx), np.ascontiguousarray(alpha),
-                        self._sl_r.start, out)
+                        self.layout.r.start, out)
         return out
 
     # ------------------------------------------------------------------ public solves
@@ -250,7 +286,7 @@ class ParallelRobot:
         x0 = self._guess_states(guess, 1)
         t0 = time.perf_counter()
         res = _batched_newton(self, x0, T[None])
-        eq = self._equilibrium(res, T, time.perf_counter() - t0)
+        eq = self._equilibrium(res, 0, time.perf_counter() - t0)
         if raise_on_failure and not eq.converged:
             raise ConvergenceError(f"equilibrium did not converge in {eq.iterations} iterations "
                                    f"(residual {eq.residual_norm:.3g})", eq)
@@ -267,32 +303,45 @@ class ParallelRobot:
             parts = [_batched_newton(self, x0, T)]
         elapsed = time.perf_counter() - t0
         res = _concat(parts)
-        return self._equilibria(res, T, elapsed)
+        return self._equilibria(res, elapsed)
 
-    def _solve_raw(self, T: np.ndarray, state=None) -> "ChainSolution":
-        """Compiled solve of one validated tension vector from a state (or rest); internal."""
+    def solve_state(self, tensions, state=None) -> "StateSolution":
+        """Compiled solve of one tension vector (9,) N from a solver state (nx,) (or an Equilibrium,
+        or None: the straight rest state); the raw solution with its derivatives (one row).
+
+        This is the statics' interface for the inverse: see :class:`StateSolution` and
+        :attr:`layout` for what the rows hold."""
+        T = self.check_tensions(tensions)
         return _batched_newton(self, self._guess_states(state, 1), T[None])
 
-    def _solve_raw_batch(self, T: np.ndarray, states: np.ndarray) -> "ChainSolution":
-        """Compiled solve of validated tensions (N, 9) from states (N, nx); internal."""
-        return _batched_newton(self, states, T)
+    def solve_states(self, tensions, states) -> "StateSolution":
+        """Compiled solves of tensions (N, 9) N from states (N, nx) (or one state (nx,) for all);
+        in parallel on all cores for large batches. See :meth:`solve_state`."""
+        T = self.check_tensions(tensions, batch=True)
+        return _batched_newton(self, self._guess_states(states, T.shape[0]), T)
 
-    def _equilibrium(self, res, T, elapsed) -> Equilibrium:
-        x = res.x[0]
+    def equilibrium(self, sol: "StateSolution", i: int = 0, solve_time_s: float = 0.0) -> Equilibrium:
+        """The Equilibrium of row i of a :class:`StateSolution`."""
+        return self._equilibrium(sol, i, solve_time_s)
+
+    def _equilibrium(self, res, i, elapsed) -> Equilibrium:
+        x = res.x[i]
+        L = self.layout
         R = np.empty((1, 3, 3))
-        so3_exp_batch(res.x[:, self._sl_r], R)
-        return Equilibrium(T.copy(), x[self._sl_p].copy(), R[0], x[self._sl_l].reshape(3, 3).copy(),
-                           bool(res.converged[0]), int(res.iterations[0]), float(res.residual_norm[0]),
+        so3_exp_batch(res.x[i:i + 1, L.r], R)
+        return Equilibrium(res.tensions[i].copy(), x[L.p].copy(), R[0], x[L.l].reshape(3, 3).copy(),
+                           bool(res.converged[i]), int(res.iterations[i]), float(res.residual_norm[i]),
                            x.copy(), elapsed)
 
-    def _equilibria(self, res, T, elapsed) -> BatchEquilibrium:
+    def _equilibria(self, res, elapsed) -> BatchEquilibrium:
         x = res.x
         N = x.shape[0]
+        L = self.layout
         R = np.empty((N, 3, 3))
-        so3_exp_batch(np.ascontiguousarray(x[:, self._sl_r]), R)
-        return BatchEquilibrium(T.copy(), x[:, self._sl_p].copy(), R, x[:, self._sl_l].reshape(N, 3, 3).copy(),
-                                res.converged.copy(), res.iterations.copy(), res.residual_norm.copy(),
-                                x.copy(), elapsed)
+        so3_exp_batch(np.ascontiguousarray(x[:, L.r]), R)
+        return BatchEquilibrium(res.tensions.copy(), x[:, L.p].copy(), R,
+                                x[:, L.l].reshape(N, 3, 3).copy(), res.converged.copy(),
+                                res.iterations.copy(), res.residual_norm.copy(), x.copy(), elapsed)
 
     def state_sensitivity(self, jacobian: np.ndarray, tension_jacobian: np.ndarray) -> np.ndarray:
         """d(state)/d(tensions) (..., nx, 9) by the implicit function theorem: -J^-1 dr/dT."""
@@ -303,37 +352,49 @@ class ParallelRobot:
         d(rotation)/dT (3, 9) in rad/N (world-frame rotation increments)."""
         _, jac, dT = self.residual(eq.state[None], eq.tensions[None])
         dx = self.state_sensitivity(jac[0], dT[0])
-        return dx[self._sl_p], dx[self._sl_r]
+        return dx[self.layout.p], dx[self.layout.r]
 
     def inverse(self, target, guess=None, orientation=None, max_time=None, **options):
         """Tensions that put the platform on ``target`` (3,) m (and, if given, at ``orientation``:
         a rotation (3, 3) or a quaternion (x, y, z, w)) with least effort, within ``max_time`` s;
         see :func:`pcr_core.inverse.solve_inverse` for the options and the result."""
-        from pcr_core.inverse import solve_inverse
         return solve_inverse(self, target, guess=guess, orientation=orientation, max_time=max_time,
                              **options)
 
     def backbones(self, eq, n_points: int = 20) -> np.ndarray:
         """Leg centrelines (3, n_points, 3), m, base frame, base to tip, for plots and RViz."""
         state = eq.state if isinstance(eq, Equilibrium) else np.asarray(eq, dtype=float)
-        q = state[self._sl_q].reshape(3, self.n_dof)
+        q = state[self.layout.q].reshape(3, self.n_dof)
         return np.stack([self.rod.backbone(q[i], self.base_frames[i], max(2, int(n_points)))
                          for i in range(3)])
 
 
 @dataclass
-class ChainSolution:
-    """Raw output of the compiled Newton solver for a batch (internal)."""
+class StateSolution:
+    """Output of the compiled Newton solver for N configurations (row i: ``tensions[i]``).
+
+    The state rows follow :class:`StateLayout`; the Jacobians are those of the unscaled residual
+    (see the module docstring) at the solution, with respect to the step coordinates (the
+    rotation as a world-frame increment), so that ``sensitivity(i)`` is d(state)/d(tensions).
+    """
 
     x: np.ndarray                 # (N, nx) states
-    converged: np.ndarray         # (N,)
-    iterations: np.ndarray        # (N,)
+    converged: np.ndarray         # (N,) bool
+    iterations: np.ndarray        # (N,) Newton steps
     residual_norm: np.ndarray     # (N,) max |scaled residual|
-    jacobian: np.ndarray          # (N, nx, nx) unscaled dr/dx at the solution
+    jacobian: np.ndarray          # (N, nx, nx) dr/dx at the solution
     tension_jacobian: np.ndarray  # (N, nx, 9) dr/dT at the solution
+    tensions: np.ndarray          # (N, 9) N
+
+    def __len__(self):
+        return self.x.shape[0]
+
+    def sensitivity(self, i: int = 0) -> np.ndarray:
+        """d(state)/d(tensions) (nx, 9) of row i (implicit function theorem: -J^-1 dr/dT)."""
+        return -np.linalg.solve(self.jacobian[i], self.tension_jacobian[i])
 
 
-def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray) -> ChainSolution:
+def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray) -> StateSolution:
     """Newton on every configuration (compiled; in parallel for large batches)."""
     N = x0.shape[0]
     X = np.array(x0, dtype=float, order="C", copy=True)
@@ -344,15 +405,16 @@ def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray) -> Chai
     iters = np.zeros(N, dtype=np.int64)
     norms = np.zeros(N)
     kernel = _solve_parallel if 3 * N >= PARALLEL_MIN_RODS else _solve_serial
-    kernel(X, np.ascontiguousarray(T, dtype=float), robot._model, robot.row_scale, robot._sl_r.start,
-           robot.tol, robot.max_iter, R, JAC, DT, conv, iters, norms)
-    return ChainSolution(X, conv, iters, norms, JAC, DT)
+    T = np.ascontiguousarray(T, dtype=float)
+    kernel(X, T, robot._model, robot.row_scale, robot.layout.r.start, robot.tol, robot.max_iter,
+           R, JAC, DT, conv, iters, norms)
+    return StateSolution(X, conv, iters, norms, JAC, DT, T)
 
 
-def _concat(parts) -> ChainSolution:
-    return ChainSolution(*(np.concatenate([getattr(p, f) for p in parts])
+def _concat(parts) -> StateSolution:
+    return StateSolution(*(np.concatenate([getattr(p, f) for p in parts])
                            for f in ("x", "converged", "iterations", "residual_norm", "jacobian",
-                                     "tension_jacobian")))
+                                     "tension_jacobian", "tensions")))
 
 
 # ---------------------------------------------------------------------- compiled kernels
@@ -444,7 +506,8 @@ def _max_abs_scaled(r, scale):
 
 @njit(cache=True)
 def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT):
-    """Damped Newton (Armijo backtracking on 0.5 |scaled r|^2) for one configuration, in place.
+    """Damped Newton (Armijo backtracking on 0.5 |scaled r|^2, the constants of
+    :mod:`pcr_core.newton`) for one configuration, in place.
 
     x holds the start state on entry and the solution on exit; r, jac, dT the residual and its
     derivatives there. Returns (converged, iterations, max |scaled r|).
@@ -469,13 +532,13 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT):
         merit0 = 0.5 * np.dot(rs, rs)
         alpha = 1.0
         accepted = False
-        for _ in range(13):
+        for _ in range(MAX_HALVINGS + 1):
             _retract_one(x, dx, alpha, r0, xt)
             _chain_eval(xt, Ti, model, rt, jt, dTt)
             merit = 0.0
             for a in range(nx):
                 merit += 0.5 * (rt[a] * scale[a]) ** 2
-            if np.isfinite(merit) and (merit <= (1.0 - 2e-4 * alpha) * merit0
+            if np.isfinite(merit) and (merit <= (1.0 - 2.0 * ARMIJO * alpha) * merit0
                                        or np.sqrt(2.0 * merit) <= tol):
                 accepted = True
                 break

@@ -151,7 +151,7 @@ class _Run:
     """State of one SQP run."""
 
     T: np.ndarray
-    sol: object                  # ChainSolution at T
+    sol: object                  # StateSolution (closed_chain) at T
     B: np.ndarray                # (9, 9) Hessian model of the Lagrangian
     nu: np.ndarray               # equality multipliers (dcost / dconstraint)
     iterations: int = 0
@@ -203,9 +203,9 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
     else:
         T = lo.copy()
     T = np.clip(T, lo, hi)
-    sol = robot._solve_raw(T, x_state)
+    sol = robot.solve_state(T, x_state)
     if not sol.converged[0]:                             # bad warm start: fall back to a cold solve
-        sol = robot._solve_raw(T, None)
+        sol = robot.solve_state(T, None)
     nu0 = np.zeros(3 if R_star is None else 6)
     if B is not None:                                    # tracking: the previous Hessian model
         run = _sqp(robot, prob, _Run(T, sol, B, nu0), max_iter, refresh=4)
@@ -221,7 +221,7 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
                    _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4))
         elif not run.converged:
             run = _sqp(robot, prob, run, max_iter)
-    eq = robot._equilibrium(run.sol, run.T, 0.0)
+    eq = robot.equilibrium(run.sol)
     err = float(np.linalg.norm(eq.position - p_star))
     rot_err = 0.0 if R_star is None else float(np.linalg.norm(so3_log(R_star @ eq.rotation.T)))
     reachable = (err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
@@ -238,16 +238,17 @@ def _constraints(robot, prob: _Problem, sol, i=0):
     """Constraint Jacobian S (m, 9) and error e (m,) in units of leg length at solution row i, the
     platform twist psi (rad, rotation about base z) and d psi / dT (9,)."""
     x = sol.x[i]
-    dx_dT = robot.state_sensitivity(sol.jacobian[i], sol.tension_jacobian[i])
-    S, e = dx_dT[robot._sl_p], prob.p_star - x[robot._sl_p]
+    lay = robot.layout
+    dx_dT = sol.sensitivity(i)
+    S, e = dx_dT[lay.p], prob.p_star - x[lay.p]
     L = robot.leg_length
-    phi = x[robot._sl_r]
+    phi = x[lay.r]
     if prob.R_star is not None:
         Rp = so3_exp(phi)
-        S = np.vstack([S, dx_dT[robot._sl_r] * L])
+        S = np.vstack([S, dx_dT[lay.r] * L])
         e = np.concatenate([e, so3_log(prob.R_star @ Rp.T) * L])
     # psi = phi_z; world-frame increments dtheta change it as dpsi = dtheta_z (small tilts)
-    return S / L, e / L, float(phi[2]), dx_dT[robot._sl_r][2].copy()
+    return S / L, e / L, float(phi[2]), dx_dT[lay.r][2].copy()
 
 
 def _twist_model(prob: _Problem, g):
@@ -286,7 +287,7 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         # minimises the remaining error), while the error does not decrease
         for _ in range(8):
             T_new = np.clip(run.T + step, prob.lo, prob.hi)
-            new = robot._solve_raw(T_new, run.sol.x[0])
+            new = robot.solve_state(T_new, run.sol.x[0])
             if new.converged[0]:
                 S_new, e_new, tw, tw_grad = _constraints(robot, prob, new)
                 if feasible or np.linalg.norm(e_new[:3]) < np.linalg.norm(e[:3]):
@@ -312,7 +313,7 @@ def _lagrangian_hessian(robot, prob: _Problem, run: _Run, h: float = 1e-3) -> np
     Tp = T[None, :] + h * np.eye(9)
     Tp = np.where(Tp > prob.hi, T[None, :] - h * np.eye(9), Tp)      # stay inside the box
     dh = (Tp - T[None, :]).sum(axis=1)
-    batch = robot._solve_raw_batch(Tp, np.repeat(run.sol.x, 9, axis=0))
+    batch = robot.solve_states(Tp, np.repeat(run.sol.x, 9, axis=0))
     S0, _, _, g0 = _constraints(robot, prob, run.sol)
     H = np.diag(prob.cost.weights).astype(float) + _twist_model(prob, g0)
     for j in range(9):
@@ -352,7 +353,7 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
     best = None
     for sign in (1.0, -1.0):
         T0 = np.clip(run.T + sign * v / np.max(np.abs(v)), prob.lo, prob.hi)
-        sol = robot._solve_raw(T0, run.sol.x[0])
+        sol = robot.solve_state(T0, run.sol.x[0])
         if not sol.converged[0]:
             continue
         cand = _sqp(robot, prob, _Run(T0, sol, B.copy(), run.nu.copy(), run.iterations), max_iter,

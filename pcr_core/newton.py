@@ -12,6 +12,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Newton's line-search constants, used by this module and the compiled solvers (closed_chain)
+#: step halvings tried before a step is rejected (so 1 + MAX_HALVINGS trial steps)
+MAX_HALVINGS = 12
+#: Armijo sufficient-decrease constant c on the merit 1/2 |r|^2: accept when
+#: merit(alpha) <= (1 - 2 c alpha) merit(0)
+ARMIJO = 1e-4
+
 
 @dataclass
 class NewtonResult:
@@ -22,7 +29,8 @@ class NewtonResult:
     jacobian: np.ndarray        # (N, nx, nx) Jacobian at the final state
 
 
-def newton_solve(fun, retract, x0, tol=1e-10, max_iter=50, max_halvings=12, armijo=1e-4):
+def newton_solve(fun, retract, x0, tol=1e-10, max_iter=50, max_halvings=MAX_HALVINGS,
+                 armijo=ARMIJO):
     """Damped Newton on a batch; never raises on non-convergence (flags it instead)."""
     x = np.array(x0, dtype=float, copy=True)
     N = x.shape[0]

@@ -133,7 +133,7 @@ def support_tensions(robot, directions: np.ndarray, lo, hi, max_iter: int = 8) -
     for _ in range(max_iter):
         batch = robot.solve_batch(T)
         _, jac, dT = robot.residual(batch.states, T)
-        dp = robot.state_sensitivity(jac, dT)[:, robot._sl_p]          # (D, 3, 9)
+        dp = robot.state_sensitivity(jac, dT)[:, robot.layout.p]          # (D, 3, 9)
         grad = np.einsum("dk,dkj->dj", directions, dp)
         T_new = np.where(grad > 0, hi, lo)
         if np.array_equal(T_new, T):

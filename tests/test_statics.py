@@ -398,3 +398,28 @@ def test_backbones_shape_and_end_points(robot):
     lengths = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
     assert np.all(np.abs(lengths - robot.leg_length) < 0.01 * robot.leg_length)
     assert robot.backbones(eq.state, n_points=5).shape == (3, 5, 3)
+
+
+def test_state_layout_names_the_state(accurate):
+    """robot.layout: the named slices partition the state; solve_state/equilibrium agree with solve."""
+    robot = accurate
+    L = robot.layout
+    idx = np.concatenate([np.arange(robot.nx)[s] for s in (L.q, L.p, L.r, L.l)])
+    assert np.array_equal(idx, np.arange(robot.nx)) and L.nx == robot.nx
+    assert [L.leg(i) for i in range(3)] == [slice(i * L.n_dof, (i + 1) * L.n_dof) for i in range(3)]
+    T = np.linspace(1.0, 9.0, 9)
+    eq = robot.solve(T)
+    sol = robot.solve_state(T)
+    back = robot.equilibrium(sol)
+    assert np.array_equal(back.state, eq.state) and np.array_equal(back.position, eq.state[L.p])
+    assert np.array_equal(back.tip_forces[1], eq.state[L.tip_force(1)])
+    # the solution's sensitivity is d(state)/dT: compare with a central difference
+    h = 1e-4
+    dT = np.zeros(9)
+    dT[4] = h
+    fd = (robot.solve(T + dT, guess=eq).state - robot.solve(T - dT, guess=eq).state) / (2 * h)
+    assert np.abs(sol.sensitivity()[:, 4] - fd)[L.p].max() < 1e-6 * max(1.0, np.abs(fd[L.p]).max())
+    batch = robot.solve_states(np.stack([T, T + 1.0]), eq.state)
+    assert batch.converged.all() and np.array_equal(batch.x[0], sol.x[0])
+    with pytest.raises(PCRInputError):
+        robot.solve_state(np.full(9, np.nan))
