@@ -27,7 +27,9 @@ from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.inverse import solve_inverse
 from pcr_core.newton import ARMIJO, MAX_HALVINGS
 from pcr_core.lie import skew_into, so3_exp, so3_exp_batch, so3_exp_into, so3_log_into
-from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, rod_equations, tendon_offsets
+from pcr_core.block_solve import block_factor, block_solve, block_workspace
+from pcr_core.rod import (PARALLEL_MIN_RODS, Material, RodModel, rod_equations_into, rod_outputs,
+                          rod_workspace, tendon_offsets)
 from pcr_core.strain_basis import StrainBasis
 
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
@@ -77,6 +79,10 @@ class Equilibrium:
     residual_norm: float     # max |scaled residual|
     state: np.ndarray        # (nx,) solver state; pass the Equilibrium as ``guess`` to warm-start
     solve_time_s: float = 0.0
+    # dr/dx (nx, nx) and dr/dT (nx, 9) at the solution: a warm start from this Equilibrium uses
+    # them for the first-order predictor state + dx/dT (T - tensions)
+    jacobian: np.ndarray = None
+    tension_jacobian: np.ndarray = None
 
     def to_dict(self) -> dict:
         return {"position": self.position.tolist(), "rotation": self.rotation.tolist(),
@@ -235,6 +241,8 @@ class ParallelRobot:
             return x
         if isinstance(guess, Equilibrium):
             guess = guess.state
+        elif isinstance(guess, StateSolution):
+            guess = guess.x
         elif isinstance(guess, BatchEquilibrium):
             guess = guess.states
         g = np.array(guess, dtype=float)
@@ -266,13 +274,15 @@ class ParallelRobot:
         dT = np.empty((N, self.nx, 9))
         kernel = _chain_parallel if 3 * N >= PARALLEL_MIN_RODS else _chain_serial
         kernel(x, np.ascontiguousarray(tensions, dtype=float), self._model, r, jac, dT, bool(jacobian))
+        if not jacobian:
+            return r, None, None
         return (r, jac, dT) if jacobian else (r, None, None)
 
     def retract(self, x: np.ndarray, dx: np.ndarray, alpha: np.ndarray) -> np.ndarray:
         """Apply steps: ``x + alpha dx``, the rotation updated as R <- exp(skew(alpha dtheta)) R."""
         out = np.empty_like(x)
         _retract_kernel(np.ascontiguousarray(x), np.ascontiguousarray(dx), np.ascontiguousarray(alpha),
-                        self.layout.r.start, out)
+                        self.layout.r.start, self.n_dof, 3, self.rod.n_points, out)
         return out
 
     # ------------------------------------------------------------------ public solves
@@ -283,9 +293,8 @@ class ParallelRobot:
         in ``converged`` (or raised as ConvergenceError with ``raise_on_failure``).
         """
         T = self.check_tensions(tensions)
-        x0 = self._guess_states(guess, 1)
         t0 = time.perf_counter()
-        res = _batched_newton(self, x0, T[None])
+        res = self._solve_one(T, guess)
         eq = self._equilibrium(res, 0, time.perf_counter() - t0)
         if raise_on_failure and not eq.converged:
             raise ConvergenceError(f"equilibrium did not converge in {eq.iterations} iterations "
@@ -311,8 +320,24 @@ class ParallelRobot:
 
         This is the statics' interface for the inverse: see :class:`StateSolution` and
         :attr:`layout` for what the rows hold."""
-        T = self.check_tensions(tensions)
-        return _batched_newton(self, self._guess_states(state, 1), T[None])
+        return self._solve_one(self.check_tensions(tensions), state)
+
+    def _solve_one(self, T, guess) -> "StateSolution":
+        """Warm starts from a converged Equilibrium or StateSolution (which carry their Jacobians)
+        begin at the first-order predictor; if that run fails, the plain warm start is retried."""
+        predict = None
+        if isinstance(guess, Equilibrium) and guess.jacobian is not None and guess.converged:
+            x0 = guess.state[None]
+            predict = (guess.tensions[None], guess.jacobian[None], guess.tension_jacobian[None])
+        elif isinstance(guess, StateSolution) and guess.converged[0]:
+            x0 = guess.x[:1]
+            predict = (guess.tensions[:1], guess.jacobian[:1], guess.tension_jacobian[:1])
+        else:
+            x0 = self._guess_states(guess, 1)
+        res = _batched_newton(self, x0, T[None], predict)
+        if predict is not None and not res.converged[0]:
+            res = _batched_newton(self, x0, T[None])
+        return res
 
     def solve_states(self, tensions, states) -> "StateSolution":
         """Compiled solves of tensions (N, 9) N from states (N, nx) (or one state (nx,) for all);
@@ -331,7 +356,7 @@ class ParallelRobot:
         so3_exp_batch(res.x[i:i + 1, L.r], R)
         return Equilibrium(res.tensions[i].copy(), x[L.p].copy(), R[0], x[L.l].reshape(3, 3).copy(),
                            bool(res.converged[i]), int(res.iterations[i]), float(res.residual_norm[i]),
-                           x.copy(), elapsed)
+                           x.copy(), elapsed, res.jacobian[i], res.tension_jacobian[i])
 
     def _equilibria(self, res, elapsed) -> BatchEquilibrium:
         x = res.x
@@ -344,8 +369,9 @@ class ParallelRobot:
                                 res.iterations.copy(), res.residual_norm.copy(), x.copy(), elapsed)
 
     def state_sensitivity(self, jacobian: np.ndarray, tension_jacobian: np.ndarray) -> np.ndarray:
-        """d(state)/d(tensions) (..., nx, 9) by the implicit function theorem: -J^-1 dr/dT."""
-        return -np.linalg.solve(jacobian, tension_jacobian)
+        """d(state)/d(tensions) (nx, 9) or (N, nx, 9) by the implicit function theorem: -J^-1 dr/dT
+        (block-condensed, see pcr_core.block_solve)."""
+        return _sensitivity(jacobian, tension_jacobian)
 
     def sensitivity(self, eq: Equilibrium):
         """Platform sensitivities at an equilibrium: d(position)/dT (3, 9) in m/N and
@@ -391,23 +417,43 @@ class StateSolution:
 
     def sensitivity(self, i: int = 0) -> np.ndarray:
         """d(state)/d(tensions) (nx, 9) of row i (implicit function theorem: -J^-1 dr/dT)."""
-        return -np.linalg.solve(self.jacobian[i], self.tension_jacobian[i])
+        return _sensitivity(self.jacobian[i], self.tension_jacobian[i])
 
 
-def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray) -> StateSolution:
-    """Newton on every configuration (compiled; in parallel for large batches)."""
+def _sensitivity(jacobian, tension_jacobian) -> np.ndarray:
+    J = np.ascontiguousarray(jacobian, dtype=float)
+    D = np.ascontiguousarray(tension_jacobian, dtype=float)
+    single = J.ndim == 2
+    J, D = (J[None], D[None]) if single else (J, D)
+    nx = J.shape[1]
+    out = np.empty(D.shape)
+    _sensitivities(J, D, np.ones(nx), (nx - 15) // 3, out)
+    return out[0] if single else out
+
+
+def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict=None) -> StateSolution:
+    """Newton on every configuration (compiled; in parallel for large batches).
+
+    ``predict``: None or (T_prev (N, 9), J_prev (N, nx, nx), dr/dT_prev (N, nx, 9)) of the
+    equilibria x0: the start is then the first-order prediction x0 + dx/dT (T - T_prev)."""
     N = x0.shape[0]
+    nx = robot.nx
     X = np.array(x0, dtype=float, order="C", copy=True)
     R = np.empty_like(X)
-    JAC = np.empty((N, robot.nx, robot.nx))
-    DT = np.empty((N, robot.nx, 9))
+    JAC = np.empty((N, nx, nx))
+    DT = np.empty((N, nx, 9))
     conv = np.zeros(N, dtype=np.bool_)
     iters = np.zeros(N, dtype=np.int64)
     norms = np.zeros(N)
-    kernel = _solve_parallel if 3 * N >= PARALLEL_MIN_RODS else _solve_serial
     T = np.ascontiguousarray(T, dtype=float)
+    if predict is None:
+        Tp, Jp, Dp, use = T, JAC, DT, False
+    else:
+        Tp, Jp, Dp = (np.ascontiguousarray(a, dtype=float) for a in predict)
+        use = True
+    kernel = _solve_parallel if 3 * N >= PARALLEL_MIN_RODS else _solve_serial
     kernel(X, T, robot._model, robot.row_scale, robot.layout.r.start, robot.tol, robot.max_iter,
-           R, JAC, DT, conv, iters, norms)
+           R, JAC, DT, conv, iters, norms, use, Tp, Jp, Dp)
     return StateSolution(X, conv, iters, norms, JAC, DT, T)
 
 
@@ -419,78 +465,125 @@ def _concat(parts) -> StateSolution:
 
 # ---------------------------------------------------------------------- compiled kernels
 @njit(cache=True)
-def _retract_one(x, dx, alpha, r0, out):
-    """out = x + alpha dx, except the rotation vector: R <- exp(skew(alpha dtheta)) R."""
-    R, Rd = np.empty((3, 3)), np.empty((3, 3))
+def _retract_one(x, dx, alpha, r0, out, ws):
+    """out = x + alpha dx, except the rotation vector: R <- exp(skew(alpha dtheta)) R.
+    ``ws``: the chain workspace (its 3x3 / 3-vector scratch is used)."""
+    R, Rd, Rn, v = ws[2], ws[8], ws[9], ws[3]
     for j in range(x.size):
         out[j] = x[j] + alpha * dx[j]
     so3_exp_into(x[r0:r0 + 3], R)
-    so3_exp_into(alpha * dx[r0:r0 + 3], Rd)
-    so3_log_into(Rd @ R, out[r0:r0 + 3])
+    for a in range(3):
+        v[a] = alpha * dx[r0 + a]
+    so3_exp_into(v, Rd)
+    for i in range(3):
+        for j in range(3):
+            Rn[i, j] = Rd[i, 0] * R[0, j] + Rd[i, 1] * R[1, j] + Rd[i, 2] * R[2, j]
+    so3_log_into(Rn, out[r0:r0 + 3])
 
 
 @njit(cache=True)
-def _retract_kernel(x, dx, alpha, r0, out):
+def _retract_kernel(x, dx, alpha, r0, n, nt, P, out):
+    ws = _chain_workspace(n, nt, P)
     for i in range(x.shape[0]):
-        _retract_one(x[i], dx[i], alpha[i], r0, out[i])
+        _retract_one(x[i], dx[i], alpha[i], r0, out[i], ws)
 
 
 @njit(cache=True)
-def _chain_eval(xs, Ti, model, ri, ji, di, derivatives=True):
+def _chain_workspace(n, nt, P):
+    """Scratch of one configuration's evaluations (allocated once per solve): the rod workspace and
+    outputs, the platform rotation, 3-vectors, the leg's strains and tensions, 3x3 scratch."""
+    return (rod_workspace(n, P, nt), rod_outputs(n, nt), np.empty((3, 3)), np.empty(3), np.empty(3),
+            np.empty(n), np.empty(nt), np.zeros(3), np.empty((3, 3)), np.empty((3, 3)))
+
+
+@njit(cache=True)
+def _chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
     """Residual rows ri (nx,), Jacobian ji (nx, nx) and tension derivative di (nx, 9) of one
-    configuration (see the module docstring); without ``derivatives`` ji and di are left zero."""
+    configuration (see the module docstring), with the scratch ``ws`` (:func:`_chain_workspace`);
+    no allocation, no BLAS. Without ``derivatives`` ji and di are left zero."""
     base_frames, attachments, f_ext, m_ext, h, phi1, phi2, phi, phiW, K, offsets, weights, distal = model
+    rws, rout, R, aw, lam, qv, Tl, zero3 = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
+    rl, jqq, jqf, jqt, p_tip, _, C_tip = rout
     n = K.shape[0]
-    ji[:, :] = 0.0
-    di[:, :] = 0.0
+    nt = offsets.shape[0]
+    nx = xs.size
+    for a in range(nx):
+        for b in range(nx):
+            ji[a, b] = 0.0
+        for b in range(di.shape[1]):
+            di[a, b] = 0.0
     p0, r0, l0 = 3 * n, 3 * n + 3, 3 * n + 6
-    R = np.empty((3, 3))
     so3_exp_into(xs[r0:r0 + 3], R)
-    zero3 = np.zeros(3)
-    S, Sl = np.empty((3, 3)), np.empty((3, 3))
-    ri[p0:p0 + 3] = f_ext
-    ri[r0:r0 + 3] = m_ext
+    for a in range(3):
+        ri[p0 + a] = f_ext[a]
+        ri[r0 + a] = m_ext[a]
     for leg in range(3):
         q0 = leg * n
         c = l0 + 3 * leg
-        lam = xs[c:c + 3].copy()
-        rl, jqq, jqf, jqt, p_tip, _, C_tip = rod_equations(
-            xs[q0:q0 + n].copy(), base_frames[leg], h, phi1, phi2, phi, phiW, K, offsets,
-            Ti[3 * leg:3 * leg + 3].copy(), lam, zero3, weights, distal, derivatives)
-        aw = R @ attachments[leg]
-        ri[q0:q0 + n] = rl
-        ji[q0:q0 + n, q0:q0 + n] = jqq
-        ji[q0:q0 + n, c:c + 3] = jqf
-        di[q0:q0 + n, 3 * leg:3 * leg + 3] = jqt
+        for a in range(n):
+            qv[a] = xs[q0 + a]
+        for a in range(3):
+            lam[a] = xs[c + a]
+        for a in range(nt):
+            Tl[a] = Ti[nt * leg + a]
+        rod_equations_into(qv, base_frames[leg], h, phi1, phi2, phi, phiW, K, offsets, Tl, lam, zero3,
+                           weights, distal, derivatives, rws, rout)
+        at = attachments[leg]
+        for a in range(3):
+            aw[a] = R[a, 0] * at[0] + R[a, 1] * at[1] + R[a, 2] * at[2]
+        for a in range(n):
+            ri[q0 + a] = rl[a]
         # platform: -sum lambda + f_ext = 0;  -sum (R a) x lambda + m_ext = 0
-        ri[p0:p0 + 3] -= lam
+        ri[p0 + 0] -= lam[0]
+        ri[p0 + 1] -= lam[1]
+        ri[p0 + 2] -= lam[2]
         ri[r0 + 0] -= aw[1] * lam[2] - aw[2] * lam[1]
         ri[r0 + 1] -= aw[2] * lam[0] - aw[0] * lam[2]
         ri[r0 + 2] -= aw[0] * lam[1] - aw[1] * lam[0]
+        # joint: p_tip - (p + R a) = 0
+        for a in range(3):
+            ri[c + a] = p_tip[a] - xs[p0 + a] - aw[a]
+        if not derivatives:
+            continue
+        for a in range(n):
+            for b in range(n):
+                ji[q0 + a, q0 + b] = jqq[a, b]
+            for b in range(3):
+                ji[q0 + a, c + b] = jqf[a, b]
+            for b in range(nt):
+                di[q0 + a, nt * leg + b] = jqt[a, b]
         for a in range(3):
             ji[p0 + a, c + a] = -1.0
             ji[c + a, p0 + a] = -1.0
-        skew_into(aw, S)
-        ji[r0:r0 + 3, c:c + 3] = -S
-        ji[c:c + 3, r0:r0 + 3] = S
-        # d(moment)/dtheta = -skew(lambda) skew(R a)
-        skew_into(lam, Sl)
-        ji[r0:r0 + 3, r0:r0 + 3] -= Sl @ S
-        # joint: p_tip - (p + R a) = 0
-        ri[c:c + 3] = p_tip - xs[p0:p0 + 3] - aw
-        ji[c:c + 3, q0:q0 + n] = C_tip
+            for b in range(n):
+                ji[c + a, q0 + b] = C_tip[a, b]
+        # d(moment)/dlambda = -skew(R a), d(joint)/dtheta = skew(R a)
+        for (i, j, v) in ((0, 1, -aw[2]), (0, 2, aw[1]), (1, 0, aw[2]), (1, 2, -aw[0]),
+                          (2, 0, -aw[1]), (2, 1, aw[0])):
+            ji[r0 + i, c + j] = -v
+            ji[c + i, r0 + j] = v
+        # d(moment)/dtheta = -skew(lambda) skew(R a) = -(R a lambda^T - (lambda . R a) I)
+        la = lam[0] * aw[0] + lam[1] * aw[1] + lam[2] * aw[2]
+        for i in range(3):
+            for j in range(3):
+                ji[r0 + i, r0 + j] -= aw[i] * lam[j]
+            ji[r0 + i, r0 + i] += la
 
 
 @njit(cache=True)
 def _chain_serial(x, T, model, r, jac, dT, derivatives):
+    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
+    ws = _chain_workspace(n, nt, P)
     for i in range(x.shape[0]):
-        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives)
+        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
 
 
 @njit(cache=True, parallel=True)
 def _chain_parallel(x, T, model, r, jac, dT, derivatives):
+    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     for i in prange(x.shape[0]):
-        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives)
+        ws = _chain_workspace(n, nt, P)
+        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
 
 
 @njit(cache=True)
@@ -505,38 +598,75 @@ def _max_abs_scaled(r, scale):
 
 
 @njit(cache=True)
-def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT):
+def _newton_workspace(nx, n, nt, P):
+    """Scratch of one Newton run: trial state/residual/derivatives, right-hand side, step, the
+    chain workspace, the block factorisation."""
+    return (np.empty(nx), np.empty(nx), np.empty((nx, nx)), np.empty((nx, 9)), np.empty(nx),
+            np.empty(nx), _chain_workspace(n, nt, P), block_workspace(n, 3))
+
+
+@njit(cache=True)
+def _linear_step(jac, b, scale, dx, bws, n):
+    """dx = jac^-1 b: the block-condensed solve (pcr_core.block_solve); on a singular block, the
+    dense LU of the row-scaled system. Returns False if no finite step was found."""
+    if block_factor(jac, n, 3, bws):
+        block_solve(jac, n, 3, bws, b, dx)
+    else:
+        nx = b.size
+        js, rs = np.empty((nx, nx)), np.empty(nx)
+        for a in range(nx):
+            rs[a] = b[a] * scale[a]
+            for c in range(nx):
+                js[a, c] = jac[a, c] * scale[a]
+        try:
+            dx[:] = np.linalg.solve(js, rs)
+        except Exception:
+            return False
+    for a in range(dx.size):
+        if not np.isfinite(dx[a]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp, Jp, Dp, ws):
     """Damped Newton (Armijo backtracking on 0.5 |scaled r|^2, the constants of
     :mod:`pcr_core.newton`) for one configuration, in place.
 
     x holds the start state on entry and the solution on exit; r, jac, dT the residual and its
-    derivatives there. Returns (converged, iterations, max |scaled r|).
+    derivatives there. With ``predict``, x is the equilibrium at tensions Tp with Jacobians Jp, Dp
+    and the start is the first-order predictor x + dx/dT (Ti - Tp), dx/dT = -Jp^-1 Dp. The linear
+    steps are block-condensed (pcr_core.block_solve). Returns (converged, iterations, max |scaled r|).
     """
-    nx = x.size
-    _chain_eval(x, Ti, model, r, jac, dT)
+    n = model[9].shape[0]
+    xt, rt, jt, dTt, b, dx, cws, bws = ws
+    if predict:
+        for a in range(x.size):
+            acc = 0.0
+            for j in range(Ti.size):
+                acc -= Dp[a, j] * (Ti[j] - Tp[j])
+            b[a] = acc
+        if _linear_step(Jp, b, scale, dx, bws, n):
+            _retract_one(x, dx, 1.0, r0, xt, cws)
+            x[:] = xt
+    _chain_eval(x, Ti, model, r, jac, dT, True, cws)
     norm = _max_abs_scaled(r, scale)
-    xt, rt, jt, dTt = np.empty(nx), np.empty(nx), np.empty((nx, nx)), np.empty((nx, 9))
-    js, rs = np.empty((nx, nx)), np.empty(nx)
     it = 0
     while norm > tol and it < max_iter and np.isfinite(norm):
-        for a in range(nx):
-            rs[a] = -r[a] * scale[a]
-            for b in range(nx):
-                js[a, b] = jac[a, b] * scale[a]
-        try:
-            dx = np.linalg.solve(js, rs)
-        except Exception:
+        for a in range(x.size):
+            b[a] = -r[a]
+        if not _linear_step(jac, b, scale, dx, bws, n):
             break
-        if not np.all(np.isfinite(dx)):
-            break
-        merit0 = 0.5 * np.dot(rs, rs)
+        merit0 = 0.0
+        for a in range(x.size):
+            merit0 += 0.5 * (r[a] * scale[a]) ** 2
         alpha = 1.0
         accepted = False
         for _ in range(MAX_HALVINGS + 1):
-            _retract_one(x, dx, alpha, r0, xt)
-            _chain_eval(xt, Ti, model, rt, jt, dTt)
+            _retract_one(x, dx, alpha, r0, xt, cws)
+            _chain_eval(xt, Ti, model, rt, jt, dTt, True, cws)
             merit = 0.0
-            for a in range(nx):
+            for a in range(x.size):
                 merit += 0.5 * (rt[a] * scale[a]) ** 2
             if np.isfinite(merit) and (merit <= (1.0 - 2.0 * ARMIJO * alpha) * merit0
                                        or np.sqrt(2.0 * merit) <= tol):
@@ -552,14 +682,39 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT):
 
 
 @njit(cache=True)
-def _solve_serial(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms):
+def _solve_serial(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
+                  Tp, Jp, Dp):
+    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
+    ws = _newton_workspace(X.shape[1], n, nt, P)
     for i in range(X.shape[0]):
         conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
-                                                  JAC[i], DT[i])
+                                                  JAC[i], DT[i], predict, Tp[i], Jp[i], Dp[i], ws)
 
 
 @njit(cache=True, parallel=True)
-def _solve_parallel(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms):
+def _solve_parallel(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
+                    Tp, Jp, Dp):
+    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     for i in prange(X.shape[0]):
+        ws = _newton_workspace(X.shape[1], n, nt, P)
         conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
-                                                  JAC[i], DT[i])
+                                                  JAC[i], DT[i], predict, Tp[i], Jp[i], Dp[i], ws)
+
+
+@njit(cache=True)
+def _sensitivities(JAC, DT, scale, n, out):
+    """out[i] = d(state)/d(tensions) = -JAC[i]^-1 DT[i] (N, nx, 9), block-condensed (one
+    factorisation per row; the dense LU if a block is singular)."""
+    nx = JAC.shape[1]
+    bws = block_workspace(n, 3)
+    b, dx = np.empty(nx), np.empty(nx)
+    for i in range(JAC.shape[0]):
+        if block_factor(JAC[i], n, 3, bws):
+            for j in range(DT.shape[2]):
+                for a in range(nx):
+                    b[a] = -DT[i, a, j]
+                block_solve(JAC[i], n, 3, bws, b, dx)
+                for a in range(nx):
+                    out[i, a, j] = dx[a]
+        else:
+            out[i] = -np.linalg.solve(JAC[i], DT[i])

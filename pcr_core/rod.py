@@ -77,33 +77,56 @@ def _strain_into(phi_k, q, xi):
 
 
 @njit(cache=True)
-def rod_kinematics(q, g0, h, phi1, phi2, jacobian):
-    """4th-order Zanna-Magnus forward kinematics of one rod.
+def rod_workspace(n, P, nt):
+    """Scratch arrays of one rod's equations (allocated once per solve, reused by every
+    evaluation): poses g (P, 4, 4), body Jacobians J (P, 6, n), kinematics and section scratch."""
+    return (np.empty((P, 4, 4)), np.zeros((P, 6, n)), np.empty(6), np.empty(6), np.empty(6),
+            np.empty((4, 4)), np.empty((6, 6)), np.empty((4, 6, 6)), np.empty((6, n)),
+            np.empty((6, n)), np.empty((3, n)), np.empty(6), np.empty(6), np.empty((6, 6)),
+            np.empty((nt, 6)), np.empty((6, n)), np.empty((6, 3)), np.empty(3), np.empty(3),
+            np.empty(3), np.empty(3))
+
+
+@njit(cache=True)
+def rod_outputs(n, nt):
+    """Output arrays of :func:`rod_equations_into`: r (n,), dr/dq (n, n), dr/dforce (n, 3),
+    dr/dtensions (n, nt), tip position (3,), tip rotation (3, 3), world tip-velocity Jacobian (3, n)."""
+    return (np.empty(n), np.empty((n, n)), np.empty((n, 3)), np.empty((n, nt)), np.empty(3),
+            np.empty((3, 3)), np.empty((3, n)))
+
+
+@njit(cache=True)
+def rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws):
+    """4th-order Zanna-Magnus forward kinematics of one rod, into the workspace ``ws``
+    (:func:`rod_workspace`): poses g = ws[0] (I+1, 4, 4) and body Jacobians J = ws[1] (I+1, 6, n)
+    (written only with ``jacobian``).
 
     q (n,) strain coordinates; g0 (4, 4) base pose; h (I,) interval lengths (m); phi1, phi2
     (I, 6, n) the basis at the two collocation points of each interval.
-    Returns g (I+1, 4, 4) and body Jacobians J (I+1, 6, n) (zeros unless ``jacobian``).
     """
+    g, J, xi1, xi2, omega, E, T, work, Z, A = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], \
+        ws[7], ws[8], ws[9]
     n = q.size
     P = h.size + 1
-    g = np.empty((P, 4, 4))
-    J = np.zeros((P, 6, n))
-    g[0] = g0
-    xi1, xi2, omega = np.empty(6), np.empty(6), np.empty(6)
-    E, T, work = np.empty((4, 4)), np.empty((6, 6)), np.empty((4, 6, 6))
-    Z, A = np.empty((6, n)), np.empty((6, n))
+    for i in range(4):
+        for j in range(4):
+            g[0, i, j] = g0[i, j]
+    if jacobian:
+        for i in range(6):
+            for j in range(n):
+                J[0, i, j] = 0.0
     for k in range(P - 1):
         hk = h[k]
         c2 = _ZANNA * hk * hk
         _strain_into(phi1[k], q, xi1)
         _strain_into(phi2[k], q, xi2)
         # Omega = h/2 (xi1 + xi2) + c h^2 ad(xi1) xi2
-        w1, v1, w2, v2 = xi1[:3], xi1[3:], xi2[:3], xi2[3:]
         for i in range(3):
             i1, i2 = (i + 1) % 3, (i + 2) % 3
-            omega[i] = 0.5 * hk * (w1[i] + w2[i]) + c2 * (w1[i1] * w2[i2] - w1[i2] * w2[i1])
-            omega[3 + i] = (0.5 * hk * (v1[i] + v2[i])
-                            + c2 * (v1[i1] * w2[i2] - v1[i2] * w2[i1] + w1[i1] * v2[i2] - w1[i2] * v2[i1]))
+            omega[i] = 0.5 * hk * (xi1[i] + xi2[i]) + c2 * (xi1[i1] * xi2[i2] - xi1[i2] * xi2[i1])
+            omega[3 + i] = (0.5 * hk * (xi1[3 + i] + xi2[3 + i])
+                            + c2 * (xi1[3 + i1] * xi2[i2] - xi1[3 + i2] * xi2[i1]
+                                    + xi1[i1] * xi2[3 + i2] - xi1[i2] * xi2[3 + i1]))
         exp_tangent_into(omega, E, T, work)
         mm_into(g[k], E, g[k + 1])
         if not jacobian:
@@ -114,26 +137,33 @@ def rod_kinematics(q, g0, h, phi1, phi2, jacobian):
             for i in range(3):
                 i1, i2 = (i + 1) % 3, (i + 2) % 3
                 Z[i, j] = (0.5 * hk * (p1[i, j] + p2[i, j])
-                           + c2 * (w1[i1] * p2[i2, j] - w1[i2] * p2[i1, j]
-                                   - w2[i1] * p1[i2, j] + w2[i2] * p1[i1, j]))
+                           + c2 * (xi1[i1] * p2[i2, j] - xi1[i2] * p2[i1, j]
+                                   - xi2[i1] * p1[i2, j] + xi2[i2] * p1[i1, j]))
                 Z[3 + i, j] = (0.5 * hk * (p1[3 + i, j] + p2[3 + i, j])
-                               + c2 * (v1[i1] * p2[i2, j] - v1[i2] * p2[i1, j]
-                                       + w1[i1] * p2[3 + i2, j] - w1[i2] * p2[3 + i1, j]
-                                       - v2[i1] * p1[i2, j] + v2[i2] * p1[i1, j]
-                                       - w2[i1] * p1[3 + i2, j] + w2[i2] * p1[3 + i1, j]))
+                               + c2 * (xi1[3 + i1] * p2[i2, j] - xi1[3 + i2] * p2[i1, j]
+                                       + xi1[i1] * p2[3 + i2, j] - xi1[i2] * p2[3 + i1, j]
+                                       - xi2[3 + i1] * p1[i2, j] + xi2[3 + i2] * p1[i1, j]
+                                       - xi2[i1] * p1[3 + i2, j] + xi2[i2] * p1[3 + i1, j]))
         mm_into(T, Z, A)
-        A += J[k]
-        # J_{k+1} = Ad(E)^-1 A,  Ad(E)^-1 = [[R^T, 0], [-R^T skew(p), R^T]]
+        # J_{k+1} = Ad(E)^-1 (T Z + J_k),  Ad(E)^-1 = [[R^T, 0], [-R^T skew(p), R^T]]
         px, py, pz = E[0, 3], E[1, 3], E[2, 3]
         for j in range(n):
-            a0, a1, a2 = A[0, j], A[1, j], A[2, j]
-            b0 = A[3, j] - (py * a2 - pz * a1)
-            b1 = A[4, j] - (pz * a0 - px * a2)
-            b2 = A[5, j] - (px * a1 - py * a0)
+            a0, a1, a2 = A[0, j] + J[k, 0, j], A[1, j] + J[k, 1, j], A[2, j] + J[k, 2, j]
+            b0 = A[3, j] + J[k, 3, j] - (py * a2 - pz * a1)
+            b1 = A[4, j] + J[k, 4, j] - (pz * a0 - px * a2)
+            b2 = A[5, j] + J[k, 5, j] - (px * a1 - py * a0)
             for i in range(3):
                 J[k + 1, i, j] = E[0, i] * a0 + E[1, i] * a1 + E[2, i] * a2
                 J[k + 1, 3 + i, j] = E[0, i] * b0 + E[1, i] * b1 + E[2, i] * b2
-    return g, J
+
+
+@njit(cache=True)
+def rod_kinematics(q, g0, h, phi1, phi2, jacobian):
+    """Poses g (I+1, 4, 4) and body Jacobians J (I+1, 6, n) (zeros unless ``jacobian``) of one rod;
+    see :func:`rod_kinematics_into` (this allocating form is for the Python API and plots)."""
+    ws = rod_workspace(q.size, h.size + 1, 1)
+    rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws)
+    return ws[0], ws[1]
 
 
 @njit(cache=True)
@@ -146,31 +176,55 @@ def _rotate_T(R, v, out):
 @njit(cache=True)
 def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment,
                   weights, distal, derivatives=True):
-    """Residual of one rod's equilibrium and its derivatives.
+    """Allocating form of :func:`rod_equations_into`: returns its outputs
+    (r, dr/dq, dr/dforce, dr/dtensions, tip position, tip rotation, world tip-velocity Jacobian)."""
+    n, nt = q.size, offsets.shape[0]
+    out = rod_outputs(n, nt)
+    rod_equations_into(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment,
+                       weights, distal, derivatives, rod_workspace(n, h.size + 1, nt), out)
+    return out
+
+
+@njit(cache=True)
+def rod_equations_into(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment,
+                       weights, distal, derivatives, ws, out):
+    """Residual of one rod's equilibrium and its derivatives, into ``out`` (:func:`rod_outputs`),
+    with the scratch ``ws`` (:func:`rod_workspace`); no allocation (except with gravity, whose
+    lumped-weight terms allocate).
 
     Loads: tendon tensions (nt,) N; a world-frame dead wrench ``force``, ``moment`` (3,) at the tip;
     the weight lumped at the quadrature points ``weights`` (P, 3) N (zeros for none), section k
     carrying ``distal[k, m]`` of the lumped force at point m.
 
-    Returns r (n,), dr/dq (n, n), dr/dforce (n, 3), dr/dtensions (n, nt), tip position (3,),
-    tip rotation (3, 3), and the world tip-velocity Jacobian R_tip J_v,tip (3, n). Without
+    out = (r (n,), dr/dq (n, n), dr/dforce (n, 3), dr/dtensions (n, nt), tip position (3,),
+    tip rotation (3, 3), world tip-velocity Jacobian R_tip J_v,tip (3, n)). Without
     ``derivatives`` only r and the tip pose are computed (the derivative outputs are zeros).
     """
     n = q.size
     nt = offsets.shape[0]
-    g, J = rod_kinematics(q, g0, h, phi1, phi2, derivatives)
+    rod_kinematics_into(q, g0, h, phi1, phi2, derivatives, ws)
+    g, J = ws[0], ws[1]
+    fxC, xi, F, dFxi, phia, dF, dFf = ws[10], ws[11], ws[12], ws[13], ws[14], ws[15], ws[16]
+    mom, m_b, f_b, rv = ws[17], ws[18], ws[19], ws[20]
+    r, jqq, jqf, jqt, p_tip, R_tip, C_tip = out
     P = g.shape[0]
-    r = np.zeros(n)
     for i in range(n):
+        acc = 0.0
         for j in range(n):
-            r[i] += K[i, j] * q[j]
-    jqq = K.copy()
-    jqf = np.zeros((n, 3))
-    jqt = np.zeros((n, nt))
-    p_tip = g[P - 1, :3, 3].copy()
-    R_tip = g[P - 1, :3, :3].copy()
-    C_tip = np.zeros((3, n))
-    fxC = np.zeros((3, n))                       # force x (world tip velocity)
+            acc += K[i, j] * q[j]
+            jqq[i, j] = K[i, j] if derivatives else 0.0
+        r[i] = acc
+        for j in range(3):
+            jqf[i, j] = 0.0
+        for j in range(nt):
+            jqt[i, j] = 0.0
+    for i in range(3):
+        p_tip[i] = g[P - 1, i, 3]
+        for j in range(3):
+            R_tip[i, j] = g[P - 1, i, j]
+        for j in range(n):
+            C_tip[i, j] = 0.0
+            fxC[i, j] = 0.0
     if derivatives:
         mm_into(R_tip, J[P - 1, 3:], C_tip)
         cross_cols_add(force, C_tip, fxC, 1.0)
@@ -178,16 +232,15 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
     for m in range(P):
         if weights[m, 0] != 0.0 or weights[m, 1] != 0.0 or weights[m, 2] != 0.0:
             has_weight = True
-    xi, F, dFxi = np.empty(6), np.empty(6), np.empty((6, 6))
-    phia, dF, dFf = np.empty((nt, 6)), np.empty((6, n)), np.empty((6, 3))
-    mom, m_b, f_b, rv = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     for k in range(1, P - 1):                    # the end points carry no quadrature weight
         wk = phiW[k]                             # (n, 6) = L W_k Phi_k^T
         R = g[k, :3, :3]
         Jw, Jv = J[k, :3], J[k, 3:]
         # tendons (local in the strain)
-        F[:] = 0.0
-        dFxi[:, :] = 0.0
+        for a in range(6):
+            F[a] = 0.0
+            for b in range(6):
+                dFxi[a, b] = 0.0
         _strain_into(phi[k], q, xi)
         tendon_section(xi, offsets, tensions, F, dFxi, phia)
         # dead tip wrench: F = [R^T (r x f + m); R^T f], r = p_tip - p_k
@@ -217,10 +270,10 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
                 dF[i, j] -= R[0, i] * fxC[0, j] + R[1, i] * fxC[1, j] + R[2, i] * fxC[2, j]
         # dF/dforce = [R^T skew(r); R^T];  (R^T skew(r))_ij = (R[:, i] x r)_j
         for i in range(3):
-            ci = R[:, i]
-            dFf[i, 0] = ci[1] * rv[2] - ci[2] * rv[1]
-            dFf[i, 1] = ci[2] * rv[0] - ci[0] * rv[2]
-            dFf[i, 2] = ci[0] * rv[1] - ci[1] * rv[0]
+            c0, c1, c2 = R[0, i], R[1, i], R[2, i]
+            dFf[i, 0] = c1 * rv[2] - c2 * rv[1]
+            dFf[i, 1] = c2 * rv[0] - c0 * rv[2]
+            dFf[i, 2] = c0 * rv[1] - c1 * rv[0]
             for j in range(3):
                 dFf[3 + i, j] = R[j, i]
         if has_weight:
@@ -238,9 +291,6 @@ def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, 
                     jqf[a, j] -= w * dFf[c, j]
                 for j in range(nt):
                     jqt[a, j] += w * phia[j, c]
-    if not derivatives:
-        jqq[:, :] = 0.0
-    return r, jqq, jqf, jqt, p_tip, R_tip, C_tip
 
 
 @njit(cache=True)

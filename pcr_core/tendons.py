@@ -21,6 +21,9 @@ def tendon_section(xi, offsets, tensions, F, dF, phi):
     tensions : (nt,) tensions T_j (N), >= 0 pull.
     F (6,) += -sum_j T_j phi_j;  dF (6, 6) += its derivative in xi;
     phi (nt, 6) = the unit-tension wrenches ``phi_j = [d_j x t_j; t_j]`` (so dF/dT_j = -phi_j).
+
+    Scalar code (no allocation): with S = t t^T - I, column a of dt/dxi is S w_a / |tang|, w_a the
+    column a of [skew(d), -I], and dphi = [d x dt; dt].
     """
     k0, k1, k2 = xi[0], xi[1], xi[2]
     for j in range(offsets.shape[0]):
@@ -29,27 +32,35 @@ def tendon_section(xi, offsets, tensions, F, dF, phi):
         a0 = k1 * d2 - k2 * d1 + xi[3]
         a1 = k2 * d0 - k0 * d2 + xi[4]
         a2 = k0 * d1 - k1 * d0 + xi[5]
-        norm = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        t = np.array([a0 / norm, a1 / norm, a2 / norm])
-        phi[j, 0] = d1 * t[2] - d2 * t[1]
-        phi[j, 1] = d2 * t[0] - d0 * t[2]
-        phi[j, 2] = d0 * t[1] - d1 * t[0]
-        phi[j, 3], phi[j, 4], phi[j, 5] = t[0], t[1], t[2]
+        inv = 1.0 / np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        t0, t1, t2 = a0 * inv, a1 * inv, a2 * inv
+        phi[j, 0] = d1 * t2 - d2 * t1
+        phi[j, 1] = d2 * t0 - d0 * t2
+        phi[j, 2] = d0 * t1 - d1 * t0
+        phi[j, 3], phi[j, 4], phi[j, 5] = t0, t1, t2
         T = tensions[j]
         if T == 0.0:
             continue
         for a in range(6):
             F[a] -= T * phi[j, a]
-        # dt = (S skew(d) dkappa - S dnu) / |tang|,  S = t t^T - I;  dphi = [skew(d) dt; dt]
-        D = np.array([[0.0, -d2, d1], [d2, 0.0, -d0], [-d1, d0, 0.0]])
-        dt = np.zeros((3, 6))
-        for a in range(3):
-            for b in range(3):
-                S_ab = t[a] * t[b] - (1.0 if a == b else 0.0)
-                dt[a, 3 + b] = -S_ab / norm
-                for c in range(3):
-                    dt[a, c] += S_ab * D[b, c] / norm
         for a in range(6):
-            for b in range(3):
-                dF[3 + b, a] -= T * dt[b, a]
-                dF[b, a] -= T * (D[b, 0] * dt[0, a] + D[b, 1] * dt[1, a] + D[b, 2] * dt[2, a])
+            if a == 0:
+                w0, w1, w2 = 0.0, d2, -d1
+            elif a == 1:
+                w0, w1, w2 = -d2, 0.0, d0
+            elif a == 2:
+                w0, w1, w2 = d1, -d0, 0.0
+            elif a == 3:
+                w0, w1, w2 = -1.0, 0.0, 0.0
+            elif a == 4:
+                w0, w1, w2 = 0.0, -1.0, 0.0
+            else:
+                w0, w1, w2 = 0.0, 0.0, -1.0
+            tw = t0 * w0 + t1 * w1 + t2 * w2
+            u0, u1, u2 = (t0 * tw - w0) * inv, (t1 * tw - w1) * inv, (t2 * tw - w2) * inv
+            dF[3, a] -= T * u0
+            dF[4, a] -= T * u1
+            dF[5, a] -= T * u2
+            dF[0, a] -= T * (d1 * u2 - d2 * u1)
+            dF[1, a] -= T * (d2 * u0 - d0 * u2)
+            dF[2, a] -= T * (d0 * u1 - d1 * u0)

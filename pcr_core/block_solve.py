@@ -1,0 +1,170 @@
+"""Linear solves with the closed chain's Jacobian, exploiting its block structure (compiled).
+
+The legs are coupled only through the platform. With the state ordered as in
+:class:`pcr_core.closed_chain.StateLayout` (leg strains q_i, platform y = (p, theta), joint forces
+lambda_i), the Jacobian's non-zero blocks are::
+
+    leg rows i:       A_i dq_i + B_i dlambda_i                 (A_i n x n, B_i n x 3)
+    joint rows i:     C_i dq_i + P_i dy                        (C_i 3 x n, P_i 3 x 6)
+    platform rows:    sum_i G_i dlambda_i + H dy               (G_i 6 x 3, H 6 x 6)
+
+Condensation: dq_i = A_i^-1 (b_qi - B_i dlambda_i); with V_i = A_i^-1 B_i and M_i = C_i V_i (the
+leg tip's compliance, 3 x 3), dlambda_i = M_i^-1 (C_i A_i^-1 b_qi + P_i dy - b_ci), and the platform
+rows become a 6 x 6 system (H + sum_i G_i M_i^-1 P_i) dy = b_y - sum_i G_i M_i^-1 (C_i A_i^-1 b_qi
+- b_ci). Three n x n LU factorisations (partial pivoting) replace one (3n + 15)^2 dense LU. Every
+block is read from the dense Jacobian, so only the zero pattern above is assumed. ``block_factor``
+returns False (and the caller falls back to a dense solve) on a zero or non-finite pivot.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def block_workspace(n, n_legs):
+    """Factorisation storage for legs of n strain coordinates: per leg the LU of A_i (n, n) and its
+    pivots, V_i = A_i^-1 B_i (n, 3), the LU of M_i (3, 3) and its pivots, N_i = M_i^-1 P_i (3, 6);
+    the reduced 6 x 6 LU and pivots; scratch vectors."""
+    return (np.empty((n_legs, n, n)), np.empty((n_legs, n), np.int64), np.empty((n_legs, n, 3)),
+            np.empty((n_legs, 3, 3)), np.empty((n_legs, 3), np.int64), np.empty((n_legs, 3, 6)),
+            np.empty((6, 6)), np.empty(6, np.int64), np.empty(n), np.empty(3), np.empty(6),
+            np.empty((n_legs, 3)))
+
+
+@njit(cache=True)
+def lu_factor(A, piv):
+    """In-place LU with partial pivoting of a small square A; False on a zero/non-finite pivot."""
+    m = A.shape[0]
+    for k in range(m):
+        p, big = k, abs(A[k, k])
+        for i in range(k + 1, m):
+            v = abs(A[i, k])
+            if v > big:
+                p, big = i, v
+        if not (big > 0.0) or not np.isfinite(big):
+            return False
+        piv[k] = p
+        if p != k:
+            for j in range(m):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, m):
+            f = A[i, k] * inv
+            A[i, k] = f
+            if f != 0.0:
+                for j in range(k + 1, m):
+                    A[i, j] -= f * A[k, j]
+    return True
+
+
+@njit(cache=True)
+def lu_solve(LU, piv, b):
+    """Solve in place (b (m,) -> x) with the factors of :func:`lu_factor`."""
+    m = LU.shape[0]
+    for k in range(m):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(m):
+        acc = b[i]
+        for j in range(i):
+            acc -= LU[i, j] * b[j]
+        b[i] = acc
+    for i in range(m - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, m):
+            acc -= LU[i, j] * b[j]
+        b[i] = acc / LU[i, i]
+
+
+@njit(cache=True)
+def block_factor(J, n, n_legs, ws):
+    """Factor the chain Jacobian J (nx, nx) (see the module docstring) into ``ws``."""
+    LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, _ = ws
+    p0 = n_legs * n
+    l0 = p0 + 6
+    for i in range(6):
+        for j in range(6):
+            LH[i, j] = J[p0 + i, p0 + j]
+    for leg in range(n_legs):
+        q0, c0 = leg * n, l0 + 3 * leg
+        A = LA[leg]
+        for i in range(n):
+            for j in range(n):
+                A[i, j] = J[q0 + i, q0 + j]
+        if not lu_factor(A, pA[leg]):
+            return False
+        for c in range(3):                              # V = A^-1 B
+            for i in range(n):
+                bq[i] = J[q0 + i, c0 + c]
+            lu_solve(A, pA[leg], bq)
+            for i in range(n):
+                V[leg, i, c] = bq[i]
+        M = LM[leg]
+        for a in range(3):                              # M = C V
+            for c in range(3):
+                acc = 0.0
+                for i in range(n):
+                    acc += J[c0 + a, q0 + i] * V[leg, i, c]
+                M[a, c] = acc
+        if not lu_factor(M, pM[leg]):
+            return False
+        for c in range(6):                              # N = M^-1 P
+            for a in range(3):
+                b3[a] = J[c0 + a, p0 + c]
+            lu_solve(M, pM[leg], b3)
+            for a in range(3):
+                N[leg, a, c] = b3[a]
+        for i in range(6):                              # H += G N
+            for c in range(6):
+                acc = 0.0
+                for a in range(3):
+                    acc += J[p0 + i, c0 + a] * N[leg, a, c]
+                LH[i, c] += acc
+    return lu_factor(LH, pH)
+
+
+@njit(cache=True)
+def block_solve(J, n, n_legs, ws, b, x):
+    """Solve J x = b (b, x (nx,)) with the factors of :func:`block_factor` (b is left unchanged)."""
+    LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, s = ws
+    p0 = n_legs * n
+    l0 = p0 + 6
+    for i in range(6):
+        b6[i] = b[p0 + i]
+    for leg in range(n_legs):
+        q0, c0 = leg * n, l0 + 3 * leg
+        for i in range(n):                              # u = A^-1 b_q  (kept in x's leg rows)
+            bq[i] = b[q0 + i]
+        lu_solve(LA[leg], pA[leg], bq)
+        for i in range(n):
+            x[q0 + i] = bq[i]
+        for a in range(3):                              # s = M^-1 (C u - b_c)
+            acc = -b[c0 + a]
+            for i in range(n):
+                acc += J[c0 + a, q0 + i] * bq[i]
+            b3[a] = acc
+        lu_solve(LM[leg], pM[leg], b3)
+        for a in range(3):
+            s[leg, a] = b3[a]
+        for i in range(6):                              # b_y -= G s
+            acc = 0.0
+            for a in range(3):
+                acc += J[p0 + i, c0 + a] * b3[a]
+            b6[i] -= acc
+    lu_solve(LH, pH, b6)
+    for i in range(6):
+        x[p0 + i] = b6[i]
+    for leg in range(n_legs):
+        q0, c0 = leg * n, l0 + 3 * leg
+        for a in range(3):                              # dlambda = s + N dy
+            acc = s[leg, a]
+            for c in range(6):
+                acc += N[leg, a, c] * b6[c]
+            x[c0 + a] = acc
+        for i in range(n):                              # dq = u - V dlambda
+            acc = x[q0 + i]
+            for c in range(3):
+                acc -= V[leg, i, c] * x[c0 + c]
+            x[q0 + i] = acc
