@@ -1,0 +1,147 @@
+"""What every benchmark shares: statistics of a timing array, the machine and its load, JSON and
+table output, and the reference numbers we compare against (written here once).
+
+Timings move 2-3x with machine load, so every benchmark result carries :func:`machine_info` (load
+average included) and every readable table ends with :func:`load_line`.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+# ------------------------------------------------------------------------------ reference numbers
+#: The seed paper (/work/shared/paper, "GVS / SoRoSim model + ANN inverse"), section on the ANN:
+#: mean and standard deviation over 100 samples of one SoRoSim static solve and one ANN query (s),
+#: the resulting speed-up (0.256 / 0.014 = 18x), and its training result (validation MSE in N^2 at
+#: the best epoch).
+PAPER = {
+    "sorosim_solve_s": {"mean": 0.256, "std": 0.470},
+    "ann_query_s": {"mean": 0.014, "std": 0.007},
+    "speedup": 18.0,
+    "val_mse_n2": 0.62467,
+    "best_epoch": 62,
+}
+#: the paper's SoRoSim static solve (s): mean and std (``pcr bench statics`` JSON key
+#: ``paper_reference_s``)
+PAPER_SOLVE_S = PAPER["sorosim_solve_s"]
+
+
+def paper_timing_record() -> dict:
+    """The paper's timing figures in the flat form of the evaluation report (s)."""
+    return {"physics_mean_s": PAPER["sorosim_solve_s"]["mean"], "physics_std_s": PAPER["sorosim_solve_s"]["std"],
+            "ann_mean_s": PAPER["ann_query_s"]["mean"], "ann_std_s": PAPER["ann_query_s"]["std"]}
+
+
+# ------------------------------------------------------------------------------------- statistics
+#: every statistic :func:`timing_stats` can return
+STAT_KEYS = ("n", "mean", "std", "median", "p95", "p99", "min", "max")
+
+
+def timing_stats(values, scale: float = 1.0, unit: str = "", keys=("mean", "median", "p95", "max"),
+                 ddof: int = 0) -> dict:
+    """Statistics of a 1-D array of timings (or errors) times ``scale``.
+
+    ``keys``: a subset of :data:`STAT_KEYS`; each becomes ``key`` or ``key_<unit>`` ("n" never has a
+    unit). ``std`` uses ``ddof`` (0 if there is a single value). An empty array gives None for
+    every statistic except ``n``.
+    """
+    v = np.asarray(values, dtype=float).ravel() * scale
+    unknown = set(keys) - set(STAT_KEYS)
+    if unknown:
+        raise ValueError(f"unknown statistics {sorted(unknown)}; choose from {STAT_KEYS}")
+    suffix = f"_{unit}" if unit else ""
+    out = {}
+    for k in keys:
+        name = k if k == "n" else k + suffix
+        if k == "n":
+            out[name] = int(v.size)
+        elif v.size == 0:
+            out[name] = None
+        elif k == "mean":
+            out[name] = float(v.mean())
+        elif k == "std":
+            out[name] = float(v.std(ddof=ddof)) if v.size > ddof else 0.0
+        elif k == "median":
+            out[name] = float(np.median(v))
+        elif k in ("p95", "p99"):
+            out[name] = float(np.percentile(v, int(k[1:])))
+        else:
+            out[name] = float(getattr(v, k)())
+    return out
+
+
+# ----------------------------------------------------------------------------------------- machine
+def load_average():
+    """(1, 5, 15)-minute load averages, or None where the OS has none."""
+    try:
+        return tuple(float(x) for x in os.getloadavg())
+    except (OSError, AttributeError):
+        return None
+
+
+def machine_info() -> dict:
+    """Python version, CPU count, processor and the current load averages."""
+    return {"python": platform.python_version(), "cpu_count": os.cpu_count(), "loadavg": load_average(),
+            "processor": platform.processor() or platform.machine()}
+
+
+def load_line(machine: dict | None = None) -> str:
+    """One line for the end of a table: CPUs and the 1-minute load average."""
+    m = machine or machine_info()
+    load = m.get("loadavg")
+    if not load:
+        return f"machine: {m.get('cpu_count')} CPUs (load average not available)"
+    return (f"machine: {m['cpu_count']} CPUs, load average {load[0]:.2f} "
+            f"(other processes may have been running)")
+
+
+# ------------------------------------------------------------------------------------------ output
+def to_json(obj) -> str:
+    """Indented, key-sorted JSON; numpy scalars and arrays become numbers and lists."""
+    def default(o):
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, Path):
+            return str(o)
+        return float(o)
+
+    return json.dumps(obj, indent=2, sort_keys=True, default=default)
+
+
+def emit(result: dict, table: str, as_json: bool = False, out=None, stream=None) -> str:
+    """Print a benchmark result: JSON (``as_json``) or the readable ``table``; with ``out`` also
+    write the JSON to that file. Returns the text printed."""
+    text = to_json(result)
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(text + "\n")
+    shown = text if as_json else table
+    print(shown, file=stream or sys.stdout)
+    return shown
+
+
+def format_rows(rows, head=None) -> str:
+    """A left-aligned text table of equal-length rows of strings (``head`` underlined)."""
+    rows = [[str(c) for c in r] for r in rows]
+    allrows = ([list(head)] if head else []) + rows
+    w = [max(len(r[i]) for r in allrows) for i in range(len(allrows[0]))]
+
+    def line(r):
+        return "  ".join(c.ljust(w[i]) for i, c in enumerate(r)).rstrip()
+
+    out = [line(head), line(["-" * x for x in w])] if head else []
+    return "\n".join(out + [line(r) for r in rows])
+
+
+def check(value, limit, kind: str = "max") -> bool:
+    """True if ``value`` meets ``limit`` (``kind`` "max": value <= limit; "min": value >= limit)."""
+    if value is None:
+        return False
+    return bool(value <= limit if kind == "max" else value >= limit)
