@@ -4,7 +4,11 @@ import pytest
 
 from pcr_core import InverseModel, ParallelRobot
 from pcr_core.learning.evaluation import evaluate_targets, fresh_samples
-from pcr_core.models import DEFAULT_MODEL_POSITION_BOUND_MM
+
+#: Documented accuracy of the shipped default (docs/learning.md), re-checked on fresh in-workspace
+#: targets: distance (mm) between the target and the platform position reached when the predicted
+#: tensions are re-simulated.
+DEFAULT_MODEL_POSITION_BOUND_MM = {"median": 0.6, "p95": 2.5}
 
 
 @pytest.fixture(scope="module")

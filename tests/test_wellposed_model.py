@@ -4,8 +4,12 @@ import pytest
 
 from pcr_core import InverseModel, ParallelRobot
 from pcr_core.bench_inverse import fresh_targets, resimulated_error
-from pcr_core.models import WELLPOSED_MODEL_DIR, WELLPOSED_MODEL_POSITION_BOUND_MM
+from pcr_core.models import WELLPOSED_MODEL_DIR
 from pcr_core.workspace import load_default_workspace
+
+#: Documented accuracy of the well-posed model (docs/inverse.md): distance (mm) from the target after
+#: re-simulating the predicted tensions, fresh reachable targets.
+WELLPOSED_MODEL_POSITION_BOUND_MM = {"median": 0.3, "p95": 1.0}
 
 
 @pytest.fixture(scope="module")

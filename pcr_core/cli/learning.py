@@ -83,8 +83,10 @@ def cmd_train(args) -> int:
         _print_json(out)
     else:
         print(f"model {out['model']} ({out['architecture']})")
+        from pcr_core.bench.common import PAPER
+
         print(f"best validation MSE {res.best_val_mse:.5g} N^2 at epoch {res.best_epoch} "
-              f"(paper: 0.62467 at epoch 62); predict-the-mean baseline "
+              f"(paper: {PAPER['val_mse_n2']} at epoch {PAPER['best_epoch']}); predict-the-mean baseline "
               f"{out['val_mse_predict_mean_baseline_n2']:.4g} N^2")
         print(f"split {out['split_sizes']}; {out['n_nonconverged_excluded']} non-converged samples excluded; "
               f"{res.epochs_run} epochs in {res.wall_time_s:.1f} s")
@@ -187,7 +189,7 @@ def cmd_inverse(args) -> int:
 
 # ---------------------------------------------------------------------------------------- bench
 def cmd_bench_ann(args) -> int:
-    from pcr_core.learning.bench import bench_ann, format_table
+    from pcr_core.bench.ann import bench_ann, format_table
     from pcr_core.learning.model import InverseModel
 
     model = InverseModel.load(args.model)

@@ -12,7 +12,7 @@ Modules, one concept each:
 - ``model``: ``InverseModel``: load + numpy inference, the runtime API.
 - ``evaluation``: tension error, position error after re-simulation, timing.
 - ``plots`` / ``report``: PNG figures and JSON + markdown reports.
-- ``bench``: ``pcr bench ann``.
+The ANN benchmark (``pcr bench ann``) lives in :mod:`pcr_core.bench.ann`.
 
 Nothing here imports torch at package import time; ``InverseModel`` never needs torch.
 """

@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from pcr_core.bench.common import paper_timing_record
 from pcr_core.errors import PCRInputError
 
 
@@ -125,16 +126,21 @@ def time_paper_style(model, robot, tensions: np.ndarray, targets: np.ndarray) ->
         "ann_inference_mean_s": float(ann.mean()),
         "ann_inference_std_s": float(ann.std()),
         "speedup_mean": float(phys.mean() / ann.mean()),
-        "paper": {"physics_mean_s": 0.256, "physics_std_s": 0.470, "ann_mean_s": 0.014, "ann_std_s": 0.007},
+        "paper": paper_timing_record(),
     }
+
+
+def in_domain_targets(model, n: int, seed: int = 0) -> np.ndarray:
+    """(n, 3) targets around the centre of the model's training domain (the middle 20% of its box)."""
+    dom = model.workspace
+    rng = np.random.default_rng(seed)
+    centre = 0.5 * (dom.lo + dom.hi)
+    return centre + 0.2 * (dom.hi - dom.lo) * (rng.random((int(n), 3)) - 0.5)
 
 
 def batch_throughput(model, n: int = 1_000_000, seed: int = 0, repeats: int = 3) -> dict:
     """Queries/s of ``predict`` on (n, 3) in-workspace targets (best of ``repeats``)."""
-    ws = model.workspace
-    rng = np.random.default_rng(seed)
-    centre = 0.5 * (ws.lo + ws.hi)
-    x = centre + 0.2 * (ws.hi - ws.lo) * (rng.random((int(n), 3)) - 0.5)
+    x = in_domain_targets(model, n, seed)
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()

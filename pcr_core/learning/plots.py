@@ -5,6 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pcr_core.bench.common import PAPER
+
 
 def _plt():
     import matplotlib
@@ -15,7 +17,7 @@ def _plt():
     return plt
 
 
-def loss_curves(history: dict, best_epoch: int, path, paper=(62, 0.62467)) -> Path:
+def loss_curves(history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"], PAPER["val_mse_n2"])) -> Path:
     """Training and validation MSE (N^2) vs epoch, best epoch marked (the paper's Fig. 5)."""
     plt = _plt()
     tr = np.asarray(history["train_mse_n2"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from pcr_core.bench.common import PAPER
 from pcr_core.dataset import write_json
 
 
@@ -28,8 +29,8 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
         "",
         "| quantity | ours | paper |",
         "|---|---|---|",
-        f"| best validation MSE (N^2) | {_fmt(tr['best_val_mse_n2'])} | 0.62467 |",
-        f"| at epoch | {_fmt(tr['best_epoch'])} | 62 |",
+        f"| best validation MSE (N^2) | {_fmt(tr['best_val_mse_n2'])} | {PAPER['val_mse_n2']} |",
+        f"| at epoch | {_fmt(tr['best_epoch'])} | {PAPER['best_epoch']} |",
         f"| predict-the-mean baseline MSE (N^2) | {_fmt(tr['val_mse_predict_mean_baseline_n2'])} | - |",
         "",
         "## Accuracy",
@@ -59,6 +60,7 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
                 f"{_fmt(q['mean_pct_leg'], 3)} | {_fmt(q['p95_pct_leg'], 3)} | 0 | - |")
     tm = report.get("timing")
     if tm:
+        ps, pa = PAPER["sorosim_solve_s"], PAPER["ann_query_s"]
         lines += [
             "",
             f"## Timing (mean +- std over {tm['n_samples']} samples, same run)",
@@ -66,10 +68,10 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
             "| | ours | paper |",
             "|---|---|---|",
             f"| physics solve from rest (s) | {tm['physics_solve_mean_s']:.4g} +- {tm['physics_solve_std_s']:.2g} "
-            "| 0.256 +- 0.470 (SoRoSim) |",
+            f"| {ps['mean']:.3f} +- {ps['std']:.3f} (SoRoSim) |",
             f"| ANN single query (s) | {tm['ann_inference_mean_s']:.3g} +- {tm['ann_inference_std_s']:.2g} "
-            "| 0.014 +- 0.007 |",
-            f"| speed-up | {tm['speedup_mean']:.0f}x | 18x |",
+            f"| {pa['mean']:.3f} +- {pa['std']:.3f} |",
+            f"| speed-up | {tm['speedup_mean']:.0f}x | {PAPER['speedup']:.0f}x |",
             f"| ANN batch throughput (queries/s) | {tm['batch']['queries_per_s']:.3g} | - |",
         ]
     if plots:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pcr_core.bench.common import PAPER
 from pcr_core.errors import PCRInputError
 from pcr_core.learning.architecture import PAPER_ARCHITECTURE, Architecture
 from pcr_core.learning.normalization import Normalization
@@ -224,8 +225,8 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
             "best_val_mse_n2": res.best_val_mse,
             "best_epoch": res.best_epoch,
             "val_mse_predict_mean_baseline_n2": baseline,
-            "paper_val_mse": 0.62467,
-            "paper_best_epoch": 62,
+            "paper_val_mse": PAPER["val_mse_n2"],
+            "paper_best_epoch": PAPER["best_epoch"],
         },
         "code_version": code_version(),
     }
