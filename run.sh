@@ -17,8 +17,9 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 VENV="${PCR_VENV:-$ROOT/.venv}"
 PY="$VENV/bin/python"
 STAMP="$VENV/.pcr_setup_stamp"
-# Exact pin: a bare `torch` pulls a multi-GB CUDA build; 2.13.0 resolves to the local CPU wheel.
-TORCH_PIN="torch==2.13.0"
+# Everything for development: the light core + ROS 2 wheels + tests + [train] (torch, pinned in
+# setup.py: a bare `torch` pulls a multi-GB CUDA build) + [cluster] (dask).
+EXTRAS="ros,test,train,cluster"
 
 log() { printf '[run.sh] %s\n' "$*" >&2; }
 
@@ -28,10 +29,15 @@ stamp_value() {
         | sha256sum | cut -d' ' -f1
 }
 
+# The cheap check of every call: the stamp written after the last successful set-up still matches.
 venv_ok() {
-    [ -x "$PY" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$(stamp_value)" ] \
-        && "$PY" -c "import rclpy, torch, numpy, scipy, pcr_core, pcr_ros, pytest" >/dev/null 2>&1 \
-        && "$PY" -m pip show -q pcr_ros >/dev/null 2>&1 && [ -x "$VENV/lib/pcr_ros/inverse_node" ] \
+    [ -x "$PY" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$(stamp_value)" ]
+}
+
+# The thorough check, once after installing.
+venv_works() {
+    "$PY" -c "import rclpy, torch, dask, numpy, scipy, pcr_core, pcr_ros, pytest, rosbags" \
+        && [ -x "$VENV/lib/pcr_ros/inverse_node" ] && [ -x "$VENV/bin/pcr" ] \
         && [ -f "$VENV/share/ament_index/resource_index/packages/pcr_ros" ]
 }
 
@@ -44,10 +50,10 @@ setup() {
         log "creating $VENV with $base"
         "$base" -m venv "$VENV"
     fi
-    log "installing pcr_ros (editable) + ROS 2 Jazzy wheels + $TORCH_PIN into $VENV"
+    log "installing pcr_ros[$EXTRAS] (editable) into $VENV"
     local pip_log="$VENV/pcr_setup.log"
     if ! { "$PY" -m pip install "setuptools>=64" \
-           && "$PY" -m pip install -e "$ROOT[ros,test]" "$TORCH_PIN" "dask[distributed]" pytest; \
+           && "$PY" -m pip install -e "$ROOT[$EXTRAS]"; \
          } >"$pip_log" 2>&1; then
         tail -n 40 "$pip_log" >&2
         log "pip install failed (full log: $pip_log)"
@@ -55,8 +61,11 @@ setup() {
     fi
     # a stale build/ in the source tree would shadow files removed since; pip builds in-tree
     rm -rf "$ROOT/build"
+    venv_works || { log "setup finished but the environment does not import (see above)"; exit 1; }
+    # compile the numba kernels now rather than in the first node / test (minutes, once)
+    log "compiling the numba kernels (pcr warmup; minutes the first time, seconds afterwards)"
+    "$VENV/bin/pcr" warmup || { log "pcr warmup failed"; exit 1; }
     stamp_value >"$STAMP"
-    venv_ok || { log "setup finished but the environment does not import (see above)"; exit 1; }
 }
 
 ros_env() {

@@ -5,6 +5,10 @@ Two install layouts must both let ``ros2 run pcr_ros <exe>`` find ``<prefix>/lib
 * colcon / ``setup.py install``: setup.cfg sends the console scripts to ``$base/lib/pcr_ros``.
 * ``pip install .`` (wheel): console scripts go to ``<prefix>/bin``; small launchers shipped as
   data files in ``<prefix>/lib/pcr_ros`` forward to them (scripts/ros_launchers/).
+
+Dependencies: the core (nodes, physics, ANN inference on numpy) is light; ``[train]`` adds PyTorch
+(``pcr train``), ``[cluster]`` Dask (``pcr generate --scheduler``), ``[ros]`` ROS 2 Jazzy from PyPI
+wheels (an apt / source Jazzy install provides them instead). Keep package.xml in step.
 """
 import os
 from glob import glob
@@ -67,23 +71,33 @@ if _editable_wheel is not None:
     CMDCLASS["editable_wheel"] = editable_wheel
 
 
+#: the one PyTorch pin (run.sh installs the same): a bare ``torch`` pulls a multi-GB CUDA build
+TORCH_PIN = "torch==2.13.0"
+
+
 def _files(pattern):
-    return sorted(p for p in glob(pattern) if os.path.isfile(p))
+    """Files matching ``pattern`` (relative to this file), as relative paths (what data_files wants)."""
+    return sorted(os.path.relpath(p, HERE) for p in glob(os.path.join(HERE, pattern)) if os.path.isfile(p))
 
 
-if os.path.isdir(HERE):
-    os.chdir(HERE)  # data_files and package_data are relative to this file
+def _readme():
+    path = os.path.join(HERE, "README.md")
+    if not os.path.exists(path):
+        return ""
+    with open(path, encoding="utf-8") as f:
+        return f.read()
+
 
 setup(
     name=PACKAGE,
     version="0.1.0",
     description="Real-time inverse statics of a tendon-driven parallel continuum robot, with ROS 2 nodes",
-    long_description=open("README.md").read() if os.path.exists("README.md") else "",
+    long_description=_readme(),
     long_description_content_type="text/markdown",
     license="Apache-2.0",
     maintainer="pcr_ros developers",
     maintainer_email="pcr@example.com",
-    python_requires=">=3.10",
+    python_requires=">=3.11",
     packages=find_packages(include=["pcr_core", "pcr_core.*", "pcr_ros", "pcr_ros.*"]),
     # shipped model files (pcr_core/models/<name>/...), whatever their extension
     package_data={"pcr_core": ["models/*", "models/**/*"]},
@@ -93,6 +107,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", _files("launch/*.launch.py")),
         (f"share/{PACKAGE}/msgs_doc", _files("msgs_doc/*.md")),
+        (f"share/{PACKAGE}/config", _files("config/*.yaml")),
         (LAUNCHER_DIR, [f"scripts/ros_launchers/{name}" for name in EXECUTABLES]),
     ],
     install_requires=[
@@ -100,14 +115,14 @@ setup(
         "scipy",
         "numba",
         "quadprog",
-        "quadprog",
         "pyyaml",
         "tqdm",
         "matplotlib",
-        "torch==2.13.0",
-        "dask[distributed]",
+        "rosbags",  # rosbag2 (MCAP) recording of runs, pure Python
     ],
     extras_require={
+        "train": [TORCH_PIN],
+        "cluster": ["dask[distributed]"],
         # ROS 2 Jazzy from PyPI wheels; users of an apt/colcon Jazzy install already have these.
         "ros": ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp"],
         "test": ["pytest"],
@@ -117,5 +132,13 @@ setup(
     entry_points={
         "console_scripts": ["pcr=pcr_core.cli.main:main"]
         + [f"{name}={target}" for name, target in EXECUTABLES.items()],
+        # `pcr` sub-commands: each names a register(subparsers) function (see pcr_core/cli/main.py)
+        "pcr.commands": [
+            "learning = pcr_core.cli.learning:register",
+            "statics = pcr_core.cli.statics:register",
+            "warmup = pcr_core.cli.warmup:register",
+            "workspace = pcr_core.cli.workspace:register",
+            "ros = pcr_ros.cli:register",
+        ],
     },
 )

@@ -47,8 +47,8 @@ def test_solve_json_matches_library_and_imports_no_torch():
     assert out["converged"] is True
 
 
-@pytest.mark.parametrize("command", [["describe", "--json"], ["describe", "--preset", "paper"],
-                                     ["solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--preset", "paper"]])
+@pytest.mark.parametrize("command", [["describe", "--json"], ["describe", "--robot", "paper"],
+                                     ["solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--robot", "paper"]])
 def test_physics_commands_import_no_torch(command):
     proc, report = run_cli(*command)
     assert proc.returncode == 0, proc.stderr
@@ -69,15 +69,15 @@ def test_solve_bad_input_exits_2_with_message(tensions):
 def test_solve_text_output_and_config_file(tmp_path, capsys):
     cfg = tmp_path / "robot.yaml"
     cfg.write_text("preset: paper\ntension_max: 15.0\n")
-    assert main(["solve", "--tensions", "1,1,1,1,1,1,1,1,1", "--config", str(cfg)]) == 0
+    assert main(["solve", "--tensions", "1,1,1,1,1,1,1,1,1", "--robot", str(cfg)]) == 0
     text = capsys.readouterr().out
     for label in ("position (m):", "rotation:", "converged:", "iterations:", "residual_norm:",
                   "solve_time_s:"):
         assert label in text
-    assert main(["solve", "--tensions", "16,1,1,1,1,1,1,1,1", "--config", str(cfg)]) == 2
+    assert main(["solve", "--tensions", "16,1,1,1,1,1,1,1,1", "--robot", str(cfg)]) == 2
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    assert main(["describe", "--config", str(bad)]) == 2
+    assert main(["describe", "--robot", str(bad)]) == 2
     assert "pcr: error:" in capsys.readouterr().err
 
 
@@ -91,7 +91,7 @@ def test_solve_not_converged_exits_nonzero(capsys):
 
 
 def test_describe_json(capsys):
-    assert main(["describe", "--json", "--preset", "paper"]) == 0
+    assert main(["describe", "--json", "--robot", "paper"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["config"]["orders"] == {"bend_x": 0, "bend_y": 0, "elongation": 0}
     assert d["derived"]["dof_total"] == 15

@@ -4,47 +4,59 @@ No torch at import time: ``pcr train`` imports it inside its handler; the other 
 """
 from __future__ import annotations
 
-import json
 import sys
 
+import numpy as np
+
+from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, parse_floats, print_json,
+                                 robot_from_arg)
 from pcr_core.errors import PCRInputError
 
 DEFAULT_DATA = "data/paper"
+#: ``pcr inverse`` refuses targets farther than this from the rest position, m (as inverse_node's
+#: ``max_target_distance`` default); nearer unreachable targets get the closest reachable point.
+MAX_TARGET_DISTANCE_M = 0.2
 
 
-def _robot(args):
-    from pcr_core import ParallelRobot
+def _target(text: str) -> np.ndarray:
+    """``--target x,y,z`` in metres; values a robot of ~0.3 m cannot mean get a units hint."""
+    target = np.asarray(parse_floats(text, 3, "--target", "m", "coordinates x,y,z"))
+    if np.max(np.abs(target)) > 2.0:
+        hint = ",".join(f"{v / 1e3:g}" for v in target)
+        raise PCRInputError(f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
+                            f"from the base. Millimetres? Then write --target {hint}")
+    return target
 
-    if getattr(args, "robot", None):
-        return ParallelRobot.from_file(args.robot), str(args.robot)
-    return ParallelRobot.from_preset(args.preset), args.preset
+
+def _check_distance(robot, target: np.ndarray, limit: float) -> None:
+    dist = float(np.linalg.norm(target - robot.rest_position))
+    if dist > limit:
+        raise PCRInputError(f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest position "
+                            f"{np.round(robot.rest_position, 4).tolist()} m, more than --max-target-distance "
+                            f"{limit:g} m: refused (no closest point is computed that far out)")
 
 
-def _vec3(text: str):
+def _torch_or_exit() -> None:
     try:
-        vals = [float(v) for v in str(text).replace(" ", "").split(",")]
-    except ValueError:
-        raise PCRInputError(f"--target must be x,y,z in m, got {text!r}") from None
-    if len(vals) != 3:
-        raise PCRInputError(f"--target must have three comma-separated values (m), got {text!r}")
-    return vals
-
-
-def _print_json(obj):
-    json.dump(obj, sys.stdout, indent=2, sort_keys=True, default=str)
-    sys.stdout.write("\n")
+        import torch  # noqa: F401
+    except ImportError:
+        raise PCRInputError("pcr train needs PyTorch, which this install left out: pip install "
+                            "'pcr_ros[train]' (torch==2.13.0, CPU), or ./run.sh setup") from None
 
 
 # ------------------------------------------------------------------------------------- generate
 def cmd_generate(args) -> int:
     from pcr_core.dataset import generate_dataset
 
-    robot, preset = _robot(args)
-    s = generate_dataset(args.out, n=args.n, seed=args.seed, robot=robot, preset=preset,
+    at_least("--n", args.n, 1)
+    at_least("--chunk-size", args.chunk_size, 1)
+    at_least("--workers", args.workers, 1)
+    robot = robot_from_arg(args.robot)
+    s = generate_dataset(args.out, n=args.n, seed=args.seed, robot=robot, preset=args.robot,
                          chunk_size=args.chunk_size, workers=args.workers, scheduler=args.scheduler,
                          mode=args.mode, progress=not args.no_progress)
     if args.json:
-        _print_json(s.to_dict())
+        print_json(s.to_dict())
     else:
         print(f"{s.n} samples in {s.out}: {s.n_converged} converged, {s.n_nonconverged} non-converged "
               f"(kept, flagged)")
@@ -61,6 +73,10 @@ def cmd_train(args) -> int:
     from pcr_core.learning.split import parse_fractions
     from pcr_core.learning.training import TrainConfig, train_from_dataset
 
+    _torch_or_exit()
+    at_least("--epochs", args.epochs, 1)
+    at_least("--patience", args.patience, 1)
+    at_least("--batch-size", args.batch_size, 1)
     arch = Architecture.parse(args.hidden, args.activations)
     cfg = TrainConfig(seed=args.seed, architecture=arch, fractions=parse_fractions(args.split),
                       max_epochs=args.epochs, patience=args.patience, learning_rate=args.lr,
@@ -79,8 +95,13 @@ def cmd_train(args) -> int:
         "n_nonconverged_excluded": meta["dataset"]["n_nonconverged"],
         "wall_time_s": res.wall_time_s,
     }
+    baseline = out["val_mse_predict_mean_baseline_n2"]
+    if not res.best_val_mse < baseline:
+        print(f"pcr: warning: the trained model ({res.best_val_mse:.4g} N^2) is no better than predicting the "
+              f"mean tensions ({baseline:.4g} N^2) on the validation split: more data, epochs or another "
+              "architecture are needed", file=sys.stderr)
     if args.json:
-        _print_json(out)
+        print_json(out)
     else:
         print(f"model {out['model']} ({out['architecture']})")
         print(f"best validation MSE {res.best_val_mse:.5g} N^2 at epoch {res.best_epoch} "
@@ -101,6 +122,9 @@ def cmd_evaluate(args) -> int:
     from pcr_core.learning.plots import evaluation_plots
     from pcr_core.learning.report import markdown_report, write_reports
 
+    at_least("--fresh", args.fresh, 0)
+    at_least("--timing-samples", args.timing_samples, 1)
+    at_least("--batch", args.batch, 1)
     model = InverseModel.load(args.model)
     robot = model.make_robot()
     ds = None
@@ -119,7 +143,7 @@ def cmd_evaluate(args) -> int:
     if args.json:
         slim = {k: v for k, v in report.items() if k != "history"}
         slim["files"] = {**files, "plots": plots}
-        _print_json(slim)
+        print_json(slim)
     else:
         print(markdown_report(report), end="")
         if ds is None:
@@ -130,12 +154,8 @@ def cmd_evaluate(args) -> int:
 
 # -------------------------------------------------------------------------------------- inverse
 def cmd_inverse(args) -> int:
-    import numpy as np
-
-    target = np.asarray(_vec3(args.target))
+    target = _target(args.target)
     if args.mode != "ann":
-        from pcr_core import ParallelRobot
-
         guess = None
         if args.mode == "ann+refine":
             from pcr_core.learning.model import InverseModel
@@ -144,11 +164,8 @@ def cmd_inverse(args) -> int:
             robot = model.make_robot()
             guess = model.predict(target, outside="allow" if args.allow_outside else "raise")
         else:
-            robot = ParallelRobot.from_preset("accurate")
-        if not hasattr(robot, "inverse"):
-            raise PCRInputError(f"--mode {args.mode} needs the physics-consistent inverse "
-                                "(ParallelRobot.inverse), which this version of pcr_core does not have; "
-                                "use --mode ann")
+            robot = robot_from_arg(args.robot)
+        _check_distance(robot, target, args.max_target_distance)
         res = robot.inverse(target, guess=guess)
         out = {"mode": args.mode, "target_m": target.tolist(), "tensions_n": np.asarray(res.tensions).tolist(),
                "position_m": np.asarray(res.position).tolist(), "error_mm": float(res.error) * 1e3,
@@ -171,7 +188,7 @@ def cmd_inverse(args) -> int:
             out.update({"position_m": np.asarray(eq.position).tolist(), "error_mm": err * 1e3,
                         "error_pct_leg": err / robot.leg_length * 100, "converged": bool(eq.converged)})
     if args.json:
-        _print_json(out)
+        print_json(out)
     else:
         print("tensions (N): " + " ".join(f"{t:.4f}" for t in out["tensions_n"]))
         if "in_workspace" in out and not out["in_workspace"]:
@@ -194,23 +211,22 @@ def cmd_bench_ann(args) -> int:
     robot = model.make_robot()
     res = bench_ann(model, robot, n_single=args.single, n_batch=args.batch, n_physics=args.physics)
     if args.json:
-        _print_json(res)
+        print_json(res)
     else:
         print(format_table(res))
     return 0
 
 
 # ------------------------------------------------------------------------------------- register
-def register(subparsers, bench_subparsers) -> None:
+def register(subparsers) -> None:
     g = subparsers.add_parser("generate", help="forward dataset: random tensions -> physics -> platform pose")
     g.add_argument("--n", type=int, default=2000, help="number of samples (default 2000, as the paper)")
     g.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     g.add_argument("--out", default=DEFAULT_DATA, help=f"output directory (default {DEFAULT_DATA}); "
                    "re-running the same command resumes")
-    g.add_argument("--preset", default="accurate", help="robot preset (default accurate)")
-    g.add_argument("--robot", help="robot YAML/JSON file (overrides --preset)")
+    add_robot_arg(g)
     g.add_argument("--chunk-size", type=int, default=250, help="samples per chunk file (default 250)")
-    g.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    g.add_argument("--workers", type=int, default=None, help="local worker processes, >= 1 (default: all cores)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask distributed scheduler address (e.g. tcp://host:8786) instead of local processes")
     g.add_argument("--mode", choices=("paper", "inverse"), default="paper",
@@ -253,17 +269,23 @@ def register(subparsers, bench_subparsers) -> None:
     e.set_defaults(func=cmd_evaluate)
 
     i = subparsers.add_parser("inverse", help="nine tensions (N) for a platform target x,y,z (m)")
-    i.add_argument("--target", required=True, help="x,y,z in m, base frame (e.g. 0.005,0,0.297)")
+    i.add_argument("--target", required=True, metavar="X,Y,Z",
+                   help="platform target in m, base frame (e.g. 0.005,0,0.297 or -0.004,0,0.297)")
     i.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
     i.add_argument("--mode", choices=("ann", "physics", "ann+refine"), default="ann",
-                   help="ann (default); physics / ann+refine need ParallelRobot.inverse")
+                   help="ann: the network (default); physics: the physics inverse; ann+refine: physics "
+                        "started from the network's answer")
+    add_robot_arg(i)
+    i.add_argument("--max-target-distance", type=float, default=MAX_TARGET_DISTANCE_M, metavar="M",
+                   help="physics modes: refuse targets farther than this from the rest position, m "
+                        f"(default {MAX_TARGET_DISTANCE_M:g}); nearer unreachable targets get the closest point")
     i.add_argument("--check", action="store_true", help="re-simulate the tensions; print position + error")
     i.add_argument("--allow-outside", action="store_true",
                    help="predict even outside the training workspace (flagged)")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_inverse)
 
-    b = bench_subparsers.add_parser("ann", help="ANN latency / throughput vs warm physics (same run)")
+    b = bench_subparsers(subparsers).add_parser("ann", help="ANN latency / throughput vs warm physics (same run)")
     b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
     b.add_argument("--single", type=int, default=20000, help="single-query calls (default 20000)")
     b.add_argument("--batch", type=int, default=1_000_000, help="batch size (default 1e6)")

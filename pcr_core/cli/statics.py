@@ -1,54 +1,29 @@
 """``pcr solve``, ``pcr describe``, ``pcr bench statics``, ``pcr bench convergence``.
 
-Physics only: nothing here imports torch (or rclpy); heavy modules are imported inside handlers.
+Physics only: heavy modules are imported inside the handlers (``pcr --help`` stays fast).
 """
 from __future__ import annotations
 
-import json
 import sys
-from pathlib import Path
 
-from pcr_core.errors import PCRInputError
+from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, parse_floats, print_json,
+                                 report, robot_from_arg)
 
 
 def _robot(args):
-    from pcr_core.closed_chain import ParallelRobot
-
     kwargs = {}
     if getattr(args, "max_iter", None) is not None:
-        if args.max_iter < 1:
-            raise PCRInputError(f"--max-iter must be >= 1, got {args.max_iter}")
+        at_least("--max-iter", args.max_iter, 1)
         kwargs["max_iter"] = args.max_iter
-    if getattr(args, "config", None):
-        return ParallelRobot.from_file(args.config, **kwargs)
-    return ParallelRobot.from_preset(args.preset, **kwargs)
+    return robot_from_arg(args.robot, **kwargs)
 
 
 def _tensions(text: str):
-    parts = [p for p in str(text).replace(" ", "").split(",")]
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        raise PCRInputError(f"--tensions must be 9 comma-separated numbers (N), got {text!r}") from None
-    if len(values) != 9:
-        raise PCRInputError(f"--tensions needs 9 values (leg0 t0..t2, leg1 t0..t2, leg2 t0..t2), "
-                            f"got {len(values)}")
-    return values
-
-
-def _print_json(obj, out=None):
-    text = json.dumps(obj, indent=2, sort_keys=True, default=float)
-    if out:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(text + "\n")
-    return text
+    return parse_floats(text, 9, "--tensions", "N", "values (leg0 t0..t2, leg1 t0..t2, leg2 t0..t2)")
 
 
 def _add_robot_args(p):
-    p.add_argument("--preset", default="accurate", choices=("accurate", "paper"),
-                   help="model preset (default: accurate)")
-    p.add_argument("--config", metavar="FILE", help="robot parameters from a YAML/JSON file "
-                   "(overrides --preset; a 'preset' key in the file selects the base)")
+    add_robot_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -56,11 +31,11 @@ def _add_robot_args(p):
 def cmd_solve(args) -> int:
     robot = _robot(args)
     eq = robot.solve(_tensions(args.tensions))
-    out = {"tensions_N": eq.tensions.tolist(), "preset": robot.config.name,
+    out = {"tensions_n": eq.tensions.tolist(), "preset": robot.config.name,
            "fingerprint": robot.fingerprint(), **eq.to_dict()}
     out["position_m"] = out.pop("position")
     if args.json:
-        print(_print_json(out))
+        print_json(out)
     else:
         p = eq.position
         print(f"position (m):   {p[0]: .9f} {p[1]: .9f} {p[2]: .9f}")
@@ -81,7 +56,7 @@ def cmd_describe(args) -> int:
     robot = _robot(args)
     d = robot.describe()
     if args.json:
-        print(_print_json(d))
+        print_json(d)
         return 0
     cfg, der = d["config"], d["derived"]
     print(f"robot {cfg['name']!r}  fingerprint {d['fingerprint']}")
@@ -94,35 +69,28 @@ def cmd_describe(args) -> int:
     return 0
 
 
-def _positive(name, value):
-    if value < 1:
-        raise PCRInputError(f"{name} must be >= 1, got {value}")
-
-
 def cmd_bench_statics(args) -> int:
     from pcr_core import bench_statics
 
-    _positive("--n", args.n)
-    _positive("--batch-n", args.batch_n)
+    at_least("--n", args.n, 1)
+    at_least("--batch-n", args.batch_n, 1)
     res = bench_statics.run_statics(n=args.n, seed=args.seed, batch_n=args.batch_n,
                                     progress=not args.no_progress)
-    text = _print_json(res, args.out)
-    print(text if args.json else bench_statics.format_statics(res))
+    report(res, args, bench_statics.format_statics)
     return 0
 
 
 def cmd_bench_convergence(args) -> int:
     from pcr_core import bench_statics
 
-    _positive("--n", args.n)
+    at_least("--n", args.n, 1)
     res = bench_statics.run_convergence(n_random=args.n, seed=args.seed, progress=not args.no_progress)
-    text = _print_json(res, args.out)
-    print(text if args.json else bench_statics.format_convergence(res))
+    report(res, args, bench_statics.format_convergence)
     return 0
 
 
 # ------------------------------------------------------------------------------------ register
-def register(subparsers, bench_subparsers) -> None:
+def register(subparsers) -> None:
     p = subparsers.add_parser("solve", help="forward statics: nine tensions -> platform pose")
     p.add_argument("--tensions", required=True, metavar="T0,...,T8",
                    help="nine tensions in N: leg0 t0,t1,t2, leg1 t0,t1,t2, leg2 t0,t1,t2")
@@ -136,10 +104,10 @@ def register(subparsers, bench_subparsers) -> None:
 
     for name, func, n_default, helptext in (
             ("statics", cmd_bench_statics, 100, "solve times: Newton cold/warm vs scipy fsolve, "
-             "solve_batch throughput, against the targets of issue 2"),
+             "solve_batch throughput, against the speed targets"),
             ("convergence", cmd_bench_convergence, 48, "platform position vs strain orders and "
              "Gauss points; Bisshopp-Drucker error vs order")):
-        b = bench_subparsers.add_parser(name, help=helptext)
+        b = bench_subparsers(subparsers).add_parser(name, help=helptext)
         b.add_argument("--n", type=int, default=n_default,
                        help=f"random tension vectors (default {n_default})")
         b.add_argument("--seed", type=int, default=0)

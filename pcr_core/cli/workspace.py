@@ -1,14 +1,16 @@
 """``pcr workspace`` (the reachable platform workspace: hull, volume, plots) and ``pcr bench inverse``."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
+from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, print_json, robot_from_arg,
+                                 write_json)
+from pcr_core.errors import PCRInputError
 
-def register(sub, bench_sub) -> None:
+
+def register(sub) -> None:
     p = sub.add_parser("workspace", help="compute, save and plot the reachable platform workspace")
-    p.add_argument("--preset", default="accurate", help="robot preset (default: accurate)")
-    p.add_argument("--config", help="robot configuration file (YAML/JSON); overrides --preset")
+    add_robot_arg(p)
     p.add_argument("--out", default="out/workspace", help="output folder (workspace.npz, .png, .json)")
     p.add_argument("--n-directions", type=int, default=400, help="support directions (default 400)")
     p.add_argument("--n-random", type=int, default=4000, help="random tension samples (default 4000)")
@@ -16,9 +18,10 @@ def register(sub, bench_sub) -> None:
                    help="lower tension bound of the box in N (default: the inverse's pretension, 0.5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
-    b = bench_sub.add_parser("inverse", help="physics / ANN / ANN+refine inverse: accuracy and latency")
-    b.add_argument("--preset", default="accurate")
+    b = bench_subparsers(sub).add_parser("inverse", help="physics / ANN / ANN+refine inverse: accuracy and latency")
+    add_robot_arg(b)
     b.add_argument("--model", action="append", default=[],
                    help="ANN model to include (repeatable; 'default' = the shipped model)")
     b.add_argument("--n", type=int, default=50, help="fresh targets (default 50)")
@@ -31,31 +34,36 @@ def register(sub, bench_sub) -> None:
 
 def bench_inverse(args) -> int:
     from pcr_core import bench_inverse as bench
-    from pcr_core.closed_chain import ParallelRobot
-    from pcr_core.errors import PCRInputError
+    from pcr_core.cli.common import report
 
-    if args.n < 1 or args.track_points < 2:
-        raise PCRInputError("--n must be >= 1 and --track-points >= 2")
-    robot = ParallelRobot.from_preset(args.preset)
+    at_least("--n", args.n, 1)
+    at_least("--track-points", args.track_points, 2)
+    robot = robot_from_arg(args.robot)
     models = [None if m == "default" else m for m in args.model]
     result = bench.run(robot, models, args.n, args.seed, args.track_points)
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=2))
-    print(json.dumps(result, indent=2) if args.json else bench.table(result))
+    report(result, args, bench.table)
     return 0
 
 
 def run(args) -> int:
-    from pcr_core.closed_chain import ParallelRobot
-    from pcr_core.errors import PCRInputError
+    from scipy.spatial import QhullError
+
     from pcr_core.workspace import DEFAULT_MIN_TENSION, compute_workspace, plot_workspace
 
-    if args.n_directions < 4 or args.n_random < 0:
-        raise PCRInputError("--n-directions must be >= 4 and --n-random >= 0")
-    robot = ParallelRobot.from_file(args.config) if args.config else ParallelRobot.from_preset(args.preset)
+    at_least("--n-directions", args.n_directions, 4)
+    at_least("--n-random", args.n_random, 0)
+    robot = robot_from_arg(args.robot)
     min_t = DEFAULT_MIN_TENSION if args.min_tension is None else args.min_tension
-    ws = compute_workspace(robot, args.n_directions, args.n_random, args.seed, min_t,
-                           progress=not args.json)
+    t_lo, t_hi = (float(b[0]) for b in robot.tension_bounds)
+    if not (t_lo <= min_t < t_hi):  # also refuses NaN
+        raise PCRInputError(f"--min-tension must be in [{t_lo:g}, {t_hi:g}) N (the robot's tension range), "
+                            f"got {min_t:g}")
+    try:
+        ws = compute_workspace(robot, args.n_directions, args.n_random, args.seed, min_t,
+                               progress=not (args.json or args.no_progress))
+    except QhullError:
+        raise PCRInputError(f"--min-tension {min_t:g} N leaves too narrow a tension box "
+                            f"([{min_t:g}, {t_hi:g}] N) for a three-dimensional workspace") from None
     out = Path(args.out)
     npz = ws.save(out / "workspace.npz")
     png = plot_workspace(ws, out / "workspace.png")
@@ -64,9 +72,9 @@ def run(args) -> int:
                "hull_vertices": int(len(ws.hull.vertices)), "samples": int(len(ws.points)),
                "fingerprint": ws.fingerprint, "files": {"workspace": str(npz), "plot": str(png)},
                **ws.metadata}
-    (out / "workspace.json").write_text(json.dumps(summary, indent=2))
+    write_json(summary, out / "workspace.json")
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print_json(summary)
     else:
         print(f"reachable workspace ({summary['samples']} equilibria, {summary['hull_vertices']} hull vertices, "
               f"tensions in [{ws.metadata['tension_box_N'][0]}, {ws.metadata['tension_box_N'][1]}] N)")

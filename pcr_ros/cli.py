@@ -1,12 +1,13 @@
-"""``pcr bench ros``: end-to-end ROS latency and simulator rate (see pcr_ros.bench).
+"""The ``pcr`` commands of the ROS package (entry-point group ``pcr.commands``, see setup.py):
+``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench`).
 
-rclpy and pcr_ros are imported inside the handler only (physics-only installs keep working).
+rclpy is imported inside the handlers only, so ``pcr --help`` stays fast.
 """
 from __future__ import annotations
 
-import json
 import sys
 
+from pcr_core.cli.common import bench_subparsers, print_json
 from pcr_core.errors import PCRInputError
 
 
@@ -22,7 +23,8 @@ def cmd_bench_ros(args) -> int:
     try:
         from pcr_ros import bench
     except ImportError as exc:
-        raise PCRInputError(f"pcr bench ros needs rclpy and pcr_ros ({exc}); run ./run.sh setup") from None
+        raise PCRInputError(f"pcr bench ros needs rclpy ({exc}): pip install 'pcr_ros[ros]' or "
+                            "source a ROS 2 Jazzy install") from None
 
     def progress(row):
         if not args.json:
@@ -35,15 +37,14 @@ def cmd_bench_ros(args) -> int:
     except (RuntimeError, ValueError, FileNotFoundError) as exc:
         raise PCRInputError(str(exc)) from None
     if args.json:
-        json.dump(res, sys.stdout, indent=2, sort_keys=True)
-        sys.stdout.write("\n")
+        print_json(res)
     else:
         print(bench.format_table(res))
     return 0
 
 
-def register(subparsers, bench_subparsers) -> None:
-    b = bench_subparsers.add_parser("ros", help="ROS latency target -> tensions (separate process) + simulator rate")
+def register(subparsers) -> None:
+    b = bench_subparsers(subparsers).add_parser("ros", help="ROS latency target -> tensions (separate process) + simulator rate")
     b.add_argument("--rates", default="100,500,1000", help="send rates, Hz (default 100,500,1000)")
     b.add_argument("--duration", type=float, default=3.0, help="seconds per rate and path (default 3)")
     b.add_argument("--sim-rate", type=float, default=1000.0, help="command rate for the simulator node (1000 Hz)")
