@@ -92,3 +92,66 @@ def load_waypoints(file) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{p}: waypoints contain NaN/inf")
     return arr
+
+
+# ------------------------------------------------------------------------------------- pose paths
+#: pose paths: every position shape (with a constant tilt) and tilt_circle (position fixed at ``centre``,
+#: the platform normal on a cone of half-angle ``tilt`` about the base z axis)
+POSE_SHAPES = SHAPES + ("tilt_circle",)
+
+
+def tilt_rotation(tilt, azimuth) -> np.ndarray:
+    """Rotations (..., 3, 3) that tilt the platform normal (body z) from the base z axis by ``tilt``
+    (rad) towards the horizontal direction at ``azimuth`` (rad from base x), with no twist: the rotation
+    about the horizontal axis (-sin azimuth, cos azimuth, 0). Its normal is
+    (sin tilt cos azimuth, sin tilt sin azimuth, cos tilt)."""
+    from scipy.spatial.transform import Rotation
+
+    tilt, azimuth = np.broadcast_arrays(np.asarray(tilt, float), np.asarray(azimuth, float))
+    rotvec = tilt[..., None] * np.stack([-np.sin(azimuth), np.cos(azimuth), np.zeros_like(azimuth)], -1)
+    return Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(tilt.shape + (3, 3))
+
+
+def pose_path(shape: str, s, centre, size: float, *, tilt: float = 0.0, tilt_azimuth: float = 0.0,
+              **kwargs) -> tuple[np.ndarray, np.ndarray]:
+    """Pose targets at phases ``s`` (cycles): positions (N, 3) m and rotations (N, 3, 3) (or (3,) and
+    (3, 3) for scalar ``s``), base frame.
+
+    ``tilt_circle``: position ``centre``; the platform normal goes once round the cone of half-angle
+    ``tilt`` (rad) about base z per cycle, starting at azimuth ``tilt_azimuth`` (no twist about the
+    normal). Any other shape: the position path of :func:`path` (``size``, ``kwargs``) with the
+    constant orientation ``tilt_rotation(tilt, tilt_azimuth)``.
+    """
+    tilt = float(tilt)
+    if not np.isfinite(tilt) or not 0.0 <= tilt < 0.5 * np.pi:
+        raise ValueError(f"tilt must be in [0, pi/2) rad, got {tilt}")
+    s_arr = np.asarray(s, float)
+    if shape == "tilt_circle":
+        positions = np.broadcast_to(np.asarray(centre, float).reshape(3), s_arr.shape + (3,)).copy()
+        azimuth = tilt_azimuth + 2.0 * np.pi * np.mod(s_arr, 1.0)
+    else:
+        positions = path(shape, s_arr, centre, size, **kwargs)
+        azimuth = np.full(s_arr.shape, float(tilt_azimuth))
+    return positions, tilt_rotation(np.full(s_arr.shape, tilt), azimuth)
+
+
+def orientation_error(R_target, R) -> np.ndarray:
+    """Angle (rad, in [0, pi]) of ``R_target^T R`` for rotations (..., 3, 3): how far the achieved
+    orientation is from the target (scipy's rotation magnitude, accurate at small angles too)."""
+    from scipy.spatial.transform import Rotation
+
+    M = np.swapaxes(np.asarray(R_target, float), -1, -2) @ np.asarray(R, float)
+    return Rotation.from_matrix(M.reshape(-1, 3, 3)).magnitude().reshape(M.shape[:-2])
+
+
+def quaternion_rotation(q) -> np.ndarray:
+    """Rotation matrix (3, 3) of a quaternion (x, y, z, w), normalised; ValueError if it is not finite
+    or its norm is (numerically) zero."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(q, float).reshape(-1)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"quaternion must be 4 finite numbers (x, y, z, w), got {q.tolist()}")
+    if float(np.linalg.norm(q)) < 1e-9:
+        raise ValueError(f"quaternion has zero norm: {q.tolist()}")
+    return Rotation.from_quat(q).as_matrix()
