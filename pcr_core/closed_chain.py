@@ -345,6 +345,19 @@ class ParallelRobot:
         T = self.check_tensions(tensions, batch=True)
         return _batched_newton(self, self._guess_states(states, T.shape[0]), T)
 
+    def linearise(self, state, tensions) -> "StateSolution":
+        """The residual and its derivatives at a state (nx,) and tensions (9,) N, without solving:
+        a one-row StateSolution (iterations 0, ``converged`` if max |scaled r| <= tol, ``residual``
+        set). For methods that move state and tensions together (the tracking inverse)."""
+        x = np.array(state, dtype=float).reshape(1, -1)
+        T = np.array(tensions, dtype=float).reshape(1, -1)
+        nx = self.nx
+        r, jac, dT = np.empty((1, nx)), np.empty((1, nx, nx)), np.empty((1, nx, 9))
+        XA = np.empty((1, nx, 10))
+        norm = _linearise_kernel(x[0], T[0], self._model, self.row_scale, r[0], jac[0], dT[0], XA[0])
+        return StateSolution(x, np.array([norm <= self.tol]), np.zeros(1, dtype=np.int64),
+                             np.array([norm]), jac, dT, T, r, XA[:, :, :9], XA[:, :, 9])
+
     def equilibrium(self, sol: "StateSolution", i: int = 0, solve_time_s: float = 0.0) -> Equilibrium:
         """The Equilibrium of row i of a :class:`StateSolution`."""
         return self._equilibrium(sol, i, solve_time_s)
@@ -411,12 +424,17 @@ class StateSolution:
     jacobian: np.ndarray          # (N, nx, nx) dr/dx at the solution
     tension_jacobian: np.ndarray  # (N, nx, 9) dr/dT at the solution
     tensions: np.ndarray          # (N, 9) N
+    residual: np.ndarray = None   # (N, nx) unscaled residual (set by ParallelRobot.linearise)
+    state_tension_sensitivity: np.ndarray = None  # (N, nx, 9) dx/dT = -J^-1 dr/dT (linearise)
+    newton_step: np.ndarray = None  # (N, nx) -J^-1 r (linearise)
 
     def __len__(self):
         return self.x.shape[0]
 
     def sensitivity(self, i: int = 0) -> np.ndarray:
         """d(state)/d(tensions) (nx, 9) of row i (implicit function theorem: -J^-1 dr/dT)."""
+        if self.state_tension_sensitivity is not None:
+            return self.state_tension_sensitivity[i]
         return _sensitivity(self.jacobian[i], self.tension_jacobian[i])
 
 
@@ -718,3 +736,22 @@ def _sensitivities(JAC, DT, scale, n, out):
                     out[i, a, j] = dx[a]
         else:
             out[i] = -np.linalg.solve(JAC[i], DT[i])
+
+
+@njit(cache=True)
+def _linearise_kernel(x, T, model, scale, r, jac, dT, XA):
+    """Residual and Jacobians at (x, T), and XA = -jac^-1 [dT, r] (nx, 10); returns max |scaled r|."""
+    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
+    _chain_eval(x, T, model, r, jac, dT, True, _chain_workspace(n, nt, P))
+    nx = x.size
+    D = np.empty((1, nx, 10))
+    for a in range(nx):
+        for j in range(9):
+            D[0, a, j] = dT[a, j]
+        D[0, a, 9] = r[a]
+    out = np.empty((1, nx, 10))
+    J = np.empty((1, nx, nx))
+    J[0] = jac
+    _sensitivities(J, D, scale, n, out)
+    XA[:, :] = out[0]
+    return _max_abs_scaled(r, scale)

@@ -203,11 +203,23 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
     else:
         T = lo.copy()
     T = np.clip(T, lo, hi)
-    sol = robot.solve_state(T, x_state)
-    if not sol.converged[0]:                             # bad warm start: fall back to a cold solve
-        sol = robot.solve_state(T, None)
+    if tracking and B is not None and guess.converged and not guess.timed_out:
+        sol = None                                       # _track starts from the previous solution
+    else:
+        sol = robot.solve_state(T, x_state)
+        if not sol.converged[0]:                         # bad warm start: fall back to a cold solve
+            sol = robot.solve_state(T, None)
     nu0 = np.zeros(3 if R_star is None else 6)
-    if B is not None:                                    # tracking: the previous Hessian model
+    run = None
+    if B is not None and guess.converged and not guess.timed_out:
+        run = _track(robot, prob, guess, T)              # one KKT-Newton iteration per step
+    if run is not None:
+        pass
+    elif B is not None:                                  # tracking: the previous Hessian model
+        if sol is None:
+            sol = robot.solve_state(T, x_state)
+            if not sol.converged[0]:
+                sol = robot.solve_state(T, None)
         run = _sqp(robot, prob, _Run(T, sol, B, nu0), max_iter, refresh=4)
     else:
         # Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model
@@ -251,6 +263,60 @@ def _constraints(robot, prob: _Problem, sol, i=0):
     return S / L, e / L, float(phi[2]), dx_dT[lay.r][2].copy()
 
 
+def _track(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):
+    """Tracking step: Newton on the KKT system of equilibrium + target + least effort, moving the
+    state and the tensions together (no inner forward solve), the Lagrangian Hessian in tension
+    space modelled by the previous query's ``B``.
+
+    At (x, T): dx = -J^-1 r + X dT with X = -J^-1 dr/dT (one compiled linearisation: evaluation,
+    block factorisation, ten right-hand sides);
+    the bounded QP of :func:`_qp_step` on the linearised target S dT = e - dp(-J^-1 r) gives dT; then
+    x <- x (+) dx, T <- T + dT and the residual is re-linearised (one evaluation). A fixed point
+    has r = 0, p = p* and the KKT stationarity of the SQP, so the optimum is the SQP's. Starting at
+    the previous equilibrium the first iteration needs no evaluation (its Jacobians are kept).
+    Returns None (the caller falls back to the SQP) when the linearised target is out of reach,
+    the equilibrium residual does not decrease, or ``max_iter`` iterations do not converge.
+    """
+    lay, L = robot.layout, robot.leg_length
+    W, Tp, k = prob.cost.weights, prob.cost.pretension, prob.cost.twist_weight
+    eq = guess.equilibrium
+    if eq.jacobian is None:
+        return None
+    x, B = eq.state.copy(), guess.hessian
+    X, dxr = robot.state_sensitivity(eq.jacobian, eq.tension_jacobian), np.zeros(robot.nx)
+    res_norm, lin = 0.0, None
+    for it in range(max_iter + 1):
+        # X = dx/dT, dxr = -J^-1 r: the Newton correction of the equilibrium
+        S, e = X[lay.p], prob.p_star - x[lay.p] - dxr[lay.p]
+        if prob.R_star is not None:
+            S = np.vstack([S, X[lay.r] * L])
+            e = np.concatenate([e, (so3_log(prob.R_star @ so3_exp(x[lay.r]).T) - dxr[lay.r]) * L])
+        S, e = S / L, e / L
+        twist, twist_grad = float(x[lay.r][2] + dxr[lay.r][2]), X[lay.r][2].copy()
+        grad = W * (T - Tp) + k * twist * twist_grad
+        step, nu, feasible = _qp_step(B, grad, S, e, T, prob.lo, prob.hi)
+        if not feasible:
+            return None
+        size = np.max(np.abs(step))
+        err = float(np.linalg.norm(prob.p_star - x[lay.p]))
+        gain = -(grad @ step + 0.5 * step @ B @ step)
+        if lin is not None and res_norm <= robot.tol and err <= prob.tol and (
+                size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(T, twist), 1.0)):
+            return _Run(T, lin, B, nu, iterations=it, twist=twist, twist_grad=twist_grad,
+                        converged=True)
+        if it == max_iter or prob.out_of_time():
+            return None
+        T = np.clip(T + step, prob.lo, prob.hi)
+        x = robot.retract(x[None], (dxr + X @ step)[None], np.ones(1))[0]
+        lin = robot.linearise(x, T)
+        new_norm = float(lin.residual_norm[0])
+        if not np.isfinite(new_norm) or (it > 0 and new_norm > max(res_norm, robot.tol)):
+            return None
+        res_norm = new_norm
+        X, dxr = lin.state_tension_sensitivity[0], lin.newton_step[0]
+    return None
+
+
 def _twist_model(prob: _Problem, g):
     """Gauss-Newton Hessian of the twist penalty: k g g^T."""
     return prob.cost.twist_weight * np.outer(g, g)
@@ -287,7 +353,7 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         # minimises the remaining error), while the error does not decrease
         for _ in range(8):
             T_new = np.clip(run.T + step, prob.lo, prob.hi)
-            new = robot.solve_state(T_new, run.sol.x[0])
+            new = robot.solve_state(T_new, run.sol)      # first-order predictor start
             if new.converged[0]:
                 S_new, e_new, tw, tw_grad = _constraints(robot, prob, new)
                 if feasible or np.linalg.norm(e_new[:3]) < np.linalg.norm(e[:3]):

@@ -233,3 +233,35 @@ def test_time_budget_returns_best_so_far(robot, samples):
     roomy = robot.inverse(targets[5], max_time=60.0)
     assert roomy.reachable and not roomy.timed_out
     assert np.abs(roomy.tensions - free.tensions).max() < 1e-12
+
+
+def test_tracking_kkt_newton_equals_cold_sqp(robot, samples):
+    """Warm tracking queries (the KKT-Newton path, no inner forward solves) reach the same optimum
+    as cold SQP queries: tensions within 1e-6 N, the target met, the equilibrium converged."""
+    from pcr_core import inverse as inv
+
+    _, targets = samples
+    centre = targets[0]
+    th = np.linspace(0.0, 2.0 * np.pi, 9)[1:]
+    path = centre + 1.5e-3 * np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
+    prev = robot.inverse(centre)
+    lo, hi = robot.tension_bounds
+    prob = inv._Problem(path[0], None, EffortCost(), np.maximum(lo, 0.5), hi, 1e-9)
+    assert inv._track(robot, prob, prev, prev.tensions.copy()) is not None   # the fast path runs
+    for p in path:
+        prev = robot.inverse(p, guess=prev)
+        cold = robot.inverse(p)
+        assert prev.reachable and prev.converged and prev.error < 1e-8
+        assert np.abs(prev.tensions - cold.tensions).max() < 1e-6
+        assert np.linalg.norm(robot.solve(prev.tensions).position - p) < 1e-8
+
+
+def test_tracking_into_unreachable_target_flagged(robot, small_workspace, samples):
+    """A tracking query out of reach leaves the fast path and ends as the cold query does."""
+    _, targets = samples
+    prev = robot.inverse(targets[0])
+    far = targets[0] + np.array([0.08, 0.0, 0.0])
+    warm, cold = robot.inverse(far, guess=prev), robot.inverse(far)
+    assert not warm.reachable and not cold.reachable
+    assert in_bounds(robot, warm.tensions)
+    assert abs(warm.error - cold.error) < 1e-6
