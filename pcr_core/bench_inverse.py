@@ -24,7 +24,7 @@ def _stats(values, scale=1.0) -> dict:
 
 def fresh_targets(robot, workspace, n: int, seed: int, margin: float = 5e-4) -> np.ndarray:
     """n seeded targets (n, 3) uniform in the workspace hull shrunk by ``margin`` (m)."""
-    return workspace.sample(n, np.random.default_rng(seed), margin)
+    return workspace.sample(n, np.random.default_rng(seed), margin=-margin)
 
 
 def resimulated_error(robot, targets, tensions) -> np.ndarray:
@@ -35,9 +35,9 @@ def resimulated_error(robot, targets, tensions) -> np.ndarray:
 
 
 def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -> dict:
-    from pcr_core.workspace import compute_workspace, load_default_workspace
+    from pcr_core.workspace import ReachableWorkspace
 
-    ws = load_default_workspace(robot) or compute_workspace(robot)
+    ws = ReachableWorkspace.load_or_compute(robot)
     targets = fresh_targets(robot, ws, n, seed)
     robot.inverse(targets[0])                                   # JIT warm-up
     out = {"n_targets": int(n), "seed": int(seed), "targets": TARGETS, "methods": {}}

@@ -5,18 +5,13 @@ Paper mode: ``n`` samples of nine tensions drawn uniformly in ``robot.tension_bo
 carry ``converged = False`` and are counted in the summary (training uses converged rows only).
 
 Inverse mode: ``n`` targets drawn uniformly inside the reachable workspace (its hull shrunk by
-``INVERSE_MARGIN``; :mod:`pcr_core.workspace`), each labelled with the least-effort tensions of the
+``INVERSE_INSET``; :mod:`pcr_core.workspace`), each labelled with the least-effort tensions of the
 physics inverse (``robot.inverse``), so that every sample is the effort-optimal tension vector for
 its position; ``converged`` is True where the inverse reached the target, ``residual_norm`` holds the
 position error (m).
 
-On disk (a directory, readable with numpy + json alone)::
-
-    DIR/manifest.json          spec (n, seed, chunk size, robot fingerprint, bounds) + finished chunks
-    DIR/chunks/chunk_00000.npz tensions (m, 9) N, positions (m, 3) m, rotations (m, 3, 3),
-                               converged (m,) bool, iterations (m,) int64, residual_norm (m,)
-    DIR/metadata.json          written when complete: robot description + config, preset, seed,
-                               bounds, code version, timings, counts, dataset fingerprint
+On disk: a directory of chunk files, a manifest and a metadata record (:mod:`pcr_core.dataset_file`,
+which also reads it back: ``load_dataset``).
 
 Reproducibility: chunk ``i`` (rows ``i*chunk_size ...``) draws its tensions from
 ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(i,)))`` (= ``SeedSequence(seed).spawn(k)[i]``),
@@ -28,133 +23,28 @@ same command reuses every chunk listed in the manifest whose checksum matches.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import hashlib
-import json
-import math
 import os
-import subprocess
 import time
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from pcr_core.dataset_file import (ARRAY_NAMES, DATASET_FORMAT, DATASET_FORMAT_VERSION, Dataset,  # noqa: F401
+                                   chunk_filename, chunk_ranges, dataset_fingerprint, load_arrays,
+                                   load_dataset)
 from pcr_core.errors import PCRInputError
+from pcr_core.io import code_version, file_sha256, read_json, read_npz, write_json, write_npz
+from pcr_core.tensions import N_TENSIONS, uniform_tensions
 
-DATASET_FORMAT = "pcr_dataset"
-DATASET_FORMAT_VERSION = 1
 DEFAULT_N = 2000
 DEFAULT_CHUNK_SIZE = 250
 DEFAULT_PRESET = "accurate"
-#: Arrays of a chunk, in file order.
-ARRAY_NAMES = ("tensions", "positions", "rotations", "converged", "iterations", "residual_norm")
-MODES = ("paper", "inverse")
+#: how the samples are made (``pcr generate --mode``)
+DATASET_MODES = ("paper", "inverse")
 #: inverse mode: targets are drawn this far (m) inside the reachable-workspace hull (the convex
 #: hull overestimates the slightly non-convex set near its bottom faces by up to ~0.3 mm)
-INVERSE_MARGIN = 5e-4
-
-
-# --------------------------------------------------------------------------------------------- io
-def write_npz(path, arrays: dict) -> str:
-    """Write ``arrays`` as an uncompressed ``.npz`` deterministically and atomically.
-
-    Fixed zip timestamps and entry order make equal arrays give byte-identical files. Written to a
-    temporary name then ``os.replace``d, so a kill never leaves a half file under ``path``.
-    Returns the sha256 of the file.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
-        for name, arr in arrays.items():
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.external_attr = 0o644 << 16
-            with zf.open(info, "w", force_zip64=True) as fh:
-                np.lib.format.write_array(fh, np.ascontiguousarray(arr), allow_pickle=False)
-    digest = file_sha256(tmp)
-    os.replace(tmp, path)
-    return digest
-
-
-def read_npz(path, names=None) -> dict:
-    """Read a ``.npz`` without pickles; any unreadable/corrupt/truncated file -> PCRInputError."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            keys = list(data.files) if names is None else list(names)
-            missing = [k for k in keys if k not in data.files]
-            if missing:
-                raise PCRInputError(f"{path}: missing arrays {missing}")
-            return {k: np.asarray(data[k]) for k in keys}
-    except PCRInputError:
-        raise
-    except FileNotFoundError:
-        raise PCRInputError(f"{path}: no such file") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise PCRInputError(f"{path}: corrupt or truncated .npz file ({type(exc).__name__}: {exc})") from None
-
-
-def write_json(path, obj) -> None:
-    """Atomic JSON write (sorted keys, indented)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
-
-
-def read_json(path) -> dict:
-    path = Path(path)
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise PCRInputError(f"{path}: no such file") from None
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise PCRInputError(f"{path}: unreadable JSON ({exc})") from None
-
-
-def file_sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def arrays_fingerprint(arrays: dict, names=ARRAY_NAMES) -> str:
-    """sha256 over name, dtype, shape and bytes of each array (independent of chunking)."""
-    h = hashlib.sha256()
-    for name in names:
-        a = np.ascontiguousarray(arrays[name])
-        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def code_version() -> dict:
-    """Package version and, when run from a git checkout, the commit (+ dirty flag)."""
-    out = {"package": None, "git_commit": None, "git_dirty": None}
-    try:
-        from importlib.metadata import PackageNotFoundError, version
-
-        try:
-            out["package"] = version("pcr_ros")
-        except PackageNotFoundError:
-            pass
-    except ImportError:  # pragma: no cover
-        pass
-    root = Path(__file__).resolve().parent.parent
-    if (root / ".git").exists():
-        try:
-            commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                                    text=True, timeout=5)
-            if commit.returncode == 0:
-                out["git_commit"] = commit.stdout.strip()
-                dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "pcr_core"],
-                                       capture_output=True, text=True, timeout=5)
-                out["git_dirty"] = bool(dirty.stdout.strip()) if dirty.returncode == 0 else None
-        except (OSError, subprocess.SubprocessError):
-            pass
-    return out
+INVERSE_INSET = 5e-4
 
 
 # ---------------------------------------------------------------------------------------- chunks
@@ -165,10 +55,7 @@ def chunk_seed(seed: int, index: int) -> np.random.SeedSequence:
 
 def chunk_tensions(seed: int, index: int, size: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """(size, 9) tensions (N), uniform in [lo, hi] per tendon, for chunk ``index``."""
-    rng = np.random.default_rng(chunk_seed(seed, index))
-    lo = np.asarray(lo, float)
-    hi = np.asarray(hi, float)
-    return lo + (hi - lo) * rng.random((int(size), lo.shape[0]))
+    return uniform_tensions(lo, hi, size, np.random.default_rng(chunk_seed(seed, index)))
 
 
 def solve_chunk(robot, index: int, size: int, seed: int, lo, hi) -> dict:
@@ -194,10 +81,10 @@ def inverse_chunk(robot, index: int, size: int, seed: int, lo, hi, workspace=Non
     """Worker task of the inverse mode: targets uniform in the workspace hull, physics labels."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(chunk_seed(seed, index))
-    targets = workspace.sample(size, rng, INVERSE_MARGIN, batch=4 * size)
+    targets = workspace.sample(size, rng, margin=-INVERSE_INSET, batch=4 * size)
     rows = [robot.inverse(p) for p in targets]
     arrays = {
-        "tensions": np.array([r.tensions for r in rows]).reshape(size, 9),
+        "tensions": np.array([r.tensions for r in rows]).reshape(size, N_TENSIONS),
         "positions": np.array([r.position for r in rows]).reshape(size, 3),
         "rotations": np.array([r.rotation for r in rows]).reshape(size, 3, 3),
         "converged": np.array([r.reachable and r.converged for r in rows], dtype=bool).reshape(size),
@@ -205,15 +92,6 @@ def inverse_chunk(robot, index: int, size: int, seed: int, lo, hi, workspace=Non
         "residual_norm": np.array([r.error for r in rows], dtype=np.float64).reshape(size),
     }
     return {"index": int(index), "arrays": arrays, "time_s": time.perf_counter() - t0, "pid": os.getpid()}
-
-
-def chunk_ranges(n: int, chunk_size: int) -> list:
-    """[(index, start, stop)] covering range(n)."""
-    return [(i, s, min(n, s + chunk_size)) for i, s in enumerate(range(0, n, chunk_size))]
-
-
-def chunk_filename(index: int) -> str:
-    return f"chunks/chunk_{index:05d}.npz"
 
 
 # ----------------------------------------------------------------------------------------- spec
@@ -381,25 +259,21 @@ def _adopt_orphans(out, spec, done, lo, hi) -> dict:
     return adopted
 
 
-def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset: str = DEFAULT_PRESET,
-                     chunk_size: int = DEFAULT_CHUNK_SIZE, workers=None, scheduler=None,
-                     mode: str = "paper", progress: bool = True) -> GenerationSummary:
-    """Generate (or resume) a dataset in directory ``out``. See the module docstring."""
-    if mode not in MODES:
-        raise PCRInputError(f"dataset mode {mode!r} is not available; choose one of {MODES}")
+def _check_request(n, chunk_size, mode):
+    if mode not in DATASET_MODES:
+        raise PCRInputError(f"dataset mode {mode!r} is not available; choose one of {DATASET_MODES}")
     n, chunk_size = int(n), int(chunk_size)
     if n < 1:
         raise PCRInputError(f"--n must be >= 1, got {n}")
     if chunk_size < 1:
         raise PCRInputError(f"--chunk-size must be >= 1, got {chunk_size}")
-    if robot is None:
-        from pcr_core import ParallelRobot
+    return n, chunk_size
 
-        robot = ParallelRobot.from_preset(preset)
-    out = Path(out)
-    spec, robot_record = _spec(robot, preset, n, seed, chunk_size, mode)
-    lo = np.asarray(spec["tension_bounds"]["lo"])
-    hi = np.asarray(spec["tension_bounds"]["hi"])
+
+def _reusable_chunks(out, spec, lo, hi) -> dict:
+    """Chunks of an earlier run of the same command in ``out`` that can be kept: listed in its
+    manifest with a matching checksum, or (paper mode) verified orphans. A manifest with other
+    settings is refused. Leftover temporary files are removed."""
     manifest_path = out / "manifest.json"
     done = {}
     if manifest_path.exists():
@@ -414,172 +288,128 @@ def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset:
             if f.exists() and file_sha256(f) == rec["sha256"]:
                 done[int(key)] = rec
     (out / "chunks").mkdir(parents=True, exist_ok=True)
-    if mode == "paper":  # chunk files written after the last manifest update (kill in between)
+    if spec["mode"] == "paper":  # chunk files written after the last manifest update (kill in between)
         done.update(_adopt_orphans(out, spec, done, lo, hi))
     for stale in (out / "chunks").glob(".*.tmp"):
         stale.unlink(missing_ok=True)
-    manifest = {"spec": spec, "chunks": {str(k): v for k, v in sorted(done.items())}, "complete": False}
-    write_json(manifest_path, manifest)
+    return done
 
-    ranges = chunk_ranges(n, chunk_size)
-    todo = [(i, s, e) for i, s, e in ranges if i not in done]
-    reused = len(ranges) - len(todo)
-    t0 = time.perf_counter()
-    desc, n_workers = "none", None
-    if todo:
-        from tqdm import tqdm
 
-        executor, close, desc, n_workers = open_executor(workers, scheduler)
-        bar = tqdm(total=n, initial=sum(done[i]["n"] for i in done), unit="sample", desc="pcr generate",
-                   disable=not progress, dynamic_ncols=True)
-        try:
-            if mode == "inverse":
-                from pcr_core.workspace import compute_workspace, load_default_workspace
+def _chunk_tasks(robot, spec, todo, lo, hi) -> list:
+    """(function, args) of every chunk still to compute."""
+    if spec["mode"] == "inverse":
+        from pcr_core.workspace import ReachableWorkspace
 
-                ws = load_default_workspace(robot) or compute_workspace(robot)
-                tasks = [(inverse_chunk, (robot, i, e - s, spec["seed"], lo, hi, ws)) for i, s, e in todo]
-            else:
-                tasks = [(solve_chunk, (robot, i, e - s, spec["seed"], lo, hi)) for i, s, e in todo]
-            n_bad = sum(c["n"] - c["n_converged"] for c in manifest["chunks"].values())
-            last_write = time.perf_counter()
-            for res in _results_as_completed(executor, tasks):
-                i = res["index"]
-                arrays = res["arrays"]
-                digest = write_npz(out / chunk_filename(i), arrays)
-                rec = {
-                    "file": chunk_filename(i),
-                    "sha256": digest,
-                    "n": int(arrays["tensions"].shape[0]),
-                    "n_converged": int(arrays["converged"].sum()),
-                    "time_s": float(res["time_s"]),
-                }
-                manifest["chunks"][str(i)] = rec
-                n_bad += rec["n"] - rec["n_converged"]
-                if time.perf_counter() - last_write >= MANIFEST_INTERVAL_S:
-                    _write_manifest(manifest_path, manifest)
-                    last_write = time.perf_counter()
-                bar.update(rec["n"])
-                bar.set_postfix(nonconverged=n_bad)
-        finally:
-            bar.close()
-            close()
-            _write_manifest(manifest_path, manifest)
-    wall = time.perf_counter() - t0
+        ws = ReachableWorkspace.load_or_compute(robot)
+        return [(inverse_chunk, (robot, i, e - s, spec["seed"], lo, hi, ws)) for i, s, e in todo]
+    return [(solve_chunk, (robot, i, e - s, spec["seed"], lo, hi)) for i, s, e in todo]
 
-    data = load_arrays(out, manifest)
+
+def _compute_chunks(out, manifest, tasks, n, workers, scheduler, progress):
+    """Run ``tasks`` on the executor, saving each chunk and its manifest record as it finishes.
+    -> (executor description, number of workers)."""
+    from tqdm import tqdm
+
+    manifest_path = out / "manifest.json"
+    executor, close, desc, n_workers = open_executor(workers, scheduler)
+    done_n = sum(c["n"] for c in manifest["chunks"].values())
+    bar = tqdm(total=n, initial=done_n, unit="sample", desc="pcr generate", disable=not progress,
+               dynamic_ncols=True)
+    try:
+        n_bad = sum(c["n"] - c["n_converged"] for c in manifest["chunks"].values())
+        last_write = time.perf_counter()
+        for res in _results_as_completed(executor, tasks):
+            i = res["index"]
+            arrays = res["arrays"]
+            digest = write_npz(out / chunk_filename(i), arrays)
+            rec = {
+                "file": chunk_filename(i),
+                "sha256": digest,
+                "n": int(arrays["tensions"].shape[0]),
+                "n_converged": int(arrays["converged"].sum()),
+                "time_s": float(res["time_s"]),
+            }
+            manifest["chunks"][str(i)] = rec
+            n_bad += rec["n"] - rec["n_converged"]
+            if time.perf_counter() - last_write >= MANIFEST_INTERVAL_S:
+                _write_manifest(manifest_path, manifest)
+                last_write = time.perf_counter()
+            bar.update(rec["n"])
+            bar.set_postfix(nonconverged=n_bad)
+    finally:
+        bar.close()
+        close()
+        _write_manifest(manifest_path, manifest)
+    return desc, n_workers
+
+
+def _metadata(spec, robot_record, data, chunk_recs, n, wall, computed, reused, desc, n_workers) -> dict:
+    """The ``metadata.json`` record of a complete dataset."""
     n_conv = int(data["converged"].sum())
-    chunk_recs = manifest["chunks"].values()
-    metadata = {
+    solve_total = float(sum(c.get("time_s") or 0.0 for c in chunk_recs))
+    return {
         "spec": spec,
         "robot": robot_record,
         "summary": {
             "n": n,
             "n_converged": n_conv,
             "n_nonconverged": n - n_conv,
-            "fingerprint": arrays_fingerprint(data),
+            "fingerprint": dataset_fingerprint(data),
             "iterations_mean": float(data["iterations"].mean()),
             "iterations_max": int(data["iterations"].max()),
         },
         "timings": {
             "wall_time_s_this_run": wall,
-            "chunks_computed_this_run": len(todo),
+            "chunks_computed_this_run": computed,
             "chunks_reused_this_run": reused,
-            "solve_time_s_total": float(sum(c.get("time_s") or 0.0 for c in chunk_recs)),
-            "solve_time_s_per_sample": float(sum(c.get("time_s") or 0.0 for c in chunk_recs) / n),
+            "solve_time_s_total": solve_total,
+            "solve_time_s_per_sample": solve_total / n,
             "executor": desc,
             "workers": n_workers,
         },
         "code_version": code_version(),
         "created_unix": time.time(),
     }
+
+
+def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset: str = DEFAULT_PRESET,
+                     chunk_size: int = DEFAULT_CHUNK_SIZE, workers=None, scheduler=None,
+                     mode: str = "paper", progress: bool = True) -> GenerationSummary:
+    """Generate (or resume) a dataset in directory ``out``. See the module docstring."""
+    n, chunk_size = _check_request(n, chunk_size, mode)
+    if robot is None:
+        from pcr_core import ParallelRobot
+
+        robot = ParallelRobot.from_preset(preset)
+    out = Path(out)
+    spec, robot_record = _spec(robot, preset, n, seed, chunk_size, mode)
+    lo = np.asarray(spec["tension_bounds"]["lo"])
+    hi = np.asarray(spec["tension_bounds"]["hi"])
+    done = _reusable_chunks(out, spec, lo, hi)
+    manifest_path = out / "manifest.json"
+    manifest = {"spec": spec, "chunks": {str(k): v for k, v in sorted(done.items())}, "complete": False}
+    write_json(manifest_path, manifest)
+
+    ranges = chunk_ranges(n, chunk_size)
+    todo = [(i, s, e) for i, s, e in ranges if i not in done]
+    t0 = time.perf_counter()
+    desc, n_workers = "none", None
+    if todo:
+        desc, n_workers = _compute_chunks(out, manifest, _chunk_tasks(robot, spec, todo, lo, hi), n, workers,
+                                          scheduler, progress)
+    wall = time.perf_counter() - t0
+
+    data = load_arrays(out, manifest)
+    metadata = _metadata(spec, robot_record, data, manifest["chunks"].values(), n, wall, len(todo),
+                         len(ranges) - len(todo), desc, n_workers)
     write_json(out / "metadata.json", metadata)
     manifest["complete"] = True
     manifest["fingerprint"] = metadata["summary"]["fingerprint"]
     write_json(manifest_path, manifest)
+    summary = metadata["summary"]
     return GenerationSummary(
-        out=str(out), n=n, n_converged=n_conv, n_nonconverged=n - n_conv, n_chunks=len(ranges),
-        chunks_computed=len(todo), chunks_reused=reused, fingerprint=metadata["summary"]["fingerprint"],
-        wall_time_s=wall, executor=desc, workers=n_workers, metadata=metadata,
+        out=str(out), n=n, n_converged=summary["n_converged"], n_nonconverged=summary["n_nonconverged"],
+        n_chunks=len(ranges), chunks_computed=len(todo), chunks_reused=len(ranges) - len(todo),
+        fingerprint=summary["fingerprint"], wall_time_s=wall, executor=desc, workers=n_workers,
+        metadata=metadata,
     )
-
-
-# ----------------------------------------------------------------------------------------- load
-def load_arrays(out, manifest=None) -> dict:
-    """Concatenate all chunks of a dataset directory (checksums verified)."""
-    out = Path(out)
-    manifest = manifest or read_json(out / "manifest.json")
-    spec = manifest.get("spec", {})
-    if spec.get("format") != DATASET_FORMAT:
-        raise PCRInputError(f"{out}: not a pcr dataset (manifest format {spec.get('format')!r})")
-    ranges = chunk_ranges(int(spec["n"]), int(spec["chunk_size"]))
-    missing = [i for i, _, _ in ranges if str(i) not in manifest.get("chunks", {})]
-    if missing:
-        raise PCRInputError(
-            f"{out}: dataset incomplete ({len(ranges) - len(missing)} of {len(ranges)} chunks); "
-            "re-run the same `pcr generate` command to resume")
-    parts = {k: [] for k in ARRAY_NAMES}
-    for i, s, e in ranges:
-        rec = manifest["chunks"][str(i)]
-        f = out / rec["file"]
-        if not f.exists():
-            raise PCRInputError(f"{f}: chunk file missing; re-run `pcr generate` to recompute it")
-        if file_sha256(f) != rec["sha256"]:
-            raise PCRInputError(f"{f}: checksum mismatch (corrupt chunk); delete it and re-run `pcr generate`")
-        arrs = read_npz(f, ARRAY_NAMES)
-        if arrs["tensions"].shape[0] != e - s:
-            raise PCRInputError(f"{f}: expected {e - s} rows, found {arrs['tensions'].shape[0]}")
-        for k in ARRAY_NAMES:
-            parts[k].append(arrs[k])
-    return {k: np.concatenate(v, axis=0) for k, v in parts.items()}
-
-
-@dataclass
-class Dataset:
-    """A loaded dataset: arrays (see ``ARRAY_NAMES``) + its metadata record."""
-
-    path: str
-    arrays: dict
-    metadata: dict
-
-    @property
-    def n(self) -> int:
-        return int(self.arrays["tensions"].shape[0])
-
-    @property
-    def fingerprint(self) -> str:
-        return self.metadata["summary"]["fingerprint"]
-
-    @property
-    def robot_fingerprint(self) -> str:
-        return self.metadata["spec"]["robot_fingerprint"]
-
-    @property
-    def tension_bounds(self):
-        tb = self.metadata["spec"]["tension_bounds"]
-        return np.asarray(tb["lo"], float), np.asarray(tb["hi"], float)
-
-    def __getattr__(self, name):
-        arrays = self.__dict__.get("arrays", {})
-        if name in arrays:
-            return arrays[name]
-        raise AttributeError(name)
-
-
-def load_dataset(path) -> Dataset:
-    """Load a complete dataset directory written by ``generate_dataset`` (``pcr generate``)."""
-    path = Path(path)
-    if not path.is_dir():
-        raise PCRInputError(f"{path}: not a dataset directory (expected manifest.json + chunks/)")
-    manifest = read_json(path / "manifest.json")
-    if not manifest.get("complete"):
-        raise PCRInputError(f"{path}: dataset incomplete; re-run the same `pcr generate` command to resume")
-    arrays = load_arrays(path, manifest)
-    metadata = read_json(path / "metadata.json")
-    fp = arrays_fingerprint(arrays)
-    if fp != metadata.get("summary", {}).get("fingerprint"):
-        raise PCRInputError(f"{path}: arrays do not match the fingerprint in metadata.json")
-    return Dataset(str(path), arrays, metadata)
-
-
-def chunk_count(n: int, chunk_size: int) -> int:
-    return int(math.ceil(n / chunk_size))

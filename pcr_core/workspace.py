@@ -10,6 +10,10 @@ The set of equilibrium platform positions over the tension box is estimated from
 then the convex hull of all positions (scipy.spatial). The hull is exact on its support points; a
 non-convex dent in the true set would be covered by it, so "inside the hull" is a fast pre-check
 and the physics inverse has the final word (it reports ``reachable``).
+
+Margin convention (the same as the ANN's :class:`pcr_core.learning.workspace.TrainingDomain`):
+``signed_distance`` is < 0 inside the hull; a point is inside "with margin m" where its signed
+distance is <= m, so m > 0 grows the hull (a tolerance) and m < 0 shrinks it (draws strictly inside).
 """
 from __future__ import annotations
 
@@ -21,10 +25,11 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from pcr_core.errors import PCRInputError
+from pcr_core.tensions import PRETENSION_N
 
 FORMAT = "pcr-workspace-1"
 #: default lower tension bound of the workspace: the inverse's pretension floor (N)
-DEFAULT_MIN_TENSION = 0.5
+DEFAULT_MIN_TENSION = PRETENSION_N
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -36,8 +41,8 @@ def fibonacci_sphere(n: int) -> np.ndarray:
 
 
 @dataclass
-class Workspace:
-    """Convex-hull model of the reachable platform positions (m, base frame)."""
+class ReachableWorkspace:
+    """Convex-hull model of the platform positions the robot can reach (m, base frame)."""
 
     points: np.ndarray          # (M, 3) sampled equilibrium positions
     tensions: np.ndarray        # (M, 9) their tensions
@@ -71,15 +76,15 @@ class Workspace:
         eq = self.hull.equations                         # unit normals n, offsets c: n.p + c <= 0
         return (p @ eq[:, :3].T + eq[:, 3]).max(axis=1)
 
-    def contains(self, p, margin: float = 0.0) -> np.ndarray:
-        """True where p lies inside the hull shrunk by ``margin`` (m). p (3,) or (N, 3)."""
+    def contains(self, p, *, margin: float = 0.0) -> np.ndarray:
+        """True where p lies inside the hull grown by ``margin`` (m; < 0 shrinks it). p (3,) or (N, 3)."""
         d = self.signed_distance(p)
-        out = d <= -margin
+        out = d <= margin
         return out[0] if np.ndim(p) == 1 else out
 
-    def sample(self, n: int, rng: np.random.Generator, margin: float = 0.0, batch: int | None = None):
-        """n points (n, 3) uniform inside the hull shrunk by ``margin`` (m): rejection sampling in the
-        bounding box, ``batch`` candidates per round (default 8 n)."""
+    def sample(self, n: int, rng: np.random.Generator, *, margin: float = 0.0, batch: int | None = None):
+        """n points (n, 3) uniform inside the hull grown by ``margin`` (m; < 0 to stay that far
+        inside): rejection sampling in the bounding box, ``batch`` candidates per round (default 8 n)."""
         lo, hi = self.bounds
         batch = int(batch or 8 * n)
         out = np.empty((0, 3))
@@ -101,7 +106,7 @@ class Workspace:
         return path
 
     @classmethod
-    def load(cls, path, robot=None) -> "Workspace":
+    def load(cls, path, robot=None) -> "ReachableWorkspace":
         """Load a saved workspace; with ``robot`` its fingerprint must match."""
         path = Path(path)
         try:
@@ -116,6 +121,16 @@ class Workspace:
             raise PCRInputError(f"workspace {path} was computed for another robot "
                                 f"(fingerprint {ws.fingerprint[:12]}, robot {robot.fingerprint()[:12]})")
         return ws
+
+    @classmethod
+    def load_or_compute(cls, robot, **options) -> "ReachableWorkspace":
+        """The shipped workspace if it belongs to ``robot``, else :func:`compute_workspace` (robot,
+        ``options``)."""
+        return load_default_workspace(robot) or compute_workspace(robot, **options)
+
+
+#: Deprecated name of :class:`ReachableWorkspace` (kept until every branch uses the new name).
+Workspace = ReachableWorkspace
 
 
 def tension_box(robot, min_tension=None):
@@ -143,7 +158,7 @@ def support_tensions(robot, directions: np.ndarray, lo, hi, max_iter: int = 8) -
 
 
 def compute_workspace(robot, n_directions: int = 400, n_random: int = 4000, seed: int = 0,
-                      min_tension=DEFAULT_MIN_TENSION, progress: bool = False) -> Workspace:
+                      min_tension=DEFAULT_MIN_TENSION, progress: bool = False) -> ReachableWorkspace:
     """Sample the reachable set and build its hull (see the module docstring).
 
     ``min_tension`` (N, default: the inverse's pretension) raises the lower tension bound; pass
@@ -167,25 +182,25 @@ def compute_workspace(robot, n_directions: int = 400, n_random: int = 4000, seed
     meta = {"n_directions": int(n_directions), "n_random": int(n_random), "seed": int(seed),
             "non_converged": int((~ok).sum()), "tension_box_N": [float(lo[0]), float(hi[0])],
             "preset": robot.config.name}
-    return Workspace(pos[ok], T[ok], robot.fingerprint(), meta)
+    return ReachableWorkspace(pos[ok], T[ok], robot.fingerprint(), meta)
 
 
 def default_workspace_path() -> Path:
     return Path(__file__).resolve().parent / "models" / "workspace_default.npz"
 
 
-def load_default_workspace(robot) -> Workspace | None:
+def load_default_workspace(robot) -> ReachableWorkspace | None:
     """The shipped workspace of the default robot, or None if the robot differs / it is missing."""
     path = default_workspace_path()
     if not path.exists():
         return None
     try:
-        return Workspace.load(path, robot)
+        return ReachableWorkspace.load(path, robot)
     except PCRInputError:
         return None
 
 
-def plot_workspace(ws: Workspace, path, n_slices: int = 3) -> Path:
+def plot_workspace(ws: ReachableWorkspace, path, n_slices: int = 3) -> Path:
     """3-D view of the hull and x-y slices at several heights (PNG)."""
     import matplotlib
     matplotlib.use("Agg")

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from pcr_core import ParallelRobot, RobotConfig
-from pcr_core.dataset import (ARRAY_NAMES, chunk_seed, chunk_tensions, file_sha256, generate_dataset,
-                              load_dataset)
+from pcr_core.dataset import chunk_seed, chunk_tensions, generate_dataset
+from pcr_core.dataset_file import ARRAY_NAMES, load_dataset
+from pcr_core.io import file_sha256
 from pcr_core.errors import PCRInputError
 
 REPO = Path(__file__).resolve().parent.parent

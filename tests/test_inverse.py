@@ -156,7 +156,7 @@ def test_bad_options_raise(robot):
 
 def test_workspace_contains_its_samples_and_round_trips(robot, small_workspace, tmp_path):
     ws = small_workspace
-    assert ws.contains(ws.points, margin=-1e-9).all()
+    assert ws.contains(ws.points, margin=1e-9).all()
     assert ws.volume > 0
     lo, hi = ws.bounds
     assert np.all(lo < hi)

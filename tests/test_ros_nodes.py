@@ -332,7 +332,7 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
     centre = 0.5 * (lo + hi)
     outside = [centre + [0.0, 0.0, 0.004 + (hi[2] - lo[2])], centre + [0.02 + (hi[0] - lo[0]), 0.0, 0.0],
                centre + [0.0, -0.02 - (hi[1] - lo[1]), 0.0]]
-    assert not ws.contains(np.array(outside), margin=-1e-3).any()
+    assert not ws.contains(np.array(outside), margin=1e-3).any()
     ns = "/inv_ws"
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
                                               "diagnostics_period": 0.2}, namespace=ns) as node:

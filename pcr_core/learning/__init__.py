@@ -4,7 +4,8 @@ Modules, one concept each:
 
 - ``architecture``: layer sizes + activations (``Architecture``) and the numpy forward pass.
 - ``normalization``: per-feature affine scaling of inputs and outputs (``Normalization``).
-- ``workspace``: the training workspace (bounding box + convex hull) used to flag extrapolation.
+- ``workspace``: the training domain (``TrainingDomain``: bounding box + convex hull of the training
+  positions) used to flag extrapolation.
 - ``split``: the seeded 70 / 15 / 15 train / validation / test split.
 - ``network``: the torch ``nn.Module`` for an ``Architecture`` (the only torch user with ``training``).
 - ``training``: the training loop with early stopping (``train_model``).

@@ -132,7 +132,7 @@ def time_paper_style(model, robot, tensions: np.ndarray, targets: np.ndarray) ->
 
 def in_domain_targets(model, n: int, seed: int = 0) -> np.ndarray:
     """(n, 3) targets around the centre of the model's training domain (the middle 20% of its box)."""
-    dom = model.workspace
+    dom = model.domain
     rng = np.random.default_rng(seed)
     centre = 0.5 * (dom.lo + dom.hi)
     return centre + 0.2 * (dom.hi - dom.lo) * (rng.random((int(n), 3)) - 0.5)

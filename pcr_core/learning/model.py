@@ -9,8 +9,8 @@ folded into the first and last layers, run in one compiled numba call for a sing
 - Outputs are clipped to the model's tension bounds (the robot's ``tension_bounds``), so a
   prediction is always a valid command.
 - NaN/inf, wrong shape or non-numeric targets raise ``PCRInputError``.
-- Targets outside the training workspace (convex hull of the training positions + a 0.5 mm margin,
-  see ``workspace``) are *not* silently extrapolated: by default ``predict`` raises
+- Targets outside the training domain (convex hull of the training positions + a 0.5 mm margin,
+  ``InverseModel.domain``, :class:`~pcr_core.learning.workspace.TrainingDomain`) are *not* silently extrapolated: by default ``predict`` raises
   ``OutsideWorkspaceError`` (a ``PCRInputError``). With ``outside="allow"`` it predicts anyway and
   ``return_info=True`` reports the flag per target; ``in_workspace(target)`` tests without predicting.
 """
@@ -26,7 +26,7 @@ from pcr_core.learning.architecture import Architecture, forward_numpy
 from pcr_core.learning.kernels import hull_distances, pack, predict_one
 from pcr_core.learning.model_file import load_model_file, resolve_model_path
 from pcr_core.learning.normalization import Normalization
-from pcr_core.learning.workspace import Workspace
+from pcr_core.learning.workspace import TrainingDomain
 
 
 class OutsideWorkspaceError(PCRInputError):
@@ -78,14 +78,15 @@ class InverseModel:
     """Trained inverse statics ANN (see module docstring). Build with ``InverseModel.load``."""
 
     def __init__(self, weights, biases, architecture: Architecture, input_norm: Normalization,
-                 output_norm: Normalization, tension_lo, tension_hi, workspace: Workspace,
+                 output_norm: Normalization, tension_lo, tension_hi, domain: TrainingDomain,
                  metadata: dict | None = None, path=None):
         self.architecture = architecture
         self.input_norm = input_norm
         self.output_norm = output_norm
         self.tension_lo = np.asarray(tension_lo, float).copy()
         self.tension_hi = np.asarray(tension_hi, float).copy()
-        self.workspace = workspace
+        #: the training domain: where the model has seen data (targets outside it are extrapolation)
+        self.domain = domain
         self.metadata = dict(metadata or {})
         self.path = None if path is None else str(path)
         self.weights = [np.asarray(w, float) for w in weights]
@@ -104,16 +105,21 @@ class InverseModel:
         self._wt = [np.ascontiguousarray(w.T) for w in ws]  # (in, out): batch X @ W^T
         self._b = bs
         self._acts = [_INPLACE[a] for a in architecture.layer_activations]
-        self._ws_n = workspace.normals
-        self._ws_d = workspace.offsets
+        self._ws_n = domain.normals
+        self._ws_d = domain.offsets
         # single-query path: one compiled call (hull test + forward + clip), see ``kernels``
         self._kp, self._kmeta = pack(ws, bs, architecture.layer_activations, self._ws_n, self._ws_d,
                                      self.tension_lo, self.tension_hi)
         self._n_out = architecture.n_outputs
-        centre = np.ascontiguousarray(0.5 * (workspace.lo + workspace.hi))
+        centre = np.ascontiguousarray(0.5 * (domain.lo + domain.hi))
         # compile / load the cached kernels now, not on the first query
         predict_one(centre, self._kp, self._kmeta, np.empty(self._n_out))
         hull_distances(np.ascontiguousarray(centre[:, None]), self._ws_n, self._ws_d, np.empty(1))
+
+    @property
+    def workspace(self) -> TrainingDomain:
+        """Deprecated name of :attr:`domain` (kept until every branch uses the new name)."""
+        return self.domain
 
     # ------------------------------------------------------------------------------ construction
     @classmethod
@@ -130,7 +136,7 @@ class InverseModel:
             out_norm = Normalization.from_dict(meta["output_normalization"])
             lo = np.asarray(meta["tension_bounds"]["lo"], float)
             hi = np.asarray(meta["tension_bounds"]["hi"], float)
-            ws = Workspace.from_record(meta["workspace"], arrays)
+            ws = TrainingDomain.from_record(meta["workspace"], arrays)
         except (KeyError, TypeError) as exc:
             raise PCRInputError(f"{p}: incomplete model metadata ({exc})") from None
         if in_norm.dim != arch.n_inputs or out_norm.dim != arch.n_outputs:
@@ -198,7 +204,7 @@ class InverseModel:
         """Inside the training workspace? (3,) -> bool, (N, 3) -> (N,) bool."""
         x = self._validate(target)
         if x.ndim == 1:
-            return bool(self.workspace.signed_distance(x)[0] <= 0.0)
+            return bool(self.domain.contains(x))
         return self._distance_many(x) <= 0.0
 
     def predict(self, target, return_info: bool = False, outside: str = "raise"):
@@ -282,8 +288,8 @@ class InverseModel:
         where = "" if row is None else f"{n_bad} target(s) outside, first at row {row}: "
         raise OutsideWorkspaceError(
             f"{where}target ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}) m is outside the training workspace "
-            f"(by {dist * 1e3:.3g} mm beyond the hull + {self.workspace.margin * 1e3:g} mm margin; box "
-            f"lo {np.round(self.workspace.lo, 4).tolist()} hi {np.round(self.workspace.hi, 4).tolist()} m); "
+            f"(by {dist * 1e3:.3g} mm beyond the hull + {self.domain.margin * 1e3:g} mm margin; box "
+            f"lo {np.round(self.domain.lo, 4).tolist()} hi {np.round(self.domain.hi, 4).tolist()} m); "
             "the ANN would extrapolate")
 
     def predict_reference(self, target) -> np.ndarray:

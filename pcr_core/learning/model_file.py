@@ -11,28 +11,18 @@ metadata may sit beside the file for humans; it is not needed to load.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 
-from pcr_core.dataset import read_npz, write_json, write_npz
+from pcr_core.io import arrays_fingerprint, read_npz, write_json, write_npz
 from pcr_core.errors import PCRInputError
 from pcr_core.learning.architecture import Architecture
 
 MODEL_FORMAT = "pcr_inverse_model"
 MODEL_FORMAT_VERSION = 1
 MODEL_FILENAME = "model.npz"
-
-
-def _checksum(arrays: dict) -> str:
-    h = hashlib.sha256()
-    for name in sorted(arrays):
-        a = np.ascontiguousarray(arrays[name])
-        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
 
 
 def resolve_model_path(path) -> Path:
@@ -61,7 +51,7 @@ def save_model_file(path, weights, biases, workspace_arrays: dict, metadata: dic
     meta = dict(metadata)
     meta["format"] = MODEL_FORMAT
     meta["format_version"] = MODEL_FORMAT_VERSION
-    meta["arrays_sha256"] = _checksum(arrays)
+    meta["arrays_sha256"] = arrays_fingerprint(arrays)
     blob = json.dumps(meta, sort_keys=True).encode("utf-8")
     arrays["metadata"] = np.frombuffer(blob, dtype=np.uint8)
     write_npz(p, arrays)
@@ -87,7 +77,7 @@ def load_model_file(path) -> tuple:
     if int(meta.get("format_version", -1)) > MODEL_FORMAT_VERSION:
         raise PCRInputError(f"{p}: model format version {meta.get('format_version')} is newer than this pcr_core "
                             f"supports ({MODEL_FORMAT_VERSION})")
-    if _checksum(arrays) != meta.get("arrays_sha256"):
+    if arrays_fingerprint(arrays) != meta.get("arrays_sha256"):
         raise PCRInputError(f"{p}: checksum mismatch, the model file is corrupt")
     arch = Architecture.from_dict(meta.get("architecture", {}))
     sizes = arch.layer_sizes

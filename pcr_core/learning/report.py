@@ -5,7 +5,7 @@ import os
 from pathlib import Path
 
 from pcr_core.bench.common import PAPER
-from pcr_core.dataset import write_json
+from pcr_core.io import write_json
 
 
 def _fmt(v, nd=4):

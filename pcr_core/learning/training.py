@@ -183,14 +183,14 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
 
     Returns ``(TrainResult, metadata, model_path or None)``.
     """
-    from pcr_core.dataset import code_version
+    from pcr_core.io import code_version
     from pcr_core.learning.model_file import save_model_file
-    from pcr_core.learning.workspace import DEFAULT_MARGIN_M, Workspace
+    from pcr_core.learning.workspace import DEFAULT_MARGIN_M, TrainingDomain
 
     arr = dataset.arrays
     res = train_model(arr["positions"], arr["tensions"], arr["converged"], config, progress=progress)
     train_pos = arr["positions"][res.rows[res.split.train]]
-    ws = Workspace.fit(train_pos, DEFAULT_MARGIN_M if workspace_margin is None else workspace_margin)
+    ws = TrainingDomain.fit(train_pos, DEFAULT_MARGIN_M if workspace_margin is None else workspace_margin)
     lo, hi = dataset.tension_bounds
     y = arr["tensions"][res.rows]
     baseline = float(np.mean((y[res.split.val] - y[res.split.train].mean(axis=0)) ** 2))

@@ -1,7 +1,9 @@
-"""The training workspace: where the inverse model has seen data.
+"""The training domain: where the inverse model has seen data (the ANN's inputs).
 
 A target is *inside* when it lies in the convex hull of the training-split platform positions,
-inflated by ``margin`` (m): every hull facet satisfies ``n . p + d <= margin`` (unit outward normals).
+grown by ``margin`` (m): every hull facet satisfies ``n . p + d <= margin`` (unit outward normals).
+Same convention as the physics' :class:`pcr_core.workspace.ReachableWorkspace`: ``signed_distance``
+is < 0 inside the hull, and a margin m accepts points whose signed distance is <= m.
 The axis-aligned bounding box is kept too (reported, and a fast pre-check). The hull is the
 cheapest honest test (one (F, 3) matrix-vector product); it may include a little volume that the
 robot cannot reach if the true workspace is not convex, so "inside" means "not extrapolating",
@@ -20,7 +22,9 @@ DEFAULT_MARGIN_M = 5e-4
 
 
 @dataclass(frozen=True)
-class Workspace:
+class TrainingDomain:
+    """Bounding box and convex hull (with its margin) of the training positions, m, base frame."""
+
     lo: np.ndarray  # (3,) m, bounding box of the training positions
     hi: np.ndarray  # (3,) m
     normals: np.ndarray  # (F, 3) unit outward facet normals
@@ -46,7 +50,7 @@ class Workspace:
         object.__setattr__(self, "margin", float(self.margin))
 
     @classmethod
-    def fit(cls, positions: np.ndarray, margin: float = DEFAULT_MARGIN_M) -> "Workspace":
+    def fit(cls, positions: np.ndarray, margin: float = DEFAULT_MARGIN_M) -> "TrainingDomain":
         from scipy.spatial import ConvexHull
         from scipy.spatial import QhullError
 
@@ -61,14 +65,23 @@ class Workspace:
         return cls(p.min(axis=0), p.max(axis=0), eq[:, :3], eq[:, 3], margin)
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
-        """Max over facets of ``n . p + d - margin`` (m): <= 0 inside. (N, 3) -> (N,)."""
+        """Max over facets of ``n . p + d`` (m): < 0 inside the hull (margin not included).
+        (3,) or (N, 3) -> (N,)."""
+        return self._beyond_margin(points) + self.margin
+
+    def _beyond_margin(self, points) -> np.ndarray:
+        """Max over facets of ``n . p + d - margin`` (m), as the inference kernels compute it."""
         p = np.asarray(points, float).reshape(-1, 3)
         return (p @ self.normals.T + self.offsets).max(axis=1)
 
-    def contains(self, points: np.ndarray) -> np.ndarray:
-        """(3,) -> bool; (N, 3) -> (N,) bool."""
+    def contains(self, points: np.ndarray, *, margin: float | None = None) -> np.ndarray:
+        """Inside the hull grown by ``margin`` (m; default: the domain's own margin)?
+        (3,) -> bool; (N, 3) -> (N,) bool."""
         p = np.asarray(points, float)
-        inside = self.signed_distance(p) <= 0.0
+        if margin is None:
+            inside = self._beyond_margin(p) <= 0.0
+        else:
+            inside = self.signed_distance(p) <= float(margin)
         return bool(inside[0]) if p.ndim == 1 else inside
 
     def to_dict(self) -> dict:
@@ -84,7 +97,7 @@ class Workspace:
         return {"workspace_normals": self.normals, "workspace_offsets": self.offsets + self.margin}
 
     @classmethod
-    def from_record(cls, d: dict, arrays: dict) -> "Workspace":
+    def from_record(cls, d: dict, arrays: dict) -> "TrainingDomain":
         try:
             return cls(d["lo"], d["hi"], arrays["workspace_normals"], arrays["workspace_offsets"],
                        float(d.get("margin_m", DEFAULT_MARGIN_M)))
@@ -92,3 +105,7 @@ class Workspace:
             if isinstance(exc, PCRInputError):
                 raise
             raise PCRInputError(f"invalid workspace record: {exc}") from None
+
+
+#: Deprecated name of :class:`TrainingDomain` (kept until every branch uses the new name).
+Workspace = TrainingDomain

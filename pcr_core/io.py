@@ -1,0 +1,119 @@
+"""File helpers shared by datasets, models and reports: deterministic atomic ``.npz`` and JSON,
+checksums, and the code version recorded in every file we write.
+
+Every reader turns a missing, unreadable or corrupt file into a ``PCRInputError`` naming it.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from pcr_core.errors import PCRInputError
+
+
+def write_npz(path, arrays: dict) -> str:
+    """Write ``arrays`` as an uncompressed ``.npz`` deterministically and atomically.
+
+    Fixed zip timestamps and entry order make equal arrays give byte-identical files. Written to a
+    temporary name then ``os.replace``d, so a kill never leaves a half file under ``path``.
+    Returns the sha256 of the file.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.ascontiguousarray(arr), allow_pickle=False)
+    digest = file_sha256(tmp)
+    os.replace(tmp, path)
+    return digest
+
+
+def read_npz(path, names=None) -> dict:
+    """Read a ``.npz`` without pickles; any unreadable/corrupt/truncated file -> PCRInputError."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            keys = list(data.files) if names is None else list(names)
+            missing = [k for k in keys if k not in data.files]
+            if missing:
+                raise PCRInputError(f"{path}: missing arrays {missing}")
+            return {k: np.asarray(data[k]) for k in keys}
+    except PCRInputError:
+        raise
+    except FileNotFoundError:
+        raise PCRInputError(f"{path}: no such file") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise PCRInputError(f"{path}: corrupt or truncated .npz file ({type(exc).__name__}: {exc})") from None
+
+
+def write_json(path, obj) -> None:
+    """Atomic JSON write (sorted keys, indented)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def read_json(path) -> dict:
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise PCRInputError(f"{path}: no such file") from None
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise PCRInputError(f"{path}: unreadable JSON ({exc})") from None
+
+
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def arrays_fingerprint(arrays: dict, names=None) -> str:
+    """sha256 over name, dtype, shape and bytes of each array, in the order ``names`` (default: sorted
+    names). Independent of how the arrays were chunked or stored."""
+    h = hashlib.sha256()
+    for name in (sorted(arrays) if names is None else names):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def code_version() -> dict:
+    """Package version and, when run from a git checkout, the commit (+ dirty flag)."""
+    out = {"package": None, "git_commit": None, "git_dirty": None}
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            out["package"] = version("pcr_ros")
+        except PackageNotFoundError:
+            pass
+    except ImportError:  # pragma: no cover
+        pass
+    root = Path(__file__).resolve().parent.parent
+    if (root / ".git").exists():
+        try:
+            commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                                    text=True, timeout=5)
+            if commit.returncode == 0:
+                out["git_commit"] = commit.stdout.strip()
+                dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "pcr_core"],
+                                       capture_output=True, text=True, timeout=5)
+                out["git_dirty"] = bool(dirty.stdout.strip()) if dirty.returncode == 0 else None
+        except (OSError, subprocess.SubprocessError):
+            pass
+    return out
