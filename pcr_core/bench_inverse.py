@@ -12,6 +12,8 @@ import time
 
 import numpy as np
 
+from pcr_core.tensions import resimulated_error
+
 TARGETS = {"physics_error_mm": 0.01, "physics_warm_median_ms": 2.0, "physics_cold_median_ms": 20.0,
            "wellposed_ann_median_mm": 0.3, "wellposed_ann_p95_mm": 1.0}
 
@@ -25,13 +27,6 @@ def _stats(values, scale=1.0) -> dict:
 def fresh_targets(robot, workspace, n: int, seed: int, margin: float = 5e-4) -> np.ndarray:
     """n seeded targets (n, 3) uniform in the workspace hull shrunk by ``margin`` (m)."""
     return workspace.sample(n, np.random.default_rng(seed), margin=-margin)
-
-
-def resimulated_error(robot, targets, tensions) -> np.ndarray:
-    lo, hi = robot.tension_bounds
-    batch = robot.solve_batch(np.clip(tensions, lo, hi))
-    err = np.linalg.norm(batch.positions - targets, axis=1)
-    return np.where(batch.converged, err, np.inf)
 
 
 def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -> dict:

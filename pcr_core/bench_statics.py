@@ -18,6 +18,7 @@ import numpy as np
 
 from pcr_core.config import RobotConfig
 from pcr_core.strain_basis import MODES
+from pcr_core.tensions import random_tensions
 
 #: the paper's SoRoSim static solve (s): mean and std
 PAPER_SOLVE_S = {"mean": 0.256, "std": 0.470}
@@ -36,11 +37,6 @@ def _stats(times_s) -> dict:
     return {"n": int(t.size), "mean_ms": float(t.mean()), "std_ms": float(t.std(ddof=1)) if t.size > 1 else 0.0,
             "median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),
             "max_ms": float(t.max())}
-
-
-def random_tensions(robot, n: int, seed: int) -> np.ndarray:
-    lo, hi = robot.tension_bounds
-    return np.random.default_rng(seed).uniform(lo, hi, size=(int(n), 9))
 
 
 def tension_path(robot, n: int, seed: int, step: float = 0.2) -> np.ndarray:
@@ -261,7 +257,7 @@ def convergence_cases() -> list:
                       RobotConfig(name=f"all{o}", orders=_orders_all(o), n_gauss=5)))
     acc = RobotConfig.from_preset("accurate")
     for ng in (3, 5, 8):
-        label = f"accurate preset{'' if ng == acc.n_gauss else ''}; {ng} Gauss"
+        label = f"accurate preset; {ng} Gauss"
         cases.append((label, RobotConfig(name="accurate", orders=dict(acc.orders), n_gauss=ng)))
     cases.append(("all modes order 2; 8 Gauss", RobotConfig(name="all2", orders=_orders_all(2), n_gauss=8)))
     return cases

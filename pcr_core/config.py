@@ -3,7 +3,7 @@
 Base frame: z up, origin at the centre of the base. Leg i stands at base angle ``phi_i`` (deg) on a
 circle of ``base_radius``; its rest frame has body z = world +z and body x radially outward.
 The platform frame's origin is the platform centre; attachment i lies at ``platform_radius`` and
-the same angle ``phi_i``. Tension order: [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2].
+the same angle ``phi_i``. Tension order: :mod:`pcr_core.tensions` (leg-major, ``TENSION_NAMES``).
 """
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pcr_core.errors import PCRInputError
-from pcr_core.strain_basis import MODES
+from pcr_core.strain_basis import STRAIN_MODES
+from pcr_core.tensions import N_LEGS, TENDONS_PER_LEG
 
 #: the paper's discretisation (its Table II): order-0 bend x, bend y and elongation, 5 Gauss points
 PAPER_ORDERS = {"bend_x": 0, "bend_y": 0, "elongation": 0}
@@ -55,7 +56,7 @@ def _coerce(key, value):
         return tuple(_number(key, v) for v in value)
     if key == "orders":
         if not isinstance(value, dict):
-            raise PCRInputError(f"orders must map strain modes {MODES} to integers, got {value!r}")
+            raise PCRInputError(f"orders must map strain modes {STRAIN_MODES} to integers, got {value!r}")
         return {str(m): _number(f"orders.{m}", o, integer=True) for m, o in value.items()}
     if key == "n_gauss":
         return _number(key, value, integer=True)
@@ -150,8 +151,8 @@ class RobotConfig:
             raise PCRInputError(f"poisson_ratio must be in (-1, 0.5], got {self.poisson_ratio}")
         if not 0 <= self.tendon_offset < self.rod_radius:
             raise PCRInputError("tendon_offset must be in [0, rod_radius)")
-        if len(self.leg_angles_deg) != 3 or len(self.tendon_angles_deg) != 3:
-            raise PCRInputError("the robot has 3 legs with 3 tendons each")
+        if len(self.leg_angles_deg) != N_LEGS or len(self.tendon_angles_deg) != TENDONS_PER_LEG:
+            raise PCRInputError(f"the robot has {N_LEGS} legs with {TENDONS_PER_LEG} tendons each")
         if not (math.isfinite(self.tension_min) and math.isfinite(self.tension_max)
                 and 0 <= self.tension_min < self.tension_max):
             raise PCRInputError("tension bounds must satisfy 0 <= tension_min < tension_max (tendons only pull)")
@@ -161,9 +162,9 @@ class RobotConfig:
                 raise PCRInputError(f"{key} must be 3 finite numbers")
         if not math.isfinite(self.platform_mass) or self.platform_mass < 0:
             raise PCRInputError("platform_mass must be >= 0")
-        unknown = set(self.orders) - set(MODES)
+        unknown = set(self.orders) - set(STRAIN_MODES)
         if unknown or any(int(v) < -1 for v in self.orders.values()):
-            raise PCRInputError(f"orders must map modes {MODES} to integers >= -1, got {self.orders}")
+            raise PCRInputError(f"orders must map modes {STRAIN_MODES} to integers >= -1, got {self.orders}")
         if sum(int(v) + 1 for v in self.orders.values() if int(v) >= 0) == 0:
             raise PCRInputError("at least one strain mode must be enabled")
         if int(self.n_gauss) < 1:
@@ -174,13 +175,13 @@ class RobotConfig:
         for key, value in d.items():
             if isinstance(value, tuple):
                 d[key] = list(value)
-        d["orders"] = {m: int(self.orders[m]) for m in MODES if m in self.orders}
+        d["orders"] = {m: int(self.orders[m]) for m in STRAIN_MODES if m in self.orders}
         return d
 
     def fingerprint(self) -> str:
         """SHA-256 of every parameter that changes the physics or its discretisation."""
         d = self.to_dict()
         d.pop("name")
-        d["orders"] = {m: int(self.orders.get(m, -1)) for m in MODES}
+        d["orders"] = {m: int(self.orders.get(m, -1)) for m in STRAIN_MODES}
         canon = json.dumps(d, sort_keys=True, separators=(",", ":"), default=float)
         return hashlib.sha256(canon.encode()).hexdigest()

@@ -13,7 +13,9 @@ import numpy as np
 from numpy.polynomial import legendre
 
 #: strain modes in the order of the strain twist components
-MODES = ("bend_x", "bend_y", "torsion", "shear_x", "shear_y", "elongation")
+STRAIN_MODES = ("bend_x", "bend_y", "torsion", "shear_x", "shear_y", "elongation")
+#: Deprecated name of STRAIN_MODES (kept until every branch uses the new name).
+MODES = STRAIN_MODES
 
 #: reference strain: straight rod along body z, unstretched
 XI_REF = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
@@ -28,19 +30,19 @@ class StrainBasis:
     def __post_init__(self):
         orders = tuple(int(o) for o in self.orders)
         if len(orders) != 6 or any(o < -1 for o in orders):
-            raise ValueError(f"orders must be 6 integers >= -1 (one per mode {MODES}), got {self.orders}")
+            raise ValueError(f"orders must be 6 integers >= -1 (one per mode {STRAIN_MODES}), got {self.orders}")
         object.__setattr__(self, "orders", orders)
 
     @classmethod
     def from_mapping(cls, orders: dict) -> "StrainBasis":
         """Build from ``{"bend_x": 3, ...}``; missing modes are off."""
-        unknown = set(orders) - set(MODES)
+        unknown = set(orders) - set(STRAIN_MODES)
         if unknown:
-            raise ValueError(f"unknown strain modes {sorted(unknown)}; known: {MODES}")
-        return cls(tuple(int(orders.get(m, -1)) for m in MODES))
+            raise ValueError(f"unknown strain modes {sorted(unknown)}; known: {STRAIN_MODES}")
+        return cls(tuple(int(orders.get(m, -1)) for m in STRAIN_MODES))
 
     def as_mapping(self) -> dict:
-        return {m: o for m, o in zip(MODES, self.orders)}
+        return {m: o for m, o in zip(STRAIN_MODES, self.orders)}
 
     @property
     def dof(self) -> int:

@@ -3,13 +3,19 @@ import numpy as np
 import pytest
 
 from pcr_core import InverseModel, ParallelRobot
-from pcr_core.bench_inverse import fresh_targets, resimulated_error
+from pcr_core.tensions import resimulated_error
 from pcr_core.models import WELLPOSED_MODEL_DIR
 from pcr_core.workspace import load_default_workspace
 
 #: Documented accuracy of the well-posed model (docs/inverse.md): distance (mm) from the target after
 #: re-simulating the predicted tensions, fresh reachable targets.
 WELLPOSED_MODEL_POSITION_BOUND_MM = {"median": 0.3, "p95": 1.0}
+
+
+def fresh_targets(robot, workspace, n, seed):
+    """n seeded targets uniform in the reachable workspace, 0.5 mm inside its hull (as the inverse
+    benchmark draws them)."""
+    return workspace.sample(n, np.random.default_rng(seed), margin=-5e-4)
 
 
 @pytest.fixture(scope="module")

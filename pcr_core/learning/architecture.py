@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcr_core.errors import PCRInputError
+from pcr_core.tensions import N_TENSIONS
 
 #: Activations known to both the torch network and the numpy forward pass.
 ACTIVATIONS = ("relu", "sigmoid", "tanh", "identity")
@@ -38,7 +39,7 @@ class Architecture:
     hidden: tuple = (40, 30, 20, 9)
     activations: tuple = ("relu", "relu", "relu", "sigmoid")
     n_inputs: int = 3
-    n_outputs: int = 9
+    n_outputs: int = N_TENSIONS
 
     def __post_init__(self):
         hidden = tuple(int(h) for h in self.hidden)
@@ -90,7 +91,7 @@ class Architecture:
                 hidden=tuple(d["hidden"]),
                 activations=tuple(d["activations"]),
                 n_inputs=int(d.get("n_inputs", 3)),
-                n_outputs=int(d.get("n_outputs", 9)),
+                n_outputs=int(d.get("n_outputs", N_TENSIONS)),
             )
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, PCRInputError):

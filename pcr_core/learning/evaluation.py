@@ -21,6 +21,7 @@ import numpy as np
 
 from pcr_core.bench.common import paper_timing_record
 from pcr_core.errors import PCRInputError
+from pcr_core.tensions import random_tensions, resimulate
 
 
 def tension_errors(pred: np.ndarray, true: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> dict:
@@ -56,12 +57,6 @@ def position_errors(targets: np.ndarray, achieved: np.ndarray, leg_length: float
     }
 
 
-def resimulate(robot, tensions: np.ndarray):
-    """Apply tensions (N, 9) N to the physics; -> (positions (N, 3) m, converged (N,) bool)."""
-    batch = robot.solve_batch(np.asarray(tensions, float))
-    return np.asarray(batch.positions, float), np.asarray(batch.converged, bool)
-
-
 def evaluate_targets(model, robot, targets: np.ndarray, true_tensions: np.ndarray) -> dict:
     """Predict, re-simulate and score one target set. Returns metrics + the arrays used for plots."""
     targets = np.asarray(targets, float)
@@ -92,8 +87,7 @@ def fresh_samples(robot, n: int, seed: int):
     """
     if n < 1:
         raise PCRInputError(f"need >= 1 fresh sample, got {n}")
-    lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
-    t = lo + (hi - lo) * np.random.default_rng(int(seed)).random((int(n), lo.shape[0]))
+    t = random_tensions(robot, n, seed)
     pos, conv = resimulate(robot, t)
     return t[conv], pos[conv], int((~conv).sum())
 
