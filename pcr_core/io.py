@@ -40,6 +40,8 @@ def write_npz(path, arrays: dict) -> str:
 def read_npz(path, names=None) -> dict:
     """Read a ``.npz`` without pickles; any unreadable/corrupt/truncated file -> PCRInputError."""
     path = Path(path)
+    if path.is_file() and not zipfile.is_zipfile(path):  # numpy would suggest allow_pickle=True
+        raise PCRInputError(f"{path}: not a .npz file (no zip archive)")
     try:
         with np.load(path, allow_pickle=False) as data:
             keys = list(data.files) if names is None else list(names)
@@ -51,7 +53,11 @@ def read_npz(path, names=None) -> dict:
         raise
     except FileNotFoundError:
         raise PCRInputError(f"{path}: no such file") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+    except ValueError as exc:
+        if "allow_pickle" in str(exc):
+            raise PCRInputError(f"{path}: holds pickled objects, which are never loaded") from None
+        raise PCRInputError(f"{path}: corrupt or truncated .npz file ({exc})") from None
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise PCRInputError(f"{path}: corrupt or truncated .npz file ({type(exc).__name__}: {exc})") from None
 
 
@@ -94,16 +100,9 @@ def arrays_fingerprint(arrays: dict, names=None) -> str:
 
 def code_version() -> dict:
     """Package version and, when run from a git checkout, the commit (+ dirty flag)."""
-    out = {"package": None, "git_commit": None, "git_dirty": None}
-    try:
-        from importlib.metadata import PackageNotFoundError, version
+    from pcr_core import __version__
 
-        try:
-            out["package"] = version("pcr_ros")
-        except PackageNotFoundError:
-            pass
-    except ImportError:  # pragma: no cover
-        pass
+    out = {"package": __version__, "git_commit": None, "git_dirty": None}
     root = Path(__file__).resolve().parent.parent
     if (root / ".git").exists():
         try:
