@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from pcr_core.bench.common import paper_timing_record
+from pcr_core.bench.common import machine_info, paper_timing_record
 from pcr_core.errors import PCRInputError
 from pcr_core.tensions import random_tensions, resimulate
 
@@ -121,6 +121,7 @@ def time_paper_style(model, robot, tensions: np.ndarray, targets: np.ndarray) ->
         "ann_inference_std_s": float(ann.std()),
         "speedup_mean": float(phys.mean() / ann.mean()),
         "paper": paper_timing_record(),
+        "machine": machine_info(),
     }
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pcr_core.bench.common import PAPER
+from pcr_core.bench.common import PAPER, load_line
 from pcr_core.io import write_json
 
 
@@ -74,6 +74,8 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
             f"| speed-up | {tm['speedup_mean']:.0f}x | {PAPER['speedup']:.0f}x |",
             f"| ANN batch throughput (queries/s) | {tm['batch']['queries_per_s']:.3g} | - |",
         ]
+        if tm.get("machine"):
+            lines += ["", load_line(tm["machine"]) + "; timings move 2-3x with load."]
     if plots:
         lines += ["", "## Figures", ""]
         for name, p in plots.items():
