@@ -1,0 +1,63 @@
+"""The import graph: learning does not depend on the dataset generator (it reads datasets through
+pcr_core.dataset_file and files through pcr_core.io). The pcr_core -> ROS direction is checked in
+the CLI/packaging tests."""
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parent.parent / "pcr_core"
+GENERATOR = "pcr_core.dataset"
+
+
+def imported_modules(path: Path) -> set:
+    """Every module a file imports, at module level or inside functions (absolute names)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: resolve against the file's package
+                parts = path.relative_to(PKG.parent).with_suffix("").parts[:-node.level]
+                base = ".".join(parts + ((node.module,) if node.module else ()))
+            else:
+                base = node.module or ""
+            names.add(base)
+            names.update(f"{base}.{a.name}" for a in node.names)
+    return names
+
+
+def _learning_files():
+    return sorted((PKG / "learning").glob("*.py"))
+
+
+def test_the_checker_sees_lazy_and_from_imports(tmp_path):
+    f = tmp_path / "probe.py"
+    f.write_text("def f():\n    from pcr_core import dataset\n    import pcr_core.io\n")
+    got = imported_modules(f)
+    assert GENERATOR in got and "pcr_core.io" in got
+
+
+@pytest.mark.parametrize("path", _learning_files(), ids=lambda p: p.name)
+def test_learning_never_imports_the_dataset_generator(path):
+    assert GENERATOR not in imported_modules(path), f"{path.name} imports {GENERATOR}"
+
+
+@pytest.mark.parametrize("name", ["io.py", "dataset_file.py", "tensions.py"])
+def test_shared_helpers_do_not_import_the_generator(name):
+    assert GENERATOR not in imported_modules(PKG / name)
+
+
+def test_loading_and_evaluating_a_model_does_not_load_the_generator():
+    code = ("import sys\n"
+            "import pcr_core.learning.model, pcr_core.learning.model_file, pcr_core.learning.evaluation\n"
+            "import pcr_core.learning.report, pcr_core.learning.training, pcr_core.dataset_file\n"
+            "from pcr_core import InverseModel\n"
+            "InverseModel.load()\n"
+            f"print({GENERATOR!r} in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
