@@ -17,6 +17,14 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path) -> Path:
+    """Lay out, write the PNG and free the figure."""
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
 def loss_curves(history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"], PAPER["val_mse_n2"])) -> Path:
     """Training and validation MSE (N^2) vs epoch, best epoch marked (the paper's Fig. 5)."""
     plt = _plt()
@@ -38,10 +46,7 @@ def loss_curves(history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"]
     ax.set_title("Training of the inverse ANN (3-40-30-20-9-9)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _save(plt, fig, path)
 
 
 def predicted_vs_simulated(targets: np.ndarray, achieved: np.ndarray, path, title: str) -> Path:
@@ -62,10 +67,7 @@ def predicted_vs_simulated(targets: np.ndarray, achieved: np.ndarray, path, titl
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _save(plt, fig, path)
 
 
 def tensions_pred_vs_true(pred: np.ndarray, true: np.ndarray, path, title: str) -> Path:
@@ -82,10 +84,7 @@ def tensions_pred_vs_true(pred: np.ndarray, true: np.ndarray, path, title: str) 
     ax.set_ylabel("ANN tension (N)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _save(plt, fig, path)
 
 
 def workspace_3d(positions: np.ndarray, converged: np.ndarray, path) -> Path:
@@ -104,10 +103,7 @@ def workspace_3d(positions: np.ndarray, converged: np.ndarray, path) -> Path:
     ax.set_zlabel("z (mm)", labelpad=10)
     ax.set_title(f"Workspace sampled by random tensions ({int(c.sum())} samples)")
     fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.12, label="z (mm)")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _save(plt, fig, path)
 
 
 def error_histogram(errors_mm: dict, path) -> Path:
@@ -121,10 +117,7 @@ def error_histogram(errors_mm: dict, path) -> Path:
     ax.set_title("Position error of the ANN tensions")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _save(plt, fig, path)
 
 
 def evaluation_plots(report: dict, arrays: dict, out_dir) -> dict:
