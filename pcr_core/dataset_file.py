@@ -14,6 +14,7 @@ fingerprint of the concatenated arrays (:func:`pcr_core.io.arrays_fingerprint` o
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +32,41 @@ ARRAY_NAMES = ("tensions", "positions", "rotations", "converged", "iterations", 
 def dataset_fingerprint(arrays: dict) -> str:
     """The fingerprint recorded in ``metadata.json``: sha256 over ``ARRAY_NAMES`` (independent of chunking)."""
     return arrays_fingerprint(arrays, ARRAY_NAMES)
+
+
+#: :func:`content_differences` tolerances: platform positions (m) and tensions (N), on the
+#: per-coordinate mean and root-mean-square over the converged rows
+CONTENT_ATOL = {"positions": 1e-9, "tensions": 1e-6}
+
+
+def content_summary(arrays: dict) -> dict:
+    """What a dataset holds, in a form that survives last-bit changes of the solver: row count,
+    the exact converged mask (its sha256), and per-coordinate mean and RMS of the converged rows'
+    tensions (N) and positions (m). Recorded by training beside the bit-exact fingerprint."""
+    conv = np.asarray(arrays["converged"], bool)
+    out = {"n": int(conv.size), "n_converged": int(conv.sum()),
+           "converged_sha256": hashlib.sha256(np.packbits(conv).tobytes()).hexdigest()}
+    for name in CONTENT_ATOL:
+        x = np.asarray(arrays[name], float)[conv]
+        out[f"{name}_mean"] = x.mean(axis=0).tolist()
+        out[f"{name}_rms"] = np.sqrt(np.mean(x ** 2, axis=0)).tolist()
+    return out
+
+
+def content_differences(recorded: dict, actual: dict) -> list:
+    """Readable differences between two :func:`content_summary` records ([] = the same data up to
+    ``CONTENT_ATOL``)."""
+    diffs = [f"{k}: {recorded.get(k)} != {actual.get(k)}" for k in ("n", "n_converged", "converged_sha256")
+             if recorded.get(k) != actual.get(k)]
+    if diffs:
+        return diffs
+    for name, atol in CONTENT_ATOL.items():
+        for stat in ("mean", "rms"):
+            key = f"{name}_{stat}"
+            d = float(np.max(np.abs(np.subtract(recorded[key], actual[key]))))
+            if not d <= atol:
+                diffs.append(f"{key} differs by {d:.3g} (tolerance {atol:g})")
+    return diffs
 
 
 def chunk_ranges(n: int, chunk_size: int) -> list:

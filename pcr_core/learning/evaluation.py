@@ -144,6 +144,25 @@ def batch_throughput(model, n: int = 1_000_000, seed: int = 0, repeats: int = 3)
     return {"n": int(n), "best_time_s": float(best), "queries_per_s": float(n / best)}
 
 
+def check_training_dataset(model, dataset) -> str:
+    """Is ``dataset`` the one ``model`` was trained on? The bit-exact fingerprint, or else the same
+    content up to ``CONTENT_ATOL`` (a solver change that moved results in the last bits). Returns
+    how it matched; raises ``PCRInputError`` naming the differences otherwise."""
+    from pcr_core.dataset_file import content_differences, content_summary
+
+    dmeta = model.metadata.get("dataset", {})
+    if dataset.fingerprint == dmeta.get("fingerprint"):
+        return "fingerprint"
+    why = "fingerprint differs"
+    if dmeta.get("content"):
+        diffs = content_differences(dmeta["content"], content_summary(dataset.arrays))
+        if not diffs:
+            return "content (fingerprint differs in the last bits)"
+        why += "; " + "; ".join(diffs[:3])
+    raise PCRInputError(f"dataset {dataset.path} is not the one this model was trained on ({why}); "
+                        "its test split is unknown")
+
+
 def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 12345,
                    timing_samples: int = 100, batch_n: int = 1_000_000, progress: bool = True):
     """Full evaluation. Returns (report dict, arrays dict for plots)."""
@@ -173,10 +192,7 @@ def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 1
             if dataset is None:
                 report["test_split"] = None
                 continue
-            dmeta = model.metadata.get("dataset", {})
-            if dataset.fingerprint != dmeta.get("fingerprint"):
-                raise PCRInputError(f"dataset {dataset.path} is not the one this model was trained on "
-                                    "(fingerprint differs); its test split is unknown")
+            report["test_split_dataset"] = check_training_dataset(model, dataset)
             rows = training_rows(dataset.arrays["converged"])
             sp = model.metadata["split"]
             split = split_indices(rows.size, sp["seed"], tuple(sp["fractions"]))

@@ -183,6 +183,7 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
 
     Returns ``(TrainResult, metadata, model_path or None)``.
     """
+    from pcr_core.dataset_file import content_summary
     from pcr_core.io import code_version
     from pcr_core.learning.model_file import save_model_file
     from pcr_core.learning.workspace import DEFAULT_MARGIN_M, TrainingDomain
@@ -210,6 +211,7 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
         "dataset": {
             "path": str(dataset.path),
             "fingerprint": dataset.fingerprint,
+            "content": content_summary(arr),
             "n_samples": dataset.n,
             "n_converged": int(res.rows.size),
             "n_nonconverged": int(dataset.n - res.rows.size),
