@@ -20,6 +20,11 @@ condition and leave a saddle along its negative curvature. When the linearised t
 within the bounds the step minimises the remaining position error instead, so an unreachable target
 converges to the closest reachable position, flagged ``reachable = False``. Tensions are always
 within the bounds; the solver never raises on an unreachable target or a failed iteration.
+
+Time budget: with ``max_time`` (s) the SQP stops at the first check after the budget is spent
+(checks sit between iterations, so the overrun is at most one iteration, about one forward solve
+or one Hessian refresh) and returns its current iterate, a converged forward equilibrium within the
+bounds, with ``reachable = False`` and ``timed_out = True``.
 """
 from __future__ import annotations
 
@@ -30,7 +35,7 @@ import numpy as np
 import quadprog
 
 from pcr_core.errors import PCRInputError
-from pcr_core.lie import so3_exp, so3_log
+from pcr_core.lie import rotation_from_orientation, so3_exp, so3_log
 
 
 @dataclass
@@ -82,6 +87,7 @@ class InverseResult:
     equilibrium: object       # the forward Equilibrium at ``tensions`` (warm start for the next query)
     solve_time_s: float = 0.0
     hessian: np.ndarray = None  # (9, 9) Lagrangian Hessian model (carried to the next tracking query)
+    timed_out: bool = False   # the time budget ran out (then reachable is False)
 
     @property
     def bounds_active(self) -> bool:
@@ -93,7 +99,20 @@ class InverseResult:
                 "rotation_error_rad": self.rotation_error, "reachable": self.reachable,
                 "converged": self.converged, "iterations": self.iterations, "cost": self.cost,
                 "active_lower": self.active_lower.tolist(), "active_upper": self.active_upper.tolist(),
-                "solve_time_s": self.solve_time_s}
+                "solve_time_s": self.solve_time_s, "timed_out": self.timed_out}
+
+
+def check_max_time(max_time) -> float:
+    """A time budget in s: None (no budget) -> inf; otherwise a positive finite number."""
+    if max_time is None:
+        return np.inf
+    try:
+        t = float(max_time)
+    except (TypeError, ValueError) as exc:
+        raise PCRInputError(f"max_time must be a number of seconds: {exc}") from exc
+    if not np.isfinite(t) or t <= 0:
+        raise PCRInputError(f"max_time must be a positive finite number of seconds, got {max_time!r}")
+    return t
 
 
 def check_target(target) -> np.ndarray:
@@ -121,6 +140,10 @@ class _Problem:
     lo: np.ndarray
     hi: np.ndarray
     tol: float
+    deadline: float = np.inf     # time.perf_counter() value at which the budget runs out
+
+    def out_of_time(self) -> bool:
+        return time.perf_counter() > self.deadline
 
 
 @dataclass
@@ -128,7 +151,7 @@ class _Run:
     """State of one SQP run."""
 
     T: np.ndarray
-    sol: object                  # ChainSolution at T
+    sol: object                  # StateSolution (closed_chain) at T
     B: np.ndarray                # (9, 9) Hessian model of the Lagrangian
     nu: np.ndarray               # equality multipliers (dcost / dconstraint)
     iterations: int = 0
@@ -136,12 +159,17 @@ class _Run:
     twist_grad: np.ndarray = None  # d twist / dT (9,) rad/N
     converged: bool = False
     feasible: bool = True
+    timed_out: bool = False
 
 
-def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | None = None,
-                  tol: float = 1e-9, reach_tol: float = 1e-6, max_iter: int = 60,
-                  second_order: bool = True) -> InverseResult:
-    """Least-effort tensions placing the platform at ``target`` (3,) m (and at ``rotation`` (3, 3)).
+def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
+                  cost: EffortCost | None = None, tol: float = 1e-9, reach_tol: float = 1e-6,
+                  max_iter: int = 60, second_order: bool = True, rotation=None) -> InverseResult:
+    """Least-effort tensions placing the platform at ``target`` (3,) m (and at ``orientation``).
+
+    orientation : None, a rotation matrix (3, 3) or a quaternion (x, y, z, w) (normalised; see
+            :func:`pcr_core.lie.rotation_from_orientation`). ``rotation`` is its older name.
+    max_time : time budget in s (None: none); see the module docstring.
 
     guess : a previous InverseResult (tracking warm start: its tensions, equilibrium and Hessian
             model), or tensions (9,) N (e.g. from the ANN), or None (cold: all at the pretension).
@@ -154,17 +182,16 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
     """
     t0 = time.perf_counter()
     p_star = check_target(target)
-    R_star = None
-    if rotation is not None:
-        R_star = np.array(rotation, dtype=float)
-        if R_star.shape != (3, 3) or not np.all(np.isfinite(R_star)):
-            raise PCRInputError("rotation must be a finite 3x3 rotation matrix")
-        if not np.allclose(R_star @ R_star.T, np.eye(3), atol=1e-6):
-            raise PCRInputError("rotation is not orthonormal")
+    budget = check_max_time(max_time)
+    if orientation is not None and rotation is not None:
+        raise PCRInputError("give orientation or rotation, not both")
+    if orientation is None:
+        orientation = rotation
+    R_star = None if orientation is None else rotation_from_orientation(orientation)
     cost = cost or EffortCost()
     lo_cfg, hi = robot.tension_bounds
     lo = np.maximum(lo_cfg, min(cost.pretension, hi[0]))
-    prob = _Problem(p_star, R_star, cost, lo, hi, float(tol))
+    prob = _Problem(p_star, R_star, cost, lo, hi, float(tol), t0 + budget)
     x_state, B = None, None
     tracking = isinstance(guess, InverseResult)
     if tracking:
@@ -176,9 +203,9 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
     else:
         T = lo.copy()
     T = np.clip(T, lo, hi)
-    sol = robot._solve_raw(T, x_state)
+    sol = robot.solve_state(T, x_state)
     if not sol.converged[0]:                             # bad warm start: fall back to a cold solve
-        sol = robot._solve_raw(T, None)
+        sol = robot.solve_state(T, None)
     nu0 = np.zeros(3 if R_star is None else 6)
     if B is not None:                                    # tracking: the previous Hessian model
         run = _sqp(robot, prob, _Run(T, sol, B, nu0), max_iter, refresh=4)
@@ -186,38 +213,42 @@ def solve_inverse(robot, target, guess=None, rotation=None, cost: EffortCost | N
         # Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model
         g = _constraints(robot, prob, sol)[3]
         run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights) + _twist_model(prob, g), nu0), 3)
-        if run.feasible:
+        if run.timed_out:
+            pass
+        elif run.feasible:
             run.converged = False
             run = (_second_order(robot, prob, run, max_iter) if second_order else
                    _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4))
         elif not run.converged:
             run = _sqp(robot, prob, run, max_iter)
-    eq = robot._equilibrium(run.sol, run.T, 0.0)
+    eq = robot.equilibrium(run.sol)
     err = float(np.linalg.norm(eq.position - p_star))
     rot_err = 0.0 if R_star is None else float(np.linalg.norm(so3_log(R_star @ eq.rotation.T)))
-    reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
+    reachable = (err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
+                 and not run.timed_out)
     eps = 1e-9 * hi
     T = run.T
     return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
                          bool(reachable), bool(run.converged and eq.converged), run.iterations,
                          cost(T, run.twist), T <= lo + eps, T >= hi - eps, eq, time.perf_counter() - t0,
-                         hessian=run.B)
+                         hessian=run.B, timed_out=run.timed_out)
 
 
 def _constraints(robot, prob: _Problem, sol, i=0):
     """Constraint Jacobian S (m, 9) and error e (m,) in units of leg length at solution row i, the
     platform twist psi (rad, rotation about base z) and d psi / dT (9,)."""
     x = sol.x[i]
-    dx_dT = robot.state_sensitivity(sol.jacobian[i], sol.tension_jacobian[i])
-    S, e = dx_dT[robot._sl_p], prob.p_star - x[robot._sl_p]
+    lay = robot.layout
+    dx_dT = sol.sensitivity(i)
+    S, e = dx_dT[lay.p], prob.p_star - x[lay.p]
     L = robot.leg_length
-    phi = x[robot._sl_r]
+    phi = x[lay.r]
     if prob.R_star is not None:
         Rp = so3_exp(phi)
-        S = np.vstack([S, dx_dT[robot._sl_r] * L])
+        S = np.vstack([S, dx_dT[lay.r] * L])
         e = np.concatenate([e, so3_log(prob.R_star @ Rp.T) * L])
     # psi = phi_z; world-frame increments dtheta change it as dpsi = dtheta_z (small tilts)
-    return S / L, e / L, float(phi[2]), dx_dT[robot._sl_r][2].copy()
+    return S / L, e / L, float(phi[2]), dx_dT[lay.r][2].copy()
 
 
 def _twist_model(prob: _Problem, g):
@@ -247,13 +278,16 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
                 or (not feasible and last_err - err < max(1e-9, 1e-6 * err)):   # closest point
             run.converged = True
             break
+        if prob.out_of_time():
+            run.timed_out, run.converged = True, False
+            break
         last_err = min(last_err, err)
         step *= min(1.0, max_step / max(size, 1e-300))
         # halve the step while the forward statics fails to converge and, out of reach (the step
         # minimises the remaining error), while the error does not decrease
         for _ in range(8):
             T_new = np.clip(run.T + step, prob.lo, prob.hi)
-            new = robot._solve_raw(T_new, run.sol.x[0])
+            new = robot.solve_state(T_new, run.sol.x[0])
             if new.converged[0]:
                 S_new, e_new, tw, tw_grad = _constraints(robot, prob, new)
                 if feasible or np.linalg.norm(e_new[:3]) < np.linalg.norm(e[:3]):
@@ -266,7 +300,7 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         S, e, run.twist, run.twist_grad = S_new, e_new, tw, tw_grad
         run.iterations += 1
         since_refresh += 1
-        if refresh and since_refresh >= refresh:
+        if refresh and since_refresh >= refresh and not prob.out_of_time():
             run.B = _positive_model(_lagrangian_hessian(robot, prob, run), S)
             since_refresh = 0
     return run
@@ -279,7 +313,7 @@ def _lagrangian_hessian(robot, prob: _Problem, run: _Run, h: float = 1e-3) -> np
     Tp = T[None, :] + h * np.eye(9)
     Tp = np.where(Tp > prob.hi, T[None, :] - h * np.eye(9), Tp)      # stay inside the box
     dh = (Tp - T[None, :]).sum(axis=1)
-    batch = robot._solve_raw_batch(Tp, np.repeat(run.sol.x, 9, axis=0))
+    batch = robot.solve_states(Tp, np.repeat(run.sol.x, 9, axis=0))
     S0, _, _, g0 = _constraints(robot, prob, run.sol)
     H = np.diag(prob.cost.weights).astype(float) + _twist_model(prob, g0)
     for j in range(9):
@@ -298,6 +332,9 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
     """Converge with the exact Hessian model; at a saddle of the Lagrangian (negative curvature in
     the null space of the active constraints) descend along that direction on both sides and keep
     the cheaper minimum."""
+    if prob.out_of_time():
+        run.timed_out = True
+        return run
     H = _lagrangian_hessian(robot, prob, run)
     S = _constraints(robot, prob, run.sol)[0]
     B = _positive_model(H, S)
@@ -316,11 +353,14 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
     best = None
     for sign in (1.0, -1.0):
         T0 = np.clip(run.T + sign * v / np.max(np.abs(v)), prob.lo, prob.hi)
-        sol = robot._solve_raw(T0, run.sol.x[0])
+        sol = robot.solve_state(T0, run.sol.x[0])
         if not sol.converged[0]:
             continue
         cand = _sqp(robot, prob, _Run(T0, sol, B.copy(), run.nu.copy(), run.iterations), max_iter,
                     refresh=4)
+        if cand.timed_out:                   # out of time: the better of what we have
+            (cand if best is None else best).timed_out = True
+            return cand if best is None else best
         if cand.converged and cand.feasible and (best is None or prob.cost(cand.T, cand.twist)
                                                  < prob.cost(best.T, best.twist)):
             best = cand
