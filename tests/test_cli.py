@@ -163,8 +163,6 @@ def test_evaluate_negative_fresh_refused_before_any_work(tmp_path):
     assert not (tmp_path / "e").exists()
 
 
-@pytest.mark.xfail(strict=True, reason="the .npz reader (pcr_core io helpers, being moved) still quotes "
-                   "numpy's allow_pickle advice; remove this mark once it does not")
 def test_garbage_model_file_is_one_clear_line(tmp_path):
     bad = tmp_path / "garbage.npz"
     bad.write_bytes(b"this is not a model" * 20)
