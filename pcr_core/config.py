@@ -12,9 +12,9 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from pcr_core.errors import PCRInputError
+from pcr_core.io import read_mapping_file
 from pcr_core.strain_basis import STRAIN_MODES
 from pcr_core.tensions import N_LEGS, TENDONS_PER_LEG
 
@@ -124,20 +124,7 @@ class RobotConfig:
     @classmethod
     def from_file(cls, path) -> "RobotConfig":
         """Load a YAML (.yaml/.yml) or JSON file of parameters (any subset; the rest default)."""
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise PCRInputError(f"cannot read robot configuration {path}: {exc}") from exc
-        try:
-            if path.suffix.lower() in (".yaml", ".yml"):
-                import yaml
-                data = yaml.safe_load(text)
-            else:
-                data = json.loads(text)
-        except Exception as exc:  # parse errors of either format
-            raise PCRInputError(f"robot configuration {path} is not valid: {exc}") from exc
-        return cls.from_dict(data or {})
+        return cls.from_dict(read_mapping_file(path, "robot configuration") or {})
 
     # ------------------------------------------------------------------ checks / export
     def validate(self) -> None:

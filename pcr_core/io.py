@@ -79,6 +79,24 @@ def read_json(path) -> dict:
         raise PCRInputError(f"{path}: unreadable JSON ({exc})") from None
 
 
+def read_mapping_file(path, what: str):
+    """Parsed content of a YAML (.yaml/.yml) or JSON file (None if empty). Unreadable file:
+    ``PCRInputError("cannot read {what} {path}: ...")``; parse error: ``"{what} {path} is not valid: ..."``."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise PCRInputError(f"cannot read {what} {path}: {exc}") from exc
+    try:
+        if path.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            return yaml.safe_load(text)
+        return json.loads(text)
+    except Exception as exc:  # parse errors of either format
+        raise PCRInputError(f"{what} {path} is not valid: {exc}") from exc
+
+
 def file_sha256(path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:

@@ -135,20 +135,10 @@ class Plant:
         mapping of robot parameters; default accurate), the keys of :data:`PLANT_KEYS`, and any other
         robot parameter (applied to that robot). A plain robot file is a plant without effects.
         ``overrides`` (keyword arguments of the constructor) win over the file."""
+        from pcr_core.io import read_mapping_file
+
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise PCRInputError(f"cannot read plant file {path}: {exc}") from exc
-        try:
-            if path.suffix.lower() in (".yaml", ".yml"):
-                import yaml
-                data = yaml.safe_load(text)
-            else:
-                import json
-                data = json.loads(text)
-        except Exception as exc:  # parse errors of either format
-            raise PCRInputError(f"plant file {path} is not valid: {exc}") from exc
+        data = read_mapping_file(path, "plant file")
         data = dict(data or {}) if isinstance(data, dict) or data is None else None
         if data is None:
             raise PCRInputError(f"plant file {path} must be a mapping of parameter names to values")
