@@ -11,9 +11,13 @@
   <maintainer email="pcr@example.com">pcr_ros developers</maintainer>
   <license>Apache-2.0</license>
 
-  <buildtool_depend>ament_python</buildtool_depend>
+  <!-- Keys are rosdep keys (ros/rosdistro rosdep/*.yaml); "-pip" keys install from PyPI where no
+       distribution package exists. Keep in step with setup.py install_requires / extras. -->
+  <buildtool_depend>python3-setuptools</buildtool_depend>
 
+  <!-- ROS 2 -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -23,13 +27,22 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
+
+  <!-- the physics, the ANN inference and the recordings -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>quadprog-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- torch and dask have no rosdep keys on every platform; install them with pip (see README). -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
+  <!-- training (`pcr train`, extra [train]) needs PyTorch; the tests train small models. Dask
+       (extra [cluster], the scheduler option of `pcr generate`) has no rosdep key: pip install
+       "dask[distributed]". -->
+  <test_depend>python3-torch</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

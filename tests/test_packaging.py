@@ -166,10 +166,10 @@ def test_installed_venv_layout():
     """The venv running the tests (./run.sh setup installs pcr_ros there, editable)."""
     from importlib import metadata
 
-    try:
-        metadata.distribution("pcr_ros")
-    except metadata.PackageNotFoundError:
-        pytest.skip("pcr_ros is not pip-installed in this interpreter (run ./run.sh setup)")
+    purelib = sysconfig.get_paths()["purelib"]
+    if not any(d.metadata["Name"] == "pcr_ros" for d in metadata.distributions(path=[purelib])):
+        # e.g. colcon test: the colcon install's egg-info is on PYTHONPATH, nothing is in this venv
+        pytest.skip("pcr_ros is not pip-installed into this interpreter's site-packages (./run.sh setup)")
     prefix = Path(sysconfig.get_paths()["data"])
     _check_executables(prefix, None)
 
@@ -188,3 +188,70 @@ def test_ci_runs_exactly_the_readme_test_command():
                if line.strip() and not line.lstrip().startswith(("#", "set ", "cd "))]
     assert ci_cmds == [f"exec {commands[1]}"], ci_cmds
     assert os.access(ROOT / "run.sh", os.X_OK)
+
+
+#: top-level import -> the package.xml key that provides it (None: optional, documented pip-only)
+IMPORT_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "numba": "python3-numba",
+               "quadprog": "quadprog-pip", "yaml": "python3-yaml", "tqdm": "python3-tqdm",
+               "matplotlib": "python3-matplotlib", "rosbags": "python3-rosbags-pip",
+               "torch": "python3-torch", "dask": None}
+
+
+def _third_party_imports():
+    import ast
+
+    names = set()
+    for path in [*ROOT.glob("pcr_core/**/*.py"), *ROOT.glob("pcr_ros/**/*.py"), *ROOT.glob("launch/*.py")]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names.add(node.module.split(".")[0])
+    return names - set(sys.stdlib_module_names) - {"pcr_core", "pcr_ros"}
+
+
+def test_package_xml_declares_every_import():
+    """rosdep installs what the code imports: each third-party import has its key in package.xml
+    (ROS packages by their own name), and no key is left without an import."""
+    import xml.etree.ElementTree as ET
+
+    xml = ET.parse(ROOT / "package.xml").getroot()
+    assert xml.get("format") == "3"
+    keys = {e.text.strip() for e in xml if e.tag.endswith("depend")}
+    assert "ament_python" not in keys, "ament_python is a build type, not a rosdep key"
+    assert xml.find("export/build_type").text == "ament_python"
+    imports = _third_party_imports()
+    unknown = {m for m in imports if m not in IMPORT_KEYS and not m.endswith(("_msgs", "_interfaces"))
+               and m not in ("rclpy", "launch", "launch_ros", "ament_index_python")}
+    assert not unknown, f"new third-party imports {unknown}: add their rosdep key to package.xml and here"
+    needed = {IMPORT_KEYS.get(m, m) for m in imports} - {None}
+    assert needed <= keys, f"package.xml lacks {sorted(needed - keys)}"
+    assert {"ros2launch"} <= keys          # `ros2 launch pcr_ros pcr.launch.py`
+
+
+def test_core_install_is_light():
+    """``pip install .`` brings no torch and no dask; [train] and [cluster] do (torch pinned)."""
+    import re
+
+    setup_py = (ROOT / "setup.py").read_text()
+    core = setup_py.split("install_requires=[", 1)[1].split("]", 1)[0]
+    assert "torch" not in core and "dask" not in core
+    assert re.search(r'TORCH_PIN = "torch==2\.13\.0"', setup_py)
+    assert '"train": [TORCH_PIN]' in setup_py and '"cluster": ["dask[distributed]"]' in setup_py
+    assert "os.chdir" not in setup_py
+    from importlib import metadata
+
+    try:
+        reqs = metadata.requires("pcr_ros") or []
+    except metadata.PackageNotFoundError:
+        pytest.skip("pcr_ros not installed")
+    unconditional = [r for r in reqs if "extra ==" not in r]
+    assert not [r for r in unconditional if r.startswith(("torch", "dask"))], unconditional
+    assert any(r.startswith("torch==2.13.0") and "train" in r for r in reqs), reqs
+
+
+def test_run_sh_setup_check_is_a_stamp_comparison():
+    """Every ./run.sh call checks the set-up; that check must not import torch/rclpy or run pip."""
+    text = (ROOT / "run.sh").read_text()
+    body = text.split("venv_ok() {", 1)[1].split("\n}", 1)[0]
+    assert "STAMP" in body and "import" not in body and "pip" not in body, body
