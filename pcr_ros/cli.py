@@ -1,5 +1,6 @@
 """The ``pcr`` commands of the ROS package (entry-point group ``pcr.commands``, see setup.py):
-``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench`).
+``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench`) and
+``pcr plot-run`` (the tracking figures of a recorded run, see :mod:`pcr_ros.recording`).
 
 rclpy is imported inside the handlers only, so ``pcr --help`` stays fast.
 """
@@ -43,7 +44,43 @@ def cmd_bench_ros(args) -> int:
     return 0
 
 
+def cmd_plot_run(args) -> int:
+    from pathlib import Path
+
+    from pcr_ros.recording import load_run, plot_run
+
+    src = Path(args.run)
+    if not src.exists():
+        raise PCRInputError(f"{src}: no such bag directory, .mcap or .csv file")
+    try:
+        run = load_run(src)
+    except (ValueError, OSError) as exc:
+        raise PCRInputError(str(exc)) from None
+    except Exception as exc:  # rosbags' reader errors (not a bag, damaged file)
+        raise PCRInputError(f"{src}: cannot read the recording ({type(exc).__name__}: {exc})") from None
+    out = Path(args.out) if args.out else src.with_name(src.stem + "_tracking.png")
+    plot_run(run, out, args.title or src.name)
+    norm = (run.error ** 2).sum(axis=1) ** 0.5
+    summary = {"samples": int(len(run.time)), "duration_s": float(run.time[-1]),
+               "rms_mm": float((norm ** 2).mean() ** 0.5 * 1e3), "max_mm": float(norm.max() * 1e3),
+               "plot": str(out)}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{summary['samples']} samples over {summary['duration_s']:.1f} s: RMS {summary['rms_mm']:.3f} mm, "
+              f"max {summary['max_mm']:.3f} mm; figure {out}")
+    return 0
+
+
 def register(subparsers) -> None:
+    p = subparsers.add_parser("plot-run", help="tracking figures (top view, z, error, per-axis error) of a "
+                              "recorded run: rosbag2 directory / .mcap, or the trajectory node's CSV")
+    p.add_argument("run", metavar="BAG|CSV", help="bag directory (bag_path), its .mcap file, or output_csv file")
+    p.add_argument("--out", default=None, help="PNG file (default: beside the run, <name>_tracking.png)")
+    p.add_argument("--title", default=None, help="figure title (default: the run's file name)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_plot_run)
+
     b = bench_subparsers(subparsers).add_parser("ros", help="ROS latency target -> tensions (separate process) + simulator rate")
     b.add_argument("--rates", default="100,500,1000", help="send rates, Hz (default 100,500,1000)")
     b.add_argument("--duration", type=float, default=3.0, help="seconds per rate and path (default 3)")

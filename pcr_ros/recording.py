@@ -1,0 +1,206 @@
+"""Runs recorded the ROS way: a rosbag2 (MCAP) recorder inside a node, reading a recording back, and
+the tracking figures of a run (``pcr plot-run``).
+
+The recorder subscribes to the run's topics with ``raw=True`` and writes the serialized CDR messages as
+they arrive (no conversion), with the receive time of the node's clock as log time, through the pure
+Python ``rosbags`` writer. The result is a rosbag2 directory (``metadata.yaml`` + one ``.mcap``) that
+``ros2 bag info/play``, Foxglove and PlotJuggler open.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: topic -> message type recorded by default (relative names resolve in the node's namespace)
+RUN_TOPICS = {
+    "target": "geometry_msgs/msg/Point",
+    "target_stamped": "geometry_msgs/msg/PointStamped",
+    "tensions": "std_msgs/msg/Float64MultiArray",
+    "tension_state": "sensor_msgs/msg/JointState",
+    "platform_position": "geometry_msgs/msg/PointStamped",
+    "platform_pose": "geometry_msgs/msg/PoseStamped",
+    "tracking_error": "geometry_msgs/msg/Vector3Stamped",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _message_class(msgtype: str):
+    import importlib
+
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+class BagRecorder:
+    """Record ``topics`` seen by ``node`` into a new rosbag2 MCAP bag at ``path`` (a directory).
+
+    Refuses an existing ``path`` (like ``ros2 bag record``). Subscriptions are reliable with a deep
+    queue, so a short burst is not dropped. ``close()`` finishes the bag (call it before the node is
+    destroyed; without it the MCAP file has no summary and ``metadata.yaml`` is missing).
+    """
+
+    def __init__(self, node, path, topics: dict[str, str] | None = None, depth: int = 1000):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(f"bag_path {self.path} exists already; choose a new name")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._node = node
+        self._lock = threading.Lock()
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self.counts: dict[str, int] = {}
+        typestore = _typestore()
+        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self._subs = []
+        for topic, msgtype in (topics or RUN_TOPICS).items():
+            name = node.resolve_topic_name(topic)
+            conn = self._writer.add_connection(name, msgtype, typestore=typestore)
+            self.counts[name] = 0
+            self._subs.append(node.create_subscription(
+                _message_class(msgtype), topic, lambda raw, c=conn: self._write(c, raw), qos, raw=True))
+        node.get_logger().info(f"recording {len(self._subs)} topics to {self.path} (rosbag2, MCAP)")
+
+    def _write(self, connection, raw: bytes) -> None:
+        with self._lock:
+            if self._writer is None:
+                return
+            self._writer.write(connection, self._node.get_clock().now().nanoseconds, raw)
+            self.counts[connection.topic] += 1
+
+    def close(self) -> dict[str, int]:
+        """Stop recording and finish the bag; returns messages per topic."""
+        with self._lock:
+            if self._writer is not None:
+                for sub in self._subs:
+                    self._node.destroy_subscription(sub)
+                self._writer.close()
+                self._writer = None
+        return dict(self.counts)
+
+
+# ------------------------------------------------------------------------------------ reading
+def read_bag(path) -> dict[str, list[tuple[int, object]]]:
+    """Messages of a rosbag2 bag by topic: [(log time ns, deserialized message), ...] in time order."""
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {}
+    with AnyReader([Path(path)], default_typestore=_typestore()) as reader:
+        for conn in reader.connections:
+            out.setdefault(conn.topic, [])
+        for conn, t, raw in reader.messages():
+            out[conn.topic].append((t, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+@dataclass
+class RunSamples:
+    """A tracking run: time (N,) s from the first sample, target (N, 3) m and measured (N, 3) m."""
+    time: np.ndarray
+    target: np.ndarray
+    measured: np.ndarray
+
+    @property
+    def error(self) -> np.ndarray:
+        """measured - target (N, 3), m."""
+        return self.measured - self.target
+
+
+def _stamp_s(header) -> float:
+    return header.stamp.sec + 1e-9 * header.stamp.nanosec
+
+
+def _topic(msgs: dict, name: str) -> list:
+    """Messages of topic ``name`` in any namespace (``/name`` or ``/ns/name``)."""
+    return next((v for k, v in msgs.items() if k == f"/{name}" or k.endswith(f"/{name}")), [])
+
+
+def samples_from_bag(path) -> RunSamples:
+    """Samples of a recorded run: each ``tracking_error`` (measured - target, published by the
+    trajectory node for every measurement) with the ``platform_position`` it was computed from: the
+    one with the same stamp, else the latest one recorded before it."""
+    msgs = read_bag(path)
+    errors, positions = _topic(msgs, "tracking_error"), _topic(msgs, "platform_position")
+    if not errors or not positions:
+        raise ValueError(f"{path}: no tracking_error / platform_position messages to plot")
+    pos = np.array([[m.point.x, m.point.y, m.point.z] for _, m in positions])
+    by_stamp = {_stamp_s(m.header): i for i, (_, m) in enumerate(positions)}
+    log_pos = np.array([t for t, _ in positions])
+    idx = np.array([by_stamp.get(_stamp_s(m.header), np.searchsorted(log_pos, t, side="right") - 1)
+                    for t, m in errors]).clip(0, len(pos) - 1)
+    err = np.array([[m.vector.x, m.vector.y, m.vector.z] for _, m in errors])
+    t = np.array([_stamp_s(m.header) for _, m in errors])
+    measured = pos[idx]
+    return RunSamples(t - t[0], measured - err, measured)
+
+
+def samples_from_csv(path) -> RunSamples:
+    """Samples of the trajectory node's ``output_csv`` (time_s, cycle, target_*_m, measured_*_m, error_m)."""
+    a = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    if a.shape[1] != 9 or not len(a):
+        raise ValueError(f"{path}: not a tracking CSV (9 columns time_s ... error_m with samples)")
+    return RunSamples(a[:, 0] - a[0, 0], a[:, 2:5], a[:, 5:8])
+
+
+def load_run(path) -> RunSamples:
+    """A run from a rosbag2 directory / .mcap file or a tracking CSV."""
+    p = Path(path)
+    if p.suffix == ".csv":
+        return samples_from_csv(p)
+    if p.is_file() and p.suffix == ".mcap":
+        p = p.parent
+    return samples_from_bag(p)
+
+
+# ------------------------------------------------------------------------------------ figure
+def plot_run(run: RunSamples, file, title: str = "") -> Path:
+    """The tracking figure: top view (x, y), height z over time, error norm and per-axis error over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p = Path(file)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    t, tgt, meas, err = run.time, run.target * 1e3, run.measured * 1e3, run.error * 1e3
+    norm = np.linalg.norm(err, axis=1)
+    rms = float(np.sqrt(np.mean(norm ** 2)))
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    a = ax[0, 0]
+    a.plot(tgt[:, 0], tgt[:, 1], "k--", lw=1, label="target")
+    a.plot(meas[:, 0], meas[:, 1], "C0", lw=1, label="achieved")
+    a.set(xlabel="x [mm]", ylabel="y [mm]", title="platform path, top view (base frame)")
+    a.axis("equal")
+    a.legend(loc="upper right", fontsize=8)
+    a = ax[0, 1]
+    a.plot(t, tgt[:, 2], "k--", lw=1, label="target")
+    a.plot(t, meas[:, 2], "C0", lw=1, label="achieved")
+    a.set(xlabel="time [s]", ylabel="z [mm]", title="height over time")
+    a.legend(loc="upper right", fontsize=8)
+    a = ax[1, 0]
+    a.plot(t, norm, "C3", lw=1)
+    a.set(xlabel="time [s]", ylabel="|error| [mm]", title=f"tracking error: RMS {rms:.3f} mm, max {norm.max():.3f} mm")
+    a = ax[1, 1]
+    for i, axis in enumerate("xyz"):
+        a.plot(t, err[:, i], f"C{i}", lw=1, label=f"{axis}: RMS {np.sqrt(np.mean(err[:, i] ** 2)):.3f} mm")
+    a.set(xlabel="time [s]", ylabel="error [mm]", title="per-axis error (achieved - target)")
+    a.legend(loc="upper right", fontsize=8)
+    for a in ax.flat:
+        a.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p

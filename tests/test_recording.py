@@ -1,0 +1,133 @@
+"""Runs recorded as rosbag2 MCAP: the recorder in a node writes what it receives over DDS; the bag
+is read back with rosbags (topics, types, counts, stamps); ``pcr plot-run`` redraws a recorded run."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("rosbags")
+
+from pcr_ros.harness import Probe, random_domain_id  # noqa: E402
+from pcr_ros.recording import RUN_TOPICS, BagRecorder, load_run, read_bag, samples_from_csv  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG = b"\x89PNG\r\n\x1a\n"
+N = 25
+
+
+def _message(msgtype: str, i: int, stamp):
+    from pcr_ros.recording import _message_class
+
+    msg = _message_class(msgtype)()
+    if hasattr(msg, "header"):
+        msg.header.stamp = stamp
+        msg.header.frame_id = "pcr_base"
+    if msgtype.endswith("/Point"):
+        msg.x = 0.001 * i
+    elif msgtype.endswith("/PointStamped"):
+        msg.point.z = 0.29 + 1e-4 * i
+    elif msgtype.endswith("/Vector3Stamped"):
+        msg.vector.x = 1e-5 * i
+    elif msgtype.endswith("/Float64MultiArray"):
+        msg.data = [float(i)] * 9
+    elif msgtype.endswith("/JointState"):
+        msg.name = [f"t{k}" for k in range(9)]
+        msg.effort = [float(i)] * 9
+    return msg
+
+
+@pytest.fixture(scope="module")
+def probe():
+    p = Probe(random_domain_id(), "pcr_recording_probe")
+    yield p
+    p.close()
+
+
+def test_recorder_writes_every_topic_with_types_counts_and_stamps(probe, tmp_path):
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from pcr_ros.recording import _message_class
+
+    bag = tmp_path / "run"
+    rec_node = rclpy.create_node("pcr_recorder_test", namespace="/rec", context=probe.context)
+    probe.executor.add_node(rec_node)
+    recorder = BagRecorder(rec_node, bag)
+    with pytest.raises(FileExistsError):
+        BagRecorder(rec_node, bag)  # never overwrites a recording
+    pub_node = rclpy.create_node("pcr_recording_publisher", namespace="/rec", context=probe.context)
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {t: pub_node.create_publisher(_message_class(mt), t, qos) for t, mt in RUN_TOPICS.items()}
+    assert probe.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 30.0)
+    sent = {}
+    for i in range(N):
+        stamp = pub_node.get_clock().now().to_msg()
+        for topic, mt in RUN_TOPICS.items():
+            pubs[topic].publish(_message(mt, i, stamp))
+            sent.setdefault(rec_node.resolve_topic_name(topic), []).append(stamp)
+        probe.spin_for(0.005)
+    assert probe.spin_until(lambda: all(c == N for c in recorder.counts.values()), 30.0), recorder.counts
+    counts = recorder.close()
+    probe.executor.remove_node(rec_node)
+    rec_node.destroy_node()
+    pub_node.destroy_node()
+
+    assert (bag / "metadata.yaml").is_file() and len(list(bag.glob("*.mcap"))) == 1
+    msgs = read_bag(bag)
+    expected_topics = {rec_node_name for rec_node_name in sent}
+    assert set(msgs) == expected_topics == set(counts)
+    assert "/diagnostics" in msgs and "/rec/tensions" in msgs   # absolute and namespaced names
+
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        assert reader.message_count == N * len(RUN_TOPICS)
+    for topic, mt in RUN_TOPICS.items():
+        name = "/diagnostics" if topic.startswith("/") else f"/rec/{topic}"
+        assert types[name] == mt
+        got = msgs[name]
+        assert len(got) == N == counts[name]
+        log_times = [t for t, _ in got]
+        assert log_times == sorted(log_times)
+        if hasattr(got[0][1], "header"):
+            stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in got]
+            assert stamps == [(s.sec, s.nanosec) for s in sent[name]]      # in order, none lost
+            assert all(m.header.frame_id == "pcr_base" for _, m in got)
+    assert [m.data.tolist() for _, m in msgs["/rec/tensions"]] == [[float(i)] * 9 for i in range(N)]
+
+    run = load_run(bag)          # tracking_error paired with the platform_position of the same stamp
+    assert len(run.time) == N and run.time[0] == 0.0
+    np.testing.assert_allclose(run.measured[:, 2], 0.29 + 1e-4 * np.arange(N))
+    np.testing.assert_allclose(run.error[:, 0], 1e-5 * np.arange(N), atol=1e-15)
+
+
+def test_plot_run_from_csv_and_bad_input(tmp_path):
+    t = np.linspace(0, 4, 81)
+    target = np.c_[0.01 * np.cos(t), 0.01 * np.sin(t), 0.295 + 0.002 * t]
+    measured = target + 1e-4
+    err = np.linalg.norm(measured - target, axis=1)
+    csv = tmp_path / "run.csv"
+    np.savetxt(csv, np.c_[t, np.zeros_like(t), target, measured, err], delimiter=",", comments="",
+               header="time_s,cycle,target_x_m,target_y_m,target_z_m,measured_x_m,measured_y_m,measured_z_m,error_m")
+    run = samples_from_csv(csv)
+    np.testing.assert_allclose(run.error, 1e-4)
+    entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
+    res = subprocess.run([sys.executable, "-c", entry, "plot-run", str(csv), "--json"], capture_output=True,
+                         text=True, timeout=120, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["samples"] == 81 and out["rms_mm"] == pytest.approx(np.sqrt(3) * 0.1, rel=1e-6)
+    assert Path(out["plot"]).read_bytes()[:8] == PNG
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    for arg in (str(bad), str(tmp_path / "missing")):
+        res = subprocess.run([sys.executable, "-c", entry, "plot-run", arg], capture_output=True, text=True,
+                             timeout=120, cwd=ROOT)
+        assert res.returncode == 2 and res.stderr.startswith("pcr: error:") and "Traceback" not in res.stderr
