@@ -8,40 +8,50 @@ Ctrl-C is honoured meanwhile.
 """
 from __future__ import annotations
 
-import importlib
+import hashlib
+import re
 import time
+from pathlib import Path
 from typing import Callable
 
-#: modules holding ``@njit(cache=True)`` kernels
-KERNEL_MODULES = ("pcr_core.tendons", "pcr_core.rod", "pcr_core.closed_chain", "pcr_core.learning.kernels")
+PACKAGE_DIR = Path(__file__).resolve().parent
 
 
-def _dispatchers():
-    from numba.core.registry import CPUDispatcher
-
-    for name in KERNEL_MODULES:
-        module = importlib.import_module(name)
-        for obj in vars(module).values():
-            # inline="always" kernels are compiled into their callers, never on their own
-            if isinstance(obj, CPUDispatcher) and obj.targetoptions.get("inline") != "always":
-                yield obj
+def kernel_sources() -> list[Path]:
+    """The pcr_core modules that define numba kernels."""
+    return sorted(p for p in PACKAGE_DIR.rglob("*.py")
+                  if re.search(r"^@njit", p.read_text(encoding="utf-8"), re.MULTILINE))
 
 
-def uncached_kernels() -> list[str]:
-    """Names of kernels without a valid on-disk cache entry (they compile on first use).
+def kernels_fingerprint() -> str:
+    """What the compiled code depends on: the kernel sources, numba and the interpreter."""
+    import sys
 
-    Reads numba's cache index (private API, stable for years); a kernel whose cache cannot be
-    inspected counts as uncached.
-    """
-    missing = []
-    for disp in _dispatchers():
-        try:
-            cached = bool(disp._cache._cache_file._load_index())
-        except Exception:  # noqa: BLE001 - an unreadable cache is a cache miss
-            cached = False
-        if not cached:
-            missing.append(disp.py_func.__qualname__)
-    return missing
+    import numba
+
+    h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
+    for path in kernel_sources():
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def stamp_path() -> Path:
+    """Where ``pcr warmup`` notes the fingerprint it compiled (beside numba's cache when writable)."""
+    import os
+    import tempfile
+
+    cache = PACKAGE_DIR / "__pycache__"
+    if os.access(cache if cache.exists() else PACKAGE_DIR, os.W_OK):
+        return cache / "pcr_warmup.stamp"
+    return Path(tempfile.gettempdir()) / f"pcr_warmup_{os.getuid()}.stamp"
+
+
+def needs_compile() -> bool:
+    """True if the kernels have not been compiled since the sources (or numba) last changed."""
+    try:
+        return stamp_path().read_text().strip() != kernels_fingerprint()
+    except OSError:
+        return True
 
 
 def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
@@ -88,6 +98,12 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     model.predict(np.tile(centre, (4, 1)))
     times["ann_s"] = time.perf_counter() - t
     times["total_s"] = time.perf_counter() - t0
+    try:
+        path = stamp_path()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(kernels_fingerprint() + "\n")
+    except OSError:  # read-only install: compiles again next time, still correct
+        pass
     return times
 
 
@@ -96,10 +112,9 @@ def ensure_compiled(log: Callable[[str], None]) -> bool:
 
     Call it before ``rclpy.init`` (rclpy's signal handler would swallow Ctrl-C during the compile).
     """
-    missing = uncached_kernels()
-    if not missing:
+    if not needs_compile():
         return False
-    log(f"compiling {len(missing)} numba kernels (first start after an install or a source change; "
+    log("compiling the numba kernels (first start after an install or a source change; "
         "takes minutes on 2 cores, cached afterwards; `pcr warmup` does it ahead) ...")
     t = time.perf_counter()
     compile_kernels()

@@ -210,3 +210,24 @@ def test_json_key_style_is_one_convention(capsys):
     out = json.loads(capsys.readouterr().out)
     assert "tensions_n" in out and "position_m" in out
     assert all(k == k.lower() for k in out), [k for k in out if k != k.lower()]
+
+
+def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
+    """`pcr warmup` leaves a stamp of what it compiled; a changed kernel source invalidates it."""
+    from pcr_core import warmup
+
+    proc = pcr("warmup", "--json", timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["needs_compile_after"] is False and out["total_s"] > 0
+    assert not warmup.needs_compile()
+    assert {p.name for p in warmup.kernel_sources()} >= {"closed_chain.py", "rod.py", "kernels.py"}
+    stamp = tmp_path / "stamp"
+    stamp.write_text("0000\n")
+    monkeypatch.setattr(warmup, "stamp_path", lambda: stamp)
+    assert warmup.needs_compile()
+    logs = []
+    monkeypatch.setattr(warmup, "compile_kernels", lambda progress=None: stamp.write_text(
+        warmup.kernels_fingerprint()))
+    assert warmup.ensure_compiled(logs.append) is True and "compiling the numba kernels" in logs[0]
+    assert warmup.ensure_compiled(logs.append) is False and len(logs) == 2

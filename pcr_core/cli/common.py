@@ -6,11 +6,11 @@ Nothing here imports torch, rclpy or pcr_ros.
 """
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
 
+from pcr_core.bench.common import to_json
 from pcr_core.errors import PCRInputError
 
 #: presets accepted by ``--robot`` besides a file path
@@ -73,18 +73,7 @@ def at_least(flag: str, value, minimum) -> None:
         raise PCRInputError(f"{flag} must be >= {minimum}, got {value}")
 
 
-# ----------------------------------------------------------------------------------------- JSON
-def to_json(obj) -> str:
-    """Indented, key-sorted JSON (numpy scalars and paths as numbers / strings)."""
-    def default(o):
-        try:
-            return o.tolist()
-        except AttributeError:
-            return float(o) if hasattr(o, "__float__") else str(o)
-
-    return json.dumps(obj, indent=2, sort_keys=True, default=default)
-
-
+# ------------------------------------------------------------------------ JSON (bench.common.to_json)
 def print_json(obj) -> None:
     """Print ``obj`` as JSON on stdout."""
     sys.stdout.write(to_json(obj) + "\n")
@@ -96,13 +85,3 @@ def write_json(obj, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(to_json(obj) + "\n")
     return path
-
-
-def report(result, args, table) -> None:
-    """A benchmark's result: ``--out FILE`` gets the JSON, stdout the JSON (``--json``) or ``table(result)``."""
-    if getattr(args, "out", None):
-        write_json(result, args.out)
-    if args.json:
-        print_json(result)
-    else:
-        print(table(result))

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import sys
 
+from pcr_core.bench.common import emit
 from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, parse_floats, print_json,
-                                 report, robot_from_arg)
+                                 robot_from_arg)
 
 
 def _robot(args):
@@ -76,7 +77,7 @@ def cmd_bench_statics(args) -> int:
     at_least("--batch-n", args.batch_n, 1)
     res = bench_statics.run_statics(n=args.n, seed=args.seed, batch_n=args.batch_n,
                                     progress=not args.no_progress)
-    report(res, args, bench_statics.format_statics)
+    emit(res, bench_statics.format_statics(res), args.json, args.out)
     return 0
 
 
@@ -85,7 +86,7 @@ def cmd_bench_convergence(args) -> int:
 
     at_least("--n", args.n, 1)
     res = bench_statics.run_convergence(n_random=args.n, seed=args.seed, progress=not args.no_progress)
-    report(res, args, bench_statics.format_convergence)
+    emit(res, bench_statics.format_convergence(res), args.json, args.out)
     return 0
 
 

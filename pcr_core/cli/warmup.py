@@ -7,19 +7,19 @@ from pcr_core.cli.common import print_json
 
 
 def cmd_warmup(args) -> int:
-    from pcr_core.warmup import compile_kernels, uncached_kernels
+    from pcr_core.warmup import compile_kernels, needs_compile
 
-    missing = uncached_kernels()
+    needed = needs_compile()
     say = None if args.json else (lambda msg: print(f"pcr warmup: {msg}", file=sys.stderr, flush=True))
     if say:
-        say(f"{len(missing)} kernels to compile" if missing else "all kernels cached; loading them once")
+        say("compiling (minutes on 2 cores)" if needed else "compiled already; loading the cache once")
     times = compile_kernels(say)
-    out = {"compiled": missing, "uncached_after": uncached_kernels(), **times}
+    out = {"compiled": needed, "needs_compile_after": needs_compile(), **times}
     if args.json:
         print_json(out)
     else:
-        print(f"kernels ready in {times['total_s']:.1f} s ({len(missing)} compiled)")
-    return 0 if not out["uncached_after"] else 1
+        print(f"kernels ready in {times['total_s']:.1f} s")
+    return 0
 
 
 def register(subparsers) -> None:

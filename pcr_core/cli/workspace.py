@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pcr_core.bench.common import emit
 from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, print_json, robot_from_arg,
                                  write_json)
 from pcr_core.errors import PCRInputError
@@ -34,14 +35,13 @@ def register(sub) -> None:
 
 def bench_inverse(args) -> int:
     from pcr_core import bench_inverse as bench
-    from pcr_core.cli.common import report
 
     at_least("--n", args.n, 1)
     at_least("--track-points", args.track_points, 2)
     robot = robot_from_arg(args.robot)
     models = [None if m == "default" else m for m in args.model]
     result = bench.run(robot, models, args.n, args.seed, args.track_points)
-    report(result, args, bench.table)
+    emit(result, bench.table(result), args.json, args.out)
     return 0
 
 
