@@ -11,9 +11,12 @@ Dependencies: the core (nodes, physics, ANN inference on numpy) is light; ``[tra
 wheels (an apt / source Jazzy install provides them instead). Keep package.xml in step.
 """
 import os
+import subprocess
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
+from setuptools.command.install import install as _install
 
 try:  # setuptools >= 59 ships its own install_data
     from setuptools.command.install_data import install_data as _install_data
@@ -30,21 +33,47 @@ EXECUTABLES = {
     "bringup": "pcr_ros.bringup:main",
 }
 LAUNCHER_DIR = os.path.join("lib", PACKAGE)
+#: colcon layout only: bin/pcr forwards to lib/pcr_ros/pcr, so that `pcr` is on the PATH that
+#: sourcing install/setup.bash sets (a wheel has its own bin/pcr console script)
+BIN_LAUNCHER = ("bin", ["scripts/pcr"])
+
+
+def _colcon_layout(cmd) -> bool:
+    """True when the console scripts go to <data dir>/lib/pcr_ros (setup.cfg: colcon / setup.py install)."""
+    install = cmd.get_finalized_command("install")
+    scripts_dir = os.path.normpath(os.path.abspath(install.install_scripts))
+    launcher_dir = os.path.normpath(os.path.abspath(os.path.join(cmd.install_dir, LAUNCHER_DIR)))
+    return scripts_dir == launcher_dir
 
 
 class install_data(_install_data):
-    """Skip the lib/pcr_ros launchers when the console scripts are installed there already (colcon)."""
+    """colcon layout: skip the lib/pcr_ros launchers (the console scripts are there), add bin/pcr;
+    wheel layout: the other way round."""
 
     def finalize_options(self):
         super().finalize_options()
-        install = self.get_finalized_command("install")
-        scripts_dir = os.path.normpath(os.path.abspath(install.install_scripts))
-        launcher_dir = os.path.normpath(os.path.abspath(os.path.join(self.install_dir, LAUNCHER_DIR)))
-        if scripts_dir == launcher_dir:
-            self.data_files = [
-                entry for entry in self.data_files
-                if not (isinstance(entry, tuple) and os.path.normpath(entry[0]) == LAUNCHER_DIR)
-            ]
+        drop = LAUNCHER_DIR if _colcon_layout(self) else BIN_LAUNCHER[0]
+        self.data_files = [entry for entry in self.data_files
+                           if not (isinstance(entry, tuple) and os.path.normpath(entry[0]) == drop)]
+
+
+class install(_install):
+    """After a colcon / ``setup.py install``: compile the numba kernels of the installed copy
+    (``pcr warmup``), so that the first ``ros2 run`` / ``ros2 launch`` does not spend minutes doing
+    it. Skipped while pip stages a wheel (``--root``) and with PCR_SKIP_WARMUP=1."""
+
+    def run(self):
+        super().run()
+        if self.root or os.environ.get("PCR_SKIP_WARMUP"):
+            return
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (self.install_lib, env.get("PYTHONPATH")) if p)
+        print("pcr_ros: compiling the numba kernels (pcr warmup; a few minutes, once per install)",
+              flush=True)
+        code = "from pcr_core.warmup import compile_kernels; print(compile_kernels(print))"
+        res = subprocess.run([sys.executable, "-c", code], env=env, cwd=self.install_lib)
+        if res.returncode:
+            print("pcr_ros: warning: pcr warmup failed; the first node start compiles instead", flush=True)
 
 
 try:
@@ -52,7 +81,7 @@ try:
 except ImportError:  # pragma: no cover - setuptools < 64 has no PEP 660 editable installs
     _editable_wheel = None
 
-CMDCLASS = {"install_data": install_data}
+CMDCLASS = {"install_data": install_data, "install": install}
 if _editable_wheel is not None:
 
     class editable_wheel(_editable_wheel):
@@ -109,6 +138,7 @@ setup(
         (f"share/{PACKAGE}/msgs_doc", _files("msgs_doc/*.md")),
         (f"share/{PACKAGE}/config", _files("config/*.yaml")),
         (LAUNCHER_DIR, [f"scripts/ros_launchers/{name}" for name in EXECUTABLES]),
+        BIN_LAUNCHER,
     ],
     install_requires=[
         "numpy",

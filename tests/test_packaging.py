@@ -98,6 +98,7 @@ def test_pip_install_ros2_run_lookup(pip_prefix):
     # a plain wheel puts console scripts in bin/, the lib/pcr_ros launchers forward to them
     for name in EXECUTABLES + ("pcr",):
         assert os.access(prefix / "bin" / name, os.X_OK)
+    assert (prefix / "bin" / "pcr").read_text().startswith("#!") and "pcr_core.cli.main" in (prefix / "bin" / "pcr").read_text()
 
 
 def test_pip_install_ships_model_files(pip_prefix):
@@ -146,7 +147,7 @@ def test_colcon_style_install(tmp_path):
     site = install / "lib" / PY_VER / "site-packages"
     site.mkdir(parents=True)
     build.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONPATH=str(site))
+    env = dict(os.environ, PYTHONPATH=str(site), PCR_SKIP_WARMUP="1")  # warm-up: minutes, checked by hand
     res = subprocess.run(
         [sys.executable, "setup.py", "egg_info", "--egg-base", str(build), "build", "--build-base",
          str(build / "build"), "install", "--prefix", str(install), "--record", str(build / "install.log"),
@@ -154,7 +155,10 @@ def test_colcon_style_install(tmp_path):
         cwd=src, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     assert (install / "share/ament_index/resource_index/packages/pcr_ros").is_file()
-    assert not (install / "bin").exists(), "colcon layout: console scripts belong in lib/pcr_ros"
+    assert [p.name for p in (install / "bin").iterdir()] == ["pcr"], "colcon layout: bin/ has the pcr launcher only"
+    res = subprocess.run([str(install / "bin" / "pcr"), "--version"], env=env, capture_output=True, text=True,
+                         timeout=120, cwd="/")
+    assert res.returncode == 0 and res.stdout.startswith("pcr "), res.stdout + res.stderr
     for name in EXECUTABLES:
         text = (install / "lib" / "pcr_ros" / name).read_text()
         # the console script itself (interpreter shebang), not the pip launcher
