@@ -1,4 +1,5 @@
 """The learning CLI end to end on small data: generate -> train -> evaluate; inverse; bench ann."""
+import importlib.util
 import json
 import subprocess
 import sys
@@ -11,6 +12,8 @@ from pcr_core import InverseModel
 from pcr_core.cli.main import main
 
 REPO = Path(__file__).resolve().parent.parent
+needs_torch = pytest.mark.skipif(importlib.util.find_spec("torch") is None,
+                                 reason="training needs torch: pip install 'pcr_ros[train]'")
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -32,6 +35,7 @@ def pipeline(tmp_path_factory):
     return {"data": root / "data", "model": root / "model", "eval": root / "eval", "plots": root / "plots"}
 
 
+@needs_torch
 def test_generate_train_evaluate_small(pipeline, capsys):
     d, m, e = pipeline["data"], pipeline["model"], pipeline["eval"]
     assert main(["generate", "--n", "240", "--seed", "1", "--out", str(d), "--chunk-size", "80",
@@ -73,6 +77,7 @@ def test_generate_train_evaluate_small(pipeline, capsys):
     assert "not the one this model was trained on" in capsys.readouterr().err
 
 
+@needs_torch
 def test_train_other_architecture_by_flag(capsys, tmp_path):
     data = tmp_path / "d"
     assert main(["generate", "--n", "60", "--seed", "4", "--out", str(data), "--workers", "1", "--no-progress"]) == 0
@@ -124,3 +129,17 @@ def test_bench_ann_small(capsys):
     assert set(res["pass"]) == {"single_query", "speedup", "batch"}
     assert main(["bench", "ann", "--single", "500", "--batch", "2000", "--physics", "2"]) == 0
     assert "speed-up vs warm physics" in capsys.readouterr().out
+
+
+@needs_torch
+def test_train_no_better_than_the_mean_warns(capsys, tmp_path):
+    """A network that has not learned (one epoch at a vanishing learning rate) is flagged."""
+    data = tmp_path / "d"
+    assert main(["generate", "--n", "60", "--seed", "4", "--out", str(data), "--workers", "1", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["train", str(data), "--out", str(tmp_path / "m.npz"), "--epochs", "1", "--lr", "1e-12",
+                 "--no-progress", "--json"]) == 0
+    captured = capsys.readouterr()
+    t = json.loads(captured.out)
+    assert t["best_val_mse_n2"] >= t["val_mse_predict_mean_baseline_n2"]
+    assert "no better than predicting the mean" in captured.err

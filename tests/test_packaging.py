@@ -259,3 +259,25 @@ def test_run_sh_setup_check_is_a_stamp_comparison():
     text = (ROOT / "run.sh").read_text()
     body = text.split("venv_ok() {", 1)[1].split("\n}", 1)[0]
     assert "STAMP" in body and "import" not in body and "pip" not in body, body
+
+
+def test_shipped_params_file_matches_the_nodes():
+    """config/pcr_params.yaml (for --params-file) names declared parameters with their types and
+    defaults, and is installed to share/pcr_ros/config."""
+    import importlib
+
+    import yaml
+
+    pytest.importorskip("rclpy")
+    data = yaml.safe_load((ROOT / "config" / "pcr_params.yaml").read_text())
+    assert set(data) == {"inverse_node", "simulator_node", "trajectory_node"}
+    for node, section in data.items():
+        specs = {p.name: p for p in importlib.import_module(f"pcr_ros.{node}").PARAMS}
+        values = section["ros__parameters"]
+        assert values, node
+        for name, value in values.items():
+            assert name in specs, f"{node}: {name} is not a parameter"
+            spec = specs[name]
+            assert type(value) is spec.type, f"{node}.{name}: {value!r} is not a {spec.type.__name__}"
+            assert value == spec.default, f"{node}.{name}: {value!r} != default {spec.default!r}"
+    assert '(f"share/{PACKAGE}/config", _files("config/*.yaml"))' in (ROOT / "setup.py").read_text()
