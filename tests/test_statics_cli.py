@@ -134,3 +134,13 @@ def test_bench_convergence_structure(capsys):
     assert orders == list(range(7))
     errs = [abs(r["alpha1"]["err_deflection"]) for r in res["bisshopp_drucker"]]
     assert errs[0] > 0.2 and errs[-1] < 2e-3
+
+
+def test_render_writes_the_robot_picture(tmp_path, capsys):
+    out = tmp_path / "robot.png"
+    assert main(["render", "--tensions", "20,0,0,0,4,0,0,4,0", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    eq = ParallelRobot.from_preset("accurate").solve([20, 0, 0, 0, 4, 0, 0, 4, 0])
+    assert f"{eq.position[0] * 1e3:.2f}" in capsys.readouterr().out
+    assert main(["render", "--tensions", "1,2,3", "--out", str(tmp_path / "x.png")]) == 2
+    assert not (tmp_path / "x.png").exists()

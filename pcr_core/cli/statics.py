@@ -1,4 +1,4 @@
-"""``pcr solve``, ``pcr describe``, ``pcr bench statics``, ``pcr bench convergence``.
+"""``pcr solve``, ``pcr describe``, ``pcr render``, ``pcr bench statics``, ``pcr bench convergence``.
 
 Physics only: heavy modules are imported inside the handlers (``pcr --help`` stays fast).
 """
@@ -9,6 +9,7 @@ import sys
 from pcr_core.bench.common import emit
 from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, parse_floats, print_json,
                                  robot_from_arg)
+from pcr_core.errors import PCRInputError
 
 
 def _robot(args):
@@ -50,6 +51,18 @@ def cmd_solve(args) -> int:
         print(f"pcr: error: equilibrium did not converge in {eq.iterations} iterations "
               f"(residual {eq.residual_norm:.3g})", file=sys.stderr)
         return 1
+    return 0
+
+
+def cmd_render(args) -> int:
+    from pcr_core.render import plot_robot
+
+    robot = _robot(args)
+    eq = robot.solve(_tensions(args.tensions))
+    if not eq.converged:
+        raise PCRInputError(f"no equilibrium for --tensions {args.tensions} (not converged)")
+    out = plot_robot(robot, eq, args.out, args.title)
+    print(f"{out}: platform at {(eq.position * 1e3).round(2).tolist()} mm")
     return 0
 
 
@@ -98,6 +111,14 @@ def register(subparsers) -> None:
     _add_robot_args(p)
     p.add_argument("--max-iter", type=int, default=None, help="Newton iteration limit (default 50)")
     p.set_defaults(func=cmd_solve)
+
+    p = subparsers.add_parser("render", help="picture of the robot (legs, tendons, platform) for given tensions")
+    p.add_argument("--tensions", default="6,0,0,0,2,0,0,0,2", metavar="T0,...,T8",
+                   help="nine tensions in N (default 6,0,0,0,2,0,0,0,2: bent towards leg 0's side)")
+    add_robot_arg(p)
+    p.add_argument("--out", default="out/robot.png", help="PNG file (default out/robot.png)")
+    p.add_argument("--title", default="", help="figure title")
+    p.set_defaults(func=cmd_render)
 
     p = subparsers.add_parser("describe", help="robot parameters and discretisation")
     _add_robot_args(p)
