@@ -156,7 +156,7 @@ def test_bad_options_raise(robot):
 
 def test_workspace_contains_its_samples_and_round_trips(robot, small_workspace, tmp_path):
     ws = small_workspace
-    assert ws.contains(ws.points, margin=-1e-9).all()
+    assert ws.contains(ws.points, margin=1e-9).all()
     assert ws.volume > 0
     lo, hi = ws.bounds
     assert np.all(lo < hi)
@@ -187,3 +187,81 @@ def test_shipped_workspace_matches_default_robot(robot, samples):
     assert ws is not None
     _, targets = samples
     assert ws.contains(targets).all()          # equilibria of in-box tensions lie inside
+
+
+def _quaternion(R):
+    """(x, y, z, w) of a rotation matrix (scipy, an independent implementation)."""
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_matrix(R).as_quat()
+
+
+def test_orientation_as_quaternion_equals_matrix(robot, samples):
+    T_data, _ = samples
+    eq = robot.solve(T_data[4])
+    by_matrix = robot.inverse(eq.position, orientation=eq.rotation)
+    q = 3.7 * _quaternion(eq.rotation)                     # not normalised: normalised by inverse
+    by_quat = robot.inverse(eq.position, orientation=q)
+    assert by_matrix.reachable and by_quat.reachable and not by_quat.timed_out
+    assert np.abs(by_quat.tensions - by_matrix.tensions).max() < 1e-9
+    assert by_quat.rotation_error < 1e-7
+
+
+@pytest.mark.parametrize("bad", [[0.0, 0.0, 0.0, 0.0], [np.nan, 0, 0, 1], [0, 0, np.inf, 1],
+                                 [0, 0, 1], np.eye(3) * 2.0, np.diag([1.0, 1.0, -1.0]), "abc"])
+def test_bad_orientations_refused(robot, bad):
+    with pytest.raises(PCRInputError):
+        robot.inverse([0, 0, 0.298], orientation=bad)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, np.nan, np.inf, "soon"])
+def test_bad_time_budget_refused(robot, bad):
+    with pytest.raises(PCRInputError):
+        robot.inverse([0, 0, 0.298], max_time=bad)
+
+
+def test_time_budget_returns_best_so_far(robot, samples):
+    """A budget far below one SQP iteration: the iterate so far, flagged, within the bounds and
+    an equilibrium of its tensions; a generous budget changes nothing."""
+    _, targets = samples
+    free = robot.inverse(targets[5])
+    assert free.reachable and not free.timed_out
+    short = robot.inverse(targets[5], max_time=1e-9)
+    assert short.timed_out and not short.reachable
+    assert in_bounds(robot, short.tensions)
+    assert np.linalg.norm(robot.solve(short.tensions).position - short.position) < 1e-9
+    assert short.to_dict()["timed_out"] is True
+    roomy = robot.inverse(targets[5], max_time=60.0)
+    assert roomy.reachable and not roomy.timed_out
+    assert np.abs(roomy.tensions - free.tensions).max() < 1e-12
+
+
+def test_tracking_kkt_newton_equals_cold_sqp(robot, samples):
+    """Warm tracking queries (the KKT-Newton path, no inner forward solves) reach the same optimum
+    as cold SQP queries: tensions within 1e-6 N, the target met, the equilibrium converged."""
+    from pcr_core import inverse as inv
+
+    _, targets = samples
+    centre = targets[0]
+    th = np.linspace(0.0, 2.0 * np.pi, 9)[1:]
+    path = centre + 1.5e-3 * np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
+    prev = robot.inverse(centre)
+    lo, hi = robot.tension_bounds
+    prob = inv._Problem(path[0], None, EffortCost(), np.maximum(lo, 0.5), hi, 1e-9)
+    assert inv._track(robot, prob, prev, prev.tensions.copy()) is not None   # the fast path runs
+    for p in path:
+        prev = robot.inverse(p, guess=prev)
+        cold = robot.inverse(p)
+        assert prev.reachable and prev.converged and prev.error < 1e-8
+        assert np.abs(prev.tensions - cold.tensions).max() < 1e-6
+        assert np.linalg.norm(robot.solve(prev.tensions).position - p) < 1e-8
+
+
+def test_tracking_into_unreachable_target_flagged(robot, small_workspace, samples):
+    """A tracking query out of reach leaves the fast path and ends as the cold query does."""
+    _, targets = samples
+    prev = robot.inverse(targets[0])
+    far = targets[0] + np.array([0.08, 0.0, 0.0])
+    warm, cold = robot.inverse(far, guess=prev), robot.inverse(far)
+    assert not warm.reachable and not cold.reachable
+    assert in_bounds(robot, warm.tensions)
+    assert abs(warm.error - cold.error) < 1e-6

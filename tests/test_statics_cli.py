@@ -47,8 +47,8 @@ def test_solve_json_matches_library_and_imports_no_torch():
     assert out["converged"] is True
 
 
-@pytest.mark.parametrize("command", [["describe", "--json"], ["describe", "--preset", "paper"],
-                                     ["solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--preset", "paper"]])
+@pytest.mark.parametrize("command", [["describe", "--json"], ["describe", "--robot", "paper"],
+                                     ["solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--robot", "paper"]])
 def test_physics_commands_import_no_torch(command):
     proc, report = run_cli(*command)
     assert proc.returncode == 0, proc.stderr
@@ -69,15 +69,15 @@ def test_solve_bad_input_exits_2_with_message(tensions):
 def test_solve_text_output_and_config_file(tmp_path, capsys):
     cfg = tmp_path / "robot.yaml"
     cfg.write_text("preset: paper\ntension_max: 15.0\n")
-    assert main(["solve", "--tensions", "1,1,1,1,1,1,1,1,1", "--config", str(cfg)]) == 0
+    assert main(["solve", "--tensions", "1,1,1,1,1,1,1,1,1", "--robot", str(cfg)]) == 0
     text = capsys.readouterr().out
     for label in ("position (m):", "rotation:", "converged:", "iterations:", "residual_norm:",
                   "solve_time_s:"):
         assert label in text
-    assert main(["solve", "--tensions", "16,1,1,1,1,1,1,1,1", "--config", str(cfg)]) == 2
+    assert main(["solve", "--tensions", "16,1,1,1,1,1,1,1,1", "--robot", str(cfg)]) == 2
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    assert main(["describe", "--config", str(bad)]) == 2
+    assert main(["describe", "--robot", str(bad)]) == 2
     assert "pcr: error:" in capsys.readouterr().err
 
 
@@ -91,7 +91,7 @@ def test_solve_not_converged_exits_nonzero(capsys):
 
 
 def test_describe_json(capsys):
-    assert main(["describe", "--json", "--preset", "paper"]) == 0
+    assert main(["describe", "--json", "--robot", "paper"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["config"]["orders"] == {"bend_x": 0, "bend_y": 0, "elongation": 0}
     assert d["derived"]["dof_total"] == 15
@@ -134,3 +134,13 @@ def test_bench_convergence_structure(capsys):
     assert orders == list(range(7))
     errs = [abs(r["alpha1"]["err_deflection"]) for r in res["bisshopp_drucker"]]
     assert errs[0] > 0.2 and errs[-1] < 2e-3
+
+
+def test_render_writes_the_robot_picture(tmp_path, capsys):
+    out = tmp_path / "robot.png"
+    assert main(["render", "--tensions", "20,0,0,0,4,0,0,4,0", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    eq = ParallelRobot.from_preset("accurate").solve([20, 0, 0, 0, 4, 0, 0, 4, 0])
+    assert f"{eq.position[0] * 1e3:.2f}" in capsys.readouterr().out
+    assert main(["render", "--tensions", "1,2,3", "--out", str(tmp_path / "x.png")]) == 2
+    assert not (tmp_path / "x.png").exists()

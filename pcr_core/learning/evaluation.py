@@ -19,7 +19,9 @@ import time
 
 import numpy as np
 
+from pcr_core.bench.common import machine_info, paper_timing_record
 from pcr_core.errors import PCRInputError
+from pcr_core.tensions import random_tensions, resimulate
 
 
 def tension_errors(pred: np.ndarray, true: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> dict:
@@ -55,12 +57,6 @@ def position_errors(targets: np.ndarray, achieved: np.ndarray, leg_length: float
     }
 
 
-def resimulate(robot, tensions: np.ndarray):
-    """Apply tensions (N, 9) N to the physics; -> (positions (N, 3) m, converged (N,) bool)."""
-    batch = robot.solve_batch(np.asarray(tensions, float))
-    return np.asarray(batch.positions, float), np.asarray(batch.converged, bool)
-
-
 def evaluate_targets(model, robot, targets: np.ndarray, true_tensions: np.ndarray) -> dict:
     """Predict, re-simulate and score one target set. Returns metrics + the arrays used for plots."""
     targets = np.asarray(targets, float)
@@ -91,8 +87,7 @@ def fresh_samples(robot, n: int, seed: int):
     """
     if n < 1:
         raise PCRInputError(f"need >= 1 fresh sample, got {n}")
-    lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
-    t = lo + (hi - lo) * np.random.default_rng(int(seed)).random((int(n), lo.shape[0]))
+    t = random_tensions(robot, n, seed)
     pos, conv = resimulate(robot, t)
     return t[conv], pos[conv], int((~conv).sum())
 
@@ -125,22 +120,47 @@ def time_paper_style(model, robot, tensions: np.ndarray, targets: np.ndarray) ->
         "ann_inference_mean_s": float(ann.mean()),
         "ann_inference_std_s": float(ann.std()),
         "speedup_mean": float(phys.mean() / ann.mean()),
-        "paper": {"physics_mean_s": 0.256, "physics_std_s": 0.470, "ann_mean_s": 0.014, "ann_std_s": 0.007},
+        "paper": paper_timing_record(),
+        "machine": machine_info(),
     }
+
+
+def in_domain_targets(model, n: int, seed: int = 0) -> np.ndarray:
+    """(n, 3) targets around the centre of the model's training domain (the middle 20% of its box)."""
+    dom = model.domain
+    rng = np.random.default_rng(seed)
+    centre = 0.5 * (dom.lo + dom.hi)
+    return centre + 0.2 * (dom.hi - dom.lo) * (rng.random((int(n), 3)) - 0.5)
 
 
 def batch_throughput(model, n: int = 1_000_000, seed: int = 0, repeats: int = 3) -> dict:
     """Queries/s of ``predict`` on (n, 3) in-workspace targets (best of ``repeats``)."""
-    ws = model.workspace
-    rng = np.random.default_rng(seed)
-    centre = 0.5 * (ws.lo + ws.hi)
-    x = centre + 0.2 * (ws.hi - ws.lo) * (rng.random((int(n), 3)) - 0.5)
+    x = in_domain_targets(model, n, seed)
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
         model.predict(x, outside="allow")
         best = min(best, time.perf_counter() - t0)
     return {"n": int(n), "best_time_s": float(best), "queries_per_s": float(n / best)}
+
+
+def check_training_dataset(model, dataset) -> str:
+    """Is ``dataset`` the one ``model`` was trained on? The bit-exact fingerprint, or else the same
+    content up to ``CONTENT_ATOL`` (a solver change that moved results in the last bits). Returns
+    how it matched; raises ``PCRInputError`` naming the differences otherwise."""
+    from pcr_core.dataset_file import content_differences, content_summary
+
+    dmeta = model.metadata.get("dataset", {})
+    if dataset.fingerprint == dmeta.get("fingerprint"):
+        return "fingerprint"
+    why = "fingerprint differs"
+    if dmeta.get("content"):
+        diffs = content_differences(dmeta["content"], content_summary(dataset.arrays))
+        if not diffs:
+            return "content (fingerprint differs in the last bits)"
+        why += "; " + "; ".join(diffs[:3])
+    raise PCRInputError(f"dataset {dataset.path} is not the one this model was trained on ({why}); "
+                        "its test split is unknown")
 
 
 def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 12345,
@@ -172,10 +192,7 @@ def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 1
             if dataset is None:
                 report["test_split"] = None
                 continue
-            dmeta = model.metadata.get("dataset", {})
-            if dataset.fingerprint != dmeta.get("fingerprint"):
-                raise PCRInputError(f"dataset {dataset.path} is not the one this model was trained on "
-                                    "(fingerprint differs); its test split is unknown")
+            report["test_split_dataset"] = check_training_dataset(model, dataset)
             rows = training_rows(dataset.arrays["converged"])
             sp = model.metadata["split"]
             split = split_indices(rows.size, sp["seed"], tuple(sp["fractions"]))

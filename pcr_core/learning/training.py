@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pcr_core.bench.common import PAPER
 from pcr_core.errors import PCRInputError
 from pcr_core.learning.architecture import PAPER_ARCHITECTURE, Architecture
 from pcr_core.learning.normalization import Normalization
@@ -182,14 +183,15 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
 
     Returns ``(TrainResult, metadata, model_path or None)``.
     """
-    from pcr_core.dataset import code_version
+    from pcr_core.dataset_file import content_summary
+    from pcr_core.io import code_version
     from pcr_core.learning.model_file import save_model_file
-    from pcr_core.learning.workspace import DEFAULT_MARGIN_M, Workspace
+    from pcr_core.learning.workspace import DEFAULT_MARGIN_M, TrainingDomain
 
     arr = dataset.arrays
     res = train_model(arr["positions"], arr["tensions"], arr["converged"], config, progress=progress)
     train_pos = arr["positions"][res.rows[res.split.train]]
-    ws = Workspace.fit(train_pos, DEFAULT_MARGIN_M if workspace_margin is None else workspace_margin)
+    ws = TrainingDomain.fit(train_pos, DEFAULT_MARGIN_M if workspace_margin is None else workspace_margin)
     lo, hi = dataset.tension_bounds
     y = arr["tensions"][res.rows]
     baseline = float(np.mean((y[res.split.val] - y[res.split.train].mean(axis=0)) ** 2))
@@ -209,6 +211,7 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
         "dataset": {
             "path": str(dataset.path),
             "fingerprint": dataset.fingerprint,
+            "content": content_summary(arr),
             "n_samples": dataset.n,
             "n_converged": int(res.rows.size),
             "n_nonconverged": int(dataset.n - res.rows.size),
@@ -224,8 +227,8 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
             "best_val_mse_n2": res.best_val_mse,
             "best_epoch": res.best_epoch,
             "val_mse_predict_mean_baseline_n2": baseline,
-            "paper_val_mse": 0.62467,
-            "paper_best_epoch": 62,
+            "paper_val_mse": PAPER["val_mse_n2"],
+            "paper_best_epoch": PAPER["best_epoch"],
         },
         "code_version": code_version(),
     }

@@ -1,0 +1,122 @@
+"""Compile the numba kernels ahead of the first real run (``pcr warmup``), and tell when a process has to.
+
+numba compiles each ``@njit(cache=True)`` kernel on its first call and caches the machine code in the
+``__pycache__`` beside the source; the first process after an install or a source change therefore
+spends minutes compiling. ``pcr warmup`` (run by ``./run.sh setup`` and after a colcon build) does it
+once; :func:`ensure_compiled` lets a node log a line and compile *before* it starts ROS, so that
+Ctrl-C is honoured meanwhile.
+"""
+from __future__ import annotations
+
+import hashlib
+import re
+import time
+from pathlib import Path
+from typing import Callable
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def kernel_sources() -> list[Path]:
+    """The pcr_core modules that define numba kernels."""
+    return sorted(p for p in PACKAGE_DIR.rglob("*.py")
+                  if re.search(r"^@njit", p.read_text(encoding="utf-8"), re.MULTILINE))
+
+
+def kernels_fingerprint() -> str:
+    """What the compiled code depends on: the kernel sources, numba and the interpreter."""
+    import sys
+
+    import numba
+
+    h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
+    for path in kernel_sources():
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def stamp_path() -> Path:
+    """Where ``pcr warmup`` notes the fingerprint it compiled (beside numba's cache when writable)."""
+    import os
+    import tempfile
+
+    cache = PACKAGE_DIR / "__pycache__"
+    if os.access(cache if cache.exists() else PACKAGE_DIR, os.W_OK):
+        return cache / "pcr_warmup.stamp"
+    return Path(tempfile.gettempdir()) / f"pcr_warmup_{os.getuid()}.stamp"
+
+
+def needs_compile() -> bool:
+    """True if the kernels have not been compiled since the sources (or numba) last changed."""
+    try:
+        return stamp_path().read_text().strip() != kernels_fingerprint()
+    except OSError:
+        return True
+
+
+def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
+    """Run every kernel once (single and batched solves of both presets, the physics inverse, the
+    ANN's inference) so that numba compiles and caches them. Returns timings, s."""
+    import numpy as np
+
+    from pcr_core.closed_chain import ParallelRobot
+    from pcr_core.rod import PARALLEL_MIN_RODS
+
+    say = progress or (lambda _msg: None)
+    times = {}
+    t0 = time.perf_counter()
+    for preset in ("accurate", "paper"):
+        t = time.perf_counter()
+        say(f"statics kernels ({preset})")
+        robot = ParallelRobot.from_preset(preset)
+        T = np.full(9, 2.0)
+        eq = robot.solve(T)
+        robot.sensitivity(eq)                                              # serial residual kernel
+        robot.retract(eq.state[None], np.zeros((1, robot.nx)), np.ones(1))
+        robot.solve_batch(np.tile(T, (2, 1)))                              # serial batch kernel
+        many = np.tile(T, (PARALLEL_MIN_RODS // 3 + 1, 1))
+        batch = robot.solve_batch(many)                                    # parallel batch kernel
+        robot.residual(batch.states, many)                                 # parallel residual kernel
+        times[f"statics_{preset}_s"] = time.perf_counter() - t
+    say("single rod")
+    from pcr_core.rod import Rod
+
+    rod = Rod()
+    rod.solve(np.ones(rod.model.offsets.shape[0]))
+    t = time.perf_counter()
+    say("physics inverse")
+    robot = ParallelRobot.from_preset("accurate")
+    robot.inverse(robot.rest_position - np.array([0.0, 0.0, 0.003]))
+    times["inverse_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    say("ANN inference")
+    from pcr_core.learning.model import InverseModel
+
+    model = InverseModel.load()
+    centre = 0.5 * (model.workspace.lo + model.workspace.hi)
+    model.predict(centre)
+    model.predict(np.tile(centre, (4, 1)))
+    times["ann_s"] = time.perf_counter() - t
+    times["total_s"] = time.perf_counter() - t0
+    try:
+        path = stamp_path()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(kernels_fingerprint() + "\n")
+    except OSError:  # read-only install: compiles again next time, still correct
+        pass
+    return times
+
+
+def ensure_compiled(log: Callable[[str], None]) -> bool:
+    """Compile the kernels now if any is uncached, saying so through ``log``; True if it compiled.
+
+    Call it before ``rclpy.init`` (rclpy's signal handler would swallow Ctrl-C during the compile).
+    """
+    if not needs_compile():
+        return False
+    log("compiling the numba kernels (first start after an install or a source change; "
+        "takes minutes on 2 cores, cached afterwards; `pcr warmup` does it ahead) ...")
+    t = time.perf_counter()
+    compile_kernels()
+    log(f"kernels compiled in {time.perf_counter() - t:.0f} s")
+    return True
