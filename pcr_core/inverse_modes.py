@@ -90,9 +90,9 @@ class InverseSolver:
             if self.robot is None:
                 self.robot = model.make_robot()
             if self.workspace is None:
-                from pcr_core.workspace import compute_workspace, load_default_workspace
+                from pcr_core.workspace import ReachableWorkspace
 
-                self.workspace = load_default_workspace(self.robot) or compute_workspace(self.robot)
+                self.workspace = ReachableWorkspace.load_or_compute(self.robot)
             inv = self.robot.inverse
             # ParallelRobot.inverse(target, guess, orientation, max_time) (shared interface 1); older
             # pcr_core spells the orientation `rotation` and has no time budget: the budget is then

@@ -54,6 +54,8 @@ def run(argv, trajectory_overrides=(), inverse_overrides=()) -> tuple[int, dict 
 def demo(args, argv) -> int:
     from rclpy.parameter import Parameter
 
+    from pcr_ros.runtime import interrupted
+
     args.out.mkdir(parents=True, exist_ok=True)
     results = {}
     for name, feedback in (("ann", False), ("ann_integral", True)):
@@ -67,6 +69,9 @@ def demo(args, argv) -> int:
               f"{args.cycles} cycles at {args.rate:g} Hz, integral correction {'on' if feedback else 'off'}",
               flush=True)
         rc, summary = run(argv, traj, inv)
+        if interrupted():
+            print(f"[demo] {name}: stopped by a signal; outputs so far are in {args.out}", file=sys.stderr)
+            return 0
         if rc != 0 or not summary or not summary.get("samples"):
             print(f"[demo] {name}: failed (exit {rc})", file=sys.stderr)
             return rc or 1

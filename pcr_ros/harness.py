@@ -34,7 +34,10 @@ def executable(name: str) -> Path:
 
 
 def random_domain_id() -> int:
-    """A DDS domain for one test session / benchmark run (avoids cross-talk with other runs here)."""
+    """A DDS domain for one test session / benchmark run (avoids cross-talk with other runs here);
+    ROS_DOMAIN_ID when it is set (colcon test, a user's own domain)."""
+    if os.environ.get("ROS_DOMAIN_ID", "").strip().isdigit():
+        return int(os.environ["ROS_DOMAIN_ID"])
     return random.SystemRandom().randint(20, 200)
 
 

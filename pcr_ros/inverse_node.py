@@ -116,7 +116,9 @@ class InverseNode(Node):
         self._last_stamped = -np.inf  # monotonic time of the last target_stamped
         self._clip_window = [now, 0, 0]  # start, commands, clipped
         self.integral = np.zeros(3)  # correction added to the target, m
-        self._last_meas = None  # monotonic time of the previous measurement
+        self._last_meas = None  # monotonic time of the previous integration step
+        self.answers = 0  # targets answered
+        self._integrated = 0  # value of ``answers`` at the last integration step
         self._answered = OrderedDict()  # (sec, nanosec) stamp of an answered target -> that target
         qin, qout = nc.input_qos(v["qos_depth"]), nc.output_qos(v["qos_depth"])
         self.pub = self.create_publisher(Float64MultiArray, "tensions", qout)
@@ -210,8 +212,10 @@ class InverseNode(Node):
             answer = self.solver.solve(target + self.integral if feedback else target,
                                        fallback=target if feedback else None)
         except Unreachable as exc:
+            self.compute.add(time.perf_counter() - t0)  # refused solves take time too
             return self.report.reject("timed_out" if exc.timed_out else "unreachable", f"target: {exc.reason}")
         except Exception as exc:  # a solver failure must not take the node down
+            self.compute.add(time.perf_counter() - t0)
             return self.report.reject("failed", f"target: {type(exc).__name__}: {exc}")
         tensions = answer.tensions
         if tensions.shape != (M.N_TENSIONS,) or not np.all(np.isfinite(tensions)):
@@ -221,6 +225,7 @@ class InverseNode(Node):
             self.get_logger().info("command timeout over: tracking targets again")
             self._diagnostics()
         self.last_target, self.t_target = target, now
+        self.answers += 1
         self.goal_stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
         self._answered[(self.goal_stamp.sec, self.goal_stamp.nanosec)] = target
         if len(self._answered) > PAIRING_HISTORY:
@@ -296,21 +301,25 @@ class InverseNode(Node):
         except M.BadMessage as exc:
             return self.report.reject("rejected", lambda: f"measurement: {exc}")
         now = time.monotonic()
-        prev, self._last_meas = self._last_meas, now
-        if self.last_target is None or prev is None or self.timed_out:
-            return
-        dt = now - prev
-        if dt > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
-            return  # stale measurements or targets: the integrator is frozen
         # the target this measurement answers (its stamp travelled target -> tension_state -> simulator);
         # a measurement with an unknown stamp (another clock, no stamp) is compared with the latest target
         st = msg.header.stamp
         target = self._answered.get((st.sec, st.nanosec), self.last_target)
+        if target is None:
+            return
         error = target - measured
         if float(np.abs(error).max()) > v["measurement_gate"]:
             return self.report.reject("outliers", lambda: (
                 f"measurement {np.round(measured, 4).tolist()} m is more than measurement_gate "
                 f"{v['measurement_gate']:g} m from the target: not integrated"))
+        if self.timed_out or self._integrated == self.answers:
+            return  # one step per answered target: no new target, no integration (no wind-up)
+        prev, self._last_meas, self._integrated = self._last_meas, now, self.answers
+        if prev is None:
+            return
+        dt = now - prev
+        if dt > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
+            return  # stale measurements or targets: the integrator is frozen
         lim = v["integral_limit"]
         step = min(v["integral_gain"] * dt, MAX_INTEGRAL_STEP)
         self.integral = np.clip(self.integral + step * error, -lim, lim)

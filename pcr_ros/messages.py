@@ -9,11 +9,9 @@ import math
 
 import numpy as np
 
-N_LEGS = 3
-TENDONS_PER_LEG = 3
-N_TENSIONS = N_LEGS * TENDONS_PER_LEG
-#: Label of each tension, in order (JointState names, CSV headers).
-TENSION_NAMES = tuple(f"leg{i}_t{j}" for i in range(N_LEGS) for j in range(TENDONS_PER_LEG))
+from pcr_core.tensions import N_LEGS, N_TENSIONS, TENDONS_PER_LEG, TENSION_NAMES  # noqa: F401 (re-exported)
+
+_NAMES = tuple(f"leg{i}_t{j}" for i in range(N_LEGS) for j in range(TENDONS_PER_LEG))
 _NAMES = list(TENSION_NAMES)
 
 

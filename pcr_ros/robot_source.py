@@ -45,6 +45,6 @@ def default_robot(spec: str = ""):
 def load_workspace(robot):
     """Reachable workspace of ``robot`` (pcr_core.workspace): the shipped one when it matches the
     robot's fingerprint, else computed now (a few seconds)."""
-    from pcr_core.workspace import compute_workspace, load_default_workspace
+    from pcr_core.workspace import ReachableWorkspace
 
-    return load_default_workspace(robot) or compute_workspace(robot)
+    return ReachableWorkspace.load_or_compute(robot)

@@ -2,8 +2,8 @@
 
 Signals: SIGINT and SIGTERM end a node process with exit code 0 at any moment. While the modules
 import (before ``main``), ``pcr_ros/__init__`` has already installed handlers that exit 0; from then
-on the first signal raises ``Shutdown`` in the main thread (wherever it is: construction, spin) and
-every later signal is ignored, so the teardown (nodes' ``close()``: files written, nodes destroyed,
+on the first signal raises ``Shutdown`` in the main thread while the nodes are built; while they spin, rclpy's
+own handler (chained to ours) stops the executor. Every later signal is ignored, so the teardown (nodes' ``close()``: files written, nodes destroyed,
 rclpy shut down) always completes, whatever ``ros2 launch`` sends on Ctrl-C.
 """
 from __future__ import annotations
@@ -24,22 +24,38 @@ class Shutdown(BaseException):
 
 
 _stopping = False
+_spinning = False
+_signalled = False
 
 
 def _on_signal(signum, frame):
-    global _stopping
+    global _stopping, _signalled
+    _signalled = True
     if _stopping:
         return  # a second signal (e.g. launch's own SIGINT after the group's) must not cut the teardown
     _stopping = True
-    raise Shutdown(signum)
+    if not _spinning:
+        raise Shutdown(signum)
+    # nodes built: rclpy's own handler (chained to this one) shuts the context down and the executor
+    # returns (or run_nodes sees the flag before spinning); raising here could land where Python swallows exceptions (gc callbacks, __del__)
 
 
 def install_signal_handlers() -> None:
     """Python-level SIGINT/SIGTERM handlers (before ``rclpy.init``, which chains its own to them)."""
-    global _stopping
-    _stopping = False
+    global _stopping, _spinning, _signalled
+    _stopping = _spinning = _signalled = False
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
+
+
+def interrupted() -> bool:
+    """True if the last ``run_nodes`` was ended by SIGINT / SIGTERM."""
+    return _stopping and _signalled
+
+
+def _set_spinning(value: bool) -> None:
+    global _spinning
+    _spinning = value
 
 
 def _ignore_signals() -> None:
@@ -85,7 +101,10 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
 
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print(help_text(title, specs))
+        try:
+            print(help_text(title, specs), flush=True)
+        except BrokenPipeError:  # `inverse_node --help | head`
+            sys.stdout = None
         return 0
     nodes = []
     rc = 0
@@ -100,6 +119,11 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
         from rclpy.executors import ExternalShutdownException
 
         try:
+            from pcr_core.warmup import ensure_compiled
+
+            # before rclpy.init: compiles (minutes) only on the first start after an install, with a log line
+            ensure_compiled(lambda m: print(f"{title.split(':')[0] or 'pcr_ros'}: {m}", file=sys.stderr,
+                                            flush=True))
             rclpy.init(args=argv)
             initialised = True
             kind = os.environ.get(EXECUTOR_ENV, "single") if executor is None else executor
@@ -108,10 +132,13 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
                 nodes.append(make())
             for node in nodes:
                 ex.add_node(node)
+            _set_spinning(True)  # from here on a signal only sets the flag (checked below)
             policy = os.environ.get(GC_ENV, "timer").strip().lower()
             if policy != "default":
                 GC.start(nodes[0] if nodes else None, policy)
             finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
+            if _stopping:  # a signal arrived while the last node was being built
+                raise Shutdown(0)
             if finishing:
                 ex.spin_until_future_complete(finishing[0].finished)
                 rc = int(getattr(finishing[0], "exit_code", 0) or 0)
@@ -129,6 +156,7 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
     except Shutdown:
         pass
     finally:
+        _set_spinning(False)
         if in_main:
             _ignore_signals()
         GC.stop()
@@ -150,11 +178,11 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
             rclpy.try_shutdown()
         except Exception:
             pass
-        if in_main:  # until the process ends (or the next run_nodes of bringup --demo): exit 0
-            from pcr_ros import _exit_quietly
-
-            signal.signal(signal.SIGINT, _exit_quietly)
-            signal.signal(signal.SIGTERM, _exit_quietly)
+        if in_main:
+            # until the process ends (or the next run_nodes of bringup --demo) signals are ignored:
+            # Python's finalisation would restore SIG_DFL for a handler, not for SIG_IGN
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return rc
 
 

@@ -231,7 +231,7 @@ class TrajectoryNode(Node):
             latency = nc.stamp_s(self.get_clock().now().to_msg()) - nc.stamp_s(st)
         self.log.add(time.monotonic() - self._t0, self._target_cycle, self.target, measured, paired, latency)
         out = Vector3Stamped()
-        out.header.stamp = self.get_clock().now().to_msg()
+        out.header.stamp = st  # the measurement's stamp: pairs each error with its platform_position
         out.header.frame_id = v["frame_id"]
         out.vector.x, out.vector.y, out.vector.z = (float(e) for e in err)
         self.pub_error.publish(out)

@@ -121,8 +121,10 @@ def _settled(topics, p, timeout=20.0):
         topics.target(p)
         topics.probe.spin_for(0.2)
         recent = [np.asarray(m.data) for m in topics.tensions[n0 - 1:]]
-        if len(recent) > 1 and all(np.array_equal(r, recent[0]) for r in recent):
-            return recent[-1]
+        # (a physics re-solve of the same target may move the last bits)
+        if len(recent) > 1 and all(np.abs(r - recent[0]).max() <= 1e-6 for r in recent):
+            topics.probe.spin_for(0.05)
+            return np.asarray(topics.tensions[-1].data)
     raise AssertionError("the command did not settle")
 
 
@@ -139,9 +141,7 @@ def test_inverse_node_answers_with_bounded_tensions_that_reach_the_target(domain
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
         for p in _targets(model):
-            _answer(topics, p)
-            probe.spin_for(0.3)  # a second answer after the slew limit has had time to settle
-            t = _answer(topics, p)
+            t = _settled(topics, p)  # after the slew ramp
             msg = topics.tensions[-1]
             assert [d.label for d in msg.layout.dim] == ["leg", "tendon"]
             assert t.shape == (9,) and np.all(np.isfinite(t)) and np.all((t >= 0) & (t <= 20)), t
@@ -325,9 +325,7 @@ def test_inverse_node_physics_modes_reach_the_target(domain, probe, model, robot
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
         for p in _targets(model, 3):
-            _answer(topics, p)
-            probe.spin_for(0.3)
-            t = _answer(topics, p)
+            t = _settled(topics, p)
             assert np.all((t >= 0) & (t <= 20))
             err = np.linalg.norm(robot.solve(t).position - p)
             assert err <= 1e-5, f"{mode}: {err * 1e3:.4f} mm"
@@ -361,7 +359,7 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
         for m in topics.tensions[n_before:]:  # only the held command was re-published
             np.testing.assert_array_equal(m.data, held, "an unreachable target produced a command")
         assert "outside the reachable workspace" in node.log, node.log
-        t = _answer(topics, good + [0.0005, 0.0, 0.0])
+        t = _settled(topics, good + [0.0005, 0.0, 0.0])
         assert np.linalg.norm(robot.solve(t).position - (good + [0.0005, 0.0, 0.0])) <= 1e-5
         assert node.stop() == 0
 

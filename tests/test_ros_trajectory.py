@@ -32,10 +32,12 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
     pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position", qos)
     count = [0]
 
-    def answer(p: Point):
+    def answer(msg: PointStamped):
+        p = msg.point
         targets.append([p.x, p.y, p.z])
         count[0] += 1
         m = PointStamped()
+        m.header.stamp = msg.header.stamp  # the measurement answers this setpoint (stamp-paired)
         m.header.frame_id = "pcr_base"
         x, y, z = np.array([p.x, p.y, p.z]) + offset
         if count[0] % 10 == 5:
@@ -46,7 +48,7 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
         m.point.x, m.point.y, m.point.z = float(x), float(y), float(z)
         pub.publish(m)
 
-    probe.node.create_subscription(Point, f"{ns}/target", answer, qos)
+    probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
     probe.node.create_subscription(Float64MultiArray, f"{ns}/tracking_stats", stats.append, qos)
     csv, png = tmp_path / "wp.csv", tmp_path / "wp.png"
     traj = NodeProcess("trajectory_node", probe.context.get_domain_id(), {
@@ -66,12 +68,13 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
                 for a, b in zip(closed[:-1], closed[1:])], axis=0)
     assert d.max() < 1e-9
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
-    np.testing.assert_allclose(rows[:, 8], 0.0005, rtol=1e-6)  # bad measurements were not counted
+    np.testing.assert_allclose(rows[:, 9], 0.0005, rtol=1e-6)  # paired error; bad measurements not counted
     assert set(rows[:, 1].astype(int)) == {0, 1}
     assert png.read_bytes()[:4] == b"\x89PNG"
-    final = np.asarray(stats[-1].data)
-    np.testing.assert_allclose(final, 0.0005, rtol=1e-6)  # [rms, max, c0 rms, c0 max, c1 rms, c1 max]
+    final = np.asarray(stats[-1].data)  # [rms, max, c0 rms, c0 max, c1 rms, c1 max] vs the latest setpoint
     assert final.shape == (6,)
+    e = rows[:, 8]
+    np.testing.assert_allclose(final[:2], [np.sqrt(np.mean(e ** 2)), e.max()], rtol=1e-6)
     assert "rejected measurement" in traj.log and "NaN" in traj.log
 
 

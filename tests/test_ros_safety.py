@@ -1,0 +1,320 @@
+"""Safety behaviour of the nodes under faults (issue "a real-time loop you can trust"), each over real
+DDS with the installed executables in their own processes: signals at any moment, best-effort
+publishers, command timeout (hold / release), bounds changes while a command is held, saturation
+counters, integrator wind-up and outliers, the physics time budget, trajectory_node's outputs on
+Ctrl-C and its refusal to publish non-finite statistics.
+
+Assertions are on counts, values and orders of events, never on how fast this machine is (where a
+time appears it is a generous upper bound on a node-side decision, not a speed measurement).
+"""
+from __future__ import annotations
+
+import re
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+from test_ros_nodes import MODEL_PATH, Topics, _answer, _settled, _targets
+
+
+@pytest.fixture(scope="module")
+def domain():
+    return random_domain_id()
+
+
+@pytest.fixture(scope="module")
+def probe(domain):
+    p = Probe(domain)
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope="module")
+def model():
+    from pcr_core import InverseModel
+
+    return InverseModel.load(MODEL_PATH or None)
+
+
+class Diagnostics:
+    """All /diagnostics statuses of one node, in arrival order: (level, message, values)."""
+
+    def __init__(self, topics, node_name):
+        self.topics, self.prefix = topics, f"{topics.ns}/{node_name}"
+
+    def all(self):
+        out = []
+        for arr in self.topics.diagnostics:
+            for st in arr.status:
+                if st.name.startswith(self.prefix):
+                    out.append((int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level),
+                                st.message, {kv.key: kv.value for kv in st.values}))
+        return out
+
+    def latest(self):
+        a = self.all()
+        return a[-1] if a else (None, "", {})
+
+
+# --------------------------------------------------------------------------------------- signals
+@pytest.mark.parametrize("exe", ["inverse_node", "simulator_node", "trajectory_node"])
+def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
+    """During imports, construction and spinning; and two SIGINTs in a row (what ros2 launch sends on
+    Ctrl-C: the terminal's, then its own)."""
+    cases = [(signal.SIGTERM, 0.4), (signal.SIGINT, 0.8), (signal.SIGTERM, 1.5), (signal.SIGINT, None),
+             (signal.SIGTERM, None), ("double", None)]
+    for sig, delay in cases:
+        node = NodeProcess(exe, domain, {"measurement_timeout": 60.0} if exe == "trajectory_node" else {},
+                           namespace=f"/sig_{exe}")
+        try:
+            if delay is None:  # after start-up: wait for its ready line
+                end = time.monotonic() + 90
+                while "ready" not in node.log and node.alive and time.monotonic() < end:
+                    time.sleep(0.05)
+                assert "ready" in node.log, node.log
+            else:
+                time.sleep(delay)
+            if sig == "double":
+                node.proc.send_signal(signal.SIGINT)
+                time.sleep(0.05)
+                node.proc.send_signal(signal.SIGINT)
+            else:
+                node.proc.send_signal(sig)
+            rc = node.proc.wait(timeout=60)
+        finally:
+            node.stop()
+        log = node.log
+        assert rc == 0, f"{exe} {sig} after {delay}: exit {rc}\n{log}"
+        assert "Traceback" not in log and "KeyboardInterrupt" not in log, f"{exe} {sig} after {delay}:\n{log}"
+
+
+# ---------------------------------------------------------------------------- best-effort input
+def test_best_effort_publishers_are_heard(domain, probe, model):
+    """Motion-capture drivers publish with the sensor-data QoS (best effort): commands and
+    measurements from such publishers must reach the nodes."""
+    from geometry_msgs.msg import Point, PointStamped
+    from rclpy.qos import qos_profile_sensor_data
+    from std_msgs.msg import Float64MultiArray
+
+    ns = "/best_effort"
+    inv = NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH}, namespace=ns)
+    sim = NodeProcess("simulator_node", domain, {}, namespace=ns + "_sim")
+    try:
+        topics = Topics(probe, ns)
+        sim_topics = Topics(probe, ns + "_sim")
+        pub = probe.node.create_publisher(Point, f"{ns}/target", qos_profile_sensor_data)
+        pub_t = probe.node.create_publisher(Float64MultiArray, f"{ns}_sim/tensions", qos_profile_sensor_data)
+        assert probe.wait_for_subscriber(pub, 60) and probe.wait_for_subscriber(pub_t, 60), inv.log + sim.log
+        p = _targets(model, 1)[0]
+        assert probe.spin_until(lambda: topics.tensions, 30, lambda: (
+            pub.publish(Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))), probe.spin_for(0.2))), inv.log
+        msg = Float64MultiArray()
+        msg.data = [2.0] + [0.0] * 8
+        assert probe.spin_until(lambda: sim_topics.positions, 30, lambda: (pub_t.publish(msg),
+                                                                           probe.spin_for(0.2))), sim.log
+        assert inv.stop() == 0 and sim.stop() == 0
+    finally:
+        inv.stop()
+        sim.stop()
+
+
+# ------------------------------------------------------------------------------ command timeout
+@pytest.mark.parametrize("action", ["hold", "release"])
+def test_command_timeout(domain, probe, model, action):
+    ns = f"/timeout_{action}"
+    timeout, rate, hold = 0.3, 20.0, 50.0
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "command_timeout": timeout,
+                                              "timeout_action": action, "max_slew_rate": rate,
+                                              "hold_rate_hz": hold, "tension_min": 0.5,
+                                              "diagnostics_period": 5.0}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
+        p = _targets(model, 1)[0]
+        held = _settled(topics, p)
+        n0 = len(topics.tensions)
+        # targets stop: WARN with timeouts >= 1 is published at once (not at the 5 s diagnostics period)
+        assert probe.spin_until(lambda: diag.latest()[0] == 1 and int(diag.latest()[2].get("timeouts", 0)) >= 1,
+                                3.0), (diag.all(), node.log)
+        probe.spin_for(1.5)
+        t = np.array([m.data for m in topics.tensions[n0 - 1:]])
+        assert len(t) >= 10  # re-published at hold_rate_hz while timed out
+        steps = np.abs(np.diff(t, axis=0)).max(axis=1)
+        assert steps.max() <= rate / hold + 1e-12
+        if action == "hold":
+            np.testing.assert_array_equal(t[-1], held)
+        else:
+            np.testing.assert_allclose(t[-1], 0.5, atol=1e-12)  # every tension released to tension_min
+            assert np.all(np.diff(t, axis=0) <= 1e-12)  # monotone ramp down
+        assert node.log.count("command timeout:") == 1  # logged once
+        _answer(topics, p)  # recovery on the next valid target
+        assert probe.spin_until(lambda: diag.latest()[0] == 0, 3.0), diag.all()
+        assert "command timeout over" in node.log
+        assert node.stop() == 0
+
+
+# ------------------------------------------------------------------ bounds and saturation
+def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_counted(domain, probe, model):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    ns = "/bounds"
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "command_timeout": 0.0,
+                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
+        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
+        p = _targets(model, 1)[0]
+        held = _settled(topics, p)
+        assert held.max() > 4.0, held
+        new_max = float(np.round(0.5 * held.max(), 3))
+        n0 = len(topics.tensions)
+        req = SetParameters.Request(parameters=[Parameter("tension_max", value=new_max).to_parameter_msg()])
+        assert probe.call(setc, req).results[0].successful
+        # no new target: the held command is re-published within the new bounds
+        assert probe.spin_until(lambda: len(topics.tensions) > n0, 3.0), node.log
+        np.testing.assert_array_equal(topics.tensions[n0].data, np.minimum(held, new_max))
+        # tension_min 16: every command saturates: counted, and a warning
+        req = SetParameters.Request(parameters=[Parameter("tension_max", value=20.0).to_parameter_msg(),
+                                                Parameter("tension_min", value=16.0).to_parameter_msg()])
+        assert all(r.successful for r in probe.call(setc, req).results)
+        for _ in range(60):
+            topics.target(p)
+            probe.spin_for(0.03)
+        assert probe.spin_until(lambda: int(diag.latest()[2].get("clipped", 0)) >= 30, 3.0), diag.latest()
+        assert all(min(m.data) >= 16.0 for m in topics.tensions[-5:])
+        assert re.search(r"\[WARN\].*clipped .* commands were clipped", node.log), node.log
+        assert node.stop() == 0
+
+
+# ------------------------------------------------------------------------------ integrator
+def test_integrator_does_not_wind_up_without_targets_and_gates_outliers(domain, probe, model):
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    ns = "/windup"
+    gain = 20.0
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "feedback_enabled": True,
+                                              "integral_gain": gain, "command_timeout": 0.0,
+                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position",
+                                          QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        assert probe.wait_for_subscriber(topics.pub_target, 60) and probe.wait_for_subscriber(pub, 30)
+        p = _targets(model, 1)[0]
+        _answer(topics, p)
+
+        def measure(x):
+            m = PointStamped()
+            m.header.frame_id = "pcr_base"
+            m.point.x, m.point.y, m.point.z = (float(c) for c in x)
+            pub.publish(m)
+
+        for _ in range(150):  # 3 s of a measurement 3 mm off, at 50 Hz, and no new target
+            measure(p + [0.003, 0.0, 0.0])
+            probe.spin_for(0.02)
+        measure(p + [1e300, 0.0, 0.0])
+        measure(p + [0.0, 1e300, 0.0])
+        probe.spin_for(0.5)
+        d = diag.latest()[2]
+        corr = np.array(eval(d["correction_mm"]))  # "[x, y, z]" in mm
+        # at most one integration step per answered target (here: one target): |step| <= 0.5 x 3 mm
+        assert np.abs(corr).max() <= 0.5 * 3.0 + 1e-9, corr
+        assert int(d["outliers"]) >= 1, d  # the 1e300 measurements were gated (latest wins may merge them)
+        assert node.stop() == 0
+
+
+# --------------------------------------------------------------------------- physics budget
+def test_physics_time_budget_classifies_slow_targets_unreachable(domain, probe, model):
+    ns = "/budget"
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
+                                              "max_solve_time": 0.001, "diagnostics_period": 0.2},
+                     namespace=ns) as node:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
+        for p in _targets(model, 5):  # cold physics solves take milliseconds: all out of a 1 ms budget
+            topics.target(p)
+            probe.spin_for(0.1)
+        assert probe.spin_until(lambda: int(diag.latest()[2].get("timed_out", 0)) >= 1, 5), diag.latest()
+        d = diag.latest()[2]
+        assert int(d["published"]) == 0 and not topics.tensions, d
+        assert "max_solve_time" in node.log
+        assert node.stop() == 0
+
+
+# ------------------------------------------------------------------------------- trajectory
+def _answering_robot(probe, ns, offset=(0.0005, 0.0, 0.0), bad_every=0):
+    """The probe plays the robot: every target_stamped is answered with a measurement carrying its stamp."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position", qos)
+    count = [0]
+
+    def answer(msg):
+        count[0] += 1
+        m = PointStamped()
+        m.header = msg.header
+        x, y, z = np.array([msg.point.x, msg.point.y, msg.point.z]) + offset
+        if bad_every and count[0] % bad_every == 0:
+            x = 1e200
+        m.point.x, m.point.y, m.point.z = float(x), float(y), float(z)
+        pub.publish(m)
+
+    probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
+    return count
+
+
+def test_trajectory_node_writes_everything_on_sigint(domain, probe, tmp_path):
+    ns = "/traj_sigint"
+    count = _answering_robot(probe, ns, bad_every=25)
+    csv, png = tmp_path / "run.csv", tmp_path / "run.png"
+    traj = NodeProcess("trajectory_node", domain, {"cycles": 0, "period": 1.0, "rate_hz": 50.0,
+                                                   "settle_time": 0.2, "output_csv": str(csv),
+                                                   "output_plot": str(png)}, namespace=ns)
+    try:
+        assert probe.spin_until(lambda: count[0] >= 150, 90), traj.log
+        traj.proc.send_signal(signal.SIGINT)
+        probe.spin_until(lambda: not traj.alive, 60)
+    finally:
+        rc = traj.stop()
+    assert rc == 0, traj.log
+    assert "Traceback" not in traj.log
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert len(rows) >= 100 and np.all(np.isfinite(rows))  # the probe answers with the setpoint's stamp
+    np.testing.assert_allclose(rows[:, 9], 0.0005, rtol=1e-6)  # paired error = the probe's offset
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    summary = [ln for ln in traj.log.splitlines() if "summary {" in ln]
+    assert summary and '"interrupted": true' in summary[-1], traj.log
+    assert f'"samples": {len(rows)}' in summary[-1]
+    assert "outliers measurement" in traj.log  # the 1e200 measurements were refused
+
+
+def test_trajectory_node_never_publishes_non_finite_statistics(domain, probe):
+    from std_msgs.msg import Float64MultiArray
+
+    ns = "/traj_alone_nan"
+    stats = []
+    probe.node.create_subscription(Float64MultiArray, f"{ns}/tracking_stats", stats.append, 10)
+    topics = Topics(probe, ns)
+    diag = Diagnostics(topics, "trajectory_node")
+    traj = NodeProcess("trajectory_node", domain, {"wait_for_measurement": False, "cycles": 2, "period": 0.5,
+                                                   "settle_time": 0.0, "diagnostics_period": 0.2},
+                       namespace=ns)
+    try:
+        assert probe.spin_until(lambda: not traj.alive, 60), traj.log
+        probe.spin_for(0.3)
+    finally:
+        rc = traj.stop()
+    assert rc == 1, traj.log  # nothing tracked
+    assert not stats  # no samples -> no statistic
+    values = [v for _, _, d in diag.all() for v in d.values()]
+    assert diag.all() and not any(v in ("nan", "inf", "-inf") for v in values), diag.all()
+    assert "no samples" in traj.log or "nothing tracked" in traj.log
