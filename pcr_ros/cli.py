@@ -72,6 +72,42 @@ def cmd_plot_run(args) -> int:
     return 0
 
 
+def cmd_bench_jitter(args) -> int:
+    if not (1.0 <= args.duration <= 3600):
+        raise PCRInputError(f"--duration must be in [1, 3600] s, got {args.duration}")
+    if not (1.0 <= args.rate <= 2000):
+        raise PCRInputError(f"--rate must be in [1, 2000] Hz, got {args.rate}")
+    try:
+        from pcr_ros import jitter
+    except ImportError as exc:
+        raise PCRInputError(f"pcr bench jitter needs rclpy ({exc})") from None
+    from pcr_core.bench.common import emit
+
+    def progress(text):
+        if not args.json:
+            print(f"  {text}", file=sys.stderr, flush=True)
+
+    try:
+        res = jitter.run(args.duration, args.rate, args.mode, args.model or "", progress)
+    except (RuntimeError, ValueError, FileNotFoundError) as exc:
+        raise PCRInputError(str(exc)) from None
+    emit(res, jitter.format_table(res), args.json, args.out)
+    return 0
+
+
+def register_jitter(bench) -> None:
+    """``pcr bench jitter`` (kept a small function: the registration of this package's benches)."""
+    j = bench.add_parser("jitter", help="output gaps of inverse_node + simulator_node (separate processes) "
+                         "vs a bare rclpy echo node, at 200 Hz for 60 s; GC pauses, memory")
+    j.add_argument("--duration", type=float, default=60.0, help="seconds of targets (default 60)")
+    j.add_argument("--rate", type=float, default=200.0, help="target rate, Hz (default 200)")
+    j.add_argument("--mode", choices=("ann", "ann+refine", "physics"), default="ann", help="inverse_node mode")
+    j.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
+    j.add_argument("--out", default=None, help="also write the JSON to this file")
+    j.add_argument("--json", action="store_true", help="JSON instead of the table")
+    j.set_defaults(func=cmd_bench_jitter)
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("plot-run", help="tracking figures (top view, z, error, per-axis error) of a "
                               "recorded run: rosbag2 directory / .mcap, or the trajectory node's CSV")
@@ -88,3 +124,4 @@ def register(subparsers) -> None:
     b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
     b.add_argument("--json", action="store_true", help="JSON instead of the table")
     b.set_defaults(func=cmd_bench_ros)
+    register_jitter(bench_subparsers(subparsers))

@@ -68,9 +68,12 @@ class NodeProcess:
     """One node executable in its own process; logs go to a temporary file (``log``)."""
 
     def __init__(self, name: str, domain_id: int, params: dict | None = None, namespace: str = "",
-                 remaps: dict | None = None, extra_args=()):
+                 remaps: dict | None = None, extra_args=(), command=None):
+        """``command``: argv to run instead of the installed executable ``name`` (e.g.
+        ``[sys.executable, "-m", "pcr_ros.echo_node"]``)."""
         self.name = name
-        cmd = [str(executable(name)), *extra_args, "--ros-args"]
+        exe = [str(executable(name))] if command is None else [str(c) for c in command]
+        cmd = [*exe, *extra_args, "--ros-args"]
         if namespace:
             cmd += ["-r", f"__ns:={namespace}"]
         for src, dst in (remaps or {}).items():
@@ -92,6 +95,17 @@ class NodeProcess:
         if not self._logfile.closed:
             self._logfile.flush()
         return self.log_path.read_text(errors="replace")
+
+    @property
+    def rss_mb(self) -> float | None:
+        """Resident memory of the process, MB (Linux /proc), None if unknown."""
+        try:
+            for line in Path(f"/proc/{self.proc.pid}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+        except OSError:
+            return None
+        return None
 
     def wait(self, timeout: float) -> int:
         return self.proc.wait(timeout=timeout)

@@ -41,3 +41,24 @@ def test_bench_ros_short_run_json():
 def test_bench_ros_refuses_bad_options(args):
     res = _pcr("bench", "ros", *args, timeout=60)
     assert res.returncode == 2 and "pcr: error" in res.stderr, res.stderr
+
+
+def test_bench_jitter_short_run_json():
+    res = _pcr("bench", "jitter", "--duration", "2", "--rate", "100", "--json")
+    assert res.returncode == 0, res.stdout + res.stderr
+    out = json.loads(res.stdout)
+    assert out["sent"] == 200 and out["rate_hz"] == 100.0
+    assert set(out["streams"]) == {"inverse_node", "simulator_node", "echo"}
+    for name, s in out["streams"].items():
+        assert 0 < s["received"] <= out["sent"] + 1, (name, s)
+        assert s["gap_ms_p50"] <= s["gap_ms_p99"] <= s["gap_ms_p999"] <= s["gap_ms_max"]
+    for name in ("inverse_node", "simulator_node"):
+        s = out["streams"][name]
+        assert s["gc_pauses"] >= 0 and s["exit_code"] == 0 and s["rss_mb_end"] > 0
+    assert out["machine_before"]["cpu_count"] >= 1
+
+
+@pytest.mark.parametrize("args", [["--duration", "0"], ["--rate", "-5"], ["--mode", "magic"]])
+def test_bench_jitter_refuses_bad_options(args):
+    res = _pcr("bench", "jitter", *args, timeout=60)
+    assert res.returncode == 2 and "error" in res.stderr, res.stderr
