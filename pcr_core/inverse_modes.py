@@ -100,6 +100,19 @@ class InverseSolver:
             self._native_budget = _accepts(inv, "max_time")
             self._orientation_kw = "orientation" if _accepts(inv, "orientation") else "rotation"
         self._last = None  # previous InverseResult (warm start)
+        if model is not None:
+            from pcr_core.learning.model import OutsideWorkspaceError
+
+            self._outside_error = OutsideWorkspaceError
+
+    def warm_up(self, target) -> None:
+        """Solve ``target`` once and forget it: the first real message does not pay for lazy imports,
+        first-call compiles or cold caches (a refused warm-up target is fine)."""
+        try:
+            self.solve(target)
+        except Unreachable:
+            pass
+        self.reset()
 
     def reset(self) -> None:
         """Forget the warm start (next physics solve starts from the ANN or cold)."""
@@ -122,11 +135,9 @@ class InverseSolver:
         if self.mode == "ann":
             if orientation is not None:
                 raise Unreachable("mode 'ann' has no orientation input; use ann+refine or physics")
-            from pcr_core.learning.model import OutsideWorkspaceError
-
             try:
                 tensions = self.model.predict(target)
-            except OutsideWorkspaceError as exc:
+            except self._outside_error as exc:
                 raise Unreachable(str(exc)) from None
             return InverseAnswer(np.asarray(tensions, float), True, None, None, time.perf_counter() - t0)
         outside = float(self.workspace.signed_distance(target)[0])

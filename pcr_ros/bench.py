@@ -92,7 +92,7 @@ def _stats(lat_s) -> dict:
 
 
 def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_path: str = "",
-                  progress=None) -> list[dict]:
+                  progress=None, mode: str = "ann") -> list[dict]:
     from builtin_interfaces.msg import Time
     from geometry_msgs.msg import Point, PointStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -102,8 +102,8 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
     model = load_model(model_path)
     domain = random_domain_id()
     ns = "/bench_ros"
-    node = NodeProcess("inverse_node", domain, {"model_path": model_path, "diagnostics_period": 0.5},
-                       namespace=ns)
+    node = NodeProcess("inverse_node", domain, {"model_path": model_path, "diagnostics_period": 0.5,
+                                                "mode": mode, "command_timeout": 0.0}, namespace=ns)
     probe = Probe(domain, "pcr_bench")
     rows = []
     diag = []  # (compute_ms_mean, messages) windows of our inverse_node
@@ -116,7 +116,8 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                     kv = {k.key: k.value for k in st.values}
                     n = int(kv.get("messages_in_window", 0))
                     if n:
-                        diag.append((float(kv["compute_ms_mean"]), n))
+                        diag.append((float(kv["compute_ms_mean"]), n, float(kv.get("compute_ms_max", 0.0)),
+                                     float(kv.get("compute_ms_p50", kv["compute_ms_mean"]))))
 
         probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -154,10 +155,13 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                     dropped = n - len(ids)
                     lat = [rx.stamped[(1, i)] - sent[i] for i in ids]
                 probe.spin_for(0.6)  # last diagnostics window
-                w = np.asarray(diag, float).reshape(-1, 2)
+                w = np.asarray(diag, float).reshape(-1, 4)
                 compute = float((w[:, 0] * w[:, 1]).sum() / w[:, 1].sum()) if len(w) else None
-                row = dict(rate_hz=float(rate), path=path, sent=n, received=n - dropped,
-                           dropped=int(dropped), **_stats(lat), node_compute_ms=compute)
+                row = dict(rate_hz=float(rate), path=path, mode=mode, sent=n, received=n - dropped,
+                           dropped=int(dropped), **_stats(lat), node_compute_ms=compute,
+                           node_compute_ms_max=float(w[:, 2].max()) if len(w) else None,
+                           # median of the node's per-window medians (weighted by messages)
+                           node_compute_ms_median=float((w[:, 3] * w[:, 1]).sum() / w[:, 1].sum()) if len(w) else None)
                 rows.append(row)
                 if progress:
                     progress(row)
@@ -228,13 +232,17 @@ def bench_simulator(n_solves: int = 1000, input_rate_hz: float = 1000.0, duratio
     return out
 
 
-def run(rates, duration_s: float, model_path: str = "", sim_rate_hz: float = 1000.0, progress=None) -> dict:
+def run(rates, duration_s: float, model_path: str = "", sim_rate_hz: float = 1000.0, progress=None,
+        mode: str = "ann") -> dict:
+    """``mode``: inverse_node's mode (ann | ann+refine | physics); with physics the simulator part is
+    skipped (it does not depend on the inverse's mode)."""
     import os
 
     load_before = os.getloadavg()[0]
-    inverse = bench_inverse(rates, duration_s, model_path, progress)
-    simulator = bench_simulator(input_rate_hz=sim_rate_hz, duration_s=duration_s, model_path=model_path)
-    return dict(inverse_latency=inverse, simulator=simulator,
+    inverse = bench_inverse(rates, duration_s, model_path, progress, mode)
+    simulator = (None if mode == "physics" else
+                 bench_simulator(input_rate_hz=sim_rate_hz, duration_s=duration_s, model_path=model_path))
+    return dict(mode=mode, inverse_latency=inverse, simulator=simulator,
                 environment=dict(python=platform.python_version(), machine=platform.machine(),
                                  cpus=os.cpu_count(), rmw=os.environ.get("RMW_IMPLEMENTATION",
                                                                           "rmw_fastrtps_cpp (default)"),
@@ -247,14 +255,21 @@ def format_table(res: dict) -> str:
     def f(v, fmt="{:.3f}"):
         return "n/a" if v is None else fmt.format(v)
 
-    lines = ["inverse_node end-to-end latency (target -> tensions, separate process, DDS)",
+    lines = [f"inverse_node (mode {res.get('mode', 'ann')}) end-to-end latency (target -> tensions, separate "
+             "process, DDS; dropped = overwritten while the node was busy: latest wins)",
              f"{'rate [Hz]':>10} {'path':>8} {'sent':>6} {'dropped':>8} {'median [ms]':>12} {'p99 [ms]':>9} "
-             f"{'max [ms]':>9} {'node compute [ms]':>18}"]
+             f"{'max [ms]':>9} {'node compute mean / median [ms]':>32}"]
     for r in res["inverse_latency"]:
         lines.append(f"{r['rate_hz']:>10.0f} {r['path']:>8} {r['sent']:>6} {r['dropped']:>8} "
                      f"{f(r['median_ms']):>12} {f(r['p99_ms']):>9} {f(r['max_ms']):>9} "
-                     f"{f(r.get('node_compute_ms')):>18}")
+                     f"{f(r.get('node_compute_ms')) + ' / ' + f(r.get('node_compute_ms_median')):>32}")
     s = res["simulator"]
+    env = res["environment"]
+    if s is None:
+        lines += [f"load average (1 min) before / after: {env['load_average_1min_before']:.2f} / "
+                  f"{env['load_average_1min_after']:.2f} on {env['cpus']} CPUs",
+                  "goal (mode physics): no drops at 1000 Hz, node compute median <= 0.3 ms (quiet machine)"]
+        return "\n".join(lines)
     lines += ["", "simulator (GVS forward statics, warm-started along ANN commands for a 10 mm circle)",
               f"  in-process warm solve: {s['in_process_warm_solve_hz']:.0f} Hz "
               f"({s['in_process_warm_solve_ms']:.3f} ms, {s['mean_newton_iterations']:.2f} Newton iterations; "

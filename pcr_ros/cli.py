@@ -13,6 +13,8 @@ from pcr_core.errors import PCRInputError
 
 
 def cmd_bench_ros(args) -> int:
+    if args.rates is None:
+        args.rates = "200,500,1000" if args.mode == "physics" else "100,500,1000"
     try:
         rates = [float(r) for r in str(args.rates).split(",") if r.strip()]
     except ValueError:
@@ -34,7 +36,7 @@ def cmd_bench_ros(args) -> int:
                   file=sys.stderr, flush=True)
 
     try:
-        res = bench.run(rates, args.duration, args.model or "", args.sim_rate, progress)
+        res = bench.run(rates, args.duration, args.model or "", args.sim_rate, progress, args.mode)
     except (RuntimeError, ValueError, FileNotFoundError) as exc:
         raise PCRInputError(str(exc)) from None
     if args.json:
@@ -118,7 +120,10 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_plot_run)
 
     b = bench_subparsers(subparsers).add_parser("ros", help="ROS latency target -> tensions (separate process) + simulator rate")
-    b.add_argument("--rates", default="100,500,1000", help="send rates, Hz (default 100,500,1000)")
+    b.add_argument("--rates", default=None, help="send rates, Hz (default 100,500,1000; "
+                   "with --mode physics 200,500,1000)")
+    b.add_argument("--mode", choices=("ann", "ann+refine", "physics"), default="ann",
+                   help="inverse_node mode (physics: no simulator part)")
     b.add_argument("--duration", type=float, default=3.0, help="seconds per rate and path (default 3)")
     b.add_argument("--sim-rate", type=float, default=1000.0, help="command rate for the simulator node (1000 Hz)")
     b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")

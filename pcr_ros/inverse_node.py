@@ -139,7 +139,10 @@ class InverseNode(Node):
     def _make_solver(self, v: dict) -> InverseSolver:
         if v["mode"] != "ann" and self.workspace is None:
             self.workspace = load_workspace(self.robot)
-        return InverseSolver(v["mode"], self.model, self.robot, self.workspace, v["max_solve_time"])
+        solver = InverseSolver(v["mode"], self.model, self.robot, self.workspace, v["max_solve_time"])
+        lo, hi = self.model.domain.lo, self.model.domain.hi
+        solver.warm_up(0.5 * (lo + hi))  # no first-message stall
+        return solver
 
     def _check(self, v: dict) -> str | None:
         lo, hi = (np.asarray(b, float) for b in self.robot.tension_bounds)

@@ -8,6 +8,7 @@ node) arrives. For each stream: gap distribution between consecutive arrivals (p
 gaps longer than 3 periods, messages received; for the nodes, GC pauses from their /diagnostics
 (``gc_pauses``, ``gc_pause_ms_max``), resident memory at start and end, and the load average. The
 sender's own hiccups reach the three streams alike, so the difference to the echo floor is the nodes'.
+Also the cost of a refused target vs an answered one (``message_costs``, in-process).
 """
 from __future__ import annotations
 
@@ -32,6 +33,37 @@ def _gap_stats(arrivals, period_s: float, t0: float = 0.0) -> dict:
                 gap_ms_p999=float(np.percentile(g, 99.9)), gap_ms_max=float(g.max()),
                 gaps_over_3_periods=int((g > 3e3 * period_s).sum()), gaps_over_50ms=int((g > 50.0).sum()),
                 gap_max_at_s=float(t[int(np.argmax(g))] - t0))
+
+
+def message_costs(context, model_path: str = "", n: int = 2000) -> dict:
+    """Cost of one target message in an in-process inverse_node (mode ann, nothing listening): a good
+    target vs a refused one (NaN), median thread time, us. Refusals must not cost more than answers
+    (a flood of bad messages would starve the good ones)."""
+    from geometry_msgs.msg import Point
+    from rclpy.parameter import Parameter
+
+    from pcr_ros.bench import _circle_targets
+    from pcr_ros.inverse_node import InverseNode
+
+    node = InverseNode("jitter_cost_probe", context=context, parameter_overrides=[
+        Parameter("model_path", value=model_path), Parameter("max_slew_rate", value=0.0)])
+    try:
+        targets = _circle_targets(node.model, n)
+        good = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in targets]
+        bad = [Point(x=float("nan"), y=0.0, z=0.3)] * n
+        out = {}
+        for name, msgs in (("good", good), ("refused", bad), ("good_again", good)):
+            t = np.empty(n)
+            clock = time.thread_time
+            for i, m in enumerate(msgs):
+                t0 = clock()
+                node._on_point(m, None)
+                t[i] = clock() - t0
+            out[f"{name}_us_median"] = float(np.median(t) * 1e6)
+        out["refused_over_good"] = out["refused_us_median"] / out["good_again_us_median"]
+        return out
+    finally:
+        node.destroy_node()
 
 
 def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", model_path: str = "",
@@ -62,6 +94,7 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
     arrivals = {k: [] for k in STREAMS}
     diag = {}
     try:
+        costs = message_costs(probe.context, model_path)
         node = probe.node
         pub_t = node.create_publisher(PointStamped, f"{ns}/target_stamped", output_qos(1))
         pub_e = node.create_publisher(PointStamped, f"{ns}/echo_in", output_qos(1))
@@ -143,7 +176,7 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
         v = streams[k]["gap_ms_p999"]
         streams[k]["p999_over_echo_ms"] = None if v is None or floor is None else v - floor
     return dict(rate_hz=float(rate_hz), duration_s=float(duration_s), sent=int(n), mode=mode,
-                gc_policy=os.environ.get("PCR_ROS_GC", "timer"), streams=streams,
+                gc_policy=os.environ.get("PCR_ROS_GC", "timer"), streams=streams, message_costs=costs,
                 machine_before=load_before, machine_after=machine_info(),
                 goals=dict(p999_over_echo_ms=2.0, gap_ms_max=50.0))
 
@@ -161,6 +194,10 @@ def format_table(res: dict) -> str:
         rss = (f"{f(s['rss_mb_start'], '{:.0f}')}/{f(s['rss_mb_end'], '{:.0f}')}" if "rss_mb_start" in s else "-")
         lines.append(f"{k:<16}{s['received']:>9}{f(s['gap_ms_p50']):>8}{f(s['gap_ms_p99']):>8}"
                      f"{f(s['gap_ms_p999']):>8}{f(s['gap_ms_max']):>8}{s['gaps_over_3_periods']:>9}{gc}{rss:>18}")
+    c = res["message_costs"]
+    lines.append(f"one target message in inverse_node (in-process, thread time, median): answered "
+                 f"{c['good_again_us_median']:.1f} us, refused (NaN) {c['refused_us_median']:.1f} us "
+                 f"(ratio {c['refused_over_good']:.2f})")
     mb, ma = res["machine_before"], res["machine_after"]
     la = lambda m: "n/a" if not m.get("loadavg") else f"{m['loadavg'][0]:.2f}"  # noqa: E731
     lines.append(f"load average (1 min) before / after: {la(mb)} / {la(ma)} on {mb.get('cpu_count')} CPUs; goal: node "

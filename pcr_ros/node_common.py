@@ -115,9 +115,10 @@ class Window:
     def take(self, prefix: str) -> dict:
         v, self._values = np.asarray(self._values) * 1e3, []
         if not v.size:
-            return {f"{prefix}_mean": 0.0, f"{prefix}_max": 0.0, f"{prefix}_last": 0.0, f"{prefix}_p99": 0.0}
-        return {f"{prefix}_mean": float(v.mean()), f"{prefix}_max": float(v.max()),
-                f"{prefix}_last": float(v[-1]), f"{prefix}_p99": float(np.percentile(v, 99))}
+            return {f"{prefix}_{k}": 0.0 for k in ("mean", "p50", "p99", "max", "last")}
+        p50, p99 = np.percentile(v, (50, 99))
+        return {f"{prefix}_mean": float(v.mean()), f"{prefix}_p50": float(p50), f"{prefix}_p99": float(p99),
+                f"{prefix}_max": float(v.max()), f"{prefix}_last": float(v[-1])}
 
 
 class SkipCounter:
