@@ -74,7 +74,7 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
     from std_msgs.msg import Float64MultiArray
 
     from pcr_core.bench.common import machine_info
-    from pcr_ros.bench import _circle_targets
+    from pcr_ros.bench import _circle_targets, _send
     from pcr_ros.node_common import input_qos, output_qos
     from pcr_ros.robot_source import load_model
 
@@ -141,20 +141,16 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
         rss0 = {k: procs[k].rss_mb for k in ("inverse_node", "simulator_node")}
         gc0 = {k: dict(diag.get(k, {})) for k in ("inverse_node", "simulator_node")}
         period = 1.0 / rate_hz
-        t0 = time.perf_counter() + 0.01
-        spin = probe.executor.spin_once
-        last_report = time.perf_counter()
-        for i in range(n):
-            due = t0 + i * period
-            while True:
-                left = due - time.perf_counter()
-                if left <= 0:
-                    break
-                spin(timeout_sec=left)
+        last_report = [time.perf_counter()]
+
+        def send_reporting(i):
             send(i)
-            if progress and time.perf_counter() - last_report > 10.0:
-                last_report = time.perf_counter()
+            if progress and time.perf_counter() - last_report[0] > 10.0:
+                last_report[0] = time.perf_counter()
                 progress(f"{i / rate_hz:.0f} / {duration_s:.0f} s")
+
+        sent = _send(probe, send_reporting, n, rate_hz, drain_s=0.0)
+        t0 = sent[0]
         t_end = time.perf_counter() + 0.1  # arrivals after this are not answers to the stream (e.g. the
         probe.spin_for(1.5)  # command-timeout hold of inverse_node); last diagnostics window
         rss1 = {k: procs[k].rss_mb for k in ("inverse_node", "simulator_node")}

@@ -180,9 +180,11 @@ class GcControl:
 
     def start(self, node=None, policy: str = "timer") -> None:
         """Freeze the start-up heap; ``policy`` 'timer': automatic collection off, collections on a
-        timer of ``node``; 'freeze': automatic collection stays on (after the freeze)."""
-        gc.collect()  # the start-up heap (not a pause of the message path: not counted)
-        gc.freeze()
+        timer of ``node``; 'freeze': automatic collection stays on (after the freeze); 'default':
+        Python's collector untouched (pauses still timed, for comparison)."""
+        if policy != "default":
+            gc.collect()  # the start-up heap (not a pause of the message path: not counted)
+            gc.freeze()
         if not self._started:
             gc.callbacks.append(self._callback)
             self._started = True

@@ -134,8 +134,7 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
                 ex.add_node(node)
             _set_spinning(True)  # from here on a signal only sets the flag (checked below)
             policy = os.environ.get(GC_ENV, "timer").strip().lower()
-            if policy != "default":
-                GC.start(nodes[0] if nodes else None, policy)
+            GC.start(nodes[0] if nodes else None, policy)
             finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
             if _stopping:  # a signal arrived while the last node was being built
                 raise Shutdown(0)

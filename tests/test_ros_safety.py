@@ -16,27 +16,9 @@ import time
 import numpy as np
 import pytest
 
-from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.harness import NodeProcess
 from test_ros_nodes import MODEL_PATH, Topics, _answer, _settled, _targets
-
-
-@pytest.fixture(scope="module")
-def domain():
-    return random_domain_id()
-
-
-@pytest.fixture(scope="module")
-def probe(domain):
-    p = Probe(domain)
-    yield p
-    p.close()
-
-
-@pytest.fixture(scope="module")
-def model():
-    from pcr_core import InverseModel
-
-    return InverseModel.load(MODEL_PATH or None)
+from test_ros_nodes import domain, model, probe  # noqa: F401 (fixtures)
 
 
 class Diagnostics:
