@@ -21,8 +21,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver, Unreachable
-from pcr_ros import messages as M
-from pcr_ros import node_common as nc
+from pcr_ros import messages
+from pcr_ros import node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.robot_source import load_model, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
@@ -35,7 +35,7 @@ PARAMS = (
           "robot.inverse warm-started from the previous answer", choices=INVERSE_MODES),
     Param("robot", "", "robot for the physics modes: '' = the robot the model was trained for, a preset "
           "(accurate, paper) or a YAML/JSON config file", read_only=True),
-    nc.frame_param("base frame of targets and measurements; stamped messages in another non-empty frame "
+    node_common.frame_param("base frame of targets and measurements; stamped messages in another non-empty frame "
                    "are rejected"),
     Param("tension_min", 0.0, "lowest tension ever published, N (within the robot's bounds)", range=(0.0, 1000.0)),
     Param("tension_max", 20.0, "highest tension ever published, N (within the robot's bounds)", range=(0.0, 1000.0)),
@@ -60,8 +60,8 @@ PARAMS = (
           "measurement are younger than this, s", range=(0.01, 10.0)),
     Param("measurement_gate", 0.02, "measurements farther than this from the target are outliers (not "
           "integrated, counted), m", range=(1e-4, 1.0)),
-    nc.qos_depth_param(),
-    nc.diagnostics_param(),
+    node_common.qos_depth_param(),
+    node_common.diagnostics_param(),
 )
 TITLE = "inverse_node: geometry_msgs/Point targets -> nine tendon tensions (std_msgs/Float64MultiArray)"
 #: Largest fraction of the error integrated per measurement (a one-sample-delay integrator is stable below 1).
@@ -97,16 +97,16 @@ class InverseNode(Node):
         self.workspace = load_workspace(self.robot) if v["mode"] != "ann" else None
         self.solver = self._make_solver(v)
         now = time.monotonic()
-        self.guard = TensionGuard(np.full(M.N_TENSIONS, v["tension_min"]),
-                                  np.full(M.N_TENSIONS, v["tension_max"]),
+        self.guard = TensionGuard(np.full(messages.N_TENSIONS, v["tension_min"]),
+                                  np.full(messages.N_TENSIONS, v["tension_max"]),
                                   v["max_slew_rate"], now, max_interval=1.0 / v["hold_rate_hz"])
         self.rest = np.asarray(self.robot.rest_position, float)
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         self.counts = dict.fromkeys(COUNTS, 0)
-        self.report = nc.Reporter(self, self.counts)
-        self.compute = nc.Window()
-        self.ages = nc.Window()
-        self.skips = {"target": nc.SkipCounter(), "target_stamped": nc.SkipCounter()}
+        self.report = node_common.Reporter(self, self.counts)
+        self.compute = node_common.Window()
+        self.ages = node_common.Window()
+        self.skips = {"target": node_common.SkipCounter(), "target_stamped": node_common.SkipCounter()}
         self.last_target = None  # uncorrected, m
         self.goal = None  # command the node is heading to (bounded answer), N
         self.command = None  # last published command, N
@@ -120,10 +120,10 @@ class InverseNode(Node):
         self.answers = 0  # targets answered
         self._integrated = 0  # value of ``answers`` at the last integration step
         self._answered = OrderedDict()  # (sec, nanosec) stamp of an answered target -> that target
-        qin, qout = nc.input_qos(v["qos_depth"]), nc.output_qos(v["qos_depth"])
+        qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = self.create_publisher(Float64MultiArray, "tensions", qout)
         self.pub_state = self.create_publisher(JointState, "tension_state", qout)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", nc.DIAGNOSTICS_DEPTH)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
         self.create_subscription(Point, "target", self._on_point, qin)
         self.create_subscription(PointStamped, "target_stamped", self._on_stamped, qin)
         self.create_subscription(PointStamped, "platform_position", self._on_measurement, qin)
@@ -163,8 +163,8 @@ class InverseNode(Node):
             self.model, self._pending_model = self._pending_model, None
         if changed & {"mode", "model_path", "max_solve_time"}:
             self.solver = self._make_solver(v)
-        self.guard.configure(np.full(M.N_TENSIONS, v["tension_min"]),
-                             np.full(M.N_TENSIONS, v["tension_max"]), v["max_slew_rate"])
+        self.guard.configure(np.full(messages.N_TENSIONS, v["tension_min"]),
+                             np.full(messages.N_TENSIONS, v["tension_max"]), v["max_slew_rate"])
         bounds = bool(changed & {"tension_min", "tension_max"})
         if bounds or changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
             self.integral[:] = 0.0
@@ -190,7 +190,7 @@ class InverseNode(Node):
         self.skips["target_stamped"].update(info)
         self._last_stamped = time.monotonic()
         frame = msg.header.frame_id
-        if not nc.frame_ok(frame, self.params.values["frame_id"]):
+        if not node_common.frame_ok(frame, self.params.values["frame_id"]):
             self.counts["received"] += 1
             return self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
                                       f"{self.params.values['frame_id']!r} (no TF lookup here)")
@@ -201,8 +201,8 @@ class InverseNode(Node):
         now = time.monotonic()
         self.counts["received"] += 1
         try:
-            target = M.point_array(point)
-        except M.BadMessage as exc:
+            target = messages.point_array(point)
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", lambda: f"target: {exc}")
         v = self.params.values
         dist = float(np.linalg.norm(target - self.rest))
@@ -221,7 +221,7 @@ class InverseNode(Node):
             self.compute.add(time.perf_counter() - t0)
             return self.report.reject("failed", f"target: {type(exc).__name__}: {exc}")
         tensions = answer.tensions
-        if tensions.shape != (M.N_TENSIONS,) or not np.all(np.isfinite(tensions)):
+        if tensions.shape != (messages.N_TENSIONS,) or not np.all(np.isfinite(tensions)):
             return self.report.reject("failed", "target: inverse returned a non-finite command")
         if self.timed_out:
             self.timed_out = False
@@ -259,14 +259,14 @@ class InverseNode(Node):
     def _send(self, command: np.ndarray, now: float, v: dict) -> None:
         self.guard.commit(command, now)
         self.command = command
-        self.pub.publish(M.tensions_msg(command))
+        self.pub.publish(messages.tensions_msg(command))
         self._publish_state(command, self.goal_stamp, v)
         self.counts["published"] += 1
 
     def _publish_state(self, command, stamp, v: dict) -> None:
         if stamp is not None and self.pub_state.get_subscription_count():  # built only when listened to
-            self.pub_state.publish(M.joint_state_msg(command, stamp, v["frame_id"]))
-            self.ages.add(nc.stamp_s(self.get_clock().now().to_msg()) - nc.stamp_s(stamp))
+            self.pub_state.publish(messages.joint_state_msg(command, stamp, v["frame_id"]))
+            self.ages.add(node_common.stamp_s(self.get_clock().now().to_msg()) - node_common.stamp_s(stamp))
 
     def _tick(self):
         """hold_rate_hz: command timeout, the slew ramp towards the goal, re-publication while timed out."""
@@ -296,12 +296,12 @@ class InverseNode(Node):
             return
         self.counts["measurements"] += 1
         frame = msg.header.frame_id
-        if not nc.frame_ok(frame, v["frame_id"]):
+        if not node_common.frame_ok(frame, v["frame_id"]):
             return self.report.reject("rejected", lambda: f"measurement in frame {frame!r}, expected "
                                       f"{v['frame_id']!r}")
         try:
-            measured = M.point_array(msg.point)
-        except M.BadMessage as exc:
+            measured = messages.point_array(msg.point)
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", lambda: f"measurement: {exc}")
         now = time.monotonic()
         # the target this measurement answers (its stamp travelled target -> tension_state -> simulator);
@@ -343,7 +343,7 @@ class InverseNode(Node):
         values.update(self.ages.take("command_age_ms"))
         values.update(mode=v["mode"], model=self.model.path, messages_in_window=n, timed_out_now=self.timed_out,
                       correction_mm=str(np.round(self.integral * 1e3, 3).tolist()))
-        nc.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
+        node_common.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
 
 
 def main(argv=None) -> int:

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from pcr_ros import messages as M
+from pcr_ros import messages
 from pcr_ros.params import Param
 
 #: At most one warning per call site (key) every this many seconds.
@@ -150,7 +150,7 @@ def publish_diagnostics(node, pub, what: str, level: str, message: str, values: 
     """One DiagnosticStatus named '<node fqn>: <what>' with ``values`` and the process's GC figures."""
     values = dict(values)
     values.update(GC.stats())
-    pub.publish(M.diagnostic_array_msg(node.get_clock().now().to_msg(),
+    pub.publish(messages.diagnostic_array_msg(node.get_clock().now().to_msg(),
                                        f"{node.get_fully_qualified_name()}: {what}", "pcr_ros", level,
                                        message, values))
 

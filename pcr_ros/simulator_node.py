@@ -21,8 +21,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from pcr_ros import messages as M
-from pcr_ros import node_common as nc
+from pcr_ros import messages
+from pcr_ros import node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.robot_source import default_robot
 from pcr_ros.runtime import StartupError, run_nodes
@@ -31,14 +31,14 @@ PARAMS = (
     Param("robot", "", "simulated robot: '' = the robot the shipped model was trained for (the 'accurate' "
           "preset if no model is installed), a preset (accurate, paper) or a YAML/JSON config file",
           read_only=True),
-    nc.frame_param("frame of all published poses and markers (robot base)"),
+    node_common.frame_param("frame of all published poses and markers (robot base)"),
     Param("noise_std", 0.0, "standard deviation of the Gaussian noise added to platform_position "
           "(per axis), m", range=(0.0, 0.01)),
     Param("seed", 0, "seed of the measurement noise", range=(0, 2**31 - 1), read_only=True),
     Param("marker_rate_hz", 10.0, "largest publish rate of robot_markers, Hz (0 = off)", range=(0.0, 100.0)),
     Param("marker_points", 20, "points per leg backbone marker", range=(2, 200)),
-    nc.qos_depth_param(),
-    nc.diagnostics_param(),
+    node_common.qos_depth_param(),
+    node_common.diagnostics_param(),
 )
 TITLE = "simulator_node: std_msgs/Float64MultiArray tensions -> platform_position / platform_pose / robot_markers"
 #: While stamped commands (tension_state) arrive, plain ``tensions`` are the same commands a second time:
@@ -66,16 +66,16 @@ class SimulatorNode(Node):
         self.robot.solve(self.lo, guess=self.eq)
         self.robot.backbones(self.eq, n_points=v["marker_points"])
         self.counts = dict.fromkeys(COUNTS, 0)
-        self.report = nc.Reporter(self, self.counts)
-        self.times = nc.Window()
-        self.skips = {"tensions": nc.SkipCounter(), "tension_state": nc.SkipCounter()}
+        self.report = node_common.Reporter(self, self.counts)
+        self.times = node_common.Window()
+        self.skips = {"tensions": node_common.SkipCounter(), "tension_state": node_common.SkipCounter()}
         self._last_marker = -np.inf
         self._last_stamped = -np.inf  # monotonic time of the last tension_state
-        qin, qout = nc.input_qos(v["qos_depth"]), nc.output_qos(v["qos_depth"])
+        qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub_position = self.create_publisher(PointStamped, "platform_position", qout)
         self.pub_pose = self.create_publisher(PoseStamped, "platform_pose", qout)
-        self.pub_markers = self.create_publisher(MarkerArray, "robot_markers", nc.DIAGNOSTICS_DEPTH)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", nc.DIAGNOSTICS_DEPTH)
+        self.pub_markers = self.create_publisher(MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
         self.create_subscription(Float64MultiArray, "tensions", self._on_tensions, qin)
         self.create_subscription(JointState, "tension_state", self._on_state, qin)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
@@ -89,8 +89,8 @@ class SimulatorNode(Node):
             return
         self.counts["received"] += 1
         try:
-            t = M.tension_array(msg)
-        except M.BadMessage as exc:
+            t = messages.tension_array(msg)
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
         self._command(t, self.get_clock().now().to_msg())
 
@@ -100,15 +100,15 @@ class SimulatorNode(Node):
         self._last_stamped = time.monotonic()
         self.counts["received"] += 1
         try:
-            t = M.joint_state_tensions(msg)
-        except M.BadMessage as exc:
+            t = messages.joint_state_tensions(msg)
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
         self._command(t, msg.header.stamp)
 
     def _command(self, t, stamp):
         try:
-            M.check_bounds(t, self.lo, self.hi)
-        except M.BadMessage as exc:
+            messages.check_bounds(t, self.lo, self.hi)
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
         if np.array_equal(t, self.eq.tensions):  # the same command again (held, or sent twice)
             self.counts["repeated"] += 1
@@ -134,14 +134,14 @@ class SimulatorNode(Node):
         measured = eq.position
         if v["noise_std"] > 0:
             measured = measured + self.rng.normal(0.0, v["noise_std"], 3)
-        self.pub_position.publish(M.point_stamped_msg(measured, stamp, v["frame_id"]))
-        self.pub_pose.publish(M.pose_stamped_msg(eq.position, eq.rotation, stamp, v["frame_id"]))
+        self.pub_position.publish(messages.point_stamped_msg(measured, stamp, v["frame_id"]))
+        self.pub_pose.publish(messages.pose_stamped_msg(eq.position, eq.rotation, stamp, v["frame_id"]))
         rate = v["marker_rate_hz"]
         now = time.monotonic()
         if rate > 0 and now - self._last_marker >= 1.0 / rate:
             self._last_marker = now
             legs = self.robot.backbones(eq, n_points=v["marker_points"])
-            self.pub_markers.publish(M.robot_markers_msg(legs, eq.position, stamp, v["frame_id"]))
+            self.pub_markers.publish(messages.robot_markers_msg(legs, eq.position, stamp, v["frame_id"]))
 
     def _diagnostics(self):
         c = self.counts
@@ -151,7 +151,7 @@ class SimulatorNode(Node):
         n = len(self.times)
         values.update(self.times.take("solve_ms"))
         values.update(solves_in_window=n, position_m=str(np.round(self.eq.position, 6).tolist()))
-        nc.publish_diagnostics(self, self.pub_diag, "simulator", "warn" if bad else "ok",
+        node_common.publish_diagnostics(self, self.pub_diag, "simulator", "warn" if bad else "ok",
                                "some commands were rejected (see counts)" if bad else "running", values)
 
 

@@ -25,8 +25,8 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from pcr_ros import messages as M
-from pcr_ros import node_common as nc
+from pcr_ros import messages
+from pcr_ros import node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.robot_source import default_robot
 from pcr_ros.runtime import StartupError, run_nodes
@@ -50,7 +50,7 @@ PARAMS = (
     Param("helix_height", 0.01, "helix: height climbed and descended per cycle, m", range=(0.0, 0.1)),
     Param("line_direction", None, "line: direction (x, y, z); unset = x axis", length=3),
     Param("waypoints_file", "", "waypoints: CSV (x,y,z rows, m) or YAML (list of [x, y, z]) file, base frame"),
-    nc.frame_param("base frame; measurements in another non-empty frame are rejected"),
+    node_common.frame_param("base frame; measurements in another non-empty frame are rejected"),
     Param("measurement_gate", 0.1, "measurements farther than this from the latest setpoint are rejected "
           "(outliers), m", range=(1e-4, 10.0)),
     Param("output_csv", "", "write the samples to this CSV file at the end, also when stopped by a signal "
@@ -60,8 +60,8 @@ PARAMS = (
     Param("exit_when_done", True, "end the process after the last cycle"),
     Param("model_path", "", "inverse model whose workspace places the default centre ('' = the shipped model)",
           read_only=True),
-    nc.qos_depth_param(),
-    nc.diagnostics_param(),
+    node_common.qos_depth_param(),
+    node_common.diagnostics_param(),
 )
 TITLE = "trajectory_node: setpoints on target (geometry_msgs/Point), tracking error from platform_position"
 #: Setpoints remembered for stamp pairing (at 2 kHz: 2 s of history).
@@ -100,22 +100,22 @@ class TrajectoryNode(Node):
         self._cycles_reported = 0
         self._sent = OrderedDict()  # setpoint stamp (ns) -> setpoint, for pairing measurements
         self.counts = dict.fromkeys(("rejected", "outliers", "unpaired", "skipped"), 0)
-        self.report = nc.Reporter(self, self.counts)
-        self.skips = nc.SkipCounter()
+        self.report = node_common.Reporter(self, self.counts)
+        self.skips = node_common.SkipCounter()
         self.setpoints = 0  # published while running
         self.summary = None
         self.exit_code = 0
         self._closed = False
         if v["exit_when_done"]:
             self.finished = Future()
-        qout = nc.output_qos(v["qos_depth"])
+        qout = node_common.output_qos(v["qos_depth"])
         self.pub_target = self.create_publisher(Point, "target", qout)
         self.pub_target_stamped = self.create_publisher(PointStamped, "target_stamped", qout)
-        self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", nc.output_qos(RESULTS_DEPTH))
-        self.pub_stats = self.create_publisher(Float64MultiArray, "tracking_stats", nc.output_qos(RESULTS_DEPTH))
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", nc.DIAGNOSTICS_DEPTH)
+        self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", node_common.output_qos(RESULTS_DEPTH))
+        self.pub_stats = self.create_publisher(Float64MultiArray, "tracking_stats", node_common.output_qos(RESULTS_DEPTH))
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
         self.create_subscription(PointStamped, "platform_position", self._on_measurement,
-                                 nc.input_qos(v["qos_depth"]))
+                                 node_common.input_qos(v["qos_depth"]))
         self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
@@ -205,12 +205,12 @@ class TrajectoryNode(Node):
         self.skips.update(info)
         v = self.params.values
         frame = msg.header.frame_id
-        if not nc.frame_ok(frame, v["frame_id"]):
+        if not node_common.frame_ok(frame, v["frame_id"]):
             return self.report.reject("rejected", lambda: f"measurement in frame {frame!r}, expected "
                                       f"{v['frame_id']!r}")
         try:
-            measured = M.point_array(msg.point)
-        except M.BadMessage as exc:
+            measured = messages.point_array(msg.point)
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", lambda: f"measurement: {exc}")
         if self.stage == "waiting":
             self.stage, self._t_stage = "settling", time.monotonic()
@@ -228,7 +228,7 @@ class TrajectoryNode(Node):
         if paired is None:
             self.counts["unpaired"] += 1
         else:
-            latency = nc.stamp_s(self.get_clock().now().to_msg()) - nc.stamp_s(st)
+            latency = node_common.stamp_s(self.get_clock().now().to_msg()) - node_common.stamp_s(st)
         self.log.add(time.monotonic() - self._t0, self._target_cycle, self.target, measured, paired, latency)
         out = Vector3Stamped()
         out.header.stamp = st  # the measurement's stamp: pairs each error with its platform_position
@@ -279,7 +279,7 @@ class TrajectoryNode(Node):
         level, message = "ok", self.stage
         if self.stage == "running" and not s["samples"] and time.monotonic() - self._t0 > 1.0:
             level, message = "warn", "running: no samples (no platform_position within measurement_gate)"
-        nc.publish_diagnostics(self, self.pub_diag, "tracking", level, message, values)
+        node_common.publish_diagnostics(self, self.pub_diag, "tracking", level, message, values)
 
     def _finish(self):
         """The run is over (last cycle, measurement timeout): statistics now; files in ``close``."""

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pcr_ros import inverse_node, messages as M, simulator_node, trajectory_node
+from pcr_ros import inverse_node, messages, simulator_node, trajectory_node
 from pcr_ros.params import Param
 from pcr_ros.safety import TensionGuard
 from pcr_ros.tracking import TrackingLog
@@ -57,31 +57,31 @@ def test_param_check_rejects_with_reasons():
 
 def test_tension_message_round_trip_and_layout():
     t = np.arange(9, dtype=float)
-    msg = M.tensions_msg(t)
+    msg = messages.tensions_msg(t)
     assert [d.label for d in msg.layout.dim] == ["leg", "tendon"]
     assert [(d.size, d.stride) for d in msg.layout.dim] == [(3, 9), (3, 3)]
-    np.testing.assert_array_equal(M.tension_array(msg), t)
+    np.testing.assert_array_equal(messages.tension_array(msg), t)
     msg.data = [1.0] * 8
-    with pytest.raises(M.BadMessage, match="expected 9"):
-        M.tension_array(msg)
+    with pytest.raises(messages.BadMessage, match="expected 9"):
+        messages.tension_array(msg)
     msg.data = [1.0] * 8 + [math.nan]
-    with pytest.raises(M.BadMessage, match="NaN"):
-        M.tension_array(msg)
+    with pytest.raises(messages.BadMessage, match="NaN"):
+        messages.tension_array(msg)
     lo, hi = np.zeros(9), np.full(9, 20.0)
-    with pytest.raises(M.BadMessage, match="leg2_t2"):
-        M.check_bounds(np.r_[np.ones(8), 25.0], lo, hi)
-    with pytest.raises(M.BadMessage, match="leg0_t0"):
-        M.check_bounds(np.r_[-1.0, np.ones(8)], lo, hi)
-    assert M.TENSION_NAMES[3] == "leg1_t0"
+    with pytest.raises(messages.BadMessage, match="leg2_t2"):
+        messages.check_bounds(np.r_[np.ones(8), 25.0], lo, hi)
+    with pytest.raises(messages.BadMessage, match="leg0_t0"):
+        messages.check_bounds(np.r_[-1.0, np.ones(8)], lo, hi)
+    assert messages.TENSION_NAMES[3] == "leg1_t0"
 
 
 def test_point_conversion_rejects_non_finite():
     from geometry_msgs.msg import Point
 
-    np.testing.assert_array_equal(M.point_array(Point(x=1.0, y=2.0, z=3.0)), [1, 2, 3])
+    np.testing.assert_array_equal(messages.point_array(Point(x=1.0, y=2.0, z=3.0)), [1, 2, 3])
     for bad in (math.nan, math.inf, -math.inf):
-        with pytest.raises(M.BadMessage):
-            M.point_array(Point(x=0.0, y=bad, z=0.3))
+        with pytest.raises(messages.BadMessage):
+            messages.point_array(Point(x=0.0, y=bad, z=0.3))
 
 
 @pytest.mark.parametrize("euler", [[0.1, -0.2, 0.3], [3.0, 0.1, -0.2], [0.0, 3.1, 0.0], [0.0, 0.0, -3.1],
@@ -92,7 +92,7 @@ def test_pose_quaternion_from_rotation(euler):
     R = Rotation.from_euler("xyz", euler).as_matrix()
     from builtin_interfaces.msg import Time
 
-    msg = M.pose_stamped_msg(np.array([0.0, 0.0, 0.3]), R, Time(sec=1), "pcr_base")
+    msg = messages.pose_stamped_msg(np.array([0.0, 0.0, 0.3]), R, Time(sec=1), "pcr_base")
     assert msg.header.frame_id == "pcr_base" and msg.header.stamp.sec == 1
     q = msg.pose.orientation
     np.testing.assert_allclose(Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix(), R, atol=1e-12)
