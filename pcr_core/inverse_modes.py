@@ -142,7 +142,7 @@ class InverseSolver:
             return InverseAnswer(np.asarray(tensions, float), True, None, None, time.perf_counter() - t0)
         outside = float(self.workspace.signed_distance(target)[0])
         if outside > WORKSPACE_SLACK_M:
-            raise Unreachable(f"target {np.round(target, 4).tolist()} m is {outside * 1e3:.3g} mm outside "
+            raise Unreachable(f"target {np.round(target, 4).tolist()} m is at least {outside * 1e3:.3g} mm outside "
                               "the reachable workspace")
         prev = self._last
         if self.mode == "ann+refine" and (prev is None or np.linalg.norm(target - prev.target) > WARM_RADIUS_M):
