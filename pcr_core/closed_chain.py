@@ -709,14 +709,22 @@ def _solve_serial(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters
                                                   JAC[i], DT[i], predict, Tp[i], Jp[i], Dp[i], ws)
 
 
+#: configurations per work item of the parallel solve (one workspace each)
+PARALLEL_CHUNK = 16
+
+
 @njit(cache=True, parallel=True)
 def _solve_parallel(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
                     Tp, Jp, Dp):
     n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
-    for i in prange(X.shape[0]):
+    N = X.shape[0]
+    n_chunks = (N + PARALLEL_CHUNK - 1) // PARALLEL_CHUNK
+    for c in prange(n_chunks):
         ws = _newton_workspace(X.shape[1], n, nt, P)
-        conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
-                                                  JAC[i], DT[i], predict, Tp[i], Jp[i], Dp[i], ws)
+        for i in range(c * PARALLEL_CHUNK, min(N, (c + 1) * PARALLEL_CHUNK)):
+            conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i],
+                                                      R[i], JAC[i], DT[i], predict, Tp[i], Jp[i],
+                                                      Dp[i], ws)
 
 
 @njit(cache=True)

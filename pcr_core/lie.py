@@ -108,9 +108,12 @@ def ad_into(xi, out):
 
 
 @njit(cache=True)
-def exp_tangent_into(omega, E, T, work):
-    """E = exp(hat(omega)) (4, 4) and T = tangent operator (6, 6), closed form.
+def exp_tangent_into(omega, E, T, work, tangent=True):
+    """E = exp(hat(omega)) (4, 4) and (``tangent``) T = tangent operator (6, 6), closed form.
 
+    With ad(omega) = [[W, 0], [V, W]], its powers are [[W^k, 0], [Q_k, W^k]] with Q_1 = V and
+    Q_{k+1} = Q_k W + W^k V; W^2 = w w^T - theta^2 I, W^3 = -theta^2 W, W^4 = -theta^2 W^2, so
+    T = I + f1 ad + f2 ad^2 + f3 ad^3 + f4 ad^4 is assembled from 3x3 blocks (no 6x6 products).
     ``work`` is a (4, 6, 6) scratch array. Below 1e-2 rad the coefficients use their Taylor
     series to second order.
     """
@@ -130,27 +133,59 @@ def exp_tangent_into(omega, E, T, work):
         f2 = (4.0 * theta - 5.0 * s + theta * c) / (2.0 * t2 * theta)
         f3 = (2.0 - 2.0 * c - theta * s) / (2.0 * t2 * t2)
         f4 = (2.0 * theta - 3.0 * s + theta * c) / (2.0 * t2 * t2 * theta)
-    A, A2, A3, A4 = work[0], work[1], work[2], work[3]
-    ad_into(omega, A)
-    mm_into(A, A, A2)
-    mm_into(A2, A, A3)
-    mm_into(A2, A2, A4)
-    for i in range(6):
-        for j in range(6):
-            T[i, j] = f1 * A[i, j] + f2 * A2[i, j] + f3 * A3[i, j] + f4 * A4[i, j]
-        T[i, i] += 1.0
-    # exp: the upper-left 3x3 blocks of ad powers are the powers of skew(omega); the translation
-    # column is (I + a1 W + a2 W^2) v, with W = skew(omega)
+    W, W2, V = work[0, :3, :3], work[0, :3, 3:], work[0, 3:, :3]
+    Q2, Q3, Q4, W3 = work[1, :3, :3], work[1, :3, 3:], work[1, 3:, :3], work[1, 3:, 3:]
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    W[0, 0], W[0, 1], W[0, 2] = 0.0, -wz, wy
+    W[1, 0], W[1, 1], W[1, 2] = wz, 0.0, -wx
+    W[2, 0], W[2, 1], W[2, 2] = -wy, wx, 0.0
     for i in range(3):
         for j in range(3):
-            E[i, j] = A[i, j] + a1 * A2[i, j] + a2 * A3[i, j]
+            W2[i, j] = omega[i] * omega[j]
+        W2[i, i] -= t2
+    # exp: rotation I + (1 - theta^2 a2) W + a1 W^2; translation (I + a1 W + a2 W^2) v
+    b1 = 1.0 - t2 * a2
+    for i in range(3):
+        for j in range(3):
+            E[i, j] = b1 * W[i, j] + a1 * W2[i, j]
         E[i, i] += 1.0
     for i in range(3):
         acc = omega[3 + i]
         for j in range(3):
-            acc += (a1 * A[i, j] + a2 * A2[i, j]) * omega[3 + j]
+            acc += (a1 * W[i, j] + a2 * W2[i, j]) * omega[3 + j]
         E[i, 3] = acc
     E[3, 0], E[3, 1], E[3, 2], E[3, 3] = 0.0, 0.0, 0.0, 1.0
+    if not tangent:
+        return
+    vx, vy, vz = omega[3], omega[4], omega[5]
+    V[0, 0], V[0, 1], V[0, 2] = 0.0, -vz, vy
+    V[1, 0], V[1, 1], V[1, 2] = vz, 0.0, -vx
+    V[2, 0], V[2, 1], V[2, 2] = -vy, vx, 0.0
+    for i in range(3):
+        for j in range(3):
+            W3[i, j] = -t2 * W[i, j]
+    for i in range(3):                       # Q2 = V W + W V
+        for j in range(3):
+            Q2[i, j] = (V[i, 0] * W[0, j] + V[i, 1] * W[1, j] + V[i, 2] * W[2, j]
+                        + W[i, 0] * V[0, j] + W[i, 1] * V[1, j] + W[i, 2] * V[2, j])
+    for i in range(3):                       # Q3 = Q2 W + W^2 V
+        for j in range(3):
+            Q3[i, j] = (Q2[i, 0] * W[0, j] + Q2[i, 1] * W[1, j] + Q2[i, 2] * W[2, j]
+                        + W2[i, 0] * V[0, j] + W2[i, 1] * V[1, j] + W2[i, 2] * V[2, j])
+    for i in range(3):                       # Q4 = Q3 W + W^3 V
+        for j in range(3):
+            Q4[i, j] = (Q3[i, 0] * W[0, j] + Q3[i, 1] * W[1, j] + Q3[i, 2] * W[2, j]
+                        + W3[i, 0] * V[0, j] + W3[i, 1] * V[1, j] + W3[i, 2] * V[2, j])
+    g1, g2 = f1 - t2 * f3, f2 - t2 * f4
+    for i in range(3):
+        for j in range(3):
+            tw = g1 * W[i, j] + g2 * W2[i, j]
+            T[i, j] = tw
+            T[3 + i, 3 + j] = tw
+            T[i, 3 + j] = 0.0
+            T[3 + i, j] = f1 * V[i, j] + f2 * Q2[i, j] + f3 * Q3[i, j] + f4 * Q4[i, j]
+        T[i, i] += 1.0
+        T[3 + i, 3 + i] += 1.0
 
 
 @njit(cache=True)

@@ -127,7 +127,7 @@ def rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws):
             omega[3 + i] = (0.5 * hk * (xi1[3 + i] + xi2[3 + i])
                             + c2 * (xi1[3 + i1] * xi2[i2] - xi1[3 + i2] * xi2[i1]
                                     + xi1[i1] * xi2[3 + i2] - xi1[i2] * xi2[3 + i1]))
-        exp_tangent_into(omega, E, T, work)
+        exp_tangent_into(omega, E, T, work, jacobian)
         mm_into(g[k], E, g[k + 1])
         if not jacobian:
             continue

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from pcr_core import InverseModel, ParallelRobot
-from pcr_core.bench_inverse import fresh_targets, resimulated_error
+from pcr_core.bench.inverse import fresh_targets, resimulated_error
 from pcr_core.models import WELLPOSED_MODEL_DIR
 from pcr_core.workspace import load_default_workspace
 

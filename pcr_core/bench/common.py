@@ -36,6 +36,18 @@ def paper_timing_record() -> dict:
     return {"physics_mean_s": PAPER["sorosim_solve_s"]["mean"], "physics_std_s": PAPER["sorosim_solve_s"]["std"],
             "ann_mean_s": PAPER["ann_query_s"]["mean"], "ann_std_s": PAPER["ann_query_s"]["std"]}
 
+#: Peers' published figures. ``till_cpp5``: John Till's ContinuumRobotExamples
+#: (github.com/JohnDTill/ContinuumRobotExamples), 01_Statics/03_CSG_IK_Speedup, the "overoptimized"
+#: Cpp_5 (C++/Eigen; a continuum Stewart-Gough robot, 6 rods, 36 unknowns, shooting +
+#: Levenberg-Marquardt, warm-started along a path of 1 mm steps): "about 4200Hz on the benchmark"
+#: (CSG_IK_Speedup.tex, the author's desktop); 3384 Hz is the low end of the range quoted by
+#: issue 9 for the same code.
+PEERS = {
+    "till_cpp5": {"rate_hz": (3384.0, 4200.0), "unknowns": 36,
+                  "source": "JohnDTill/ContinuumRobotExamples 01_Statics/03_CSG_IK_Speedup "
+                            "(CSG_IK_Speedup.tex: 'about 4200Hz'); range low end from issue 9"},
+}
+
 
 # ------------------------------------------------------------------------------------- statistics
 #: every statistic :func:`timing_stats` can return

@@ -70,18 +70,18 @@ def cmd_describe(args) -> int:
 
 
 def cmd_bench_statics(args) -> int:
-    from pcr_core import bench_statics
+    from pcr_core.bench import statics as bench_statics
 
     at_least("--n", args.n, 1)
     at_least("--batch-n", args.batch_n, 1)
     res = bench_statics.run_statics(n=args.n, seed=args.seed, batch_n=args.batch_n,
-                                    progress=not args.no_progress)
+                                    progress=not args.no_progress, peer_cmd=args.peer_cmd)
     report(res, args, bench_statics.format_statics)
     return 0
 
 
 def cmd_bench_convergence(args) -> int:
-    from pcr_core import bench_statics
+    from pcr_core.bench import statics as bench_statics
 
     at_least("--n", args.n, 1)
     res = bench_statics.run_convergence(n_random=args.n, seed=args.seed, progress=not args.no_progress)
@@ -114,6 +114,10 @@ def register(subparsers) -> None:
         if name == "statics":
             b.add_argument("--batch-n", type=int, default=2000,
                            help="configurations for the solve_batch throughput (default 2000)")
+            b.add_argument("--peer-cmd", default=None, metavar="CMD",
+                           help="an external benchmark executable timed in the same run (e.g. a "
+                                "local build of Till's CSG IK Cpp_5; its 'Solution rate: <Hz>' line "
+                                "is parsed)")
         b.add_argument("--json", action="store_true", help="print JSON instead of the table")
         b.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
         b.add_argument("--no-progress", action="store_true", help="no progress bars")

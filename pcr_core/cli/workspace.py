@@ -33,7 +33,7 @@ def register(sub) -> None:
 
 
 def bench_inverse(args) -> int:
-    from pcr_core import bench_inverse as bench
+    from pcr_core.bench import inverse as bench
     from pcr_core.cli.common import report
 
     at_least("--n", args.n, 1)

@@ -4,7 +4,9 @@ Targets are drawn uniformly inside the reachable workspace (hull shrunk by 0.5 m
 where the physics inverse confirms them reachable (the hull slightly overestimates the set). For every
 method the tensions are re-simulated with the forward statics and the distance of the platform from
 the target is reported (the number that matters to a user), with the query time. A tracking run
-(a circle, each query warm-started from the previous result) gives the control-loop latency.
+(a circle, each query warm-started from the previous result) gives the control-loop latency, with
+the warm forward solves of the same tension steps timed in the same run (the goal: a warm inverse
+query at most 1.5x a warm forward solve).
 """
 from __future__ import annotations
 
@@ -12,14 +14,14 @@ import time
 
 import numpy as np
 
+from pcr_core.bench.common import load_line, machine_info, timing_stats
+
 TARGETS = {"physics_error_mm": 0.01, "physics_warm_median_ms": 2.0, "physics_cold_median_ms": 20.0,
            "wellposed_ann_median_mm": 0.3, "wellposed_ann_p95_mm": 1.0}
 
 
 def _stats(values, scale=1.0) -> dict:
-    v = np.asarray(values, dtype=float) * scale
-    return {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
-            "max": float(v.max())}
+    return timing_stats(values, scale, "", ("mean", "median", "p95", "max"))
 
 
 def fresh_targets(robot, workspace, n: int, seed: int, margin: float = 5e-4) -> np.ndarray:
@@ -87,15 +89,28 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -
     radius = 0.25 * min(hi[0] - lo[0], hi[1] - lo[1])
     th = np.linspace(0.0, 2.0 * np.pi, track_points, endpoint=False)
     path = centre + radius * np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
-    prev, t_track, e_track = robot.inverse(path[0]), [], []
+    prev, t_track, e_track, it_track, T_track = robot.inverse(path[0]), [], [], [], []
+    T_track.append(prev.tensions)
     for p in path[1:]:
         t0 = time.perf_counter()
         prev = robot.inverse(p, guess=prev)
         t_track.append(time.perf_counter() - t0)
         e_track.append(prev.error)
+        it_track.append(prev.iterations)
+        T_track.append(prev.tensions)
+    # the forward statics on the same tension steps, warm (predictor) as in a simulator
+    eq, t_fwd = robot.solve(T_track[0]), []
+    for T in T_track[1:]:
+        t0 = time.perf_counter()
+        eq = robot.solve(T, guess=eq)
+        t_fwd.append(time.perf_counter() - t0)
+    step = float(np.linalg.norm(path[1] - path[0]))
     out["tracking"] = {"radius_mm": radius * 1e3, "centre_mm": (centre * 1e3).tolist(),
-                       "points": int(track_points), "time_ms": _stats(t_track, 1e3),
-                       "error_mm": _stats(e_track, 1e3)}
+                       "points": int(track_points), "step_mm": step * 1e3,
+                       "time_ms": _stats(t_track, 1e3), "error_mm": _stats(e_track, 1e3),
+                       "iterations_mean": float(np.mean(it_track)),
+                       "forward_warm_time_ms": _stats(t_fwd, 1e3),
+                       "ratio_inverse_to_forward": float(np.median(t_track) / np.median(t_fwd))}
     phys = out["methods"]["physics (cold)"]
     checks = {
         "physics error <= 0.01 mm (max)": (phys["error_mm"]["max"], TARGETS["physics_error_mm"]),
@@ -109,7 +124,9 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -
         elif name.startswith("ann [inverse"):
             checks[f"{name} median <= 0.3 mm"] = (m["error_mm"]["median"], TARGETS["wellposed_ann_median_mm"])
             checks[f"{name} p95 <= 1 mm"] = (m["error_mm"]["p95"], TARGETS["wellposed_ann_p95_mm"])
+    checks["warm inverse / warm forward (same run) <= 1.5"] = (out["tracking"]["ratio_inverse_to_forward"], 1.5)
     out["checks"] = {k: {"value": v, "target": t, "pass": bool(v <= t)} for k, (v, t) in checks.items()}
+    out["machine"] = machine_info()
     return out
 
 
@@ -125,11 +142,15 @@ def table(result: dict) -> str:
         lines.append(f"| {name} | {e['median']:.2e} | {e['p95']:.2e} | {e['max']:.2e} | "
                      f"{100 * m['within_0.01mm']:.0f}% | {t['median']:.3f} | {t['p95']:.3f} |")
     tr = result["tracking"]
-    lines += ["", f"Tracking a {tr['radius_mm']:.1f} mm circle ({tr['points']} points, warm-started): "
-              f"median {tr['time_ms']['median']:.2f} ms, p95 {tr['time_ms']['p95']:.2f} ms, "
-              f"max error {tr['error_mm']['max']:.1e} mm", ""]
+    lines += ["", f"Tracking a {tr['radius_mm']:.1f} mm circle ({tr['points']} points, "
+              f"{tr['step_mm']:.2f} mm steps, warm-started): median {tr['time_ms']['median']:.3f} ms, "
+              f"p95 {tr['time_ms']['p95']:.3f} ms, {tr['iterations_mean']:.2f} iterations, "
+              f"max error {tr['error_mm']['max']:.1e} mm; warm forward solves of the same steps: "
+              f"median {tr['forward_warm_time_ms']['median']:.3f} ms; ratio "
+              f"{tr['ratio_inverse_to_forward']:.2f}x", ""]
     for k, c in result["checks"].items():
         lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {k}: {c['value']:.4g}")
+    lines.append(load_line(result.get("machine")))
     return "\n".join(lines)
 
 

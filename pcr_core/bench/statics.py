@@ -2,25 +2,29 @@
 
 Statics: on seeded random tension vectors (uniform in the bounds) time cold solves (from the
 straight rest state), warm solves (a path of small tension steps, each warm-started from the
-previous equilibrium), a SoRoSim-style baseline in the same process (the same scaled residual solved
-by ``scipy.optimize.fsolve`` with a finite-difference Jacobian from the rest state) and the
-``solve_batch`` throughput. Times are wall-clock seconds per solve (``time.perf_counter`` around the
-public call, input checks included). Convergence: platform position against strain orders and
-Gauss points versus a high-order reference, and the Bisshopp-Drucker cantilever error versus order.
+previous equilibrium, i.e. from its first-order predictor), a SoRoSim-style baseline in the same
+process (the same scaled residual solved by ``scipy.optimize.fsolve`` with a finite-difference
+Jacobian from the rest state) and the ``solve_batch`` throughput on 1 and on all threads. Times are
+wall-clock seconds per solve (``time.perf_counter`` around the public call, input checks included);
+warm solves also in thread CPU time (``time.thread_time``, what the peer's ``std::clock`` measures),
+and per Newton iteration (solve time / iterations). The peer (John Till's ContinuumRobotExamples,
+CSG IK speed-up Cpp_5) is shown with its published rate and, with ``peer_cmd``, timed in the same
+run: the command is run once and its "Solution rate: <Hz>" line parsed. Convergence: platform
+position against strain orders and Gauss points versus a high-order reference, and the
+Bisshopp-Drucker cantilever error versus order.
 """
 from __future__ import annotations
 
-import os
-import platform
+import re
+import shlex
+import subprocess
 import time
 
 import numpy as np
 
+from pcr_core.bench.common import PAPER_SOLVE_S, PEERS, load_line, machine_info, timing_stats
 from pcr_core.config import RobotConfig
 from pcr_core.strain_basis import MODES
-
-#: the paper's SoRoSim static solve (s): mean and std
-PAPER_SOLVE_S = {"mean": 0.256, "std": 0.470}
 
 TARGETS = (  # (key, description, limit, kind)
     ("accurate_cold_median_ms", "accurate cold median <= 5 ms", 5.0, "max"),
@@ -32,10 +36,8 @@ TARGETS = (  # (key, description, limit, kind)
 
 
 def _stats(times_s) -> dict:
-    t = np.asarray(times_s, dtype=float) * 1e3
-    return {"n": int(t.size), "mean_ms": float(t.mean()), "std_ms": float(t.std(ddof=1)) if t.size > 1 else 0.0,
-            "median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),
-            "max_ms": float(t.max())}
+    """Per-solve statistics in ms (n, mean, std (ddof 1), median, p95, max)."""
+    return timing_stats(times_s, 1e3, "ms", ("n", "mean", "std", "median", "p95", "max"), ddof=1)
 
 
 def random_tensions(robot, n: int, seed: int) -> np.ndarray:
@@ -99,13 +101,16 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
         cold.append(eq)
     path = tension_path(robot, n + 1, seed)
     prev = robot.solve(path[0])
-    warm_t, warm_iters, warm_ok = [], [], []
+    warm_t, warm_cpu, warm_iters, warm_ok = [], [], [], []
     for T in progress(path[1:], desc=f"{name}: warm"):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         prev = robot.solve(T, guess=prev)
         warm_t.append(time.perf_counter() - t0)
+        warm_cpu.append(time.thread_time() - c0)
         warm_iters.append(prev.iterations)
         warm_ok.append(prev.converged)
+    cold_iters = np.array([max(e.iterations, 1) for e in cold])
+    warm_per_it = np.asarray(warm_t) / np.maximum(np.asarray(warm_iters), 1)
     x0 = rest_state(robot)
     fs_t, fs_ok, fs_err, fs_nfev = [], [], [], []
     for T, eq in progress(list(zip(Ts, cold)), desc=f"{name}: fsolve"):
@@ -123,7 +128,9 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
         "cold": {**cold_stats, "converged": int(sum(e.converged for e in cold)),
                  "mean_iterations": float(np.mean([e.iterations for e in cold]))},
         "warm": {**warm_stats, "converged": int(sum(warm_ok)), "mean_iterations": float(np.mean(warm_iters)),
-                 "step_N": 0.2},
+                 "step_N": 0.2, "cpu_median_ms": float(np.median(warm_cpu)) * 1e3,
+                 "per_iteration_median_ms": float(np.median(warm_per_it)) * 1e3},
+        "cold_per_iteration_median_ms": float(np.median(np.asarray(cold_t) / cold_iters)) * 1e3,
         "fsolve": {**fs_stats, "converged": int(fs_ok.sum()), "mean_nfev": float(np.mean(fs_nfev)),
                    "max_position_diff_m": float(fs_err[fs_ok].max()) if fs_ok.any() else None,
                    "agree_1um": int(np.sum(fs_ok & (fs_err < 1e-6)))},
@@ -142,16 +149,28 @@ def _batch_throughput(name: str, n: int, seed: int, repeats: int = 3) -> dict:
     robot = ParallelRobot.from_preset(name)
     _warm_up(robot)
     Ts = random_tensions(robot, n, seed + 2)
-    walls, converged = [], 0
-    for _ in range(int(repeats)):
-        t0 = time.perf_counter()
-        batch = robot.solve_batch(Ts)
-        walls.append(time.perf_counter() - t0)
-        converged = int(batch.converged.sum())
-    dt = float(np.median(walls))
+    threads = int(numba.get_num_threads())
+
+    def timed(n_threads):
+        numba.set_num_threads(n_threads)
+        try:
+            walls, converged = [], 0
+            for _ in range(int(repeats)):
+                t0 = time.perf_counter()
+                batch = robot.solve_batch(Ts)
+                walls.append(time.perf_counter() - t0)
+                converged = int(batch.converged.sum())
+        finally:
+            numba.set_num_threads(threads)
+        return walls, converged
+
+    walls, converged = timed(threads)
+    walls1, _ = timed(1)
+    dt, dt1 = float(np.median(walls)), float(np.median(walls1))
     return {"preset": name, "n": int(n), "repeats": int(repeats), "wall_s": dt, "wall_s_runs": walls,
             "solves_per_s": n / dt, "best_solves_per_s": n / min(walls), "converged": converged,
-            "threads": int(numba.get_num_threads())}
+            "threads": threads, "one_thread_solves_per_s": n / dt1,
+            "scaling_vs_one_thread": dt1 / dt}
 
 
 def _progress(enabled: bool):
@@ -162,10 +181,34 @@ def _progress(enabled: bool):
     return lambda it, desc=None: tqdm(it, desc=desc, leave=False)
 
 
-def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool = False) -> dict:
-    """The statics benchmark (see the module docstring); returns a JSON-able dict."""
+def run_peer(cmd: str, timeout_s: float = 600.0) -> dict:
+    """Run an external benchmark executable once (e.g. the peer's Cpp_5 build) and parse its
+    "Solution rate: <Hz>" line; its wall time is recorded too."""
+    t0 = time.perf_counter()
+    proc = subprocess.run(shlex.split(cmd), capture_output=True, text=True, timeout=timeout_s)
+    wall = time.perf_counter() - t0
+    m = re.search(r"Solution rate:\s*([0-9.eE+-]+)\s*Hz", proc.stdout)
+    rate = float(m.group(1)) if m else None
+    return {"cmd": cmd, "returncode": proc.returncode, "wall_s": wall, "rate_hz": rate,
+            "per_solve_us": 1e6 / rate if rate else None, "stdout": proc.stdout[-500:]}
+
+
+def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool = False,
+                peer_cmd: str | None = None) -> dict:
+    """The statics benchmark (see the module docstring); returns a JSON-able dict. With
+    ``peer_cmd`` the peer's executable is timed in the same run, between the two presets."""
     prog = _progress(progress)
-    presets = {name: _time_preset(name, n, seed, prog) for name in ("accurate", "paper")}
+    presets = {"accurate": _time_preset("accurate", n, seed, prog)}
+    peer = {"published": PEERS["till_cpp5"]}
+    if peer_cmd:
+        peer["measured"] = run_peer(peer_cmd)
+    presets["paper"] = _time_preset("paper", n, seed, prog)
+    if peer_cmd and peer["measured"]["per_solve_us"]:
+        acc_warm = presets["accurate"]["warm"]
+        peer["ratio_warm_wall"] = acc_warm["median_ms"] * 1e3 / peer["measured"]["per_solve_us"]
+        peer["ratio_warm_cpu"] = acc_warm["cpu_median_ms"] * 1e3 / peer["measured"]["per_solve_us"]
+    pub = PEERS["till_cpp5"]["rate_hz"]
+    peer["ratio_warm_vs_published"] = [presets["accurate"]["warm"]["median_ms"] * 1e-3 * r for r in pub]
     batch = _batch_throughput("accurate", batch_n, seed)
     acc, pap = presets["accurate"], presets["paper"]
     values = {
@@ -181,17 +224,8 @@ def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool
         targets.append({"key": key, "target": desc, "value": v, "limit": limit,
                         "pass": bool(v <= limit if kind == "max" else v >= limit)})
     return {"benchmark": "statics", "n": int(n), "seed": int(seed), "presets": presets,
-            "batch": batch, "paper_reference_s": PAPER_SOLVE_S, "targets": targets,
-            "all_pass": all(t["pass"] for t in targets), "machine": _machine()}
-
-
-def _machine() -> dict:
-    try:
-        load = os.getloadavg()
-    except OSError:
-        load = None
-    return {"python": platform.python_version(), "cpu_count": os.cpu_count(), "loadavg": load,
-            "processor": platform.processor() or platform.machine()}
+            "batch": batch, "paper_reference_s": PAPER_SOLVE_S, "peer": peer, "targets": targets,
+            "all_pass": all(t["pass"] for t in targets), "machine": machine_info()}
 
 
 def format_statics(res: dict) -> str:
@@ -208,23 +242,40 @@ def format_statics(res: dict) -> str:
             lines.append(f"{name:<9} {label:<22} {s['mean_ms']:9.3f} {s['std_ms']:9.3f} "
                          f"{s['median_ms']:9.3f} {s['p95_ms']:9.3f} {s['converged']:>4}/{s['n']:<3} "
                          f"{it:6.1f}")
+        lines.append(f"{'':<9} per Newton iteration (median): cold {p['cold_per_iteration_median_ms']:.3f} ms, "
+                     f"warm {p['warm']['per_iteration_median_ms']:.3f} ms; warm thread CPU median "
+                     f"{p['warm']['cpu_median_ms']:.3f} ms")
         fs = p["fsolve"]
         lines.append(f"{'':<9} speed-up vs fsolve: {p['speedup_vs_fsolve']['median']:.1f}x (median), "
                      f"{p['speedup_vs_fsolve']['mean']:.1f}x (mean); vs paper 256 ms mean: "
                      f"{p['speedup_vs_paper']['mean']:.0f}x; fsolve = Newton within 1 um: "
                      f"{fs['agree_1um']}/{fs['n']}")
-    lines.append(f"{'paper':<9} {'SoRoSim (reported)':<22} {256.0:9.3f} {470.0:9.3f}")
+    lines.append(f"{'paper':<9} {'SoRoSim (reported)':<22} {PAPER_SOLVE_S['mean'] * 1e3:9.3f} "
+                 f"{PAPER_SOLVE_S['std'] * 1e3:9.3f}")
+    peer = res["peer"]
+    pub = peer["published"]
+    lo_hz, hi_hz = pub["rate_hz"]
+    lines.append(f"{'peer':<9} {'Till CSG IK Cpp_5':<22} {'':>9} {'':>9} {1e3 / hi_hz:9.3f}-{1e3 / lo_hz:.3f} "
+                 f"(published {lo_hz:.0f}-{hi_hz:.0f} Hz, {pub['unknowns']} unknowns, warm)")
+    ratio = peer["ratio_warm_vs_published"]
+    lines.append(f"{'':<9} ours accurate warm / peer published: {min(ratio):.2f}-{max(ratio):.2f}x")
+    if "measured" in peer:
+        m = peer["measured"]
+        if m["per_solve_us"]:
+            lines.append(f"{'':<9} peer timed in this run: {m['rate_hz']:.0f} Hz = {m['per_solve_us']:.1f} us "
+                         f"per solve (its std::clock); ours warm / peer: {peer['ratio_warm_wall']:.2f}x "
+                         f"(wall), {peer['ratio_warm_cpu']:.2f}x (thread CPU)")
+        else:
+            lines.append(f"{'':<9} peer command gave no 'Solution rate' (exit {m['returncode']})")
     b = res["batch"]
     lines += ["", f"solve_batch ({b['preset']}): {b['n']} configurations in {b['wall_s']:.3f} s "
               f"(median of {b['repeats']} runs) = {b['solves_per_s']:.0f} solves/s on {b['threads']} "
-              f"threads (best run {b['best_solves_per_s']:.0f}/s; {b['converged']} converged)",
+              f"threads (best run {b['best_solves_per_s']:.0f}/s; {b['converged']} converged); 1 thread "
+              f"{b['one_thread_solves_per_s']:.0f}/s, scaling {b['scaling_vs_one_thread']:.2f}x",
               "", "targets:"]
     for t in res["targets"]:
         lines.append(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['target']:<55} {t['value']:.4g}")
-    m = res["machine"]
-    if m.get("loadavg"):
-        lines.append(f"machine: {m['cpu_count']} CPUs, load average {m['loadavg'][0]:.2f} "
-                     f"(other processes may have been running)")
+    lines.append(load_line(res["machine"]))
     return "\n".join(lines)
 
 
