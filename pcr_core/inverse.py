@@ -21,6 +21,14 @@ within the bounds the step minimises the remaining position error instead, so an
 converges to the closest reachable position, flagged ``reachable = False``. Tensions are always
 within the bounds; the solver never raises on an unreachable target or a failed iteration.
 
+Pose targets (``orientation``): the constraint is the platform pose, position p* and rotation R*,
+the angle error measured as |log(R* R^T)| (the angle of R*^T R). Both enter in units of the leg
+length L: the constraint rows are (p - p*) / L and the rotation-error vector, so a reachable pose is
+met to the SQP tolerance in position (1e-9 m) and to tolerance / L in angle (3.3e-9 rad for
+L = 0.3 m). An unreachable pose converges to the closest pose in the metric
+|p - p*|^2 + (L angle)^2: one radian of orientation error weighs as much as L metres of position
+error (1 mrad ~ 0.3 mm for the default robot), flagged ``reachable = False``.
+
 Time budget: with ``max_time`` (s) the SQP stops at the first check after the budget is spent
 (checks sit between iterations, so the overrun is at most one iteration, about one forward solve
 or one Hessian refresh) and returns its current iterate, a converged forward equilibrium within the
@@ -292,13 +300,18 @@ def _track(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter:
             S = np.vstack([S, X[lay.r] * L])
             e = np.concatenate([e, (so3_log(prob.R_star @ so3_exp(x[lay.r]).T) - dxr[lay.r]) * L])
         S, e = S / L, e / L
+        # the error at the current state (not the Newton-corrected one): position, L x angle
+        e0 = prob.p_star - x[lay.p]
+        if prob.R_star is not None:
+            e0 = np.concatenate([e0, so3_log(prob.R_star @ so3_exp(x[lay.r]).T) * L])
+        e0 = e0 / L
         twist, twist_grad = float(x[lay.r][2] + dxr[lay.r][2]), X[lay.r][2].copy()
         grad = W * (T - Tp) + k * twist * twist_grad
         step, nu, feasible = _qp_step(B, grad, S, e, T, prob.lo, prob.hi)
         if not feasible:
             return None
         size = np.max(np.abs(step))
-        err = float(np.linalg.norm(prob.p_star - x[lay.p]))
+        err = float(np.linalg.norm(e0)) * L
         gain = -(grad @ step + 0.5 * step @ B @ step)
         if lin is not None and res_norm <= robot.tol and err <= prob.tol and (
                 size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(T, twist), 1.0)):
@@ -334,7 +347,7 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         grad = W * (run.T - Tp) + k * run.twist * run.twist_grad
         step, nu, feasible = _qp_step(run.B, grad, S, e, run.T, prob.lo, prob.hi)
         run.feasible, run.nu = feasible, nu
-        err = float(np.linalg.norm(e[:3])) * robot.leg_length
+        err = float(np.linalg.norm(e)) * robot.leg_length      # pose: position + L x angle
         size = np.max(np.abs(step))
         # converged: on target with no worthwhile effort decrease left (flat directions of the
         # cost need not be resolved further), or at the closest point of an unreachable target
@@ -356,7 +369,7 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
             new = robot.solve_state(T_new, run.sol)      # first-order predictor start
             if new.converged[0]:
                 S_new, e_new, tw, tw_grad = _constraints(robot, prob, new)
-                if feasible or np.linalg.norm(e_new[:3]) < np.linalg.norm(e[:3]):
+                if feasible or np.linalg.norm(e_new) < np.linalg.norm(e):
                     break
             step = 0.5 * step
         else:

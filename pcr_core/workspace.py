@@ -165,7 +165,7 @@ def compute_workspace(robot, n_directions: int = 400, n_random: int = 4000, seed
         ok.append(b.converged)
     pos, ok = np.vstack(pos), np.concatenate(ok)
     meta = {"n_directions": int(n_directions), "n_random": int(n_random), "seed": int(seed),
-            "non_converged": int((~ok).sum()), "tension_box_N": [float(lo[0]), float(hi[0])],
+            "non_converged": int((~ok).sum()), "tension_box_n": [float(lo[0]), float(hi[0])],
             "preset": robot.config.name}
     return Workspace(pos[ok], T[ok], robot.fingerprint(), meta)
 
@@ -211,6 +211,120 @@ def plot_workspace(ws: Workspace, path, n_slices: int = 3) -> Path:
         a.set_aspect("equal")
         a.set_title(f"slice z = {z * mm:.2f} mm")
         a.set_xlabel("x [mm]"), a.set_ylabel("y [mm]")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------- orientation workspace
+def axis_rotation(axis: str, angle: float) -> np.ndarray:
+    """Rotation (3, 3) by ``angle`` rad about the base frame's ``axis`` ("x", "y" or "z")."""
+    i = "xyz".index(axis)
+    c, s = np.cos(angle), np.sin(angle)
+    j, k = (i + 1) % 3, (i + 2) % 3
+    R = np.eye(3)
+    R[j, j], R[j, k], R[k, j], R[k, k] = c, -s, s, c
+    return R
+
+
+def _tilt_limit(robot, p, axis: str, sign: float, step: float, max_angle: float, tol: float,
+                start, max_time):
+    """Largest reachable |angle| (rad) of the pose (p, Rot(axis, sign angle)): continuation in
+    ``step`` increments (each query warm-started from the last reachable one), then bisection
+    to ``tol``. Returns (angle, inverse queries)."""
+    lo, prev, n = 0.0, start, 0
+    hi = None
+    a = step
+    while a <= max_angle + 1e-12:
+        res = robot.inverse(p, guess=prev, orientation=axis_rotation(axis, sign * a), max_time=max_time)
+        n += 1
+        if not res.reachable:
+            hi = a
+            break
+        lo, prev = a, res
+        a += step
+    if hi is None:
+        return lo, n
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        res = robot.inverse(p, guess=prev, orientation=axis_rotation(axis, sign * mid),
+                            max_time=max_time)
+        n += 1
+        if res.reachable:
+            lo, prev = mid, res
+        else:
+            hi = mid
+    return lo, n
+
+
+def tilt_range(robot, positions, axes=("x", "y"), step_deg: float = 0.25, max_deg: float = 10.0,
+               tol_deg: float = 0.01, max_time: float | None = 2.0) -> list:
+    """Reachable tilt range of the platform about the base x and y axes at given positions.
+
+    For each position p (m, base frame) and axis, the poses (p, Rot(axis, angle)) are tried with
+    the physics inverse (``robot.inverse(p, orientation=...)``, tensions within the bounds and
+    above the pretension): starting from the level pose (angle 0), the angle grows in ``step_deg``
+    steps in each direction until the inverse reports the pose unreachable, then the boundary is
+    bisected to ``tol_deg``. Each query has the time budget ``max_time`` s (a timed-out query
+    counts as unreachable). Returns one dict per position and axis: ``position_m``, ``axis``,
+    ``level_reachable`` and, if the level pose is reachable, ``min_deg`` / ``max_deg`` (the
+    reachable interval containing 0, to ``tol_deg``) and ``queries``.
+    """
+    out = []
+    step, top, tol = np.radians(step_deg), np.radians(max_deg), np.radians(tol_deg)
+    for p in np.atleast_2d(np.asarray(positions, dtype=float)):
+        level = robot.inverse(p, orientation=np.eye(3), max_time=max_time)
+        for axis in axes:
+            row = {"position_m": p.tolist(), "axis": axis, "level_reachable": bool(level.reachable)}
+            if level.reachable:
+                a_pos, n1 = _tilt_limit(robot, p, axis, 1.0, step, top, tol, level, max_time)
+                a_neg, n2 = _tilt_limit(robot, p, axis, -1.0, step, top, tol, level, max_time)
+                row.update(min_deg=-float(np.degrees(a_neg)), max_deg=float(np.degrees(a_pos)),
+                           queries=1 + n1 + n2)
+            out.append(row)
+    return out
+
+
+def default_tilt_positions(robot, ws=None) -> np.ndarray:
+    """Positions for :func:`tilt_range` (m): the platform centre at the rest height (all tensions
+    at the pretension), at the middle height of the workspace, and off-centre there by a quarter of
+    the workspace's x half-extent."""
+    rest = robot.solve(np.full(robot.n_tensions, max(DEFAULT_MIN_TENSION,
+                                                     robot.config.tension_min))).position
+    pts = [np.array([0.0, 0.0, rest[2]])]
+    if ws is not None:
+        lo, hi = ws.bounds
+        mid = 0.5 * (lo[2] + hi[2])
+        pts += [np.array([0.0, 0.0, mid]), np.array([0.125 * (hi[0] - lo[0]), 0.0, mid])]
+    return np.array(pts)
+
+
+def plot_tilt_range(rows: list, path) -> Path:
+    """Reachable tilt intervals about x and y per position (PNG)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = sorted({tuple(r["position_m"]) for r in rows}, key=lambda p: (p[2], p[0], p[1]))
+    fig, ax = plt.subplots(figsize=(7, 1.0 + 0.8 * len(labels)))
+    for k, pos in enumerate(labels):
+        for r in rows:
+            if tuple(r["position_m"]) != pos or not r["level_reachable"]:
+                continue
+            off = -0.15 if r["axis"] == "x" else 0.15
+            ax.plot([r["min_deg"], r["max_deg"]], [k + off, k + off], lw=6, solid_capstyle="butt",
+                    marker="|", markersize=14,
+                    color="tab:blue" if r["axis"] == "x" else "tab:orange",
+                    label=f"about {r['axis']}" if k == 0 else None)
+    ax.set_yticks(range(len(labels)))
+    ax.set_yticklabels([f"({p[0] * 1e3:.1f}, {p[1] * 1e3:.1f}, {p[2] * 1e3:.1f}) mm" for p in labels])
+    ax.axvline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("reachable platform tilt [deg]")
+    ax.set_title("reachable tilt range (physics inverse, tension bounds)")
+    ax.legend(loc="best")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

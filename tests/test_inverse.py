@@ -265,3 +265,58 @@ def test_tracking_into_unreachable_target_flagged(robot, small_workspace, sample
     assert not warm.reachable and not cold.reachable
     assert in_bounds(robot, warm.tensions)
     assert abs(warm.error - cold.error) < 1e-6
+
+
+def _pose_samples(robot, n, seed):
+    """Reachable poses: equilibria of random tensions above the pretension floor."""
+    T = np.random.default_rng(seed).uniform(0.5, 20.0, (n, 9))
+    batch = robot.solve_batch(T)
+    assert batch.converged.all()
+    return batch.positions, batch.rotations
+
+
+def test_reachable_poses_are_met_exactly(robot):
+    """Pose targets (position + rotation): exact when reachable (1e-6 mm, 1e-6 rad), bounds kept,
+    and the tensions re-simulated from scratch land on the pose."""
+    P, R = _pose_samples(robot, 4, 21)
+    for p, Rt in zip(P, R):
+        res = robot.inverse(p, orientation=_quaternion(Rt))
+        assert res.reachable and res.converged and not res.timed_out
+        assert res.error <= 1e-9 and res.rotation_error <= 1e-6
+        assert in_bounds(robot, res.tensions) and np.all(res.tensions >= 0.5 - 1e-12)
+        check = robot.solve(res.tensions)
+        assert np.linalg.norm(check.position - p) <= 1e-9
+        assert np.linalg.norm(so3_log(Rt.T @ check.rotation)) <= 1e-6
+
+
+def test_unreachable_pose_flagged_with_closest_pose(robot, samples):
+    """A reachable position with an unreachable tilt: flagged, bounds kept, and the returned pose
+    no farther (in |dp|^2 + (L angle)^2) than the nearest pose among sampled equilibria."""
+    from pcr_core.workspace import axis_rotation
+
+    _, targets = samples
+    p, Rt = targets[0], axis_rotation("x", np.radians(8.0))
+    res = robot.inverse(p, orientation=Rt)
+    assert not res.reachable and in_bounds(robot, res.tensions)
+    L = robot.leg_length
+    dist = np.hypot(res.error, L * res.rotation_error)
+    Ps, Rs = _pose_samples(robot, 200, 5)
+    d_samples = np.hypot(np.linalg.norm(Ps - p, axis=1),
+                         L * np.linalg.norm(so3_log(np.swapaxes(Rs, 1, 2) @ Rt), axis=1))
+    assert dist <= d_samples.min() + 1e-6
+    assert np.linalg.norm(robot.solve(res.tensions).position - res.position) < 1e-9
+
+
+def test_tilt_range_boundaries_are_reachable_and_beyond_not(robot, small_workspace):
+    from pcr_core.workspace import axis_rotation, default_tilt_positions, tilt_range
+
+    P = default_tilt_positions(robot, small_workspace)[1:2]
+    rows = tilt_range(robot, P, step_deg=0.5, tol_deg=0.05)
+    assert [r["axis"] for r in rows] == ["x", "y"]
+    for r in rows:
+        assert r["level_reachable"] and r["min_deg"] < 0.0 < r["max_deg"]
+        for edge in (r["min_deg"], r["max_deg"]):
+            inside = robot.inverse(P[0], orientation=axis_rotation(r["axis"], np.radians(edge)))
+            beyond = robot.inverse(P[0], orientation=axis_rotation(
+                r["axis"], np.radians(edge + np.sign(edge) * 0.1)))
+            assert inside.reachable and not beyond.reachable

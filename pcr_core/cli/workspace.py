@@ -19,6 +19,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--orientation", action="store_true",
+                   help="also the reachable tilt range about x and y at a few positions "
+                        "(tilt_range.json, tilt_range.png)")
     p.set_defaults(func=run)
     b = bench_subparsers(sub).add_parser("inverse", help="physics / ANN / ANN+refine inverse: accuracy and latency")
     add_robot_arg(b)
@@ -72,14 +75,27 @@ def run(args) -> int:
                "hull_vertices": int(len(ws.hull.vertices)), "samples": int(len(ws.points)),
                "fingerprint": ws.fingerprint, "files": {"workspace": str(npz), "plot": str(png)},
                **ws.metadata}
+    if args.orientation:
+        from pcr_core.workspace import default_tilt_positions, plot_tilt_range, tilt_range
+
+        rows = tilt_range(robot, default_tilt_positions(robot, ws))
+        write_json(rows, out / "tilt_range.json")
+        summary["tilt_range"] = rows
+        summary["files"].update(tilt_range=str(out / "tilt_range.json"),
+                                tilt_plot=str(plot_tilt_range(rows, out / "tilt_range.png")))
     write_json(summary, out / "workspace.json")
     if args.json:
         print_json(summary)
     else:
         print(f"reachable workspace ({summary['samples']} equilibria, {summary['hull_vertices']} hull vertices, "
-              f"tensions in [{ws.metadata['tension_box_N'][0]}, {ws.metadata['tension_box_N'][1]}] N)")
+              f"tensions in [{ws.metadata['tension_box_n'][0]}, {ws.metadata['tension_box_n'][1]}] N)")
         for axis, a, b in zip("xyz", summary["min_mm"], summary["max_mm"]):
             print(f"  {axis}: {a:9.3f} .. {b:9.3f} mm")
         print(f"  volume: {summary['volume_mm3']:.1f} mm^3")
+        for r in summary.get("tilt_range", []):
+            p = ", ".join(f"{v * 1e3:.1f}" for v in r["position_m"])
+            rng = (f"{r['min_deg']:+.2f} .. {r['max_deg']:+.2f} deg" if r["level_reachable"]
+                   else "level pose unreachable")
+            print(f"  tilt about {r['axis']} at ({p}) mm: {rng}")
         print(f"  saved {npz}, {png}")
     return 0
