@@ -25,6 +25,7 @@ import numpy as np
 from pcr_core.bench.common import PAPER_SOLVE_S, PEERS, load_line, machine_info, timing_stats
 from pcr_core.config import RobotConfig
 from pcr_core.strain_basis import MODES
+from pcr_core.tensions import random_tensions
 
 TARGETS = (  # (key, description, limit, kind)
     ("accurate_cold_median_ms", "accurate cold median <= 5 ms", 5.0, "max"),
@@ -38,11 +39,6 @@ TARGETS = (  # (key, description, limit, kind)
 def _stats(times_s) -> dict:
     """Per-solve statistics in ms (n, mean, std (ddof 1), median, p95, max)."""
     return timing_stats(times_s, 1e3, "ms", ("n", "mean", "std", "median", "p95", "max"), ddof=1)
-
-
-def random_tensions(robot, n: int, seed: int) -> np.ndarray:
-    lo, hi = robot.tension_bounds
-    return np.random.default_rng(seed).uniform(lo, hi, size=(int(n), 9))
 
 
 def tension_path(robot, n: int, seed: int, step: float = 0.2) -> np.ndarray:
@@ -312,7 +308,7 @@ def convergence_cases() -> list:
                       RobotConfig(name=f"all{o}", orders=_orders_all(o), n_gauss=5)))
     acc = RobotConfig.from_preset("accurate")
     for ng in (3, 5, 8):
-        label = f"accurate preset{'' if ng == acc.n_gauss else ''}; {ng} Gauss"
+        label = f"accurate preset; {ng} Gauss"
         cases.append((label, RobotConfig(name="accurate", orders=dict(acc.orders), n_gauss=ng)))
     cases.append(("all modes order 2; 8 Gauss", RobotConfig(name="all2", orders=_orders_all(2), n_gauss=8)))
     return cases
