@@ -44,6 +44,7 @@ import quadprog
 
 from pcr_core.errors import PCRInputError
 from pcr_core.lie import rotation_from_orientation, so3_exp, so3_log
+from pcr_core.tensions import PRETENSION_N
 
 
 @dataclass
@@ -58,7 +59,7 @@ class EffortCost:
     few percent more effort.
     """
 
-    pretension: float = 0.5                    # N
+    pretension: float = PRETENSION_N           # N
     weights: np.ndarray = field(default_factory=lambda: np.ones(9))
     twist_weight: float = 1e5                  # N^2 / rad^2
 

@@ -362,13 +362,24 @@ class RodModel:
         L = self.length
         self.phi = np.ascontiguousarray(basis.evaluate(self.X))               # (P, 6, n)
         self.h, self.phi1, self.phi2 = _zanna_grid(basis, self.X, L)
-        self.sigma = material.sigma()
         self.phiW = np.ascontiguousarray(L * self.W[:, None, None] * np.swapaxes(self.phi, 1, 2))
-        self.K = np.einsum("pna,ab,pbm->nm", self.phiW, self.sigma, self.phi)
+        self.set_section_stiffness(material.sigma())
         # lumped weight: section k carries the points beyond it and half of its own
         idx = np.arange(self.X.size)
         self.distal = (idx[None, :] > idx[:, None]) + 0.5 * np.eye(self.X.size)
         self.set_gravity(gravity)
+
+    def set_section_stiffness(self, sigma) -> None:
+        """Section stiffness Sigma (6, 6) (for xi = [kappa; nu]) and the generalised stiffness
+        K = L sum_k W_k Phi_k^T Sigma Phi_k it gives."""
+        self.sigma = np.array(sigma, dtype=float)
+        self.K = np.einsum("pna,ab,pbm->nm", self.phiW, self.sigma, self.phi)
+
+    def scale_section(self, bending=1.0, torsion=1.0, shear=1.0, axial=1.0) -> None:
+        """Multiply the section stiffnesses (EI, G Ix, G A, E A) by the given factors, e.g.
+        ``shear=axial=1e6`` for the inextensible, unshearable (Kirchhoff) limit."""
+        f = np.array([bending, bending, torsion, shear, shear, axial], dtype=float)
+        self.set_section_stiffness(self.sigma * np.sqrt(np.outer(f, f)))
 
     def set_gravity(self, gravity) -> None:
         """World gravity (3,) m/s^2 -> weight lumped at the quadrature points (P, 3) N."""
