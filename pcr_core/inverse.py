@@ -296,23 +296,22 @@ def _track(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter:
     res_norm, lin = 0.0, None
     for it in range(max_iter + 1):
         # X = dx/dT, dxr = -J^-1 r: the Newton correction of the equilibrium
-        S, e = X[lay.p], prob.p_star - x[lay.p] - dxr[lay.p]
-        if prob.R_star is not None:
-            S = np.vstack([S, X[lay.r] * L])
-            e = np.concatenate([e, (so3_log(prob.R_star @ so3_exp(x[lay.r]).T) - dxr[lay.r]) * L])
-        S, e = S / L, e / L
-        # the error at the current state (not the Newton-corrected one): position, L x angle
+        # e0: the error at the current state (position, L x angle), e: after the Newton correction
         e0 = prob.p_star - x[lay.p]
+        S, e = X[lay.p], e0 - dxr[lay.p]
         if prob.R_star is not None:
-            e0 = np.concatenate([e0, so3_log(prob.R_star @ so3_exp(x[lay.r]).T) * L])
-        e0 = e0 / L
+            rot = so3_log(prob.R_star @ so3_exp(x[lay.r]).T)
+            S = np.vstack([S, X[lay.r] * L])
+            e = np.concatenate([e, (rot - dxr[lay.r]) * L])
+            e0 = np.concatenate([e0, rot * L])
+        S, e, e0 = S / L, e / L, e0 / L
         twist, twist_grad = float(x[lay.r][2] + dxr[lay.r][2]), X[lay.r][2].copy()
         grad = W * (T - Tp) + k * twist * twist_grad
         step, nu, feasible = _qp_step(B, grad, S, e, T, prob.lo, prob.hi)
         if not feasible:
             return None
         size = np.max(np.abs(step))
-        err = float(np.linalg.norm(e0)) * L
+        err = float(np.sqrt(e0 @ e0)) * L
         gain = -(grad @ step + 0.5 * step @ B @ step)
         if lin is not None and res_norm <= robot.tol and err <= prob.tol and (
                 size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(T, twist), 1.0)):
@@ -467,6 +466,16 @@ def _positive_model(H, S, floor=1e-3):
     return np.diag(np.diag(np.abs(H)) + fl)
 
 
+_BOUND_BLOCKS = {}
+
+
+def _bound_block(n: int) -> np.ndarray:
+    """[I, -I] (n, 2n): the bound constraints' columns of the QP (cached)."""
+    if n not in _BOUND_BLOCKS:
+        _BOUND_BLOCKS[n] = np.hstack([np.eye(n), -np.eye(n)])
+    return _BOUND_BLOCKS[n]
+
+
 def _qp_step(B, grad, S, e, T, lo, hi):
     """Step d of the QP model of the problem (exact, quadprog)::
 
@@ -477,7 +486,9 @@ def _qp_step(B, grad, S, e, T, lo, hi):
     step among the closest ones) instead.
     """
     n, m = T.size, S.shape[0]
-    C = np.hstack([S.T, np.eye(n), -np.eye(n)])
+    C = np.empty((n, m + 2 * n))
+    C[:, :m] = S.T
+    C[:, m:] = _bound_block(n)
     b = np.concatenate([e, lo - T, T - hi])
     try:
         sol = quadprog.solve_qp(B, -grad, C, b, m)
