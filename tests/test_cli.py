@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -231,3 +232,28 @@ def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
         warmup.kernels_fingerprint()))
     assert warmup.ensure_compiled(logs.append) is True and "compiling the numba kernels" in logs[0]
     assert warmup.ensure_compiled(logs.append) is False and len(logs) == 2
+
+
+#: words that belong to the project's tracker or this machine, not to a user's page
+INTERNAL = re.compile(r"\bissues? ?#?\d+\b|/work/|/root/|/home/\w+|shared/paper|shared/design", re.IGNORECASE)
+
+
+def _all_help_texts():
+    parser = build_parser()
+    yield "pcr", parser.format_help()
+    for name, sub in parser._subparsers._group_actions[0].choices.items():
+        yield name, sub.format_help()
+        if name == "bench":
+            for bname, bsub in sub.pcr_commands.choices.items():
+                yield f"bench {bname}", bsub.format_help()
+
+
+def test_user_facing_text_has_no_internal_words():
+    """README, the shipped parameter file and every `pcr ... --help` speak to users: no tracker
+    numbers, no machine paths."""
+    texts = {"README.md": (ROOT / "README.md").read_text(),
+             "config/pcr_params.yaml": (ROOT / "config" / "pcr_params.yaml").read_text(),
+             "launch/pcr.launch.py": (ROOT / "launch" / "pcr.launch.py").read_text()}
+    texts.update({f"pcr {k} --help": v for k, v in _all_help_texts()})
+    found = {name: INTERNAL.findall(text) for name, text in texts.items() if INTERNAL.search(text)}
+    assert not found, found

@@ -197,7 +197,8 @@ def test_ci_runs_exactly_the_readme_test_command():
 #: top-level import -> the package.xml key that provides it (None: optional, documented pip-only)
 IMPORT_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "numba": "python3-numba",
                "quadprog": "quadprog-pip", "yaml": "python3-yaml", "tqdm": "python3-tqdm",
-               "matplotlib": "python3-matplotlib", "rosbags": "python3-rosbags-pip",
+               "matplotlib": "python3-matplotlib", "mpl_toolkits": "python3-matplotlib",
+               "rosbags": "python3-rosbags-pip",
                "torch": "python3-torch", "dask": None}
 
 
