@@ -68,6 +68,12 @@ setup() {
     stamp_value >"$STAMP"
 }
 
+# Kernel sources changed since the last compile (e.g. after a git pull): compile them now, with a
+# message, rather than inside the first node or test.
+warm() {
+    "$VENV/bin/pcr" warmup --if-needed || { log "pcr warmup failed"; exit 1; }
+}
+
 ros_env() {
     export PATH="$VENV/bin:$PATH"
     # ament index lookups (ros2 run / get_package_prefix) find this venv
@@ -87,12 +93,14 @@ case "$cmd" in
     demo)
         setup
         ros_env
+        warm
         cd "$ROOT"
         exec "$VENV/lib/pcr_ros/bringup" --demo "$@"
         ;;
     test)
         setup
         ros_env
+        warm
         cd "$ROOT"
         set +e
         "$PY" -m pytest -q -ra "$@"

@@ -10,6 +10,8 @@ def cmd_warmup(args) -> int:
     from pcr_core.warmup import compile_kernels, needs_compile
 
     needed = needs_compile()
+    if args.if_needed and not needed:
+        return 0
     say = None if args.json else (lambda msg: print(f"pcr warmup: {msg}", file=sys.stderr, flush=True))
     if say:
         say("compiling (minutes on 2 cores)" if needed else "compiled already; loading the cache once")
@@ -25,4 +27,6 @@ def cmd_warmup(args) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("warmup", help="compile the numba kernels ahead of the first run (minutes, once)")
     p.add_argument("--json", action="store_true", help="print the timings as JSON")
+    p.add_argument("--if-needed", action="store_true",
+                   help="do nothing when the kernels were compiled since the sources last changed")
     p.set_defaults(func=cmd_warmup)
