@@ -26,10 +26,9 @@ def kernel_sources() -> list[Path]:
 def kernels_fingerprint() -> str:
     """What the compiled code depends on: the kernel sources, numba and the interpreter."""
     import sys
+    from importlib.metadata import version
 
-    import numba
-
-    h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
+    h = hashlib.sha256(f"{version('numba')} {sys.version}".encode())
     for path in kernel_sources():
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

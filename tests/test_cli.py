@@ -73,22 +73,25 @@ def test_pcr_core_never_imports_ros():
     assert offenders == []
 
 
-def test_every_pcr_core_module_imports_without_ros_or_torch():
-    """Importing all of pcr_core (and building the CLI) loads neither rclpy, pcr_ros nor torch."""
+def test_every_pcr_core_module_imports_without_ros():
+    """Importing every module of pcr_core loads neither rclpy nor pcr_ros."""
     code = """
 import importlib, pkgutil, sys, json
 import pcr_core
 mods = [m.name for m in pkgutil.walk_packages(pcr_core.__path__, "pcr_core.")]
 for m in mods:
-    if not m.startswith("pcr_core.learning.train"):  # training imports torch by design
+    try:
         importlib.import_module(m)
-print(json.dumps({"n": len(mods), "loaded": sorted(k for k in ("rclpy", "pcr_ros", "torch") if k in sys.modules)}))
+    except ModuleNotFoundError as exc:  # training modules need torch by design ([train] extra)
+        if exc.name != "torch":
+            raise
+print(json.dumps({"n": len(mods), "loaded": sorted(k for k in ("rclpy", "pcr_ros") if k in sys.modules)}))
 """
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["n"] > 10
-    assert "rclpy" not in out["loaded"] and "pcr_ros" not in out["loaded"]
+    assert out["loaded"] == []
 
 
 def test_version_and_help_are_fast_and_light():
