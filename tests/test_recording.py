@@ -131,3 +131,45 @@ def test_plot_run_from_csv_and_bad_input(tmp_path):
         res = subprocess.run([sys.executable, "-c", entry, "plot-run", arg], capture_output=True, text=True,
                              timeout=120, cwd=ROOT)
         assert res.returncode == 2 and res.stderr.startswith("pcr: error:") and "Traceback" not in res.stderr
+
+
+def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
+    """The three nodes in separate processes; trajectory_node records the run (bag_path): every topic
+    with its type; what the trajectory node itself published (targets, tracking errors) exactly as
+    many times as its own summary says; the others present with ordered stamps."""
+    from pcr_ros.harness import NodeProcess
+
+    domain = probe.context.get_domain_id()
+    ns, bag, csv = "/bagrun", tmp_path / "run1", tmp_path / "run1.csv"
+    nodes = [NodeProcess("inverse_node", domain, namespace=ns),
+             NodeProcess("simulator_node", domain, namespace=ns)]
+    traj = NodeProcess("trajectory_node", domain, {"cycles": 1, "period": 2.0, "rate_hz": 40.0,
+                                                   "bag_path": str(bag), "output_csv": str(csv)}, namespace=ns)
+    try:
+        assert traj.wait(240) == 0, traj.log
+    finally:
+        traj.stop()
+        for n in nodes:
+            n.stop()
+    summary = json.loads(traj.log.split("summary ", 1)[1].splitlines()[0])
+    msgs = read_bag(bag)
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+    expected = {("/diagnostics" if t.startswith("/") else f"{ns}/{t}"): mt for t, mt in RUN_TOPICS.items()}
+    assert types == expected
+    assert len(msgs[f"{ns}/target"]) == summary["setpoints"]
+    assert len(msgs[f"{ns}/tracking_error"]) == summary["samples"] == len(np.loadtxt(csv, delimiter=",", skiprows=1))
+    for topic in ("tensions", "tension_state", "platform_position", "platform_pose"):
+        assert len(msgs[f"{ns}/{topic}"]) > 0, topic
+    assert len(msgs["/diagnostics"]) > 0
+    for topic, got in msgs.items():
+        log_times = [t for t, _ in got]
+        assert log_times == sorted(log_times), topic
+        if got and hasattr(got[0][1], "header") and topic != "/diagnostics":  # (three publishers)
+            stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got]
+            assert stamps == sorted(stamps) and stamps[0] > 0, topic
+    run = load_run(bag)
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(np.linalg.norm(run.error, axis=1), rows[:, 8], atol=1e-9)
