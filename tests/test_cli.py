@@ -134,10 +134,12 @@ def test_target_in_millimetres_gets_a_units_hint(target):
         assert "--target 0.004,-0.003,0.297" in err
 
 
-def test_far_target_refused_beyond_the_documented_distance():
-    err = one_line_error(pcr("inverse", "--target", "0.5,0,0.296", "--mode", "physics"),
-                         "--max-target-distance")
-    assert "0.2 m" in err
+@pytest.mark.parametrize("mode", ["physics", "ann+refine", "ann"])
+def test_far_target_refused_with_its_distance(mode):
+    """As inverse_node (same facade): outside the workspace -> refused, saying how far outside."""
+    err = one_line_error(pcr("inverse", "--target", "0.1,0,0.296", "--mode", mode), "outside", mode)
+    if mode != "ann":
+        assert "mm outside the reachable workspace" in err
 
 
 def test_workspace_min_tension_outside_the_box_is_refused_at_once(tmp_path):

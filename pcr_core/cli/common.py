@@ -30,11 +30,11 @@ def bench_subparsers(subparsers):
 
 
 # ----------------------------------------------------------------------------------------- robot
-def add_robot_arg(parser, default: str = DEFAULT_ROBOT) -> None:
+def add_robot_arg(parser, default: str = DEFAULT_ROBOT, help_suffix: str = "") -> None:
     """The one robot flag: ``--robot accurate|paper|FILE`` (FILE: YAML/JSON robot parameters)."""
     parser.add_argument("--robot", default=default, metavar="PRESET|FILE",
                         help=f"robot preset ({' or '.join(ROBOT_PRESETS)}) or a YAML/JSON parameter file "
-                             f"(a 'preset' key in the file selects its base); default {default}")
+                             f"(a 'preset' key in the file selects its base); default {default}{help_suffix}")
 
 
 def robot_from_arg(value: str | None, **kwargs):

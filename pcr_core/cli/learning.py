@@ -13,9 +13,6 @@ from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, pars
 from pcr_core.errors import PCRInputError
 
 DEFAULT_DATA = "data/paper"
-#: ``pcr inverse`` refuses targets farther than this from the rest position, m (as inverse_node's
-#: ``max_target_distance`` default); nearer unreachable targets get the closest reachable point.
-MAX_TARGET_DISTANCE_M = 0.2
 
 
 def _target(text: str) -> np.ndarray:
@@ -26,14 +23,6 @@ def _target(text: str) -> np.ndarray:
         raise PCRInputError(f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
                             f"from the base. Millimetres? Then write --target {hint}")
     return target
-
-
-def _check_distance(robot, target: np.ndarray, limit: float) -> None:
-    dist = float(np.linalg.norm(target - robot.rest_position))
-    if dist > limit:
-        raise PCRInputError(f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest position "
-                            f"{np.round(robot.rest_position, 4).tolist()} m, more than --max-target-distance "
-                            f"{limit:g} m: refused (no closest point is computed that far out)")
 
 
 def _torch_or_exit() -> None:
@@ -156,47 +145,46 @@ def cmd_evaluate(args) -> int:
 
 # -------------------------------------------------------------------------------------- inverse
 def cmd_inverse(args) -> int:
+    """Through the inverse facade (pcr_core.inverse_modes), as inverse_node: same modes, same
+    refusals (outside the model's training workspace in mode ann, outside the reachable workspace
+    in the physics modes)."""
+    from pcr_core.inverse_modes import InverseSolver, Unreachable
+    from pcr_core.learning.model import InverseModel
+
     target = _target(args.target)
-    if args.mode != "ann":
-        guess = None
-        if args.mode == "ann+refine":
-            from pcr_core.learning.model import InverseModel
-
-            model = InverseModel.load(args.model)
-            robot = model.make_robot()
-            guess = model.predict(target, outside="allow" if args.allow_outside else "raise")
-        else:
-            robot = robot_from_arg(args.robot)
-        _check_distance(robot, target, args.max_target_distance)
-        res = robot.inverse(target, guess=guess)
-        out = {"mode": args.mode, "target_m": target.tolist(), "tensions_n": np.asarray(res.tensions).tolist(),
-               "position_m": np.asarray(res.position).tolist(), "error_mm": float(res.error) * 1e3,
-               "error_pct_leg": float(res.error) / robot.leg_length * 100,
-               "reachable": bool(res.reachable), "converged": bool(res.converged)}
-        if guess is not None:
-            out["ann_tensions_n"] = np.asarray(guess).tolist()
+    model = None if args.mode == "physics" else InverseModel.load(args.model)
+    robot = robot_from_arg(args.robot) if model is None else model.make_robot()
+    out = {"mode": args.mode, "target_m": target.tolist()}
+    if model is not None:
+        out["model"] = str(model.path)
+    if args.mode == "ann" and args.allow_outside:  # extrapolation on request, flagged
+        tensions, info = model.predict(target, return_info=True, outside="allow")
+        out.update(tensions_n=tensions.tolist(), in_workspace=bool(info["in_workspace"]),
+                   clipped=bool(info["clipped"]))
     else:
-        from pcr_core.learning.model import InverseModel
-
-        model = InverseModel.load(args.model)
-        tensions, info = model.predict(target, return_info=True,
-                                       outside="allow" if args.allow_outside else "raise")
-        out = {"mode": "ann", "model": model.path, "target_m": target.tolist(), "tensions_n": tensions.tolist(),
-               "in_workspace": bool(info["in_workspace"]), "clipped": bool(info["clipped"])}
-        if args.check:
-            robot = model.make_robot()
-            eq = robot.solve(tensions)
-            err = float(np.linalg.norm(np.asarray(eq.position) - target))
-            out.update({"position_m": np.asarray(eq.position).tolist(), "error_mm": err * 1e3,
-                        "error_pct_leg": err / robot.leg_length * 100, "converged": bool(eq.converged)})
+        try:
+            answer = InverseSolver(args.mode, model=model, robot=robot).solve(target)
+        except Unreachable as exc:
+            raise PCRInputError(f"{exc.reason} (mode {args.mode})") from None
+        out.update(tensions_n=answer.tensions.tolist(), reachable=bool(answer.reachable),
+                   solve_time_s=answer.solve_time_s)
+        if args.mode == "ann":
+            out["in_workspace"] = True
+        res = answer.result
+        if res is not None:
+            out.update(position_m=np.asarray(res.position).tolist(), error_mm=float(res.error) * 1e3,
+                       error_pct_leg=float(res.error) / robot.leg_length * 100, converged=bool(res.converged))
+    if args.check and "position_m" not in out:
+        eq = robot.solve(out["tensions_n"])
+        err = float(np.linalg.norm(np.asarray(eq.position) - target))
+        out.update(position_m=np.asarray(eq.position).tolist(), error_mm=err * 1e3,
+                   error_pct_leg=err / robot.leg_length * 100, converged=bool(eq.converged))
     if args.json:
         print_json(out)
     else:
         print("tensions (N): " + " ".join(f"{t:.4f}" for t in out["tensions_n"]))
         if "in_workspace" in out and not out["in_workspace"]:
             print("warning: target outside the training workspace (extrapolated, --allow-outside)")
-        if out.get("reachable") is False:
-            print("warning: target not reachable; tensions reach the closest point")
         if "position_m" in out:
             p = out["position_m"]
             print(f"re-simulated position (m): {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}; "
@@ -221,6 +209,8 @@ def cmd_bench_ann(args) -> int:
 
 # ------------------------------------------------------------------------------------- register
 def register(subparsers) -> None:
+    from pcr_core.inverse_modes import INVERSE_MODES
+
     g = subparsers.add_parser("generate", help="forward dataset: random tensions -> physics -> platform pose")
     g.add_argument("--n", type=int, default=2000, help="number of samples (default 2000, as the paper)")
     g.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
@@ -274,16 +264,14 @@ def register(subparsers) -> None:
     i.add_argument("--target", required=True, metavar="X,Y,Z",
                    help="platform target in m, base frame (e.g. 0.005,0,0.297 or -0.004,0,0.297)")
     i.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
-    i.add_argument("--mode", choices=("ann", "physics", "ann+refine"), default="ann",
+    i.add_argument("--mode", choices=INVERSE_MODES, default="ann",
                    help="ann: the network (default); physics: the physics inverse; ann+refine: physics "
-                        "started from the network's answer")
-    add_robot_arg(i)
-    i.add_argument("--max-target-distance", type=float, default=MAX_TARGET_DISTANCE_M, metavar="M",
-                   help="physics modes: refuse targets farther than this from the rest position, m "
-                        f"(default {MAX_TARGET_DISTANCE_M:g}); nearer unreachable targets get the closest point")
+                        "started from the network's answer. Targets outside the workspace are refused "
+                        "(the network's training workspace for ann, the robot's reachable one otherwise)")
+    add_robot_arg(i, help_suffix="; mode physics only (the ANN modes use the model's robot)")
     i.add_argument("--check", action="store_true", help="re-simulate the tensions; print position + error")
     i.add_argument("--allow-outside", action="store_true",
-                   help="predict even outside the training workspace (flagged)")
+                   help="mode ann: predict even outside the training workspace (extrapolated, flagged)")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_inverse)
 
