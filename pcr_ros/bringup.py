@@ -6,7 +6,8 @@ done (trajectory ``exit_when_done``). ROS arguments apply to every node (``-p na
 
 ``bringup --demo`` is the README's main job: track a 10 mm circle (50 Hz, 4 s period, 3 cycles) on
 the shipped model, first with the ANN alone, then with the integral correction; prints the tracking RMS
-of both and writes ``out/demo/{ann,ann_integral}.{png,csv}`` and ``out/demo/summary.json``.
+of both and writes ``out/demo/{ann,ann_integral}.{png,csv}``, the runs as rosbag2 recordings
+``out/demo/{ann,ann_integral}_bag/`` and ``out/demo/summary.json``.
 """
 from __future__ import annotations
 
@@ -51,6 +52,14 @@ def run(argv, trajectory_overrides=(), inverse_overrides=()) -> tuple[int, dict 
     return rc, (None if node is None else node.summary)
 
 
+def _fresh(path: Path) -> Path:
+    """A demo output bag path: the previous demo's recording there is replaced."""
+    import shutil
+
+    shutil.rmtree(path, ignore_errors=True)
+    return path
+
+
 def demo(args, argv) -> int:
     from rclpy.parameter import Parameter
 
@@ -61,7 +70,8 @@ def demo(args, argv) -> int:
                 Parameter("period", value=float(args.period)), Parameter("cycles", value=int(args.cycles)),
                 Parameter("rate_hz", value=float(args.rate)),
                 Parameter("output_csv", value=str(args.out / f"{name}.csv")),
-                Parameter("output_plot", value=str(args.out / f"{name}.png"))]
+                Parameter("output_plot", value=str(args.out / f"{name}.png")),
+                Parameter("bag_path", value=str(_fresh(args.out / f"{name}_bag")))]
         inv = [Parameter("feedback_enabled", value=feedback)]
         print(f"[demo] {name}: circle r={args.radius * 1e3:g} mm, {args.period:g} s period, "
               f"{args.cycles} cycles at {args.rate:g} Hz, integral correction {'on' if feedback else 'off'}",

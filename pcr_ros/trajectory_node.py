@@ -57,6 +57,8 @@ PARAMS = (
           "('' = no)"),
     Param("output_plot", "", "write a PNG of target vs achieved path and error at the end, also when "
           "stopped by a signal ('' = no)"),
+    Param("bag_path", "", "record the run to this new rosbag2 (MCAP) directory ('' = no; see pcr_ros.recording)",
+          read_only=True),
     Param("exit_when_done", True, "end the process after the last cycle"),
     Param("model_path", "", "inverse model whose workspace places the default centre ('' = the shipped model)",
           read_only=True),
@@ -116,6 +118,7 @@ class TrajectoryNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", nc.DIAGNOSTICS_DEPTH)
         self.create_subscription(PointStamped, "platform_position", self._on_measurement,
                                  nc.input_qos(v["qos_depth"]))
+        self.recorder = _recorder(self, v["bag_path"])
         self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
@@ -332,9 +335,24 @@ class TrajectoryNode(Node):
         except OSError as exc:
             log.error(f"cannot write outputs: {exc}")
             self.exit_code = 1
+        if self.recorder is not None:
+            log.info(f"recorded {sum(self.recorder.close().values())} messages to {self.recorder.path}")
+            s["bag"] = str(self.recorder.path)
         log.info("summary " + json.dumps({k: s[k] for k in s if k != "cycles"}))
         self.summary = s
         return self.exit_code
+
+
+def _recorder(node, path: str):
+    """The run's rosbag2 recorder (``bag_path``), or None."""
+    if not path:
+        return None
+    from pcr_ros.recording import BagRecorder
+
+    try:
+        return BagRecorder(node, path)
+    except OSError as exc:  # an existing bag_path (never overwritten), an unwritable folder
+        raise StartupError(f"bag_path: {exc}") from None
 
 
 def _try_model(path: str):

@@ -159,7 +159,8 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
         types = {c.topic: c.msgtype for c in reader.connections}
     expected = {("/diagnostics" if t.startswith("/") else f"{ns}/{t}"): mt for t, mt in RUN_TOPICS.items()}
     assert types == expected
-    assert len(msgs[f"{ns}/target"]) == summary["setpoints"]
+    # every setpoint goes out as Point and PointStamped (also while settling: more than "setpoints")
+    assert len(msgs[f"{ns}/target"]) == len(msgs[f"{ns}/target_stamped"]) >= summary["setpoints"] > 0
     assert len(msgs[f"{ns}/tracking_error"]) == summary["samples"] == len(np.loadtxt(csv, delimiter=",", skiprows=1))
     for topic in ("tensions", "tension_state", "platform_position", "platform_pose"):
         assert len(msgs[f"{ns}/{topic}"]) > 0, topic
@@ -167,7 +168,7 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     for topic, got in msgs.items():
         log_times = [t for t, _ in got]
         assert log_times == sorted(log_times), topic
-        if got and hasattr(got[0][1], "header") and topic != "/diagnostics":  # (three publishers)
+        if topic.rsplit("/", 1)[-1] in ("tracking_error", "target_stamped"):  # stamped when sent
             stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got]
             assert stamps == sorted(stamps) and stamps[0] > 0, topic
     run = load_run(bag)
