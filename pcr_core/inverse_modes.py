@@ -106,12 +106,15 @@ class InverseSolver:
             self._outside_error = OutsideWorkspaceError
 
     def warm_up(self, target) -> None:
-        """Solve ``target`` once and forget it: the first real message does not pay for lazy imports,
-        first-call compiles or cold caches (a refused warm-up target is fine)."""
-        try:
-            self.solve(target)
-        except Unreachable:
-            pass
+        """Solve ``target`` cold and two small steps from it warm, then forget them: the first real
+        messages do not pay for lazy imports, first-call kernel loads or cold caches of either branch
+        (a refused warm-up target is fine)."""
+        target = np.asarray(target, float)
+        for p in (target, target + [1e-4, 0.0, 0.0], target + [2e-4, 0.0, 0.0]):  # cold, then tracking
+            try:
+                self.solve(p)
+            except Unreachable:
+                pass
         self.reset()
 
     def reset(self) -> None:
@@ -161,7 +164,9 @@ class InverseSolver:
             options["max_time"] = self.max_solve_time
         res = self.robot.inverse(target, guess=guess, **options)
         elapsed = time.perf_counter() - t0
-        timed_out = bool(getattr(res, "timed_out", False)) or (
+        # with the native budget, only a solve the inverse cut short is timed out: a finished answer is
+        # kept even if the process was preempted past the budget (wall time is not iteration time)
+        timed_out = bool(getattr(res, "timed_out", False)) if self._native_budget else (
             self.max_solve_time is not None and elapsed > self.max_solve_time)
         if timed_out:
             if getattr(res, "equilibrium", None) is not None:

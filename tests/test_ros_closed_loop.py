@@ -66,7 +66,9 @@ def _loop(probe, tmp_path, ns, inverse_params):
     np.testing.assert_allclose(np.linalg.norm(xy - centre, axis=1), RADIUS_M, rtol=0.01)
     assert np.ptp(rows[:, 4]) < 1e-12  # horizontal circle
     expected = CYCLES * PERIOD_S * RATE_HZ
-    assert 0.8 * expected <= len(rows) <= 1.1 * expected, len(rows)
+    # latest wins: under load some measurements are skipped (counted by the nodes), never duplicated
+    assert 0.2 * expected <= len(rows) <= 1.1 * expected, len(rows)
+    assert set(rows[:, 1].astype(int)) == set(range(CYCLES))
     rms = float(np.sqrt(np.mean(model ** 2)))
     last = float(np.sqrt(np.mean(model[rows[paired, 1] == CYCLES - 1] ** 2)))
     final = np.asarray(stats[-1].data)

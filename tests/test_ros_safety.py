@@ -42,11 +42,24 @@ class Diagnostics:
 
 
 # --------------------------------------------------------------------------------------- signals
+def _catches_sigterm(pid: int) -> bool:
+    """The process has a SIGTERM handler (Linux /proc SigCgt mask): pcr_ros code runs. Before that
+    (the bare interpreter's first ~0.1 s) a signal has its default action, which no Python code can
+    change."""
+    try:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        return False
+    return False
+
+
 @pytest.mark.parametrize("exe", ["inverse_node", "simulator_node", "trajectory_node"])
 def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
     """During imports, construction and spinning; and two SIGINTs in a row (what ros2 launch sends on
     Ctrl-C: the terminal's, then its own)."""
-    cases = [(signal.SIGTERM, 0.4), (signal.SIGINT, 0.8), (signal.SIGTERM, 1.5), (signal.SIGINT, None),
+    cases = [(signal.SIGTERM, 0.0), (signal.SIGINT, 0.3), (signal.SIGTERM, 1.0), (signal.SIGINT, None),
              (signal.SIGTERM, None), ("double", None)]
     for sig, delay in cases:
         node = NodeProcess(exe, domain, {"measurement_timeout": 60.0} if exe == "trajectory_node" else {},
@@ -57,7 +70,10 @@ def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
                 while "ready" not in node.log and node.alive and time.monotonic() < end:
                     time.sleep(0.05)
                 assert "ready" in node.log, node.log
-            else:
+            else:  # start-up: `delay` s after pcr_ros code runs (its SIGTERM handler is installed)
+                end = time.monotonic() + 60
+                while not _catches_sigterm(node.proc.pid) and node.alive and time.monotonic() < end:
+                    time.sleep(0.01)
                 time.sleep(delay)
             if sig == "double":
                 node.proc.send_signal(signal.SIGINT)
