@@ -2,7 +2,14 @@
 trajectory (setpoints + tracking error), and a one-process bringup. See msgs_doc/ for the contract."""
 
 
+#: A signal arrived while the package was being imported (the SystemExit may have been swallowed by a
+#: ``__del__`` running at that moment; runtime.run_nodes checks this and exits 0 at once).
+early_signal = False
+
+
 def _exit_quietly(signum, frame):
+    global early_signal
+    early_signal = True
     raise SystemExit(0)
 
 

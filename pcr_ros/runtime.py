@@ -48,6 +48,13 @@ def install_signal_handlers() -> None:
     signal.signal(signal.SIGTERM, _on_signal)
 
 
+def _checkpoint() -> None:
+    """Raise ``Shutdown`` if a signal came: the handler's own exception can be swallowed when the
+    signal lands in a ``__del__`` or a gc callback ("Exception ignored in ...")."""
+    if _stopping and _signalled:
+        raise Shutdown(0)
+
+
 def interrupted() -> bool:
     """True if the last ``run_nodes`` was ended by SIGINT / SIGTERM."""
     return _stopping and _signalled
@@ -106,6 +113,10 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
         except BrokenPipeError:  # `inverse_node --help | head`
             sys.stdout = None
         return 0
+    import pcr_ros
+
+    if pcr_ros.early_signal:  # signalled during the imports (and the SystemExit got lost)
+        return 0
     nodes = []
     rc = 0
     in_main = _in_main_thread()
@@ -124,11 +135,13 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
             # before rclpy.init: compiles (minutes) only on the first start after an install, with a log line
             ensure_compiled(lambda m: print(f"{title.split(':')[0] or 'pcr_ros'}: {m}", file=sys.stderr,
                                             flush=True))
+            _checkpoint()
             rclpy.init(args=argv)
             initialised = True
             kind = os.environ.get(EXECUTOR_ENV, "single") if executor is None else executor
             ex = make_executor(kind.strip().lower(), len(factories))
             for make in factories:
+                _checkpoint()
                 nodes.append(make())
             for node in nodes:
                 ex.add_node(node)
@@ -136,8 +149,7 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
             policy = os.environ.get(GC_ENV, "timer").strip().lower()
             GC.start(nodes[0] if nodes else None, policy)
             finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
-            if _stopping:  # a signal arrived while the last node was being built
-                raise Shutdown(0)
+            _checkpoint()  # a signal arrived while the last node was being built
             if finishing:
                 ex.spin_until_future_complete(finishing[0].finished)
                 rc = int(getattr(finishing[0], "exit_code", 0) or 0)

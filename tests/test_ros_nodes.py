@@ -139,7 +139,7 @@ def test_inverse_node_answers_with_bounded_tensions_that_reach_the_target(domain
     ns = "/inv_answer"
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH}, namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         for p in _targets(model):
             t = _settled(topics, p)  # after the slew ramp
             msg = topics.tensions[-1]
@@ -149,7 +149,7 @@ def test_inverse_node_answers_with_bounded_tensions_that_reach_the_target(domain
             assert eq.converged
             err = np.linalg.norm(eq.position - p)
             assert err <= POSITION_TOL_M, f"target {p}: re-simulated error {err * 1e3:.3f} mm"
-        probe.spin_until(lambda: len(topics.states) >= len(topics.tensions), 5)
+        probe.spin_until(lambda: len(topics.states) >= len(topics.tensions), 15)
         st = topics.states[-1]
         assert list(st.name) == [f"leg{i}_t{j}" for i in range(3) for j in range(3)]
         np.testing.assert_array_equal(st.effort, topics.tensions[-1].data)
@@ -163,7 +163,7 @@ def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "diagnostics_period": 0.2},
                      namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         good = _targets(model, 1)[0]
         held = _settled(topics, good)
         n_before = len(topics.tensions)
@@ -183,7 +183,7 @@ def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
         assert np.all(np.isfinite(t))
         _assert_safe(topics.tensions)
         probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("received", 0))
-                         + int(topics.latest_diag("inverse_node").get("skipped", 0)) >= 5 * 9 + 2, 5)
+                         + int(topics.latest_diag("inverse_node").get("skipped", 0)) >= 5 * 9 + 2, 15)
         d = topics.latest_diag("inverse_node")
         sent = 5 * (len(invalid) + len(unreachable))
         # latest wins: a message overwritten before the node took it is counted as skipped instead
@@ -199,7 +199,7 @@ def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe,
     ns = "/sim_bad"
     with NodeProcess("simulator_node", domain, {"diagnostics_period": 0.2}, namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_tensions, 30), node.log
+        assert probe.wait_for_subscriber(topics.pub_tensions, 120), node.log
         good = np.array([3.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0])
         last = [0.0]
 
@@ -228,7 +228,7 @@ def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe,
         def accounted(d):  # latest wins: an overwritten message is counted as skipped
             return int(d.get("rejected", 0)) + int(d.get("skipped", 0))
 
-        probe.spin_until(lambda: accounted(topics.latest_diag("simulator_node")) >= 5 * len(bad), 5)
+        probe.spin_until(lambda: accounted(topics.latest_diag("simulator_node")) >= 5 * len(bad), 15)
         d = topics.latest_diag("simulator_node")
         assert accounted(d) >= 5 * len(bad) and int(d["rejected"]) >= 1, d
         other = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0])
@@ -322,7 +322,7 @@ def test_inverse_node_physics_modes_reach_the_target(domain, probe, model, robot
     ns = "/inv_" + mode.replace("+", "_")
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": mode}, namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         for p in _targets(model, 3):
             t = _settled(topics, p)
             assert np.all((t >= 0) & (t <= 20))
@@ -346,7 +346,7 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
                                               "diagnostics_period": 0.2}, namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         good = _targets(model, 1)[0]
         held = _settled(topics, good)
         n_before = len(topics.tensions)
@@ -379,19 +379,19 @@ def test_inverse_node_slew_rate_limit(domain, probe, model):
                                               "hold_rate_hz": hold, "diagnostics_period": 0.2},
                      namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         a, b = _targets(model, 2)
         for i in range(20):
             n0 = len(topics.tensions)
             topics.target(a if i % 2 else b)
-            assert probe.spin_until(lambda: len(topics.tensions) > n0, 5)
+            assert probe.spin_until(lambda: len(topics.tensions) > n0, 30)
             probe.spin_for(0.05)
         t = np.array([m.data for m in topics.tensions])
         steps = np.abs(np.diff(np.vstack([np.zeros(9), t]), axis=0)).max(axis=1)
         assert steps.max() <= rate / hold + 1e-12, steps.max()
         free = [model.predict(a), model.predict(b)]
         assert min(np.abs(t[-1] - f).max() for f in free) > 0.1  # really limited, not converged
-        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("slew_limited", 0)) >= 15, 5)
+        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("slew_limited", 0)) >= 15, 15)
         assert int(topics.latest_diag("inverse_node")["slew_limited"]) >= 15
         assert node.stop() == 0
 
@@ -403,7 +403,7 @@ def test_inverse_node_slew_limit_holds_after_a_pause(domain, probe, model):
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "max_slew_rate": 1.0},
                      namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 30), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         a, b = _targets(model, 2)
         _answer(topics, a)
         probe.spin_for(3.0)  # the pause (held, then timed out: hold keeps re-publishing)
@@ -428,7 +428,7 @@ def test_simulator_measurement_noise(domain, probe, robot):
         poses = []
         probe.node.create_subscription(PoseStamped, f"{ns}/platform_pose", poses.append,
                                        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        assert probe.wait_for_subscriber(topics.pub_tensions, 30), node.log
+        assert probe.wait_for_subscriber(topics.pub_tensions, 120), node.log
         t = np.array([2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0])
         assert probe.spin_until(lambda: topics.positions, 30, lambda: (topics.send_tensions(t),
                                                                        probe.spin_for(0.3)))

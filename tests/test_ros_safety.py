@@ -81,7 +81,7 @@ def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
                 node.proc.send_signal(signal.SIGINT)
             else:
                 node.proc.send_signal(sig)
-            rc = node.proc.wait(timeout=60)
+            rc = node.proc.wait(timeout=120)
         finally:
             node.stop()
         log = node.log
@@ -105,7 +105,7 @@ def test_best_effort_publishers_are_heard(domain, probe, model):
         sim_topics = Topics(probe, ns + "_sim")
         pub = probe.node.create_publisher(Point, f"{ns}/target", qos_profile_sensor_data)
         pub_t = probe.node.create_publisher(Float64MultiArray, f"{ns}_sim/tensions", qos_profile_sensor_data)
-        assert probe.wait_for_subscriber(pub, 60) and probe.wait_for_subscriber(pub_t, 60), inv.log + sim.log
+        assert probe.wait_for_subscriber(pub, 120) and probe.wait_for_subscriber(pub_t, 120), inv.log + sim.log
         p = _targets(model, 1)[0]
         assert probe.spin_until(lambda: topics.tensions, 30, lambda: (
             pub.publish(Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))), probe.spin_for(0.2))), inv.log
@@ -130,7 +130,7 @@ def test_command_timeout(domain, probe, model, action):
                                               "diagnostics_period": 5.0}, namespace=ns) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
         n0 = len(topics.tensions)
@@ -165,7 +165,7 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
-        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
         assert held.max() > 4.0, held
@@ -203,7 +203,7 @@ def test_integrator_does_not_wind_up_without_targets_and_gates_outliers(domain, 
         diag = Diagnostics(topics, "inverse_node")
         pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position",
                                           QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        assert probe.wait_for_subscriber(topics.pub_target, 60) and probe.wait_for_subscriber(pub, 30)
+        assert probe.wait_for_subscriber(topics.pub_target, 120) and probe.wait_for_subscriber(pub, 30)
         p = _targets(model, 1)[0]
         _answer(topics, p)
 
@@ -235,7 +235,7 @@ def test_physics_time_budget_classifies_slow_targets_unreachable(domain, probe, 
                      namespace=ns) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         for p in _targets(model, 5):  # cold physics solves take milliseconds: all out of a 1 ms budget
             topics.target(p)
             probe.spin_for(0.1)

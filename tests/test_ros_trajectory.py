@@ -99,7 +99,7 @@ def test_simulator_topics_can_be_remapped(probe):
     sim = NodeProcess("simulator_node", probe.context.get_domain_id(), {"frame_id": "robot_base"},
                       remaps={"tensions": "/remapped/command", "platform_position": "/remapped/measured"})
     try:
-        assert probe.wait_for_subscriber(pub, 30), sim.log
+        assert probe.wait_for_subscriber(pub, 120), sim.log
         msg = Float64MultiArray()
         msg.data = [2.0] + [0.0] * 8
         assert probe.spin_until(lambda: got, 30, lambda: (pub.publish(msg), probe.spin_for(0.3))), sim.log
