@@ -20,16 +20,14 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
 
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.inverse import solve_inverse
-from pcr_core.newton import ARMIJO, MAX_HALVINGS
-from pcr_core.lie import skew_into, so3_exp, so3_exp_batch, so3_exp_into, so3_log_into
-from pcr_core.block_solve import block_factor, block_solve, block_workspace
-from pcr_core.rod import (PARALLEL_MIN_RODS, Material, RodModel, rod_equations_into, rod_outputs,
-                          rod_workspace, tendon_offsets)
+from pcr_core.chain_kernels import (_chain_parallel, _chain_serial, _linearise_kernel,
+                                    _retract_kernel, _sensitivities, _solve_parallel, _solve_serial)
+from pcr_core.lie import so3_exp, so3_exp_batch
+from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_offsets
 from pcr_core.strain_basis import StrainBasis
 from pcr_core.tensions import N_LEGS, N_TENSIONS, TENSION_NAMES
 
@@ -153,12 +151,9 @@ class ParallelRobot:
                                          np.full(9, 1.0 / L)])
         self.rest_position = np.array([0.0, 0.0, L])
         rod = self.rod
-        # the compiled kernels' model, a positional tuple (numba): base frames (3, 4, 4), platform
-        # attachments a_i (3, 3) (platform frame, m), platform force (3,) N and moment (3,) N m
-        # (base frame), then the rod's quadrature data: interval lengths h, the basis at the two
-        # Zanna collocation points phi1/phi2, at the quadrature points phi, L W_k Phi_k^T phiW,
-        # the stiffness K, tendon offsets, lumped weights and their distal-section map
-        self._model = (self.base_frames, self.attachments, self.platform_force, self.platform_moment,
+        #: the compiled kernels' model, a positional tuple (numba), documented in
+        #: :mod:`pcr_core.chain_kernels`
+        self.kernel_model = (self.base_frames, self.attachments, self.platform_force, self.platform_moment,
                        rod.h, rod.phi1, rod.phi2, rod.phi, rod.phiW, rod.K, rod.offsets, rod.weights,
                        rod.distal)
         # load the compiled single-solve kernels now (from numba's disk cache, ~0.5 s once per
@@ -274,7 +269,7 @@ class ParallelRobot:
         jac = np.empty((N, self.nx, self.nx))
         dT = np.empty((N, self.nx, 9))
         kernel = _chain_parallel if 3 * N >= PARALLEL_MIN_RODS else _chain_serial
-        kernel(x, np.ascontiguousarray(tensions, dtype=float), self._model, r, jac, dT, bool(jacobian))
+        kernel(x, np.ascontiguousarray(tensions, dtype=float), self.kernel_model, r, jac, dT, bool(jacobian))
         if not jacobian:
             return r, None, None
         return (r, jac, dT) if jacobian else (r, None, None)
@@ -355,9 +350,20 @@ class ParallelRobot:
         nx = self.nx
         r, jac, dT = np.empty((1, nx)), np.empty((1, nx, nx)), np.empty((1, nx, 9))
         XA = np.empty((1, nx, 10))
-        norm = _linearise_kernel(x[0], T[0], self._model, self.row_scale, r[0], jac[0], dT[0], XA[0])
+        norm = _linearise_kernel(x[0], T[0], self.kernel_model, self.row_scale, r[0], jac[0], dT[0], XA[0])
         return StateSolution(x, np.array([norm <= self.tol]), np.zeros(1, dtype=np.int64),
                              np.array([norm]), jac, dT, T, r, XA[:, :, :9], XA[:, :, 9])
+
+    def state_solution(self, state, tensions, jacobian, tension_jacobian, residual) -> "StateSolution":
+        """Wrap a linearisation computed elsewhere (e.g. by the compiled tracking inverse,
+        pcr_core.tracking) as a one-row StateSolution; ``converged`` from its residual."""
+        r = np.asarray(residual, dtype=float)
+        norm = float(np.abs(r * self.row_scale).max())
+        norm = norm if np.isfinite(norm) else np.inf
+        return StateSolution(np.asarray(state, float)[None], np.array([norm <= self.tol]),
+                             np.zeros(1, dtype=np.int64), np.array([norm]),
+                             np.asarray(jacobian, float)[None], np.asarray(tension_jacobian, float)[None],
+                             np.asarray(tensions, float)[None], r[None])
 
     def equilibrium(self, sol: "StateSolution", i: int = 0, solve_time_s: float = 0.0) -> Equilibrium:
         """The Equilibrium of row i of a :class:`StateSolution`."""
@@ -471,7 +477,7 @@ def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict
         Tp, Jp, Dp = (np.ascontiguousarray(a, dtype=float) for a in predict)
         use = True
     kernel = _solve_parallel if 3 * N >= PARALLEL_MIN_RODS else _solve_serial
-    kernel(X, T, robot._model, robot.row_scale, robot.layout.r.start, robot.tol, robot.max_iter,
+    kernel(X, T, robot.kernel_model, robot.row_scale, robot.layout.r.start, robot.tol, robot.max_iter,
            R, JAC, DT, conv, iters, norms, use, Tp, Jp, Dp)
     return StateSolution(X, conv, iters, norms, JAC, DT, T)
 
@@ -482,285 +488,3 @@ def _concat(parts) -> StateSolution:
                                      "tension_jacobian", "tensions")))
 
 
-# ---------------------------------------------------------------------- compiled kernels
-@njit(cache=True)
-def _retract_one(x, dx, alpha, r0, out, ws):
-    """out = x + alpha dx, except the rotation vector: R <- exp(skew(alpha dtheta)) R.
-    ``ws``: the chain workspace (its 3x3 / 3-vector scratch is used)."""
-    R, Rd, Rn, v = ws[2], ws[8], ws[9], ws[3]
-    for j in range(x.size):
-        out[j] = x[j] + alpha * dx[j]
-    so3_exp_into(x[r0:r0 + 3], R)
-    for a in range(3):
-        v[a] = alpha * dx[r0 + a]
-    so3_exp_into(v, Rd)
-    for i in range(3):
-        for j in range(3):
-            Rn[i, j] = Rd[i, 0] * R[0, j] + Rd[i, 1] * R[1, j] + Rd[i, 2] * R[2, j]
-    so3_log_into(Rn, out[r0:r0 + 3])
-
-
-@njit(cache=True)
-def _retract_kernel(x, dx, alpha, r0, n, nt, P, out):
-    ws = _chain_workspace(n, nt, P)
-    for i in range(x.shape[0]):
-        _retract_one(x[i], dx[i], alpha[i], r0, out[i], ws)
-
-
-@njit(cache=True)
-def _chain_workspace(n, nt, P):
-    """Scratch of one configuration's evaluations (allocated once per solve): the rod workspace and
-    outputs, the platform rotation, 3-vectors, the leg's strains and tensions, 3x3 scratch."""
-    return (rod_workspace(n, P, nt), rod_outputs(n, nt), np.empty((3, 3)), np.empty(3), np.empty(3),
-            np.empty(n), np.empty(nt), np.zeros(3), np.empty((3, 3)), np.empty((3, 3)))
-
-
-@njit(cache=True)
-def _chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
-    """Residual rows ri (nx,), Jacobian ji (nx, nx) and tension derivative di (nx, 9) of one
-    configuration (see the module docstring), with the scratch ``ws`` (:func:`_chain_workspace`);
-    no allocation, no BLAS. Without ``derivatives`` ji and di are left zero."""
-    base_frames, attachments, f_ext, m_ext, h, phi1, phi2, phi, phiW, K, offsets, weights, distal = model
-    rws, rout, R, aw, lam, qv, Tl, zero3 = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
-    rl, jqq, jqf, jqt, p_tip, _, C_tip = rout
-    n = K.shape[0]
-    nt = offsets.shape[0]
-    nx = xs.size
-    for a in range(nx):
-        for b in range(nx):
-            ji[a, b] = 0.0
-        for b in range(di.shape[1]):
-            di[a, b] = 0.0
-    p0, r0, l0 = 3 * n, 3 * n + 3, 3 * n + 6
-    so3_exp_into(xs[r0:r0 + 3], R)
-    for a in range(3):
-        ri[p0 + a] = f_ext[a]
-        ri[r0 + a] = m_ext[a]
-    for leg in range(3):
-        q0 = leg * n
-        c = l0 + 3 * leg
-        for a in range(n):
-            qv[a] = xs[q0 + a]
-        for a in range(3):
-            lam[a] = xs[c + a]
-        for a in range(nt):
-            Tl[a] = Ti[nt * leg + a]
-        rod_equations_into(qv, base_frames[leg], h, phi1, phi2, phi, phiW, K, offsets, Tl, lam, zero3,
-                           weights, distal, derivatives, rws, rout)
-        at = attachments[leg]
-        for a in range(3):
-            aw[a] = R[a, 0] * at[0] + R[a, 1] * at[1] + R[a, 2] * at[2]
-        for a in range(n):
-            ri[q0 + a] = rl[a]
-        # platform: -sum lambda + f_ext = 0;  -sum (R a) x lambda + m_ext = 0
-        ri[p0 + 0] -= lam[0]
-        ri[p0 + 1] -= lam[1]
-        ri[p0 + 2] -= lam[2]
-        ri[r0 + 0] -= aw[1] * lam[2] - aw[2] * lam[1]
-        ri[r0 + 1] -= aw[2] * lam[0] - aw[0] * lam[2]
-        ri[r0 + 2] -= aw[0] * lam[1] - aw[1] * lam[0]
-        # joint: p_tip - (p + R a) = 0
-        for a in range(3):
-            ri[c + a] = p_tip[a] - xs[p0 + a] - aw[a]
-        if not derivatives:
-            continue
-        for a in range(n):
-            for b in range(n):
-                ji[q0 + a, q0 + b] = jqq[a, b]
-            for b in range(3):
-                ji[q0 + a, c + b] = jqf[a, b]
-            for b in range(nt):
-                di[q0 + a, nt * leg + b] = jqt[a, b]
-        for a in range(3):
-            ji[p0 + a, c + a] = -1.0
-            ji[c + a, p0 + a] = -1.0
-            for b in range(n):
-                ji[c + a, q0 + b] = C_tip[a, b]
-        # d(moment)/dlambda = -skew(R a), d(joint)/dtheta = skew(R a)
-        for (i, j, v) in ((0, 1, -aw[2]), (0, 2, aw[1]), (1, 0, aw[2]), (1, 2, -aw[0]),
-                          (2, 0, -aw[1]), (2, 1, aw[0])):
-            ji[r0 + i, c + j] = -v
-            ji[c + i, r0 + j] = v
-        # d(moment)/dtheta = -skew(lambda) skew(R a) = -(R a lambda^T - (lambda . R a) I)
-        la = lam[0] * aw[0] + lam[1] * aw[1] + lam[2] * aw[2]
-        for i in range(3):
-            for j in range(3):
-                ji[r0 + i, r0 + j] -= aw[i] * lam[j]
-            ji[r0 + i, r0 + i] += la
-
-
-@njit(cache=True)
-def _chain_serial(x, T, model, r, jac, dT, derivatives):
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
-    ws = _chain_workspace(n, nt, P)
-    for i in range(x.shape[0]):
-        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
-
-
-@njit(cache=True, parallel=True)
-def _chain_parallel(x, T, model, r, jac, dT, derivatives):
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
-    for i in prange(x.shape[0]):
-        ws = _chain_workspace(n, nt, P)
-        _chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
-
-
-@njit(cache=True)
-def _max_abs_scaled(r, scale):
-    m = 0.0
-    for j in range(r.size):
-        v = abs(r[j] * scale[j])
-        if not np.isfinite(v):
-            return np.inf
-        m = max(m, v)
-    return m
-
-
-@njit(cache=True)
-def _newton_workspace(nx, n, nt, P):
-    """Scratch of one Newton run: trial state/residual/derivatives, right-hand side, step, the
-    chain workspace, the block factorisation."""
-    return (np.empty(nx), np.empty(nx), np.empty((nx, nx)), np.empty((nx, 9)), np.empty(nx),
-            np.empty(nx), _chain_workspace(n, nt, P), block_workspace(n, 3))
-
-
-@njit(cache=True)
-def _linear_step(jac, b, scale, dx, bws, n):
-    """dx = jac^-1 b: the block-condensed solve (pcr_core.block_solve); on a singular block, the
-    dense LU of the row-scaled system. Returns False if no finite step was found."""
-    if block_factor(jac, n, 3, bws):
-        block_solve(jac, n, 3, bws, b, dx)
-    else:
-        nx = b.size
-        js, rs = np.empty((nx, nx)), np.empty(nx)
-        for a in range(nx):
-            rs[a] = b[a] * scale[a]
-            for c in range(nx):
-                js[a, c] = jac[a, c] * scale[a]
-        try:
-            dx[:] = np.linalg.solve(js, rs)
-        except Exception:
-            return False
-    for a in range(dx.size):
-        if not np.isfinite(dx[a]):
-            return False
-    return True
-
-
-@njit(cache=True)
-def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp, Jp, Dp, ws):
-    """Damped Newton (Armijo backtracking on 0.5 |scaled r|^2, the constants of
-    :mod:`pcr_core.newton`) for one configuration, in place.
-
-    x holds the start state on entry and the solution on exit; r, jac, dT the residual and its
-    derivatives there. With ``predict``, x is the equilibrium at tensions Tp with Jacobians Jp, Dp
-    and the start is the first-order predictor x + dx/dT (Ti - Tp), dx/dT = -Jp^-1 Dp. The linear
-    steps are block-condensed (pcr_core.block_solve). Returns (converged, iterations, max |scaled r|).
-    """
-    n = model[9].shape[0]
-    xt, rt, jt, dTt, b, dx, cws, bws = ws
-    if predict:
-        for a in range(x.size):
-            acc = 0.0
-            for j in range(Ti.size):
-                acc -= Dp[a, j] * (Ti[j] - Tp[j])
-            b[a] = acc
-        if _linear_step(Jp, b, scale, dx, bws, n):
-            _retract_one(x, dx, 1.0, r0, xt, cws)
-            x[:] = xt
-    _chain_eval(x, Ti, model, r, jac, dT, True, cws)
-    norm = _max_abs_scaled(r, scale)
-    it = 0
-    while norm > tol and it < max_iter and np.isfinite(norm):
-        for a in range(x.size):
-            b[a] = -r[a]
-        if not _linear_step(jac, b, scale, dx, bws, n):
-            break
-        merit0 = 0.0
-        for a in range(x.size):
-            merit0 += 0.5 * (r[a] * scale[a]) ** 2
-        alpha = 1.0
-        accepted = False
-        for _ in range(MAX_HALVINGS + 1):
-            _retract_one(x, dx, alpha, r0, xt, cws)
-            _chain_eval(xt, Ti, model, rt, jt, dTt, True, cws)
-            merit = 0.0
-            for a in range(x.size):
-                merit += 0.5 * (rt[a] * scale[a]) ** 2
-            if np.isfinite(merit) and (merit <= (1.0 - 2.0 * ARMIJO * alpha) * merit0
-                                       or np.sqrt(2.0 * merit) <= tol):
-                accepted = True
-                break
-            alpha *= 0.5
-        if not accepted:
-            break
-        x[:], r[:], jac[:, :], dT[:, :] = xt, rt, jt, dTt
-        it += 1
-        norm = _max_abs_scaled(r, scale)
-    return norm <= tol, it, norm
-
-
-@njit(cache=True)
-def _solve_serial(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
-                  Tp, Jp, Dp):
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
-    ws = _newton_workspace(X.shape[1], n, nt, P)
-    for i in range(X.shape[0]):
-        conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
-                                                  JAC[i], DT[i], predict, Tp[i], Jp[i], Dp[i], ws)
-
-
-#: configurations per work item of the parallel solve (one workspace each)
-PARALLEL_CHUNK = 16
-
-
-@njit(cache=True, parallel=True)
-def _solve_parallel(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
-                    Tp, Jp, Dp):
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
-    N = X.shape[0]
-    n_chunks = (N + PARALLEL_CHUNK - 1) // PARALLEL_CHUNK
-    for c in prange(n_chunks):
-        ws = _newton_workspace(X.shape[1], n, nt, P)
-        for i in range(c * PARALLEL_CHUNK, min(N, (c + 1) * PARALLEL_CHUNK)):
-            conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i],
-                                                      R[i], JAC[i], DT[i], predict, Tp[i], Jp[i],
-                                                      Dp[i], ws)
-
-
-@njit(cache=True)
-def _sensitivities(JAC, DT, scale, n, out):
-    """out[i] = d(state)/d(tensions) = -JAC[i]^-1 DT[i] (N, nx, 9), block-condensed (one
-    factorisation per row; the dense LU if a block is singular)."""
-    nx = JAC.shape[1]
-    bws = block_workspace(n, 3)
-    b, dx = np.empty(nx), np.empty(nx)
-    for i in range(JAC.shape[0]):
-        if block_factor(JAC[i], n, 3, bws):
-            for j in range(DT.shape[2]):
-                for a in range(nx):
-                    b[a] = -DT[i, a, j]
-                block_solve(JAC[i], n, 3, bws, b, dx)
-                for a in range(nx):
-                    out[i, a, j] = dx[a]
-        else:
-            out[i] = -np.linalg.solve(JAC[i], DT[i])
-
-
-@njit(cache=True)
-def _linearise_kernel(x, T, model, scale, r, jac, dT, XA):
-    """Residual and Jacobians at (x, T), and XA = -jac^-1 [dT, r] (nx, 10); returns max |scaled r|."""
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
-    _chain_eval(x, T, model, r, jac, dT, True, _chain_workspace(n, nt, P))
-    nx = x.size
-    D = np.empty((1, nx, 10))
-    for a in range(nx):
-        for j in range(9):
-            D[0, a, j] = dT[a, j]
-        D[0, a, 9] = r[a]
-    out = np.empty((1, nx, 10))
-    J = np.empty((1, nx, nx))
-    J[0] = jac
-    _sensitivities(J, D, scale, n, out)
-    XA[:, :] = out[0]
-    return _max_abs_scaled(r, scale)

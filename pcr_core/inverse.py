@@ -45,6 +45,7 @@ import quadprog
 from pcr_core.errors import PCRInputError
 from pcr_core.lie import rotation_from_orientation, so3_exp, so3_log
 from pcr_core.tensions import PRETENSION_N
+from pcr_core.tracking import CONVERGED, track
 
 
 @dataclass
@@ -273,6 +274,33 @@ def _constraints(robot, prob: _Problem, sol, i=0):
 
 
 def _track(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):
+    """Tracking step: the compiled KKT-Newton iteration with the previous active set
+    (pcr_core.tracking), else the same iteration with quadprog's bounded QP (:func:`_track_qp`)."""
+    return _track_compiled(robot, prob, guess, T, max_iter) or _track_qp(robot, prob, guess, T, max_iter)
+
+
+def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int):
+    eq = guess.equilibrium
+    if eq.jacobian is None or guess.hessian is None:
+        return None
+    x, Tn = eq.state.copy(), np.array(T, dtype=float)
+    J, D, r = eq.jacobian.copy(), eq.tension_jacobian.copy(), np.empty(robot.nx)
+    has_R = prob.R_star is not None
+    nu, out = np.empty(6 if has_R else 3), np.empty(4)
+    c = prob.cost
+    status = track(robot.kernel_model, robot.row_scale, robot.tol, x, Tn, r, J, D,
+                   np.ascontiguousarray(guess.hessian), c.weights, float(c.pretension),
+                   float(c.twist_weight), prob.p_star, prob.R_star if has_R else np.eye(3), has_R,
+                   robot.leg_length, prob.lo, prob.hi, guess.active_lower, guess.active_upper,
+                   prob.tol, max_iter, nu, out)
+    if status != CONVERGED:
+        return None
+    sol = robot.state_solution(x, Tn, J, D, r)
+    return _Run(Tn, sol, guess.hessian, nu, iterations=int(out[0]), twist=float(out[2]),
+                converged=True)
+
+
+def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):
     """Tracking step: Newton on the KKT system of equilibrium + target + least effort, moving the
     state and the tensions together (no inner forward solve), the Lagrangian Hessian in tension
     space modelled by the previous query's ``B``.

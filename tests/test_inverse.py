@@ -248,6 +248,11 @@ def test_tracking_kkt_newton_equals_cold_sqp(robot, samples):
     lo, hi = robot.tension_bounds
     prob = inv._Problem(path[0], None, EffortCost(), np.maximum(lo, 0.5), hi, 1e-9)
     assert inv._track(robot, prob, prev, prev.tensions.copy()) is not None   # the fast path runs
+    # the compiled iteration (previous active set, KKT solve) equals the quadprog iteration
+    fast = inv._track_compiled(robot, prob, prev, prev.tensions.copy(), 6)
+    slow = inv._track_qp(robot, prob, prev, prev.tensions.copy(), 6)
+    assert fast is not None and slow is not None
+    assert np.abs(fast.T - slow.T).max() < 1e-9 and fast.iterations == slow.iterations
     for p in path:
         prev = robot.inverse(p, guess=prev)
         cold = robot.inverse(p)

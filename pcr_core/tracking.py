@@ -1,0 +1,184 @@
+"""Compiled tracking step of the physics inverse: KKT-Newton with the previous active set.
+
+For a tracking query (the previous query's equilibrium, Hessian model B and active bounds known),
+each iteration at (x, T) linearises the statics (residual r, Jacobians J = dr/dx, D = dr/dT; one
+block factorisation, X = -J^-1 D and the Newton correction -J^-1 r), forms the linearised target
+``S dT = e`` (position rows (p* - p - dp_r) / L, and for pose targets the rotation error rows), and
+solves the equality-constrained QP
+
+    min 1/2 d' B d + g' d   s.t.  S d = e,  d_i = bound_i - T_i on the previous active bounds
+
+through its KKT system (dense LU, at most 15 unknowns). The answer is accepted only if it keeps the
+free tensions inside their bounds and the active bounds' multipliers have the right sign (the
+solution of the bounded QP then); otherwise the caller falls back (pcr_core.inverse's quadprog
+path). State and tensions then move together and the residual is re-evaluated. The convergence
+test is the SQP's (pcr_core.inverse). Everything runs in one compiled call (no Python per
+iteration).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from pcr_core.block_solve import block_factor, block_solve, block_workspace, lu_factor, lu_solve
+from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, retract_one
+from pcr_core.lie import so3_exp_into, so3_log_into
+
+#: status codes of :func:`track`
+CONVERGED, FALLBACK = 1, 0
+
+
+@njit(cache=True)
+def _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
+    """The equality QP of the module docstring; d (n,), nu (m,) out. False if its answer is not
+    the bounded QP's (a free tension leaves its bounds or an active bound pulls the wrong way)."""
+    n, m = T.size, e.size
+    free = np.empty(n, np.int64)
+    nf = 0
+    for i in range(n):
+        if act_lo[i]:
+            d[i] = lo[i] - T[i]
+        elif act_hi[i]:
+            d[i] = hi[i] - T[i]
+        else:
+            free[nf] = i
+            nf += 1
+    N = nf + m
+    for a in range(N):
+        for b in range(N):
+            K[a, b] = 0.0
+    for a in range(nf):
+        i = free[a]
+        acc = -g[i]
+        for j in range(n):
+            if act_lo[j] or act_hi[j]:
+                acc -= B[i, j] * d[j]
+        rhs[a] = acc
+        for b in range(nf):
+            K[a, b] = B[i, free[b]]
+        for c in range(m):
+            K[a, nf + c] = -S[c, i]
+            K[nf + c, a] = S[c, i]
+    for c in range(m):
+        acc = e[c]
+        for j in range(n):
+            if act_lo[j] or act_hi[j]:
+                acc -= S[c, j] * d[j]
+        rhs[nf + c] = acc
+    Kv, rv, pv = K[:N, :N], rhs[:N], piv[:N]
+    if not lu_factor(Kv, pv):
+        return False
+    lu_solve(Kv, pv, rv)
+    for a in range(nf):
+        d[free[a]] = rv[a]
+    for c in range(m):
+        nu[c] = rv[nf + c]
+    scale = 1e-9 * max(1.0, hi[0])
+    for a in range(nf):
+        i = free[a]
+        if T[i] + d[i] < lo[i] - scale or T[i] + d[i] > hi[i] + scale:
+            return False
+    for i in range(n):
+        if act_lo[i] or act_hi[i]:
+            mu = g[i]
+            for j in range(n):
+                mu += B[i, j] * d[j]
+            for c in range(m):
+                mu -= S[c, i] * nu[c]
+            if act_lo[i] and mu < -1e-9:
+                return False
+            if act_hi[i] and mu > 1e-9:
+                return False
+    return True
+
+
+@njit(cache=True)
+def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R, L, lo, hi,
+          act_lo, act_hi, p_tol, max_iter, nu, out):
+    """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D (in place:
+    on CONVERGED they hold the answer, r its residual). ``out`` (4,) receives the iterations, the
+    residual norm, the twist psi (rad) and its row index; returns CONVERGED or FALLBACK."""
+    nx = x.size
+    n = model[9].shape[0]
+    nt, P = model[10].shape[0], model[4].size + 1
+    r0 = 3 * n + 3
+    cws = chain_workspace(n, nt, P)
+    bws = block_workspace(n, 3)
+    m = 6 if has_R else 3
+    X = np.empty((nx, 9))
+    dxr, b, col, xn, dx = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
+    S, e, e0 = np.empty((m, 9)), np.empty(m), np.empty(m)
+    g, d = np.empty(9), np.empty(9)
+    K, rhs, piv = np.empty((9 + m, 9 + m)), np.empty(9 + m), np.empty(9 + m, np.int64)
+    Rp, Rr, rot = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+    res_norm = 0.0
+    for a in range(nx):
+        r[a] = 0.0
+    for it in range(max_iter + 1):
+        if not block_factor(J, n, 3, bws):
+            return FALLBACK
+        for j in range(10):
+            for a in range(nx):
+                b[a] = -(D[a, j] if j < 9 else r[a])
+            block_solve(J, n, 3, bws, b, col)
+            for a in range(nx):
+                if j < 9:
+                    X[a, j] = col[a]
+                else:
+                    dxr[a] = col[a]
+        p0 = 3 * n
+        for c in range(3):
+            e0[c] = (p_star[c] - x[p0 + c]) / L
+            e[c] = e0[c] - dxr[p0 + c] / L
+            for j in range(9):
+                S[c, j] = X[p0 + c, j] / L
+        if has_R:
+            so3_exp_into(x[r0:r0 + 3], Rp)
+            for i in range(3):
+                for k in range(3):
+                    Rr[i, k] = (R_star[i, 0] * Rp[k, 0] + R_star[i, 1] * Rp[k, 1]
+                                + R_star[i, 2] * Rp[k, 2])
+            so3_log_into(Rr, rot)
+            for c in range(3):
+                e0[3 + c] = rot[c]
+                e[3 + c] = rot[c] - dxr[r0 + c]
+                for j in range(9):
+                    S[3 + c, j] = X[r0 + c, j]
+        twist = x[r0 + 2] + dxr[r0 + 2]
+        cost = 0.5 * kt * twist * twist
+        for j in range(9):
+            g[j] = W[j] * (T[j] - Tp) + kt * twist * X[r0 + 2, j]
+            cost += 0.5 * W[j] * (T[j] - Tp) ** 2
+        if not _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
+            return FALLBACK
+        size, gain, err2 = 0.0, 0.0, 0.0
+        for j in range(9):
+            size = max(size, abs(d[j]))
+            bd = 0.0
+            for k in range(9):
+                bd += B[j, k] * d[k]
+            gain -= g[j] * d[j] + 0.5 * d[j] * bd
+        for c in range(m):
+            err2 += e0[c] * e0[c]
+        err = np.sqrt(err2) * L
+        out[0], out[1], out[2] = it, res_norm, twist
+        if it > 0 and res_norm <= tol and err <= p_tol and (
+                size <= 1e-7 * hi[0] or gain <= 1e-10 * max(cost, 1.0)):
+            return CONVERGED
+        if it == max_iter:
+            return FALLBACK
+        for a in range(nx):
+            acc = dxr[a]
+            for j in range(9):
+                acc += X[a, j] * d[j]
+            dx[a] = acc
+        for j in range(9):
+            T[j] = min(hi[j], max(lo[j], T[j] + d[j]))
+        retract_one(x, dx, 1.0, r0, xn, cws)
+        x[:] = xn
+        chain_eval(x, T, model, r, J, D, True, cws)
+        new = max_abs_scaled(r, scale)
+        if not np.isfinite(new) or (it > 0 and new > max(res_norm, tol)):
+            return FALLBACK
+        res_norm = new
+    return FALLBACK
