@@ -86,7 +86,9 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     t = time.perf_counter()
     say("physics inverse")
     robot = ParallelRobot.from_preset("accurate")
-    robot.inverse(robot.rest_position - np.array([0.0, 0.0, 0.003]))
+    res = robot.inverse(robot.rest_position - np.array([0.0, 0.0, 0.003]))
+    res = robot.inverse(res.target + np.array([1e-4, 0.0, 0.0]), guess=res)   # tracking kernel
+    robot.inverse(res.position, orientation=res.rotation, guess=res)          # pose tracking
     times["inverse_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("ANN inference")
