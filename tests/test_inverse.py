@@ -325,3 +325,21 @@ def test_tilt_range_boundaries_are_reachable_and_beyond_not(robot, small_workspa
             beyond = robot.inverse(P[0], orientation=axis_rotation(
                 r["axis"], np.radians(edge + np.sign(edge) * 0.1)))
             assert inside.reachable and not beyond.reachable
+
+
+def test_workspace_cli_orientation_writes_tilt_range(tmp_path, capsys):
+    """`pcr workspace --orientation`: the tilt table in the JSON summary, its file and its plot."""
+    import json
+
+    from pcr_core.cli.main import main
+
+    out = tmp_path / "ws"
+    assert main(["workspace", "--n-directions", "40", "--n-random", "200", "--out", str(out),
+                 "--orientation", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    rows = summary["tilt_range"]
+    assert {r["axis"] for r in rows} == {"x", "y"} and len(rows) == 6
+    assert all(r["level_reachable"] and r["min_deg"] <= 0.0 <= r["max_deg"] for r in rows)
+    assert any(r["max_deg"] > 0.5 for r in rows)              # below the rest height it tilts
+    assert json.loads((out / "tilt_range.json").read_text()) == rows
+    assert (out / "tilt_range.png").stat().st_size > 1000
