@@ -20,12 +20,14 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
+from pcr_core.block_solve import block_factor, block_solve, block_workspace
+from pcr_core.chain_kernels import (_chain_parallel, _chain_serial, _retract_kernel, _solve_parallel,
+                                    _solve_serial, chain_eval, chain_workspace, max_abs_scaled)
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.inverse import solve_inverse
-from pcr_core.chain_kernels import (_chain_parallel, _chain_serial, _linearise_kernel,
-                                    _retract_kernel, _sensitivities, _solve_parallel, _solve_serial)
 from pcr_core.lie import so3_exp, so3_exp_batch
 from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_offsets
 from pcr_core.strain_basis import StrainBasis
@@ -354,11 +356,13 @@ class ParallelRobot:
         return StateSolution(x, np.array([norm <= self.tol]), np.zeros(1, dtype=np.int64),
                              np.array([norm]), jac, dT, T, r, XA[:, :, :9], XA[:, :, 9])
 
-    def state_solution(self, state, tensions, jacobian, tension_jacobian, residual) -> "StateSolution":
+    def state_solution(self, state, tensions, jacobian, tension_jacobian, residual,
+                       residual_norm=None) -> "StateSolution":
         """Wrap a linearisation computed elsewhere (e.g. by the compiled tracking inverse,
-        pcr_core.tracking) as a one-row StateSolution; ``converged`` from its residual."""
+        pcr_core.tracking) as a one-row StateSolution; ``converged`` from ``residual_norm`` (max
+        |scaled residual|; default: computed from ``residual``)."""
         r = np.asarray(residual, dtype=float)
-        norm = float(np.abs(r * self.row_scale).max())
+        norm = float(np.abs(r * self.row_scale).max()) if residual_norm is None else float(residual_norm)
         norm = norm if np.isfinite(norm) else np.inf
         return StateSolution(np.asarray(state, float)[None], np.array([norm <= self.tol]),
                              np.zeros(1, dtype=np.int64), np.array([norm]),
@@ -488,3 +492,40 @@ def _concat(parts) -> StateSolution:
                                      "tension_jacobian", "tensions")))
 
 
+# ---------------------------------------------------------------------- compiled helpers
+@njit(cache=True)
+def _sensitivities(JAC, DT, scale, n, out):
+    """out[i] = d(state)/d(tensions) = -JAC[i]^-1 DT[i] (N, nx, 9), block-condensed (one
+    factorisation per row; the dense LU if a block is singular)."""
+    nx = JAC.shape[1]
+    bws = block_workspace(n, 3)
+    b, dx = np.empty(nx), np.empty(nx)
+    for i in range(JAC.shape[0]):
+        if block_factor(JAC[i], n, 3, bws):
+            for j in range(DT.shape[2]):
+                for a in range(nx):
+                    b[a] = -DT[i, a, j]
+                block_solve(JAC[i], n, 3, bws, b, dx)
+                for a in range(nx):
+                    out[i, a, j] = dx[a]
+        else:
+            out[i] = -np.linalg.solve(JAC[i], DT[i])
+
+
+@njit(cache=True)
+def _linearise_kernel(x, T, model, scale, r, jac, dT, XA):
+    """Residual and Jacobians at (x, T), and XA = -jac^-1 [dT, r] (nx, 10); returns max |scaled r|."""
+    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
+    chain_eval(x, T, model, r, jac, dT, True, chain_workspace(n, nt, P))
+    nx = x.size
+    D = np.empty((1, nx, 10))
+    for a in range(nx):
+        for j in range(9):
+            D[0, a, j] = dT[a, j]
+        D[0, a, 9] = r[a]
+    out = np.empty((1, nx, 10))
+    J = np.empty((1, nx, nx))
+    J[0] = jac
+    _sensitivities(J, D, scale, n, out)
+    XA[:, :] = out[0]
+    return max_abs_scaled(r, scale)

@@ -292,10 +292,10 @@ def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, 
                    np.ascontiguousarray(guess.hessian), c.weights, float(c.pretension),
                    float(c.twist_weight), prob.p_star, prob.R_star if has_R else np.eye(3), has_R,
                    robot.leg_length, prob.lo, prob.hi, guess.active_lower, guess.active_upper,
-                   prob.tol, max_iter, nu, out)
+                   prob.tol, max_iter, nu, out, float(eq.residual_norm))
     if status != CONVERGED:
         return None
-    sol = robot.state_solution(x, Tn, J, D, r)
+    sol = robot.state_solution(x, Tn, J, D, r, residual_norm=float(out[1]))
     return _Run(Tn, sol, guess.hessian, nu, iterations=int(out[0]), twist=float(out[2]),
                 converged=True)
 
@@ -321,7 +321,9 @@ def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_it
         return None
     x, B = eq.state.copy(), guess.hessian
     X, dxr = robot.state_sensitivity(eq.jacobian, eq.tension_jacobian), np.zeros(robot.nx)
-    res_norm, lin = 0.0, None
+    res_norm = float(eq.residual_norm)
+    lin = robot.state_solution(x, T, eq.jacobian, eq.tension_jacobian, np.zeros(robot.nx),
+                               residual_norm=res_norm)
     for it in range(max_iter + 1):
         # X = dx/dT, dxr = -J^-1 r: the Newton correction of the equilibrium
         # e0: the error at the current state (position, L x angle), e: after the Newton correction
@@ -341,7 +343,7 @@ def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_it
         size = np.max(np.abs(step))
         err = float(np.sqrt(e0 @ e0)) * L
         gain = -(grad @ step + 0.5 * step @ B @ step)
-        if lin is not None and res_norm <= robot.tol and err <= prob.tol and (
+        if res_norm <= robot.tol and err <= prob.tol and (
                 size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(T, twist), 1.0)):
             return _Run(T, lin, B, nu, iterations=it, twist=twist, twist_grad=twist_grad,
                         converged=True)

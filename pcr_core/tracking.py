@@ -94,10 +94,12 @@ def _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
 
 @njit(cache=True)
 def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R, L, lo, hi,
-          act_lo, act_hi, p_tol, max_iter, nu, out):
-    """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D (in place:
-    on CONVERGED they hold the answer, r its residual). ``out`` (4,) receives the iterations, the
-    residual norm, the twist psi (rad) and its row index; returns CONVERGED or FALLBACK."""
+          act_lo, act_hi, p_tol, max_iter, nu, out, res_norm0):
+    """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D and residual
+    norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its residual; the residual
+    of the start is taken as zero). An unchanged target converges at iteration 0 with the start
+    returned bit for bit. ``out`` (4,) receives the iterations, the residual norm and the twist psi
+    (rad); returns CONVERGED or FALLBACK."""
     nx = x.size
     n = model[9].shape[0]
     nt, P = model[10].shape[0], model[4].size + 1
@@ -111,7 +113,7 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
     g, d = np.empty(9), np.empty(9)
     K, rhs, piv = np.empty((9 + m, 9 + m)), np.empty(9 + m), np.empty(9 + m, np.int64)
     Rp, Rr, rot = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
-    res_norm = 0.0
+    res_norm = res_norm0
     for a in range(nx):
         r[a] = 0.0
     for it in range(max_iter + 1):
@@ -162,7 +164,7 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
             err2 += e0[c] * e0[c]
         err = np.sqrt(err2) * L
         out[0], out[1], out[2] = it, res_norm, twist
-        if it > 0 and res_norm <= tol and err <= p_tol and (
+        if res_norm <= tol and err <= p_tol and (
                 size <= 1e-7 * hi[0] or gain <= 1e-10 * max(cost, 1.0)):
             return CONVERGED
         if it == max_iter:

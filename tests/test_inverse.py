@@ -343,3 +343,14 @@ def test_workspace_cli_orientation_writes_tilt_range(tmp_path, capsys):
     assert any(r["max_deg"] > 0.5 for r in rows)              # below the rest height it tilts
     assert json.loads((out / "tilt_range.json").read_text()) == rows
     assert (out / "tilt_range.png").stat().st_size > 1000
+
+
+def test_repeated_tracking_target_returns_the_same_tensions(robot, samples):
+    """A tracking query for an unchanged target converges at once and returns the previous
+    tensions bit for bit (a controller re-sending its setpoint gets a constant command)."""
+    _, targets = samples
+    prev = robot.inverse(targets[2])
+    prev = robot.inverse(targets[2] + np.array([3e-4, 0.0, 0.0]), guess=prev)
+    again = robot.inverse(prev.target, guess=prev)
+    assert again.reachable and again.iterations == 0
+    assert np.array_equal(again.tensions, prev.tensions)
