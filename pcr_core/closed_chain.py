@@ -31,6 +31,7 @@ from pcr_core.block_solve import block_factor, block_solve, block_workspace
 from pcr_core.rod import (PARALLEL_MIN_RODS, Material, RodModel, rod_equations_into, rod_outputs,
                           rod_workspace, tendon_offsets)
 from pcr_core.strain_basis import StrainBasis
+from pcr_core.tensions import N_LEGS, N_TENSIONS, TENSION_NAMES
 
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
 BATCH_CHUNK = 512
@@ -117,8 +118,8 @@ class BatchEquilibrium:
 class ParallelRobot:
     """The three-leg tendon-driven parallel continuum robot (GVS legs, rigid platform)."""
 
-    n_legs = 3
-    n_tensions = 9
+    n_legs = N_LEGS
+    n_tensions = N_TENSIONS
 
     def __init__(self, config: RobotConfig | None = None, tol: float = 1e-10, max_iter: int = 50):
         self.config = config if config is not None else RobotConfig()
@@ -197,7 +198,7 @@ class ParallelRobot:
                 "unknowns": self.nx, "quadrature_points": int(self.config.n_gauss),
                 "rest_position_m": self.rest_position.tolist(),
             },
-            "tension_order": [f"leg{i}_t{k}" for i in range(3) for k in range(3)],
+            "tension_order": list(TENSION_NAMES),
         }
 
     def __getstate__(self):

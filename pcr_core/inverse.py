@@ -36,6 +36,7 @@ import quadprog
 
 from pcr_core.errors import PCRInputError
 from pcr_core.lie import rotation_from_orientation, so3_exp, so3_log
+from pcr_core.tensions import N_TENSIONS, PRETENSION_N
 
 
 @dataclass
@@ -50,12 +51,12 @@ class EffortCost:
     few percent more effort.
     """
 
-    pretension: float = 0.5                    # N
-    weights: np.ndarray = field(default_factory=lambda: np.ones(9))
+    pretension: float = PRETENSION_N           # N
+    weights: np.ndarray = field(default_factory=lambda: np.ones(N_TENSIONS))
     twist_weight: float = 1e5                  # N^2 / rad^2
 
     def __post_init__(self):
-        self.weights = np.broadcast_to(np.asarray(self.weights, dtype=float), (9,)).copy()
+        self.weights = np.broadcast_to(np.asarray(self.weights, dtype=float), (N_TENSIONS,)).copy()
         if not np.isfinite(self.pretension) or self.pretension < 0:
             raise PCRInputError("pretension must be a finite number >= 0 N")
         if not np.all(np.isfinite(self.weights)) or np.any(self.weights <= 0):
