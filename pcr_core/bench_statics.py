@@ -279,9 +279,9 @@ def bisshopp_drucker_errors(orders=range(7), stiffen: float = 1e6) -> list:
     for o in orders:
         rod = Rod(orders=_orders_all(o))
         m = rod.model
-        m.sigma = m.sigma.copy()
-        m.sigma[3:, 3:] *= stiffen
-        m.K = np.einsum("pna,ab,pbm->nm", m.phiW, m.sigma, m.phi)
+        sigma = m.sigma.copy()
+        sigma[3:, 3:] *= stiffen
+        m.set_section_stiffness(sigma)
         EI, L = m.sigma[0, 0], m.length
         row = {"order": int(o), "n_gauss": int(m.n_gauss)}
         for alpha, (ref_d, ref_s) in BISSHOPP_DRUCKER.items():

@@ -362,13 +362,19 @@ class RodModel:
         L = self.length
         self.phi = np.ascontiguousarray(basis.evaluate(self.X))               # (P, 6, n)
         self.h, self.phi1, self.phi2 = _zanna_grid(basis, self.X, L)
-        self.sigma = material.sigma()
         self.phiW = np.ascontiguousarray(L * self.W[:, None, None] * np.swapaxes(self.phi, 1, 2))
-        self.K = np.einsum("pna,ab,pbm->nm", self.phiW, self.sigma, self.phi)
+        self.set_section_stiffness(material.sigma())
         # lumped weight: section k carries the points beyond it and half of its own
         idx = np.arange(self.X.size)
         self.distal = (idx[None, :] > idx[:, None]) + 0.5 * np.eye(self.X.size)
         self.set_gravity(gravity)
+
+    def set_section_stiffness(self, sigma) -> None:
+        """Section stiffness ``sigma`` (6, 6) (N m^2 for the moment block, N for the force block,
+        body frame, moment rows first) and the generalised stiffness it implies,
+        ``K = L sum_k W_k Phi_k^T sigma Phi_k`` (n, n)."""
+        self.sigma = np.array(sigma, dtype=float).reshape(6, 6)
+        self.K = np.einsum("pna,ab,pbm->nm", self.phiW, self.sigma, self.phi)
 
     def set_gravity(self, gravity) -> None:
         """World gravity (3,) m/s^2 -> weight lumped at the quadrature points (P, 3) N."""

@@ -33,13 +33,13 @@ def all_modes(order: int) -> dict:
 def stiffen_axial(rod: Rod, factor: float = 1e6) -> Rod:
     """Make G A and E A ``factor`` times larger (inextensible, unshearable limit).
 
-    Rod has no option for this, so the section stiffness of the discretised model is scaled and the
-    generalised stiffness recomputed exactly as RodModel does (K = L sum_k W_k Phi_k^T Sigma Phi_k).
+    The section stiffness of the discretised model is scaled; ``RodModel.set_section_stiffness``
+    recomputes the generalised stiffness (K = L sum_k W_k Phi_k^T Sigma Phi_k).
     """
     m = rod.model
-    m.sigma = m.sigma.copy()
-    m.sigma[3:, 3:] *= factor
-    m.K = np.einsum("pna,ab,pbm->nm", m.phiW, m.sigma, m.phi)
+    sigma = m.sigma.copy()
+    sigma[3:, 3:] *= factor
+    m.set_section_stiffness(sigma)
     return rod
 
 
