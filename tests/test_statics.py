@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pcr_core import ConvergenceError, ParallelRobot, PCRInputError, RobotConfig
+from pcr_core.tensions import random_tensions
 
 PRESETS = ("paper", "accurate")
 
@@ -31,11 +32,6 @@ def axial_stiffness(robot) -> float:
 
 def assert_no_rotation(eq, atol=1e-12):
     np.testing.assert_allclose(eq.rotation, np.eye(3), atol=atol)
-
-
-def random_tensions(robot, n, seed):
-    lo, hi = robot.tension_bounds
-    return np.random.default_rng(seed).uniform(lo, hi, size=(n, 9))
 
 
 # ------------------------------------------------------------------------- symmetric closed forms
