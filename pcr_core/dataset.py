@@ -22,7 +22,6 @@ same command reuses every chunk listed in the manifest whose checksum matches.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
 import os
 import time
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from pcr_core.dataset_file import (ARRAY_NAMES, DATASET_FORMAT, DATASET_FORMAT_V
                                    chunk_filename, chunk_ranges, dataset_fingerprint, load_arrays,
                                    load_dataset)
 from pcr_core.errors import PCRInputError
+from pcr_core.executors import open_executor, results_as_completed
 from pcr_core.io import code_version, file_sha256, read_json, read_npz, write_json, write_npz
 from pcr_core.tensions import N_TENSIONS, uniform_tensions
 
@@ -146,84 +146,6 @@ class GenerationSummary:
         return d
 
 
-# ------------------------------------------------------------------------------------ executors
-def _limit_threads_env():
-    """Environment for worker processes: one BLAS/OpenMP thread each (the pool gives parallelism)."""
-    keys = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {k: os.environ.get(k) for k in keys}
-    for k in keys:
-        os.environ.setdefault(k, "1")
-    return saved
-
-
-def _restore_env(saved):
-    for k, v in saved.items():
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
-
-
-class _InlineExecutor(cf.Executor):
-    """Runs tasks in the calling process (workers=1): no pickling, same results."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        fut = cf.Future()
-        try:
-            fut.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # noqa: BLE001 - delivered through the future
-            fut.set_exception(exc)
-        return fut
-
-
-def _results_as_completed(executor, tasks):
-    """Yield task results as they finish; inline: one task at a time (each saved before the next)."""
-    if isinstance(executor, _InlineExecutor):
-        for fn, args in tasks:
-            yield fn(*args)
-        return
-    futures = [executor.submit(fn, *args) for fn, args in tasks]
-    for fut in cf.as_completed(futures):
-        yield fut.result()
-
-
-def open_executor(workers=None, scheduler=None):
-    """-> (executor, close(), description, n_workers). ``scheduler``: Dask distributed address."""
-    if scheduler:
-        try:
-            from dask.distributed import Client
-        except ImportError as exc:  # pragma: no cover
-            raise PCRInputError(f"--scheduler needs dask[distributed]: {exc}") from None
-        try:
-            client = Client(scheduler, timeout=30)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise PCRInputError(f"cannot connect to Dask scheduler {scheduler!r}: {exc}") from None
-        executor = client.get_executor(pure=False)
-        n = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
-
-        def close():
-            executor.shutdown(wait=True)
-            client.close()
-
-        return executor, close, f"dask:{scheduler}", n or None
-    n = int(workers) if workers else (os.cpu_count() or 1)
-    if n < 1:
-        raise PCRInputError(f"--workers must be >= 1, got {workers}")
-    if n == 1:
-        ex = _InlineExecutor()
-        return ex, lambda: None, "inline", 1
-    import multiprocessing
-
-    saved = _limit_threads_env()
-    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
-
-    def close():
-        ex.shutdown(wait=True, cancel_futures=True)
-        _restore_env(saved)
-
-    return ex, close, "process_pool", n
-
-
 # ------------------------------------------------------------------------------------- generate
 #: The manifest is rewritten at most this often (s) while chunks finish, and always at the end; a
 #: chunk file written after the last rewrite is adopted on resume once verified (``_adopt_orphans``).
@@ -318,7 +240,7 @@ def _compute_chunks(out, manifest, tasks, n, workers, scheduler, progress):
     try:
         n_bad = sum(c["n"] - c["n_converged"] for c in manifest["chunks"].values())
         last_write = time.perf_counter()
-        for res in _results_as_completed(executor, tasks):
+        for res in results_as_completed(executor, tasks):
             i = res["index"]
             arrays = res["arrays"]
             digest = write_npz(out / chunk_filename(i), arrays)

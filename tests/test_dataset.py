@@ -140,8 +140,11 @@ def test_nonconverged_samples_are_kept_flagged_and_counted(tmp_path):
 
 
 def test_killed_cli_run_resumes_without_redoing_finished_chunks(tmp_path):
+    """The run is killed once its manifest (rewritten every MANIFEST_INTERVAL_S = 1 s) lists 5
+    chunks; it must last several such intervals (about 8 s of solves for 30 000 samples)."""
     out = tmp_path / "big"
-    cmd = [sys.executable, "-m", "pcr_core.cli.main", "generate", "--n", "3000", "--chunk-size", "10",
+    n_chunks = 3000
+    cmd = [sys.executable, "-m", "pcr_core.cli.main", "generate", "--n", str(10 * n_chunks), "--chunk-size", "10",
            "--seed", "3", "--workers", "1", "--out", str(out), "--no-progress"]
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -162,21 +165,21 @@ def test_killed_cli_run_resumes_without_redoing_finished_chunks(tmp_path):
     finally:
         proc.wait(30)
     man = json.loads((out / "manifest.json").read_text())
-    assert not man["complete"] and 5 <= len(man["chunks"]) < 300
+    assert not man["complete"] and 5 <= len(man["chunks"]) < n_chunks
     finished = set(man["chunks"])
     res = subprocess.run(cmd + ["--json"], env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
     assert summary["chunks_reused"] >= len(finished)
-    assert summary["chunks_computed"] + summary["chunks_reused"] == 300
+    assert summary["chunks_computed"] + summary["chunks_reused"] == n_chunks
     ds = load_dataset(out)
-    assert ds.n == 3000
+    assert ds.n == 10 * n_chunks
     # identical to what an uninterrupted run produces (checked on a subset of chunks)
     robot = ParallelRobot.from_preset("accurate")
     from pcr_core.dataset import solve_chunk
 
     lo, hi = robot.tension_bounds
-    for i in (0, 4, 299):
+    for i in (0, 4, n_chunks - 1):
         fresh = solve_chunk(robot, i, 10, 3, lo, hi)["arrays"]
         for k in ARRAY_NAMES:
             np.testing.assert_array_equal(fresh[k], ds.arrays[k][10 * i:10 * i + 10])
