@@ -127,7 +127,7 @@ def rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws):
             omega[3 + i] = (0.5 * hk * (xi1[3 + i] + xi2[3 + i])
                             + c2 * (xi1[3 + i1] * xi2[i2] - xi1[3 + i2] * xi2[i1]
                                     + xi1[i1] * xi2[3 + i2] - xi1[i2] * xi2[3 + i1]))
-        exp_tangent_into(omega, E, T, work)
+        exp_tangent_into(omega, E, T, work, jacobian)
         mm_into(g[k], E, g[k + 1])
         if not jacobian:
             continue
@@ -370,11 +370,16 @@ class RodModel:
         self.set_gravity(gravity)
 
     def set_section_stiffness(self, sigma) -> None:
-        """Section stiffness ``sigma`` (6, 6) (N m^2 for the moment block, N for the force block,
-        body frame, moment rows first) and the generalised stiffness it implies,
-        ``K = L sum_k W_k Phi_k^T sigma Phi_k`` (n, n)."""
-        self.sigma = np.array(sigma, dtype=float).reshape(6, 6)
+        """Section stiffness Sigma (6, 6) (for xi = [kappa; nu]) and the generalised stiffness
+        K = L sum_k W_k Phi_k^T Sigma Phi_k it gives."""
+        self.sigma = np.array(sigma, dtype=float)
         self.K = np.einsum("pna,ab,pbm->nm", self.phiW, self.sigma, self.phi)
+
+    def scale_section(self, bending=1.0, torsion=1.0, shear=1.0, axial=1.0) -> None:
+        """Multiply the section stiffnesses (EI, G Ix, G A, E A) by the given factors, e.g.
+        ``shear=axial=1e6`` for the inextensible, unshearable (Kirchhoff) limit."""
+        f = np.array([bending, bending, torsion, shear, shear, axial], dtype=float)
+        self.set_section_stiffness(self.sigma * np.sqrt(np.outer(f, f)))
 
     def set_gravity(self, gravity) -> None:
         """World gravity (3,) m/s^2 -> weight lumped at the quadrature points (P, 3) N."""

@@ -31,15 +31,8 @@ def all_modes(order: int) -> dict:
 
 
 def stiffen_axial(rod: Rod, factor: float = 1e6) -> Rod:
-    """Make G A and E A ``factor`` times larger (inextensible, unshearable limit).
-
-    The section stiffness of the discretised model is scaled; ``RodModel.set_section_stiffness``
-    recomputes the generalised stiffness (K = L sum_k W_k Phi_k^T Sigma Phi_k).
-    """
-    m = rod.model
-    sigma = m.sigma.copy()
-    sigma[3:, 3:] *= factor
-    m.set_section_stiffness(sigma)
+    """Make G A and E A ``factor`` times larger (inextensible, unshearable limit)."""
+    rod.model.scale_section(shear=factor, axial=factor)
     return rod
 
 
