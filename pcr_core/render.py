@@ -27,11 +27,11 @@ def _transported_frames(points: np.ndarray, R0: np.ndarray) -> np.ndarray:
 
 def plot_robot(robot, eq, path, title: str = "", n_points: int = 40) -> Path:
     """PNG of ``robot`` at equilibrium ``eq`` (3-D view + top view), lengths in mm."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from pcr_core.figures import pyplot, save_figure
+
+    plt = pyplot()
 
     legs = robot.backbones(eq, n_points=n_points) * 1e3                       # (3, n, 3) mm
     offsets = np.asarray(robot.rod.offsets) * 1e3                             # (3 tendons, 3) body
@@ -75,9 +75,4 @@ def plot_robot(robot, eq, path, title: str = "", n_points: int = 40) -> Path:
     top.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path, dpi=110)

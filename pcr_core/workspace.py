@@ -202,9 +202,9 @@ def load_default_workspace(robot) -> ReachableWorkspace | None:
 
 def plot_workspace(ws: ReachableWorkspace, path, n_slices: int = 3) -> Path:
     """3-D view of the hull and x-y slices at several heights (PNG)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from pcr_core.figures import pyplot, save_figure
+
+    plt = pyplot()
 
     mm = 1e3
     P = ws.points * mm
@@ -226,12 +226,7 @@ def plot_workspace(ws: ReachableWorkspace, path, n_slices: int = 3) -> Path:
         a.set_aspect("equal")
         a.set_title(f"slice z = {z * mm:.2f} mm")
         a.set_xlabel("x [mm]"), a.set_ylabel("y [mm]")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 # ---------------------------------------------------------------------- orientation workspace
@@ -319,9 +314,9 @@ def default_tilt_positions(robot, ws=None) -> np.ndarray:
 
 def plot_tilt_range(rows: list, path) -> Path:
     """Reachable tilt intervals about x and y per position (PNG)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from pcr_core.figures import pyplot, save_figure
+
+    plt = pyplot()
 
     labels = sorted({tuple(r["position_m"]) for r in rows}, key=lambda p: (p[2], p[0], p[1]))
     fig, ax = plt.subplots(figsize=(7, 1.0 + 0.8 * len(labels)))
@@ -340,9 +335,4 @@ def plot_tilt_range(rows: list, path) -> Path:
     ax.set_xlabel("reachable platform tilt [deg]")
     ax.set_title("reachable tilt range (physics inverse, tension bounds)")
     ax.legend(loc="best")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)

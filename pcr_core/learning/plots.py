@@ -6,28 +6,12 @@ from pathlib import Path
 import numpy as np
 
 from pcr_core.bench.common import PAPER
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(plt, fig, path) -> Path:
-    """Lay out, write the PNG and free the figure."""
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+from pcr_core.figures import pyplot, save_figure
 
 
 def loss_curves(history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"], PAPER["val_mse_n2"])) -> Path:
     """Training and validation MSE (N^2) vs epoch, best epoch marked (the paper's Fig. 5)."""
-    plt = _plt()
+    plt = pyplot()
     tr = np.asarray(history["train_mse_n2"])
     va = np.asarray(history["val_mse_n2"])
     ep = np.arange(1, tr.size + 1)
@@ -46,12 +30,12 @@ def loss_curves(history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"]
     ax.set_title("Training of the inverse ANN (3-40-30-20-9-9)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    return _save(plt, fig, path)
+    return save_figure(fig, path)
 
 
 def predicted_vs_simulated(targets: np.ndarray, achieved: np.ndarray, path, title: str) -> Path:
     """Target vs re-simulated platform position per axis, with y = x (the paper's Fig. 6)."""
-    plt = _plt()
+    plt = pyplot()
     t = np.asarray(targets) * 1e3
     a = np.asarray(achieved) * 1e3
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), dpi=100)
@@ -67,12 +51,12 @@ def predicted_vs_simulated(targets: np.ndarray, achieved: np.ndarray, path, titl
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left")
     fig.suptitle(title)
-    return _save(plt, fig, path)
+    return save_figure(fig, path)
 
 
 def tensions_pred_vs_true(pred: np.ndarray, true: np.ndarray, path, title: str) -> Path:
     """Predicted vs generating tension, all nine tendons pooled (shows the ill-posedness)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 5), dpi=100)
     ax.scatter(np.asarray(true).ravel(), np.asarray(pred).ravel(), s=3, alpha=0.3)
     lo = float(min(np.min(true), np.min(pred)))
@@ -84,12 +68,12 @@ def tensions_pred_vs_true(pred: np.ndarray, true: np.ndarray, path, title: str) 
     ax.set_ylabel("ANN tension (N)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left")
-    return _save(plt, fig, path)
+    return save_figure(fig, path)
 
 
 def workspace_3d(positions: np.ndarray, converged: np.ndarray, path) -> Path:
     """Sampled platform positions in 3-D (the paper's Fig. 3), mm; non-converged in red."""
-    plt = _plt()
+    plt = pyplot()
     p = np.asarray(positions) * 1e3
     c = np.asarray(converged, bool)
     fig = plt.figure(figsize=(7.5, 6.5), dpi=100)
@@ -103,12 +87,12 @@ def workspace_3d(positions: np.ndarray, converged: np.ndarray, path) -> Path:
     ax.set_zlabel("z (mm)", labelpad=10)
     ax.set_title(f"Workspace sampled by random tensions ({int(c.sum())} samples)")
     fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.12, label="z (mm)")
-    return _save(plt, fig, path)
+    return save_figure(fig, path)
 
 
 def error_histogram(errors_mm: dict, path) -> Path:
     """Histogram of position errors after re-simulation (mm), one series per target set."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=100)
     for name, e in errors_mm.items():
         ax.hist(np.asarray(e), bins=40, alpha=0.55, label=f"{name} (median {np.median(e):.3g} mm)")
@@ -117,7 +101,7 @@ def error_histogram(errors_mm: dict, path) -> Path:
     ax.set_title("Position error of the ANN tensions")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    return _save(plt, fig, path)
+    return save_figure(fig, path)
 
 
 def evaluation_plots(report: dict, arrays: dict, out_dir) -> dict:
