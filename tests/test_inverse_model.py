@@ -22,7 +22,7 @@ def model():
 @pytest.fixture(scope="module")
 def targets(model):
     """Targets spread over the training workspace (the training-split positions of the hull box)."""
-    ws = model.workspace
+    ws = model.domain
     rng = np.random.default_rng(11)
     centre = 0.5 * (ws.lo + ws.hi)
     x = centre + 0.5 * (ws.hi - ws.lo) * (rng.random((4000, 3)) - 0.5)
@@ -68,7 +68,7 @@ def test_numpy_inference_equals_the_torch_network(model, targets):
 
 def test_outputs_are_clipped_to_the_tension_bounds(model):
     lo, hi = model.tension_bounds
-    ws = model.workspace
+    ws = model.domain
     # probe the whole hull box, extrapolation included, to reach the clip
     g = np.stack(np.meshgrid(*[np.linspace(a - 0.01, b + 0.01, 25) for a, b in zip(ws.lo, ws.hi)]), -1)
     x = g.reshape(-1, 3)
@@ -82,7 +82,7 @@ def test_outputs_are_clipped_to_the_tension_bounds(model):
 
 
 def test_targets_outside_the_training_workspace_are_refused_or_flagged(model):
-    ws = model.workspace
+    ws = model.domain
     centre = 0.5 * (ws.lo + ws.hi)
     far = centre + np.array([0.0, 0.0, 0.02])  # 2 cm above the workspace
     assert model.in_workspace(centre) is True and model.in_workspace(far) is False
@@ -184,7 +184,7 @@ def test_corrupt_truncated_or_foreign_model_files_raise_pcr_input_error(tmp_path
 
 
 def test_views_read_only_and_float32_targets_take_the_same_answer(model):
-    c = 0.5 * (model.workspace.lo + model.workspace.hi)
+    c = 0.5 * (model.domain.lo + model.domain.hi)
     ref = model.predict(c.copy())
     strided = np.column_stack([c, np.ones(3), np.ones(3)])[:, 0]  # non-contiguous view
     ro = c.copy()
@@ -193,3 +193,13 @@ def test_views_read_only_and_float32_targets_take_the_same_answer(model):
         np.testing.assert_allclose(model.predict(x), ref, rtol=0, atol=1e-12)
     c32 = c.astype(np.float32)  # a (slightly) different target
     np.testing.assert_allclose(model.predict(c32), model.predict(c32.astype(np.float64)), rtol=0, atol=1e-12)
+
+
+def test_deprecated_workspace_names_are_the_new_objects(model):
+    """Until every branch uses the new vocabulary the old names stay aliases, not copies."""
+    import pcr_core.learning.workspace as training
+    import pcr_core.workspace as reachable
+
+    assert model.workspace is model.domain and isinstance(model.domain, training.TrainingDomain)
+    assert training.Workspace is training.TrainingDomain
+    assert reachable.Workspace is reachable.ReachableWorkspace

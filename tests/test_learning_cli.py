@@ -94,7 +94,7 @@ def test_train_other_architecture_by_flag(capsys, tmp_path):
 
 def test_inverse_command(capsys):
     model = InverseModel.load()
-    c = 0.5 * (model.workspace.lo + model.workspace.hi)
+    c = 0.5 * (model.domain.lo + model.domain.hi)
     target = ",".join(f"{v:.6f}" for v in c)
     assert main(["inverse", "--target", target, "--json", "--check"]) == 0
     out = _json(capsys)
@@ -113,7 +113,7 @@ def test_inverse_command(capsys):
 
 def test_inverse_physics_modes(capsys):
     model = InverseModel.load()
-    c = 0.5 * (model.workspace.lo + model.workspace.hi)
+    c = 0.5 * (model.domain.lo + model.domain.hi)
     target = ",".join(f"{v:.6f}" for v in c)
     for mode in ("physics", "ann+refine"):
         assert main(["inverse", "--target", target, "--mode", mode, "--json"]) == 0
