@@ -35,10 +35,13 @@ def kernels_fingerprint() -> str:
 
 
 def stamp_path() -> Path:
-    """Where ``pcr warmup`` notes the fingerprint it compiled (beside numba's cache when writable)."""
+    """Where ``pcr warmup`` notes the fingerprint it compiled (beside numba's cache when writable;
+    env PCR_WARMUP_STAMP overrides)."""
     import os
     import tempfile
 
+    if os.environ.get("PCR_WARMUP_STAMP"):
+        return Path(os.environ["PCR_WARMUP_STAMP"])
     cache = PACKAGE_DIR / "__pycache__"
     if os.access(cache if cache.exists() else PACKAGE_DIR, os.W_OK):
         return cache / "pcr_warmup.stamp"

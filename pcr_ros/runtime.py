@@ -8,6 +8,7 @@ rclpy shut down) always completes, whatever ``ros2 launch`` sends on Ctrl-C.
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from typing import Callable, Sequence
@@ -45,6 +46,15 @@ def install_signal_handlers() -> None:
 def _ignore_signals() -> None:
     global _stopping
     _stopping = True
+
+
+def _print_help(text: str) -> int:
+    """``<node> --help``; a reader that went away (``| head``) ends it quietly."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0
 
 
 def wants_help(argv: Sequence[str]) -> bool:
@@ -85,8 +95,7 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
 
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print(help_text(title, specs))
-        return 0
+        return _print_help(help_text(title, specs))
     nodes = []
     rc = 0
     in_main = _in_main_thread()
@@ -96,6 +105,12 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
 
     initialised = False
     try:
+        # compile the numba kernels now if the sources changed since the last compile, with a log
+        # line, before rclpy takes over the signals (Ctrl-C works meanwhile); no-op when warm
+        from pcr_core.warmup import ensure_compiled
+
+        ensure_compiled(lambda msg: print(f"{title.split(':')[0] or 'pcr_ros'}: {msg}", file=sys.stderr,
+                                          flush=True))
         import rclpy
         from rclpy.executors import ExternalShutdownException
 

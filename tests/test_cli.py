@@ -291,3 +291,38 @@ def test_readme_regeneration_command_reproduces_the_shipped_models_dataset(tmp_p
     assert proc.returncode == 0, proc.stderr
     how = check_training_dataset(model, load_dataset(tmp_path / "data"))
     assert how.startswith(("fingerprint", "content")), how
+
+
+def test_node_compiles_first_with_a_log_line_and_honours_ctrl_c(tmp_path):
+    """A node whose kernels are stale says so before anything else and compiles before ROS starts;
+    Ctrl-C during the compile ends it at once, cleanly (no RCLError traceback)."""
+    import signal
+
+    pytest.importorskip("rclpy")
+    from pcr_ros.harness import executable
+
+    env = dict(os.environ, PCR_WARMUP_STAMP=str(tmp_path / "stale.stamp"), ROS_DOMAIN_ID="231")
+    proc = subprocess.Popen([str(executable("simulator_node"))], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    first = proc.stdout.readline()
+    assert "compiling the numba kernels" in first, first
+    proc.send_signal(signal.SIGINT)
+    rest = proc.communicate(timeout=60)[0]
+    assert "Traceback" not in rest and "RCLError" not in rest, rest
+    assert proc.returncode in (0, -signal.SIGINT, 130), (proc.returncode, rest)
+    assert "ready" not in rest
+
+
+@pytest.mark.parametrize("exe", ["inverse_node", "trajectory_node"])
+def test_node_help_into_a_closed_pipe_ends_quietly(exe):
+    pytest.importorskip("rclpy")
+    from pcr_ros.harness import executable
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run([str(executable(exe)), "--help"], stdout=write_end, stderr=subprocess.PIPE,
+                              text=True, timeout=120, cwd=ROOT)
+    finally:
+        os.close(write_end)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
