@@ -106,10 +106,12 @@ def read_bag(path) -> dict[str, list[tuple[int, object]]]:
 
 @dataclass
 class RunSamples:
-    """A tracking run: time (N,) s from the first sample, target (N, 3) m and measured (N, 3) m."""
+    """A tracking run: time (N,) s from the first sample, target (N, 3) m and measured (N, 3) m;
+    optionally ``model_error`` (N,) m, the error against each measurement's own (stamp-paired) setpoint."""
     time: np.ndarray
     target: np.ndarray
     measured: np.ndarray
+    model_error: np.ndarray | None = None
 
     @property
     def error(self) -> np.ndarray:
@@ -146,11 +148,22 @@ def samples_from_bag(path) -> RunSamples:
 
 
 def samples_from_csv(path) -> RunSamples:
-    """Samples of the trajectory node's ``output_csv`` (time_s, cycle, target_*_m, measured_*_m, error_m)."""
+    """Samples of the trajectory node's ``output_csv`` (columns by name: time_s, target_{x,y,z}_m,
+    measured_{x,y,z}_m, optionally model_error_m)."""
+    path = Path(path)
+    with path.open() as f:
+        header = f.readline().strip().split(",")
+    need = ["time_s"] + [f"{w}_{c}_m" for w in ("target", "measured") for c in "xyz"]
+    if not set(need) <= set(header):
+        raise ValueError(f"{path}: not a tracking CSV (needs columns {', '.join(need)})")
     a = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    if a.shape[1] != 9 or not len(a):
-        raise ValueError(f"{path}: not a tracking CSV (9 columns time_s ... error_m with samples)")
-    return RunSamples(a[:, 0] - a[0, 0], a[:, 2:5], a[:, 5:8])
+    if not len(a) or a.shape[1] != len(header):
+        raise ValueError(f"{path}: no samples")
+    col = {name: i for i, name in enumerate(header)}
+    pick = lambda *names: a[:, [col[n] for n in names]]  # noqa: E731
+    model = a[:, col["model_error_m"]] if "model_error_m" in col else None
+    return RunSamples(a[:, 0] - a[0, 0], pick("target_x_m", "target_y_m", "target_z_m"),
+                      pick("measured_x_m", "measured_y_m", "measured_z_m"), model)
 
 
 def load_run(path) -> RunSamples:
@@ -189,7 +202,10 @@ def plot_run(run: RunSamples, file, title: str = "") -> Path:
     a.set(xlabel="time [s]", ylabel="z [mm]", title="height over time")
     a.legend(loc="upper right", fontsize=8)
     a = ax[1, 0]
-    a.plot(t, norm, "C3", lw=1)
+    a.plot(t, norm, "C3", lw=1, label="vs latest setpoint")
+    if run.model_error is not None and np.isfinite(run.model_error).any():
+        a.plot(t, run.model_error * 1e3, "C2", lw=1, label="vs its own setpoint (stamp-paired)")
+        a.legend(loc="upper right", fontsize=8)
     a.set(xlabel="time [s]", ylabel="|error| [mm]", title=f"tracking error: RMS {rms:.3f} mm, max {norm.max():.3f} mm")
     a = ax[1, 1]
     for i, axis in enumerate("xyz"):

@@ -73,31 +73,10 @@ class TrackingLog:
         return p
 
     def write_plot(self, file, title: str = "") -> Path:
-        import matplotlib
+        """The tracking figure (top view, z, error, per-axis error: pcr_ros.recording.plot_run)."""
+        from pcr_ros.recording import RunSamples, plot_run
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        p = Path(file)
-        p.parent.mkdir(parents=True, exist_ok=True)
         a = self.array
-        s = self.summary()
-        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.8))
-        ax1.plot(a[:, 2] * 1e3, a[:, 3] * 1e3, "k--", lw=1, label="target")
-        ax1.plot(a[:, 5] * 1e3, a[:, 6] * 1e3, "C0", lw=1, label="achieved (simulated)")
-        ax1.set(xlabel="x [mm]", ylabel="y [mm]", title="platform path (base frame, top view)")
-        ax1.axis("equal")
-        ax1.legend(loc="upper right", fontsize=8)
-        ax2.plot(a[:, 0], a[:, 8] * 1e3, "C3", lw=1, label="vs latest setpoint")
-        if s["paired"]:
-            ax2.plot(a[:, 0], a[:, 9] * 1e3, "C2", lw=1, label="vs its own setpoint (stamp-paired)")
-        ax2.legend(loc="upper right", fontsize=8)
-        head = f"RMS {s['rms_m'] * 1e3:.3f} mm, max {s['max_m'] * 1e3:.3f} mm" if s["samples"] else "no samples"
-        ax2.set(xlabel="time [s]", ylabel="tracking error [mm]", title=head)
-        ax2.grid(alpha=0.3)
-        if title:
-            fig.suptitle(title)
-        fig.tight_layout()
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        return p
+        paired = a[:, COLUMNS.index("model_error_m")]
+        return plot_run(RunSamples(a[:, 0] - a[0, 0], a[:, 2:5], a[:, 5:8],
+                                   paired if np.isfinite(paired).any() else None), file, title)

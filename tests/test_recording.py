@@ -174,3 +174,22 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     run = load_run(bag)
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     np.testing.assert_allclose(np.linalg.norm(run.error, axis=1), rows[:, 8], atol=1e-9)
+
+
+def test_trajectory_csv_and_figure_round_trip(tmp_path):
+    """The trajectory node's CSV (TrackingLog, all its columns) is what plot-run reads back; the
+    node's own figure is the same four-view figure."""
+    from pcr_ros.tracking import TrackingLog
+
+    log = TrackingLog()
+    t = np.linspace(0, 2, 41)
+    for k, ti in enumerate(t):
+        target = np.array([0.01 * np.cos(ti), 0.01 * np.sin(ti), 0.296 + 0.001 * ti])
+        log.add(float(ti), k // 20, target, target + [1e-4, 0, -2e-4], paired=target + [5e-5, 0, 0],
+                latency_s=0.002)
+    csv = log.write_csv(tmp_path / "run.csv")
+    run = samples_from_csv(csv)
+    np.testing.assert_allclose(run.error, np.tile([1e-4, 0, -2e-4], (41, 1)), atol=1e-9)  # %.9g CSV
+    np.testing.assert_allclose(run.time, t, atol=1e-9)
+    assert run.model_error is not None
+    assert log.write_plot(tmp_path / "run.png").read_bytes()[:8] == PNG
