@@ -8,7 +8,6 @@ rclpy shut down) always completes, whatever ``ros2 launch`` sends on Ctrl-C.
 """
 from __future__ import annotations
 
-import os
 import signal
 import sys
 from typing import Callable, Sequence
