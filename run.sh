@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # pcr_ros developer entry point.
 #
-#   ./run.sh setup          create .venv (if missing) and install everything, idempotently
+#   ./run.sh setup          create .venv (if missing) and install everything (pcr_ros[ros,test,train,
+#                           cluster], then `pcr warmup`); afterwards only a stamp comparison
 #   ./run.sh demo [args]    setup, then the main job: closed-loop demo (trajectory -> inverse ->
 #                           simulator) tracking a 10 mm circle on the shipped model; prints the
-#                           tracking RMS and writes out/demo/ (plot + CSV)
+#                           tracking RMS and writes out/demo/ (plots, CSV, rosbag2 recordings)
 #   ./run.sh test [args]    setup, then the test suite (pytest; extra args go to pytest)
 #   ./run.sh pcr ...        setup, then the `pcr` CLI (e.g. ./run.sh pcr bench ros)
 #
