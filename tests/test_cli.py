@@ -209,11 +209,32 @@ def test_output_into_a_closed_pipe_ends_quietly(args):
     assert proc.returncode == (0 if args == ["--help"] else 141)  # argparse's help ignores a gone reader
 
 
-def test_json_key_style_is_one_convention(capsys):
-    assert main(["solve", "--tensions", "1,1,1,1,1,1,1,1,1", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert "tensions_n" in out and "position_m" in out
-    assert all(k == k.lower() for k in out), [k for k in out if k != k.lower()]
+def _keys(obj):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield k
+            yield from _keys(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _keys(v)
+
+
+@pytest.mark.parametrize("command", [
+    ["solve", "--tensions", "1,1,1,1,1,1,1,1,1"],
+    ["inverse", "--target", "0.001,0.002,0.297", "--mode", "physics"],
+    ["inverse", "--target", "0.001,0.002,0.297", "--check"],
+    ["workspace", "--n-directions", "20", "--n-random", "50"],
+    ["warmup"],
+])
+def test_json_key_style_is_one_convention(command, tmp_path, capsys):
+    """snake_case keys, units as lower-case suffixes (tensions_n, position_m, volume_mm3)."""
+    if command[0] == "workspace":
+        command = command + ["--out", str(tmp_path)]
+    assert main(command + ["--json"]) == 0
+    keys = set(_keys(json.loads(capsys.readouterr().out)))
+    assert keys and all(re.fullmatch(r"[a-z0-9_]+", k) for k in keys), sorted(k for k in keys if k != k.lower())
+    if command[0] in ("solve", "inverse"):
+        assert "tensions_n" in keys and "position_m" in keys
 
 
 def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
