@@ -347,3 +347,11 @@ def test_node_help_into_a_closed_pipe_ends_quietly(exe):
     finally:
         os.close(write_end)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_every_command_takes_json():
+    """The README promises `--json` on every command."""
+    parser = build_parser()
+    missing = [name for name, text in _all_help_texts() if name not in ("pcr", "bench") and "--json" not in text]
+    assert not missing, missing
+    assert parser.parse_args(["render", "--json"]).json

@@ -62,7 +62,10 @@ def cmd_render(args) -> int:
     if not eq.converged:
         raise PCRInputError(f"no equilibrium for --tensions {args.tensions} (not converged)")
     out = plot_robot(robot, eq, args.out, args.title)
-    print(f"{out}: platform at {(eq.position * 1e3).round(2).tolist()} mm")
+    if args.json:
+        print_json({"plot": str(out), "tensions_n": eq.tensions.tolist(), "position_m": eq.position.tolist()})
+    else:
+        print(f"{out}: platform at {(eq.position * 1e3).round(2).tolist()} mm")
     return 0
 
 
@@ -118,6 +121,7 @@ def register(subparsers) -> None:
     add_robot_arg(p)
     p.add_argument("--out", default="out/robot.png", help="PNG file (default out/robot.png)")
     p.add_argument("--title", default="", help="figure title")
+    p.add_argument("--json", action="store_true", help="print the file and the pose as JSON")
     p.set_defaults(func=cmd_render)
 
     p = subparsers.add_parser("describe", help="robot parameters and discretisation")
