@@ -209,11 +209,32 @@ def test_output_into_a_closed_pipe_ends_quietly(args):
     assert proc.returncode == (0 if args == ["--help"] else 141)  # argparse's help ignores a gone reader
 
 
-def test_json_key_style_is_one_convention(capsys):
-    assert main(["solve", "--tensions", "1,1,1,1,1,1,1,1,1", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert "tensions_n" in out and "position_m" in out
-    assert all(k == k.lower() for k in out), [k for k in out if k != k.lower()]
+def _keys(obj):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield k
+            yield from _keys(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _keys(v)
+
+
+@pytest.mark.parametrize("command", [
+    ["solve", "--tensions", "1,1,1,1,1,1,1,1,1"],
+    ["inverse", "--target", "0.001,0.002,0.297", "--mode", "physics"],
+    ["inverse", "--target", "0.001,0.002,0.297", "--check"],
+    ["workspace", "--n-directions", "20", "--n-random", "50"],
+    ["warmup"],
+])
+def test_json_key_style_is_one_convention(command, tmp_path, capsys):
+    """snake_case keys, units as lower-case suffixes (tensions_n, position_m, volume_mm3)."""
+    if command[0] == "workspace":
+        command = command + ["--out", str(tmp_path)]
+    assert main(command + ["--json"]) == 0
+    keys = set(_keys(json.loads(capsys.readouterr().out)))
+    assert keys and all(re.fullmatch(r"[a-z0-9_]+", k) for k in keys), sorted(k for k in keys if k != k.lower())
+    if command[0] in ("solve", "inverse"):
+        assert "tensions_n" in keys and "position_m" in keys
 
 
 def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
@@ -291,3 +312,46 @@ def test_readme_regeneration_command_reproduces_the_shipped_models_dataset(tmp_p
     assert proc.returncode == 0, proc.stderr
     how = check_training_dataset(model, load_dataset(tmp_path / "data"))
     assert how.startswith(("fingerprint", "content")), how
+
+
+def test_node_compiles_first_with_a_log_line_and_honours_ctrl_c(tmp_path):
+    """A node whose kernels are stale says so before anything else and compiles before ROS starts;
+    Ctrl-C during the compile ends it at once, cleanly (no RCLError traceback)."""
+    import signal
+
+    pytest.importorskip("rclpy")
+    from pcr_ros.harness import executable
+
+    env = dict(os.environ, PCR_WARMUP_STAMP=str(tmp_path / "stale.stamp"), ROS_DOMAIN_ID="231")
+    proc = subprocess.Popen([str(executable("simulator_node"))], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    first = proc.stdout.readline()
+    assert "compiling the numba kernels" in first, first
+    proc.send_signal(signal.SIGINT)
+    rest = proc.communicate(timeout=60)[0]
+    assert "Traceback" not in rest and "RCLError" not in rest, rest
+    assert proc.returncode in (0, -signal.SIGINT, 130), (proc.returncode, rest)
+    assert "ready" not in rest
+
+
+@pytest.mark.parametrize("exe", ["inverse_node", "trajectory_node"])
+def test_node_help_into_a_closed_pipe_ends_quietly(exe):
+    pytest.importorskip("rclpy")
+    from pcr_ros.harness import executable
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run([str(executable(exe)), "--help"], stdout=write_end, stderr=subprocess.PIPE,
+                              text=True, timeout=120, cwd=ROOT)
+    finally:
+        os.close(write_end)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_every_command_takes_json():
+    """The README promises `--json` on every command."""
+    parser = build_parser()
+    missing = [name for name, text in _all_help_texts() if name not in ("pcr", "bench") and "--json" not in text]
+    assert not missing, missing
+    assert parser.parse_args(["render", "--json"]).json
