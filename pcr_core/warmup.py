@@ -35,10 +35,13 @@ def kernels_fingerprint() -> str:
 
 
 def stamp_path() -> Path:
-    """Where ``pcr warmup`` notes the fingerprint it compiled (beside numba's cache when writable)."""
+    """Where ``pcr warmup`` notes the fingerprint it compiled (beside numba's cache when writable;
+    env PCR_WARMUP_STAMP overrides)."""
     import os
     import tempfile
 
+    if os.environ.get("PCR_WARMUP_STAMP"):
+        return Path(os.environ["PCR_WARMUP_STAMP"])
     cache = PACKAGE_DIR / "__pycache__"
     if os.access(cache if cache.exists() else PACKAGE_DIR, os.W_OK):
         return cache / "pcr_warmup.stamp"
@@ -85,7 +88,9 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     t = time.perf_counter()
     say("physics inverse")
     robot = ParallelRobot.from_preset("accurate")
-    robot.inverse(robot.rest_position - np.array([0.0, 0.0, 0.003]))
+    res = robot.inverse(robot.rest_position - np.array([0.0, 0.0, 0.003]))
+    res = robot.inverse(res.target + np.array([1e-4, 0.0, 0.0]), guess=res)   # tracking kernel
+    robot.inverse(res.position, orientation=res.rotation, guess=res)          # pose tracking
     times["inverse_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("ANN inference")

@@ -248,6 +248,11 @@ def test_tracking_kkt_newton_equals_cold_sqp(robot, samples):
     lo, hi = robot.tension_bounds
     prob = inv._Problem(path[0], None, EffortCost(), np.maximum(lo, 0.5), hi, 1e-9)
     assert inv._track(robot, prob, prev, prev.tensions.copy()) is not None   # the fast path runs
+    # the compiled iteration (previous active set, KKT solve) equals the quadprog iteration
+    fast = inv._track_compiled(robot, prob, prev, prev.tensions.copy(), 6)
+    slow = inv._track_qp(robot, prob, prev, prev.tensions.copy(), 6)
+    assert fast is not None and slow is not None
+    assert np.abs(fast.T - slow.T).max() < 1e-9 and fast.iterations == slow.iterations
     for p in path:
         prev = robot.inverse(p, guess=prev)
         cold = robot.inverse(p)
@@ -320,3 +325,32 @@ def test_tilt_range_boundaries_are_reachable_and_beyond_not(robot, small_workspa
             beyond = robot.inverse(P[0], orientation=axis_rotation(
                 r["axis"], np.radians(edge + np.sign(edge) * 0.1)))
             assert inside.reachable and not beyond.reachable
+
+
+def test_workspace_cli_orientation_writes_tilt_range(tmp_path, capsys):
+    """`pcr workspace --orientation`: the tilt table in the JSON summary, its file and its plot."""
+    import json
+
+    from pcr_core.cli.main import main
+
+    out = tmp_path / "ws"
+    assert main(["workspace", "--n-directions", "40", "--n-random", "200", "--out", str(out),
+                 "--orientation", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    rows = summary["tilt_range"]
+    assert {r["axis"] for r in rows} == {"x", "y"} and len(rows) == 6
+    assert all(r["level_reachable"] and r["min_deg"] <= 0.0 <= r["max_deg"] for r in rows)
+    assert any(r["max_deg"] > 0.5 for r in rows)              # below the rest height it tilts
+    assert json.loads((out / "tilt_range.json").read_text()) == rows
+    assert (out / "tilt_range.png").stat().st_size > 1000
+
+
+def test_repeated_tracking_target_returns_the_same_tensions(robot, samples):
+    """A tracking query for an unchanged target converges at once and returns the previous
+    tensions bit for bit (a controller re-sending its setpoint gets a constant command)."""
+    _, targets = samples
+    prev = robot.inverse(targets[2])
+    prev = robot.inverse(targets[2] + np.array([3e-4, 0.0, 0.0]), guess=prev)
+    again = robot.inverse(prev.target, guess=prev)
+    assert again.reachable and again.iterations == 0
+    assert np.array_equal(again.tensions, prev.tensions)
