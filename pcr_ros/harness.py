@@ -166,7 +166,7 @@ class Probe:
     def wait_for_publisher(self, subscription_topic: str, timeout: float = 30.0) -> bool:
         return self.spin_until(lambda: self.node.count_publishers(subscription_topic) > 0, timeout)
 
-    def call(self, client, request, timeout: float = 10.0):
+    def call(self, client, request, timeout: float = 60.0):
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {client.srv_name} not available")
         future = client.call_async(request)

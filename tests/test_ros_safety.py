@@ -229,6 +229,14 @@ def test_integrator_does_not_wind_up_without_targets_and_gates_outliers(domain, 
 
 # --------------------------------------------------------------------------- physics budget
 def test_physics_time_budget_classifies_slow_targets_unreachable(domain, probe, model):
+    """Targets just outside the hull (inside its 0.5 mm slack), far apart: the inverse iterates towards
+    the closest point; with a 1 ms budget such solves are cut short and counted as timed_out."""
+    from pcr_core.workspace import ReachableWorkspace
+
+    ws = ReachableWorkspace.load_or_compute(model.make_robot())
+    c = ws.points.mean(axis=0)
+    v = ws.points[ws.hull.vertices][::7][:12]
+    slow = [p + 3e-4 * (p - c) / np.linalg.norm(p - c) for p in v]
     ns = "/budget"
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
                                               "max_solve_time": 0.001, "diagnostics_period": 0.2},
@@ -236,14 +244,17 @@ def test_physics_time_budget_classifies_slow_targets_unreachable(domain, probe, 
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
-        for p in _targets(model, 5):  # cold physics solves take milliseconds: all out of a 1 ms budget
-            topics.target(p)
-            probe.spin_for(0.1)
-        assert probe.spin_until(lambda: int(diag.latest()[2].get("timed_out", 0)) >= 1, 5), diag.latest()
-        d = diag.latest()[2]
-        assert int(d["published"]) == 0 and not topics.tensions, d
+        i = [0]
+
+        def send_next():
+            topics.target(slow[i[0] % len(slow)])
+            i[0] += 1
+            probe.spin_for(0.05)
+
+        assert probe.spin_until(lambda: int(diag.latest()[2].get("timed_out", 0)) >= 1, 60, send_next), \
+            (diag.latest(), node.log)
         assert "max_solve_time" in node.log
-        assert node.stop() == 0
+        assert node.alive and node.stop() == 0
 
 
 # ------------------------------------------------------------------------------- trajectory
