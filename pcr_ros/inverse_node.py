@@ -260,7 +260,11 @@ class InverseNode(Node):
         self.guard.commit(command, now)
         self.command = command
         self.pub.publish(messages.tensions_msg(command))
-        self._publish_state(command, self.goal_stamp, v)
+        # the target's stamp only on its answer (also when held); a step of the slew ramp or of the
+        # release is no target's answer: it carries its own time, so it never pairs with a setpoint
+        answer = self.goal_stamp is not None and np.array_equal(command, self.goal) and not (
+            self.timed_out and v["timeout_action"] == "release")
+        self._publish_state(command, self.goal_stamp if answer else self.get_clock().now().to_msg(), v)
         self.counts["published"] += 1
 
     def _publish_state(self, command, stamp, v: dict) -> None:
