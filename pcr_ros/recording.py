@@ -179,13 +179,9 @@ def load_run(path) -> RunSamples:
 # ------------------------------------------------------------------------------------ figure
 def plot_run(run: RunSamples, file, title: str = "") -> Path:
     """The tracking figure: top view (x, y), height z over time, error norm and per-axis error over time."""
-    import matplotlib
+    from pcr_core.figures import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    p = Path(file)
-    p.parent.mkdir(parents=True, exist_ok=True)
+    plt = pyplot()
     t, tgt, meas, err = run.time, run.target * 1e3, run.measured * 1e3, run.error * 1e3
     norm = np.linalg.norm(err, axis=1)
     rms = float(np.sqrt(np.mean(norm ** 2)))
@@ -216,7 +212,4 @@ def plot_run(run: RunSamples, file, title: str = "") -> Path:
         a.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return save_figure(fig, file, dpi=110)
