@@ -131,39 +131,9 @@ class Plant:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_file(cls, path, **overrides) -> "Plant":
-        """Plant from a YAML/JSON file: ``robot`` (a preset, a robot file relative to this one, or a
-        mapping of robot parameters; default accurate), the keys of :data:`PLANT_KEYS`, and any other
-        robot parameter (applied to that robot). A plain robot file is a plant without effects.
-        ``overrides`` (keyword arguments of the constructor) win over the file."""
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise PCRInputError(f"cannot read plant file {path}: {exc}") from exc
-        try:
-            if path.suffix.lower() in (".yaml", ".yml"):
-                import yaml
-                data = yaml.safe_load(text)
-            else:
-                import json
-                data = json.loads(text)
-        except Exception as exc:  # parse errors of either format
-            raise PCRInputError(f"plant file {path} is not valid: {exc}") from exc
-        data = dict(data or {}) if isinstance(data, dict) or data is None else None
-        if data is None:
-            raise PCRInputError(f"plant file {path} must be a mapping of parameter names to values")
-        kwargs = {k: data.pop(k) for k in PLANT_KEYS if k in data}
-        robot = data.pop("robot", None)
-        if isinstance(robot, str) and robot not in PRESETS:
-            robot = path.parent / robot
-        if robot is None or data:
-            base = _robot_config(robot if robot is not None else "accurate")
-            if data:  # robot parameters at the top level override the named robot's
-                merged = base.to_dict()
-                merged.update(data)
-                merged.pop("name", None)
-                base = RobotConfig.from_dict(merged)
-            robot = base
+        """Plant from a plant file (see :func:`read_plant_file`); ``overrides`` (keyword arguments of
+        the constructor) win over the file."""
+        robot, kwargs = read_plant_file(path)
         kwargs.update(overrides)
         return cls(robot, **kwargs)
 
@@ -252,3 +222,40 @@ class Plant:
             t, p, R, tag = h[0]
             return t, p, R, tag
         return None, self._initial[0], self._initial[1], None
+
+
+def read_plant_file(path) -> tuple[RobotConfig, dict]:
+    """(robot configuration, constructor keyword arguments) of a YAML/JSON plant file: ``robot`` (a
+    preset, a robot file relative to this one, or a mapping of robot parameters; default accurate),
+    the keys of :data:`PLANT_KEYS`, and any other robot parameter (applied to that robot). A plain
+    robot file is a plant without effects. PCRInputError on anything else."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise PCRInputError(f"cannot read plant file {path}: {exc}") from exc
+    try:
+        if path.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+            data = yaml.safe_load(text)
+        else:
+            import json
+            data = json.loads(text)
+    except Exception as exc:  # parse errors of either format
+        raise PCRInputError(f"plant file {path} is not valid: {exc}") from exc
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise PCRInputError(f"plant file {path} must be a mapping of parameter names to values")
+    data = dict(data)
+    kwargs = {k: data.pop(k) for k in PLANT_KEYS if k in data}
+    robot = data.pop("robot", "accurate")
+    if isinstance(robot, str) and robot not in PRESETS:
+        robot = path.parent / robot
+    config = _robot_config(robot)
+    if data:  # robot parameters at the top level override the named robot's
+        merged = config.to_dict()
+        merged.update(data)
+        merged.pop("name", None)
+        config = RobotConfig.from_dict(merged)
+    return config, kwargs

@@ -53,3 +53,59 @@ def load_workspace(robot):
 def has_physics_inverse(robot) -> bool:
     """True once pcr_core provides ``ParallelRobot.inverse`` (modes physics and ann+refine)."""
     return callable(getattr(robot, "inverse", None))
+
+
+def plant_params():
+    """simulator_node parameters of the plant effects (pcr_core.plant); all read-only. They act on top
+    of what the ``robot`` parameter names (a preset, a robot file, or a plant file such as
+    config/plant_mismatch.yaml)."""
+    from pcr_ros.params import Param
+
+    return (
+        Param("stiffness_scale", 1.0, "multiplies E and G of the simulated robot (on top of a plant "
+              "file's stiffness_scale)", range=(0.01, 100.0), read_only=True),
+        Param("gravity", None, "gravity (x, y, z) on the simulated legs and platform, m/s^2, base frame; "
+              "unset = the plant file's / robot's (none by default)", length=3, read_only=True),
+        Param("payload_mass", 0.0, "mass added to the simulated platform (payload), kg; acts with gravity",
+              range=(0.0, 100.0), read_only=True),
+        Param("actuator_time_constant", 0.0, "first-order lag of every applied tension, s (0 = the plant "
+              "file's, none without one)", range=(0.0, 10.0), read_only=True),
+        Param("tension_bias", None, "added to every applied tension (9 values, N, tension order; e.g. a "
+              "miscalibrated load cell); unset = the plant file's (none)", length=9, read_only=True),
+        Param("measurement_delay", 0.0, "platform_position / platform_pose show the plant this long ago, s "
+              "(0 = the plant file's, none without one)", range=(0.0, 10.0), read_only=True),
+        Param("plant_rate_hz", 100.0, "a plant with a lag or a delay is also stepped and published at this "
+              "rate between commands, Hz (0 = on commands only)", range=(0.0, 2000.0), read_only=True),
+    )
+
+
+def load_plant(spec: str, v: dict, noise_std: float = 0.0, seed: int = 0):
+    """``pcr_core.plant.Plant`` for simulator_node: ``spec`` as ``default_robot`` or a plant file (YAML/
+    JSON with plant keys, e.g. config/plant_mismatch.yaml), with the node's plant parameters ``v``
+    (plant_params), measurement noise (m) and seed applied on top; ValueError with the reason."""
+    from pcr_core.errors import PCRError
+    from pcr_core.plant import Plant, read_plant_file
+
+    try:
+        if spec and spec not in PRESETS:
+            robot, kw = read_plant_file(spec)
+        else:
+            robot, kw = default_robot(spec), {}
+        kw["stiffness_scale"] = float(kw.get("stiffness_scale", 1.0)) * v["stiffness_scale"]
+        if v["gravity"] is not None:
+            kw["gravity"] = v["gravity"]
+        if v["payload_mass"]:
+            config = robot if not hasattr(robot, "config") else robot.config
+            kw["platform_mass"] = float(kw.get("platform_mass", config.platform_mass)) + v["payload_mass"]
+        for key in ("actuator_time_constant", "measurement_delay"):
+            if v[key]:
+                kw[key] = v[key]
+        if v["tension_bias"] is not None:
+            kw["tension_bias"] = v["tension_bias"]
+        if noise_std:
+            kw["measurement_noise_std"] = noise_std
+        if seed:
+            kw["seed"] = seed
+        return Plant(robot, **kw)
+    except (PCRError, OSError) as exc:
+        raise ValueError(f"cannot build the simulated plant {spec or '(from model)'}: {exc}") from None
