@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pcr_core.bench.common import machine_info
 from pcr_ros.harness import NodeProcess, Probe, random_domain_id
 
 #: inverse_node parameters of each controller
@@ -125,8 +126,8 @@ def run(plants=("nominal", "mismatch"), paths=("circle", "tilt_circle"), control
     finally:
         probe.close()
     res = dict(rows=rows, plots=write_plots(rows, out), goal_rms_m=GOAL_RMS_M,
-               environment=dict(cpus=os.cpu_count(), load_average_before=list(load_before),
-                                load_average_after=list(os.getloadavg()),
+               environment=dict(machine_info(), load_average_before=list(load_before),
+                                load_average_after=list(os.getloadavg()), cpus=os.cpu_count(),
                                 rmw=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")),
                settings=dict(cycles=cycles, rate_hz=rate_hz, paths=PATHS, controllers=CONTROLLERS))
     res["goal"] = goal_verdict(rows)
@@ -174,7 +175,7 @@ def format_table(res: dict) -> str:
     lines += ["  ".join(str(c).ljust(w[i]) for i, c in enumerate(r)) for r in rows]
     env = res["environment"]
     lines.append(f"load average (1 min) before / after: {env['load_average_before'][0]:.2f} / "
-                 f"{env['load_average_after'][0]:.2f} on {env['cpus']} CPUs")
+                 f"{env['load_average_after'][0]:.2f} on {env['cpus']} CPUs (per run: last column)")
     for ctl, g in res.get("goal", {}).items():
         lines.append(f"goal (mismatch, circle, {ctl}): paired position RMS {_mm(g['rms_m'])} mm "
                      f"{'<=' if g['met'] else '>'} {GOAL_RMS_M * 1e3:g} mm ({'met' if g['met'] else 'NOT met'})")
