@@ -5,7 +5,11 @@ the previous equilibrium and published as ``platform_position`` (geometry_msgs/P
 optional measurement noise), ``platform_pose`` (geometry_msgs/PoseStamped, noise-free) and, at
 ``marker_rate_hz``, ``robot_markers`` (visualization_msgs/MarkerArray: leg backbones + platform).
 Invalid arrays (wrong length, NaN/inf, outside the robot's tension bounds) and non-converged solves
-are rejected with a throttled warning; the last state stays. Contract: msgs_doc/README.md.
+are rejected with a throttled warning; the last state stays. The simulated robot is a
+``pcr_core.plant.Plant``: its own robot (``robot``: a preset, a robot file or a plant file such as
+config/plant_mismatch.yaml) and effects the model does not have (stiffness scale, gravity and payload,
+actuator lag, tension bias, measurement delay; PLANT_PARAMS); a plant with a lag or a delay is also
+stepped at ``plant_rate_hz`` between commands. Contract: msgs_doc/README.md.
 """
 from __future__ import annotations
 
@@ -21,13 +25,13 @@ from visualization_msgs.msg import MarkerArray
 
 from pcr_ros import messages as M
 from pcr_ros.params import Param, Validator, declare
-from pcr_ros.robot_source import default_robot
+from pcr_ros.robot_source import load_plant, plant_params
 from pcr_ros.runtime import StartupError, run_nodes
 
 PARAMS = (
     Param("robot", "", "simulated robot: '' = the robot the shipped model was trained for (the 'accurate' "
-          "preset if no model is installed), a preset (accurate, paper) or a YAML/JSON config file",
-          read_only=True),
+          "preset if no model is installed), a preset (accurate, paper), a YAML/JSON robot config file or a "
+          "plant file (robot + plant effects, e.g. config/plant_mismatch.yaml)", read_only=True),
     Param("frame_id", "pcr_base", "frame of all published poses and markers (robot base)"),
     Param("noise_std", 0.0, "standard deviation of the Gaussian noise added to platform_position "
           "(per axis), m", range=(0.0, 0.01)),
@@ -36,6 +40,7 @@ PARAMS = (
     Param("marker_points", 20, "points per leg backbone marker", range=(2, 200)),
     Param("qos_depth", 10, "queue depth of every topic (reliable, keep-last)", range=(1, 10000), read_only=True),
     Param("diagnostics_period", 1.0, "period of /diagnostics, s", range=(0.05, 60.0), read_only=True),
+    *plant_params(),
 )
 TITLE = "simulator_node: std_msgs/Float64MultiArray tensions -> platform_position / platform_pose / robot_markers"
 WARN_THROTTLE_S = 2.0
@@ -48,17 +53,18 @@ class SimulatorNode(Node):
         super().__init__(node_name, **kwargs)
         try:
             v = declare(self, PARAMS)
-            self.robot = default_robot(v["robot"])
+            self.plant = load_plant(v["robot"], v, v["noise_std"], v["seed"])
         except ValueError as exc:
             raise StartupError(str(exc)) from None
+        self.robot = self.plant.robot
         self.params = Validator(self, PARAMS, v)
         self.lo, self.hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
-        self.rng = np.random.default_rng(v["seed"])
-        self.eq = self.robot.solve(self.lo)  # slack robot
+        self.eq = self.plant.equilibrium  # slack robot
         # warm up (compiles the kernels) so that the first command is not delayed
         self.robot.solve(self.lo, guess=self.eq)
         self.robot.backbones(self.eq, n_points=v["marker_points"])
-        self.counts = dict(received=0, solved=0, rejected=0, not_converged=0, cold_restarts=0)
+        self._file_noise = self.plant.measurement_noise_std
+        self.counts = dict(received=0, solved=0, rejected=0, not_converged=0, plant_ticks=0)
         self._times = []
         self._last_marker = -np.inf
         qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
@@ -68,8 +74,17 @@ class SimulatorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Float64MultiArray, "tensions", self._on_tensions, qos)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
+        if self.plant.has_dynamics and v["plant_rate_hz"] > 0:
+            self.create_timer(1.0 / v["plant_rate_hz"], self._plant_tick)
         self.get_logger().info(f"ready: robot {self.robot.fingerprint()[:12]}, slack platform at "
-                               f"{np.round(self.eq.position, 4).tolist()} m")
+                               f"{np.round(self.eq.position, 4).tolist()} m; plant {self._plant_text()}")
+
+    def _plant_text(self) -> str:
+        p = self.plant
+        return (f"stiffness x{p.stiffness_scale:g}, gravity {list(self.robot.config.gravity)} m/s^2, platform "
+                f"{self.robot.config.platform_mass:g} kg, lag {p.actuator_time_constant:g} s, bias "
+                f"{np.round(p.tension_bias, 3).tolist()} N, delay {p.measurement_delay:g} s, noise "
+                f"{p.measurement_noise_std:g} m")
 
     def _reject(self, reason: str, key: str = "rejected"):
         self.counts[key] += 1
@@ -82,29 +97,33 @@ class SimulatorNode(Node):
             M.check_bounds(t, self.lo, self.hi)
         except M.BadMessage as exc:
             return self._reject(str(exc))
+        self._step(t)
+
+    def _plant_tick(self):
+        """A plant with a lag or a delay moves between commands: step it on the clock."""
+        self._step(None)
+
+    def _step(self, t):
+        """Advance the plant to now (command ``t`` from now on, None = hold) and publish what it shows."""
         t0 = time.perf_counter()
+        self.plant.measurement_noise_std = self.params.values["noise_std"] or self._file_noise
         try:
-            eq = self.robot.solve(t, guess=self.eq)
-            if not eq.converged:
-                self.counts["cold_restarts"] += 1
-                eq = self.robot.solve(t)
+            m = self.plant.step(time.monotonic(), t)
         except Exception as exc:  # never crash on a message
             return self._reject(f"{type(exc).__name__}: {exc}", "not_converged")
         self._times.append(time.perf_counter() - t0)
-        if not eq.converged or not np.all(np.isfinite(eq.position)):
-            return self._reject(f"statics did not converge (residual {eq.residual_norm:.3g})", "not_converged")
-        self.eq = eq
-        self.counts["solved"] += 1
-        self._publish(eq)
+        if not m.converged:
+            return self._reject("statics did not converge", "not_converged")
+        self.eq = self.plant.equilibrium
+        self.counts["solved" if t is not None else "plant_ticks"] += 1
+        self._publish(m)
 
-    def _publish(self, eq):
+    def _publish(self, m):
         v = self.params.values
         stamp = self.get_clock().now().to_msg()
-        measured = eq.position
-        if v["noise_std"] > 0:
-            measured = measured + self.rng.normal(0.0, v["noise_std"], 3)
-        self.pub_position.publish(M.point_stamped_msg(measured, stamp, v["frame_id"]))
-        self.pub_pose.publish(M.pose_stamped_msg(eq.position, eq.rotation, stamp, v["frame_id"]))
+        self.pub_position.publish(M.point_stamped_msg(m.position, stamp, v["frame_id"]))
+        self.pub_pose.publish(M.pose_stamped_msg(m.true_position, m.rotation, stamp, v["frame_id"]))
+        eq = self.eq
         rate = v["marker_rate_hz"]
         now = time.monotonic()
         if rate > 0 and now - self._last_marker >= 1.0 / rate:
