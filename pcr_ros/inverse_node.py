@@ -1,6 +1,9 @@
 """inverse_node: platform targets (m, base frame) -> nine tendon tensions (N).
 
-Subscribes ``target`` (geometry_msgs/Point) and ``target_stamped`` (geometry_msgs/PointStamped);
+Subscribes ``target`` (geometry_msgs/Point), ``target_stamped`` (geometry_msgs/PointStamped) and
+``target_pose`` (geometry_msgs/PoseStamped: position + orientation; the physics modes meet both, mode
+``ann`` maps the position only and counts ``orientation_ignored``; a non-finite or zero-norm quaternion
+is refused and counted in ``bad_orientation``, others are normalised);
 publishes ``tensions`` (std_msgs/Float64MultiArray, layout [leg 3, tendon 3]) and ``tension_state``
 (sensor_msgs/JointState, effort = tensions, header stamp copied from a stamped target), and
 ``/diagnostics``. With ``feedback_enabled`` it integrates the error between the target and the measured
@@ -14,7 +17,7 @@ import time
 import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, PointStamped
+from geometry_msgs.msg import Point, PointStamped, PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -22,6 +25,7 @@ from std_msgs.msg import Float64MultiArray
 
 from pcr_ros import messages as M
 from pcr_ros.params import Param, Validator, declare
+from pcr_ros.pose_tracking import pose_target
 from pcr_ros.robot_source import has_physics_inverse, load_model, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.safety import TensionGuard
@@ -47,6 +51,9 @@ PARAMS = (
     Param("integral_gain", 20.0, "integral gain of the correction, 1/s (the step per measurement is capped at "
           "0.5 x the error, which keeps the loop stable at any measurement rate)", range=(0.0, 100.0)),
     Param("integral_limit", 0.01, "anti-windup: largest correction per axis, m", range=(0.0, 0.1)),
+    Param("feedforward_time", 0.0, "velocity feed-forward: the target is led by this time along its own "
+          "velocity (finite difference of consecutive targets), s; set it to the loop's lag (actuator time "
+          "constant + transport) to cancel the lag on moving targets (0 = off)", range=(0.0, 1.0)),
     Param("feedback_timeout", 0.5, "measurements older than this stop the integration, s", range=(0.01, 10.0)),
     Param("qos_depth", 10, "queue depth of every topic (reliable, keep-last)", range=(1, 10000), read_only=True),
     Param("diagnostics_period", 1.0, "period of /diagnostics, s", range=(0.05, 60.0), read_only=True),
@@ -85,7 +92,7 @@ class InverseNode(Node):
         self.rest = np.asarray(self.robot.rest_position, float)
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         self.counts = dict(received=0, published=0, rejected=0, unreachable=0, slew_limited=0,
-                           failed=0, measurements=0)
+                           failed=0, measurements=0, bad_orientation=0, orientation_ignored=0)
         self._times = []  # compute times of this diagnostics window, s
         self.last_target = None  # uncorrected, m
         self.last_tensions = None
@@ -99,6 +106,7 @@ class InverseNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Point, "target", self._on_point, qos)
         self.create_subscription(PointStamped, "target_stamped", self._on_stamped, qos)
+        self.create_subscription(PoseStamped, "target_pose", self._on_pose, qos)
         self.create_subscription(PointStamped, "platform_position", self._on_measurement, qos)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
@@ -147,11 +155,28 @@ class InverseNode(Node):
                                 f"{self.params.values['frame_id']!r} (no TF lookup here)")
         self._handle(msg.point, msg.header.stamp)
 
+    def _on_pose(self, msg):
+        """A pose target: position + orientation (the physics modes meet both)."""
+        frame = msg.header.frame_id
+        if frame and frame != self.params.values["frame_id"]:
+            self.counts["received"] += 1
+            return self._reject(f"target in frame {frame!r}, expected "
+                                f"{self.params.values['frame_id']!r} (no TF lookup here)")
+        try:
+            _, R = pose_target(msg.pose)
+        except M.BadMessage as exc:
+            self.counts["received"] += 1
+            return self._reject(str(exc), "bad_orientation")
+        if self.params.values["mode"] == "ann":
+            self.counts["orientation_ignored"] += 1  # the ANN maps positions only
+            R = None
+        self._handle(msg.pose.position, msg.header.stamp, R)
+
     def _reject(self, reason: str, key: str = "rejected"):
         self.counts[key] += 1
         self.get_logger().warn(f"{key} target: {reason}", throttle_duration_sec=WARN_THROTTLE_S)
 
-    def _handle(self, point, stamp):
+    def _handle(self, point, stamp, orientation=None):
         t0 = time.perf_counter()
         self.counts["received"] += 1
         try:
@@ -164,7 +189,7 @@ class InverseNode(Node):
             return self._reject(f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest "
                                 f"position (max_target_distance {v['max_target_distance']:g} m)")
         try:
-            tensions = self._solve(target, v)
+            tensions = self._solve(self._lead(target, stamp, v), v, orientation)
         except _Unreachable as exc:
             return self._reject(str(exc), "unreachable")
         except Exception as exc:  # a solver failure must not take the node down
@@ -183,7 +208,21 @@ class InverseNode(Node):
         self.counts["published"] += 1
         self._times.append(time.perf_counter() - t0)
 
-    def _solve(self, target: np.ndarray, v: dict) -> np.ndarray:
+    def _lead(self, target: np.ndarray, stamp, v: dict) -> np.ndarray:
+        """Velocity feed-forward: target + feedforward_time x its velocity (consecutive targets; the
+        stamps' interval when stamped, else the arrival interval), the lead capped at integral_limit."""
+        now = stamp.sec + 1e-9 * stamp.nanosec if stamp is not None else time.monotonic()
+        prev, self._prev_target = getattr(self, "_prev_target", None), (target, now, stamp is not None)
+        k = v["feedforward_time"]
+        if k <= 0 or prev is None or prev[2] != (stamp is not None):
+            return target
+        dt = now - prev[1]
+        if not 0 < dt <= v["feedback_timeout"]:
+            return target
+        lim = v["integral_limit"]
+        return target + np.clip(k * (target - prev[0]) / dt, -lim, lim)
+
+    def _solve(self, target: np.ndarray, v: dict, orientation=None) -> np.ndarray:
         from pcr_core.learning.model import OutsideWorkspaceError
 
         corrected = target + self.integral if v["feedback_enabled"] else target
@@ -207,10 +246,14 @@ class InverseNode(Node):
             guess = self.model.predict(corrected, outside="allow")  # a jump: start from the ANN
         else:  # tracking warm start: the previous InverseResult (tensions + equilibrium)
             guess = prev
-        res = self.robot.inverse(corrected, guess=guess)
+        res = self.robot.inverse(corrected, guess=guess, orientation=orientation)
+        if orientation is not None and guess is not None and not bool(res.reachable):
+            # pose targets: a warm start can stop at the previous orientation (robot.inverse converges
+            # on the position rows); one cold retry
+            res = self.robot.inverse(corrected, orientation=orientation)
         if not bool(res.reachable):  # final error above the inverse's reach tolerance
             raise _Unreachable(f"target {np.round(corrected, 4).tolist()} m not reachable (closest point "
-                               f"{float(res.error) * 1e3:.3g} mm away)")
+                               f"{float(res.error) * 1e3:.3g} mm, {np.degrees(float(res.rotation_error)):.3g} deg away)")
         self._last_result = res
         return np.asarray(res.tensions, float)
 
