@@ -99,6 +99,7 @@ def run_one(probe: Probe, plant: str, path: str, controller: str, out: Path, cyc
         for name, node in (("trajectory", traj), ("inverse", inv), ("simulator", sim)):
             node.stop()
             logs[name] = node.log
+            (out / f"{tag}_{name}.log").write_text(logs[name])
     s = _summary(logs["trajectory"]) or {}
     s.update(plant=plant, path=path, controller=controller, ok=bool(done and traj.proc.returncode == 0 and s),
              wall_s=time.monotonic() - t0, load_average_1min=load, csv=str(csv) if csv.is_file() else None)

@@ -92,7 +92,9 @@ class InverseNode(Node):
         self.rest = np.asarray(self.robot.rest_position, float)
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         self.counts = dict(received=0, published=0, rejected=0, unreachable=0, slew_limited=0,
-                           failed=0, measurements=0, bad_orientation=0, orientation_ignored=0)
+                           failed=0, measurements=0, bad_orientation=0, orientation_ignored=0,
+                           integral_frozen=0, correction_backoff=0)
+        self._saturated = False
         self._times = []  # compute times of this diagnostics window, s
         self.last_target = None  # uncorrected, m
         self.last_tensions = None
@@ -191,6 +193,9 @@ class InverseNode(Node):
         try:
             tensions = self._solve(self._lead(target, stamp, v), v, orientation)
         except _Unreachable as exc:
+            if v["feedback_enabled"] and np.any(self.integral):
+                self.integral *= 0.5  # back-calculation: the correction asked for the unreachable
+                self.counts["correction_backoff"] += 1
             return self._reject(str(exc), "unreachable")
         except Exception as exc:  # a solver failure must not take the node down
             return self._reject(f"{type(exc).__name__}: {exc}", "failed")
@@ -200,6 +205,7 @@ class InverseNode(Node):
         safe, limited = self.guard.limit(tensions, now)
         self.guard.commit(safe, now)
         self.counts["slew_limited"] += int(limited)
+        self._saturated = limited  # the plant does not get the answer: the integrator waits (anti-windup)
         self.last_target, self.last_tensions = target, safe
         self.pub.publish(M.tensions_msg(safe))
         if self.pub_state.get_subscription_count():  # skip building it when nobody listens
@@ -277,6 +283,9 @@ class InverseNode(Node):
         dt = now - prev
         if dt > v["feedback_timeout"]:
             return  # stale: restart integration at the next measurement
+        if self._saturated:  # conditional integration: the last command was slew-limited
+            self.counts["integral_frozen"] += 1
+            return
         error = self.last_target - measured
         lim = v["integral_limit"]
         step = min(v["integral_gain"] * dt, MAX_INTEGRAL_STEP)

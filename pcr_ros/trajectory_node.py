@@ -7,7 +7,10 @@ until the first measurement arrives (``wait_for_measurement``) and for ``settle_
 setpoint: ``tracking_error`` (geometry_msgs/Vector3Stamped, measured - target, m) per sample,
 ``tracking_stats`` (std_msgs/Float64MultiArray: [overall rms, max, cycle0 rms, max, ...], m) after every
 cycle, a summary log line, and optionally a CSV and a PNG at the end; then the process exits
-(``exit_when_done``). Contract: msgs_doc/README.md.
+(``exit_when_done``). Pose paths (``shape:=tilt_circle``, or any shape with ``tilt_deg`` > 0) are
+published as geometry_msgs/PoseStamped on ``target_pose`` instead, and each ``platform_pose`` gives an
+orientation error (deg, the angle of R_target^T R) against the latest setpoint and the stamp-paired one,
+reported beside the position errors. Contract: msgs_doc/README.md.
 """
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
+from geometry_msgs.msg import Point, PointStamped, PoseStamped, Vector3Stamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -27,10 +30,17 @@ from pcr_ros.params import Param, Validator, declare
 from pcr_ros.robot_source import default_robot
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.tracking import TrackingLog
-from pcr_ros.trajectories import SHAPES, load_waypoints, path
+from pcr_ros.pose_tracking import OrientationLog, pose_stamped, pose_target
+from pcr_ros.trajectories import POSE_SHAPES, load_waypoints, pose_path
 
 PARAMS = (
-    Param("shape", "circle", "setpoint path", choices=SHAPES),
+    Param("shape", "circle", "setpoint path (tilt_circle: position fixed at centre, the platform normal on "
+          "a cone of half-angle tilt_deg, a pose path)", choices=POSE_SHAPES),
+    Param("tilt_deg", 0.0, "tilt_circle: half-angle of the cone of the platform normal; other shapes: a "
+          "constant tilt of the platform (> 0 makes the path a pose path on target_pose), deg",
+          range=(0.0, 30.0)),
+    Param("tilt_azimuth_deg", 0.0, "direction of the tilt (tilt_circle: where it starts), deg from base x",
+          range=(-360.0, 360.0)),
     Param("centre", None, "path centre (x, y, z), m, base frame; unset = x, y of the robot's rest position "
           "and z in the middle of the heights at which the whole path lies inside the inverse model's "
           "training workspace (the rest position itself is the top of the workspace)", length=3),
@@ -78,6 +88,8 @@ class TrajectoryNode(Node):
         self._apply(v, set())
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         self.log = TrackingLog()
+        self.orientation_log = OrientationLog()
+        self._sent_rot = {}  # setpoint stamp (ns) -> rotation, pose paths (stamp pairing)
         self.stage = "waiting" if v["wait_for_measurement"] else "settling"
         self.phase = 0.0  # cycles completed (fractional)
         self._t_stage = time.monotonic()
@@ -94,6 +106,8 @@ class TrajectoryNode(Node):
             self.finished = Future()
         qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
         self.pub_target = self.create_publisher(Point, "target", qos)
+        self.pub_pose = self.create_publisher(PoseStamped, "target_pose", qos)
+        self.create_subscription(PoseStamped, "platform_pose", self._on_pose, qos)
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", qos)
         self.pub_stats = self.create_publisher(Float64MultiArray, "tracking_stats", qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -134,8 +148,8 @@ class TrajectoryNode(Node):
         ok = []
         for z in np.linspace(lo, hi, 41):
             c = np.array([self.rest[0], self.rest[1], z])
-            pts = path(v["shape"], s, c, v["size"], turns=v["helix_turns"], height=v["helix_height"],
-                       direction=self._direction)
+            pts = pose_path(v["shape"], s, c, v["size"], turns=v["helix_turns"], height=v["helix_height"],
+                            direction=self._direction)[0]
             if bool(np.all(self._model.in_workspace(pts))):
                 ok.append(z)
         if not ok:
@@ -145,9 +159,17 @@ class TrajectoryNode(Node):
         return np.array([self.rest[0], self.rest[1], 0.5 * (min(ok) + max(ok))])
 
     def _setpoint(self, phase: float, v: dict | None = None) -> np.ndarray:
+        """Setpoint position (3,) m; the rotation of a pose path goes to ``self.target_rotation``."""
         v = self.params.values if v is None else v
-        return path(v["shape"], phase, self._centre, v["size"], turns=v["helix_turns"],
-                    height=v["helix_height"], direction=self._direction, waypoints=self._waypoints)
+        p, self.target_rotation = pose_path(
+            v["shape"], phase, self._centre, v["size"], tilt=np.radians(v["tilt_deg"]),
+            tilt_azimuth=np.radians(v["tilt_azimuth_deg"]), turns=v["helix_turns"], height=v["helix_height"],
+            direction=self._direction, waypoints=self._waypoints)
+        return p
+
+    def _pose_path(self, v: dict | None = None) -> bool:
+        v = self.params.values if v is None else v
+        return v["shape"] == "tilt_circle" or v["tilt_deg"] > 0
 
     # --------------------------------------------------------------------------------- loop
     def _tick(self):
@@ -170,7 +192,15 @@ class TrajectoryNode(Node):
             return
         self.target = self._setpoint(self.phase)
         self._target_cycle = int(self.phase)
-        self.pub_target.publish(Point(x=float(self.target[0]), y=float(self.target[1]), z=float(self.target[2])))
+        if self._pose_path(v):
+            stamp = self.get_clock().now().to_msg()
+            self.pub_pose.publish(pose_stamped(self.target, self.target_rotation, stamp, v["frame_id"]))
+            self._sent_rot[stamp.sec * 1_000_000_000 + stamp.nanosec] = self.target_rotation
+            if len(self._sent_rot) > 4096:
+                self._sent_rot.pop(next(iter(self._sent_rot)))
+        else:
+            self.pub_target.publish(Point(x=float(self.target[0]), y=float(self.target[1]),
+                                          z=float(self.target[2])))
         if self.stage == "running":
             self.setpoints += 1
 
@@ -197,6 +227,23 @@ class TrajectoryNode(Node):
         out.header.frame_id = v["frame_id"]
         out.vector.x, out.vector.y, out.vector.z = (float(e) for e in err)
         self.pub_error.publish(out)
+
+    def _on_pose(self, msg):
+        """platform_pose on a pose path: orientation error vs the latest and the stamp-paired setpoint."""
+        if self.stage != "running" or not self._pose_path():
+            return
+        frame = msg.header.frame_id
+        try:
+            if frame and frame != self.params.values["frame_id"]:
+                raise M.BadMessage(f"pose in frame {frame!r}")
+            _, R = pose_target(msg.pose)
+        except M.BadMessage as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected platform_pose: {exc}", throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        st = msg.header.stamp
+        paired = self._sent_rot.get(st.sec * 1_000_000_000 + st.nanosec)
+        self.orientation_log.add(time.monotonic() - self._t0, self._target_cycle, self.target_rotation, R, paired)
 
     def _report_cycles(self, completed: int):
         if completed <= self._cycles_reported:
@@ -233,6 +280,8 @@ class TrajectoryNode(Node):
         self.timer.cancel()
         self._report_cycles(v["cycles"])
         self.summary = s = self.log.summary()
+        if self._pose_path(v):
+            s.update(self.orientation_log.summary(), tilt_deg=v["tilt_deg"])
         s.update(shape=v["shape"], size_m=v["size"], period_s=v["period"], rate_hz=v["rate_hz"],
                  cycles_requested=v["cycles"], setpoints=self.setpoints)
         self._publish_stats(s, v["cycles"])
@@ -247,6 +296,9 @@ class TrajectoryNode(Node):
                 f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
                 f"{s['max_m'] * 1e3:.3f} mm; per cycle RMS [mm]: "
                 + ", ".join(f"{c['rms_m'] * 1e3:.3f}" for c in s["cycles"]))
+            if "orientation_rms_deg" in s:
+                self.get_logger().info(f"orientation: {s['orientation_samples']} samples, RMS "
+                                       f"{s['orientation_rms_deg']:.4f} deg, max {s['orientation_max_deg']:.4f} deg")
         try:
             if v["output_csv"] and len(self.log):
                 s["csv"] = str(self.log.write_csv(v["output_csv"]))
