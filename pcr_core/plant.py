@@ -229,20 +229,10 @@ def read_plant_file(path) -> tuple[RobotConfig, dict]:
     preset, a robot file relative to this one, or a mapping of robot parameters; default accurate),
     the keys of :data:`PLANT_KEYS`, and any other robot parameter (applied to that robot). A plain
     robot file is a plant without effects. PCRInputError on anything else."""
+    from pcr_core.io import read_mapping_file
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise PCRInputError(f"cannot read plant file {path}: {exc}") from exc
-    try:
-        if path.suffix.lower() in (".yaml", ".yml"):
-            import yaml
-            data = yaml.safe_load(text)
-        else:
-            import json
-            data = json.loads(text)
-    except Exception as exc:  # parse errors of either format
-        raise PCRInputError(f"plant file {path} is not valid: {exc}") from exc
+    data = read_mapping_file(path, "plant file")
     if data is None:
         data = {}
     if not isinstance(data, dict):
