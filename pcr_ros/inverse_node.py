@@ -51,6 +51,9 @@ PARAMS = (
     Param("integral_gain", 20.0, "integral gain of the correction, 1/s (the step per measurement is capped at "
           "0.5 x the error, which keeps the loop stable at any measurement rate)", range=(0.0, 100.0)),
     Param("integral_limit", 0.01, "anti-windup: largest correction per axis, m", range=(0.0, 0.1)),
+    Param("orientation_integral_limit", 0.05, "pose targets: anti-windup of the orientation correction "
+          "(integrated from platform_pose like the position's), largest rotation-vector component, rad",
+          range=(0.0, 0.5)),
     Param("feedforward_time", 0.0, "velocity feed-forward: the target is led by this time along its own "
           "velocity (finite difference of consecutive targets), s; set it to the loop's lag (actuator time "
           "constant + transport) to cancel the lag on moving targets (0 = off)", range=(0.0, 1.0)),
@@ -102,6 +105,9 @@ class InverseNode(Node):
         self.workspace = load_workspace(self.robot)  # classifies targets before the physics inverse
         self.integral = np.zeros(3)  # correction added to the target, m
         self._last_meas = None  # monotonic time of the previous measurement
+        self.integral_rot = np.zeros(3)  # orientation correction (rotation vector, base frame), rad
+        self.last_rotation = None  # orientation of the last answered pose target (uncorrected)
+        self._last_pose_meas = None
         qos = QoSProfile(depth=v["qos_depth"], reliability=ReliabilityPolicy.RELIABLE)
         self.pub = self.create_publisher(Float64MultiArray, "tensions", qos)
         self.pub_state = self.create_publisher(JointState, "tension_state", qos)
@@ -109,6 +115,7 @@ class InverseNode(Node):
         self.create_subscription(Point, "target", self._on_point, qos)
         self.create_subscription(PointStamped, "target_stamped", self._on_stamped, qos)
         self.create_subscription(PoseStamped, "target_pose", self._on_pose, qos)
+        self.create_subscription(PoseStamped, "platform_pose", self._on_pose_measurement, qos)
         self.create_subscription(PointStamped, "platform_position", self._on_measurement, qos)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
@@ -144,6 +151,8 @@ class InverseNode(Node):
         if changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
             self.integral[:] = 0.0
             self._last_meas = None
+            self.integral_rot[:] = 0.0
+            self._last_pose_meas = None
 
     # -------------------------------------------------------------------------- targets
     def _on_point(self, msg):
@@ -191,10 +200,11 @@ class InverseNode(Node):
             return self._reject(f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest "
                                 f"position (max_target_distance {v['max_target_distance']:g} m)")
         try:
-            tensions = self._solve(self._lead(target, stamp, v), v, orientation)
+            tensions = self._solve(self._lead(target, stamp, v), v, self._corrected_rotation(orientation, v))
         except _Unreachable as exc:
-            if v["feedback_enabled"] and np.any(self.integral):
+            if v["feedback_enabled"] and (np.any(self.integral) or np.any(self.integral_rot)):
                 self.integral *= 0.5  # back-calculation: the correction asked for the unreachable
+                self.integral_rot *= 0.5
                 self.counts["correction_backoff"] += 1
             return self._reject(str(exc), "unreachable")
         except Exception as exc:  # a solver failure must not take the node down
@@ -207,6 +217,7 @@ class InverseNode(Node):
         self.counts["slew_limited"] += int(limited)
         self._saturated = limited  # the plant does not get the answer: the integrator waits (anti-windup)
         self.last_target, self.last_tensions = target, safe
+        self.last_rotation = orientation
         self.pub.publish(M.tensions_msg(safe))
         if self.pub_state.get_subscription_count():  # skip building it when nobody listens
             self.pub_state.publish(M.joint_state_msg(
@@ -227,6 +238,38 @@ class InverseNode(Node):
             return target
         lim = v["integral_limit"]
         return target + np.clip(k * (target - prev[0]) / dt, -lim, lim)
+
+    def _corrected_rotation(self, R, v: dict):
+        """Pose targets with feedback: the target orientation turned by the orientation correction."""
+        if R is None or not v["feedback_enabled"] or not np.any(self.integral_rot):
+            return R
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_rotvec(self.integral_rot).as_matrix() @ R
+
+    def _on_pose_measurement(self, msg):
+        """Integral correction of the orientation (pose targets, feedback_enabled), from platform_pose:
+        the same law as the position's on the rotation error log(R_target R_measured^T)."""
+        v = self.params.values
+        if not v["feedback_enabled"] or self.last_rotation is None:
+            return
+        frame = msg.header.frame_id
+        if frame and frame != v["frame_id"]:
+            return self._reject(f"platform_pose in frame {frame!r}, expected {v['frame_id']!r}")
+        try:
+            _, R = pose_target(msg.pose)
+        except M.BadMessage as exc:
+            return self._reject(f"platform_pose: {exc}")
+        now = time.monotonic()
+        prev, self._last_pose_meas = self._last_pose_meas, now
+        if prev is None or now - prev > v["feedback_timeout"] or self._saturated:
+            return
+        from scipy.spatial.transform import Rotation
+
+        error = Rotation.from_matrix(self.last_rotation @ R.T).as_rotvec()
+        lim = v["orientation_integral_limit"]
+        step = min(v["integral_gain"] * (now - prev), MAX_INTEGRAL_STEP)
+        self.integral_rot = np.clip(self.integral_rot + step * error, -lim, lim)
 
     def _solve(self, target: np.ndarray, v: dict, orientation=None) -> np.ndarray:
         from pcr_core.learning.model import OutsideWorkspaceError
@@ -306,7 +349,8 @@ class InverseNode(Node):
                       compute_ms_max=float(times.max()) if times.size else 0.0,
                       compute_ms_last=float(times[-1]) if times.size else 0.0,
                       messages_in_window=int(times.size),
-                      correction_mm=str(np.round(self.integral * 1e3, 3).tolist()))
+                      correction_mm=str(np.round(self.integral * 1e3, 3).tolist()),
+                      orientation_correction_deg=str(np.round(np.degrees(self.integral_rot), 4).tolist()))
         self.pub_diag.publish(M.diagnostic_array_msg(
             self.get_clock().now().to_msg(), f"{self.get_fully_qualified_name()}: inverse", "pcr_ros",
             level, message, values))
