@@ -101,11 +101,28 @@ def run_one(probe: Probe, plant: str, path: str, controller: str, out: Path, cyc
             logs[name] = node.log
             (out / f"{tag}_{name}.log").write_text(logs[name])
     s = _summary(logs["trajectory"]) or {}
+    if csv.is_file():
+        s.update(_last_cycle(csv))
     s.update(plant=plant, path=path, controller=controller, ok=bool(done and traj.proc.returncode == 0 and s),
              wall_s=time.monotonic() - t0, load_average_1min=load, csv=str(csv) if csv.is_file() else None)
     if not s["ok"]:
         s["log_tail"] = {k: "\n".join(v.splitlines()[-15:]) for k, v in logs.items()}
     return s
+
+
+def _last_cycle(csv: Path) -> dict:
+    """Position RMS of the last cycle (the loop's steady state, start-up transient excluded), m: against
+    the latest setpoint and, when the CSV has it, stamp-paired."""
+    a = np.genfromtxt(csv, delimiter=",", names=True)
+    if a.size < 2:
+        return {}
+    last = a[a["cycle"] == a["cycle"].max()]
+    out = {"last_cycle_rms_m": float(np.sqrt(np.mean(last["error_m"] ** 2)))}
+    if "model_error_m" in a.dtype.names:
+        m = last["model_error_m"][np.isfinite(last["model_error_m"])]
+        if m.size:
+            out["last_cycle_model_rms_m"] = float(np.sqrt(np.mean(m ** 2)))
+    return out
 
 
 def run(plants=("nominal", "mismatch"), paths=("circle", "tilt_circle"), controllers=DEFAULT_CONTROLLERS,
@@ -142,9 +159,10 @@ def goal_verdict(rows) -> dict:
             and "integral" in r["controller"]]
     out = {}
     for r in cand:
-        rms = r.get("model_rms_m", r.get("rms_m"))
-        out[r["controller"]] = dict(rms_m=rms, met=bool(rms is not None and rms <= GOAL_RMS_M),
-                                    latest_rms_m=r.get("rms_m"))
+        paired = r.get("model_rms_m") is not None
+        rms = r["model_rms_m"] if paired else r.get("rms_m")
+        out[r["controller"]] = dict(rms_m=rms, paired=paired, met=bool(rms is not None and rms <= GOAL_RMS_M),
+                                    latest_rms_m=r.get("rms_m"), last_cycle_rms_m=r.get("last_cycle_rms_m"))
     return out
 
 
@@ -157,16 +175,17 @@ def _deg(v):
 
 
 def format_table(res: dict) -> str:
-    head = ("plant", "path", "controller", "pos RMS", "pos max", "paired RMS", "paired max", "ori RMS",
-            "ori max", "ori paired RMS", "load")
+    head = ("plant", "path", "controller", "pos RMS", "pos max", "last-cycle RMS", "paired RMS", "paired max",
+            "paired last-cycle", "ori RMS", "ori max", "ori paired RMS", "load")
     rows = []
     for r in res["rows"]:
         if not r.get("ok"):
-            rows.append((r["plant"], r["path"], r["controller"], "failed", "", "", "", "", "", "",
+            rows.append((r["plant"], r["path"], r["controller"], "failed", "", "", "", "", "", "", "", "",
                          f"{r['load_average_1min']:.2f}"))
             continue
         rows.append((r["plant"], r["path"], r["controller"], _mm(r.get("rms_m")), _mm(r.get("max_m")),
-                     _mm(r.get("model_rms_m")), _mm(r.get("model_max_m")), _deg(r.get("orientation_rms_deg")),
+                     _mm(r.get("last_cycle_rms_m")), _mm(r.get("model_rms_m")), _mm(r.get("model_max_m")),
+                     _mm(r.get("last_cycle_model_rms_m")), _deg(r.get("orientation_rms_deg")),
                      _deg(r.get("orientation_max_deg")), _deg(r.get("orientation_model_rms_deg")),
                      f"{r['load_average_1min']:.2f}"))
     w = [max(len(str(x[i])) for x in rows + [head]) for i in range(len(head))]
@@ -178,7 +197,8 @@ def format_table(res: dict) -> str:
     lines.append(f"load average (1 min) before / after: {env['load_average_before'][0]:.2f} / "
                  f"{env['load_average_after'][0]:.2f} on {env['cpus']} CPUs (per run: last column)")
     for ctl, g in res.get("goal", {}).items():
-        lines.append(f"goal (mismatch, circle, {ctl}): paired position RMS {_mm(g['rms_m'])} mm "
+        lines.append(f"goal (mismatch, circle, {ctl}): {'paired' if g['paired'] else 'latest-setpoint'} "
+                     f"position RMS {_mm(g['rms_m'])} mm "
                      f"{'<=' if g['met'] else '>'} {GOAL_RMS_M * 1e3:g} mm ({'met' if g['met'] else 'NOT met'})")
     if res.get("plots"):
         lines.append("plots: " + ", ".join(res["plots"]))
