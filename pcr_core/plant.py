@@ -50,7 +50,8 @@ class Measurement:
     rotation: np.ndarray          # (3, 3) platform orientation at the measured instant
     true_position: np.ndarray     # (3,) the same without noise, m
     sample_time_s: float | None   # time of the step whose state is shown (<= time_s - delay); None = initial
-    tag: object                   # ``tag`` of the command active at sample_time_s (e.g. its stamp)
+    tag: object                   # ``tag`` of the command that produced the state shown (e.g. its stamp;
+                                  # through a lag, the one active just before sample_time_s)
     tensions: np.ndarray          # (9,) tensions the tendons carry now (lag, bias, clip applied), N
     converged: bool               # this step's statics converged (else the last equilibrium stays)
     solve_time_s: float
@@ -184,11 +185,13 @@ class Plant:
         lagged = self._lagged
         if tau > 0 and self.time_s is not None:
             lagged = self.commanded + (lagged - self.commanded) * math.exp(-(t - self.time_s) / tau)
+        shown_now = self._tag  # through a lag the state at t is still the previous command's
         if T_cmd is not None:
             self.commanded = T_cmd
             self._tag = tag
             if tau == 0:
                 lagged = T_cmd
+                shown_now = tag
         self._lagged = lagged
         self.time_s = t
         self.tensions = carried = self._carried(lagged)
@@ -196,7 +199,7 @@ class Plant:
         converged = eq is not None
         if converged:
             self.equilibrium = eq
-        self._history.append((t, self.equilibrium.position, self.equilibrium.rotation, self._tag))
+        self._history.append((t, self.equilibrium.position, self.equilibrium.rotation, shown_now))
         sample_t, position, rotation, shown_tag = self._sample(t - self.measurement_delay)
         measured = position
         if self.measurement_noise_std > 0:

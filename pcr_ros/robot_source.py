@@ -50,11 +50,6 @@ def load_workspace(robot):
     return load_default_workspace(robot) or compute_workspace(robot)
 
 
-def has_physics_inverse(robot) -> bool:
-    """True once pcr_core provides ``ParallelRobot.inverse`` (modes physics and ann+refine)."""
-    return callable(getattr(robot, "inverse", None))
-
-
 def plant_params():
     """simulator_node parameters of the plant effects (pcr_core.plant); all read-only. They act on top
     of what the ``robot`` parameter names (a preset, a robot file, or a plant file such as

@@ -118,6 +118,20 @@ def test_pose_target_reaches_its_pose_in_physics_mode(probe, robot):
         assert inv.alive
 
 
+def _every(period_s, action):
+    """A spin_until step that runs ``action`` at most every ``period_s`` (first call at once)."""
+    import time
+
+    last = [-1e9]
+
+    def step():
+        now = time.monotonic()
+        if now - last[0] >= period_s:
+            last[0] = now
+            action()
+    return step
+
+
 def test_malformed_quaternions_are_refused_and_counted(probe, robot):
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -133,13 +147,16 @@ def test_malformed_quaternions_are_refused_and_counted(probe, robot):
                                               "diagnostics_period": 0.2, "command_timeout": 0.0},
                      namespace=ns) as inv:
         assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 60), inv.log
+        # inputs are latest-wins (keep-last 1): send each bad pose until the node has counted it
         for i, q in enumerate(bad):
-            pub.publish(_pose_msg(c, q, 20_000_000_000 + i))
+            msg = _pose_msg(c, q, 20_000_000_000 + i)
+            assert probe.spin_until(lambda: int(watch.counts.get("bad_orientation", 0)) > i, 30,
+                                    step=_every(0.3, lambda: pub.publish(msg))), watch.counts
         good = 20_000_000_100
         assert probe.spin_until(lambda: good in watch.states, 30,
-                                step=lambda: pub.publish(_pose_msg(c, (0.0, 0.0, 0.0, 1.0), good))), inv.log
-        assert probe.spin_until(lambda: int(watch.counts.get("bad_orientation", 0)) >= len(bad), 10), watch.counts
-        assert int(watch.counts["bad_orientation"]) == len(bad)
+                                step=_every(0.3, lambda: pub.publish(_pose_msg(c, (0.0, 0.0, 0.0, 1.0), good)))), \
+            inv.log
+        assert int(watch.counts.get("rejected", 0)) == 0 and int(watch.counts.get("unreachable", 0)) == 0
         assert not any(20_000_000_000 + i in watch.states for i in range(len(bad)))
         assert inv.alive
 
