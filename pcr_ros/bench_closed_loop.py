@@ -39,6 +39,10 @@ PATHS = {
     "circle": dict(shape="circle", size=0.01, period=4.0),
     "tilt_circle": dict(shape="tilt_circle", tilt_deg=1.0, period=4.0),
 }
+#: the first (cold) physics solve takes ~0.1 s on a loaded 2-core machine: a budget that lets it finish
+MAX_SOLVE_TIME_S = 0.5
+#: hold the first setpoint this long before the cycles (the loop, and the integrator, settle), s
+SETTLE_S = 2.0
 #: goal of issue 10 on the mismatched plant, circle, with the integral correction (position RMS, m)
 GOAL_RMS_M = 0.3e-3
 
@@ -84,11 +88,12 @@ def run_one(probe: Probe, plant: str, path: str, controller: str, out: Path, cyc
     tag = f"{plant}_{path}_{controller}".replace("+", "_")
     ns = "/cl_" + tag
     csv = out / f"{tag}.csv"
-    inv = NodeProcess("inverse_node", domain, {"model_path": model_path, **CONTROLLERS[controller]}, namespace=ns)
+    inv = NodeProcess("inverse_node", domain, {"model_path": model_path, "max_solve_time": MAX_SOLVE_TIME_S,
+                                               **CONTROLLERS[controller]}, namespace=ns)
     sim = NodeProcess("simulator_node", domain, {"robot": plant_file(plant), "marker_rate_hz": 0.0},
                       namespace=ns)
     traj = NodeProcess("trajectory_node", domain, {
-        **PATHS[path], "cycles": cycles, "rate_hz": rate_hz, "settle_time": 1.0, "output_csv": str(csv),
+        **PATHS[path], "cycles": cycles, "rate_hz": rate_hz, "settle_time": SETTLE_S, "output_csv": str(csv),
         "model_path": model_path}, namespace=ns)
     load = os.getloadavg()[0]
     t0 = time.monotonic()
