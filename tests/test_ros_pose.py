@@ -169,11 +169,15 @@ def _settled_error(probe, ns, robot, target, feedback: bool) -> float:
 
     domain = probe.context.get_domain_id()
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    meas = []
+    from std_msgs.msg import Float64MultiArray
+
+    meas, commands = [], []
+    probe.node.create_subscription(Float64MultiArray, f"{ns}/tensions", lambda m: commands.append(1), qos)
+    # measurements count once the inverse has answered (before that the plant just sits slack)
     probe.node.create_subscription(PointStamped, f"{ns}/platform_position",
-                                   lambda m: meas.append((m.point.x, m.point.y, m.point.z)), qos)
+                                   lambda m: commands and meas.append((m.point.x, m.point.y, m.point.z)), qos)
     pub = probe.node.create_publisher(Point, f"{ns}/target", qos)
-    inv = NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
+    inv = NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics", "max_solve_time": 5.0,
                                                "feedback_enabled": feedback}, namespace=ns)
     sim = NodeProcess("simulator_node", domain, {"robot": MISMATCH, "marker_rate_hz": 0.0}, namespace=ns)
     last = [0.0]
@@ -187,7 +191,7 @@ def _settled_error(probe, ns, robot, target, feedback: bool) -> float:
             pub.publish(Point(x=float(target[0]), y=float(target[1]), z=float(target[2])))
 
     def settled():
-        if len(meas) < 60:
+        if len(meas) < 100:
             return False
         w = np.asarray(meas[-40:])
         return float(np.ptp(w, axis=0).max()) < 1e-7
