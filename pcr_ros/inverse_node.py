@@ -206,21 +206,24 @@ class InverseNode(Node):
     def _on_stamped(self, msg, info):
         self.skips["target_stamped"].update(info)
         self._last_stamped = time.monotonic()
-        frame = msg.header.frame_id
-        if not nc.frame_ok(frame, self.params.values["frame_id"]):
-            self.counts["received"] += 1
-            return self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
-                                      f"{self.params.values['frame_id']!r} (no TF lookup here)")
+        if self._frame_refused(msg.header.frame_id):
+            return
         self._handle(msg.point, msg.header.stamp)
+
+    def _frame_refused(self, frame: str) -> bool:
+        """A stamped target in another non-empty frame: counted and refused (no TF look-up here)."""
+        if nc.frame_ok(frame, self.params.values["frame_id"]):
+            return False
+        self.counts["received"] += 1
+        self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
+                           f"{self.params.values['frame_id']!r} (no TF lookup here)")
+        return True
 
     def _on_pose(self, msg, info=None):
         """A pose target: position + orientation (the physics modes meet both; the ANN the position)."""
         self._last_stamped = time.monotonic()
-        frame = msg.header.frame_id
-        if not nc.frame_ok(frame, self.params.values["frame_id"]):
-            self.counts["received"] += 1
-            return self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
-                                      f"{self.params.values['frame_id']!r} (no TF lookup here)")
+        if self._frame_refused(msg.header.frame_id):
+            return
         try:
             _, R = pose_target(msg.pose)
         except M.BadMessage as exc:

@@ -83,19 +83,23 @@ class _Watch:
                 self.counts = {kv.key: kv.value for kv in st.values}
 
 
-def test_pose_target_reaches_its_pose_in_physics_mode(probe, robot):
+def _pose_setup(probe, ns, robot):
+    """(domain, watch, target_pose publisher, workspace centre) for a test in namespace ``ns``."""
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    pub = probe.node.create_publisher(PoseStamped, f"{ns}/target_pose",
+                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    return probe.context.get_domain_id(), _Watch(probe, ns), pub, _centre(robot)
+
+
+def test_pose_target_reaches_its_pose_in_physics_mode(probe, robot):
     from scipy.spatial.transform import Rotation
 
     from pcr_ros.trajectories import orientation_error, tilt_rotation
 
     ns = "/pose_physics"
-    domain = probe.context.get_domain_id()
-    watch = _Watch(probe, ns)
-    pub = probe.node.create_publisher(PoseStamped, f"{ns}/target_pose",
-                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    c = _centre(robot)
+    domain, watch, pub, c = _pose_setup(probe, ns, robot)
     poses = [(c + [0.002, -0.001, 0.0], tilt_rotation(TILT_RAD, 0.0)),
              (c + [-0.001, 0.002, 0.0005], tilt_rotation(0.7 * TILT_RAD, 2.0)),
              (c + [-0.001, 0.002, 0.0005], tilt_rotation(0.7 * TILT_RAD, 2.5))]   # orientation only moves
@@ -133,15 +137,8 @@ def _every(period_s, action):
 
 
 def test_malformed_quaternions_are_refused_and_counted(probe, robot):
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
     ns = "/pose_bad"
-    domain = probe.context.get_domain_id()
-    watch = _Watch(probe, ns)
-    pub = probe.node.create_publisher(PoseStamped, f"{ns}/target_pose",
-                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    c = _centre(robot)
+    domain, watch, pub, c = _pose_setup(probe, ns, robot)
     bad = [(0.0, 0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0), (0.0, math.inf, 0.0, 1.0)]
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
                                               "diagnostics_period": 0.2, "command_timeout": 0.0},
