@@ -24,8 +24,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver, Unreachable
-from pcr_ros import messages as M
-from pcr_ros import node_common as nc
+from pcr_ros import messages
+from pcr_ros import node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.pose_tracking import pose_target
 from pcr_ros.robot_source import load_model, load_robot, load_workspace
@@ -39,7 +39,7 @@ PARAMS = (
           "robot.inverse warm-started from the previous answer", choices=INVERSE_MODES),
     Param("robot", "", "robot for the physics modes: '' = the robot the model was trained for, a preset "
           "(accurate, paper) or a YAML/JSON config file", read_only=True),
-    nc.frame_param("base frame of targets and measurements; stamped messages in another non-empty frame "
+    node_common.frame_param("base frame of targets and measurements; stamped messages in another non-empty frame "
                    "are rejected"),
     Param("tension_min", 0.0, "lowest tension ever published, N (within the robot's bounds)", range=(0.0, 1000.0)),
     Param("tension_max", 20.0, "highest tension ever published, N (within the robot's bounds)", range=(0.0, 1000.0)),
@@ -70,8 +70,8 @@ PARAMS = (
     Param("feedforward_time", 0.0, "velocity feed-forward: the target is led by this time along its own "
           "velocity (finite difference of consecutive targets), s; set it to the loop's lag (actuator time "
           "constant + transport) to cancel the lag on moving targets (0 = off)", range=(0.0, 1.0)),
-    nc.qos_depth_param(),
-    nc.diagnostics_param(),
+    node_common.qos_depth_param(),
+    node_common.diagnostics_param(),
 )
 TITLE = "inverse_node: geometry_msgs/Point targets -> nine tendon tensions (std_msgs/Float64MultiArray)"
 #: Largest fraction of the error integrated per measurement (a one-sample-delay integrator is stable below 1).
@@ -108,16 +108,16 @@ class InverseNode(Node):
         self.workspace = load_workspace(self.robot) if v["mode"] != "ann" else None
         self.solver = self._make_solver(v)
         now = time.monotonic()
-        self.guard = TensionGuard(np.full(M.N_TENSIONS, v["tension_min"]),
-                                  np.full(M.N_TENSIONS, v["tension_max"]),
+        self.guard = TensionGuard(np.full(messages.N_TENSIONS, v["tension_min"]),
+                                  np.full(messages.N_TENSIONS, v["tension_max"]),
                                   v["max_slew_rate"], now, max_interval=1.0 / v["hold_rate_hz"])
         self.rest = np.asarray(self.robot.rest_position, float)
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         self.counts = dict.fromkeys(COUNTS, 0)
-        self.report = nc.Reporter(self, self.counts)
-        self.compute = nc.Window()
-        self.ages = nc.Window()
-        self.skips = {"target": nc.SkipCounter(), "target_stamped": nc.SkipCounter()}
+        self.report = node_common.Reporter(self, self.counts)
+        self.compute = node_common.Window()
+        self.ages = node_common.Window()
+        self.skips = {"target": node_common.SkipCounter(), "target_stamped": node_common.SkipCounter()}
         self.last_target = None  # uncorrected, m
         self.goal = None  # command the node is heading to (bounded answer), N
         self.command = None  # last published command, N
@@ -127,16 +127,19 @@ class InverseNode(Node):
         self._last_stamped = -np.inf  # monotonic time of the last target_stamped
         self._clip_window = [now, 0, 0]  # start, commands, clipped
         self.integral = np.zeros(3)  # correction added to the target, m
-        self._last_meas = None  # monotonic time of the previous measurement
+        self._last_meas = None  # monotonic time of the previous integration step
+        self.answers = 0  # targets answered
+        self._integrated = 0  # value of ``answers`` at the last integration step
+        self._integrated_rot = 0  # the same for the orientation correction
         self._answered = OrderedDict()  # (sec, nanosec) stamp of an answered target -> that target
         self.integral_rot = np.zeros(3)  # orientation correction (rotation vector, base frame), rad
         self.last_rotation = None  # orientation of the last answered pose target (uncorrected)
         self._last_pose_meas = None
         self._prev_target = None  # (target, time s, stamped) of the previous target (feed-forward)
-        qin, qout = nc.input_qos(v["qos_depth"]), nc.output_qos(v["qos_depth"])
+        qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = self.create_publisher(Float64MultiArray, "tensions", qout)
         self.pub_state = self.create_publisher(JointState, "tension_state", qout)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", nc.DIAGNOSTICS_DEPTH)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
         self.create_subscription(Point, "target", self._on_point, qin)
         self.create_subscription(PointStamped, "target_stamped", self._on_stamped, qin)
         self.create_subscription(PointStamped, "platform_position", self._on_measurement, qin)
@@ -154,7 +157,10 @@ class InverseNode(Node):
     def _make_solver(self, v: dict) -> InverseSolver:
         if v["mode"] != "ann" and self.workspace is None:
             self.workspace = load_workspace(self.robot)
-        return InverseSolver(v["mode"], self.model, self.robot, self.workspace, v["max_solve_time"])
+        solver = InverseSolver(v["mode"], self.model, self.robot, self.workspace, v["max_solve_time"])
+        lo, hi = self.model.domain.lo, self.model.domain.hi
+        solver.warm_up(0.5 * (lo + hi))  # no first-message stall
+        return solver
 
     def _check(self, v: dict) -> str | None:
         lo, hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
@@ -175,8 +181,8 @@ class InverseNode(Node):
             self.model, self._pending_model = self._pending_model, None
         if changed & {"mode", "model_path", "max_solve_time"}:
             self.solver = self._make_solver(v)
-        self.guard.configure(np.full(M.N_TENSIONS, v["tension_min"]),
-                             np.full(M.N_TENSIONS, v["tension_max"]), v["max_slew_rate"])
+        self.guard.configure(np.full(messages.N_TENSIONS, v["tension_min"]),
+                             np.full(messages.N_TENSIONS, v["tension_max"]), v["max_slew_rate"])
         bounds = bool(changed & {"tension_min", "tension_max"})
         if bounds or changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
             self.integral[:] = 0.0
@@ -212,7 +218,7 @@ class InverseNode(Node):
 
     def _frame_refused(self, frame: str) -> bool:
         """A stamped target in another non-empty frame: counted and refused (no TF look-up here)."""
-        if nc.frame_ok(frame, self.params.values["frame_id"]):
+        if node_common.frame_ok(frame, self.params.values["frame_id"]):
             return False
         self.counts["received"] += 1
         self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
@@ -226,7 +232,7 @@ class InverseNode(Node):
             return
         try:
             _, R = pose_target(msg.pose)
-        except M.BadMessage as exc:
+        except messages.BadMessage as exc:
             self.counts["received"] += 1
             return self.report.reject("bad_orientation", lambda: f"target_pose: {exc}")
         if self.params.values["mode"] == "ann":
@@ -237,7 +243,7 @@ class InverseNode(Node):
     def _lead(self, target: np.ndarray, stamp, v: dict) -> np.ndarray:
         """Velocity feed-forward: target + feedforward_time x its velocity (consecutive targets; the
         stamps' interval when stamped, else the arrival interval), the lead capped at integral_limit."""
-        t = nc.stamp_s(stamp) if stamp is not None else time.monotonic()
+        t = node_common.stamp_s(stamp) if stamp is not None else time.monotonic()
         prev, self._prev_target = self._prev_target, (target, t, stamp is not None)
         k = v["feedforward_time"]
         if k <= 0 or prev is None or prev[2] != (stamp is not None):
@@ -261,8 +267,8 @@ class InverseNode(Node):
         now = time.monotonic()
         self.counts["received"] += 1
         try:
-            target = M.point_array(point)
-        except M.BadMessage as exc:
+            target = messages.point_array(point)
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", lambda: f"target: {exc}")
         v = self.params.values
         dist = float(np.linalg.norm(target - self.rest))
@@ -281,11 +287,13 @@ class InverseNode(Node):
                 self.integral *= 0.5  # back-calculation: the correction asked for the unreachable
                 self.integral_rot *= 0.5
                 self.counts["correction_backoff"] += 1
+            self.compute.add(time.perf_counter() - t0)  # refused solves take time too
             return self.report.reject("timed_out" if exc.timed_out else "unreachable", f"target: {exc.reason}")
         except Exception as exc:  # a solver failure must not take the node down
+            self.compute.add(time.perf_counter() - t0)
             return self.report.reject("failed", f"target: {type(exc).__name__}: {exc}")
         tensions = answer.tensions
-        if tensions.shape != (M.N_TENSIONS,) or not np.all(np.isfinite(tensions)):
+        if tensions.shape != (messages.N_TENSIONS,) or not np.all(np.isfinite(tensions)):
             return self.report.reject("failed", "target: inverse returned a non-finite command")
         if self.timed_out:
             self.timed_out = False
@@ -293,6 +301,7 @@ class InverseNode(Node):
             self._diagnostics()
         self.last_target, self.t_target = target, now
         self.last_rotation = orientation
+        self.answers += 1
         self.goal_stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
         self._answered[(self.goal_stamp.sec, self.goal_stamp.nanosec)] = target
         if len(self._answered) > PAIRING_HISTORY:
@@ -323,14 +332,14 @@ class InverseNode(Node):
     def _send(self, command: np.ndarray, now: float, v: dict) -> None:
         self.guard.commit(command, now)
         self.command = command
-        self.pub.publish(M.tensions_msg(command))
+        self.pub.publish(messages.tensions_msg(command))
         self._publish_state(command, self.goal_stamp, v)
         self.counts["published"] += 1
 
     def _publish_state(self, command, stamp, v: dict) -> None:
         if stamp is not None and self.pub_state.get_subscription_count():  # built only when listened to
-            self.pub_state.publish(M.joint_state_msg(command, stamp, v["frame_id"]))
-            self.ages.add(nc.stamp_s(self.get_clock().now().to_msg()) - nc.stamp_s(stamp))
+            self.pub_state.publish(messages.joint_state_msg(command, stamp, v["frame_id"]))
+            self.ages.add(node_common.stamp_s(self.get_clock().now().to_msg()) - node_common.stamp_s(stamp))
 
     def _tick(self):
         """hold_rate_hz: command timeout, the slew ramp towards the goal, re-publication while timed out."""
@@ -360,32 +369,36 @@ class InverseNode(Node):
             return
         self.counts["measurements"] += 1
         frame = msg.header.frame_id
-        if not nc.frame_ok(frame, v["frame_id"]):
+        if not node_common.frame_ok(frame, v["frame_id"]):
             return self.report.reject("rejected", lambda: f"measurement in frame {frame!r}, expected "
                                       f"{v['frame_id']!r}")
         try:
-            measured = M.point_array(msg.point)
-        except M.BadMessage as exc:
+            measured = messages.point_array(msg.point)
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", lambda: f"measurement: {exc}")
         now = time.monotonic()
-        prev, self._last_meas = self._last_meas, now
-        if self.last_target is None or prev is None or self.timed_out:
-            return
-        dt = now - prev
-        if dt > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
-            return  # stale measurements or targets: the integrator is frozen
-        if not np.array_equal(self.command, self.goal):
-            self.counts["integral_frozen"] += 1  # slew-limited: the plant is not getting the answer yet
-            return
         # the target this measurement answers (its stamp travelled target -> tension_state -> simulator);
         # a measurement with an unknown stamp (another clock, no stamp) is compared with the latest target
         st = msg.header.stamp
         target = self._answered.get((st.sec, st.nanosec), self.last_target)
+        if target is None:
+            return
         error = target - measured
         if float(np.abs(error).max()) > v["measurement_gate"]:
             return self.report.reject("outliers", lambda: (
                 f"measurement {np.round(measured, 4).tolist()} m is more than measurement_gate "
                 f"{v['measurement_gate']:g} m from the target: not integrated"))
+        if self.timed_out or self._integrated == self.answers:
+            return  # one step per answered target: no new target, no integration (no wind-up)
+        if not np.array_equal(self.command, self.goal):
+            self.counts["integral_frozen"] += 1  # slew-limited: the plant is not getting the answer yet
+            return
+        prev, self._last_meas, self._integrated = self._last_meas, now, self.answers
+        if prev is None:
+            return
+        dt = now - prev
+        if dt > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
+            return  # stale measurements or targets: the integrator is frozen
         lim = v["integral_limit"]
         step = min(v["integral_gain"] * dt, MAX_INTEGRAL_STEP)
         self.integral = np.clip(self.integral + step * error, -lim, lim)
@@ -396,16 +409,17 @@ class InverseNode(Node):
         v = self.params.values
         if not v["feedback_enabled"] or self.last_rotation is None:
             return
-        if not nc.frame_ok(msg.header.frame_id, v["frame_id"]):
+        if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
             return self.report.reject("rejected", lambda: f"platform_pose in frame {msg.header.frame_id!r}")
         try:
             _, R = pose_target(msg.pose)
-        except M.BadMessage as exc:
+        except messages.BadMessage as exc:
             return self.report.reject("rejected", lambda: f"platform_pose: {exc}")
+        if self.timed_out or self._integrated_rot == self.answers or not np.array_equal(self.command, self.goal):
+            return  # as the position's: one step per answered target, none while slew-limited
         now = time.monotonic()
-        prev, self._last_pose_meas = self._last_pose_meas, now
-        if (prev is None or self.timed_out or now - prev > v["feedback_timeout"]
-                or now - self.t_target > v["feedback_timeout"] or not np.array_equal(self.command, self.goal)):
+        prev, self._last_pose_meas, self._integrated_rot = self._last_pose_meas, now, self.answers
+        if prev is None or now - prev > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
             return
         from scipy.spatial.transform import Rotation
 
@@ -431,7 +445,7 @@ class InverseNode(Node):
         values.update(mode=v["mode"], model=self.model.path, messages_in_window=n, timed_out_now=self.timed_out,
                       correction_mm=str(np.round(self.integral * 1e3, 3).tolist()),
                       orientation_correction_deg=str(np.round(np.degrees(self.integral_rot), 4).tolist()))
-        nc.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
+        node_common.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
 
 
 def main(argv=None) -> int:

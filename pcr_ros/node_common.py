@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from pcr_ros import messages as M
+from pcr_ros import messages
 from pcr_ros.params import Param
 
 #: At most one warning per call site (key) every this many seconds.
@@ -115,9 +115,10 @@ class Window:
     def take(self, prefix: str) -> dict:
         v, self._values = np.asarray(self._values) * 1e3, []
         if not v.size:
-            return {f"{prefix}_mean": 0.0, f"{prefix}_max": 0.0, f"{prefix}_last": 0.0, f"{prefix}_p99": 0.0}
-        return {f"{prefix}_mean": float(v.mean()), f"{prefix}_max": float(v.max()),
-                f"{prefix}_last": float(v[-1]), f"{prefix}_p99": float(np.percentile(v, 99))}
+            return {f"{prefix}_{k}": 0.0 for k in ("mean", "p50", "p99", "max", "last")}
+        p50, p99 = np.percentile(v, (50, 99))
+        return {f"{prefix}_mean": float(v.mean()), f"{prefix}_p50": float(p50), f"{prefix}_p99": float(p99),
+                f"{prefix}_max": float(v.max()), f"{prefix}_last": float(v[-1])}
 
 
 class SkipCounter:
@@ -149,7 +150,7 @@ def publish_diagnostics(node, pub, what: str, level: str, message: str, values: 
     """One DiagnosticStatus named '<node fqn>: <what>' with ``values`` and the process's GC figures."""
     values = dict(values)
     values.update(GC.stats())
-    pub.publish(M.diagnostic_array_msg(node.get_clock().now().to_msg(),
+    pub.publish(messages.diagnostic_array_msg(node.get_clock().now().to_msg(),
                                        f"{node.get_fully_qualified_name()}: {what}", "pcr_ros", level,
                                        message, values))
 
@@ -179,12 +180,14 @@ class GcControl:
 
     def start(self, node=None, policy: str = "timer") -> None:
         """Freeze the start-up heap; ``policy`` 'timer': automatic collection off, collections on a
-        timer of ``node``; 'freeze': automatic collection stays on (after the freeze)."""
+        timer of ``node``; 'freeze': automatic collection stays on (after the freeze); 'default':
+        Python's collector untouched (pauses still timed, for comparison)."""
+        if policy != "default":
+            gc.collect()  # the start-up heap (not a pause of the message path: not counted)
+            gc.freeze()
         if not self._started:
             gc.callbacks.append(self._callback)
             self._started = True
-        gc.collect()
-        gc.freeze()
         if policy == "timer" and node is not None:
             gc.disable()
             node.create_timer(GC_PERIOD_S, self._tick)
