@@ -126,8 +126,9 @@ class SimulatorNode(Node):
             return self.report.reject("rejected", f"{exc}; keeping the last state")
         if np.array_equal(t, self.plant.commanded):  # the same command again (held, or sent twice)
             self.counts["repeated"] += 1
-            if not self.plant.has_dynamics and self._last_m is not None:  # nothing moves: not re-solved
-                return self._publish(self._last_m, stamp)
+            noisy = self.params.values["noise_std"] or self._file_noise
+            if not self.plant.has_dynamics and not noisy and self._last_m is not None:  # nothing moves
+                return self._publish(self._last_m, stamp)  # not re-solved
         self._step(t, stamp)
 
     def _plant_tick(self):
