@@ -78,6 +78,10 @@ class EffortCost:
         return 0.5 * float(np.sum(self.weights * d * d)) + 0.5 * self.twist_weight * twist**2
 
 
+#: the default cost, validated once (solve_inverse never modifies its cost)
+_DEFAULT_COST = EffortCost()
+
+
 @dataclass
 class InverseResult:
     """Outcome of an inverse query; ``tensions`` are always within the bounds."""
@@ -198,7 +202,7 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
     if orientation is None:
         orientation = rotation
     R_star = None if orientation is None else rotation_from_orientation(orientation)
-    cost = cost or EffortCost()
+    cost = cost or _DEFAULT_COST
     lo_cfg, hi = robot.tension_bounds
     lo = np.maximum(lo_cfg, min(cost.pretension, hi[0]))
     prob = _Problem(p_star, R_star, cost, lo, hi, float(tol), t0 + budget)
