@@ -101,6 +101,7 @@ class InverseResult:
     equilibrium: object       # the forward Equilibrium at ``tensions`` (warm start for the next query)
     solve_time_s: float = 0.0
     hessian: np.ndarray = None  # (9, 9) Lagrangian Hessian model (carried to the next tracking query)
+    sensitivity: np.ndarray = None  # (nx, 9) d(state)/dT at the answer (carried to the next query)
     timed_out: bool = False   # the time budget ran out (then reachable is False)
 
     @property
@@ -257,7 +258,9 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
     return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
                          bool(reachable), bool(run.converged and eq.converged), run.iterations,
                          cost(T, run.twist), T <= lo + eps, T >= hi - eps, eq, time.perf_counter() - t0,
-                         hessian=run.B, timed_out=run.timed_out)
+                         hessian=run.B, timed_out=run.timed_out,
+                         sensitivity=None if run.sol.state_tension_sensitivity is None
+                         else run.sol.state_tension_sensitivity[0])
 
 
 def _constraints(robot, prob: _Problem, sol, i=0):
@@ -290,16 +293,20 @@ def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, 
     x, Tn = eq.state.copy(), np.array(T, dtype=float)
     J, D, r = eq.jacobian.copy(), eq.tension_jacobian.copy(), np.empty(robot.nx)
     has_R = prob.R_star is not None
-    nu, out = np.empty(6 if has_R else 3), np.empty(4)
+    nu, out, X = np.empty(6 if has_R else 3), np.empty(4), np.empty((robot.nx, 9))
+    X0 = guess.sensitivity
+    has_X0 = X0 is not None and X0.shape == (robot.nx, 9)
     c = prob.cost
     status = track(robot.kernel_model, robot.row_scale, robot.tol, x, Tn, r, J, D,
                    np.ascontiguousarray(guess.hessian), c.weights, float(c.pretension),
                    float(c.twist_weight), prob.p_star, prob.R_star if has_R else np.eye(3), has_R,
                    robot.leg_length, prob.lo, prob.hi, guess.active_lower, guess.active_upper,
-                   prob.tol, max_iter, nu, out, float(eq.residual_norm))
+                   prob.tol, max_iter, nu, out, float(eq.residual_norm),
+                   X0 if has_X0 else X, has_X0, X)
     if status != CONVERGED:
         return None
     sol = robot.state_solution(x, Tn, J, D, r, residual_norm=float(out[1]))
+    sol.state_tension_sensitivity = X[None]
     return _Run(Tn, sol, guess.hessian, nu, iterations=int(out[0]), twist=float(out[2]),
                 converged=True)
 

@@ -94,12 +94,14 @@ def _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
 
 @njit(cache=True)
 def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R, L, lo, hi,
-          act_lo, act_hi, p_tol, max_iter, nu, out, res_norm0):
+          act_lo, act_hi, p_tol, max_iter, nu, out, res_norm0, X0, has_X0, X):
     """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D and residual
     norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its residual; the residual
     of the start is taken as zero). An unchanged target converges at iteration 0 with the start
     returned bit for bit. ``out`` (4,) receives the iterations, the residual norm and the twist psi
-    (rad); returns CONVERGED or FALLBACK."""
+    (rad); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``): dx/dT at the start (kept from
+    the previous query), which saves the first factorisation; ``X`` (nx, 9) receives dx/dT at the
+    answer (for the next query)."""
     nx = x.size
     n = model[9].shape[0]
     nt, P = model[10].shape[0], model[4].size + 1
@@ -107,7 +109,6 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
     cws = chain_workspace(n, nt, P)
     bws = block_workspace(n, 3)
     m = 6 if has_R else 3
-    X = np.empty((nx, 9))
     dxr, b, col, xn, dx = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
     S, e, e0 = np.empty((m, 9)), np.empty(m), np.empty(m)
     g, d = np.empty(9), np.empty(9)
@@ -117,9 +118,12 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
     for a in range(nx):
         r[a] = 0.0
     for it in range(max_iter + 1):
-        if not block_factor(J, n, 3, bws):
+        if it == 0 and has_X0:
+            X[:, :] = X0
+            dxr[:] = 0.0
+        elif not block_factor(J, n, 3, bws):
             return FALLBACK
-        for j in range(10):
+        for j in range(10 if (it > 0 or not has_X0) else 0):
             for a in range(nx):
                 b[a] = -(D[a, j] if j < 9 else r[a])
             block_solve(J, n, 3, bws, b, col)
