@@ -90,9 +90,9 @@ class InverseSolver:
             if self.robot is None:
                 self.robot = model.make_robot()
             if self.workspace is None:
-                from pcr_core.workspace import compute_workspace, load_default_workspace
+                from pcr_core.workspace import ReachableWorkspace
 
-                self.workspace = load_default_workspace(self.robot) or compute_workspace(self.robot)
+                self.workspace = ReachableWorkspace.load_or_compute(self.robot)
             inv = self.robot.inverse
             # ParallelRobot.inverse(target, guess, orientation, max_time) (shared interface 1); older
             # pcr_core spells the orientation `rotation` and has no time budget: the budget is then
@@ -100,6 +100,19 @@ class InverseSolver:
             self._native_budget = _accepts(inv, "max_time")
             self._orientation_kw = "orientation" if _accepts(inv, "orientation") else "rotation"
         self._last = None  # previous InverseResult (warm start)
+        if model is not None:
+            from pcr_core.learning.model import OutsideWorkspaceError
+
+            self._outside_error = OutsideWorkspaceError
+
+    def warm_up(self, target) -> None:
+        """Solve ``target`` once and forget it: the first real message does not pay for lazy imports,
+        first-call compiles or cold caches (a refused warm-up target is fine)."""
+        try:
+            self.solve(target)
+        except Unreachable:
+            pass
+        self.reset()
 
     def reset(self) -> None:
         """Forget the warm start (next physics solve starts from the ANN or cold)."""
@@ -122,16 +135,14 @@ class InverseSolver:
         if self.mode == "ann":
             if orientation is not None:
                 raise Unreachable("mode 'ann' has no orientation input; use ann+refine or physics")
-            from pcr_core.learning.model import OutsideWorkspaceError
-
             try:
                 tensions = self.model.predict(target)
-            except OutsideWorkspaceError as exc:
+            except self._outside_error as exc:
                 raise Unreachable(str(exc)) from None
             return InverseAnswer(np.asarray(tensions, float), True, None, None, time.perf_counter() - t0)
         outside = float(self.workspace.signed_distance(target)[0])
         if outside > WORKSPACE_SLACK_M:
-            raise Unreachable(f"target {np.round(target, 4).tolist()} m is {outside * 1e3:.3g} mm outside "
+            raise Unreachable(f"target {np.round(target, 4).tolist()} m is at least {outside * 1e3:.3g} mm outside "
                               "the reachable workspace")
         prev = self._last
         if self.mode == "ann+refine" and (prev is None or np.linalg.norm(target - prev.target) > WARM_RADIUS_M):

@@ -63,6 +63,8 @@ def _fresh(path: Path) -> Path:
 def demo(args, argv) -> int:
     from rclpy.parameter import Parameter
 
+    from pcr_ros.runtime import interrupted
+
     args.out.mkdir(parents=True, exist_ok=True)
     results = {}
     for name, feedback in (("ann", False), ("ann_integral", True)):
@@ -77,6 +79,9 @@ def demo(args, argv) -> int:
               f"{args.cycles} cycles at {args.rate:g} Hz, integral correction {'on' if feedback else 'off'}",
               flush=True)
         rc, summary = run(argv, traj, inv)
+        if interrupted():
+            print(f"[demo] {name}: stopped by a signal; outputs so far are in {args.out}", file=sys.stderr)
+            return 0
         if rc != 0 or not summary or not summary.get("samples"):
             print(f"[demo] {name}: failed (exit {rc})", file=sys.stderr)
             return rc or 1
