@@ -3,6 +3,8 @@
 - ``common``: timing statistics, machine info and load, JSON + table output, reference numbers.
 - ``ann``: ANN single-query latency and batch throughput vs a warm physics solve (``pcr bench ann``).
 
-The statics and inverse benchmarks move here from ``pcr_core/bench_*.py``; the ROS benchmark stays in
-``pcr_ros`` (it needs rclpy) and is registered through the CLI's entry points.
+- ``statics`` / ``inverse``: ``pcr bench statics|convergence`` and ``pcr bench inverse``.
+
+The ROS benchmarks live in the ROS package (they need the ROS client library) and register
+themselves through the CLI's entry points.
 """
