@@ -2,7 +2,6 @@
 
 - ``common``: timing statistics, machine info and load, JSON + table output, reference numbers.
 - ``ann``: ANN single-query latency and batch throughput vs a warm physics solve (``pcr bench ann``).
-
 - ``statics`` / ``inverse``: ``pcr bench statics|convergence`` and ``pcr bench inverse``.
 
 The ROS benchmarks live in the ROS package (they need the ROS client library) and register
