@@ -1,7 +1,10 @@
 """inverse_node: platform targets (m, base frame) -> nine tendon tensions (N).
 
-Subscribes ``target`` (geometry_msgs/Point), ``target_stamped`` (geometry_msgs/PointStamped) and, with
-``feedback_enabled``, ``platform_position`` (PointStamped); publishes ``tensions``
+Subscribes ``target`` (geometry_msgs/Point), ``target_stamped`` (geometry_msgs/PointStamped),
+``target_pose`` (geometry_msgs/PoseStamped: position + orientation, met by the physics modes; mode ``ann``
+maps the position only, counted ``orientation_ignored``; a non-finite or zero-norm quaternion is refused,
+counted ``bad_orientation``, others are normalised) and, with ``feedback_enabled``, ``platform_position``
+(PointStamped) and ``platform_pose`` (PoseStamped, the orientation correction of pose targets); publishes ``tensions``
 (std_msgs/Float64MultiArray, layout [leg 3, tendon 3]), ``tension_state`` (sensor_msgs/JointState,
 effort = tensions, header stamp = the stamp of the target the command answers: its age) and
 ``/diagnostics``. The inverse itself is ``pcr_core.inverse_modes.InverseSolver``; this node adds the
@@ -15,7 +18,7 @@ from collections import OrderedDict
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, PointStamped
+from geometry_msgs.msg import Point, PointStamped, PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -24,6 +27,7 @@ from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver, Unreachable
 from pcr_ros import messages
 from pcr_ros import node_common
 from pcr_ros.params import Param, Validator, declare
+from pcr_ros.pose_tracking import pose_target
 from pcr_ros.robot_source import load_model, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.safety import TensionGuard
@@ -60,6 +64,12 @@ PARAMS = (
           "measurement are younger than this, s", range=(0.01, 10.0)),
     Param("measurement_gate", 0.02, "measurements farther than this from the target are outliers (not "
           "integrated, counted), m", range=(1e-4, 1.0)),
+    Param("orientation_integral_limit", 0.05, "pose targets: anti-windup of the orientation correction "
+          "(integrated from platform_pose like the position's), largest rotation-vector component, rad",
+          range=(0.0, 0.5)),
+    Param("feedforward_time", 0.0, "velocity feed-forward: the target is led by this time along its own "
+          "velocity (finite difference of consecutive targets), s; set it to the loop's lag (actuator time "
+          "constant + transport) to cancel the lag on moving targets (0 = off)", range=(0.0, 1.0)),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
 )
@@ -75,7 +85,8 @@ PAIRING_HISTORY = 1024
 CLIP_WARN_FRACTION = 0.1
 
 COUNTS = ("received", "published", "rejected", "unreachable", "timed_out", "failed", "unstamped_ignored", "clipped",
-          "slew_limited", "held", "timeouts", "skipped", "measurements", "outliers")
+          "slew_limited", "held", "timeouts", "skipped", "measurements", "outliers", "bad_orientation",
+          "orientation_ignored", "integral_frozen", "correction_backoff")
 
 
 class InverseNode(Node):
@@ -119,7 +130,12 @@ class InverseNode(Node):
         self._last_meas = None  # monotonic time of the previous integration step
         self.answers = 0  # targets answered
         self._integrated = 0  # value of ``answers`` at the last integration step
+        self._integrated_rot = 0  # the same for the orientation correction
         self._answered = OrderedDict()  # (sec, nanosec) stamp of an answered target -> that target
+        self.integral_rot = np.zeros(3)  # orientation correction (rotation vector, base frame), rad
+        self.last_rotation = None  # orientation of the last answered pose target (uncorrected)
+        self._last_pose_meas = None
+        self._prev_target = None  # (target, time s, stamped) of the previous target (feed-forward)
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = self.create_publisher(Float64MultiArray, "tensions", qout)
         self.pub_state = self.create_publisher(JointState, "tension_state", qout)
@@ -127,6 +143,8 @@ class InverseNode(Node):
         self.create_subscription(Point, "target", self._on_point, qin)
         self.create_subscription(PointStamped, "target_stamped", self._on_stamped, qin)
         self.create_subscription(PointStamped, "platform_position", self._on_measurement, qin)
+        self.create_subscription(PoseStamped, "target_pose", self._on_pose, qin)
+        self.create_subscription(PoseStamped, "platform_pose", self._on_pose_measurement, qin)
         self.create_timer(1.0 / v["hold_rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
@@ -169,6 +187,11 @@ class InverseNode(Node):
         if bounds or changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
             self.integral[:] = 0.0
             self._last_meas = None
+            self.integral_rot[:] = 0.0
+            self._last_pose_meas = None
+        if "orientation_integral_limit" in changed:
+            lim = v["orientation_integral_limit"]
+            self.integral_rot = np.clip(self.integral_rot, -lim, lim)
         if "integral_limit" in changed:
             self.integral = np.clip(self.integral, -v["integral_limit"], v["integral_limit"])
         if bounds and self.command is not None:
@@ -189,14 +212,57 @@ class InverseNode(Node):
     def _on_stamped(self, msg, info):
         self.skips["target_stamped"].update(info)
         self._last_stamped = time.monotonic()
-        frame = msg.header.frame_id
-        if not node_common.frame_ok(frame, self.params.values["frame_id"]):
-            self.counts["received"] += 1
-            return self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
-                                      f"{self.params.values['frame_id']!r} (no TF lookup here)")
+        if self._frame_refused(msg.header.frame_id):
+            return
         self._handle(msg.point, msg.header.stamp)
 
-    def _handle(self, point, stamp):
+    def _frame_refused(self, frame: str) -> bool:
+        """A stamped target in another non-empty frame: counted and refused (no TF look-up here)."""
+        if node_common.frame_ok(frame, self.params.values["frame_id"]):
+            return False
+        self.counts["received"] += 1
+        self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
+                           f"{self.params.values['frame_id']!r} (no TF lookup here)")
+        return True
+
+    def _on_pose(self, msg, info=None):
+        """A pose target: position + orientation (the physics modes meet both; the ANN the position)."""
+        self._last_stamped = time.monotonic()
+        if self._frame_refused(msg.header.frame_id):
+            return
+        try:
+            _, R = pose_target(msg.pose)
+        except messages.BadMessage as exc:
+            self.counts["received"] += 1
+            return self.report.reject("bad_orientation", lambda: f"target_pose: {exc}")
+        if self.params.values["mode"] == "ann":
+            self.counts["orientation_ignored"] += 1  # the ANN maps positions only
+            R = None
+        self._handle(msg.pose.position, msg.header.stamp, R)
+
+    def _lead(self, target: np.ndarray, stamp, v: dict) -> np.ndarray:
+        """Velocity feed-forward: target + feedforward_time x its velocity (consecutive targets; the
+        stamps' interval when stamped, else the arrival interval), the lead capped at integral_limit."""
+        t = node_common.stamp_s(stamp) if stamp is not None else time.monotonic()
+        prev, self._prev_target = self._prev_target, (target, t, stamp is not None)
+        k = v["feedforward_time"]
+        if k <= 0 or prev is None or prev[2] != (stamp is not None):
+            return target
+        dt = t - prev[1]
+        if not 0 < dt <= v["feedback_timeout"]:
+            return target
+        lim = v["integral_limit"]
+        return target + np.clip(k * (target - prev[0]) / dt, -lim, lim)
+
+    def _corrected_rotation(self, R, v: dict):
+        """Pose targets with feedback: the target orientation turned by the orientation correction."""
+        if R is None or not v["feedback_enabled"] or not np.any(self.integral_rot):
+            return R
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_rotvec(self.integral_rot).as_matrix() @ R
+
+    def _handle(self, point, stamp, orientation=None):
         t0 = time.perf_counter()
         now = time.monotonic()
         self.counts["received"] += 1
@@ -211,10 +277,16 @@ class InverseNode(Node):
                 f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest position "
                 f"(max_target_distance {v['max_target_distance']:g} m)"))
         feedback = v["feedback_enabled"]
+        led = self._lead(target, stamp, v)
         try:
-            answer = self.solver.solve(target + self.integral if feedback else target,
-                                       fallback=target if feedback else None)
+            answer = self.solver.solve(led + self.integral if feedback else led,
+                                       orientation=self._corrected_rotation(orientation, v),
+                                       fallback=led if feedback else None)
         except Unreachable as exc:
+            if feedback and not exc.timed_out and (np.any(self.integral) or np.any(self.integral_rot)):
+                self.integral *= 0.5  # back-calculation: the correction asked for the unreachable
+                self.integral_rot *= 0.5
+                self.counts["correction_backoff"] += 1
             self.compute.add(time.perf_counter() - t0)  # refused solves take time too
             return self.report.reject("timed_out" if exc.timed_out else "unreachable", f"target: {exc.reason}")
         except Exception as exc:  # a solver failure must not take the node down
@@ -228,6 +300,7 @@ class InverseNode(Node):
             self.get_logger().info("command timeout over: tracking targets again")
             self._diagnostics()
         self.last_target, self.t_target = target, now
+        self.last_rotation = orientation
         self.answers += 1
         self.goal_stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
         self._answered[(self.goal_stamp.sec, self.goal_stamp.nanosec)] = target
@@ -317,6 +390,9 @@ class InverseNode(Node):
                 f"{v['measurement_gate']:g} m from the target: not integrated"))
         if self.timed_out or self._integrated == self.answers:
             return  # one step per answered target: no new target, no integration (no wind-up)
+        if not np.array_equal(self.command, self.goal):
+            self.counts["integral_frozen"] += 1  # slew-limited: the plant is not getting the answer yet
+            return
         prev, self._last_meas, self._integrated = self._last_meas, now, self.answers
         if prev is None:
             return
@@ -326,6 +402,31 @@ class InverseNode(Node):
         lim = v["integral_limit"]
         step = min(v["integral_gain"] * dt, MAX_INTEGRAL_STEP)
         self.integral = np.clip(self.integral + step * error, -lim, lim)
+
+    def _on_pose_measurement(self, msg, info=None):
+        """Orientation correction of pose targets (feedback_enabled), from platform_pose: the position's
+        law on the rotation error log(R_target R_measured^T) (rotation vector, base frame)."""
+        v = self.params.values
+        if not v["feedback_enabled"] or self.last_rotation is None:
+            return
+        if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
+            return self.report.reject("rejected", lambda: f"platform_pose in frame {msg.header.frame_id!r}")
+        try:
+            _, R = pose_target(msg.pose)
+        except messages.BadMessage as exc:
+            return self.report.reject("rejected", lambda: f"platform_pose: {exc}")
+        if self.timed_out or self._integrated_rot == self.answers or not np.array_equal(self.command, self.goal):
+            return  # as the position's: one step per answered target, none while slew-limited
+        now = time.monotonic()
+        prev, self._last_pose_meas, self._integrated_rot = self._last_pose_meas, now, self.answers
+        if prev is None or now - prev > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
+            return
+        from scipy.spatial.transform import Rotation
+
+        error = Rotation.from_matrix(self.last_rotation @ R.T).as_rotvec()
+        lim = v["orientation_integral_limit"]
+        step = min(v["integral_gain"] * (now - prev), MAX_INTEGRAL_STEP)
+        self.integral_rot = np.clip(self.integral_rot + step * error, -lim, lim)
 
     # ---------------------------------------------------------------------- diagnostics
     def _diagnostics(self):
@@ -342,7 +443,8 @@ class InverseNode(Node):
         values.update(self.compute.take("compute_ms"))
         values.update(self.ages.take("command_age_ms"))
         values.update(mode=v["mode"], model=self.model.path, messages_in_window=n, timed_out_now=self.timed_out,
-                      correction_mm=str(np.round(self.integral * 1e3, 3).tolist()))
+                      correction_mm=str(np.round(self.integral * 1e3, 3).tolist()),
+                      orientation_correction_deg=str(np.round(np.degrees(self.integral_rot), 4).tolist()))
         node_common.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
 
 
