@@ -273,11 +273,11 @@ def _all_help_texts():
 
 
 def test_user_facing_text_has_no_internal_words():
-    """README, the shipped parameter file and every `pcr ... --help` speak to users: no tracker
-    numbers, no machine paths."""
-    texts = {"README.md": (ROOT / "README.md").read_text(),
-             "config/pcr_params.yaml": (ROOT / "config" / "pcr_params.yaml").read_text(),
-             "launch/pcr.launch.py": (ROOT / "launch" / "pcr.launch.py").read_text()}
+    """README, docs, msgs_doc, the shipped parameter file and every `pcr ... --help` speak to users:
+    no tracker numbers, no machine paths."""
+    texts = {str(p.relative_to(ROOT)): p.read_text() for p in
+             [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "msgs_doc").glob("*.md"))]}
+    texts.update({p: (ROOT / p).read_text() for p in ("config/pcr_params.yaml", "launch/pcr.launch.py")})
     texts.update({f"pcr {k} --help": v for k, v in _all_help_texts()})
     found = {name: INTERNAL.findall(text) for name, text in texts.items() if INTERNAL.search(text)}
     assert not found, found
