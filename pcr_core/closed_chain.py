@@ -189,8 +189,8 @@ class ParallelRobot:
             "config": self.config.to_dict(),
             "fingerprint": self.fingerprint(),
             "derived": {
-                "shear_modulus_Pa": m.shear_modulus, "EI_Nm2": m.youngs_modulus * m.second_moment,
-                "EA_N": m.youngs_modulus * m.area, "GIx_Nm2": m.shear_modulus * 2 * m.second_moment,
+                "shear_modulus_pa": m.shear_modulus, "ei_nm2": m.youngs_modulus * m.second_moment,
+                "ea_n": m.youngs_modulus * m.area, "gi_x_nm2": m.shear_modulus * 2 * m.second_moment,
                 "dof_per_leg": self.n_dof, "dof_total": 3 * self.n_dof + 6,
                 "unknowns": self.nx, "quadrature_points": int(self.config.n_gauss),
                 "rest_position_m": self.rest_position.tolist(),

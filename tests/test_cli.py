@@ -225,6 +225,7 @@ def _keys(obj):
     ["inverse", "--target", "0.001,0.002,0.297", "--check"],
     ["workspace", "--n-directions", "20", "--n-random", "50"],
     ["warmup"],
+    ["describe"],
 ])
 def test_json_key_style_is_one_convention(command, tmp_path, capsys):
     """snake_case keys, units as lower-case suffixes (tensions_n, position_m, volume_mm3)."""

@@ -362,7 +362,7 @@ def test_fingerprint_stable_and_sensitive():
 def test_describe_is_json(robot):
     d = json.loads(json.dumps(robot.describe()))
     assert d["fingerprint"] == robot.fingerprint()
-    assert d["derived"]["EA_N"] == pytest.approx(2827.4334, rel=1e-6)
+    assert d["derived"]["ea_n"] == pytest.approx(2827.4334, rel=1e-6)
     assert d["derived"]["unknowns"] == robot.nx
     assert d["tension_order"][:4] == ["leg0_t0", "leg0_t1", "leg0_t2", "leg1_t0"]
 

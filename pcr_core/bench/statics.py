@@ -124,7 +124,7 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
         "cold": {**cold_stats, "converged": int(sum(e.converged for e in cold)),
                  "mean_iterations": float(np.mean([e.iterations for e in cold]))},
         "warm": {**warm_stats, "converged": int(sum(warm_ok)), "mean_iterations": float(np.mean(warm_iters)),
-                 "step_N": 0.2, "cpu_median_ms": float(np.median(warm_cpu)) * 1e3,
+                 "step_n": 0.2, "cpu_median_ms": float(np.median(warm_cpu)) * 1e3,
                  "per_iteration_median_ms": float(np.median(warm_per_it)) * 1e3},
         "cold_per_iteration_median_ms": float(np.median(np.asarray(cold_t) / cold_iters)) * 1e3,
         "fsolve": {**fs_stats, "converged": int(fs_ok.sum()), "mean_nfev": float(np.mean(fs_nfev)),
