@@ -123,8 +123,15 @@ class RobotConfig:
 
     @classmethod
     def from_file(cls, path) -> "RobotConfig":
-        """Load a YAML (.yaml/.yml) or JSON file of parameters (any subset; the rest default)."""
-        return cls.from_dict(read_mapping_file(path, "robot configuration") or {})
+        """Load a YAML (.yaml/.yml) or JSON file of parameters (any non-empty subset; the rest default).
+
+        An empty file is refused: it is almost always a mistake, and silently running the default
+        robot in its place would hide it (use the ``accurate`` preset for the defaults)."""
+        data = read_mapping_file(path, "robot configuration")
+        if not data:
+            raise PCRInputError(f"robot configuration {path} is empty: give at least one parameter "
+                                "(for the default robot use the preset 'accurate')")
+        return cls.from_dict(data)
 
     # ------------------------------------------------------------------ checks / export
     def validate(self) -> None:

@@ -17,7 +17,7 @@ inside the true set between its support points, hence the slack); inside, the in
 word (not reachable -> ``Unreachable``). ``max_solve_time`` (s) bounds one physics solve: a solve that
 runs out of it is ``Unreachable`` with ``timed_out = True`` (the warm start is kept).
 
-No ROS here (pcr_core never imports rclpy).
+No ROS here (pcr_core never imports the ROS client library).
 """
 from __future__ import annotations
 

@@ -114,7 +114,8 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
 def ensure_compiled(log: Callable[[str], None]) -> bool:
     """Compile the kernels now if any is uncached, saying so through ``log``; True if it compiled.
 
-    Call it before ``rclpy.init`` (rclpy's signal handler would swallow Ctrl-C during the compile).
+    Call it before the ROS client library is initialised (its signal handler would swallow Ctrl-C during
+    the compile).
     """
     if not needs_compile():
         return False

@@ -296,6 +296,15 @@ def test_non_convergence_is_reported():
 
 
 # ------------------------------------------------------------------------- configuration
+def test_empty_robot_file_is_refused(tmp_path):
+    """An empty robot file is a mistake, not the default robot: refused with its reason."""
+    for text in ("", "\n", "# nothing\n", "{}\n"):
+        path = tmp_path / "robot.yaml"
+        path.write_text(text)
+        with pytest.raises(PCRInputError, match="empty"):
+            ParallelRobot.from_file(path)
+
+
 def test_config_from_yaml_and_json(tmp_path):
     (tmp_path / "robot.yaml").write_text("preset: paper\nyoungs_modulus: 2.0e+6\ntension_max: 15\n")
     (tmp_path / "robot.json").write_text(json.dumps({"youngs_modulus": 2.0e6, "tension_max": 15,

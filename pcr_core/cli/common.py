@@ -2,7 +2,7 @@
 
 A command module (listed in the ``pcr.commands`` entry-point group, see :mod:`pcr_core.cli.main`)
 exposes ``register(subparsers)``; benchmarks hang below ``pcr bench`` through :func:`bench_subparsers`.
-Nothing here imports torch, rclpy or pcr_ros.
+Nothing here imports torch or the ROS client library.
 """
 from __future__ import annotations
 

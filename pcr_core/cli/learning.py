@@ -29,8 +29,16 @@ def _torch_or_exit() -> None:
     try:
         import torch  # noqa: F401
     except ImportError:
-        raise PCRInputError("pcr train needs PyTorch, which this install left out: pip install "
-                            "'pcr_ros[train]' (torch==2.13.0, CPU), or ./run.sh setup") from None
+        raise PCRInputError(f"pcr train needs PyTorch, which this install left out: pip install "
+                            f"'{_distribution()}[train]' (torch==2.13.0, CPU), or ./run.sh setup") from None
+
+
+def _distribution() -> str:
+    """Name of the installed distribution that ships pcr_core (for the extra's install hint)."""
+    from importlib.metadata import packages_distributions
+
+    names = packages_distributions().get("pcr_core") or []
+    return names[0] if names else "."
 
 
 # ------------------------------------------------------------------------------------- generate

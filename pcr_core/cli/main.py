@@ -4,7 +4,7 @@ Sub-commands are discovered through the entry-point group ``pcr.commands``: each
 ``register(subparsers)`` function (``name = package.module:register`` in setup.py) that adds its
 parsers; benchmarks go below ``pcr bench`` via :func:`pcr_core.cli.common.bench_subparsers`. A handler
 is stored as ``func``, receives the parsed ``argparse.Namespace`` and returns the exit code. Command
-modules must not import torch or rclpy at module level (handlers import what they need), so
+modules must not import torch or ROS at module level (handlers import what they need), so
 ``pcr --help`` stays fast and physics-only installs work; pcr_core itself never imports ROS: the ROS
 package registers its own commands (``pcr bench ros``) through the same group.
 """
