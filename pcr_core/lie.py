@@ -135,10 +135,7 @@ def exp_tangent_into(omega, E, T, work, tangent=True):
         f4 = (2.0 * theta - 3.0 * s + theta * c) / (2.0 * t2 * t2 * theta)
     W, W2, V = work[0, :3, :3], work[0, :3, 3:], work[0, 3:, :3]
     Q2, Q3, Q4, W3 = work[1, :3, :3], work[1, :3, 3:], work[1, 3:, :3], work[1, 3:, 3:]
-    wx, wy, wz = omega[0], omega[1], omega[2]
-    W[0, 0], W[0, 1], W[0, 2] = 0.0, -wz, wy
-    W[1, 0], W[1, 1], W[1, 2] = wz, 0.0, -wx
-    W[2, 0], W[2, 1], W[2, 2] = -wy, wx, 0.0
+    skew_into(omega[:3], W)
     for i in range(3):
         for j in range(3):
             W2[i, j] = omega[i] * omega[j]
@@ -157,10 +154,7 @@ def exp_tangent_into(omega, E, T, work, tangent=True):
     E[3, 0], E[3, 1], E[3, 2], E[3, 3] = 0.0, 0.0, 0.0, 1.0
     if not tangent:
         return
-    vx, vy, vz = omega[3], omega[4], omega[5]
-    V[0, 0], V[0, 1], V[0, 2] = 0.0, -vz, vy
-    V[1, 0], V[1, 1], V[1, 2] = vz, 0.0, -vx
-    V[2, 0], V[2, 1], V[2, 2] = -vy, vx, 0.0
+    skew_into(omega[3:], V)
     for i in range(3):
         for j in range(3):
             W3[i, j] = -t2 * W[i, j]
