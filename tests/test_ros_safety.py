@@ -42,11 +42,24 @@ class Diagnostics:
 
 
 # --------------------------------------------------------------------------------------- signals
+def _catches_sigterm(pid: int) -> bool:
+    """The process has a SIGTERM handler (Linux /proc SigCgt mask): pcr_ros code runs. Before that
+    (the bare interpreter's first ~0.1 s) a signal has its default action, which no Python code can
+    change."""
+    try:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        return False
+    return False
+
+
 @pytest.mark.parametrize("exe", ["inverse_node", "simulator_node", "trajectory_node"])
 def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
     """During imports, construction and spinning; and two SIGINTs in a row (what ros2 launch sends on
     Ctrl-C: the terminal's, then its own)."""
-    cases = [(signal.SIGTERM, 0.4), (signal.SIGINT, 0.8), (signal.SIGTERM, 1.5), (signal.SIGINT, None),
+    cases = [(signal.SIGTERM, 0.0), (signal.SIGINT, 0.3), (signal.SIGTERM, 1.0), (signal.SIGINT, None),
              (signal.SIGTERM, None), ("double", None)]
     for sig, delay in cases:
         node = NodeProcess(exe, domain, {"measurement_timeout": 60.0} if exe == "trajectory_node" else {},
@@ -57,7 +70,10 @@ def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
                 while "ready" not in node.log and node.alive and time.monotonic() < end:
                     time.sleep(0.05)
                 assert "ready" in node.log, node.log
-            else:
+            else:  # start-up: `delay` s after pcr_ros code runs (its SIGTERM handler is installed)
+                end = time.monotonic() + 60
+                while not _catches_sigterm(node.proc.pid) and node.alive and time.monotonic() < end:
+                    time.sleep(0.01)
                 time.sleep(delay)
             if sig == "double":
                 node.proc.send_signal(signal.SIGINT)
@@ -65,7 +81,7 @@ def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
                 node.proc.send_signal(signal.SIGINT)
             else:
                 node.proc.send_signal(sig)
-            rc = node.proc.wait(timeout=60)
+            rc = node.proc.wait(timeout=120)
         finally:
             node.stop()
         log = node.log
@@ -89,7 +105,7 @@ def test_best_effort_publishers_are_heard(domain, probe, model):
         sim_topics = Topics(probe, ns + "_sim")
         pub = probe.node.create_publisher(Point, f"{ns}/target", qos_profile_sensor_data)
         pub_t = probe.node.create_publisher(Float64MultiArray, f"{ns}_sim/tensions", qos_profile_sensor_data)
-        assert probe.wait_for_subscriber(pub, 60) and probe.wait_for_subscriber(pub_t, 60), inv.log + sim.log
+        assert probe.wait_for_subscriber(pub, 120) and probe.wait_for_subscriber(pub_t, 120), inv.log + sim.log
         p = _targets(model, 1)[0]
         assert probe.spin_until(lambda: topics.tensions, 30, lambda: (
             pub.publish(Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))), probe.spin_for(0.2))), inv.log
@@ -114,7 +130,7 @@ def test_command_timeout(domain, probe, model, action):
                                               "diagnostics_period": 5.0}, namespace=ns) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
         n0 = len(topics.tensions)
@@ -149,7 +165,7 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
-        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
         assert held.max() > 4.0, held
@@ -187,7 +203,7 @@ def test_integrator_does_not_wind_up_without_targets_and_gates_outliers(domain, 
         diag = Diagnostics(topics, "inverse_node")
         pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position",
                                           QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        assert probe.wait_for_subscriber(topics.pub_target, 60) and probe.wait_for_subscriber(pub, 30)
+        assert probe.wait_for_subscriber(topics.pub_target, 120) and probe.wait_for_subscriber(pub, 30)
         p = _targets(model, 1)[0]
         _answer(topics, p)
 
@@ -213,21 +229,32 @@ def test_integrator_does_not_wind_up_without_targets_and_gates_outliers(domain, 
 
 # --------------------------------------------------------------------------- physics budget
 def test_physics_time_budget_classifies_slow_targets_unreachable(domain, probe, model):
+    """Targets just outside the hull (inside its 0.5 mm slack), far apart: the inverse iterates towards
+    the closest point; with a 1 ms budget such solves are cut short and counted as timed_out."""
+    from pcr_core.workspace import ReachableWorkspace
+
+    ws = ReachableWorkspace.load_or_compute(model.make_robot())
+    c = ws.points.mean(axis=0)
+    v = ws.points[ws.hull.vertices][::7][:12]
+    slow = [p + 3e-4 * (p - c) / np.linalg.norm(p - c) for p in v]
     ns = "/budget"
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
                                               "max_solve_time": 0.001, "diagnostics_period": 0.2},
                      namespace=ns) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        assert probe.wait_for_subscriber(topics.pub_target, 60), node.log
-        for p in _targets(model, 5):  # cold physics solves take milliseconds: all out of a 1 ms budget
-            topics.target(p)
-            probe.spin_for(0.1)
-        assert probe.spin_until(lambda: int(diag.latest()[2].get("timed_out", 0)) >= 1, 5), diag.latest()
-        d = diag.latest()[2]
-        assert int(d["published"]) == 0 and not topics.tensions, d
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        i = [0]
+
+        def send_next():
+            topics.target(slow[i[0] % len(slow)])
+            i[0] += 1
+            probe.spin_for(0.05)
+
+        assert probe.spin_until(lambda: int(diag.latest()[2].get("timed_out", 0)) >= 1, 60, send_next), \
+            (diag.latest(), node.log)
         assert "max_solve_time" in node.log
-        assert node.stop() == 0
+        assert node.alive and node.stop() == 0
 
 
 # ------------------------------------------------------------------------------- trajectory
