@@ -132,6 +132,8 @@ def test_target_in_millimetres_gets_a_units_hint(target):
     err = one_line_error(pcr("inverse", "--target", target, "--mode", "physics"), "metres")
     if target == "4,-3,297":
         assert "--target 0.004,-0.003,0.297" in err
+    else:  # a million metres is no millimetre typo: no conversion suggested
+        assert "Millimetres" not in err and "far beyond the robot" in err
 
 
 @pytest.mark.parametrize("mode", ["physics", "ann+refine", "ann"])

@@ -19,9 +19,11 @@ def _target(text: str) -> np.ndarray:
     """``--target x,y,z`` in metres; values a robot of ~0.3 m cannot mean get a units hint."""
     target = np.asarray(parse_floats(text, 3, "--target", "m", "coordinates x,y,z"))
     if np.max(np.abs(target)) > 2.0:
-        hint = ",".join(f"{v / 1e3:g}" for v in target)
-        raise PCRInputError(f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
-                            f"from the base. Millimetres? Then write --target {hint}")
+        message = (f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
+                   "from the base, far beyond the robot (legs of about 0.3 m)")
+        if np.max(np.abs(target)) <= 2000.0:  # plausible as millimetres: say how to write it in metres
+            message += f". Millimetres? Then write --target {','.join(f'{v / 1e3:g}' for v in target)}"
+        raise PCRInputError(message)
     return target
 
 
