@@ -50,7 +50,8 @@ class Measurement:
     rotation: np.ndarray          # (3, 3) platform orientation at the measured instant
     true_position: np.ndarray     # (3,) the same without noise, m
     sample_time_s: float | None   # time of the step whose state is shown (<= time_s - delay); None = initial
-    tag: object                   # ``tag`` of the command active at sample_time_s (e.g. its stamp)
+    tag: object                   # ``tag`` of the command that produced the state shown (e.g. its stamp;
+                                  # through a lag, the one active just before sample_time_s)
     tensions: np.ndarray          # (9,) tensions the tendons carry now (lag, bias, clip applied), N
     converged: bool               # this step's statics converged (else the last equilibrium stays)
     solve_time_s: float
@@ -131,29 +132,9 @@ class Plant:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_file(cls, path, **overrides) -> "Plant":
-        """Plant from a YAML/JSON file: ``robot`` (a preset, a robot file relative to this one, or a
-        mapping of robot parameters; default accurate), the keys of :data:`PLANT_KEYS`, and any other
-        robot parameter (applied to that robot). A plain robot file is a plant without effects.
-        ``overrides`` (keyword arguments of the constructor) win over the file."""
-        from pcr_core.io import read_mapping_file
-
-        path = Path(path)
-        data = read_mapping_file(path, "plant file")
-        data = dict(data or {}) if isinstance(data, dict) or data is None else None
-        if data is None:
-            raise PCRInputError(f"plant file {path} must be a mapping of parameter names to values")
-        kwargs = {k: data.pop(k) for k in PLANT_KEYS if k in data}
-        robot = data.pop("robot", None)
-        if isinstance(robot, str) and robot not in PRESETS:
-            robot = path.parent / robot
-        if robot is None or data:
-            base = _robot_config(robot if robot is not None else "accurate")
-            if data:  # robot parameters at the top level override the named robot's
-                merged = base.to_dict()
-                merged.update(data)
-                merged.pop("name", None)
-                base = RobotConfig.from_dict(merged)
-            robot = base
+        """Plant from a plant file (see :func:`read_plant_file`); ``overrides`` (keyword arguments of
+        the constructor) win over the file."""
+        robot, kwargs = read_plant_file(path)
         kwargs.update(overrides)
         return cls(robot, **kwargs)
 
@@ -204,11 +185,13 @@ class Plant:
         lagged = self._lagged
         if tau > 0 and self.time_s is not None:
             lagged = self.commanded + (lagged - self.commanded) * math.exp(-(t - self.time_s) / tau)
+        shown_now = self._tag  # through a lag the state at t is still the previous command's
         if T_cmd is not None:
             self.commanded = T_cmd
             self._tag = tag
             if tau == 0:
                 lagged = T_cmd
+                shown_now = tag
         self._lagged = lagged
         self.time_s = t
         self.tensions = carried = self._carried(lagged)
@@ -216,7 +199,7 @@ class Plant:
         converged = eq is not None
         if converged:
             self.equilibrium = eq
-        self._history.append((t, self.equilibrium.position, self.equilibrium.rotation, self._tag))
+        self._history.append((t, self.equilibrium.position, self.equilibrium.rotation, shown_now))
         sample_t, position, rotation, shown_tag = self._sample(t - self.measurement_delay)
         measured = position
         if self.measurement_noise_std > 0:
@@ -242,3 +225,30 @@ class Plant:
             t, p, R, tag = h[0]
             return t, p, R, tag
         return None, self._initial[0], self._initial[1], None
+
+
+def read_plant_file(path) -> tuple[RobotConfig, dict]:
+    """(robot configuration, constructor keyword arguments) of a YAML/JSON plant file: ``robot`` (a
+    preset, a robot file relative to this one, or a mapping of robot parameters; default accurate),
+    the keys of :data:`PLANT_KEYS`, and any other robot parameter (applied to that robot). A plain
+    robot file is a plant without effects. PCRInputError on anything else."""
+    from pcr_core.io import read_mapping_file
+
+    path = Path(path)
+    data = read_mapping_file(path, "plant file")
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise PCRInputError(f"plant file {path} must be a mapping of parameter names to values")
+    data = dict(data)
+    kwargs = {k: data.pop(k) for k in PLANT_KEYS if k in data}
+    robot = data.pop("robot", "accurate")
+    if isinstance(robot, str) and robot not in PRESETS:
+        robot = path.parent / robot
+    config = _robot_config(robot)
+    if data:  # robot parameters at the top level override the named robot's
+        merged = config.to_dict()
+        merged.update(data)
+        merged.pop("name", None)
+        config = RobotConfig.from_dict(merged)
+    return config, kwargs

@@ -7,7 +7,12 @@ command is solved warm-started from the previous equilibrium and published as ``
 answers; receive time for a plain ``tensions``; with the optional measurement noise), ``platform_pose`` (geometry_msgs/PoseStamped, noise-free) and, at
 ``marker_rate_hz``, ``robot_markers`` (visualization_msgs/MarkerArray: leg backbones + platform).
 Invalid arrays (wrong length, NaN/inf, outside the robot's tension bounds) and non-converged solves
-are rejected with a throttled warning; the last state stays. Contract: msgs_doc/README.md.
+are rejected with a throttled warning; the last state stays. The simulated robot is a
+``pcr_core.plant.Plant``: its own robot (``robot``: a preset, a robot file or a plant file such as
+config/plant_mismatch.yaml) and effects the model does not have (stiffness scale, gravity and payload,
+actuator lag, tension bias, measurement delay); a plant with a lag or a delay is also stepped at
+``plant_rate_hz`` between commands, and a measurement carries the stamp of the command it shows.
+Contract: msgs_doc/README.md.
 """
 from __future__ import annotations
 
@@ -24,13 +29,13 @@ from visualization_msgs.msg import MarkerArray
 from pcr_ros import messages
 from pcr_ros import node_common
 from pcr_ros.params import Param, Validator, declare
-from pcr_ros.robot_source import default_robot
+from pcr_ros.robot_source import load_plant, plant_params
 from pcr_ros.runtime import StartupError, run_nodes
 
 PARAMS = (
     Param("robot", "", "simulated robot: '' = the robot the shipped model was trained for (the 'accurate' "
-          "preset if no model is installed), a preset (accurate, paper) or a YAML/JSON config file",
-          read_only=True),
+          "preset if no model is installed), a preset (accurate, paper), a YAML/JSON robot config file or a "
+          "plant file (robot + plant effects, e.g. config/plant_mismatch.yaml)", read_only=True),
     node_common.frame_param("frame of all published poses and markers (robot base)"),
     Param("noise_std", 0.0, "standard deviation of the Gaussian noise added to platform_position "
           "(per axis), m", range=(0.0, 0.01)),
@@ -39,13 +44,14 @@ PARAMS = (
     Param("marker_points", 20, "points per leg backbone marker", range=(2, 200)),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
+    *plant_params(),
 )
 TITLE = "simulator_node: std_msgs/Float64MultiArray tensions -> platform_position / platform_pose / robot_markers"
 #: While stamped commands (tension_state) arrive, plain ``tensions`` are the same commands a second time:
 #: they are ignored until no tension_state came for this long, s.
 STAMPED_PRIORITY_S = 0.5
-COUNTS = ("received", "solved", "repeated", "rejected", "not_converged", "cold_restarts", "skipped",
-          "unstamped_ignored")
+COUNTS = ("received", "solved", "repeated", "rejected", "not_converged", "skipped", "unstamped_ignored",
+          "plant_ticks")
 
 
 class SimulatorNode(Node):
@@ -55,13 +61,15 @@ class SimulatorNode(Node):
         super().__init__(node_name, **kwargs)
         try:
             v = declare(self, PARAMS)
-            self.robot = default_robot(v["robot"])
+            self.plant = load_plant(v["robot"], v, v["noise_std"], v["seed"])
         except ValueError as exc:
             raise StartupError(str(exc)) from None
+        self.robot = self.plant.robot
         self.params = Validator(self, PARAMS, v)
         self.lo, self.hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
-        self.rng = np.random.default_rng(v["seed"])
-        self.eq = self.robot.solve(self.lo)  # slack robot
+        self._file_noise = self.plant.measurement_noise_std
+        self._last_m = None  # last plant measurement (re-published for a repeated command)
+        self.eq = self.plant.equilibrium  # slack robot
         # warm up (compiles the kernels) so that the first command is not delayed
         self.robot.solve(self.lo, guess=self.eq)
         self.robot.backbones(self.eq, n_points=v["marker_points"])
@@ -79,8 +87,14 @@ class SimulatorNode(Node):
         self.create_subscription(Float64MultiArray, "tensions", self._on_tensions, qin)
         self.create_subscription(JointState, "tension_state", self._on_state, qin)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
-        self.get_logger().info(f"ready: robot {self.robot.fingerprint()[:12]}, slack platform at "
-                               f"{np.round(self.eq.position, 4).tolist()} m")
+        if self.plant.has_dynamics and v["plant_rate_hz"] > 0:
+            self.create_timer(1.0 / v["plant_rate_hz"], self._plant_tick)
+        p = self.plant
+        self.get_logger().info(
+            f"ready: robot {self.robot.fingerprint()[:12]}, slack platform at {np.round(self.eq.position, 4).tolist()}"
+            f" m; plant: stiffness x{p.stiffness_scale:g}, gravity {[float(g) for g in self.robot.config.gravity]} "
+            f"m/s^2, platform {self.robot.config.platform_mass:g} kg, lag {p.actuator_time_constant:g} s, bias "
+            f"{np.round(p.tension_bias, 3).tolist()} N, delay {p.measurement_delay:g} s")
 
     def _on_tensions(self, msg, info):
         self.skips["tensions"].update(info)
@@ -110,32 +124,39 @@ class SimulatorNode(Node):
             messages.check_bounds(t, self.lo, self.hi)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
-        if np.array_equal(t, self.eq.tensions):  # the same command again (held, or sent twice)
+        if np.array_equal(t, self.plant.commanded):  # the same command again (held, or sent twice)
             self.counts["repeated"] += 1
-            return self._publish(self.eq, stamp)
+            noisy = self.params.values["noise_std"] or self._file_noise
+            if not self.plant.has_dynamics and not noisy and self._last_m is not None:  # nothing moves
+                return self._publish(self._last_m, stamp)  # not re-solved
+        self._step(t, stamp)
+
+    def _plant_tick(self):
+        """A plant with a lag or a delay moves between commands: step it on the clock."""
+        self._step(None, None)
+
+    def _step(self, t, stamp):
+        """Advance the plant to now (command ``t`` from now on, None = hold it) and publish what the
+        measurement shows, stamped with the stamp of the command it shows (``stamp`` travels with ``t``)."""
         t0 = time.perf_counter()
+        self.plant.measurement_noise_std = self.params.values["noise_std"] or self._file_noise
         try:
-            eq = self.robot.solve(t, guess=self.eq)
-            if not eq.converged:
-                self.counts["cold_restarts"] += 1
-                eq = self.robot.solve(t)
+            m = self.plant.step(time.monotonic(), t, tag=stamp)
         except Exception as exc:  # never crash on a message
             return self.report.reject("not_converged", f"{type(exc).__name__}: {exc}; keeping the last state")
         self.times.add(time.perf_counter() - t0)
-        if not eq.converged or not np.all(np.isfinite(eq.position)):
-            return self.report.reject("not_converged", f"statics did not converge (residual "
-                                      f"{eq.residual_norm:.3g}); keeping the last state")
-        self.eq = eq
-        self.counts["solved"] += 1
-        self._publish(eq, stamp)
+        if not m.converged:
+            return self.report.reject("not_converged", "statics did not converge; keeping the last state")
+        self.eq = self.plant.equilibrium
+        self.counts["solved" if t is not None else "plant_ticks"] += 1
+        self._last_m = m
+        self._publish(m, m.tag if m.tag is not None else self.get_clock().now().to_msg())
 
-    def _publish(self, eq, stamp):
+    def _publish(self, m, stamp):
         v = self.params.values
-        measured = eq.position
-        if v["noise_std"] > 0:
-            measured = measured + self.rng.normal(0.0, v["noise_std"], 3)
-        self.pub_position.publish(messages.point_stamped_msg(measured, stamp, v["frame_id"]))
-        self.pub_pose.publish(messages.pose_stamped_msg(eq.position, eq.rotation, stamp, v["frame_id"]))
+        eq = self.eq
+        self.pub_position.publish(messages.point_stamped_msg(m.position, stamp, v["frame_id"]))
+        self.pub_pose.publish(messages.pose_stamped_msg(m.true_position, m.rotation, stamp, v["frame_id"]))
         rate = v["marker_rate_hz"]
         now = time.monotonic()
         if rate > 0 and now - self._last_marker >= 1.0 / rate:

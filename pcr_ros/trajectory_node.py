@@ -10,7 +10,10 @@ its header stamp, with the setpoint that produced it (pcr_ros.tracking): ``track
 (std_msgs/Float64MultiArray: [overall rms, max, cycle0 rms, max, ...], m) after every cycle, and a
 summary log line, CSV and PNG when the run ends: after the last cycle or on SIGINT/SIGTERM (written
 after spinning stops, never in a callback); then the process exits (``exit_when_done``).
-Contract: msgs_doc/README.md.
+Pose paths (``shape:=tilt_circle``, or any shape with ``tilt_deg`` > 0) are published as
+geometry_msgs/PoseStamped on ``target_pose`` instead of ``target``/``target_stamped``, and each
+``platform_pose`` gives an orientation error (deg, the angle of R_target^T R) against the latest and
+the stamp-paired setpoint, reported beside the position errors. Contract: msgs_doc/README.md.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ from collections import OrderedDict
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
+from geometry_msgs.msg import Point, PointStamped, PoseStamped, Vector3Stamped
 from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -31,10 +34,17 @@ from pcr_ros.params import Param, Validator, declare
 from pcr_ros.robot_source import default_robot
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.tracking import TrackingLog
-from pcr_ros.trajectories import SHAPES, load_waypoints, path
+from pcr_ros.pose_tracking import OrientationLog, pose_stamped, pose_target
+from pcr_ros.trajectories import POSE_SHAPES, load_waypoints, pose_path
 
 PARAMS = (
-    Param("shape", "circle", "setpoint path", choices=SHAPES),
+    Param("shape", "circle", "setpoint path (tilt_circle: position fixed at centre, the platform normal on "
+          "a cone of half-angle tilt_deg, a pose path)", choices=POSE_SHAPES),
+    Param("tilt_deg", 0.0, "tilt_circle: half-angle of the cone of the platform normal; other shapes: a "
+          "constant tilt of the platform (> 0 makes the path a pose path on target_pose), deg",
+          range=(0.0, 30.0)),
+    Param("tilt_azimuth_deg", 0.0, "direction of the tilt (tilt_circle: where it starts), deg from base x",
+          range=(-360.0, 360.0)),
     Param("centre", None, "path centre (x, y, z), m, base frame; unset = x, y of the robot's rest position "
           "and z in the middle of the heights at which the whole path lies inside the inverse model's "
           "training workspace (the rest position itself is the top of the workspace)", length=3),
@@ -92,6 +102,8 @@ class TrajectoryNode(Node):
         self._apply(v, set())
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         self.log = TrackingLog()
+        self.orientation_log = OrientationLog()
+        self._sent_rot = OrderedDict()  # setpoint stamp (ns) -> rotation (pose paths), for pairing
         self.stage = "waiting" if v["wait_for_measurement"] else "settling"
         self.phase = 0.0  # cycles completed (fractional)
         self._t_stage = time.monotonic()
@@ -113,6 +125,8 @@ class TrajectoryNode(Node):
         qout = node_common.output_qos(v["qos_depth"])
         self.pub_target = self.create_publisher(Point, "target", qout)
         self.pub_target_stamped = self.create_publisher(PointStamped, "target_stamped", qout)
+        self.pub_pose = self.create_publisher(PoseStamped, "target_pose", qout)
+        self.create_subscription(PoseStamped, "platform_pose", self._on_pose, node_common.input_qos(v["qos_depth"]))
         self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", node_common.output_qos(RESULTS_DEPTH))
         self.pub_stats = self.create_publisher(Float64MultiArray, "tracking_stats", node_common.output_qos(RESULTS_DEPTH))
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
@@ -155,8 +169,8 @@ class TrajectoryNode(Node):
         ok = []
         for z in np.linspace(lo, hi, 41):
             c = np.array([self.rest[0], self.rest[1], z])
-            pts = path(v["shape"], s, c, v["size"], turns=v["helix_turns"], height=v["helix_height"],
-                       direction=self._direction)
+            pts, _ = pose_path(v["shape"], s, c, v["size"], turns=v["helix_turns"], height=v["helix_height"],
+                               direction=self._direction)
             if bool(np.all(self._model.in_workspace(pts))):
                 ok.append(z)
         if not ok:
@@ -166,9 +180,18 @@ class TrajectoryNode(Node):
         return np.array([self.rest[0], self.rest[1], 0.5 * (min(ok) + max(ok))])
 
     def _setpoint(self, phase: float, v: dict | None = None) -> np.ndarray:
+        """Setpoint position (3,) m; the orientation (pose paths) goes to ``self.target_rotation``."""
         v = self.params.values if v is None else v
-        return path(v["shape"], phase, self._centre, v["size"], turns=v["helix_turns"],
-                    height=v["helix_height"], direction=self._direction, waypoints=self._waypoints)
+        p, self.target_rotation = pose_path(
+            v["shape"], phase, self._centre, v["size"], tilt=np.radians(v["tilt_deg"]),
+            tilt_azimuth=np.radians(v["tilt_azimuth_deg"]), turns=v["helix_turns"], height=v["helix_height"],
+            direction=self._direction, waypoints=self._waypoints)
+        return p
+
+    def _pose_path(self, v: dict | None = None) -> bool:
+        """Pose paths go out on target_pose (position + orientation)."""
+        v = self.params.values if v is None else v
+        return v["shape"] == "tilt_circle" or v["tilt_deg"] > 0
 
     # --------------------------------------------------------------------------------- loop
     def _tick(self):
@@ -191,14 +214,21 @@ class TrajectoryNode(Node):
             return
         self.target = self._setpoint(self.phase)
         self._target_cycle = int(self.phase)
-        x, y, z = (float(c) for c in self.target)
-        self.pub_target.publish(Point(x=x, y=y, z=z))
         stamp = self.get_clock().now().to_msg()
-        msg = PointStamped()
-        msg.header.stamp, msg.header.frame_id = stamp, v["frame_id"]
-        msg.point.x, msg.point.y, msg.point.z = x, y, z
-        self.pub_target_stamped.publish(msg)
-        self._sent[stamp.sec * 1_000_000_000 + stamp.nanosec] = self.target
+        key = stamp.sec * 1_000_000_000 + stamp.nanosec
+        if self._pose_path(v):
+            self.pub_pose.publish(pose_stamped(self.target, self.target_rotation, stamp, v["frame_id"]))
+            self._sent_rot[key] = self.target_rotation
+            if len(self._sent_rot) > PAIRING_HISTORY:
+                self._sent_rot.popitem(last=False)
+        else:
+            x, y, z = (float(c) for c in self.target)
+            self.pub_target.publish(Point(x=x, y=y, z=z))
+            msg = PointStamped()
+            msg.header.stamp, msg.header.frame_id = stamp, v["frame_id"]
+            msg.point.x, msg.point.y, msg.point.z = x, y, z
+            self.pub_target_stamped.publish(msg)
+        self._sent[key] = self.target
         if len(self._sent) > PAIRING_HISTORY:
             self._sent.popitem(last=False)
         if self.stage == "running":
@@ -238,6 +268,20 @@ class TrajectoryNode(Node):
         out.header.frame_id = v["frame_id"]
         out.vector.x, out.vector.y, out.vector.z = (float(e) for e in err)
         self.pub_error.publish(out)
+
+    def _on_pose(self, msg, info=None):
+        """platform_pose on a pose path: orientation error vs the latest and the stamp-paired setpoint."""
+        if self.stage != "running" or not self._pose_path():
+            return
+        if not node_common.frame_ok(msg.header.frame_id, self.params.values["frame_id"]):
+            return self.report.reject("rejected", lambda: f"platform_pose in frame {msg.header.frame_id!r}")
+        try:
+            _, R = pose_target(msg.pose)
+        except messages.BadMessage as exc:
+            return self.report.reject("rejected", lambda: f"platform_pose: {exc}")
+        st = msg.header.stamp
+        paired = self._sent_rot.get(st.sec * 1_000_000_000 + st.nanosec)
+        self.orientation_log.add(time.monotonic() - self._t0, self._target_cycle, self.target_rotation, R, paired)
 
     def _report_cycles(self, completed: int):
         if completed <= self._cycles_reported:
@@ -312,6 +356,8 @@ class TrajectoryNode(Node):
         s.update(shape=v["shape"], size_m=v["size"], period_s=v["period"], rate_hz=v["rate_hz"],
                  cycles_requested=v["cycles"], cycles_completed=int(self.phase), setpoints=self.setpoints,
                  interrupted=interrupted)
+        if self._pose_path(v):
+            s.update(self.orientation_log.summary(), tilt_deg=v["tilt_deg"])
         log = self.get_logger()
         if not s["samples"]:
             log.warning("no samples: no tracking statistic" + (" (stopped)" if interrupted else ""))
@@ -325,6 +371,11 @@ class TrajectoryNode(Node):
             log.info(f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
                      f"{s['max_m'] * 1e3:.3f} mm{paired}; per cycle RMS [mm]: "
                      + ", ".join(f"{c['rms_m'] * 1e3:.3f}" for c in s["cycles"]))
+            if "orientation_rms_deg" in s:
+                log.info(f"orientation: {s['orientation_samples']} samples, RMS {s['orientation_rms_deg']:.4f} deg, "
+                         f"max {s['orientation_max_deg']:.4f} deg"
+                         + (f", paired RMS {s['orientation_model_rms_deg']:.4f} deg"
+                            if "orientation_model_rms_deg" in s else ""))
         try:
             if v["output_csv"] and len(self.log):
                 s["csv"] = str(self.log.write_csv(v["output_csv"]))

@@ -132,6 +132,8 @@ def test_target_in_millimetres_gets_a_units_hint(target):
     err = one_line_error(pcr("inverse", "--target", target, "--mode", "physics"), "metres")
     if target == "4,-3,297":
         assert "--target 0.004,-0.003,0.297" in err
+    else:  # a million metres is no millimetre typo: no conversion suggested
+        assert "Millimetres" not in err and "far beyond the robot" in err
 
 
 @pytest.mark.parametrize("mode", ["physics", "ann+refine", "ann"])
@@ -225,6 +227,7 @@ def _keys(obj):
     ["inverse", "--target", "0.001,0.002,0.297", "--check"],
     ["workspace", "--n-directions", "20", "--n-random", "50"],
     ["warmup"],
+    ["describe"],
 ])
 def test_json_key_style_is_one_convention(command, tmp_path, capsys):
     """snake_case keys, units as lower-case suffixes (tensions_n, position_m, volume_mm3)."""
@@ -273,11 +276,11 @@ def _all_help_texts():
 
 
 def test_user_facing_text_has_no_internal_words():
-    """README, the shipped parameter file and every `pcr ... --help` speak to users: no tracker
-    numbers, no machine paths."""
-    texts = {"README.md": (ROOT / "README.md").read_text(),
-             "config/pcr_params.yaml": (ROOT / "config" / "pcr_params.yaml").read_text(),
-             "launch/pcr.launch.py": (ROOT / "launch" / "pcr.launch.py").read_text()}
+    """README, docs, msgs_doc, the shipped parameter file and every `pcr ... --help` speak to users:
+    no tracker numbers, no machine paths."""
+    texts = {str(p.relative_to(ROOT)): p.read_text() for p in
+             [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "msgs_doc").glob("*.md"))]}
+    texts.update({p: (ROOT / p).read_text() for p in ("config/pcr_params.yaml", "launch/pcr.launch.py")})
     texts.update({f"pcr {k} --help": v for k, v in _all_help_texts()})
     found = {name: INTERNAL.findall(text) for name, text in texts.items() if INTERNAL.search(text)}
     assert not found, found

@@ -54,9 +54,11 @@ def test_gravity_and_platform_mass_lower_the_platform(nominal):
 def test_actuator_lag_is_first_order(nominal):
     tau = 0.03
     plant = Plant(nominal, actuator_time_constant=tau)
-    m0 = plant.step(0.0, T_B)          # the command cannot act at its own instant
+    m0 = plant.step(0.0, T_B, tag="b")  # the command cannot act at its own instant
     np.testing.assert_allclose(m0.tensions, 0.0)
+    assert m0.tag is None               # the state shown is the previous command's
     m1 = plant.step(tau)
+    assert m1.tag == "b"
     np.testing.assert_allclose(m1.tensions, T_B * (1.0 - math.exp(-1.0)), rtol=1e-12)
     m2 = plant.step(20 * tau)
     np.testing.assert_allclose(m2.tensions, T_B, rtol=1e-8)

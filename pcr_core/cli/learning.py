@@ -19,9 +19,11 @@ def _target(text: str) -> np.ndarray:
     """``--target x,y,z`` in metres; values a robot of ~0.3 m cannot mean get a units hint."""
     target = np.asarray(parse_floats(text, 3, "--target", "m", "coordinates x,y,z"))
     if np.max(np.abs(target)) > 2.0:
-        hint = ",".join(f"{v / 1e3:g}" for v in target)
-        raise PCRInputError(f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
-                            f"from the base. Millimetres? Then write --target {hint}")
+        message = (f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
+                   "from the base, far beyond the robot (legs of about 0.3 m)")
+        if np.max(np.abs(target)) <= 2000.0:  # plausible as millimetres: say how to write it in metres
+            message += f". Millimetres? Then write --target {','.join(f'{v / 1e3:g}' for v in target)}"
+        raise PCRInputError(message)
     return target
 
 
@@ -29,8 +31,16 @@ def _torch_or_exit() -> None:
     try:
         import torch  # noqa: F401
     except ImportError:
-        raise PCRInputError("pcr train needs PyTorch, which this install left out: pip install "
-                            "'pcr_ros[train]' (torch==2.13.0, CPU), or ./run.sh setup") from None
+        raise PCRInputError(f"pcr train needs PyTorch, which this install left out: pip install "
+                            f"'{_distribution()}[train]' (torch==2.13.0, CPU), or ./run.sh setup") from None
+
+
+def _distribution() -> str:
+    """Name of the installed distribution that ships pcr_core (for the extra's install hint)."""
+    from importlib.metadata import packages_distributions
+
+    names = packages_distributions().get("pcr_core") or []
+    return names[0] if names else "."
 
 
 # ------------------------------------------------------------------------------------- generate
