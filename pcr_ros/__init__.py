@@ -2,20 +2,23 @@
 trajectory (setpoints + tracking error), and a one-process bringup. See msgs_doc/ for the contract."""
 
 
-#: A signal arrived while the package was being imported (the SystemExit may have been swallowed by a
-#: ``__del__`` running at that moment; runtime.run_nodes checks this and exits 0 at once).
+#: A signal arrived while the node executable was importing its modules; runtime.run_nodes checks
+#: this first and exits 0 at once.
 early_signal = False
 
 
-def _exit_quietly(signum, frame):
+def _note_signal(signum, frame):
+    """Only note the signal: raising here could land inside an extension module's initialisation
+    (numpy importing datetime, say), which turns it into an ImportError traceback and exit 1. The
+    imports take a second or two; the process exits 0 right after them."""
     global early_signal
     early_signal = True
-    raise SystemExit(0)
 
 
 def _early_signal_handlers():
     """A node executable (``ros2 run pcr_ros inverse_node``) imports this package first: SIGINT/SIGTERM
-    during the seconds of imports before ``main`` exit 0 without a traceback (runtime.run_nodes
+    during the seconds of imports before ``main`` end the process with exit 0 and no traceback once the
+    imports are done (runtime.run_nodes
     installs the real handlers). Other importers (tests, the CLI) are left alone."""
     import os
     import signal
@@ -25,8 +28,8 @@ def _early_signal_handlers():
     exe = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
     if exe in ("inverse_node", "simulator_node", "trajectory_node", "bringup") \
             and threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, _exit_quietly)
-        signal.signal(signal.SIGTERM, _exit_quietly)
+        signal.signal(signal.SIGINT, _note_signal)
+        signal.signal(signal.SIGTERM, _note_signal)
 
 
 _early_signal_handlers()

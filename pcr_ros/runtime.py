@@ -1,10 +1,13 @@
 """Process entry points: ``--help`` without ROS, rclpy init/spin, clean shutdown on Ctrl-C / SIGTERM.
 
 Signals: SIGINT and SIGTERM end a node process with exit code 0 at any moment. While the modules
-import (before ``main``), ``pcr_ros/__init__`` has already installed handlers that exit 0; from then
-on the first signal raises ``Shutdown`` in the main thread while the nodes are built; while they spin, rclpy's
-own handler (chained to ours) stops the executor. Every later signal is ignored, so the teardown (nodes' ``close()``: files written, nodes destroyed,
-rclpy shut down) always completes, whatever ``ros2 launch`` sends on Ctrl-C.
+import (before ``main``), ``pcr_ros/__init__`` has already installed handlers that note the signal
+(run_nodes then exits 0 at once). From then on the first signal raises ``Shutdown`` in the main
+thread while the kernels compile (Ctrl-C honoured during a first-start compile); afterwards it only
+sets a flag, checked between the start-up steps (rclpy init, each node built), and while the nodes
+spin rclpy's own handler (chained to ours) stops the executor. Every later signal is ignored, so the
+teardown (nodes' ``close()``: files written, nodes destroyed, rclpy shut down) always completes,
+whatever ``ros2 launch`` sends on Ctrl-C.
 """
 from __future__ import annotations
 
@@ -115,13 +118,13 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
         return 0
     import pcr_ros
 
-    if pcr_ros.early_signal:  # signalled during the imports (and the SystemExit got lost)
-        return 0
     nodes = []
     rc = 0
     in_main = _in_main_thread()
     if in_main:
         install_signal_handlers()
+    if pcr_ros.early_signal:  # signalled during the imports (checked after our handlers are in place,
+        return 0              # so that no signal falls between the two)
     from pcr_ros.node_common import GC
 
     initialised = False
@@ -135,6 +138,10 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
             # before rclpy.init: compiles (minutes) only on the first start after an install, with a log line
             ensure_compiled(lambda m: print(f"{title.split(':')[0] or 'pcr_ros'}: {m}", file=sys.stderr,
                                             flush=True))
+            # from here on a signal only sets the flag, checked between the steps below: raised
+            # inside a library callback (numba loading its cached kernels while a node is built) it
+            # would be swallowed with an "Exception ignored" traceback
+            _set_spinning(True)
             _checkpoint()
             rclpy.init(args=argv)
             initialised = True
@@ -145,7 +152,6 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
                 nodes.append(make())
             for node in nodes:
                 ex.add_node(node)
-            _set_spinning(True)  # from here on a signal only sets the flag (checked below)
             policy = os.environ.get(GC_ENV, "timer").strip().lower()
             GC.start(nodes[0] if nodes else None, policy)
             finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
