@@ -14,8 +14,6 @@ from numpy.polynomial import legendre
 
 #: strain modes in the order of the strain twist components
 STRAIN_MODES = ("bend_x", "bend_y", "torsion", "shear_x", "shear_y", "elongation")
-#: Deprecated name of STRAIN_MODES (kept until every branch uses the new name).
-MODES = STRAIN_MODES
 
 #: reference strain: straight rod along body z, unstretched
 XI_REF = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])

@@ -97,7 +97,7 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     from pcr_core.learning.model import InverseModel
 
     model = InverseModel.load()
-    centre = 0.5 * (model.workspace.lo + model.workspace.hi)
+    centre = 0.5 * (model.domain.lo + model.domain.hi)
     model.predict(centre)
     model.predict(np.tile(centre, (4, 1)))
     times["ann_s"] = time.perf_counter() - t

@@ -129,10 +129,6 @@ class ReachableWorkspace:
         return load_default_workspace(robot) or compute_workspace(robot, **options)
 
 
-#: Deprecated name of :class:`ReachableWorkspace` (kept until every branch uses the new name).
-Workspace = ReachableWorkspace
-
-
 def tension_box(robot, min_tension=None):
     """The tension box (lo (9,), hi (9,)) N; ``min_tension`` raises the lower bound (the inverse's
     pretension floor, so that the workspace is the one the inverse can reach)."""

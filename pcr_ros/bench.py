@@ -25,7 +25,7 @@ from pcr_ros.harness import NodeProcess, Probe, random_domain_id
 
 def _circle_targets(model, n: int) -> np.ndarray:
     """n distinct targets on a 10 mm circle inside the model's workspace (one turn)."""
-    lo, hi = model.workspace.lo, model.workspace.hi
+    lo, hi = model.domain.lo, model.domain.hi
     c = 0.5 * (lo + hi)
     s = np.arange(n) / n * 2 * np.pi
     pts = np.stack([c[0] + 0.01 * np.cos(s), c[1] + 0.01 * np.sin(s), np.full(n, c[2])], axis=1)

@@ -164,7 +164,7 @@ class TrajectoryNode(Node):
         """Default centre: rest x, y; z mid-way in the heights where the whole path is in the workspace."""
         if self._model is None or v["shape"] == "waypoints":
             return self.rest
-        lo, hi = self._model.workspace.lo[2], self._model.workspace.hi[2]
+        lo, hi = self._model.domain.lo[2], self._model.domain.hi[2]
         s = np.linspace(0.0, 1.0, 200, endpoint=False)
         ok = []
         for z in np.linspace(lo, hi, 41):

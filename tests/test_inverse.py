@@ -6,7 +6,7 @@ from scipy.optimize import minimize
 from pcr_core import ParallelRobot, PCRInputError
 from pcr_core.inverse import EffortCost
 from pcr_core.lie import so3_log
-from pcr_core.workspace import (Workspace, compute_workspace, default_workspace_path,
+from pcr_core.workspace import (ReachableWorkspace, compute_workspace, default_workspace_path,
                                 load_default_workspace)
 
 
@@ -161,7 +161,7 @@ def test_workspace_contains_its_samples_and_round_trips(robot, small_workspace, 
     lo, hi = ws.bounds
     assert np.all(lo < hi)
     path = ws.save(tmp_path / "ws.npz")
-    back = Workspace.load(path, robot)
+    back = ReachableWorkspace.load(path, robot)
     assert np.isclose(back.volume, ws.volume)
     assert not back.contains(hi + 0.01)
 
@@ -170,15 +170,15 @@ def test_workspace_file_errors(robot, small_workspace, tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a workspace")
     with pytest.raises(PCRInputError):
-        Workspace.load(bad)
+        ReachableWorkspace.load(bad)
     path = small_workspace.save(tmp_path / "ws.npz")
     trunc = tmp_path / "trunc.npz"
     trunc.write_bytes(path.read_bytes()[:100])
     with pytest.raises(PCRInputError):
-        Workspace.load(trunc)
+        ReachableWorkspace.load(trunc)
     other = ParallelRobot.from_preset("paper")
     with pytest.raises(PCRInputError, match="another robot"):
-        Workspace.load(path, other)
+        ReachableWorkspace.load(path, other)
 
 
 def test_shipped_workspace_matches_default_robot(robot, samples):

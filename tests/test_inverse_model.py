@@ -195,11 +195,13 @@ def test_views_read_only_and_float32_targets_take_the_same_answer(model):
     np.testing.assert_allclose(model.predict(c32), model.predict(c32.astype(np.float64)), rtol=0, atol=1e-12)
 
 
-def test_deprecated_workspace_names_are_the_new_objects(model):
-    """Until every branch uses the new vocabulary the old names stay aliases, not copies."""
+def test_one_workspace_vocabulary(model):
+    """The reachable set is ReachableWorkspace, the model's input domain TrainingDomain: the old
+    shared name ``Workspace`` (and ``InverseModel.workspace``) no longer exists to be confused."""
     import pcr_core.learning.workspace as training
+    import pcr_core.strain_basis as strain_basis
     import pcr_core.workspace as reachable
 
-    assert model.workspace is model.domain and isinstance(model.domain, training.TrainingDomain)
-    assert training.Workspace is training.TrainingDomain
-    assert reachable.Workspace is reachable.ReachableWorkspace
+    assert isinstance(model.domain, training.TrainingDomain) and not hasattr(model, "workspace")
+    assert not hasattr(training, "Workspace") and not hasattr(reachable, "Workspace")
+    assert not hasattr(strain_basis, "MODES")

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 
 from pcr_core import PCRInputError, Rod
-from pcr_core.strain_basis import MODES
+from pcr_core.strain_basis import STRAIN_MODES
 
 L, R_ROD, E, NU, D = 0.3, 0.03, 1e6, 0.5, 0.02
 EI = E * math.pi * R_ROD**4 / 4.0
 EA = E * math.pi * R_ROD**2
 
 PAPER_ORDERS = {"bend_x": 0, "bend_y": 0, "elongation": 0}
-HIGH_ORDERS = {m: 6 for m in MODES}
+HIGH_ORDERS = {m: 6 for m in STRAIN_MODES}
 #: bases holding constants: the paper's, the Rod default, a high order
 BASES = {"paper": PAPER_ORDERS, "default": None, "high": HIGH_ORDERS}
 
@@ -27,7 +27,7 @@ BISSHOPP_DRUCKER = {1: (0.30172, 0.05643), 2: (0.49346, 0.16064), 5: (0.71379, 0
 
 
 def all_modes(order: int) -> dict:
-    return {m: order for m in MODES}
+    return {m: order for m in STRAIN_MODES}
 
 
 def stiffen_axial(rod: Rod, factor: float = 1e6) -> Rod:

@@ -46,7 +46,7 @@ def robot(model):
 
 def _targets(model, n=6):
     """Targets well inside the training workspace: around the middle of its box."""
-    lo, hi = model.workspace.lo, model.workspace.hi
+    lo, hi = model.domain.lo, model.domain.hi
     mid = 0.5 * (lo + hi)
     rng = np.random.default_rng(7)
     out = []

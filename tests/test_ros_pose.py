@@ -45,7 +45,7 @@ def robot():
 def _centre(robot):
     from pcr_core import InverseModel
 
-    ws = InverseModel.load(MODEL_PATH or None).workspace
+    ws = InverseModel.load(MODEL_PATH or None).domain
     return np.array([0.0, 0.0, 0.5 * (ws.lo[2] + ws.hi[2])])
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from pcr_core.bench.common import PAPER_SOLVE_S, PEERS, load_line, machine_info, timing_stats
 from pcr_core.config import RobotConfig
-from pcr_core.strain_basis import MODES
+from pcr_core.strain_basis import STRAIN_MODES
 from pcr_core.tensions import random_tensions
 
 TARGETS = (  # (key, description, limit, kind)
@@ -297,7 +297,7 @@ def convergence_tensions(robot, n_random: int = 48, seed: int = 0) -> np.ndarray
 
 
 def _orders_all(order: int) -> dict:
-    return {m: int(order) for m in MODES}
+    return {m: int(order) for m in STRAIN_MODES}
 
 
 def convergence_cases() -> list:
@@ -356,7 +356,7 @@ def run_convergence(n_random: int = 48, seed: int = 0, progress: bool = False) -
         b = robot.solve_batch(Ts)
         good = ok & b.converged
         d = np.linalg.norm(b.positions - ref.positions, axis=1)[good] * 1e3
-        rows.append({"case": label, "orders": {m: int(cfg.orders.get(m, -1)) for m in MODES},
+        rows.append({"case": label, "orders": {m: int(cfg.orders.get(m, -1)) for m in STRAIN_MODES},
                      "n_gauss": int(cfg.n_gauss), "dof_per_leg": robot.n_dof,
                      "max_mm": float(d.max()), "median_mm": float(np.median(d)),
                      "converged": int(b.converged.sum()), "compared": int(good.sum())})

@@ -116,11 +116,6 @@ class InverseModel:
         predict_one(centre, self._kp, self._kmeta, np.empty(self._n_out))
         hull_distances(np.ascontiguousarray(centre[:, None]), self._ws_n, self._ws_d, np.empty(1))
 
-    @property
-    def workspace(self) -> TrainingDomain:
-        """Deprecated name of :attr:`domain` (kept until every branch uses the new name)."""
-        return self.domain
-
     # ------------------------------------------------------------------------------ construction
     @classmethod
     def load(cls, path=None, robot=None) -> "InverseModel":

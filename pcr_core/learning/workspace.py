@@ -106,6 +106,3 @@ class TrainingDomain:
                 raise
             raise PCRInputError(f"invalid workspace record: {exc}") from None
 
-
-#: Deprecated name of :class:`TrainingDomain` (kept until every branch uses the new name).
-Workspace = TrainingDomain
