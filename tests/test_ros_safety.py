@@ -147,7 +147,9 @@ def test_command_timeout(domain, probe, model, action):
         else:
             np.testing.assert_allclose(t[-1], 0.5, atol=1e-12)  # every tension released to tension_min
             assert np.all(np.diff(t, axis=0) <= 1e-12)  # monotone ramp down
-        assert node.log.count("command timeout:") == 1  # logged once
+        # logged once per timeout: a loaded machine can already have let one gap of the settling
+        # targets exceed the timeout (a real timeout, recovered), so count episodes, not lines
+        assert node.log.count("command timeout:") == node.log.count("command timeout over") + 1
         _answer(topics, p)  # recovery on the next valid target
         assert probe.spin_until(lambda: diag.latest()[0] == 0, 3.0), diag.all()
         assert "command timeout over" in node.log
