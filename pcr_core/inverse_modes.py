@@ -21,7 +21,6 @@ No ROS here (pcr_core never imports the ROS client library).
 """
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass
 
@@ -58,14 +57,6 @@ class InverseAnswer:
     result: object = None
 
 
-def _accepts(fn, name: str) -> bool:
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
-    return name in params
-
-
 class InverseSolver:
     """``solve(target, orientation=None)`` in one of ``INVERSE_MODES`` (see the module docstring).
 
@@ -93,12 +84,6 @@ class InverseSolver:
                 from pcr_core.workspace import ReachableWorkspace
 
                 self.workspace = ReachableWorkspace.load_or_compute(self.robot)
-            inv = self.robot.inverse
-            # ParallelRobot.inverse(target, guess, orientation, max_time) (shared interface 1); older
-            # pcr_core spells the orientation `rotation` and has no time budget: the budget is then
-            # checked after the solve (a slow solve is still classified timed out, but not cut short)
-            self._native_budget = _accepts(inv, "max_time")
-            self._orientation_kw = "orientation" if _accepts(inv, "orientation") else "rotation"
         self._last = None  # previous InverseResult (warm start)
         if model is not None:
             from pcr_core.learning.model import OutsideWorkspaceError
@@ -152,24 +137,12 @@ class InverseSolver:
             guess = self.model.predict(target, outside="allow")  # a jump: start from the ANN
         else:
             guess = prev  # tracking warm start (None: cold)
-        options = {}
-        if orientation is not None:
-            R = np.asarray(orientation, float)
-            if self._orientation_kw == "rotation" and R.shape == (4,):  # older pcr_core: matrices only
-                from scipy.spatial.transform import Rotation
-
-                R = Rotation.from_quat(R).as_matrix()
-            options[self._orientation_kw] = R
-        if self._native_budget and self.max_solve_time is not None:
-            options["max_time"] = self.max_solve_time
-        res = self.robot.inverse(target, guess=guess, **options)
+        res = self.robot.inverse(target, guess=guess, orientation=orientation, max_time=self.max_solve_time)
         elapsed = time.perf_counter() - t0
-        # with the native budget, only a solve the inverse cut short is timed out: a finished answer is
-        # kept even if the process was preempted past the budget (wall time is not iteration time)
-        timed_out = bool(getattr(res, "timed_out", False)) if self._native_budget else (
-            self.max_solve_time is not None and elapsed > self.max_solve_time)
-        if timed_out:
-            if getattr(res, "equilibrium", None) is not None:
+        # only a solve the inverse cut short is timed out: a finished answer is kept even if the
+        # process was preempted past the budget (wall time is not iteration time)
+        if res.timed_out:
+            if res.equilibrium is not None:
                 self._last = res  # progress so far: the next (re-sent) target continues from it
             raise Unreachable(f"target {np.round(target, 4).tolist()} m: no answer within max_solve_time "
                               f"{self.max_solve_time * 1e3:.3g} ms ({elapsed * 1e3:.3g} ms)", timed_out=True)
@@ -178,4 +151,4 @@ class InverseSolver:
                               f"{float(res.error) * 1e3:.3g} mm away)")
         self._last = res
         return InverseAnswer(np.asarray(res.tensions, float), True, float(res.error),
-                             float(getattr(res, "rotation_error", 0.0)), elapsed, False, res)
+                             float(res.rotation_error), elapsed, False, res)
