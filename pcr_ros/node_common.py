@@ -7,7 +7,7 @@ reliable and best-effort (sensor-data) publishers and a busy node works on the n
 on a queue of stale ones. What the node's own publishers send is reliable keep-last ``qos_depth``
 (a reliable publisher serves reliable and best-effort subscribers).
 
-Garbage collection (measured with ``pcr bench jitter``; numbers in docs/realtime.md): after the nodes
+Garbage collection (measured with ``pcr bench jitter``; numbers in docs/ros.md, "Real-time behaviour"): after the nodes
 are built, ``GcControl.start`` collects once, moves every surviving object to the permanent
 generation (``gc.freeze()``) and disables the automatic collector; a timer collects the young
 generations every ``GC_PERIOD_S`` and the whole (unfrozen) heap every ``GC_FULL_EVERY`` ticks, between
@@ -44,21 +44,23 @@ def frame_param(description: str) -> Param:
     return Param("frame_id", "pcr_base", description)
 
 
-def input_qos(depth: int):
-    """Command / measurement subscription: best-effort (matches reliable and best-effort publishers),
-    volatile, keep-last ``depth``."""
+def _qos(depth: int, reliable: bool):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
-                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def input_qos(depth: int):
+    """Command / measurement subscription: best-effort (matches reliable and best-effort publishers),
+    volatile, keep-last ``depth``."""
+    return _qos(depth, reliable=False)
 
 
 def output_qos(depth: int):
     """What a node publishes: reliable, volatile, keep-last ``depth``."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
-                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    return _qos(depth, reliable=True)
 
 
 #: /diagnostics and robot_markers: reliable keep-last 10 (RViz and diagnostic aggregators' default).
