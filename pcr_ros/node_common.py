@@ -168,6 +168,7 @@ class GcControl:
         self._t = None
         self._ticks = 0
         self._started = False
+        self.frozen = 0  # objects moved to the permanent generation (counted once: get_freeze_count walks them)
 
     def _callback(self, phase, info):
         if phase == "start":
@@ -187,6 +188,7 @@ class GcControl:
         if policy != "default":
             gc.collect()  # the start-up heap (not a pause of the message path: not counted)
             gc.freeze()
+            self.frozen = gc.get_freeze_count()
         if not self._started:
             gc.callbacks.append(self._callback)
             self._started = True
@@ -205,7 +207,7 @@ class GcControl:
 
     def stats(self) -> dict:
         return {"gc_pauses": self.pauses, "gc_pause_ms_max": self.pause_s_max * 1e3,
-                "gc_pause_ms_total": self.pause_s_total * 1e3, "gc_frozen_objects": gc.get_freeze_count()}
+                "gc_pause_ms_total": self.pause_s_total * 1e3, "gc_frozen_objects": self.frozen}
 
 
 GC = GcControl()
