@@ -240,9 +240,24 @@ def _solve_serial(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters
                   Tp, Jp, Dp):
     n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     ws = newton_workspace(X.shape[1], n, nt, P)
-    for i in range(X.shape[0]):
+    _solve_range(0, X.shape[0], X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms,
+                 predict, Tp, Jp, Dp, ws)
+
+
+@njit(cache=True)
+def _solve_range(i0, i1, X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
+                 Tp, Jp, Dp, ws):
+    """Newton on configurations i0 .. i1 - 1. If JAC / DT hold fewer rows than X (one), the
+    Jacobians at the solutions are not kept: that row is the scratch of every configuration (a
+    batch that only wants the equilibria writes no N x nx x nx array)."""
+    keep = JAC.shape[0] == X.shape[0]
+    last = Jp.shape[0] - 1
+    jac_s, dT_s = np.empty(JAC.shape[1:]), np.empty(DT.shape[1:])
+    for i in range(i0, i1):
+        jac, dT = (JAC[i], DT[i]) if keep else (jac_s, dT_s)
+        k = min(i, last)
         conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
-                                                  JAC[i], DT[i], predict, Tp[i], Jp[i], Dp[i], ws)
+                                                  jac, dT, predict, Tp[k], Jp[k], Dp[k], ws)
 
 
 #: configurations per work item of the parallel solve (one workspace each)
@@ -257,7 +272,6 @@ def _solve_parallel(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, ite
     n_chunks = (N + PARALLEL_CHUNK - 1) // PARALLEL_CHUNK
     for c in prange(n_chunks):
         ws = newton_workspace(X.shape[1], n, nt, P)
-        for i in range(c * PARALLEL_CHUNK, min(N, (c + 1) * PARALLEL_CHUNK)):
-            conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i],
-                                                      R[i], JAC[i], DT[i], predict, Tp[i], Jp[i],
-                                                      Dp[i], ws)
+        _solve_range(c * PARALLEL_CHUNK, min(N, (c + 1) * PARALLEL_CHUNK), X, T, model, scale, r0, tol,
+                     max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, ws)
+

@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import numba
 from numba import njit
 
 from pcr_core.block_solve import block_factor, block_solve, block_workspace
@@ -305,9 +306,10 @@ class ParallelRobot:
         N = T.shape[0]
         x0 = self._guess_states(guess, N)
         t0 = time.perf_counter()
-        parts = [_batched_newton(self, x0[i:i + chunk], T[i:i + chunk]) for i in range(0, N, chunk)]
+        parts = [_batched_newton(self, x0[i:i + chunk], T[i:i + chunk], jacobians=False)
+                 for i in range(0, N, chunk)]
         if not parts:                                       # an empty batch
-            parts = [_batched_newton(self, x0, T)]
+            parts = [_batched_newton(self, x0, T, jacobians=False)]
         elapsed = time.perf_counter() - t0
         res = _concat(parts)
         return self._equilibria(res, elapsed)
@@ -460,17 +462,20 @@ def _sensitivity(jacobian, tension_jacobian) -> np.ndarray:
     return out[0] if single else out
 
 
-def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict=None) -> StateSolution:
+def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict=None,
+                    jacobians: bool = True) -> StateSolution:
     """Newton on every configuration (compiled; in parallel for large batches).
 
     ``predict``: None or (T_prev (N, 9), J_prev (N, nx, nx), dr/dT_prev (N, nx, 9)) of the
-    equilibria x0: the start is then the first-order prediction x0 + dx/dT (T - T_prev)."""
+    equilibria x0: the start is then the first-order prediction x0 + dx/dT (T - T_prev).
+    Without ``jacobians`` the result's Jacobians are None (nothing of size N x nx x nx is written)."""
     N = x0.shape[0]
     nx = robot.nx
     X = np.array(x0, dtype=float, order="C", copy=True)
     R = np.empty_like(X)
-    JAC = np.empty((N, nx, nx))
-    DT = np.empty((N, nx, 9))
+    rows = N if jacobians else 1
+    JAC = np.empty((rows, nx, nx))
+    DT = np.empty((rows, nx, 9))
     conv = np.zeros(N, dtype=np.bool_)
     iters = np.zeros(N, dtype=np.int64)
     norms = np.zeros(N)
@@ -480,16 +485,30 @@ def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict
     else:
         Tp, Jp, Dp = (np.ascontiguousarray(a, dtype=float) for a in predict)
         use = True
-    kernel = _solve_parallel if 3 * N >= PARALLEL_MIN_RODS else _solve_serial
-    kernel(X, T, robot.kernel_model, robot.row_scale, robot.layout.r.start, robot.tol, robot.max_iter,
-           R, JAC, DT, conv, iters, norms, use, Tp, Jp, Dp)
+    args = (X, T, robot.kernel_model, robot.row_scale, robot.layout.r.start, robot.tol, robot.max_iter,
+            R, JAC, DT, conv, iters, norms, use, Tp, Jp, Dp)
+    if 3 * N < PARALLEL_MIN_RODS:
+        _solve_serial(*args)
+    else:
+        # work items handed out one at a time: the iteration counts differ, and a static split idles
+        # the thread that drew the easy half (measured: 1.25-1.5x on 2 threads static, 1.9x dynamic)
+        previous = numba.set_parallel_chunksize(1)
+        try:
+            _solve_parallel(*args)
+        finally:
+            numba.set_parallel_chunksize(previous)
+    if not jacobians:
+        JAC = DT = None
     return StateSolution(X, conv, iters, norms, JAC, DT, T)
 
 
 def _concat(parts) -> StateSolution:
-    return StateSolution(*(np.concatenate([getattr(p, f) for p in parts])
-                           for f in ("x", "converged", "iterations", "residual_norm", "jacobian",
-                                     "tension_jacobian", "tensions")))
+    def join(f):
+        rows = [getattr(p, f) for p in parts]
+        return None if rows[0] is None else np.concatenate(rows)
+
+    return StateSolution(*(join(f) for f in ("x", "converged", "iterations", "residual_norm", "jacobian",
+                                              "tension_jacobian", "tensions")))
 
 
 # ---------------------------------------------------------------------- compiled helpers

@@ -114,12 +114,28 @@ def test_bench_statics_structure(tmp_path, capsys):
     assert res["batch"]["n"] == 20 and res["batch"]["converged"] == 20
     assert [t["key"] for t in res["targets"]] == [
         "accurate_cold_median_ms", "accurate_warm_median_ms", "paper_cold_median_ms",
-        "accurate_speedup_vs_fsolve", "accurate_batch_solves_per_s"]
+        "accurate_speedup_vs_fsolve", "accurate_batch_solves_per_s", "accurate_batch_scaling_share"]
+    assert res["batch"]["machine_scaling"] > 0 and res["batch"]["scaling_vs_one_thread"] > 0
     assert res["paper_reference_s"] == {"mean": 0.256, "std": 0.470}
     assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress"]) == 0
     table = capsys.readouterr().out
     assert "fsolve" in table and "targets:" in table and ("PASS" in table or "FAIL" in table)
     assert main(["bench", "statics", "--n", "0"]) == 2
+
+
+def test_bench_statics_peer_pairs(capsys):
+    """--peer-cmd: any executable printing 'Solution rate: <Hz>' is alternated with our warm solves;
+    the ratio is ours / peer per solve, its median over the pairs, and it joins the targets."""
+    peer = f"{sys.executable} -c \"print('Solution rate: 2000 Hz')\""
+    assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--json", "--no-progress",
+                 "--peer-cmd", peer]) == 0
+    m = json.loads(capsys.readouterr().out)["peer"]["measured"]
+    assert len(m["runs"]) == 3 and all(r["peer_us"] == 500.0 for r in m["runs"])
+    assert all(r["converged"] == m["steps"] for r in m["runs"])
+    assert m["ratio_wall"] == pytest.approx(np.median([r["ours_wall_us"] / 500.0 for r in m["runs"]]))
+    broken = f"{sys.executable} -c \"print('no rate')\""
+    assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress", "--peer-cmd", broken]) == 0
+    assert "gave no 'Solution rate'" in capsys.readouterr().out
 
 
 def test_bench_convergence_structure(capsys):

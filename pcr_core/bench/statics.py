@@ -9,7 +9,9 @@ wall-clock seconds per solve (``time.perf_counter`` around the public call, inpu
 warm solves also in thread CPU time (``time.thread_time``, what the peer's ``std::clock`` measures),
 and per Newton iteration (solve time / iterations). The peer (John Till's ContinuumRobotExamples,
 CSG IK speed-up Cpp_5) is shown with its published rate and, with ``peer_cmd``, timed in the same
-run: the command is run once and its "Solution rate: <Hz>" line parsed. Convergence: platform
+run: the command (its "Solution rate: <Hz>" line parsed) alternates with long runs of our warm solves,
+and the ratio is the median over the pairs (:func:`peer_pairs`). The batch scaling is compared with a
+pure-compute loop's on the same threads (:func:`compute_scaling`). Convergence: platform
 position against strain orders and Gauss points versus a high-order reference, and the
 Bisshopp-Drucker cantilever error versus order.
 """
@@ -20,6 +22,7 @@ import shlex
 import subprocess
 import time
 
+import numba
 import numpy as np
 
 from pcr_core.bench.common import PAPER_SOLVE_S, PEERS, load_line, machine_info, timing_stats
@@ -33,7 +36,12 @@ TARGETS = (  # (key, description, limit, kind)
     ("paper_cold_median_ms", "paper cold median <= 1 ms", 1.0, "max"),
     ("accurate_speedup_vs_fsolve", ">= 20x faster than fsolve (accurate, cold medians)", 20.0, "min"),
     ("accurate_batch_solves_per_s", "solve_batch >= 2000 solves/s (accurate)", 2000.0, "min"),
+    ("accurate_batch_scaling_share", "solve_batch thread scaling >= 0.85 x a pure-compute loop's", 0.85, "min"),
 )
+
+#: with a peer command: our warm solve against the peer's, alternated in the same run
+PEER_TARGET = ("peer_ratio_warm_wall", "accurate warm / Till Cpp_5 warm (same run, median of pairs) <= 0.5x",
+               0.5, "max")
 
 
 def _stats(times_s) -> dict:
@@ -83,6 +91,21 @@ def fsolve_baseline(robot, T: np.ndarray, x0: np.ndarray):
     return robot.unpack(x[None])[1][0].copy(), bool(ier == 1), int(info["nfev"])
 
 
+def warm_times(robot, path, progress=None, desc: str = "warm"):
+    """Warm solves along a tension path (N, 9), each from the previous equilibrium: per step wall
+    and thread-CPU seconds, iterations and convergence (lists)."""
+    prev = robot.solve(path[0])
+    wall, cpu, iters, ok = [], [], [], []
+    for T in (progress(path[1:], desc=desc) if progress else path[1:]):
+        c0, t0 = time.thread_time(), time.perf_counter()
+        prev = robot.solve(T, guess=prev)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+        iters.append(prev.iterations)
+        ok.append(prev.converged)
+    return wall, cpu, iters, ok
+
+
 def _time_preset(name: str, n: int, seed: int, progress) -> dict:
     from pcr_core.closed_chain import ParallelRobot
 
@@ -96,15 +119,7 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
         cold_t.append(time.perf_counter() - t0)
         cold.append(eq)
     path = tension_path(robot, n + 1, seed)
-    prev = robot.solve(path[0])
-    warm_t, warm_cpu, warm_iters, warm_ok = [], [], [], []
-    for T in progress(path[1:], desc=f"{name}: warm"):
-        c0, t0 = time.thread_time(), time.perf_counter()
-        prev = robot.solve(T, guess=prev)
-        warm_t.append(time.perf_counter() - t0)
-        warm_cpu.append(time.thread_time() - c0)
-        warm_iters.append(prev.iterations)
-        warm_ok.append(prev.converged)
+    warm_t, warm_cpu, warm_iters, warm_ok = warm_times(robot, path, progress, f"{name}: warm")
     cold_iters = np.array([max(e.iterations, 1) for e in cold])
     warm_per_it = np.asarray(warm_t) / np.maximum(np.asarray(warm_iters), 1)
     x0 = rest_state(robot)
@@ -136,37 +151,67 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
     }
 
 
-def _batch_throughput(name: str, n: int, seed: int, repeats: int = 3) -> dict:
-    """``solve_batch`` on ``n`` random configurations, ``repeats`` times; solves/s of the median run."""
-    import numba
-
+def _batch_throughput(name: str, n: int, seed: int, repeats: int = 4) -> dict:
+    """``solve_batch`` on ``n`` random configurations on all threads and on one, alternated
+    ``repeats`` times (the machine's speed drifts); solves/s of the median run, the scaling as the
+    median of the paired ratios, and the scaling of a pure-compute loop timed the same way (this
+    machine's ceiling for the same thread count: :func:`compute_scaling`)."""
     from pcr_core.closed_chain import ParallelRobot
 
     robot = ParallelRobot.from_preset(name)
     _warm_up(robot)
     Ts = random_tensions(robot, n, seed + 2)
     threads = int(numba.get_num_threads())
-
-    def timed(n_threads):
-        numba.set_num_threads(n_threads)
-        try:
-            walls, converged = [], 0
-            for _ in range(int(repeats)):
+    walls, walls1, converged = [], [], 0
+    try:
+        for _ in range(int(repeats)):
+            for n_threads, out in ((threads, walls), (1, walls1)):
+                numba.set_num_threads(n_threads)
                 t0 = time.perf_counter()
                 batch = robot.solve_batch(Ts)
-                walls.append(time.perf_counter() - t0)
-                converged = int(batch.converged.sum())
-        finally:
-            numba.set_num_threads(threads)
-        return walls, converged
-
-    walls, converged = timed(threads)
-    walls1, _ = timed(1)
+                out.append(time.perf_counter() - t0)
+            converged = int(batch.converged.sum())
+    finally:
+        numba.set_num_threads(threads)
     dt, dt1 = float(np.median(walls)), float(np.median(walls1))
     return {"preset": name, "n": int(n), "repeats": int(repeats), "wall_s": dt, "wall_s_runs": walls,
             "solves_per_s": n / dt, "best_solves_per_s": n / min(walls), "converged": converged,
             "threads": threads, "one_thread_solves_per_s": n / dt1,
-            "scaling_vs_one_thread": dt1 / dt}
+            "scaling_vs_one_thread": float(np.median(np.asarray(walls1) / np.asarray(walls))),
+            "machine_scaling": compute_scaling(threads)}
+
+
+@numba.njit(cache=True, parallel=True)
+def parallel_compute_probe(n, m):
+    """n independent floating-point recurrences of m steps (no memory traffic): the reference a
+    parallel benchmark's scaling is compared with (pcr_core.bench.statics.compute_scaling)."""
+    out = np.zeros(n)
+    for i in numba.prange(n):
+        a, acc = 1.0 + i * 1e-9, 0.0
+        for _ in range(m):
+            a = a * 0.999999 + 1e-7
+            acc += a * a
+        out[i] = acc
+    return out
+
+
+def compute_scaling(threads: int, repeats: int = 4) -> float:
+    """Speed-up of an embarrassingly parallel floating-point loop (no memory traffic) on ``threads``
+    threads over one, median of alternated pairs: what this machine gives a perfectly parallel job."""
+    parallel_compute_probe(4, 10)
+    ratios = []
+    try:
+        for _ in range(int(repeats)):
+            t = []
+            for n_threads in (threads, 1):
+                numba.set_num_threads(n_threads)
+                t0 = time.perf_counter()
+                parallel_compute_probe(64, 400_000)
+                t.append(time.perf_counter() - t0)
+            ratios.append(t[1] / t[0])
+    finally:
+        numba.set_num_threads(threads)
+    return float(np.median(ratios))
 
 
 def _progress(enabled: bool):
@@ -189,6 +234,32 @@ def run_peer(cmd: str, timeout_s: float = 600.0) -> dict:
             "per_solve_us": 1e6 / rate if rate else None, "stdout": proc.stdout[-500:]}
 
 
+def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
+    """The peer against our warm solve, alternated ``pairs`` times (this machine's speed drifts by
+    tens of percent over seconds): each pair runs the peer once, then ``steps`` warm solves of the
+    accurate preset (a tension random walk, 0.2 N steps); the ratio is ours / peer per solve, wall and
+    thread CPU against the peer's std::clock rate; the median over pairs is the figure."""
+    from pcr_core.closed_chain import ParallelRobot
+
+    robot = ParallelRobot.from_preset("accurate")
+    _warm_up(robot)
+    path = tension_path(robot, steps + 1, seed + 7)
+    runs = []
+    for _ in range(int(pairs)):
+        peer = run_peer(cmd)
+        wall, cpu, _, ok = warm_times(robot, path)
+        if not peer["per_solve_us"]:
+            return {"runs": runs, "failed": peer}
+        runs.append({"peer_us": peer["per_solve_us"], "ours_wall_us": float(np.median(wall)) * 1e6,
+                     "ours_cpu_us": float(np.median(cpu)) * 1e6, "converged": int(sum(ok)),
+                     "ratio_wall": float(np.median(wall)) * 1e6 / peer["per_solve_us"],
+                     "ratio_cpu": float(np.median(cpu)) * 1e6 / peer["per_solve_us"]})
+    return {"runs": runs, "steps": int(steps),
+            "ratio_wall": float(np.median([r["ratio_wall"] for r in runs])),
+            "ratio_cpu": float(np.median([r["ratio_cpu"] for r in runs])),
+            "peer_us": float(np.median([r["peer_us"] for r in runs]))}
+
+
 def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool = False,
                 peer_cmd: str | None = None) -> dict:
     """The statics benchmark (see the module docstring); returns a JSON-able dict. With
@@ -196,13 +267,9 @@ def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool
     prog = _progress(progress)
     presets = {"accurate": _time_preset("accurate", n, seed, prog)}
     peer = {"published": PEERS["till_cpp5"]}
-    if peer_cmd:
-        peer["measured"] = run_peer(peer_cmd)
     presets["paper"] = _time_preset("paper", n, seed, prog)
-    if peer_cmd and peer["measured"]["per_solve_us"]:
-        acc_warm = presets["accurate"]["warm"]
-        peer["ratio_warm_wall"] = acc_warm["median_ms"] * 1e3 / peer["measured"]["per_solve_us"]
-        peer["ratio_warm_cpu"] = acc_warm["cpu_median_ms"] * 1e3 / peer["measured"]["per_solve_us"]
+    if peer_cmd:
+        peer["measured"] = peer_pairs(peer_cmd, seed)
     pub = PEERS["till_cpp5"]["rate_hz"]
     peer["ratio_warm_vs_published"] = [presets["accurate"]["warm"]["median_ms"] * 1e-3 * r for r in pub]
     batch = _batch_throughput("accurate", batch_n, seed)
@@ -213,9 +280,14 @@ def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool
         "paper_cold_median_ms": pap["cold"]["median_ms"],
         "accurate_speedup_vs_fsolve": acc["speedup_vs_fsolve"]["median"],
         "accurate_batch_solves_per_s": batch["solves_per_s"],
+        "accurate_batch_scaling_share": batch["scaling_vs_one_thread"] / batch["machine_scaling"],
     }
+    goals = list(TARGETS)
+    if peer.get("measured", {}).get("runs") and "failed" not in peer["measured"]:
+        values["peer_ratio_warm_wall"] = peer["measured"]["ratio_wall"]
+        goals.append(PEER_TARGET)
     targets = []
-    for key, desc, limit, kind in TARGETS:
+    for key, desc, limit, kind in goals:
         v = values[key]
         targets.append({"key": key, "target": desc, "value": v, "limit": limit,
                         "pass": bool(v <= limit if kind == "max" else v >= limit)})
@@ -257,17 +329,19 @@ def format_statics(res: dict) -> str:
     lines.append(f"{'':<9} ours accurate warm / peer published: {min(ratio):.2f}-{max(ratio):.2f}x")
     if "measured" in peer:
         m = peer["measured"]
-        if m["per_solve_us"]:
-            lines.append(f"{'':<9} peer timed in this run: {m['rate_hz']:.0f} Hz = {m['per_solve_us']:.1f} us "
-                         f"per solve (its std::clock); ours warm / peer: {peer['ratio_warm_wall']:.2f}x "
-                         f"(wall), {peer['ratio_warm_cpu']:.2f}x (thread CPU)")
+        if "failed" in m:
+            lines.append(f"{'':<9} peer command gave no 'Solution rate' (exit {m['failed']['returncode']})")
         else:
-            lines.append(f"{'':<9} peer command gave no 'Solution rate' (exit {m['returncode']})")
+            pairs = ", ".join(f"{r['peer_us']:.0f}/{r['ours_wall_us']:.0f}" for r in m["runs"])
+            lines.append(f"{'':<9} peer timed in this run, alternated with {m['steps']} warm solves of ours "
+                         f"({len(m['runs'])} pairs, peer/ours us: {pairs}): ours / peer {m['ratio_wall']:.2f}x "
+                         f"(wall), {m['ratio_cpu']:.2f}x (thread CPU; the peer's std::clock)")
     b = res["batch"]
     lines += ["", f"solve_batch ({b['preset']}): {b['n']} configurations in {b['wall_s']:.3f} s "
               f"(median of {b['repeats']} runs) = {b['solves_per_s']:.0f} solves/s on {b['threads']} "
               f"threads (best run {b['best_solves_per_s']:.0f}/s; {b['converged']} converged); 1 thread "
-              f"{b['one_thread_solves_per_s']:.0f}/s, scaling {b['scaling_vs_one_thread']:.2f}x",
+              f"{b['one_thread_solves_per_s']:.0f}/s, scaling {b['scaling_vs_one_thread']:.2f}x (a pure-compute "
+              f"loop: {b['machine_scaling']:.2f}x)",
               "", "targets:"]
     for t in res["targets"]:
         lines.append(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['target']:<55} {t['value']:.4g}")
