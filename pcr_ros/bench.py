@@ -5,7 +5,8 @@ Latency is measured two ways, both over DDS on this machine, at each send rate:
 
 - ``point``: geometry_msgs/Point on ``target`` -> std_msgs/Float64MultiArray on ``tensions`` (the
   contract topics). Messages carry no id, so the i-th answer is paired with the i-th target; valid only
-  when nothing was dropped (else reported as n/a).
+  when nothing was dropped (else reported as n/a). Drops are the node's own ``skipped`` count (the
+  sequence gaps of the targets it took).
 - ``stamped``: geometry_msgs/PointStamped on ``target_stamped`` -> sensor_msgs/JointState on
   ``tension_state`` (published by the same callback right after ``tensions``), paired by the echoed
   stamp: exact per message, drops counted exactly.
@@ -107,6 +108,7 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
     probe = Probe(domain, "pcr_bench")
     rows = []
     diag = []  # (compute_ms_mean, messages) windows of our inverse_node
+    counts = {"skipped": 0}  # the node's cumulative counts, from its latest /diagnostics
     try:
         from diagnostic_msgs.msg import DiagnosticArray
 
@@ -114,6 +116,7 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
             for st in arr.status:
                 if st.name.startswith(f"{ns}/inverse_node"):
                     kv = {k.key: k.value for k in st.values}
+                    counts["skipped"] = int(kv.get("skipped", counts["skipped"]))
                     n = int(kv.get("messages_in_window", 0))
                     if n:
                         diag.append((float(kv["compute_ms_mean"]), n, float(kv.get("compute_ms_max", 0.0)),
@@ -134,6 +137,7 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
             for path in ("point", "stamped"):
                 rx = _Receiver(probe, ns, path)
                 diag.clear()
+                skipped0 = counts["skipped"]
                 if path == "point":
                     def pub(i, _t=targets):
                         pub_p.publish(Point(x=float(_t[i, 0]), y=float(_t[i, 1]), z=float(_t[i, 2])))
@@ -146,15 +150,17 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                         pub_s.publish(m)
                 sent = _send(probe, pub, n, rate)
                 rx.close()
+                probe.spin_for(0.6)  # last diagnostics window
                 if path == "point":
+                    # plain tensions cannot be paired with their targets (and slew-ramp steps add
+                    # some): the node's own count of overwritten targets is the drop count
+                    dropped = counts["skipped"] - skipped0
                     got = np.asarray(rx.plain[:n])
-                    dropped = n - len(rx.plain)
-                    lat = got - sent[:len(got)] if dropped == 0 else []
+                    lat = got - sent[:len(got)] if dropped == 0 and len(rx.plain) == n else []
                 else:
                     ids = [k[1] for k in rx.stamped if k[0] == 1 and 0 <= k[1] < n]
                     dropped = n - len(ids)
                     lat = [rx.stamped[(1, i)] - sent[i] for i in ids]
-                probe.spin_for(0.6)  # last diagnostics window
                 w = np.asarray(diag, float).reshape(-1, 4)
                 compute = float((w[:, 0] * w[:, 1]).sum() / w[:, 1].sum()) if len(w) else None
                 row = dict(rate_hz=float(rate), path=path, mode=mode, sent=n, received=n - dropped,

@@ -137,14 +137,14 @@ class InverseNode(Node):
         self._last_pose_meas = None
         self._prev_target = None  # (target, time s, stamped) of the previous target (feed-forward)
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
-        self.pub = self.create_publisher(Float64MultiArray, "tensions", qout)
-        self.pub_state = self.create_publisher(JointState, "tension_state", qout)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
-        self.create_subscription(Point, "target", self._on_point, qin)
-        self.create_subscription(PointStamped, "target_stamped", self._on_stamped, qin)
-        self.create_subscription(PointStamped, "platform_position", self._on_measurement, qin)
-        self.create_subscription(PoseStamped, "target_pose", self._on_pose, qin)
-        self.create_subscription(PoseStamped, "platform_pose", self._on_pose_measurement, qin)
+        self.pub = node_common.publisher(self, Float64MultiArray, "tensions", qout)
+        self.pub_state = node_common.publisher(self, JointState, "tension_state", qout)
+        self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
+        node_common.subscription(self, Point, "target", self._on_point, qin)
+        node_common.subscription(self, PointStamped, "target_stamped", self._on_stamped, qin)
+        node_common.subscription(self, PoseStamped, "target_pose", self._on_pose, qin)
+        self._feedback_subs = []
+        self._listen_to_measurements(v["feedback_enabled"])
         self.create_timer(1.0 / v["hold_rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
@@ -152,6 +152,19 @@ class InverseNode(Node):
             f"[{v['tension_min']:g}, {v['tension_max']:g}] N, slew {v['max_slew_rate']:g} N/s, "
             f"command timeout {v['command_timeout']:g} s ({v['timeout_action']}), "
             f"feedback {'on' if v['feedback_enabled'] else 'off'}")
+
+    def _listen_to_measurements(self, on: bool) -> None:
+        """platform_position / platform_pose are subscribed only while feedback_enabled (a measurement
+        nobody integrates would still wake the executor at the measurement rate)."""
+        if on and not self._feedback_subs:
+            qin = node_common.input_qos(self.get_parameter("qos_depth").value)
+            self._feedback_subs = [
+                node_common.subscription(self, PointStamped, "platform_position", self._on_measurement, qin),
+                node_common.subscription(self, PoseStamped, "platform_pose", self._on_pose_measurement, qin)]
+        elif not on:
+            for sub in self._feedback_subs:
+                self.destroy_subscription(sub)
+            self._feedback_subs = []
 
     # ------------------------------------------------------------------------ parameters
     def _make_solver(self, v: dict) -> InverseSolver:
@@ -183,6 +196,8 @@ class InverseNode(Node):
             self.solver = self._make_solver(v)
         self.guard.configure(np.full(messages.N_TENSIONS, v["tension_min"]),
                              np.full(messages.N_TENSIONS, v["tension_max"]), v["max_slew_rate"])
+        if "feedback_enabled" in changed:
+            self._listen_to_measurements(v["feedback_enabled"])
         bounds = bool(changed & {"tension_min", "tension_max"})
         if bounds or changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
             self.integral[:] = 0.0

@@ -67,6 +67,26 @@ def output_qos(depth: int):
 DIAGNOSTICS_DEPTH = 10
 
 
+def subscription(node, msg_type, topic: str, callback, qos):
+    """``node.create_subscription`` without rclpy's default QoS-event handlers: each is a waitable
+    the executor walks on every wake (measured: 161 -> 102 us per wake for five subscriptions and
+    three publishers). Nothing is lost: a best-effort volatile subscription matches every publisher,
+    and an incompatible peer reports the mismatch on its own side."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+
+    return node.create_subscription(msg_type, topic, callback, qos,
+                                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+
+
+def publisher(node, msg_type, topic: str, qos):
+    """``node.create_publisher`` without the default QoS-event handlers (see :func:`subscription`;
+    a subscriber asking more than a reliable volatile publisher offers logs it)."""
+    from rclpy.event_handler import PublisherEventCallbacks
+
+    return node.create_publisher(msg_type, topic, qos,
+                                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+
 def frame_ok(frame: str, expected: str) -> bool:
     """A stamped input is accepted in the expected frame or with an empty frame_id (no TF look-up)."""
     return not frame or frame == expected

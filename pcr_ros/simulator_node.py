@@ -80,12 +80,12 @@ class SimulatorNode(Node):
         self._last_marker = -np.inf
         self._last_stamped = -np.inf  # monotonic time of the last tension_state
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
-        self.pub_position = self.create_publisher(PointStamped, "platform_position", qout)
-        self.pub_pose = self.create_publisher(PoseStamped, "platform_pose", qout)
-        self.pub_markers = self.create_publisher(MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
-        self.create_subscription(Float64MultiArray, "tensions", self._on_tensions, qin)
-        self.create_subscription(JointState, "tension_state", self._on_state, qin)
+        self.pub_position = node_common.publisher(self, PointStamped, "platform_position", qout)
+        self.pub_pose = node_common.publisher(self, PoseStamped, "platform_pose", qout)
+        self.pub_markers = node_common.publisher(self, MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH)
+        self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
+        node_common.subscription(self, Float64MultiArray, "tensions", self._on_tensions, qin)
+        node_common.subscription(self, JointState, "tension_state", self._on_state, qin)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         if self.plant.has_dynamics and v["plant_rate_hz"] > 0:
             self.create_timer(1.0 / v["plant_rate_hz"], self._plant_tick)

@@ -123,14 +123,14 @@ class TrajectoryNode(Node):
         if v["exit_when_done"]:
             self.finished = Future()
         qout = node_common.output_qos(v["qos_depth"])
-        self.pub_target = self.create_publisher(Point, "target", qout)
-        self.pub_target_stamped = self.create_publisher(PointStamped, "target_stamped", qout)
-        self.pub_pose = self.create_publisher(PoseStamped, "target_pose", qout)
-        self.create_subscription(PoseStamped, "platform_pose", self._on_pose, node_common.input_qos(v["qos_depth"]))
-        self.pub_error = self.create_publisher(Vector3Stamped, "tracking_error", node_common.output_qos(RESULTS_DEPTH))
-        self.pub_stats = self.create_publisher(Float64MultiArray, "tracking_stats", node_common.output_qos(RESULTS_DEPTH))
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
-        self.create_subscription(PointStamped, "platform_position", self._on_measurement,
+        self.pub_target = node_common.publisher(self, Point, "target", qout)
+        self.pub_target_stamped = node_common.publisher(self, PointStamped, "target_stamped", qout)
+        self.pub_pose = node_common.publisher(self, PoseStamped, "target_pose", qout)
+        node_common.subscription(self, PoseStamped, "platform_pose", self._on_pose, node_common.input_qos(v["qos_depth"]))
+        self.pub_error = node_common.publisher(self, Vector3Stamped, "tracking_error", node_common.output_qos(RESULTS_DEPTH))
+        self.pub_stats = node_common.publisher(self, Float64MultiArray, "tracking_stats", node_common.output_qos(RESULTS_DEPTH))
+        self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
+        node_common.subscription(self, PointStamped, "platform_position", self._on_measurement,
                                  node_common.input_qos(v["qos_depth"]))
         self.recorder = _recorder(self, v["bag_path"])
         self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)

@@ -263,6 +263,29 @@ def _get(probe, client, *names):
     return dict(zip(names, (parameter_value_to_python(v) for v in res.values)))
 
 
+def test_inverse_node_listens_to_measurements_only_with_feedback(domain, probe):
+    """platform_position / platform_pose are subscribed while feedback_enabled, and follow the
+    parameter at run time (no executor wake per measurement that nobody integrates)."""
+    from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+
+    ns = "/inv_listen"
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH}, namespace=ns) as node:
+        count = lambda: (probe.node.count_subscribers(f"{ns}/platform_position"),  # noqa: E731
+                         probe.node.count_subscribers(f"{ns}/platform_pose"))
+        # discovery done (the node's target subscription is seen), and no measurement subscription
+        assert probe.spin_until(lambda: probe.node.count_subscribers(f"{ns}/target_stamped") == 1, 60), node.log
+        probe.spin_for(0.3)
+        assert count() == (0, 0)
+        setc = (probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters"),
+                probe.node.create_client(SetParametersAtomically,
+                                         f"{ns}/inverse_node/set_parameters_atomically"))
+        assert all(r.successful for r in _set(probe, setc, feedback_enabled=True))
+        assert probe.spin_until(lambda: count() == (1, 1), 30), count()
+        assert all(r.successful for r in _set(probe, setc, feedback_enabled=False))
+        assert probe.spin_until(lambda: count() == (0, 0), 30), count()
+        assert node.stop() == 0
+
+
 def test_inverse_node_refuses_invalid_parameters_with_a_reason(domain, probe, model, robot, tmp_path):
     from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 
