@@ -168,3 +168,46 @@ def block_solve(J, n, n_legs, ws, b, x):
             for c in range(3):
                 acc -= V[leg, i, c] * x[c0 + c]
             x[q0 + i] = acc
+
+
+@njit(cache=True)
+def block_solve_tensions(J, n, n_legs, nt, ws, D, X):
+    """X = -J^-1 D (nx, n_legs nt) for the tension derivative D = dr/dT, with the factors of
+    :func:`block_factor`. Column j belongs to leg j // nt, and D is zero outside that leg's strain
+    rows (tendons load only their own leg), so the other legs' strain solves and every joint/platform
+    right-hand side vanish: one leg solve per column instead of three (D is left unchanged)."""
+    LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, s = ws
+    p0 = n_legs * n
+    l0 = p0 + 6
+    for j in range(n_legs * nt):
+        leg = j // nt
+        q0, c0 = leg * n, l0 + 3 * leg
+        for i in range(n):                              # u = A^-1 b_q, b = -D
+            bq[i] = -D[q0 + i, j]
+        lu_solve(LA[leg], pA[leg], bq)
+        for a in range(3):                              # s = M^-1 C u  (b_c = 0)
+            acc = 0.0
+            for i in range(n):
+                acc += J[c0 + a, q0 + i] * bq[i]
+            b3[a] = acc
+        lu_solve(LM[leg], pM[leg], b3)
+        for i in range(6):                              # dy = LH^-1 (0 - G s)
+            acc = 0.0
+            for a in range(3):
+                acc += J[p0 + i, c0 + a] * b3[a]
+            b6[i] = -acc
+        lu_solve(LH, pH, b6)
+        for i in range(6):
+            X[p0 + i, j] = b6[i]
+        for k in range(n_legs):
+            qk, ck = k * n, l0 + 3 * k
+            for a in range(3):                          # dlambda = s (own leg only) + N dy
+                acc = b3[a] if k == leg else 0.0
+                for c in range(6):
+                    acc += N[k, a, c] * b6[c]
+                X[ck + a, j] = acc
+            for i in range(n):                          # dq = u (own leg only) - V dlambda
+                acc = bq[i] if k == leg else 0.0
+                for c in range(3):
+                    acc -= V[k, i, c] * X[ck + c, j]
+                X[qk + i, j] = acc

@@ -23,7 +23,7 @@ import numpy as np
 import numba
 from numba import njit
 
-from pcr_core.block_solve import block_factor, block_solve, block_workspace
+from pcr_core.block_solve import block_factor, block_solve, block_solve_tensions, block_workspace
 from pcr_core.chain_kernels import (_chain_parallel, _chain_serial, _retract_kernel, _solve_parallel,
                                     _solve_serial, chain_eval, chain_workspace, max_abs_scaled)
 from pcr_core.config import RobotConfig
@@ -178,8 +178,14 @@ class ParallelRobot:
 
     @property
     def tension_bounds(self):
-        """(lower (9,), upper (9,)) tension bounds in N."""
-        return (np.full(9, float(self.config.tension_min)), np.full(9, float(self.config.tension_max)))
+        """(lower (9,), upper (9,)) tension bounds in N (read-only arrays, built once)."""
+        b = self.__dict__.get("_tension_bounds")
+        if b is None:
+            b = tuple(np.full(9, float(v)) for v in (self.config.tension_min, self.config.tension_max))
+            for a in b:
+                a.setflags(write=False)
+            self._tension_bounds = b
+        return b
 
     def fingerprint(self) -> str:
         return self.config.fingerprint()
@@ -514,21 +520,26 @@ def _concat(parts) -> StateSolution:
 # ---------------------------------------------------------------------- compiled helpers
 @njit(cache=True)
 def _sensitivities(JAC, DT, scale, n, out):
-    """out[i] = d(state)/d(tensions) = -JAC[i]^-1 DT[i] (N, nx, 9), block-condensed (one
-    factorisation per row; the dense LU if a block is singular)."""
+    """out[i] = -JAC[i]^-1 DT[i] (N, nx, k), block-condensed (one factorisation per row; the dense LU
+    if a block is singular); the first 9 columns are the tension derivative, solved leg by leg
+    (block_solve_tensions)."""
     nx = JAC.shape[1]
     bws = block_workspace(n, 3)
     b, dx = np.empty(nx), np.empty(nx)
     for i in range(JAC.shape[0]):
-        if block_factor(JAC[i], n, 3, bws):
-            for j in range(DT.shape[2]):
+        if not block_factor(JAC[i], n, 3, bws):
+            out[i] = -np.linalg.solve(JAC[i], DT[i])
+        else:
+            j0 = 0
+            if DT.shape[2] >= 9:                        # the tension derivative: leg-local columns
+                block_solve_tensions(JAC[i], n, 3, 3, bws, DT[i, :, :9], out[i, :, :9])
+                j0 = 9
+            for j in range(j0, DT.shape[2]):
                 for a in range(nx):
                     b[a] = -DT[i, a, j]
                 block_solve(JAC[i], n, 3, bws, b, dx)
                 for a in range(nx):
                     out[i, a, j] = dx[a]
-        else:
-            out[i] = -np.linalg.solve(JAC[i], DT[i])
 
 
 @njit(cache=True)

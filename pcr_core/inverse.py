@@ -75,7 +75,7 @@ class EffortCost:
 
     def __call__(self, T: np.ndarray, twist: float = 0.0) -> float:
         d = T - self.pretension
-        return 0.5 * float(np.sum(self.weights * d * d)) + 0.5 * self.twist_weight * twist**2
+        return 0.5 * float(np.dot(self.weights * d, d)) + 0.5 * self.twist_weight * twist**2
 
 
 #: the default cost, validated once (solve_inverse never modifies its cost)
@@ -217,7 +217,7 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
             raise PCRInputError("guess must be an InverseResult or 9 finite tensions (N)")
     else:
         T = lo.copy()
-    T = np.clip(T, lo, hi)
+    T = np.minimum(np.maximum(T, lo), hi)
     if tracking and B is not None and guess.converged and not guess.timed_out:
         sol = None                                       # _track starts from the previous solution
     else:
@@ -286,6 +286,10 @@ def _track(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter:
     return _track_compiled(robot, prob, guess, T, max_iter) or _track_qp(robot, prob, guess, T, max_iter)
 
 
+#: placeholder target rotation of position-only queries (never read by the kernel)
+_NO_ROTATION = np.eye(3)
+
+
 def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int):
     eq = guess.equilibrium
     if eq.jacobian is None or guess.hessian is None:
@@ -299,7 +303,7 @@ def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, 
     c = prob.cost
     status = track(robot.kernel_model, robot.row_scale, robot.tol, x, Tn, r, J, D,
                    np.ascontiguousarray(guess.hessian), c.weights, float(c.pretension),
-                   float(c.twist_weight), prob.p_star, prob.R_star if has_R else np.eye(3), has_R,
+                   float(c.twist_weight), prob.p_star, prob.R_star if has_R else _NO_ROTATION, has_R,
                    robot.leg_length, prob.lo, prob.hi, guess.active_lower, guess.active_upper,
                    prob.tol, max_iter, nu, out, float(eq.residual_norm),
                    X0 if has_X0 else X, has_X0, X)

@@ -2,7 +2,8 @@
 
 For a tracking query (the previous query's equilibrium, Hessian model B and active bounds known),
 each iteration at (x, T) linearises the statics (residual r, Jacobians J = dr/dx, D = dr/dT; one
-block factorisation, X = -J^-1 D and the Newton correction -J^-1 r), forms the linearised target
+block factorisation, X = -J^-1 D (one leg solve per tension column: block_solve_tensions) and
+the Newton correction -J^-1 r), forms the linearised target
 ``S dT = e`` (position rows (p* - p - dp_r) / L, and for pose targets the rotation error rows), and
 solves the equality-constrained QP
 
@@ -20,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pcr_core.block_solve import block_factor, block_solve, block_workspace, lu_factor, lu_solve
+from pcr_core.block_solve import (block_factor, block_solve, block_solve_tensions, block_workspace, lu_factor,
+                                  lu_solve)
 from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, retract_one
 from pcr_core.lie import so3_exp_into, so3_log_into
 
@@ -109,7 +111,7 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
     cws = chain_workspace(n, nt, P)
     bws = block_workspace(n, 3)
     m = 6 if has_R else 3
-    dxr, b, col, xn, dx = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
+    dxr, b, xn, dx = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
     S, e, e0 = np.empty((m, 9)), np.empty(m), np.empty(m)
     g, d = np.empty(9), np.empty(9)
     K, rhs, piv = np.empty((9 + m, 9 + m)), np.empty(9 + m), np.empty(9 + m, np.int64)
@@ -123,15 +125,11 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
             dxr[:] = 0.0
         elif not block_factor(J, n, 3, bws):
             return FALLBACK
-        for j in range(10 if (it > 0 or not has_X0) else 0):
+        if it > 0 or not has_X0:
+            block_solve_tensions(J, n, 3, nt, bws, D, X)
             for a in range(nx):
-                b[a] = -(D[a, j] if j < 9 else r[a])
-            block_solve(J, n, 3, bws, b, col)
-            for a in range(nx):
-                if j < 9:
-                    X[a, j] = col[a]
-                else:
-                    dxr[a] = col[a]
+                b[a] = -r[a]
+            block_solve(J, n, 3, bws, b, dxr)
         p0 = 3 * n
         for c in range(3):
             e0[c] = (p_star[c] - x[p0 + c]) / L

@@ -51,6 +51,8 @@ class ReachableWorkspace:
 
     def __post_init__(self):
         self.hull = ConvexHull(self.points)
+        eq = self.hull.equations                         # unit normals n, offsets c: n.p + c <= 0
+        self._normals, self._offsets = np.ascontiguousarray(eq[:, :3]), np.ascontiguousarray(eq[:, 3])
 
     def __getstate__(self):                      # the hull is rebuilt (scipy's is not picklable)
         return {"points": self.points, "tensions": self.tensions, "fingerprint": self.fingerprint,
@@ -72,9 +74,10 @@ class ReachableWorkspace:
     def signed_distance(self, p) -> np.ndarray:
         """Signed distance to the hull planes (m): < 0 inside; exact outside near a face,
         a lower bound elsewhere. p (3,) or (N, 3)."""
-        p = np.atleast_2d(np.asarray(p, dtype=float))
-        eq = self.hull.equations                         # unit normals n, offsets c: n.p + c <= 0
-        return (p @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+        p = np.asarray(p, dtype=float)
+        if p.ndim == 1:                                  # one point: the control loop's case
+            return np.array([(self._normals @ p + self._offsets).max()])
+        return (p @ self._normals.T + self._offsets).max(axis=1)
 
     def contains(self, p, *, margin: float = 0.0) -> np.ndarray:
         """True where p lies inside the hull grown by ``margin`` (m; < 0 shrinks it). p (3,) or (N, 3)."""
