@@ -15,7 +15,7 @@ from numba import njit, prange
 
 from pcr_core.block_solve import block_factor, block_solve, block_workspace
 from pcr_core.lie import so3_exp_into, so3_log_into
-from pcr_core.newton import ARMIJO, MAX_HALVINGS
+from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS
 from pcr_core.rod import rod_equations_into, rod_outputs, rod_workspace
 
 @njit(cache=True)
@@ -183,12 +183,14 @@ def linear_step(jac, b, scale, dx, bws, n):
 
 
 @njit(cache=True)
-def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp, Jp, Dp, ws):
+def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp, Jp, Dp, ws, exact):
     """Damped Newton (Armijo backtracking on 0.5 |scaled r|^2, the constants of
     :mod:`pcr_core.newton`) for one configuration, in place.
 
-    x holds the start state on entry and the solution on exit; r, jac, dT the residual and its
-    derivatives there. With ``predict``, x is the equilibrium at tensions Tp with Jacobians Jp, Dp
+    x holds the start state on entry and the solution on exit; r the residual there, jac and dT its
+    derivatives at the solution, or, without ``exact``, at the last linearisation: the start of the
+    final step (taken from max |scaled r| <= FINAL_STEP_NORM, within that converged step of the
+    solution; what the next warm start's predictor needs, one evaluation's derivatives cheaper). With ``predict``, x is the equilibrium at tensions Tp with Jacobians Jp, Dp
     and the start is the first-order predictor x + dx/dT (Ti - Tp), dx/dT = -Jp^-1 Dp. The linear
     steps are block-condensed (pcr_core.block_solve). Returns (converged, iterations, max |scaled r|).
     """
@@ -214,11 +216,12 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
         merit0 = 0.0
         for a in range(x.size):
             merit0 += 0.5 * (r[a] * scale[a]) ** 2
+        final = not exact and norm <= FINAL_STEP_NORM  # the last step: trials without derivatives
         alpha = 1.0
         accepted = False
         for _ in range(MAX_HALVINGS + 1):
             retract_one(x, dx, alpha, r0, xt, cws)
-            chain_eval(xt, Ti, model, rt, jt, dTt, True, cws)
+            chain_eval(xt, Ti, model, rt, jt, dTt, not final, cws)
             merit = 0.0
             for a in range(x.size):
                 merit += 0.5 * (rt[a] * scale[a]) ** 2
@@ -229,24 +232,29 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
             alpha *= 0.5
         if not accepted:
             break
-        x[:], r[:], jac[:, :], dT[:, :] = xt, rt, jt, dTt
         it += 1
+        if final and max_abs_scaled(rt, scale) <= tol:
+            x[:], r[:] = xt, rt               # converged; jac, dT stay those of the step's start
+            return True, it, max_abs_scaled(r, scale)
+        if final:                             # not the last step after all: derivatives needed
+            chain_eval(xt, Ti, model, rt, jt, dTt, True, cws)
+        x[:], r[:], jac[:, :], dT[:, :] = xt, rt, jt, dTt
         norm = max_abs_scaled(r, scale)
     return norm <= tol, it, norm
 
 
 @njit(cache=True)
 def _solve_serial(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
-                  Tp, Jp, Dp):
+                  Tp, Jp, Dp, exact):
     n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     ws = newton_workspace(X.shape[1], n, nt, P)
     _solve_range(0, X.shape[0], X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms,
-                 predict, Tp, Jp, Dp, ws)
+                 predict, Tp, Jp, Dp, ws, exact)
 
 
 @njit(cache=True)
 def _solve_range(i0, i1, X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
-                 Tp, Jp, Dp, ws):
+                 Tp, Jp, Dp, ws, exact):
     """Newton on configurations i0 .. i1 - 1. If JAC / DT hold fewer rows than X (one), the
     Jacobians at the solutions are not kept: that row is the scratch of every configuration (a
     batch that only wants the equilibria writes no N x nx x nx array)."""
@@ -257,7 +265,23 @@ def _solve_range(i0, i1, X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv
         jac, dT = (JAC[i], DT[i]) if keep else (jac_s, dT_s)
         k = min(i, last)
         conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
-                                                  jac, dT, predict, Tp[k], Jp[k], Dp[k], ws)
+                                                  jac, dT, predict, Tp[k], Jp[k], Dp[k], ws, exact)
+
+
+@njit(cache=True)
+def solve_one(x0, T, model, scale, r0, tol, max_iter, predict, Tp, Jp, Dp, exact):
+    """The single-configuration solve of the warm path, everything allocated here: Newton from x0
+    (nx,) at tensions T (9,), with the first-order predictor from (Tp, Jp, Dp) if ``predict`` (see
+    :func:`_newton_one`, also for ``exact``). Returns (x, r, dr/dx, dr/dT, converged, iterations,
+    max |scaled r|, the platform rotation (3, 3))."""
+    nx = x0.size
+    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
+    x, r, jac, dT = x0.copy(), np.empty(nx), np.empty((nx, nx)), np.empty((nx, 9))
+    conv, it, norm = _newton_one(T, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp, Jp, Dp,
+                                 newton_workspace(nx, n, nt, P), exact)
+    R = np.empty((3, 3))
+    so3_exp_into(x[r0:r0 + 3], R)
+    return x, r, jac, dT, conv, it, norm, R
 
 
 #: configurations per work item of the parallel solve (one workspace each)
@@ -266,12 +290,12 @@ PARALLEL_CHUNK = 16
 
 @njit(cache=True, parallel=True)
 def _solve_parallel(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
-                    Tp, Jp, Dp):
+                    Tp, Jp, Dp, exact):
     n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     N = X.shape[0]
     n_chunks = (N + PARALLEL_CHUNK - 1) // PARALLEL_CHUNK
     for c in prange(n_chunks):
         ws = newton_workspace(X.shape[1], n, nt, P)
         _solve_range(c * PARALLEL_CHUNK, min(N, (c + 1) * PARALLEL_CHUNK), X, T, model, scale, r0, tol,
-                     max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, ws)
+                     max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, ws, exact)
 

@@ -16,6 +16,7 @@ the platform rotation updated on SO(3) (``R <- exp(skew(dtheta)) R``).
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -25,7 +26,7 @@ from numba import njit
 
 from pcr_core.block_solve import block_factor, block_solve, block_solve_tensions, block_workspace
 from pcr_core.chain_kernels import (_chain_parallel, _chain_serial, _retract_kernel, _solve_parallel,
-                                    _solve_serial, chain_eval, chain_workspace, max_abs_scaled)
+                                    _solve_serial, chain_eval, chain_workspace, max_abs_scaled, solve_one)
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.inverse import solve_inverse
@@ -81,8 +82,10 @@ class Equilibrium:
     residual_norm: float     # max |scaled residual|
     state: np.ndarray        # (nx,) solver state; pass the Equilibrium as ``guess`` to warm-start
     solve_time_s: float = 0.0
-    # dr/dx (nx, nx) and dr/dT (nx, 9) at the solution: a warm start from this Equilibrium uses
-    # them for the first-order predictor state + dx/dT (T - tensions)
+    # dr/dx (nx, nx) and dr/dT (nx, 9) of the solve's last linearisation (the start of its final,
+    # converged Newton step: within that step of the solution; robot.sensitivity(eq) and
+    # solve_state give them at the solution): a warm start from this Equilibrium uses them for the
+    # first-order predictor state + dx/dT (T - tensions)
     jacobian: np.ndarray = None
     tension_jacobian: np.ndarray = None
 
@@ -214,12 +217,15 @@ class ParallelRobot:
     # ------------------------------------------------------------------ input checks
     def check_tensions(self, tensions, batch: bool = False) -> np.ndarray:
         """Validate tensions (9,) or (N, 9) in N; raise PCRInputError (nothing changes) if bad."""
-        if np.iscomplexobj(tensions):
+        if type(tensions) is np.ndarray and tensions.dtype == np.float64:   # the control loop's case
+            T = tensions.copy()
+        elif np.iscomplexobj(tensions):
             raise PCRInputError("tensions must be real numbers")
-        try:
-            T = np.array(tensions, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise PCRInputError(f"tensions must be numbers: {exc}") from exc
+        else:
+            try:
+                T = np.array(tensions, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise PCRInputError(f"tensions must be numbers: {exc}") from exc
         if batch:
             if T.ndim != 2 or T.shape[1] != 9:
                 raise PCRInputError(f"tensions must have shape (N, 9), got {T.shape}")
@@ -229,8 +235,13 @@ class ParallelRobot:
             raise PCRInputError(f"expected 9 tensions (3 legs x 3 tendons), got shape {T.shape}")
         lo, hi = self.config.tension_min, self.config.tension_max
         eps = 1e-9 * max(1.0, hi)
-        t_min, t_max = T.min(), T.max()
-        if not (np.isfinite(t_min) and np.isfinite(t_max)):         # NaN propagates to min/max
+        if batch:
+            t_min, t_max = T.min(), T.max()
+            finite = np.isfinite(t_min) and np.isfinite(t_max)      # NaN propagates to min/max
+        else:                                                        # 9 numbers: Python floats are faster
+            t = T.tolist()
+            t_min, t_max, finite = min(t), max(t), math.isfinite(sum(t))
+        if not finite and not np.all(np.isfinite(T)):
             raise PCRInputError("tensions contain NaN or inf")
         if t_min < lo - eps or t_max > hi + eps:
             raise PCRInputError(f"tensions must lie in [{lo}, {hi}] N; got min {t_min:.6g}, "
@@ -299,8 +310,10 @@ class ParallelRobot:
         """
         T = self.check_tensions(tensions)
         t0 = time.perf_counter()
-        res = self._solve_one(T, guess)
-        eq = self._equilibrium(res, 0, time.perf_counter() - t0)
+        x, _, jac, dT, conv, it, norm, R = self._solve_one(T, guess, exact=False)
+        L = self.layout
+        eq = Equilibrium(T, x[L.p].copy(), R, x[L.l].reshape(3, 3).copy(), bool(conv), int(it), float(norm),
+                         x, time.perf_counter() - t0, jac, dT)
         if raise_on_failure and not eq.converged:
             raise ConvergenceError(f"equilibrium did not converge in {eq.iterations} iterations "
                                    f"(residual {eq.residual_norm:.3g})", eq)
@@ -326,24 +339,30 @@ class ParallelRobot:
 
         This is the statics' interface for the inverse: see :class:`StateSolution` and
         :attr:`layout` for what the rows hold."""
-        return self._solve_one(self.check_tensions(tensions), state)
+        T = self.check_tensions(tensions)
+        x, r, jac, dT, conv, it, norm, _ = self._solve_one(T, state, exact=True)
+        return StateSolution(x[None], np.array([conv]), np.array([it], dtype=np.int64), np.array([norm]),
+                             jac[None], dT[None], T[None])
 
-    def _solve_one(self, T, guess) -> "StateSolution":
-        """Warm starts from a converged Equilibrium or StateSolution (which carry their Jacobians)
-        begin at the first-order predictor; if that run fails, the plain warm start is retried."""
-        predict = None
+    def _solve_one(self, T, guess, exact: bool):
+        """One compiled solve (:func:`pcr_core.chain_kernels.solve_one`; its tuple; ``exact``: the
+        Jacobians at the solution, else at the final step's start). Warm starts from
+        a converged Equilibrium or StateSolution (which carry their Jacobians) begin at the
+        first-order predictor; if that run fails, the plain warm start is retried."""
+        args = (self.kernel_model, self.row_scale, self.layout.r.start, self.tol, self.max_iter)
         if isinstance(guess, Equilibrium) and guess.jacobian is not None and guess.converged:
-            x0 = guess.state[None]
-            predict = (guess.tensions[None], guess.jacobian[None], guess.tension_jacobian[None])
-        elif isinstance(guess, StateSolution) and guess.converged[0]:
-            x0 = guess.x[:1]
-            predict = (guess.tensions[:1], guess.jacobian[:1], guess.tension_jacobian[:1])
+            x0, predict = guess.state, (guess.tensions, guess.jacobian, guess.tension_jacobian)
+        elif isinstance(guess, StateSolution) and guess.converged[0] and guess.jacobian is not None:
+            x0, predict = guess.x[0], (guess.tensions[0], guess.jacobian[0], guess.tension_jacobian[0])
         else:
-            x0 = self._guess_states(guess, 1)
-        res = _batched_newton(self, x0, T[None], predict)
-        if predict is not None and not res.converged[0]:
-            res = _batched_newton(self, x0, T[None])
-        return res
+            x0, predict = self._guess_states(guess, 1)[0], None
+        if predict is not None:
+            x0 = np.ascontiguousarray(x0, dtype=float)
+            out = solve_one(x0, T, *args, True, *(np.ascontiguousarray(a, dtype=float) for a in predict), exact)
+            if out[4]:
+                return out
+        return solve_one(np.ascontiguousarray(x0, dtype=float), T, *args, False, T, _NO_JACOBIAN, _NO_JACOBIAN,
+                         exact)
 
     def solve_states(self, tensions, states) -> "StateSolution":
         """Compiled solves of tensions (N, 9) N from states (N, nx) (or one state (nx,) for all);
@@ -468,6 +487,10 @@ def _sensitivity(jacobian, tension_jacobian) -> np.ndarray:
     return out[0] if single else out
 
 
+#: placeholder predictor Jacobians of a solve without predictor (never read)
+_NO_JACOBIAN = np.zeros((1, 1))
+
+
 def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict=None,
                     jacobians: bool = True) -> StateSolution:
     """Newton on every configuration (compiled; in parallel for large batches).
@@ -492,7 +515,7 @@ def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict
         Tp, Jp, Dp = (np.ascontiguousarray(a, dtype=float) for a in predict)
         use = True
     args = (X, T, robot.kernel_model, robot.row_scale, robot.layout.r.start, robot.tol, robot.max_iter,
-            R, JAC, DT, conv, iters, norms, use, Tp, Jp, Dp)
+            R, JAC, DT, conv, iters, norms, use, Tp, Jp, Dp, jacobians)
     if 3 * N < PARALLEL_MIN_RODS:
         _solve_serial(*args)
     else:

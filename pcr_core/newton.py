@@ -18,6 +18,11 @@ MAX_HALVINGS = 12
 #: Armijo sufficient-decrease constant c on the merit 1/2 |r|^2: accept when
 #: merit(alpha) <= (1 - 2 c alpha) merit(0)
 ARMIJO = 1e-4
+#: compiled solvers: a Newton step taken from a state whose max |scaled residual| is at most this is
+#: expected to be the last one (quadratic convergence; measured: from 2e-3 one step reaches < 1e-12),
+#: so its trial states are evaluated without derivatives and the returned Jacobians are those of the
+#: step's start; if that trial does not converge after all, it is re-evaluated with derivatives
+FINAL_STEP_NORM = 1e-3
 
 
 @dataclass
