@@ -396,6 +396,16 @@ class ParallelRobot:
                              np.asarray(jacobian, float)[None], np.asarray(tension_jacobian, float)[None],
                              np.asarray(tensions, float)[None], r[None])
 
+    def equilibrium_at(self, state, tensions, rotation, jacobian, tension_jacobian, residual_norm: float,
+                       iterations: int = 0) -> Equilibrium:
+        """Wrap a state solved elsewhere (e.g. by the compiled tracking inverse, which also gives the
+        platform rotation (3, 3) and the derivatives at the state) as an Equilibrium; the arrays are
+        kept, not copied. ``converged`` from ``residual_norm`` (max |scaled residual|)."""
+        L = self.layout
+        return Equilibrium(tensions, state[L.p].copy(), rotation, state[L.l].reshape(3, 3).copy(),
+                           residual_norm <= self.tol, int(iterations), float(residual_norm), state, 0.0,
+                           jacobian, tension_jacobian)
+
     def equilibrium(self, sol: "StateSolution", i: int = 0, solve_time_s: float = 0.0) -> Equilibrium:
         """The Equilibrium of row i of a :class:`StateSolution`."""
         return self._equilibrium(sol, i, solve_time_s)

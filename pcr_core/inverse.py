@@ -36,6 +36,7 @@ bounds, with ``reachable = False`` and ``timed_out = True``.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -130,8 +131,30 @@ def check_max_time(max_time) -> float:
     return t
 
 
+def _bounds(robot, cost: EffortCost):
+    """The query's tension bounds: (lower (9,) = max(robot's, pretension), upper (9,), and the two
+    thresholds (1e-9 x upper inside them) at which a tension counts as at its bound); built once per
+    robot and pretension (read-only arrays)."""
+    cache = robot.__dict__.setdefault("_inverse_bounds", {})
+    key = float(cost.pretension)
+    b = cache.get(key)
+    if b is None:
+        lo_cfg, hi = robot.tension_bounds
+        lo = np.maximum(lo_cfg, min(key, hi[0]))
+        eps = 1e-9 * hi
+        b = (lo, hi, lo + eps, hi - eps)
+        for a in b:
+            a.setflags(write=False)
+        cache[key] = b
+    return b
+
+
 def check_target(target) -> np.ndarray:
     """A target position (3,) in m; NaN/inf or a wrong shape raise PCRInputError."""
+    if type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64:  # the loop's case
+        if not all(map(math.isfinite, target.tolist())):
+            raise PCRInputError("target contains NaN or inf")
+        return target.copy()
     if np.iscomplexobj(target):
         raise PCRInputError("target must be real numbers")
     try:
@@ -175,6 +198,8 @@ class _Run:
     converged: bool = False
     feasible: bool = True
     timed_out: bool = False
+    eq: object = None            # the Equilibrium at T, when the step built it (else from ``sol``)
+    sensitivity: np.ndarray = None  # (nx, 9) dx/dT at T, when known
 
 
 def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
@@ -204,8 +229,7 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
         orientation = rotation
     R_star = None if orientation is None else rotation_from_orientation(orientation)
     cost = cost or _DEFAULT_COST
-    lo_cfg, hi = robot.tension_bounds
-    lo = np.maximum(lo_cfg, min(cost.pretension, hi[0]))
+    lo, hi, lo_eps, hi_eps = _bounds(robot, cost)
     prob = _Problem(p_star, R_star, cost, lo, hi, float(tol), t0 + budget)
     x_state, B = None, None
     tracking = isinstance(guess, InverseResult)
@@ -248,18 +272,19 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
                    _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4))
         elif not run.converged:
             run = _sqp(robot, prob, run, max_iter)
-    eq = robot.equilibrium(run.sol)
-    err = float(np.linalg.norm(eq.position - p_star))
+    eq = run.eq if run.eq is not None else robot.equilibrium(run.sol)
+    d = eq.position - p_star
+    err = math.sqrt(float(d @ d))
     rot_err = 0.0 if R_star is None else float(np.linalg.norm(so3_log(R_star @ eq.rotation.T)))
     reachable = (err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
                  and not run.timed_out)
-    eps = 1e-9 * hi
     T = run.T
     return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
                          bool(reachable), bool(run.converged and eq.converged), run.iterations,
-                         cost(T, run.twist), T <= lo + eps, T >= hi - eps, eq, time.perf_counter() - t0,
+                         cost(T, run.twist), T <= lo_eps, T >= hi_eps, eq, time.perf_counter() - t0,
                          hessian=run.B, timed_out=run.timed_out,
-                         sensitivity=None if run.sol.state_tension_sensitivity is None
+                         sensitivity=run.sensitivity if run.sensitivity is not None else
+                         None if run.sol.state_tension_sensitivity is None
                          else run.sol.state_tension_sensitivity[0])
 
 
@@ -294,25 +319,29 @@ def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, 
     eq = guess.equilibrium
     if eq.jacobian is None or guess.hessian is None:
         return None
+    nx = robot.nx
     x, Tn = eq.state.copy(), np.array(T, dtype=float)
-    J, D, r = eq.jacobian.copy(), eq.tension_jacobian.copy(), np.empty(robot.nx)
-    has_R = prob.R_star is not None
-    nu, out, X = np.empty(6 if has_R else 3), np.empty(4), np.empty((robot.nx, 9))
     X0 = guess.sensitivity
-    has_X0 = X0 is not None and X0.shape == (robot.nx, 9)
+    has_X0 = X0 is not None and X0.shape == (nx, 9)
+    if has_X0:   # the start's Jacobians are not read (dx/dT is known): fresh arrays for the answer's
+        J, D = np.empty((nx, nx)), np.empty((nx, 9))
+    else:
+        J, D = eq.jacobian.copy(), eq.tension_jacobian.copy()
+    r = np.empty(nx)
+    has_R = prob.R_star is not None
+    nu, out, X = np.empty(6 if has_R else 3), np.empty(4), np.empty((nx, 9))
     c = prob.cost
+    R = np.empty((3, 3))
     status = track(robot.kernel_model, robot.row_scale, robot.tol, x, Tn, r, J, D,
                    np.ascontiguousarray(guess.hessian), c.weights, float(c.pretension),
                    float(c.twist_weight), prob.p_star, prob.R_star if has_R else _NO_ROTATION, has_R,
                    robot.leg_length, prob.lo, prob.hi, guess.active_lower, guess.active_upper,
                    prob.tol, max_iter, nu, out, float(eq.residual_norm),
-                   X0 if has_X0 else X, has_X0, X)
+                   X0 if has_X0 else X, has_X0, X, R)
     if status != CONVERGED:
         return None
-    sol = robot.state_solution(x, Tn, J, D, r, residual_norm=float(out[1]))
-    sol.state_tension_sensitivity = X[None]
-    return _Run(Tn, sol, guess.hessian, nu, iterations=int(out[0]), twist=float(out[2]),
-                converged=True)
+    return _Run(Tn, None, guess.hessian, nu, iterations=int(out[0]), twist=float(out[2]), converged=True,
+                eq=robot.equilibrium_at(x, Tn, R, J, D, float(out[1])), sensitivity=X)
 
 
 def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):

@@ -96,14 +96,14 @@ def _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
 
 @njit(cache=True)
 def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R, L, lo, hi,
-          act_lo, act_hi, p_tol, max_iter, nu, out, res_norm0, X0, has_X0, X):
-    """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D and residual
-    norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its residual; the residual
+          act_lo, act_hi, p_tol, max_iter, nu, out, res_norm0, X0, has_X0, X, Rout):
+    """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D (read only
+    without ``X0``) and residual norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its residual; the residual
     of the start is taken as zero). An unchanged target converges at iteration 0 with the start
     returned bit for bit. ``out`` (4,) receives the iterations, the residual norm and the twist psi
     (rad); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``): dx/dT at the start (kept from
     the previous query), which saves the first factorisation; ``X`` (nx, 9) receives dx/dT at the
-    answer (for the next query)."""
+    answer (for the next query), ``Rout`` (3, 3) the platform rotation there."""
     nx = x.size
     n = model[9].shape[0]
     nt, P = model[10].shape[0], model[4].size + 1
@@ -168,6 +168,7 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
         out[0], out[1], out[2] = it, res_norm, twist
         if res_norm <= tol and err <= p_tol and (
                 size <= 1e-7 * hi[0] or gain <= 1e-10 * max(cost, 1.0)):
+            so3_exp_into(x[r0:r0 + 3], Rout)
             return CONVERGED
         if it == max_iter:
             return FALLBACK

@@ -5,8 +5,8 @@ where the physics inverse confirms them reachable (the hull slightly overestimat
 method the tensions are re-simulated with the forward statics and the distance of the platform from
 the target is reported (the number that matters to a user), with the query time. A tracking run
 (a circle, each query warm-started from the previous result) gives the control-loop latency, with
-the warm forward solves of the same tension steps timed in the same run (the goal: a warm inverse
-query at most 1.5x a warm forward solve).
+the warm forward solves of the same tension steps timed interleaved with the queries (the goal: a warm
+inverse query at most 1.5x a warm forward solve).
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def fresh_targets(robot, workspace, n: int, seed: int, margin: float = 5e-4) -> 
     return workspace.sample(n, np.random.default_rng(seed), margin=-margin)
 
 
-def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -> dict:
+def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200, laps: int = 5) -> dict:
     from pcr_core.workspace import ReachableWorkspace
 
     ws = ReachableWorkspace.load_or_compute(robot)
@@ -83,24 +83,22 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200) -
     radius = 0.25 * min(hi[0] - lo[0], hi[1] - lo[1])
     th = np.linspace(0.0, 2.0 * np.pi, track_points, endpoint=False)
     path = centre + radius * np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
-    prev, t_track, e_track, it_track, T_track = robot.inverse(path[0]), [], [], [], []
-    T_track.append(prev.tensions)
-    for p in path[1:]:
+    # each query is followed by the warm forward solve (predictor) of the same tension step, as a
+    # simulator would run it: the two are timed interleaved, so the machine's drifts reach both alike
+    prev = robot.inverse(path[0])
+    eq, t_track, e_track, it_track, t_fwd = robot.solve(prev.tensions), [], [], [], []
+    for p in np.concatenate([path[1:]] + [path] * (int(laps) - 1)):
         t0 = time.perf_counter()
         prev = robot.inverse(p, guess=prev)
         t_track.append(time.perf_counter() - t0)
         e_track.append(prev.error)
         it_track.append(prev.iterations)
-        T_track.append(prev.tensions)
-    # the forward statics on the same tension steps, warm (predictor) as in a simulator
-    eq, t_fwd = robot.solve(T_track[0]), []
-    for T in T_track[1:]:
         t0 = time.perf_counter()
-        eq = robot.solve(T, guess=eq)
+        eq = robot.solve(prev.tensions, guess=eq)
         t_fwd.append(time.perf_counter() - t0)
     step = float(np.linalg.norm(path[1] - path[0]))
     out["tracking"] = {"radius_mm": radius * 1e3, "centre_mm": (centre * 1e3).tolist(),
-                       "points": int(track_points), "step_mm": step * 1e3,
+                       "points": int(track_points), "laps": int(laps), "step_mm": step * 1e3,
                        "time_ms": _stats(t_track, 1e3), "error_mm": _stats(e_track, 1e3),
                        "iterations_mean": float(np.mean(it_track)),
                        "forward_warm_time_ms": _stats(t_fwd, 1e3),
@@ -136,10 +134,10 @@ def table(result: dict) -> str:
         lines.append(f"| {name} | {e['median']:.2e} | {e['p95']:.2e} | {e['max']:.2e} | "
                      f"{100 * m['within_0.01mm']:.0f}% | {t['median']:.3f} | {t['p95']:.3f} |")
     tr = result["tracking"]
-    lines += ["", f"Tracking a {tr['radius_mm']:.1f} mm circle ({tr['points']} points, "
+    lines += ["", f"Tracking a {tr['radius_mm']:.1f} mm circle ({tr['points']} points x {tr.get('laps', 1)} laps, "
               f"{tr['step_mm']:.2f} mm steps, warm-started): median {tr['time_ms']['median']:.3f} ms, "
               f"p95 {tr['time_ms']['p95']:.3f} ms, {tr['iterations_mean']:.2f} iterations, "
-              f"max error {tr['error_mm']['max']:.1e} mm; warm forward solves of the same steps: "
+              f"max error {tr['error_mm']['max']:.1e} mm; warm forward solves of the same steps (interleaved): "
               f"median {tr['forward_warm_time_ms']['median']:.3f} ms; ratio "
               f"{tr['ratio_inverse_to_forward']:.2f}x", ""]
     for k, c in result["checks"].items():
