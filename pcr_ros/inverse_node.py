@@ -139,6 +139,7 @@ class InverseNode(Node):
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = node_common.publisher(self, Float64MultiArray, "tensions", qout)
         self.pub_state = node_common.publisher(self, JointState, "tension_state", qout)
+        self._wire_tensions, self._wire_state = messages.tension_wire(), messages.tension_state_wire()
         self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
         node_common.subscription(self, Point, "target", self._on_point, qin)
         node_common.subscription(self, PointStamped, "target_stamped", self._on_stamped, qin)
@@ -347,7 +348,7 @@ class InverseNode(Node):
     def _send(self, command: np.ndarray, now: float, v: dict) -> None:
         self.guard.commit(command, now)
         self.command = command
-        self.pub.publish(messages.tensions_msg(command))
+        self.pub.publish(self._wire_tensions.encode(command.tolist()))
         # the target's stamp only on its answer (also when held); a step of the slew ramp or of the
         # release is no target's answer: it carries its own time, so it never pairs with a setpoint
         answer = self.goal_stamp is not None and np.array_equal(command, self.goal) and not (
@@ -357,7 +358,7 @@ class InverseNode(Node):
 
     def _publish_state(self, command, stamp, v: dict) -> None:
         if stamp is not None and self.pub_state.get_subscription_count():  # built only when listened to
-            self.pub_state.publish(messages.joint_state_msg(command, stamp, v["frame_id"]))
+            self.pub_state.publish(self._wire_state.encode(command.tolist(), stamp, v["frame_id"]))
             self.ages.add(node_common.stamp_s(self.get_clock().now().to_msg()) - node_common.stamp_s(stamp))
 
     def _tick(self):

@@ -82,6 +82,7 @@ class SimulatorNode(Node):
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub_position = node_common.publisher(self, PointStamped, "platform_position", qout)
         self.pub_pose = node_common.publisher(self, PoseStamped, "platform_pose", qout)
+        self._wire_position, self._wire_pose = messages.point_wire(), messages.pose_wire()
         self.pub_markers = node_common.publisher(self, MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH)
         self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
         node_common.subscription(self, Float64MultiArray, "tensions", self._on_tensions, qin)
@@ -155,8 +156,9 @@ class SimulatorNode(Node):
     def _publish(self, m, stamp):
         v = self.params.values
         eq = self.eq
-        self.pub_position.publish(messages.point_stamped_msg(m.position, stamp, v["frame_id"]))
-        self.pub_pose.publish(messages.pose_stamped_msg(m.true_position, m.rotation, stamp, v["frame_id"]))
+        self.pub_position.publish(self._wire_position.encode(m.position.tolist(), stamp, v["frame_id"]))
+        self.pub_pose.publish(self._wire_pose.encode(messages.pose_values(m.true_position, m.rotation), stamp,
+                                                     v["frame_id"]))
         rate = v["marker_rate_hz"]
         now = time.monotonic()
         if rate > 0 and now - self._last_marker >= 1.0 / rate:

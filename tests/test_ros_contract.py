@@ -75,6 +75,77 @@ def test_tension_message_round_trip_and_layout():
     assert messages.TENSION_NAMES[3] == "leg1_t0"
 
 
+def _wire_cases(rng, frame, k):
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from scipy.spatial.transform import Rotation
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    stamp = Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, 10**9)))
+    t = rng.uniform(0.0, 20.0, 9) * 10.0 ** rng.integers(-12, 3)
+    p, R = rng.normal(size=3), Rotation.random(random_state=k).as_matrix()
+    return (("tensions", messages.tension_wire(), messages.tensions_msg(t), Float64MultiArray, t.tolist(), None),
+            ("tension_state", messages.tension_state_wire(), messages.joint_state_msg(t, stamp, frame), JointState,
+             t.tolist(), stamp),
+            ("point", messages.point_wire(), messages.point_stamped_msg(p, stamp, frame), PointStamped, p.tolist(),
+             stamp),
+            ("pose", messages.pose_wire(), messages.pose_stamped_msg(p, R, stamp, frame), PoseStamped,
+             messages.pose_values(p, R), stamp))
+
+
+@pytest.mark.parametrize("frame", ["pcr_base", "a_much_longer_frame_name/with/slashes", ""])
+def test_serialized_wires_equal_the_built_messages(frame):
+    """The nodes publish tensions, tension_state, platform_position and platform_pose as bytes patched
+    into a template (messages.Wire): deserialized, each equals the message built field by field."""
+    from rclpy.serialization import deserialize_message
+
+    rng = np.random.default_rng(3)
+    for k in range(5):
+        for name, wire, built, typ, values, stamp in _wire_cases(rng, frame, k):
+            raw = wire.encode(values, stamp, frame)
+            assert isinstance(raw, bytes), name            # the serialized path, not the fallback
+            assert deserialize_message(raw, typ) == built, name
+
+
+def test_serialized_wires_are_the_bytes_a_publication_carries():
+    """Over DDS (two nodes, one process): a built message published as usual arrives with the same
+    length as the wire's bytes and equal to it once decoded; and the wire's bytes, published, arrive
+    decoded as the built message."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.serialization import deserialize_message
+
+    rng = np.random.default_rng(5)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(rng.integers(100, 200)))
+    try:
+        a, b = rclpy.create_node("wire_a", context=ctx), rclpy.create_node("wire_b", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(a)
+        ex.add_node(b)
+        for name, wire, built, typ, values, stamp in _wire_cases(rng, "pcr_base", 0):
+            pub, got = a.create_publisher(typ, f"w_{name}", 10), []
+            b.create_subscription(typ, f"w_{name}", got.append, 10, raw=True)
+            for _ in range(100):
+                if pub.get_subscription_count():
+                    break
+                ex.spin_once(timeout_sec=0.1)
+            raw = wire.encode(values, stamp, "pcr_base")
+            pub.publish(built)
+            pub.publish(raw)
+            for _ in range(100):
+                if len(got) == 2:
+                    break
+                ex.spin_once(timeout_sec=0.1)
+            assert len(got) == 2, name
+            assert len(got[0]) == len(raw), name
+            assert deserialize_message(got[0], typ) == deserialize_message(raw, typ) == built, name
+            assert deserialize_message(got[1], typ) == built, name
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
 def test_point_conversion_rejects_non_finite():
     from geometry_msgs.msg import Point
 
