@@ -139,7 +139,7 @@ class InverseNode(Node):
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = node_common.publisher(self, Float64MultiArray, "tensions", qout)
         self.pub_state = node_common.publisher(self, JointState, "tension_state", qout)
-        self._wire_tensions, self._wire_state = messages.tension_wire(), messages.tension_state_wire()
+        self._wire_tensions, self._wire_state = messages.tension_wire(), messages.tension_state_wire(v["frame_id"])
         self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
         node_common.subscription(self, Point, "target", self._on_point, qin)
         node_common.subscription(self, PointStamped, "target_stamped", self._on_stamped, qin)

@@ -5,6 +5,7 @@ default ``pcr_base``). Tension order everywhere: [leg0 t0, leg0 t1, leg0 t2, leg
 """
 from __future__ import annotations
 
+import functools
 import math
 import struct
 
@@ -252,13 +253,20 @@ _DTYPES = {"double": np.float64, "float": np.float32, "int8": np.int8, "uint8": 
 def _cdr(msg):
     """Little-endian CDR bytes of an rclpy message, written by rosbags (None if it cannot)."""
     try:
-        from rosbags.typesys import Stores, get_typestore
-
-        store = get_typestore(Stores.ROS2_JAZZY)
+        store = _typestore()
         name = _type_name(msg)
         return bytes(store.serialize_cdr(_to_rosbags(msg, store), name))
     except Exception:  # noqa: BLE001 - any failure: no template, messages are built
         return None
+
+
+@functools.lru_cache(maxsize=1)
+def _typestore():
+    """rosbags' Jazzy message definitions (loaded once per process: build wires at start-up, before
+    the node's heap is frozen, see pcr_ros.node_common)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def _type_name(msg) -> str:
@@ -288,10 +296,13 @@ def _unique(raw: bytes, pattern: bytes) -> int:
 
 class Wire:
     """One published message kind sent serialized (:class:`Serialized`), a template per frame_id:
-    ``build(values, stamp, frame_id)`` is a builder of this module."""
+    ``build(values, stamp, frame_id)`` is a builder of this module. The template of ``frame_id`` is
+    built at once (a node builds its wires in its constructor: nothing is allocated later unless the
+    frame changes)."""
 
-    def __init__(self, build, n_values: int, stamped: bool = True):
+    def __init__(self, build, n_values: int, stamped: bool = True, frame_id: str = ""):
         self._build, self._n, self._stamped, self._templates = build, int(n_values), bool(stamped), {}
+        self.encode(np.zeros(self._n), _ZERO_STAMP() if stamped else None, frame_id)
 
     def encode(self, values, stamp=None, frame_id: str = ""):
         t = self._templates.get(frame_id)
@@ -301,21 +312,27 @@ class Wire:
         return t.encode(values, stamp)
 
 
+def _ZERO_STAMP():  # noqa: N802 - a constant built on demand (builtin_interfaces is a ROS import)
+    from builtin_interfaces.msg import Time
+
+    return Time()
+
+
 def tension_wire() -> Wire:
     """``tensions`` (std_msgs/Float64MultiArray, the tension layout) sent serialized."""
     return Wire(lambda v, _s, _f: tensions_msg(v), N_TENSIONS, stamped=False)
 
 
-def tension_state_wire() -> Wire:
+def tension_state_wire(frame_id: str) -> Wire:
     """``tension_state`` (sensor_msgs/JointState) sent serialized."""
-    return Wire(joint_state_msg, N_TENSIONS)
+    return Wire(joint_state_msg, N_TENSIONS, frame_id=frame_id)
 
 
-def point_wire() -> Wire:
+def point_wire(frame_id: str) -> Wire:
     """geometry_msgs/PointStamped sent serialized."""
-    return Wire(point_stamped_msg, 3)
+    return Wire(point_stamped_msg, 3, frame_id=frame_id)
 
 
-def pose_wire() -> Wire:
+def pose_wire(frame_id: str) -> Wire:
     """geometry_msgs/PoseStamped sent serialized; values from :func:`pose_values`."""
-    return Wire(pose_values_msg, 7)
+    return Wire(pose_values_msg, 7, frame_id=frame_id)

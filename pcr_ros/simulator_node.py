@@ -82,7 +82,7 @@ class SimulatorNode(Node):
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub_position = node_common.publisher(self, PointStamped, "platform_position", qout)
         self.pub_pose = node_common.publisher(self, PoseStamped, "platform_pose", qout)
-        self._wire_position, self._wire_pose = messages.point_wire(), messages.pose_wire()
+        self._wire_position, self._wire_pose = messages.point_wire(v["frame_id"]), messages.pose_wire(v["frame_id"])
         self.pub_markers = node_common.publisher(self, MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH)
         self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
         node_common.subscription(self, Float64MultiArray, "tensions", self._on_tensions, qin)

@@ -86,11 +86,11 @@ def _wire_cases(rng, frame, k):
     t = rng.uniform(0.0, 20.0, 9) * 10.0 ** rng.integers(-12, 3)
     p, R = rng.normal(size=3), Rotation.random(random_state=k).as_matrix()
     return (("tensions", messages.tension_wire(), messages.tensions_msg(t), Float64MultiArray, t.tolist(), None),
-            ("tension_state", messages.tension_state_wire(), messages.joint_state_msg(t, stamp, frame), JointState,
+            ("tension_state", messages.tension_state_wire(frame), messages.joint_state_msg(t, stamp, frame), JointState,
              t.tolist(), stamp),
-            ("point", messages.point_wire(), messages.point_stamped_msg(p, stamp, frame), PointStamped, p.tolist(),
+            ("point", messages.point_wire(frame), messages.point_stamped_msg(p, stamp, frame), PointStamped, p.tolist(),
              stamp),
-            ("pose", messages.pose_wire(), messages.pose_stamped_msg(p, R, stamp, frame), PoseStamped,
+            ("pose", messages.pose_wire(frame), messages.pose_stamped_msg(p, R, stamp, frame), PoseStamped,
              messages.pose_values(p, R), stamp))
 
 
