@@ -6,6 +6,7 @@ tiny sizes to check their output structure only (numbers live in the benchmark, 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -131,7 +132,8 @@ def test_bench_statics_peer_pairs(capsys):
                  "--peer-cmd", peer]) == 0
     m = json.loads(capsys.readouterr().out)["peer"]["measured"]
     assert len(m["runs"]) == 3 and all(r["peer_us"] == 500.0 for r in m["runs"])
-    assert all(r["converged"] == m["steps"] for r in m["runs"])
+    assert all(r["converged"] == r["solves"] >= m["steps"] for r in m["runs"])
+    assert m["side_by_side"] == (len(os.sched_getaffinity(0)) >= 2)
     assert m["ratio_wall"] == pytest.approx(np.median([r["ours_wall_us"] / 500.0 for r in m["runs"]]))
     broken = f"{sys.executable} -c \"print('no rate')\""
     assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress", "--peer-cmd", broken]) == 0

@@ -9,8 +9,8 @@ wall-clock seconds per solve (``time.perf_counter`` around the public call, inpu
 warm solves also in thread CPU time (``time.thread_time``, what the peer's ``std::clock`` measures),
 and per Newton iteration (solve time / iterations). The peer (John Till's ContinuumRobotExamples,
 CSG IK speed-up Cpp_5) is shown with its published rate and, with ``peer_cmd``, timed in the same
-run: the command (its "Solution rate: <Hz>" line parsed) alternates with long runs of our warm solves,
-and the ratio is the median over the pairs (:func:`peer_pairs`). The batch scaling is compared with a
+run: the command (its "Solution rate: <Hz>" line parsed) runs side by side with our warm solves, each
+on its own core, and the ratio is the median over three such pairs (:func:`peer_pairs`). The batch scaling is compared with a
 pure-compute loop's on the same threads (:func:`compute_scaling`). Convergence: platform
 position against strain orders and Gauss points versus a high-order reference, and the
 Bisshopp-Drucker cantilever error versus order.
@@ -40,7 +40,7 @@ TARGETS = (  # (key, description, limit, kind)
 )
 
 #: with a peer command: our warm solve against the peer's, alternated in the same run
-PEER_TARGET = ("peer_ratio_warm_wall", "accurate warm / Till Cpp_5 warm (same run, median of pairs) <= 0.5x",
+PEER_TARGET = ("peer_ratio_warm_wall", "accurate warm / Till Cpp_5 warm (side by side, median of 3) <= 0.5x",
                0.5, "max")
 
 
@@ -227,34 +227,63 @@ def run_peer(cmd: str, timeout_s: float = 600.0) -> dict:
     "Solution rate: <Hz>" line; its wall time is recorded too."""
     t0 = time.perf_counter()
     proc = subprocess.run(shlex.split(cmd), capture_output=True, text=True, timeout=timeout_s)
-    wall = time.perf_counter() - t0
-    m = re.search(r"Solution rate:\s*([0-9.eE+-]+)\s*Hz", proc.stdout)
+    return {**_peer_rate(cmd, proc.returncode, proc.stdout), "wall_s": time.perf_counter() - t0}
+
+
+def _peer_rate(cmd: str, returncode: int, stdout: str) -> dict:
+    m = re.search(r"Solution rate:\s*([0-9.eE+-]+)\s*Hz", stdout)
     rate = float(m.group(1)) if m else None
-    return {"cmd": cmd, "returncode": proc.returncode, "wall_s": wall, "rate_hz": rate,
-            "per_solve_us": 1e6 / rate if rate else None, "stdout": proc.stdout[-500:]}
+    return {"cmd": cmd, "returncode": returncode, "rate_hz": rate,
+            "per_solve_us": 1e6 / rate if rate else None, "stdout": stdout[-500:]}
 
 
 def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
-    """The peer against our warm solve, alternated ``pairs`` times (this machine's speed drifts by
-    tens of percent over seconds): each pair runs the peer once, then ``steps`` warm solves of the
-    accurate preset (a tension random walk, 0.2 N steps); the ratio is ours / peer per solve, wall and
-    thread CPU against the peer's std::clock rate; the median over pairs is the figure."""
+    """The peer against our warm solve, ``pairs`` times. With two or more CPUs the two run **at the
+    same time, each pinned to its own core** (this machine's speed drifts by tens of percent over
+    seconds; run side by side, both see the same drift): the peer on the second core, our warm solves
+    of the accurate preset (a tension random walk, 0.2 N steps, ``steps`` per lap) on the first, lap
+    after lap until the peer exits. On one CPU they alternate. The ratio is ours / peer per solve,
+    wall and thread CPU against the peer's std::clock rate; the median over pairs is the figure."""
+    import os
+
     from pcr_core.closed_chain import ParallelRobot
 
     robot = ParallelRobot.from_preset("accurate")
     _warm_up(robot)
     path = tension_path(robot, steps + 1, seed + 7)
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    side_by_side = len(cpus) >= 2
+    mine = set(cpus)
     runs = []
-    for _ in range(int(pairs)):
-        peer = run_peer(cmd)
-        wall, cpu, _, ok = warm_times(robot, path)
-        if not peer["per_solve_us"]:
-            return {"runs": runs, "failed": peer}
-        runs.append({"peer_us": peer["per_solve_us"], "ours_wall_us": float(np.median(wall)) * 1e6,
-                     "ours_cpu_us": float(np.median(cpu)) * 1e6, "converged": int(sum(ok)),
-                     "ratio_wall": float(np.median(wall)) * 1e6 / peer["per_solve_us"],
-                     "ratio_cpu": float(np.median(cpu)) * 1e6 / peer["per_solve_us"]})
-    return {"runs": runs, "steps": int(steps),
+    try:
+        for _ in range(int(pairs)):
+            if side_by_side:
+                os.sched_setaffinity(0, {cpus[0]})
+                proc = subprocess.Popen(shlex.split(cmd), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                        text=True, preexec_fn=lambda: os.sched_setaffinity(0, {cpus[1]}))
+                wall, cpu, ok = [], [], []
+                while True:                              # at least one lap, then until the peer is done
+                    w, c, _, k = warm_times(robot, path)
+                    wall += w
+                    cpu += c
+                    ok += k
+                    if proc.poll() is not None:
+                        break
+                peer = _peer_rate(cmd, proc.returncode, proc.stdout.read())
+            else:
+                peer = run_peer(cmd)
+                wall, cpu, _, ok = warm_times(robot, path)
+            if not peer["per_solve_us"]:
+                return {"runs": runs, "failed": peer}
+            runs.append({"peer_us": peer["per_solve_us"], "ours_wall_us": float(np.median(wall)) * 1e6,
+                         "ours_cpu_us": float(np.median(cpu)) * 1e6, "solves": len(wall),
+                         "converged": int(sum(ok)),
+                         "ratio_wall": float(np.median(wall)) * 1e6 / peer["per_solve_us"],
+                         "ratio_cpu": float(np.median(cpu)) * 1e6 / peer["per_solve_us"]})
+    finally:
+        if side_by_side:
+            os.sched_setaffinity(0, mine)
+    return {"runs": runs, "steps": int(steps), "side_by_side": side_by_side,
             "ratio_wall": float(np.median([r["ratio_wall"] for r in runs])),
             "ratio_cpu": float(np.median([r["ratio_cpu"] for r in runs])),
             "peer_us": float(np.median([r["peer_us"] for r in runs]))}
@@ -333,9 +362,11 @@ def format_statics(res: dict) -> str:
             lines.append(f"{'':<9} peer command gave no 'Solution rate' (exit {m['failed']['returncode']})")
         else:
             pairs = ", ".join(f"{r['peer_us']:.0f}/{r['ours_wall_us']:.0f}" for r in m["runs"])
-            lines.append(f"{'':<9} peer timed in this run, alternated with {m['steps']} warm solves of ours "
-                         f"({len(m['runs'])} pairs, peer/ours us: {pairs}): ours / peer {m['ratio_wall']:.2f}x "
-                         f"(wall), {m['ratio_cpu']:.2f}x (thread CPU; the peer's std::clock)")
+            how = ("side by side, one core each" if m.get("side_by_side") else
+                   f"alternated with {m['steps']} warm solves of ours")
+            lines.append(f"{'':<9} peer timed in this run, {how} ({len(m['runs'])} pairs, peer/ours us: "
+                         f"{pairs}): ours / peer {m['ratio_wall']:.2f}x (wall), {m['ratio_cpu']:.2f}x (thread "
+                         f"CPU; the peer's std::clock)")
     b = res["batch"]
     lines += ["", f"solve_batch ({b['preset']}): {b['n']} configurations in {b['wall_s']:.3f} s "
               f"(median of {b['repeats']} runs) = {b['solves_per_s']:.0f} solves/s on {b['threads']} "
