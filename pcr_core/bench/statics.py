@@ -11,7 +11,7 @@ and per Newton iteration (solve time / iterations). The peer (John Till's Contin
 CSG IK speed-up Cpp_5) is shown with its published rate and, with ``peer_cmd``, timed in the same
 run: the command (its "Solution rate: <Hz>" line parsed) runs side by side with our warm solves, each
 on its own core, and the ratio is the median over three such pairs (:func:`peer_pairs`). The batch scaling is compared with a
-pure-compute loop's on the same threads (:func:`compute_scaling`). Convergence: platform
+pure-compute loop's on the same threads, timed back to back (:func:`parallel_compute_probe`). Convergence: platform
 position against strain orders and Gauss points versus a high-order reference, and the
 Bisshopp-Drucker cantilever error versus order.
 """
@@ -151,40 +151,50 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
     }
 
 
-def _batch_throughput(name: str, n: int, seed: int, repeats: int = 4) -> dict:
-    """``solve_batch`` on ``n`` random configurations on all threads and on one, alternated
-    ``repeats`` times (the machine's speed drifts); solves/s of the median run, the scaling as the
-    median of the paired ratios, and the scaling of a pure-compute loop timed the same way (this
-    machine's ceiling for the same thread count: :func:`compute_scaling`)."""
+def _batch_throughput(name: str, n: int, seed: int, repeats: int = 5) -> dict:
+    """``solve_batch`` on ``n`` random configurations on all threads and on one, and a pure-compute
+    loop the same way (this machine's ceiling for that thread count: :func:`parallel_compute_probe`),
+    the four runs back to back ``repeats`` times (the machine's speed drifts): solves/s of the median
+    run, the scalings as medians of the per-repeat ratios, and their share (ours / the loop's) as the
+    median of the per-repeat shares."""
     from pcr_core.closed_chain import ParallelRobot
 
     robot = ParallelRobot.from_preset(name)
     _warm_up(robot)
+    parallel_compute_probe(4, 10)
     Ts = random_tensions(robot, n, seed + 2)
     threads = int(numba.get_num_threads())
-    walls, walls1, converged = [], [], 0
+    walls, walls1, scaling, machine, converged = [], [], [], [], 0
     try:
         for _ in range(int(repeats)):
-            for n_threads, out in ((threads, walls), (1, walls1)):
+            t = {}
+            for n_threads in (threads, 1):
                 numba.set_num_threads(n_threads)
                 t0 = time.perf_counter()
                 batch = robot.solve_batch(Ts)
-                out.append(time.perf_counter() - t0)
+                t[("batch", n_threads)] = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                parallel_compute_probe(64, 400_000)
+                t[("probe", n_threads)] = time.perf_counter() - t0
             converged = int(batch.converged.sum())
+            walls.append(t[("batch", threads)])
+            walls1.append(t[("batch", 1)])
+            scaling.append(t[("batch", 1)] / t[("batch", threads)])
+            machine.append(t[("probe", 1)] / t[("probe", threads)])
     finally:
         numba.set_num_threads(threads)
     dt, dt1 = float(np.median(walls)), float(np.median(walls1))
     return {"preset": name, "n": int(n), "repeats": int(repeats), "wall_s": dt, "wall_s_runs": walls,
             "solves_per_s": n / dt, "best_solves_per_s": n / min(walls), "converged": converged,
             "threads": threads, "one_thread_solves_per_s": n / dt1,
-            "scaling_vs_one_thread": float(np.median(np.asarray(walls1) / np.asarray(walls))),
-            "machine_scaling": compute_scaling(threads)}
+            "scaling_vs_one_thread": float(np.median(scaling)), "machine_scaling": float(np.median(machine)),
+            "scaling_share": float(np.median(np.asarray(scaling) / np.asarray(machine)))}
 
 
 @numba.njit(cache=True, parallel=True)
 def parallel_compute_probe(n, m):
     """n independent floating-point recurrences of m steps (no memory traffic): the reference a
-    parallel benchmark's scaling is compared with (pcr_core.bench.statics.compute_scaling)."""
+    parallel benchmark's scaling is compared with (:func:`_batch_throughput`)."""
     out = np.zeros(n)
     for i in numba.prange(n):
         a, acc = 1.0 + i * 1e-9, 0.0
@@ -193,25 +203,6 @@ def parallel_compute_probe(n, m):
             acc += a * a
         out[i] = acc
     return out
-
-
-def compute_scaling(threads: int, repeats: int = 4) -> float:
-    """Speed-up of an embarrassingly parallel floating-point loop (no memory traffic) on ``threads``
-    threads over one, median of alternated pairs: what this machine gives a perfectly parallel job."""
-    parallel_compute_probe(4, 10)
-    ratios = []
-    try:
-        for _ in range(int(repeats)):
-            t = []
-            for n_threads in (threads, 1):
-                numba.set_num_threads(n_threads)
-                t0 = time.perf_counter()
-                parallel_compute_probe(64, 400_000)
-                t.append(time.perf_counter() - t0)
-            ratios.append(t[1] / t[0])
-    finally:
-        numba.set_num_threads(threads)
-    return float(np.median(ratios))
 
 
 def _progress(enabled: bool):
@@ -309,7 +300,7 @@ def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool
         "paper_cold_median_ms": pap["cold"]["median_ms"],
         "accurate_speedup_vs_fsolve": acc["speedup_vs_fsolve"]["median"],
         "accurate_batch_solves_per_s": batch["solves_per_s"],
-        "accurate_batch_scaling_share": batch["scaling_vs_one_thread"] / batch["machine_scaling"],
+        "accurate_batch_scaling_share": batch["scaling_share"],
     }
     goals = list(TARGETS)
     if peer.get("measured", {}).get("runs") and "failed" not in peer["measured"]:
