@@ -405,9 +405,7 @@ def test_inverse_node_slew_rate_limit(domain, probe, model):
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         a, b = _targets(model, 2)
         for i in range(20):
-            n0 = len(topics.tensions)
-            topics.target(a if i % 2 else b)
-            assert probe.spin_until(lambda: len(topics.tensions) > n0, 30)
+            _answer(topics, a if i % 2 else b, timeout=30)  # re-sent until answered (best-effort input)
             probe.spin_for(0.05)
         t = np.array([m.data for m in topics.tensions])
         steps = np.abs(np.diff(np.vstack([np.zeros(9), t]), axis=0)).max(axis=1)
@@ -431,8 +429,9 @@ def test_inverse_node_slew_limit_holds_after_a_pause(domain, probe, model):
         _answer(topics, a)
         probe.spin_for(3.0)  # the pause (held, then timed out: hold keeps re-publishing)
         n0 = len(topics.tensions)
-        topics.target(b)
-        probe.spin_for(1.0)
+        for _ in range(4):  # the far target, re-sent (a best-effort input may drop one message)
+            topics.target(b)
+            probe.spin_for(0.25)
         t = np.array([m.data for m in topics.tensions])
         steps = np.abs(np.diff(np.vstack([np.zeros(9), t]), axis=0)).max(axis=1)
         assert steps.max() <= 0.1, steps.max()
