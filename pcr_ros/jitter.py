@@ -83,8 +83,11 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
     ns = "/bench_jitter"
     load_before = machine_info()
     procs = {
+        # no slew ramp and no command timeout: every output is the answer to a target (the ramp's
+        # steps and the hold's re-publications after the stream ends are no message-path gaps)
         "inverse_node": NodeProcess("inverse_node", domain, {"model_path": model_path, "mode": mode,
-                                                             "diagnostics_period": 1.0}, namespace=ns),
+                                                             "diagnostics_period": 1.0, "max_slew_rate": 0.0,
+                                                             "command_timeout": 0.0}, namespace=ns),
         "simulator_node": NodeProcess("simulator_node", domain, {"marker_rate_hz": 0.0,
                                                                  "diagnostics_period": 1.0}, namespace=ns),
         "echo": NodeProcess("echo_node", domain, {}, namespace=ns,

@@ -316,7 +316,8 @@ def test_trajectory_node_never_publishes_non_finite_statistics(domain, probe):
     probe.node.create_subscription(Float64MultiArray, f"{ns}/tracking_stats", stats.append, 10)
     topics = Topics(probe, ns)
     diag = Diagnostics(topics, "trajectory_node")
-    traj = NodeProcess("trajectory_node", domain, {"wait_for_measurement": False, "cycles": 2, "period": 0.5,
+    # a 4 s run: the probe discovers the node's /diagnostics well before it exits, also under load
+    traj = NodeProcess("trajectory_node", domain, {"wait_for_measurement": False, "cycles": 4, "period": 1.0,
                                                    "settle_time": 0.0, "diagnostics_period": 0.2},
                        namespace=ns)
     try:
