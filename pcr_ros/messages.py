@@ -253,7 +253,7 @@ _DTYPES = {"double": np.float64, "float": np.float32, "int8": np.int8, "uint8": 
 def _cdr(msg):
     """Little-endian CDR bytes of an rclpy message, written by rosbags (None if it cannot)."""
     try:
-        store = _typestore()
+        store = typestore()
         name = _type_name(msg)
         return bytes(store.serialize_cdr(_to_rosbags(msg, store), name))
     except Exception:  # noqa: BLE001 - any failure: no template, messages are built
@@ -261,9 +261,10 @@ def _cdr(msg):
 
 
 @functools.lru_cache(maxsize=1)
-def _typestore():
-    """rosbags' Jazzy message definitions (loaded once per process: build wires at start-up, before
-    the node's heap is frozen, see pcr_ros.node_common)."""
+def typestore():
+    """rosbags' Jazzy message definitions, loaded once per process (the wires' templates and the bag
+    recorder share it; nodes build their wires at start-up, before the heap is frozen, see
+    pcr_ros.node_common)."""
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pcr_ros.messages import typestore
+
 #: topic -> message type recorded by default (relative names resolve in the node's namespace)
 RUN_TOPICS = {
     "target": "geometry_msgs/msg/Point",
@@ -25,12 +27,6 @@ RUN_TOPICS = {
     "tracking_error": "geometry_msgs/msg/Vector3Stamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
-
-
-def _typestore():
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def _message_class(msgtype: str):
@@ -61,12 +57,12 @@ class BagRecorder:
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         self.counts: dict[str, int] = {}
-        typestore = _typestore()
+        store = typestore()
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self._subs = []
         for topic, msgtype in (topics or RUN_TOPICS).items():
             name = node.resolve_topic_name(topic)
-            conn = self._writer.add_connection(name, msgtype, typestore=typestore)
+            conn = self._writer.add_connection(name, msgtype, typestore=store)
             self.counts[name] = 0
             self._subs.append(node.create_subscription(
                 _message_class(msgtype), topic, lambda raw, c=conn: self._write(c, raw), qos, raw=True))
@@ -96,7 +92,7 @@ def read_bag(path) -> dict[str, list[tuple[int, object]]]:
     from rosbags.highlevel import AnyReader
 
     out: dict[str, list] = {}
-    with AnyReader([Path(path)], default_typestore=_typestore()) as reader:
+    with AnyReader([Path(path)], default_typestore=typestore()) as reader:
         for conn in reader.connections:
             out.setdefault(conn.topic, [])
         for conn, t, raw in reader.messages():
