@@ -102,7 +102,7 @@ class InverseResult:
     equilibrium: object       # the forward Equilibrium at ``tensions`` (warm start for the next query)
     solve_time_s: float = 0.0
     hessian: np.ndarray = None  # (9, 9) Lagrangian Hessian model (carried to the next tracking query)
-    sensitivity: np.ndarray = None  # (nx, 9) d(state)/dT at the answer (carried to the next query)
+    sensitivity: np.ndarray = None  # (nx, 9) d(state)/dT at the answer, or at the start of its last small correction (tracking; carried to the next query)
     timed_out: bool = False   # the time budget ran out (then reachable is False)
 
     @property
@@ -340,6 +340,8 @@ def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, 
                    X0 if has_X0 else X, has_X0, X, R)
     if status != CONVERGED:
         return None
+    if has_X0 and out[0] == 0:  # converged at the start (an unchanged target): J, D were not written
+        J, D = eq.jacobian, eq.tension_jacobian
     return _Run(Tn, None, guess.hessian, nu, iterations=int(out[0]), twist=float(out[2]), converged=True,
                 eq=robot.equilibrium_at(x, Tn, R, J, D, float(out[1])), sensitivity=X)
 

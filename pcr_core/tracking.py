@@ -25,9 +25,17 @@ from pcr_core.block_solve import (block_factor, block_solve, block_solve_tension
                                   lu_solve)
 from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, retract_one
 from pcr_core.lie import so3_exp_into, so3_log_into
+from pcr_core.newton import FINAL_STEP_NORM
 
 #: status codes of :func:`track`
 CONVERGED, FALLBACK = 1, 0
+#: a correction step (the second or a later step of a query: the first moves the tensions to the new
+#: target) whose tension change is at most this fraction of the upper bound, taken from an iterate with
+#: max |scaled residual| <= FINAL_STEP_NORM, is expected to be the last: its result is evaluated without
+#: derivatives, and the answer carries the derivatives and dx/dT of that step's start. Measured on
+#: tracking steps of 0.0126-1.6 mm: second steps of 1.1e-6-1.8e-2 N from residuals 1.2e-9-1.9e-5 land
+#: at 2e-16-7e-12 (tolerance 1e-10); a prediction that fails costs one evaluation without derivatives
+FINAL_TENSION_STEP = 2.5e-3
 
 
 @njit(cache=True)
@@ -102,8 +110,10 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
     of the start is taken as zero). An unchanged target converges at iteration 0 with the start
     returned bit for bit. ``out`` (4,) receives the iterations, the residual norm and the twist psi
     (rad); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``): dx/dT at the start (kept from
-    the previous query), which saves the first factorisation; ``X`` (nx, 9) receives dx/dT at the
-    answer (for the next query), ``Rout`` (3, 3) the platform rotation there."""
+    the previous query), which saves the first factorisation; ``X`` (nx, 9) receives dx/dT for the
+    next query, ``Rout`` (3, 3) the platform rotation at the answer. When the last step was a small
+    correction (``FINAL_TENSION_STEP``), J, D and X are those of that step's start, one converged
+    Newton correction from the answer (as the forward solver's final step, pcr_core.newton)."""
     nx = x.size
     n = model[9].shape[0]
     nt, P = model[10].shape[0], model[4].size + 1
@@ -116,17 +126,23 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
     g, d = np.empty(9), np.empty(9)
     K, rhs, piv = np.empty((9 + m, 9 + m)), np.empty(9 + m), np.empty(9 + m, np.int64)
     Rp, Rr, rot = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+    Jt, Dt = np.empty((nx, nx)), np.empty((nx, 9))  # scratch of evaluations without derivatives
     res_norm = res_norm0
     for a in range(nx):
         r[a] = 0.0
-    for it in range(max_iter + 1):
+    it = 0
+    stale = False  # J, D, X and the factors are the previous iterate's (last step taken from it)
+    factored = False  # the factors in bws are J's
+    while True:
         if it == 0 and has_X0:
             X[:, :] = X0
             dxr[:] = 0.0
-        elif not block_factor(J, n, 3, bws):
-            return FALLBACK
-        if it > 0 or not has_X0:
-            block_solve_tensions(J, n, 3, nt, bws, D, X)
+        else:
+            if not stale:
+                if not block_factor(J, n, 3, bws):
+                    return FALLBACK
+                factored = True
+                block_solve_tensions(J, n, 3, nt, bws, D, X)
             for a in range(nx):
                 b[a] = -r[a]
             block_solve(J, n, 3, bws, b, dxr)
@@ -170,6 +186,10 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
                 size <= 1e-7 * hi[0] or gain <= 1e-10 * max(cost, 1.0)):
             so3_exp_into(x[r0:r0 + 3], Rout)
             return CONVERGED
+        if stale:  # the derivative-free evaluation did not converge after all: derivatives here
+            chain_eval(x, T, model, r, J, D, True, cws)
+            stale = False
+            continue
         if it == max_iter:
             return FALLBACK
         for a in range(nx):
@@ -181,9 +201,16 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
             T[j] = min(hi[j], max(lo[j], T[j] + d[j]))
         retract_one(x, dx, 1.0, r0, xn, cws)
         x[:] = xn
-        chain_eval(x, T, model, r, J, D, True, cws)
+        # a small correction from a nearly converged iterate is the last one (FINAL_TENSION_STEP): its
+        # result is evaluated without derivatives (the test and the answer keep this iterate's)
+        stale = it > 0 and factored and res_norm <= FINAL_STEP_NORM and size <= FINAL_TENSION_STEP * hi[0]
+        if stale:
+            chain_eval(x, T, model, r, Jt, Dt, False, cws)
+        else:
+            chain_eval(x, T, model, r, J, D, True, cws)
         new = max_abs_scaled(r, scale)
         if not np.isfinite(new) or (it > 0 and new > max(res_norm, tol)):
             return FALLBACK
         res_norm = new
+        it += 1
     return FALLBACK

@@ -354,3 +354,27 @@ def test_repeated_tracking_target_returns_the_same_tensions(robot, samples):
     again = robot.inverse(prev.target, guess=prev)
     assert again.reachable and again.iterations == 0
     assert np.array_equal(again.tensions, prev.tensions)
+    # the carried derivatives are the start's (the kernel writes none when it does not move)
+    assert np.array_equal(again.equilibrium.jacobian, prev.equilibrium.jacobian)
+    assert np.array_equal(again.equilibrium.tension_jacobian, prev.equilibrium.tension_jacobian)
+
+
+def test_fine_tracking_steps_end_without_derivatives(robot, samples):
+    """A 1 kHz loop's steps (12.6 um along a 10 mm circle): the last correction of each query is
+    evaluated without derivatives (pcr_core.tracking.FINAL_TENSION_STEP). The answers equal a cold
+    SQP's to 1e-6 N, and the carried dx/dT and Jacobians are those of the last step's start: not
+    the answer's own, but within 1e-6 of them (relative)."""
+    _, targets = samples
+    c = targets[0]
+    th = np.arange(1, 26) * 12.6e-6 / 0.01
+    path = c + 0.01 * np.stack([np.cos(th) - 1.0, np.sin(th), np.zeros_like(th)], axis=-1)
+    prev = robot.inverse(c)
+    for p in path:
+        prev = robot.inverse(p, guess=prev)
+        assert prev.reachable and prev.converged and prev.error < 1e-8
+    assert np.abs(prev.tensions - robot.inverse(path[-1]).tensions).max() < 1e-6
+    _, jac, dT = robot.residual(prev.equilibrium.state[None], prev.tensions[None])
+    exact = robot.state_sensitivity(jac[0], dT[0])
+    rel_x = np.abs(prev.sensitivity - exact).max() / np.abs(exact).max()
+    rel_j = np.abs(prev.equilibrium.jacobian - jac[0]).max() / np.abs(jac[0]).max()
+    assert 1e-13 < rel_x < 1e-6 and 1e-13 < rel_j < 1e-6
