@@ -229,10 +229,16 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
         orientation = rotation
     R_star = None if orientation is None else rotation_from_orientation(orientation)
     cost = cost or _DEFAULT_COST
-    lo, hi, lo_eps, hi_eps = _bounds(robot, cost)
+    bounds = _bounds(robot, cost)
+    tracking = isinstance(guess, InverseResult)
+    fast = tracking and guess.hessian is not None and guess.converged and not guess.timed_out
+    if fast:  # the control loop's case: the compiled iteration first, without the general set-up
+        res = _track_answer(robot, p_star, R_star, cost, bounds, float(tol), reach_tol, guess, t0)
+        if res is not None:
+            return res
+    lo, hi, lo_eps, hi_eps = bounds
     prob = _Problem(p_star, R_star, cost, lo, hi, float(tol), t0 + budget)
     x_state, B = None, None
-    tracking = isinstance(guess, InverseResult)
     if tracking:
         T, x_state, B = guess.tensions.copy(), guess.equilibrium.state, guess.hessian
     elif guess is not None:
@@ -251,7 +257,7 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
     nu0 = np.zeros(3 if R_star is None else 6)
     run = None
     if B is not None and guess.converged and not guess.timed_out:
-        run = _track(robot, prob, guess, T)              # one KKT-Newton iteration per step
+        run = _track_qp(robot, prob, guess, T)           # (the compiled iteration fell back above)
     if run is not None:
         pass
     elif B is not None:                                  # tracking: the previous Hessian model
@@ -315,7 +321,11 @@ def _track(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter:
 _NO_ROTATION = np.eye(3)
 
 
-def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int):
+def _run_track(robot, p_star, R_star, cost: EffortCost, lo, hi, tol: float, guess: InverseResult,
+               T: np.ndarray, max_iter: int):
+    """One call of the compiled tracking kernel from ``guess`` (its equilibrium, Hessian model, active
+    set and, when carried, dx/dT) with the start tensions T (9,) (within [lo, hi]). Returns None
+    (FALLBACK) or (state, tensions, Equilibrium at the answer, dx/dT, kernel ``out``)."""
     eq = guess.equilibrium
     if eq.jacobian is None or guess.hessian is None:
         return None
@@ -328,22 +338,47 @@ def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, 
     else:
         J, D = eq.jacobian.copy(), eq.tension_jacobian.copy()
     r = np.empty(nx)
-    has_R = prob.R_star is not None
-    nu, out, X = np.empty(6 if has_R else 3), np.empty(4), np.empty((nx, 9))
-    c = prob.cost
+    has_R = R_star is not None
+    nu, out, X = np.empty(6 if has_R else 3), np.empty(6), np.empty((nx, 9))
     R = np.empty((3, 3))
     status = track(robot.kernel_model, robot.row_scale, robot.tol, x, Tn, r, J, D,
-                   np.ascontiguousarray(guess.hessian), c.weights, float(c.pretension),
-                   float(c.twist_weight), prob.p_star, prob.R_star if has_R else _NO_ROTATION, has_R,
-                   robot.leg_length, prob.lo, prob.hi, guess.active_lower, guess.active_upper,
-                   prob.tol, max_iter, nu, out, float(eq.residual_norm),
+                   np.ascontiguousarray(guess.hessian), cost.weights, float(cost.pretension),
+                   float(cost.twist_weight), p_star, R_star if has_R else _NO_ROTATION, has_R,
+                   robot.leg_length, lo, hi, guess.active_lower, guess.active_upper,
+                   tol, max_iter, nu, out, float(eq.residual_norm),
                    X0 if has_X0 else X, has_X0, X, R)
     if status != CONVERGED:
         return None
     if has_X0 and out[0] == 0:  # converged at the start (an unchanged target): J, D were not written
         J, D = eq.jacobian, eq.tension_jacobian
+    return x, Tn, robot.equilibrium_at(x, Tn, R, J, D, float(out[1])), X, nu, out
+
+
+def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int):
+    done = _run_track(robot, prob.p_star, prob.R_star, prob.cost, prob.lo, prob.hi, prob.tol, guess, T, max_iter)
+    if done is None:
+        return None
+    _, Tn, eq, X, nu, out = done
     return _Run(Tn, None, guess.hessian, nu, iterations=int(out[0]), twist=float(out[2]), converged=True,
-                eq=robot.equilibrium_at(x, Tn, R, J, D, float(out[1])), sensitivity=X)
+                eq=eq, sensitivity=X)
+
+
+def _track_answer(robot, p_star, R_star, cost: EffortCost, bounds, tol: float, reach_tol: float,
+                  guess: InverseResult, t0: float):
+    """solve_inverse's tracking path without its general set-up: the compiled iteration from the
+    previous answer, its InverseResult built from the kernel's outputs (cost and errors included).
+    None when the kernel falls back (solve_inverse then runs the quadprog iteration and the SQP)."""
+    lo, hi, lo_eps, hi_eps = bounds
+    done = _run_track(robot, p_star, R_star, cost, lo, hi, tol, guess,
+                      np.minimum(np.maximum(guess.tensions, lo), hi), 6)
+    if done is None:
+        return None
+    _, T, eq, X, _, out = done
+    err, rot_err = float(out[4]), float(out[5])
+    reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
+    return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
+                         bool(reachable), bool(eq.converged), int(out[0]), float(out[3]), T <= lo_eps,
+                         T >= hi_eps, eq, time.perf_counter() - t0, hessian=guess.hessian, sensitivity=X)
 
 
 def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):

@@ -21,6 +21,7 @@ No ROS here (pcr_core never imports the ROS client library).
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -85,6 +86,7 @@ class InverseSolver:
 
                 self.workspace = ReachableWorkspace.load_or_compute(self.robot)
         self._last = None  # previous InverseResult (warm start)
+        self._checked = None  # (point, signed distance) of the last workspace evaluation
         if model is not None:
             from pcr_core.learning.model import OutsideWorkspaceError
 
@@ -118,6 +120,19 @@ class InverseSolver:
                 raise
             return self._solve(np.asarray(fallback, float), orientation)
 
+    def _check_workspace(self, target: np.ndarray) -> None:
+        """Unreachable if ``target`` lies more than WORKSPACE_SLACK_M outside the hull. The hull's
+        signed distance is 1-Lipschitz (a max of unit-normal plane distances), so a target within
+        (slack - distance) of the last checked point passes without evaluating it."""
+        last = self._checked
+        if last is not None and math.dist(last[0], target.tolist()) <= WORKSPACE_SLACK_M - last[1]:
+            return
+        outside = float(self.workspace.signed_distance(target)[0])
+        if outside > WORKSPACE_SLACK_M:
+            raise Unreachable(f"target {np.round(target, 4).tolist()} m is at least {outside * 1e3:.3g} mm outside "
+                              "the reachable workspace")
+        self._checked = (target.tolist(), outside)
+
     def _solve(self, target: np.ndarray, orientation) -> InverseAnswer:
         t0 = time.perf_counter()
         if self.mode == "ann":
@@ -128,10 +143,7 @@ class InverseSolver:
             except self._outside_error as exc:
                 raise Unreachable(str(exc)) from None
             return InverseAnswer(np.asarray(tensions, float), True, None, None, time.perf_counter() - t0)
-        outside = float(self.workspace.signed_distance(target)[0])
-        if outside > WORKSPACE_SLACK_M:
-            raise Unreachable(f"target {np.round(target, 4).tolist()} m is at least {outside * 1e3:.3g} mm outside "
-                              "the reachable workspace")
+        self._check_workspace(target)
         prev = self._last
         if self.mode == "ann+refine" and (prev is None or np.linalg.norm(target - prev.target) > WARM_RADIUS_M):
             guess = self.model.predict(target, outside="allow")  # a jump: start from the ANN

@@ -108,8 +108,9 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
     """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D (read only
     without ``X0``) and residual norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its residual; the residual
     of the start is taken as zero). An unchanged target converges at iteration 0 with the start
-    returned bit for bit. ``out`` (4,) receives the iterations, the residual norm and the twist psi
-    (rad); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``): dx/dT at the start (kept from
+    returned bit for bit. ``out`` (6,) receives the iterations, the residual norm, the twist psi
+    (rad) and, on CONVERGED, the cost (N^2, with the twist term), the position error (m) and the
+    rotation error (rad, 0 without ``has_R``); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``): dx/dT at the start (kept from
     the previous query), which saves the first factorisation; ``X`` (nx, 9) receives dx/dT for the
     next query, ``Rout`` (3, 3) the platform rotation at the answer. When the last step was a small
     correction (``FINAL_TENSION_STEP``), J, D and X are those of that step's start, one converged
@@ -185,6 +186,9 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
         if res_norm <= tol and err <= p_tol and (
                 size <= 1e-7 * hi[0] or gain <= 1e-10 * max(cost, 1.0)):
             so3_exp_into(x[r0:r0 + 3], Rout)
+            out[3] = cost
+            out[4] = np.sqrt(e0[0] * e0[0] + e0[1] * e0[1] + e0[2] * e0[2]) * L
+            out[5] = np.sqrt(rot[0] * rot[0] + rot[1] * rot[1] + rot[2] * rot[2]) if has_R else 0.0
             return CONVERGED
         if stale:  # the derivative-free evaluation did not converge after all: derivatives here
             chain_eval(x, T, model, r, J, D, True, cws)

@@ -13,6 +13,7 @@ Contract: msgs_doc/README.md.
 """
 from __future__ import annotations
 
+import math
 import time
 from collections import OrderedDict
 
@@ -111,7 +112,7 @@ class InverseNode(Node):
         self.guard = TensionGuard(np.full(messages.N_TENSIONS, v["tension_min"]),
                                   np.full(messages.N_TENSIONS, v["tension_max"]),
                                   v["max_slew_rate"], now, max_interval=1.0 / v["hold_rate_hz"])
-        self.rest = np.asarray(self.robot.rest_position, float)
+        self._rest = np.asarray(self.robot.rest_position, float).tolist()  # m
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         self.counts = dict.fromkeys(COUNTS, 0)
         self.report = node_common.Reporter(self, self.counts)
@@ -287,7 +288,7 @@ class InverseNode(Node):
         except messages.BadMessage as exc:
             return self.report.reject("rejected", lambda: f"target: {exc}")
         v = self.params.values
-        dist = float(np.linalg.norm(target - self.rest))
+        dist = math.dist(target.tolist(), self._rest)
         if dist > v["max_target_distance"]:
             return self.report.reject("rejected", lambda: (
                 f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest position "
@@ -309,7 +310,8 @@ class InverseNode(Node):
             self.compute.add(time.perf_counter() - t0)
             return self.report.reject("failed", f"target: {type(exc).__name__}: {exc}")
         tensions = answer.tensions
-        if tensions.shape != (messages.N_TENSIONS,) or not np.all(np.isfinite(tensions)):
+        # a sum of 9 values is finite iff every value is (an overflow would refuse, never pass)
+        if tensions.shape != (messages.N_TENSIONS,) or not math.isfinite(sum(tensions.tolist())):
             return self.report.reject("failed", "target: inverse returned a non-finite command")
         if self.timed_out:
             self.timed_out = False
@@ -323,7 +325,7 @@ class InverseNode(Node):
         if len(self._answered) > PAIRING_HISTORY:
             self._answered.popitem(last=False)
         self.goal = self.guard.clip(tensions)
-        self._count_clipped(not np.array_equal(self.goal, tensions), now)
+        self._count_clipped(not (self.goal == tensions).all(), now)
         self._step(now, v)
         self.compute.add(time.perf_counter() - t0)
 
@@ -351,7 +353,7 @@ class InverseNode(Node):
         self.pub.publish(self._wire_tensions.encode(command.tolist()))
         # the target's stamp only on its answer (also when held); a step of the slew ramp or of the
         # release is no target's answer: it carries its own time, so it never pairs with a setpoint
-        answer = self.goal_stamp is not None and np.array_equal(command, self.goal) and not (
+        answer = self.goal_stamp is not None and (command == self.goal).all() and not (
             self.timed_out and v["timeout_action"] == "release")
         self._publish_state(command, self.goal_stamp if answer else self.get_clock().now().to_msg(), v)
         self.counts["published"] += 1
@@ -359,7 +361,7 @@ class InverseNode(Node):
     def _publish_state(self, command, stamp, v: dict) -> None:
         if stamp is not None and self.pub_state.get_subscription_count():  # built only when listened to
             self.pub_state.publish(self._wire_state.encode(command.tolist(), stamp, v["frame_id"]))
-            self.ages.add(node_common.stamp_s(self.get_clock().now().to_msg()) - node_common.stamp_s(stamp))
+            self.ages.add(self.get_clock().now().nanoseconds * 1e-9 - node_common.stamp_s(stamp))
 
     def _tick(self):
         """hold_rate_hz: command timeout, the slew ramp towards the goal, re-publication while timed out."""

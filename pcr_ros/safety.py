@@ -1,6 +1,8 @@
 """Last gate before a tension command leaves the node: finite, within bounds, slew-rate limited."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -34,15 +36,16 @@ class TensionGuard:
     def limit(self, t: np.ndarray, now_s: float) -> tuple[np.ndarray, bool]:
         """(safe command, whether it was slew-limited). ``t`` must be finite (checked by the caller)."""
         # np.minimum/np.maximum: a fraction of np.clip's overhead on 9 values (hot path)
-        out = np.minimum(np.maximum(np.asarray(t, float), self.lo), self.hi)
+        lo, hi = self.lo, self.hi
+        out = np.minimum(np.maximum(np.asarray(t, float), lo), hi)
         limited = False
         if self.max_rate > 0:
             step = self.max_rate * min(max(float(now_s) - self.last_time, 0.0), self.max_interval)
             slewed = np.minimum(np.maximum(out, self.last - step), self.last + step)
-            limited = not np.array_equal(slewed, out)
-            # previous command may predate a bounds change
-            out = np.minimum(np.maximum(slewed, self.lo), self.hi)
-        if not np.isfinite(out).all():  # cannot happen with finite input; never publish NaN
+            limited = not (slewed == out).all()
+            if limited:  # the previous command may predate a bounds change: bounds win
+                out = np.minimum(np.maximum(slewed, lo), hi)
+        if not math.isfinite(sum(out.tolist())):  # cannot happen with finite input; never publish NaN
             raise ValueError("non-finite command")
         return out, limited
 

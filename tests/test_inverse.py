@@ -378,3 +378,29 @@ def test_fine_tracking_steps_end_without_derivatives(robot, samples):
     rel_x = np.abs(prev.sensitivity - exact).max() / np.abs(exact).max()
     rel_j = np.abs(prev.equilibrium.jacobian - jac[0]).max() / np.abs(jac[0]).max()
     assert 1e-13 < rel_x < 1e-6 and 1e-13 < rel_j < 1e-6
+
+
+def test_workspace_precheck_skips_only_decided_targets(robot, small_workspace):
+    """The physics modes' hull pre-check skips the evaluation near the last evaluated point (the
+    signed distance is 1-Lipschitz: unit facet normals); along a path that leaves the hull in 0.2 mm
+    steps, every target is refused exactly when its own signed distance exceeds the slack."""
+    from pcr_core.inverse_modes import WORKSPACE_SLACK_M, InverseSolver, Unreachable
+
+    ws = small_workspace
+    assert np.allclose(np.linalg.norm(ws._normals, axis=1), 1.0)
+    solver = InverseSolver("physics", robot=robot, workspace=ws)
+    c = ws.points.mean(axis=0)
+    exit_dir = np.array([1.0, 0.3, 0.0]) / np.linalg.norm([1.0, 0.3, 0.0])
+    skipped, refused = 0, 0
+    for k in range(400):
+        p = c + 2e-4 * k * exit_dir
+        expected = float(ws.signed_distance(p)[0]) > WORKSPACE_SLACK_M
+        before = solver._checked
+        try:
+            solver._check_workspace(p)
+            assert not expected
+            skipped += solver._checked is before
+        except Unreachable:
+            assert expected
+            refused += 1
+    assert refused > 0 and skipped > 0  # the path leaves the hull, and some checks were skipped
