@@ -13,6 +13,11 @@ Latency is measured two ways, both over DDS on this machine, at each send rate:
 
 Sender and receiver are one rclpy node of this process, single-threaded: between two sends it
 waits in the executor, so an answer is timestamped as soon as it arrives (no GIL hand-off).
+
+``--qos-depth`` and ``--cpu-dma-latency`` set inverse_node's ``qos_depth`` (1: latest wins, a
+target that arrives while the node is busy overwrites the waiting one; the sender's own hiccups send
+two targets back to back now and then) and ``cpu_dma_latency_us`` (the CPUs kept out of halting
+between messages); docs/ros.md, "Real-time behaviour", has runs with both settings.
 """
 from __future__ import annotations
 
@@ -93,7 +98,11 @@ def _stats(lat_s) -> dict:
 
 
 def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_path: str = "",
-                  progress=None, mode: str = "ann") -> list[dict]:
+                  progress=None, mode: str = "ann", cpu_dma_latency_us: int = -1, status=None,
+                  qos_depth: int = 1) -> list[dict]:
+    """Rows per rate and path (see the module docstring). ``cpu_dma_latency_us``, ``qos_depth``:
+    inverse_node's parameters (>= 0: its PM QoS request; its topics' history depth, 1 = latest
+    wins); ``status`` (dict) receives the node's ``cpu_dma_latency`` diagnostics value."""
     from builtin_interfaces.msg import Time
     from geometry_msgs.msg import Point, PointStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -104,7 +113,10 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
     domain = random_domain_id()
     ns = "/bench_ros"
     node = NodeProcess("inverse_node", domain, {"model_path": model_path, "diagnostics_period": 0.5,
-                                                "mode": mode, "command_timeout": 0.0}, namespace=ns)
+                                                "mode": mode, "command_timeout": 0.0,
+                                                "cpu_dma_latency_us": int(cpu_dma_latency_us),
+                                                "qos_depth": int(qos_depth)}, namespace=ns)
+    status = {} if status is None else status
     probe = Probe(domain, "pcr_bench")
     rows = []
     diag = []  # (compute_ms_mean, messages) windows of our inverse_node
@@ -117,6 +129,7 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                 if st.name.startswith(f"{ns}/inverse_node"):
                     kv = {k.key: k.value for k in st.values}
                     counts["skipped"] = int(kv.get("skipped", counts["skipped"]))
+                    status["cpu_dma_latency"] = kv.get("cpu_dma_latency", "n/a")
                     n = int(kv.get("messages_in_window", 0))
                     if n:
                         diag.append((float(kv["compute_ms_mean"]), n, float(kv.get("compute_ms_max", 0.0)),
@@ -164,7 +177,7 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                 w = np.asarray(diag, float).reshape(-1, 4)
                 compute = float((w[:, 0] * w[:, 1]).sum() / w[:, 1].sum()) if len(w) else None
                 row = dict(rate_hz=float(rate), path=path, mode=mode, sent=n, received=n - dropped,
-                           dropped=int(dropped), **_stats(lat), node_compute_ms=compute,
+                           dropped=int(dropped), node_skipped=int(counts["skipped"] - skipped0), **_stats(lat), node_compute_ms=compute,
                            node_compute_ms_max=float(w[:, 2].max()) if len(w) else None,
                            # median of the node's per-window medians (weighted by messages)
                            node_compute_ms_median=float((w[:, 3] * w[:, 1]).sum() / w[:, 1].sum()) if len(w) else None)
@@ -239,13 +252,15 @@ def bench_simulator(n_solves: int = 1000, input_rate_hz: float = 1000.0, duratio
 
 
 def run(rates, duration_s: float, model_path: str = "", sim_rate_hz: float = 1000.0, progress=None,
-        mode: str = "ann") -> dict:
+        mode: str = "ann", cpu_dma_latency_us: int = -1, qos_depth: int = 1) -> dict:
     """``mode``: inverse_node's mode (ann | ann+refine | physics); with physics the simulator part is
-    skipped (it does not depend on the inverse's mode)."""
+    skipped (it does not depend on the inverse's mode). ``cpu_dma_latency_us``: inverse_node's
+    parameter (-1: the system's idle states); ``qos_depth``: its topics' history depth."""
     import os
 
     load_before = os.getloadavg()[0]
-    inverse = bench_inverse(rates, duration_s, model_path, progress, mode)
+    status = {}
+    inverse = bench_inverse(rates, duration_s, model_path, progress, mode, cpu_dma_latency_us, status, qos_depth)
     simulator = (None if mode == "physics" else
                  bench_simulator(input_rate_hz=sim_rate_hz, duration_s=duration_s, model_path=model_path))
     return dict(mode=mode, inverse_latency=inverse, simulator=simulator,
@@ -253,6 +268,8 @@ def run(rates, duration_s: float, model_path: str = "", sim_rate_hz: float = 100
                                  cpus=os.cpu_count(), rmw=os.environ.get("RMW_IMPLEMENTATION",
                                                                           "rmw_fastrtps_cpp (default)"),
                                  load_average_1min_before=load_before,
+                                 cpu_dma_latency_us=int(cpu_dma_latency_us), qos_depth=int(qos_depth),
+                                 node_cpu_dma_latency=status.get("cpu_dma_latency", "n/a"),
                                  load_average_1min_after=os.getloadavg()[0]),
                 targets=dict(median_ms=1.0, p99_ms=3.0, dropped_at_500hz=0, simulator_warm_solve_hz=500.0))
 
@@ -262,18 +279,21 @@ def format_table(res: dict) -> str:
         return "n/a" if v is None else fmt.format(v)
 
     lines = [f"inverse_node (mode {res.get('mode', 'ann')}) end-to-end latency (target -> tensions, separate "
-             "process, DDS; dropped = overwritten while the node was busy: latest wins)",
-             f"{'rate [Hz]':>10} {'path':>8} {'sent':>6} {'dropped':>8} {'median [ms]':>12} {'p99 [ms]':>9} "
+             "process, DDS; dropped = targets without an answer; skipped = of them, overwritten in the node's "
+             "input queue while it was busy (qos_depth))",
+             f"{'rate [Hz]':>10} {'path':>8} {'sent':>6} {'dropped':>8} {'skipped':>8} {'median [ms]':>12} {'p99 [ms]':>9} "
              f"{'max [ms]':>9} {'node compute mean / median [ms]':>32}"]
     for r in res["inverse_latency"]:
-        lines.append(f"{r['rate_hz']:>10.0f} {r['path']:>8} {r['sent']:>6} {r['dropped']:>8} "
+        lines.append(f"{r['rate_hz']:>10.0f} {r['path']:>8} {r['sent']:>6} {r['dropped']:>8} {r.get('node_skipped', 0):>8} "
                      f"{f(r['median_ms']):>12} {f(r['p99_ms']):>9} {f(r['max_ms']):>9} "
                      f"{f(r.get('node_compute_ms')) + ' / ' + f(r.get('node_compute_ms_median')):>32}")
     s = res["simulator"]
     env = res["environment"]
     if s is None:
         lines += [f"load average (1 min) before / after: {env['load_average_1min_before']:.2f} / "
-                  f"{env['load_average_1min_after']:.2f} on {env['cpus']} CPUs",
+                  f"{env['load_average_1min_after']:.2f} on {env['cpus']} CPUs; CPU idle states: "
+                  f"{env.get('node_cpu_dma_latency', 'n/a')} (inverse_node cpu_dma_latency_us "
+                  f"{env.get('cpu_dma_latency_us', -1)}); inverse_node qos_depth {env.get('qos_depth', 1)}",
                   "goal (mode physics): no drops at 1000 Hz, node compute median <= 0.3 ms (quiet machine)"]
         return "\n".join(lines)
     lines += ["", "simulator (GVS forward statics, warm-started along ANN commands for a 10 mm circle)",

@@ -21,6 +21,10 @@ def cmd_bench_ros(args) -> int:
         raise PCRInputError(f"--rates must be comma-separated numbers (Hz), got {args.rates!r}") from None
     if not rates or any(not (0 < r <= 20000) for r in rates):
         raise PCRInputError(f"--rates must be in (0, 20000] Hz, got {args.rates!r}")
+    if not (-1 <= args.cpu_dma_latency <= 100000):
+        raise PCRInputError(f"--cpu-dma-latency must be in [-1, 100000] us, got {args.cpu_dma_latency}")
+    if not (1 <= args.qos_depth <= 10000):
+        raise PCRInputError(f"--qos-depth must be in [1, 10000], got {args.qos_depth}")
     if not (0.1 <= args.duration <= 600):
         raise PCRInputError(f"--duration must be in [0.1, 600] s, got {args.duration}")
     try:
@@ -36,7 +40,8 @@ def cmd_bench_ros(args) -> int:
                   file=sys.stderr, flush=True)
 
     try:
-        res = bench.run(rates, args.duration, args.model or "", args.sim_rate, progress, args.mode)
+        res = bench.run(rates, args.duration, args.model or "", args.sim_rate, progress, args.mode,
+                        args.cpu_dma_latency, args.qos_depth)
     except (RuntimeError, ValueError, FileNotFoundError) as exc:
         raise PCRInputError(str(exc)) from None
     if args.json:
@@ -125,6 +130,13 @@ def register(subparsers) -> None:
     b.add_argument("--mode", choices=("ann", "ann+refine", "physics"), default="ann",
                    help="inverse_node mode (physics: no simulator part)")
     b.add_argument("--duration", type=float, default=3.0, help="seconds per rate and path (default 3)")
+    b.add_argument("--cpu-dma-latency", type=int, default=-1, metavar="US",
+                   help="inverse_node's cpu_dma_latency_us: keep the CPUs out of idle states slower than "
+                   "US to leave while it runs (0: poll; needs write access to /dev/cpu_dma_latency; "
+                   "default -1: the system's setting)")
+    b.add_argument("--qos-depth", type=int, default=1, metavar="N",
+                   help="inverse_node's qos_depth (default 1: latest wins, a target overwritten while the "
+                   "node is busy is dropped; N > 1 queues up to N)")
     b.add_argument("--sim-rate", type=float, default=1000.0, help="command rate for the simulator node (1000 Hz)")
     b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
     b.add_argument("--json", action="store_true", help="JSON instead of the table")

@@ -73,6 +73,7 @@ PARAMS = (
           "constant + transport) to cancel the lag on moving targets (0 = off)", range=(0.0, 1.0)),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
+    node_common.cpu_latency_param(),
 )
 TITLE = "inverse_node: geometry_msgs/Point targets -> nine tendon tensions (std_msgs/Float64MultiArray)"
 #: Largest fraction of the error integrated per measurement (a one-sample-delay integrator is stable below 1).
@@ -114,6 +115,7 @@ class InverseNode(Node):
                                   v["max_slew_rate"], now, max_interval=1.0 / v["hold_rate_hz"])
         self._rest = np.asarray(self.robot.rest_position, float).tolist()  # m
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
+        node_common.CPU_LATENCY.request(v["cpu_dma_latency_us"], self.get_logger())
         self.counts = dict.fromkeys(COUNTS, 0)
         self.report = node_common.Reporter(self, self.counts)
         self.compute = node_common.Window()
@@ -348,20 +350,22 @@ class InverseNode(Node):
         self._send(safe, now, v)
 
     def _send(self, command: np.ndarray, now: float, v: dict) -> None:
+        """Publish ``command`` on the topics someone listens to (both are volatile: a message without
+        a matched subscriber reaches nobody, so it is not built) and make it the slew limit's start."""
         self.guard.commit(command, now)
         self.command = command
-        self.pub.publish(self._wire_tensions.encode(command.tolist()))
-        # the target's stamp only on its answer (also when held); a step of the slew ramp or of the
-        # release is no target's answer: it carries its own time, so it never pairs with a setpoint
-        answer = self.goal_stamp is not None and (command == self.goal).all() and not (
-            self.timed_out and v["timeout_action"] == "release")
-        self._publish_state(command, self.goal_stamp if answer else self.get_clock().now().to_msg(), v)
-        self.counts["published"] += 1
-
-    def _publish_state(self, command, stamp, v: dict) -> None:
-        if stamp is not None and self.pub_state.get_subscription_count():  # built only when listened to
-            self.pub_state.publish(self._wire_state.encode(command.tolist(), stamp, v["frame_id"]))
+        values = command.tolist()
+        if self.pub.get_subscription_count():
+            self.pub.publish(self._wire_tensions.encode(values))
+        if self.pub_state.get_subscription_count():
+            # the target's stamp only on its answer (also when held); a step of the slew ramp or of the
+            # release is no target's answer: it carries its own time, so it never pairs with a setpoint
+            answer = self.goal_stamp is not None and (command == self.goal).all() and not (
+                self.timed_out and v["timeout_action"] == "release")
+            stamp = self.goal_stamp if answer else self.get_clock().now().to_msg()
+            self.pub_state.publish(self._wire_state.encode(values, stamp, v["frame_id"]))
             self.ages.add(self.get_clock().now().nanoseconds * 1e-9 - node_common.stamp_s(stamp))
+        self.counts["published"] += 1
 
     def _tick(self):
         """hold_rate_hz: command timeout, the slew ramp towards the goal, re-publication while timed out."""

@@ -40,6 +40,15 @@ def diagnostics_param() -> Param:
                  "timeout or a recovery)", range=(0.05, 60.0), read_only=True)
 
 
+def cpu_latency_param() -> Param:
+    return Param("cpu_dma_latency_us", -1, "real-time option: while the process runs, ask the kernel to keep "
+                 "every CPU out of idle states that take longer than this to leave, us (Linux PM QoS, "
+                 "/dev/cpu_dma_latency; 0 = the CPUs poll instead of halting: no wake-up penalty, more power). "
+                 "Needs write access to that device (root, or a udev rule); refused -> a warning and "
+                 "/diagnostics 'cpu_dma_latency'. -1 = leave the system's setting. See docs/ros.md, "
+                 "'Real-time behaviour'", range=(-1, 100000), read_only=True)
+
+
 def frame_param(description: str) -> Param:
     return Param("frame_id", "pcr_base", description)
 
@@ -172,6 +181,7 @@ def publish_diagnostics(node, pub, what: str, level: str, message: str, values: 
     """One DiagnosticStatus named '<node fqn>: <what>' with ``values`` and the process's GC figures."""
     values = dict(values)
     values.update(GC.stats())
+    values.update(CPU_LATENCY.stats())
     pub.publish(messages.diagnostic_array_msg(node.get_clock().now().to_msg(),
                                        f"{node.get_fully_qualified_name()}: {what}", "pcr_ros", level,
                                        message, values))
@@ -231,3 +241,67 @@ class GcControl:
 
 
 GC = GcControl()
+
+
+class CpuLatencyRequest:
+    """Process-wide PM QoS request on ``/dev/cpu_dma_latency`` (the kernel's cpuidle governor keeps
+    every CPU out of idle states whose exit latency exceeds the value while the file stays open; the
+    request ends with the process). On virtual machines a halted CPU also loses its caches to the
+    host: measured here, code that runs 0.15 ms back to back takes 0.44 ms after a 0.7 ms sleep, and
+    0.22 ms with a 0 us request (docs/ros.md, "Real-time behaviour"). Several nodes in one process
+    share the file; the lowest value asked for is held."""
+
+    PATH = "/dev/cpu_dma_latency"
+
+    def __init__(self):
+        self._fd = None
+        self.value_us = None  # held request, us
+        self.error = None
+
+    def request(self, value_us: int, logger=None) -> bool:
+        """Hold ``value_us`` (>= 0; negative: nothing asked). False (reason in ``error``) if refused."""
+        import os
+        import struct
+
+        value_us = int(value_us)
+        if value_us < 0 or (self.value_us is not None and self.value_us <= value_us):
+            return value_us < 0 or self._fd is not None
+        try:
+            if self._fd is None:
+                self._fd = os.open(self.PATH, os.O_WRONLY)
+            os.write(self._fd, struct.pack("i", value_us))  # a new value replaces the file's request
+            self.value_us, self.error = value_us, None
+            return True
+        except OSError as exc:
+            self.error = f"{self.PATH}: {exc.strerror or exc}"
+            if logger is not None:
+                logger.warning(f"cpu_dma_latency_us {value_us} not applied ({self.error}): the CPUs may halt "
+                               "between messages (write access to the device is needed)")
+            return False
+
+    def release(self) -> None:
+        """End the request (also done by the kernel when the process ends)."""
+        import os
+
+        if self._fd is not None:
+            os.close(self._fd)
+        self._fd, self.value_us = None, None
+
+    @classmethod
+    def current_us(cls) -> int | None:
+        """The system's effective latency limit, us (None if the device cannot be read)."""
+        import struct
+
+        try:
+            with open(cls.PATH, "rb") as f:
+                return struct.unpack("i", f.read(4))[0]
+        except OSError:
+            return None
+
+    def stats(self) -> dict:
+        if self.value_us is not None:
+            return {"cpu_dma_latency": f"{self.value_us} us held"}
+        return {"cpu_dma_latency": f"refused: {self.error}" if self.error else "system setting"}
+
+
+CPU_LATENCY = CpuLatencyRequest()

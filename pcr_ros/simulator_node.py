@@ -44,6 +44,7 @@ PARAMS = (
     Param("marker_points", 20, "points per leg backbone marker", range=(2, 200)),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
+    node_common.cpu_latency_param(),
     *plant_params(),
 )
 TITLE = "simulator_node: std_msgs/Float64MultiArray tensions -> platform_position / platform_pose / robot_markers"
@@ -66,6 +67,7 @@ class SimulatorNode(Node):
             raise StartupError(str(exc)) from None
         self.robot = self.plant.robot
         self.params = Validator(self, PARAMS, v)
+        node_common.CPU_LATENCY.request(v["cpu_dma_latency_us"], self.get_logger())
         self.lo, self.hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
         self._file_noise = self.plant.measurement_noise_std
         self._last_m = None  # last plant measurement (re-published for a repeated command)

@@ -255,3 +255,30 @@ def test_tracking_log_statistics_and_outputs(tmp_path):
     assert np.loadtxt(csv, delimiter=",", skiprows=1).shape == (10, 11)
     png = log.write_plot(tmp_path / "t.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cpu_latency_request_holds_the_lowest_value_and_releases():
+    """node_common.CpuLatencyRequest (parameter cpu_dma_latency_us): with write access to
+    /dev/cpu_dma_latency the lowest value asked for is the system's limit while held, and the
+    previous limit is back after release; without access the request is refused with a reason and
+    nothing changes."""
+    import os
+
+    from pcr_ros.node_common import CpuLatencyRequest
+
+    req = CpuLatencyRequest()
+    assert req.request(-1) and req.stats() == {"cpu_dma_latency": "system setting"}
+    before = CpuLatencyRequest.current_us()
+    try:
+        if not os.access(CpuLatencyRequest.PATH, os.W_OK):
+            assert not req.request(5)
+            assert req.stats()["cpu_dma_latency"].startswith("refused: ")
+            assert CpuLatencyRequest.current_us() == before
+            return
+        assert req.request(7) and CpuLatencyRequest.current_us() == min(7, before)
+        assert req.request(9) and req.value_us == 7  # a higher value keeps the held one
+        assert req.request(3) and CpuLatencyRequest.current_us() == min(3, before)
+        assert req.stats() == {"cpu_dma_latency": "3 us held"}
+    finally:
+        req.release()
+    assert CpuLatencyRequest.current_us() == before

@@ -354,6 +354,43 @@ def test_inverse_node_physics_modes_reach_the_target(domain, probe, model, robot
         assert node.stop() == 0
 
 
+def test_inverse_node_physics_real_time_options(domain, probe, model, robot):
+    """The 1 kHz settings (docs/ros.md, "Real-time behaviour"): qos_depth 10 queues a burst of
+    targets instead of overwriting them, and cpu_dma_latency_us 0 is held while the node runs
+    (reported in /diagnostics; refused with a reason without write access) and released when it ends."""
+    from pcr_ros.node_common import CpuLatencyRequest
+
+    before = CpuLatencyRequest.current_us()
+    writable = os.access(CpuLatencyRequest.PATH, os.W_OK)
+    ns = "/inv_rt"
+    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics", "qos_depth": 10,
+                                              "cpu_dma_latency_us": 0, "max_slew_rate": 0.0,
+                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+        topics = Topics(probe, ns)
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        p0 = _targets(model, 1)[0]
+        _answer(topics, p0, 60)
+        assert probe.spin_until(lambda: "cpu_dma_latency" in topics.latest_diag("inverse_node"), 10), node.log
+        held = topics.latest_diag("inverse_node")["cpu_dma_latency"]
+        if writable:
+            assert held == "0 us held" and CpuLatencyRequest.current_us() == 0
+        else:
+            assert held.startswith("refused: ")
+        # a burst of 8 targets published back to back: all answered, none skipped (a depth-1 queue
+        # would keep only the newest of those that arrive while the node is busy)
+        n0 = len(topics.tensions)
+        burst = [p0 + np.array([1e-5 * k, 0.0, 0.0]) for k in range(1, 9)]
+        for p in burst:
+            topics.target(p)
+        assert probe.spin_until(lambda: len(topics.tensions) >= n0 + 8, 30), node.log
+        got = [np.asarray(m.data) for m in topics.tensions[n0:n0 + 8]]
+        for t, p in zip(got, burst):
+            assert np.linalg.norm(robot.solve(t).position - p) <= 1e-6
+        assert node.stop() == 0
+    if writable:
+        assert CpuLatencyRequest.current_us() == before
+
+
 def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, probe, model, robot):
     """Physics mode: targets outside the reachable workspace are unreachable (classified by the
     workspace hull before solving), nothing is published for them, and good targets still work."""
