@@ -322,10 +322,13 @@ class InverseNode(Node):
         self.last_target, self.t_target = target, now
         self.last_rotation = orientation
         self.answers += 1
-        self.goal_stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
-        self._answered[(self.goal_stamp.sec, self.goal_stamp.nanosec)] = target
-        if len(self._answered) > PAIRING_HISTORY:
-            self._answered.popitem(last=False)
+        if stamp is None and (feedback or self.pub_state.get_subscription_count()):
+            stamp = self.get_clock().now().to_msg()  # a plain Point's answer: its receive time
+        self.goal_stamp = stamp  # None: a plain Point nobody pairs (stamped in _send if that changes)
+        if stamp is not None:
+            self._answered[(stamp.sec, stamp.nanosec)] = target
+            if len(self._answered) > PAIRING_HISTORY:
+                self._answered.popitem(last=False)
         self.goal = self.guard.clip(tensions)
         self._count_clipped(not (self.goal == tensions).all(), now)
         self._step(now, v)
@@ -360,8 +363,10 @@ class InverseNode(Node):
         if self.pub_state.get_subscription_count():
             # the target's stamp only on its answer (also when held); a step of the slew ramp or of the
             # release is no target's answer: it carries its own time, so it never pairs with a setpoint
-            answer = self.goal_stamp is not None and (command == self.goal).all() and not (
+            answer = self.last_target is not None and (command == self.goal).all() and not (
                 self.timed_out and v["timeout_action"] == "release")
+            if answer and self.goal_stamp is None:  # a plain Point answered before anyone listened
+                self.goal_stamp = self.get_clock().now().to_msg()
             stamp = self.goal_stamp if answer else self.get_clock().now().to_msg()
             self.pub_state.publish(self._wire_state.encode(values, stamp, v["frame_id"]))
             self.ages.add(self.get_clock().now().nanoseconds * 1e-9 - node_common.stamp_s(stamp))
