@@ -16,6 +16,8 @@ inverse_node:
     integral_gain: 20.0       # 1/s
     integral_limit: 0.01      # m per axis (anti-windup)
     frame_id: pcr_base
+    qos_depth: 1              # 1 = latest wins; 10 for a 1 kHz physics stream (queues bursts)
+    cpu_dma_latency_us: -1    # -1 = system setting; 0 keeps the CPUs from halting (1 kHz; needs write access to /dev/cpu_dma_latency)
 
 simulator_node:
   ros__parameters:

@@ -4,6 +4,7 @@
     ros2 launch pcr_ros pcr.launch.py cycles:=1 exit_when_done:=true bag_path:=run1
     ros2 launch pcr_ros pcr.launch.py namespace:=pcr mode:=ann feedback:=true shape:=figure8
     ros2 launch pcr_ros pcr.launch.py shape:=waypoints waypoints_file:=/path/to/points.csv
+    ros2 launch pcr_ros pcr.launch.py mode:=physics qos_depth:=10 cpu_dma_latency_us:=0 rate_hz:=1000.0
     ros2 launch pcr_ros pcr.launch.py --show-args
 
 Without ros2 launch (pip installs), ``ros2 run pcr_ros bringup`` runs the same three nodes in one
@@ -37,6 +38,10 @@ ARGUMENTS = {
     "bag_path": ("", "record the run to this new rosbag2 (MCAP) directory ('' = no recording)", str, None),
     "exit_when_done": ("false", "end the trajectory node after the last cycle and shut the launch down",
                        bool, ["true", "false"]),
+    "qos_depth": ("1", "inverse_node's input queue (1 = latest wins; 10 for a 1 kHz physics stream)", int, None),
+    "cpu_dma_latency_us": ("-1", "inverse and simulator nodes: keep the CPUs out of idle states slower than this "
+                           "to leave, us (0 = poll; needs write access to /dev/cpu_dma_latency; -1 = system)",
+                           int, None),
 }
 
 
@@ -54,12 +59,13 @@ def generate_launch_description():
         package="pcr_ros", executable="inverse_node", name="inverse_node", namespace=namespace,
         output="screen",
         parameters=[{"mode": _value("mode"), "model_path": _value("model_path"),
-                     "feedback_enabled": _value("feedback")}],
+                     "feedback_enabled": _value("feedback"), "qos_depth": _value("qos_depth"),
+                     "cpu_dma_latency_us": _value("cpu_dma_latency_us")}],
     )
     simulator = Node(
         package="pcr_ros", executable="simulator_node", name="simulator_node", namespace=namespace,
         output="screen",
-        parameters=[{"noise_std": _value("noise_std")}],
+        parameters=[{"noise_std": _value("noise_std"), "cpu_dma_latency_us": _value("cpu_dma_latency_us")}],
     )
     trajectory = Node(
         package="pcr_ros", executable="trajectory_node", name="trajectory_node", namespace=namespace,
