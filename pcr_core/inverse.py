@@ -325,7 +325,7 @@ def _run_track(robot, p_star, R_star, cost: EffortCost, lo, hi, tol: float, gues
                T: np.ndarray, max_iter: int):
     """One call of the compiled tracking kernel from ``guess`` (its equilibrium, Hessian model, active
     set and, when carried, dx/dT) with the start tensions T (9,) (within [lo, hi]). Returns None
-    (FALLBACK) or (state, tensions, Equilibrium at the answer, dx/dT, kernel ``out``)."""
+    (FALLBACK) or (state, tensions, Equilibrium at the answer, dx/dT, multipliers, kernel ``out``)."""
     eq = guess.equilibrium
     if eq.jacobian is None or guess.hessian is None:
         return None

@@ -105,8 +105,10 @@ class InverseSolver:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the warm start (next physics solve starts from the ANN or cold)."""
+        """Forget the warm start (next physics solve starts from the ANN or cold) and the last
+        workspace check."""
         self._last = None
+        self._checked = None
 
     def solve(self, target, orientation=None, fallback=None) -> InverseAnswer:
         """Tensions for ``target`` (3,) m, base frame (``orientation``: None, (3, 3) or quaternion
