@@ -198,8 +198,6 @@ class _Run:
     converged: bool = False
     feasible: bool = True
     timed_out: bool = False
-    eq: object = None            # the Equilibrium at T, when the step built it (else from ``sol``)
-    sensitivity: np.ndarray = None  # (nx, 9) dx/dT at T, when known
 
 
 def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
@@ -248,15 +246,15 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
     else:
         T = lo.copy()
     T = np.minimum(np.maximum(T, lo), hi)
-    if tracking and B is not None and guess.converged and not guess.timed_out:
-        sol = None                                       # _track starts from the previous solution
+    if fast:
+        sol = None                                       # _track_qp starts from the previous solution
     else:
         sol = robot.solve_state(T, x_state)
         if not sol.converged[0]:                         # bad warm start: fall back to a cold solve
             sol = robot.solve_state(T, None)
     nu0 = np.zeros(3 if R_star is None else 6)
     run = None
-    if B is not None and guess.converged and not guess.timed_out:
+    if fast:
         run = _track_qp(robot, prob, guess, T)           # (the compiled iteration fell back above)
     if run is not None:
         pass
@@ -278,7 +276,7 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
                    _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4))
         elif not run.converged:
             run = _sqp(robot, prob, run, max_iter)
-    eq = run.eq if run.eq is not None else robot.equilibrium(run.sol)
+    eq = robot.equilibrium(run.sol)
     d = eq.position - p_star
     err = math.sqrt(float(d @ d))
     rot_err = 0.0 if R_star is None else float(np.linalg.norm(so3_log(R_star @ eq.rotation.T)))
@@ -289,8 +287,7 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
                          bool(reachable), bool(run.converged and eq.converged), run.iterations,
                          cost(T, run.twist), T <= lo_eps, T >= hi_eps, eq, time.perf_counter() - t0,
                          hessian=run.B, timed_out=run.timed_out,
-                         sensitivity=run.sensitivity if run.sensitivity is not None else
-                         None if run.sol.state_tension_sensitivity is None
+                         sensitivity=None if run.sol.state_tension_sensitivity is None
                          else run.sol.state_tension_sensitivity[0])
 
 
@@ -311,26 +308,23 @@ def _constraints(robot, prob: _Problem, sol, i=0):
     return S / L, e / L, float(phi[2]), dx_dT[lay.r][2].copy()
 
 
-def _track(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):
-    """Tracking step: the compiled KKT-Newton iteration with the previous active set
-    (pcr_core.tracking), else the same iteration with quadprog's bounded QP (:func:`_track_qp`)."""
-    return _track_compiled(robot, prob, guess, T, max_iter) or _track_qp(robot, prob, guess, T, max_iter)
-
-
 #: placeholder target rotation of position-only queries (never read by the kernel)
 _NO_ROTATION = np.eye(3)
 
 
-def _run_track(robot, p_star, R_star, cost: EffortCost, lo, hi, tol: float, guess: InverseResult,
-               T: np.ndarray, max_iter: int):
-    """One call of the compiled tracking kernel from ``guess`` (its equilibrium, Hessian model, active
-    set and, when carried, dx/dT) with the start tensions T (9,) (within [lo, hi]). Returns None
-    (FALLBACK) or (state, tensions, Equilibrium at the answer, dx/dT, multipliers, kernel ``out``)."""
+def _track_answer(robot, p_star, R_star, cost: EffortCost, bounds, tol: float, reach_tol: float,
+                  guess: InverseResult, t0: float, max_iter: int = 6):
+    """solve_inverse's tracking path without its general set-up: one call of the compiled KKT-Newton
+    iteration (pcr_core.tracking) from the previous answer ``guess`` (its equilibrium, Hessian model,
+    active set and, when carried, dx/dT), the InverseResult built from the kernel's outputs (cost and
+    errors included). None when the kernel falls back (solve_inverse then runs the quadprog iteration
+    and the SQP)."""
     eq = guess.equilibrium
     if eq.jacobian is None or guess.hessian is None:
         return None
+    lo, hi, lo_eps, hi_eps = bounds
     nx = robot.nx
-    x, Tn = eq.state.copy(), np.array(T, dtype=float)
+    x, T = eq.state.copy(), np.minimum(np.maximum(guess.tensions, lo), hi)
     X0 = guess.sensitivity
     has_X0 = X0 is not None and X0.shape == (nx, 9)
     if has_X0:   # the start's Jacobians are not read (dx/dT is known): fresh arrays for the answer's
@@ -341,7 +335,7 @@ def _run_track(robot, p_star, R_star, cost: EffortCost, lo, hi, tol: float, gues
     has_R = R_star is not None
     nu, out, X = np.empty(6 if has_R else 3), np.empty(6), np.empty((nx, 9))
     R = np.empty((3, 3))
-    status = track(robot.kernel_model, robot.row_scale, robot.tol, x, Tn, r, J, D,
+    status = track(robot.kernel_model, robot.row_scale, robot.tol, x, T, r, J, D,
                    np.ascontiguousarray(guess.hessian), cost.weights, float(cost.pretension),
                    float(cost.twist_weight), p_star, R_star if has_R else _NO_ROTATION, has_R,
                    robot.leg_length, lo, hi, guess.active_lower, guess.active_upper,
@@ -351,34 +345,12 @@ def _run_track(robot, p_star, R_star, cost: EffortCost, lo, hi, tol: float, gues
         return None
     if has_X0 and out[0] == 0:  # converged at the start (an unchanged target): J, D were not written
         J, D = eq.jacobian, eq.tension_jacobian
-    return x, Tn, robot.equilibrium_at(x, Tn, R, J, D, float(out[1])), X, nu, out
-
-
-def _track_compiled(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int):
-    done = _run_track(robot, prob.p_star, prob.R_star, prob.cost, prob.lo, prob.hi, prob.tol, guess, T, max_iter)
-    if done is None:
-        return None
-    _, Tn, eq, X, nu, out = done
-    return _Run(Tn, None, guess.hessian, nu, iterations=int(out[0]), twist=float(out[2]), converged=True,
-                eq=eq, sensitivity=X)
-
-
-def _track_answer(robot, p_star, R_star, cost: EffortCost, bounds, tol: float, reach_tol: float,
-                  guess: InverseResult, t0: float):
-    """solve_inverse's tracking path without its general set-up: the compiled iteration from the
-    previous answer, its InverseResult built from the kernel's outputs (cost and errors included).
-    None when the kernel falls back (solve_inverse then runs the quadprog iteration and the SQP)."""
-    lo, hi, lo_eps, hi_eps = bounds
-    done = _run_track(robot, p_star, R_star, cost, lo, hi, tol, guess,
-                      np.minimum(np.maximum(guess.tensions, lo), hi), 6)
-    if done is None:
-        return None
-    _, T, eq, X, _, out = done
+    answer = robot.equilibrium_at(x, T, R, J, D, float(out[1]))
     err, rot_err = float(out[4]), float(out[5])
     reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
-    return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
-                         bool(reachable), bool(eq.converged), int(out[0]), float(out[3]), T <= lo_eps,
-                         T >= hi_eps, eq, time.perf_counter() - t0, hessian=guess.hessian, sensitivity=X)
+    return InverseResult(p_star, T.copy(), answer.position.copy(), R.copy(), err, rot_err,
+                         bool(reachable), bool(answer.converged), int(out[0]), float(out[3]), T <= lo_eps,
+                         T >= hi_eps, answer, time.perf_counter() - t0, hessian=guess.hessian, sensitivity=X)
 
 
 def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):

@@ -133,7 +133,6 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
         r[a] = 0.0
     it = 0
     stale = False  # J, D, X and the factors are the previous iterate's (last step taken from it)
-    factored = False  # the factors in bws are J's
     while True:
         if it == 0 and has_X0:
             X[:, :] = X0
@@ -142,7 +141,6 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
             if not stale:
                 if not block_factor(J, n, 3, bws):
                     return FALLBACK
-                factored = True
                 block_solve_tensions(J, n, 3, nt, bws, D, X)
             for a in range(nx):
                 b[a] = -r[a]
@@ -206,8 +204,9 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
         retract_one(x, dx, 1.0, r0, xn, cws)
         x[:] = xn
         # a small correction from a nearly converged iterate is the last one (FINAL_TENSION_STEP): its
-        # result is evaluated without derivatives (the test and the answer keep this iterate's)
-        stale = it > 0 and factored and res_norm <= FINAL_STEP_NORM and size <= FINAL_TENSION_STEP * hi[0]
+        # result is evaluated without derivatives (the test and the answer keep this iterate's; from
+        # iteration 1 on, bws holds the factors of J, which only a derivative evaluation rewrites)
+        stale = it > 0 and res_norm <= FINAL_STEP_NORM and size <= FINAL_TENSION_STEP * hi[0]
         if stale:
             chain_eval(x, T, model, r, Jt, Dt, False, cws)
         else:

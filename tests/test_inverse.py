@@ -247,12 +247,12 @@ def test_tracking_kkt_newton_equals_cold_sqp(robot, samples):
     prev = robot.inverse(centre)
     lo, hi = robot.tension_bounds
     prob = inv._Problem(path[0], None, EffortCost(), np.maximum(lo, 0.5), hi, 1e-9)
-    assert inv._track(robot, prob, prev, prev.tensions.copy()) is not None   # the fast path runs
-    # the compiled iteration (previous active set, KKT solve) equals the quadprog iteration
-    fast = inv._track_compiled(robot, prob, prev, prev.tensions.copy(), 6)
+    # the compiled iteration (previous active set, KKT solve) runs and equals the quadprog iteration
+    fast = inv._track_answer(robot, prob.p_star, None, prob.cost, inv._bounds(robot, prob.cost), prob.tol,
+                             1e-6, prev, 0.0)
     slow = inv._track_qp(robot, prob, prev, prev.tensions.copy(), 6)
     assert fast is not None and slow is not None
-    assert np.abs(fast.T - slow.T).max() < 1e-9 and fast.iterations == slow.iterations
+    assert np.abs(fast.tensions - slow.T).max() < 1e-9 and fast.iterations == slow.iterations
     for p in path:
         prev = robot.inverse(p, guess=prev)
         cold = robot.inverse(p)
