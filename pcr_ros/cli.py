@@ -21,10 +21,13 @@ def cmd_bench_ros(args) -> int:
         raise PCRInputError(f"--rates must be comma-separated numbers (Hz), got {args.rates!r}") from None
     if not rates or any(not (0 < r <= 20000) for r in rates):
         raise PCRInputError(f"--rates must be in (0, 20000] Hz, got {args.rates!r}")
-    if not (-1 <= args.cpu_dma_latency <= 100000):
-        raise PCRInputError(f"--cpu-dma-latency must be in [-1, 100000] us, got {args.cpu_dma_latency}")
-    if not (1 <= args.qos_depth <= 10000):
-        raise PCRInputError(f"--qos-depth must be in [1, 10000], got {args.qos_depth}")
+    from pcr_ros import node_common
+
+    for flag, spec, value in (("--cpu-dma-latency", node_common.cpu_latency_param(), args.cpu_dma_latency),
+                              ("--qos-depth", node_common.qos_depth_param(), args.qos_depth)):
+        reason = spec.check(value)  # the node's own parameter range
+        if reason:
+            raise PCRInputError(f"{flag}: {reason}")
     if not (0.1 <= args.duration <= 600):
         raise PCRInputError(f"--duration must be in [0.1, 600] s, got {args.duration}")
     try:

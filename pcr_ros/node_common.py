@@ -16,6 +16,8 @@ messages. Each pause is timed through ``gc.callbacks`` and reported in /diagnost
 from __future__ import annotations
 
 import gc
+import os
+import struct
 import time
 
 import numpy as np
@@ -260,12 +262,9 @@ class CpuLatencyRequest:
 
     def request(self, value_us: int, logger=None) -> bool:
         """Hold ``value_us`` (>= 0; negative: nothing asked). False (reason in ``error``) if refused."""
-        import os
-        import struct
-
         value_us = int(value_us)
         if value_us < 0 or (self.value_us is not None and self.value_us <= value_us):
-            return value_us < 0 or self._fd is not None
+            return True  # nothing asked, or an equal or lower value is already held
         try:
             if self._fd is None:
                 self._fd = os.open(self.PATH, os.O_WRONLY)
@@ -281,8 +280,6 @@ class CpuLatencyRequest:
 
     def release(self) -> None:
         """End the request (also done by the kernel when the process ends)."""
-        import os
-
         if self._fd is not None:
             os.close(self._fd)
         self._fd, self.value_us = None, None
@@ -290,8 +287,6 @@ class CpuLatencyRequest:
     @classmethod
     def current_us(cls) -> int | None:
         """The system's effective latency limit, us (None if the device cannot be read)."""
-        import struct
-
         try:
             with open(cls.PATH, "rb") as f:
                 return struct.unpack("i", f.read(4))[0]
