@@ -6,7 +6,9 @@
 #   ./run.sh demo [args]    setup, then the main job: closed-loop demo (trajectory -> inverse ->
 #                           simulator) tracking a 10 mm circle on the shipped model; prints the
 #                           tracking RMS and writes out/demo/ (plots, CSV, rosbag2 recordings)
-#   ./run.sh test [args]    setup, then the test suite (pytest; extra args go to pytest)
+#   ./run.sh test [args]    setup, then the whole test suite (pytest; extra args go to pytest)
+#   ./run.sh test --fast    the fast tier: core and unit tests, no DDS, no subprocesses or installs
+#   ./run.sh lint [--fix]   ruff lint + format check (ruff.toml); --fix rewrites the files
 #   ./run.sh pcr ...        setup, then the `pcr` CLI (e.g. ./run.sh pcr bench ros)
 #
 # Environment: PCR_VENV (default: <repo>/.venv), PCR_PYTHON (interpreter used to create the venv,
@@ -103,8 +105,13 @@ case "$cmd" in
         ros_env
         warm
         cd "$ROOT"
+        tier=()
+        if [ "${1:-}" = "--fast" ]; then
+            shift
+            tier=(-m "not ros and not process")
+        fi
         set +e
-        "$PY" -m pytest -q -ra "$@"
+        "$PY" -m pytest -q -ra "${tier[@]}" "$@"
         rc=$?
         set -e
         if [ "$rc" -eq 5 ]; then
@@ -113,13 +120,22 @@ case "$cmd" in
         fi
         exit "$rc"
         ;;
+    lint)
+        setup
+        cd "$ROOT"
+        if [ "${1:-}" = "--fix" ]; then
+            "$VENV/bin/ruff" check --fix . && "$VENV/bin/ruff" format .
+        else
+            "$VENV/bin/ruff" check . && "$VENV/bin/ruff" format --check .
+        fi
+        ;;
     pcr)
         setup
         ros_env
         exec "$VENV/bin/pcr" "$@"
         ;;
     *)
-        sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'
+        sed -n '2,/^set -euo/p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'
         [ -z "$cmd" ] || { log "unknown command: $cmd"; exit 2; }
         exit 2
         ;;

@@ -10,6 +10,7 @@ Dependencies: the core (nodes, physics, ANN inference on numpy) is light; ``[tra
 (``pcr train``), ``[cluster]`` Dask (``pcr generate --scheduler``), ``[ros]`` ROS 2 Jazzy from PyPI
 wheels (an apt / source Jazzy install provides them instead). Keep package.xml in step.
 """
+
 import os
 import subprocess
 import sys
@@ -53,8 +54,11 @@ class install_data(_install_data):
     def finalize_options(self):
         super().finalize_options()
         drop = LAUNCHER_DIR if _colcon_layout(self) else BIN_LAUNCHER[0]
-        self.data_files = [entry for entry in self.data_files
-                           if not (isinstance(entry, tuple) and os.path.normpath(entry[0]) == drop)]
+        self.data_files = [
+            entry
+            for entry in self.data_files
+            if not (isinstance(entry, tuple) and os.path.normpath(entry[0]) == drop)
+        ]
 
 
 class install(_install):
@@ -68,8 +72,9 @@ class install(_install):
             return
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (self.install_lib, env.get("PYTHONPATH")) if p)
-        print("pcr_ros: compiling the numba kernels (pcr warmup; a few minutes, once per install)",
-              flush=True)
+        print(
+            "pcr_ros: compiling the numba kernels (pcr warmup; a few minutes, once per install)", flush=True
+        )
         code = "from pcr_core.warmup import compile_kernels; print(compile_kernels(print))"
         res = subprocess.run([sys.executable, "-c", code], env=env, cwd=self.install_lib)
         if res.returncode:
@@ -155,7 +160,7 @@ setup(
         "cluster": ["dask[distributed]"],
         # ROS 2 Jazzy from PyPI wheels; users of an apt/colcon Jazzy install already have these.
         "ros": ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp"],
-        "test": ["pytest"],
+        "test": ["pytest", "ruff==0.17.7"],
     },
     zip_safe=False,
     cmdclass=CMDCLASS,

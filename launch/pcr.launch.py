@@ -12,6 +12,7 @@ process. Topics are relative, so ``namespace`` moves all of them (e.g. /pcr/targ
 With ``exit_when_done:=true`` the trajectory node ends after ``cycles`` cycles and the whole launch
 shuts down with it (exit code 0); by default (false) the nodes run until Ctrl-C.
 """
+
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, RegisterEventHandler, Shutdown
 from launch.conditions import IfCondition
@@ -36,12 +37,25 @@ ARGUMENTS = {
     "output_csv": ("", "tracking samples written to this CSV at the end ('' = none)", str, None),
     "output_plot": ("", "tracking figure written to this PNG at the end ('' = none)", str, None),
     "bag_path": ("", "record the run to this new rosbag2 (MCAP) directory ('' = no recording)", str, None),
-    "exit_when_done": ("false", "end the trajectory node after the last cycle and shut the launch down",
-                       bool, ["true", "false"]),
-    "qos_depth": ("1", "inverse_node's input queue (1 = latest wins; 10 for a 1 kHz physics stream)", int, None),
-    "cpu_dma_latency_us": ("-1", "inverse and simulator nodes: keep the CPUs out of idle states slower than this "
-                           "to leave, us (0 = poll; needs write access to /dev/cpu_dma_latency; -1 = system)",
-                           int, None),
+    "exit_when_done": (
+        "false",
+        "end the trajectory node after the last cycle and shut the launch down",
+        bool,
+        ["true", "false"],
+    ),
+    "qos_depth": (
+        "1",
+        "inverse_node's input queue (1 = latest wins; 10 for a 1 kHz physics stream)",
+        int,
+        None,
+    ),
+    "cpu_dma_latency_us": (
+        "-1",
+        "inverse and simulator nodes: keep the CPUs out of idle states slower than this "
+        "to leave, us (0 = poll; needs write access to /dev/cpu_dma_latency; -1 = system)",
+        int,
+        None,
+    ),
 }
 
 
@@ -51,28 +65,60 @@ def _value(name):
 
 
 def generate_launch_description():
-    args = [DeclareLaunchArgument(name, default_value=default, description=description,
-                                  **({"choices": choices} if choices else {}))
-            for name, (default, description, _type, choices) in ARGUMENTS.items()]
+    args = [
+        DeclareLaunchArgument(
+            name, default_value=default, description=description, **({"choices": choices} if choices else {})
+        )
+        for name, (default, description, _type, choices) in ARGUMENTS.items()
+    ]
     namespace = LaunchConfiguration("namespace")
     inverse = Node(
-        package="pcr_ros", executable="inverse_node", name="inverse_node", namespace=namespace,
+        package="pcr_ros",
+        executable="inverse_node",
+        name="inverse_node",
+        namespace=namespace,
         output="screen",
-        parameters=[{"mode": _value("mode"), "model_path": _value("model_path"),
-                     "feedback_enabled": _value("feedback"), "qos_depth": _value("qos_depth"),
-                     "cpu_dma_latency_us": _value("cpu_dma_latency_us")}],
+        parameters=[
+            {
+                "mode": _value("mode"),
+                "model_path": _value("model_path"),
+                "feedback_enabled": _value("feedback"),
+                "qos_depth": _value("qos_depth"),
+                "cpu_dma_latency_us": _value("cpu_dma_latency_us"),
+            }
+        ],
     )
     simulator = Node(
-        package="pcr_ros", executable="simulator_node", name="simulator_node", namespace=namespace,
+        package="pcr_ros",
+        executable="simulator_node",
+        name="simulator_node",
+        namespace=namespace,
         output="screen",
         parameters=[{"noise_std": _value("noise_std"), "cpu_dma_latency_us": _value("cpu_dma_latency_us")}],
     )
     trajectory = Node(
-        package="pcr_ros", executable="trajectory_node", name="trajectory_node", namespace=namespace,
+        package="pcr_ros",
+        executable="trajectory_node",
+        name="trajectory_node",
+        namespace=namespace,
         output="screen",
-        parameters=[{name: _value(name) for name in (
-            "shape", "size", "period", "cycles", "rate_hz", "waypoints_file", "output_csv", "output_plot",
-            "bag_path", "exit_when_done")}],
+        parameters=[
+            {
+                name: _value(name)
+                for name in (
+                    "shape",
+                    "size",
+                    "period",
+                    "cycles",
+                    "rate_hz",
+                    "waypoints_file",
+                    "output_csv",
+                    "output_plot",
+                    "bag_path",
+                    "exit_when_done",
+                )
+            }
+        ],
     )
     done = RegisterEventHandler(
         OnProcessExit(target_action=trajectory, on_exit=[Shutdown(reason="trajectory finished")]),

@@ -15,6 +15,7 @@ rows become a 6 x 6 system (H + sum_i G_i M_i^-1 P_i) dy = b_y - sum_i G_i M_i^-
 block is read from the dense Jacobian, so only the zero pattern above is assumed. ``block_factor``
 returns False (and the caller falls back to a dense solve) on a zero or non-finite pivot.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,10 +27,20 @@ def block_workspace(n, n_legs):
     """Factorisation storage for legs of n strain coordinates: per leg the LU of A_i (n, n) and its
     pivots, V_i = A_i^-1 B_i (n, 3), the LU of M_i (3, 3) and its pivots, N_i = M_i^-1 P_i (3, 6);
     the reduced 6 x 6 LU and pivots; scratch vectors."""
-    return (np.empty((n_legs, n, n)), np.empty((n_legs, n), np.int64), np.empty((n_legs, n, 3)),
-            np.empty((n_legs, 3, 3)), np.empty((n_legs, 3), np.int64), np.empty((n_legs, 3, 6)),
-            np.empty((6, 6)), np.empty(6, np.int64), np.empty(n), np.empty(3), np.empty(6),
-            np.empty((n_legs, 3)))
+    return (
+        np.empty((n_legs, n, n)),
+        np.empty((n_legs, n), np.int64),
+        np.empty((n_legs, n, 3)),
+        np.empty((n_legs, 3, 3)),
+        np.empty((n_legs, 3), np.int64),
+        np.empty((n_legs, 3, 6)),
+        np.empty((6, 6)),
+        np.empty(6, np.int64),
+        np.empty(n),
+        np.empty(3),
+        np.empty(6),
+        np.empty((n_legs, 3)),
+    )
 
 
 @njit(cache=True)
@@ -95,14 +106,14 @@ def block_factor(J, n, n_legs, ws):
                 A[i, j] = J[q0 + i, q0 + j]
         if not lu_factor(A, pA[leg]):
             return False
-        for c in range(3):                              # V = A^-1 B
+        for c in range(3):  # V = A^-1 B
             for i in range(n):
                 bq[i] = J[q0 + i, c0 + c]
             lu_solve(A, pA[leg], bq)
             for i in range(n):
                 V[leg, i, c] = bq[i]
         M = LM[leg]
-        for a in range(3):                              # M = C V
+        for a in range(3):  # M = C V
             for c in range(3):
                 acc = 0.0
                 for i in range(n):
@@ -110,13 +121,13 @@ def block_factor(J, n, n_legs, ws):
                 M[a, c] = acc
         if not lu_factor(M, pM[leg]):
             return False
-        for c in range(6):                              # N = M^-1 P
+        for c in range(6):  # N = M^-1 P
             for a in range(3):
                 b3[a] = J[c0 + a, p0 + c]
             lu_solve(M, pM[leg], b3)
             for a in range(3):
                 N[leg, a, c] = b3[a]
-        for i in range(6):                              # H += G N
+        for i in range(6):  # H += G N
             for c in range(6):
                 acc = 0.0
                 for a in range(3):
@@ -135,12 +146,12 @@ def block_solve(J, n, n_legs, ws, b, x):
         b6[i] = b[p0 + i]
     for leg in range(n_legs):
         q0, c0 = leg * n, l0 + 3 * leg
-        for i in range(n):                              # u = A^-1 b_q  (kept in x's leg rows)
+        for i in range(n):  # u = A^-1 b_q  (kept in x's leg rows)
             bq[i] = b[q0 + i]
         lu_solve(LA[leg], pA[leg], bq)
         for i in range(n):
             x[q0 + i] = bq[i]
-        for a in range(3):                              # s = M^-1 (C u - b_c)
+        for a in range(3):  # s = M^-1 (C u - b_c)
             acc = -b[c0 + a]
             for i in range(n):
                 acc += J[c0 + a, q0 + i] * bq[i]
@@ -148,7 +159,7 @@ def block_solve(J, n, n_legs, ws, b, x):
         lu_solve(LM[leg], pM[leg], b3)
         for a in range(3):
             s[leg, a] = b3[a]
-        for i in range(6):                              # b_y -= G s
+        for i in range(6):  # b_y -= G s
             acc = 0.0
             for a in range(3):
                 acc += J[p0 + i, c0 + a] * b3[a]
@@ -158,12 +169,12 @@ def block_solve(J, n, n_legs, ws, b, x):
         x[p0 + i] = b6[i]
     for leg in range(n_legs):
         q0, c0 = leg * n, l0 + 3 * leg
-        for a in range(3):                              # dlambda = s + N dy
+        for a in range(3):  # dlambda = s + N dy
             acc = s[leg, a]
             for c in range(6):
                 acc += N[leg, a, c] * b6[c]
             x[c0 + a] = acc
-        for i in range(n):                              # dq = u - V dlambda
+        for i in range(n):  # dq = u - V dlambda
             acc = x[q0 + i]
             for c in range(3):
                 acc -= V[leg, i, c] * x[c0 + c]
@@ -182,16 +193,16 @@ def block_solve_tensions(J, n, n_legs, nt, ws, D, X):
     for j in range(n_legs * nt):
         leg = j // nt
         q0, c0 = leg * n, l0 + 3 * leg
-        for i in range(n):                              # u = A^-1 b_q, b = -D
+        for i in range(n):  # u = A^-1 b_q, b = -D
             bq[i] = -D[q0 + i, j]
         lu_solve(LA[leg], pA[leg], bq)
-        for a in range(3):                              # s = M^-1 C u  (b_c = 0)
+        for a in range(3):  # s = M^-1 C u  (b_c = 0)
             acc = 0.0
             for i in range(n):
                 acc += J[c0 + a, q0 + i] * bq[i]
             b3[a] = acc
         lu_solve(LM[leg], pM[leg], b3)
-        for i in range(6):                              # dy = LH^-1 (0 - G s)
+        for i in range(6):  # dy = LH^-1 (0 - G s)
             acc = 0.0
             for a in range(3):
                 acc += J[p0 + i, c0 + a] * b3[a]
@@ -201,12 +212,12 @@ def block_solve_tensions(J, n, n_legs, nt, ws, D, X):
             X[p0 + i, j] = b6[i]
         for k in range(n_legs):
             qk, ck = k * n, l0 + 3 * k
-            for a in range(3):                          # dlambda = s (own leg only) + N dy
+            for a in range(3):  # dlambda = s (own leg only) + N dy
                 acc = b3[a] if k == leg else 0.0
                 for c in range(6):
                     acc += N[k, a, c] * b6[c]
                 X[ck + a, j] = acc
-            for i in range(n):                          # dq = u (own leg only) - V dlambda
+            for i in range(n):  # dq = u (own leg only) - V dlambda
                 acc = bq[i] if k == leg else 0.0
                 for c in range(3):
                     acc -= V[k, i, c] * X[ck + c, j]

@@ -8,6 +8,7 @@ phi1 / phi2, at the quadrature points phi, L W_k Phi_k^T phiW, the stiffness K, 
 the lumped weights and their distal-section map. Workspaces are allocated once per solve
 (:func:`chain_workspace`, :func:`newton_workspace`); an evaluation allocates nothing.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,6 +19,7 @@ from pcr_core.lie import so3_exp_into, so3_log_into
 from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS
 from pcr_core.rod import rod_equations_into, rod_outputs, rod_workspace
 
+
 @njit(cache=True)
 def retract_one(x, dx, alpha, r0, out, ws):
     """out = x + alpha dx, except the rotation vector: R <- exp(skew(alpha dtheta)) R.
@@ -25,14 +27,14 @@ def retract_one(x, dx, alpha, r0, out, ws):
     R, Rd, Rn, v = ws[2], ws[8], ws[9], ws[3]
     for j in range(x.size):
         out[j] = x[j] + alpha * dx[j]
-    so3_exp_into(x[r0:r0 + 3], R)
+    so3_exp_into(x[r0 : r0 + 3], R)
     for a in range(3):
         v[a] = alpha * dx[r0 + a]
     so3_exp_into(v, Rd)
     for i in range(3):
         for j in range(3):
             Rn[i, j] = Rd[i, 0] * R[0, j] + Rd[i, 1] * R[1, j] + Rd[i, 2] * R[2, j]
-    so3_log_into(Rn, out[r0:r0 + 3])
+    so3_log_into(Rn, out[r0 : r0 + 3])
 
 
 @njit(cache=True)
@@ -46,8 +48,18 @@ def _retract_kernel(x, dx, alpha, r0, n, nt, P, out):
 def chain_workspace(n, nt, P):
     """Scratch of one configuration's evaluations (allocated once per solve): the rod workspace and
     outputs, the platform rotation, 3-vectors, the leg's strains and tensions, 3x3 scratch."""
-    return (rod_workspace(n, P, nt), rod_outputs(n, nt), np.empty((3, 3)), np.empty(3), np.empty(3),
-            np.empty(n), np.empty(nt), np.zeros(3), np.empty((3, 3)), np.empty((3, 3)))
+    return (
+        rod_workspace(n, P, nt),
+        rod_outputs(n, nt),
+        np.empty((3, 3)),
+        np.empty(3),
+        np.empty(3),
+        np.empty(n),
+        np.empty(nt),
+        np.zeros(3),
+        np.empty((3, 3)),
+        np.empty((3, 3)),
+    )
 
 
 @njit(cache=True)
@@ -67,7 +79,7 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
         for b in range(di.shape[1]):
             di[a, b] = 0.0
     p0, r0, l0 = 3 * n, 3 * n + 3, 3 * n + 6
-    so3_exp_into(xs[r0:r0 + 3], R)
+    so3_exp_into(xs[r0 : r0 + 3], R)
     for a in range(3):
         ri[p0 + a] = f_ext[a]
         ri[r0 + a] = m_ext[a]
@@ -80,8 +92,25 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
             lam[a] = xs[c + a]
         for a in range(nt):
             Tl[a] = Ti[nt * leg + a]
-        rod_equations_into(qv, base_frames[leg], h, phi1, phi2, phi, phiW, K, offsets, Tl, lam, zero3,
-                           weights, distal, derivatives, rws, rout)
+        rod_equations_into(
+            qv,
+            base_frames[leg],
+            h,
+            phi1,
+            phi2,
+            phi,
+            phiW,
+            K,
+            offsets,
+            Tl,
+            lam,
+            zero3,
+            weights,
+            distal,
+            derivatives,
+            rws,
+            rout,
+        )
         at = attachments[leg]
         for a in range(3):
             aw[a] = R[a, 0] * at[0] + R[a, 1] * at[1] + R[a, 2] * at[2]
@@ -112,8 +141,14 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
             for b in range(n):
                 ji[c + a, q0 + b] = C_tip[a, b]
         # d(moment)/dlambda = -skew(R a), d(joint)/dtheta = skew(R a)
-        for (i, j, v) in ((0, 1, -aw[2]), (0, 2, aw[1]), (1, 0, aw[2]), (1, 2, -aw[0]),
-                          (2, 0, -aw[1]), (2, 1, aw[0])):
+        for i, j, v in (
+            (0, 1, -aw[2]),
+            (0, 2, aw[1]),
+            (1, 0, aw[2]),
+            (1, 2, -aw[0]),
+            (2, 0, -aw[1]),
+            (2, 1, aw[0]),
+        ):
             ji[r0 + i, c + j] = -v
             ji[c + i, r0 + j] = v
         # d(moment)/dtheta = -skew(lambda) skew(R a) = -(R a lambda^T - (lambda . R a) I)
@@ -155,8 +190,16 @@ def max_abs_scaled(r, scale):
 def newton_workspace(nx, n, nt, P):
     """Scratch of one Newton run: trial state/residual/derivatives, right-hand side, step, the
     chain workspace, the block factorisation."""
-    return (np.empty(nx), np.empty(nx), np.empty((nx, nx)), np.empty((nx, 9)), np.empty(nx),
-            np.empty(nx), chain_workspace(n, nt, P), block_workspace(n, 3))
+    return (
+        np.empty(nx),
+        np.empty(nx),
+        np.empty((nx, nx)),
+        np.empty((nx, 9)),
+        np.empty(nx),
+        np.empty(nx),
+        chain_workspace(n, nt, P),
+        block_workspace(n, 3),
+    )
 
 
 @njit(cache=True)
@@ -190,7 +233,8 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
     x holds the start state on entry and the solution on exit; r the residual there, jac and dT its
     derivatives at the solution, or, without ``exact``, at the last linearisation: the start of the
     final step (taken from max |scaled r| <= FINAL_STEP_NORM, within that converged step of the
-    solution; what the next warm start's predictor needs, one evaluation's derivatives cheaper). With ``predict``, x is the equilibrium at tensions Tp with Jacobians Jp, Dp
+    solution; what the next warm start's predictor needs, one evaluation's derivatives cheaper). With
+    ``predict``, x is the equilibrium at tensions Tp with Jacobians Jp, Dp
     and the start is the first-order predictor x + dx/dT (Ti - Tp), dx/dT = -Jp^-1 Dp. The linear
     steps are block-condensed (pcr_core.block_solve). Returns (converged, iterations, max |scaled r|).
     """
@@ -225,8 +269,9 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
             merit = 0.0
             for a in range(x.size):
                 merit += 0.5 * (rt[a] * scale[a]) ** 2
-            if np.isfinite(merit) and (merit <= (1.0 - 2.0 * ARMIJO * alpha) * merit0
-                                       or np.sqrt(2.0 * merit) <= tol):
+            if np.isfinite(merit) and (
+                merit <= (1.0 - 2.0 * ARMIJO * alpha) * merit0 or np.sqrt(2.0 * merit) <= tol
+            ):
                 accepted = True
                 break
             alpha *= 0.5
@@ -234,9 +279,9 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
             break
         it += 1
         if final and max_abs_scaled(rt, scale) <= tol:
-            x[:], r[:] = xt, rt               # converged; jac, dT stay those of the step's start
+            x[:], r[:] = xt, rt  # converged; jac, dT stay those of the step's start
             return True, it, max_abs_scaled(r, scale)
-        if final:                             # not the last step after all: derivatives needed
+        if final:  # not the last step after all: derivatives needed
             chain_eval(xt, Ti, model, rt, jt, dTt, True, cws)
         x[:], r[:], jac[:, :], dT[:, :] = xt, rt, jt, dTt
         norm = max_abs_scaled(r, scale)
@@ -244,17 +289,60 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
 
 
 @njit(cache=True)
-def _solve_serial(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
-                  Tp, Jp, Dp, exact):
+def _solve_serial(
+    X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, exact
+):
     n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     ws = newton_workspace(X.shape[1], n, nt, P)
-    _solve_range(0, X.shape[0], X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms,
-                 predict, Tp, Jp, Dp, ws, exact)
+    _solve_range(
+        0,
+        X.shape[0],
+        X,
+        T,
+        model,
+        scale,
+        r0,
+        tol,
+        max_iter,
+        R,
+        JAC,
+        DT,
+        conv,
+        iters,
+        norms,
+        predict,
+        Tp,
+        Jp,
+        Dp,
+        ws,
+        exact,
+    )
 
 
 @njit(cache=True)
-def _solve_range(i0, i1, X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
-                 Tp, Jp, Dp, ws, exact):
+def _solve_range(
+    i0,
+    i1,
+    X,
+    T,
+    model,
+    scale,
+    r0,
+    tol,
+    max_iter,
+    R,
+    JAC,
+    DT,
+    conv,
+    iters,
+    norms,
+    predict,
+    Tp,
+    Jp,
+    Dp,
+    ws,
+    exact,
+):
     """Newton on configurations i0 .. i1 - 1. If JAC / DT hold fewer rows than X (one), the
     Jacobians at the solutions are not kept: that row is the scratch of every configuration (a
     batch that only wants the equilibria writes no N x nx x nx array)."""
@@ -264,8 +352,24 @@ def _solve_range(i0, i1, X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv
     for i in range(i0, i1):
         jac, dT = (JAC[i], DT[i]) if keep else (jac_s, dT_s)
         k = min(i, last)
-        conv[i], iters[i], norms[i] = _newton_one(T[i], model, scale, r0, tol, max_iter, X[i], R[i],
-                                                  jac, dT, predict, Tp[k], Jp[k], Dp[k], ws, exact)
+        conv[i], iters[i], norms[i] = _newton_one(
+            T[i],
+            model,
+            scale,
+            r0,
+            tol,
+            max_iter,
+            X[i],
+            R[i],
+            jac,
+            dT,
+            predict,
+            Tp[k],
+            Jp[k],
+            Dp[k],
+            ws,
+            exact,
+        )
 
 
 @njit(cache=True)
@@ -277,10 +381,26 @@ def solve_one(x0, T, model, scale, r0, tol, max_iter, predict, Tp, Jp, Dp, exact
     nx = x0.size
     n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     x, r, jac, dT = x0.copy(), np.empty(nx), np.empty((nx, nx)), np.empty((nx, 9))
-    conv, it, norm = _newton_one(T, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp, Jp, Dp,
-                                 newton_workspace(nx, n, nt, P), exact)
+    conv, it, norm = _newton_one(
+        T,
+        model,
+        scale,
+        r0,
+        tol,
+        max_iter,
+        x,
+        r,
+        jac,
+        dT,
+        predict,
+        Tp,
+        Jp,
+        Dp,
+        newton_workspace(nx, n, nt, P),
+        exact,
+    )
     R = np.empty((3, 3))
-    so3_exp_into(x[r0:r0 + 3], R)
+    so3_exp_into(x[r0 : r0 + 3], R)
     return x, r, jac, dT, conv, it, norm, R
 
 
@@ -289,13 +409,34 @@ PARALLEL_CHUNK = 16
 
 
 @njit(cache=True, parallel=True)
-def _solve_parallel(X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict,
-                    Tp, Jp, Dp, exact):
+def _solve_parallel(
+    X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, exact
+):
     n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     N = X.shape[0]
     n_chunks = (N + PARALLEL_CHUNK - 1) // PARALLEL_CHUNK
     for c in prange(n_chunks):
         ws = newton_workspace(X.shape[1], n, nt, P)
-        _solve_range(c * PARALLEL_CHUNK, min(N, (c + 1) * PARALLEL_CHUNK), X, T, model, scale, r0, tol,
-                     max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, ws, exact)
-
+        _solve_range(
+            c * PARALLEL_CHUNK,
+            min(N, (c + 1) * PARALLEL_CHUNK),
+            X,
+            T,
+            model,
+            scale,
+            r0,
+            tol,
+            max_iter,
+            R,
+            JAC,
+            DT,
+            conv,
+            iters,
+            norms,
+            predict,
+            Tp,
+            Jp,
+            Dp,
+            ws,
+            exact,
+        )

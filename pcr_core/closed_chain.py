@@ -14,19 +14,29 @@ Residual rows (all in the base frame):
 Rows are scaled to be dimensionless for the convergence test; Newton uses the exact Jacobian, with
 the platform rotation updated on SO(3) (``R <- exp(skew(dtheta)) R``).
 """
+
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass
 
-import numpy as np
 import numba
+import numpy as np
 from numba import njit
 
 from pcr_core.block_solve import block_factor, block_solve, block_solve_tensions, block_workspace
-from pcr_core.chain_kernels import (_chain_parallel, _chain_serial, _retract_kernel, _solve_parallel,
-                                    _solve_serial, chain_eval, chain_workspace, max_abs_scaled, solve_one)
+from pcr_core.chain_kernels import (
+    _chain_parallel,
+    _chain_serial,
+    _retract_kernel,
+    _solve_parallel,
+    _solve_serial,
+    chain_eval,
+    chain_workspace,
+    max_abs_scaled,
+    solve_one,
+)
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.inverse import solve_inverse
@@ -49,7 +59,7 @@ class StateLayout:
     """
 
     n_legs: int
-    n_dof: int          # strain coordinates per leg
+    n_dof: int  # strain coordinates per leg
     q: slice
     p: slice
     r: slice
@@ -59,8 +69,15 @@ class StateLayout:
     @classmethod
     def for_legs(cls, n_legs: int, n_dof: int) -> "StateLayout":
         nq = n_legs * n_dof
-        return cls(n_legs, n_dof, slice(0, nq), slice(nq, nq + 3), slice(nq + 3, nq + 6),
-                   slice(nq + 6, nq + 6 + 3 * n_legs), nq + 6 + 3 * n_legs)
+        return cls(
+            n_legs,
+            n_dof,
+            slice(0, nq),
+            slice(nq, nq + 3),
+            slice(nq + 3, nq + 6),
+            slice(nq + 6, nq + 6 + 3 * n_legs),
+            nq + 6 + 3 * n_legs,
+        )
 
     def leg(self, i: int) -> slice:
         return slice(i * self.n_dof, (i + 1) * self.n_dof)
@@ -73,14 +90,14 @@ class StateLayout:
 class Equilibrium:
     """Static equilibrium of the robot for one tension vector (SI units, base frame)."""
 
-    tensions: np.ndarray     # (9,) N
-    position: np.ndarray     # (3,) platform centre, m
-    rotation: np.ndarray     # (3, 3) platform orientation
-    tip_forces: np.ndarray   # (3, 3) row i: force the platform applies on leg i's tip, N
+    tensions: np.ndarray  # (9,) N
+    position: np.ndarray  # (3,) platform centre, m
+    rotation: np.ndarray  # (3, 3) platform orientation
+    tip_forces: np.ndarray  # (3, 3) row i: force the platform applies on leg i's tip, N
     converged: bool
     iterations: int
-    residual_norm: float     # max |scaled residual|
-    state: np.ndarray        # (nx,) solver state; pass the Equilibrium as ``guess`` to warm-start
+    residual_norm: float  # max |scaled residual|
+    state: np.ndarray  # (nx,) solver state; pass the Equilibrium as ``guess`` to warm-start
     solve_time_s: float = 0.0
     # dr/dx (nx, nx) and dr/dT (nx, 9) of the solve's last linearisation (the start of its final,
     # converged Newton step: within that step of the solution; robot.sensitivity(eq) and
@@ -90,33 +107,45 @@ class Equilibrium:
     tension_jacobian: np.ndarray = None
 
     def to_dict(self) -> dict:
-        return {"position": self.position.tolist(), "rotation": self.rotation.tolist(),
-                "converged": self.converged, "iterations": self.iterations,
-                "residual_norm": self.residual_norm, "tip_forces": self.tip_forces.tolist(),
-                "solve_time_s": self.solve_time_s}
+        return {
+            "position": self.position.tolist(),
+            "rotation": self.rotation.tolist(),
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "residual_norm": self.residual_norm,
+            "tip_forces": self.tip_forces.tolist(),
+            "solve_time_s": self.solve_time_s,
+        }
 
 
 @dataclass
 class BatchEquilibrium:
     """Equilibria of N tension vectors (row i belongs to ``tensions[i]``)."""
 
-    tensions: np.ndarray      # (N, 9)
-    positions: np.ndarray     # (N, 3)
-    rotations: np.ndarray     # (N, 3, 3)
-    tip_forces: np.ndarray    # (N, 3, 3)
-    converged: np.ndarray     # (N,) bool
-    iterations: np.ndarray    # (N,)
+    tensions: np.ndarray  # (N, 9)
+    positions: np.ndarray  # (N, 3)
+    rotations: np.ndarray  # (N, 3, 3)
+    tip_forces: np.ndarray  # (N, 3, 3)
+    converged: np.ndarray  # (N,) bool
+    iterations: np.ndarray  # (N,)
     residual_norm: np.ndarray  # (N,)
-    states: np.ndarray        # (N, nx)
+    states: np.ndarray  # (N, nx)
     solve_time_s: float = 0.0
 
     def __len__(self):
         return self.positions.shape[0]
 
     def __getitem__(self, i) -> Equilibrium:
-        return Equilibrium(self.tensions[i], self.positions[i], self.rotations[i], self.tip_forces[i],
-                           bool(self.converged[i]), int(self.iterations[i]),
-                           float(self.residual_norm[i]), self.states[i])
+        return Equilibrium(
+            self.tensions[i],
+            self.positions[i],
+            self.rotations[i],
+            self.tip_forces[i],
+            bool(self.converged[i]),
+            int(self.iterations[i]),
+            float(self.residual_norm[i]),
+            self.states[i],
+        )
 
 
 class ParallelRobot:
@@ -132,18 +161,23 @@ class ParallelRobot:
         self.tol, self.max_iter = float(tol), int(max_iter)
         self.material = Material(c.rod_radius, c.youngs_modulus, c.poisson_ratio, c.density)
         self.basis = StrainBasis.from_mapping(c.orders)
-        self.rod = RodModel(c.leg_length, self.material, self.basis, int(c.n_gauss),
-                            tendon_offsets(c.tendon_offset, c.tendon_angles_deg), c.gravity)
+        self.rod = RodModel(
+            c.leg_length,
+            self.material,
+            self.basis,
+            int(c.n_gauss),
+            tendon_offsets(c.tendon_offset, c.tendon_angles_deg),
+            c.gravity,
+        )
         phi = np.deg2rad(np.asarray(c.leg_angles_deg, dtype=float))
         radial = np.stack([np.cos(phi), np.sin(phi), np.zeros(3)], axis=-1)
-        self.base_frames = np.tile(np.eye(4), (3, 1, 1))                  # (3, 4, 4)
+        self.base_frames = np.tile(np.eye(4), (3, 1, 1))  # (3, 4, 4)
         self.base_frames[:, :3, 0] = radial
         self.base_frames[:, :3, 1] = np.cross([0.0, 0.0, 1.0], radial)
         self.base_frames[:, :3, 3] = c.base_radius * radial
-        self.attachments = c.platform_radius * radial                     # (3, 3) platform frame
+        self.attachments = c.platform_radius * radial  # (3, 3) platform frame
         self.gravity = np.asarray(c.gravity, dtype=float)
-        self.platform_force = (np.asarray(c.external_force, dtype=float)
-                               + c.platform_mass * self.gravity)
+        self.platform_force = np.asarray(c.external_force, dtype=float) + c.platform_mass * self.gravity
         self.platform_moment = np.asarray(c.external_moment, dtype=float)
         n = self.rod.dof
         self.n_dof = n
@@ -152,16 +186,33 @@ class ParallelRobot:
         self.nx = self.layout.nx
         EI = self.material.youngs_modulus * self.material.second_moment
         L = c.leg_length
-        self.row_scale = np.concatenate([np.tile(1.0 / np.diag(self.rod.K), 3),
-                                         np.full(3, L**2 / EI), np.full(3, L / EI),
-                                         np.full(9, 1.0 / L)])
+        self.row_scale = np.concatenate(
+            [
+                np.tile(1.0 / np.diag(self.rod.K), 3),
+                np.full(3, L**2 / EI),
+                np.full(3, L / EI),
+                np.full(9, 1.0 / L),
+            ]
+        )
         self.rest_position = np.array([0.0, 0.0, L])
         rod = self.rod
         #: the compiled kernels' model, a positional tuple (numba), documented in
         #: :mod:`pcr_core.chain_kernels`
-        self.kernel_model = (self.base_frames, self.attachments, self.platform_force, self.platform_moment,
-                       rod.h, rod.phi1, rod.phi2, rod.phi, rod.phiW, rod.K, rod.offsets, rod.weights,
-                       rod.distal)
+        self.kernel_model = (
+            self.base_frames,
+            self.attachments,
+            self.platform_force,
+            self.platform_moment,
+            rod.h,
+            rod.phi1,
+            rod.phi2,
+            rod.phi,
+            rod.phiW,
+            rod.K,
+            rod.offsets,
+            rod.weights,
+            rod.distal,
+        )
         # load the compiled single-solve kernels now (from numba's disk cache, ~0.5 s once per
         # process) so that the first solve's time is the solve's
         _batched_newton(self, self._guess_states(None, 1), np.zeros((1, 9)))
@@ -199,10 +250,14 @@ class ParallelRobot:
             "config": self.config.to_dict(),
             "fingerprint": self.fingerprint(),
             "derived": {
-                "shear_modulus_pa": m.shear_modulus, "ei_nm2": m.youngs_modulus * m.second_moment,
-                "ea_n": m.youngs_modulus * m.area, "gi_x_nm2": m.shear_modulus * 2 * m.second_moment,
-                "dof_per_leg": self.n_dof, "dof_total": 3 * self.n_dof + 6,
-                "unknowns": self.nx, "quadrature_points": int(self.config.n_gauss),
+                "shear_modulus_pa": m.shear_modulus,
+                "ei_nm2": m.youngs_modulus * m.second_moment,
+                "ea_n": m.youngs_modulus * m.area,
+                "gi_x_nm2": m.shear_modulus * 2 * m.second_moment,
+                "dof_per_leg": self.n_dof,
+                "dof_total": 3 * self.n_dof + 6,
+                "unknowns": self.nx,
+                "quadrature_points": int(self.config.n_gauss),
                 "rest_position_m": self.rest_position.tolist(),
             },
             "tension_order": list(TENSION_NAMES),
@@ -217,7 +272,7 @@ class ParallelRobot:
     # ------------------------------------------------------------------ input checks
     def check_tensions(self, tensions, batch: bool = False) -> np.ndarray:
         """Validate tensions (9,) or (N, 9) in N; raise PCRInputError (nothing changes) if bad."""
-        if type(tensions) is np.ndarray and tensions.dtype == np.float64:   # the control loop's case
+        if type(tensions) is np.ndarray and tensions.dtype == np.float64:  # the control loop's case
             T = tensions.copy()
         elif np.iscomplexobj(tensions):
             raise PCRInputError("tensions must be real numbers")
@@ -237,15 +292,14 @@ class ParallelRobot:
         eps = 1e-9 * max(1.0, hi)
         if batch:
             t_min, t_max = T.min(), T.max()
-            finite = np.isfinite(t_min) and np.isfinite(t_max)      # NaN propagates to min/max
-        else:                                                        # 9 numbers: Python floats are faster
+            finite = np.isfinite(t_min) and np.isfinite(t_max)  # NaN propagates to min/max
+        else:  # 9 numbers: Python floats are faster
             t = T.tolist()
             t_min, t_max, finite = min(t), max(t), math.isfinite(sum(t))
         if not finite and not np.all(np.isfinite(T)):
             raise PCRInputError("tensions contain NaN or inf")
         if t_min < lo - eps or t_max > hi + eps:
-            raise PCRInputError(f"tensions must lie in [{lo}, {hi}] N; got min {t_min:.6g}, "
-                                f"max {t_max:.6g}")
+            raise PCRInputError(f"tensions must lie in [{lo}, {hi}] N; got min {t_min:.6g}, max {t_max:.6g}")
         if t_min < lo or t_max > hi:
             np.clip(T, lo, hi, out=T)
         return T
@@ -265,8 +319,10 @@ class ParallelRobot:
         if g.ndim == 1:
             g = np.broadcast_to(g, (N, g.size)).copy()
         if g.shape != (N, self.nx) or not np.all(np.isfinite(g)):
-            raise PCRInputError(f"guess must be an Equilibrium or a finite state of shape ({self.nx},) "
-                                f"or ({N}, {self.nx}); got {g.shape}")
+            raise PCRInputError(
+                f"guess must be an Equilibrium or a finite state of shape ({self.nx},) "
+                f"or ({N}, {self.nx}); got {g.shape}"
+            )
         return g
 
     # ------------------------------------------------------------------ residual
@@ -274,8 +330,12 @@ class ParallelRobot:
         """State (N, nx) -> q (N, 3, n), p (N, 3), R (N, 3, 3), lambda (N, 3, 3)."""
         N = x.shape[0]
         L = self.layout
-        return (x[:, L.q].reshape(N, 3, self.n_dof), x[:, L.p], so3_exp(x[:, L.r]),
-                x[:, L.l].reshape(N, 3, 3))
+        return (
+            x[:, L.q].reshape(N, 3, self.n_dof),
+            x[:, L.p],
+            so3_exp(x[:, L.r]),
+            x[:, L.l].reshape(N, 3, 3),
+        )
 
     def residual(self, x: np.ndarray, tensions: np.ndarray, jacobian: bool = True):
         """Unscaled residual (N, nx), Jacobian (N, nx, nx) and tension derivative (N, nx, 9).
@@ -297,8 +357,16 @@ class ParallelRobot:
     def retract(self, x: np.ndarray, dx: np.ndarray, alpha: np.ndarray) -> np.ndarray:
         """Apply steps: ``x + alpha dx``, the rotation updated as R <- exp(skew(alpha dtheta)) R."""
         out = np.empty_like(x)
-        _retract_kernel(np.ascontiguousarray(x), np.ascontiguousarray(dx), np.ascontiguousarray(alpha),
-                        self.layout.r.start, self.n_dof, 3, self.rod.n_points, out)
+        _retract_kernel(
+            np.ascontiguousarray(x),
+            np.ascontiguousarray(dx),
+            np.ascontiguousarray(alpha),
+            self.layout.r.start,
+            self.n_dof,
+            3,
+            self.rod.n_points,
+            out,
+        )
         return out
 
     # ------------------------------------------------------------------ public solves
@@ -312,11 +380,25 @@ class ParallelRobot:
         t0 = time.perf_counter()
         x, _, jac, dT, conv, it, norm, R = self._solve_one(T, guess, exact=False)
         L = self.layout
-        eq = Equilibrium(T, x[L.p].copy(), R, x[L.l].reshape(3, 3).copy(), bool(conv), int(it), float(norm),
-                         x, time.perf_counter() - t0, jac, dT)
+        eq = Equilibrium(
+            T,
+            x[L.p].copy(),
+            R,
+            x[L.l].reshape(3, 3).copy(),
+            bool(conv),
+            int(it),
+            float(norm),
+            x,
+            time.perf_counter() - t0,
+            jac,
+            dT,
+        )
         if raise_on_failure and not eq.converged:
-            raise ConvergenceError(f"equilibrium did not converge in {eq.iterations} iterations "
-                                   f"(residual {eq.residual_norm:.3g})", eq)
+            raise ConvergenceError(
+                f"equilibrium did not converge in {eq.iterations} iterations "
+                f"(residual {eq.residual_norm:.3g})",
+                eq,
+            )
         return eq
 
     def solve_batch(self, tensions, guess=None, chunk: int = BATCH_CHUNK) -> BatchEquilibrium:
@@ -325,9 +407,11 @@ class ParallelRobot:
         N = T.shape[0]
         x0 = self._guess_states(guess, N)
         t0 = time.perf_counter()
-        parts = [_batched_newton(self, x0[i:i + chunk], T[i:i + chunk], jacobians=False)
-                 for i in range(0, N, chunk)]
-        if not parts:                                       # an empty batch
+        parts = [
+            _batched_newton(self, x0[i : i + chunk], T[i : i + chunk], jacobians=False)
+            for i in range(0, N, chunk)
+        ]
+        if not parts:  # an empty batch
             parts = [_batched_newton(self, x0, T, jacobians=False)]
         elapsed = time.perf_counter() - t0
         res = _concat(parts)
@@ -341,8 +425,15 @@ class ParallelRobot:
         :attr:`layout` for what the rows hold."""
         T = self.check_tensions(tensions)
         x, r, jac, dT, conv, it, norm, _ = self._solve_one(T, state, exact=True)
-        return StateSolution(x[None], np.array([conv]), np.array([it], dtype=np.int64), np.array([norm]),
-                             jac[None], dT[None], T[None])
+        return StateSolution(
+            x[None],
+            np.array([conv]),
+            np.array([it], dtype=np.int64),
+            np.array([norm]),
+            jac[None],
+            dT[None],
+            T[None],
+        )
 
     def _solve_one(self, T, guess, exact: bool):
         """One compiled solve (:func:`pcr_core.chain_kernels.solve_one`; its tuple; ``exact``: the
@@ -358,11 +449,14 @@ class ParallelRobot:
             x0, predict = self._guess_states(guess, 1)[0], None
         if predict is not None:
             x0 = np.ascontiguousarray(x0, dtype=float)
-            out = solve_one(x0, T, *args, True, *(np.ascontiguousarray(a, dtype=float) for a in predict), exact)
+            out = solve_one(
+                x0, T, *args, True, *(np.ascontiguousarray(a, dtype=float) for a in predict), exact
+            )
             if out[4]:
                 return out
-        return solve_one(np.ascontiguousarray(x0, dtype=float), T, *args, False, T, _NO_JACOBIAN, _NO_JACOBIAN,
-                         exact)
+        return solve_one(
+            np.ascontiguousarray(x0, dtype=float), T, *args, False, T, _NO_JACOBIAN, _NO_JACOBIAN, exact
+        )
 
     def solve_states(self, tensions, states) -> "StateSolution":
         """Compiled solves of tensions (N, 9) N from states (N, nx) (or one state (nx,) for all);
@@ -380,31 +474,59 @@ class ParallelRobot:
         r, jac, dT = np.empty((1, nx)), np.empty((1, nx, nx)), np.empty((1, nx, 9))
         XA = np.empty((1, nx, 10))
         norm = _linearise_kernel(x[0], T[0], self.kernel_model, self.row_scale, r[0], jac[0], dT[0], XA[0])
-        return StateSolution(x, np.array([norm <= self.tol]), np.zeros(1, dtype=np.int64),
-                             np.array([norm]), jac, dT, T, r, XA[:, :, :9], XA[:, :, 9])
+        return StateSolution(
+            x,
+            np.array([norm <= self.tol]),
+            np.zeros(1, dtype=np.int64),
+            np.array([norm]),
+            jac,
+            dT,
+            T,
+            r,
+            XA[:, :, :9],
+            XA[:, :, 9],
+        )
 
-    def state_solution(self, state, tensions, jacobian, tension_jacobian, residual,
-                       residual_norm=None) -> "StateSolution":
+    def state_solution(
+        self, state, tensions, jacobian, tension_jacobian, residual, residual_norm=None
+    ) -> "StateSolution":
         """Wrap a linearisation computed elsewhere (e.g. by the compiled tracking inverse,
         pcr_core.tracking) as a one-row StateSolution; ``converged`` from ``residual_norm`` (max
         |scaled residual|; default: computed from ``residual``)."""
         r = np.asarray(residual, dtype=float)
         norm = float(np.abs(r * self.row_scale).max()) if residual_norm is None else float(residual_norm)
         norm = norm if np.isfinite(norm) else np.inf
-        return StateSolution(np.asarray(state, float)[None], np.array([norm <= self.tol]),
-                             np.zeros(1, dtype=np.int64), np.array([norm]),
-                             np.asarray(jacobian, float)[None], np.asarray(tension_jacobian, float)[None],
-                             np.asarray(tensions, float)[None], r[None])
+        return StateSolution(
+            np.asarray(state, float)[None],
+            np.array([norm <= self.tol]),
+            np.zeros(1, dtype=np.int64),
+            np.array([norm]),
+            np.asarray(jacobian, float)[None],
+            np.asarray(tension_jacobian, float)[None],
+            np.asarray(tensions, float)[None],
+            r[None],
+        )
 
-    def equilibrium_at(self, state, tensions, rotation, jacobian, tension_jacobian, residual_norm: float,
-                       iterations: int = 0) -> Equilibrium:
+    def equilibrium_at(
+        self, state, tensions, rotation, jacobian, tension_jacobian, residual_norm: float, iterations: int = 0
+    ) -> Equilibrium:
         """Wrap a state solved elsewhere (e.g. by the compiled tracking inverse, which also gives the
         platform rotation (3, 3) and the derivatives at the state) as an Equilibrium; the arrays are
         kept, not copied. ``converged`` from ``residual_norm`` (max |scaled residual|)."""
         L = self.layout
-        return Equilibrium(tensions, state[L.p].copy(), rotation, state[L.l].reshape(3, 3).copy(),
-                           residual_norm <= self.tol, int(iterations), float(residual_norm), state, 0.0,
-                           jacobian, tension_jacobian)
+        return Equilibrium(
+            tensions,
+            state[L.p].copy(),
+            rotation,
+            state[L.l].reshape(3, 3).copy(),
+            residual_norm <= self.tol,
+            int(iterations),
+            float(residual_norm),
+            state,
+            0.0,
+            jacobian,
+            tension_jacobian,
+        )
 
     def equilibrium(self, sol: "StateSolution", i: int = 0, solve_time_s: float = 0.0) -> Equilibrium:
         """The Equilibrium of row i of a :class:`StateSolution`."""
@@ -414,10 +536,20 @@ class ParallelRobot:
         x = res.x[i]
         L = self.layout
         R = np.empty((1, 3, 3))
-        so3_exp_batch(res.x[i:i + 1, L.r], R)
-        return Equilibrium(res.tensions[i].copy(), x[L.p].copy(), R[0], x[L.l].reshape(3, 3).copy(),
-                           bool(res.converged[i]), int(res.iterations[i]), float(res.residual_norm[i]),
-                           x.copy(), elapsed, res.jacobian[i], res.tension_jacobian[i])
+        so3_exp_batch(res.x[i : i + 1, L.r], R)
+        return Equilibrium(
+            res.tensions[i].copy(),
+            x[L.p].copy(),
+            R[0],
+            x[L.l].reshape(3, 3).copy(),
+            bool(res.converged[i]),
+            int(res.iterations[i]),
+            float(res.residual_norm[i]),
+            x.copy(),
+            elapsed,
+            res.jacobian[i],
+            res.tension_jacobian[i],
+        )
 
     def _equilibria(self, res, elapsed) -> BatchEquilibrium:
         x = res.x
@@ -425,9 +557,17 @@ class ParallelRobot:
         L = self.layout
         R = np.empty((N, 3, 3))
         so3_exp_batch(np.ascontiguousarray(x[:, L.r]), R)
-        return BatchEquilibrium(res.tensions.copy(), x[:, L.p].copy(), R,
-                                x[:, L.l].reshape(N, 3, 3).copy(), res.converged.copy(),
-                                res.iterations.copy(), res.residual_norm.copy(), x.copy(), elapsed)
+        return BatchEquilibrium(
+            res.tensions.copy(),
+            x[:, L.p].copy(),
+            R,
+            x[:, L.l].reshape(N, 3, 3).copy(),
+            res.converged.copy(),
+            res.iterations.copy(),
+            res.residual_norm.copy(),
+            x.copy(),
+            elapsed,
+        )
 
     def state_sensitivity(self, jacobian: np.ndarray, tension_jacobian: np.ndarray) -> np.ndarray:
         """d(state)/d(tensions) (nx, 9) or (N, nx, 9) by the implicit function theorem: -J^-1 dr/dT
@@ -445,15 +585,15 @@ class ParallelRobot:
         """Tensions that put the platform on ``target`` (3,) m (and, if given, at ``orientation``:
         a rotation (3, 3) or a quaternion (x, y, z, w)) with least effort, within ``max_time`` s;
         see :func:`pcr_core.inverse.solve_inverse` for the options and the result."""
-        return solve_inverse(self, target, guess=guess, orientation=orientation, max_time=max_time,
-                             **options)
+        return solve_inverse(self, target, guess=guess, orientation=orientation, max_time=max_time, **options)
 
     def backbones(self, eq, n_points: int = 20) -> np.ndarray:
         """Leg centrelines (3, n_points, 3), m, base frame, base to tip, for plots and RViz."""
         state = eq.state if isinstance(eq, Equilibrium) else np.asarray(eq, dtype=float)
         q = state[self.layout.q].reshape(3, self.n_dof)
-        return np.stack([self.rod.backbone(q[i], self.base_frames[i], max(2, int(n_points)))
-                         for i in range(3)])
+        return np.stack(
+            [self.rod.backbone(q[i], self.base_frames[i], max(2, int(n_points))) for i in range(3)]
+        )
 
 
 @dataclass
@@ -465,14 +605,14 @@ class StateSolution:
     rotation as a world-frame increment), so that ``sensitivity(i)`` is d(state)/d(tensions).
     """
 
-    x: np.ndarray                 # (N, nx) states
-    converged: np.ndarray         # (N,) bool
-    iterations: np.ndarray        # (N,) Newton steps
-    residual_norm: np.ndarray     # (N,) max |scaled residual|
-    jacobian: np.ndarray          # (N, nx, nx) dr/dx at the solution
+    x: np.ndarray  # (N, nx) states
+    converged: np.ndarray  # (N,) bool
+    iterations: np.ndarray  # (N,) Newton steps
+    residual_norm: np.ndarray  # (N,) max |scaled residual|
+    jacobian: np.ndarray  # (N, nx, nx) dr/dx at the solution
     tension_jacobian: np.ndarray  # (N, nx, 9) dr/dT at the solution
-    tensions: np.ndarray          # (N, 9) N
-    residual: np.ndarray = None   # (N, nx) unscaled residual (set by ParallelRobot.linearise)
+    tensions: np.ndarray  # (N, 9) N
+    residual: np.ndarray = None  # (N, nx) unscaled residual (set by ParallelRobot.linearise)
     state_tension_sensitivity: np.ndarray = None  # (N, nx, 9) dx/dT = -J^-1 dr/dT (linearise)
     newton_step: np.ndarray = None  # (N, nx) -J^-1 r (linearise)
 
@@ -501,8 +641,9 @@ def _sensitivity(jacobian, tension_jacobian) -> np.ndarray:
 _NO_JACOBIAN = np.zeros((1, 1))
 
 
-def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict=None,
-                    jacobians: bool = True) -> StateSolution:
+def _batched_newton(
+    robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict=None, jacobians: bool = True
+) -> StateSolution:
     """Newton on every configuration (compiled; in parallel for large batches).
 
     ``predict``: None or (T_prev (N, 9), J_prev (N, nx, nx), dr/dT_prev (N, nx, 9)) of the
@@ -524,8 +665,26 @@ def _batched_newton(robot: ParallelRobot, x0: np.ndarray, T: np.ndarray, predict
     else:
         Tp, Jp, Dp = (np.ascontiguousarray(a, dtype=float) for a in predict)
         use = True
-    args = (X, T, robot.kernel_model, robot.row_scale, robot.layout.r.start, robot.tol, robot.max_iter,
-            R, JAC, DT, conv, iters, norms, use, Tp, Jp, Dp, jacobians)
+    args = (
+        X,
+        T,
+        robot.kernel_model,
+        robot.row_scale,
+        robot.layout.r.start,
+        robot.tol,
+        robot.max_iter,
+        R,
+        JAC,
+        DT,
+        conv,
+        iters,
+        norms,
+        use,
+        Tp,
+        Jp,
+        Dp,
+        jacobians,
+    )
     if 3 * N < PARALLEL_MIN_RODS:
         _solve_serial(*args)
     else:
@@ -546,8 +705,20 @@ def _concat(parts) -> StateSolution:
         rows = [getattr(p, f) for p in parts]
         return None if rows[0] is None else np.concatenate(rows)
 
-    return StateSolution(*(join(f) for f in ("x", "converged", "iterations", "residual_norm", "jacobian",
-                                              "tension_jacobian", "tensions")))
+    return StateSolution(
+        *(
+            join(f)
+            for f in (
+                "x",
+                "converged",
+                "iterations",
+                "residual_norm",
+                "jacobian",
+                "tension_jacobian",
+                "tensions",
+            )
+        )
+    )
 
 
 # ---------------------------------------------------------------------- compiled helpers
@@ -564,7 +735,7 @@ def _sensitivities(JAC, DT, scale, n, out):
             out[i] = -np.linalg.solve(JAC[i], DT[i])
         else:
             j0 = 0
-            if DT.shape[2] >= 9:                        # the tension derivative: leg-local columns
+            if DT.shape[2] >= 9:  # the tension derivative: leg-local columns
                 block_solve_tensions(JAC[i], n, 3, 3, bws, DT[i, :, :9], out[i, :, :9])
                 j0 = 9
             for j in range(j0, DT.shape[2]):

@@ -5,6 +5,7 @@ circle of ``base_radius``; its rest frame has body z = world +z and body x radia
 The platform frame's origin is the platform centre; attachment i lies at ``platform_radius`` and
 the same angle ``phi_i``. Tension order: :mod:`pcr_core.tensions` (leg-major, ``TENSION_NAMES``).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -22,8 +23,7 @@ from pcr_core.tensions import N_LEGS, TENDONS_PER_LEG
 PAPER_ORDERS = {"bend_x": 0, "bend_y": 0, "elongation": 0}
 #: all six modes; orders chosen by the convergence study in docs/model.md (platform position
 #: converged to < 0.01 mm over the workspace)
-ACCURATE_ORDERS = {"bend_x": 1, "bend_y": 1, "torsion": 1, "shear_x": 1, "shear_y": 1,
-                   "elongation": 1}
+ACCURATE_ORDERS = {"bend_x": 1, "bend_y": 1, "torsion": 1, "shear_x": 1, "shear_y": 1, "elongation": 1}
 
 
 _VECTORS = ("leg_angles_deg", "tendon_angles_deg", "gravity", "external_force", "external_moment")
@@ -69,25 +69,25 @@ class RobotConfig:
 
     name: str = "accurate"
     # legs (SoRoSim defaults, Table I of the paper)
-    leg_length: float = 0.3            # m
-    rod_radius: float = 0.03           # m, solid circular section
-    youngs_modulus: float = 1e6        # Pa
-    poisson_ratio: float = 0.5         # G = E / (2 (1 + nu))
-    density: float = 1000.0            # kg/m^3 (only with gravity)
+    leg_length: float = 0.3  # m
+    rod_radius: float = 0.03  # m, solid circular section
+    youngs_modulus: float = 1e6  # Pa
+    poisson_ratio: float = 0.5  # G = E / (2 (1 + nu))
+    density: float = 1000.0  # kg/m^3 (only with gravity)
     # geometry
-    base_radius: float = 0.1           # m, leg base circle
-    platform_radius: float = 0.1       # m, attachment circle in the platform frame
+    base_radius: float = 0.1  # m, leg base circle
+    platform_radius: float = 0.1  # m, attachment circle in the platform frame
     leg_angles_deg: tuple = (0.0, 120.0, 240.0)
     # tendons: straight, parallel to the centreline, terminating at the tip
-    tendon_offset: float = 0.02        # m
-    tendon_angles_deg: tuple = (0.0, 120.0, 240.0)   # from body x about body z
-    tension_min: float = 0.0           # N
-    tension_max: float = 20.0          # N
+    tendon_offset: float = 0.02  # m
+    tendon_angles_deg: tuple = (0.0, 120.0, 240.0)  # from body x about body z
+    tension_min: float = 0.0  # N
+    tension_max: float = 20.0  # N
     # loads (off by default)
-    gravity: tuple = (0.0, 0.0, 0.0)   # m/s^2, base frame, e.g. (0, 0, -9.81)
-    platform_mass: float = 0.0         # kg
-    external_force: tuple = (0.0, 0.0, 0.0)    # N, on the platform centre, base frame
-    external_moment: tuple = (0.0, 0.0, 0.0)   # N m, about the platform centre, base frame
+    gravity: tuple = (0.0, 0.0, 0.0)  # m/s^2, base frame, e.g. (0, 0, -9.81)
+    platform_mass: float = 0.0  # kg
+    external_force: tuple = (0.0, 0.0, 0.0)  # N, on the platform centre, base frame
+    external_moment: tuple = (0.0, 0.0, 0.0)  # N m, about the platform centre, base frame
     # discretisation
     orders: dict = field(default_factory=lambda: dict(ACCURATE_ORDERS))
     n_gauss: int = 5
@@ -129,14 +129,15 @@ class RobotConfig:
         robot in its place would hide it (use the ``accurate`` preset for the defaults)."""
         data = read_mapping_file(path, "robot configuration")
         if not data:
-            raise PCRInputError(f"robot configuration {path} is empty: give at least one parameter "
-                                "(for the default robot use the preset 'accurate')")
+            raise PCRInputError(
+                f"robot configuration {path} is empty: give at least one parameter "
+                "(for the default robot use the preset 'accurate')"
+            )
         return cls.from_dict(data)
 
     # ------------------------------------------------------------------ checks / export
     def validate(self) -> None:
-        positive = ("leg_length", "rod_radius", "youngs_modulus", "density", "base_radius",
-                    "platform_radius")
+        positive = ("leg_length", "rod_radius", "youngs_modulus", "density", "base_radius", "platform_radius")
         for key in positive:
             value = getattr(self, key)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
@@ -147,9 +148,14 @@ class RobotConfig:
             raise PCRInputError("tendon_offset must be in [0, rod_radius)")
         if len(self.leg_angles_deg) != N_LEGS or len(self.tendon_angles_deg) != TENDONS_PER_LEG:
             raise PCRInputError(f"the robot has {N_LEGS} legs with {TENDONS_PER_LEG} tendons each")
-        if not (math.isfinite(self.tension_min) and math.isfinite(self.tension_max)
-                and 0 <= self.tension_min < self.tension_max):
-            raise PCRInputError("tension bounds must satisfy 0 <= tension_min < tension_max (tendons only pull)")
+        if not (
+            math.isfinite(self.tension_min)
+            and math.isfinite(self.tension_max)
+            and 0 <= self.tension_min < self.tension_max
+        ):
+            raise PCRInputError(
+                "tension bounds must satisfy 0 <= tension_min < tension_max (tendons only pull)"
+            )
         for key in ("gravity", "external_force", "external_moment"):
             vec = getattr(self, key)
             if len(vec) != 3 or not all(math.isfinite(v) for v in vec):

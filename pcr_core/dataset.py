@@ -20,6 +20,7 @@ executor, or the order in which chunks finish. Chunk files are written atomicall
 timestamps, so the same settings give byte-identical files. A killed run resumes: re-running the
 same command reuses every chunk listed in the manifest whose checksum matches.
 """
+
 from __future__ import annotations
 
 import os
@@ -29,9 +30,16 @@ from pathlib import Path
 
 import numpy as np
 
-from pcr_core.dataset_file import (ARRAY_NAMES, DATASET_FORMAT, DATASET_FORMAT_VERSION, Dataset,  # noqa: F401
-                                   chunk_filename, chunk_ranges, dataset_fingerprint, load_arrays,
-                                   load_dataset)
+from pcr_core.dataset_file import (
+    ARRAY_NAMES,
+    DATASET_FORMAT,
+    DATASET_FORMAT_VERSION,
+    Dataset,  # noqa: F401
+    chunk_filename,
+    chunk_ranges,
+    dataset_fingerprint,
+    load_arrays,
+)
 from pcr_core.errors import PCRInputError
 from pcr_core.executors import open_executor, results_as_completed
 from pcr_core.io import code_version, file_sha256, read_json, read_npz, write_json, write_npz
@@ -97,12 +105,16 @@ def inverse_chunk(robot, index: int, size: int, seed: int, lo, hi, workspace=Non
 # ----------------------------------------------------------------------------------------- spec
 def _robot_record(robot, preset):
     lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
-    return {
-        "preset": preset,
-        "fingerprint": robot.fingerprint(),
-        "config": robot.config.to_dict(),
-        "describe": robot.describe(),
-    }, lo, hi
+    return (
+        {
+            "preset": preset,
+            "fingerprint": robot.fingerprint(),
+            "config": robot.config.to_dict(),
+            "describe": robot.describe(),
+        },
+        lo,
+        hi,
+    )
 
 
 def _spec(robot, preset, n, seed, chunk_size, mode):
@@ -121,8 +133,16 @@ def _spec(robot, preset, n, seed, chunk_size, mode):
     }, record
 
 
-_SPEC_KEYS = ("format", "format_version", "mode", "n", "seed", "chunk_size", "tension_bounds",
-              "robot_fingerprint")
+_SPEC_KEYS = (
+    "format",
+    "format_version",
+    "mode",
+    "n",
+    "seed",
+    "chunk_size",
+    "tension_bounds",
+    "robot_fingerprint",
+)
 
 
 @dataclass
@@ -172,12 +192,19 @@ def _adopt_orphans(out, spec, done, lo, hi) -> dict:
             arrs = read_npz(f, ARRAY_NAMES)
         except PCRInputError:
             continue
-        if arrs["tensions"].shape != (e - s_, lo.shape[0]) or any(arrs[k].shape[0] != e - s_ for k in ARRAY_NAMES):
+        if arrs["tensions"].shape != (e - s_, lo.shape[0]) or any(
+            arrs[k].shape[0] != e - s_ for k in ARRAY_NAMES
+        ):
             continue
         if not np.array_equal(arrs["tensions"], chunk_tensions(spec["seed"], i, e - s_, lo, hi)):
             continue
-        adopted[i] = {"file": chunk_filename(i), "sha256": file_sha256(f), "n": e - s_,
-                      "n_converged": int(arrs["converged"].sum()), "time_s": None}
+        adopted[i] = {
+            "file": chunk_filename(i),
+            "sha256": file_sha256(f),
+            "n": e - s_,
+            "n_converged": int(arrs["converged"].sum()),
+            "time_s": None,
+        }
     return adopted
 
 
@@ -204,7 +231,8 @@ def _reusable_chunks(out, spec, lo, hi) -> dict:
         if diff:
             raise PCRInputError(
                 f"{out} already holds a dataset made with different settings ({', '.join(diff)}); "
-                "use another --out or delete it")
+                "use another --out or delete it"
+            )
         for key, rec in old.get("chunks", {}).items():
             f = out / rec["file"]
             if f.exists() and file_sha256(f) == rec["sha256"]:
@@ -235,8 +263,9 @@ def _compute_chunks(out, manifest, tasks, n, workers, scheduler, progress):
     manifest_path = out / "manifest.json"
     executor, close, desc, n_workers = open_executor(workers, scheduler)
     done_n = sum(c["n"] for c in manifest["chunks"].values())
-    bar = tqdm(total=n, initial=done_n, unit="sample", desc="pcr generate", disable=not progress,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=n, initial=done_n, unit="sample", desc="pcr generate", disable=not progress, dynamic_ncols=True
+    )
     try:
         n_bad = sum(c["n"] - c["n_converged"] for c in manifest["chunks"].values())
         last_write = time.perf_counter()
@@ -294,9 +323,18 @@ def _metadata(spec, robot_record, data, chunk_recs, n, wall, computed, reused, d
     }
 
 
-def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset: str = DEFAULT_PRESET,
-                     chunk_size: int = DEFAULT_CHUNK_SIZE, workers=None, scheduler=None,
-                     mode: str = "paper", progress: bool = True) -> GenerationSummary:
+def generate_dataset(
+    out,
+    n: int = DEFAULT_N,
+    seed: int = 0,
+    robot=None,
+    preset: str = DEFAULT_PRESET,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    workers=None,
+    scheduler=None,
+    mode: str = "paper",
+    progress: bool = True,
+) -> GenerationSummary:
     """Generate (or resume) a dataset in directory ``out``. See the module docstring."""
     n, chunk_size = _check_request(n, chunk_size, mode)
     if robot is None:
@@ -317,21 +355,40 @@ def generate_dataset(out, n: int = DEFAULT_N, seed: int = 0, robot=None, preset:
     t0 = time.perf_counter()
     desc, n_workers = "none", None
     if todo:
-        desc, n_workers = _compute_chunks(out, manifest, _chunk_tasks(robot, spec, todo, lo, hi), n, workers,
-                                          scheduler, progress)
+        desc, n_workers = _compute_chunks(
+            out, manifest, _chunk_tasks(robot, spec, todo, lo, hi), n, workers, scheduler, progress
+        )
     wall = time.perf_counter() - t0
 
     data = load_arrays(out, manifest)
-    metadata = _metadata(spec, robot_record, data, manifest["chunks"].values(), n, wall, len(todo),
-                         len(ranges) - len(todo), desc, n_workers)
+    metadata = _metadata(
+        spec,
+        robot_record,
+        data,
+        manifest["chunks"].values(),
+        n,
+        wall,
+        len(todo),
+        len(ranges) - len(todo),
+        desc,
+        n_workers,
+    )
     write_json(out / "metadata.json", metadata)
     manifest["complete"] = True
     manifest["fingerprint"] = metadata["summary"]["fingerprint"]
     write_json(manifest_path, manifest)
     summary = metadata["summary"]
     return GenerationSummary(
-        out=str(out), n=n, n_converged=summary["n_converged"], n_nonconverged=summary["n_nonconverged"],
-        n_chunks=len(ranges), chunks_computed=len(todo), chunks_reused=len(ranges) - len(todo),
-        fingerprint=summary["fingerprint"], wall_time_s=wall, executor=desc, workers=n_workers,
+        out=str(out),
+        n=n,
+        n_converged=summary["n_converged"],
+        n_nonconverged=summary["n_nonconverged"],
+        n_chunks=len(ranges),
+        chunks_computed=len(todo),
+        chunks_reused=len(ranges) - len(todo),
+        fingerprint=summary["fingerprint"],
+        wall_time_s=wall,
+        executor=desc,
+        workers=n_workers,
         metadata=metadata,
     )

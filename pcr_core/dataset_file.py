@@ -12,6 +12,7 @@ Chunk ``i`` holds rows ``i*chunk_size ...``; every chunk file's sha256 is in the
 fingerprint of the concatenated arrays (:func:`pcr_core.io.arrays_fingerprint` over
 ``ARRAY_NAMES``) in the metadata. Written by :func:`pcr_core.dataset.generate_dataset`.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -30,7 +31,8 @@ ARRAY_NAMES = ("tensions", "positions", "rotations", "converged", "iterations", 
 
 
 def dataset_fingerprint(arrays: dict) -> str:
-    """The fingerprint recorded in ``metadata.json``: sha256 over ``ARRAY_NAMES`` (independent of chunking)."""
+    """The fingerprint recorded in ``metadata.json``: sha256 over ``ARRAY_NAMES`` (independent of
+    chunking)."""
     return arrays_fingerprint(arrays, ARRAY_NAMES)
 
 
@@ -44,20 +46,26 @@ def content_summary(arrays: dict) -> dict:
     the exact converged mask (its sha256), and per-coordinate mean and RMS of the converged rows'
     tensions (N) and positions (m). Recorded by training beside the bit-exact fingerprint."""
     conv = np.asarray(arrays["converged"], bool)
-    out = {"n": int(conv.size), "n_converged": int(conv.sum()),
-           "converged_sha256": hashlib.sha256(np.packbits(conv).tobytes()).hexdigest()}
+    out = {
+        "n": int(conv.size),
+        "n_converged": int(conv.sum()),
+        "converged_sha256": hashlib.sha256(np.packbits(conv).tobytes()).hexdigest(),
+    }
     for name in CONTENT_ATOL:
         x = np.asarray(arrays[name], float)[conv]
         out[f"{name}_mean"] = x.mean(axis=0).tolist()
-        out[f"{name}_rms"] = np.sqrt(np.mean(x ** 2, axis=0)).tolist()
+        out[f"{name}_rms"] = np.sqrt(np.mean(x**2, axis=0)).tolist()
     return out
 
 
 def content_differences(recorded: dict, actual: dict) -> list:
     """Readable differences between two :func:`content_summary` records ([] = the same data up to
     ``CONTENT_ATOL``)."""
-    diffs = [f"{k}: {recorded.get(k)} != {actual.get(k)}" for k in ("n", "n_converged", "converged_sha256")
-             if recorded.get(k) != actual.get(k)]
+    diffs = [
+        f"{k}: {recorded.get(k)} != {actual.get(k)}"
+        for k in ("n", "n_converged", "converged_sha256")
+        if recorded.get(k) != actual.get(k)
+    ]
     if diffs:
         return diffs
     for name, atol in CONTENT_ATOL.items():
@@ -90,7 +98,8 @@ def load_arrays(out, manifest=None) -> dict:
     if missing:
         raise PCRInputError(
             f"{out}: dataset incomplete ({len(ranges) - len(missing)} of {len(ranges)} chunks); "
-            "re-run the same `pcr generate` command to resume")
+            "re-run the same `pcr generate` command to resume"
+        )
     parts = {k: [] for k in ARRAY_NAMES}
     for i, s, e in ranges:
         rec = manifest["chunks"][str(i)]
@@ -98,7 +107,9 @@ def load_arrays(out, manifest=None) -> dict:
         if not f.exists():
             raise PCRInputError(f"{f}: chunk file missing; re-run `pcr generate` to recompute it")
         if file_sha256(f) != rec["sha256"]:
-            raise PCRInputError(f"{f}: checksum mismatch (corrupt chunk); delete it and re-run `pcr generate`")
+            raise PCRInputError(
+                f"{f}: checksum mismatch (corrupt chunk); delete it and re-run `pcr generate`"
+            )
         arrs = read_npz(f, ARRAY_NAMES)
         if arrs["tensions"].shape[0] != e - s:
             raise PCRInputError(f"{f}: expected {e - s} rows, found {arrs['tensions'].shape[0]}")

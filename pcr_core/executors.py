@@ -5,6 +5,7 @@ Tasks are module-level functions with picklable arguments; results come back as 
 (inline: one at a time, so each is saved before the next starts). Worker processes run with one
 BLAS/OpenMP thread each (the pool gives the parallelism).
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf

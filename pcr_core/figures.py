@@ -1,4 +1,5 @@
 """Figures written as PNG files: matplotlib on its non-interactive Agg backend (no display needed)."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -34,6 +34,7 @@ Time budget: with ``max_time`` (s) the SQP stops at the first check after the bu
 or one Hessian refresh) and returns its current iterate, a converged forward equilibrium within the
 bounds, with ``reachable = False`` and ``timed_out = True``.
 """
+
 from __future__ import annotations
 
 import math
@@ -61,9 +62,9 @@ class EffortCost:
     few percent more effort.
     """
 
-    pretension: float = PRETENSION_N           # N
+    pretension: float = PRETENSION_N  # N
     weights: np.ndarray = field(default_factory=lambda: np.ones(9))
-    twist_weight: float = 1e5                  # N^2 / rad^2
+    twist_weight: float = 1e5  # N^2 / rad^2
 
     def __post_init__(self):
         self.weights = np.broadcast_to(np.asarray(self.weights, dtype=float), (9,)).copy()
@@ -87,35 +88,46 @@ _DEFAULT_COST = EffortCost()
 class InverseResult:
     """Outcome of an inverse query; ``tensions`` are always within the bounds."""
 
-    target: np.ndarray        # (3,) m
-    tensions: np.ndarray      # (9,) N
-    position: np.ndarray      # (3,) achieved platform position, m
-    rotation: np.ndarray      # (3, 3) achieved platform orientation
-    error: float              # |position - target|, m
-    rotation_error: float     # rad (0 unless a target orientation was given)
-    reachable: bool           # the target was met to ``reach_tol``
-    converged: bool           # the SQP converged (to the target or to the closest point)
+    target: np.ndarray  # (3,) m
+    tensions: np.ndarray  # (9,) N
+    position: np.ndarray  # (3,) achieved platform position, m
+    rotation: np.ndarray  # (3, 3) achieved platform orientation
+    error: float  # |position - target|, m
+    rotation_error: float  # rad (0 unless a target orientation was given)
+    reachable: bool  # the target was met to ``reach_tol``
+    converged: bool  # the SQP converged (to the target or to the closest point)
     iterations: int
-    cost: float               # effort cost (incl. the twist penalty), N^2
+    cost: float  # effort cost (incl. the twist penalty), N^2
     active_lower: np.ndarray  # (9,) bool, tension at its lower bound
     active_upper: np.ndarray  # (9,) bool, tension at its upper bound
-    equilibrium: object       # the forward Equilibrium at ``tensions`` (warm start for the next query)
+    equilibrium: object  # the forward Equilibrium at ``tensions`` (warm start for the next query)
     solve_time_s: float = 0.0
     hessian: np.ndarray = None  # (9, 9) Lagrangian Hessian model (carried to the next tracking query)
-    sensitivity: np.ndarray = None  # (nx, 9) d(state)/dT at the answer, or at the start of its last small correction (tracking; carried to the next query)
-    timed_out: bool = False   # the time budget ran out (then reachable is False)
+    # (nx, 9) d(state)/dT at the answer, or at the start of its last small correction (tracking; carried to
+    # the next query)
+    sensitivity: np.ndarray = None
+    timed_out: bool = False  # the time budget ran out (then reachable is False)
 
     @property
     def bounds_active(self) -> bool:
         return bool(self.active_lower.any() or self.active_upper.any())
 
     def to_dict(self) -> dict:
-        return {"target": self.target.tolist(), "tensions": self.tensions.tolist(),
-                "position": self.position.tolist(), "error_m": self.error,
-                "rotation_error_rad": self.rotation_error, "reachable": self.reachable,
-                "converged": self.converged, "iterations": self.iterations, "cost": self.cost,
-                "active_lower": self.active_lower.tolist(), "active_upper": self.active_upper.tolist(),
-                "solve_time_s": self.solve_time_s, "timed_out": self.timed_out}
+        return {
+            "target": self.target.tolist(),
+            "tensions": self.tensions.tolist(),
+            "position": self.position.tolist(),
+            "error_m": self.error,
+            "rotation_error_rad": self.rotation_error,
+            "reachable": self.reachable,
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "cost": self.cost,
+            "active_lower": self.active_lower.tolist(),
+            "active_upper": self.active_upper.tolist(),
+            "solve_time_s": self.solve_time_s,
+            "timed_out": self.timed_out,
+        }
 
 
 def check_max_time(max_time) -> float:
@@ -178,7 +190,7 @@ class _Problem:
     lo: np.ndarray
     hi: np.ndarray
     tol: float
-    deadline: float = np.inf     # time.perf_counter() value at which the budget runs out
+    deadline: float = np.inf  # time.perf_counter() value at which the budget runs out
 
     def out_of_time(self) -> bool:
         return time.perf_counter() > self.deadline
@@ -189,20 +201,30 @@ class _Run:
     """State of one SQP run."""
 
     T: np.ndarray
-    sol: object                  # StateSolution (closed_chain) at T
-    B: np.ndarray                # (9, 9) Hessian model of the Lagrangian
-    nu: np.ndarray               # equality multipliers (dcost / dconstraint)
+    sol: object  # StateSolution (closed_chain) at T
+    B: np.ndarray  # (9, 9) Hessian model of the Lagrangian
+    nu: np.ndarray  # equality multipliers (dcost / dconstraint)
     iterations: int = 0
-    twist: float = 0.0           # platform rotation about z at T (rad)
+    twist: float = 0.0  # platform rotation about z at T (rad)
     twist_grad: np.ndarray = None  # d twist / dT (9,) rad/N
     converged: bool = False
     feasible: bool = True
     timed_out: bool = False
 
 
-def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
-                  cost: EffortCost | None = None, tol: float = 1e-9, reach_tol: float = 1e-6,
-                  max_iter: int = 60, second_order: bool = True, rotation=None) -> InverseResult:
+def solve_inverse(
+    robot,
+    target,
+    guess=None,
+    orientation=None,
+    max_time=None,
+    cost: EffortCost | None = None,
+    tol: float = 1e-9,
+    reach_tol: float = 1e-6,
+    max_iter: int = 60,
+    second_order: bool = True,
+    rotation=None,
+) -> InverseResult:
     """Least-effort tensions placing the platform at ``target`` (3,) m (and at ``orientation``).
 
     orientation : None, a rotation matrix (3, 3) or a quaternion (x, y, z, w) (normalised; see
@@ -247,18 +269,18 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
         T = lo.copy()
     T = np.minimum(np.maximum(T, lo), hi)
     if fast:
-        sol = None                                       # _track_qp starts from the previous solution
+        sol = None  # _track_qp starts from the previous solution
     else:
         sol = robot.solve_state(T, x_state)
-        if not sol.converged[0]:                         # bad warm start: fall back to a cold solve
+        if not sol.converged[0]:  # bad warm start: fall back to a cold solve
             sol = robot.solve_state(T, None)
     nu0 = np.zeros(3 if R_star is None else 6)
     run = None
     if fast:
-        run = _track_qp(robot, prob, guess, T)           # (the compiled iteration fell back above)
+        run = _track_qp(robot, prob, guess, T)  # (the compiled iteration fell back above)
     if run is not None:
         pass
-    elif B is not None:                                  # tracking: the previous Hessian model
+    elif B is not None:  # tracking: the previous Hessian model
         if sol is None:
             sol = robot.solve_state(T, x_state)
             if not sol.converged[0]:
@@ -272,23 +294,42 @@ def solve_inverse(robot, target, guess=None, orientation=None, max_time=None,
             pass
         elif run.feasible:
             run.converged = False
-            run = (_second_order(robot, prob, run, max_iter) if second_order else
-                   _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4))
+            run = (
+                _second_order(robot, prob, run, max_iter)
+                if second_order
+                else _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4)
+            )
         elif not run.converged:
             run = _sqp(robot, prob, run, max_iter)
     eq = robot.equilibrium(run.sol)
     d = eq.position - p_star
     err = math.sqrt(float(d @ d))
     rot_err = 0.0 if R_star is None else float(np.linalg.norm(so3_log(R_star @ eq.rotation.T)))
-    reachable = (err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
-                 and not run.timed_out)
+    reachable = (
+        err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length) and not run.timed_out
+    )
     T = run.T
-    return InverseResult(p_star, T.copy(), eq.position.copy(), eq.rotation.copy(), err, rot_err,
-                         bool(reachable), bool(run.converged and eq.converged), run.iterations,
-                         cost(T, run.twist), T <= lo_eps, T >= hi_eps, eq, time.perf_counter() - t0,
-                         hessian=run.B, timed_out=run.timed_out,
-                         sensitivity=None if run.sol.state_tension_sensitivity is None
-                         else run.sol.state_tension_sensitivity[0])
+    return InverseResult(
+        p_star,
+        T.copy(),
+        eq.position.copy(),
+        eq.rotation.copy(),
+        err,
+        rot_err,
+        bool(reachable),
+        bool(run.converged and eq.converged),
+        run.iterations,
+        cost(T, run.twist),
+        T <= lo_eps,
+        T >= hi_eps,
+        eq,
+        time.perf_counter() - t0,
+        hessian=run.B,
+        timed_out=run.timed_out,
+        sensitivity=None
+        if run.sol.state_tension_sensitivity is None
+        else run.sol.state_tension_sensitivity[0],
+    )
 
 
 def _constraints(robot, prob: _Problem, sol, i=0):
@@ -312,8 +353,18 @@ def _constraints(robot, prob: _Problem, sol, i=0):
 _NO_ROTATION = np.eye(3)
 
 
-def _track_answer(robot, p_star, R_star, cost: EffortCost, bounds, tol: float, reach_tol: float,
-                  guess: InverseResult, t0: float, max_iter: int = 6):
+def _track_answer(
+    robot,
+    p_star,
+    R_star,
+    cost: EffortCost,
+    bounds,
+    tol: float,
+    reach_tol: float,
+    guess: InverseResult,
+    t0: float,
+    max_iter: int = 6,
+):
     """solve_inverse's tracking path without its general set-up: one call of the compiled KKT-Newton
     iteration (pcr_core.tracking) from the previous answer ``guess`` (its equilibrium, Hessian model,
     active set and, when carried, dx/dT), the InverseResult built from the kernel's outputs (cost and
@@ -327,7 +378,7 @@ def _track_answer(robot, p_star, R_star, cost: EffortCost, bounds, tol: float, r
     x, T = eq.state.copy(), np.minimum(np.maximum(guess.tensions, lo), hi)
     X0 = guess.sensitivity
     has_X0 = X0 is not None and X0.shape == (nx, 9)
-    if has_X0:   # the start's Jacobians are not read (dx/dT is known): fresh arrays for the answer's
+    if has_X0:  # the start's Jacobians are not read (dx/dT is known): fresh arrays for the answer's
         J, D = np.empty((nx, nx)), np.empty((nx, 9))
     else:
         J, D = eq.jacobian.copy(), eq.tension_jacobian.copy()
@@ -335,12 +386,37 @@ def _track_answer(robot, p_star, R_star, cost: EffortCost, bounds, tol: float, r
     has_R = R_star is not None
     nu, out, X = np.empty(6 if has_R else 3), np.empty(6), np.empty((nx, 9))
     R = np.empty((3, 3))
-    status = track(robot.kernel_model, robot.row_scale, robot.tol, x, T, r, J, D,
-                   np.ascontiguousarray(guess.hessian), cost.weights, float(cost.pretension),
-                   float(cost.twist_weight), p_star, R_star if has_R else _NO_ROTATION, has_R,
-                   robot.leg_length, lo, hi, guess.active_lower, guess.active_upper,
-                   tol, max_iter, nu, out, float(eq.residual_norm),
-                   X0 if has_X0 else X, has_X0, X, R)
+    status = track(
+        robot.kernel_model,
+        robot.row_scale,
+        robot.tol,
+        x,
+        T,
+        r,
+        J,
+        D,
+        np.ascontiguousarray(guess.hessian),
+        cost.weights,
+        float(cost.pretension),
+        float(cost.twist_weight),
+        p_star,
+        R_star if has_R else _NO_ROTATION,
+        has_R,
+        robot.leg_length,
+        lo,
+        hi,
+        guess.active_lower,
+        guess.active_upper,
+        tol,
+        max_iter,
+        nu,
+        out,
+        float(eq.residual_norm),
+        X0 if has_X0 else X,
+        has_X0,
+        X,
+        R,
+    )
     if status != CONVERGED:
         return None
     if has_X0 and out[0] == 0:  # converged at the start (an unchanged target): J, D were not written
@@ -348,9 +424,24 @@ def _track_answer(robot, p_star, R_star, cost: EffortCost, bounds, tol: float, r
     answer = robot.equilibrium_at(x, T, R, J, D, float(out[1]))
     err, rot_err = float(out[4]), float(out[5])
     reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
-    return InverseResult(p_star, T.copy(), answer.position.copy(), R.copy(), err, rot_err,
-                         bool(reachable), bool(answer.converged), int(out[0]), float(out[3]), T <= lo_eps,
-                         T >= hi_eps, answer, time.perf_counter() - t0, hessian=guess.hessian, sensitivity=X)
+    return InverseResult(
+        p_star,
+        T.copy(),
+        answer.position.copy(),
+        R.copy(),
+        err,
+        rot_err,
+        bool(reachable),
+        bool(answer.converged),
+        int(out[0]),
+        float(out[3]),
+        T <= lo_eps,
+        T >= hi_eps,
+        answer,
+        time.perf_counter() - t0,
+        hessian=guess.hessian,
+        sensitivity=X,
+    )
 
 
 def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):
@@ -375,8 +466,9 @@ def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_it
     x, B = eq.state.copy(), guess.hessian
     X, dxr = robot.state_sensitivity(eq.jacobian, eq.tension_jacobian), np.zeros(robot.nx)
     res_norm = float(eq.residual_norm)
-    lin = robot.state_solution(x, T, eq.jacobian, eq.tension_jacobian, np.zeros(robot.nx),
-                               residual_norm=res_norm)
+    lin = robot.state_solution(
+        x, T, eq.jacobian, eq.tension_jacobian, np.zeros(robot.nx), residual_norm=res_norm
+    )
     for it in range(max_iter + 1):
         # X = dx/dT, dxr = -J^-1 r: the Newton correction of the equilibrium
         # e0: the error at the current state (position, L x angle), e: after the Newton correction
@@ -396,10 +488,12 @@ def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_it
         size = np.max(np.abs(step))
         err = float(np.sqrt(e0 @ e0)) * L
         gain = -(grad @ step + 0.5 * step @ B @ step)
-        if res_norm <= robot.tol and err <= prob.tol and (
-                size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(T, twist), 1.0)):
-            return _Run(T, lin, B, nu, iterations=it, twist=twist, twist_grad=twist_grad,
-                        converged=True)
+        if (
+            res_norm <= robot.tol
+            and err <= prob.tol
+            and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(T, twist), 1.0))
+        ):
+            return _Run(T, lin, B, nu, iterations=it, twist=twist, twist_grad=twist_grad, converged=True)
         if it == max_iter or prob.out_of_time():
             return None
         T = np.clip(T + step, prob.lo, prob.hi)
@@ -418,8 +512,7 @@ def _twist_model(prob: _Problem, g):
     return prob.cost.twist_weight * np.outer(g, g)
 
 
-def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
-         max_step: float = 5.0) -> _Run:
+def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0, max_step: float = 5.0) -> _Run:
     """SQP iterations from ``run``: an exact bounded QP per step on the Hessian model ``run.B``,
     steps limited to ``max_step`` N (a trust region; the statics is smooth and mildly nonlinear),
     and (``refresh`` > 0) the Hessian model recomputed when ``refresh`` steps have not converged."""
@@ -430,14 +523,19 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         grad = W * (run.T - Tp) + k * run.twist * run.twist_grad
         step, nu, feasible = _qp_step(run.B, grad, S, e, run.T, prob.lo, prob.hi)
         run.feasible, run.nu = feasible, nu
-        err = float(np.linalg.norm(e)) * robot.leg_length      # pose: position + L x angle
+        err = float(np.linalg.norm(e)) * robot.leg_length  # pose: position + L x angle
         size = np.max(np.abs(step))
         # converged: on target with no worthwhile effort decrease left (flat directions of the
         # cost need not be resolved further), or at the closest point of an unreachable target
         gain = -(grad @ step + 0.5 * step @ run.B @ step)
-        if (err <= prob.tol and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(run.T, run.twist), 1.0))) \
-                or (size <= 1e-7 * prob.hi[0] and (not feasible or err >= last_err * 0.999)) \
-                or (not feasible and last_err - err < max(1e-9, 1e-6 * err)):   # closest point
+        if (
+            (
+                err <= prob.tol
+                and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(run.T, run.twist), 1.0))
+            )
+            or (size <= 1e-7 * prob.hi[0] and (not feasible or err >= last_err * 0.999))
+            or (not feasible and last_err - err < max(1e-9, 1e-6 * err))
+        ):  # closest point
             run.converged = True
             break
         if prob.out_of_time():
@@ -449,14 +547,14 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0,
         # minimises the remaining error), while the error does not decrease
         for _ in range(8):
             T_new = np.clip(run.T + step, prob.lo, prob.hi)
-            new = robot.solve_state(T_new, run.sol)      # first-order predictor start
+            new = robot.solve_state(T_new, run.sol)  # first-order predictor start
             if new.converged[0]:
                 S_new, e_new, tw, tw_grad = _constraints(robot, prob, new)
                 if feasible or np.linalg.norm(e_new) < np.linalg.norm(e):
                     break
             step = 0.5 * step
         else:
-            run.converged = not feasible        # no decrease left: the closest reachable point
+            run.converged = not feasible  # no decrease left: the closest reachable point
             break
         run.T, run.sol = T_new, new
         S, e, run.twist, run.twist_grad = S_new, e_new, tw, tw_grad
@@ -473,7 +571,7 @@ def _lagrangian_hessian(robot, prob: _Problem, run: _Run, h: float = 1e-3) -> np
     forward differences of the implicit-function sensitivities (9 solves)."""
     T = run.T
     Tp = T[None, :] + h * np.eye(9)
-    Tp = np.where(Tp > prob.hi, T[None, :] - h * np.eye(9), Tp)      # stay inside the box
+    Tp = np.where(Tp > prob.hi, T[None, :] - h * np.eye(9), Tp)  # stay inside the box
     dh = (Tp - T[None, :]).sum(axis=1)
     batch = robot.solve_states(Tp, np.repeat(run.sol.x, 9, axis=0))
     S0, _, _, g0 = _constraints(robot, prob, run.sol)
@@ -504,7 +602,7 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
     w0 = np.inf
     if free.sum() > S.shape[0]:
         Sf = S[:, free]
-        Z = np.linalg.svd(Sf)[2][Sf.shape[0]:].T                       # null space of S_free
+        Z = np.linalg.svd(Sf)[2][Sf.shape[0] :].T  # null space of S_free
         w, V = np.linalg.eigh(Z.T @ H[np.ix_(free, free)] @ Z)
         w0 = w[0]
     if not w0 < -1e-6 * np.max(prob.cost.weights):
@@ -518,13 +616,15 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
         sol = robot.solve_state(T0, run.sol.x[0])
         if not sol.converged[0]:
             continue
-        cand = _sqp(robot, prob, _Run(T0, sol, B.copy(), run.nu.copy(), run.iterations), max_iter,
-                    refresh=4)
-        if cand.timed_out:                   # out of time: the better of what we have
+        cand = _sqp(robot, prob, _Run(T0, sol, B.copy(), run.nu.copy(), run.iterations), max_iter, refresh=4)
+        if cand.timed_out:  # out of time: the better of what we have
             (cand if best is None else best).timed_out = True
             return cand if best is None else best
-        if cand.converged and cand.feasible and (best is None or prob.cost(cand.T, cand.twist)
-                                                 < prob.cost(best.T, best.twist)):
+        if (
+            cand.converged
+            and cand.feasible
+            and (best is None or prob.cost(cand.T, cand.twist) < prob.cost(best.T, best.twist))
+        ):
             best = cand
     if best is None:
         run.B = B
@@ -535,7 +635,7 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
 def _positive_model(H, S, floor=1e-3):
     """A positive definite Hessian model from H: null-space eigenvalues clipped to ``floor``,
     plus an augmented-Lagrangian term c S^T S (which leaves the equality-constrained step alone)."""
-    Z = np.linalg.svd(S)[2][S.shape[0]:].T
+    Z = np.linalg.svd(S)[2][S.shape[0] :].T
     w, V = np.linalg.eigh(Z.T @ H @ Z)
     fl = floor * np.max(np.abs(np.diag(H)))
     B = H + Z @ V @ np.diag(np.maximum(w, fl) - w) @ V.T @ Z.T
@@ -576,7 +676,7 @@ def _qp_step(B, grad, S, e, T, lo, hi):
     try:
         sol = quadprog.solve_qp(B, -grad, C, b, m)
         return sol[0], sol[4][:m].copy(), True
-    except ValueError:            # constraints inconsistent: the linearised target is out of reach
+    except ValueError:  # constraints inconsistent: the linearised target is out of reach
         pass
     mu = 1e-8 * np.trace(S.T @ S) / max(np.trace(B), 1e-300)
     G = S.T @ S + mu * B

@@ -19,6 +19,7 @@ runs out of it is ``Unreachable`` with ``timed_out = True`` (the warm start is k
 
 No ROS here (pcr_core never imports the ROS client library).
 """
+
 from __future__ import annotations
 
 import math
@@ -66,7 +67,9 @@ class InverseSolver:
     one when it matches the robot, else computed now, a few seconds); max_solve_time: s, None = none.
     """
 
-    def __init__(self, mode: str, model=None, robot=None, workspace=None, max_solve_time: float | None = None):
+    def __init__(
+        self, mode: str, model=None, robot=None, workspace=None, max_solve_time: float | None = None
+    ):
         if mode not in INVERSE_MODES:
             raise ValueError(f"mode {mode!r} is not one of {', '.join(INVERSE_MODES)}")
         if mode != "physics" and model is None:
@@ -131,8 +134,10 @@ class InverseSolver:
             return
         outside = float(self.workspace.signed_distance(target)[0])
         if outside > WORKSPACE_SLACK_M:
-            raise Unreachable(f"target {np.round(target, 4).tolist()} m is at least {outside * 1e3:.3g} mm outside "
-                              "the reachable workspace")
+            raise Unreachable(
+                f"target {np.round(target, 4).tolist()} m is at least {outside * 1e3:.3g} mm outside "
+                "the reachable workspace"
+            )
         self._checked = (target.tolist(), outside)
 
     def _solve(self, target: np.ndarray, orientation) -> InverseAnswer:
@@ -147,7 +152,9 @@ class InverseSolver:
             return InverseAnswer(np.asarray(tensions, float), True, None, None, time.perf_counter() - t0)
         self._check_workspace(target)
         prev = self._last
-        if self.mode == "ann+refine" and (prev is None or np.linalg.norm(target - prev.target) > WARM_RADIUS_M):
+        if self.mode == "ann+refine" and (
+            prev is None or np.linalg.norm(target - prev.target) > WARM_RADIUS_M
+        ):
             guess = self.model.predict(target, outside="allow")  # a jump: start from the ANN
         else:
             guess = prev  # tracking warm start (None: cold)
@@ -158,11 +165,23 @@ class InverseSolver:
         if res.timed_out:
             if res.equilibrium is not None:
                 self._last = res  # progress so far: the next (re-sent) target continues from it
-            raise Unreachable(f"target {np.round(target, 4).tolist()} m: no answer within max_solve_time "
-                              f"{self.max_solve_time * 1e3:.3g} ms ({elapsed * 1e3:.3g} ms)", timed_out=True)
+            raise Unreachable(
+                f"target {np.round(target, 4).tolist()} m: no answer within max_solve_time "
+                f"{self.max_solve_time * 1e3:.3g} ms ({elapsed * 1e3:.3g} ms)",
+                timed_out=True,
+            )
         if not bool(res.reachable):
-            raise Unreachable(f"target {np.round(target, 4).tolist()} m not reachable (closest point "
-                              f"{float(res.error) * 1e3:.3g} mm away)")
+            raise Unreachable(
+                f"target {np.round(target, 4).tolist()} m not reachable (closest point "
+                f"{float(res.error) * 1e3:.3g} mm away)"
+            )
         self._last = res
-        return InverseAnswer(np.asarray(res.tensions, float), True, float(res.error),
-                             float(res.rotation_error), elapsed, False, res)
+        return InverseAnswer(
+            np.asarray(res.tensions, float),
+            True,
+            float(res.error),
+            float(res.rotation_error),
+            elapsed,
+            False,
+            res,
+        )

@@ -3,6 +3,7 @@ checksums, and the code version recorded in every file we write.
 
 Every reader turns a missing, unreadable or corrupt file into a ``PCRInputError`` naming it.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -81,7 +82,8 @@ def read_json(path) -> dict:
 
 def read_mapping_file(path, what: str):
     """Parsed content of a YAML (.yaml/.yml) or JSON file (None if empty). Unreadable file:
-    ``PCRInputError("cannot read {what} {path}: ...")``; parse error: ``"{what} {path} is not valid: ..."``."""
+    ``PCRInputError("cannot read {what} {path}: ...")``; parse error: ``"{what} {path} is not valid:
+    ..."``."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -109,7 +111,7 @@ def arrays_fingerprint(arrays: dict, names=None) -> str:
     """sha256 over name, dtype, shape and bytes of each array, in the order ``names`` (default: sorted
     names). Independent of how the arrays were chunked or stored."""
     h = hashlib.sha256()
-    for name in (sorted(arrays) if names is None else names):
+    for name in sorted(arrays) if names is None else names:
         a = np.ascontiguousarray(arrays[name])
         h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
         h.update(a.tobytes())
@@ -124,12 +126,17 @@ def code_version() -> dict:
     root = Path(__file__).resolve().parent.parent
     if (root / ".git").exists():
         try:
-            commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                                    text=True, timeout=5)
+            commit = subprocess.run(
+                ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
+            )
             if commit.returncode == 0:
                 out["git_commit"] = commit.stdout.strip()
-                dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "pcr_core"],
-                                       capture_output=True, text=True, timeout=5)
+                dirty = subprocess.run(
+                    ["git", "-C", str(root), "status", "--porcelain", "--", "pcr_core"],
+                    capture_output=True,
+                    text=True,
+                    timeout=5,
+                )
                 out["git_dirty"] = bool(dirty.stdout.strip()) if dirty.returncode == 0 else None
         except (OSError, subprocess.SubprocessError):
             pass

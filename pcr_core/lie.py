@@ -5,6 +5,7 @@ Conventions (see docs/model.md): a twist or strain is ``xi = [omega; v]`` (angul
 The numpy functions accept arbitrary leading (batch) axes; the compiled kernels (numba) below work
 on one element and write into caller-provided arrays.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,6 +41,7 @@ _EXP_COEFFS = (
 )
 _EXP_LIMITS = (0.5, 1.0 / 6.0)
 
+
 def so3_exp(phi: np.ndarray) -> np.ndarray:
     """Rotation matrix exp(skew(phi)) (Rodrigues), ``phi`` (..., 3) -> (..., 3, 3)."""
     theta = np.linalg.norm(phi, axis=-1)
@@ -54,8 +56,9 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     """Rotation vector of R (..., 3, 3) -> (..., 3), valid for angles < pi."""
     cos_t = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     theta = np.arccos(cos_t)
-    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
-                  R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    w = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1
+    )
     small = theta < 1e-8
     factor = np.where(small, 0.5, theta / (2.0 * np.sin(np.where(small, 1.0, theta))))
     return factor[..., None] * w
@@ -158,18 +161,36 @@ def exp_tangent_into(omega, E, T, work, tangent=True):
     for i in range(3):
         for j in range(3):
             W3[i, j] = -t2 * W[i, j]
-    for i in range(3):                       # Q2 = V W + W V
+    for i in range(3):  # Q2 = V W + W V
         for j in range(3):
-            Q2[i, j] = (V[i, 0] * W[0, j] + V[i, 1] * W[1, j] + V[i, 2] * W[2, j]
-                        + W[i, 0] * V[0, j] + W[i, 1] * V[1, j] + W[i, 2] * V[2, j])
-    for i in range(3):                       # Q3 = Q2 W + W^2 V
+            Q2[i, j] = (
+                V[i, 0] * W[0, j]
+                + V[i, 1] * W[1, j]
+                + V[i, 2] * W[2, j]
+                + W[i, 0] * V[0, j]
+                + W[i, 1] * V[1, j]
+                + W[i, 2] * V[2, j]
+            )
+    for i in range(3):  # Q3 = Q2 W + W^2 V
         for j in range(3):
-            Q3[i, j] = (Q2[i, 0] * W[0, j] + Q2[i, 1] * W[1, j] + Q2[i, 2] * W[2, j]
-                        + W2[i, 0] * V[0, j] + W2[i, 1] * V[1, j] + W2[i, 2] * V[2, j])
-    for i in range(3):                       # Q4 = Q3 W + W^3 V
+            Q3[i, j] = (
+                Q2[i, 0] * W[0, j]
+                + Q2[i, 1] * W[1, j]
+                + Q2[i, 2] * W[2, j]
+                + W2[i, 0] * V[0, j]
+                + W2[i, 1] * V[1, j]
+                + W2[i, 2] * V[2, j]
+            )
+    for i in range(3):  # Q4 = Q3 W + W^3 V
         for j in range(3):
-            Q4[i, j] = (Q3[i, 0] * W[0, j] + Q3[i, 1] * W[1, j] + Q3[i, 2] * W[2, j]
-                        + W3[i, 0] * V[0, j] + W3[i, 1] * V[1, j] + W3[i, 2] * V[2, j])
+            Q4[i, j] = (
+                Q3[i, 0] * W[0, j]
+                + Q3[i, 1] * W[1, j]
+                + Q3[i, 2] * W[2, j]
+                + W3[i, 0] * V[0, j]
+                + W3[i, 1] * V[1, j]
+                + W3[i, 2] * V[2, j]
+            )
     g1, g2 = f1 - t2 * f3, f2 - t2 * f4
     for i in range(3):
         for j in range(3):
@@ -233,13 +254,15 @@ def rotation_from_orientation(orientation) -> np.ndarray:
     a zero-norm quaternion, a non-orthonormal matrix or a wrong shape raise PCRInputError.
     """
     from pcr_core.errors import PCRInputError
+
     if np.iscomplexobj(orientation):
         raise PCRInputError("orientation must be real numbers")
     try:
         a = np.array(orientation, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise PCRInputError(f"orientation must be a 3x3 rotation or a quaternion (x, y, z, w): {exc}") \
-            from exc
+        raise PCRInputError(
+            f"orientation must be a 3x3 rotation or a quaternion (x, y, z, w): {exc}"
+        ) from exc
     if not np.all(np.isfinite(a)):
         raise PCRInputError("orientation contains NaN or inf")
     if a.shape == (4,):
@@ -247,12 +270,17 @@ def rotation_from_orientation(orientation) -> np.ndarray:
         if not n > 1e-12:
             raise PCRInputError("orientation quaternion has zero norm")
         x, y, z, w = a / n
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        return np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
     if a.shape != (3, 3):
-        raise PCRInputError(f"orientation must be a 3x3 rotation or a quaternion (x, y, z, w), "
-                            f"got shape {a.shape}")
+        raise PCRInputError(
+            f"orientation must be a 3x3 rotation or a quaternion (x, y, z, w), got shape {a.shape}"
+        )
     if not np.allclose(a @ a.T, np.eye(3), atol=1e-6) or np.linalg.det(a) < 0:
         raise PCRInputError("orientation matrix is not a rotation (orthonormal, det +1)")
     return a

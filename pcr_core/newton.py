@@ -6,6 +6,7 @@ respect to the step coordinates;
 ``retract(x, dx, alpha)`` applies the step (a plain ``x + alpha dx`` on vector spaces, a group
 update for rotations). A sample has converged when ``max |r| <= tol``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -27,15 +28,14 @@ FINAL_STEP_NORM = 1e-3
 
 @dataclass
 class NewtonResult:
-    x: np.ndarray               # (N, nx) final states
-    converged: np.ndarray       # (N,) bool
-    iterations: np.ndarray      # (N,) int, Newton steps taken
-    residual_norm: np.ndarray   # (N,) max |r| at the final state
-    jacobian: np.ndarray        # (N, nx, nx) Jacobian at the final state
+    x: np.ndarray  # (N, nx) final states
+    converged: np.ndarray  # (N,) bool
+    iterations: np.ndarray  # (N,) int, Newton steps taken
+    residual_norm: np.ndarray  # (N,) max |r| at the final state
+    jacobian: np.ndarray  # (N, nx, nx) Jacobian at the final state
 
 
-def newton_solve(fun, retract, x0, tol=1e-10, max_iter=50, max_halvings=MAX_HALVINGS,
-                 armijo=ARMIJO):
+def newton_solve(fun, retract, x0, tol=1e-10, max_iter=50, max_halvings=MAX_HALVINGS, armijo=ARMIJO):
     """Damped Newton on a batch; never raises on non-convergence (flags it instead)."""
     x = np.array(x0, dtype=float, copy=True)
     N = x.shape[0]

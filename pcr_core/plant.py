@@ -22,6 +22,7 @@ pose at t (the statics are solved warm-started from the previous equilibrium, a 
 fails). A measurement at the instant of a command cannot see it through a lag (tau > 0): the tensions
 are continuous in time. Bad input raises :class:`~pcr_core.errors.PCRInputError` and changes nothing.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -36,8 +37,16 @@ from pcr_core.config import RobotConfig
 from pcr_core.errors import PCRInputError
 
 #: keys of a plant file besides ``robot`` (any other key is a robot parameter)
-PLANT_KEYS = ("stiffness_scale", "gravity", "platform_mass", "actuator_time_constant", "tension_bias",
-              "measurement_noise_std", "measurement_delay", "seed")
+PLANT_KEYS = (
+    "stiffness_scale",
+    "gravity",
+    "platform_mass",
+    "actuator_time_constant",
+    "tension_bias",
+    "measurement_noise_std",
+    "measurement_delay",
+    "seed",
+)
 PRESETS = ("accurate", "paper")
 
 
@@ -46,14 +55,14 @@ class Measurement:
     """What the plant reports at ``time_s`` (base frame, SI units)."""
 
     time_s: float
-    position: np.ndarray          # (3,) measured platform position (noise included), m
-    rotation: np.ndarray          # (3, 3) platform orientation at the measured instant
-    true_position: np.ndarray     # (3,) the same without noise, m
-    sample_time_s: float | None   # time of the step whose state is shown (<= time_s - delay); None = initial
-    tag: object                   # ``tag`` of the command that produced the state shown (e.g. its stamp;
-                                  # through a lag, the one active just before sample_time_s)
-    tensions: np.ndarray          # (9,) tensions the tendons carry now (lag, bias, clip applied), N
-    converged: bool               # this step's statics converged (else the last equilibrium stays)
+    position: np.ndarray  # (3,) measured platform position (noise included), m
+    rotation: np.ndarray  # (3, 3) platform orientation at the measured instant
+    true_position: np.ndarray  # (3,) the same without noise, m
+    sample_time_s: float | None  # time of the step whose state is shown (<= time_s - delay); None = initial
+    tag: object  # ``tag`` of the command that produced the state shown (e.g. its stamp;
+    # through a lag, the one active just before sample_time_s)
+    tensions: np.ndarray  # (9,) tensions the tendons carry now (lag, bias, clip applied), N
+    converged: bool  # this step's statics converged (else the last equilibrium stays)
     solve_time_s: float
 
 
@@ -90,16 +99,27 @@ def _robot_config(robot) -> RobotConfig:
         if str(robot) in PRESETS:
             return RobotConfig.from_preset(str(robot))
         return RobotConfig.from_file(robot)
-    raise PCRInputError(f"robot must be a preset {PRESETS}, a configuration file, a mapping, a RobotConfig "
-                        f"or a ParallelRobot; got {type(robot).__name__}")
+    raise PCRInputError(
+        f"robot must be a preset {PRESETS}, a configuration file, a mapping, a RobotConfig "
+        f"or a ParallelRobot; got {type(robot).__name__}"
+    )
 
 
 class Plant:
     """The simulated robot under control (see the module docstring for every effect)."""
 
-    def __init__(self, robot="accurate", stiffness_scale: float = 1.0, gravity=None, platform_mass=None,
-                 actuator_time_constant: float = 0.0, tension_bias=0.0, measurement_noise_std: float = 0.0,
-                 measurement_delay: float = 0.0, seed: int = 0):
+    def __init__(
+        self,
+        robot="accurate",
+        stiffness_scale: float = 1.0,
+        gravity=None,
+        platform_mass=None,
+        actuator_time_constant: float = 0.0,
+        tension_bias=0.0,
+        measurement_noise_std: float = 0.0,
+        measurement_delay: float = 0.0,
+        seed: int = 0,
+    ):
         from pcr_core.closed_chain import ParallelRobot
 
         config = _robot_config(robot)
@@ -112,17 +132,22 @@ class Plant:
         if platform_mass is not None:
             changes["platform_mass"] = _finite("platform_mass (kg)", platform_mass, 0.0)
         if changes:
-            config = dataclasses.replace(config, **changes)   # validates
-        self.robot = (robot if isinstance(robot, ParallelRobot) and not changes else ParallelRobot(config))
+            config = dataclasses.replace(config, **changes)  # validates
+        self.robot = robot if isinstance(robot, ParallelRobot) and not changes else ParallelRobot(config)
         self.actuator_time_constant = _finite("actuator_time_constant (s)", actuator_time_constant, 0.0, 60.0)
         self.measurement_noise_std = _finite("measurement_noise_std (m)", measurement_noise_std, 0.0, 0.1)
         self.measurement_delay = _finite("measurement_delay (s)", measurement_delay, 0.0, 60.0)
         self.lo, self.hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
-        bias = (np.full(9, _finite("tension_bias (N)", tension_bias)) if np.ndim(tension_bias) == 0
-                else _vector("tension_bias (N)", tension_bias, 9))
+        bias = (
+            np.full(9, _finite("tension_bias (N)", tension_bias))
+            if np.ndim(tension_bias) == 0
+            else _vector("tension_bias (N)", tension_bias, 9)
+        )
         if np.any(np.abs(bias) > self.hi - self.lo):
-            raise PCRInputError(f"tension_bias must not exceed the tension range ({(self.hi - self.lo).min():g} N) "
-                                f"in magnitude, got {bias.tolist()}")
+            raise PCRInputError(
+                f"tension_bias must not exceed the tension range ({(self.hi - self.lo).min():g} N) "
+                f"in magnitude, got {bias.tolist()}"
+            )
         self.tension_bias = bias
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise PCRInputError(f"seed must be an integer >= 0, got {seed!r}")
@@ -140,12 +165,18 @@ class Plant:
 
     def to_dict(self) -> dict:
         """Every plant parameter (JSON-ready); ``robot`` is the plant robot's full configuration."""
-        return {"robot": self.robot.config.to_dict(), "robot_fingerprint": self.robot.fingerprint(),
-                "stiffness_scale": self.stiffness_scale, "gravity": list(self.robot.config.gravity),
-                "platform_mass": self.robot.config.platform_mass,
-                "actuator_time_constant": self.actuator_time_constant,
-                "tension_bias": self.tension_bias.tolist(), "measurement_noise_std": self.measurement_noise_std,
-                "measurement_delay": self.measurement_delay, "seed": self.seed}
+        return {
+            "robot": self.robot.config.to_dict(),
+            "robot_fingerprint": self.robot.fingerprint(),
+            "stiffness_scale": self.stiffness_scale,
+            "gravity": list(self.robot.config.gravity),
+            "platform_mass": self.robot.config.platform_mass,
+            "actuator_time_constant": self.actuator_time_constant,
+            "tension_bias": self.tension_bias.tolist(),
+            "measurement_noise_std": self.measurement_noise_std,
+            "measurement_delay": self.measurement_delay,
+            "seed": self.seed,
+        }
 
     @property
     def has_dynamics(self) -> bool:
@@ -165,7 +196,7 @@ class Plant:
             self.equilibrium = self.robot.solve(self.tensions)
         self.time_s = None
         self._tag = None
-        self._history = deque()   # (t, position, rotation, tag), oldest first
+        self._history = deque()  # (t, position, rotation, tag), oldest first
         self._initial = (self.equilibrium.position.copy(), self.equilibrium.rotation.copy())
         self.rng = np.random.default_rng(self.seed)
 
@@ -204,8 +235,9 @@ class Plant:
         measured = position
         if self.measurement_noise_std > 0:
             measured = position + self.rng.normal(0.0, self.measurement_noise_std, 3)
-        return Measurement(t, measured, rotation, position, sample_t, shown_tag, carried.copy(),
-                           converged, elapsed)
+        return Measurement(
+            t, measured, rotation, position, sample_t, shown_tag, carried.copy(), converged, elapsed
+        )
 
     def _solve(self, T: np.ndarray):
         eq = self.robot.solve(T, guess=self.equilibrium)

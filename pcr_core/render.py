@@ -5,6 +5,7 @@ Tendon paths are drawn at their offsets in frames carried along each centreline 
 transport of the base frame (torsion-free): exact for the drawing's purpose (the legs barely twist),
 not a kinematics result.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -33,8 +34,8 @@ def plot_robot(robot, eq, path, title: str = "", n_points: int = 40) -> Path:
 
     plt = pyplot()
 
-    legs = robot.backbones(eq, n_points=n_points) * 1e3                       # (3, n, 3) mm
-    offsets = np.asarray(robot.rod.offsets) * 1e3                             # (3 tendons, 3) body
+    legs = robot.backbones(eq, n_points=n_points) * 1e3  # (3, n, 3) mm
+    offsets = np.asarray(robot.rod.offsets) * 1e3  # (3 tendons, 3) body
     platform = (np.asarray(eq.position) + robot.attachments @ np.asarray(eq.rotation).T) * 1e3
     base = robot.base_frames[:, :3, 3] * 1e3
     fig = plt.figure(figsize=(11, 5.5))
@@ -42,12 +43,13 @@ def plot_robot(robot, eq, path, title: str = "", n_points: int = 40) -> Path:
     top = fig.add_subplot(1, 2, 2)
     radius = float(robot.config.rod_radius) * 1e3
     ring = np.linspace(0.0, 2 * np.pi, 25)
-    circle = np.stack([np.cos(ring), np.sin(ring), 0 * ring], axis=1) * radius   # (25, 3) body
+    circle = np.stack([np.cos(ring), np.sin(ring), 0 * ring], axis=1) * radius  # (25, 3) body
     for i, leg in enumerate(legs):
         frames = _transported_frames(leg, robot.base_frames[i, :3, :3])
-        tube = leg[:, None, :] + np.einsum("nij,kj->nki", frames, circle)           # (n, 25, 3)
-        ax.plot_surface(tube[..., 0], tube[..., 1], tube[..., 2], color="0.6", alpha=0.28, linewidth=0,
-                        shade=True)
+        tube = leg[:, None, :] + np.einsum("nij,kj->nki", frames, circle)  # (n, 25, 3)
+        ax.plot_surface(
+            tube[..., 0], tube[..., 1], tube[..., 2], color="0.6", alpha=0.28, linewidth=0, shade=True
+        )
         for end in (0, -1):
             top.plot(tube[end, :, 0], tube[end, :, 1], color="0.45", lw=1, ls="-" if end else ":")
         for k, d in enumerate(offsets):
@@ -70,7 +72,11 @@ def plot_robot(robot, eq, path, title: str = "", n_points: int = 40) -> Path:
     ax.set_box_aspect((1, 1, 1.2))
     ax.view_init(elev=18, azim=-60)
     ax.legend(loc="upper left", fontsize=8)
-    top.set(xlabel="x [mm]", ylabel="y [mm]", title=f"top view: platform at ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) mm")
+    top.set(
+        xlabel="x [mm]",
+        ylabel="y [mm]",
+        title=f"top view: platform at ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) mm",
+    )
     top.axis("equal")
     top.grid(alpha=0.3)
     if title:

@@ -15,6 +15,7 @@ a world-frame dead tip wrench, the rod's weight). In the continuum limit this eq
 ``B u + J(L)^T F_tip``; in this form its derivative in q needs only the first-order Jacobians, so
 the Newton Jacobian is exact. The kernels are compiled with numba (cached on disk).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -37,10 +38,10 @@ _ZANNA = np.sqrt(3.0) / 12.0
 class Material:
     """Linear elastic material and solid circular section."""
 
-    radius: float = 0.03          # m
-    youngs_modulus: float = 1e6   # Pa
+    radius: float = 0.03  # m
+    youngs_modulus: float = 1e6  # Pa
     poisson_ratio: float = 0.5
-    density: float = 1000.0       # kg/m^3
+    density: float = 1000.0  # kg/m^3
 
     @property
     def shear_modulus(self) -> float:
@@ -80,19 +81,44 @@ def _strain_into(phi_k, q, xi):
 def rod_workspace(n, P, nt):
     """Scratch arrays of one rod's equations (allocated once per solve, reused by every
     evaluation): poses g (P, 4, 4), body Jacobians J (P, 6, n), kinematics and section scratch."""
-    return (np.empty((P, 4, 4)), np.zeros((P, 6, n)), np.empty(6), np.empty(6), np.empty(6),
-            np.empty((4, 4)), np.empty((6, 6)), np.empty((4, 6, 6)), np.empty((6, n)),
-            np.empty((6, n)), np.empty((3, n)), np.empty(6), np.empty(6), np.empty((6, 6)),
-            np.empty((nt, 6)), np.empty((6, n)), np.empty((6, 3)), np.empty(3), np.empty(3),
-            np.empty(3), np.empty(3))
+    return (
+        np.empty((P, 4, 4)),
+        np.zeros((P, 6, n)),
+        np.empty(6),
+        np.empty(6),
+        np.empty(6),
+        np.empty((4, 4)),
+        np.empty((6, 6)),
+        np.empty((4, 6, 6)),
+        np.empty((6, n)),
+        np.empty((6, n)),
+        np.empty((3, n)),
+        np.empty(6),
+        np.empty(6),
+        np.empty((6, 6)),
+        np.empty((nt, 6)),
+        np.empty((6, n)),
+        np.empty((6, 3)),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+    )
 
 
 @njit(cache=True)
 def rod_outputs(n, nt):
     """Output arrays of :func:`rod_equations_into`: r (n,), dr/dq (n, n), dr/dforce (n, 3),
     dr/dtensions (n, nt), tip position (3,), tip rotation (3, 3), world tip-velocity Jacobian (3, n)."""
-    return (np.empty(n), np.empty((n, n)), np.empty((n, 3)), np.empty((n, nt)), np.empty(3),
-            np.empty((3, 3)), np.empty((3, n)))
+    return (
+        np.empty(n),
+        np.empty((n, n)),
+        np.empty((n, 3)),
+        np.empty((n, nt)),
+        np.empty(3),
+        np.empty((3, 3)),
+        np.empty((3, n)),
+    )
 
 
 @njit(cache=True)
@@ -104,8 +130,18 @@ def rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws):
     q (n,) strain coordinates; g0 (4, 4) base pose; h (I,) interval lengths (m); phi1, phi2
     (I, 6, n) the basis at the two collocation points of each interval.
     """
-    g, J, xi1, xi2, omega, E, T, work, Z, A = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], \
-        ws[7], ws[8], ws[9]
+    g, J, xi1, xi2, omega, E, T, work, Z, A = (
+        ws[0],
+        ws[1],
+        ws[2],
+        ws[3],
+        ws[4],
+        ws[5],
+        ws[6],
+        ws[7],
+        ws[8],
+        ws[9],
+    )
     n = q.size
     P = h.size + 1
     for i in range(4):
@@ -124,9 +160,9 @@ def rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws):
         for i in range(3):
             i1, i2 = (i + 1) % 3, (i + 2) % 3
             omega[i] = 0.5 * hk * (xi1[i] + xi2[i]) + c2 * (xi1[i1] * xi2[i2] - xi1[i2] * xi2[i1])
-            omega[3 + i] = (0.5 * hk * (xi1[3 + i] + xi2[3 + i])
-                            + c2 * (xi1[3 + i1] * xi2[i2] - xi1[3 + i2] * xi2[i1]
-                                    + xi1[i1] * xi2[3 + i2] - xi1[i2] * xi2[3 + i1]))
+            omega[3 + i] = 0.5 * hk * (xi1[3 + i] + xi2[3 + i]) + c2 * (
+                xi1[3 + i1] * xi2[i2] - xi1[3 + i2] * xi2[i1] + xi1[i1] * xi2[3 + i2] - xi1[i2] * xi2[3 + i1]
+            )
         exp_tangent_into(omega, E, T, work, jacobian)
         mm_into(g[k], E, g[k + 1])
         if not jacobian:
@@ -136,14 +172,19 @@ def rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws):
         for j in range(n):
             for i in range(3):
                 i1, i2 = (i + 1) % 3, (i + 2) % 3
-                Z[i, j] = (0.5 * hk * (p1[i, j] + p2[i, j])
-                           + c2 * (xi1[i1] * p2[i2, j] - xi1[i2] * p2[i1, j]
-                                   - xi2[i1] * p1[i2, j] + xi2[i2] * p1[i1, j]))
-                Z[3 + i, j] = (0.5 * hk * (p1[3 + i, j] + p2[3 + i, j])
-                               + c2 * (xi1[3 + i1] * p2[i2, j] - xi1[3 + i2] * p2[i1, j]
-                                       + xi1[i1] * p2[3 + i2, j] - xi1[i2] * p2[3 + i1, j]
-                                       - xi2[3 + i1] * p1[i2, j] + xi2[3 + i2] * p1[i1, j]
-                                       - xi2[i1] * p1[3 + i2, j] + xi2[i2] * p1[3 + i1, j]))
+                Z[i, j] = 0.5 * hk * (p1[i, j] + p2[i, j]) + c2 * (
+                    xi1[i1] * p2[i2, j] - xi1[i2] * p2[i1, j] - xi2[i1] * p1[i2, j] + xi2[i2] * p1[i1, j]
+                )
+                Z[3 + i, j] = 0.5 * hk * (p1[3 + i, j] + p2[3 + i, j]) + c2 * (
+                    xi1[3 + i1] * p2[i2, j]
+                    - xi1[3 + i2] * p2[i1, j]
+                    + xi1[i1] * p2[3 + i2, j]
+                    - xi1[i2] * p2[3 + i1, j]
+                    - xi2[3 + i1] * p1[i2, j]
+                    + xi2[3 + i2] * p1[i1, j]
+                    - xi2[i1] * p1[3 + i2, j]
+                    + xi2[i2] * p1[3 + i1, j]
+                )
         mm_into(T, Z, A)
         # J_{k+1} = Ad(E)^-1 (T Z + J_k),  Ad(E)^-1 = [[R^T, 0], [-R^T skew(p), R^T]]
         px, py, pz = E[0, 3], E[1, 3], E[2, 3]
@@ -174,20 +215,55 @@ def _rotate_T(R, v, out):
 
 
 @njit(cache=True)
-def rod_equations(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment,
-                  weights, distal, derivatives=True):
+def rod_equations(
+    q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment, weights, distal, derivatives=True
+):
     """Allocating form of :func:`rod_equations_into`: returns its outputs
     (r, dr/dq, dr/dforce, dr/dtensions, tip position, tip rotation, world tip-velocity Jacobian)."""
     n, nt = q.size, offsets.shape[0]
     out = rod_outputs(n, nt)
-    rod_equations_into(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment,
-                       weights, distal, derivatives, rod_workspace(n, h.size + 1, nt), out)
+    rod_equations_into(
+        q,
+        g0,
+        h,
+        phi1,
+        phi2,
+        phi,
+        phiW,
+        K,
+        offsets,
+        tensions,
+        force,
+        moment,
+        weights,
+        distal,
+        derivatives,
+        rod_workspace(n, h.size + 1, nt),
+        out,
+    )
     return out
 
 
 @njit(cache=True)
-def rod_equations_into(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment,
-                       weights, distal, derivatives, ws, out):
+def rod_equations_into(
+    q,
+    g0,
+    h,
+    phi1,
+    phi2,
+    phi,
+    phiW,
+    K,
+    offsets,
+    tensions,
+    force,
+    moment,
+    weights,
+    distal,
+    derivatives,
+    ws,
+    out,
+):
     """Residual of one rod's equilibrium and its derivatives, into ``out`` (:func:`rod_outputs`),
     with the scratch ``ws`` (:func:`rod_workspace`); no allocation (except with gravity, whose
     lumped-weight terms allocate).
@@ -232,8 +308,8 @@ def rod_equations_into(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, fo
     for m in range(P):
         if weights[m, 0] != 0.0 or weights[m, 1] != 0.0 or weights[m, 2] != 0.0:
             has_weight = True
-    for k in range(1, P - 1):                    # the end points carry no quadrature weight
-        wk = phiW[k]                             # (n, 6) = L W_k Phi_k^T
+    for k in range(1, P - 1):  # the end points carry no quadrature weight
+        wk = phiW[k]  # (n, 6) = L W_k Phi_k^T
         R = g[k, :3, :3]
         Jw, Jv = J[k, :3], J[k, 3:]
         # tendons (local in the strain)
@@ -265,7 +341,7 @@ def rod_equations_into(q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, fo
         cross_cols_add(m_b, Jw, dF[:3], 1.0)
         cross_cols_add(f_b, Jv, dF[:3], 1.0)
         cross_cols_add(f_b, Jw, dF[3:], 1.0)
-        for i in range(3):                       # dF_top -= R^T (f x C_tip)
+        for i in range(3):  # dF_top -= R^T (f x C_tip)
             for j in range(n):
                 dF[i, j] -= R[0, i] * fxC[0, j] + R[1, i] * fxC[1, j] + R[2, i] * fxC[2, j]
         # dF/dforce = [R^T skew(r); R^T];  (R^T skew(r))_ij = (R[:, i] x r)_j
@@ -316,9 +392,8 @@ def _add_weight(k, g, J, weights, distal, F, dF, derivatives):
         Hm[2] += c * (pm[0] * fm[1] - pm[1] * fm[0])
         if derivatives:
             mm_into(g[m, :3, :3], J[m, 3:], vel)
-            cross_cols_add(fm, vel, S, c)       # sum_m c_km f_m x (dp_m)
-    w = Hm - np.array([pk[1] * G[2] - pk[2] * G[1], pk[2] * G[0] - pk[0] * G[2],
-                       pk[0] * G[1] - pk[1] * G[0]])
+            cross_cols_add(fm, vel, S, c)  # sum_m c_km f_m x (dp_m)
+    w = Hm - np.array([pk[1] * G[2] - pk[2] * G[1], pk[2] * G[0] - pk[0] * G[2], pk[0] * G[1] - pk[1] * G[0]])
     mg, fg = np.empty(3), np.empty(3)
     _rotate_T(R, w, mg)
     _rotate_T(R, G, fg)
@@ -327,7 +402,7 @@ def _add_weight(k, g, J, weights, distal, F, dF, derivatives):
     if not derivatives:
         return
     Jw, Jv = J[k, :3], J[k, 3:]
-    mm_into(R, Jv, vel)                          # dp_k (world)
+    mm_into(R, Jv, vel)  # dp_k (world)
     Gxv = np.zeros((3, n))
     cross_cols_add(G, vel, Gxv, 1.0)
     tmp = np.empty((3, n))
@@ -339,11 +414,13 @@ def _add_weight(k, g, J, weights, distal, F, dF, derivatives):
 
 
 @njit(cache=True)
-def _rods_serial(Q, G0, h, phi1, phi2, phi, phiW, K, offsets, Tn, Fo, Mo, weights, distal,
-                 r, jqq, jqf, jqt, pt, Rt, Ct):
+def _rods_serial(
+    Q, G0, h, phi1, phi2, phi, phiW, K, offsets, Tn, Fo, Mo, weights, distal, r, jqq, jqf, jqt, pt, Rt, Ct
+):
     for i in range(Q.shape[0]):
-        out = rod_equations(Q[i], G0[i], h, phi1, phi2, phi, phiW, K, offsets, Tn[i], Fo[i], Mo[i],
-                            weights, distal, True)
+        out = rod_equations(
+            Q[i], G0[i], h, phi1, phi2, phi, phiW, K, offsets, Tn[i], Fo[i], Mo[i], weights, distal, True
+        )
         r[i], jqq[i], jqf[i], jqt[i], pt[i], Rt[i], Ct[i] = out
 
 
@@ -354,13 +431,20 @@ PARALLEL_MIN_RODS = 48
 class RodModel:
     """Discretised GVS rod: basis on the quadrature grid, stiffness, tendons, compiled equations."""
 
-    def __init__(self, length: float, material: Material, basis: StrainBasis, n_gauss: int,
-                 offsets, gravity=(0.0, 0.0, 0.0)):
+    def __init__(
+        self,
+        length: float,
+        material: Material,
+        basis: StrainBasis,
+        n_gauss: int,
+        offsets,
+        gravity=(0.0, 0.0, 0.0),
+    ):
         self.length, self.material, self.basis, self.n_gauss = float(length), material, basis, int(n_gauss)
         self.offsets = np.ascontiguousarray(np.atleast_2d(np.asarray(offsets, dtype=float)))
         self.X, self.W = quadrature(self.n_gauss)
         L = self.length
-        self.phi = np.ascontiguousarray(basis.evaluate(self.X))               # (P, 6, n)
+        self.phi = np.ascontiguousarray(basis.evaluate(self.X))  # (P, 6, n)
         self.h, self.phi1, self.phi2 = _zanna_grid(basis, self.X, L)
         self.phiW = np.ascontiguousarray(L * self.W[:, None, None] * np.swapaxes(self.phi, 1, 2))
         self.set_section_stiffness(material.sigma())
@@ -385,7 +469,8 @@ class RodModel:
         """World gravity (3,) m/s^2 -> weight lumped at the quadrature points (P, 3) N."""
         mat = self.material
         self.weights = np.ascontiguousarray(
-            (mat.density * mat.area * self.length * self.W)[:, None] * np.asarray(gravity, dtype=float))
+            (mat.density * mat.area * self.length * self.W)[:, None] * np.asarray(gravity, dtype=float)
+        )
 
     @property
     def dof(self) -> int:
@@ -407,32 +492,62 @@ class RodModel:
         g0 = np.ascontiguousarray(np.broadcast_to(g0, (M, 4, 4)), dtype=float)
         force = np.ascontiguousarray(force, dtype=float)
         moment = np.zeros((M, 3)) if moment is None else np.ascontiguousarray(moment, dtype=float)
-        out = dict(r=np.empty((M, n)), dq=np.empty((M, n, n)), dforce=np.empty((M, n, 3)),
-                   dtension=np.empty((M, n, nt)), tip_position=np.empty((M, 3)),
-                   tip_rotation=np.empty((M, 3, 3)), tip_velocity=np.empty((M, 3, n)))
-        _rods_serial(q, g0, self.h, self.phi1, self.phi2, self.phi, self.phiW, self.K, self.offsets,
-               np.ascontiguousarray(tensions, dtype=float), force, moment, self.weights,
-               self.distal, *out.values())
+        out = dict(
+            r=np.empty((M, n)),
+            dq=np.empty((M, n, n)),
+            dforce=np.empty((M, n, 3)),
+            dtension=np.empty((M, n, nt)),
+            tip_position=np.empty((M, 3)),
+            tip_rotation=np.empty((M, 3, 3)),
+            tip_velocity=np.empty((M, 3, n)),
+        )
+        _rods_serial(
+            q,
+            g0,
+            self.h,
+            self.phi1,
+            self.phi2,
+            self.phi,
+            self.phiW,
+            self.K,
+            self.offsets,
+            np.ascontiguousarray(tensions, dtype=float),
+            force,
+            moment,
+            self.weights,
+            self.distal,
+            *out.values(),
+        )
         return out
 
     def kinematics(self, q, g0, jacobian=True):
         """Poses (P, 4, 4) and body Jacobians (P, 6, n) at the quadrature points of one rod."""
-        return rod_kinematics(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(g0, dtype=float),
-                              self.h, self.phi1, self.phi2, jacobian)
+        return rod_kinematics(
+            np.ascontiguousarray(q, dtype=float),
+            np.ascontiguousarray(g0, dtype=float),
+            self.h,
+            self.phi1,
+            self.phi2,
+            jacobian,
+        )
 
     def backbone(self, q, g0, n_points: int) -> np.ndarray:
         """Centreline points (n_points, 3) at uniform arc length, base to tip, of one rod."""
         h, phi1, phi2 = _zanna_grid(self.basis, np.linspace(0.0, 1.0, int(n_points)), self.length)
-        g, _ = rod_kinematics(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(g0, dtype=float),
-                              h, phi1, phi2, False)
+        g, _ = rod_kinematics(
+            np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(g0, dtype=float), h, phi1, phi2, False
+        )
         return g[:, :3, 3].copy()
 
 
 def _zanna_grid(basis: StrainBasis, X: np.ndarray, length: float):
     """Interval lengths (m) and the basis at the two Zanna collocation points of each interval."""
     Xa, Xb = X[:-1], X[1:]
-    return ((Xb - Xa) * length, np.ascontiguousarray(basis.evaluate(Xa + _C1 * (Xb - Xa))),
-            np.ascontiguousarray(basis.evaluate(Xa + _C2 * (Xb - Xa))))
+    return (
+        (Xb - Xa) * length,
+        np.ascontiguousarray(basis.evaluate(Xa + _C1 * (Xb - Xa))),
+        np.ascontiguousarray(basis.evaluate(Xa + _C2 * (Xb - Xa))),
+    )
 
 
 # ---------------------------------------------------------------------- public single-rod API
@@ -440,9 +555,9 @@ def _zanna_grid(basis: StrainBasis, X: np.ndarray, length: float):
 class RodSolution:
     """Equilibrium of a clamped rod (base at the origin, tangent +z, world = base frame)."""
 
-    tip_position: np.ndarray   # (3,) m
-    tip_rotation: np.ndarray   # (3, 3)
-    q: np.ndarray              # (dof,) strain coordinates
+    tip_position: np.ndarray  # (3,) m
+    tip_rotation: np.ndarray  # (3, 3)
+    q: np.ndarray  # (dof,) strain coordinates
     converged: bool
     iterations: int
     residual_norm: float
@@ -454,8 +569,7 @@ class RodSolution:
         return g
 
 
-DEFAULT_ROD_ORDERS = {"bend_x": 4, "bend_y": 4, "torsion": 2, "shear_x": 2, "shear_y": 2,
-                      "elongation": 2}
+DEFAULT_ROD_ORDERS = {"bend_x": 4, "bend_y": 4, "torsion": 2, "shear_x": 2, "shear_y": 2, "elongation": 2}
 
 
 class Rod:
@@ -466,19 +580,33 @@ class Rod:
     are world-frame dead loads; ``gravity`` (m/s^2, world) adds the rod's own weight.
     """
 
-    def __init__(self, length=0.3, radius=0.03, youngs_modulus=1e6, poisson_ratio=0.5,
-                 density=1000.0, tendon_offset=0.02, tendon_angles_deg=(0.0, 120.0, 240.0),
-                 orders=None, n_gauss=None, gravity=(0.0, 0.0, 0.0)):
+    def __init__(
+        self,
+        length=0.3,
+        radius=0.03,
+        youngs_modulus=1e6,
+        poisson_ratio=0.5,
+        density=1000.0,
+        tendon_offset=0.02,
+        tendon_angles_deg=(0.0, 120.0, 240.0),
+        orders=None,
+        n_gauss=None,
+        gravity=(0.0, 0.0, 0.0),
+    ):
         basis = StrainBasis.from_mapping(orders or DEFAULT_ROD_ORDERS)
         if n_gauss is None:
             n_gauss = max(basis.max_order + 3, 5)
-        for name, value in (("length", length), ("radius", radius),
-                            ("youngs_modulus", youngs_modulus)):
+        for name, value in (("length", length), ("radius", radius), ("youngs_modulus", youngs_modulus)):
             if not np.isfinite(value) or value <= 0:
                 raise PCRInputError(f"{name} must be a positive finite number, got {value}")
-        self.model = RodModel(float(length), Material(radius, youngs_modulus, poisson_ratio, density),
-                              basis, int(n_gauss), tendon_offsets(tendon_offset, tendon_angles_deg),
-                              gravity)
+        self.model = RodModel(
+            float(length),
+            Material(radius, youngs_modulus, poisson_ratio, density),
+            basis,
+            int(n_gauss),
+            tendon_offsets(tendon_offset, tendon_angles_deg),
+            gravity,
+        )
 
     @property
     def n_tendons(self) -> int:
@@ -492,12 +620,25 @@ class Rod:
 
     def residual(self, q, tensions, tip_force, tip_moment):
         """Equilibrium residual r (dof,) and Jacobian dr/dq (dof, dof) of the clamped rod."""
-        out = self.model.equations(np.atleast_2d(q), np.eye(4), np.atleast_2d(tensions),
-                                   np.atleast_2d(tip_force), np.atleast_2d(tip_moment))
+        out = self.model.equations(
+            np.atleast_2d(q),
+            np.eye(4),
+            np.atleast_2d(tensions),
+            np.atleast_2d(tip_force),
+            np.atleast_2d(tip_moment),
+        )
         return out["r"][0], out["dq"][0]
 
-    def solve(self, tensions=None, tip_force=None, tip_moment=None, guess=None, tol=1e-11,
-              max_iter=60, raise_on_failure=False) -> RodSolution:
+    def solve(
+        self,
+        tensions=None,
+        tip_force=None,
+        tip_moment=None,
+        guess=None,
+        tol=1e-11,
+        max_iter=60,
+        raise_on_failure=False,
+    ) -> RodSolution:
         """Static equilibrium under tendon tensions (N, >= 0) and a world-frame dead tip wrench.
 
         Starts from the straight rest state, or from ``guess`` (a RodSolution or q).
@@ -511,8 +652,13 @@ class Rod:
         scale = 1.0 / np.diag(m.K)
 
         def fun(x, rows):
-            out = m.equations(x, np.eye(4), np.broadcast_to(T, (len(rows), T.size)),
-                              np.broadcast_to(f, (len(rows), 3)), np.broadcast_to(mo, (len(rows), 3)))
+            out = m.equations(
+                x,
+                np.eye(4),
+                np.broadcast_to(T, (len(rows), T.size)),
+                np.broadcast_to(f, (len(rows), 3)),
+                np.broadcast_to(mo, (len(rows), 3)),
+            )
             return out["r"] * scale, out["dq"] * scale[:, None]
 
         if isinstance(guess, RodSolution):
@@ -523,10 +669,18 @@ class Rod:
         res = newton_solve(fun, lambda x, dx, a: x + a[:, None] * dx, x0, tol=tol, max_iter=max_iter)
         q = res.x[0]
         g, _ = m.kinematics(q, np.eye(4), jacobian=False)
-        sol = RodSolution(g[-1, :3, 3].copy(), g[-1, :3, :3].copy(), q, bool(res.converged[0]),
-                          int(res.iterations[0]), float(res.residual_norm[0]))
+        sol = RodSolution(
+            g[-1, :3, 3].copy(),
+            g[-1, :3, :3].copy(),
+            q,
+            bool(res.converged[0]),
+            int(res.iterations[0]),
+            float(res.residual_norm[0]),
+        )
         if raise_on_failure and not sol.converged:
-            raise ConvergenceError(f"rod equilibrium did not converge (residual {sol.residual_norm:.3g})", sol)
+            raise ConvergenceError(
+                f"rod equilibrium did not converge (residual {sol.residual_norm:.3g})", sol
+            )
         return sol
 
     def backbone(self, solution: RodSolution, n_points: int = 20) -> np.ndarray:

@@ -5,6 +5,7 @@ nu_x, nu_y, nu_z]`` in the body frame (body z along the rod), ``X`` in [0, 1] th
 length and ``xi* = [0, 0, 0, 0, 0, 1]`` the straight, unstretched reference. Each strain mode
 carries Legendre polynomials ``P_0 .. P_n`` of ``x = 2X - 1`` (SoRoSim's default basis).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -28,7 +29,9 @@ class StrainBasis:
     def __post_init__(self):
         orders = tuple(int(o) for o in self.orders)
         if len(orders) != 6 or any(o < -1 for o in orders):
-            raise ValueError(f"orders must be 6 integers >= -1 (one per mode {STRAIN_MODES}), got {self.orders}")
+            raise ValueError(
+                f"orders must be 6 integers >= -1 (one per mode {STRAIN_MODES}), got {self.orders}"
+            )
         object.__setattr__(self, "orders", orders)
 
     @classmethod

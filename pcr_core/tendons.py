@@ -6,6 +6,7 @@ section, its tension ``T >= 0`` acts on the distal part as the body-frame wrench
 (moment first). Projected on the strain basis this is SoRoSim's ``B(q) u`` with ``u = -T``: it
 bends the rod toward the tendon and shortens it.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -5,6 +5,7 @@ Order everywhere (config files, arrays, datasets, models, ROS messages): leg-maj
 ``[leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2]``; tendon k of a leg sits at
 ``tendon_angles_deg[k]`` about its body z. Units: N (tensions), m (positions).
 """
+
 from __future__ import annotations
 
 import numpy as np

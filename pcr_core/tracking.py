@@ -16,13 +16,20 @@ path). State and tensions then move together and the residual is re-evaluated. T
 test is the SQP's (pcr_core.inverse). Everything runs in one compiled call (no Python per
 iteration).
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from pcr_core.block_solve import (block_factor, block_solve, block_solve_tensions, block_workspace, lu_factor,
-                                  lu_solve)
+from pcr_core.block_solve import (
+    block_factor,
+    block_solve,
+    block_solve_tensions,
+    block_workspace,
+    lu_factor,
+    lu_solve,
+)
 from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, retract_one
 from pcr_core.lie import so3_exp_into, so3_log_into
 from pcr_core.newton import FINAL_STEP_NORM
@@ -103,14 +110,45 @@ def _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
 
 
 @njit(cache=True)
-def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R, L, lo, hi,
-          act_lo, act_hi, p_tol, max_iter, nu, out, res_norm0, X0, has_X0, X, Rout):
+def track(
+    model,
+    scale,
+    tol,
+    x,
+    T,
+    r,
+    J,
+    D,
+    B,
+    W,
+    Tp,
+    kt,
+    p_star,
+    R_star,
+    has_R,
+    L,
+    lo,
+    hi,
+    act_lo,
+    act_hi,
+    p_tol,
+    max_iter,
+    nu,
+    out,
+    res_norm0,
+    X0,
+    has_X0,
+    X,
+    Rout,
+):
     """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D (read only
-    without ``X0``) and residual norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its residual; the residual
+    without ``X0``) and residual norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its
+    residual; the residual
     of the start is taken as zero). An unchanged target converges at iteration 0 with the start
     returned bit for bit. ``out`` (6,) receives the iterations, the residual norm, the twist psi
     (rad) and, on CONVERGED, the cost (N^2, with the twist term), the position error (m) and the
-    rotation error (rad, 0 without ``has_R``); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``): dx/dT at the start (kept from
+    rotation error (rad, 0 without ``has_R``); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``):
+    dx/dT at the start (kept from
     the previous query), which saves the first factorisation; ``X`` (nx, 9) receives dx/dT for the
     next query, ``Rout`` (3, 3) the platform rotation at the answer. When the last step was a small
     correction (``FINAL_TENSION_STEP``), J, D and X are those of that step's start, one converged
@@ -152,11 +190,10 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
             for j in range(9):
                 S[c, j] = X[p0 + c, j] / L
         if has_R:
-            so3_exp_into(x[r0:r0 + 3], Rp)
+            so3_exp_into(x[r0 : r0 + 3], Rp)
             for i in range(3):
                 for k in range(3):
-                    Rr[i, k] = (R_star[i, 0] * Rp[k, 0] + R_star[i, 1] * Rp[k, 1]
-                                + R_star[i, 2] * Rp[k, 2])
+                    Rr[i, k] = R_star[i, 0] * Rp[k, 0] + R_star[i, 1] * Rp[k, 1] + R_star[i, 2] * Rp[k, 2]
             so3_log_into(Rr, rot)
             for c in range(3):
                 e0[3 + c] = rot[c]
@@ -181,9 +218,8 @@ def track(model, scale, tol, x, T, r, J, D, B, W, Tp, kt, p_star, R_star, has_R,
             err2 += e0[c] * e0[c]
         err = np.sqrt(err2) * L
         out[0], out[1], out[2] = it, res_norm, twist
-        if res_norm <= tol and err <= p_tol and (
-                size <= 1e-7 * hi[0] or gain <= 1e-10 * max(cost, 1.0)):
-            so3_exp_into(x[r0:r0 + 3], Rout)
+        if res_norm <= tol and err <= p_tol and (size <= 1e-7 * hi[0] or gain <= 1e-10 * max(cost, 1.0)):
+            so3_exp_into(x[r0 : r0 + 3], Rout)
             out[3] = cost
             out[4] = np.sqrt(e0[0] * e0[0] + e0[1] * e0[1] + e0[2] * e0[2]) * L
             out[5] = np.sqrt(rot[0] * rot[0] + rot[1] * rot[1] + rot[2] * rot[2]) if has_R else 0.0

@@ -6,6 +6,7 @@ spends minutes compiling. ``pcr warmup`` (run by ``./run.sh setup`` and after a 
 once; :func:`ensure_compiled` lets a node log a line and compile *before* it starts ROS, so that
 Ctrl-C is honoured meanwhile.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -19,8 +20,11 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 
 def kernel_sources() -> list[Path]:
     """The pcr_core modules that define numba kernels."""
-    return sorted(p for p in PACKAGE_DIR.rglob("*.py")
-                  if re.search(r"^@njit", p.read_text(encoding="utf-8"), re.MULTILINE))
+    return sorted(
+        p
+        for p in PACKAGE_DIR.rglob("*.py")
+        if re.search(r"^@njit", p.read_text(encoding="utf-8"), re.MULTILINE)
+    )
 
 
 def kernels_fingerprint() -> str:
@@ -73,12 +77,12 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
         robot = ParallelRobot.from_preset(preset)
         T = np.full(9, 2.0)
         eq = robot.solve(T)
-        robot.sensitivity(eq)                                              # serial residual kernel
+        robot.sensitivity(eq)  # serial residual kernel
         robot.retract(eq.state[None], np.zeros((1, robot.nx)), np.ones(1))
-        robot.solve_batch(np.tile(T, (2, 1)))                              # serial batch kernel
+        robot.solve_batch(np.tile(T, (2, 1)))  # serial batch kernel
         many = np.tile(T, (PARALLEL_MIN_RODS // 3 + 1, 1))
-        batch = robot.solve_batch(many)                                    # parallel batch kernel
-        robot.residual(batch.states, many)                                 # parallel residual kernel
+        batch = robot.solve_batch(many)  # parallel batch kernel
+        robot.residual(batch.states, many)  # parallel residual kernel
         times[f"statics_{preset}_s"] = time.perf_counter() - t
     say("single rod")
     from pcr_core.rod import Rod
@@ -89,8 +93,8 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     say("physics inverse")
     robot = ParallelRobot.from_preset("accurate")
     res = robot.inverse(robot.rest_position - np.array([0.0, 0.0, 0.003]))
-    res = robot.inverse(res.target + np.array([1e-4, 0.0, 0.0]), guess=res)   # tracking kernel
-    robot.inverse(res.position, orientation=res.rotation, guess=res)          # pose tracking
+    res = robot.inverse(res.target + np.array([1e-4, 0.0, 0.0]), guess=res)  # tracking kernel
+    robot.inverse(res.position, orientation=res.rotation, guess=res)  # pose tracking
     times["inverse_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("ANN inference")
@@ -119,8 +123,10 @@ def ensure_compiled(log: Callable[[str], None]) -> bool:
     """
     if not needs_compile():
         return False
-    log("compiling the numba kernels (first start after an install or a source change; "
-        "takes minutes on 2 cores, cached afterwards; `pcr warmup` does it ahead) ...")
+    log(
+        "compiling the numba kernels (first start after an install or a source change; "
+        "takes minutes on 2 cores, cached afterwards; `pcr warmup` does it ahead) ..."
+    )
     t = time.perf_counter()
     compile_kernels()
     log(f"kernels compiled in {time.perf_counter() - t:.0f} s")

@@ -15,6 +15,7 @@ Margin convention (the same as the ANN's :class:`pcr_core.learning.workspace.Tra
 ``signed_distance`` is < 0 inside the hull; a point is inside "with margin m" where its signed
 distance is <= m, so m > 0 grows the hull (a tolerance) and m < 0 shrinks it (draws strictly inside).
 """
+
 from __future__ import annotations
 
 import json
@@ -44,19 +45,23 @@ def fibonacci_sphere(n: int) -> np.ndarray:
 class ReachableWorkspace:
     """Convex-hull model of the platform positions the robot can reach (m, base frame)."""
 
-    points: np.ndarray          # (M, 3) sampled equilibrium positions
-    tensions: np.ndarray        # (M, 9) their tensions
-    fingerprint: str            # robot fingerprint this workspace belongs to
+    points: np.ndarray  # (M, 3) sampled equilibrium positions
+    tensions: np.ndarray  # (M, 9) their tensions
+    fingerprint: str  # robot fingerprint this workspace belongs to
     metadata: dict
 
     def __post_init__(self):
         self.hull = ConvexHull(self.points)
-        eq = self.hull.equations                         # unit normals n, offsets c: n.p + c <= 0
+        eq = self.hull.equations  # unit normals n, offsets c: n.p + c <= 0
         self._normals, self._offsets = np.ascontiguousarray(eq[:, :3]), np.ascontiguousarray(eq[:, 3])
 
-    def __getstate__(self):                      # the hull is rebuilt (scipy's is not picklable)
-        return {"points": self.points, "tensions": self.tensions, "fingerprint": self.fingerprint,
-                "metadata": self.metadata}
+    def __getstate__(self):  # the hull is rebuilt (scipy's is not picklable)
+        return {
+            "points": self.points,
+            "tensions": self.tensions,
+            "fingerprint": self.fingerprint,
+            "metadata": self.metadata,
+        }
 
     def __setstate__(self, state):
         self.__init__(**state)
@@ -75,7 +80,7 @@ class ReachableWorkspace:
         """Signed distance to the hull planes (m): < 0 inside; exact outside near a face,
         a lower bound elsewhere. p (3,) or (N, 3)."""
         p = np.asarray(p, dtype=float)
-        if p.ndim == 1:                                  # one point: the control loop's case
+        if p.ndim == 1:  # one point: the control loop's case
             return np.array([(self._normals @ p + self._offsets).max()])
         return (p @ self._normals.T + self._offsets).max(axis=1)
 
@@ -100,12 +105,18 @@ class ReachableWorkspace:
     def save(self, path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        meta = dict(self.metadata, format=FORMAT, fingerprint=self.fingerprint,
-                    volume_m3=self.volume, bounds_m=[b.tolist() for b in self.bounds])
-        v = self.hull.vertices                           # the hull is all that is kept
+        meta = dict(
+            self.metadata,
+            format=FORMAT,
+            fingerprint=self.fingerprint,
+            volume_m3=self.volume,
+            bounds_m=[b.tolist() for b in self.bounds],
+        )
+        v = self.hull.vertices  # the hull is all that is kept
         with open(path, "wb") as fh:
-            np.savez_compressed(fh, points=self.points[v], tensions=self.tensions[v],
-                                metadata=np.array(json.dumps(meta)))
+            np.savez_compressed(
+                fh, points=self.points[v], tensions=self.tensions[v], metadata=np.array(json.dumps(meta))
+            )
         return path
 
     @classmethod
@@ -121,8 +132,10 @@ class ReachableWorkspace:
         if meta.get("format") != FORMAT:
             raise PCRInputError(f"{path} is not a pcr workspace file")
         if robot is not None and ws.fingerprint != robot.fingerprint():
-            raise PCRInputError(f"workspace {path} was computed for another robot "
-                                f"(fingerprint {ws.fingerprint[:12]}, robot {robot.fingerprint()[:12]})")
+            raise PCRInputError(
+                f"workspace {path} was computed for another robot "
+                f"(fingerprint {ws.fingerprint[:12]}, robot {robot.fingerprint()[:12]})"
+            )
         return ws
 
     @classmethod
@@ -147,7 +160,7 @@ def support_tensions(robot, directions: np.ndarray, lo, hi, max_iter: int = 8) -
     for _ in range(max_iter):
         batch = robot.solve_batch(T)
         _, jac, dT = robot.residual(batch.states, T)
-        dp = robot.state_sensitivity(jac, dT)[:, robot.layout.p]          # (D, 3, 9)
+        dp = robot.state_sensitivity(jac, dT)[:, robot.layout.p]  # (D, 3, 9)
         grad = np.einsum("dk,dkj->dj", directions, dp)
         T_new = np.where(grad > 0, hi, lo)
         if np.array_equal(T_new, T):
@@ -156,8 +169,14 @@ def support_tensions(robot, directions: np.ndarray, lo, hi, max_iter: int = 8) -
     return T
 
 
-def compute_workspace(robot, n_directions: int = 400, n_random: int = 4000, seed: int = 0,
-                      min_tension=DEFAULT_MIN_TENSION, progress: bool = False) -> ReachableWorkspace:
+def compute_workspace(
+    robot,
+    n_directions: int = 400,
+    n_random: int = 4000,
+    seed: int = 0,
+    min_tension=DEFAULT_MIN_TENSION,
+    progress: bool = False,
+) -> ReachableWorkspace:
     """Sample the reachable set and build its hull (see the module docstring).
 
     ``min_tension`` (N, default: the inverse's pretension) raises the lower tension bound; pass
@@ -171,6 +190,7 @@ def compute_workspace(robot, n_directions: int = 400, n_random: int = 4000, seed
     chunks = np.array_split(np.arange(T.shape[0]), max(1, T.shape[0] // 500))
     if progress:
         from tqdm import tqdm
+
         chunks = tqdm(chunks, desc="workspace", unit="chunk")
     pos, ok = [], []
     for idx in chunks:
@@ -178,9 +198,14 @@ def compute_workspace(robot, n_directions: int = 400, n_random: int = 4000, seed
         pos.append(b.positions)
         ok.append(b.converged)
     pos, ok = np.vstack(pos), np.concatenate(ok)
-    meta = {"n_directions": int(n_directions), "n_random": int(n_random), "seed": int(seed),
-            "non_converged": int((~ok).sum()), "tension_box_n": [float(lo[0]), float(hi[0])],
-            "preset": robot.config.name}
+    meta = {
+        "n_directions": int(n_directions),
+        "n_random": int(n_random),
+        "seed": int(seed),
+        "non_converged": int((~ok).sum()),
+        "tension_box_n": [float(lo[0]), float(hi[0])],
+        "preset": robot.config.name,
+    }
     return ReachableWorkspace(pos[ok], T[ok], robot.fingerprint(), meta)
 
 
@@ -209,8 +234,9 @@ def plot_workspace(ws: ReachableWorkspace, path, n_slices: int = 3) -> Path:
     P = ws.points * mm
     fig = plt.figure(figsize=(12, 4.5))
     ax = fig.add_subplot(1, n_slices + 1, 1, projection="3d")
-    ax.plot_trisurf(P[:, 0], P[:, 1], P[:, 2], triangles=ws.hull.simplices, alpha=0.25,
-                    color="tab:blue", edgecolor="none")
+    ax.plot_trisurf(
+        P[:, 0], P[:, 1], P[:, 2], triangles=ws.hull.simplices, alpha=0.25, color="tab:blue", edgecolor="none"
+    )
     ax.scatter(*P[ws.hull.vertices].T, s=2, color="k")
     ax.set_xlabel("x [mm]"), ax.set_ylabel("y [mm]"), ax.set_zlabel("z [mm]")
     ax.set_title(f"reachable workspace\nvolume {ws.volume * 1e9:.0f} mm^3")
@@ -239,8 +265,7 @@ def axis_rotation(axis: str, angle: float) -> np.ndarray:
     return R
 
 
-def _tilt_limit(robot, p, axis: str, sign: float, step: float, max_angle: float, tol: float,
-                start, max_time):
+def _tilt_limit(robot, p, axis: str, sign: float, step: float, max_angle: float, tol: float, start, max_time):
     """Largest reachable |angle| (rad) of the pose (p, Rot(axis, sign angle)): continuation in
     ``step`` increments (each query warm-started from the last reachable one), then bisection
     to ``tol``. Returns (angle, inverse queries)."""
@@ -259,8 +284,7 @@ def _tilt_limit(robot, p, axis: str, sign: float, step: float, max_angle: float,
         return lo, n
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        res = robot.inverse(p, guess=prev, orientation=axis_rotation(axis, sign * mid),
-                            max_time=max_time)
+        res = robot.inverse(p, guess=prev, orientation=axis_rotation(axis, sign * mid), max_time=max_time)
         n += 1
         if res.reachable:
             lo, prev = mid, res
@@ -269,8 +293,15 @@ def _tilt_limit(robot, p, axis: str, sign: float, step: float, max_angle: float,
     return lo, n
 
 
-def tilt_range(robot, positions, axes=("x", "y"), step_deg: float = 0.25, max_deg: float = 10.0,
-               tol_deg: float = 0.01, max_time: float | None = 2.0) -> list:
+def tilt_range(
+    robot,
+    positions,
+    axes=("x", "y"),
+    step_deg: float = 0.25,
+    max_deg: float = 10.0,
+    tol_deg: float = 0.01,
+    max_time: float | None = 2.0,
+) -> list:
     """Reachable tilt range of the platform about the base x and y axes at given positions.
 
     For each position p (m, base frame) and axis, the poses (p, Rot(axis, angle)) are tried with
@@ -291,8 +322,9 @@ def tilt_range(robot, positions, axes=("x", "y"), step_deg: float = 0.25, max_de
             if level.reachable:
                 a_pos, n1 = _tilt_limit(robot, p, axis, 1.0, step, top, tol, level, max_time)
                 a_neg, n2 = _tilt_limit(robot, p, axis, -1.0, step, top, tol, level, max_time)
-                row.update(min_deg=-float(np.degrees(a_neg)), max_deg=float(np.degrees(a_pos)),
-                           queries=1 + n1 + n2)
+                row.update(
+                    min_deg=-float(np.degrees(a_neg)), max_deg=float(np.degrees(a_pos)), queries=1 + n1 + n2
+                )
             out.append(row)
     return out
 
@@ -301,8 +333,7 @@ def default_tilt_positions(robot, ws=None) -> np.ndarray:
     """Positions for :func:`tilt_range` (m): the platform centre at the rest height (all tensions
     at the pretension), at the middle height of the workspace, and off-centre there by a quarter of
     the workspace's x half-extent."""
-    rest = robot.solve(np.full(robot.n_tensions, max(DEFAULT_MIN_TENSION,
-                                                     robot.config.tension_min))).position
+    rest = robot.solve(np.full(robot.n_tensions, max(DEFAULT_MIN_TENSION, robot.config.tension_min))).position
     pts = [np.array([0.0, 0.0, rest[2]])]
     if ws is not None:
         lo, hi = ws.bounds
@@ -324,10 +355,16 @@ def plot_tilt_range(rows: list, path) -> Path:
             if tuple(r["position_m"]) != pos or not r["level_reachable"]:
                 continue
             off = -0.15 if r["axis"] == "x" else 0.15
-            ax.plot([r["min_deg"], r["max_deg"]], [k + off, k + off], lw=6, solid_capstyle="butt",
-                    marker="|", markersize=14,
-                    color="tab:blue" if r["axis"] == "x" else "tab:orange",
-                    label=f"about {r['axis']}" if k == 0 else None)
+            ax.plot(
+                [r["min_deg"], r["max_deg"]],
+                [k + off, k + off],
+                lw=6,
+                solid_capstyle="butt",
+                marker="|",
+                markersize=14,
+                color="tab:blue" if r["axis"] == "x" else "tab:orange",
+                label=f"about {r['axis']}" if k == 0 else None,
+            )
     ax.set_yticks(range(len(labels)))
     ax.set_yticklabels([f"({p[0] * 1e3:.1f}, {p[1] * 1e3:.1f}, {p[2] * 1e3:.1f}) mm" for p in labels])
     ax.axvline(0.0, color="k", lw=0.5)

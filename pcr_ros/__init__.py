@@ -1,7 +1,6 @@
 """rclpy nodes around pcr_core: inverse (target -> nine tensions), simulator (tensions -> pose),
 trajectory (setpoints + tracking error), and a one-process bringup. See msgs_doc/ for the contract."""
 
-
 #: A signal arrived while the node executable was importing its modules; runtime.run_nodes checks
 #: this first and exits 0 at once.
 early_signal = False
@@ -26,8 +25,10 @@ def _early_signal_handlers():
     import threading
 
     exe = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
-    if exe in ("inverse_node", "simulator_node", "trajectory_node", "bringup") \
-            and threading.current_thread() is threading.main_thread():
+    if (
+        exe in ("inverse_node", "simulator_node", "trajectory_node", "bringup")
+        and threading.current_thread() is threading.main_thread()
+    ):
         signal.signal(signal.SIGINT, _note_signal)
         signal.signal(signal.SIGTERM, _note_signal)
 

@@ -19,6 +19,7 @@ target that arrives while the node is busy overwrites the waiting one; the sende
 two targets back to back now and then) and ``cpu_dma_latency_us`` (the CPUs kept out of halting
 between messages); docs/ros.md, "Real-time behaviour", has runs with both settings.
 """
+
 from __future__ import annotations
 
 import platform
@@ -53,7 +54,8 @@ class _Receiver:
         self._node = probe.node
         if path == "point":
             self._sub = probe.node.create_subscription(
-                Float64MultiArray, f"{ns}/tensions", lambda m: self.plain.append(time.perf_counter()), qos)
+                Float64MultiArray, f"{ns}/tensions", lambda m: self.plain.append(time.perf_counter()), qos
+            )
         else:
             self._sub = probe.node.create_subscription(JointState, f"{ns}/tension_state", self._on_state, qos)
         # matched both ways before the first send
@@ -93,13 +95,21 @@ def _stats(lat_s) -> dict:
     lat = np.asarray(lat_s) * 1e3
     if not lat.size:
         return dict(median_ms=None, p99_ms=None, max_ms=None)
-    return dict(median_ms=float(np.median(lat)), p99_ms=float(np.percentile(lat, 99)),
-                max_ms=float(lat.max()))
+    return dict(
+        median_ms=float(np.median(lat)), p99_ms=float(np.percentile(lat, 99)), max_ms=float(lat.max())
+    )
 
 
-def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_path: str = "",
-                  progress=None, mode: str = "ann", cpu_dma_latency_us: int = -1, status=None,
-                  qos_depth: int = 1) -> list[dict]:
+def bench_inverse(
+    rates=(100.0, 500.0, 1000.0),
+    duration_s: float = 3.0,
+    model_path: str = "",
+    progress=None,
+    mode: str = "ann",
+    cpu_dma_latency_us: int = -1,
+    status=None,
+    qos_depth: int = 1,
+) -> list[dict]:
     """Rows per rate and path (see the module docstring). ``cpu_dma_latency_us``, ``qos_depth``:
     inverse_node's parameters (>= 0: its PM QoS request; its topics' history depth, 1 = latest
     wins); ``status`` (dict) receives the node's ``cpu_dma_latency`` diagnostics value."""
@@ -112,10 +122,19 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
     model = load_model(model_path)
     domain = random_domain_id()
     ns = "/bench_ros"
-    node = NodeProcess("inverse_node", domain, {"model_path": model_path, "diagnostics_period": 0.5,
-                                                "mode": mode, "command_timeout": 0.0,
-                                                "cpu_dma_latency_us": int(cpu_dma_latency_us),
-                                                "qos_depth": int(qos_depth)}, namespace=ns)
+    node = NodeProcess(
+        "inverse_node",
+        domain,
+        {
+            "model_path": model_path,
+            "diagnostics_period": 0.5,
+            "mode": mode,
+            "command_timeout": 0.0,
+            "cpu_dma_latency_us": int(cpu_dma_latency_us),
+            "qos_depth": int(qos_depth),
+        },
+        namespace=ns,
+    )
     status = {} if status is None else status
     probe = Probe(domain, "pcr_bench")
     rows = []
@@ -132,16 +151,28 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                     status["cpu_dma_latency"] = kv.get("cpu_dma_latency", "n/a")
                     n = int(kv.get("messages_in_window", 0))
                     if n:
-                        diag.append((float(kv["compute_ms_mean"]), n, float(kv.get("compute_ms_max", 0.0)),
-                                     float(kv.get("compute_ms_p50", kv["compute_ms_mean"]))))
+                        diag.append(
+                            (
+                                float(kv["compute_ms_mean"]),
+                                n,
+                                float(kv.get("compute_ms_max", 0.0)),
+                                float(kv.get("compute_ms_p50", kv["compute_ms_mean"])),
+                            )
+                        )
 
         probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         pub_p = probe.node.create_publisher(Point, f"{ns}/target", qos)
         pub_s = probe.node.create_publisher(PointStamped, f"{ns}/target_stamped", qos)
-        if not probe.spin_until(lambda: pub_p.get_subscription_count() and pub_s.get_subscription_count()
-                                and probe.node.count_publishers(f"{ns}/tensions")
-                                and probe.node.count_publishers(f"{ns}/tension_state"), 60):
+        if not probe.spin_until(
+            lambda: (
+                pub_p.get_subscription_count()
+                and pub_s.get_subscription_count()
+                and probe.node.count_publishers(f"{ns}/tensions")
+                and probe.node.count_publishers(f"{ns}/tension_state")
+            ),
+            60,
+        ):
             raise RuntimeError("inverse_node did not come up:\n" + node.log)
         probe.spin_for(0.5)
         for rate in rates:
@@ -152,15 +183,18 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                 diag.clear()
                 skipped0 = counts["skipped"]
                 if path == "point":
+
                     def pub(i, _t=targets):
                         pub_p.publish(Point(x=float(_t[i, 0]), y=float(_t[i, 1]), z=float(_t[i, 2])))
                 else:
+
                     def pub(i, _t=targets):
                         m = PointStamped()
                         m.header.stamp = Time(sec=1, nanosec=i)  # an id, echoed back
                         m.header.frame_id = "pcr_base"
                         m.point.x, m.point.y, m.point.z = (float(v) for v in _t[i])
                         pub_s.publish(m)
+
                 sent = _send(probe, pub, n, rate)
                 rx.close()
                 probe.spin_for(0.6)  # last diagnostics window
@@ -169,18 +203,29 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
                     # some): the node's own count of overwritten targets is the drop count
                     dropped = counts["skipped"] - skipped0
                     got = np.asarray(rx.plain[:n])
-                    lat = got - sent[:len(got)] if dropped == 0 and len(rx.plain) == n else []
+                    lat = got - sent[: len(got)] if dropped == 0 and len(rx.plain) == n else []
                 else:
                     ids = [k[1] for k in rx.stamped if k[0] == 1 and 0 <= k[1] < n]
                     dropped = n - len(ids)
                     lat = [rx.stamped[(1, i)] - sent[i] for i in ids]
                 w = np.asarray(diag, float).reshape(-1, 4)
                 compute = float((w[:, 0] * w[:, 1]).sum() / w[:, 1].sum()) if len(w) else None
-                row = dict(rate_hz=float(rate), path=path, mode=mode, sent=n, received=n - dropped,
-                           dropped=int(dropped), node_skipped=int(counts["skipped"] - skipped0), **_stats(lat), node_compute_ms=compute,
-                           node_compute_ms_max=float(w[:, 2].max()) if len(w) else None,
-                           # median of the node's per-window medians (weighted by messages)
-                           node_compute_ms_median=float((w[:, 3] * w[:, 1]).sum() / w[:, 1].sum()) if len(w) else None)
+                row = dict(
+                    rate_hz=float(rate),
+                    path=path,
+                    mode=mode,
+                    sent=n,
+                    received=n - dropped,
+                    dropped=int(dropped),
+                    node_skipped=int(counts["skipped"] - skipped0),
+                    **_stats(lat),
+                    node_compute_ms=compute,
+                    node_compute_ms_max=float(w[:, 2].max()) if len(w) else None,
+                    # median of the node's per-window medians (weighted by messages)
+                    node_compute_ms_median=float((w[:, 3] * w[:, 1]).sum() / w[:, 1].sum())
+                    if len(w)
+                    else None,
+                )
                 rows.append(row)
                 if progress:
                     progress(row)
@@ -191,12 +236,13 @@ def bench_inverse(rates=(100.0, 500.0, 1000.0), duration_s: float = 3.0, model_p
     return rows
 
 
-def bench_simulator(n_solves: int = 1000, input_rate_hz: float = 1000.0, duration_s: float = 3.0,
-                    model_path: str = "") -> dict:
+def bench_simulator(
+    n_solves: int = 1000, input_rate_hz: float = 1000.0, duration_s: float = 3.0, model_path: str = ""
+) -> dict:
     """In-process warm-started solve rate along ANN commands for a 10 mm circle, and the simulator node's
     throughput when commands arrive at ``input_rate_hz``."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
     from pcr_ros.robot_source import load_model
@@ -216,8 +262,12 @@ def bench_simulator(n_solves: int = 1000, input_rate_hz: float = 1000.0, duratio
     for t in tensions[:50]:
         robot.solve(t)
     cold = (time.perf_counter() - cold_t0) / 50
-    out = dict(in_process_warm_solve_hz=n_solves / warm, in_process_warm_solve_ms=warm / n_solves * 1e3,
-               in_process_cold_solve_ms=cold * 1e3, mean_newton_iterations=float(np.mean(iters)))
+    out = dict(
+        in_process_warm_solve_hz=n_solves / warm,
+        in_process_warm_solve_ms=warm / n_solves * 1e3,
+        in_process_cold_solve_ms=cold * 1e3,
+        mean_newton_iterations=float(np.mean(iters)),
+    )
 
     domain = random_domain_id()
     ns = "/bench_sim"
@@ -227,10 +277,16 @@ def bench_simulator(n_solves: int = 1000, input_rate_hz: float = 1000.0, duratio
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         pub = probe.node.create_publisher(Float64MultiArray, f"{ns}/tensions", qos)
         got = []
-        probe.node.create_subscription(PointStamped, f"{ns}/platform_position",
-                                       lambda m: got.append(time.perf_counter()), qos)
-        if not probe.spin_until(lambda: pub.get_subscription_count() > 0
-                                and probe.node.count_publishers(f"{ns}/platform_position") > 0, 60):
+        probe.node.create_subscription(
+            PointStamped, f"{ns}/platform_position", lambda m: got.append(time.perf_counter()), qos
+        )
+        if not probe.spin_until(
+            lambda: (
+                pub.get_subscription_count() > 0
+                and probe.node.count_publishers(f"{ns}/platform_position") > 0
+            ),
+            60,
+        ):
             raise RuntimeError("simulator_node did not come up:\n" + node.log)
         probe.spin_for(0.5)
         n = int(input_rate_hz * duration_s)
@@ -243,16 +299,29 @@ def bench_simulator(n_solves: int = 1000, input_rate_hz: float = 1000.0, duratio
 
         sent = _send(probe, send, n, input_rate_hz)
         span = (got[-1] - sent[0]) if got else float("nan")
-        out.update(node_input_rate_hz=input_rate_hz, node_commands=n, node_answered=len(got),
-                   node_dropped=n - len(got), node_output_rate_hz=len(got) / span if got else 0.0)
+        out.update(
+            node_input_rate_hz=input_rate_hz,
+            node_commands=n,
+            node_answered=len(got),
+            node_dropped=n - len(got),
+            node_output_rate_hz=len(got) / span if got else 0.0,
+        )
     finally:
         probe.close()
         node.stop()
     return out
 
 
-def run(rates, duration_s: float, model_path: str = "", sim_rate_hz: float = 1000.0, progress=None,
-        mode: str = "ann", cpu_dma_latency_us: int = -1, qos_depth: int = 1) -> dict:
+def run(
+    rates,
+    duration_s: float,
+    model_path: str = "",
+    sim_rate_hz: float = 1000.0,
+    progress=None,
+    mode: str = "ann",
+    cpu_dma_latency_us: int = -1,
+    qos_depth: int = 1,
+) -> dict:
     """``mode``: inverse_node's mode (ann | ann+refine | physics); with physics the simulator part is
     skipped (it does not depend on the inverse's mode). ``cpu_dma_latency_us``: inverse_node's
     parameter (-1: the system's idle states); ``qos_depth``: its topics' history depth."""
@@ -260,49 +329,74 @@ def run(rates, duration_s: float, model_path: str = "", sim_rate_hz: float = 100
 
     load_before = os.getloadavg()[0]
     status = {}
-    inverse = bench_inverse(rates, duration_s, model_path, progress, mode, cpu_dma_latency_us, status, qos_depth)
-    simulator = (None if mode == "physics" else
-                 bench_simulator(input_rate_hz=sim_rate_hz, duration_s=duration_s, model_path=model_path))
-    return dict(mode=mode, inverse_latency=inverse, simulator=simulator,
-                environment=dict(python=platform.python_version(), machine=platform.machine(),
-                                 cpus=os.cpu_count(), rmw=os.environ.get("RMW_IMPLEMENTATION",
-                                                                          "rmw_fastrtps_cpp (default)"),
-                                 load_average_1min_before=load_before,
-                                 cpu_dma_latency_us=int(cpu_dma_latency_us), qos_depth=int(qos_depth),
-                                 node_cpu_dma_latency=status.get("cpu_dma_latency", "n/a"),
-                                 load_average_1min_after=os.getloadavg()[0]),
-                targets=dict(median_ms=1.0, p99_ms=3.0, dropped_at_500hz=0, simulator_warm_solve_hz=500.0))
+    inverse = bench_inverse(
+        rates, duration_s, model_path, progress, mode, cpu_dma_latency_us, status, qos_depth
+    )
+    simulator = (
+        None
+        if mode == "physics"
+        else bench_simulator(input_rate_hz=sim_rate_hz, duration_s=duration_s, model_path=model_path)
+    )
+    return dict(
+        mode=mode,
+        inverse_latency=inverse,
+        simulator=simulator,
+        environment=dict(
+            python=platform.python_version(),
+            machine=platform.machine(),
+            cpus=os.cpu_count(),
+            rmw=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
+            load_average_1min_before=load_before,
+            cpu_dma_latency_us=int(cpu_dma_latency_us),
+            qos_depth=int(qos_depth),
+            node_cpu_dma_latency=status.get("cpu_dma_latency", "n/a"),
+            load_average_1min_after=os.getloadavg()[0],
+        ),
+        targets=dict(median_ms=1.0, p99_ms=3.0, dropped_at_500hz=0, simulator_warm_solve_hz=500.0),
+    )
 
 
 def format_table(res: dict) -> str:
     def f(v, fmt="{:.3f}"):
         return "n/a" if v is None else fmt.format(v)
 
-    lines = [f"inverse_node (mode {res.get('mode', 'ann')}) end-to-end latency (target -> tensions, separate "
-             "process, DDS; dropped = targets without an answer; skipped = of them, overwritten in the node's "
-             "input queue while it was busy (qos_depth))",
-             f"{'rate [Hz]':>10} {'path':>8} {'sent':>6} {'dropped':>8} {'skipped':>8} {'median [ms]':>12} {'p99 [ms]':>9} "
-             f"{'max [ms]':>9} {'node compute mean / median [ms]':>32}"]
+    lines = [
+        f"inverse_node (mode {res.get('mode', 'ann')}) end-to-end latency (target -> tensions, separate "
+        "process, DDS; dropped = targets without an answer; skipped = of them, overwritten in the node's "
+        "input queue while it was busy (qos_depth))",
+        f"{'rate [Hz]':>10} {'path':>8} {'sent':>6} {'dropped':>8} {'skipped':>8} {'median [ms]':>12} "
+        f"{'p99 [ms]':>9} "
+        f"{'max [ms]':>9} {'node compute mean / median [ms]':>32}",
+    ]
     for r in res["inverse_latency"]:
-        lines.append(f"{r['rate_hz']:>10.0f} {r['path']:>8} {r['sent']:>6} {r['dropped']:>8} {r.get('node_skipped', 0):>8} "
-                     f"{f(r['median_ms']):>12} {f(r['p99_ms']):>9} {f(r['max_ms']):>9} "
-                     f"{f(r.get('node_compute_ms')) + ' / ' + f(r.get('node_compute_ms_median')):>32}")
+        lines.append(
+            f"{r['rate_hz']:>10.0f} {r['path']:>8} {r['sent']:>6} {r['dropped']:>8} "
+            f"{r.get('node_skipped', 0):>8} "
+            f"{f(r['median_ms']):>12} {f(r['p99_ms']):>9} {f(r['max_ms']):>9} "
+            f"{f(r.get('node_compute_ms')) + ' / ' + f(r.get('node_compute_ms_median')):>32}"
+        )
     s = res["simulator"]
     env = res["environment"]
     if s is None:
-        lines += [f"load average (1 min) before / after: {env['load_average_1min_before']:.2f} / "
-                  f"{env['load_average_1min_after']:.2f} on {env['cpus']} CPUs; CPU idle states: "
-                  f"{env.get('node_cpu_dma_latency', 'n/a')} (inverse_node cpu_dma_latency_us "
-                  f"{env.get('cpu_dma_latency_us', -1)}); inverse_node qos_depth {env.get('qos_depth', 1)}",
-                  "goal (mode physics): no drops at 1000 Hz, node compute median <= 0.3 ms (quiet machine)"]
+        lines += [
+            f"load average (1 min) before / after: {env['load_average_1min_before']:.2f} / "
+            f"{env['load_average_1min_after']:.2f} on {env['cpus']} CPUs; CPU idle states: "
+            f"{env.get('node_cpu_dma_latency', 'n/a')} (inverse_node cpu_dma_latency_us "
+            f"{env.get('cpu_dma_latency_us', -1)}); inverse_node qos_depth {env.get('qos_depth', 1)}",
+            "goal (mode physics): no drops at 1000 Hz, node compute median <= 0.3 ms (quiet machine)",
+        ]
         return "\n".join(lines)
-    lines += ["", "simulator (GVS forward statics, warm-started along ANN commands for a 10 mm circle)",
-              f"  in-process warm solve: {s['in_process_warm_solve_hz']:.0f} Hz "
-              f"({s['in_process_warm_solve_ms']:.3f} ms, {s['mean_newton_iterations']:.2f} Newton iterations; "
-              f"cold {s['in_process_cold_solve_ms']:.2f} ms)",
-              f"  simulator_node at {s['node_input_rate_hz']:.0f} Hz input: {s['node_answered']}/{s['node_commands']}"
-              f" answered ({s['node_dropped']} dropped), {s['node_output_rate_hz']:.0f} Hz out",
-              f"load average (1 min) before / after: {res['environment']['load_average_1min_before']:.2f} / "
-              f"{res['environment']['load_average_1min_after']:.2f} on {res['environment']['cpus']} CPUs",
-              "targets: median <= 1 ms, p99 <= 3 ms, no drops at 500 Hz; simulator warm solve >= 500 Hz"]
+    lines += [
+        "",
+        "simulator (GVS forward statics, warm-started along ANN commands for a 10 mm circle)",
+        f"  in-process warm solve: {s['in_process_warm_solve_hz']:.0f} Hz "
+        f"({s['in_process_warm_solve_ms']:.3f} ms, {s['mean_newton_iterations']:.2f} Newton iterations; "
+        f"cold {s['in_process_cold_solve_ms']:.2f} ms)",
+        f"  simulator_node at {s['node_input_rate_hz']:.0f} Hz input: "
+        f"{s['node_answered']}/{s['node_commands']}"
+        f" answered ({s['node_dropped']} dropped), {s['node_output_rate_hz']:.0f} Hz out",
+        f"load average (1 min) before / after: {res['environment']['load_average_1min_before']:.2f} / "
+        f"{res['environment']['load_average_1min_after']:.2f} on {res['environment']['cpus']} CPUs",
+        "targets: median <= 1 ms, p99 <= 3 ms, no drops at 500 Hz; simulator warm solve >= 500 Hz",
+    ]
     return "\n".join(lines)

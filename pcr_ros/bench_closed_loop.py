@@ -11,6 +11,7 @@ summary: position RMS / max against the latest setpoint (what a user sees, trans
 stamp-paired (against the setpoint that produced each measurement), orientation RMS / max (deg) the
 same two ways, and the load average. Plots: tracking error over time per plant and path.
 """
+
 from __future__ import annotations
 
 import json
@@ -32,8 +33,14 @@ CONTROLLERS = {
     "physics+integral+ff": dict(mode="physics", feedback_enabled=True, feedforward_time=0.04),
     "ann+integral+ff": dict(mode="ann", feedback_enabled=True, feedforward_time=0.04),
 }
-DEFAULT_CONTROLLERS = ("ann", "ann+integral", "physics", "physics+integral", "ann+integral+ff",
-                       "physics+integral+ff")
+DEFAULT_CONTROLLERS = (
+    "ann",
+    "ann+integral",
+    "physics",
+    "physics+integral",
+    "ann+integral+ff",
+    "physics+integral+ff",
+)
 #: trajectory_node parameters of each path
 PATHS = {
     "circle": dict(shape="circle", size=0.01, period=4.0),
@@ -75,26 +82,50 @@ def _summary(log: str) -> dict | None:
         i = line.find("summary {")
         if i >= 0:
             try:
-                return json.loads(line[i + len("summary "):])
+                return json.loads(line[i + len("summary ") :])
             except json.JSONDecodeError:
                 return None
     return None
 
 
-def run_one(probe: Probe, plant: str, path: str, controller: str, out: Path, cycles: int = 3,
-            rate_hz: float = 50.0, model_path: str = "", timeout_s: float = 180.0) -> dict:
+def run_one(
+    probe: Probe,
+    plant: str,
+    path: str,
+    controller: str,
+    out: Path,
+    cycles: int = 3,
+    rate_hz: float = 50.0,
+    model_path: str = "",
+    timeout_s: float = 180.0,
+) -> dict:
     """One closed-loop run; returns the trajectory summary with the run's settings."""
     domain = probe.context.get_domain_id()
     tag = f"{plant}_{path}_{controller}".replace("+", "_")
     ns = "/cl_" + tag
     csv = out / f"{tag}.csv"
-    inv = NodeProcess("inverse_node", domain, {"model_path": model_path, "max_solve_time": MAX_SOLVE_TIME_S,
-                                               **CONTROLLERS[controller]}, namespace=ns)
-    sim = NodeProcess("simulator_node", domain, {"robot": plant_file(plant), "marker_rate_hz": 0.0},
-                      namespace=ns)
-    traj = NodeProcess("trajectory_node", domain, {
-        **PATHS[path], "cycles": cycles, "rate_hz": rate_hz, "settle_time": SETTLE_S, "output_csv": str(csv),
-        "model_path": model_path}, namespace=ns)
+    inv = NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": model_path, "max_solve_time": MAX_SOLVE_TIME_S, **CONTROLLERS[controller]},
+        namespace=ns,
+    )
+    sim = NodeProcess(
+        "simulator_node", domain, {"robot": plant_file(plant), "marker_rate_hz": 0.0}, namespace=ns
+    )
+    traj = NodeProcess(
+        "trajectory_node",
+        domain,
+        {
+            **PATHS[path],
+            "cycles": cycles,
+            "rate_hz": rate_hz,
+            "settle_time": SETTLE_S,
+            "output_csv": str(csv),
+            "model_path": model_path,
+        },
+        namespace=ns,
+    )
     load = os.getloadavg()[0]
     t0 = time.monotonic()
     try:
@@ -108,8 +139,15 @@ def run_one(probe: Probe, plant: str, path: str, controller: str, out: Path, cyc
     s = _summary(logs["trajectory"]) or {}
     if csv.is_file():
         s.update(_last_cycle(csv))
-    s.update(plant=plant, path=path, controller=controller, ok=bool(done and traj.proc.returncode == 0 and s),
-             wall_s=time.monotonic() - t0, load_average_1min=load, csv=str(csv) if csv.is_file() else None)
+    s.update(
+        plant=plant,
+        path=path,
+        controller=controller,
+        ok=bool(done and traj.proc.returncode == 0 and s),
+        wall_s=time.monotonic() - t0,
+        load_average_1min=load,
+        csv=str(csv) if csv.is_file() else None,
+    )
     if not s["ok"]:
         s["log_tail"] = {k: "\n".join(v.splitlines()[-15:]) for k, v in logs.items()}
     return s
@@ -126,13 +164,20 @@ def _last_cycle(csv: Path) -> dict:
     if "model_error_m" in a.dtype.names:
         m = last["model_error_m"][np.isfinite(last["model_error_m"])]
         if m.size:
-            out["last_cycle_model_rms_m"] = float(np.sqrt(np.mean(m ** 2)))
+            out["last_cycle_model_rms_m"] = float(np.sqrt(np.mean(m**2)))
     return out
 
 
-def run(plants=("nominal", "mismatch"), paths=("circle", "tilt_circle"), controllers=DEFAULT_CONTROLLERS,
-        out: Path = Path("out/bench_closed_loop"), cycles: int = 3, rate_hz: float = 50.0, model_path: str = "",
-        progress=None) -> dict:
+def run(
+    plants=("nominal", "mismatch"),
+    paths=("circle", "tilt_circle"),
+    controllers=DEFAULT_CONTROLLERS,
+    out: Path = Path("out/bench_closed_loop"),
+    cycles: int = 3,
+    rate_hz: float = 50.0,
+    model_path: str = "",
+    progress=None,
+) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     probe = Probe(random_domain_id(), "pcr_bench_cl")
@@ -148,11 +193,19 @@ def run(plants=("nominal", "mismatch"), paths=("circle", "tilt_circle"), control
                         progress(row)
     finally:
         probe.close()
-    res = dict(rows=rows, plots=write_plots(rows, out), goal_rms_m=GOAL_RMS_M,
-               environment=dict(machine_info(), load_average_before=list(load_before),
-                                load_average_after=list(os.getloadavg()), cpus=os.cpu_count(),
-                                rmw=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")),
-               settings=dict(cycles=cycles, rate_hz=rate_hz, paths=PATHS, controllers=CONTROLLERS))
+    res = dict(
+        rows=rows,
+        plots=write_plots(rows, out),
+        goal_rms_m=GOAL_RMS_M,
+        environment=dict(
+            machine_info(),
+            load_average_before=list(load_before),
+            load_average_after=list(os.getloadavg()),
+            cpus=os.cpu_count(),
+            rmw=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
+        ),
+        settings=dict(cycles=cycles, rate_hz=rate_hz, paths=PATHS, controllers=CONTROLLERS),
+    )
     res["goal"] = goal_verdict(rows)
     (out / "closed_loop.json").write_text(json.dumps(res, indent=2, sort_keys=True, default=str))
     return res
@@ -160,14 +213,25 @@ def run(plants=("nominal", "mismatch"), paths=("circle", "tilt_circle"), control
 
 def goal_verdict(rows) -> dict:
     """Mismatched plant, circle: best integral controller's paired (else latest) position RMS vs the goal."""
-    cand = [r for r in rows if r.get("ok") and r["plant"] == "mismatch" and r["path"] == "circle"
-            and "integral" in r["controller"]]
+    cand = [
+        r
+        for r in rows
+        if r.get("ok")
+        and r["plant"] == "mismatch"
+        and r["path"] == "circle"
+        and "integral" in r["controller"]
+    ]
     out = {}
     for r in cand:
         paired = r.get("model_rms_m") is not None
         rms = r["model_rms_m"] if paired else r.get("rms_m")
-        out[r["controller"]] = dict(rms_m=rms, paired=paired, met=bool(rms is not None and rms <= GOAL_RMS_M),
-                                    latest_rms_m=r.get("rms_m"), last_cycle_rms_m=r.get("last_cycle_rms_m"))
+        out[r["controller"]] = dict(
+            rms_m=rms,
+            paired=paired,
+            met=bool(rms is not None and rms <= GOAL_RMS_M),
+            latest_rms_m=r.get("rms_m"),
+            last_cycle_rms_m=r.get("last_cycle_rms_m"),
+        )
     return out
 
 
@@ -180,31 +244,77 @@ def _deg(v):
 
 
 def format_table(res: dict) -> str:
-    head = ("plant", "path", "controller", "pos RMS", "pos max", "last-cycle RMS", "paired RMS", "paired max",
-            "paired last-cycle", "ori RMS", "ori max", "ori paired RMS", "load")
+    head = (
+        "plant",
+        "path",
+        "controller",
+        "pos RMS",
+        "pos max",
+        "last-cycle RMS",
+        "paired RMS",
+        "paired max",
+        "paired last-cycle",
+        "ori RMS",
+        "ori max",
+        "ori paired RMS",
+        "load",
+    )
     rows = []
     for r in res["rows"]:
         if not r.get("ok"):
-            rows.append((r["plant"], r["path"], r["controller"], "failed", "", "", "", "", "", "", "", "",
-                         f"{r['load_average_1min']:.2f}"))
+            rows.append(
+                (
+                    r["plant"],
+                    r["path"],
+                    r["controller"],
+                    "failed",
+                    "",
+                    "",
+                    "",
+                    "",
+                    "",
+                    "",
+                    "",
+                    "",
+                    f"{r['load_average_1min']:.2f}",
+                )
+            )
             continue
-        rows.append((r["plant"], r["path"], r["controller"], _mm(r.get("rms_m")), _mm(r.get("max_m")),
-                     _mm(r.get("last_cycle_rms_m")), _mm(r.get("model_rms_m")), _mm(r.get("model_max_m")),
-                     _mm(r.get("last_cycle_model_rms_m")), _deg(r.get("orientation_rms_deg")),
-                     _deg(r.get("orientation_max_deg")), _deg(r.get("orientation_model_rms_deg")),
-                     f"{r['load_average_1min']:.2f}"))
+        rows.append(
+            (
+                r["plant"],
+                r["path"],
+                r["controller"],
+                _mm(r.get("rms_m")),
+                _mm(r.get("max_m")),
+                _mm(r.get("last_cycle_rms_m")),
+                _mm(r.get("model_rms_m")),
+                _mm(r.get("model_max_m")),
+                _mm(r.get("last_cycle_model_rms_m")),
+                _deg(r.get("orientation_rms_deg")),
+                _deg(r.get("orientation_max_deg")),
+                _deg(r.get("orientation_model_rms_deg")),
+                f"{r['load_average_1min']:.2f}",
+            )
+        )
     w = [max(len(str(x[i])) for x in rows + [head]) for i in range(len(head))]
-    lines = ["closed loop over DDS (trajectory -> inverse -> simulator, 3 processes); position in mm "
-             "(latest setpoint / stamp-paired), orientation in deg",
-             "  ".join(h.ljust(w[i]) for i, h in enumerate(head))]
+    lines = [
+        "closed loop over DDS (trajectory -> inverse -> simulator, 3 processes); position in mm "
+        "(latest setpoint / stamp-paired), orientation in deg",
+        "  ".join(h.ljust(w[i]) for i, h in enumerate(head)),
+    ]
     lines += ["  ".join(str(c).ljust(w[i]) for i, c in enumerate(r)) for r in rows]
     env = res["environment"]
-    lines.append(f"load average (1 min) before / after: {env['load_average_before'][0]:.2f} / "
-                 f"{env['load_average_after'][0]:.2f} on {env['cpus']} CPUs (per run: last column)")
+    lines.append(
+        f"load average (1 min) before / after: {env['load_average_before'][0]:.2f} / "
+        f"{env['load_average_after'][0]:.2f} on {env['cpus']} CPUs (per run: last column)"
+    )
     for ctl, g in res.get("goal", {}).items():
-        lines.append(f"goal (mismatch, circle, {ctl}): {'paired' if g['paired'] else 'latest-setpoint'} "
-                     f"position RMS {_mm(g['rms_m'])} mm "
-                     f"{'<=' if g['met'] else '>'} {GOAL_RMS_M * 1e3:g} mm ({'met' if g['met'] else 'NOT met'})")
+        lines.append(
+            f"goal (mismatch, circle, {ctl}): {'paired' if g['paired'] else 'latest-setpoint'} "
+            f"position RMS {_mm(g['rms_m'])} mm "
+            f"{'<=' if g['met'] else '>'} {GOAL_RMS_M * 1e3:g} mm ({'met' if g['met'] else 'NOT met'})"
+        )
     if res.get("plots"):
         lines.append("plots: " + ", ".join(res["plots"]))
     return "\n".join(lines)
@@ -230,8 +340,11 @@ def write_plots(rows, out: Path) -> list[str]:
                 continue
             err = a["model_error_m"] if "model_error_m" in a.dtype.names else a["error_m"]
             ax.plot(a["time_s"], err * 1e3, lw=1, label=r["controller"])
-        ax.set(xlabel="time [s]", ylabel="position error, stamp-paired [mm]",
-               title=f"closed loop, {path}, {plant} plant")
+        ax.set(
+            xlabel="time [s]",
+            ylabel="position error, stamp-paired [mm]",
+            title=f"closed loop, {path}, {plant} plant",
+        )
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
@@ -268,10 +381,17 @@ def cmd_bench_closed_loop(args) -> int:
 
     def progress(r):
         if not args.json:
-            what = (f"paired RMS {_mm(r.get('model_rms_m'))} mm, latest {_mm(r.get('rms_m'))} mm"
-                    if r.get("ok") else "FAILED")
-            print(f"  {r['plant']:>8} {r['path']:>11} {r['controller']:<20} {what} (load "
-                  f"{r['load_average_1min']:.2f})", file=sys.stderr, flush=True)
+            what = (
+                f"paired RMS {_mm(r.get('model_rms_m'))} mm, latest {_mm(r.get('rms_m'))} mm"
+                if r.get("ok")
+                else "FAILED"
+            )
+            print(
+                f"  {r['plant']:>8} {r['path']:>11} {r['controller']:<20} {what} (load "
+                f"{r['load_average_1min']:.2f})",
+                file=sys.stderr,
+                flush=True,
+            )
 
     res = run(plants, paths, controllers, Path(args.out), args.cycles, args.rate, args.model or "", progress)
     if args.json:
@@ -282,11 +402,17 @@ def cmd_bench_closed_loop(args) -> int:
 
 
 def add_arguments(b) -> None:
-    b.add_argument("--plants", default="nominal,mismatch",
-                   help="comma-separated: nominal, mismatch (config/plant_mismatch.yaml) or plant files")
+    b.add_argument(
+        "--plants",
+        default="nominal,mismatch",
+        help="comma-separated: nominal, mismatch (config/plant_mismatch.yaml) or plant files",
+    )
     b.add_argument("--paths", default="circle,tilt_circle", help=f"comma-separated of {', '.join(PATHS)}")
-    b.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
-                   help=f"comma-separated of {', '.join(CONTROLLERS)}")
+    b.add_argument(
+        "--controllers",
+        default=",".join(DEFAULT_CONTROLLERS),
+        help=f"comma-separated of {', '.join(CONTROLLERS)}",
+    )
     b.add_argument("--cycles", type=int, default=3, help="cycles per run (default 3)")
     b.add_argument("--rate", type=float, default=50.0, help="setpoint rate, Hz (default 50)")
     b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
@@ -300,5 +426,6 @@ def register(subparsers) -> None:
     from pcr_core.cli.common import bench_subparsers
 
     b = bench_subparsers(subparsers).add_parser(
-        "closed-loop", help="closed-loop tracking vs nominal and mismatched plant (3 node processes per run)")
+        "closed-loop", help="closed-loop tracking vs nominal and mismatched plant (3 node processes per run)"
+    )
     add_arguments(b)

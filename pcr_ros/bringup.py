@@ -9,6 +9,7 @@ the shipped model, first with the ANN alone, then with the integral correction; 
 of both and writes ``out/demo/{ann,ann_integral}.{png,csv}``, the runs as rosbag2 recordings
 ``out/demo/{ann,ann_integral}_bag/`` and ``out/demo/summary.json``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,8 +23,9 @@ DEMO_OUT = Path("out/demo")
 def _parse(argv):
     from rclpy.utilities import remove_ros_args
 
-    p = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0],
-                                epilog="ROS arguments go after --ros-args.")
+    p = argparse.ArgumentParser(
+        prog="bringup", description=__doc__.split("\n\n")[0], epilog="ROS arguments go after --ros-args."
+    )
     p.add_argument("--demo", action="store_true", help="closed-loop demo (see module doc)")
     p.add_argument("--out", type=Path, default=DEMO_OUT, help="demo output directory (default out/demo)")
     p.add_argument("--cycles", type=int, default=3, help="demo cycles per run (default 3)")
@@ -46,8 +48,11 @@ def run(argv, trajectory_overrides=(), inverse_overrides=()) -> tuple[int, dict 
         made["t"] = TrajectoryNode(parameter_overrides=list(trajectory_overrides))
         return made["t"]
 
-    rc = run_nodes([lambda: InverseNode(parameter_overrides=list(inverse_overrides)), SimulatorNode,
-                    trajectory], argv, "bringup")
+    rc = run_nodes(
+        [lambda: InverseNode(parameter_overrides=list(inverse_overrides)), SimulatorNode, trajectory],
+        argv,
+        "bringup",
+    )
     node = made.get("t")
     return rc, (None if node is None else node.summary)
 
@@ -68,16 +73,22 @@ def demo(args, argv) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     results = {}
     for name, feedback in (("ann", False), ("ann_integral", True)):
-        traj = [Parameter("shape", value="circle"), Parameter("size", value=float(args.radius)),
-                Parameter("period", value=float(args.period)), Parameter("cycles", value=int(args.cycles)),
-                Parameter("rate_hz", value=float(args.rate)),
-                Parameter("output_csv", value=str(args.out / f"{name}.csv")),
-                Parameter("output_plot", value=str(args.out / f"{name}.png")),
-                Parameter("bag_path", value=str(_fresh(args.out / f"{name}_bag")))]
+        traj = [
+            Parameter("shape", value="circle"),
+            Parameter("size", value=float(args.radius)),
+            Parameter("period", value=float(args.period)),
+            Parameter("cycles", value=int(args.cycles)),
+            Parameter("rate_hz", value=float(args.rate)),
+            Parameter("output_csv", value=str(args.out / f"{name}.csv")),
+            Parameter("output_plot", value=str(args.out / f"{name}.png")),
+            Parameter("bag_path", value=str(_fresh(args.out / f"{name}_bag"))),
+        ]
         inv = [Parameter("feedback_enabled", value=feedback)]
-        print(f"[demo] {name}: circle r={args.radius * 1e3:g} mm, {args.period:g} s period, "
-              f"{args.cycles} cycles at {args.rate:g} Hz, integral correction {'on' if feedback else 'off'}",
-              flush=True)
+        print(
+            f"[demo] {name}: circle r={args.radius * 1e3:g} mm, {args.period:g} s period, "
+            f"{args.cycles} cycles at {args.rate:g} Hz, integral correction {'on' if feedback else 'off'}",
+            flush=True,
+        )
         rc, summary = run(argv, traj, inv)
         if interrupted():
             print(f"[demo] {name}: stopped by a signal; outputs so far are in {args.out}", file=sys.stderr)
@@ -90,8 +101,10 @@ def demo(args, argv) -> int:
     print("\n[demo] closed-loop tracking, trajectory -> inverse (ANN) -> simulator (GVS statics):")
     print(f"  {'run':<14}{'RMS [mm]':>10}{'max [mm]':>10}{'last cycle RMS [mm]':>22}  plot")
     for name, s in results.items():
-        print(f"  {name:<14}{s['rms_m'] * 1e3:>10.3f}{s['max_m'] * 1e3:>10.3f}"
-              f"{s['cycles'][-1]['rms_m'] * 1e3:>22.3f}  {s.get('plot', '-')}")
+        print(
+            f"  {name:<14}{s['rms_m'] * 1e3:>10.3f}{s['max_m'] * 1e3:>10.3f}"
+            f"{s['cycles'][-1]['rms_m'] * 1e3:>22.3f}  {s.get('plot', '-')}"
+        )
     print(f"  summary: {args.out / 'summary.json'}")
     return 0
 

@@ -4,6 +4,7 @@
 
 rclpy is imported inside the handlers only, so ``pcr --help`` stays fast.
 """
+
 from __future__ import annotations
 
 import sys
@@ -23,8 +24,10 @@ def cmd_bench_ros(args) -> int:
         raise PCRInputError(f"--rates must be in (0, 20000] Hz, got {args.rates!r}")
     from pcr_ros import node_common
 
-    for flag, spec, value in (("--cpu-dma-latency", node_common.cpu_latency_param(), args.cpu_dma_latency),
-                              ("--qos-depth", node_common.qos_depth_param(), args.qos_depth)):
+    for flag, spec, value in (
+        ("--cpu-dma-latency", node_common.cpu_latency_param(), args.cpu_dma_latency),
+        ("--qos-depth", node_common.qos_depth_param(), args.qos_depth),
+    ):
         reason = spec.check(value)  # the node's own parameter range
         if reason:
             raise PCRInputError(f"{flag}: {reason}")
@@ -33,18 +36,30 @@ def cmd_bench_ros(args) -> int:
     try:
         from pcr_ros import bench
     except ImportError as exc:
-        raise PCRInputError(f"pcr bench ros needs rclpy ({exc}): pip install 'pcr_ros[ros]' or "
-                            "source a ROS 2 Jazzy install") from None
+        raise PCRInputError(
+            f"pcr bench ros needs rclpy ({exc}): pip install 'pcr_ros[ros]' or source a ROS 2 Jazzy install"
+        ) from None
 
     def progress(row):
         if not args.json:
             med = "n/a" if row["median_ms"] is None else f"{row['median_ms']:.3f} ms"
-            print(f"  {row['rate_hz']:.0f} Hz {row['path']}: median {med}, dropped {row['dropped']}",
-                  file=sys.stderr, flush=True)
+            print(
+                f"  {row['rate_hz']:.0f} Hz {row['path']}: median {med}, dropped {row['dropped']}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     try:
-        res = bench.run(rates, args.duration, args.model or "", args.sim_rate, progress, args.mode,
-                        args.cpu_dma_latency, args.qos_depth)
+        res = bench.run(
+            rates,
+            args.duration,
+            args.model or "",
+            args.sim_rate,
+            progress,
+            args.mode,
+            args.cpu_dma_latency,
+            args.qos_depth,
+        )
     except (RuntimeError, ValueError, FileNotFoundError) as exc:
         raise PCRInputError(str(exc)) from None
     if args.json:
@@ -70,15 +85,22 @@ def cmd_plot_run(args) -> int:
         raise PCRInputError(f"{src}: cannot read the recording ({type(exc).__name__}: {exc})") from None
     out = Path(args.out) if args.out else src.with_name(src.stem + "_tracking.png")
     plot_run(run, out, args.title or src.name)
-    norm = (run.error ** 2).sum(axis=1) ** 0.5
-    summary = {"samples": int(len(run.time)), "duration_s": float(run.time[-1]),
-               "rms_mm": float((norm ** 2).mean() ** 0.5 * 1e3), "max_mm": float(norm.max() * 1e3),
-               "plot": str(out)}
+    norm = (run.error**2).sum(axis=1) ** 0.5
+    summary = {
+        "samples": int(len(run.time)),
+        "duration_s": float(run.time[-1]),
+        "rms_mm": float((norm**2).mean() ** 0.5 * 1e3),
+        "max_mm": float(norm.max() * 1e3),
+        "plot": str(out),
+    }
     if args.json:
         print_json(summary)
     else:
-        print(f"{summary['samples']} samples over {summary['duration_s']:.1f} s: RMS {summary['rms_mm']:.3f} mm, "
-              f"max {summary['max_mm']:.3f} mm; figure {out}")
+        print(
+            f"{summary['samples']} samples over {summary['duration_s']:.1f} s: RMS {summary['rms_mm']:.3f} "
+            "mm, "
+            f"max {summary['max_mm']:.3f} mm; figure {out}"
+        )
     return 0
 
 
@@ -107,11 +129,16 @@ def cmd_bench_jitter(args) -> int:
 
 def register_jitter(bench) -> None:
     """``pcr bench jitter`` (kept a small function: the registration of this package's benches)."""
-    j = bench.add_parser("jitter", help="output gaps of inverse_node + simulator_node (separate processes) "
-                         "vs a bare rclpy echo node, at 200 Hz for 60 s; GC pauses, memory")
+    j = bench.add_parser(
+        "jitter",
+        help="output gaps of inverse_node + simulator_node (separate processes) "
+        "vs a bare rclpy echo node, at 200 Hz for 60 s; GC pauses, memory",
+    )
     j.add_argument("--duration", type=float, default=60.0, help="seconds of targets (default 60)")
     j.add_argument("--rate", type=float, default=200.0, help="target rate, Hz (default 200)")
-    j.add_argument("--mode", choices=("ann", "ann+refine", "physics"), default="ann", help="inverse_node mode")
+    j.add_argument(
+        "--mode", choices=("ann", "ann+refine", "physics"), default="ann", help="inverse_node mode"
+    )
     j.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
     j.add_argument("--out", default=None, help="also write the JSON to this file")
     j.add_argument("--json", action="store_true", help="JSON instead of the table")
@@ -119,28 +146,54 @@ def register_jitter(bench) -> None:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("plot-run", help="tracking figures (top view, z, error, per-axis error) of a "
-                              "recorded run: rosbag2 directory / .mcap, or the trajectory node's CSV")
-    p.add_argument("run", metavar="BAG|CSV", help="bag directory (bag_path), its .mcap file, or output_csv file")
+    p = subparsers.add_parser(
+        "plot-run",
+        help="tracking figures (top view, z, error, per-axis error) of a "
+        "recorded run: rosbag2 directory / .mcap, or the trajectory node's CSV",
+    )
+    p.add_argument(
+        "run", metavar="BAG|CSV", help="bag directory (bag_path), its .mcap file, or output_csv file"
+    )
     p.add_argument("--out", default=None, help="PNG file (default: beside the run, <name>_tracking.png)")
     p.add_argument("--title", default=None, help="figure title (default: the run's file name)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_plot_run)
 
-    b = bench_subparsers(subparsers).add_parser("ros", help="ROS latency target -> tensions (separate process) + simulator rate")
-    b.add_argument("--rates", default=None, help="send rates, Hz (default 100,500,1000; "
-                   "with --mode physics 200,500,1000)")
-    b.add_argument("--mode", choices=("ann", "ann+refine", "physics"), default="ann",
-                   help="inverse_node mode (physics: no simulator part)")
+    b = bench_subparsers(subparsers).add_parser(
+        "ros", help="ROS latency target -> tensions (separate process) + simulator rate"
+    )
+    b.add_argument(
+        "--rates",
+        default=None,
+        help="send rates, Hz (default 100,500,1000; with --mode physics 200,500,1000)",
+    )
+    b.add_argument(
+        "--mode",
+        choices=("ann", "ann+refine", "physics"),
+        default="ann",
+        help="inverse_node mode (physics: no simulator part)",
+    )
     b.add_argument("--duration", type=float, default=3.0, help="seconds per rate and path (default 3)")
-    b.add_argument("--cpu-dma-latency", type=int, default=-1, metavar="US",
-                   help="inverse_node's cpu_dma_latency_us: keep the CPUs out of idle states slower than "
-                   "US to leave while it runs (0: poll; needs write access to /dev/cpu_dma_latency; "
-                   "default -1: the system's setting)")
-    b.add_argument("--qos-depth", type=int, default=1, metavar="N",
-                   help="inverse_node's qos_depth (default 1: latest wins, a target overwritten while the "
-                   "node is busy is dropped; N > 1 queues up to N)")
-    b.add_argument("--sim-rate", type=float, default=1000.0, help="command rate for the simulator node (1000 Hz)")
+    b.add_argument(
+        "--cpu-dma-latency",
+        type=int,
+        default=-1,
+        metavar="US",
+        help="inverse_node's cpu_dma_latency_us: keep the CPUs out of idle states slower than "
+        "US to leave while it runs (0: poll; needs write access to /dev/cpu_dma_latency; "
+        "default -1: the system's setting)",
+    )
+    b.add_argument(
+        "--qos-depth",
+        type=int,
+        default=1,
+        metavar="N",
+        help="inverse_node's qos_depth (default 1: latest wins, a target overwritten while the "
+        "node is busy is dropped; N > 1 queues up to N)",
+    )
+    b.add_argument(
+        "--sim-rate", type=float, default=1000.0, help="command rate for the simulator node (1000 Hz)"
+    )
     b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
     b.add_argument("--json", action="store_true", help="JSON instead of the table")
     b.set_defaults(func=cmd_bench_ros)

@@ -4,6 +4,7 @@ on ``echo_out`` unchanged, with the QoS of the pcr nodes (best-effort keep-last 
 No GC control, no work: the floor of this machine's rclpy message path, measured beside the real
 nodes by ``pcr bench jitter``.
 """
+
 from __future__ import annotations
 
 import sys

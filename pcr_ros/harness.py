@@ -4,13 +4,13 @@ Used by the ROS integration tests and ``pcr bench ros``: ``executable(name)`` do
 ``ros2 run pcr_ros <name>`` does (ament index -> <prefix>/lib/pcr_ros/<name>); ``NodeProcess`` starts
 it with ``--ros-args``; ``Probe`` is an in-process rclpy node on its own context and domain.
 """
+
 from __future__ import annotations
 
 import os
 import random
 import signal
 import subprocess
-import sys
 import sysconfig
 import tempfile
 import time
@@ -67,8 +67,16 @@ def _param_arg(name: str, value) -> str:
 class NodeProcess:
     """One node executable in its own process; logs go to a temporary file (``log``)."""
 
-    def __init__(self, name: str, domain_id: int, params: dict | None = None, namespace: str = "",
-                 remaps: dict | None = None, extra_args=(), command=None):
+    def __init__(
+        self,
+        name: str,
+        domain_id: int,
+        params: dict | None = None,
+        namespace: str = "",
+        remaps: dict | None = None,
+        extra_args=(),
+        command=None,
+    ):
         """``command``: argv to run instead of the installed executable ``name`` (e.g.
         ``[sys.executable, "-m", "pcr_ros.echo_node"]``)."""
         self.name = name
@@ -83,8 +91,13 @@ class NodeProcess:
         self.cmd = cmd
         self._logfile = tempfile.NamedTemporaryFile(prefix=f"pcr_{name}_", suffix=".log", delete=False)
         self.log_path = Path(self._logfile.name)
-        self.proc = subprocess.Popen(cmd, env=ros_env(domain_id), stdout=self._logfile,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(
+            cmd,
+            env=ros_env(domain_id),
+            stdout=self._logfile,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+        )
 
     @property
     def alive(self) -> bool:
@@ -182,5 +195,3 @@ class Probe:
             self.node.destroy_node()
         finally:
             rclpy.try_shutdown(context=self.context)
-
-

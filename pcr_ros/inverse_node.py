@@ -4,13 +4,15 @@ Subscribes ``target`` (geometry_msgs/Point), ``target_stamped`` (geometry_msgs/P
 ``target_pose`` (geometry_msgs/PoseStamped: position + orientation, met by the physics modes; mode ``ann``
 maps the position only, counted ``orientation_ignored``; a non-finite or zero-norm quaternion is refused,
 counted ``bad_orientation``, others are normalised) and, with ``feedback_enabled``, ``platform_position``
-(PointStamped) and ``platform_pose`` (PoseStamped, the orientation correction of pose targets); publishes ``tensions``
+(PointStamped) and ``platform_pose`` (PoseStamped, the orientation correction of pose targets); publishes
+``tensions``
 (std_msgs/Float64MultiArray, layout [leg 3, tendon 3]), ``tension_state`` (sensor_msgs/JointState,
 effort = tensions, header stamp = the stamp of the target the command answers: its age) and
 ``/diagnostics``. The inverse itself is ``pcr_core.inverse_modes.InverseSolver``; this node adds the
 safety layer (bounds, slew limit, command timeout), the integral correction and the bookkeeping.
 Contract: msgs_doc/README.md.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,8 +27,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver, Unreachable
-from pcr_ros import messages
-from pcr_ros import node_common
+from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.pose_tracking import pose_target
 from pcr_ros.robot_source import load_model, load_robot, load_workspace
@@ -35,42 +36,114 @@ from pcr_ros.safety import TensionGuard
 
 PARAMS = (
     Param("model_path", "", "inverse model file (.npz or its directory); '' = the shipped default model"),
-    Param("mode", "ann", "ann: ANN prediction; ann+refine: robot.inverse (physics consistent) started from "
-          "the ANN guess (from the previous answer while the target moves less than 2 mm); physics: "
-          "robot.inverse warm-started from the previous answer", choices=INVERSE_MODES),
-    Param("robot", "", "robot for the physics modes: '' = the robot the model was trained for, a preset "
-          "(accurate, paper) or a YAML/JSON config file", read_only=True),
-    node_common.frame_param("base frame of targets and measurements; stamped messages in another non-empty frame "
-                   "are rejected"),
-    Param("tension_min", 0.0, "lowest tension ever published, N (within the robot's bounds)", range=(0.0, 1000.0)),
-    Param("tension_max", 20.0, "highest tension ever published, N (within the robot's bounds)", range=(0.0, 1000.0)),
-    Param("max_slew_rate", 200.0, "largest tension change rate, N/s (0 = no limit): one published step is at "
-          "most max_slew_rate / hold_rate_hz, whatever the pause before it, and the rest is ramped at "
-          "hold_rate_hz; the first command is limited from tension_min", range=(0.0, 1.0e6)),
-    Param("max_target_distance", 0.2, "targets farther than this from the robot's rest position are "
-          "rejected as invalid, m", range=(0.0, 10.0)),
-    Param("max_solve_time", 0.1, "physics modes: time budget of one inverse solve, s; a target not solved "
-          "within it is unreachable (counted in timed_out)", range=(0.001, 10.0)),
-    Param("command_timeout", 0.5, "no valid target for this long -> timeout_action, s (0 = off)",
-          range=(0.0, 3600.0)),
-    Param("timeout_action", "hold", "hold: keep publishing the last tensions at hold_rate_hz; release: ramp "
-          "every tension to tension_min at the slew limit", choices=("hold", "release")),
-    Param("hold_rate_hz", 50.0, "rate of the slew ramp and of re-publication while timed out, Hz",
-          range=(1.0, 1000.0), read_only=True),
+    Param(
+        "mode",
+        "ann",
+        "ann: ANN prediction; ann+refine: robot.inverse (physics consistent) started from "
+        "the ANN guess (from the previous answer while the target moves less than 2 mm); physics: "
+        "robot.inverse warm-started from the previous answer",
+        choices=INVERSE_MODES,
+    ),
+    Param(
+        "robot",
+        "",
+        "robot for the physics modes: '' = the robot the model was trained for, a preset "
+        "(accurate, paper) or a YAML/JSON config file",
+        read_only=True,
+    ),
+    node_common.frame_param(
+        "base frame of targets and measurements; stamped messages in another non-empty frame are rejected"
+    ),
+    Param(
+        "tension_min",
+        0.0,
+        "lowest tension ever published, N (within the robot's bounds)",
+        range=(0.0, 1000.0),
+    ),
+    Param(
+        "tension_max",
+        20.0,
+        "highest tension ever published, N (within the robot's bounds)",
+        range=(0.0, 1000.0),
+    ),
+    Param(
+        "max_slew_rate",
+        200.0,
+        "largest tension change rate, N/s (0 = no limit): one published step is at "
+        "most max_slew_rate / hold_rate_hz, whatever the pause before it, and the rest is ramped at "
+        "hold_rate_hz; the first command is limited from tension_min",
+        range=(0.0, 1.0e6),
+    ),
+    Param(
+        "max_target_distance",
+        0.2,
+        "targets farther than this from the robot's rest position are rejected as invalid, m",
+        range=(0.0, 10.0),
+    ),
+    Param(
+        "max_solve_time",
+        0.1,
+        "physics modes: time budget of one inverse solve, s; a target not solved "
+        "within it is unreachable (counted in timed_out)",
+        range=(0.001, 10.0),
+    ),
+    Param(
+        "command_timeout",
+        0.5,
+        "no valid target for this long -> timeout_action, s (0 = off)",
+        range=(0.0, 3600.0),
+    ),
+    Param(
+        "timeout_action",
+        "hold",
+        "hold: keep publishing the last tensions at hold_rate_hz; release: ramp "
+        "every tension to tension_min at the slew limit",
+        choices=("hold", "release"),
+    ),
+    Param(
+        "hold_rate_hz",
+        50.0,
+        "rate of the slew ramp and of re-publication while timed out, Hz",
+        range=(1.0, 1000.0),
+        read_only=True,
+    ),
     Param("feedback_enabled", False, "integral correction from the measured platform_position"),
-    Param("integral_gain", 20.0, "integral gain of the correction, 1/s (the step per measurement is capped at "
-          "0.5 x the error, which keeps the loop stable at any measurement rate)", range=(0.0, 100.0)),
+    Param(
+        "integral_gain",
+        20.0,
+        "integral gain of the correction, 1/s (the step per measurement is capped at "
+        "0.5 x the error, which keeps the loop stable at any measurement rate)",
+        range=(0.0, 100.0),
+    ),
     Param("integral_limit", 0.01, "anti-windup: largest correction per axis, m", range=(0.0, 0.1)),
-    Param("feedback_timeout", 0.5, "the integrator runs only while the last target and the previous "
-          "measurement are younger than this, s", range=(0.01, 10.0)),
-    Param("measurement_gate", 0.02, "measurements farther than this from the target are outliers (not "
-          "integrated, counted), m", range=(1e-4, 1.0)),
-    Param("orientation_integral_limit", 0.05, "pose targets: anti-windup of the orientation correction "
-          "(integrated from platform_pose like the position's), largest rotation-vector component, rad",
-          range=(0.0, 0.5)),
-    Param("feedforward_time", 0.0, "velocity feed-forward: the target is led by this time along its own "
-          "velocity (finite difference of consecutive targets), s; set it to the loop's lag (actuator time "
-          "constant + transport) to cancel the lag on moving targets (0 = off)", range=(0.0, 1.0)),
+    Param(
+        "feedback_timeout",
+        0.5,
+        "the integrator runs only while the last target and the previous "
+        "measurement are younger than this, s",
+        range=(0.01, 10.0),
+    ),
+    Param(
+        "measurement_gate",
+        0.02,
+        "measurements farther than this from the target are outliers (not integrated, counted), m",
+        range=(1e-4, 1.0),
+    ),
+    Param(
+        "orientation_integral_limit",
+        0.05,
+        "pose targets: anti-windup of the orientation correction "
+        "(integrated from platform_pose like the position's), largest rotation-vector component, rad",
+        range=(0.0, 0.5),
+    ),
+    Param(
+        "feedforward_time",
+        0.0,
+        "velocity feed-forward: the target is led by this time along its own "
+        "velocity (finite difference of consecutive targets), s; set it to the loop's lag (actuator time "
+        "constant + transport) to cancel the lag on moving targets (0 = off)",
+        range=(0.0, 1.0),
+    ),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
     node_common.cpu_latency_param(),
@@ -86,9 +159,26 @@ PAIRING_HISTORY = 1024
 #: Saturation warning: more than this fraction of one second's commands clipped by the bounds.
 CLIP_WARN_FRACTION = 0.1
 
-COUNTS = ("received", "published", "rejected", "unreachable", "timed_out", "failed", "unstamped_ignored", "clipped",
-          "slew_limited", "held", "timeouts", "skipped", "measurements", "outliers", "bad_orientation",
-          "orientation_ignored", "integral_frozen", "correction_backoff")
+COUNTS = (
+    "received",
+    "published",
+    "rejected",
+    "unreachable",
+    "timed_out",
+    "failed",
+    "unstamped_ignored",
+    "clipped",
+    "slew_limited",
+    "held",
+    "timeouts",
+    "skipped",
+    "measurements",
+    "outliers",
+    "bad_orientation",
+    "orientation_ignored",
+    "integral_frozen",
+    "correction_backoff",
+)
 
 
 class InverseNode(Node):
@@ -110,9 +200,13 @@ class InverseNode(Node):
         self.workspace = load_workspace(self.robot) if v["mode"] != "ann" else None
         self.solver = self._make_solver(v)
         now = time.monotonic()
-        self.guard = TensionGuard(np.full(messages.N_TENSIONS, v["tension_min"]),
-                                  np.full(messages.N_TENSIONS, v["tension_max"]),
-                                  v["max_slew_rate"], now, max_interval=1.0 / v["hold_rate_hz"])
+        self.guard = TensionGuard(
+            np.full(messages.N_TENSIONS, v["tension_min"]),
+            np.full(messages.N_TENSIONS, v["tension_max"]),
+            v["max_slew_rate"],
+            now,
+            max_interval=1.0 / v["hold_rate_hz"],
+        )
         self._rest = np.asarray(self.robot.rest_position, float).tolist()  # m
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         node_common.CPU_LATENCY.request(v["cpu_dma_latency_us"], self.get_logger())
@@ -142,8 +236,13 @@ class InverseNode(Node):
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = node_common.publisher(self, Float64MultiArray, "tensions", qout)
         self.pub_state = node_common.publisher(self, JointState, "tension_state", qout)
-        self._wire_tensions, self._wire_state = messages.tension_wire(), messages.tension_state_wire(v["frame_id"])
-        self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
+        self._wire_tensions, self._wire_state = (
+            messages.tension_wire(),
+            messages.tension_state_wire(v["frame_id"]),
+        )
+        self.pub_diag = node_common.publisher(
+            self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH
+        )
         node_common.subscription(self, Point, "target", self._on_point, qin)
         node_common.subscription(self, PointStamped, "target_stamped", self._on_stamped, qin)
         node_common.subscription(self, PoseStamped, "target_pose", self._on_pose, qin)
@@ -155,7 +254,8 @@ class InverseNode(Node):
             f"ready: mode {v['mode']}, model {self.model.path}, tensions in "
             f"[{v['tension_min']:g}, {v['tension_max']:g}] N, slew {v['max_slew_rate']:g} N/s, "
             f"command timeout {v['command_timeout']:g} s ({v['timeout_action']}), "
-            f"feedback {'on' if v['feedback_enabled'] else 'off'}")
+            f"feedback {'on' if v['feedback_enabled'] else 'off'}"
+        )
 
     def _listen_to_measurements(self, on: bool) -> None:
         """platform_position / platform_pose are subscribed only while feedback_enabled (a measurement
@@ -164,7 +264,8 @@ class InverseNode(Node):
             qin = node_common.input_qos(self.get_parameter("qos_depth").value)
             self._feedback_subs = [
                 node_common.subscription(self, PointStamped, "platform_position", self._on_measurement, qin),
-                node_common.subscription(self, PoseStamped, "platform_pose", self._on_pose_measurement, qin)]
+                node_common.subscription(self, PoseStamped, "platform_pose", self._on_pose_measurement, qin),
+            ]
         elif not on:
             for sub in self._feedback_subs:
                 self.destroy_subscription(sub)
@@ -184,8 +285,10 @@ class InverseNode(Node):
         if not v["tension_min"] < v["tension_max"]:
             return f"tension_min ({v['tension_min']:g}) must be < tension_max ({v['tension_max']:g})"
         if v["tension_min"] < lo.max() or v["tension_max"] > hi.min():
-            return (f"[tension_min, tension_max] = [{v['tension_min']:g}, {v['tension_max']:g}] N must lie "
-                    f"within the robot's bounds [{lo.max():g}, {hi.min():g}] N")
+            return (
+                f"[tension_min, tension_max] = [{v['tension_min']:g}, {v['tension_max']:g}] N must lie "
+                f"within the robot's bounds [{lo.max():g}, {hi.min():g}] N"
+            )
         current = getattr(self, "params", None)
         if current is not None and v["model_path"] != current.values["model_path"]:
             model = load_model(v["model_path"])  # ValueError -> rejected with its reason
@@ -198,8 +301,11 @@ class InverseNode(Node):
             self.model, self._pending_model = self._pending_model, None
         if changed & {"mode", "model_path", "max_solve_time"}:
             self.solver = self._make_solver(v)
-        self.guard.configure(np.full(messages.N_TENSIONS, v["tension_min"]),
-                             np.full(messages.N_TENSIONS, v["tension_max"]), v["max_slew_rate"])
+        self.guard.configure(
+            np.full(messages.N_TENSIONS, v["tension_min"]),
+            np.full(messages.N_TENSIONS, v["tension_max"]),
+            v["max_slew_rate"],
+        )
         if "feedback_enabled" in changed:
             self._listen_to_measurements(v["feedback_enabled"])
         bounds = bool(changed & {"tension_min", "tension_max"})
@@ -240,8 +346,12 @@ class InverseNode(Node):
         if node_common.frame_ok(frame, self.params.values["frame_id"]):
             return False
         self.counts["received"] += 1
-        self.report.reject("rejected", lambda: f"target in frame {frame!r}, expected "
-                           f"{self.params.values['frame_id']!r} (no TF lookup here)")
+        self.report.reject(
+            "rejected",
+            lambda: (
+                f"target in frame {frame!r}, expected {self.params.values['frame_id']!r} (no TF lookup here)"
+            ),
+        )
         return True
 
     def _on_pose(self, msg, info=None):
@@ -253,7 +363,7 @@ class InverseNode(Node):
             _, R = pose_target(msg.pose)
         except messages.BadMessage as exc:
             self.counts["received"] += 1
-            return self.report.reject("bad_orientation", lambda: f"target_pose: {exc}")
+            return self.report.reject("bad_orientation", f"target_pose: {exc}")
         if self.params.values["mode"] == "ann":
             self.counts["orientation_ignored"] += 1  # the ANN maps positions only
             R = None
@@ -288,26 +398,34 @@ class InverseNode(Node):
         try:
             target = messages.point_array(point)
         except messages.BadMessage as exc:
-            return self.report.reject("rejected", lambda: f"target: {exc}")
+            return self.report.reject("rejected", f"target: {exc}")
         v = self.params.values
         dist = math.dist(target.tolist(), self._rest)
         if dist > v["max_target_distance"]:
-            return self.report.reject("rejected", lambda: (
-                f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest position "
-                f"(max_target_distance {v['max_target_distance']:g} m)"))
+            return self.report.reject(
+                "rejected",
+                lambda: (
+                    f"target {np.round(target, 4).tolist()} m is {dist:.3g} m from the rest position "
+                    f"(max_target_distance {v['max_target_distance']:g} m)"
+                ),
+            )
         feedback = v["feedback_enabled"]
         led = self._lead(target, stamp, v)
         try:
-            answer = self.solver.solve(led + self.integral if feedback else led,
-                                       orientation=self._corrected_rotation(orientation, v),
-                                       fallback=led if feedback else None)
+            answer = self.solver.solve(
+                led + self.integral if feedback else led,
+                orientation=self._corrected_rotation(orientation, v),
+                fallback=led if feedback else None,
+            )
         except Unreachable as exc:
             if feedback and not exc.timed_out and (np.any(self.integral) or np.any(self.integral_rot)):
                 self.integral *= 0.5  # back-calculation: the correction asked for the unreachable
                 self.integral_rot *= 0.5
                 self.counts["correction_backoff"] += 1
             self.compute.add(time.perf_counter() - t0)  # refused solves take time too
-            return self.report.reject("timed_out" if exc.timed_out else "unreachable", f"target: {exc.reason}")
+            return self.report.reject(
+                "timed_out" if exc.timed_out else "unreachable", f"target: {exc.reason}"
+            )
         except Exception as exc:  # a solver failure must not take the node down
             self.compute.add(time.perf_counter() - t0)
             return self.report.reject("failed", f"target: {type(exc).__name__}: {exc}")
@@ -338,8 +456,11 @@ class InverseNode(Node):
         w = self._clip_window
         if now - w[0] >= 1.0:
             if w[1] and w[2] > CLIP_WARN_FRACTION * w[1]:
-                self.report.warn("clipped", f"{w[2]} of the last {w[1]} commands were clipped to "
-                                 f"[tension_min, tension_max] = [{self.guard.lo[0]:g}, {self.guard.hi[0]:g}] N")
+                self.report.warn(
+                    "clipped",
+                    f"{w[2]} of the last {w[1]} commands were clipped to "
+                    f"[tension_min, tension_max] = [{self.guard.lo[0]:g}, {self.guard.hi[0]:g}] N",
+                )
             w[:] = [now, 0, 0]
         w[1] += 1
         w[2] += int(clipped)
@@ -363,8 +484,11 @@ class InverseNode(Node):
         if self.pub_state.get_subscription_count():
             # the target's stamp only on its answer (also when held); a step of the slew ramp or of the
             # release is no target's answer: it carries its own time, so it never pairs with a setpoint
-            answer = self.last_target is not None and (command == self.goal).all() and not (
-                self.timed_out and v["timeout_action"] == "release")
+            answer = (
+                self.last_target is not None
+                and (command == self.goal).all()
+                and not (self.timed_out and v["timeout_action"] == "release")
+            )
             if answer and self.goal_stamp is None:  # a plain Point answered before anyone listened
                 self.goal_stamp = self.get_clock().now().to_msg()
             stamp = self.goal_stamp if answer else self.get_clock().now().to_msg()
@@ -383,7 +507,13 @@ class InverseNode(Node):
             self.counts["timeouts"] += 1
             self.get_logger().warning(
                 f"command timeout: no valid target for {now - self.t_target:.3g} s (command_timeout "
-                f"{v['command_timeout']:g} s): {'holding the last tensions' if v['timeout_action'] == 'hold' else 'releasing to tension_min'}")
+                f"{v['command_timeout']:g} s): "
+                + (
+                    "holding the last tensions"
+                    if v["timeout_action"] == "hold"
+                    else "releasing to tension_min"
+                )
+            )
             self._diagnostics()
         if self.timed_out and v["timeout_action"] == "release":
             self.goal = self.guard.lo.copy()
@@ -401,12 +531,13 @@ class InverseNode(Node):
         self.counts["measurements"] += 1
         frame = msg.header.frame_id
         if not node_common.frame_ok(frame, v["frame_id"]):
-            return self.report.reject("rejected", lambda: f"measurement in frame {frame!r}, expected "
-                                      f"{v['frame_id']!r}")
+            return self.report.reject(
+                "rejected", lambda: f"measurement in frame {frame!r}, expected {v['frame_id']!r}"
+            )
         try:
             measured = messages.point_array(msg.point)
         except messages.BadMessage as exc:
-            return self.report.reject("rejected", lambda: f"measurement: {exc}")
+            return self.report.reject("rejected", f"measurement: {exc}")
         now = time.monotonic()
         # the target this measurement answers (its stamp travelled target -> tension_state -> simulator);
         # a measurement with an unknown stamp (another clock, no stamp) is compared with the latest target
@@ -416,9 +547,13 @@ class InverseNode(Node):
             return
         error = target - measured
         if float(np.abs(error).max()) > v["measurement_gate"]:
-            return self.report.reject("outliers", lambda: (
-                f"measurement {np.round(measured, 4).tolist()} m is more than measurement_gate "
-                f"{v['measurement_gate']:g} m from the target: not integrated"))
+            return self.report.reject(
+                "outliers",
+                lambda: (
+                    f"measurement {np.round(measured, 4).tolist()} m is more than measurement_gate "
+                    f"{v['measurement_gate']:g} m from the target: not integrated"
+                ),
+            )
         if self.timed_out or self._integrated == self.answers:
             return  # one step per answered target: no new target, no integration (no wind-up)
         if not np.array_equal(self.command, self.goal):
@@ -445,8 +580,12 @@ class InverseNode(Node):
         try:
             _, R = pose_target(msg.pose)
         except messages.BadMessage as exc:
-            return self.report.reject("rejected", lambda: f"platform_pose: {exc}")
-        if self.timed_out or self._integrated_rot == self.answers or not np.array_equal(self.command, self.goal):
+            return self.report.reject("rejected", f"platform_pose: {exc}")
+        if (
+            self.timed_out
+            or self._integrated_rot == self.answers
+            or not np.array_equal(self.command, self.goal)
+        ):
             return  # as the position's: one step per answered target, none while slew-limited
         now = time.monotonic()
         prev, self._last_pose_meas, self._integrated_rot = self._last_pose_meas, now, self.answers
@@ -473,9 +612,14 @@ class InverseNode(Node):
         n = len(self.compute)
         values.update(self.compute.take("compute_ms"))
         values.update(self.ages.take("command_age_ms"))
-        values.update(mode=v["mode"], model=self.model.path, messages_in_window=n, timed_out_now=self.timed_out,
-                      correction_mm=str(np.round(self.integral * 1e3, 3).tolist()),
-                      orientation_correction_deg=str(np.round(np.degrees(self.integral_rot), 4).tolist()))
+        values.update(
+            mode=v["mode"],
+            model=self.model.path,
+            messages_in_window=n,
+            timed_out_now=self.timed_out,
+            correction_mm=str(np.round(self.integral * 1e3, 3).tolist()),
+            orientation_correction_deg=str(np.round(np.degrees(self.integral_rot), 4).tolist()),
+        )
         node_common.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
 
 

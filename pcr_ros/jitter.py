@@ -10,6 +10,7 @@ gaps longer than 3 periods, messages received; for the nodes, GC pauses from the
 sender's own hiccups reach the three streams alike, so the difference to the echo floor is the nodes'.
 Also the cost of a refused target vs an answered one (``message_costs``, in-process).
 """
+
 from __future__ import annotations
 
 import os
@@ -27,12 +28,25 @@ def _gap_stats(arrivals, period_s: float, t0: float = 0.0) -> dict:
     t = np.asarray(arrivals, float)
     g = np.diff(t) * 1e3 if t.size > 1 else np.zeros(0)
     if not g.size:
-        return dict(received=int(t.size), gap_ms_p50=None, gap_ms_p99=None, gap_ms_p999=None, gap_ms_max=None,
-                    gaps_over_3_periods=0, gaps_over_50ms=0)
-    return dict(received=int(t.size), gap_ms_p50=float(np.percentile(g, 50)), gap_ms_p99=float(np.percentile(g, 99)),
-                gap_ms_p999=float(np.percentile(g, 99.9)), gap_ms_max=float(g.max()),
-                gaps_over_3_periods=int((g > 3e3 * period_s).sum()), gaps_over_50ms=int((g > 50.0).sum()),
-                gap_max_at_s=float(t[int(np.argmax(g))] - t0))
+        return dict(
+            received=int(t.size),
+            gap_ms_p50=None,
+            gap_ms_p99=None,
+            gap_ms_p999=None,
+            gap_ms_max=None,
+            gaps_over_3_periods=0,
+            gaps_over_50ms=0,
+        )
+    return dict(
+        received=int(t.size),
+        gap_ms_p50=float(np.percentile(g, 50)),
+        gap_ms_p99=float(np.percentile(g, 99)),
+        gap_ms_p999=float(np.percentile(g, 99.9)),
+        gap_ms_max=float(g.max()),
+        gaps_over_3_periods=int((g > 3e3 * period_s).sum()),
+        gaps_over_50ms=int((g > 50.0).sum()),
+        gap_max_at_s=float(t[int(np.argmax(g))] - t0),
+    )
 
 
 def message_costs(context, model_path: str = "", n: int = 2000) -> dict:
@@ -45,8 +59,14 @@ def message_costs(context, model_path: str = "", n: int = 2000) -> dict:
     from pcr_ros.bench import _circle_targets
     from pcr_ros.inverse_node import InverseNode
 
-    node = InverseNode("jitter_cost_probe", context=context, parameter_overrides=[
-        Parameter("model_path", value=model_path), Parameter("max_slew_rate", value=0.0)])
+    node = InverseNode(
+        "jitter_cost_probe",
+        context=context,
+        parameter_overrides=[
+            Parameter("model_path", value=model_path),
+            Parameter("max_slew_rate", value=0.0),
+        ],
+    )
     try:
         targets = _circle_targets(node.model, n)
         good = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in targets]
@@ -66,8 +86,9 @@ def message_costs(context, model_path: str = "", n: int = 2000) -> dict:
         node.destroy_node()
 
 
-def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", model_path: str = "",
-        progress=None) -> dict:
+def run(
+    duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", model_path: str = "", progress=None
+) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
     from sensor_msgs.msg import JointState  # noqa: F401 (tension_state type registered for the graph)
@@ -85,13 +106,24 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
     procs = {
         # no slew ramp and no command timeout: every output is the answer to a target (the ramp's
         # steps and the hold's re-publications after the stream ends are no message-path gaps)
-        "inverse_node": NodeProcess("inverse_node", domain, {"model_path": model_path, "mode": mode,
-                                                             "diagnostics_period": 1.0, "max_slew_rate": 0.0,
-                                                             "command_timeout": 0.0}, namespace=ns),
-        "simulator_node": NodeProcess("simulator_node", domain, {"marker_rate_hz": 0.0,
-                                                                 "diagnostics_period": 1.0}, namespace=ns),
-        "echo": NodeProcess("echo_node", domain, {}, namespace=ns,
-                            command=[sys.executable, "-m", "pcr_ros.echo_node"]),
+        "inverse_node": NodeProcess(
+            "inverse_node",
+            domain,
+            {
+                "model_path": model_path,
+                "mode": mode,
+                "diagnostics_period": 1.0,
+                "max_slew_rate": 0.0,
+                "command_timeout": 0.0,
+            },
+            namespace=ns,
+        ),
+        "simulator_node": NodeProcess(
+            "simulator_node", domain, {"marker_rate_hz": 0.0, "diagnostics_period": 1.0}, namespace=ns
+        ),
+        "echo": NodeProcess(
+            "echo_node", domain, {}, namespace=ns, command=[sys.executable, "-m", "pcr_ros.echo_node"]
+        ),
     }
     probe = Probe(domain, "pcr_bench_jitter")
     arrivals = {k: [] for k in STREAMS}
@@ -103,9 +135,12 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
         pub_e = node.create_publisher(PointStamped, f"{ns}/echo_in", output_qos(1))
         rec = time.perf_counter
         q = input_qos(1)
-        node.create_subscription(Float64MultiArray, f"{ns}/tensions", lambda m: arrivals["inverse_node"].append(rec()), q)
-        node.create_subscription(PointStamped, f"{ns}/platform_position",
-                                 lambda m: arrivals["simulator_node"].append(rec()), q)
+        node.create_subscription(
+            Float64MultiArray, f"{ns}/tensions", lambda m: arrivals["inverse_node"].append(rec()), q
+        )
+        node.create_subscription(
+            PointStamped, f"{ns}/platform_position", lambda m: arrivals["simulator_node"].append(rec()), q
+        )
         node.create_subscription(PointStamped, f"{ns}/echo_out", lambda m: arrivals["echo"].append(rec()), q)
 
         def on_diag(arr):
@@ -115,9 +150,16 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
                         diag[name] = {kv.key: kv.value for kv in st.values}
 
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
-        ready = lambda: (pub_t.get_subscription_count() and pub_e.get_subscription_count()  # noqa: E731
-                         and node.count_publishers(f"{ns}/tensions") and node.count_publishers(f"{ns}/echo_out")
-                         and node.count_publishers(f"{ns}/platform_position"))
+
+        def ready():
+            return (
+                pub_t.get_subscription_count()
+                and pub_e.get_subscription_count()
+                and node.count_publishers(f"{ns}/tensions")
+                and node.count_publishers(f"{ns}/echo_out")
+                and node.count_publishers(f"{ns}/platform_position")
+            )
+
         if not probe.spin_until(ready, 120):
             raise RuntimeError("nodes did not come up:\n" + "\n".join(p.log for p in procs.values()))
         n = max(int(duration_s * rate_hz), 10)
@@ -165,40 +207,66 @@ def run(duration_s: float = 60.0, rate_hz: float = 200.0, mode: str = "ann", mod
         s = _gap_stats([t for t in arrivals[k] if t <= t_end], period, t0)
         if k != "echo":
             d, d0 = diag.get(k, {}), gc0.get(k, {})
-            s.update(gc_pauses=int(d.get("gc_pauses", 0)) - int(d0.get("gc_pauses", 0)),
-                     gc_pause_ms_max=float(d.get("gc_pause_ms_max", "nan")),
-                     gc_pause_ms_total=float(d.get("gc_pause_ms_total", 0.0)) - float(d0.get("gc_pause_ms_total", 0.0)),
-                     rss_mb_start=rss0.get(k), rss_mb_end=rss1.get(k), exit_code=codes[k])
+            s.update(
+                gc_pauses=int(d.get("gc_pauses", 0)) - int(d0.get("gc_pauses", 0)),
+                gc_pause_ms_max=float(d.get("gc_pause_ms_max", "nan")),
+                gc_pause_ms_total=float(d.get("gc_pause_ms_total", 0.0))
+                - float(d0.get("gc_pause_ms_total", 0.0)),
+                rss_mb_start=rss0.get(k),
+                rss_mb_end=rss1.get(k),
+                exit_code=codes[k],
+            )
         streams[k] = s
     floor = streams["echo"]["gap_ms_p999"]
     for k in ("inverse_node", "simulator_node"):
         v = streams[k]["gap_ms_p999"]
         streams[k]["p999_over_echo_ms"] = None if v is None or floor is None else v - floor
-    return dict(rate_hz=float(rate_hz), duration_s=float(duration_s), sent=int(n), mode=mode,
-                gc_policy=os.environ.get("PCR_ROS_GC", "timer"), streams=streams, message_costs=costs,
-                machine_before=load_before, machine_after=machine_info(),
-                goals=dict(p999_over_echo_ms=2.0, gap_ms_max=50.0))
+    return dict(
+        rate_hz=float(rate_hz),
+        duration_s=float(duration_s),
+        sent=int(n),
+        mode=mode,
+        gc_policy=os.environ.get("PCR_ROS_GC", "timer"),
+        streams=streams,
+        message_costs=costs,
+        machine_before=load_before,
+        machine_after=machine_info(),
+        goals=dict(p999_over_echo_ms=2.0, gap_ms_max=50.0),
+    )
 
 
 def format_table(res: dict) -> str:
     def f(v, fmt="{:.2f}"):
         return "n/a" if v is None else fmt.format(v)
 
-    head = (f"output gaps at {res['rate_hz']:.0f} Hz for {res['duration_s']:.0f} s ({res['sent']} targets, mode "
-            f"{res['mode']}, GC policy {res['gc_policy']}), separate processes, ms")
-    lines = [head, f"{'stream':<16}{'received':>9}{'p50':>8}{'p99':>8}{'p99.9':>8}{'max':>8}{'>3 per.':>9}"
-             f"{'GC pauses':>10}{'GC max':>8}{'RSS MB start/end':>18}"]
+    head = (
+        f"output gaps at {res['rate_hz']:.0f} Hz for {res['duration_s']:.0f} s ({res['sent']} targets, mode "
+        f"{res['mode']}, GC policy {res['gc_policy']}), separate processes, ms"
+    )
+    lines = [
+        head,
+        f"{'stream':<16}{'received':>9}{'p50':>8}{'p99':>8}{'p99.9':>8}{'max':>8}{'>3 per.':>9}"
+        f"{'GC pauses':>10}{'GC max':>8}{'RSS MB start/end':>18}",
+    ]
     for k, s in res["streams"].items():
-        gc = (f"{s['gc_pauses']:>10}{f(s['gc_pause_ms_max']):>8}" if "gc_pauses" in s else f"{'-':>10}{'-':>8}")
-        rss = (f"{f(s['rss_mb_start'], '{:.0f}')}/{f(s['rss_mb_end'], '{:.0f}')}" if "rss_mb_start" in s else "-")
-        lines.append(f"{k:<16}{s['received']:>9}{f(s['gap_ms_p50']):>8}{f(s['gap_ms_p99']):>8}"
-                     f"{f(s['gap_ms_p999']):>8}{f(s['gap_ms_max']):>8}{s['gaps_over_3_periods']:>9}{gc}{rss:>18}")
+        gc = f"{s['gc_pauses']:>10}{f(s['gc_pause_ms_max']):>8}" if "gc_pauses" in s else f"{'-':>10}{'-':>8}"
+        rss = (
+            f"{f(s['rss_mb_start'], '{:.0f}')}/{f(s['rss_mb_end'], '{:.0f}')}" if "rss_mb_start" in s else "-"
+        )
+        lines.append(
+            f"{k:<16}{s['received']:>9}{f(s['gap_ms_p50']):>8}{f(s['gap_ms_p99']):>8}"
+            f"{f(s['gap_ms_p999']):>8}{f(s['gap_ms_max']):>8}{s['gaps_over_3_periods']:>9}{gc}{rss:>18}"
+        )
     c = res["message_costs"]
-    lines.append(f"one target message in inverse_node (in-process, thread time, median): answered "
-                 f"{c['good_again_us_median']:.1f} us, refused (NaN) {c['refused_us_median']:.1f} us "
-                 f"(ratio {c['refused_over_good']:.2f})")
+    lines.append(
+        f"one target message in inverse_node (in-process, thread time, median): answered "
+        f"{c['good_again_us_median']:.1f} us, refused (NaN) {c['refused_us_median']:.1f} us "
+        f"(ratio {c['refused_over_good']:.2f})"
+    )
     mb, ma = res["machine_before"], res["machine_after"]
     la = lambda m: "n/a" if not m.get("loadavg") else f"{m['loadavg'][0]:.2f}"  # noqa: E731
-    lines.append(f"load average (1 min) before / after: {la(mb)} / {la(ma)} on {mb.get('cpu_count')} CPUs; goal: node "
-                 "p99.9 within 2 ms of the echo floor, no gap > 50 ms (quiet machine)")
+    lines.append(
+        f"load average (1 min) before / after: {la(mb)} / {la(ma)} on {mb.get('cpu_count')} CPUs; goal: node "
+        "p99.9 within 2 ms of the echo floor, no gap > 50 ms (quiet machine)"
+    )
     return "\n".join(lines)

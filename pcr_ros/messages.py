@@ -3,6 +3,7 @@
 Units: metres, newtons, seconds. Frames: positions in the robot base frame (``frame_id`` parameter,
 default ``pcr_base``). Tension order everywhere: [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2].
 """
+
 from __future__ import annotations
 
 import functools
@@ -62,8 +63,10 @@ def check_bounds(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, what: str = "ten
     bad = (t < lo) | (t > hi)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise BadMessage(f"{what}: {TENSION_NAMES[i]}={t[i]:.6g} N outside "
-                         f"[{lo[i]:g}, {hi[i]:g}] N ({int(bad.sum())} value(s) out of bounds)")
+        raise BadMessage(
+            f"{what}: {TENSION_NAMES[i]}={t[i]:.6g} N outside "
+            f"[{lo[i]:g}, {hi[i]:g}] N ({int(bad.sum())} value(s) out of bounds)"
+        )
 
 
 def tension_layout():
@@ -71,9 +74,12 @@ def tension_layout():
     from std_msgs.msg import MultiArrayDimension, MultiArrayLayout
 
     return MultiArrayLayout(
-        dim=[MultiArrayDimension(label="leg", size=N_LEGS, stride=N_TENSIONS),
-             MultiArrayDimension(label="tendon", size=TENDONS_PER_LEG, stride=TENDONS_PER_LEG)],
-        data_offset=0)
+        dim=[
+            MultiArrayDimension(label="leg", size=N_LEGS, stride=N_TENSIONS),
+            MultiArrayDimension(label="tendon", size=TENDONS_PER_LEG, stride=TENDONS_PER_LEG),
+        ],
+        data_offset=0,
+    )
 
 
 _LAYOUT = None
@@ -157,8 +163,14 @@ def pose_values_msg(v, stamp, frame_id: str):
     return msg
 
 
-def robot_markers_msg(backbones: np.ndarray, platform_position: np.ndarray, stamp, frame_id: str,
-                      rod_diameter: float = 0.01, platform_diameter: float = 0.05):
+def robot_markers_msg(
+    backbones: np.ndarray,
+    platform_position: np.ndarray,
+    stamp,
+    frame_id: str,
+    rod_diameter: float = 0.01,
+    platform_diameter: float = 0.05,
+):
     """MarkerArray for RViz: one LINE_STRIP per leg backbone (ids 0..2) and a platform disc (id 3)."""
     from geometry_msgs.msg import Point
     from visualization_msgs.msg import Marker, MarkerArray
@@ -194,8 +206,10 @@ def diagnostic_array_msg(stamp, name: str, hardware_id: str, level: str, message
 
     lv = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
     status = DiagnosticStatus(level=lv[level], name=name, message=message, hardware_id=hardware_id)
-    status.values = [KeyValue(key=str(k), value=(f"{v:.6g}" if isinstance(v, float) else str(v)))
-                     for k, v in values.items()]
+    status.values = [
+        KeyValue(key=str(k), value=(f"{v:.6g}" if isinstance(v, float) else str(v)))
+        for k, v in values.items()
+    ]
     arr = DiagnosticArray(status=[status])
     arr.header.stamp = stamp
     return arr
@@ -245,9 +259,21 @@ class Serialized:
 
 
 #: rclpy primitive field types -> numpy dtypes of rosbags' arrays
-_DTYPES = {"double": np.float64, "float": np.float32, "int8": np.int8, "uint8": np.uint8, "int16": np.int16,
-           "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64,
-           "boolean": np.bool_, "octet": np.uint8, "char": np.uint8}
+_DTYPES = {
+    "double": np.float64,
+    "float": np.float32,
+    "int8": np.int8,
+    "uint8": np.uint8,
+    "int16": np.int16,
+    "uint16": np.uint16,
+    "int32": np.int32,
+    "uint32": np.uint32,
+    "int64": np.int64,
+    "uint64": np.uint64,
+    "boolean": np.bool_,
+    "octet": np.uint8,
+    "char": np.uint8,
+}
 
 
 def _cdr(msg):
@@ -309,7 +335,9 @@ class Wire:
         t = self._templates.get(frame_id)
         if t is None:
             build = self._build
-            t = self._templates[frame_id] = Serialized(lambda v, s: build(v, s, frame_id), self._n, self._stamped)
+            t = self._templates[frame_id] = Serialized(
+                lambda v, s: build(v, s, frame_id), self._n, self._stamped
+            )
         return t.encode(values, stamp)
 
 

@@ -7,12 +7,14 @@ reliable and best-effort (sensor-data) publishers and a busy node works on the n
 on a queue of stale ones. What the node's own publishers send is reliable keep-last ``qos_depth``
 (a reliable publisher serves reliable and best-effort subscribers).
 
-Garbage collection (measured with ``pcr bench jitter``; numbers in docs/ros.md, "Real-time behaviour"): after the nodes
+Garbage collection (measured with ``pcr bench jitter``; numbers in docs/ros.md, "Real-time behaviour"):
+after the nodes
 are built, ``GcControl.start`` collects once, moves every surviving object to the permanent
 generation (``gc.freeze()``) and disables the automatic collector; a timer collects the young
 generations every ``GC_PERIOD_S`` and the whole (unfrozen) heap every ``GC_FULL_EVERY`` ticks, between
 messages. Each pause is timed through ``gc.callbacks`` and reported in /diagnostics (``gc_*``).
 """
+
 from __future__ import annotations
 
 import gc
@@ -33,22 +35,39 @@ GC_FULL_EVERY = 60
 
 
 def qos_depth_param(default: int = 1) -> Param:
-    return Param("qos_depth", default, "history depth of every topic (keep-last); 1 = latest wins: a busy "
-                 "node works on the newest command or measurement", range=(1, 10000), read_only=True)
+    return Param(
+        "qos_depth",
+        default,
+        "history depth of every topic (keep-last); 1 = latest wins: a busy "
+        "node works on the newest command or measurement",
+        range=(1, 10000),
+        read_only=True,
+    )
 
 
 def diagnostics_param() -> Param:
-    return Param("diagnostics_period", 1.0, "period of /diagnostics, s (also published at once on a "
-                 "timeout or a recovery)", range=(0.05, 60.0), read_only=True)
+    return Param(
+        "diagnostics_period",
+        1.0,
+        "period of /diagnostics, s (also published at once on a timeout or a recovery)",
+        range=(0.05, 60.0),
+        read_only=True,
+    )
 
 
 def cpu_latency_param() -> Param:
-    return Param("cpu_dma_latency_us", -1, "real-time option: while the process runs, ask the kernel to keep "
-                 "every CPU out of idle states that take longer than this to leave, us (Linux PM QoS, "
-                 "/dev/cpu_dma_latency; 0 = the CPUs poll instead of halting: no wake-up penalty, more power). "
-                 "Needs write access to that device (root, or a udev rule); refused -> a warning and "
-                 "/diagnostics 'cpu_dma_latency'. -1 = leave the system's setting. See docs/ros.md, "
-                 "'Real-time behaviour'", range=(-1, 100000), read_only=True)
+    return Param(
+        "cpu_dma_latency_us",
+        -1,
+        "real-time option: while the process runs, ask the kernel to keep "
+        "every CPU out of idle states that take longer than this to leave, us (Linux PM QoS, "
+        "/dev/cpu_dma_latency; 0 = the CPUs poll instead of halting: no wake-up penalty, more power). "
+        "Needs write access to that device (root, or a udev rule); refused -> a warning and "
+        "/diagnostics 'cpu_dma_latency'. -1 = leave the system's setting. See docs/ros.md, "
+        "'Real-time behaviour'",
+        range=(-1, 100000),
+        read_only=True,
+    )
 
 
 def frame_param(description: str) -> Param:
@@ -58,9 +77,12 @@ def frame_param(description: str) -> Param:
 def _qos(depth: int, reliable: bool):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=int(depth),
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
 
 
 def input_qos(depth: int):
@@ -85,8 +107,13 @@ def subscription(node, msg_type, topic: str, callback, qos):
     and an incompatible peer reports the mismatch on its own side."""
     from rclpy.event_handler import SubscriptionEventCallbacks
 
-    return node.create_subscription(msg_type, topic, callback, qos,
-                                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+    return node.create_subscription(
+        msg_type,
+        topic,
+        callback,
+        qos,
+        event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
+    )
 
 
 def publisher(node, msg_type, topic: str, qos):
@@ -94,8 +121,9 @@ def publisher(node, msg_type, topic: str, qos):
     a subscriber asking more than a reliable volatile publisher offers logs it)."""
     from rclpy.event_handler import PublisherEventCallbacks
 
-    return node.create_publisher(msg_type, topic, qos,
-                                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+    return node.create_publisher(
+        msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False)
+    )
 
 
 def frame_ok(frame: str, expected: str) -> bool:
@@ -107,7 +135,8 @@ class Reporter:
     """Counts and throttled warnings for refused inputs and notable events.
 
     ``reject(key, reason)`` increments ``counts[key]`` and logs "<key> <reason>" (``reason``: a string or
-    a callable that builds it) at most once per key every ``WARN_THROTTLE_S``: the time check comes first, so a refused
+    a callable that builds it) at most once per key every ``WARN_THROTTLE_S``: the time check comes first,
+    so a refused
     message costs a dict update and a clock read, not rclpy's logger (which inspects the call stack on
     every call, even when its own throttle suppresses the output).
     """
@@ -150,8 +179,13 @@ class Window:
         if not v.size:
             return {f"{prefix}_{k}": 0.0 for k in ("mean", "p50", "p99", "max", "last")}
         p50, p99 = np.percentile(v, (50, 99))
-        return {f"{prefix}_mean": float(v.mean()), f"{prefix}_p50": float(p50), f"{prefix}_p99": float(p99),
-                f"{prefix}_max": float(v.max()), f"{prefix}_last": float(v[-1])}
+        return {
+            f"{prefix}_mean": float(v.mean()),
+            f"{prefix}_p50": float(p50),
+            f"{prefix}_p99": float(p99),
+            f"{prefix}_max": float(v.max()),
+            f"{prefix}_last": float(v[-1]),
+        }
 
 
 class SkipCounter:
@@ -184,9 +218,16 @@ def publish_diagnostics(node, pub, what: str, level: str, message: str, values: 
     values = dict(values)
     values.update(GC.stats())
     values.update(CPU_LATENCY.stats())
-    pub.publish(messages.diagnostic_array_msg(node.get_clock().now().to_msg(),
-                                       f"{node.get_fully_qualified_name()}: {what}", "pcr_ros", level,
-                                       message, values))
+    pub.publish(
+        messages.diagnostic_array_msg(
+            node.get_clock().now().to_msg(),
+            f"{node.get_fully_qualified_name()}: {what}",
+            "pcr_ros",
+            level,
+            message,
+            values,
+        )
+    )
 
 
 class GcControl:
@@ -200,7 +241,9 @@ class GcControl:
         self._t = None
         self._ticks = 0
         self._started = False
-        self.frozen = 0  # objects moved to the permanent generation (counted once: get_freeze_count walks them)
+        self.frozen = (
+            0  # objects moved to the permanent generation (counted once: get_freeze_count walks them)
+        )
 
     def _callback(self, phase, info):
         if phase == "start":
@@ -238,8 +281,12 @@ class GcControl:
         gc.enable()
 
     def stats(self) -> dict:
-        return {"gc_pauses": self.pauses, "gc_pause_ms_max": self.pause_s_max * 1e3,
-                "gc_pause_ms_total": self.pause_s_total * 1e3, "gc_frozen_objects": self.frozen}
+        return {
+            "gc_pauses": self.pauses,
+            "gc_pause_ms_max": self.pause_s_max * 1e3,
+            "gc_pause_ms_total": self.pause_s_total * 1e3,
+            "gc_frozen_objects": self.frozen,
+        }
 
 
 GC = GcControl()
@@ -274,8 +321,10 @@ class CpuLatencyRequest:
         except OSError as exc:
             self.error = f"{self.PATH}: {exc.strerror or exc}"
             if logger is not None:
-                logger.warning(f"cpu_dma_latency_us {value_us} not applied ({self.error}): the CPUs may halt "
-                               "between messages (write access to the device is needed)")
+                logger.warning(
+                    f"cpu_dma_latency_us {value_us} not applied ({self.error}): the CPUs may halt "
+                    "between messages (write access to the device is needed)"
+                )
             return False
 
     def release(self) -> None:

@@ -5,6 +5,7 @@ validation, ``--help`` and msgs_doc). ``declare`` declares them with a ``Paramet
 (type, description, numeric range, read-only flag); ``Validator`` rejects invalid values with a reason
 from an on-set-parameters callback, so a bad ``ros2 param set`` changes nothing.
 """
+
 from __future__ import annotations
 
 import math
@@ -12,8 +13,13 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
 #: Python type of a parameter value -> rcl_interfaces ParameterType name.
-_TYPE_NAMES = {bool: "PARAMETER_BOOL", int: "PARAMETER_INTEGER", float: "PARAMETER_DOUBLE",
-               str: "PARAMETER_STRING", list: "PARAMETER_DOUBLE_ARRAY"}
+_TYPE_NAMES = {
+    bool: "PARAMETER_BOOL",
+    int: "PARAMETER_INTEGER",
+    float: "PARAMETER_DOUBLE",
+    str: "PARAMETER_STRING",
+    list: "PARAMETER_DOUBLE_ARRAY",
+}
 
 
 @dataclass(frozen=True)
@@ -64,8 +70,7 @@ class Param:
         return None
 
     def descriptor(self):
-        from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                        ParameterType)
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
         d = ParameterDescriptor(
             name=self.name,
@@ -76,11 +81,13 @@ class Param:
         if self.choices is not None:
             d.additional_constraints = "one of: " + ", ".join(self.choices)
         if self.range is not None and self.type is float:
-            d.floating_point_range = [FloatingPointRange(
-                from_value=float(self.range[0]), to_value=float(self.range[1]), step=0.0)]
+            d.floating_point_range = [
+                FloatingPointRange(from_value=float(self.range[0]), to_value=float(self.range[1]), step=0.0)
+            ]
         elif self.range is not None and self.type is int:
-            d.integer_range = [IntegerRange(
-                from_value=int(self.range[0]), to_value=int(self.range[1]), step=1)]
+            d.integer_range = [
+                IntegerRange(from_value=int(self.range[0]), to_value=int(self.range[1]), step=1)
+            ]
         return d
 
     def doc_row(self) -> str:
@@ -100,8 +107,10 @@ class Param:
 def help_text(title: str, specs: Sequence[Param]) -> str:
     lines = [title, "", "ROS parameters (set with --ros-args -p name:=value):"]
     for p in specs:
-        facts = [f"double[{p.length}]" if p.length else p.type.__name__,
-                 "unset" if p.default is None else f"default {p.default!r}"]
+        facts = [
+            f"double[{p.length}]" if p.length else p.type.__name__,
+            "unset" if p.default is None else f"default {p.default!r}",
+        ]
         if p.choices:
             facts.append("one of " + "|".join(p.choices))
         elif p.range:
@@ -141,9 +150,14 @@ class Validator:
     changed)`` is called only after every check passed.
     """
 
-    def __init__(self, node, specs: Sequence[Param], values: dict,
-                 cross_check: Callable[[dict], str | None] | None = None,
-                 apply: Callable[[dict, set], None] | None = None):
+    def __init__(
+        self,
+        node,
+        specs: Sequence[Param],
+        values: dict,
+        cross_check: Callable[[dict], str | None] | None = None,
+        apply: Callable[[dict, set], None] | None = None,
+    ):
         self._specs = {p.name: p for p in specs}
         self.values = dict(values)
         self._cross_check = cross_check
@@ -179,7 +193,8 @@ class Validator:
         self.values = proposed
         if changed:
             self._node.get_logger().info(
-                "parameters set: " + ", ".join(f"{n}={proposed[n]!r}" for n in sorted(changed)))
+                "parameters set: " + ", ".join(f"{n}={proposed[n]!r}" for n in sorted(changed))
+            )
         return SetParametersResult(successful=True)
 
     def _reject(self, reason: str):

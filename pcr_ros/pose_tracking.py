@@ -8,6 +8,7 @@
   ``platform_pose`` against the latest setpoint and against the setpoint whose stamp it carries, and
   summarises them as ``orientation_*`` keys (absent, never NaN, without samples).
 """
+
 from __future__ import annotations
 
 import math
@@ -35,10 +36,11 @@ def pose_stamped(p: np.ndarray, R: np.ndarray, stamp, frame_id: str):
 
 
 class OrientationLog:
-    """Orientation errors (rad) per measured pose: vs the latest setpoint and stamp-paired (NaN if unpaired)."""
+    """Orientation errors (rad) per measured pose: vs the latest setpoint and stamp-paired (NaN if
+    unpaired)."""
 
     def __init__(self):
-        self._rows = []   # (time s, cycle, latest error rad, paired error rad or nan)
+        self._rows = []  # (time s, cycle, latest error rad, paired error rad or nan)
 
     def add(self, t: float, cycle: int, R_latest: np.ndarray, R_measured: np.ndarray, R_paired=None) -> float:
         e = float(orientation_error(R_latest, R_measured))
@@ -62,6 +64,6 @@ class OrientationLog:
             e = np.degrees(a[:, col])
             e = e[np.isfinite(e)]
             if e.size:
-                out[f"{key}_rms_deg"] = float(np.sqrt(np.mean(e ** 2)))
+                out[f"{key}_rms_deg"] = float(np.sqrt(np.mean(e**2)))
                 out[f"{key}_max_deg"] = float(e.max())
         return out

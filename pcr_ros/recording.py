@@ -6,6 +6,7 @@ they arrive (no conversion), with the receive time of the node's clock as log ti
 Python ``rosbags`` writer. The result is a rosbag2 directory (``metadata.yaml`` + one ``.mcap``) that
 ``ros2 bag info/play``, Foxglove and PlotJuggler open.
 """
+
 from __future__ import annotations
 
 import threading
@@ -64,8 +65,11 @@ class BagRecorder:
             name = node.resolve_topic_name(topic)
             conn = self._writer.add_connection(name, msgtype, typestore=store)
             self.counts[name] = 0
-            self._subs.append(node.create_subscription(
-                _message_class(msgtype), topic, lambda raw, c=conn: self._write(c, raw), qos, raw=True))
+            self._subs.append(
+                node.create_subscription(
+                    _message_class(msgtype), topic, lambda raw, c=conn: self._write(c, raw), qos, raw=True
+                )
+            )
         node.get_logger().info(f"recording {len(self._subs)} topics to {self.path} (rosbag2, MCAP)")
 
     def _write(self, connection, raw: bytes) -> None:
@@ -104,6 +108,7 @@ def read_bag(path) -> dict[str, list[tuple[int, object]]]:
 class RunSamples:
     """A tracking run: time (N,) s from the first sample, target (N, 3) m and measured (N, 3) m;
     optionally ``model_error`` (N,) m, the error against each measurement's own (stamp-paired) setpoint."""
+
     time: np.ndarray
     target: np.ndarray
     measured: np.ndarray
@@ -135,8 +140,9 @@ def samples_from_bag(path) -> RunSamples:
     pos = np.array([[m.point.x, m.point.y, m.point.z] for _, m in positions])
     by_stamp = {_stamp_s(m.header): i for i, (_, m) in enumerate(positions)}
     log_pos = np.array([t for t, _ in positions])
-    idx = np.array([by_stamp.get(_stamp_s(m.header), np.searchsorted(log_pos, t, side="right") - 1)
-                    for t, m in errors]).clip(0, len(pos) - 1)
+    idx = np.array(
+        [by_stamp.get(_stamp_s(m.header), np.searchsorted(log_pos, t, side="right") - 1) for t, m in errors]
+    ).clip(0, len(pos) - 1)
     err = np.array([[m.vector.x, m.vector.y, m.vector.z] for _, m in errors])
     t = np.array([_stamp_s(m.header) for _, m in errors])
     measured = pos[idx]
@@ -158,8 +164,12 @@ def samples_from_csv(path) -> RunSamples:
     col = {name: i for i, name in enumerate(header)}
     pick = lambda *names: a[:, [col[n] for n in names]]  # noqa: E731
     model = a[:, col["model_error_m"]] if "model_error_m" in col else None
-    return RunSamples(a[:, 0] - a[0, 0], pick("target_x_m", "target_y_m", "target_z_m"),
-                      pick("measured_x_m", "measured_y_m", "measured_z_m"), model)
+    return RunSamples(
+        a[:, 0] - a[0, 0],
+        pick("target_x_m", "target_y_m", "target_z_m"),
+        pick("measured_x_m", "measured_y_m", "measured_z_m"),
+        model,
+    )
 
 
 def load_run(path) -> RunSamples:
@@ -180,7 +190,7 @@ def plot_run(run: RunSamples, file, title: str = "") -> Path:
     plt = pyplot()
     t, tgt, meas, err = run.time, run.target * 1e3, run.measured * 1e3, run.error * 1e3
     norm = np.linalg.norm(err, axis=1)
-    rms = float(np.sqrt(np.mean(norm ** 2)))
+    rms = float(np.sqrt(np.mean(norm**2)))
     fig, ax = plt.subplots(2, 2, figsize=(12, 8))
     a = ax[0, 0]
     a.plot(tgt[:, 0], tgt[:, 1], "k--", lw=1, label="target")
@@ -198,7 +208,11 @@ def plot_run(run: RunSamples, file, title: str = "") -> Path:
     if run.model_error is not None and np.isfinite(run.model_error).any():
         a.plot(t, run.model_error * 1e3, "C2", lw=1, label="vs its own setpoint (stamp-paired)")
         a.legend(loc="upper right", fontsize=8)
-    a.set(xlabel="time [s]", ylabel="|error| [mm]", title=f"tracking error: RMS {rms:.3f} mm, max {norm.max():.3f} mm")
+    a.set(
+        xlabel="time [s]",
+        ylabel="|error| [mm]",
+        title=f"tracking error: RMS {rms:.3f} mm, max {norm.max():.3f} mm",
+    )
     a = ax[1, 1]
     for i, axis in enumerate("xyz"):
         a.plot(t, err[:, i], f"C{i}", lw=1, label=f"{axis}: RMS {np.sqrt(np.mean(err[:, i] ** 2)):.3f} mm")

@@ -1,4 +1,5 @@
 """Where the nodes get their robot and inverse model from (pcr_core; errors become StartupError)."""
+
 from __future__ import annotations
 
 PRESETS = ("accurate", "paper")
@@ -57,20 +58,59 @@ def plant_params():
     from pcr_ros.params import Param
 
     return (
-        Param("stiffness_scale", 1.0, "multiplies E and G of the simulated robot (on top of a plant "
-              "file's stiffness_scale)", range=(0.01, 100.0), read_only=True),
-        Param("gravity", None, "gravity (x, y, z) on the simulated legs and platform, m/s^2, base frame; "
-              "unset = the plant file's / robot's (none by default)", length=3, read_only=True),
-        Param("payload_mass", 0.0, "mass added to the simulated platform (payload), kg; acts with gravity",
-              range=(0.0, 100.0), read_only=True),
-        Param("actuator_time_constant", 0.0, "first-order lag of every applied tension, s (0 = the plant "
-              "file's, none without one)", range=(0.0, 10.0), read_only=True),
-        Param("tension_bias", None, "added to every applied tension (9 values, N, tension order; e.g. a "
-              "miscalibrated load cell); unset = the plant file's (none)", length=9, read_only=True),
-        Param("measurement_delay", 0.0, "platform_position / platform_pose show the plant this long ago, s "
-              "(0 = the plant file's, none without one)", range=(0.0, 10.0), read_only=True),
-        Param("plant_rate_hz", 100.0, "a plant with a lag or a delay is also stepped and published at this "
-              "rate between commands, Hz (0 = on commands only)", range=(0.0, 2000.0), read_only=True),
+        Param(
+            "stiffness_scale",
+            1.0,
+            "multiplies E and G of the simulated robot (on top of a plant file's stiffness_scale)",
+            range=(0.01, 100.0),
+            read_only=True,
+        ),
+        Param(
+            "gravity",
+            None,
+            "gravity (x, y, z) on the simulated legs and platform, m/s^2, base frame; "
+            "unset = the plant file's / robot's (none by default)",
+            length=3,
+            read_only=True,
+        ),
+        Param(
+            "payload_mass",
+            0.0,
+            "mass added to the simulated platform (payload), kg; acts with gravity",
+            range=(0.0, 100.0),
+            read_only=True,
+        ),
+        Param(
+            "actuator_time_constant",
+            0.0,
+            "first-order lag of every applied tension, s (0 = the plant file's, none without one)",
+            range=(0.0, 10.0),
+            read_only=True,
+        ),
+        Param(
+            "tension_bias",
+            None,
+            "added to every applied tension (9 values, N, tension order; e.g. a "
+            "miscalibrated load cell); unset = the plant file's (none)",
+            length=9,
+            read_only=True,
+        ),
+        Param(
+            "measurement_delay",
+            0.0,
+            "platform_position / platform_pose show the plant this long ago, s "
+            "(0 = the plant file's, none without one)",
+            range=(0.0, 10.0),
+            read_only=True,
+        ),
+        Param(
+            "plant_rate_hz",
+            100.0,
+            "a plant with a lag or a delay is also stepped and published at this "
+            "rate between commands, Hz (0 = on commands only)",
+            range=(0.0, 2000.0),
+            read_only=True,
+        ),
     )
 
 

@@ -9,6 +9,7 @@ spin rclpy's own handler (chained to ours) stops the executor. Every later signa
 teardown (nodes' ``close()``: files written, nodes destroyed, rclpy shut down) always completes,
 whatever ``ros2 launch`` sends on Ctrl-C.
 """
+
 from __future__ import annotations
 
 import signal
@@ -40,7 +41,8 @@ def _on_signal(signum, frame):
     if not _spinning:
         raise Shutdown(signum)
     # nodes built: rclpy's own handler (chained to this one) shuts the context down and the executor
-    # returns (or run_nodes sees the flag before spinning); raising here could land where Python swallows exceptions (gc callbacks, __del__)
+    # returns (or run_nodes sees the flag before spinning); raising here could land where Python swallows
+    # exceptions (gc callbacks, __del__)
 
 
 def install_signal_handlers() -> None:
@@ -76,7 +78,7 @@ def _ignore_signals() -> None:
 def wants_help(argv: Sequence[str]) -> bool:
     args = list(argv[1:])
     if "--ros-args" in args:
-        args = args[:args.index("--ros-args")]
+        args = args[: args.index("--ros-args")]
     return "-h" in args or "--help" in args
 
 
@@ -98,8 +100,13 @@ def make_executor(kind: str, n_nodes: int):
     raise StartupError(f"{EXECUTOR_ENV}={kind!r}: use single or multi")
 
 
-def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str = "",
-              specs: Sequence[Param] = (), executor: str | None = None) -> int:
+def run_nodes(
+    factories: Sequence[Callable[[], object]],
+    argv=None,
+    title: str = "",
+    specs: Sequence[Param] = (),
+    executor: str | None = None,
+) -> int:
     """Create the nodes, spin them until Ctrl-C / SIGTERM or until a node's ``finished`` future is done.
 
     A node may expose ``finished`` (rclpy Future) and ``exit_code`` (int): the process then ends
@@ -124,7 +131,7 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
     if in_main:
         install_signal_handlers()
     if pcr_ros.early_signal:  # signalled during the imports (checked after our handlers are in place,
-        return 0              # so that no signal falls between the two)
+        return 0  # so that no signal falls between the two)
     from pcr_ros.node_common import GC
 
     initialised = False
@@ -136,8 +143,9 @@ def run_nodes(factories: Sequence[Callable[[], object]], argv=None, title: str =
             from pcr_core.warmup import ensure_compiled
 
             # before rclpy.init: compiles (minutes) only on the first start after an install, with a log line
-            ensure_compiled(lambda m: print(f"{title.split(':')[0] or 'pcr_ros'}: {m}", file=sys.stderr,
-                                            flush=True))
+            ensure_compiled(
+                lambda m: print(f"{title.split(':')[0] or 'pcr_ros'}: {m}", file=sys.stderr, flush=True)
+            )
             # from here on a signal only sets the flag, checked between the steps below: raised
             # inside a library callback (numba loading its cached kernels while a node is built) it
             # would be swallowed with an "Exception ignored" traceback

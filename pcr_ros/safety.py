@@ -1,4 +1,5 @@
 """Last gate before a tension command leaves the node: finite, within bounds, slew-rate limited."""
+
 from __future__ import annotations
 
 import math
@@ -26,8 +27,11 @@ class TensionGuard:
     def configure(self, lo, hi, max_rate: float) -> None:
         lo = np.asarray(lo, float).reshape(-1)
         hi = np.asarray(hi, float).reshape(-1)
-        if lo.shape != hi.shape or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) \
-                or np.any(lo > hi):
+        if (
+            lo.shape != hi.shape
+            or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)))
+            or np.any(lo > hi)
+        ):
             raise ValueError("tension bounds must be finite with lo <= hi")
         if not (np.isfinite(max_rate) and max_rate >= 0):
             raise ValueError("max slew rate must be finite and >= 0")

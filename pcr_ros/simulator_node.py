@@ -4,7 +4,8 @@ Subscribes ``tensions`` (std_msgs/Float64MultiArray) and ``tension_state`` (sens
 effort = tensions: inverse_node's stamped copy of each command, preferred while it arrives); each valid
 command is solved warm-started from the previous equilibrium and published as ``platform_position``
 (geometry_msgs/PointStamped, header stamp = the command's stamp, i.e. the stamp of the target it
-answers; receive time for a plain ``tensions``; with the optional measurement noise), ``platform_pose`` (geometry_msgs/PoseStamped, noise-free) and, at
+answers; receive time for a plain ``tensions``; with the optional measurement noise), ``platform_pose``
+(geometry_msgs/PoseStamped, noise-free) and, at
 ``marker_rate_hz``, ``robot_markers`` (visualization_msgs/MarkerArray: leg backbones + platform).
 Invalid arrays (wrong length, NaN/inf, outside the robot's tension bounds) and non-converged solves
 are rejected with a throttled warning; the last state stays. The simulated robot is a
@@ -14,6 +15,7 @@ actuator lag, tension bias, measurement delay); a plant with a lag or a delay is
 ``plant_rate_hz`` between commands, and a measurement carries the stamp of the command it shows.
 Contract: msgs_doc/README.md.
 """
+
 from __future__ import annotations
 
 import time
@@ -26,19 +28,27 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from pcr_ros import messages
-from pcr_ros import node_common
+from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.robot_source import load_plant, plant_params
 from pcr_ros.runtime import StartupError, run_nodes
 
 PARAMS = (
-    Param("robot", "", "simulated robot: '' = the robot the shipped model was trained for (the 'accurate' "
-          "preset if no model is installed), a preset (accurate, paper), a YAML/JSON robot config file or a "
-          "plant file (robot + plant effects, e.g. config/plant_mismatch.yaml)", read_only=True),
+    Param(
+        "robot",
+        "",
+        "simulated robot: '' = the robot the shipped model was trained for (the 'accurate' "
+        "preset if no model is installed), a preset (accurate, paper), a YAML/JSON robot config file or a "
+        "plant file (robot + plant effects, e.g. config/plant_mismatch.yaml)",
+        read_only=True,
+    ),
     node_common.frame_param("frame of all published poses and markers (robot base)"),
-    Param("noise_std", 0.0, "standard deviation of the Gaussian noise added to platform_position "
-          "(per axis), m", range=(0.0, 0.01)),
+    Param(
+        "noise_std",
+        0.0,
+        "standard deviation of the Gaussian noise added to platform_position (per axis), m",
+        range=(0.0, 0.01),
+    ),
     Param("seed", 0, "seed of the measurement noise", range=(0, 2**31 - 1), read_only=True),
     Param("marker_rate_hz", 10.0, "largest publish rate of robot_markers, Hz (0 = off)", range=(0.0, 100.0)),
     Param("marker_points", 20, "points per leg backbone marker", range=(2, 200)),
@@ -47,12 +57,22 @@ PARAMS = (
     node_common.cpu_latency_param(),
     *plant_params(),
 )
-TITLE = "simulator_node: std_msgs/Float64MultiArray tensions -> platform_position / platform_pose / robot_markers"
+TITLE = (
+    "simulator_node: std_msgs/Float64MultiArray tensions -> platform_position / platform_pose / robot_markers"
+)
 #: While stamped commands (tension_state) arrive, plain ``tensions`` are the same commands a second time:
 #: they are ignored until no tension_state came for this long, s.
 STAMPED_PRIORITY_S = 0.5
-COUNTS = ("received", "solved", "repeated", "rejected", "not_converged", "skipped", "unstamped_ignored",
-          "plant_ticks")
+COUNTS = (
+    "received",
+    "solved",
+    "repeated",
+    "rejected",
+    "not_converged",
+    "skipped",
+    "unstamped_ignored",
+    "plant_ticks",
+)
 
 
 class SimulatorNode(Node):
@@ -84,9 +104,16 @@ class SimulatorNode(Node):
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub_position = node_common.publisher(self, PointStamped, "platform_position", qout)
         self.pub_pose = node_common.publisher(self, PoseStamped, "platform_pose", qout)
-        self._wire_position, self._wire_pose = messages.point_wire(v["frame_id"]), messages.pose_wire(v["frame_id"])
-        self.pub_markers = node_common.publisher(self, MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH)
-        self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
+        self._wire_position, self._wire_pose = (
+            messages.point_wire(v["frame_id"]),
+            messages.pose_wire(v["frame_id"]),
+        )
+        self.pub_markers = node_common.publisher(
+            self, MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH
+        )
+        self.pub_diag = node_common.publisher(
+            self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH
+        )
         node_common.subscription(self, Float64MultiArray, "tensions", self._on_tensions, qin)
         node_common.subscription(self, JointState, "tension_state", self._on_state, qin)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
@@ -94,10 +121,14 @@ class SimulatorNode(Node):
             self.create_timer(1.0 / v["plant_rate_hz"], self._plant_tick)
         p = self.plant
         self.get_logger().info(
-            f"ready: robot {self.robot.fingerprint()[:12]}, slack platform at {np.round(self.eq.position, 4).tolist()}"
-            f" m; plant: stiffness x{p.stiffness_scale:g}, gravity {[float(g) for g in self.robot.config.gravity]} "
-            f"m/s^2, platform {self.robot.config.platform_mass:g} kg, lag {p.actuator_time_constant:g} s, bias "
-            f"{np.round(p.tension_bias, 3).tolist()} N, delay {p.measurement_delay:g} s")
+            f"ready: robot {self.robot.fingerprint()[:12]}, slack platform at "
+            f"{np.round(self.eq.position, 4).tolist()}"
+            f" m; plant: stiffness x{p.stiffness_scale:g}, gravity "
+            f"{[float(g) for g in self.robot.config.gravity]} "
+            f"m/s^2, platform {self.robot.config.platform_mass:g} kg, lag {p.actuator_time_constant:g} s, "
+            "bias "
+            f"{np.round(p.tension_bias, 3).tolist()} N, delay {p.measurement_delay:g} s"
+        )
 
     def _on_tensions(self, msg, info):
         self.skips["tensions"].update(info)
@@ -159,8 +190,9 @@ class SimulatorNode(Node):
         v = self.params.values
         eq = self.eq
         self.pub_position.publish(self._wire_position.encode(m.position.tolist(), stamp, v["frame_id"]))
-        self.pub_pose.publish(self._wire_pose.encode(messages.pose_values(m.true_position, m.rotation), stamp,
-                                                     v["frame_id"]))
+        self.pub_pose.publish(
+            self._wire_pose.encode(messages.pose_values(m.true_position, m.rotation), stamp, v["frame_id"])
+        )
         rate = v["marker_rate_hz"]
         now = time.monotonic()
         if rate > 0 and now - self._last_marker >= 1.0 / rate:
@@ -176,8 +208,14 @@ class SimulatorNode(Node):
         n = len(self.times)
         values.update(self.times.take("solve_ms"))
         values.update(solves_in_window=n, position_m=str(np.round(self.eq.position, 6).tolist()))
-        node_common.publish_diagnostics(self, self.pub_diag, "simulator", "warn" if bad else "ok",
-                               "some commands were rejected (see counts)" if bad else "running", values)
+        node_common.publish_diagnostics(
+            self,
+            self.pub_diag,
+            "simulator",
+            "warn" if bad else "ok",
+            "some commands were rejected (see counts)" if bad else "running",
+            values,
+        )
 
 
 def main(argv=None) -> int:

@@ -7,14 +7,26 @@ that produced it: the inverse's own error, independent of scheduling); ``latency
 that stamp. Unpaired measurements (no known stamp) have NaN there and are left out of the paired
 statistics. Statistics without samples are absent, never NaN.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-COLUMNS = ("time_s", "cycle", "target_x_m", "target_y_m", "target_z_m", "measured_x_m", "measured_y_m",
-           "measured_z_m", "error_m", "model_error_m", "latency_ms")
+COLUMNS = (
+    "time_s",
+    "cycle",
+    "target_x_m",
+    "target_y_m",
+    "target_z_m",
+    "measured_x_m",
+    "measured_y_m",
+    "measured_z_m",
+    "error_m",
+    "model_error_m",
+    "latency_ms",
+)
 
 
 class TrackingLog:
@@ -23,8 +35,15 @@ class TrackingLog:
     def __init__(self):
         self._rows = []
 
-    def add(self, t: float, cycle: int, target: np.ndarray, measured: np.ndarray, paired=None,
-            latency_s: float | None = None) -> float:
+    def add(
+        self,
+        t: float,
+        cycle: int,
+        target: np.ndarray,
+        measured: np.ndarray,
+        paired=None,
+        latency_s: float | None = None,
+    ) -> float:
         err = float(np.linalg.norm(measured - target))
         model = float(np.linalg.norm(measured - paired)) if paired is not None else np.nan
         lat = latency_s * 1e3 if latency_s is not None else np.nan
@@ -42,7 +61,7 @@ class TrackingLog:
     def _errors(e: np.ndarray, prefix: str = "") -> dict:
         if not e.size:
             return {}
-        return {f"{prefix}rms_m": float(np.sqrt(np.mean(e ** 2))), f"{prefix}max_m": float(e.max())}
+        return {f"{prefix}rms_m": float(np.sqrt(np.mean(e**2))), f"{prefix}max_m": float(e.max())}
 
     def summary(self) -> dict:
         """samples, paired, rms_m/max_m, model_rms_m/model_max_m, latency_ms_p50/p99 (those with
@@ -54,8 +73,10 @@ class TrackingLog:
         out.update(self._errors(e))
         out.update(self._errors(m[paired], "model_"))
         if paired.any():
-            out.update(latency_ms_p50=float(np.percentile(lat[paired], 50)),
-                       latency_ms_p99=float(np.percentile(lat[paired], 99)))
+            out.update(
+                latency_ms_p50=float(np.percentile(lat[paired], 50)),
+                latency_ms_p99=float(np.percentile(lat[paired], 99)),
+            )
         cycles = []
         for c in np.unique(a[:, 1]).astype(int):
             sel = a[:, 1] == c
@@ -78,5 +99,10 @@ class TrackingLog:
 
         a = self.array
         paired = a[:, COLUMNS.index("model_error_m")]
-        return plot_run(RunSamples(a[:, 0] - a[0, 0], a[:, 2:5], a[:, 5:8],
-                                   paired if np.isfinite(paired).any() else None), file, title)
+        return plot_run(
+            RunSamples(
+                a[:, 0] - a[0, 0], a[:, 2:5], a[:, 5:8], paired if np.isfinite(paired).any() else None
+            ),
+            file,
+            title,
+        )

@@ -6,6 +6,7 @@ half-width ``size``), helix (``turns`` circles of radius ``size`` per cycle whil
 and back down), line (back and forth, amplitude ``size`` along ``direction``), waypoints (closed
 polyline through the points of a CSV/YAML file, constant speed; ``centre``/``size`` unused).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -15,8 +16,17 @@ import numpy as np
 SHAPES = ("circle", "figure8", "helix", "line", "waypoints")
 
 
-def path(shape: str, s, centre, size: float, *, turns: int = 2, height: float = 0.01,
-         direction=(1.0, 0.0, 0.0), waypoints: np.ndarray | None = None) -> np.ndarray:
+def path(
+    shape: str,
+    s,
+    centre,
+    size: float,
+    *,
+    turns: int = 2,
+    height: float = 0.01,
+    direction=(1.0, 0.0, 0.0),
+    waypoints: np.ndarray | None = None,
+) -> np.ndarray:
     """Targets (N, 3) (or (3,) for scalar ``s``) at phases ``s`` (cycles; only the fraction matters)."""
     s_arr = np.asarray(s, float)
     u = np.mod(np.atleast_1d(s_arr), 1.0)
@@ -88,7 +98,9 @@ def load_waypoints(file) -> np.ndarray:
     except (TypeError, ValueError):
         raise ValueError(f"{p}: waypoints must be rows of three numbers") from None
     if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 2:
-        raise ValueError(f"{p}: need at least two waypoints of three numbers (x, y, z in m), got shape {arr.shape}")
+        raise ValueError(
+            f"{p}: need at least two waypoints of three numbers (x, y, z in m), got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{p}: waypoints contain NaN/inf")
     return arr
@@ -112,8 +124,9 @@ def tilt_rotation(tilt, azimuth) -> np.ndarray:
     return Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(tilt.shape + (3, 3))
 
 
-def pose_path(shape: str, s, centre, size: float, *, tilt: float = 0.0, tilt_azimuth: float = 0.0,
-              **kwargs) -> tuple[np.ndarray, np.ndarray]:
+def pose_path(
+    shape: str, s, centre, size: float, *, tilt: float = 0.0, tilt_azimuth: float = 0.0, **kwargs
+) -> tuple[np.ndarray, np.ndarray]:
     """Pose targets at phases ``s`` (cycles): positions (N, 3) m and rotations (N, 3, 3) (or (3,) and
     (3, 3) for scalar ``s``), base frame.
 

@@ -15,6 +15,7 @@ geometry_msgs/PoseStamped on ``target_pose`` instead of ``target``/``target_stam
 ``platform_pose`` gives an orientation error (deg, the angle of R_target^T R) against the latest and
 the stamp-paired setpoint, reported beside the position errors. Contract: msgs_doc/README.md.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,50 +29,94 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from pcr_ros import messages
-from pcr_ros import node_common
+from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
+from pcr_ros.pose_tracking import OrientationLog, pose_stamped, pose_target
 from pcr_ros.robot_source import default_robot
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.tracking import TrackingLog
-from pcr_ros.pose_tracking import OrientationLog, pose_stamped, pose_target
 from pcr_ros.trajectories import POSE_SHAPES, load_waypoints, pose_path
 
 PARAMS = (
-    Param("shape", "circle", "setpoint path (tilt_circle: position fixed at centre, the platform normal on "
-          "a cone of half-angle tilt_deg, a pose path)", choices=POSE_SHAPES),
-    Param("tilt_deg", 0.0, "tilt_circle: half-angle of the cone of the platform normal; other shapes: a "
-          "constant tilt of the platform (> 0 makes the path a pose path on target_pose), deg",
-          range=(0.0, 30.0)),
-    Param("tilt_azimuth_deg", 0.0, "direction of the tilt (tilt_circle: where it starts), deg from base x",
-          range=(-360.0, 360.0)),
-    Param("centre", None, "path centre (x, y, z), m, base frame; unset = x, y of the robot's rest position "
-          "and z in the middle of the heights at which the whole path lies inside the inverse model's "
-          "training workspace (the rest position itself is the top of the workspace)", length=3),
+    Param(
+        "shape",
+        "circle",
+        "setpoint path (tilt_circle: position fixed at centre, the platform normal on "
+        "a cone of half-angle tilt_deg, a pose path)",
+        choices=POSE_SHAPES,
+    ),
+    Param(
+        "tilt_deg",
+        0.0,
+        "tilt_circle: half-angle of the cone of the platform normal; other shapes: a "
+        "constant tilt of the platform (> 0 makes the path a pose path on target_pose), deg",
+        range=(0.0, 30.0),
+    ),
+    Param(
+        "tilt_azimuth_deg",
+        0.0,
+        "direction of the tilt (tilt_circle: where it starts), deg from base x",
+        range=(-360.0, 360.0),
+    ),
+    Param(
+        "centre",
+        None,
+        "path centre (x, y, z), m, base frame; unset = x, y of the robot's rest position "
+        "and z in the middle of the heights at which the whole path lies inside the inverse model's "
+        "training workspace (the rest position itself is the top of the workspace)",
+        length=3,
+    ),
     Param("size", 0.01, "circle/helix radius, figure8 half-width, line amplitude, m", range=(0.0, 0.1)),
     Param("period", 4.0, "duration of one cycle, s", range=(0.1, 3600.0)),
     Param("cycles", 3, "cycles to run (0 = until stopped)", range=(0, 1000000)),
     Param("rate_hz", 50.0, "setpoint publish rate, Hz", range=(1.0, 2000.0)),
-    Param("settle_time", 1.0, "hold the first setpoint this long before the first cycle, s", range=(0.0, 60.0)),
+    Param(
+        "settle_time", 1.0, "hold the first setpoint this long before the first cycle, s", range=(0.0, 60.0)
+    ),
     Param("wait_for_measurement", True, "hold the first setpoint until platform_position is received"),
-    Param("measurement_timeout", 30.0, "give up (exit code 1) if no platform_position arrives within this "
-          "time of start-up, s", range=(0.1, 3600.0)),
+    Param(
+        "measurement_timeout",
+        30.0,
+        "give up (exit code 1) if no platform_position arrives within this time of start-up, s",
+        range=(0.1, 3600.0),
+    ),
     Param("helix_turns", 2, "helix: turns per cycle", range=(1, 100)),
     Param("helix_height", 0.01, "helix: height climbed and descended per cycle, m", range=(0.0, 0.1)),
     Param("line_direction", None, "line: direction (x, y, z); unset = x axis", length=3),
-    Param("waypoints_file", "", "waypoints: CSV (x,y,z rows, m) or YAML (list of [x, y, z]) file, base frame"),
+    Param(
+        "waypoints_file", "", "waypoints: CSV (x,y,z rows, m) or YAML (list of [x, y, z]) file, base frame"
+    ),
     node_common.frame_param("base frame; measurements in another non-empty frame are rejected"),
-    Param("measurement_gate", 0.1, "measurements farther than this from the latest setpoint are rejected "
-          "(outliers), m", range=(1e-4, 10.0)),
-    Param("output_csv", "", "write the samples to this CSV file at the end, also when stopped by a signal "
-          "('' = no)"),
-    Param("output_plot", "", "write a PNG of target vs achieved path and error at the end, also when "
-          "stopped by a signal ('' = no)"),
-    Param("bag_path", "", "record the run to this new rosbag2 (MCAP) directory ('' = no; see pcr_ros.recording)",
-          read_only=True),
+    Param(
+        "measurement_gate",
+        0.1,
+        "measurements farther than this from the latest setpoint are rejected (outliers), m",
+        range=(1e-4, 10.0),
+    ),
+    Param(
+        "output_csv",
+        "",
+        "write the samples to this CSV file at the end, also when stopped by a signal ('' = no)",
+    ),
+    Param(
+        "output_plot",
+        "",
+        "write a PNG of target vs achieved path and error at the end, also when "
+        "stopped by a signal ('' = no)",
+    ),
+    Param(
+        "bag_path",
+        "",
+        "record the run to this new rosbag2 (MCAP) directory ('' = no; see pcr_ros.recording)",
+        read_only=True,
+    ),
     Param("exit_when_done", True, "end the process after the last cycle"),
-    Param("model_path", "", "inverse model whose workspace places the default centre ('' = the shipped model)",
-          read_only=True),
+    Param(
+        "model_path",
+        "",
+        "inverse model whose workspace places the default centre ('' = the shipped model)",
+        read_only=True,
+    ),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
 )
@@ -126,18 +171,32 @@ class TrajectoryNode(Node):
         self.pub_target = node_common.publisher(self, Point, "target", qout)
         self.pub_target_stamped = node_common.publisher(self, PointStamped, "target_stamped", qout)
         self.pub_pose = node_common.publisher(self, PoseStamped, "target_pose", qout)
-        node_common.subscription(self, PoseStamped, "platform_pose", self._on_pose, node_common.input_qos(v["qos_depth"]))
-        self.pub_error = node_common.publisher(self, Vector3Stamped, "tracking_error", node_common.output_qos(RESULTS_DEPTH))
-        self.pub_stats = node_common.publisher(self, Float64MultiArray, "tracking_stats", node_common.output_qos(RESULTS_DEPTH))
-        self.pub_diag = node_common.publisher(self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH)
-        node_common.subscription(self, PointStamped, "platform_position", self._on_measurement,
-                                 node_common.input_qos(v["qos_depth"]))
+        node_common.subscription(
+            self, PoseStamped, "platform_pose", self._on_pose, node_common.input_qos(v["qos_depth"])
+        )
+        self.pub_error = node_common.publisher(
+            self, Vector3Stamped, "tracking_error", node_common.output_qos(RESULTS_DEPTH)
+        )
+        self.pub_stats = node_common.publisher(
+            self, Float64MultiArray, "tracking_stats", node_common.output_qos(RESULTS_DEPTH)
+        )
+        self.pub_diag = node_common.publisher(
+            self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH
+        )
+        node_common.subscription(
+            self,
+            PointStamped,
+            "platform_position",
+            self._on_measurement,
+            node_common.input_qos(v["qos_depth"]),
+        )
         self.recorder = _recorder(self, v["bag_path"])
         self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
             f"ready: {v['shape']} size {v['size'] * 1e3:g} mm about {np.round(self._centre, 4).tolist()} m, "
-            f"period {v['period']:g} s, {v['cycles'] or 'endless'} cycles at {v['rate_hz']:g} Hz")
+            f"period {v['period']:g} s, {v['cycles'] or 'endless'} cycles at {v['rate_hz']:g} Hz"
+        )
 
     # ---------------------------------------------------------------------------- parameters
     def _check(self, v: dict) -> str | None:
@@ -169,13 +228,22 @@ class TrajectoryNode(Node):
         ok = []
         for z in np.linspace(lo, hi, 41):
             c = np.array([self.rest[0], self.rest[1], z])
-            pts, _ = pose_path(v["shape"], s, c, v["size"], turns=v["helix_turns"], height=v["helix_height"],
-                               direction=self._direction)
+            pts, _ = pose_path(
+                v["shape"],
+                s,
+                c,
+                v["size"],
+                turns=v["helix_turns"],
+                height=v["helix_height"],
+                direction=self._direction,
+            )
             if bool(np.all(self._model.in_workspace(pts))):
                 ok.append(z)
         if not ok:
-            self.get_logger().warn("no height puts the whole path inside the model's workspace; centring it "
-                                   "on the rest position (targets outside will be refused by inverse_node)")
+            self.get_logger().warn(
+                "no height puts the whole path inside the model's workspace; centring it "
+                "on the rest position (targets outside will be refused by inverse_node)"
+            )
             return self.rest
         return np.array([self.rest[0], self.rest[1], 0.5 * (min(ok) + max(ok))])
 
@@ -183,9 +251,17 @@ class TrajectoryNode(Node):
         """Setpoint position (3,) m; the orientation (pose paths) goes to ``self.target_rotation``."""
         v = self.params.values if v is None else v
         p, self.target_rotation = pose_path(
-            v["shape"], phase, self._centre, v["size"], tilt=np.radians(v["tilt_deg"]),
-            tilt_azimuth=np.radians(v["tilt_azimuth_deg"]), turns=v["helix_turns"], height=v["helix_height"],
-            direction=self._direction, waypoints=self._waypoints)
+            v["shape"],
+            phase,
+            self._centre,
+            v["size"],
+            tilt=np.radians(v["tilt_deg"]),
+            tilt_azimuth=np.radians(v["tilt_azimuth_deg"]),
+            turns=v["helix_turns"],
+            height=v["helix_height"],
+            direction=self._direction,
+            waypoints=self._waypoints,
+        )
         return p
 
     def _pose_path(self, v: dict | None = None) -> bool:
@@ -198,8 +274,10 @@ class TrajectoryNode(Node):
         v = self.params.values
         now = time.monotonic()
         if self.stage == "waiting" and now - self._t_stage > v["measurement_timeout"]:
-            self.get_logger().error(f"no platform_position within {v['measurement_timeout']:g} s: is the "
-                                    "simulator (or robot) running and connected?")
+            self.get_logger().error(
+                f"no platform_position within {v['measurement_timeout']:g} s: is the "
+                "simulator (or robot) running and connected?"
+            )
             self.exit_code = 1
             return self._finish()
         if self.stage == "settling" and now - self._t_stage >= v["settle_time"]:
@@ -239,12 +317,13 @@ class TrajectoryNode(Node):
         v = self.params.values
         frame = msg.header.frame_id
         if not node_common.frame_ok(frame, v["frame_id"]):
-            return self.report.reject("rejected", lambda: f"measurement in frame {frame!r}, expected "
-                                      f"{v['frame_id']!r}")
+            return self.report.reject(
+                "rejected", lambda: f"measurement in frame {frame!r}, expected {v['frame_id']!r}"
+            )
         try:
             measured = messages.point_array(msg.point)
         except messages.BadMessage as exc:
-            return self.report.reject("rejected", lambda: f"measurement: {exc}")
+            return self.report.reject("rejected", f"measurement: {exc}")
         if self.stage == "waiting":
             self.stage, self._t_stage = "settling", time.monotonic()
             return
@@ -252,9 +331,13 @@ class TrajectoryNode(Node):
             return
         err = measured - self.target
         if float(np.linalg.norm(err)) > v["measurement_gate"]:
-            return self.report.reject("outliers", lambda: (
-                f"measurement {np.round(measured, 4).tolist()} m is more than measurement_gate "
-                f"{v['measurement_gate']:g} m from the setpoint"))
+            return self.report.reject(
+                "outliers",
+                lambda: (
+                    f"measurement {np.round(measured, 4).tolist()} m is more than measurement_gate "
+                    f"{v['measurement_gate']:g} m from the setpoint"
+                ),
+            )
         st = msg.header.stamp
         paired = self._sent.get(st.sec * 1_000_000_000 + st.nanosec)
         latency = None
@@ -278,10 +361,12 @@ class TrajectoryNode(Node):
         try:
             _, R = pose_target(msg.pose)
         except messages.BadMessage as exc:
-            return self.report.reject("rejected", lambda: f"platform_pose: {exc}")
+            return self.report.reject("rejected", f"platform_pose: {exc}")
         st = msg.header.stamp
         paired = self._sent_rot.get(st.sec * 1_000_000_000 + st.nanosec)
-        self.orientation_log.add(time.monotonic() - self._t0, self._target_cycle, self.target_rotation, R, paired)
+        self.orientation_log.add(
+            time.monotonic() - self._t0, self._target_cycle, self.target_rotation, R, paired
+        )
 
     def _report_cycles(self, completed: int):
         if completed <= self._cycles_reported:
@@ -291,9 +376,11 @@ class TrajectoryNode(Node):
         just = [c for c in s["cycles"] if c["cycle"] == completed - 1]
         if just:
             c = just[0]
-            paired = (f", paired (model) RMS {c['model_rms_m'] * 1e3:.4f} mm" if "model_rms_m" in c else "")
-            self.get_logger().info(f"cycle {c['cycle']}: tracking RMS {c['rms_m'] * 1e3:.3f} mm, "
-                                   f"max {c['max_m'] * 1e3:.3f} mm{paired} ({c['samples']} samples)")
+            paired = f", paired (model) RMS {c['model_rms_m'] * 1e3:.4f} mm" if "model_rms_m" in c else ""
+            self.get_logger().info(
+                f"cycle {c['cycle']}: tracking RMS {c['rms_m'] * 1e3:.3f} mm, "
+                f"max {c['max_m'] * 1e3:.3f} mm{paired} ({c['samples']} samples)"
+            )
         else:
             self.get_logger().warning(f"cycle {completed - 1}: no platform_position received")
         self._publish_stats(s, completed)
@@ -305,8 +392,10 @@ class TrajectoryNode(Node):
             data = [s["rms_m"], s["max_m"]] + [x for c in cycles for x in (c["rms_m"], c["max_m"])]
             rows = len(data) // 2
             msg = Float64MultiArray()
-            msg.layout.dim = [MultiArrayDimension(label="overall_then_cycles", size=rows, stride=2 * rows),
-                              MultiArrayDimension(label="rms_max_m", size=2, stride=2)]
+            msg.layout.dim = [
+                MultiArrayDimension(label="overall_then_cycles", size=rows, stride=2 * rows),
+                MultiArrayDimension(label="rms_max_m", size=2, stride=2),
+            ]
             msg.data = [float(x) for x in data]
             self.pub_stats.publish(msg)
         self._diagnostics(s, completed)
@@ -314,9 +403,14 @@ class TrajectoryNode(Node):
     def _diagnostics(self, s: dict | None = None, completed: int | None = None):
         s = self.log.summary() if s is None else s
         self.counts["skipped"] = self.skips.skipped
-        values = {"samples": s["samples"], "paired": s["paired"], "setpoints": self.setpoints,
-                  "cycles_completed": self._cycles_reported if completed is None else completed,
-                  "rejected_measurements": self.counts["rejected"], **self.counts}
+        values = {
+            "samples": s["samples"],
+            "paired": s["paired"],
+            "setpoints": self.setpoints,
+            "cycles_completed": self._cycles_reported if completed is None else completed,
+            "rejected_measurements": self.counts["rejected"],
+            **self.counts,
+        }
         for key in ("rms_m", "max_m", "model_rms_m", "model_max_m"):
             if key in s:
                 values[key.replace("_m", "_mm")] = s[key] * 1e3
@@ -353,9 +447,16 @@ class TrajectoryNode(Node):
             self.stage = "done"
             self._report_cycles(int(self.phase))
         s = self.log.summary()
-        s.update(shape=v["shape"], size_m=v["size"], period_s=v["period"], rate_hz=v["rate_hz"],
-                 cycles_requested=v["cycles"], cycles_completed=int(self.phase), setpoints=self.setpoints,
-                 interrupted=interrupted)
+        s.update(
+            shape=v["shape"],
+            size_m=v["size"],
+            period_s=v["period"],
+            rate_hz=v["rate_hz"],
+            cycles_requested=v["cycles"],
+            cycles_completed=int(self.phase),
+            setpoints=self.setpoints,
+            interrupted=interrupted,
+        )
         if self._pose_path(v):
             s.update(self.orientation_log.summary(), tilt_deg=v["tilt_deg"])
         log = self.get_logger()
@@ -363,26 +464,42 @@ class TrajectoryNode(Node):
             log.warning("no samples: no tracking statistic" + (" (stopped)" if interrupted else ""))
         else:
             if s["samples"] < 0.9 * self.setpoints:
-                log.warning(f"only {s['samples']} measurements for {self.setpoints} setpoints: targets refused "
-                            "(see inverse_node diagnostics) or messages skipped")
-            paired = (f", paired (model) RMS {s['model_rms_m'] * 1e3:.4f} mm, max {s['model_max_m'] * 1e3:.4f} "
-                      f"mm, latency p50 {s['latency_ms_p50']:.2f} ms p99 {s['latency_ms_p99']:.2f} ms"
-                      if "model_rms_m" in s else "")
-            log.info(f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
-                     f"{s['max_m'] * 1e3:.3f} mm{paired}; per cycle RMS [mm]: "
-                     + ", ".join(f"{c['rms_m'] * 1e3:.3f}" for c in s["cycles"]))
+                log.warning(
+                    f"only {s['samples']} measurements for {self.setpoints} setpoints: targets refused "
+                    "(see inverse_node diagnostics) or messages skipped"
+                )
+            paired = (
+                f", paired (model) RMS {s['model_rms_m'] * 1e3:.4f} mm, max {s['model_max_m'] * 1e3:.4f} "
+                f"mm, latency p50 {s['latency_ms_p50']:.2f} ms p99 {s['latency_ms_p99']:.2f} ms"
+                if "model_rms_m" in s
+                else ""
+            )
+            log.info(
+                f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
+                f"{s['max_m'] * 1e3:.3f} mm{paired}; per cycle RMS [mm]: "
+                + ", ".join(f"{c['rms_m'] * 1e3:.3f}" for c in s["cycles"])
+            )
             if "orientation_rms_deg" in s:
-                log.info(f"orientation: {s['orientation_samples']} samples, RMS {s['orientation_rms_deg']:.4f} deg, "
-                         f"max {s['orientation_max_deg']:.4f} deg"
-                         + (f", paired RMS {s['orientation_model_rms_deg']:.4f} deg"
-                            if "orientation_model_rms_deg" in s else ""))
+                log.info(
+                    f"orientation: {s['orientation_samples']} samples, RMS {s['orientation_rms_deg']:.4f} "
+                    "deg, "
+                    f"max {s['orientation_max_deg']:.4f} deg"
+                    + (
+                        f", paired RMS {s['orientation_model_rms_deg']:.4f} deg"
+                        if "orientation_model_rms_deg" in s
+                        else ""
+                    )
+                )
         try:
             if v["output_csv"] and len(self.log):
                 s["csv"] = str(self.log.write_csv(v["output_csv"]))
             if v["output_plot"] and len(self.log):
-                s["plot"] = str(self.log.write_plot(
-                    v["output_plot"], f"{v['shape']} {v['size'] * 1e3:g} mm, {v['period']:g} s, "
-                    f"{v['rate_hz']:g} Hz"))
+                s["plot"] = str(
+                    self.log.write_plot(
+                        v["output_plot"],
+                        f"{v['shape']} {v['size'] * 1e3:g} mm, {v['period']:g} s, {v['rate_hz']:g} Hz",
+                    )
+                )
         except OSError as exc:
             log.error(f"cannot write outputs: {exc}")
             self.exit_code = 1

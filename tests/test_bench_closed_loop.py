@@ -1,5 +1,6 @@
 """``pcr bench closed-loop`` runs end to end (one short run) and reports what it claims; bad options are
 refused. No accuracy or timing thresholds here: the numbers live in the benchmark (docs/closed_loop.md)."""
+
 from __future__ import annotations
 
 import json
@@ -10,18 +11,38 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.process
+
 PCR = [sys.executable, "-m", "pcr_core.cli.main"]
 
 
 def _pcr(*args, timeout=300):
-    return subprocess.run(PCR + list(args), capture_output=True, text=True, timeout=timeout,
-                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
-                          cwd=Path(__file__).resolve().parents[1])
+    return subprocess.run(
+        PCR + list(args),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
+        cwd=Path(__file__).resolve().parents[1],
+    )
 
 
 def test_bench_closed_loop_short_run_json(tmp_path):
-    res = _pcr("bench", "closed-loop", "--plants", "mismatch", "--paths", "tilt_circle", "--controllers",
-               "physics", "--cycles", "1", "--out", str(tmp_path), "--json")
+    res = _pcr(
+        "bench",
+        "closed-loop",
+        "--plants",
+        "mismatch",
+        "--paths",
+        "tilt_circle",
+        "--controllers",
+        "physics",
+        "--cycles",
+        "1",
+        "--out",
+        str(tmp_path),
+        "--json",
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     out = json.loads(res.stdout)
     (row,) = out["rows"]
@@ -34,8 +55,9 @@ def test_bench_closed_loop_short_run_json(tmp_path):
     assert json.loads((tmp_path / "closed_loop.json").read_text())["rows"][0]["controller"] == "physics"
 
 
-@pytest.mark.parametrize("args", [["--controllers", "pid"], ["--paths", "square"], ["--plants", "nowhere.yaml"],
-                                  ["--cycles", "0"]])
+@pytest.mark.parametrize(
+    "args", [["--controllers", "pid"], ["--paths", "square"], ["--plants", "nowhere.yaml"], ["--cycles", "0"]]
+)
 def test_bench_closed_loop_refuses_bad_options(args, tmp_path):
     res = _pcr("bench", "closed-loop", "--out", str(tmp_path), *args, timeout=60)
     assert res.returncode == 2, res.stdout + res.stderr

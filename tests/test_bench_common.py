@@ -1,4 +1,5 @@
 """pcr_core.bench.common: the shared statistics, machine record and output helpers."""
+
 import json
 
 import numpy as np

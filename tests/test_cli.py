@@ -1,6 +1,7 @@
 """The ``pcr`` command line as a user meets it: command discovery, the layering (pcr_core knows no ROS),
 and the rough edges (negative numbers, units, broken pipes, early refusals): real subprocesses where
 the exit code, stderr or the imported modules are the point."""
+
 from __future__ import annotations
 
 import ast
@@ -9,7 +10,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 from importlib.metadata import entry_points
 from pathlib import Path
 
@@ -17,14 +17,17 @@ import pytest
 
 from pcr_core.cli.main import ENTRY_POINT_GROUP, build_parser, join_negative_values, main
 
+pytestmark = pytest.mark.process
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def pcr(*args, timeout=300, **kw):
     """``pcr ARGS`` in a fresh interpreter (the installed entry points, this checkout's sources)."""
     entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    return subprocess.run([sys.executable, "-c", entry, *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT, **kw)
+    return subprocess.run(
+        [sys.executable, "-c", entry, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT, **kw
+    )
 
 
 def one_line_error(proc, *words):
@@ -41,16 +44,29 @@ def one_line_error(proc, *words):
 def test_commands_come_from_the_entry_point_group():
     """setup.py's pcr.commands are the ones installed, and the parser has each one's commands."""
     text = (ROOT / "setup.py").read_text()
-    declared = {line.split("=")[0].strip().strip('"') for line in
-                text.split('"pcr.commands": [')[1].split("]")[0].splitlines() if "=" in line}
+    declared = {
+        line.split("=")[0].strip().strip('"')
+        for line in text.split('"pcr.commands": [')[1].split("]")[0].splitlines()
+        if "=" in line
+    }
     installed = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
-    assert declared and declared <= set(installed), \
+    assert declared and declared <= set(installed), (
         f"entry points {declared - set(installed)} not installed: re-run ./run.sh setup"
-    assert installed["ros"] == "pcr_ros.cli:register"   # the ROS package registers `pcr bench ros`
+    )
+    assert installed["ros"] == "pcr_ros.cli:register"  # the ROS package registers `pcr bench ros`
     parser = build_parser()
     commands = parser._subparsers._group_actions[0].choices
-    for name in ("solve", "describe", "workspace", "generate", "train", "evaluate", "inverse", "warmup",
-                 "bench"):
+    for name in (
+        "solve",
+        "describe",
+        "workspace",
+        "generate",
+        "train",
+        "evaluate",
+        "inverse",
+        "warmup",
+        "bench",
+    ):
         assert name in commands
     assert {"statics", "convergence", "inverse", "ann", "ros"} <= set(commands["bench"].pcr_commands.choices)
 
@@ -62,14 +78,22 @@ def _imports(path: Path):
             yield from (a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             yield node.module
-        elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) in (
-                "import_module", "__import__") and node.args and isinstance(node.args[0], ast.Constant):
+        elif (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "attr", getattr(node.func, "id", "")) in ("import_module", "__import__")
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+        ):
             yield str(node.args[0].value)
 
 
 def test_pcr_core_never_imports_ros():
-    offenders = [(str(p.relative_to(ROOT)), name) for p in (ROOT / "pcr_core").rglob("*.py")
-                 for name in _imports(p) if name.split(".")[0] in ("pcr_ros", "rclpy")]
+    offenders = [
+        (str(p.relative_to(ROOT)), name)
+        for p in (ROOT / "pcr_core").rglob("*.py")
+        for name in _imports(p)
+        if name.split(".")[0] in ("pcr_ros", "rclpy")
+    ]
     assert offenders == []
 
 
@@ -98,6 +122,7 @@ def test_version_and_help_are_fast_and_light():
     proc = pcr("--version")
     assert proc.returncode == 0 and proc.stdout.startswith("pcr ")
     from pcr_core import __version__
+
     assert __version__ in proc.stdout
     proc = pcr("--help")
     assert proc.returncode == 0 and "inverse" in proc.stdout and proc.stderr == ""
@@ -105,10 +130,17 @@ def test_version_and_help_are_fast_and_light():
 
 # ------------------------------------------------------------------------------------ arguments
 def test_leading_minus_values_join_their_option():
-    assert join_negative_values(["inverse", "--target", "-0.004,0,0.297", "--json"]) == \
-        ["inverse", "--target=-0.004,0,0.297", "--json"]
-    assert join_negative_values(["solve", "--tensions", "-1,2,3", "--max-iter", "3"]) == \
-        ["solve", "--tensions=-1,2,3", "--max-iter", "3"]
+    assert join_negative_values(["inverse", "--target", "-0.004,0,0.297", "--json"]) == [
+        "inverse",
+        "--target=-0.004,0,0.297",
+        "--json",
+    ]
+    assert join_negative_values(["solve", "--tensions", "-1,2,3", "--max-iter", "3"]) == [
+        "solve",
+        "--tensions=-1,2,3",
+        "--max-iter",
+        "3",
+    ]
     assert join_negative_values(["x", "--min-tension", "-5e-1"]) == ["x", "--min-tension=-5e-1"]
     assert join_negative_values(["x", "-h"]) == ["x", "-h"]
     assert join_negative_values(["x", "--json", "--target", "1,2,3"]) == ["x", "--json", "--target", "1,2,3"]
@@ -146,7 +178,6 @@ def test_far_target_refused_with_its_distance(mode):
 
 def test_workspace_min_tension_outside_the_box_is_refused_at_once(tmp_path):
     for value in ("30", "20", "-5"):
-        t = time.perf_counter()
         one_line_error(pcr("workspace", "--min-tension", value, "--out", str(tmp_path)), "--min-tension")
         assert not (tmp_path / "workspace.npz").exists()
 
@@ -159,15 +190,27 @@ def test_empty_robot_file_and_unknown_robot(tmp_path):
 
 
 def test_generate_workers_zero_refused(tmp_path):
-    one_line_error(pcr("generate", "--n", "10", "--workers", "0", "--out", str(tmp_path / "d"),
-                       "--no-progress"), "--workers")
+    one_line_error(
+        pcr("generate", "--n", "10", "--workers", "0", "--out", str(tmp_path / "d"), "--no-progress"),
+        "--workers",
+    )
     assert not (tmp_path / "d").exists()
 
 
 def test_evaluate_negative_fresh_refused_before_any_work(tmp_path):
     """Refused before the model is even loaded: the message is about --fresh, not the missing file."""
-    one_line_error(pcr("evaluate", "--fresh", "-3", "--model", str(tmp_path / "missing.npz"),
-                       "--out", str(tmp_path / "e")), "--fresh")
+    one_line_error(
+        pcr(
+            "evaluate",
+            "--fresh",
+            "-3",
+            "--model",
+            str(tmp_path / "missing.npz"),
+            "--out",
+            str(tmp_path / "e"),
+        ),
+        "--fresh",
+    )
     assert not (tmp_path / "e").exists()
 
 
@@ -190,8 +233,13 @@ sys.meta_path.insert(0, NoTorch())
 from pcr_core.cli.main import main
 sys.exit(main(sys.argv[1:]))
 """
-    proc = subprocess.run([sys.executable, "-c", code, "train", str(tmp_path)], capture_output=True,
-                          text=True, timeout=120, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "train", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     one_line_error(proc, "pcr_ros[train]", "torch==2.13.0")
 
 
@@ -202,9 +250,14 @@ def test_output_into_a_closed_pipe_ends_quietly(args):
     read_end, write_end = os.pipe()
     os.close(read_end)
     try:
-        proc = subprocess.run([sys.executable, "-c", "import sys; from pcr_core.cli.main import main; "
-                               "sys.exit(main())", *args], stdout=write_end, stderr=subprocess.PIPE,
-                              text=True, timeout=120, cwd=ROOT)
+        proc = subprocess.run(
+            [sys.executable, "-c", "import sys; from pcr_core.cli.main import main; sys.exit(main())", *args],
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
+        )
     finally:
         os.close(write_end)
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
@@ -221,21 +274,26 @@ def _keys(obj):
             yield from _keys(v)
 
 
-@pytest.mark.parametrize("command", [
-    ["solve", "--tensions", "1,1,1,1,1,1,1,1,1"],
-    ["inverse", "--target", "0.001,0.002,0.297", "--mode", "physics"],
-    ["inverse", "--target", "0.001,0.002,0.297", "--check"],
-    ["workspace", "--n-directions", "20", "--n-random", "50"],
-    ["warmup"],
-    ["describe"],
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["solve", "--tensions", "1,1,1,1,1,1,1,1,1"],
+        ["inverse", "--target", "0.001,0.002,0.297", "--mode", "physics"],
+        ["inverse", "--target", "0.001,0.002,0.297", "--check"],
+        ["workspace", "--n-directions", "20", "--n-random", "50"],
+        ["warmup"],
+        ["describe"],
+    ],
+)
 def test_json_key_style_is_one_convention(command, tmp_path, capsys):
     """snake_case keys, units as lower-case suffixes (tensions_n, position_m, volume_mm3)."""
     if command[0] == "workspace":
         command = command + ["--out", str(tmp_path)]
     assert main(command + ["--json"]) == 0
     keys = set(_keys(json.loads(capsys.readouterr().out)))
-    assert keys and all(re.fullmatch(r"[a-z0-9_]+", k) for k in keys), sorted(k for k in keys if k != k.lower())
+    assert keys and all(re.fullmatch(r"[a-z0-9_]+", k) for k in keys), sorted(
+        k for k in keys if k != k.lower()
+    )
     if command[0] in ("solve", "inverse"):
         assert "tensions_n" in keys and "position_m" in keys
 
@@ -255,8 +313,9 @@ def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
     monkeypatch.setattr(warmup, "stamp_path", lambda: stamp)
     assert warmup.needs_compile()
     logs = []
-    monkeypatch.setattr(warmup, "compile_kernels", lambda progress=None: stamp.write_text(
-        warmup.kernels_fingerprint()))
+    monkeypatch.setattr(
+        warmup, "compile_kernels", lambda progress=None: stamp.write_text(warmup.kernels_fingerprint())
+    )
     assert warmup.ensure_compiled(logs.append) is True and "compiling the numba kernels" in logs[0]
     assert warmup.ensure_compiled(logs.append) is False and len(logs) == 2
 
@@ -278,8 +337,14 @@ def _all_help_texts():
 def test_user_facing_text_has_no_internal_words():
     """README, docs, msgs_doc, the shipped parameter file and every `pcr ... --help` speak to users:
     no tracker numbers, no machine paths."""
-    texts = {str(p.relative_to(ROOT)): p.read_text() for p in
-             [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "msgs_doc").glob("*.md"))]}
+    texts = {
+        str(p.relative_to(ROOT)): p.read_text()
+        for p in [
+            ROOT / "README.md",
+            *sorted((ROOT / "docs").glob("*.md")),
+            *sorted((ROOT / "msgs_doc").glob("*.md")),
+        ]
+    }
     texts.update({p: (ROOT / p).read_text() for p in ("config/pcr_params.yaml", "launch/pcr.launch.py")})
     texts.update({f"pcr {k} --help": v for k, v in _all_help_texts()})
     found = {name: INTERNAL.findall(text) for name, text in texts.items() if INTERNAL.search(text)}
@@ -298,19 +363,26 @@ def test_readme_regeneration_command_reproduces_the_shipped_models_dataset(tmp_p
 
     readme = (ROOT / "README.md").read_text()
     block = readme.split("regenerated by one command", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
-    steps = [shlex.split(s.strip().rstrip("\\").strip()) for s in block.replace("&& \\\n", "\n").splitlines()
-             if s.strip()]
+    steps = [
+        shlex.split(s.strip().rstrip("\\").strip())
+        for s in block.replace("&& \\\n", "\n").splitlines()
+        if s.strip()
+    ]
     assert [s[:2] for s in steps] == [["pcr", "generate"], ["pcr", "train"], ["pcr", "evaluate"]], steps
     assert "pcr_core/models/default" in steps[1]
     generate = steps[0][1:]
     out = generate[generate.index("--out") + 1]
-    assert steps[1][2] == out                         # train reads what generate wrote
+    assert steps[1][2] == out  # train reads what generate wrote
     generate[generate.index("--out") + 1] = str(tmp_path / "data")
     model = InverseModel.load()
     recorded = model.metadata["dataset"]
     args = build_parser().parse_args(generate)
     assert (args.n, args.seed, args.mode, args.robot) == (
-        recorded["n_samples"], recorded["seed"], recorded["mode"], recorded["preset"])
+        recorded["n_samples"],
+        recorded["seed"],
+        recorded["mode"],
+        recorded["preset"],
+    )
     proc = pcr(*generate, "--no-progress", timeout=900)
     assert proc.returncode == 0, proc.stderr
     how = check_training_dataset(model, load_dataset(tmp_path / "data"))
@@ -326,8 +398,14 @@ def test_node_compiles_first_with_a_log_line_and_honours_ctrl_c(tmp_path):
     from pcr_ros.harness import executable
 
     env = dict(os.environ, PCR_WARMUP_STAMP=str(tmp_path / "stale.stamp"), ROS_DOMAIN_ID="231")
-    proc = subprocess.Popen([str(executable("simulator_node"))], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    proc = subprocess.Popen(
+        [str(executable("simulator_node"))],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=ROOT,
+    )
     first = proc.stdout.readline()
     assert "compiling the numba kernels" in first, first
     proc.send_signal(signal.SIGINT)
@@ -345,8 +423,14 @@ def test_node_help_into_a_closed_pipe_ends_quietly(exe):
     read_end, write_end = os.pipe()
     os.close(read_end)
     try:
-        proc = subprocess.run([str(executable(exe)), "--help"], stdout=write_end, stderr=subprocess.PIPE,
-                              text=True, timeout=120, cwd=ROOT)
+        proc = subprocess.run(
+            [str(executable(exe)), "--help"],
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
+        )
     finally:
         os.close(write_end)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
@@ -355,6 +439,8 @@ def test_node_help_into_a_closed_pipe_ends_quietly(exe):
 def test_every_command_takes_json():
     """The README promises `--json` on every command."""
     parser = build_parser()
-    missing = [name for name, text in _all_help_texts() if name not in ("pcr", "bench") and "--json" not in text]
+    missing = [
+        name for name, text in _all_help_texts() if name not in ("pcr", "bench") and "--json" not in text
+    ]
     assert not missing, missing
     assert parser.parse_args(["render", "--json"]).json

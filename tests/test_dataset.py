@@ -1,4 +1,5 @@
 """`pcr generate`: seeded, chunked, resumable, parallel (process pool and Dask) dataset generation."""
+
 import json
 import os
 import signal
@@ -13,8 +14,8 @@ import pytest
 from pcr_core import ParallelRobot, RobotConfig
 from pcr_core.dataset import chunk_seed, chunk_tensions, generate_dataset
 from pcr_core.dataset_file import ARRAY_NAMES, load_dataset
-from pcr_core.io import file_sha256
 from pcr_core.errors import PCRInputError
+from pcr_core.io import file_sha256
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -75,12 +76,14 @@ def test_dataset_contents_metadata_and_physics(reference, robot):
 
 def test_rerun_is_byte_identical_and_independent_of_workers(tmp_path, reference, robot):
     ref_out, ref = reference
-    s = generate_dataset(tmp_path / "pool", n=60, seed=7, robot=robot, chunk_size=20, workers=2,
-                         progress=False)
+    s = generate_dataset(
+        tmp_path / "pool", n=60, seed=7, robot=robot, chunk_size=20, workers=2, progress=False
+    )
     assert s.executor == "process_pool" and s.fingerprint == ref.fingerprint
     assert _chunk_hashes(tmp_path / "pool") == _chunk_hashes(ref_out)
-    other = generate_dataset(tmp_path / "seed8", n=60, seed=8, robot=robot, chunk_size=20, workers=1,
-                             progress=False)
+    other = generate_dataset(
+        tmp_path / "seed8", n=60, seed=8, robot=robot, chunk_size=20, workers=1, progress=False
+    )
     assert other.fingerprint != ref.fingerprint
 
 
@@ -139,13 +142,29 @@ def test_nonconverged_samples_are_kept_flagged_and_counted(tmp_path):
     assert sum(c["n"] - c["n_converged"] for c in man["chunks"].values()) == s.n_nonconverged
 
 
+@pytest.mark.process
 def test_killed_cli_run_resumes_without_redoing_finished_chunks(tmp_path):
     """The run is killed once its manifest (rewritten every MANIFEST_INTERVAL_S = 1 s) lists 5
     chunks; it must last several such intervals (about 8 s of solves for 30 000 samples)."""
     out = tmp_path / "big"
     n_chunks = 3000
-    cmd = [sys.executable, "-m", "pcr_core.cli.main", "generate", "--n", str(10 * n_chunks), "--chunk-size", "10",
-           "--seed", "3", "--workers", "1", "--out", str(out), "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pcr_core.cli.main",
+        "generate",
+        "--n",
+        str(10 * n_chunks),
+        "--chunk-size",
+        "10",
+        "--seed",
+        "3",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     done_before = 0
@@ -182,16 +201,24 @@ def test_killed_cli_run_resumes_without_redoing_finished_chunks(tmp_path):
     for i in (0, 4, n_chunks - 1):
         fresh = solve_chunk(robot, i, 10, 3, lo, hi)["arrays"]
         for k in ARRAY_NAMES:
-            np.testing.assert_array_equal(fresh[k], ds.arrays[k][10 * i:10 * i + 10])
+            np.testing.assert_array_equal(fresh[k], ds.arrays[k][10 * i : 10 * i + 10])
 
 
 def test_dask_local_cluster_gives_the_same_dataset(tmp_path, reference, robot):
     distributed = pytest.importorskip("dask.distributed")
     ref_out, ref = reference
-    with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1,
-                                  dashboard_address=None) as cluster:
-        s = generate_dataset(tmp_path / "dask", n=60, seed=7, robot=robot, chunk_size=20,
-                             scheduler=cluster.scheduler_address, progress=False)
+    with distributed.LocalCluster(
+        processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None
+    ) as cluster:
+        s = generate_dataset(
+            tmp_path / "dask",
+            n=60,
+            seed=7,
+            robot=robot,
+            chunk_size=20,
+            scheduler=cluster.scheduler_address,
+            progress=False,
+        )
     assert s.executor.startswith("dask:") and s.workers == 2
     assert s.fingerprint == ref.fingerprint
     assert _chunk_hashes(tmp_path / "dask") == _chunk_hashes(ref_out)

@@ -1,6 +1,7 @@
 """The import graph: learning does not depend on the dataset generator (it reads datasets through
 pcr_core.dataset_file and files through pcr_core.io). The pcr_core -> ROS direction is checked in
 the CLI/packaging tests."""
+
 import ast
 import subprocess
 import sys
@@ -21,7 +22,7 @@ def imported_modules(path: Path) -> set:
             names.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
             if node.level:  # relative: resolve against the file's package
-                parts = path.relative_to(PKG.parent).with_suffix("").parts[:-node.level]
+                parts = path.relative_to(PKG.parent).with_suffix("").parts[: -node.level]
                 base = ".".join(parts + ((node.module,) if node.module else ()))
             else:
                 base = node.module or ""
@@ -51,13 +52,16 @@ def test_shared_helpers_do_not_import_the_generator(name):
     assert GENERATOR not in imported_modules(PKG / name)
 
 
+@pytest.mark.process
 def test_loading_and_evaluating_a_model_does_not_load_the_generator():
-    code = ("import sys\n"
-            "import pcr_core.learning.model, pcr_core.learning.model_file, pcr_core.learning.evaluation\n"
-            "import pcr_core.learning.report, pcr_core.learning.training, pcr_core.dataset_file\n"
-            "from pcr_core import InverseModel\n"
-            "InverseModel.load()\n"
-            f"print({GENERATOR!r} in sys.modules)\n")
+    code = (
+        "import sys\n"
+        "import pcr_core.learning.model, pcr_core.learning.model_file, pcr_core.learning.evaluation\n"
+        "import pcr_core.learning.report, pcr_core.learning.training, pcr_core.dataset_file\n"
+        "from pcr_core import InverseModel\n"
+        "InverseModel.load()\n"
+        f"print({GENERATOR!r} in sys.modules)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"

@@ -1,4 +1,5 @@
 """Physics-consistent inverse statics and the reachable workspace (real solver, no mocks)."""
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -6,8 +7,12 @@ from scipy.optimize import minimize
 from pcr_core import ParallelRobot, PCRInputError
 from pcr_core.inverse import EffortCost
 from pcr_core.lie import so3_log
-from pcr_core.workspace import (ReachableWorkspace, compute_workspace, default_workspace_path,
-                                load_default_workspace)
+from pcr_core.workspace import (
+    ReachableWorkspace,
+    compute_workspace,
+    default_workspace_path,
+    load_default_workspace,
+)
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +47,7 @@ def test_reachable_targets_are_met_exactly(robot, samples):
         assert res.reachable and res.converged
         assert res.error < 1e-8
         assert in_bounds(robot, res.tensions)
-        assert np.all(res.tensions >= 0.5 - 1e-12)      # pretension floor
+        assert np.all(res.tensions >= 0.5 - 1e-12)  # pretension floor
         # re-simulate from scratch: the tensions really put the platform on the target
         check = robot.solve(res.tensions)
         assert np.linalg.norm(check.position - p) < 1e-8
@@ -60,8 +65,8 @@ def test_effort_is_minimised_kkt(robot, samples):
     # on the free tensions the cost gradient lies in the row space of dp/dT
     nu, *_ = np.linalg.lstsq(dp[:, free].T, grad[free], rcond=None)
     assert np.linalg.norm(dp[:, free].T @ nu - grad[free]) < 1e-6 * max(1.0, np.linalg.norm(grad))
-    mu = grad - dp.T @ nu                                  # bound multipliers
-    assert np.all(mu[res.active_lower] >= -1e-6)           # lower bounds push up
+    mu = grad - dp.T @ nu  # bound multipliers
+    assert np.all(mu[res.active_lower] >= -1e-6)  # lower bounds push up
     assert np.all(mu[res.active_upper] <= 1e-6)
 
 
@@ -79,12 +84,18 @@ def test_cost_no_worse_than_general_optimiser(robot, samples):
         eq = robot.solve(np.clip(T, 0.0, 20.0))
         return cost(T, so3_log(eq.rotation)[2])
 
-    opt = minimize(objective, T_data[1], method="SLSQP", bounds=[(0.5, 20.0)] * 9,
-                   constraints=[{"type": "eq", "fun": constraint}], options={"ftol": 1e-10, "maxiter": 200})
+    opt = minimize(
+        objective,
+        T_data[1],
+        method="SLSQP",
+        bounds=[(0.5, 20.0)] * 9,
+        constraints=[{"type": "eq", "fun": constraint}],
+        options={"ftol": 1e-10, "maxiter": 200},
+    )
     assert opt.success
-    assert np.linalg.norm(constraint(opt.x)) < 1e-3        # SLSQP met the target to 1 um
+    assert np.linalg.norm(constraint(opt.x)) < 1e-3  # SLSQP met the target to 1 um
     assert res.cost <= opt.fun * (1 + 1e-6) + 1e-9
-    assert res.cost < objective(T_data[1])                  # and beats the sampled tensions
+    assert res.cost < objective(T_data[1])  # and beats the sampled tensions
 
 
 def test_pure_effort_twists_and_is_cheaper(robot, samples):
@@ -118,8 +129,11 @@ def test_ann_style_guess(robot, samples):
 
 def test_unreachable_targets_flagged_with_closest_point(robot, small_workspace):
     c = small_workspace.points.mean(axis=0)
-    for target in (c + np.array([0.06, 0.0, 0.0]), c + np.array([0.0, 0.0, 0.02]),
-                   np.array([5.0, -3.0, 100.0])):
+    for target in (
+        c + np.array([0.06, 0.0, 0.0]),
+        c + np.array([0.0, 0.0, 0.02]),
+        np.array([5.0, -3.0, 100.0]),
+    ):
         res = robot.inverse(target)
         assert not res.reachable
         assert in_bounds(robot, res.tensions)
@@ -186,12 +200,13 @@ def test_shipped_workspace_matches_default_robot(robot, samples):
     ws = load_default_workspace(robot)
     assert ws is not None
     _, targets = samples
-    assert ws.contains(targets).all()          # equilibria of in-box tensions lie inside
+    assert ws.contains(targets).all()  # equilibria of in-box tensions lie inside
 
 
 def _quaternion(R):
     """(x, y, z, w) of a rotation matrix (scipy, an independent implementation)."""
     from scipy.spatial.transform import Rotation
+
     return Rotation.from_matrix(R).as_quat()
 
 
@@ -199,15 +214,25 @@ def test_orientation_as_quaternion_equals_matrix(robot, samples):
     T_data, _ = samples
     eq = robot.solve(T_data[4])
     by_matrix = robot.inverse(eq.position, orientation=eq.rotation)
-    q = 3.7 * _quaternion(eq.rotation)                     # not normalised: normalised by inverse
+    q = 3.7 * _quaternion(eq.rotation)  # not normalised: normalised by inverse
     by_quat = robot.inverse(eq.position, orientation=q)
     assert by_matrix.reachable and by_quat.reachable and not by_quat.timed_out
     assert np.abs(by_quat.tensions - by_matrix.tensions).max() < 1e-9
     assert by_quat.rotation_error < 1e-7
 
 
-@pytest.mark.parametrize("bad", [[0.0, 0.0, 0.0, 0.0], [np.nan, 0, 0, 1], [0, 0, np.inf, 1],
-                                 [0, 0, 1], np.eye(3) * 2.0, np.diag([1.0, 1.0, -1.0]), "abc"])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        [0.0, 0.0, 0.0, 0.0],
+        [np.nan, 0, 0, 1],
+        [0, 0, np.inf, 1],
+        [0, 0, 1],
+        np.eye(3) * 2.0,
+        np.diag([1.0, 1.0, -1.0]),
+        "abc",
+    ],
+)
 def test_bad_orientations_refused(robot, bad):
     with pytest.raises(PCRInputError):
         robot.inverse([0, 0, 0.298], orientation=bad)
@@ -248,8 +273,9 @@ def test_tracking_kkt_newton_equals_cold_sqp(robot, samples):
     lo, hi = robot.tension_bounds
     prob = inv._Problem(path[0], None, EffortCost(), np.maximum(lo, 0.5), hi, 1e-9)
     # the compiled iteration (previous active set, KKT solve) runs and equals the quadprog iteration
-    fast = inv._track_answer(robot, prob.p_star, None, prob.cost, inv._bounds(robot, prob.cost), prob.tol,
-                             1e-6, prev, 0.0)
+    fast = inv._track_answer(
+        robot, prob.p_star, None, prob.cost, inv._bounds(robot, prob.cost), prob.tol, 1e-6, prev, 0.0
+    )
     slow = inv._track_qp(robot, prob, prev, prev.tensions.copy(), 6)
     assert fast is not None and slow is not None
     assert np.abs(fast.tensions - slow.T).max() < 1e-9 and fast.iterations == slow.iterations
@@ -306,8 +332,9 @@ def test_unreachable_pose_flagged_with_closest_pose(robot, samples):
     L = robot.leg_length
     dist = np.hypot(res.error, L * res.rotation_error)
     Ps, Rs = _pose_samples(robot, 200, 5)
-    d_samples = np.hypot(np.linalg.norm(Ps - p, axis=1),
-                         L * np.linalg.norm(so3_log(np.swapaxes(Rs, 1, 2) @ Rt), axis=1))
+    d_samples = np.hypot(
+        np.linalg.norm(Ps - p, axis=1), L * np.linalg.norm(so3_log(np.swapaxes(Rs, 1, 2) @ Rt), axis=1)
+    )
     assert dist <= d_samples.min() + 1e-6
     assert np.linalg.norm(robot.solve(res.tensions).position - res.position) < 1e-9
 
@@ -322,8 +349,9 @@ def test_tilt_range_boundaries_are_reachable_and_beyond_not(robot, small_workspa
         assert r["level_reachable"] and r["min_deg"] < 0.0 < r["max_deg"]
         for edge in (r["min_deg"], r["max_deg"]):
             inside = robot.inverse(P[0], orientation=axis_rotation(r["axis"], np.radians(edge)))
-            beyond = robot.inverse(P[0], orientation=axis_rotation(
-                r["axis"], np.radians(edge + np.sign(edge) * 0.1)))
+            beyond = robot.inverse(
+                P[0], orientation=axis_rotation(r["axis"], np.radians(edge + np.sign(edge) * 0.1))
+            )
             assert inside.reachable and not beyond.reachable
 
 
@@ -334,13 +362,27 @@ def test_workspace_cli_orientation_writes_tilt_range(tmp_path, capsys):
     from pcr_core.cli.main import main
 
     out = tmp_path / "ws"
-    assert main(["workspace", "--n-directions", "40", "--n-random", "200", "--out", str(out),
-                 "--orientation", "--json"]) == 0
+    assert (
+        main(
+            [
+                "workspace",
+                "--n-directions",
+                "40",
+                "--n-random",
+                "200",
+                "--out",
+                str(out),
+                "--orientation",
+                "--json",
+            ]
+        )
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)
     rows = summary["tilt_range"]
     assert {r["axis"] for r in rows} == {"x", "y"} and len(rows) == 6
     assert all(r["level_reachable"] and r["min_deg"] <= 0.0 <= r["max_deg"] for r in rows)
-    assert any(r["max_deg"] > 0.5 for r in rows)              # below the rest height it tilts
+    assert any(r["max_deg"] > 0.5 for r in rows)  # below the rest height it tilts
     assert json.loads((out / "tilt_range.json").read_text()) == rows
     assert (out / "tilt_range.png").stat().st_size > 1000
 

@@ -1,4 +1,5 @@
 """InverseModel on the real shipped model file: shapes, paths that must agree, policies, bad input."""
+
 import shutil
 import threading
 import zipfile
@@ -33,8 +34,19 @@ def test_default_model_loads_with_its_metadata(model):
     assert model.path == str(default_model_path())
     assert model.architecture == Architecture()
     meta = model.metadata
-    for key in ("architecture", "input_normalization", "output_normalization", "tension_bounds", "robot",
-                "dataset", "split", "training", "metrics", "workspace", "code_version"):
+    for key in (
+        "architecture",
+        "input_normalization",
+        "output_normalization",
+        "tension_bounds",
+        "robot",
+        "dataset",
+        "split",
+        "training",
+        "metrics",
+        "workspace",
+        "code_version",
+    ):
         assert key in meta
     assert meta["robot"]["fingerprint"] == model.robot_fingerprint and len(model.robot_fingerprint) == 64
     assert meta["training"]["best_epoch"] >= 1 and meta["metrics"]["best_val_mse_n2"] > 0
@@ -76,7 +88,9 @@ def test_outputs_are_clipped_to_the_tension_bounds(model):
     assert np.all(y >= lo) and np.all(y <= hi)
     raw = model.output_norm.denormalize(
         __import__("pcr_core.learning.architecture", fromlist=["x"]).forward_numpy(
-            model.weights, model.biases, model.architecture.layer_activations, model.input_norm.normalize(x)))
+            model.weights, model.biases, model.architecture.layer_activations, model.input_norm.normalize(x)
+        )
+    )
     clipped = ((raw < lo) | (raw > hi)).any(axis=1)
     np.testing.assert_array_equal(info["clipped"], clipped)
 
@@ -102,8 +116,21 @@ def test_targets_outside_the_training_workspace_are_refused_or_flagged(model):
     assert not model.in_workspace(on_face + 1.1 * ws.margin * normal)
 
 
-@pytest.mark.parametrize("bad", [[np.nan, 0, 0.297], [0, np.inf, 0.297], [0, 0, -np.inf], [0, 0], [0, 0, 0.3, 1],
-                                 "0,0,0.3", None, [[0, 0, 0.297, 1]], np.zeros((2, 2, 3)), [["a", "b", "c"]]])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        [np.nan, 0, 0.297],
+        [0, np.inf, 0.297],
+        [0, 0, -np.inf],
+        [0, 0],
+        [0, 0, 0.3, 1],
+        "0,0,0.3",
+        None,
+        [[0, 0, 0.297, 1]],
+        np.zeros((2, 2, 3)),
+        [["a", "b", "c"]],
+    ],
+)
 def test_bad_targets_raise_a_clear_error(model, bad):
     with pytest.raises(PCRInputError):
         model.predict(bad)

@@ -1,4 +1,5 @@
 """The shipped default model is re-validated against the physics on freshly simulated samples."""
+
 import numpy as np
 import pytest
 

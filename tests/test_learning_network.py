@@ -1,4 +1,5 @@
 """Network definition, normalisation, split and the training loop (no physics needed here)."""
+
 import numpy as np
 import pytest
 import torch
@@ -28,12 +29,20 @@ def test_architecture_flags_and_errors():
     a = Architecture.parse("64,32", "tanh,relu")
     assert a.layer_sizes == (3, 64, 32, 9) and a.activations == ("tanh", "relu")
     assert Architecture.parse("40,30,20,9").activations == PAPER_ARCHITECTURE.activations
-    for hidden, acts in [("40,30", "relu"), ("40,x", None), ("", None), ("40", "swish"), ("0,3", "relu,relu")]:
+    for hidden, acts in [
+        ("40,30", "relu"),
+        ("40,x", None),
+        ("", None),
+        ("40", "swish"),
+        ("0,3", "relu,relu"),
+    ]:
         with pytest.raises(PCRInputError):
             Architecture.parse(hidden, acts)
 
 
-@pytest.mark.parametrize("acts", [("relu", "relu", "relu", "sigmoid"), ("tanh", "sigmoid", "identity", "relu")])
+@pytest.mark.parametrize(
+    "acts", [("relu", "relu", "relu", "sigmoid"), ("tanh", "sigmoid", "identity", "relu")]
+)
 def test_numpy_and_compiled_forward_equal_torch(acts):
     torch.manual_seed(3)
     arch = Architecture(hidden=(40, 30, 20, 9), activations=acts)
@@ -45,7 +54,9 @@ def test_numpy_and_compiled_forward_equal_torch(acts):
     np.testing.assert_allclose(forward_numpy(ws, bs, arch.layer_activations, x), ref, rtol=0, atol=1e-12)
     # compiled single-query kernel, with a hull that contains everything and wide bounds
     normals = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-    p, meta = pack(ws, bs, arch.layer_activations, normals, -np.full(6, 100.0), np.full(9, -1e9), np.full(9, 1e9))
+    p, meta = pack(
+        ws, bs, arch.layer_activations, normals, -np.full(6, 100.0), np.full(9, -1e9), np.full(9, 1e9)
+    )
     out = np.empty(9)
     for i in range(0, 257, 16):
         assert predict_one(x[i], p, meta, out) <= 0
@@ -107,8 +118,9 @@ def test_training_is_deterministic_and_early_stopping_keeps_the_best_epoch():
     assert a.epochs_run == val.size and (a.epochs_run == 60 or a.epochs_run - a.best_epoch == 8)
     # the kept weights are those of the best epoch: re-evaluate the validation MSE in physical units
     xv, yv = x[a.split.val], y[a.split.val]
-    pred = a.output_norm.denormalize(forward_numpy(a.weights, a.biases, PAPER_ARCHITECTURE.layer_activations,
-                                                   a.input_norm.normalize(xv)))
+    pred = a.output_norm.denormalize(
+        forward_numpy(a.weights, a.biases, PAPER_ARCHITECTURE.layer_activations, a.input_norm.normalize(xv))
+    )
     assert np.mean((pred - yv) ** 2) == pytest.approx(a.best_val_mse, rel=1e-9)
     assert a.best_val_mse < np.mean((yv - y[a.split.train].mean(0)) ** 2)  # it learned something
     c2 = train_model(x, y, c, TrainConfig(seed=6, max_epochs=3), progress=False)

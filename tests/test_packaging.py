@@ -4,6 +4,7 @@ ros2cli is not on the registries, so the look-up it does is done here with ament
 (a) a plain ``pip install`` of the package (wheel) into a fresh prefix, (b) a colcon-style
 ``setup.py install`` (what colcon's ament_python build runs), and (c) in the venv running the tests.
 """
+
 from __future__ import annotations
 
 import os
@@ -16,11 +17,25 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.process
+
 ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = ("inverse_node", "simulator_node", "trajectory_node", "bringup")
 PY_VER = f"python{sys.version_info.major}.{sys.version_info.minor}"
-IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "install", "log", "out", "*.egg-info",
-                                "__pycache__", ".pytest_cache", "*.pyc", "docs", "tests")
+IGNORE = shutil.ignore_patterns(
+    ".git",
+    ".venv",
+    "build",
+    "install",
+    "log",
+    "out",
+    "*.egg-info",
+    "__pycache__",
+    ".pytest_cache",
+    "*.pyc",
+    "docs",
+    "tests",
+)
 
 
 def _source_copy(tmp: Path) -> Path:
@@ -48,8 +63,7 @@ def _run_help(exe: Path, pythonpath: Path | None) -> subprocess.CompletedProcess
     env = dict(os.environ)
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
-    return subprocess.run([str(exe), "--help"], env=env, capture_output=True, text=True, timeout=120,
-                          cwd="/")
+    return subprocess.run([str(exe), "--help"], env=env, capture_output=True, text=True, timeout=120, cwd="/")
 
 
 def _check_executables(prefix: Path, pythonpath: Path | None):
@@ -70,9 +84,14 @@ def _check_executables(prefix: Path, pythonpath: Path | None):
 
 
 def _import_location(python_cmd: list[str], pythonpath: Path, module: str) -> Path:
-    out = subprocess.run(python_cmd + ["-c", f"import {module}; print({module}.__file__)"],
-                         env=dict(os.environ, PYTHONPATH=str(pythonpath)), capture_output=True, text=True,
-                         check=True, cwd="/").stdout.strip()
+    out = subprocess.run(
+        python_cmd + ["-c", f"import {module}; print({module}.__file__)"],
+        env=dict(os.environ, PYTHONPATH=str(pythonpath)),
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd="/",
+    ).stdout.strip()
     return Path(out)
 
 
@@ -82,9 +101,24 @@ def pip_prefix(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("pip")
     src = _source_copy(tmp)
     prefix = tmp / "prefix"
-    res = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation",
-                          "--no-warn-script-location", "--ignore-installed", "--prefix", str(prefix), str(src)],
-                         capture_output=True, text=True, timeout=600)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-warn-script-location",
+            "--ignore-installed",
+            "--prefix",
+            str(prefix),
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     return src, prefix
 
@@ -98,14 +132,19 @@ def test_pip_install_ros2_run_lookup(pip_prefix):
     # a plain wheel puts console scripts in bin/, the lib/pcr_ros launchers forward to them
     for name in EXECUTABLES + ("pcr",):
         assert os.access(prefix / "bin" / name, os.X_OK)
-    assert (prefix / "bin" / "pcr").read_text().startswith("#!") and "pcr_core.cli.main" in (prefix / "bin" / "pcr").read_text()
+    assert (prefix / "bin" / "pcr").read_text().startswith("#!") and "pcr_core.cli.main" in (
+        prefix / "bin" / "pcr"
+    ).read_text()
 
 
 def test_pip_install_ships_model_files(pip_prefix):
     src, prefix = pip_prefix
     site = prefix / "lib" / PY_VER / "site-packages"
-    shipped = [p.relative_to(src) for p in (src / "pcr_core" / "models").rglob("*")
-               if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc"]
+    shipped = [
+        p.relative_to(src)
+        for p in (src / "pcr_core" / "models").rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc"
+    ]
     assert shipped, "no model files in pcr_core/models"
     for rel in shipped:
         assert (site / rel).is_file(), f"{rel} missing from the wheel install"
@@ -149,15 +188,41 @@ def test_colcon_style_install(tmp_path):
     build.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONPATH=str(site), PCR_SKIP_WARMUP="1")  # warm-up: minutes, checked by hand
     res = subprocess.run(
-        [sys.executable, "setup.py", "egg_info", "--egg-base", str(build), "build", "--build-base",
-         str(build / "build"), "install", "--prefix", str(install), "--record", str(build / "install.log"),
-         "--single-version-externally-managed"],
-        cwd=src, env=env, capture_output=True, text=True, timeout=600)
+        [
+            sys.executable,
+            "setup.py",
+            "egg_info",
+            "--egg-base",
+            str(build),
+            "build",
+            "--build-base",
+            str(build / "build"),
+            "install",
+            "--prefix",
+            str(install),
+            "--record",
+            str(build / "install.log"),
+            "--single-version-externally-managed",
+        ],
+        cwd=src,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     assert (install / "share/ament_index/resource_index/packages/pcr_ros").is_file()
-    assert [p.name for p in (install / "bin").iterdir()] == ["pcr"], "colcon layout: bin/ has the pcr launcher only"
-    res = subprocess.run([str(install / "bin" / "pcr"), "--version"], env=env, capture_output=True, text=True,
-                         timeout=120, cwd="/")
+    assert [p.name for p in (install / "bin").iterdir()] == ["pcr"], (
+        "colcon layout: bin/ has the pcr launcher only"
+    )
+    res = subprocess.run(
+        [str(install / "bin" / "pcr"), "--version"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd="/",
+    )
     assert res.returncode == 0 and res.stdout.startswith("pcr "), res.stdout + res.stderr
     for name in EXECUTABLES:
         text = (install / "lib" / "pcr_ros" / name).read_text()
@@ -188,18 +253,29 @@ def test_ci_runs_exactly_the_readme_test_command():
     assert commands == ["./run.sh demo", "./run.sh test"], commands
     ci = ROOT / ".ci" / "run"
     assert os.access(ci, os.X_OK)
-    ci_cmds = [line.strip() for line in ci.read_text().splitlines()
-               if line.strip() and not line.lstrip().startswith(("#", "set ", "cd "))]
+    ci_cmds = [
+        line.strip()
+        for line in ci.read_text().splitlines()
+        if line.strip() and not line.lstrip().startswith(("#", "set ", "cd "))
+    ]
     assert ci_cmds == [f"exec {commands[1]}"], ci_cmds
     assert os.access(ROOT / "run.sh", os.X_OK)
 
 
 #: top-level import -> the package.xml key that provides it (None: optional, documented pip-only)
-IMPORT_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "numba": "python3-numba",
-               "quadprog": "quadprog-pip", "yaml": "python3-yaml", "tqdm": "python3-tqdm",
-               "matplotlib": "python3-matplotlib", "mpl_toolkits": "python3-matplotlib",
-               "rosbags": "python3-rosbags-pip",
-               "torch": "python3-torch", "dask": None}
+IMPORT_KEYS = {
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "numba": "python3-numba",
+    "quadprog": "quadprog-pip",
+    "yaml": "python3-yaml",
+    "tqdm": "python3-tqdm",
+    "matplotlib": "python3-matplotlib",
+    "mpl_toolkits": "python3-matplotlib",
+    "rosbags": "python3-rosbags-pip",
+    "torch": "python3-torch",
+    "dask": None,
+}
 
 
 def _third_party_imports():
@@ -226,12 +302,17 @@ def test_package_xml_declares_every_import():
     assert "ament_python" not in keys, "ament_python is a build type, not a rosdep key"
     assert xml.find("export/build_type").text == "ament_python"
     imports = _third_party_imports()
-    unknown = {m for m in imports if m not in IMPORT_KEYS and not m.endswith(("_msgs", "_interfaces"))
-               and m not in ("rclpy", "launch", "launch_ros", "ament_index_python")}
+    unknown = {
+        m
+        for m in imports
+        if m not in IMPORT_KEYS
+        and not m.endswith(("_msgs", "_interfaces"))
+        and m not in ("rclpy", "launch", "launch_ros", "ament_index_python")
+    }
     assert not unknown, f"new third-party imports {unknown}: add their rosdep key to package.xml and here"
     needed = {IMPORT_KEYS.get(m, m) for m in imports} - {None}
     assert needed <= keys, f"package.xml lacks {sorted(needed - keys)}"
-    assert {"ros2launch"} <= keys          # `ros2 launch pcr_ros pcr.launch.py`
+    assert {"ros2launch"} <= keys  # `ros2 launch pcr_ros pcr.launch.py`
 
 
 def test_core_install_is_light():

@@ -1,4 +1,5 @@
 """pcr_core.plant.Plant: a robot that is not the model (real solver, shipped mismatch file)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -12,7 +13,7 @@ from pcr_core import ParallelRobot, PCRInputError
 from pcr_core.plant import Plant
 
 MISMATCH = Path(__file__).resolve().parents[1] / "config" / "plant_mismatch.yaml"
-T_A = np.array([6.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])   # bends towards leg 0
+T_A = np.array([6.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])  # bends towards leg 0
 T_B = np.full(9, 3.0)
 
 
@@ -46,8 +47,8 @@ def test_stiffness_scale_scales_E_and_G(nominal):
 def test_gravity_and_platform_mass_lower_the_platform(nominal):
     light = Plant(nominal, gravity=(0.0, 0.0, -9.81), platform_mass=0.0).step(0.0, np.zeros(9)).position
     heavy = Plant(nominal, gravity=(0.0, 0.0, -9.81), platform_mass=0.5).step(0.0, np.zeros(9)).position
-    assert light[2] < nominal.leg_length - 1e-5          # the legs' own weight sags them
-    assert heavy[2] < light[2] - 1e-6                    # and the payload more
+    assert light[2] < nominal.leg_length - 1e-5  # the legs' own weight sags them
+    assert heavy[2] < light[2] - 1e-6  # and the payload more
     np.testing.assert_allclose(heavy[:2], 0.0, atol=1e-12)
 
 
@@ -56,7 +57,7 @@ def test_actuator_lag_is_first_order(nominal):
     plant = Plant(nominal, actuator_time_constant=tau)
     m0 = plant.step(0.0, T_B, tag="b")  # the command cannot act at its own instant
     np.testing.assert_allclose(m0.tensions, 0.0)
-    assert m0.tag is None               # the state shown is the previous command's
+    assert m0.tag is None  # the state shown is the previous command's
     m1 = plant.step(tau)
     assert m1.tag == "b"
     np.testing.assert_allclose(m1.tensions, T_B * (1.0 - math.exp(-1.0)), rtol=1e-12)
@@ -73,7 +74,7 @@ def test_tension_bias_and_clipping(nominal):
     bias[8] = -0.5
     plant = Plant(nominal, tension_bias=bias)
     m = plant.step(0.0, np.zeros(9))
-    np.testing.assert_allclose(m.tensions, np.clip(bias, 0.0, None))      # no pushing tendons
+    np.testing.assert_allclose(m.tensions, np.clip(bias, 0.0, None))  # no pushing tendons
     m = plant.step(0.1, T_B)
     np.testing.assert_allclose(m.tensions, T_B + bias)
     np.testing.assert_allclose(m.position, nominal.solve(T_B + bias).position, atol=1e-10)
@@ -101,13 +102,25 @@ def test_noise_is_seeded(nominal):
     assert np.linalg.norm(b.true_position - nominal.solve(T_B).position) < 1e-10
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(stiffness_scale=0.0), dict(stiffness_scale=float("nan")), dict(stiffness_scale="1.2"),
-    dict(gravity=(0.0, -9.81)), dict(gravity=(0.0, 0.0, float("inf"))), dict(platform_mass=-0.1),
-    dict(actuator_time_constant=-0.01), dict(tension_bias=np.ones(8)), dict(tension_bias=25.0),
-    dict(tension_bias=[0.0] * 8 + [float("nan")]), dict(measurement_noise_std=-1e-3),
-    dict(measurement_delay=float("inf")), dict(seed=-1), dict(seed=1.5),
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(stiffness_scale=0.0),
+        dict(stiffness_scale=float("nan")),
+        dict(stiffness_scale="1.2"),
+        dict(gravity=(0.0, -9.81)),
+        dict(gravity=(0.0, 0.0, float("inf"))),
+        dict(platform_mass=-0.1),
+        dict(actuator_time_constant=-0.01),
+        dict(tension_bias=np.ones(8)),
+        dict(tension_bias=25.0),
+        dict(tension_bias=[0.0] * 8 + [float("nan")]),
+        dict(measurement_noise_std=-1e-3),
+        dict(measurement_delay=float("inf")),
+        dict(seed=-1),
+        dict(seed=1.5),
+    ],
+)
 def test_bad_parameters_raise(nominal, kwargs):
     with pytest.raises(PCRInputError):
         Plant(nominal, **kwargs)
@@ -117,8 +130,14 @@ def test_bad_steps_change_nothing(nominal):
     plant = Plant(nominal, actuator_time_constant=0.03)
     plant.step(1.0, T_A)
     state = (plant.time_s, plant.commanded.copy(), plant.tensions.copy(), plant.equilibrium.position.copy())
-    for t, T in [(0.5, T_B), (float("nan"), T_B), (2.0, np.full(9, np.nan)), (2.0, np.ones(8)),
-                 (2.0, np.full(9, 25.0)), (2.0, -np.ones(9))]:
+    for t, T in [
+        (0.5, T_B),
+        (float("nan"), T_B),
+        (2.0, np.full(9, np.nan)),
+        (2.0, np.ones(8)),
+        (2.0, np.full(9, 25.0)),
+        (2.0, -np.ones(9)),
+    ]:
         with pytest.raises(PCRInputError):
             plant.step(t, T)
         assert plant.time_s == state[0]
@@ -134,8 +153,16 @@ def test_shipped_mismatch_file(nominal):
     assert tuple(cfg.gravity) == (0.0, 0.0, -9.81) and cfg.platform_mass == 0.05
     assert plant.actuator_time_constant == 0.03
     assert np.count_nonzero(plant.tension_bias) == 2 and plant.tension_bias.max() == 0.5
-    assert dataclasses.replace(cfg, youngs_modulus=nominal.config.youngs_modulus, gravity=(0.0, 0.0, 0.0),
-                               platform_mass=0.0, name=nominal.config.name) == nominal.config
+    assert (
+        dataclasses.replace(
+            cfg,
+            youngs_modulus=nominal.config.youngs_modulus,
+            gravity=(0.0, 0.0, 0.0),
+            platform_mass=0.0,
+            name=nominal.config.name,
+        )
+        == nominal.config
+    )
     # steady state on a commanded pose differs from the model's by a plausible fraction of a mm to mm
     plant.step(0.0, T_A)
     m = plant.step(1.0)
@@ -147,7 +174,7 @@ def test_shipped_mismatch_file(nominal):
 def test_plant_file_forms(tmp_path, nominal):
     robot_file = tmp_path / "robot.yaml"
     robot_file.write_text("leg_length: 0.25\n")
-    plain = Plant.from_file(robot_file)                     # a plain robot file: no effects
+    plain = Plant.from_file(robot_file)  # a plain robot file: no effects
     assert plain.robot.leg_length == 0.25 and not plain.has_dynamics
     f = tmp_path / "plant.yaml"
     f.write_text("robot: robot.yaml\nstiffness_scale: 0.9\nrod_radius: 0.025\nmeasurement_delay: 0.01\n")

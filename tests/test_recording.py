@@ -1,5 +1,6 @@
 """Runs recorded as rosbag2 MCAP: the recorder in a node writes what it receives over DDS; the bag
 is read back with rosbags (topics, types, counts, stamps); ``pcr plot-run`` redraws a recorded run."""
+
 from __future__ import annotations
 
 import json
@@ -49,6 +50,7 @@ def probe():
     p.close()
 
 
+@pytest.mark.ros
 def test_recorder_writes_every_topic_with_types_counts_and_stamps(probe, tmp_path):
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -82,7 +84,7 @@ def test_recorder_writes_every_topic_with_types_counts_and_stamps(probe, tmp_pat
     msgs = read_bag(bag)
     expected_topics = {rec_node_name for rec_node_name in sent}
     assert set(msgs) == expected_topics == set(counts)
-    assert "/diagnostics" in msgs and "/rec/tensions" in msgs   # absolute and namespaced names
+    assert "/diagnostics" in msgs and "/rec/tensions" in msgs  # absolute and namespaced names
 
     from rosbags.highlevel import AnyReader
 
@@ -98,29 +100,40 @@ def test_recorder_writes_every_topic_with_types_counts_and_stamps(probe, tmp_pat
         assert log_times == sorted(log_times)
         if hasattr(got[0][1], "header"):
             stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in got]
-            assert stamps == [(s.sec, s.nanosec) for s in sent[name]]      # in order, none lost
+            assert stamps == [(s.sec, s.nanosec) for s in sent[name]]  # in order, none lost
             assert all(m.header.frame_id == "pcr_base" for _, m in got)
     assert [m.data.tolist() for _, m in msgs["/rec/tensions"]] == [[float(i)] * 9 for i in range(N)]
 
-    run = load_run(bag)          # tracking_error paired with the platform_position of the same stamp
+    run = load_run(bag)  # tracking_error paired with the platform_position of the same stamp
     assert len(run.time) == N and run.time[0] == 0.0
     np.testing.assert_allclose(run.measured[:, 2], 0.29 + 1e-4 * np.arange(N))
     np.testing.assert_allclose(run.error[:, 0], 1e-5 * np.arange(N), atol=1e-15)
 
 
+@pytest.mark.process
 def test_plot_run_from_csv_and_bad_input(tmp_path):
     t = np.linspace(0, 4, 81)
     target = np.c_[0.01 * np.cos(t), 0.01 * np.sin(t), 0.295 + 0.002 * t]
     measured = target + 1e-4
     err = np.linalg.norm(measured - target, axis=1)
     csv = tmp_path / "run.csv"
-    np.savetxt(csv, np.c_[t, np.zeros_like(t), target, measured, err], delimiter=",", comments="",
-               header="time_s,cycle,target_x_m,target_y_m,target_z_m,measured_x_m,measured_y_m,measured_z_m,error_m")
+    np.savetxt(
+        csv,
+        np.c_[t, np.zeros_like(t), target, measured, err],
+        delimiter=",",
+        comments="",
+        header="time_s,cycle,target_x_m,target_y_m,target_z_m,measured_x_m,measured_y_m,measured_z_m,error_m",
+    )
     run = samples_from_csv(csv)
     np.testing.assert_allclose(run.error, 1e-4)
     entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    res = subprocess.run([sys.executable, "-c", entry, "plot-run", str(csv), "--json"], capture_output=True,
-                         text=True, timeout=120, cwd=ROOT)
+    res = subprocess.run(
+        [sys.executable, "-c", entry, "plot-run", str(csv), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["samples"] == 81 and out["rms_mm"] == pytest.approx(np.sqrt(3) * 0.1, rel=1e-6)
@@ -128,11 +141,17 @@ def test_plot_run_from_csv_and_bad_input(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("a,b\n1,2\n")
     for arg in (str(bad), str(tmp_path / "missing")):
-        res = subprocess.run([sys.executable, "-c", entry, "plot-run", arg], capture_output=True, text=True,
-                             timeout=120, cwd=ROOT)
+        res = subprocess.run(
+            [sys.executable, "-c", entry, "plot-run", arg],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
+        )
         assert res.returncode == 2 and res.stderr.startswith("pcr: error:") and "Traceback" not in res.stderr
 
 
+@pytest.mark.ros
 def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     """The three nodes in separate processes; trajectory_node records the run (bag_path): every topic
     with its type; what the trajectory node itself published (targets, tracking errors) exactly as
@@ -141,10 +160,16 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
 
     domain = probe.context.get_domain_id()
     ns, bag, csv = "/bagrun", tmp_path / "run1", tmp_path / "run1.csv"
-    nodes = [NodeProcess("inverse_node", domain, namespace=ns),
-             NodeProcess("simulator_node", domain, namespace=ns)]
-    traj = NodeProcess("trajectory_node", domain, {"cycles": 1, "period": 2.0, "rate_hz": 40.0,
-                                                   "bag_path": str(bag), "output_csv": str(csv)}, namespace=ns)
+    nodes = [
+        NodeProcess("inverse_node", domain, namespace=ns),
+        NodeProcess("simulator_node", domain, namespace=ns),
+    ]
+    traj = NodeProcess(
+        "trajectory_node",
+        domain,
+        {"cycles": 1, "period": 2.0, "rate_hz": 40.0, "bag_path": str(bag), "output_csv": str(csv)},
+        namespace=ns,
+    )
     try:
         assert traj.wait(240) == 0, traj.log
     finally:
@@ -161,7 +186,11 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     assert types == expected
     # every setpoint goes out as Point and PointStamped (also while settling: more than "setpoints")
     assert len(msgs[f"{ns}/target"]) == len(msgs[f"{ns}/target_stamped"]) >= summary["setpoints"] > 0
-    assert len(msgs[f"{ns}/tracking_error"]) == summary["samples"] == len(np.loadtxt(csv, delimiter=",", skiprows=1))
+    assert (
+        len(msgs[f"{ns}/tracking_error"])
+        == summary["samples"]
+        == len(np.loadtxt(csv, delimiter=",", skiprows=1))
+    )
     for topic in ("tensions", "tension_state", "platform_position", "platform_pose"):
         assert len(msgs[f"{ns}/{topic}"]) > 0, topic
     assert len(msgs["/diagnostics"]) > 0
@@ -185,8 +214,14 @@ def test_trajectory_csv_and_figure_round_trip(tmp_path):
     t = np.linspace(0, 2, 41)
     for k, ti in enumerate(t):
         target = np.array([0.01 * np.cos(ti), 0.01 * np.sin(ti), 0.296 + 0.001 * ti])
-        log.add(float(ti), k // 20, target, target + [1e-4, 0, -2e-4], paired=target + [5e-5, 0, 0],
-                latency_s=0.002)
+        log.add(
+            float(ti),
+            k // 20,
+            target,
+            target + [1e-4, 0, -2e-4],
+            paired=target + [5e-5, 0, 0],
+            latency_s=0.002,
+        )
     csv = log.write_csv(tmp_path / "run.csv")
     run = samples_from_csv(csv)
     np.testing.assert_allclose(run.error, np.tile([1e-4, 0, -2e-4], (41, 1)), atol=1e-9)  # %.9g CSV

@@ -2,6 +2,7 @@
 
 Real solver throughout. SI units; the rod is clamped at the origin with its tangent along +z.
 """
+
 from __future__ import annotations
 
 import math
@@ -22,8 +23,12 @@ HIGH_ORDERS = {m: 6 for m in STRAIN_MODES}
 BASES = {"paper": PAPER_ORDERS, "default": None, "high": HIGH_ORDERS}
 
 #: Bisshopp & Drucker (1945): alpha = P L^2 / (E I) -> (tip deflection / L, axial shortening / L)
-BISSHOPP_DRUCKER = {1: (0.30172, 0.05643), 2: (0.49346, 0.16064), 5: (0.71379, 0.38763),
-                    10: (0.81061, 0.55500)}
+BISSHOPP_DRUCKER = {
+    1: (0.30172, 0.05643),
+    2: (0.49346, 0.16064),
+    5: (0.71379, 0.38763),
+    10: (0.81061, 0.55500),
+}
 
 
 def all_modes(order: int) -> dict:
@@ -159,8 +164,7 @@ def test_tip_force_along_axis_compresses_linearly():
 
 
 def test_rod_jacobian_matches_finite_differences():
-    rod = Rod(orders={"bend_x": 2, "bend_y": 3, "torsion": 1, "shear_x": 1, "shear_y": 2,
-                      "elongation": 1})
+    rod = Rod(orders={"bend_x": 2, "bend_y": 3, "torsion": 1, "shear_x": 1, "shear_y": 2, "elongation": 1})
     rng = np.random.default_rng(3)
     q = rng.normal(0.0, 0.3, rod.model.dof)
     args = ((6.0, 2.0, 0.5), (0.4, -0.3, -1.0), (0.01, -0.02, 0.005))
@@ -183,13 +187,16 @@ def test_warm_start_reaches_same_equilibrium():
     np.testing.assert_allclose(warm.tip_position, cold.tip_position, atol=1e-10)
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(tensions=(1.0, float("nan"), 0.0)),
-    dict(tensions=(1.0, 2.0)),
-    dict(tensions=(-1.0, 0.0, 0.0)),
-    dict(tip_force=(0.0, float("inf"), 0.0)),
-    dict(tip_moment=(0.0, 0.0)),
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(tensions=(1.0, float("nan"), 0.0)),
+        dict(tensions=(1.0, 2.0)),
+        dict(tensions=(-1.0, 0.0, 0.0)),
+        dict(tip_force=(0.0, float("inf"), 0.0)),
+        dict(tip_moment=(0.0, 0.0)),
+    ],
+)
 def test_rod_bad_input_raises(kwargs):
     with pytest.raises(PCRInputError):
         Rod().solve(**kwargs)
@@ -207,8 +214,8 @@ def test_backbone_ends():
 def test_galerkin_form_matches_sorosim_tip_projection():
     """Our internal-wrench (Galerkin) residual and SoRoSim's K q = J(L)^T F_tip agree up to the
     quadrature error: at our equilibrium the SoRoSim residual shrinks as Gauss points are added."""
-    f = np.array([5 * EI / L**2, 0.0, -3.0])      # N, world frame
-    m = np.array([0.0, 0.2, 0.05])                # N m, world frame
+    f = np.array([5 * EI / L**2, 0.0, -3.0])  # N, world frame
+    m = np.array([0.0, 0.2, 0.05])  # N m, world frame
     mismatch = []
     for n_gauss in (5, 8, 12):
         rod = Rod(orders=all_modes(2), n_gauss=n_gauss)
@@ -216,7 +223,7 @@ def test_galerkin_form_matches_sorosim_tip_projection():
         assert sol.converged
         g, J = rod.model.kinematics(sol.q, np.eye(4))
         R = g[-1, :3, :3]
-        generalised = J[-1].T @ np.concatenate([R.T @ m, R.T @ f])   # body-frame tip wrench
+        generalised = J[-1].T @ np.concatenate([R.T @ m, R.T @ f])  # body-frame tip wrench
         Kq = rod.model.K @ sol.q
         mismatch.append(np.abs(Kq - generalised).max() / np.abs(Kq).max())
     assert mismatch[0] < 1e-3 and all(b < 0.5 * a for a, b in zip(mismatch, mismatch[1:])), mismatch

@@ -1,5 +1,6 @@
 """``pcr bench ros`` runs end to end (short) and reports what it claims; bad options are refused.
 No timing thresholds here: the numbers live in the benchmark (README)."""
+
 from __future__ import annotations
 
 import json
@@ -10,13 +11,20 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = [pytest.mark.ros, pytest.mark.process]
+
 PCR = [sys.executable, "-m", "pcr_core.cli.main"]
 
 
 def _pcr(*args, timeout=300):
-    return subprocess.run(PCR + list(args), capture_output=True, text=True, timeout=timeout,
-                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
-                          cwd=Path(__file__).resolve().parents[1])
+    return subprocess.run(
+        PCR + list(args),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
+        cwd=Path(__file__).resolve().parents[1],
+    )
 
 
 def test_bench_ros_short_run_json():

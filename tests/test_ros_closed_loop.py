@@ -7,6 +7,7 @@ alone, <= INTEGRAL_RMS_BOUND_M and clearly below the ANN alone with the integral
 PHYSICS_RMS_BOUND_M with the physics-consistent inverse. The error against the latest setpoint (lag
 included) is checked for consistency only.
 """
+
 from __future__ import annotations
 
 import os
@@ -15,6 +16,8 @@ import numpy as np
 import pytest
 
 from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+
+pytestmark = pytest.mark.ros
 
 MODEL_PATH = os.environ.get("PCR_TEST_MODEL_PATH", "")
 RADIUS_M, RATE_HZ, PERIOD_S, CYCLES = 0.01, 50.0, 2.0, 3
@@ -40,9 +43,21 @@ def _loop(probe, tmp_path, ns, inverse_params):
     csv = tmp_path / f"{ns.strip('/')}.csv"
     inv = NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, **inverse_params}, namespace=ns)
     sim = NodeProcess("simulator_node", domain, {}, namespace=ns)
-    traj = NodeProcess("trajectory_node", domain, {
-        "shape": "circle", "size": RADIUS_M, "rate_hz": RATE_HZ, "period": PERIOD_S, "cycles": CYCLES,
-        "settle_time": 0.5, "output_csv": str(csv), "model_path": MODEL_PATH}, namespace=ns)
+    traj = NodeProcess(
+        "trajectory_node",
+        domain,
+        {
+            "shape": "circle",
+            "size": RADIUS_M,
+            "rate_hz": RATE_HZ,
+            "period": PERIOD_S,
+            "cycles": CYCLES,
+            "settle_time": 0.5,
+            "output_csv": str(csv),
+            "model_path": MODEL_PATH,
+        },
+        namespace=ns,
+    )
     try:
         done = probe.spin_until(lambda: not traj.alive, 120)
         assert done, traj.log
@@ -71,14 +86,17 @@ def _loop(probe, tmp_path, ns, inverse_params):
     # latest wins: under load some measurements are skipped (counted by the nodes), never duplicated
     assert 0.2 * expected <= len(rows) <= 1.1 * expected, len(rows)
     assert set(rows[:, 1].astype(int)) == set(range(CYCLES))
-    rms = float(np.sqrt(np.mean(model ** 2)))
+    rms = float(np.sqrt(np.mean(model**2)))
     last = float(np.sqrt(np.mean(model[rows[paired, 1] == CYCLES - 1] ** 2)))
     final = np.asarray(stats[-1].data)
     assert final.shape == (2 * (CYCLES + 1),)
-    np.testing.assert_allclose(final[0], np.sqrt(np.mean(err ** 2)), rtol=1e-6)  # stats == the samples
+    np.testing.assert_allclose(final[0], np.sqrt(np.mean(err**2)), rtol=1e-6)  # stats == the samples
     np.testing.assert_allclose(final[1], err.max(), rtol=1e-6)
     assert "paired (model) RMS" in traj.log and "latency p50" in traj.log
-    print(f"{ns}: paired RMS {rms:.3g} m, last cycle {last:.3g} m, latest-setpoint RMS {np.sqrt(np.mean(err ** 2)):.3g} m")
+    print(
+        f"{ns}: paired RMS {rms:.3g} m, last cycle {last:.3g} m, latest-setpoint RMS "
+        f"{np.sqrt(np.mean(err**2)):.3g} m"
+    )
     return {"rms": rms, "last_cycle_rms": last, "max": float(model.max()), "log": traj.log}
 
 

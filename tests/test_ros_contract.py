@@ -1,5 +1,6 @@
 """Node-independent pieces of pcr_ros: parameter specs vs msgs_doc, message conversion, the tension
 guard, trajectory shapes and waypoint files, tracking statistics. Fast; real code, no ROS graph."""
+
 from __future__ import annotations
 
 import math
@@ -85,13 +86,33 @@ def _wire_cases(rng, frame, k):
     stamp = Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, 10**9)))
     t = rng.uniform(0.0, 20.0, 9) * 10.0 ** rng.integers(-12, 3)
     p, R = rng.normal(size=3), Rotation.random(random_state=k).as_matrix()
-    return (("tensions", messages.tension_wire(), messages.tensions_msg(t), Float64MultiArray, t.tolist(), None),
-            ("tension_state", messages.tension_state_wire(frame), messages.joint_state_msg(t, stamp, frame), JointState,
-             t.tolist(), stamp),
-            ("point", messages.point_wire(frame), messages.point_stamped_msg(p, stamp, frame), PointStamped, p.tolist(),
-             stamp),
-            ("pose", messages.pose_wire(frame), messages.pose_stamped_msg(p, R, stamp, frame), PoseStamped,
-             messages.pose_values(p, R), stamp))
+    return (
+        ("tensions", messages.tension_wire(), messages.tensions_msg(t), Float64MultiArray, t.tolist(), None),
+        (
+            "tension_state",
+            messages.tension_state_wire(frame),
+            messages.joint_state_msg(t, stamp, frame),
+            JointState,
+            t.tolist(),
+            stamp,
+        ),
+        (
+            "point",
+            messages.point_wire(frame),
+            messages.point_stamped_msg(p, stamp, frame),
+            PointStamped,
+            p.tolist(),
+            stamp,
+        ),
+        (
+            "pose",
+            messages.pose_wire(frame),
+            messages.pose_stamped_msg(p, R, stamp, frame),
+            PoseStamped,
+            messages.pose_values(p, R),
+            stamp,
+        ),
+    )
 
 
 @pytest.mark.parametrize("frame", ["pcr_base", "a_much_longer_frame_name/with/slashes", ""])
@@ -104,7 +125,7 @@ def test_serialized_wires_equal_the_built_messages(frame):
     for k in range(5):
         for name, wire, built, typ, values, stamp in _wire_cases(rng, frame, k):
             raw = wire.encode(values, stamp, frame)
-            assert isinstance(raw, bytes), name            # the serialized path, not the fallback
+            assert isinstance(raw, bytes), name  # the serialized path, not the fallback
             assert deserialize_message(raw, typ) == built, name
 
 
@@ -155,8 +176,9 @@ def test_point_conversion_rejects_non_finite():
             messages.point_array(Point(x=0.0, y=bad, z=0.3))
 
 
-@pytest.mark.parametrize("euler", [[0.1, -0.2, 0.3], [3.0, 0.1, -0.2], [0.0, 3.1, 0.0], [0.0, 0.0, -3.1],
-                                   [0.0, 0.0, 0.0]])
+@pytest.mark.parametrize(
+    "euler", [[0.1, -0.2, 0.3], [3.0, 0.1, -0.2], [0.0, 3.1, 0.0], [0.0, 0.0, -3.1], [0.0, 0.0, 0.0]]
+)
 def test_pose_quaternion_from_rotation(euler):
     from scipy.spatial.transform import Rotation
 
@@ -232,8 +254,14 @@ def test_tracking_log_without_samples_has_no_statistic():
 def test_tracking_log_paired_errors_and_latency():
     log = TrackingLog()
     for i in range(4):  # the measurement answers the previous setpoint exactly (one period of lag)
-        log.add(0.1 * i, 0, np.array([0.001 * (i + 1), 0, 0]), np.array([0.001 * i, 0, 0]),
-                paired=np.array([0.001 * i, 0, 0]), latency_s=0.002 * (i + 1))
+        log.add(
+            0.1 * i,
+            0,
+            np.array([0.001 * (i + 1), 0, 0]),
+            np.array([0.001 * i, 0, 0]),
+            paired=np.array([0.001 * i, 0, 0]),
+            latency_s=0.002 * (i + 1),
+        )
     log.add(0.5, 0, np.zeros(3), np.array([0.0, 0.0, 0.0005]))  # unpaired
     s = log.summary()
     assert s["samples"] == 5 and s["paired"] == 4
@@ -247,7 +275,7 @@ def test_tracking_log_statistics_and_outputs(tmp_path):
         log.add(0.1 * i, i // 5, np.zeros(3), np.array([0.003 if i < 5 else 0.004, 0.0, 0.0]))
     s = log.summary()
     assert s["samples"] == 10 and math.isclose(s["max_m"], 0.004)
-    assert math.isclose(s["rms_m"], math.sqrt((5 * 0.003 ** 2 + 5 * 0.004 ** 2) / 10))
+    assert math.isclose(s["rms_m"], math.sqrt((5 * 0.003**2 + 5 * 0.004**2) / 10))
     assert [c["cycle"] for c in s["cycles"]] == [0, 1]
     assert math.isclose(s["cycles"][0]["rms_m"], 0.003)
     assert s["paired"] == 0 and "model_rms_m" not in s and "latency_ms_p50" not in s

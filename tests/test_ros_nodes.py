@@ -4,6 +4,7 @@
 Bounds: ``POSITION_TOL_M`` is the re-simulated position error allowed for targets inside the shipped
 model's workspace (README "ROS 2 nodes" documents it next to the model's own accuracy).
 """
+
 from __future__ import annotations
 
 import math
@@ -15,6 +16,8 @@ import numpy as np
 import pytest
 
 from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+
+pytestmark = pytest.mark.ros
 
 MODEL_PATH = os.environ.get("PCR_TEST_MODEL_PATH", "")  # '' = the shipped model (what we ship is tested)
 POSITION_TOL_M = 2e-3
@@ -120,7 +123,7 @@ def _settled(topics, p, timeout=20.0):
         n0 = len(topics.tensions)
         topics.target(p)
         topics.probe.spin_for(0.2)
-        recent = [np.asarray(m.data) for m in topics.tensions[n0 - 1:]]
+        recent = [np.asarray(m.data) for m in topics.tensions[n0 - 1 :]]
         # (a physics re-solve of the same target may move the last bits)
         if len(recent) > 1 and all(np.abs(r - recent[0]).max() <= 1e-6 for r in recent):
             topics.probe.spin_for(0.05)
@@ -160,15 +163,22 @@ def test_inverse_node_answers_with_bounded_tensions_that_reach_the_target(domain
 
 def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
     ns = "/inv_bad"
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "diagnostics_period": 0.2},
-                     namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node", domain, {"model_path": MODEL_PATH, "diagnostics_period": 0.2}, namespace=ns
+    ) as node:
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         good = _targets(model, 1)[0]
         held = _settled(topics, good)
         n_before = len(topics.tensions)
-        invalid = [(math.nan, 0.0, 0.3), (0.0, math.inf, 0.3), (0.0, 0.0, -math.inf), (1e6, 0.0, 0.0),
-                   (0.0, -1e300, 0.3), (0.0, 0.0, 5.0)]
+        invalid = [
+            (math.nan, 0.0, 0.3),
+            (0.0, math.inf, 0.3),
+            (0.0, 0.0, -math.inf),
+            (1e6, 0.0, 0.0),
+            (0.0, -1e300, 0.3),
+            (0.0, 0.0, 5.0),
+        ]
         rest = np.asarray(model.make_robot().rest_position)
         unreachable = [rest + [0.0, 0.0, 0.05], rest + [0.08, 0.0, -0.02], rest + [0.0, -0.1, -0.05]]
         for _ in range(5):
@@ -182,8 +192,14 @@ def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
         t = _answer(topics, good)
         assert np.all(np.isfinite(t))
         _assert_safe(topics.tensions)
-        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("received", 0))
-                         + int(topics.latest_diag("inverse_node").get("skipped", 0)) >= 5 * 9 + 2, 15)
+        probe.spin_until(
+            lambda: (
+                int(topics.latest_diag("inverse_node").get("received", 0))
+                + int(topics.latest_diag("inverse_node").get("skipped", 0))
+                >= 5 * 9 + 2
+            ),
+            15,
+        )
         d = topics.latest_diag("inverse_node")
         sent = 5 * (len(invalid) + len(unreachable))
         # latest wins: a message overwritten before the node took it is counted as skipped instead
@@ -214,10 +230,20 @@ def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe,
         np.testing.assert_allclose([p_good.x, p_good.y, p_good.z], expected, atol=1e-6)
         assert topics.positions[-1].header.frame_id == "pcr_base"
         # idle again (its diagnostics timer ran after the solve) before the burst of bad arrays
-        assert probe.spin_until(lambda: topics.latest_diag("simulator_node").get("solved") not in (None, "0"), 10)
+        assert probe.spin_until(
+            lambda: topics.latest_diag("simulator_node").get("solved") not in (None, "0"), 10
+        )
         n_before = len(topics.positions)
-        bad = [[1.0] * 8, [1.0] * 10, [], [math.nan] + [1.0] * 8, [1.0] * 8 + [math.inf],
-               [-1.0] + [1.0] * 8, [1.0] * 4 + [25.0] + [1.0] * 4, [1e308] * 9]
+        bad = [
+            [1.0] * 8,
+            [1.0] * 10,
+            [],
+            [math.nan] + [1.0] * 8,
+            [1.0] * 8 + [math.inf],
+            [-1.0] + [1.0] * 8,
+            [1.0] * 4 + [25.0] + [1.0] * 4,
+            [1e308] * 9,
+        ]
         for _ in range(5):
             for b in bad:
                 topics.send_tensions(b)
@@ -225,6 +251,7 @@ def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe,
         probe.spin_for(1.5)
         assert len(topics.positions) == n_before, "a bad tension array moved the simulated robot"
         assert node.alive, node.log
+
         def accounted(d):  # latest wins: an overwritten message is counted as skipped
             return int(d.get("rejected", 0)) + int(d.get("skipped", 0))
 
@@ -270,15 +297,23 @@ def test_inverse_node_listens_to_measurements_only_with_feedback(domain, probe):
 
     ns = "/inv_listen"
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH}, namespace=ns) as node:
-        count = lambda: (probe.node.count_subscribers(f"{ns}/platform_position"),  # noqa: E731
-                         probe.node.count_subscribers(f"{ns}/platform_pose"))
+
+        def count():
+            return (
+                probe.node.count_subscribers(f"{ns}/platform_position"),
+                probe.node.count_subscribers(f"{ns}/platform_pose"),
+            )
+
         # discovery done (the node's target subscription is seen), and no measurement subscription
-        assert probe.spin_until(lambda: probe.node.count_subscribers(f"{ns}/target_stamped") == 1, 60), node.log
+        assert probe.spin_until(lambda: probe.node.count_subscribers(f"{ns}/target_stamped") == 1, 60), (
+            node.log
+        )
         probe.spin_for(0.3)
         assert count() == (0, 0)
-        setc = (probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters"),
-                probe.node.create_client(SetParametersAtomically,
-                                         f"{ns}/inverse_node/set_parameters_atomically"))
+        setc = (
+            probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters"),
+            probe.node.create_client(SetParametersAtomically, f"{ns}/inverse_node/set_parameters_atomically"),
+        )
         assert all(r.successful for r in _set(probe, setc, feedback_enabled=True))
         assert probe.spin_until(lambda: count() == (1, 1), 30), count()
         assert all(r.successful for r in _set(probe, setc, feedback_enabled=False))
@@ -294,12 +329,20 @@ def test_inverse_node_refuses_invalid_parameters_with_a_reason(domain, probe, mo
     corrupt.write_bytes(b"PK\x03\x04 this is not a model" * 10)
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH}, namespace=ns) as node:
         topics = Topics(probe, ns)
-        setc = (probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters"),
-                probe.node.create_client(SetParametersAtomically,
-                                         f"{ns}/inverse_node/set_parameters_atomically"))
+        setc = (
+            probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters"),
+            probe.node.create_client(SetParametersAtomically, f"{ns}/inverse_node/set_parameters_atomically"),
+        )
         getc = probe.node.create_client(GetParameters, f"{ns}/inverse_node/get_parameters")
-        names = ("mode", "tension_min", "tension_max", "max_slew_rate", "qos_depth", "model_path",
-                 "integral_gain")
+        names = (
+            "mode",
+            "tension_min",
+            "tension_max",
+            "max_slew_rate",
+            "qos_depth",
+            "model_path",
+            "integral_gain",
+        )
         before = _get(probe, getc, *names)
         invalid = [
             {"mode": "bogus"},
@@ -329,11 +372,15 @@ def test_inverse_node_refuses_invalid_parameters_with_a_reason(domain, probe, mo
         assert node.stop() == 0
 
 
-@pytest.mark.parametrize("override", ["mode:=bogus", "tension_max:=50.0", "max_slew_rate:=-5.0",
-                                      "model_path:=/nonexistent/model.npz"])
+@pytest.mark.parametrize(
+    "override",
+    ["mode:=bogus", "tension_max:=50.0", "max_slew_rate:=-5.0", "model_path:=/nonexistent/model.npz"],
+)
 def test_inverse_node_refuses_invalid_start_up_parameters(domain, override):
     name, value = override.split(":=")
-    proc = NodeProcess("inverse_node", domain, {name: value if name in ("mode", "model_path") else float(value)})
+    proc = NodeProcess(
+        "inverse_node", domain, {name: value if name in ("mode", "model_path") else float(value)}
+    )
     rc = proc.wait(60)
     assert rc == 2, proc.log
     assert name in proc.log or "model" in proc.log, proc.log
@@ -363,9 +410,19 @@ def test_inverse_node_physics_real_time_options(domain, probe, model, robot):
     before = CpuLatencyRequest.current_us()
     writable = os.access(CpuLatencyRequest.PATH, os.W_OK)
     ns = "/inv_rt"
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics", "qos_depth": 10,
-                                              "cpu_dma_latency_us": 0, "max_slew_rate": 0.0,
-                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {
+            "model_path": MODEL_PATH,
+            "mode": "physics",
+            "qos_depth": 10,
+            "cpu_dma_latency_us": 0,
+            "max_slew_rate": 0.0,
+            "diagnostics_period": 0.2,
+        },
+        namespace=ns,
+    ) as node:
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         p0 = _targets(model, 1)[0]
@@ -383,7 +440,7 @@ def test_inverse_node_physics_real_time_options(domain, probe, model, robot):
         for p in burst:
             topics.target(p)
         assert probe.spin_until(lambda: len(topics.tensions) >= n0 + 8, 30), node.log
-        got = [np.asarray(m.data) for m in topics.tensions[n0:n0 + 8]]
+        got = [np.asarray(m.data) for m in topics.tensions[n0 : n0 + 8]]
         for t, p in zip(got, burst):
             assert np.linalg.norm(robot.solve(t).position - p) <= 1e-6
         assert node.stop() == 0
@@ -399,17 +456,25 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
     ws = load_default_workspace(robot)
     lo, hi = ws.bounds
     centre = 0.5 * (lo + hi)
-    outside = [centre + [0.0, 0.0, 0.004 + (hi[2] - lo[2])], centre + [0.02 + (hi[0] - lo[0]), 0.0, 0.0],
-               centre + [0.0, -0.02 - (hi[1] - lo[1]), 0.0]]
+    outside = [
+        centre + [0.0, 0.0, 0.004 + (hi[2] - lo[2])],
+        centre + [0.02 + (hi[0] - lo[0]), 0.0, 0.0],
+        centre + [0.0, -0.02 - (hi[1] - lo[1]), 0.0],
+    ]
     assert not ws.contains(np.array(outside), margin=1e-3).any()
     ns = "/inv_ws"
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
-                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "mode": "physics", "diagnostics_period": 0.2},
+        namespace=ns,
+    ) as node:
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         good = _targets(model, 1)[0]
         held = _settled(topics, good)
         n_before = len(topics.tensions)
+
         def unreachable():
             return int(topics.latest_diag("inverse_node").get("unreachable", 0))
 
@@ -421,7 +486,9 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
                     last[0] = time.monotonic()
                     topics.target(p)
 
-            assert probe.spin_until(lambda: unreachable() >= i + 1, 10, resend), topics.latest_diag("inverse_node")
+            assert probe.spin_until(lambda: unreachable() >= i + 1, 10, resend), topics.latest_diag(
+                "inverse_node"
+            )
         for m in topics.tensions[n_before:]:  # only the held command was re-published
             np.testing.assert_array_equal(m.data, held, "an unreachable target produced a command")
         assert "outside the reachable workspace" in node.log, node.log
@@ -435,9 +502,12 @@ def test_inverse_node_slew_rate_limit(domain, probe, model):
     are really limited, and a long pause banks no step."""
     ns = "/inv_slew"
     rate, hold = 2.0, 50.0  # N/s, Hz
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "max_slew_rate": rate,
-                                              "hold_rate_hz": hold, "diagnostics_period": 0.2},
-                     namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "max_slew_rate": rate, "hold_rate_hz": hold, "diagnostics_period": 0.2},
+        namespace=ns,
+    ) as node:
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         a, b = _targets(model, 2)
@@ -458,8 +528,9 @@ def test_inverse_node_slew_limit_holds_after_a_pause(domain, probe, model):
     """Issue 8: with max_slew_rate 1 N/s, one target, a pause, then a far target: no step > 0.1 N
     (idle time used to bank an unlimited step)."""
     ns = "/inv_pause"
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "max_slew_rate": 1.0},
-                     namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node", domain, {"model_path": MODEL_PATH, "max_slew_rate": 1.0}, namespace=ns
+    ) as node:
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
         a, b = _targets(model, 2)
@@ -485,12 +556,17 @@ def test_simulator_measurement_noise(domain, probe, robot):
     with NodeProcess("simulator_node", domain, {"noise_std": std, "seed": 3}, namespace=ns) as node:
         topics = Topics(probe, ns)
         poses = []
-        probe.node.create_subscription(PoseStamped, f"{ns}/platform_pose", poses.append,
-                                       QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        probe.node.create_subscription(
+            PoseStamped,
+            f"{ns}/platform_pose",
+            poses.append,
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+        )
         assert probe.wait_for_subscriber(topics.pub_tensions, 120), node.log
         t = np.array([2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0])
-        assert probe.spin_until(lambda: topics.positions, 30, lambda: (topics.send_tensions(t),
-                                                                       probe.spin_for(0.3)))
+        assert probe.spin_until(
+            lambda: topics.positions, 30, lambda: (topics.send_tensions(t), probe.spin_for(0.3))
+        )
         for _ in range(200):
             topics.send_tensions(t)
             probe.spin_for(0.005)

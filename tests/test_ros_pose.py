@@ -9,6 +9,7 @@ quantities, never on timing.
 - against config/plant_mismatch.yaml, the integral correction brings the settled error of a held
   target below INTEGRAL_SETTLED_FACTOR x the error without feedback (documented in docs/closed_loop.md).
 """
+
 from __future__ import annotations
 
 import math
@@ -19,6 +20,8 @@ import numpy as np
 import pytest
 
 from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+
+pytestmark = pytest.mark.ros
 
 MODEL_PATH = os.environ.get("PCR_TEST_MODEL_PATH", "")
 MISMATCH = str(Path(__file__).resolve().parents[1] / "config" / "plant_mismatch.yaml")
@@ -57,7 +60,9 @@ def _pose_msg(p, q, stamp_ns: int, frame="pcr_base"):
     m.header.stamp = Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
     m.header.frame_id = frame
     m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in p)
-    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = (float(v) for v in q)
+    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = (
+        float(v) for v in q
+    )
     return m
 
 
@@ -88,8 +93,9 @@ def _pose_setup(probe, ns, robot):
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    pub = probe.node.create_publisher(PoseStamped, f"{ns}/target_pose",
-                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    pub = probe.node.create_publisher(
+        PoseStamped, f"{ns}/target_pose", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    )
     return probe.context.get_domain_id(), _Watch(probe, ns), pub, _centre(robot)
 
 
@@ -100,22 +106,34 @@ def test_pose_target_reaches_its_pose_in_physics_mode(probe, robot):
 
     ns = "/pose_physics"
     domain, watch, pub, c = _pose_setup(probe, ns, robot)
-    poses = [(c + [0.002, -0.001, 0.0], tilt_rotation(TILT_RAD, 0.0)),
-             (c + [-0.001, 0.002, 0.0005], tilt_rotation(0.7 * TILT_RAD, 2.0)),
-             (c + [-0.001, 0.002, 0.0005], tilt_rotation(0.7 * TILT_RAD, 2.5))]   # orientation only moves
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
-                                              "max_slew_rate": 0.0, "command_timeout": 0.0,
-                                              "max_solve_time": 5.0}, namespace=ns) as inv:
+    poses = [
+        (c + [0.002, -0.001, 0.0], tilt_rotation(TILT_RAD, 0.0)),
+        (c + [-0.001, 0.002, 0.0005], tilt_rotation(0.7 * TILT_RAD, 2.0)),
+        (c + [-0.001, 0.002, 0.0005], tilt_rotation(0.7 * TILT_RAD, 2.5)),
+    ]  # orientation only moves
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {
+            "model_path": MODEL_PATH,
+            "mode": "physics",
+            "max_slew_rate": 0.0,
+            "command_timeout": 0.0,
+            "max_solve_time": 5.0,
+        },
+        namespace=ns,
+    ) as inv:
         assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 60), inv.log
         for i, (p, R) in enumerate(poses):
             stamp = 10_000_000_000 + i
-            q = 2.5 * Rotation.from_matrix(R).as_quat()          # not unit: the node normalises
-            assert probe.spin_until(lambda: stamp in watch.states, 30,
-                                    step=lambda: pub.publish(_pose_msg(p, q, stamp))), inv.log
+            q = 2.5 * Rotation.from_matrix(R).as_quat()  # not unit: the node normalises
+            assert probe.spin_until(
+                lambda: stamp in watch.states, 30, step=lambda: pub.publish(_pose_msg(p, q, stamp))
+            ), inv.log
             T = watch.states[stamp]
             lo, hi = robot.tension_bounds
             assert np.all(T >= lo) and np.all(T <= hi)
-            eq = robot.solve(T)                                   # re-simulated, cold, in this process
+            eq = robot.solve(T)  # re-simulated, cold, in this process
             assert eq.converged
             assert np.linalg.norm(eq.position - p) <= POSE_POSITION_TOL_M, (eq.position, p)
             assert float(orientation_error(R, eq.rotation)) <= POSE_ANGLE_TOL_RAD
@@ -133,6 +151,7 @@ def _every(period_s, action):
         if now - last[0] >= period_s:
             last[0] = now
             action()
+
     return step
 
 
@@ -140,19 +159,27 @@ def test_malformed_quaternions_are_refused_and_counted(probe, robot):
     ns = "/pose_bad"
     domain, watch, pub, c = _pose_setup(probe, ns, robot)
     bad = [(0.0, 0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0), (0.0, math.inf, 0.0, 1.0)]
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
-                                              "diagnostics_period": 0.2, "command_timeout": 0.0},
-                     namespace=ns) as inv:
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "mode": "physics", "diagnostics_period": 0.2, "command_timeout": 0.0},
+        namespace=ns,
+    ) as inv:
         assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 60), inv.log
         # inputs are latest-wins (keep-last 1): send each bad pose until the node has counted it
         for i, q in enumerate(bad):
             msg = _pose_msg(c, q, 20_000_000_000 + i)
-            assert probe.spin_until(lambda: int(watch.counts.get("bad_orientation", 0)) > i, 30,
-                                    step=_every(0.3, lambda: pub.publish(msg))), watch.counts
+            assert probe.spin_until(
+                lambda: int(watch.counts.get("bad_orientation", 0)) > i,
+                30,
+                step=_every(0.3, lambda: pub.publish(msg)),
+            ), watch.counts
         good = 20_000_000_100
-        assert probe.spin_until(lambda: good in watch.states, 30,
-                                step=_every(0.3, lambda: pub.publish(_pose_msg(c, (0.0, 0.0, 0.0, 1.0), good)))), \
-            inv.log
+        assert probe.spin_until(
+            lambda: good in watch.states,
+            30,
+            step=_every(0.3, lambda: pub.publish(_pose_msg(c, (0.0, 0.0, 0.0, 1.0), good))),
+        ), inv.log
         assert int(watch.counts.get("rejected", 0)) == 0 and int(watch.counts.get("unreachable", 0)) == 0
         assert not any(20_000_000_000 + i in watch.states for i in range(len(bad)))
         assert inv.alive
@@ -171,11 +198,19 @@ def _settled_error(probe, ns, robot, target, feedback: bool) -> float:
     meas, commands = [], []
     probe.node.create_subscription(Float64MultiArray, f"{ns}/tensions", lambda m: commands.append(1), qos)
     # measurements count once the inverse has answered (before that the plant just sits slack)
-    probe.node.create_subscription(PointStamped, f"{ns}/platform_position",
-                                   lambda m: commands and meas.append((m.point.x, m.point.y, m.point.z)), qos)
+    probe.node.create_subscription(
+        PointStamped,
+        f"{ns}/platform_position",
+        lambda m: commands and meas.append((m.point.x, m.point.y, m.point.z)),
+        qos,
+    )
     pub = probe.node.create_publisher(Point, f"{ns}/target", qos)
-    inv = NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics", "max_solve_time": 5.0,
-                                               "feedback_enabled": feedback}, namespace=ns)
+    inv = NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "mode": "physics", "max_solve_time": 5.0, "feedback_enabled": feedback},
+        namespace=ns,
+    )
     sim = NodeProcess("simulator_node", domain, {"robot": MISMATCH, "marker_rate_hz": 0.0}, namespace=ns)
     last = [0.0]
 
@@ -208,6 +243,9 @@ def test_integral_correction_beats_the_plant_mismatch(probe, robot):
     target = _centre(robot) + [0.004, -0.003, 0.0]
     open_loop = _settled_error(probe, "/mismatch_open", robot, target, feedback=False)
     closed = _settled_error(probe, "/mismatch_integral", robot, target, feedback=True)
-    print(f"settled error on the mismatched plant: no feedback {open_loop * 1e3:.4f} mm, integral {closed * 1e3:.6f} mm")
-    assert open_loop > 1e-4, open_loop               # the mismatch is real (about 0.4 mm here)
+    print(
+        f"settled error on the mismatched plant: no feedback {open_loop * 1e3:.4f} mm, integral "
+        f"{closed * 1e3:.6f} mm"
+    )
+    assert open_loop > 1e-4, open_loop  # the mismatch is real (about 0.4 mm here)
     assert closed < INTEGRAL_SETTLED_FACTOR * open_loop, (closed, open_loop)

@@ -7,6 +7,7 @@ Ctrl-C and its refusal to publish non-finite statistics.
 Assertions are on counts, values and orders of events, never on how fast this machine is (where a
 time appears it is a generous upper bound on a node-side decision, not a speed measurement).
 """
+
 from __future__ import annotations
 
 import re
@@ -15,10 +16,11 @@ import time
 
 import numpy as np
 import pytest
+from test_ros_nodes import MODEL_PATH, Topics, _answer, _settled, _targets, domain, model, probe  # noqa: F401 (fixtures)
 
 from pcr_ros.harness import NodeProcess
-from test_ros_nodes import MODEL_PATH, Topics, _answer, _settled, _targets
-from test_ros_nodes import domain, model, probe  # noqa: F401 (fixtures)
+
+pytestmark = pytest.mark.ros
 
 
 class Diagnostics:
@@ -32,8 +34,15 @@ class Diagnostics:
         for arr in self.topics.diagnostics:
             for st in arr.status:
                 if st.name.startswith(self.prefix):
-                    out.append((int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level),
-                                st.message, {kv.key: kv.value for kv in st.values}))
+                    out.append(
+                        (
+                            int.from_bytes(st.level, "little")
+                            if isinstance(st.level, bytes)
+                            else int(st.level),
+                            st.message,
+                            {kv.key: kv.value for kv in st.values},
+                        )
+                    )
         return out
 
     def latest(self):
@@ -59,11 +68,21 @@ def _catches_sigterm(pid: int) -> bool:
 def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
     """During imports, construction and spinning; and two SIGINTs in a row (what ros2 launch sends on
     Ctrl-C: the terminal's, then its own)."""
-    cases = [(signal.SIGTERM, 0.0), (signal.SIGINT, 0.3), (signal.SIGTERM, 1.0), (signal.SIGINT, None),
-             (signal.SIGTERM, None), ("double", None)]
+    cases = [
+        (signal.SIGTERM, 0.0),
+        (signal.SIGINT, 0.3),
+        (signal.SIGTERM, 1.0),
+        (signal.SIGINT, None),
+        (signal.SIGTERM, None),
+        ("double", None),
+    ]
     for sig, delay in cases:
-        node = NodeProcess(exe, domain, {"measurement_timeout": 60.0} if exe == "trajectory_node" else {},
-                           namespace=f"/sig_{exe}")
+        node = NodeProcess(
+            exe,
+            domain,
+            {"measurement_timeout": 60.0} if exe == "trajectory_node" else {},
+            namespace=f"/sig_{exe}",
+        )
         try:
             if delay is None:  # after start-up: wait for its ready line
                 end = time.monotonic() + 90
@@ -93,7 +112,7 @@ def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
 def test_best_effort_publishers_are_heard(domain, probe, model):
     """Motion-capture drivers publish with the sensor-data QoS (best effort): commands and
     measurements from such publishers must reach the nodes."""
-    from geometry_msgs.msg import Point, PointStamped
+    from geometry_msgs.msg import Point
     from rclpy.qos import qos_profile_sensor_data
     from std_msgs.msg import Float64MultiArray
 
@@ -105,14 +124,20 @@ def test_best_effort_publishers_are_heard(domain, probe, model):
         sim_topics = Topics(probe, ns + "_sim")
         pub = probe.node.create_publisher(Point, f"{ns}/target", qos_profile_sensor_data)
         pub_t = probe.node.create_publisher(Float64MultiArray, f"{ns}_sim/tensions", qos_profile_sensor_data)
-        assert probe.wait_for_subscriber(pub, 120) and probe.wait_for_subscriber(pub_t, 120), inv.log + sim.log
+        assert probe.wait_for_subscriber(pub, 120) and probe.wait_for_subscriber(pub_t, 120), (
+            inv.log + sim.log
+        )
         p = _targets(model, 1)[0]
-        assert probe.spin_until(lambda: topics.tensions, 30, lambda: (
-            pub.publish(Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))), probe.spin_for(0.2))), inv.log
+        assert probe.spin_until(
+            lambda: topics.tensions,
+            30,
+            lambda: (pub.publish(Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))), probe.spin_for(0.2)),
+        ), inv.log
         msg = Float64MultiArray()
         msg.data = [2.0] + [0.0] * 8
-        assert probe.spin_until(lambda: sim_topics.positions, 30, lambda: (pub_t.publish(msg),
-                                                                           probe.spin_for(0.2))), sim.log
+        assert probe.spin_until(
+            lambda: sim_topics.positions, 30, lambda: (pub_t.publish(msg), probe.spin_for(0.2))
+        ), sim.log
         assert inv.stop() == 0 and sim.stop() == 0
     finally:
         inv.stop()
@@ -124,10 +149,20 @@ def test_best_effort_publishers_are_heard(domain, probe, model):
 def test_command_timeout(domain, probe, model, action):
     ns = f"/timeout_{action}"
     timeout, rate, hold = 0.3, 20.0, 50.0
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "command_timeout": timeout,
-                                              "timeout_action": action, "max_slew_rate": rate,
-                                              "hold_rate_hz": hold, "tension_min": 0.5,
-                                              "diagnostics_period": 5.0}, namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {
+            "model_path": MODEL_PATH,
+            "command_timeout": timeout,
+            "timeout_action": action,
+            "max_slew_rate": rate,
+            "hold_rate_hz": hold,
+            "tension_min": 0.5,
+            "diagnostics_period": 5.0,
+        },
+        namespace=ns,
+    ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
@@ -135,10 +170,11 @@ def test_command_timeout(domain, probe, model, action):
         held = _settled(topics, p)
         n0 = len(topics.tensions)
         # targets stop: WARN with timeouts >= 1 is published at once (not at the 5 s diagnostics period)
-        assert probe.spin_until(lambda: diag.latest()[0] == 1 and int(diag.latest()[2].get("timeouts", 0)) >= 1,
-                                3.0), (diag.all(), node.log)
+        assert probe.spin_until(
+            lambda: diag.latest()[0] == 1 and int(diag.latest()[2].get("timeouts", 0)) >= 1, 3.0
+        ), (diag.all(), node.log)
         probe.spin_for(1.5)
-        t = np.array([m.data for m in topics.tensions[n0 - 1:]])
+        t = np.array([m.data for m in topics.tensions[n0 - 1 :]])
         assert len(t) >= 10  # re-published at hold_rate_hz while timed out
         steps = np.abs(np.diff(t, axis=0)).max(axis=1)
         assert steps.max() <= rate / hold + 1e-12
@@ -162,8 +198,12 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
     from rclpy.parameter import Parameter
 
     ns = "/bounds"
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "command_timeout": 0.0,
-                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "command_timeout": 0.0, "diagnostics_period": 0.2},
+        namespace=ns,
+    ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
@@ -179,8 +219,12 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
         assert probe.spin_until(lambda: len(topics.tensions) > n0, 3.0), node.log
         np.testing.assert_array_equal(topics.tensions[n0].data, np.minimum(held, new_max))
         # tension_min 16: every command saturates: counted, and a warning
-        req = SetParameters.Request(parameters=[Parameter("tension_max", value=20.0).to_parameter_msg(),
-                                                Parameter("tension_min", value=16.0).to_parameter_msg()])
+        req = SetParameters.Request(
+            parameters=[
+                Parameter("tension_max", value=20.0).to_parameter_msg(),
+                Parameter("tension_min", value=16.0).to_parameter_msg(),
+            ]
+        )
         assert all(r.successful for r in probe.call(setc, req).results)
         for _ in range(60):
             topics.target(p)
@@ -198,13 +242,25 @@ def test_integrator_does_not_wind_up_without_targets_and_gates_outliers(domain, 
 
     ns = "/windup"
     gain = 20.0
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "feedback_enabled": True,
-                                              "integral_gain": gain, "command_timeout": 0.0,
-                                              "diagnostics_period": 0.2}, namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {
+            "model_path": MODEL_PATH,
+            "feedback_enabled": True,
+            "integral_gain": gain,
+            "command_timeout": 0.0,
+            "diagnostics_period": 0.2,
+        },
+        namespace=ns,
+    ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position",
-                                          QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        pub = probe.node.create_publisher(
+            PointStamped,
+            f"{ns}/platform_position",
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+        )
         assert probe.wait_for_subscriber(topics.pub_target, 120) and probe.wait_for_subscriber(pub, 30)
         p = _targets(model, 1)[0]
         _answer(topics, p)
@@ -240,9 +296,12 @@ def test_physics_time_budget_classifies_slow_targets_unreachable(domain, probe, 
     v = ws.points[ws.hull.vertices][::7][:12]
     slow = [p + 3e-4 * (p - c) / np.linalg.norm(p - c) for p in v]
     ns = "/budget"
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": "physics",
-                                              "max_solve_time": 0.001, "diagnostics_period": 0.2},
-                     namespace=ns) as node:
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "mode": "physics", "max_solve_time": 0.001, "diagnostics_period": 0.2},
+        namespace=ns,
+    ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
@@ -253,8 +312,10 @@ def test_physics_time_budget_classifies_slow_targets_unreachable(domain, probe, 
             i[0] += 1
             probe.spin_for(0.05)
 
-        assert probe.spin_until(lambda: int(diag.latest()[2].get("timed_out", 0)) >= 1, 60, send_next), \
-            (diag.latest(), node.log)
+        assert probe.spin_until(lambda: int(diag.latest()[2].get("timed_out", 0)) >= 1, 60, send_next), (
+            diag.latest(),
+            node.log,
+        )
         assert "max_solve_time" in node.log
         assert node.alive and node.stop() == 0
 
@@ -287,9 +348,19 @@ def test_trajectory_node_writes_everything_on_sigint(domain, probe, tmp_path):
     ns = "/traj_sigint"
     count = _answering_robot(probe, ns, bad_every=25)
     csv, png = tmp_path / "run.csv", tmp_path / "run.png"
-    traj = NodeProcess("trajectory_node", domain, {"cycles": 0, "period": 1.0, "rate_hz": 50.0,
-                                                   "settle_time": 0.2, "output_csv": str(csv),
-                                                   "output_plot": str(png)}, namespace=ns)
+    traj = NodeProcess(
+        "trajectory_node",
+        domain,
+        {
+            "cycles": 0,
+            "period": 1.0,
+            "rate_hz": 50.0,
+            "settle_time": 0.2,
+            "output_csv": str(csv),
+            "output_plot": str(png),
+        },
+        namespace=ns,
+    )
     try:
         assert probe.spin_until(lambda: count[0] >= 150, 90), traj.log
         traj.proc.send_signal(signal.SIGINT)
@@ -317,9 +388,18 @@ def test_trajectory_node_never_publishes_non_finite_statistics(domain, probe):
     topics = Topics(probe, ns)
     diag = Diagnostics(topics, "trajectory_node")
     # a 4 s run: the probe discovers the node's /diagnostics well before it exits, also under load
-    traj = NodeProcess("trajectory_node", domain, {"wait_for_measurement": False, "cycles": 4, "period": 1.0,
-                                                   "settle_time": 0.0, "diagnostics_period": 0.2},
-                       namespace=ns)
+    traj = NodeProcess(
+        "trajectory_node",
+        domain,
+        {
+            "wait_for_measurement": False,
+            "cycles": 4,
+            "period": 1.0,
+            "settle_time": 0.0,
+            "diagnostics_period": 0.2,
+        },
+        namespace=ns,
+    )
     try:
         assert probe.spin_until(lambda: not traj.alive, 60), traj.log
         probe.spin_for(0.3)

@@ -1,5 +1,6 @@
 """trajectory_node in its own process with the probe closing the loop (it answers each setpoint with a
 measurement, sometimes a bad one); and topic remapping of simulator_node."""
+
 from __future__ import annotations
 
 import math
@@ -8,6 +9,8 @@ import numpy as np
 import pytest
 
 from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+
+pytestmark = pytest.mark.ros
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +21,7 @@ def probe():
 
 
 def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_path):
-    from geometry_msgs.msg import Point, PointStamped
+    from geometry_msgs.msg import PointStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
@@ -51,9 +54,21 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
     probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
     probe.node.create_subscription(Float64MultiArray, f"{ns}/tracking_stats", stats.append, qos)
     csv, png = tmp_path / "wp.csv", tmp_path / "wp.png"
-    traj = NodeProcess("trajectory_node", probe.context.get_domain_id(), {
-        "shape": "waypoints", "waypoints_file": str(wp), "period": 1.5, "cycles": 2, "rate_hz": 40.0,
-        "settle_time": 0.2, "output_csv": str(csv), "output_plot": str(png)}, namespace=ns)
+    traj = NodeProcess(
+        "trajectory_node",
+        probe.context.get_domain_id(),
+        {
+            "shape": "waypoints",
+            "waypoints_file": str(wp),
+            "period": 1.5,
+            "cycles": 2,
+            "rate_hz": 40.0,
+            "settle_time": 0.2,
+            "output_csv": str(csv),
+            "output_plot": str(png),
+        },
+        namespace=ns,
+    )
     try:
         assert probe.spin_until(lambda: not traj.alive, 60), traj.log
         probe.spin_for(0.3)
@@ -64,8 +79,13 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
     assert np.all(np.isfinite(pts))
     # every setpoint lies on the closed polyline through the waypoints
     closed = np.vstack([waypoints, waypoints[:1]])
-    d = np.min([np.linalg.norm(np.cross(pts - a, b - a), axis=1) / np.linalg.norm(b - a)
-                for a, b in zip(closed[:-1], closed[1:])], axis=0)
+    d = np.min(
+        [
+            np.linalg.norm(np.cross(pts - a, b - a), axis=1) / np.linalg.norm(b - a)
+            for a, b in zip(closed[:-1], closed[1:])
+        ],
+        axis=0,
+    )
     assert d.max() < 1e-9
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     np.testing.assert_allclose(rows[:, 9], 0.0005, rtol=1e-6)  # paired error; bad measurements not counted
@@ -74,13 +94,17 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
     final = np.asarray(stats[-1].data)  # [rms, max, c0 rms, c0 max, c1 rms, c1 max] vs the latest setpoint
     assert final.shape == (6,)
     e = rows[:, 8]
-    np.testing.assert_allclose(final[:2], [np.sqrt(np.mean(e ** 2)), e.max()], rtol=1e-6)
+    np.testing.assert_allclose(final[:2], [np.sqrt(np.mean(e**2)), e.max()], rtol=1e-6)
     assert "rejected measurement" in traj.log and "NaN" in traj.log
 
 
 def test_trajectory_node_without_measurements_gives_up_with_exit_code_1(probe):
-    traj = NodeProcess("trajectory_node", probe.context.get_domain_id(),
-                       {"measurement_timeout": 1.0, "cycles": 1}, namespace="/traj_alone")
+    traj = NodeProcess(
+        "trajectory_node",
+        probe.context.get_domain_id(),
+        {"measurement_timeout": 1.0, "cycles": 1},
+        namespace="/traj_alone",
+    )
     rc = traj.wait(60)
     assert rc == 1, traj.log
     assert "no platform_position" in traj.log
@@ -96,8 +120,12 @@ def test_simulator_topics_can_be_remapped(probe):
     got = []
     pub = probe.node.create_publisher(Float64MultiArray, "/remapped/command", qos)
     probe.node.create_subscription(PointStamped, "/remapped/measured", got.append, qos)
-    sim = NodeProcess("simulator_node", probe.context.get_domain_id(), {"frame_id": "robot_base"},
-                      remaps={"tensions": "/remapped/command", "platform_position": "/remapped/measured"})
+    sim = NodeProcess(
+        "simulator_node",
+        probe.context.get_domain_id(),
+        {"frame_id": "robot_base"},
+        remaps={"tensions": "/remapped/command", "platform_position": "/remapped/measured"},
+    )
     try:
         assert probe.wait_for_subscriber(pub, 120), sim.log
         msg = Float64MultiArray()

@@ -1,6 +1,7 @@
 """Closed-chain statics of the parallel robot (pcr_core.ParallelRobot): symmetric closed forms,
 analytic Jacobian, warm starts, batches, input checks, configuration files. Real solver, no mocks.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -61,7 +62,7 @@ def test_tendon_zero_of_each_leg_keeps_platform_centred(robot, T):
     assert eq.converged
     np.testing.assert_allclose(eq.position[:2], 0.0, atol=1e-12)
     assert_no_rotation(eq)
-    assert eq.position[2] < robot.leg_length - 1e-4          # the legs bend out and down
+    assert eq.position[2] < robot.leg_length - 1e-4  # the legs bend out and down
 
 
 def test_threefold_symmetry_of_the_response(robot):
@@ -105,8 +106,13 @@ def fd_jacobian(robot, x, T, h=1e-6):
 
 def loaded_robot(preset):
     cfg = RobotConfig.from_preset(preset)
-    cfg = dataclasses.replace(cfg, gravity=(0.0, 0.0, -9.81), platform_mass=0.05,
-                              external_force=(0.3, -0.2, -0.5), external_moment=(0.01, 0.0, -0.02))
+    cfg = dataclasses.replace(
+        cfg,
+        gravity=(0.0, 0.0, -9.81),
+        platform_mass=0.05,
+        external_force=(0.3, -0.2, -0.5),
+        external_moment=(0.01, 0.0, -0.02),
+    )
     return ParallelRobot(cfg)
 
 
@@ -122,7 +128,7 @@ def test_analytic_jacobian_equals_finite_differences(preset, loads):
     x = eq.state + rng.normal(0.0, 1e-2, robot.nx)
     _, J, dT = robot.residual(x[None], T[None])
     J_fd, dT_fd = fd_jacobian(robot, x, T)
-    scale = robot.row_scale[:, None]          # compare dimensionless rows
+    scale = robot.row_scale[:, None]  # compare dimensionless rows
     assert np.abs((J[0] - J_fd) * scale).max() < 1e-6 * np.abs(J[0] * scale).max()
     assert np.abs((dT[0] - dT_fd) * scale).max() < 1e-6 * np.abs(dT[0] * scale).max()
 
@@ -148,13 +154,15 @@ def test_residual_vanishes_and_forces_balance(robot):
 def test_gravity_platform_drops_and_forces_balance(preset):
     mass = 0.1
     base = ParallelRobot(dataclasses.replace(RobotConfig.from_preset(preset), platform_mass=mass))
-    down = ParallelRobot(dataclasses.replace(RobotConfig.from_preset(preset), platform_mass=mass,
-                                             gravity=(0.0, 0.0, -9.81)))
-    side = ParallelRobot(dataclasses.replace(RobotConfig.from_preset(preset), platform_mass=mass,
-                                             gravity=(-9.81, 0.0, 0.0)))
+    down = ParallelRobot(
+        dataclasses.replace(RobotConfig.from_preset(preset), platform_mass=mass, gravity=(0.0, 0.0, -9.81))
+    )
+    side = ParallelRobot(
+        dataclasses.replace(RobotConfig.from_preset(preset), platform_mass=mass, gravity=(-9.81, 0.0, 0.0))
+    )
     T = np.zeros(9)
     ref = base.solve(T)
-    np.testing.assert_allclose(ref.position, [0.0, 0.0, 0.3], atol=1e-14)   # mass without gravity
+    np.testing.assert_allclose(ref.position, [0.0, 0.0, 0.3], atol=1e-14)  # mass without gravity
     eq = down.solve(T)
     assert eq.converged
     np.testing.assert_allclose(eq.position[:2], 0.0, atol=1e-10)
@@ -170,8 +178,11 @@ def test_gravity_platform_drops_and_forces_balance(preset):
 @pytest.mark.parametrize("preset", PRESETS)
 def test_external_wrench_balance(preset):
     f, m = np.array([0.5, -0.3, -1.0]), np.array([0.02, -0.01, 0.03])
-    robot = ParallelRobot(dataclasses.replace(RobotConfig.from_preset(preset),
-                                              external_force=tuple(f), external_moment=tuple(m)))
+    robot = ParallelRobot(
+        dataclasses.replace(
+            RobotConfig.from_preset(preset), external_force=tuple(f), external_moment=tuple(m)
+        )
+    )
     eq = robot.solve(np.array([3.0, 0, 1, 0, 4, 0, 2, 2, 0]))
     assert eq.converged
     np.testing.assert_allclose(eq.tip_forces.sum(axis=0), f, atol=1e-9)
@@ -307,13 +318,22 @@ def test_empty_robot_file_is_refused(tmp_path):
 
 def test_config_from_yaml_and_json(tmp_path):
     (tmp_path / "robot.yaml").write_text("preset: paper\nyoungs_modulus: 2.0e+6\ntension_max: 15\n")
-    (tmp_path / "robot.json").write_text(json.dumps({"youngs_modulus": 2.0e6, "tension_max": 15,
-                                                     "orders": {"bend_x": 0, "bend_y": 0,
-                                                                "elongation": 0}}))
+    (tmp_path / "robot.json").write_text(
+        json.dumps(
+            {
+                "youngs_modulus": 2.0e6,
+                "tension_max": 15,
+                "orders": {"bend_x": 0, "bend_y": 0, "elongation": 0},
+            }
+        )
+    )
     ry = ParallelRobot.from_file(tmp_path / "robot.yaml")
     rj = ParallelRobot.from_file(tmp_path / "robot.json")
-    assert ry.config.youngs_modulus == 2.0e6 and ry.config.orders == {"bend_x": 0, "bend_y": 0,
-                                                                      "elongation": 0}
+    assert ry.config.youngs_modulus == 2.0e6 and ry.config.orders == {
+        "bend_x": 0,
+        "bend_y": 0,
+        "elongation": 0,
+    }
     np.testing.assert_array_equal(ry.tension_bounds[1], np.full(9, 15.0))
     assert ry.fingerprint() == rj.fingerprint()
     T = np.full(9, 10.0)
@@ -323,21 +343,24 @@ def test_config_from_yaml_and_json(tmp_path):
         ry.solve(np.full(9, 16.0))
 
 
-@pytest.mark.parametrize("name,text", [
-    ("unknown.yaml", "youngs_modulus: 1.0e6\nyoungs_modulos: 2\n"),
-    ("corrupt.yaml", "youngs_modulus: [1, 2\n  : :\n"),
-    ("corrupt.json", '{"youngs_modulus": 1e6,'),
-    ("list.json", "[1, 2, 3]"),
-    ("negative.json", '{"youngs_modulus": -1}'),
-    ("preset.json", '{"preset": "nope"}'),
-    ("orders.json", '{"orders": {"bend_z": 1}}'),
-    ("bounds.json", '{"tension_min": 5, "tension_max": 1}'),
-    ("null_orders.yaml", "orders:\n"),
-    ("null_angles.yaml", "leg_angles_deg:\n"),
-    ("text_gravity.json", '{"gravity": "abc"}'),
-    ("text_order.json", '{"orders": {"bend_x": "a"}}'),
-    ("fractional_gauss.json", '{"n_gauss": 5.5}'),
-])
+@pytest.mark.parametrize(
+    "name,text",
+    [
+        ("unknown.yaml", "youngs_modulus: 1.0e6\nyoungs_modulos: 2\n"),
+        ("corrupt.yaml", "youngs_modulus: [1, 2\n  : :\n"),
+        ("corrupt.json", '{"youngs_modulus": 1e6,'),
+        ("list.json", "[1, 2, 3]"),
+        ("negative.json", '{"youngs_modulus": -1}'),
+        ("preset.json", '{"preset": "nope"}'),
+        ("orders.json", '{"orders": {"bend_z": 1}}'),
+        ("bounds.json", '{"tension_min": 5, "tension_max": 1}'),
+        ("null_orders.yaml", "orders:\n"),
+        ("null_angles.yaml", "leg_angles_deg:\n"),
+        ("text_gravity.json", '{"gravity": "abc"}'),
+        ("text_order.json", '{"orders": {"bend_x": "a"}}'),
+        ("fractional_gauss.json", '{"n_gauss": 5.5}'),
+    ],
+)
 def test_bad_config_files_raise(tmp_path, name, text):
     path = tmp_path / name
     path.write_text(text)
@@ -362,8 +385,13 @@ def test_fingerprint_stable_and_sensitive():
     rt = ParallelRobot(RobotConfig.from_dict(a.config.to_dict()))
     assert rt.fingerprint() == a.fingerprint()
     assert ParallelRobot.from_preset("paper").fingerprint() != a.fingerprint()
-    for change in (dict(youngs_modulus=1.1e6), dict(tendon_offset=0.021), dict(n_gauss=6),
-                   dict(gravity=(0.0, 0.0, -9.81)), dict(orders={**a.config.orders, "torsion": 2})):
+    for change in (
+        dict(youngs_modulus=1.1e6),
+        dict(tendon_offset=0.021),
+        dict(n_gauss=6),
+        dict(gravity=(0.0, 0.0, -9.81)),
+        dict(orders={**a.config.orders, "torsion": 2}),
+    ):
         other = ParallelRobot(dataclasses.replace(RobotConfig.from_preset("accurate"), **change))
         assert other.fingerprint() != a.fingerprint(), change
 
@@ -395,8 +423,7 @@ def test_backbones_shape_and_end_points(robot):
     assert pts.shape == (3, 25, 3)
     np.testing.assert_allclose(pts[:, 0], robot.base_frames[:, :3, 3], atol=1e-15)
     phi = np.deg2rad([0.0, 120.0, 240.0])
-    np.testing.assert_allclose(pts[:, 0], 0.1 * np.stack([np.cos(phi), np.sin(phi), 0 * phi], -1),
-                               atol=1e-15)
+    np.testing.assert_allclose(pts[:, 0], 0.1 * np.stack([np.cos(phi), np.sin(phi), 0 * phi], -1), atol=1e-15)
     tips = eq.position + (eq.rotation @ robot.attachments.T).T
     np.testing.assert_allclose(pts[:, -1], tips, atol=1e-9)
     # the legs keep their length (to the axial strain): polyline length ~ L

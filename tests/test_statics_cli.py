@@ -3,6 +3,7 @@
 Real subprocesses for the torch-free check and the exit codes; the benchmarks run in-process with
 tiny sizes to check their output structure only (numbers live in the benchmark, not in tests).
 """
+
 from __future__ import annotations
 
 import json
@@ -20,6 +21,8 @@ from pcr_core.cli.main import main
 WRAPPER = """
 import json, sys
 from pcr_core.cli.main import main
+
+pytestmark = pytest.mark.process
 rc = main(sys.argv[1:])
 sys.stdout.flush()
 print(json.dumps({"rc": rc, "torch": "torch" in sys.modules, "rclpy": "rclpy" in sys.modules}),
@@ -28,8 +31,7 @@ print(json.dumps({"rc": rc, "torch": "torch" in sys.modules, "rclpy": "rclpy" in
 
 
 def run_cli(*args):
-    proc = subprocess.run([sys.executable, "-c", WRAPPER, *args], capture_output=True, text=True,
-                          timeout=300)
+    proc = subprocess.run([sys.executable, "-c", WRAPPER, *args], capture_output=True, text=True, timeout=300)
     report = json.loads(proc.stderr.strip().splitlines()[-1]) if proc.returncode == 0 else None
     return proc, report
 
@@ -48,20 +50,32 @@ def test_solve_json_matches_library_and_imports_no_torch():
     assert out["converged"] is True
 
 
-@pytest.mark.parametrize("command", [["describe", "--json"], ["describe", "--robot", "paper"],
-                                     ["solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--robot", "paper"]])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["describe", "--json"],
+        ["describe", "--robot", "paper"],
+        ["solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--robot", "paper"],
+    ],
+)
 def test_physics_commands_import_no_torch(command):
     proc, report = run_cli(*command)
     assert proc.returncode == 0, proc.stderr
     assert report["rc"] == 0 and not report["torch"] and not report["rclpy"]
 
 
-@pytest.mark.parametrize("tensions", ["1,2,3", "1,2,3,4,5,6,7,8,nan", "1,2,3,4,5,6,7,8,25",
-                                      "1,2,3,4,5,6,7,8,-1", "1,2,3,4,5,6,7,8,x"])
+@pytest.mark.parametrize(
+    "tensions",
+    ["1,2,3", "1,2,3,4,5,6,7,8,nan", "1,2,3,4,5,6,7,8,25", "1,2,3,4,5,6,7,8,-1", "1,2,3,4,5,6,7,8,x"],
+)
 def test_solve_bad_input_exits_2_with_message(tensions):
     entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    proc = subprocess.run([sys.executable, "-c", entry, "solve", f"--tensions={tensions}"],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", entry, "solve", f"--tensions={tensions}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2
     assert proc.stderr.startswith("pcr: error:") and "Traceback" not in proc.stderr
     assert proc.stdout == ""
@@ -72,8 +86,14 @@ def test_solve_text_output_and_config_file(tmp_path, capsys):
     cfg.write_text("preset: paper\ntension_max: 15.0\n")
     assert main(["solve", "--tensions", "1,1,1,1,1,1,1,1,1", "--robot", str(cfg)]) == 0
     text = capsys.readouterr().out
-    for label in ("position (m):", "rotation:", "converged:", "iterations:", "residual_norm:",
-                  "solve_time_s:"):
+    for label in (
+        "position (m):",
+        "rotation:",
+        "converged:",
+        "iterations:",
+        "residual_norm:",
+        "solve_time_s:",
+    ):
         assert label in text
     assert main(["solve", "--tensions", "16,1,1,1,1,1,1,1,1", "--robot", str(cfg)]) == 2
     bad = tmp_path / "bad.json"
@@ -101,8 +121,12 @@ def test_describe_json(capsys):
 
 def test_bench_statics_structure(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert main(["bench", "statics", "--n", "3", "--batch-n", "20", "--json", "--out", str(out),
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            ["bench", "statics", "--n", "3", "--batch-n", "20", "--json", "--out", str(out), "--no-progress"]
+        )
+        == 0
+    )
     res = json.loads(capsys.readouterr().out)
     assert res == json.loads(out.read_text())
     assert set(res["presets"]) == {"accurate", "paper"}
@@ -110,12 +134,17 @@ def test_bench_statics_structure(tmp_path, capsys):
         for solver in ("cold", "warm", "fsolve"):
             assert {"mean_ms", "std_ms", "median_ms", "p95_ms", "converged", "n"} <= set(p[solver])
             assert p[solver]["n"] == 3 and p[solver]["converged"] == 3
-        assert p["fsolve"]["max_position_diff_m"] < 1e-6       # the baseline finds the same pose
+        assert p["fsolve"]["max_position_diff_m"] < 1e-6  # the baseline finds the same pose
         assert p["speedup_vs_fsolve"]["median"] > 0
     assert res["batch"]["n"] == 20 and res["batch"]["converged"] == 20
     assert [t["key"] for t in res["targets"]] == [
-        "accurate_cold_median_ms", "accurate_warm_median_ms", "paper_cold_median_ms",
-        "accurate_speedup_vs_fsolve", "accurate_batch_solves_per_s", "accurate_batch_scaling_share"]
+        "accurate_cold_median_ms",
+        "accurate_warm_median_ms",
+        "paper_cold_median_ms",
+        "accurate_speedup_vs_fsolve",
+        "accurate_batch_solves_per_s",
+        "accurate_batch_scaling_share",
+    ]
     assert res["batch"]["machine_scaling"] > 0 and res["batch"]["scaling_vs_one_thread"] > 0
     assert res["paper_reference_s"] == {"mean": 0.256, "std": 0.470}
     assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress"]) == 0
@@ -128,15 +157,21 @@ def test_bench_statics_peer_pairs(capsys):
     """--peer-cmd: any executable printing 'Solution rate: <Hz>' is alternated with our warm solves;
     the ratio is ours / peer per solve, its median over the pairs, and it joins the targets."""
     peer = f"{sys.executable} -c \"print('Solution rate: 2000 Hz')\""
-    assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--json", "--no-progress",
-                 "--peer-cmd", peer]) == 0
+    assert (
+        main(
+            ["bench", "statics", "--n", "2", "--batch-n", "4", "--json", "--no-progress", "--peer-cmd", peer]
+        )
+        == 0
+    )
     m = json.loads(capsys.readouterr().out)["peer"]["measured"]
     assert len(m["runs"]) == 3 and all(r["peer_us"] == 500.0 for r in m["runs"])
     assert all(r["converged"] == r["solves"] >= m["steps"] for r in m["runs"])
     assert m["side_by_side"] == (len(os.sched_getaffinity(0)) >= 2)
     assert m["ratio_wall"] == pytest.approx(np.median([r["ours_wall_us"] / 500.0 for r in m["runs"]]))
     broken = f"{sys.executable} -c \"print('no rate')\""
-    assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress", "--peer-cmd", broken]) == 0
+    assert (
+        main(["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress", "--peer-cmd", broken]) == 0
+    )
     assert "gave no 'Solution rate'" in capsys.readouterr().out
 
 

@@ -2,6 +2,7 @@
 first-order predictor) against references: the equilibria recorded by the previous solver
 (tests/data/statics_reference.npz, see its generator for the commit and the tension set), the
 dense Newton of pcr_core.newton on the same residual, and dense linear algebra."""
+
 import json
 from pathlib import Path
 
@@ -20,7 +21,7 @@ PRESETS = ("accurate", "paper")
 def case(request):
     with np.load(REFERENCE) as z:
         meta = json.loads(str(z["metadata"]))
-        ref = {k[len(request.param) + 1:]: z[k] for k in z.files if k.startswith(request.param + "_")}
+        ref = {k[len(request.param) + 1 :]: z[k] for k in z.files if k.startswith(request.param + "_")}
     assert meta["commit"] and ref["converged"].all()
     return ParallelRobot.from_preset(request.param), ref
 
@@ -77,7 +78,7 @@ def test_block_solve_equals_dense_solve(case):
     robot, ref = case
     rng = np.random.default_rng(3)
     states = np.array([robot.solve(T).state for T in ref["tensions"][:4]])
-    states += 1e-3 * rng.standard_normal(states.shape) * np.abs(states).max(axis=0)   # off-equilibrium too
+    states += 1e-3 * rng.standard_normal(states.shape) * np.abs(states).max(axis=0)  # off-equilibrium too
     _, J, D = robot.residual(states, ref["tensions"][:4])
     ws = block_workspace(robot.n_dof, 3)
     for i in range(J.shape[0]):

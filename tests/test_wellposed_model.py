@@ -1,10 +1,11 @@
 """The shipped well-posed ANN (trained on physics-inverse labels) re-validated against the physics."""
+
 import numpy as np
 import pytest
 
 from pcr_core import InverseModel, ParallelRobot
-from pcr_core.tensions import resimulated_error
 from pcr_core.models import WELLPOSED_MODEL_DIR
+from pcr_core.tensions import resimulated_error
 from pcr_core.workspace import load_default_workspace
 
 #: Documented accuracy of the well-posed model (docs/inverse.md): distance (mm) from the target after
@@ -24,7 +25,7 @@ def robot():
 
 
 def test_wellposed_model_matches_robot_and_was_trained_on_inverse_labels(robot):
-    model = InverseModel.load(WELLPOSED_MODEL_DIR, robot=robot)      # fingerprint checked
+    model = InverseModel.load(WELLPOSED_MODEL_DIR, robot=robot)  # fingerprint checked
     assert model.metadata["dataset"]["mode"] == "inverse"
 
 

@@ -4,6 +4,7 @@ All numbers from the same process: the physics baseline is the ``accurate`` robo
 trained for, solving a slowly varying tension sequence with each solve warm-started from the
 previous equilibrium (the best case for physics in a control loop).
 """
+
 from __future__ import annotations
 
 import time
@@ -86,7 +87,12 @@ def format_table(res: dict) -> str:
         ("ANN single query (median)", f"{s['median_us']:.2f} us", "<= 20 us", mark(ok["single_query"])),
         ("ANN single query (mean / p95)", f"{s['mean_us']:.2f} / {s['p95_us']:.2f} us", "", ""),
         ("warm accurate physics solve (median)", f"{p['median_s'] * 1e3:.3f} ms", "", ""),
-        ("speed-up vs warm physics", f"{res['speedup_vs_warm_physics']:.0f}x", ">= 100x", mark(ok["speedup"])),
+        (
+            "speed-up vs warm physics",
+            f"{res['speedup_vs_warm_physics']:.0f}x",
+            ">= 100x",
+            mark(ok["speedup"]),
+        ),
         (f"ANN batch ({b['n']:.0e} targets)", f"{b['queries_per_s']:.3g} /s", ">= 1e6 /s", mark(ok["batch"])),
     ]
     return format_rows(rows, head=("metric", "value", "target", "")) + "\n" + load_line(res.get("machine"))

@@ -4,6 +4,7 @@ table output, and the reference numbers we compare against (written here once).
 Timings move 2-3x with machine load, so every benchmark result carries :func:`machine_info` (load
 average included) and every readable table ends with :func:`load_line`.
 """
+
 from __future__ import annotations
 
 import json
@@ -33,8 +34,13 @@ PAPER_SOLVE_S = PAPER["sorosim_solve_s"]
 
 def paper_timing_record() -> dict:
     """The paper's timing figures in the flat form of the evaluation report (s)."""
-    return {"physics_mean_s": PAPER["sorosim_solve_s"]["mean"], "physics_std_s": PAPER["sorosim_solve_s"]["std"],
-            "ann_mean_s": PAPER["ann_query_s"]["mean"], "ann_std_s": PAPER["ann_query_s"]["std"]}
+    return {
+        "physics_mean_s": PAPER["sorosim_solve_s"]["mean"],
+        "physics_std_s": PAPER["sorosim_solve_s"]["std"],
+        "ann_mean_s": PAPER["ann_query_s"]["mean"],
+        "ann_std_s": PAPER["ann_query_s"]["std"],
+    }
+
 
 #: Peers' published figures. ``till_cpp5``: John Till's ContinuumRobotExamples
 #: (github.com/JohnDTill/ContinuumRobotExamples), 01_Statics/03_CSG_IK_Speedup, the "overoptimized"
@@ -43,9 +49,12 @@ def paper_timing_record() -> dict:
 #: (CSG_IK_Speedup.tex, the author's desktop); 3384 Hz is the low end of the range quoted by
 #: issue 9 for the same code.
 PEERS = {
-    "till_cpp5": {"rate_hz": (3384.0, 4200.0), "unknowns": 36,
-                  "source": "JohnDTill/ContinuumRobotExamples 01_Statics/03_CSG_IK_Speedup "
-                            "(CSG_IK_Speedup.tex: 'about 4200Hz'); range low end from issue 9"},
+    "till_cpp5": {
+        "rate_hz": (3384.0, 4200.0),
+        "unknowns": 36,
+        "source": "JohnDTill/ContinuumRobotExamples 01_Statics/03_CSG_IK_Speedup "
+        "(CSG_IK_Speedup.tex: 'about 4200Hz'); range low end from issue 9",
+    },
 }
 
 
@@ -54,8 +63,9 @@ PEERS = {
 STAT_KEYS = ("n", "mean", "std", "median", "p95", "p99", "min", "max")
 
 
-def timing_stats(values, scale: float = 1.0, unit: str = "", keys=("mean", "median", "p95", "max"),
-                 ddof: int = 0) -> dict:
+def timing_stats(
+    values, scale: float = 1.0, unit: str = "", keys=("mean", "median", "p95", "max"), ddof: int = 0
+) -> dict:
     """Statistics of a 1-D array of timings (or errors) times ``scale``.
 
     ``keys``: a subset of :data:`STAT_KEYS`; each becomes ``key`` or ``key_<unit>`` ("n" never has a
@@ -98,8 +108,12 @@ def load_average():
 
 def machine_info() -> dict:
     """Python version, CPU count, processor and the current load averages."""
-    return {"python": platform.python_version(), "cpu_count": os.cpu_count(), "loadavg": load_average(),
-            "processor": platform.processor() or platform.machine()}
+    return {
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+        "loadavg": load_average(),
+        "processor": platform.processor() or platform.machine(),
+    }
 
 
 def load_line(machine: dict | None = None) -> str:
@@ -108,13 +122,15 @@ def load_line(machine: dict | None = None) -> str:
     load = m.get("loadavg")
     if not load:
         return f"machine: {m.get('cpu_count')} CPUs (load average not available)"
-    return (f"machine: {m['cpu_count']} CPUs, load average {load[0]:.2f} "
-            f"(other processes may have been running)")
+    return (
+        f"machine: {m['cpu_count']} CPUs, load average {load[0]:.2f} (other processes may have been running)"
+    )
 
 
 # ------------------------------------------------------------------------------------------ output
 def to_json(obj) -> str:
     """Indented, key-sorted JSON; numpy scalars and arrays become numbers and lists."""
+
     def default(o):
         if isinstance(o, np.ndarray):
             return o.tolist()

@@ -8,6 +8,7 @@ the target is reported (the number that matters to a user), with the query time.
 the warm forward solves of the same tension steps timed interleaved with the queries (the goal: a warm
 inverse query at most 1.5x a warm forward solve).
 """
+
 from __future__ import annotations
 
 import time
@@ -17,8 +18,13 @@ import numpy as np
 from pcr_core.bench.common import load_line, machine_info, timing_stats
 from pcr_core.tensions import resimulated_error
 
-TARGETS = {"physics_error_mm": 0.01, "physics_warm_median_ms": 2.0, "physics_cold_median_ms": 20.0,
-           "wellposed_ann_median_mm": 0.3, "wellposed_ann_p95_mm": 1.0}
+TARGETS = {
+    "physics_error_mm": 0.01,
+    "physics_warm_median_ms": 2.0,
+    "physics_cold_median_ms": 20.0,
+    "wellposed_ann_median_mm": 0.3,
+    "wellposed_ann_p95_mm": 1.0,
+}
 
 
 def _stats(values, scale=1.0) -> dict:
@@ -35,13 +41,17 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200, l
 
     ws = ReachableWorkspace.load_or_compute(robot)
     targets = fresh_targets(robot, ws, n, seed)
-    robot.inverse(targets[0])                                   # JIT warm-up
+    robot.inverse(targets[0])  # JIT warm-up
     out = {"n_targets": int(n), "seed": int(seed), "targets": TARGETS, "methods": {}}
 
     def record(name, tensions, times, extra=None):
         err = resimulated_error(robot, targets, np.asarray(tensions))
-        out["methods"][name] = {"error_mm": _stats(err, 1e3), "time_ms": _stats(times, 1e3),
-                                "within_0.01mm": float(np.mean(err <= 1e-5)), **(extra or {})}
+        out["methods"][name] = {
+            "error_mm": _stats(err, 1e3),
+            "time_ms": _stats(times, 1e3),
+            "within_0.01mm": float(np.mean(err <= 1e-5)),
+            **(extra or {}),
+        }
 
     res, times = [], []
     for p in targets:
@@ -54,8 +64,12 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200, l
     out["n_unreachable_excluded"] = int((~keep).sum())
     targets, res, times = targets[keep], [r for r, k in zip(res, keep) if k], list(np.asarray(times)[keep])
     out["n_targets"] = int(keep.sum())
-    record("physics (cold)", [r.tensions for r in res], times,
-           {"iterations_median": float(np.median([r.iterations for r in res]))})
+    record(
+        "physics (cold)",
+        [r.tensions for r in res],
+        times,
+        {"iterations_median": float(np.median([r.iterations for r in res]))},
+    )
 
     for path in models:
         from pcr_core.learning.model import InverseModel
@@ -97,17 +111,25 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200, l
         eq = robot.solve(prev.tensions, guess=eq)
         t_fwd.append(time.perf_counter() - t0)
     step = float(np.linalg.norm(path[1] - path[0]))
-    out["tracking"] = {"radius_mm": radius * 1e3, "centre_mm": (centre * 1e3).tolist(),
-                       "points": int(track_points), "laps": int(laps), "step_mm": step * 1e3,
-                       "time_ms": _stats(t_track, 1e3), "error_mm": _stats(e_track, 1e3),
-                       "iterations_mean": float(np.mean(it_track)),
-                       "forward_warm_time_ms": _stats(t_fwd, 1e3),
-                       "ratio_inverse_to_forward": float(np.median(t_track) / np.median(t_fwd))}
+    out["tracking"] = {
+        "radius_mm": radius * 1e3,
+        "centre_mm": (centre * 1e3).tolist(),
+        "points": int(track_points),
+        "laps": int(laps),
+        "step_mm": step * 1e3,
+        "time_ms": _stats(t_track, 1e3),
+        "error_mm": _stats(e_track, 1e3),
+        "iterations_mean": float(np.mean(it_track)),
+        "forward_warm_time_ms": _stats(t_fwd, 1e3),
+        "ratio_inverse_to_forward": float(np.median(t_track) / np.median(t_fwd)),
+    }
     phys = out["methods"]["physics (cold)"]
     checks = {
         "physics error <= 0.01 mm (max)": (phys["error_mm"]["max"], TARGETS["physics_error_mm"]),
-        "physics warm (tracking) median <= 2 ms": (out["tracking"]["time_ms"]["median"],
-                                                   TARGETS["physics_warm_median_ms"]),
+        "physics warm (tracking) median <= 2 ms": (
+            out["tracking"]["time_ms"]["median"],
+            TARGETS["physics_warm_median_ms"],
+        ),
         "physics cold median <= 20 ms": (phys["time_ms"]["median"], TARGETS["physics_cold_median_ms"]),
     }
     for name, m in out["methods"].items():
@@ -116,30 +138,41 @@ def run(robot, models=(), n: int = 50, seed: int = 0, track_points: int = 200, l
         elif name.startswith("ann [inverse"):
             checks[f"{name} median <= 0.3 mm"] = (m["error_mm"]["median"], TARGETS["wellposed_ann_median_mm"])
             checks[f"{name} p95 <= 1 mm"] = (m["error_mm"]["p95"], TARGETS["wellposed_ann_p95_mm"])
-    checks["warm inverse / warm forward (same run) <= 1.5"] = (out["tracking"]["ratio_inverse_to_forward"], 1.5)
+    checks["warm inverse / warm forward (same run) <= 1.5"] = (
+        out["tracking"]["ratio_inverse_to_forward"],
+        1.5,
+    )
     out["checks"] = {k: {"value": v, "target": t, "pass": bool(v <= t)} for k, (v, t) in checks.items()}
     out["machine"] = machine_info()
     return out
 
 
 def table(result: dict) -> str:
-    lines = [f"Inverse statics on {result['n_targets']} fresh reachable workspace targets (seed {result['seed']}; "
-             f"{result['n_unreachable_excluded']} drawn targets the physics found unreachable excluded); "
-             "errors after re-simulating the tensions",
-             "",
-             "| method | error median (mm) | p95 | max | within 0.01 mm | time median (ms) | p95 |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Inverse statics on {result['n_targets']} fresh reachable workspace targets (seed {result['seed']}; "
+        f"{result['n_unreachable_excluded']} drawn targets the physics found unreachable excluded); "
+        "errors after re-simulating the tensions",
+        "",
+        "| method | error median (mm) | p95 | max | within 0.01 mm | time median (ms) | p95 |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for name, m in result["methods"].items():
         e, t = m["error_mm"], m["time_ms"]
-        lines.append(f"| {name} | {e['median']:.2e} | {e['p95']:.2e} | {e['max']:.2e} | "
-                     f"{100 * m['within_0.01mm']:.0f}% | {t['median']:.3f} | {t['p95']:.3f} |")
+        lines.append(
+            f"| {name} | {e['median']:.2e} | {e['p95']:.2e} | {e['max']:.2e} | "
+            f"{100 * m['within_0.01mm']:.0f}% | {t['median']:.3f} | {t['p95']:.3f} |"
+        )
     tr = result["tracking"]
-    lines += ["", f"Tracking a {tr['radius_mm']:.1f} mm circle ({tr['points']} points x {tr.get('laps', 1)} laps, "
-              f"{tr['step_mm']:.2f} mm steps, warm-started): median {tr['time_ms']['median']:.3f} ms, "
-              f"p95 {tr['time_ms']['p95']:.3f} ms, {tr['iterations_mean']:.2f} iterations, "
-              f"max error {tr['error_mm']['max']:.1e} mm; warm forward solves of the same steps (interleaved): "
-              f"median {tr['forward_warm_time_ms']['median']:.3f} ms; ratio "
-              f"{tr['ratio_inverse_to_forward']:.2f}x", ""]
+    lines += [
+        "",
+        f"Tracking a {tr['radius_mm']:.1f} mm circle ({tr['points']} points x {tr.get('laps', 1)} laps, "
+        f"{tr['step_mm']:.2f} mm steps, warm-started): median {tr['time_ms']['median']:.3f} ms, "
+        f"p95 {tr['time_ms']['p95']:.3f} ms, {tr['iterations_mean']:.2f} iterations, "
+        f"max error {tr['error_mm']['max']:.1e} mm; warm forward solves of the same steps (interleaved): "
+        f"median {tr['forward_warm_time_ms']['median']:.3f} ms; ratio "
+        f"{tr['ratio_inverse_to_forward']:.2f}x",
+        "",
+    ]
     for k, c in result["checks"].items():
         lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {k}: {c['value']:.4g}")
     lines.append(load_line(result.get("machine")))

@@ -10,11 +10,14 @@ warm solves also in thread CPU time (``time.thread_time``, what the peer's ``std
 and per Newton iteration (solve time / iterations). The peer (John Till's ContinuumRobotExamples,
 CSG IK speed-up Cpp_5) is shown with its published rate and, with ``peer_cmd``, timed in the same
 run: the command (its "Solution rate: <Hz>" line parsed) runs side by side with our warm solves, each
-on its own core, and the ratio is the median over three such pairs (:func:`peer_pairs`). The batch scaling is compared with a
-pure-compute loop's on the same threads, timed back to back (:func:`parallel_compute_probe`). Convergence: platform
+on its own core, and the ratio is the median over three such pairs (:func:`peer_pairs`). The batch scaling
+is compared with a
+pure-compute loop's on the same threads, timed back to back (:func:`parallel_compute_probe`). Convergence:
+platform
 position against strain orders and Gauss points versus a high-order reference, and the
 Bisshopp-Drucker cantilever error versus order.
 """
+
 from __future__ import annotations
 
 import re
@@ -36,12 +39,21 @@ TARGETS = (  # (key, description, limit, kind)
     ("paper_cold_median_ms", "paper cold median <= 1 ms", 1.0, "max"),
     ("accurate_speedup_vs_fsolve", ">= 20x faster than fsolve (accurate, cold medians)", 20.0, "min"),
     ("accurate_batch_solves_per_s", "solve_batch >= 2000 solves/s (accurate)", 2000.0, "min"),
-    ("accurate_batch_scaling_share", "solve_batch thread scaling >= 0.85 x a pure-compute loop's", 0.85, "min"),
+    (
+        "accurate_batch_scaling_share",
+        "solve_batch thread scaling >= 0.85 x a pure-compute loop's",
+        0.85,
+        "min",
+    ),
 )
 
 #: with a peer command: our warm solve against the peer's, alternated in the same run
-PEER_TARGET = ("peer_ratio_warm_wall", "accurate warm / Till Cpp_5 warm (side by side, median of 3) <= 0.5x",
-               0.5, "max")
+PEER_TARGET = (
+    "peer_ratio_warm_wall",
+    "accurate warm / Till Cpp_5 warm (side by side, median of 3) <= 0.5x",
+    0.5,
+    "max",
+)
 
 
 def _stats(times_s) -> dict:
@@ -96,7 +108,7 @@ def warm_times(robot, path, progress=None, desc: str = "warm"):
     and thread-CPU seconds, iterations and convergence (lists)."""
     prev = robot.solve(path[0])
     wall, cpu, iters, ok = [], [], [], []
-    for T in (progress(path[1:], desc=desc) if progress else path[1:]):
+    for T in progress(path[1:], desc=desc) if progress else path[1:]:
         c0, t0 = time.thread_time(), time.perf_counter()
         prev = robot.solve(T, guess=prev)
         wall.append(time.perf_counter() - t0)
@@ -135,18 +147,34 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
     fs_ok = np.asarray(fs_ok)
     cold_stats, warm_stats, fs_stats = _stats(cold_t), _stats(warm_t), _stats(fs_t)
     return {
-        "preset": name, "unknowns": robot.nx, "dof": 3 * robot.n_dof + 6,
-        "cold": {**cold_stats, "converged": int(sum(e.converged for e in cold)),
-                 "mean_iterations": float(np.mean([e.iterations for e in cold]))},
-        "warm": {**warm_stats, "converged": int(sum(warm_ok)), "mean_iterations": float(np.mean(warm_iters)),
-                 "step_n": 0.2, "cpu_median_ms": float(np.median(warm_cpu)) * 1e3,
-                 "per_iteration_median_ms": float(np.median(warm_per_it)) * 1e3},
+        "preset": name,
+        "unknowns": robot.nx,
+        "dof": 3 * robot.n_dof + 6,
+        "cold": {
+            **cold_stats,
+            "converged": int(sum(e.converged for e in cold)),
+            "mean_iterations": float(np.mean([e.iterations for e in cold])),
+        },
+        "warm": {
+            **warm_stats,
+            "converged": int(sum(warm_ok)),
+            "mean_iterations": float(np.mean(warm_iters)),
+            "step_n": 0.2,
+            "cpu_median_ms": float(np.median(warm_cpu)) * 1e3,
+            "per_iteration_median_ms": float(np.median(warm_per_it)) * 1e3,
+        },
         "cold_per_iteration_median_ms": float(np.median(np.asarray(cold_t) / cold_iters)) * 1e3,
-        "fsolve": {**fs_stats, "converged": int(fs_ok.sum()), "mean_nfev": float(np.mean(fs_nfev)),
-                   "max_position_diff_m": float(fs_err[fs_ok].max()) if fs_ok.any() else None,
-                   "agree_1um": int(np.sum(fs_ok & (fs_err < 1e-6)))},
-        "speedup_vs_fsolve": {"median": fs_stats["median_ms"] / cold_stats["median_ms"],
-                              "mean": fs_stats["mean_ms"] / cold_stats["mean_ms"]},
+        "fsolve": {
+            **fs_stats,
+            "converged": int(fs_ok.sum()),
+            "mean_nfev": float(np.mean(fs_nfev)),
+            "max_position_diff_m": float(fs_err[fs_ok].max()) if fs_ok.any() else None,
+            "agree_1um": int(np.sum(fs_ok & (fs_err < 1e-6))),
+        },
+        "speedup_vs_fsolve": {
+            "median": fs_stats["median_ms"] / cold_stats["median_ms"],
+            "mean": fs_stats["mean_ms"] / cold_stats["mean_ms"],
+        },
         "speedup_vs_paper": {"mean": PAPER_SOLVE_S["mean"] * 1e3 / cold_stats["mean_ms"]},
     }
 
@@ -184,11 +212,21 @@ def _batch_throughput(name: str, n: int, seed: int, repeats: int = 5) -> dict:
     finally:
         numba.set_num_threads(threads)
     dt, dt1 = float(np.median(walls)), float(np.median(walls1))
-    return {"preset": name, "n": int(n), "repeats": int(repeats), "wall_s": dt, "wall_s_runs": walls,
-            "solves_per_s": n / dt, "best_solves_per_s": n / min(walls), "converged": converged,
-            "threads": threads, "one_thread_solves_per_s": n / dt1,
-            "scaling_vs_one_thread": float(np.median(scaling)), "machine_scaling": float(np.median(machine)),
-            "scaling_share": float(np.median(np.asarray(scaling) / np.asarray(machine)))}
+    return {
+        "preset": name,
+        "n": int(n),
+        "repeats": int(repeats),
+        "wall_s": dt,
+        "wall_s_runs": walls,
+        "solves_per_s": n / dt,
+        "best_solves_per_s": n / min(walls),
+        "converged": converged,
+        "threads": threads,
+        "one_thread_solves_per_s": n / dt1,
+        "scaling_vs_one_thread": float(np.median(scaling)),
+        "machine_scaling": float(np.median(machine)),
+        "scaling_share": float(np.median(np.asarray(scaling) / np.asarray(machine))),
+    }
 
 
 @numba.njit(cache=True, parallel=True)
@@ -224,8 +262,13 @@ def run_peer(cmd: str, timeout_s: float = 600.0) -> dict:
 def _peer_rate(cmd: str, returncode: int, stdout: str) -> dict:
     m = re.search(r"Solution rate:\s*([0-9.eE+-]+)\s*Hz", stdout)
     rate = float(m.group(1)) if m else None
-    return {"cmd": cmd, "returncode": returncode, "rate_hz": rate,
-            "per_solve_us": 1e6 / rate if rate else None, "stdout": stdout[-500:]}
+    return {
+        "cmd": cmd,
+        "returncode": returncode,
+        "rate_hz": rate,
+        "per_solve_us": 1e6 / rate if rate else None,
+        "stdout": stdout[-500:],
+    }
 
 
 def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
@@ -250,10 +293,15 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
         for _ in range(int(pairs)):
             if side_by_side:
                 os.sched_setaffinity(0, {cpus[0]})
-                proc = subprocess.Popen(shlex.split(cmd), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                        text=True, preexec_fn=lambda: os.sched_setaffinity(0, {cpus[1]}))
+                proc = subprocess.Popen(
+                    shlex.split(cmd),
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.DEVNULL,
+                    text=True,
+                    preexec_fn=lambda: os.sched_setaffinity(0, {cpus[1]}),
+                )
                 wall, cpu, ok = [], [], []
-                while True:                              # at least one lap, then until the peer is done
+                while True:  # at least one lap, then until the peer is done
                     w, c, _, k = warm_times(robot, path)
                     wall += w
                     cpu += c
@@ -266,22 +314,33 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
                 wall, cpu, _, ok = warm_times(robot, path)
             if not peer["per_solve_us"]:
                 return {"runs": runs, "failed": peer}
-            runs.append({"peer_us": peer["per_solve_us"], "ours_wall_us": float(np.median(wall)) * 1e6,
-                         "ours_cpu_us": float(np.median(cpu)) * 1e6, "solves": len(wall),
-                         "converged": int(sum(ok)),
-                         "ratio_wall": float(np.median(wall)) * 1e6 / peer["per_solve_us"],
-                         "ratio_cpu": float(np.median(cpu)) * 1e6 / peer["per_solve_us"]})
+            runs.append(
+                {
+                    "peer_us": peer["per_solve_us"],
+                    "ours_wall_us": float(np.median(wall)) * 1e6,
+                    "ours_cpu_us": float(np.median(cpu)) * 1e6,
+                    "solves": len(wall),
+                    "converged": int(sum(ok)),
+                    "ratio_wall": float(np.median(wall)) * 1e6 / peer["per_solve_us"],
+                    "ratio_cpu": float(np.median(cpu)) * 1e6 / peer["per_solve_us"],
+                }
+            )
     finally:
         if side_by_side:
             os.sched_setaffinity(0, mine)
-    return {"runs": runs, "steps": int(steps), "side_by_side": side_by_side,
-            "ratio_wall": float(np.median([r["ratio_wall"] for r in runs])),
-            "ratio_cpu": float(np.median([r["ratio_cpu"] for r in runs])),
-            "peer_us": float(np.median([r["peer_us"] for r in runs]))}
+    return {
+        "runs": runs,
+        "steps": int(steps),
+        "side_by_side": side_by_side,
+        "ratio_wall": float(np.median([r["ratio_wall"] for r in runs])),
+        "ratio_cpu": float(np.median([r["ratio_cpu"] for r in runs])),
+        "peer_us": float(np.median([r["peer_us"] for r in runs])),
+    }
 
 
-def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool = False,
-                peer_cmd: str | None = None) -> dict:
+def run_statics(
+    n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool = False, peer_cmd: str | None = None
+) -> dict:
     """The statics benchmark (see the module docstring); returns a JSON-able dict. With
     ``peer_cmd`` the peer's executable is timed in the same run, between the two presets."""
     prog = _progress(progress)
@@ -309,42 +368,74 @@ def run_statics(n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool
     targets = []
     for key, desc, limit, kind in goals:
         v = values[key]
-        targets.append({"key": key, "target": desc, "value": v, "limit": limit,
-                        "pass": bool(v <= limit if kind == "max" else v >= limit)})
-    return {"benchmark": "statics", "n": int(n), "seed": int(seed), "presets": presets,
-            "batch": batch, "paper_reference_s": PAPER_SOLVE_S, "peer": peer, "targets": targets,
-            "all_pass": all(t["pass"] for t in targets), "machine": machine_info()}
+        targets.append(
+            {
+                "key": key,
+                "target": desc,
+                "value": v,
+                "limit": limit,
+                "pass": bool(v <= limit if kind == "max" else v >= limit),
+            }
+        )
+    return {
+        "benchmark": "statics",
+        "n": int(n),
+        "seed": int(seed),
+        "presets": presets,
+        "batch": batch,
+        "paper_reference_s": PAPER_SOLVE_S,
+        "peer": peer,
+        "targets": targets,
+        "all_pass": all(t["pass"] for t in targets),
+        "machine": machine_info(),
+    }
 
 
 def format_statics(res: dict) -> str:
     """A readable table of :func:`run_statics` results."""
-    lines = [f"statics benchmark: n = {res['n']} random tension vectors (seed {res['seed']}), "
-             "times per solve in ms", "",
-             f"{'preset':<9} {'solver':<22} {'mean':>9} {'std':>9} {'median':>9} {'p95':>9} "
-             f"{'conv':>8} {'iters':>6}"]
+    lines = [
+        f"statics benchmark: n = {res['n']} random tension vectors (seed {res['seed']}), "
+        "times per solve in ms",
+        "",
+        f"{'preset':<9} {'solver':<22} {'mean':>9} {'std':>9} {'median':>9} {'p95':>9} "
+        f"{'conv':>8} {'iters':>6}",
+    ]
     for name, p in res["presets"].items():
-        for key, label in (("cold", "Newton cold (rest)"), ("warm", "Newton warm (path)"),
-                           ("fsolve", "fsolve FD (SoRoSim-like)")):
+        for key, label in (
+            ("cold", "Newton cold (rest)"),
+            ("warm", "Newton warm (path)"),
+            ("fsolve", "fsolve FD (SoRoSim-like)"),
+        ):
             s = p[key]
             it = s.get("mean_iterations", s.get("mean_nfev"))
-            lines.append(f"{name:<9} {label:<22} {s['mean_ms']:9.3f} {s['std_ms']:9.3f} "
-                         f"{s['median_ms']:9.3f} {s['p95_ms']:9.3f} {s['converged']:>4}/{s['n']:<3} "
-                         f"{it:6.1f}")
-        lines.append(f"{'':<9} per Newton iteration (median): cold {p['cold_per_iteration_median_ms']:.3f} ms, "
-                     f"warm {p['warm']['per_iteration_median_ms']:.3f} ms; warm thread CPU median "
-                     f"{p['warm']['cpu_median_ms']:.3f} ms")
+            lines.append(
+                f"{name:<9} {label:<22} {s['mean_ms']:9.3f} {s['std_ms']:9.3f} "
+                f"{s['median_ms']:9.3f} {s['p95_ms']:9.3f} {s['converged']:>4}/{s['n']:<3} "
+                f"{it:6.1f}"
+            )
+        lines.append(
+            f"{'':<9} per Newton iteration (median): cold {p['cold_per_iteration_median_ms']:.3f} ms, "
+            f"warm {p['warm']['per_iteration_median_ms']:.3f} ms; warm thread CPU median "
+            f"{p['warm']['cpu_median_ms']:.3f} ms"
+        )
         fs = p["fsolve"]
-        lines.append(f"{'':<9} speed-up vs fsolve: {p['speedup_vs_fsolve']['median']:.1f}x (median), "
-                     f"{p['speedup_vs_fsolve']['mean']:.1f}x (mean); vs paper 256 ms mean: "
-                     f"{p['speedup_vs_paper']['mean']:.0f}x; fsolve = Newton within 1 um: "
-                     f"{fs['agree_1um']}/{fs['n']}")
-    lines.append(f"{'paper':<9} {'SoRoSim (reported)':<22} {PAPER_SOLVE_S['mean'] * 1e3:9.3f} "
-                 f"{PAPER_SOLVE_S['std'] * 1e3:9.3f}")
+        lines.append(
+            f"{'':<9} speed-up vs fsolve: {p['speedup_vs_fsolve']['median']:.1f}x (median), "
+            f"{p['speedup_vs_fsolve']['mean']:.1f}x (mean); vs paper 256 ms mean: "
+            f"{p['speedup_vs_paper']['mean']:.0f}x; fsolve = Newton within 1 um: "
+            f"{fs['agree_1um']}/{fs['n']}"
+        )
+    lines.append(
+        f"{'paper':<9} {'SoRoSim (reported)':<22} {PAPER_SOLVE_S['mean'] * 1e3:9.3f} "
+        f"{PAPER_SOLVE_S['std'] * 1e3:9.3f}"
+    )
     peer = res["peer"]
     pub = peer["published"]
     lo_hz, hi_hz = pub["rate_hz"]
-    lines.append(f"{'peer':<9} {'Till CSG IK Cpp_5':<22} {'':>9} {'':>9} {1e3 / hi_hz:9.3f}-{1e3 / lo_hz:.3f} "
-                 f"(published {lo_hz:.0f}-{hi_hz:.0f} Hz, {pub['unknowns']} unknowns, warm)")
+    lines.append(
+        f"{'peer':<9} {'Till CSG IK Cpp_5':<22} {'':>9} {'':>9} {1e3 / hi_hz:9.3f}-{1e3 / lo_hz:.3f} "
+        f"(published {lo_hz:.0f}-{hi_hz:.0f} Hz, {pub['unknowns']} unknowns, warm)"
+    )
     ratio = peer["ratio_warm_vs_published"]
     lines.append(f"{'':<9} ours accurate warm / peer published: {min(ratio):.2f}-{max(ratio):.2f}x")
     if "measured" in peer:
@@ -353,18 +444,27 @@ def format_statics(res: dict) -> str:
             lines.append(f"{'':<9} peer command gave no 'Solution rate' (exit {m['failed']['returncode']})")
         else:
             pairs = ", ".join(f"{r['peer_us']:.0f}/{r['ours_wall_us']:.0f}" for r in m["runs"])
-            how = ("side by side, one core each" if m.get("side_by_side") else
-                   f"alternated with {m['steps']} warm solves of ours")
-            lines.append(f"{'':<9} peer timed in this run, {how} ({len(m['runs'])} pairs, peer/ours us: "
-                         f"{pairs}): ours / peer {m['ratio_wall']:.2f}x (wall), {m['ratio_cpu']:.2f}x (thread "
-                         f"CPU; the peer's std::clock)")
+            how = (
+                "side by side, one core each"
+                if m.get("side_by_side")
+                else f"alternated with {m['steps']} warm solves of ours"
+            )
+            lines.append(
+                f"{'':<9} peer timed in this run, {how} ({len(m['runs'])} pairs, peer/ours us: "
+                f"{pairs}): ours / peer {m['ratio_wall']:.2f}x (wall), {m['ratio_cpu']:.2f}x (thread "
+                f"CPU; the peer's std::clock)"
+            )
     b = res["batch"]
-    lines += ["", f"solve_batch ({b['preset']}): {b['n']} configurations in {b['wall_s']:.3f} s "
-              f"(median of {b['repeats']} runs) = {b['solves_per_s']:.0f} solves/s on {b['threads']} "
-              f"threads (best run {b['best_solves_per_s']:.0f}/s; {b['converged']} converged); 1 thread "
-              f"{b['one_thread_solves_per_s']:.0f}/s, scaling {b['scaling_vs_one_thread']:.2f}x (a pure-compute "
-              f"loop: {b['machine_scaling']:.2f}x)",
-              "", "targets:"]
+    lines += [
+        "",
+        f"solve_batch ({b['preset']}): {b['n']} configurations in {b['wall_s']:.3f} s "
+        f"(median of {b['repeats']} runs) = {b['solves_per_s']:.0f} solves/s on {b['threads']} "
+        f"threads (best run {b['best_solves_per_s']:.0f}/s; {b['converged']} converged); 1 thread "
+        f"{b['one_thread_solves_per_s']:.0f}/s, scaling {b['scaling_vs_one_thread']:.2f}x (a pure-compute "
+        f"loop: {b['machine_scaling']:.2f}x)",
+        "",
+        "targets:",
+    ]
     for t in res["targets"]:
         lines.append(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['target']:<55} {t['value']:.4g}")
     lines.append(load_line(res["machine"]))
@@ -383,7 +483,7 @@ def convergence_tensions(robot, n_random: int = 48, seed: int = 0) -> np.ndarray
         ext.append(t)
     for leg in range(3):
         t = lo.copy()
-        t[3 * leg:3 * leg + 3] = hi[3 * leg:3 * leg + 3]
+        t[3 * leg : 3 * leg + 3] = hi[3 * leg : 3 * leg + 3]
         ext.append(t)
     for k in range(3):
         t = lo.copy()
@@ -400,8 +500,9 @@ def convergence_cases() -> list:
     """(label, config) of the discretisations compared against the reference."""
     cases = [("paper (bx,by,el order 0; 5 Gauss)", RobotConfig.from_preset("paper"))]
     for o in range(5):
-        cases.append((f"all modes order {o}; 5 Gauss",
-                      RobotConfig(name=f"all{o}", orders=_orders_all(o), n_gauss=5)))
+        cases.append(
+            (f"all modes order {o}; 5 Gauss", RobotConfig(name=f"all{o}", orders=_orders_all(o), n_gauss=5))
+        )
     acc = RobotConfig.from_preset("accurate")
     for ng in (3, 5, 8):
         label = f"accurate preset; {ng} Gauss"
@@ -413,8 +514,12 @@ def convergence_cases() -> list:
 #: the reference discretisation of the convergence study
 REFERENCE = {"orders": _orders_all(6), "n_gauss": 10}
 
-BISSHOPP_DRUCKER = {1: (0.30172, 0.05643), 2: (0.49346, 0.16064), 5: (0.71379, 0.38763),
-                    10: (0.81061, 0.55500)}
+BISSHOPP_DRUCKER = {
+    1: (0.30172, 0.05643),
+    2: (0.49346, 0.16064),
+    5: (0.71379, 0.38763),
+    10: (0.81061, 0.55500),
+}
 
 
 def bisshopp_drucker_errors(orders=range(7), stiffen: float = 1e6) -> list:
@@ -432,8 +537,13 @@ def bisshopp_drucker_errors(orders=range(7), stiffen: float = 1e6) -> list:
         for alpha, (ref_d, ref_s) in BISSHOPP_DRUCKER.items():
             sol = rod.solve(tip_force=(alpha * EI / L**2, 0.0, 0.0))
             d, s = sol.tip_position[0] / L, (L - sol.tip_position[2]) / L
-            row[f"alpha{alpha}"] = {"deflection": d, "shortening": s, "converged": sol.converged,
-                                    "err_deflection": d / ref_d - 1.0, "err_shortening": s / ref_s - 1.0}
+            row[f"alpha{alpha}"] = {
+                "deflection": d,
+                "shortening": s,
+                "converged": sol.converged,
+                "err_deflection": d / ref_d - 1.0,
+                "err_shortening": s / ref_s - 1.0,
+            }
         rows.append(row)
     return rows
 
@@ -452,27 +562,53 @@ def run_convergence(n_random: int = 48, seed: int = 0, progress: bool = False) -
         b = robot.solve_batch(Ts)
         good = ok & b.converged
         d = np.linalg.norm(b.positions - ref.positions, axis=1)[good] * 1e3
-        rows.append({"case": label, "orders": {m: int(cfg.orders.get(m, -1)) for m in STRAIN_MODES},
-                     "n_gauss": int(cfg.n_gauss), "dof_per_leg": robot.n_dof,
-                     "max_mm": float(d.max()), "median_mm": float(np.median(d)),
-                     "converged": int(b.converged.sum()), "compared": int(good.sum())})
-    return {"benchmark": "convergence", "n_tensions": int(len(Ts)), "n_random": int(n_random),
-            "seed": int(seed), "reference": REFERENCE, "reference_converged": int(ok.sum()),
-            "position_vs_reference": rows, "bisshopp_drucker": bisshopp_drucker_errors()}
+        rows.append(
+            {
+                "case": label,
+                "orders": {m: int(cfg.orders.get(m, -1)) for m in STRAIN_MODES},
+                "n_gauss": int(cfg.n_gauss),
+                "dof_per_leg": robot.n_dof,
+                "max_mm": float(d.max()),
+                "median_mm": float(np.median(d)),
+                "converged": int(b.converged.sum()),
+                "compared": int(good.sum()),
+            }
+        )
+    return {
+        "benchmark": "convergence",
+        "n_tensions": int(len(Ts)),
+        "n_random": int(n_random),
+        "seed": int(seed),
+        "reference": REFERENCE,
+        "reference_converged": int(ok.sum()),
+        "position_vs_reference": rows,
+        "bisshopp_drucker": bisshopp_drucker_errors(),
+    }
 
 
 def format_convergence(res: dict) -> str:
-    lines = [f"convergence: platform position vs the reference (all modes order 6, 10 Gauss points) "
-             f"over {res['n_tensions']} tension vectors ({res['n_random']} random + extremes)", "",
-             f"{'discretisation':<38} {'dof/leg':>7} {'max mm':>10} {'median mm':>10} {'conv':>7}"]
+    lines = [
+        f"convergence: platform position vs the reference (all modes order 6, 10 Gauss points) "
+        f"over {res['n_tensions']} tension vectors ({res['n_random']} random + extremes)",
+        "",
+        f"{'discretisation':<38} {'dof/leg':>7} {'max mm':>10} {'median mm':>10} {'conv':>7}",
+    ]
     for r in res["position_vs_reference"]:
-        lines.append(f"{r['case']:<38} {r['dof_per_leg']:>7} {r['max_mm']:10.2e} {r['median_mm']:10.2e} "
-                     f"{r['converged']:>3}/{res['n_tensions']}")
-    lines += ["", "Bisshopp-Drucker cantilever (EA, GA x 1e6): relative error of tip deflection / "
-              "axial shortening, all modes at order n", "",
-              f"{'order':>5} " + " ".join(f"{'alpha=' + str(a):>19}" for a in BISSHOPP_DRUCKER)]
+        lines.append(
+            f"{r['case']:<38} {r['dof_per_leg']:>7} {r['max_mm']:10.2e} {r['median_mm']:10.2e} "
+            f"{r['converged']:>3}/{res['n_tensions']}"
+        )
+    lines += [
+        "",
+        "Bisshopp-Drucker cantilever (EA, GA x 1e6): relative error of tip deflection / "
+        "axial shortening, all modes at order n",
+        "",
+        f"{'order':>5} " + " ".join(f"{'alpha=' + str(a):>19}" for a in BISSHOPP_DRUCKER),
+    ]
     for r in res["bisshopp_drucker"]:
-        cells = [f"{r[f'alpha{a}']['err_deflection']:+9.2e}/{r[f'alpha{a}']['err_shortening']:+9.2e}"
-                 for a in BISSHOPP_DRUCKER]
+        cells = [
+            f"{r[f'alpha{a}']['err_deflection']:+9.2e}/{r[f'alpha{a}']['err_shortening']:+9.2e}"
+            for a in BISSHOPP_DRUCKER
+        ]
         lines.append(f"{r['order']:>5} " + " ".join(f"{c:>19}" for c in cells))
     return "\n".join(lines)

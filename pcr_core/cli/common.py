@@ -4,6 +4,7 @@ A command module (listed in the ``pcr.commands`` entry-point group, see :mod:`pc
 exposes ``register(subparsers)``; benchmarks hang below ``pcr bench`` through :func:`bench_subparsers`.
 Nothing here imports torch or the ROS client library.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,9 +33,13 @@ def bench_subparsers(subparsers):
 # ----------------------------------------------------------------------------------------- robot
 def add_robot_arg(parser, default: str = DEFAULT_ROBOT, help_suffix: str = "") -> None:
     """The one robot flag: ``--robot accurate|paper|FILE`` (FILE: YAML/JSON robot parameters)."""
-    parser.add_argument("--robot", default=default, metavar="PRESET|FILE",
-                        help=f"robot preset ({' or '.join(ROBOT_PRESETS)}) or a YAML/JSON parameter file "
-                             f"(a 'preset' key in the file selects its base); default {default}{help_suffix}")
+    parser.add_argument(
+        "--robot",
+        default=default,
+        metavar="PRESET|FILE",
+        help=f"robot preset ({' or '.join(ROBOT_PRESETS)}) or a YAML/JSON parameter file "
+        f"(a 'preset' key in the file selects its base); default {default}{help_suffix}",
+    )
 
 
 def robot_from_arg(value: str | None, **kwargs):
@@ -46,8 +51,9 @@ def robot_from_arg(value: str | None, **kwargs):
         return ParallelRobot.from_preset(value, **kwargs)
     path = Path(value)
     if not path.is_file():
-        raise PCRInputError(f"--robot {value!r} is neither a preset ({', '.join(ROBOT_PRESETS)}) "
-                            "nor an existing file")
+        raise PCRInputError(
+            f"--robot {value!r} is neither a preset ({', '.join(ROBOT_PRESETS)}) nor an existing file"
+        )
     if not path.read_text().strip():
         raise PCRInputError(f"--robot {value}: the file is empty (give at least 'preset: accurate')")
     return ParallelRobot.from_file(path, **kwargs)

@@ -2,14 +2,21 @@
 
 No torch at import time: ``pcr train`` imports it inside its handler; the other commands never do.
 """
+
 from __future__ import annotations
 
 import sys
 
 import numpy as np
 
-from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, parse_floats, print_json,
-                                 robot_from_arg)
+from pcr_core.cli.common import (
+    add_robot_arg,
+    at_least,
+    bench_subparsers,
+    parse_floats,
+    print_json,
+    robot_from_arg,
+)
 from pcr_core.errors import PCRInputError
 
 DEFAULT_DATA = "data/paper"
@@ -19,8 +26,10 @@ def _target(text: str) -> np.ndarray:
     """``--target x,y,z`` in metres; values a robot of ~0.3 m cannot mean get a units hint."""
     target = np.asarray(parse_floats(text, 3, "--target", "m", "coordinates x,y,z"))
     if np.max(np.abs(target)) > 2.0:
-        message = (f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
-                   "from the base, far beyond the robot (legs of about 0.3 m)")
+        message = (
+            f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
+            "from the base, far beyond the robot (legs of about 0.3 m)"
+        )
         if np.max(np.abs(target)) <= 2000.0:  # plausible as millimetres: say how to write it in metres
             message += f". Millimetres? Then write --target {','.join(f'{v / 1e3:g}' for v in target)}"
         raise PCRInputError(message)
@@ -31,8 +40,10 @@ def _torch_or_exit() -> None:
     try:
         import torch  # noqa: F401
     except ImportError:
-        raise PCRInputError(f"pcr train needs PyTorch, which this install left out: pip install "
-                            f"'{_distribution()}[train]' (torch==2.13.0, CPU), or ./run.sh setup") from None
+        raise PCRInputError(
+            f"pcr train needs PyTorch, which this install left out: pip install "
+            f"'{_distribution()}[train]' (torch==2.13.0, CPU), or ./run.sh setup"
+        ) from None
 
 
 def _distribution() -> str:
@@ -51,16 +62,29 @@ def cmd_generate(args) -> int:
     at_least("--chunk-size", args.chunk_size, 1)
     at_least("--workers", args.workers, 1)
     robot = robot_from_arg(args.robot)
-    s = generate_dataset(args.out, n=args.n, seed=args.seed, robot=robot, preset=args.robot,
-                         chunk_size=args.chunk_size, workers=args.workers, scheduler=args.scheduler,
-                         mode=args.mode, progress=not args.no_progress)
+    s = generate_dataset(
+        args.out,
+        n=args.n,
+        seed=args.seed,
+        robot=robot,
+        preset=args.robot,
+        chunk_size=args.chunk_size,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        mode=args.mode,
+        progress=not args.no_progress,
+    )
     if args.json:
         print_json(s.to_dict())
     else:
-        print(f"{s.n} samples in {s.out}: {s.n_converged} converged, {s.n_nonconverged} non-converged "
-              f"(kept, flagged)")
-        print(f"{s.n_chunks} chunks: {s.chunks_computed} computed, {s.chunks_reused} reused; "
-              f"{s.wall_time_s:.1f} s on {s.executor} ({s.workers or '-'} workers)")
+        print(
+            f"{s.n} samples in {s.out}: {s.n_converged} converged, {s.n_nonconverged} non-converged "
+            f"(kept, flagged)"
+        )
+        print(
+            f"{s.n_chunks} chunks: {s.chunks_computed} computed, {s.chunks_reused} reused; "
+            f"{s.wall_time_s:.1f} s on {s.executor} ({s.workers or '-'} workers)"
+        )
         print(f"fingerprint {s.fingerprint}")
     return 0
 
@@ -77,12 +101,20 @@ def cmd_train(args) -> int:
     at_least("--patience", args.patience, 1)
     at_least("--batch-size", args.batch_size, 1)
     arch = Architecture.parse(args.hidden, args.activations)
-    cfg = TrainConfig(seed=args.seed, architecture=arch, fractions=parse_fractions(args.split),
-                      max_epochs=args.epochs, patience=args.patience, learning_rate=args.lr,
-                      batch_size=args.batch_size, weight_decay=args.weight_decay)
+    cfg = TrainConfig(
+        seed=args.seed,
+        architecture=arch,
+        fractions=parse_fractions(args.split),
+        max_epochs=args.epochs,
+        patience=args.patience,
+        learning_rate=args.lr,
+        batch_size=args.batch_size,
+        weight_decay=args.weight_decay,
+    )
     ds = load_dataset(args.dataset)
-    res, meta, path = train_from_dataset(ds, cfg, out=args.out, progress=not args.no_progress,
-                                         workspace_margin=args.margin)
+    res, meta, path = train_from_dataset(
+        ds, cfg, out=args.out, progress=not args.no_progress, workspace_margin=args.margin
+    )
     out = {
         "model": str(path),
         "architecture": arch.describe(),
@@ -96,20 +128,27 @@ def cmd_train(args) -> int:
     }
     baseline = out["val_mse_predict_mean_baseline_n2"]
     if not res.best_val_mse < baseline:
-        print(f"pcr: warning: the trained model ({res.best_val_mse:.4g} N^2) is no better than predicting the "
-              f"mean tensions ({baseline:.4g} N^2) on the validation split: more data, epochs or another "
-              "architecture are needed", file=sys.stderr)
+        print(
+            f"pcr: warning: the trained model ({res.best_val_mse:.4g} N^2) is no better than predicting the "
+            f"mean tensions ({baseline:.4g} N^2) on the validation split: more data, epochs or another "
+            "architecture are needed",
+            file=sys.stderr,
+        )
     if args.json:
         print_json(out)
     else:
         print(f"model {out['model']} ({out['architecture']})")
         from pcr_core.bench.common import PAPER
 
-        print(f"best validation MSE {res.best_val_mse:.5g} N^2 at epoch {res.best_epoch} "
-              f"(paper: {PAPER['val_mse_n2']} at epoch {PAPER['best_epoch']}); predict-the-mean baseline "
-              f"{out['val_mse_predict_mean_baseline_n2']:.4g} N^2")
-        print(f"split {out['split_sizes']}; {out['n_nonconverged_excluded']} non-converged samples excluded; "
-              f"{res.epochs_run} epochs in {res.wall_time_s:.1f} s")
+        print(
+            f"best validation MSE {res.best_val_mse:.5g} N^2 at epoch {res.best_epoch} "
+            f"(paper: {PAPER['val_mse_n2']} at epoch {PAPER['best_epoch']}); predict-the-mean baseline "
+            f"{out['val_mse_predict_mean_baseline_n2']:.4g} N^2"
+        )
+        print(
+            f"split {out['split_sizes']}; {out['n_nonconverged_excluded']} non-converged samples excluded; "
+            f"{res.epochs_run} epochs in {res.wall_time_s:.1f} s"
+        )
     return 0
 
 
@@ -136,9 +175,16 @@ def cmd_evaluate(args) -> int:
             data = stored
     if data is not None:
         ds = load_dataset(data)
-    report, arrays = evaluate_model(model, robot, ds, n_fresh=args.fresh, seed=args.seed,
-                                    timing_samples=args.timing_samples, batch_n=args.batch,
-                                    progress=not args.no_progress)
+    report, arrays = evaluate_model(
+        model,
+        robot,
+        ds,
+        n_fresh=args.fresh,
+        seed=args.seed,
+        timing_samples=args.timing_samples,
+        batch_n=args.batch,
+        progress=not args.no_progress,
+    )
     plots = {} if args.no_plots else evaluation_plots(report, arrays, args.plots_out or args.out)
     files = write_reports(report, plots, args.out)
     if args.json:
@@ -149,7 +195,10 @@ def cmd_evaluate(args) -> int:
         print(markdown_report(report), end="")
         if ds is None:
             print("\n(no dataset given/found: test-split metrics skipped; pass --data DIR)")
-        print(f"\nreports: {files['json']}, {files['markdown']}; {len(plots)} plots in {args.plots_out or args.out}")
+        print(
+            f"\nreports: {files['json']}, {files['markdown']}; {len(plots)} plots in "
+            f"{args.plots_out or args.out}"
+        )
     return 0
 
 
@@ -169,26 +218,40 @@ def cmd_inverse(args) -> int:
         out["model"] = str(model.path)
     if args.mode == "ann" and args.allow_outside:  # extrapolation on request, flagged
         tensions, info = model.predict(target, return_info=True, outside="allow")
-        out.update(tensions_n=tensions.tolist(), in_workspace=bool(info["in_workspace"]),
-                   clipped=bool(info["clipped"]))
+        out.update(
+            tensions_n=tensions.tolist(),
+            in_workspace=bool(info["in_workspace"]),
+            clipped=bool(info["clipped"]),
+        )
     else:
         try:
             answer = InverseSolver(args.mode, model=model, robot=robot).solve(target)
         except Unreachable as exc:
             raise PCRInputError(f"{exc.reason} (mode {args.mode})") from None
-        out.update(tensions_n=answer.tensions.tolist(), reachable=bool(answer.reachable),
-                   solve_time_s=answer.solve_time_s)
+        out.update(
+            tensions_n=answer.tensions.tolist(),
+            reachable=bool(answer.reachable),
+            solve_time_s=answer.solve_time_s,
+        )
         if args.mode == "ann":
             out["in_workspace"] = True
         res = answer.result
         if res is not None:
-            out.update(position_m=np.asarray(res.position).tolist(), error_mm=float(res.error) * 1e3,
-                       error_pct_leg=float(res.error) / robot.leg_length * 100, converged=bool(res.converged))
+            out.update(
+                position_m=np.asarray(res.position).tolist(),
+                error_mm=float(res.error) * 1e3,
+                error_pct_leg=float(res.error) / robot.leg_length * 100,
+                converged=bool(res.converged),
+            )
     if args.check and "position_m" not in out:
         eq = robot.solve(out["tensions_n"])
         err = float(np.linalg.norm(np.asarray(eq.position) - target))
-        out.update(position_m=np.asarray(eq.position).tolist(), error_mm=err * 1e3,
-                   error_pct_leg=err / robot.leg_length * 100, converged=bool(eq.converged))
+        out.update(
+            position_m=np.asarray(eq.position).tolist(),
+            error_mm=err * 1e3,
+            error_pct_leg=err / robot.leg_length * 100,
+            converged=bool(eq.converged),
+        )
     if args.json:
         print_json(out)
     else:
@@ -197,8 +260,10 @@ def cmd_inverse(args) -> int:
             print("warning: target outside the training workspace (extrapolated, --allow-outside)")
         if "position_m" in out:
             p = out["position_m"]
-            print(f"re-simulated position (m): {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}; "
-                  f"error {out['error_mm']:.3f} mm" + ("" if out.get("converged", True) else " (NOT converged)"))
+            print(
+                f"re-simulated position (m): {p[0]:.6f} {p[1]:.6f} {p[2]:.6f}; "
+                f"error {out['error_mm']:.3f} mm" + ("" if out.get("converged", True) else " (NOT converged)")
+            )
     return 0
 
 
@@ -224,15 +289,29 @@ def register(subparsers) -> None:
     g = subparsers.add_parser("generate", help="forward dataset: random tensions -> physics -> platform pose")
     g.add_argument("--n", type=int, default=2000, help="number of samples (default 2000, as the paper)")
     g.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
-    g.add_argument("--out", default=DEFAULT_DATA, help=f"output directory (default {DEFAULT_DATA}); "
-                   "re-running the same command resumes")
+    g.add_argument(
+        "--out",
+        default=DEFAULT_DATA,
+        help=f"output directory (default {DEFAULT_DATA}); re-running the same command resumes",
+    )
     add_robot_arg(g)
     g.add_argument("--chunk-size", type=int, default=250, help="samples per chunk file (default 250)")
-    g.add_argument("--workers", type=int, default=None, help="local worker processes, >= 1 (default: all cores)")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask distributed scheduler address (e.g. tcp://host:8786) instead of local processes")
-    g.add_argument("--mode", choices=("paper", "inverse"), default="paper",
-                   help="paper: uniform random tensions; inverse: targets in the workspace labelled by the physics inverse")
+    g.add_argument(
+        "--workers", type=int, default=None, help="local worker processes, >= 1 (default: all cores)"
+    )
+    g.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask distributed scheduler address (e.g. tcp://host:8786) instead of local processes",
+    )
+    g.add_argument(
+        "--mode",
+        choices=("paper", "inverse"),
+        default="paper",
+        help="paper: uniform random tensions; "
+        "inverse: targets in the workspace labelled by the physics inverse",
+    )
     g.add_argument("--json", action="store_true", help="print the summary as JSON")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate)
@@ -241,15 +320,22 @@ def register(subparsers) -> None:
     t.add_argument("dataset", help="dataset directory from `pcr generate`")
     t.add_argument("--out", default="out/model", help="model directory or .npz file (default out/model)")
     t.add_argument("--seed", type=int, default=0, help="split + initialisation + shuffling seed (default 0)")
-    t.add_argument("--hidden", default="40,30,20,9", help="hidden layer widths (default the paper's 40,30,20,9)")
-    t.add_argument("--activations", default=None,
-                   help="one per hidden layer: relu|sigmoid|tanh|identity (default relu,...,relu,sigmoid)")
+    t.add_argument(
+        "--hidden", default="40,30,20,9", help="hidden layer widths (default the paper's 40,30,20,9)"
+    )
+    t.add_argument(
+        "--activations",
+        default=None,
+        help="one per hidden layer: relu|sigmoid|tanh|identity (default relu,...,relu,sigmoid)",
+    )
     t.add_argument("--epochs", type=int, default=2000, help="maximum epochs (default 2000)")
     t.add_argument("--patience", type=int, default=100, help="early-stopping patience, epochs (default 100)")
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
     t.add_argument("--batch-size", type=int, default=32, help="mini-batch size (default 32)")
     t.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay (default 0)")
-    t.add_argument("--split", default="0.7,0.15,0.15", help="train,val,test fractions (default 0.7,0.15,0.15)")
+    t.add_argument(
+        "--split", default="0.7,0.15,0.15", help="train,val,test fractions (default 0.7,0.15,0.15)"
+    )
     t.add_argument("--margin", type=float, default=None, help="workspace hull margin, m (default 0.0005)")
     t.add_argument("--json", action="store_true")
     t.add_argument("--no-progress", action="store_true")
@@ -257,8 +343,11 @@ def register(subparsers) -> None:
 
     e = subparsers.add_parser("evaluate", help="evaluate an inverse model against the physics (+ plots)")
     e.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
-    e.add_argument("--data", default=None, help="the training dataset (test split); default: the path stored "
-                   "in the model, if present")
+    e.add_argument(
+        "--data",
+        default=None,
+        help="the training dataset (test split); default: the path stored in the model, if present",
+    )
     e.add_argument("--fresh", type=int, default=500, help="fresh random targets (default 500)")
     e.add_argument("--seed", type=int, default=12345, help="seed of the fresh targets (default 12345)")
     e.add_argument("--timing-samples", type=int, default=100, help="samples for the paper-style timing (100)")
@@ -271,21 +360,34 @@ def register(subparsers) -> None:
     e.set_defaults(func=cmd_evaluate)
 
     i = subparsers.add_parser("inverse", help="nine tensions (N) for a platform target x,y,z (m)")
-    i.add_argument("--target", required=True, metavar="X,Y,Z",
-                   help="platform target in m, base frame (e.g. 0.005,0,0.297 or -0.004,0,0.297)")
+    i.add_argument(
+        "--target",
+        required=True,
+        metavar="X,Y,Z",
+        help="platform target in m, base frame (e.g. 0.005,0,0.297 or -0.004,0,0.297)",
+    )
     i.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
-    i.add_argument("--mode", choices=INVERSE_MODES, default="ann",
-                   help="ann: the network (default); physics: the physics inverse; ann+refine: physics "
-                        "started from the network's answer. Targets outside the workspace are refused "
-                        "(the network's training workspace for ann, the robot's reachable one otherwise)")
+    i.add_argument(
+        "--mode",
+        choices=INVERSE_MODES,
+        default="ann",
+        help="ann: the network (default); physics: the physics inverse; ann+refine: physics "
+        "started from the network's answer. Targets outside the workspace are refused "
+        "(the network's training workspace for ann, the robot's reachable one otherwise)",
+    )
     add_robot_arg(i, help_suffix="; mode physics only (the ANN modes use the model's robot)")
     i.add_argument("--check", action="store_true", help="re-simulate the tensions; print position + error")
-    i.add_argument("--allow-outside", action="store_true",
-                   help="mode ann: predict even outside the training workspace (extrapolated, flagged)")
+    i.add_argument(
+        "--allow-outside",
+        action="store_true",
+        help="mode ann: predict even outside the training workspace (extrapolated, flagged)",
+    )
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_inverse)
 
-    b = bench_subparsers(subparsers).add_parser("ann", help="ANN latency / throughput vs warm physics (same run)")
+    b = bench_subparsers(subparsers).add_parser(
+        "ann", help="ANN latency / throughput vs warm physics (same run)"
+    )
     b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
     b.add_argument("--single", type=int, default=20000, help="single-query calls (default 20000)")
     b.add_argument("--batch", type=int, default=1_000_000, help="batch size (default 1e6)")

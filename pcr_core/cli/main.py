@@ -8,6 +8,7 @@ modules must not import torch or ROS at module level (handlers import what they 
 ``pcr --help`` stays fast and physics-only installs work; pcr_core itself never imports ROS: the ROS
 package registers its own commands (``pcr bench ros``) through the same group.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -19,8 +20,9 @@ from importlib.metadata import entry_points
 ENTRY_POINT_GROUP = "pcr.commands"
 
 #: a number or a comma-separated list of numbers that starts with a minus sign
-_NEGATIVE_LIST = re.compile(r"^-(\d+\.?\d*|\.\d+)(e[-+]?\d+)?(,\s*[-+]?(\d+\.?\d*|\.\d+)(e[-+]?\d+)?)*$",
-                            re.IGNORECASE)
+_NEGATIVE_LIST = re.compile(
+    r"^-(\d+\.?\d*|\.\d+)(e[-+]?\d+)?(,\s*[-+]?(\d+\.?\d*|\.\d+)(e[-+]?\d+)?)*$", re.IGNORECASE
+)
 
 
 def command_entry_points():
@@ -37,21 +39,25 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pcr",
         description="Statics, learning and inverse models of a tendon-driven parallel continuum robot. "
-                    "Negative numbers: --target -0.004,0,0.297 and --target=-0.004,0,0.297 both work.",
+        "Negative numbers: --target -0.004,0,0.297 and --target=-0.004,0,0.297 both work.",
     )
     parser.add_argument("--version", action="version", version=f"pcr {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     eps = command_entry_points()
     if not eps:
-        parser.epilog = ("no commands registered: the package is not installed "
-                         "(./run.sh setup, or pip install -e . in a venv)")
+        parser.epilog = (
+            "no commands registered: the package is not installed "
+            "(./run.sh setup, or pip install -e . in a venv)"
+        )
     for ep in eps:
         try:
             register = ep.load()
         except Exception as exc:  # a broken plug-in must not take the other commands down
-            print(f"pcr: warning: commands of {ep.value} not available ({type(exc).__name__}: {exc})",
-                  file=sys.stderr)
+            print(
+                f"pcr: warning: commands of {ep.value} not available ({type(exc).__name__}: {exc})",
+                file=sys.stderr,
+            )
             continue
         register(sub)
     return parser
@@ -62,7 +68,7 @@ def join_negative_values(argv: list[str]) -> list[str]:
     out: list[str] = []
     for arg in argv:
         prev = out[-1] if out else ""
-        if (_NEGATIVE_LIST.match(arg) and prev.startswith("--") and "=" not in prev and len(prev) > 2):
+        if _NEGATIVE_LIST.match(arg) and prev.startswith("--") and "=" not in prev and len(prev) > 2:
             out[-1] = f"{prev}={arg}"
         else:
             out.append(arg)

@@ -2,13 +2,20 @@
 
 Physics only: heavy modules are imported inside the handlers (``pcr --help`` stays fast).
 """
+
 from __future__ import annotations
 
 import sys
 
 from pcr_core.bench.common import emit
-from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, parse_floats, print_json,
-                                 robot_from_arg)
+from pcr_core.cli.common import (
+    add_robot_arg,
+    at_least,
+    bench_subparsers,
+    parse_floats,
+    print_json,
+    robot_from_arg,
+)
 from pcr_core.errors import PCRInputError
 
 
@@ -33,23 +40,32 @@ def _add_robot_args(p):
 def cmd_solve(args) -> int:
     robot = _robot(args)
     eq = robot.solve(_tensions(args.tensions))
-    out = {"tensions_n": eq.tensions.tolist(), "preset": robot.config.name,
-           "fingerprint": robot.fingerprint(), **eq.to_dict()}
+    out = {
+        "tensions_n": eq.tensions.tolist(),
+        "preset": robot.config.name,
+        "fingerprint": robot.fingerprint(),
+        **eq.to_dict(),
+    }
     out["position_m"] = out.pop("position")
     if args.json:
         print_json(out)
     else:
         p = eq.position
         print(f"position (m):   {p[0]: .9f} {p[1]: .9f} {p[2]: .9f}")
-        print("rotation:       " + "\n                ".join(
-            " ".join(f"{v: .9f}" for v in row) for row in eq.rotation))
+        print(
+            "rotation:       "
+            + "\n                ".join(" ".join(f"{v: .9f}" for v in row) for row in eq.rotation)
+        )
         print(f"converged:      {eq.converged}")
         print(f"iterations:     {eq.iterations}")
         print(f"residual_norm:  {eq.residual_norm:.3e}")
         print(f"solve_time_s:   {eq.solve_time_s:.6f}")
     if not eq.converged:
-        print(f"pcr: error: equilibrium did not converge in {eq.iterations} iterations "
-              f"(residual {eq.residual_norm:.3g})", file=sys.stderr)
+        print(
+            f"pcr: error: equilibrium did not converge in {eq.iterations} iterations "
+            f"(residual {eq.residual_norm:.3g})",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -91,8 +107,9 @@ def cmd_bench_statics(args) -> int:
 
     at_least("--n", args.n, 1)
     at_least("--batch-n", args.batch_n, 1)
-    res = bench_statics.run_statics(n=args.n, seed=args.seed, batch_n=args.batch_n,
-                                    progress=not args.no_progress, peer_cmd=args.peer_cmd)
+    res = bench_statics.run_statics(
+        n=args.n, seed=args.seed, batch_n=args.batch_n, progress=not args.no_progress, peer_cmd=args.peer_cmd
+    )
     emit(res, bench_statics.format_statics(res), args.json, args.out)
     return 0
 
@@ -109,15 +126,25 @@ def cmd_bench_convergence(args) -> int:
 # ------------------------------------------------------------------------------------ register
 def register(subparsers) -> None:
     p = subparsers.add_parser("solve", help="forward statics: nine tensions -> platform pose")
-    p.add_argument("--tensions", required=True, metavar="T0,...,T8",
-                   help="nine tensions in N: leg0 t0,t1,t2, leg1 t0,t1,t2, leg2 t0,t1,t2")
+    p.add_argument(
+        "--tensions",
+        required=True,
+        metavar="T0,...,T8",
+        help="nine tensions in N: leg0 t0,t1,t2, leg1 t0,t1,t2, leg2 t0,t1,t2",
+    )
     _add_robot_args(p)
     p.add_argument("--max-iter", type=int, default=None, help="Newton iteration limit (default 50)")
     p.set_defaults(func=cmd_solve)
 
-    p = subparsers.add_parser("render", help="picture of the robot (legs, tendons, platform) for given tensions")
-    p.add_argument("--tensions", default="6,0,0,0,2,0,0,0,2", metavar="T0,...,T8",
-                   help="nine tensions in N (default 6,0,0,0,2,0,0,0,2: bent towards leg 0's side)")
+    p = subparsers.add_parser(
+        "render", help="picture of the robot (legs, tendons, platform) for given tensions"
+    )
+    p.add_argument(
+        "--tensions",
+        default="6,0,0,0,2,0,0,0,2",
+        metavar="T0,...,T8",
+        help="nine tensions in N (default 6,0,0,0,2,0,0,0,2: bent towards leg 0's side)",
+    )
     add_robot_arg(p)
     p.add_argument("--out", default="out/robot.png", help="PNG file (default out/robot.png)")
     p.add_argument("--title", default="", help="figure title")
@@ -129,21 +156,40 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_describe)
 
     for name, func, n_default, helptext in (
-            ("statics", cmd_bench_statics, 100, "solve times: Newton cold/warm vs scipy fsolve, "
-             "solve_batch throughput, against the speed targets"),
-            ("convergence", cmd_bench_convergence, 48, "platform position vs strain orders and "
-             "Gauss points; Bisshopp-Drucker error vs order")):
+        (
+            "statics",
+            cmd_bench_statics,
+            100,
+            "solve times: Newton cold/warm vs scipy fsolve, "
+            "solve_batch throughput, against the speed targets",
+        ),
+        (
+            "convergence",
+            cmd_bench_convergence,
+            48,
+            "platform position vs strain orders and Gauss points; Bisshopp-Drucker error vs order",
+        ),
+    ):
         b = bench_subparsers(subparsers).add_parser(name, help=helptext)
-        b.add_argument("--n", type=int, default=n_default,
-                       help=f"random tension vectors (default {n_default})")
+        b.add_argument(
+            "--n", type=int, default=n_default, help=f"random tension vectors (default {n_default})"
+        )
         b.add_argument("--seed", type=int, default=0)
         if name == "statics":
-            b.add_argument("--batch-n", type=int, default=2000,
-                           help="configurations for the solve_batch throughput (default 2000)")
-            b.add_argument("--peer-cmd", default=None, metavar="CMD",
-                           help="an external benchmark executable timed in the same run (e.g. a "
-                                "local build of Till's CSG IK Cpp_5; its 'Solution rate: <Hz>' line "
-                                "is parsed)")
+            b.add_argument(
+                "--batch-n",
+                type=int,
+                default=2000,
+                help="configurations for the solve_batch throughput (default 2000)",
+            )
+            b.add_argument(
+                "--peer-cmd",
+                default=None,
+                metavar="CMD",
+                help="an external benchmark executable timed in the same run (e.g. a "
+                "local build of Till's CSG IK Cpp_5; its 'Solution rate: <Hz>' line "
+                "is parsed)",
+            )
         b.add_argument("--json", action="store_true", help="print JSON instead of the table")
         b.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
         b.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -1,4 +1,5 @@
 """``pcr warmup``: compile the numba kernels now (first run after an install), see pcr_core.warmup."""
+
 from __future__ import annotations
 
 import sys
@@ -25,8 +26,13 @@ def cmd_warmup(args) -> int:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("warmup", help="compile the numba kernels ahead of the first run (minutes, once)")
+    p = subparsers.add_parser(
+        "warmup", help="compile the numba kernels ahead of the first run (minutes, once)"
+    )
     p.add_argument("--json", action="store_true", help="print the timings as JSON")
-    p.add_argument("--if-needed", action="store_true",
-                   help="do nothing when the kernels were compiled since the sources last changed")
+    p.add_argument(
+        "--if-needed",
+        action="store_true",
+        help="do nothing when the kernels were compiled since the sources last changed",
+    )
     p.set_defaults(func=cmd_warmup)

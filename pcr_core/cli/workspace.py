@@ -1,11 +1,18 @@
 """``pcr workspace`` (the reachable platform workspace: hull, volume, plots) and ``pcr bench inverse``."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 from pcr_core.bench.common import emit
-from pcr_core.cli.common import (add_robot_arg, at_least, bench_subparsers, print_json, robot_from_arg,
-                                 write_json)
+from pcr_core.cli.common import (
+    add_robot_arg,
+    at_least,
+    bench_subparsers,
+    print_json,
+    robot_from_arg,
+    write_json,
+)
 from pcr_core.errors import PCRInputError
 
 
@@ -15,19 +22,32 @@ def register(sub) -> None:
     p.add_argument("--out", default="out/workspace", help="output folder (workspace.npz, .png, .json)")
     p.add_argument("--n-directions", type=int, default=400, help="support directions (default 400)")
     p.add_argument("--n-random", type=int, default=4000, help="random tension samples (default 4000)")
-    p.add_argument("--min-tension", type=float, default=None,
-                   help="lower tension bound of the box in N (default: the inverse's pretension, 0.5)")
+    p.add_argument(
+        "--min-tension",
+        type=float,
+        default=None,
+        help="lower tension bound of the box in N (default: the inverse's pretension, 0.5)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--orientation", action="store_true",
-                   help="also the reachable tilt range about x and y at a few positions "
-                        "(tilt_range.json, tilt_range.png)")
+    p.add_argument(
+        "--orientation",
+        action="store_true",
+        help="also the reachable tilt range about x and y at a few positions "
+        "(tilt_range.json, tilt_range.png)",
+    )
     p.set_defaults(func=run)
-    b = bench_subparsers(sub).add_parser("inverse", help="physics / ANN / ANN+refine inverse: accuracy and latency")
+    b = bench_subparsers(sub).add_parser(
+        "inverse", help="physics / ANN / ANN+refine inverse: accuracy and latency"
+    )
     add_robot_arg(b)
-    b.add_argument("--model", action="append", default=[],
-                   help="ANN model to include (repeatable; 'default' = the shipped model)")
+    b.add_argument(
+        "--model",
+        action="append",
+        default=[],
+        help="ANN model to include (repeatable; 'default' = the shipped model)",
+    )
     b.add_argument("--n", type=int, default=50, help="fresh targets (default 50)")
     b.add_argument("--track-points", type=int, default=200, help="points of the tracking circle")
     b.add_argument("--seed", type=int, default=0)
@@ -59,43 +79,66 @@ def run(args) -> int:
     min_t = DEFAULT_MIN_TENSION if args.min_tension is None else args.min_tension
     t_lo, t_hi = (float(b[0]) for b in robot.tension_bounds)
     if not (t_lo <= min_t < t_hi):  # also refuses NaN
-        raise PCRInputError(f"--min-tension must be in [{t_lo:g}, {t_hi:g}) N (the robot's tension range), "
-                            f"got {min_t:g}")
+        raise PCRInputError(
+            f"--min-tension must be in [{t_lo:g}, {t_hi:g}) N (the robot's tension range), got {min_t:g}"
+        )
     try:
-        ws = compute_workspace(robot, args.n_directions, args.n_random, args.seed, min_t,
-                               progress=not (args.json or args.no_progress))
+        ws = compute_workspace(
+            robot,
+            args.n_directions,
+            args.n_random,
+            args.seed,
+            min_t,
+            progress=not (args.json or args.no_progress),
+        )
     except QhullError:
-        raise PCRInputError(f"--min-tension {min_t:g} N leaves too narrow a tension box "
-                            f"([{min_t:g}, {t_hi:g}] N) for a three-dimensional workspace") from None
+        raise PCRInputError(
+            f"--min-tension {min_t:g} N leaves too narrow a tension box "
+            f"([{min_t:g}, {t_hi:g}] N) for a three-dimensional workspace"
+        ) from None
     out = Path(args.out)
     npz = ws.save(out / "workspace.npz")
     png = plot_workspace(ws, out / "workspace.png")
     lo, hi = ws.bounds
-    summary = {"volume_mm3": ws.volume * 1e9, "min_mm": (lo * 1e3).tolist(), "max_mm": (hi * 1e3).tolist(),
-               "hull_vertices": int(len(ws.hull.vertices)), "samples": int(len(ws.points)),
-               "fingerprint": ws.fingerprint, "files": {"workspace": str(npz), "plot": str(png)},
-               **ws.metadata}
+    summary = {
+        "volume_mm3": ws.volume * 1e9,
+        "min_mm": (lo * 1e3).tolist(),
+        "max_mm": (hi * 1e3).tolist(),
+        "hull_vertices": int(len(ws.hull.vertices)),
+        "samples": int(len(ws.points)),
+        "fingerprint": ws.fingerprint,
+        "files": {"workspace": str(npz), "plot": str(png)},
+        **ws.metadata,
+    }
     if args.orientation:
         from pcr_core.workspace import default_tilt_positions, plot_tilt_range, tilt_range
 
         rows = tilt_range(robot, default_tilt_positions(robot, ws))
         write_json(rows, out / "tilt_range.json")
         summary["tilt_range"] = rows
-        summary["files"].update(tilt_range=str(out / "tilt_range.json"),
-                                tilt_plot=str(plot_tilt_range(rows, out / "tilt_range.png")))
+        summary["files"].update(
+            tilt_range=str(out / "tilt_range.json"),
+            tilt_plot=str(plot_tilt_range(rows, out / "tilt_range.png")),
+        )
     write_json(summary, out / "workspace.json")
     if args.json:
         print_json(summary)
     else:
-        print(f"reachable workspace ({summary['samples']} equilibria, {summary['hull_vertices']} hull vertices, "
-              f"tensions in [{ws.metadata['tension_box_n'][0]}, {ws.metadata['tension_box_n'][1]}] N)")
+        print(
+            f"reachable workspace ({summary['samples']} equilibria, {summary['hull_vertices']} hull "
+            "vertices, "
+            f"tensions in [{ws.metadata['tension_box_n'][0]}, {ws.metadata['tension_box_n'][1]}] N)"
+        )
         for axis, a, b in zip("xyz", summary["min_mm"], summary["max_mm"]):
             print(f"  {axis}: {a:9.3f} .. {b:9.3f} mm")
         print(f"  volume: {summary['volume_mm3']:.1f} mm^3")
         for r in summary.get("tilt_range", []):
             p = ", ".join(f"{v * 1e3:.1f}" for v in r["position_m"])
-            rng = (f"{r['min_deg']:+.2f} .. {r['max_deg']:+.2f} deg" if r["level_reachable"]
-                   else "level pose unreachable")
+            rng = (
+                f"{r['min_deg']:+.2f} .. {r['max_deg']:+.2f} deg"
+                if r["level_reachable"]
+                else "level pose unreachable"
+            )
             print(f"  tilt about {r['axis']} at ({p}) mm: {rng}")
         print(f"  saved {npz}, {png}")
     return 0

@@ -16,6 +16,7 @@ output (tensions)     9        linear (identity), then de-normalised to N
 
 Other architectures are a flag: ``pcr train --hidden 64,64 --activations tanh,tanh``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -51,9 +52,7 @@ class Architecture:
         if any(h < 1 for h in hidden):
             raise PCRInputError(f"hidden layer sizes must be >= 1, got {hidden}")
         if len(acts) != len(hidden):
-            raise PCRInputError(
-                f"{len(hidden)} hidden layers but {len(acts)} activations ({','.join(acts)})"
-            )
+            raise PCRInputError(f"{len(hidden)} hidden layers but {len(acts)} activations ({','.join(acts)})")
         bad = [a for a in acts if a not in ACTIVATIONS]
         if bad:
             raise PCRInputError(f"unknown activation(s) {bad}; choose from {ACTIVATIONS}")

@@ -12,6 +12,7 @@ tensions solved by the physics; their platform positions become targets). For ea
 Timing as the paper (mean and std over 100 samples, same run): one physics solve from the rest
 state per sample vs one single-query ANN inference; plus batch throughput.
 """
+
 from __future__ import annotations
 
 import os
@@ -26,14 +27,14 @@ from pcr_core.tensions import random_tensions, resimulate
 
 def tension_errors(pred: np.ndarray, true: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> dict:
     err = np.asarray(pred, float) - np.asarray(true, float)
-    mse = float(np.mean(err ** 2))
+    mse = float(np.mean(err**2))
     rng = float(np.mean(np.asarray(hi, float) - np.asarray(lo, float)))
     return {
         "mse_n2": mse,
         "rmse_n": float(np.sqrt(mse)),
         "rmse_pct_range": float(100.0 * np.sqrt(mse) / rng),
         "mae_n": float(np.mean(np.abs(err))),
-        "per_tendon_rmse_n": np.sqrt(np.mean(err ** 2, axis=0)).tolist(),
+        "per_tendon_rmse_n": np.sqrt(np.mean(err**2, axis=0)).tolist(),
     }
 
 
@@ -53,7 +54,9 @@ def position_errors(targets: np.ndarray, achieved: np.ndarray, leg_length: float
         "median_pct_leg": float(np.median(pct)),
         "p95_pct_leg": float(np.percentile(pct, 95)),
         "max_pct_leg": float(pct.max()),
-        "per_axis_rmse_mm": (np.sqrt(np.mean((np.asarray(achieved) - np.asarray(targets)) ** 2, axis=0)) * 1e3).tolist(),
+        "per_axis_rmse_mm": (
+            np.sqrt(np.mean((np.asarray(achieved) - np.asarray(targets)) ** 2, axis=0)) * 1e3
+        ).tolist(),
     }
 
 
@@ -72,11 +75,18 @@ def evaluate_targets(model, robot, targets: np.ndarray, true_tensions: np.ndarra
         "n_resim_nonconverged": int((~conv).sum()),
         "tension": tension_errors(pred, true_tensions, lo, hi),
         "position": position_errors(targets[ok], achieved[ok], robot.leg_length),
-        "position_inside_workspace": position_errors(targets[ok & inside], achieved[ok & inside],
-                                                     robot.leg_length),
+        "position_inside_workspace": position_errors(
+            targets[ok & inside], achieved[ok & inside], robot.leg_length
+        ),
     }
-    arrays = {"targets": targets, "achieved": achieved, "converged": conv, "pred": pred,
-              "true": np.asarray(true_tensions, float), "inside": inside}
+    arrays = {
+        "targets": targets,
+        "achieved": achieved,
+        "converged": conv,
+        "pred": pred,
+        "true": np.asarray(true_tensions, float),
+        "inside": inside,
+    }
     return out, arrays
 
 
@@ -159,12 +169,21 @@ def check_training_dataset(model, dataset) -> str:
         if not diffs:
             return "content (fingerprint differs in the last bits)"
         why += "; " + "; ".join(diffs[:3])
-    raise PCRInputError(f"dataset {dataset.path} is not the one this model was trained on ({why}); "
-                        "its test split is unknown")
+    raise PCRInputError(
+        f"dataset {dataset.path} is not the one this model was trained on ({why}); its test split is unknown"
+    )
 
 
-def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 12345,
-                   timing_samples: int = 100, batch_n: int = 1_000_000, progress: bool = True):
+def evaluate_model(
+    model,
+    robot,
+    dataset=None,
+    n_fresh: int = 500,
+    seed: int = 12345,
+    timing_samples: int = 100,
+    batch_n: int = 1_000_000,
+    progress: bool = True,
+):
     """Full evaluation. Returns (report dict, arrays dict for plots)."""
     from pcr_core.learning.split import split_indices
     from pcr_core.learning.training import training_rows
@@ -174,10 +193,15 @@ def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 1
     if shown and os.path.abspath(shown).startswith(os.getcwd() + os.sep):
         shown = os.path.relpath(shown)  # no machine-specific prefix in committed reports
     report = {
-        "model": {"path": shown, "architecture": model.architecture.describe(),
-                  "robot_fingerprint": model.robot_fingerprint,
-                  "training": {k: model.metadata.get("metrics", {}).get(k)
-                               for k in ("best_val_mse_n2", "best_epoch", "val_mse_predict_mean_baseline_n2")}},
+        "model": {
+            "path": shown,
+            "architecture": model.architecture.describe(),
+            "robot_fingerprint": model.robot_fingerprint,
+            "training": {
+                k: model.metadata.get("metrics", {}).get(k)
+                for k in ("best_val_mse_n2", "best_epoch", "val_mse_predict_mean_baseline_n2")
+            },
+        },
         "leg_length_m": float(robot.leg_length),
         "tension_bounds_n": [np.asarray(b).tolist() for b in model.tension_bounds],
     }
@@ -197,8 +221,9 @@ def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 1
             sp = model.metadata["split"]
             split = split_indices(rows.size, sp["seed"], tuple(sp["fractions"]))
             test_rows = rows[split.test]
-            res, arr = evaluate_targets(model, robot, dataset.arrays["positions"][test_rows],
-                                        dataset.arrays["tensions"][test_rows])
+            res, arr = evaluate_targets(
+                model, robot, dataset.arrays["positions"][test_rows], dataset.arrays["tensions"][test_rows]
+            )
             report["test_split"] = res
             arrays["test"] = arr
             arrays["workspace_positions"] = dataset.arrays["positions"]
@@ -212,7 +237,7 @@ def evaluate_model(model, robot, dataset=None, n_fresh: int = 500, seed: int = 1
             arrays["fresh"] = arr
         else:
             src = arrays["fresh"]
-            keep = np.flatnonzero(src["inside"])[:int(timing_samples)]
+            keep = np.flatnonzero(src["inside"])[: int(timing_samples)]
             report["timing"] = time_paper_style(model, robot, src["true"][keep], src["targets"][keep])
             report["timing"]["batch"] = batch_throughput(model, batch_n)
     bar.close()

@@ -11,6 +11,7 @@ Activation codes: 0 identity, 1 relu, 2 sigmoid, 3 tanh. The kernels return the 
 distance (m): ``<= 0`` means inside the training workspace; otherwise (or NaN, for a non-finite
 target) the outputs are not computed and the caller raises. Same maths as ``architecture``.
 """
+
 from __future__ import annotations
 
 import math
@@ -42,8 +43,9 @@ def pack(weights, biases, activations, hull_normals, hull_offsets, lo, hi):
     hi_off = offset
     parts.append(np.asarray(hi, float))
     max_width = max(max(w.shape) for w in weights)
-    meta = np.array([len(weights), hull.shape[0], hull_off, lo_off, hi_off, max_width] + layer_meta,
-                    dtype=np.int64)
+    meta = np.array(
+        [len(weights), hull.shape[0], hull_off, lo_off, hi_off, max_width] + layer_meta, dtype=np.int64
+    )
     return np.ascontiguousarray(np.concatenate(parts)), meta
 
 
@@ -105,8 +107,11 @@ def _forward(p, meta, x0, x1, x2, a, b, out):
         out[j] = v
 
 
-@njit("float64(float64[::1], float64[::1], int64[::1], float64[::1])", cache=True,
-      fastmath={"reassoc", "contract"})
+@njit(
+    "float64(float64[::1], float64[::1], int64[::1], float64[::1])",
+    cache=True,
+    fastmath={"reassoc", "contract"},
+)
 def predict_one(x, p, meta, out):
     """x (3,) m -> out (n_out,) N, clipped. Returns the hull distance (outputs valid iff <= 0).
 

@@ -10,10 +10,12 @@ folded into the first and last layers, run in one compiled numba call for a sing
   prediction is always a valid command.
 - NaN/inf, wrong shape or non-numeric targets raise ``PCRInputError``.
 - Targets outside the training domain (convex hull of the training positions + a 0.5 mm margin,
-  ``InverseModel.domain``, :class:`~pcr_core.learning.workspace.TrainingDomain`) are *not* silently extrapolated: by default ``predict`` raises
+  ``InverseModel.domain``, :class:`~pcr_core.learning.workspace.TrainingDomain`) are *not* silently
+  extrapolated: by default ``predict`` raises
   ``OutsideWorkspaceError`` (a ``PCRInputError``). With ``outside="allow"`` it predicts anyway and
   ``return_info=True`` reports the flag per target; ``in_workspace(target)`` tests without predicting.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -77,9 +79,19 @@ def default_model_path() -> Path:
 class InverseModel:
     """Trained inverse statics ANN (see module docstring). Build with ``InverseModel.load``."""
 
-    def __init__(self, weights, biases, architecture: Architecture, input_norm: Normalization,
-                 output_norm: Normalization, tension_lo, tension_hi, domain: TrainingDomain,
-                 metadata: dict | None = None, path=None):
+    def __init__(
+        self,
+        weights,
+        biases,
+        architecture: Architecture,
+        input_norm: Normalization,
+        output_norm: Normalization,
+        tension_lo,
+        tension_hi,
+        domain: TrainingDomain,
+        metadata: dict | None = None,
+        path=None,
+    ):
         self.architecture = architecture
         self.input_norm = input_norm
         self.output_norm = output_norm
@@ -92,8 +104,13 @@ class InverseModel:
         self.weights = [np.asarray(w, float) for w in weights]
         self.biases = [np.asarray(b, float) for b in biases]
         if architecture.n_inputs != 3:
-            raise PCRInputError(f"an inverse model maps (x, y, z) targets: 3 inputs, not {architecture.n_inputs}")
-        if self.tension_lo.shape != (architecture.n_outputs,) or self.tension_hi.shape != self.tension_lo.shape:
+            raise PCRInputError(
+                f"an inverse model maps (x, y, z) targets: 3 inputs, not {architecture.n_inputs}"
+            )
+        if (
+            self.tension_lo.shape != (architecture.n_outputs,)
+            or self.tension_hi.shape != self.tension_lo.shape
+        ):
             raise PCRInputError("tension bounds must have one entry per output")
         # Fold z_in = (x - o_in) / s_in into layer 0 and y = z_out * s_out + o_out into the last layer.
         ws = [w.copy() for w in self.weights]
@@ -108,8 +125,9 @@ class InverseModel:
         self._ws_n = domain.normals
         self._ws_d = domain.offsets
         # single-query path: one compiled call (hull test + forward + clip), see ``kernels``
-        self._kp, self._kmeta = pack(ws, bs, architecture.layer_activations, self._ws_n, self._ws_d,
-                                     self.tension_lo, self.tension_hi)
+        self._kp, self._kmeta = pack(
+            ws, bs, architecture.layer_activations, self._ws_n, self._ws_d, self.tension_lo, self.tension_hi
+        )
         self._n_out = architecture.n_outputs
         centre = np.ascontiguousarray(0.5 * (domain.lo + domain.hi))
         # compile / load the cached kernels now, not on the first query
@@ -157,7 +175,8 @@ class InverseModel:
             raise ModelMismatchError(
                 f"inverse model {self.path or ''} was trained for robot fingerprint "
                 f"{str(self.robot_fingerprint)[:16]}..., but the robot in use has {fp[:16]}...; "
-                "retrain the model for this robot (pcr generate + pcr train)")
+                "retrain the model for this robot (pcr generate + pcr train)"
+            )
         lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
         if not (np.array_equal(lo, self.tension_lo) and np.array_equal(hi, self.tension_hi)):
             raise ModelMismatchError("model tension bounds differ from the robot's tension_bounds")
@@ -211,8 +230,13 @@ class InverseModel:
         The single-target call with default arguments is one compiled call (``kernels``, numba);
         batches use numpy BLAS in row blocks. Thread-safe.
         """
-        if (type(target) is _NDARRAY and target.shape == _SHAPE3 and target.dtype is _F64
-                and return_info is False and outside == "raise"):
+        if (
+            type(target) is _NDARRAY
+            and target.shape == _SHAPE3
+            and target.dtype is _F64
+            and return_info is False
+            and outside == "raise"
+        ):
             out = _empty(self._n_out)  # fast path: one compiled call
             try:
                 d = predict_one(target, self._kp, self._kmeta, out)
@@ -265,16 +289,16 @@ class InverseModel:
         clipped = np.zeros(n, dtype=bool) if need_clipped else None
         lo, hi = self.tension_lo, self.tension_hi
         for s in range(0, n, _BLOCK):
-            blk = x2[s:s + _BLOCK]
-            hull_distances(np.ascontiguousarray(blk.T), self._ws_n, self._ws_d, dist[s:s + _BLOCK])
+            blk = x2[s : s + _BLOCK]
+            hull_distances(np.ascontiguousarray(blk.T), self._ws_n, self._ws_d, dist[s : s + _BLOCK])
             h = blk
             for wt, b, act in zip(self._wt, self._b, self._acts):
                 h = h @ wt
                 h += b
                 act(h)
             if need_clipped:
-                clipped[s:s + _BLOCK] = ((h < lo) | (h > hi)).any(axis=1)
-            out = y[s:s + _BLOCK]
+                clipped[s : s + _BLOCK] = ((h < lo) | (h > hi)).any(axis=1)
+            out = y[s : s + _BLOCK]
             np.maximum(h, lo, out=out)
             np.minimum(out, hi, out=out)
         return y, dist, clipped
@@ -285,16 +309,20 @@ class InverseModel:
             f"{where}target ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}) m is outside the training workspace "
             f"(by {dist * 1e3:.3g} mm beyond the hull + {self.domain.margin * 1e3:g} mm margin; box "
             f"lo {np.round(self.domain.lo, 4).tolist()} hi {np.round(self.domain.hi, 4).tolist()} m); "
-            "the ANN would extrapolate")
+            "the ANN would extrapolate"
+        )
 
     def predict_reference(self, target) -> np.ndarray:
         """Unfolded reference path (normalise -> forward -> denormalise -> clip); for tests."""
         x = np.atleast_2d(self._validate(target))
-        z = forward_numpy(self.weights, self.biases, self.architecture.layer_activations,
-                          self.input_norm.normalize(x))
+        z = forward_numpy(
+            self.weights, self.biases, self.architecture.layer_activations, self.input_norm.normalize(x)
+        )
         y = np.clip(self.output_norm.denormalize(z), self.tension_lo, self.tension_hi)
         return y[0] if np.ndim(target) == 1 else y
 
     def __repr__(self):
-        return (f"InverseModel({self.architecture.describe()}, robot {str(self.robot_fingerprint)[:12]}, "
-                f"path={self.path!r})")
+        return (
+            f"InverseModel({self.architecture.describe()}, robot {str(self.robot_fingerprint)[:12]}, "
+            f"path={self.path!r})"
+        )

@@ -9,6 +9,7 @@ Loading checks the zip structure, the JSON, the checksum, and the layer shapes a
 architecture; any failure is a ``PCRInputError`` naming the file. A ``model.json`` copy of the
 metadata may sit beside the file for humans; it is not needed to load.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pcr_core.io import arrays_fingerprint, read_npz, write_json, write_npz
 from pcr_core.errors import PCRInputError
+from pcr_core.io import arrays_fingerprint, read_npz, write_json, write_npz
 from pcr_core.learning.architecture import Architecture
 
 MODEL_FORMAT = "pcr_inverse_model"
@@ -33,8 +34,9 @@ def resolve_model_path(path) -> Path:
     return p
 
 
-def save_model_file(path, weights, biases, workspace_arrays: dict, metadata: dict,
-                    write_sidecar: bool = True) -> Path:
+def save_model_file(
+    path, weights, biases, workspace_arrays: dict, metadata: dict, write_sidecar: bool = True
+) -> Path:
     """Write the model (atomically). ``path``: ``.npz`` file or directory. Returns the file path."""
     p = Path(path)
     if p.suffix != ".npz":
@@ -73,10 +75,15 @@ def load_model_file(path) -> tuple:
     except (ValueError, UnicodeDecodeError) as exc:
         raise PCRInputError(f"{p}: corrupt model metadata ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
-        raise PCRInputError(f"{p}: not a pcr inverse model (format {meta.get('format') if isinstance(meta, dict) else None!r})")
+        raise PCRInputError(
+            f"{p}: not a pcr inverse model (format "
+            f"{meta.get('format') if isinstance(meta, dict) else None!r})"
+        )
     if int(meta.get("format_version", -1)) > MODEL_FORMAT_VERSION:
-        raise PCRInputError(f"{p}: model format version {meta.get('format_version')} is newer than this pcr_core "
-                            f"supports ({MODEL_FORMAT_VERSION})")
+        raise PCRInputError(
+            f"{p}: model format version {meta.get('format_version')} is newer than this pcr_core "
+            f"supports ({MODEL_FORMAT_VERSION})"
+        )
     if arrays_fingerprint(arrays) != meta.get("arrays_sha256"):
         raise PCRInputError(f"{p}: checksum mismatch, the model file is corrupt")
     arch = Architecture.from_dict(meta.get("architecture", {}))

@@ -1,4 +1,5 @@
 """The torch network for an ``Architecture`` (imports torch: used by training only)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -4,6 +4,7 @@
 column); a column with (near) zero spread keeps ``scale = 1`` so it is never divided by ~0.
 Inputs are positions in m (base frame), outputs tensions in N.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

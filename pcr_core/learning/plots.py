@@ -1,4 +1,5 @@
 """PNG figures of training and evaluation (matplotlib, Agg backend). Units: mm, N, N^2."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,7 +10,9 @@ from pcr_core.bench.common import PAPER
 from pcr_core.figures import pyplot, save_figure
 
 
-def loss_curves(history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"], PAPER["val_mse_n2"])) -> Path:
+def loss_curves(
+    history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"], PAPER["val_mse_n2"])
+) -> Path:
     """Training and validation MSE (N^2) vs epoch, best epoch marked (the paper's Fig. 5)."""
     plt = pyplot()
     tr = np.asarray(history["train_mse_n2"])
@@ -20,8 +23,12 @@ def loss_curves(history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"]
     ax.plot(ep, va, label="validation MSE")
     if best_epoch:
         ax.axvline(best_epoch, color="k", ls="--", lw=0.8)
-        ax.plot([best_epoch], [va[best_epoch - 1]], "ko",
-                label=f"best: {va[best_epoch - 1]:.4g} N$^2$ @ epoch {best_epoch}")
+        ax.plot(
+            [best_epoch],
+            [va[best_epoch - 1]],
+            "ko",
+            label=f"best: {va[best_epoch - 1]:.4g} N$^2$ @ epoch {best_epoch}",
+        )
     if paper:
         ax.plot([paper[0]], [paper[1]], "r*", ms=10, label=f"paper: {paper[1]} @ epoch {paper[0]}")
     ax.set_yscale("log")
@@ -111,22 +118,28 @@ def evaluation_plots(report: dict, arrays: dict, out_dir) -> dict:
     paths = {}
     hist = report.get("history")
     if hist:
-        paths["loss_curves"] = loss_curves(hist, report["model"]["training"]["best_epoch"],
-                                           out / "loss_curves.png")
+        paths["loss_curves"] = loss_curves(
+            hist, report["model"]["training"]["best_epoch"], out / "loss_curves.png"
+        )
     errs = {}
     for key, label in (("test", "test split"), ("fresh", "fresh targets")):
         if key in arrays:
             a = arrays[key]
             ok = a["converged"]
             paths[f"{key}_positions"] = predicted_vs_simulated(
-                a["targets"][ok], a["achieved"][ok], out / f"{key}_positions.png",
-                f"Target vs position reached with ANN tensions ({label}, re-simulated)")
+                a["targets"][ok],
+                a["achieved"][ok],
+                out / f"{key}_positions.png",
+                f"Target vs position reached with ANN tensions ({label}, re-simulated)",
+            )
             paths[f"{key}_tensions"] = tensions_pred_vs_true(
-                a["pred"], a["true"], out / f"{key}_tensions.png", f"ANN vs generating tensions ({label})")
+                a["pred"], a["true"], out / f"{key}_tensions.png", f"ANN vs generating tensions ({label})"
+            )
             errs[label] = np.linalg.norm(a["achieved"][ok] - a["targets"][ok], axis=1) * 1e3
     if errs:
         paths["position_error_hist"] = error_histogram(errs, out / "position_error_hist.png")
     if "workspace_positions" in arrays:
-        paths["workspace"] = workspace_3d(arrays["workspace_positions"], arrays["workspace_converged"],
-                                          out / "workspace.png")
+        paths["workspace"] = workspace_3d(
+            arrays["workspace_positions"], arrays["workspace_converged"], out / "workspace.png"
+        )
     return {k: str(v) for k, v in paths.items()}

@@ -1,4 +1,5 @@
 """JSON + markdown reports of an evaluation."""
+
 from __future__ import annotations
 
 import os
@@ -23,7 +24,8 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
     lines = [
         "# Inverse ANN evaluation",
         "",
-        f"Model: `{m['path']}` ({m['architecture']}), robot fingerprint `{str(m['robot_fingerprint'])[:16]}`.",
+        f"Model: `{m['path']}` ({m['architecture']}), robot fingerprint "
+        f"`{str(m['robot_fingerprint'])[:16]}`.",
         "",
         "## Training (validation split)",
         "",
@@ -51,13 +53,15 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
             f"| {label} | {r['n_targets']} | {_fmt(t['mse_n2'])} | {_fmt(t['rmse_pct_range'], 3)} | "
             f"{_fmt(p['mean_mm'], 3)} | {_fmt(p['median_mm'], 3)} | {_fmt(p['p95_mm'], 3)} | "
             f"{_fmt(p['max_mm'], 3)} | {_fmt(p['mean_pct_leg'], 3)} | {_fmt(p['p95_pct_leg'], 3)} | "
-            f"{r['n_outside_workspace']} | {r['n_resim_nonconverged']} |")
+            f"{r['n_outside_workspace']} | {r['n_resim_nonconverged']} |"
+        )
         q = r.get("position_inside_workspace")
         if q and q.get("n"):
             lines.append(
                 f"| {label}, inside workspace only | {q['n']} | - | - | {_fmt(q['mean_mm'], 3)} | "
                 f"{_fmt(q['median_mm'], 3)} | {_fmt(q['p95_mm'], 3)} | {_fmt(q['max_mm'], 3)} | "
-                f"{_fmt(q['mean_pct_leg'], 3)} | {_fmt(q['p95_pct_leg'], 3)} | 0 | - |")
+                f"{_fmt(q['mean_pct_leg'], 3)} | {_fmt(q['p95_pct_leg'], 3)} | 0 | - |"
+            )
     tm = report.get("timing")
     if tm:
         ps, pa = PAPER["sorosim_solve_s"], PAPER["ann_query_s"]
@@ -67,7 +71,8 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
             "",
             "| | ours | paper |",
             "|---|---|---|",
-            f"| physics solve from rest (s) | {tm['physics_solve_mean_s']:.4g} +- {tm['physics_solve_std_s']:.2g} "
+            f"| physics solve from rest (s) | {tm['physics_solve_mean_s']:.4g} +- "
+            f"{tm['physics_solve_std_s']:.2g} "
             f"| {ps['mean']:.3f} +- {ps['std']:.3f} (SoRoSim) |",
             f"| ANN single query (s) | {tm['ann_inference_mean_s']:.3g} +- {tm['ann_inference_std_s']:.2g} "
             f"| {pa['mean']:.3f} +- {pa['std']:.3f} |",
@@ -79,7 +84,11 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
     if plots:
         lines += ["", "## Figures", ""]
         for name, p in plots.items():
-            rel = Path(p).name if rel_to is None else Path(os.path.relpath(Path(p).resolve(), Path(rel_to).resolve()))
+            rel = (
+                Path(p).name
+                if rel_to is None
+                else Path(os.path.relpath(Path(p).resolve(), Path(rel_to).resolve()))
+            )
             lines.append(f"![{name}]({rel})")
     return "\n".join(lines) + "\n"
 

@@ -1,4 +1,5 @@
 """Seeded train / validation / test split (paper: 70 / 15 / 15)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -40,8 +41,8 @@ def split_indices(n: int, seed: int, fractions=PAPER_FRACTIONS) -> Split:
     perm = np.random.default_rng(int(seed)).permutation(n)
     return Split(
         np.sort(perm[:n_train]).astype(np.int64),
-        np.sort(perm[n_train:n_train + n_val]).astype(np.int64),
-        np.sort(perm[n_train + n_val:]).astype(np.int64),
+        np.sort(perm[n_train : n_train + n_val]).astype(np.int64),
+        np.sort(perm[n_train + n_val :]).astype(np.int64),
     )
 
 

@@ -8,6 +8,7 @@ tensions); early stopping on the validation MSE with ``patience`` epochs; the we
 epoch are kept. Epochs are counted from 1. CPU, float64, one thread,
 ``torch.use_deterministic_algorithms(True)``: the same data + seed give the same weights.
 """
+
 from __future__ import annotations
 
 import time
@@ -89,8 +90,13 @@ def training_rows(converged: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.asarray(converged, bool)).astype(np.int64)
 
 
-def train_model(positions: np.ndarray, tensions: np.ndarray, converged: np.ndarray,
-                config: TrainConfig = TrainConfig(), progress: bool = True) -> TrainResult:
+def train_model(
+    positions: np.ndarray,
+    tensions: np.ndarray,
+    converged: np.ndarray,
+    config: TrainConfig = TrainConfig(),
+    progress: bool = True,
+) -> TrainResult:
     """Train on dataset arrays; see the module docstring. Positions (N, 3) m, tensions (N, 9) N."""
     import torch
 
@@ -139,14 +145,19 @@ def train_model(positions: np.ndarray, tensions: np.ndarray, converged: np.ndarr
         n_train = xt.shape[0]
         from tqdm import tqdm
 
-        bar = tqdm(range(1, config.max_epochs + 1), desc="pcr train", unit="epoch", disable=not progress,
-                   dynamic_ncols=True)
+        bar = tqdm(
+            range(1, config.max_epochs + 1),
+            desc="pcr train",
+            unit="epoch",
+            disable=not progress,
+            dynamic_ncols=True,
+        )
         epoch = 0
         for epoch in bar:
             net.train()
             perm = torch.randperm(n_train, generator=gen)
             for start in range(0, n_train, config.batch_size):
-                idx = perm[start:start + config.batch_size]
+                idx = perm[start : start + config.batch_size]
                 opt.zero_grad(set_to_none=True)
                 loss = torch.mean((net(xt[idx]) - yt[idx]) ** 2)
                 loss.backward()
@@ -170,15 +181,24 @@ def train_model(positions: np.ndarray, tensions: np.ndarray, converged: np.ndarr
         torch.set_num_threads(threads)
         torch.use_deterministic_algorithms(det)
     return TrainResult(
-        weights=weights, biases=biases, input_norm=in_norm, output_norm=out_norm, split=split, rows=rows,
-        best_epoch=int(best[1]), best_val_mse=float(best[0]), epochs_run=int(epoch),
+        weights=weights,
+        biases=biases,
+        input_norm=in_norm,
+        output_norm=out_norm,
+        split=split,
+        rows=rows,
+        best_epoch=int(best[1]),
+        best_val_mse=float(best[0]),
+        epochs_run=int(epoch),
         history={"train_mse_n2": hist_train, "val_mse_n2": hist_val},
-        wall_time_s=time.perf_counter() - t0, torch_version=torch.__version__,
+        wall_time_s=time.perf_counter() - t0,
+        torch_version=torch.__version__,
     )
 
 
-def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, progress=True,
-                       workspace_margin=None):
+def train_from_dataset(
+    dataset, config: TrainConfig = TrainConfig(), out=None, progress=True, workspace_margin=None
+):
     """Train on a loaded ``pcr_core.dataset.Dataset`` and (optionally) save the model to ``out``.
 
     Returns ``(TrainResult, metadata, model_path or None)``.
@@ -206,7 +226,7 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
         "output_policy": "clipped to tension_bounds",
         "workspace": ws.to_dict(),
         "workspace_policy": "targets outside the training-position convex hull + margin raise "
-                            "OutsideWorkspaceError unless outside='allow'",
+        "OutsideWorkspaceError unless outside='allow'",
         "robot": dataset.metadata["robot"],
         "dataset": {
             "path": str(dataset.path),
@@ -220,8 +240,12 @@ def train_from_dataset(dataset, config: TrainConfig = TrainConfig(), out=None, p
             "mode": dataset.metadata["spec"]["mode"],
             "preset": dataset.metadata["spec"]["preset"],
         },
-        "split": {"seed": config.seed, "fractions": list(config.fractions), "sizes": res.split.sizes(),
-                  "over": "converged rows in dataset order"},
+        "split": {
+            "seed": config.seed,
+            "fractions": list(config.fractions),
+            "sizes": res.split.sizes(),
+            "over": "converged rows in dataset order",
+        },
         "training": {**config.to_dict(), **res.summary(), "history": res.history},
         "metrics": {
             "best_val_mse_n2": res.best_val_mse,

@@ -9,6 +9,7 @@ cheapest honest test (one (F, 3) matrix-vector product); it may include a little
 robot cannot reach if the true workspace is not convex, so "inside" means "not extrapolating",
 not "reachable" (the physics inverse answers reachability).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -51,8 +52,7 @@ class TrainingDomain:
 
     @classmethod
     def fit(cls, positions: np.ndarray, margin: float = DEFAULT_MARGIN_M) -> "TrainingDomain":
-        from scipy.spatial import ConvexHull
-        from scipy.spatial import QhullError
+        from scipy.spatial import ConvexHull, QhullError
 
         p = np.asarray(positions, float)
         if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 4:
@@ -99,10 +99,14 @@ class TrainingDomain:
     @classmethod
     def from_record(cls, d: dict, arrays: dict) -> "TrainingDomain":
         try:
-            return cls(d["lo"], d["hi"], arrays["workspace_normals"], arrays["workspace_offsets"],
-                       float(d.get("margin_m", DEFAULT_MARGIN_M)))
+            return cls(
+                d["lo"],
+                d["hi"],
+                arrays["workspace_normals"],
+                arrays["workspace_offsets"],
+                float(d.get("margin_m", DEFAULT_MARGIN_M)),
+            )
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, PCRInputError):
                 raise
             raise PCRInputError(f"invalid workspace record: {exc}") from None
-

@@ -1,6 +1,7 @@
 """Shipped model files. ``default/model.npz`` is the default inverse model, trained on the paper's
 random-tension data (see docs/learning.md); ``wellposed/model.npz`` is the same architecture trained
 on physics-inverse labels (``pcr generate --mode inverse``; see docs/inverse.md)."""
+
 from pathlib import Path
 
 #: Directory of the shipped default model.

@@ -7,6 +7,7 @@ tests/test_statics_kernel.py holds later solvers to, 1e-9 m).
 Tension vectors: for each preset, 24 uniform in the bounds (seed 2024), the two box corners and a
 warm path of 40 steps uniform in [-0.2, 0.2] N (seed 2025), each solved cold (from rest).
 """
+
 import json
 import subprocess
 from pathlib import Path
