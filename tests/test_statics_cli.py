@@ -17,12 +17,12 @@ import pytest
 from pcr_core import ParallelRobot
 from pcr_core.cli.main import main
 
+pytestmark = pytest.mark.process
+
 #: runs the CLI in a fresh interpreter and reports whether torch (or rclpy) got imported
 WRAPPER = """
 import json, sys
 from pcr_core.cli.main import main
-
-pytestmark = pytest.mark.process
 rc = main(sys.argv[1:])
 sys.stdout.flush()
 print(json.dumps({"rc": rc, "torch": "torch" in sys.modules, "rclpy": "rclpy" in sys.modules}),
