@@ -74,6 +74,7 @@ def test_dataset_contents_metadata_and_physics(reference, robot):
         np.testing.assert_array_equal(z["positions"], a["positions"][20:40])
 
 
+@pytest.mark.process
 def test_rerun_is_byte_identical_and_independent_of_workers(tmp_path, reference, robot):
     ref_out, ref = reference
     s = generate_dataset(
@@ -204,6 +205,7 @@ def test_killed_cli_run_resumes_without_redoing_finished_chunks(tmp_path):
             np.testing.assert_array_equal(fresh[k], ds.arrays[k][10 * i : 10 * i + 10])
 
 
+@pytest.mark.process
 def test_dask_local_cluster_gives_the_same_dataset(tmp_path, reference, robot):
     distributed = pytest.importorskip("dask.distributed")
     ref_out, ref = reference
