@@ -258,7 +258,8 @@ def test_ci_runs_exactly_the_readme_test_command():
         for line in ci.read_text().splitlines()
         if line.strip() and not line.lstrip().startswith(("#", "set ", "cd "))
     ]
-    assert ci_cmds == [f"exec {commands[1]}"], ci_cmds
+    # the style gate first, then exactly the README's test command
+    assert ci_cmds == ["./run.sh lint", f"exec {commands[1]}"], ci_cmds
     assert os.access(ROOT / "run.sh", os.X_OK)
 
 
