@@ -9,7 +9,8 @@ counted ``bad_orientation``, others are normalised) and, with ``feedback_enabled
 (std_msgs/Float64MultiArray, layout [leg 3, tendon 3]), ``tension_state`` (sensor_msgs/JointState,
 effort = tensions, header stamp = the stamp of the target the command answers: its age) and
 ``/diagnostics``. The inverse itself is ``pcr_core.inverse_modes.InverseSolver``; this node adds the
-safety layer (bounds, slew limit, command timeout), the integral correction and the bookkeeping.
+safety layer (bounds, slew limit, command timeout), the loop's correction of the targets
+(``pcr_core.loop_correction.LoopCorrection``: integral correction, feed-forward) and the bookkeeping.
 Contract: msgs_doc/README.md.
 """
 
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import OrderedDict
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -27,6 +27,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver, Unreachable
+from pcr_core.loop_correction import CorrectionSettings, LoopCorrection, Step
 from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.pose_tracking import pose_target
@@ -149,13 +150,9 @@ PARAMS = (
     node_common.cpu_latency_param(),
 )
 TITLE = "inverse_node: geometry_msgs/Point targets -> nine tendon tensions (std_msgs/Float64MultiArray)"
-#: Largest fraction of the error integrated per measurement (a one-sample-delay integrator is stable below 1).
-MAX_INTEGRAL_STEP = 0.5
 #: Stamped targets win: while target_stamped messages arrive (the last within this time, s), plain
 #: ``target`` messages are ignored (trajectory_node publishes each setpoint on both).
 STAMPED_PRIORITY_S = 0.5
-#: Answered targets remembered for pairing measurements by stamp.
-PAIRING_HISTORY = 1024
 #: Saturation warning: more than this fraction of one second's commands clipped by the bounds.
 CLIP_WARN_FRACTION = 0.1
 
@@ -223,16 +220,8 @@ class InverseNode(Node):
         self.timed_out = False
         self._last_stamped = -np.inf  # monotonic time of the last target_stamped
         self._clip_window = [now, 0, 0]  # start, commands, clipped
-        self.integral = np.zeros(3)  # correction added to the target, m
-        self._last_meas = None  # monotonic time of the previous integration step
-        self.answers = 0  # targets answered
-        self._integrated = 0  # value of ``answers`` at the last integration step
-        self._integrated_rot = 0  # the same for the orientation correction
-        self._answered = OrderedDict()  # (sec, nanosec) stamp of an answered target -> that target
-        self.integral_rot = np.zeros(3)  # orientation correction (rotation vector, base frame), rad
-        self.last_rotation = None  # orientation of the last answered pose target (uncorrected)
-        self._last_pose_meas = None
-        self._prev_target = None  # (target, time s, stamped) of the previous target (feed-forward)
+        # integral correction, orientation correction and feed-forward (times: time.monotonic, s)
+        self.control = LoopCorrection(CorrectionSettings.pick(v))
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = node_common.publisher(self, Float64MultiArray, "tensions", qout)
         self.pub_state = node_common.publisher(self, JointState, "tension_state", qout)
@@ -308,17 +297,10 @@ class InverseNode(Node):
         )
         if "feedback_enabled" in changed:
             self._listen_to_measurements(v["feedback_enabled"])
+        self.control.configure(CorrectionSettings.pick(v))  # resets on feedback / gain, re-clamps limits
         bounds = bool(changed & {"tension_min", "tension_max"})
-        if bounds or changed & {"feedback_enabled", "integral_gain", "mode", "model_path"}:
-            self.integral[:] = 0.0
-            self._last_meas = None
-            self.integral_rot[:] = 0.0
-            self._last_pose_meas = None
-        if "orientation_integral_limit" in changed:
-            lim = v["orientation_integral_limit"]
-            self.integral_rot = np.clip(self.integral_rot, -lim, lim)
-        if "integral_limit" in changed:
-            self.integral = np.clip(self.integral, -v["integral_limit"], v["integral_limit"])
+        if bounds or changed & {"mode", "model_path"}:
+            self.control.reset()
         if bounds and self.command is not None:
             # the held command obeys the new bounds at once (bounds win over the slew limit)
             self.goal = self.guard.clip(self.goal)
@@ -369,28 +351,6 @@ class InverseNode(Node):
             R = None
         self._handle(msg.pose.position, msg.header.stamp, R)
 
-    def _lead(self, target: np.ndarray, stamp, v: dict) -> np.ndarray:
-        """Velocity feed-forward: target + feedforward_time x its velocity (consecutive targets; the
-        stamps' interval when stamped, else the arrival interval), the lead capped at integral_limit."""
-        t = node_common.stamp_s(stamp) if stamp is not None else time.monotonic()
-        prev, self._prev_target = self._prev_target, (target, t, stamp is not None)
-        k = v["feedforward_time"]
-        if k <= 0 or prev is None or prev[2] != (stamp is not None):
-            return target
-        dt = t - prev[1]
-        if not 0 < dt <= v["feedback_timeout"]:
-            return target
-        lim = v["integral_limit"]
-        return target + np.clip(k * (target - prev[0]) / dt, -lim, lim)
-
-    def _corrected_rotation(self, R, v: dict):
-        """Pose targets with feedback: the target orientation turned by the orientation correction."""
-        if R is None or not v["feedback_enabled"] or not np.any(self.integral_rot):
-            return R
-        from scipy.spatial.transform import Rotation
-
-        return Rotation.from_rotvec(self.integral_rot).as_matrix() @ R
-
     def _handle(self, point, stamp, orientation=None):
         t0 = time.perf_counter()
         now = time.monotonic()
@@ -410,17 +370,12 @@ class InverseNode(Node):
                 ),
             )
         feedback = v["feedback_enabled"]
-        led = self._lead(target, stamp, v)
+        t_lead = node_common.stamp_s(stamp) if stamp is not None else now  # the feed-forward's clock
+        sent = self.control.correct(target, t_lead, stamp is not None, orientation)
         try:
-            answer = self.solver.solve(
-                led + self.integral if feedback else led,
-                orientation=self._corrected_rotation(orientation, v),
-                fallback=led if feedback else None,
-            )
+            answer = self.solver.solve(sent.target, orientation=sent.orientation, fallback=sent.fallback)
         except Unreachable as exc:
-            if feedback and not exc.timed_out and (np.any(self.integral) or np.any(self.integral_rot)):
-                self.integral *= 0.5  # back-calculation: the correction asked for the unreachable
-                self.integral_rot *= 0.5
+            if not exc.timed_out and self.control.unreachable():  # back-calculation: corrections halved
                 self.counts["correction_backoff"] += 1
             self.compute.add(time.perf_counter() - t0)  # refused solves take time too
             return self.report.reject(
@@ -438,15 +393,11 @@ class InverseNode(Node):
             self.get_logger().info("command timeout over: tracking targets again")
             self._diagnostics()
         self.last_target, self.t_target = target, now
-        self.last_rotation = orientation
-        self.answers += 1
         if stamp is None and (feedback or self.pub_state.get_subscription_count()):
             stamp = self.get_clock().now().to_msg()  # a plain Point's answer: its receive time
         self.goal_stamp = stamp  # None: a plain Point nobody pairs (stamped in _send if that changes)
-        if stamp is not None:
-            self._answered[(stamp.sec, stamp.nanosec)] = target
-            if len(self._answered) > PAIRING_HISTORY:
-                self._answered.popitem(last=False)
+        key = None if stamp is None else (stamp.sec, stamp.nanosec)  # measurements carry it back
+        self.control.answered(target, key, orientation)
         self.goal = self.guard.clip(tensions)
         self._count_clipped(not (self.goal == tensions).all(), now)
         self._step(now, v)
@@ -538,15 +489,17 @@ class InverseNode(Node):
             measured = messages.point_array(msg.point)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"measurement: {exc}")
-        now = time.monotonic()
-        # the target this measurement answers (its stamp travelled target -> tension_state -> simulator);
-        # a measurement with an unknown stamp (another clock, no stamp) is compared with the latest target
+        # paired by stamp with the target it answers (its stamp travelled target -> tension_state ->
+        # simulator); an unknown stamp (another clock, no stamp) is compared with the latest target
         st = msg.header.stamp
-        target = self._answered.get((st.sec, st.nanosec), self.last_target)
-        if target is None:
-            return
-        error = target - measured
-        if float(np.abs(error).max()) > v["measurement_gate"]:
+        step = self.control.measure(
+            measured,
+            (st.sec, st.nanosec),
+            time.monotonic(),
+            timed_out=self.timed_out,
+            settled=np.array_equal(self.command, self.goal),
+        )
+        if step is Step.OUTLIER:
             return self.report.reject(
                 "outliers",
                 lambda: (
@@ -554,26 +507,14 @@ class InverseNode(Node):
                     f"{v['measurement_gate']:g} m from the target: not integrated"
                 ),
             )
-        if self.timed_out or self._integrated == self.answers:
-            return  # one step per answered target: no new target, no integration (no wind-up)
-        if not np.array_equal(self.command, self.goal):
+        if step is Step.FROZEN:
             self.counts["integral_frozen"] += 1  # slew-limited: the plant is not getting the answer yet
-            return
-        prev, self._last_meas, self._integrated = self._last_meas, now, self.answers
-        if prev is None:
-            return
-        dt = now - prev
-        if dt > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
-            return  # stale measurements or targets: the integrator is frozen
-        lim = v["integral_limit"]
-        step = min(v["integral_gain"] * dt, MAX_INTEGRAL_STEP)
-        self.integral = np.clip(self.integral + step * error, -lim, lim)
 
     def _on_pose_measurement(self, msg, info=None):
         """Orientation correction of pose targets (feedback_enabled), from platform_pose: the position's
         law on the rotation error log(R_target R_measured^T) (rotation vector, base frame)."""
         v = self.params.values
-        if not v["feedback_enabled"] or self.last_rotation is None:
+        if not v["feedback_enabled"] or self.control.last_rotation is None:
             return
         if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
             return self.report.reject("rejected", lambda: f"platform_pose in frame {msg.header.frame_id!r}")
@@ -581,22 +522,9 @@ class InverseNode(Node):
             _, R = pose_target(msg.pose)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"platform_pose: {exc}")
-        if (
-            self.timed_out
-            or self._integrated_rot == self.answers
-            or not np.array_equal(self.command, self.goal)
-        ):
-            return  # as the position's: one step per answered target, none while slew-limited
-        now = time.monotonic()
-        prev, self._last_pose_meas, self._integrated_rot = self._last_pose_meas, now, self.answers
-        if prev is None or now - prev > v["feedback_timeout"] or now - self.t_target > v["feedback_timeout"]:
-            return
-        from scipy.spatial.transform import Rotation
-
-        error = Rotation.from_matrix(self.last_rotation @ R.T).as_rotvec()
-        lim = v["orientation_integral_limit"]
-        step = min(v["integral_gain"] * (now - prev), MAX_INTEGRAL_STEP)
-        self.integral_rot = np.clip(self.integral_rot + step * error, -lim, lim)
+        self.control.measure_orientation(
+            R, time.monotonic(), timed_out=self.timed_out, settled=np.array_equal(self.command, self.goal)
+        )  # as the position's: one step per answered target, none while slew-limited
 
     # ---------------------------------------------------------------------- diagnostics
     def _diagnostics(self):
@@ -617,8 +545,10 @@ class InverseNode(Node):
             model=self.model.path,
             messages_in_window=n,
             timed_out_now=self.timed_out,
-            correction_mm=str(np.round(self.integral * 1e3, 3).tolist()),
-            orientation_correction_deg=str(np.round(np.degrees(self.integral_rot), 4).tolist()),
+            correction_mm=str(np.round(self.control.correction * 1e3, 3).tolist()),
+            orientation_correction_deg=str(
+                np.round(np.degrees(self.control.rotation_correction), 4).tolist()
+            ),
         )
         node_common.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
 

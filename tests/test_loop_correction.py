@@ -1,0 +1,269 @@
+"""pcr_core.loop_correction: every rule of inverse_node's correction law (msgs_doc/README.md), exactly,
+without ROS: times are passed in, so each test knows the dt of every step."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from pcr_core.loop_correction import (
+    MAX_INTEGRAL_STEP,
+    PAIRING_HISTORY,
+    CorrectionSettings,
+    LoopCorrection,
+    Step,
+)
+
+T = np.array([0.001, -0.002, 0.28])  # a target, m
+SETTINGS = CorrectionSettings(
+    feedback_enabled=True,
+    integral_gain=20.0,
+    integral_limit=0.01,
+    feedback_timeout=0.5,
+    measurement_gate=0.02,
+    orientation_integral_limit=0.05,
+    feedforward_time=0.0,
+)
+
+
+def settings(**changes):
+    return dataclasses.replace(SETTINGS, **changes)
+
+
+def started(s=SETTINGS, t=0.0):
+    """A correction whose step clock runs: one target answered and its first measurement at ``t`` (no
+    dt yet, nothing integrated)."""
+    c = LoopCorrection(s)
+    c.answered(T, key=("k", 0))
+    assert c.measure(T, ("k", 0), t) is Step.FIRST
+    assert not c.correction.any()
+    return c
+
+
+def test_pick_takes_the_node_parameters_by_name():
+    params = {f.name: getattr(SETTINGS, f.name) for f in dataclasses.fields(SETTINGS)}
+    params.update(mode="ann", tension_min=0.0)  # other parameters are ignored
+    assert CorrectionSettings.pick(params) == SETTINGS
+
+
+def test_integral_step_is_gain_times_dt_times_the_error():
+    c = started()
+    c.answered(T, key=("k", 1))
+    e = np.array([1e-3, -2e-3, 0.5e-3])
+    assert c.measure(T - e, ("k", 1), 0.02) is Step.INTEGRATED
+    np.testing.assert_allclose(c.correction, 20.0 * 0.02 * e, rtol=1e-12)  # 0.4 x the error
+    # the next target is sent corrected, the led (here: the plain) target is the fallback
+    sent = c.correct(T, 0.03, stamped=True)
+    np.testing.assert_allclose(sent.target, T + 0.4 * e, rtol=1e-12)
+    np.testing.assert_array_equal(sent.fallback, T)
+
+
+def test_gain_cap_limits_a_step_to_half_the_error():
+    c = started()
+    c.answered(T, key=("k", 1))
+    e = np.array([2e-3, 0.0, -1e-3])
+    assert c.measure(T - e, ("k", 1), 0.2) is Step.INTEGRATED  # 20 /s x 0.2 s = 4 -> capped
+    np.testing.assert_allclose(c.correction, MAX_INTEGRAL_STEP * e, rtol=1e-12)
+    assert MAX_INTEGRAL_STEP == 0.5
+
+
+def test_anti_windup_clamps_each_axis_to_the_integral_limit():
+    c = started()
+    e = np.array([8e-3, -1e-3, 0.0])  # inside the 20 mm gate
+    for i in range(1, 4):  # 0.5 x 8 mm = 4 mm per step on x: 4, 8, then 12 -> 10 mm
+        c.answered(T, key=("k", i))
+        assert c.measure(T - e, ("k", i), 0.1 * i) is Step.INTEGRATED
+    np.testing.assert_allclose(c.correction, [0.01, -1.5e-3, 0.0], rtol=1e-12)
+
+
+def test_measurement_gate_refuses_outliers_and_keeps_the_step_for_the_next_measurement():
+    c = started()
+    c.answered(T, key=("k", 1))
+    far = T - np.array([0.0, 0.021, 0.0])  # 21 mm on one axis > 20 mm gate
+    assert c.measure(far, ("k", 1), 0.02) is Step.OUTLIER
+    assert not c.correction.any()
+    e = np.array([0.0, 1e-3, 0.0])
+    assert c.measure(T - e, ("k", 1), 0.02) is Step.INTEGRATED  # this answer's step was not used up
+    np.testing.assert_allclose(c.correction, 0.4 * e, rtol=1e-12)
+
+
+def test_one_step_per_answered_target_no_wind_up_on_a_static_target():
+    c = started()
+    c.answered(T, key=("k", 1))
+    e = np.array([1e-3, 0.0, 0.0])
+    assert c.measure(T - e, ("k", 1), 0.02) is Step.INTEGRATED
+    for t in (0.03, 0.04, 0.05):
+        assert c.measure(T - e, ("k", 1), t) is Step.REPEAT
+    np.testing.assert_allclose(c.correction, 0.4 * e, rtol=1e-12)
+
+
+def test_timeout_freeze_after_a_gap_longer_than_feedback_timeout():
+    c = started()
+    e = np.array([1e-3, 0.0, 0.0])
+    c.answered(T, key=("k", 1))
+    assert c.measure(T - e, ("k", 1), 0.6) is Step.STALE  # 0.6 s since the previous step > 0.5 s
+    assert not c.correction.any()
+    c.answered(T, key=("k", 2))
+    assert c.measure(T - e, ("k", 2), 0.8) is Step.INTEGRATED  # the clock restarted at 0.6: dt 0.2 s
+    np.testing.assert_allclose(c.correction, 0.5 * e, rtol=1e-12)
+
+
+def test_no_step_while_timed_out_or_slew_limited():
+    c = started()
+    c.answered(T, key=("k", 1))
+    e = np.array([0.0, 0.0, 1e-3])
+    assert c.measure(T - e, ("k", 1), 0.02, timed_out=True) is Step.TIMED_OUT
+    assert c.measure(T - e, ("k", 1), 0.03, settled=False) is Step.FROZEN
+    assert not c.correction.any()
+    assert c.measure(T - e, ("k", 1), 0.04) is Step.INTEGRATED  # dt from the last step (t = 0), capped
+    np.testing.assert_allclose(c.correction, min(20.0 * 0.04, 0.5) * e, rtol=1e-12)
+
+
+def test_back_calculation_halves_both_corrections():
+    c = started()
+    c.answered(T, key=("k", 1))
+    c.measure(T - np.array([2e-3, 0.0, 0.0]), ("k", 1), 0.02)
+    c.rotation_correction = np.array([0.0, 0.004, 0.0])
+    assert c.unreachable()
+    np.testing.assert_allclose(c.correction, [0.4e-3, 0.0, 0.0], rtol=1e-12)
+    np.testing.assert_allclose(c.rotation_correction, [0.0, 0.002, 0.0], rtol=1e-12)
+    assert not LoopCorrection(SETTINGS).unreachable()  # nothing to back off
+    off = LoopCorrection(settings(feedback_enabled=False))
+    off.correction = np.array([1e-3, 0.0, 0.0])
+    assert not off.unreachable()
+    np.testing.assert_array_equal(off.correction, [1e-3, 0.0, 0.0])
+
+
+def test_new_limits_re_clamp_the_corrections_without_a_reset():
+    c = started()
+    c.correction = np.array([4e-3, -6e-3, 1e-3])
+    c.rotation_correction = np.array([0.03, -0.04, 0.0])
+    c.configure(settings(integral_limit=0.002, orientation_integral_limit=0.01))
+    np.testing.assert_array_equal(c.correction, [0.002, -0.002, 0.001])
+    np.testing.assert_array_equal(c.rotation_correction, [0.01, -0.01, 0.0])
+    c.answered(T, key=("k", 1))
+    assert c.measure(T, ("k", 1), 0.02) is Step.INTEGRATED  # the step clock kept running
+
+
+@pytest.mark.parametrize("change", [dict(integral_gain=5.0), dict(feedback_enabled=False)])
+def test_a_new_gain_or_switch_resets_the_corrections_and_the_step_clock(change):
+    c = started()
+    c.correction = np.array([1e-3, 0.0, 0.0])
+    c.rotation_correction = np.array([0.0, 0.0, 0.01])
+    c.configure(settings(**change))
+    assert not c.correction.any() and not c.rotation_correction.any()
+    c.configure(SETTINGS)
+    c.answered(T, key=("k", 1))
+    assert c.measure(T - 1e-3, ("k", 1), 0.02) is Step.FIRST  # no dt across the reset
+
+
+def test_reset_keeps_the_pairing_history():
+    c = started()
+    c.answered(T, key=("k", 1))
+    c.answered(T + 0.005, key=("k", 2))
+    c.reset()
+    np.testing.assert_array_equal(c.paired_target(("k", 1)), T)
+
+
+def test_measurements_pair_with_the_target_of_their_stamp():
+    c = started()
+    T1, T2 = T, T + np.array([0.025, 0.0, 0.0])
+    c.answered(T1, key=("k", 1))
+    c.answered(T2, key=("k", 2))
+    e = np.array([1e-3, 0.0, 0.0])
+    # 26 mm from the latest target (T2: an outlier) but 1 mm from its own (T1): integrated against T1
+    assert c.measure(T1 - e, ("k", 1), 0.03) is Step.INTEGRATED
+    np.testing.assert_allclose(c.correction, 0.5 * e, rtol=1e-12)  # 20 x 0.03 s = 0.6 -> capped at 0.5
+    # an unknown stamp is compared with the latest target
+    np.testing.assert_array_equal(c.paired_target(("other", 7)), T2)
+
+
+def test_pairing_history_forgets_the_oldest_stamp():
+    c = LoopCorrection(SETTINGS)
+    for i in range(PAIRING_HISTORY + 1):
+        c.answered(T + i * 1e-6, key=i)
+    np.testing.assert_array_equal(c.paired_target(0), c.last_target)  # forgotten -> latest
+    np.testing.assert_array_equal(c.paired_target(1), T + 1e-6)
+    c.answered(T, key=None)  # a target nobody pairs: no entry
+    assert len(c._answered) == PAIRING_HISTORY
+
+
+def test_feedback_off_integrates_nothing_and_sends_the_plain_target():
+    c = LoopCorrection(settings(feedback_enabled=False))
+    c.answered(T, key=1)
+    assert c.measure(T - 1e-3, 1, 0.01) is Step.OFF
+    assert c.measure_orientation(np.eye(3), 0.01) is Step.OFF
+    sent = c.correct(T, 0.02, stamped=True, orientation=np.eye(3))
+    np.testing.assert_array_equal(sent.target, T)
+    assert sent.fallback is None
+    np.testing.assert_array_equal(sent.orientation, np.eye(3))
+
+
+def test_no_target_answered_yet():
+    c = LoopCorrection(SETTINGS)
+    assert c.measure(T, 1, 0.0) is Step.NO_TARGET
+    c.answered(T, key=1)  # a position target: nothing to integrate the orientation against
+    assert c.measure_orientation(np.eye(3), 0.01) is Step.NO_TARGET
+
+
+def test_feed_forward_leads_by_feedforward_time_times_the_velocity():
+    c = LoopCorrection(settings(feedback_enabled=False, feedforward_time=0.04))
+    np.testing.assert_array_equal(c.correct(T, 1.00, stamped=True).target, T)  # no velocity yet
+    moved = T + np.array([1e-4, 0.0, -2e-4])  # in 20 ms: 5 mm/s, -10 mm/s
+    got = c.correct(moved, 1.02, stamped=True).target
+    np.testing.assert_allclose(got, moved + 0.04 * np.array([5e-3, 0.0, -1e-2]), rtol=1e-9)
+
+
+def test_feed_forward_lead_is_capped_and_skips_gaps_and_mixed_clocks():
+    c = LoopCorrection(settings(feedback_enabled=False, feedforward_time=1.0))
+    c.correct(T, 0.0, stamped=True)
+    fast = T + np.array([0.004, 0.0, 0.0])  # 0.2 m/s x 1 s = 0.2 m lead -> capped at 10 mm
+    np.testing.assert_allclose(c.correct(fast, 0.02, stamped=True).target, fast + [0.01, 0.0, 0.0])
+    np.testing.assert_array_equal(c.correct(T, 0.6, stamped=True).target, T)  # 0.58 s gap > timeout
+    np.testing.assert_array_equal(c.correct(fast, 0.61, stamped=False).target, fast)  # other clock
+    np.testing.assert_array_equal(c.correct(fast, 0.61, stamped=False).target, fast)  # dt = 0
+
+
+def test_feed_forward_and_correction_add_up_and_the_led_target_is_the_fallback():
+    c = started(settings(feedforward_time=0.04))
+    c.correction = np.array([1e-3, 0.0, 0.0])
+    c.correct(T, 1.0, stamped=True)
+    moved = T + np.array([0.0, 1e-4, 0.0])
+    sent = c.correct(moved, 1.02, stamped=True)
+    led = moved + np.array([0.0, 2e-4, 0.0])
+    np.testing.assert_allclose(sent.fallback, led, rtol=1e-9)
+    np.testing.assert_allclose(sent.target, led + [1e-3, 0.0, 0.0], rtol=1e-9)
+
+
+def rot_z(angle):
+    return Rotation.from_rotvec([0.0, 0.0, angle]).as_matrix()
+
+
+def test_orientation_integrates_the_rotation_error_and_turns_the_next_target():
+    c = LoopCorrection(SETTINGS)
+    R_t = rot_z(0.01)
+    c.answered(T, key=1, orientation=R_t)
+    assert c.measure_orientation(np.eye(3), 0.0) is Step.FIRST
+    c.answered(T, key=2, orientation=R_t)
+    assert c.measure_orientation(np.eye(3), 0.02) is Step.INTEGRATED  # error log(R_t I^T) = 0.01 rad about z
+    np.testing.assert_allclose(c.rotation_correction, [0.0, 0.0, 0.4 * 0.01], atol=1e-15, rtol=1e-9)
+    assert c.measure_orientation(np.eye(3), 0.03) is Step.REPEAT  # one step per answered target
+    sent = c.correct(T, 0.04, stamped=True, orientation=R_t)
+    np.testing.assert_allclose(sent.orientation, rot_z(0.014), atol=1e-12)
+    assert not c.correction.any()  # the position's correction is its own
+
+
+def test_orientation_correction_clamp_freeze_and_timeout():
+    c = LoopCorrection(settings(orientation_integral_limit=0.003))
+    R_t = rot_z(0.01)
+    c.answered(T, key=1, orientation=R_t)
+    c.measure_orientation(np.eye(3), 0.0)
+    c.answered(T, key=2, orientation=R_t)
+    assert c.measure_orientation(np.eye(3), 0.1, settled=False) is Step.FROZEN
+    assert c.measure_orientation(np.eye(3), 0.1, timed_out=True) is Step.TIMED_OUT
+    assert c.measure_orientation(np.eye(3), 0.1) is Step.INTEGRATED  # 0.5 x 0.01 rad -> clamped
+    np.testing.assert_allclose(c.rotation_correction, [0.0, 0.0, 0.003], atol=1e-15)
+    c.answered(T, key=3, orientation=R_t)
+    assert c.measure_orientation(np.eye(3), 0.7) is Step.STALE  # 0.6 s since the previous step
+    np.testing.assert_allclose(c.rotation_correction, [0.0, 0.0, 0.003], atol=1e-15)
