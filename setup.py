@@ -174,7 +174,7 @@ setup(
             "warmup = pcr_core.cli.warmup:register",
             "workspace = pcr_core.cli.workspace:register",
             "ros = pcr_ros.cli:register",
-            "closed_loop = pcr_ros.bench_closed_loop:register",
+            "closed_loop = pcr_ros.bench.closed_loop:register",
         ],
     },
 )

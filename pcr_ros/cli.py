@@ -1,5 +1,5 @@
 """The ``pcr`` commands of the ROS package (entry-point group ``pcr.commands``, see setup.py):
-``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench`) and
+``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench.latency`) and
 ``pcr plot-run`` (the tracking figures of a recorded run, see :mod:`pcr_ros.recording`).
 
 rclpy is imported inside the handlers only, so ``pcr --help`` stays fast.
@@ -34,7 +34,7 @@ def cmd_bench_ros(args) -> int:
     if not (0.1 <= args.duration <= 600):
         raise PCRInputError(f"--duration must be in [0.1, 600] s, got {args.duration}")
     try:
-        from pcr_ros import bench
+        from pcr_ros.bench import latency
     except ImportError as exc:
         raise PCRInputError(
             f"pcr bench ros needs rclpy ({exc}): pip install 'pcr_ros[ros]' or source a ROS 2 Jazzy install"
@@ -50,7 +50,7 @@ def cmd_bench_ros(args) -> int:
             )
 
     try:
-        res = bench.run(
+        res = latency.run(
             rates,
             args.duration,
             args.model or "",
@@ -65,7 +65,7 @@ def cmd_bench_ros(args) -> int:
     if args.json:
         print_json(res)
     else:
-        print(bench.format_table(res))
+        print(latency.format_table(res))
     return 0
 
 
@@ -110,7 +110,7 @@ def cmd_bench_jitter(args) -> int:
     if not (1.0 <= args.rate <= 2000):
         raise PCRInputError(f"--rate must be in [1, 2000] Hz, got {args.rate}")
     try:
-        from pcr_ros import jitter
+        from pcr_ros.bench import jitter
     except ImportError as exc:
         raise PCRInputError(f"pcr bench jitter needs rclpy ({exc})") from None
     from pcr_core.bench.common import emit

@@ -395,7 +395,7 @@ def test_node_compiles_first_with_a_log_line_and_honours_ctrl_c(tmp_path):
     import signal
 
     pytest.importorskip("rclpy")
-    from pcr_ros.harness import executable
+    from pcr_ros.bench.harness import executable
 
     env = dict(os.environ, PCR_WARMUP_STAMP=str(tmp_path / "stale.stamp"), ROS_DOMAIN_ID="231")
     proc = subprocess.Popen(
@@ -418,7 +418,7 @@ def test_node_compiles_first_with_a_log_line_and_honours_ctrl_c(tmp_path):
 @pytest.mark.parametrize("exe", ["inverse_node", "trajectory_node"])
 def test_node_help_into_a_closed_pipe_ends_quietly(exe):
     pytest.importorskip("rclpy")
-    from pcr_ros.harness import executable
+    from pcr_ros.bench.harness import executable
 
     read_end, write_end = os.pipe()
     os.close(read_end)

@@ -14,7 +14,7 @@ import pytest
 pytest.importorskip("rclpy")
 pytest.importorskip("rosbags")
 
-from pcr_ros.harness import Probe, random_domain_id  # noqa: E402
+from pcr_ros.bench.harness import Probe, random_domain_id  # noqa: E402
 from pcr_ros.recording import RUN_TOPICS, BagRecorder, load_run, read_bag, samples_from_csv  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,7 +156,7 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     """The three nodes in separate processes; trajectory_node records the run (bag_path): every topic
     with its type; what the trajectory node itself published (targets, tracking errors) exactly as
     many times as its own summary says; the others present with ordered stamps."""
-    from pcr_ros.harness import NodeProcess
+    from pcr_ros.bench.harness import NodeProcess
 
     domain = probe.context.get_domain_id()
     ns, bag, csv = "/bagrun", tmp_path / "run1", tmp_path / "run1.csv"

@@ -15,7 +15,7 @@ import os
 import numpy as np
 import pytest
 
-from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
 
 pytestmark = pytest.mark.ros
 

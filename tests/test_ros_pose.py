@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
 
 pytestmark = pytest.mark.ros
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from test_ros_nodes import MODEL_PATH, Topics, _answer, _settled, _targets, domain, model, probe  # noqa: F401 (fixtures)
 
-from pcr_ros.harness import NodeProcess
+from pcr_ros.bench.harness import NodeProcess
 
 pytestmark = pytest.mark.ros
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pcr_core.bench.common import machine_info
-from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
 
 #: inverse_node parameters of each controller
 CONTROLLERS = {
@@ -63,7 +63,7 @@ def plant_file(name: str) -> str:
         if not p.is_file():
             raise ValueError(f"plant {name!r}: not 'nominal', 'mismatch' or a plant file")
         return str(p.resolve())
-    candidates = [Path(__file__).resolve().parents[1] / "config" / "plant_mismatch.yaml"]
+    candidates = [Path(__file__).resolve().parents[2] / "config" / "plant_mismatch.yaml"]
     try:
         from ament_index_python.packages import get_package_share_directory
 

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
 
 STREAMS = ("inverse_node", "simulator_node", "echo")
 
@@ -56,7 +56,7 @@ def message_costs(context, model_path: str = "", n: int = 2000) -> dict:
     from geometry_msgs.msg import Point
     from rclpy.parameter import Parameter
 
-    from pcr_ros.bench import _circle_targets
+    from pcr_ros.bench.latency import _circle_targets
     from pcr_ros.inverse_node import InverseNode
 
     node = InverseNode(
@@ -95,7 +95,7 @@ def run(
     from std_msgs.msg import Float64MultiArray
 
     from pcr_core.bench.common import machine_info
-    from pcr_ros.bench import _circle_targets, _send
+    from pcr_ros.bench.latency import _circle_targets, _send
     from pcr_ros.node_common import input_qos, output_qos
     from pcr_ros.robot_source import load_model
 
@@ -122,7 +122,7 @@ def run(
             "simulator_node", domain, {"marker_rate_hz": 0.0, "diagnostics_period": 1.0}, namespace=ns
         ),
         "echo": NodeProcess(
-            "echo_node", domain, {}, namespace=ns, command=[sys.executable, "-m", "pcr_ros.echo_node"]
+            "echo_node", domain, {}, namespace=ns, command=[sys.executable, "-m", "pcr_ros.bench.echo_node"]
         ),
     }
     probe = Probe(domain, "pcr_bench_jitter")

@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
 
 
 def _circle_targets(model, n: int) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Run installed node executables as separate processes and talk to them over DDS.
 
-Used by the ROS integration tests and ``pcr bench ros``: ``executable(name)`` does the look-up that
+Used by the ROS integration tests and the benchmarks beside it: ``executable(name)`` does the look-up that
 ``ros2 run pcr_ros <name>`` does (ament index -> <prefix>/lib/pcr_ros/<name>); ``NodeProcess`` starts
 it with ``--ros-args``; ``Probe`` is an in-process rclpy node on its own context and domain.
 """
@@ -78,7 +78,7 @@ class NodeProcess:
         command=None,
     ):
         """``command``: argv to run instead of the installed executable ``name`` (e.g.
-        ``[sys.executable, "-m", "pcr_ros.echo_node"]``)."""
+        ``[sys.executable, "-m", "pcr_ros.bench.echo_node"]``)."""
         self.name = name
         exe = [str(executable(name))] if command is None else [str(c) for c in command]
         cmd = [*exe, *extra_args, "--ros-args"]

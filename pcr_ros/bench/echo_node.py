@@ -1,4 +1,4 @@
-"""A bare rclpy echo node (``python -m pcr_ros.echo_node``): ``echo_in`` (PointStamped) is republished
+"""A bare rclpy echo node (``python -m pcr_ros.bench.echo_node``): ``echo_in`` (PointStamped) is republished
 on ``echo_out`` unchanged, with the QoS of the pcr nodes (best-effort keep-last 1 in, reliable out).
 
 No GC control, no work: the floor of this machine's rclpy message path, measured beside the real
