@@ -1,10 +1,12 @@
-"""pcr_core.bench.common: the shared statistics, machine record and output helpers."""
+"""pcr_core.bench.common (the shared statistics and output helpers), pcr_core.machine (the machine
+record) and pcr_core.paper (the paper's reference numbers)."""
 
 import json
 
 import numpy as np
 import pytest
 
+from pcr_core import machine, paper
 from pcr_core.bench import common
 
 
@@ -30,11 +32,14 @@ def test_timing_stats_empty_and_single_and_bad_key():
 
 
 def test_machine_info_has_load_and_line_reports_it():
-    m = common.machine_info()
+    m = machine.machine_info()
     assert m["cpu_count"] >= 1 and m["python"]
     assert m["loadavg"] is None or len(m["loadavg"]) == 3
-    line = common.load_line(m)
+    line = machine.load_line(m)
     assert "CPUs" in line and ("load average" in line)
+    no_load = machine.load_line({"cpu_count": 2, "loadavg": None})
+    assert no_load == "machine: 2 CPUs (load average not available)"
+    assert "load average 1.25" in machine.load_line({"cpu_count": 2, "loadavg": (1.25, 1.0, 0.5)})
 
 
 def test_emit_json_table_and_file(tmp_path, capsys):
@@ -57,6 +62,12 @@ def test_format_rows_and_check():
 
 
 def test_paper_reference_numbers_are_the_papers():
-    assert common.PAPER_SOLVE_S == {"mean": 0.256, "std": 0.470}
-    assert common.PAPER["ann_query_s"] == {"mean": 0.014, "std": 0.007}
-    assert common.PAPER["speedup"] == pytest.approx(0.256 / 0.014, rel=0.02)
+    assert paper.PAPER_SOLVE_S == {"mean": 0.256, "std": 0.470}
+    assert paper.PAPER["ann_query_s"] == {"mean": 0.014, "std": 0.007}
+    assert paper.PAPER["speedup"] == pytest.approx(0.256 / 0.014, rel=0.02)
+    assert paper.paper_timing_record() == {
+        "physics_mean_s": 0.256,
+        "physics_std_s": 0.470,
+        "ann_mean_s": 0.014,
+        "ann_std_s": 0.007,
+    }

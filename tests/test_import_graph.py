@@ -1,5 +1,6 @@
 """The import graph: learning does not depend on the dataset generator (it reads datasets through
-pcr_core.dataset_file and files through pcr_core.io). The pcr_core -> ROS direction is checked in
+pcr_core.dataset_file and files through pcr_core.io) nor on the benchmarks (the paper's numbers are
+pcr_core.paper, the machine record pcr_core.machine). The pcr_core -> ROS direction is checked in
 the CLI/packaging tests."""
 
 import ast
@@ -11,6 +12,7 @@ import pytest
 
 PKG = Path(__file__).resolve().parent.parent / "pcr_core"
 GENERATOR = "pcr_core.dataset"
+BENCH = "pcr_core.bench"
 
 
 def imported_modules(path: Path) -> set:
@@ -45,6 +47,33 @@ def test_the_checker_sees_lazy_and_from_imports(tmp_path):
 @pytest.mark.parametrize("path", _learning_files(), ids=lambda p: p.name)
 def test_learning_never_imports_the_dataset_generator(path):
     assert GENERATOR not in imported_modules(path), f"{path.name} imports {GENERATOR}"
+
+
+def imports_bench(names: set) -> bool:
+    return any(n == BENCH or n.startswith(BENCH + ".") for n in names)
+
+
+def test_the_checker_sees_bench_imports_in_every_form(tmp_path):
+    forms = ["from pcr_core.bench.common import PAPER", "from pcr_core import bench", "import pcr_core.bench"]
+    for i, line in enumerate(forms):
+        f = tmp_path / f"probe{i}.py"
+        f.write_text(f"def f():\n    {line}\n")
+        assert imports_bench(imported_modules(f)), line
+    f = tmp_path / "clean.py"
+    f.write_text("from pcr_core.paper import PAPER\nfrom pcr_core import machine\n")
+    assert not imports_bench(imported_modules(f))
+
+
+@pytest.mark.parametrize("path", _learning_files(), ids=lambda p: p.name)
+def test_learning_never_imports_the_benchmarks(path):
+    assert not imports_bench(imported_modules(path)), f"{path.name} imports {BENCH}"
+
+
+@pytest.mark.parametrize("name", ["paper.py", "machine.py", "loop_correction.py"])
+def test_shared_modules_import_neither_benchmarks_nor_learning(name):
+    names = imported_modules(PKG / name)
+    assert not imports_bench(names)
+    assert not any(n.startswith("pcr_core.learning") for n in names)
 
 
 @pytest.mark.parametrize("name", ["io.py", "dataset_file.py", "tensions.py"])

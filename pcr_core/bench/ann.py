@@ -11,7 +11,8 @@ import time
 
 import numpy as np
 
-from pcr_core.bench.common import check, format_rows, load_line, machine_info, timing_stats
+from pcr_core.bench.common import check, format_rows, timing_stats
+from pcr_core.machine import load_line, machine_info
 
 TARGETS = {"single_query_us_max": 20.0, "speedup_vs_warm_physics_min": 100.0, "batch_queries_per_s_min": 1e6}
 

@@ -1,47 +1,20 @@
-"""What every benchmark shares: statistics of a timing array, the machine and its load, JSON and
-table output, and the reference numbers we compare against (written here once).
+"""What every benchmark shares: statistics of a timing array, JSON and table output, and the peers'
+published figures we compare against (written here once).
 
-Timings move 2-3x with machine load, so every benchmark result carries :func:`machine_info` (load
-average included) and every readable table ends with :func:`load_line`.
+The paper's reference numbers are :mod:`pcr_core.paper`; the machine record every result carries
+(timings move 2-3x with load) and the load line every readable table ends with are
+:mod:`pcr_core.machine`.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import platform
 import sys
 from pathlib import Path
 
 import numpy as np
 
-# ------------------------------------------------------------------------------ reference numbers
-#: The seed paper (/work/shared/paper, "GVS / SoRoSim model + ANN inverse"), section on the ANN:
-#: mean and standard deviation over 100 samples of one SoRoSim static solve and one ANN query (s),
-#: the resulting speed-up (0.256 / 0.014 = 18x), and its training result (validation MSE in N^2 at
-#: the best epoch).
-PAPER = {
-    "sorosim_solve_s": {"mean": 0.256, "std": 0.470},
-    "ann_query_s": {"mean": 0.014, "std": 0.007},
-    "speedup": 18.0,
-    "val_mse_n2": 0.62467,
-    "best_epoch": 62,
-}
-#: the paper's SoRoSim static solve (s): mean and std (``pcr bench statics`` JSON key
-#: ``paper_reference_s``)
-PAPER_SOLVE_S = PAPER["sorosim_solve_s"]
-
-
-def paper_timing_record() -> dict:
-    """The paper's timing figures in the flat form of the evaluation report (s)."""
-    return {
-        "physics_mean_s": PAPER["sorosim_solve_s"]["mean"],
-        "physics_std_s": PAPER["sorosim_solve_s"]["std"],
-        "ann_mean_s": PAPER["ann_query_s"]["mean"],
-        "ann_std_s": PAPER["ann_query_s"]["std"],
-    }
-
-
+# ----------------------------------------------------------------------------------- peers' numbers
 #: Peers' published figures. ``till_cpp5``: John Till's ContinuumRobotExamples
 #: (github.com/JohnDTill/ContinuumRobotExamples), 01_Statics/03_CSG_IK_Speedup, the "overoptimized"
 #: Cpp_5 (C++/Eigen; a continuum Stewart-Gough robot, 6 rods, 36 unknowns, shooting +
@@ -95,36 +68,6 @@ def timing_stats(
         else:
             out[name] = float(getattr(v, k)())
     return out
-
-
-# ----------------------------------------------------------------------------------------- machine
-def load_average():
-    """(1, 5, 15)-minute load averages, or None where the OS has none."""
-    try:
-        return tuple(float(x) for x in os.getloadavg())
-    except (OSError, AttributeError):
-        return None
-
-
-def machine_info() -> dict:
-    """Python version, CPU count, processor and the current load averages."""
-    return {
-        "python": platform.python_version(),
-        "cpu_count": os.cpu_count(),
-        "loadavg": load_average(),
-        "processor": platform.processor() or platform.machine(),
-    }
-
-
-def load_line(machine: dict | None = None) -> str:
-    """One line for the end of a table: CPUs and the 1-minute load average."""
-    m = machine or machine_info()
-    load = m.get("loadavg")
-    if not load:
-        return f"machine: {m.get('cpu_count')} CPUs (load average not available)"
-    return (
-        f"machine: {m['cpu_count']} CPUs, load average {load[0]:.2f} (other processes may have been running)"
-    )
 
 
 # ------------------------------------------------------------------------------------------ output

@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from pcr_core.bench.common import load_line, machine_info, timing_stats
+from pcr_core.bench.common import timing_stats
+from pcr_core.machine import load_line, machine_info
 from pcr_core.tensions import resimulated_error
 
 TARGETS = {

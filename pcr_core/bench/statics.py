@@ -28,8 +28,10 @@ import time
 import numba
 import numpy as np
 
-from pcr_core.bench.common import PAPER_SOLVE_S, PEERS, load_line, machine_info, timing_stats
+from pcr_core.bench.common import PEERS, timing_stats
 from pcr_core.config import RobotConfig
+from pcr_core.machine import load_line, machine_info
+from pcr_core.paper import PAPER_SOLVE_S
 from pcr_core.strain_basis import STRAIN_MODES
 from pcr_core.tensions import random_tensions
 

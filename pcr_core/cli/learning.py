@@ -138,7 +138,7 @@ def cmd_train(args) -> int:
         print_json(out)
     else:
         print(f"model {out['model']} ({out['architecture']})")
-        from pcr_core.bench.common import PAPER
+        from pcr_core.paper import PAPER
 
         print(
             f"best validation MSE {res.best_val_mse:.5g} N^2 at epoch {res.best_epoch} "

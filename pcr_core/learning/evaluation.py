@@ -20,8 +20,9 @@ import time
 
 import numpy as np
 
-from pcr_core.bench.common import machine_info, paper_timing_record
 from pcr_core.errors import PCRInputError
+from pcr_core.machine import machine_info
+from pcr_core.paper import paper_timing_record
 from pcr_core.tensions import random_tensions, resimulate
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pcr_core.bench.common import PAPER
 from pcr_core.figures import pyplot, save_figure
+from pcr_core.paper import PAPER
 
 
 def loss_curves(

@@ -5,8 +5,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pcr_core.bench.common import PAPER, load_line
 from pcr_core.io import write_json
+from pcr_core.machine import load_line
+from pcr_core.paper import PAPER
 
 
 def _fmt(v, nd=4):

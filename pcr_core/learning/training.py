@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pcr_core.bench.common import PAPER
 from pcr_core.errors import PCRInputError
 from pcr_core.learning.architecture import PAPER_ARCHITECTURE, Architecture
 from pcr_core.learning.normalization import Normalization
 from pcr_core.learning.split import PAPER_FRACTIONS, Split, split_indices
+from pcr_core.paper import PAPER
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pcr_core.bench.common import machine_info
+from pcr_core.machine import machine_info
 from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
 
 #: inverse_node parameters of each controller

@@ -94,7 +94,7 @@ def run(
     from sensor_msgs.msg import JointState  # noqa: F401 (tension_state type registered for the graph)
     from std_msgs.msg import Float64MultiArray
 
-    from pcr_core.bench.common import machine_info
+    from pcr_core.machine import machine_info
     from pcr_ros.bench.latency import _circle_targets, _send
     from pcr_ros.node_common import input_qos, output_qos
     from pcr_ros.robot_source import load_model
