@@ -30,15 +30,16 @@ from pathlib import Path
 
 import numpy as np
 
-from pcr_core.dataset_file import (
+from pcr_core.dataset_file import (  # noqa: F401 (re-exported: the reader's names, also from here)
     ARRAY_NAMES,
     DATASET_FORMAT,
     DATASET_FORMAT_VERSION,
-    Dataset,  # noqa: F401
+    Dataset,
     chunk_filename,
     chunk_ranges,
     dataset_fingerprint,
     load_arrays,
+    load_dataset,
 )
 from pcr_core.errors import PCRInputError
 from pcr_core.executors import open_executor, results_as_completed
