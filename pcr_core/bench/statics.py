@@ -54,6 +54,13 @@ PEER_TARGET = (
     0.5,
     "max",
 )
+#: with a peer command and a peer robot: our cold solve of that robot against the peer's
+PEER_COLD_TARGET = (
+    "peer_ratio_cold_wall",
+    "peer robot cold / peer cold (side by side, median of 3) <= 0.5x",
+    0.5,
+    "max",
+)
 
 
 def _stats(times_s) -> dict:
@@ -116,6 +123,19 @@ def warm_times(robot, path, progress=None, desc: str = "warm"):
         iters.append(prev.iterations)
         ok.append(prev.converged)
     return wall, cpu, iters, ok
+
+
+def cold_times(robot, tensions, n: int):
+    """``n`` cold solves (from the straight rest state) of one tension vector: per solve wall and
+    thread-CPU seconds and convergence (lists)."""
+    wall, cpu, ok = [], [], []
+    for _ in range(int(n)):
+        c0, t0 = time.thread_time(), time.perf_counter()
+        eq = robot.solve(tensions)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+        ok.append(eq.converged)
+    return wall, cpu, ok
 
 
 def _time_preset(name: str, n: int, seed: int, progress) -> dict:
@@ -271,20 +291,37 @@ def _peer_rate(cmd: str, returncode: int, stdout: str) -> dict:
     }
 
 
-def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
+def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000, robot=None, tensions=None) -> dict:
     """The peer against our warm solve, ``pairs`` times. With two or more CPUs the two run **at the
     same time, each pinned to its own core** (this machine's speed drifts by tens of percent over
     seconds; run side by side, both see the same drift): the peer on the second core, our warm solves
     of the accurate preset (a tension random walk, 0.2 N steps, ``steps`` per lap) on the first, lap
     after lap until the peer exits. On one CPU they alternate. The ratio is ours / peer per solve,
-    wall and thread CPU against the peer's std::clock rate; the median over pairs is the figure."""
+    wall and thread CPU against the peer's std::clock rate; the median over pairs is the figure.
+    With ``robot`` (a ParallelRobot, e.g. from a robot file) and its ``tensions`` (N), our side is
+    instead the cold solve of that robot at those tensions (from rest, as a peer solving from its
+    zero guess), laps of 20 solves; the peer then times its cold solve of the same robot."""
     import os
 
     from pcr_core.closed_chain import ParallelRobot
 
-    robot = ParallelRobot.from_preset("accurate")
-    _warm_up(robot)
-    path = tension_path(robot, steps + 1, seed + 7)
+    if robot is None:
+        ours = "accurate warm"
+        robot = ParallelRobot.from_preset("accurate")
+        _warm_up(robot)
+        path = tension_path(robot, steps + 1, seed + 7)
+
+        def lap():
+            w, c, _, k = warm_times(robot, path)
+            return w, c, k
+    else:
+        ours = f"{robot.config.name} cold"
+        T = np.asarray(tensions, dtype=float)
+        robot.solve(T)  # compiled (or loaded from the cache) before any timing
+
+        def lap():
+            return cold_times(robot, T, 20)
+
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     side_by_side = len(cpus) >= 2
     mine = set(cpus)
@@ -302,7 +339,7 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
                 )
                 wall, cpu, ok = [], [], []
                 while True:  # at least one lap, then until the peer is done
-                    w, c, _, k = warm_times(robot, path)
+                    w, c, k = lap()
                     wall += w
                     cpu += c
                     ok += k
@@ -311,7 +348,7 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
                 peer = _peer_rate(cmd, proc.returncode, proc.stdout.read())
             else:
                 peer = run_peer(cmd)
-                wall, cpu, _, ok = warm_times(robot, path)
+                wall, cpu, ok = lap()
             if not peer["per_solve_us"]:
                 return {"runs": runs, "failed": peer}
             runs.append(
@@ -329,6 +366,7 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
         if side_by_side:
             os.sched_setaffinity(0, mine)
     return {
+        "ours": ours,
         "runs": runs,
         "steps": int(steps),
         "side_by_side": side_by_side,
@@ -339,16 +377,24 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000) -> dict:
 
 
 def run_statics(
-    n: int = 100, seed: int = 0, batch_n: int = 2000, progress: bool = False, peer_cmd: str | None = None
+    n: int = 100,
+    seed: int = 0,
+    batch_n: int = 2000,
+    progress: bool = False,
+    peer_cmd: str | None = None,
+    peer_robot=None,
+    peer_tensions=None,
 ) -> dict:
     """The statics benchmark (see the module docstring); returns a JSON-able dict. With
-    ``peer_cmd`` the peer's executable is timed in the same run, between the two presets."""
+    ``peer_cmd`` the peer's executable is timed in the same run, between the two presets; with
+    ``peer_robot`` (a ParallelRobot) and ``peer_tensions`` too, against our cold solve of that robot
+    (:func:`peer_pairs`), e.g. Till's helical Cpp_2 against config/robots/till_helical.yaml."""
     prog = _progress(progress)
     presets = {"accurate": _time_preset("accurate", n, seed, prog)}
     peer = {"published": PEERS["till_cpp5"]}
     presets["paper"] = _time_preset("paper", n, seed, prog)
     if peer_cmd:
-        peer["measured"] = peer_pairs(peer_cmd, seed)
+        peer["measured"] = peer_pairs(peer_cmd, seed, robot=peer_robot, tensions=peer_tensions)
     pub = PEERS["till_cpp5"]["rate_hz"]
     peer["ratio_warm_vs_published"] = [presets["accurate"]["warm"]["median_ms"] * 1e-3 * r for r in pub]
     batch = _batch_throughput("accurate", batch_n, seed)
@@ -363,8 +409,9 @@ def run_statics(
     }
     goals = list(TARGETS)
     if peer.get("measured", {}).get("runs") and "failed" not in peer["measured"]:
-        values["peer_ratio_warm_wall"] = peer["measured"]["ratio_wall"]
-        goals.append(PEER_TARGET)
+        cold = peer_robot is not None
+        values[(PEER_COLD_TARGET if cold else PEER_TARGET)[0]] = peer["measured"]["ratio_wall"]
+        goals.append(PEER_COLD_TARGET if cold else PEER_TARGET)
     targets = []
     for key, desc, limit, kind in goals:
         v = values[key]
@@ -444,15 +491,11 @@ def format_statics(res: dict) -> str:
             lines.append(f"{'':<9} peer command gave no 'Solution rate' (exit {m['failed']['returncode']})")
         else:
             pairs = ", ".join(f"{r['peer_us']:.0f}/{r['ours_wall_us']:.0f}" for r in m["runs"])
-            how = (
-                "side by side, one core each"
-                if m.get("side_by_side")
-                else f"alternated with {m['steps']} warm solves of ours"
-            )
+            how = "side by side, one core each" if m.get("side_by_side") else "alternated with laps of ours"
             lines.append(
-                f"{'':<9} peer timed in this run, {how} ({len(m['runs'])} pairs, peer/ours us: "
-                f"{pairs}): ours / peer {m['ratio_wall']:.2f}x (wall), {m['ratio_cpu']:.2f}x (thread "
-                f"CPU; the peer's std::clock)"
+                f"{'':<9} peer timed in this run against {m.get('ours', 'accurate warm')}, {how} "
+                f"({len(m['runs'])} pairs, peer/ours us: {pairs}): ours / peer {m['ratio_wall']:.2f}x "
+                f"(wall), {m['ratio_cpu']:.2f}x (thread CPU; the peer's std::clock)"
             )
     b = res["batch"]
     lines += [
