@@ -3,7 +3,8 @@
 our statics to (1e-6 of L).
 
     python tests/data/make_till_tendon_variants.py --peer-cmd /tmp/till-build/till_routing_n100 \
-        --fine-cmd /tmp/till-build/till_routing_n1000 [--out tests/data/till_tendon_variants.json]
+        --fine-cmd /tmp/till-build/till_routing_n1000 --original-cmd /tmp/till-build/cpp2_precise_tight \
+        [--out tests/data/till_tendon_variants.json]
 
 This script builds nothing: it runs an already-built, adapted copy of his program (``--peer-cmd``,
 like ``pcr bench statics --peer-cmd``), never stored in this repository.
@@ -30,9 +31,11 @@ only in:
   backbone node; with ``--repeat K`` it then times K more cold solves (his zero guess) with
   ``std::clock`` and prints ``Solution rate: <Hz> Hz``, the protocol of ``pcr bench statics --peer-cmd``.
 
-With his default helical case the adapted copy's tip agrees with his unmodified program's
-(printed at 17 digits) to 5e-9 m: the LM path differs in the last bits and his tolerance stops it
-anywhere within a few 1e-8 m (recorded per case below as ``his_tolerance_change_m``).
+Check of the adaptation, his helical case: his unmodified program with only the output precision
+(17 digits) and the LM tolerance (1e-20) changed gives the adapted copy's backbone to 1.1e-12 m at
+every node. At his own tolerance (1e-12) the two stop 5e-9 m apart: the LM paths differ in the last
+bits and that tolerance leaves the tip up to 1.7e-7 m from the solution over these cases (recorded
+per case as ``his_tolerance_change_m``), hence ``tip_m`` at 1e-20.
 """
 
 from __future__ import annotations
@@ -187,6 +190,17 @@ def time_cold(cmd: str, runs: int, repeat: int) -> dict:
     }
 
 
+def original_check(cmd: str, backbone) -> dict:
+    """His (nearly) unmodified program, run in a scratch folder: max node distance to ``backbone``."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run(shlex.split(cmd), cwd=tmp, capture_output=True, timeout=600, check=True)
+        nodes = np.loadtxt(Path(tmp) / "centerline.dat").T
+    diff = float(np.abs(nodes - np.asarray(backbone)).max())
+    return {"case": CASES[0][0], "tolerance": TIGHT_TOL, "max_node_diff_m": diff}
+
+
 def figure(results: dict, path: Path) -> None:
     import matplotlib
 
@@ -215,6 +229,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--peer-cmd", required=True, help="the adapted program, his 100-node grid")
     ap.add_argument("--fine-cmd", help="the same built with TILL_NODES=1000 (discretisation check)")
+    ap.add_argument(
+        "--original-cmd",
+        help="his unmodified Cpp_2 with only the LM tolerance (1e-20) and the centerline.dat precision "
+        "(17 digits) raised: its backbone is compared with the adapted copy's (his helical case)",
+    )
     ap.add_argument("--out", default=str(HERE / "till_tendon_variants.json"))
     ap.add_argument("--timing-runs", type=int, default=7)
     ap.add_argument("--timing-repeat", type=int, default=100)
@@ -299,6 +318,11 @@ def main(argv=None) -> int:
             "change, far below 1e-6 L = 5e-7 m)",
         },
         "cases": results,
+        "adaptation_check": (
+            original_check(args.original_cmd, results[CASES[0][0]]["backbone_m"])
+            if args.original_cmd
+            else None
+        ),
         "timing": time_cold(args.peer_cmd, args.timing_runs, args.timing_repeat),
     }
     out = Path(args.out)
