@@ -75,6 +75,62 @@ def _ignore_signals() -> None:
     _stopping = True
 
 
+def params_files(argv: Sequence[str]) -> list[str]:
+    """The ``--params-file FILE`` arguments of the ``--ros-args`` sections of ``argv`` (rcl's syntax:
+    a section runs from ``--ros-args`` to ``--`` or the end)."""
+    files, in_ros, i = [], False, 0
+    argv = list(argv)
+    while i < len(argv):
+        a = argv[i]
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a == "--params-file":
+            if i + 1 >= len(argv):
+                raise StartupError("--params-file needs a file name")
+            files.append(argv[i + 1])
+            i += 1
+        i += 1
+    return files
+
+
+def check_params_file(path: str) -> None:
+    """StartupError with the reason unless ``path`` is a readable YAML file of ROS parameters
+    (``node_name: {ros__parameters: {...}}``), checked before any start-up work so that a typo
+    costs one line, not a compile and a traceback."""
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise StartupError(f"--params-file {path}: no such file") from None
+    except IsADirectoryError:
+        raise StartupError(f"--params-file {path}: a folder, not a YAML file") from None
+    except OSError as exc:
+        raise StartupError(f"--params-file {path}: cannot read it ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise StartupError(f"--params-file {path}: not a YAML text file (binary content)") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise StartupError(f"--params-file {path}: invalid YAML{where}: {problem}") from None
+    if not isinstance(data, dict) or not all(
+        isinstance(v, dict) and isinstance(v.get("ros__parameters", {}), dict) for v in data.values()
+    ):
+        raise StartupError(
+            f"--params-file {path}: not a ROS parameter file (expected node_name: {{ros__parameters: "
+            "{name: value}}})"
+        )
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def wants_help(argv: Sequence[str]) -> bool:
     args = list(argv[1:])
     if "--ros-args" in args:
@@ -140,6 +196,8 @@ def run_nodes(
         from rclpy.executors import ExternalShutdownException
 
         try:
+            for path in params_files(argv):  # a missing or broken file: one line before any work
+                check_params_file(path)
             from pcr_core.warmup import ensure_compiled
 
             # before rclpy.init: compiles (minutes) only on the first start after an install, with a log line
@@ -151,7 +209,10 @@ def run_nodes(
             # would be swallowed with an "Exception ignored" traceback
             _set_spinning(True)
             _checkpoint()
-            rclpy.init(args=argv)
+            try:
+                rclpy.init(args=argv)
+            except Exception as exc:  # rcl's own refusal of --ros-args (a parse error of a params file)
+                raise StartupError(f"invalid --ros-args: {_first_line(exc)}") from None
             initialised = True
             kind = os.environ.get(EXECUTOR_ENV, "single") if executor is None else executor
             ex = make_executor(kind.strip().lower(), len(factories))

@@ -1,0 +1,61 @@
+"""The pure pieces behind the command-line checks (no subprocess, no DDS): output paths checked before
+any work, params-file checks of a node's start-up, and the helpers of ``pcr ros send`` / ``echo``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pcr_ros.runtime import StartupError, check_params_file, params_files
+
+
+# ------------------------------------------------------------------------------ params files
+def test_params_files_only_inside_ros_args():
+    argv = [
+        "inverse_node",
+        "--params-file",
+        "app.yaml",
+        "--ros-args",
+        "--params-file",
+        "a.yaml",
+        "-p",
+        "x:=1",
+    ]
+    argv += ["--", "--params-file", "app2.yaml", "--ros-args", "--params-file", "b.yaml"]
+    assert params_files(argv) == ["a.yaml", "b.yaml"]
+    with pytest.raises(StartupError, match="needs a file name"):
+        params_files(["n", "--ros-args", "--params-file"])
+
+
+@pytest.mark.parametrize(
+    "text, reason",
+    [
+        ("inverse_node:\n  ros__parameters:\n    mode: [ann\n", "invalid YAML at line"),
+        ("- 1\n- 2\n", "not a ROS parameter file"),
+        ("inverse_node:\n  ros__parameters: 3\n", "not a ROS parameter file"),
+    ],
+)
+def test_broken_params_file_reasons(tmp_path, text, reason):
+    f = tmp_path / "p.yaml"
+    f.write_text(text)
+    with pytest.raises(StartupError, match=reason):
+        check_params_file(str(f))
+
+
+def test_params_file_missing_folder_binary_and_valid(tmp_path):
+    with pytest.raises(StartupError, match="no such file"):
+        check_params_file(str(tmp_path / "missing.yaml"))
+    with pytest.raises(StartupError, match="a folder"):
+        check_params_file(str(tmp_path))
+    binary = tmp_path / "b.yaml"
+    binary.write_bytes(bytes(range(128, 256)))
+    with pytest.raises(StartupError, match="binary"):
+        check_params_file(str(binary))
+    shipped = Path(__file__).resolve().parents[1] / "config" / "pcr_params.yaml"
+    check_params_file(str(shipped))  # the shipped file passes
+    good = tmp_path / "g.yaml"
+    good.write_text(
+        "/**:\n  ros__parameters:\n    qos_depth: 1\n/pcr:\n  inverse_node:\n    ros__parameters: {}\n"
+    )
+    check_params_file(str(good))
