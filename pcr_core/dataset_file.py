@@ -155,6 +155,8 @@ def load_dataset(path) -> Dataset:
     path = Path(path)
     if not path.is_dir():
         raise PCRInputError(f"{path}: not a dataset directory (expected manifest.json + chunks/)")
+    if not (path / "manifest.json").is_file():
+        raise PCRInputError(f"{path}: not a dataset directory (no manifest.json; `pcr generate` makes one)")
     manifest = read_json(path / "manifest.json")
     if not manifest.get("complete"):
         raise PCRInputError(f"{path}: dataset incomplete; re-run the same `pcr generate` command to resume")

@@ -41,7 +41,8 @@ def write_npz(path, arrays: dict) -> str:
 def read_npz(path, names=None) -> dict:
     """Read a ``.npz`` without pickles; any unreadable/corrupt/truncated file -> PCRInputError."""
     path = Path(path)
-    if path.is_file() and not zipfile.is_zipfile(path):  # numpy would suggest allow_pickle=True
+    _check_readable(path, ".npz file")
+    if not zipfile.is_zipfile(path):  # numpy would suggest allow_pickle=True
         raise PCRInputError(f"{path}: not a .npz file (no zip archive)")
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -62,6 +63,20 @@ def read_npz(path, names=None) -> dict:
         raise PCRInputError(f"{path}: corrupt or truncated .npz file ({type(exc).__name__}: {exc})") from None
 
 
+def _check_readable(path: Path, what: str) -> None:
+    """PCRInputError naming ``path`` unless it is a file we can open for reading (before any
+    parser gets to misreport a permission or a folder as a corrupt file)."""
+    try:
+        with open(path, "rb") as fh:
+            fh.read(1)
+    except FileNotFoundError:
+        raise PCRInputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise PCRInputError(f"{path}: a folder, not a {what}") from None
+    except OSError as exc:
+        raise PCRInputError(f"{path}: cannot read the {what} ({exc.strerror or exc})") from None
+
+
 def write_json(path, obj) -> None:
     """Atomic JSON write (sorted keys, indented)."""
     path = Path(path)
@@ -73,7 +88,7 @@ def write_json(path, obj) -> None:
 def read_json(path) -> dict:
     path = Path(path)
     try:
-        return json.loads(path.read_text())
+        return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise PCRInputError(f"{path}: no such file") from None
     except (OSError, ValueError, UnicodeDecodeError) as exc:
@@ -86,9 +101,13 @@ def read_mapping_file(path, what: str):
     ..."``."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise PCRInputError(f"cannot read {what} {path}: {exc}") from exc
+        raise PCRInputError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise PCRInputError(
+            f"{what} {path} is not valid: not a YAML/JSON text file (binary content)"
+        ) from None
     try:
         if path.suffix.lower() in (".yaml", ".yml"):
             import yaml

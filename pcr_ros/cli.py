@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from pcr_core.cli.common import bench_subparsers, print_json
+from pcr_core.cli.common import FIGURE_SUFFIXES, bench_subparsers, output_file, print_json
 from pcr_core.errors import PCRInputError
 
 
@@ -77,13 +77,16 @@ def cmd_plot_run(args) -> int:
     src = Path(args.run)
     if not src.exists():
         raise PCRInputError(f"{src}: no such bag directory, .mcap or .csv file")
+    default_name = src.stem + "_tracking.png"
+    out = output_file(
+        args.out or src.with_name(default_name), default_name=default_name, suffixes=FIGURE_SUFFIXES
+    )
     try:
         run = load_run(src)
     except (ValueError, OSError) as exc:
         raise PCRInputError(str(exc)) from None
-    except Exception as exc:  # rosbags' reader errors (not a bag, damaged file)
+    except Exception as exc:  # anything else a reader raises for a foreign file: one line, no traceback
         raise PCRInputError(f"{src}: cannot read the recording ({type(exc).__name__}: {exc})") from None
-    out = Path(args.out) if args.out else src.with_name(src.stem + "_tracking.png")
     plot_run(run, out, args.title or src.name)
     norm = (run.error**2).sum(axis=1) ** 0.5
     summary = {
@@ -109,6 +112,8 @@ def cmd_bench_jitter(args) -> int:
         raise PCRInputError(f"--duration must be in [1, 3600] s, got {args.duration}")
     if not (1.0 <= args.rate <= 2000):
         raise PCRInputError(f"--rate must be in [1, 2000] Hz, got {args.rate}")
+    if args.out:
+        output_file(args.out)
     try:
         from pcr_ros.bench import jitter
     except ImportError as exc:
@@ -154,7 +159,11 @@ def register(subparsers) -> None:
     p.add_argument(
         "run", metavar="BAG|CSV", help="bag directory (bag_path), its .mcap file, or output_csv file"
     )
-    p.add_argument("--out", default=None, help="PNG file (default: beside the run, <name>_tracking.png)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="picture file (.png, .pdf, .svg) or a folder (default: beside the run, <name>_tracking.png)",
+    )
     p.add_argument("--title", default=None, help="figure title (default: the run's file name)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_plot_run)

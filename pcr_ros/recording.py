@@ -91,16 +91,53 @@ class BagRecorder:
 
 
 # ------------------------------------------------------------------------------------ reading
+def bag_source(path) -> Path:
+    """What rosbags reads for a recording ``path``: a rosbag2 folder (``metadata.yaml``), or its
+    ``.mcap`` file (also the one .mcap of a folder without ``metadata.yaml``: a recorder that was
+    killed before ``close()``). ValueError naming ``path`` for anything else."""
+    p = Path(path)
+    if p.is_dir():
+        if (p / "metadata.yaml").is_file():
+            return p
+        mcaps = sorted(p.glob("*.mcap"))
+        if len(mcaps) == 1:
+            return mcaps[0]
+        if not any(p.iterdir()):
+            raise ValueError(
+                f"{p}: an empty folder, not a recording (rosbag2 folder, .mcap or tracking .csv)"
+            )
+        raise ValueError(
+            f"{p}: not a rosbag2 folder (no metadata.yaml, {len(mcaps)} .mcap files; give the .mcap file)"
+        )
+    if p.is_file() and p.suffix == ".mcap":
+        return p
+    if not p.exists():
+        raise ValueError(f"{p}: no such bag folder, .mcap or .csv file")
+    raise ValueError(f"{p}: not a recording (a rosbag2 folder, its .mcap file or a tracking .csv)")
+
+
 def read_bag(path) -> dict[str, list[tuple[int, object]]]:
-    """Messages of a rosbag2 bag by topic: [(log time ns, deserialized message), ...] in time order."""
+    """Messages of a rosbag2 bag by topic: [(log time ns, deserialized message), ...] in time order.
+
+    ``path``: see :func:`bag_source`. A damaged or truncated file is a ValueError naming it.
+    """
     from rosbags.highlevel import AnyReader
 
+    src = bag_source(path)
     out: dict[str, list] = {}
-    with AnyReader([Path(path)], default_typestore=typestore()) as reader:
-        for conn in reader.connections:
-            out.setdefault(conn.topic, [])
-        for conn, t, raw in reader.messages():
-            out[conn.topic].append((t, reader.deserialize(raw, conn.msgtype)))
+    try:
+        with AnyReader([src], default_typestore=typestore()) as reader:
+            for conn in reader.connections:
+                out.setdefault(conn.topic, [])
+            for conn, t, raw in reader.messages():
+                out[conn.topic].append((t, reader.deserialize(raw, conn.msgtype)))
+    except OSError as exc:
+        raise ValueError(f"{src}: cannot read the recording ({exc.strerror or exc})") from None
+    except Exception as exc:  # rosbags' reader errors: a damaged, truncated or foreign file
+        reason = str(exc).rstrip(".") or type(exc).__name__
+        if "magic" in reason.lower() or "truncat" in reason.lower():
+            reason += "; the .mcap file is truncated or damaged (a recording that was not closed?)"
+        raise ValueError(f"{src}: cannot read the recording ({reason})") from None
     return out
 
 
@@ -153,8 +190,11 @@ def samples_from_csv(path) -> RunSamples:
     """Samples of the trajectory node's ``output_csv`` (columns by name: time_s, target_{x,y,z}_m,
     measured_{x,y,z}_m, optionally model_error_m)."""
     path = Path(path)
-    with path.open() as f:
-        header = f.readline().strip().split(",")
+    try:
+        with path.open(encoding="utf-8") as f:
+            header = f.readline().strip().split(",")
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a tracking CSV (binary content)") from None
     need = ["time_s"] + [f"{w}_{c}_m" for w in ("target", "measured") for c in "xyz"]
     if not set(need) <= set(header):
         raise ValueError(f"{path}: not a tracking CSV (needs columns {', '.join(need)})")
@@ -177,8 +217,6 @@ def load_run(path) -> RunSamples:
     p = Path(path)
     if p.suffix == ".csv":
         return samples_from_csv(p)
-    if p.is_file() and p.suffix == ".mcap":
-        p = p.parent
     return samples_from_bag(p)
 
 

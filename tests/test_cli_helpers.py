@@ -7,7 +7,40 @@ from pathlib import Path
 
 import pytest
 
+from pcr_core.cli.common import FIGURE_SUFFIXES, output_dir, output_file
+from pcr_core.errors import PCRInputError
 from pcr_ros.runtime import StartupError, check_params_file, params_files
+
+
+# ------------------------------------------------------------------------------ output paths
+def test_output_file_in_a_new_folder_creates_nothing(tmp_path):
+    out = output_file(tmp_path / "a" / "b" / "pic.png", suffixes=FIGURE_SUFFIXES)
+    assert out == tmp_path / "a" / "b" / "pic.png" and list(tmp_path.iterdir()) == []
+
+
+def test_output_file_folder_means_the_default_name_inside(tmp_path):
+    assert output_file(tmp_path, default_name="robot.png") == tmp_path / "robot.png"
+    assert output_file(f"{tmp_path}/new/", default_name="robot.png") == tmp_path / "new" / "robot.png"
+    with pytest.raises(PCRInputError, match="an existing folder"):
+        output_file(tmp_path)
+
+
+@pytest.mark.parametrize("name", ["pic", "pic.txt", "pic.PNGX"])
+def test_output_file_refuses_a_name_matplotlib_would_change(tmp_path, name):
+    with pytest.raises(PCRInputError, match=r"must end in \.png"):
+        output_file(tmp_path / name, suffixes=FIGURE_SUFFIXES)
+
+
+def test_outputs_below_a_file_are_refused(tmp_path):
+    blocker = tmp_path / "f"
+    blocker.write_text("x")
+    with pytest.raises(PCRInputError, match="is a file, not a folder"):
+        output_file(blocker / "deeper" / "r.json")
+    with pytest.raises(PCRInputError, match="an existing file, not a folder"):
+        output_dir(blocker)
+    with pytest.raises(PCRInputError, match="is a file, not a folder"):
+        output_dir(blocker / "sub")
+    assert output_dir(tmp_path / "new") == tmp_path / "new" and not (tmp_path / "new").exists()
 
 
 # ------------------------------------------------------------------------------ params files

@@ -8,7 +8,9 @@ Nothing here imports torch or the ROS client library.
 from __future__ import annotations
 
 import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 from pcr_core.bench.common import to_json
@@ -54,7 +56,13 @@ def robot_from_arg(value: str | None, **kwargs):
         raise PCRInputError(
             f"--robot {value!r} is neither a preset ({', '.join(ROBOT_PRESETS)}) nor an existing file"
         )
-    if not path.read_text().strip():
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise PCRInputError(f"--robot {value}: cannot read the file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise PCRInputError(f"--robot {value}: not a YAML/JSON text file (binary content)") from None
+    if not text.strip():
         raise PCRInputError(f"--robot {value}: the file is empty (give at least 'preset: accurate')")
     return ParallelRobot.from_file(path, **kwargs)
 
@@ -86,8 +94,64 @@ def print_json(obj) -> None:
 
 
 def write_json(obj, path: str | Path) -> Path:
-    """Write ``obj`` as JSON to ``path`` (parent folders created)."""
+    """Write ``obj`` as JSON to ``path`` (parent folders created), atomically: a temporary file beside
+    it renamed over it, so an interrupted write never leaves half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(to_json(obj) + "\n")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(to_json(obj) + "\n")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+# ----------------------------------------------------------------------------------- output paths
+#: picture formats an output file may end in (matplotlib's Agg and vector backends)
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def _writable_ancestor(path: Path, flag: str, value) -> None:
+    """PCRInputError unless the nearest existing ancestor of ``path`` is a folder we can create in."""
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise PCRInputError(f"{flag} {value}: {parent} is a file, not a folder")
+    try:  # the real test (permissions, read-only file systems): create and remove a file there
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as exc:
+        raise PCRInputError(f"{flag} {value}: cannot write in {parent} ({exc.strerror})") from None
+
+
+def output_dir(value, flag: str = "--out") -> Path:
+    """The folder an output flag names, checked before any work: an existing folder or a new one
+    whose nearest existing ancestor is a writable folder. Nothing is created here."""
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise PCRInputError(f"{flag} {value}: an existing file, not a folder (give a folder name)")
+    _writable_ancestor(path / "x", flag, value)
+    return path
+
+
+def output_file(value, flag: str = "--out", default_name: str | None = None, suffixes=None) -> Path:
+    """The file an output flag names, checked before any work.
+
+    An existing folder (or a name ending in ``/``) means ``default_name`` inside it; ``suffixes``:
+    the allowed file endings (e.g. FIGURE_SUFFIXES), so a name matplotlib would silently extend
+    (``--out pic`` -> ``pic.png``) or refuse after the work is refused at once. Nothing is created.
+    """
+    path = Path(value)
+    if default_name and (path.is_dir() or str(value).endswith(os.sep)):
+        path = path / default_name
+    if path.is_dir():
+        raise PCRInputError(f"{flag} {value}: an existing folder, not a file")
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise PCRInputError(
+            f"{flag} {value}: the file name must end in {', '.join(suffixes)}"
+            + (f" (or name a folder to write {default_name} in it)" if default_name else "")
+        )
+    _writable_ancestor(path, flag, value)
     return path

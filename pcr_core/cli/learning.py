@@ -5,6 +5,7 @@ No torch at import time: ``pcr train`` imports it inside its handler; the other 
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -13,6 +14,8 @@ from pcr_core.cli.common import (
     add_robot_arg,
     at_least,
     bench_subparsers,
+    output_dir,
+    output_file,
     parse_floats,
     print_json,
     robot_from_arg,
@@ -26,8 +29,9 @@ def _target(text: str) -> np.ndarray:
     """``--target x,y,z`` in metres; values a robot of ~0.3 m cannot mean get a units hint."""
     target = np.asarray(parse_floats(text, 3, "--target", "m", "coordinates x,y,z"))
     if np.max(np.abs(target)) > 2.0:
+        # math.hypot: no overflow warning for a huge finite coordinate (1e308), just inf
         message = (
-            f"--target is in metres (base frame); {text} would be {np.linalg.norm(target):.3g} m "
+            f"--target is in metres (base frame); {text} would be {math.hypot(*target.tolist()):.3g} m "
             "from the base, far beyond the robot (legs of about 0.3 m)"
         )
         if np.max(np.abs(target)) <= 2000.0:  # plausible as millimetres: say how to write it in metres
@@ -61,6 +65,7 @@ def cmd_generate(args) -> int:
     at_least("--n", args.n, 1)
     at_least("--chunk-size", args.chunk_size, 1)
     at_least("--workers", args.workers, 1)
+    output_dir(args.out)
     robot = robot_from_arg(args.robot)
     s = generate_dataset(
         args.out,
@@ -91,7 +96,7 @@ def cmd_generate(args) -> int:
 
 # ---------------------------------------------------------------------------------------- train
 def cmd_train(args) -> int:
-    from pcr_core.dataset import load_dataset
+    from pcr_core.dataset_file import load_dataset
     from pcr_core.learning.architecture import Architecture
     from pcr_core.learning.split import parse_fractions
     from pcr_core.learning.training import TrainConfig, train_from_dataset
@@ -100,6 +105,10 @@ def cmd_train(args) -> int:
     at_least("--epochs", args.epochs, 1)
     at_least("--patience", args.patience, 1)
     at_least("--batch-size", args.batch_size, 1)
+    if str(args.out).endswith(".npz"):
+        output_file(args.out)
+    else:
+        output_dir(args.out)
     arch = Architecture.parse(args.hidden, args.activations)
     cfg = TrainConfig(
         seed=args.seed,
@@ -156,15 +165,18 @@ def cmd_train(args) -> int:
 def cmd_evaluate(args) -> int:
     from pathlib import Path
 
-    from pcr_core.dataset import load_dataset
+    from pcr_core.dataset_file import load_dataset
     from pcr_core.learning.evaluation import evaluate_model
     from pcr_core.learning.model import InverseModel
     from pcr_core.learning.plots import evaluation_plots
     from pcr_core.learning.report import markdown_report, write_reports
 
-    at_least("--fresh", args.fresh, 0)
+    at_least("--fresh", args.fresh, 1)
     at_least("--timing-samples", args.timing_samples, 1)
     at_least("--batch", args.batch, 1)
+    output_dir(args.out)
+    if args.plots_out and not args.no_plots:
+        output_dir(args.plots_out, "--plots-out")
     model = InverseModel.load(args.model)
     robot = model.make_robot()
     ds = None
@@ -348,7 +360,7 @@ def register(subparsers) -> None:
         default=None,
         help="the training dataset (test split); default: the path stored in the model, if present",
     )
-    e.add_argument("--fresh", type=int, default=500, help="fresh random targets (default 500)")
+    e.add_argument("--fresh", type=int, default=500, help="fresh random targets, >= 1 (default 500)")
     e.add_argument("--seed", type=int, default=12345, help="seed of the fresh targets (default 12345)")
     e.add_argument("--timing-samples", type=int, default=100, help="samples for the paper-style timing (100)")
     e.add_argument("--batch", type=int, default=1_000_000, help="batch size for the throughput (default 1e6)")

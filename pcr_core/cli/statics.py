@@ -9,9 +9,11 @@ import sys
 
 from pcr_core.bench.common import emit
 from pcr_core.cli.common import (
+    FIGURE_SUFFIXES,
     add_robot_arg,
     at_least,
     bench_subparsers,
+    output_file,
     parse_floats,
     print_json,
     robot_from_arg,
@@ -73,11 +75,13 @@ def cmd_solve(args) -> int:
 def cmd_render(args) -> int:
     from pcr_core.render import plot_robot
 
+    tensions = _tensions(args.tensions)
+    out = output_file(args.out, default_name="robot.png", suffixes=FIGURE_SUFFIXES)
     robot = _robot(args)
-    eq = robot.solve(_tensions(args.tensions))
+    eq = robot.solve(tensions)
     if not eq.converged:
         raise PCRInputError(f"no equilibrium for --tensions {args.tensions} (not converged)")
-    out = plot_robot(robot, eq, args.out, args.title)
+    out = plot_robot(robot, eq, out, args.title)
     if args.json:
         print_json({"plot": str(out), "tensions_n": eq.tensions.tolist(), "position_m": eq.position.tolist()})
     else:
@@ -107,6 +111,8 @@ def cmd_bench_statics(args) -> int:
 
     at_least("--n", args.n, 1)
     at_least("--batch-n", args.batch_n, 1)
+    if args.out:
+        output_file(args.out)
     res = bench_statics.run_statics(
         n=args.n, seed=args.seed, batch_n=args.batch_n, progress=not args.no_progress, peer_cmd=args.peer_cmd
     )
@@ -118,6 +124,8 @@ def cmd_bench_convergence(args) -> int:
     from pcr_core.bench import statics as bench_statics
 
     at_least("--n", args.n, 1)
+    if args.out:
+        output_file(args.out)
     res = bench_statics.run_convergence(n_random=args.n, seed=args.seed, progress=not args.no_progress)
     emit(res, bench_statics.format_convergence(res), args.json, args.out)
     return 0
@@ -146,7 +154,11 @@ def register(subparsers) -> None:
         help="nine tensions in N (default 6,0,0,0,2,0,0,0,2: bent towards leg 0's side)",
     )
     add_robot_arg(p)
-    p.add_argument("--out", default="out/robot.png", help="PNG file (default out/robot.png)")
+    p.add_argument(
+        "--out",
+        default="out/robot.png",
+        help="picture file (.png, .pdf, .svg) or a folder to write robot.png in (default out/robot.png)",
+    )
     p.add_argument("--title", default="", help="figure title")
     p.add_argument("--json", action="store_true", help="print the file and the pose as JSON")
     p.set_defaults(func=cmd_render)

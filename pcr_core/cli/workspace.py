@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from pcr_core.bench.common import emit
 from pcr_core.cli.common import (
     add_robot_arg,
     at_least,
     bench_subparsers,
+    output_dir,
+    output_file,
     print_json,
     robot_from_arg,
     write_json,
@@ -61,6 +61,8 @@ def bench_inverse(args) -> int:
 
     at_least("--n", args.n, 1)
     at_least("--track-points", args.track_points, 2)
+    if args.out:
+        output_file(args.out)
     robot = robot_from_arg(args.robot)
     models = [None if m == "default" else m for m in args.model]
     result = bench.run(robot, models, args.n, args.seed, args.track_points)
@@ -75,6 +77,7 @@ def run(args) -> int:
 
     at_least("--n-directions", args.n_directions, 4)
     at_least("--n-random", args.n_random, 0)
+    out = output_dir(args.out)
     robot = robot_from_arg(args.robot)
     min_t = DEFAULT_MIN_TENSION if args.min_tension is None else args.min_tension
     t_lo, t_hi = (float(b[0]) for b in robot.tension_bounds)
@@ -96,7 +99,6 @@ def run(args) -> int:
             f"--min-tension {min_t:g} N leaves too narrow a tension box "
             f"([{min_t:g}, {t_hi:g}] N) for a three-dimensional workspace"
         ) from None
-    out = Path(args.out)
     npz = ws.save(out / "workspace.npz")
     png = plot_workspace(ws, out / "workspace.png")
     lo, hi = ws.bounds

@@ -27,9 +27,10 @@ MODEL_FILENAME = "model.npz"
 
 
 def resolve_model_path(path) -> Path:
-    """A model path may be the ``.npz`` itself or a directory holding ``model.npz``."""
+    """A model path may be the ``.npz`` itself or a directory holding ``model.npz`` (a folder named
+    ``*.npz`` is taken for the file, and refused as one when read)."""
     p = Path(path)
-    if p.is_dir():
+    if p.is_dir() and p.suffix != ".npz":
         p = p / MODEL_FILENAME
     return p
 
