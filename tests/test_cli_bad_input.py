@@ -209,3 +209,18 @@ def test_huge_target_is_one_line_without_a_numpy_warning():
 def test_evaluate_fresh_zero_refused_before_any_work(tmp_path):
     one_line_error(pcr("evaluate", "--fresh", "0", "--out", tmp_path / "e"), "--fresh", ">= 1")
     assert not (tmp_path / "e").exists()
+
+
+def test_failed_generate_leaves_no_folder_and_numbers_are_checked_first(tmp_path):
+    """A scheduler that does not answer: the folders the run created are gone (no manifest of an
+    unstarted dataset); --margin and the bench ann sizes are refused before any work."""
+    out = tmp_path / "new" / "data"
+    one_line_error(
+        pcr("generate", "--n", "4", "--out", out, "--scheduler", "tcp://127.0.0.1:1", "--no-progress"),
+        "tcp://127.0.0.1:1",
+    )
+    assert list(tmp_path.iterdir()) == []
+    one_line_error(pcr("train", tmp_path / "none", "--margin", "nan", "--out", tmp_path / "m"), "--margin")
+    for flag in ("--single", "--batch", "--physics"):
+        one_line_error(pcr("bench", "ann", flag, "0"), flag, ">= 1")
+    assert list(tmp_path.iterdir()) == []

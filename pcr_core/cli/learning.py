@@ -65,20 +65,19 @@ def cmd_generate(args) -> int:
     at_least("--n", args.n, 1)
     at_least("--chunk-size", args.chunk_size, 1)
     at_least("--workers", args.workers, 1)
-    output_dir(args.out)
+    out = output_dir(args.out)
+    new = None  # the topmost folder this run creates: removed again if the run fails before any chunk
+    if not out.exists():
+        new = out
+        while not new.parent.exists():
+            new = new.parent
     robot = robot_from_arg(args.robot)
-    s = generate_dataset(
-        args.out,
-        n=args.n,
-        seed=args.seed,
-        robot=robot,
-        preset=args.robot,
-        chunk_size=args.chunk_size,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        mode=args.mode,
-        progress=not args.no_progress,
-    )
+    try:
+        s = _generate(generate_dataset, args, robot)
+    except BaseException:
+        if new is not None and new.exists():
+            _remove_unstarted_dataset(out, new)
+        raise
     if args.json:
         print_json(s.to_dict())
     else:
@@ -94,6 +93,42 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def _generate(generate_dataset, args, robot):
+    return generate_dataset(
+        args.out,
+        n=args.n,
+        seed=args.seed,
+        robot=robot,
+        preset=args.robot,
+        chunk_size=args.chunk_size,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        mode=args.mode,
+        progress=not args.no_progress,
+    )
+
+
+def _remove_unstarted_dataset(out, new) -> None:
+    """After a failed run in folders it created (``new`` holds ``out``): if no chunk was written,
+    remove the run's manifest (it lists no chunk) and the empty folders; anything else stays."""
+    import json
+    import os
+
+    if any(out.glob("chunks/*")):
+        return
+    manifest = out / "manifest.json"
+    try:
+        if manifest.is_file() and not json.loads(manifest.read_text()).get("chunks"):
+            manifest.unlink()
+    except (OSError, ValueError):
+        return
+    for folder, _, _ in sorted(os.walk(new), key=lambda w: -len(w[0])):
+        try:
+            os.rmdir(folder)
+        except OSError:  # not empty: kept
+            pass
+
+
 # ---------------------------------------------------------------------------------------- train
 def cmd_train(args) -> int:
     from pcr_core.dataset_file import load_dataset
@@ -105,6 +140,8 @@ def cmd_train(args) -> int:
     at_least("--epochs", args.epochs, 1)
     at_least("--patience", args.patience, 1)
     at_least("--batch-size", args.batch_size, 1)
+    if args.margin is not None and not (math.isfinite(args.margin) and args.margin >= 0):
+        raise PCRInputError(f"--margin must be a finite distance >= 0 (m), got {args.margin}")
     if str(args.out).endswith(".npz"):
         output_file(args.out)
     else:
@@ -284,6 +321,9 @@ def cmd_bench_ann(args) -> int:
     from pcr_core.bench.ann import bench_ann, format_table
     from pcr_core.learning.model import InverseModel
 
+    at_least("--single", args.single, 1)
+    at_least("--batch", args.batch, 1)
+    at_least("--physics", args.physics, 1)
     model = InverseModel.load(args.model)
     robot = model.make_robot()
     res = bench_ann(model, robot, n_single=args.single, n_batch=args.batch, n_physics=args.physics)
