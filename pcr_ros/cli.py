@@ -1,6 +1,8 @@
 """The ``pcr`` commands of the ROS package (entry-point group ``pcr.commands``, see setup.py):
-``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench.latency`) and
-``pcr plot-run`` (the tracking figures of a recorded run, see :mod:`pcr_ros.recording`).
+``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench.latency`),
+``pcr plot-run`` (the tracking figures of a recorded run, see :mod:`pcr_ros.recording`) and
+``pcr ros send`` / ``pcr ros echo`` (one target to a running inverse_node, one message of a topic:
+for an install without the ``ros2`` CLI, see :mod:`pcr_ros.client`).
 
 rclpy is imported inside the handlers only, so ``pcr --help`` stays fast.
 """
@@ -132,6 +134,95 @@ def cmd_bench_jitter(args) -> int:
     return 0
 
 
+def cmd_ros_send(args) -> int:
+    from pcr_core.cli.common import parse_floats
+
+    target = parse_floats(args.target, 3, "--target", "m", "coordinates x,y,z")
+    orientation = None
+    if args.orientation is not None:
+        orientation = parse_floats(args.orientation, 4, "--orientation", "quaternion", "values qx,qy,qz,qw")
+        if not any(orientation):
+            raise PCRInputError("--orientation: the zero quaternion is no orientation")
+    if not (0 < args.timeout <= 3600):
+        raise PCRInputError(f"--timeout must be in (0, 3600] s, got {args.timeout}")
+    from pcr_ros.client import format_answer, send_target
+
+    answer = send_target(target, orientation, args.namespace, args.timeout, args.frame_id)
+    if args.json:
+        print_json(answer.to_dict())
+    else:
+        print(format_answer(answer))
+    return 0
+
+
+def cmd_ros_echo(args) -> int:
+    if not (0 < args.timeout <= 3600):
+        raise PCRInputError(f"--timeout must be in (0, 3600] s, got {args.timeout}")
+    if not args.topic.strip() or any(c.isspace() for c in args.topic):
+        raise PCRInputError(f"TOPIC must be a topic name such as /diagnostics, got {args.topic!r}")
+    from pcr_ros.client import echo_topic, message_to_dict, message_yaml
+
+    def show(msg):
+        if args.json:
+            print_json(message_to_dict(msg))
+        else:
+            print(message_yaml(msg) + "---", flush=True)
+        sys.stdout.flush()
+
+    echo_topic(args.topic, once=args.once, timeout=args.timeout, on_message=show)
+    return 0
+
+
+def register_ros(subparsers) -> None:
+    """``pcr ros send`` / ``pcr ros echo``."""
+    r = subparsers.add_parser(
+        "ros", help="talk to running nodes without the ros2 CLI: send one target, echo a topic"
+    )
+    verbs = r.add_subparsers(dest="ros_command", metavar="VERB")
+    verbs.required = True
+    r.pcr_commands = verbs  # like bench's: the verbs of this group
+    s = verbs.add_parser(
+        "send",
+        help="send one stamped target to a running inverse_node and print its answer (nine tensions)",
+        description="Waits for inverse_node's input, sends one stamped target (target_stamped, or "
+        "target_pose with --orientation) and prints the tension_state that answers it (paired by "
+        "stamp: not a step of the slew ramp). A refused target: the reason from the node's "
+        "/diagnostics, exit code 2. The DDS domain is ROS_DOMAIN_ID's.",
+    )
+    s.add_argument("--target", required=True, metavar="X,Y,Z", help="platform target in m, base frame")
+    s.add_argument(
+        "--orientation",
+        default=None,
+        metavar="QX,QY,QZ,QW",
+        help="platform orientation as a quaternion (sent as a pose on target_pose)",
+    )
+    s.add_argument("--namespace", default="", metavar="NS", help="the node's namespace (default: none)")
+    s.add_argument(
+        "--timeout", type=float, default=10.0, help="seconds for discovery and the answer (default 10)"
+    )
+    s.add_argument(
+        "--frame-id", default="", help="header.frame_id (default empty: the node's frame_id is assumed)"
+    )
+    s.add_argument("--json", action="store_true", help="print the answer as JSON")
+    s.set_defaults(func=cmd_ros_send)
+    e = verbs.add_parser(
+        "echo",
+        help="print messages of a topic (type from the ROS graph), YAML or JSON",
+        description="Prints each message of TOPIC (YAML, '---' after each; --json: one JSON object a "
+        "line) until Ctrl-C, or one with --once. The type comes from the ROS graph.",
+    )
+    e.add_argument("topic", metavar="TOPIC", help="topic name, e.g. /diagnostics or /tension_state")
+    e.add_argument("--once", action="store_true", help="print one message and exit")
+    e.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        help="seconds to wait for the topic and its first message (default 10)",
+    )
+    e.add_argument("--json", action="store_true", help="JSON instead of YAML")
+    e.set_defaults(func=cmd_ros_echo)
+
+
 def register_jitter(bench) -> None:
     """``pcr bench jitter`` (kept a small function: the registration of this package's benches)."""
     j = bench.add_parser(
@@ -207,3 +298,4 @@ def register(subparsers) -> None:
     b.add_argument("--json", action="store_true", help="JSON instead of the table")
     b.set_defaults(func=cmd_bench_ros)
     register_jitter(bench_subparsers(subparsers))
+    register_ros(subparsers)

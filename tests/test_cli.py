@@ -329,9 +329,8 @@ def _all_help_texts():
     yield "pcr", parser.format_help()
     for name, sub in parser._subparsers._group_actions[0].choices.items():
         yield name, sub.format_help()
-        if name == "bench":
-            for bname, bsub in sub.pcr_commands.choices.items():
-                yield f"bench {bname}", bsub.format_help()
+        for bname, bsub in getattr(getattr(sub, "pcr_commands", None), "choices", {}).items():
+            yield f"{name} {bname}", bsub.format_help()  # the verbs of a group (bench, ros)
 
 
 def test_user_facing_text_has_no_internal_words():
@@ -444,7 +443,9 @@ def test_every_command_takes_json():
     """The README promises `--json` on every command."""
     parser = build_parser()
     missing = [
-        name for name, text in _all_help_texts() if name not in ("pcr", "bench") and "--json" not in text
+        name
+        for name, text in _all_help_texts()
+        if name not in ("pcr", "bench", "ros") and "--json" not in text
     ]
     assert not missing, missing
     assert parser.parse_args(["render", "--json"]).json

@@ -92,3 +92,60 @@ def test_params_file_missing_folder_binary_and_valid(tmp_path):
         "/**:\n  ros__parameters:\n    qos_depth: 1\n/pcr:\n  inverse_node:\n    ros__parameters: {}\n"
     )
     check_params_file(str(good))
+
+
+# ------------------------------------------------------------------------------ pcr ros helpers
+def test_namespace_and_topic_names():
+    from pcr_ros.client import namespace, topic
+
+    assert [namespace(n) for n in ("", None, "/", "pcr", "/pcr/", "a/b")] == [
+        "/",
+        "/",
+        "/",
+        "/pcr",
+        "/pcr",
+        "/a/b",
+    ]
+    assert (
+        topic("/", "target_stamped") == "/target_stamped"
+        and topic("/pcr", "tension_state") == "/pcr/tension_state"
+    )
+
+
+def test_refusal_reason_from_two_count_snapshots():
+    from pcr_ros.client import refusal_reason
+
+    before = {"received": "4", "rejected": "1", "unreachable": "0", "mode": "ann"}
+    assert refusal_reason(before, dict(before, received="5")) is None
+    assert refusal_reason(None, before) is None
+    reason = refusal_reason(before, dict(before, received="5", unreachable="1"))
+    assert reason.startswith("unreachable") and "[unreachable +1]" in reason
+    both = refusal_reason(before, dict(before, rejected="3", timed_out="1"))
+    assert "[rejected +2]" in both and "[timed_out +1]" in both
+
+
+def test_message_to_dict_and_yaml_of_real_messages():
+    pytest.importorskip("sensor_msgs")
+    import yaml
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from sensor_msgs.msg import JointState
+
+    from pcr_ros.client import message_class, message_to_dict, message_yaml
+
+    js = JointState(name=["leg0_t0", "leg0_t1"], effort=[1.5, 2.25])
+    js.header.stamp.sec, js.header.frame_id = 7, "pcr_base"
+    d = message_to_dict(js)
+    assert d["name"] == ["leg0_t0", "leg0_t1"] and d["effort"] == [1.5, 2.25] and d["position"] == []
+    assert d["header"] == {"stamp": {"sec": 7, "nanosec": 0}, "frame_id": "pcr_base"}
+    assert yaml.safe_load(message_yaml(js)) == d
+    arr = DiagnosticArray(
+        status=[DiagnosticStatus(name="/n: inverse", values=[KeyValue(key="k", value="1")])]
+    )
+    back = yaml.safe_load(message_yaml(arr))
+    assert back["status"][0]["values"] == [{"key": "k", "value": "1"}]
+    assert isinstance(back["status"][0]["level"], list)  # a byte field: its values, never raw bytes
+    assert message_class("sensor_msgs/msg/JointState") is JointState
+    from pcr_ros.client import RosCommandError
+
+    with pytest.raises(RosCommandError, match="not installed"):
+        message_class("no_such_pkg/msg/Nothing")
