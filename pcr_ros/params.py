@@ -134,7 +134,10 @@ def declare(node, specs: Iterable[Param]) -> dict:
         try:
             value = node.declare_parameter(p.name, default, p.descriptor()).value
         except Exception as exc:  # rclpy's type/range exceptions for bad --ros-args overrides
-            raise ValueError(f"parameter {p.name}: {exc}") from None
+            hint = ""
+            if p.type is float and "'INTEGER'" in str(exc):  # 100 in a YAML file or -p is an integer
+                hint = " (a double parameter: write the number with a decimal point, e.g. 100.0, not 100)"
+            raise ValueError(f"parameter {p.name}: {exc}{hint}") from None
         reason = p.check(value)
         if reason:
             raise ValueError(reason)

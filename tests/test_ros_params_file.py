@@ -60,3 +60,12 @@ def test_params_file_with_a_parameter_of_the_wrong_type(tmp_path):
     wrong = tmp_path / "wrong.yaml"
     wrong.write_text('inverse_node:\n  ros__parameters:\n    max_slew_rate: "fast"\n')
     one_line_startup_error(start("inverse_node", "--params-file", wrong), "inverse_node", "max_slew_rate")
+
+
+def test_integer_for_a_double_parameter_says_how_to_write_it(tmp_path):
+    """`max_slew_rate: 100` in YAML is an integer, which rclpy refuses for a double parameter."""
+    f = tmp_path / "int.yaml"
+    f.write_text("inverse_node:\n  ros__parameters:\n    max_slew_rate: 100\n")
+    one_line_startup_error(
+        start("inverse_node", "--params-file", f), "inverse_node", "max_slew_rate", "100.0"
+    )
