@@ -145,6 +145,8 @@ def cmd_ros_send(args) -> int:
             raise PCRInputError("--orientation: the zero quaternion is no orientation")
     if not (0 < args.timeout <= 3600):
         raise PCRInputError(f"--timeout must be in (0, 3600] s, got {args.timeout}")
+    if any(c.isspace() for c in args.frame_id):
+        raise PCRInputError(f"--frame-id must be a frame name without spaces, got {args.frame_id!r}")
     from pcr_ros.client import format_answer, send_target
 
     answer = send_target(target, orientation, args.namespace, args.timeout, args.frame_id)

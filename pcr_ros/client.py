@@ -37,6 +37,11 @@ REFUSALS = {
 RESEND_S = 0.3
 
 
+#: largest DDS domain id the default RTPS port mapping allows (ROS 2 docs: 0-232; 0-101 on Linux
+#: leaves the ephemeral ports alone)
+MAX_DOMAIN_ID = 232
+
+
 class RosCommandError(PCRError):
     """A ``pcr ros`` command could not do its job (no node, no answer, a refused target)."""
 
@@ -117,9 +122,19 @@ class _Session:
             raise RosCommandError(
                 f"pcr ros needs rclpy ({exc}): pip install 'pcr_ros[ros]' or source a ROS 2 Jazzy install"
             ) from None
+        domain = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        if domain and not (domain.isdigit() and int(domain) <= MAX_DOMAIN_ID):
+            # checked here: the middleware ends the process from C++ for a domain beyond its port range
+            raise RosCommandError(f"ROS_DOMAIN_ID={domain!r} must be an integer in [0, {MAX_DOMAIN_ID}]")
         self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f"{name}_{os.getpid()}", context=self.context)
+        try:
+            rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+            self.node = rclpy.create_node(f"{name}_{os.getpid()}", context=self.context)
+        except Exception as exc:  # rcl / the middleware refusing the environment (a domain id too high)
+            rclpy.try_shutdown(context=self.context)
+            raise RosCommandError(
+                f"cannot start ROS 2 here (ROS_DOMAIN_ID={_domain()}): {_first_line(exc)}"
+            ) from None
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
@@ -146,6 +161,19 @@ class _Session:
 
 def _domain() -> str:
     return os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _checked_name(node, name: str, what: str) -> str:
+    """``name`` resolved in ``node``'s namespace; RosCommandError naming ``what`` if ROS refuses it."""
+    try:
+        return node.resolve_topic_name(name)
+    except Exception as exc:  # rclpy's InvalidTopicNameException / RCLError
+        raise RosCommandError(f"{what} {name!r} is no valid ROS name ({_first_line(exc)})") from None
 
 
 # ----------------------------------------------------------------------------------- send
@@ -209,6 +237,7 @@ def _send(session, target, orientation, ns, deadline, timeout, frame_id) -> Answ
     node = session.node
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     in_topic = topic(ns, "target_pose" if orientation is not None else "target_stamped")
+    _checked_name(node, in_topic, "--namespace")
     state_topic = topic(ns, "tension_state")
     pub = node.create_publisher(PoseStamped if orientation is not None else PointStamped, in_topic, 10)
     states, diags = [], []
@@ -368,7 +397,7 @@ def echo_topic(name: str, once: bool = False, timeout: float = 10.0, on_message=
     session = _Session("pcr_ros_echo")
     try:
         node = session.node
-        full = node.resolve_topic_name(name)
+        full = _checked_name(node, name, "TOPIC")
         types = {}
 
         def seen() -> bool:

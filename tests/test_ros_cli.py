@@ -205,3 +205,26 @@ def test_ros_verbs_parse_without_importing_rclpy():
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert res.returncode == 0 and res.stdout.strip() == "False", res.stderr
+
+
+def test_bad_names_and_domain_are_one_line(domain):
+    """Refused before any DDS traffic: an invalid topic or namespace, a domain id the middleware
+    cannot map to ports (it would end the process from C++) or one that is no number."""
+    one_line_error(
+        pcr(domain, "ros", "echo", "a!b", "--once", "--timeout", "1"), "TOPIC", "no valid ROS name"
+    )
+    one_line_error(
+        pcr(domain, "ros", "send", "--target", "0,0,0.3", "--namespace", "b@d", "--timeout", "1"),
+        "--namespace",
+    )
+    for bad in ("999", "abc"):
+        res = subprocess.run(
+            [sys.executable, "-c", "import sys; from pcr_core.cli.main import main; sys.exit(main())"]
+            + ["ros", "echo", "/x", "--once", "--timeout", "1"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
+            env={**ros_env(domain), "ROS_DOMAIN_ID": bad},
+        )
+        one_line_error(res, f"ROS_DOMAIN_ID='{bad}'")
