@@ -149,3 +149,23 @@ def test_message_to_dict_and_yaml_of_real_messages():
 
     with pytest.raises(RosCommandError, match="not installed"):
         message_class("no_such_pkg/msg/Nothing")
+
+
+def test_write_atomically_leaves_no_half_file(tmp_path):
+    from pcr_core.cli.common import write_atomically
+
+    target = tmp_path / "r.json"
+    target.write_text("old\n")
+
+    def half_then_fail(tmp):
+        tmp.write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_atomically(target, half_then_fail)
+    assert target.read_text() == "old\n" and [p.name for p in tmp_path.iterdir()] == ["r.json"]
+    assert (
+        write_atomically(tmp_path / "new" / "x.txt", lambda p: p.write_text("new"))
+        == tmp_path / "new" / "x.txt"
+    )
+    assert (tmp_path / "new" / "x.txt").read_text() == "new" and len(list((tmp_path / "new").iterdir())) == 1

@@ -96,11 +96,18 @@ def print_json(obj) -> None:
 def write_json(obj, path: str | Path) -> Path:
     """Write ``obj`` as JSON to ``path`` (parent folders created), atomically: a temporary file beside
     it renamed over it, so an interrupted write never leaves half a file."""
+    text = to_json(obj) + "\n"
+    return write_atomically(path, lambda tmp: tmp.write_text(text))
+
+
+def write_atomically(path: str | Path, write) -> Path:
+    """``write(tmp)`` to a temporary file beside ``path``, then rename it to ``path`` (parent folders
+    created): an interrupted or failed write leaves no half file under ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        tmp.write_text(to_json(obj) + "\n")
+        write(tmp)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

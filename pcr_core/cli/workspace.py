@@ -11,6 +11,7 @@ from pcr_core.cli.common import (
     output_file,
     print_json,
     robot_from_arg,
+    write_atomically,
     write_json,
 )
 from pcr_core.errors import PCRInputError
@@ -99,7 +100,7 @@ def run(args) -> int:
             f"--min-tension {min_t:g} N leaves too narrow a tension box "
             f"([{min_t:g}, {t_hi:g}] N) for a three-dimensional workspace"
         ) from None
-    npz = ws.save(out / "workspace.npz")
+    npz = write_atomically(out / "workspace.npz", ws.save)
     png = plot_workspace(ws, out / "workspace.png")
     lo, hi = ws.bounds
     summary = {
