@@ -162,11 +162,11 @@ def cmd_ros_echo(args) -> int:
         raise PCRInputError(f"--timeout must be in (0, 3600] s, got {args.timeout}")
     if not args.topic.strip() or any(c.isspace() for c in args.topic):
         raise PCRInputError(f"TOPIC must be a topic name such as /diagnostics, got {args.topic!r}")
-    from pcr_ros.client import echo_topic, message_to_dict, message_yaml
+    from pcr_ros.client import echo_topic, message_json, message_yaml
 
     def show(msg):
         if args.json:
-            print_json(message_to_dict(msg))
+            print(message_json(msg))
         else:
             print(message_yaml(msg) + "---", flush=True)
         sys.stdout.flush()

@@ -87,6 +87,24 @@ def message_to_dict(msg):
     return msg
 
 
+def message_json(msg) -> str:
+    """A ROS message as one line of strict JSON (field order kept; NaN / inf, which JSON has not,
+    become null)."""
+    import json
+    import math
+
+    def strict(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: strict(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [strict(x) for x in v]
+        return v
+
+    return json.dumps(strict(message_to_dict(msg)), allow_nan=False)
+
+
 def message_yaml(msg) -> str:
     """A ROS message as YAML (the way ``ros2 topic echo`` shows it)."""
     import yaml

@@ -145,6 +145,17 @@ def test_message_to_dict_and_yaml_of_real_messages():
     assert back["status"][0]["values"] == [{"key": "k", "value": "1"}]
     assert isinstance(back["status"][0]["level"], list)  # a byte field: its values, never raw bytes
     assert message_class("sensor_msgs/msg/JointState") is JointState
+    import json
+
+    from pcr_ros.client import message_json
+
+    line = message_json(JointState(name=["a"], effort=[float("nan")], position=[float("inf"), 1.0]))
+    assert (
+        "\n" not in line
+        and json.loads(line)["effort"] == [None]
+        and json.loads(line)["position"] == [None, 1.0]
+    )
+    assert list(json.loads(line)) == ["header", "name", "position", "velocity", "effort"]  # field order
     from pcr_ros.client import RosCommandError
 
     with pytest.raises(RosCommandError, match="not installed"):

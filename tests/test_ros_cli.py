@@ -183,6 +183,7 @@ def test_echo_once_yaml_and_json(domain, node):
     assert {"received", "published", "rejected", "unreachable"} <= keys
     res = pcr(domain, "ros", "echo", "/diagnostics", "--once", "--json")
     assert res.returncode == 0, res.stderr
+    assert len(res.stdout.strip().splitlines()) == 1  # one JSON object a line
     out = json.loads(res.stdout)
     assert out["status"][0]["hardware_id"] == "pcr_ros"
 
