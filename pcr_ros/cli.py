@@ -1,6 +1,8 @@
 """The ``pcr`` commands of the ROS package (entry-point group ``pcr.commands``, see setup.py):
-``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench.latency`) and
-``pcr plot-run`` (the tracking figures of a recorded run, see :mod:`pcr_ros.recording`).
+``pcr bench ros`` (end-to-end ROS latency and simulator rate, see :mod:`pcr_ros.bench.latency`),
+``pcr plot-run`` (the tracking figures of a recorded run, see :mod:`pcr_ros.recording`) and
+``pcr ros send`` / ``pcr ros echo`` (one target to a running inverse_node, one message of a topic:
+for an install without the ``ros2`` CLI, see :mod:`pcr_ros.client`).
 
 rclpy is imported inside the handlers only, so ``pcr --help`` stays fast.
 """
@@ -9,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-from pcr_core.cli.common import bench_subparsers, print_json
+from pcr_core.cli.common import FIGURE_SUFFIXES, bench_subparsers, output_file, print_json
 from pcr_core.errors import PCRInputError
 
 
@@ -77,13 +79,16 @@ def cmd_plot_run(args) -> int:
     src = Path(args.run)
     if not src.exists():
         raise PCRInputError(f"{src}: no such bag directory, .mcap or .csv file")
+    default_name = src.stem + "_tracking.png"
+    out = output_file(
+        args.out or src.with_name(default_name), default_name=default_name, suffixes=FIGURE_SUFFIXES
+    )
     try:
         run = load_run(src)
     except (ValueError, OSError) as exc:
         raise PCRInputError(str(exc)) from None
-    except Exception as exc:  # rosbags' reader errors (not a bag, damaged file)
+    except Exception as exc:  # anything else a reader raises for a foreign file: one line, no traceback
         raise PCRInputError(f"{src}: cannot read the recording ({type(exc).__name__}: {exc})") from None
-    out = Path(args.out) if args.out else src.with_name(src.stem + "_tracking.png")
     plot_run(run, out, args.title or src.name)
     norm = (run.error**2).sum(axis=1) ** 0.5
     summary = {
@@ -109,6 +114,8 @@ def cmd_bench_jitter(args) -> int:
         raise PCRInputError(f"--duration must be in [1, 3600] s, got {args.duration}")
     if not (1.0 <= args.rate <= 2000):
         raise PCRInputError(f"--rate must be in [1, 2000] Hz, got {args.rate}")
+    if args.out:
+        output_file(args.out)
     try:
         from pcr_ros.bench import jitter
     except ImportError as exc:
@@ -125,6 +132,97 @@ def cmd_bench_jitter(args) -> int:
         raise PCRInputError(str(exc)) from None
     emit(res, jitter.format_table(res), args.json, args.out)
     return 0
+
+
+def cmd_ros_send(args) -> int:
+    from pcr_core.cli.common import parse_floats
+
+    target = parse_floats(args.target, 3, "--target", "m", "coordinates x,y,z")
+    orientation = None
+    if args.orientation is not None:
+        orientation = parse_floats(args.orientation, 4, "--orientation", "quaternion", "values qx,qy,qz,qw")
+        if not any(orientation):
+            raise PCRInputError("--orientation: the zero quaternion is no orientation")
+    if not (0 < args.timeout <= 3600):
+        raise PCRInputError(f"--timeout must be in (0, 3600] s, got {args.timeout}")
+    if any(c.isspace() for c in args.frame_id):
+        raise PCRInputError(f"--frame-id must be a frame name without spaces, got {args.frame_id!r}")
+    from pcr_ros.client import format_answer, send_target
+
+    answer = send_target(target, orientation, args.namespace, args.timeout, args.frame_id)
+    if args.json:
+        print_json(answer.to_dict())
+    else:
+        print(format_answer(answer))
+    return 0
+
+
+def cmd_ros_echo(args) -> int:
+    if not (0 < args.timeout <= 3600):
+        raise PCRInputError(f"--timeout must be in (0, 3600] s, got {args.timeout}")
+    if not args.topic.strip() or any(c.isspace() for c in args.topic):
+        raise PCRInputError(f"TOPIC must be a topic name such as /diagnostics, got {args.topic!r}")
+    from pcr_ros.client import echo_topic, message_json, message_yaml
+
+    def show(msg):
+        if args.json:
+            print(message_json(msg))
+        else:
+            print(message_yaml(msg) + "---", flush=True)
+        sys.stdout.flush()
+
+    echo_topic(args.topic, once=args.once, timeout=args.timeout, on_message=show)
+    return 0
+
+
+def register_ros(subparsers) -> None:
+    """``pcr ros send`` / ``pcr ros echo``."""
+    r = subparsers.add_parser(
+        "ros", help="talk to running nodes without the ros2 CLI: send one target, echo a topic"
+    )
+    verbs = r.add_subparsers(dest="ros_command", metavar="VERB")
+    verbs.required = True
+    r.pcr_commands = verbs  # like bench's: the verbs of this group
+    s = verbs.add_parser(
+        "send",
+        help="send one stamped target to a running inverse_node and print its answer (nine tensions)",
+        description="Waits for inverse_node's input, sends one stamped target (target_stamped, or "
+        "target_pose with --orientation) and prints the tension_state that answers it (paired by "
+        "stamp: not a step of the slew ramp). A refused target: the reason from the node's "
+        "/diagnostics, exit code 2. The DDS domain is ROS_DOMAIN_ID's.",
+    )
+    s.add_argument("--target", required=True, metavar="X,Y,Z", help="platform target in m, base frame")
+    s.add_argument(
+        "--orientation",
+        default=None,
+        metavar="QX,QY,QZ,QW",
+        help="platform orientation as a quaternion (sent as a pose on target_pose)",
+    )
+    s.add_argument("--namespace", default="", metavar="NS", help="the node's namespace (default: none)")
+    s.add_argument(
+        "--timeout", type=float, default=10.0, help="seconds for discovery and the answer (default 10)"
+    )
+    s.add_argument(
+        "--frame-id", default="", help="header.frame_id (default empty: the node's frame_id is assumed)"
+    )
+    s.add_argument("--json", action="store_true", help="print the answer as JSON")
+    s.set_defaults(func=cmd_ros_send)
+    e = verbs.add_parser(
+        "echo",
+        help="print messages of a topic (type from the ROS graph), YAML or JSON",
+        description="Prints each message of TOPIC (YAML, '---' after each; --json: one JSON object a "
+        "line) until Ctrl-C, or one with --once. The type comes from the ROS graph.",
+    )
+    e.add_argument("topic", metavar="TOPIC", help="topic name, e.g. /diagnostics or /tension_state")
+    e.add_argument("--once", action="store_true", help="print one message and exit")
+    e.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        help="seconds to wait for the topic and its first message (default 10)",
+    )
+    e.add_argument("--json", action="store_true", help="JSON instead of YAML")
+    e.set_defaults(func=cmd_ros_echo)
 
 
 def register_jitter(bench) -> None:
@@ -154,7 +252,11 @@ def register(subparsers) -> None:
     p.add_argument(
         "run", metavar="BAG|CSV", help="bag directory (bag_path), its .mcap file, or output_csv file"
     )
-    p.add_argument("--out", default=None, help="PNG file (default: beside the run, <name>_tracking.png)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="picture file (.png, .pdf, .svg) or a folder (default: beside the run, <name>_tracking.png)",
+    )
     p.add_argument("--title", default=None, help="figure title (default: the run's file name)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_plot_run)
@@ -198,3 +300,4 @@ def register(subparsers) -> None:
     b.add_argument("--json", action="store_true", help="JSON instead of the table")
     b.set_defaults(func=cmd_bench_ros)
     register_jitter(bench_subparsers(subparsers))
+    register_ros(subparsers)
