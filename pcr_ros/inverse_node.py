@@ -71,7 +71,8 @@ PARAMS = (
         200.0,
         "largest tension change rate, N/s (0 = no limit): one published step is at "
         "most max_slew_rate / hold_rate_hz, whatever the pause before it, and the rest is ramped at "
-        "hold_rate_hz; the first command is limited from tension_min",
+        "hold_rate_hz; the first command is limited from the measured_tensions (else tension_min, see "
+        "startup_wait)",
         range=(0.0, 1.0e6),
     ),
     Param(
@@ -144,6 +145,15 @@ PARAMS = (
         "constant + transport) to cancel the lag on moving targets (0 = off)",
         range=(0.0, 1.0),
     ),
+    Param(
+        "startup_wait",
+        1.0,
+        "at start-up the slew ramp starts from the actuator's measured_tensions if they arrive "
+        "within this time, s (commands wait for them); otherwise from tension_min, with a warning "
+        "(0 = do not wait)",
+        range=(0.0, 60.0),
+        read_only=True,
+    ),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
     node_common.cpu_latency_param(),
@@ -176,6 +186,8 @@ COUNTS = (
     "outliers",
     "bad_orientation",
     "orientation_ignored",
+    "measured_tensions",
+    "publisher_conflicts",
     "integral_frozen",
     "correction_backoff",
 )
@@ -214,14 +226,19 @@ class InverseNode(Node):
         self.report = node_common.Reporter(self, self.counts)
         self.compute = node_common.Window()
         self.ages = node_common.Window()
-        self.skips = {"target": node_common.SkipCounter(), "target_stamped": node_common.SkipCounter()}
+        self.skips = {k: node_common.SkipCounter() for k in ("target", "target_stamped", "target_pose")}
         self.last_target = None  # uncorrected, m
         self.goal = None  # command the node is heading to (bounded answer), N
         self.command = None  # last published command, N
         self.goal_stamp = None  # stamp of the target that produced the goal
         self.t_target = None  # monotonic time of the last valid target
         self.timed_out = False
-        self._last_stamped = -np.inf  # monotonic time of the last target_stamped
+        self._last_stamped = -np.inf  # monotonic time of the last accepted target_stamped / target_pose
+        # start-up: commands wait (until this monotonic time) for measured_tensions to start the ramp from
+        self._startup_deadline = now + v["startup_wait"]
+        self._start = "waiting for measured_tensions"  # where the slew ramp started (/diagnostics)
+        self._refusals_seen = 0  # refusal counts at the previous /diagnostics (the level's window)
+        self._conflicts = ""  # other publishers found on our topics at the last check
         self._clip_window = [now, 0, 0]  # start, commands, clipped
         self.integral = np.zeros(3)  # correction added to the target, m
         self._last_meas = None  # monotonic time of the previous integration step
@@ -243,9 +260,14 @@ class InverseNode(Node):
         self.pub_diag = node_common.publisher(
             self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH
         )
-        node_common.subscription(self, Point, "target", self._on_point, qin)
-        node_common.subscription(self, PointStamped, "target_stamped", self._on_stamped, qin)
-        node_common.subscription(self, PoseStamped, "target_pose", self._on_pose, qin)
+        self._inputs = [
+            node_common.subscription(self, Point, "target", self._on_point, qin),
+            node_common.subscription(self, PointStamped, "target_stamped", self._on_stamped, qin),
+            node_common.subscription(self, PoseStamped, "target_pose", self._on_pose, qin),
+        ]
+        self._measured_sub = node_common.subscription(
+            self, JointState, "measured_tensions", self._on_measured_tensions, qin
+        )
         self._feedback_subs = []
         self._listen_to_measurements(v["feedback_enabled"])
         self.create_timer(1.0 / v["hold_rate_hz"], self._tick)
@@ -324,7 +346,7 @@ class InverseNode(Node):
             self.goal = self.guard.clip(self.goal)
             if self.timed_out and v["timeout_action"] == "release":
                 self.goal = self.guard.lo.copy()
-            self._send(self.guard.clip(self.command), time.monotonic(), v)
+            self._send(self.guard.clip(self.command), v)
 
     # -------------------------------------------------------------------------- targets
     def _on_point(self, msg, info):
@@ -336,10 +358,9 @@ class InverseNode(Node):
 
     def _on_stamped(self, msg, info):
         self.skips["target_stamped"].update(info)
-        self._last_stamped = time.monotonic()
         if self._frame_refused(msg.header.frame_id):
             return
-        self._handle(msg.point, msg.header.stamp)
+        self._handle(msg.point, msg.header.stamp, stamped=True)
 
     def _frame_refused(self, frame: str) -> bool:
         """A stamped target in another non-empty frame: counted and refused (no TF look-up here)."""
@@ -355,19 +376,43 @@ class InverseNode(Node):
         return True
 
     def _on_pose(self, msg, info=None):
-        """A pose target: position + orientation (the physics modes meet both; the ANN the position)."""
-        self._last_stamped = time.monotonic()
+        """A pose target: position + orientation (the physics modes meet both; the ANN the position).
+        A non-finite position is ``rejected`` (in ``_handle``), a bad quaternion ``bad_orientation``."""
+        self.skips["target_pose"].update(info)
         if self._frame_refused(msg.header.frame_id):
             return
+        p = msg.pose.position
+        if math.isfinite(p.x) and math.isfinite(p.y) and math.isfinite(p.z):
+            try:
+                _, R = pose_target(msg.pose)
+            except messages.BadMessage as exc:
+                self.counts["received"] += 1
+                return self.report.reject("bad_orientation", f"target_pose: {exc}")
+            if self.params.values["mode"] == "ann":
+                self.counts["orientation_ignored"] += 1  # the ANN maps positions only
+                R = None
+        else:
+            R = None  # refused as "rejected" by _handle's position check, before any use of R
+        self._handle(p, msg.header.stamp, R, stamped=True)
+
+    def _on_measured_tensions(self, msg, info=None):
+        """The actuator's applied tensions (load cells / motor driver, N): at start-up the slew ramp
+        starts from them (a restarted node never steps the plant); ignored once started."""
+        if self._startup_deadline is None:
+            return
+        self.counts["measured_tensions"] += 1
         try:
-            _, R = pose_target(msg.pose)
+            t = messages.joint_state_tensions(msg)
         except messages.BadMessage as exc:
-            self.counts["received"] += 1
-            return self.report.reject("bad_orientation", f"target_pose: {exc}")
-        if self.params.values["mode"] == "ann":
-            self.counts["orientation_ignored"] += 1  # the ANN maps positions only
-            R = None
-        self._handle(msg.pose.position, msg.header.stamp, R)
+            return self.report.reject("rejected", f"measured_tensions: {exc}")
+        self.guard.start_from(t, time.monotonic())
+        self._startup_deadline = None
+        self._start = "measured_tensions"
+        self.get_logger().info(
+            f"starting the slew ramp from the measured tensions {np.round(t, 3).tolist()} N"
+        )
+        if self.goal is not None:
+            self._step(self.params.values)
 
     def _lead(self, target: np.ndarray, stamp, v: dict) -> np.ndarray:
         """Velocity feed-forward: target + feedforward_time x its velocity (consecutive targets; the
@@ -391,7 +436,7 @@ class InverseNode(Node):
 
         return Rotation.from_rotvec(self.integral_rot).as_matrix() @ R
 
-    def _handle(self, point, stamp, orientation=None):
+    def _handle(self, point, stamp, orientation=None, stamped=False):
         t0 = time.perf_counter()
         now = time.monotonic()
         self.counts["received"] += 1
@@ -409,6 +454,8 @@ class InverseNode(Node):
                     f"(max_target_distance {v['max_target_distance']:g} m)"
                 ),
             )
+        if stamped:  # stamped targets win over plain ones: only accepted messages count
+            self._last_stamped = now
         feedback = v["feedback_enabled"]
         led = self._lead(target, stamp, v)
         try:
@@ -449,7 +496,7 @@ class InverseNode(Node):
                 self._answered.popitem(last=False)
         self.goal = self.guard.clip(tensions)
         self._count_clipped(not (self.goal == tensions).all(), now)
-        self._step(now, v)
+        self._step(v)
         self.compute.add(time.perf_counter() - t0)
 
     def _count_clipped(self, clipped: bool, now: float) -> None:
@@ -467,16 +514,25 @@ class InverseNode(Node):
         self.counts["clipped"] += int(clipped)
 
     # -------------------------------------------------------------------- command output
-    def _step(self, now: float, v: dict) -> None:
-        """One slew-limited step from the published command towards the goal, published."""
+    def _step(self, v: dict) -> None:
+        """One slew-limited step from the published command towards the goal, published. The clock is
+        read here, just before the publication (after any solve or diagnostics of the same callback),
+        and the previous publication's after it was written (``_send``): the step is bounded by the
+        time between the two publications. While the start-up waits for measured_tensions nothing is
+        published (the goal waits)."""
+        if self._startup_deadline is not None:
+            return
+        now = time.monotonic()
         safe, limited = self.guard.limit(self.goal, now)
         self.counts["slew_limited"] += int(limited)
-        self._send(safe, now, v)
+        self._send(safe, v)
 
-    def _send(self, command: np.ndarray, now: float, v: dict) -> None:
+    def _send(self, command: np.ndarray, v: dict) -> None:
         """Publish ``command`` on the topics someone listens to (both are volatile: a message without
-        a matched subscriber reaches nobody, so it is not built) and make it the slew limit's start."""
-        self.guard.commit(command, now)
+        a matched subscriber reaches nobody, so it is not built) and make it the slew limit's start,
+        timed *after* the publications: the next step (timed before its own) is then bounded by less
+        than the time between the two writes, whatever delays the process between a clock read and
+        its write."""
         self.command = command
         values = command.tolist()
         if self.pub.get_subscription_count():
@@ -494,34 +550,47 @@ class InverseNode(Node):
             stamp = self.goal_stamp if answer else self.get_clock().now().to_msg()
             self.pub_state.publish(self._wire_state.encode(values, stamp, v["frame_id"]))
             self.ages.add(self.get_clock().now().nanoseconds * 1e-9 - node_common.stamp_s(stamp))
+        self.guard.commit(command, time.monotonic())
         self.counts["published"] += 1
 
     def _tick(self):
-        """hold_rate_hz: command timeout, the slew ramp towards the goal, re-publication while timed out."""
-        if self.command is None:
-            return
+        """hold_rate_hz: start-up, command timeout, the slew ramp towards the goal, re-publication while
+        timed out."""
         v = self.params.values
+        if self._startup_deadline is not None:
+            if time.monotonic() < self._startup_deadline:
+                return
+            self._startup_deadline = None
+            self._start = "tension_min (no measured_tensions)"
+            self.get_logger().warning(
+                f"no measured_tensions within startup_wait {v['startup_wait']:g} s: the slew ramp starts "
+                f"from tension_min {v['tension_min']:g} N, so the first step is unbounded relative to "
+                "the actuator's actual tensions"
+            )
+        if self._measured_sub is not None:  # started: the actuator's tensions are not needed any more
+            self.destroy_subscription(self._measured_sub)
+            self._measured_sub = None
+        if self.goal is None:
+            return
         now = time.monotonic()
         if v["command_timeout"] > 0 and not self.timed_out and now - self.t_target > v["command_timeout"]:
             self.timed_out = True
             self.counts["timeouts"] += 1
-            self.get_logger().warning(
+            hold = v["timeout_action"] == "hold"
+            # holding is the contract of a one-shot target: INFO; a release drops the load: WARN
+            (self.get_logger().info if hold else self.get_logger().warning)(
                 f"command timeout: no valid target for {now - self.t_target:.3g} s (command_timeout "
                 f"{v['command_timeout']:g} s): "
-                + (
-                    "holding the last tensions"
-                    if v["timeout_action"] == "hold"
-                    else "releasing to tension_min"
-                )
+                + ("holding the last tensions" if hold else "releasing to tension_min")
             )
             self._diagnostics()
         if self.timed_out and v["timeout_action"] == "release":
             self.goal = self.guard.lo.copy()
-        if not np.array_equal(self.command, self.goal):
-            self._step(now, v)
+        if self.command is None or not np.array_equal(self.command, self.goal):
+            self._step(v)
         elif self.timed_out:
             self.counts["held"] += 1
-            self._send(self.command, now, v)
+            self._send(self.command, v)
 
     # --------------------------------------------------------------------- measurements
     def _on_measurement(self, msg, info):
@@ -599,15 +668,49 @@ class InverseNode(Node):
         self.integral_rot = np.clip(self.integral_rot + step * error, -lim, lim)
 
     # ---------------------------------------------------------------------- diagnostics
+    def _check_publishers(self) -> str:
+        """Other publishers on our topics (the ROS graph; Jazzy's message info has no publisher GID):
+        more than one on an input topic, or anyone else on tensions / tension_state. '' if none."""
+        me = (self.get_name(), self.get_namespace())
+        found = []
+        for sub in self._inputs:
+            n = len(self.get_publishers_info_by_topic(sub.topic_name))
+            if n > 1:
+                found.append(f"{n} publishers on {sub.topic_name}")
+        for pub in (self.pub, self.pub_state):
+            others = sorted(
+                {
+                    f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                    for i in self.get_publishers_info_by_topic(pub.topic_name)
+                    if (i.node_name, i.node_namespace) != me
+                }
+            )
+            if others:
+                found.append(f"{', '.join(others)} also on {pub.topic_name}")
+        return "; ".join(found)
+
     def _diagnostics(self):
         c = self.counts
         c["skipped"] = sum(s.skipped for s in self.skips.values())
         v = self.params.values
+        self._conflicts = self._check_publishers()
+        if self._conflicts:
+            c["publisher_conflicts"] += 1
+            self.report.warn(
+                "publishers",
+                f"{self._conflicts}: commands from several sources interleave (skipped is meaningless)",
+            )
+        refusals = c["rejected"] + c["unreachable"] + c["failed"] + c["timed_out"] + c["bad_orientation"]
+        refused_now, self._refusals_seen = refusals > self._refusals_seen, refusals
         level, message = "ok", "running"
-        if self.timed_out:
-            level, message = "warn", f"command timeout ({v['timeout_action']})"
-        elif c["rejected"] or c["unreachable"] or c["failed"] or c["timed_out"]:
-            level, message = "warn", "some targets were rejected (see counts)"
+        if self.timed_out and v["timeout_action"] == "release":
+            level, message = "warn", "command timeout (release)"
+        elif self._conflicts:
+            level, message = "warn", f"several publishers: {self._conflicts}"
+        elif refused_now:
+            level, message = "warn", "targets were refused in this window (see counts)"
+        elif self.timed_out:
+            message = "command timeout (hold): holding the last tensions"
         values = dict(c)
         n = len(self.compute)
         values.update(self.compute.take("compute_ms"))
@@ -617,6 +720,8 @@ class InverseNode(Node):
             model=self.model.path,
             messages_in_window=n,
             timed_out_now=self.timed_out,
+            start=self._start,
+            other_publishers=self._conflicts or "none",
             correction_mm=str(np.round(self.integral * 1e3, 3).tolist()),
             orientation_correction_deg=str(np.round(np.degrees(self.integral_rot), 4).tolist()),
         )

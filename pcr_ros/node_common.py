@@ -71,7 +71,8 @@ def cpu_latency_param() -> Param:
 
 
 def frame_param(description: str) -> Param:
-    return Param("frame_id", "pcr_base", description)
+    """``frame_id``: refused when empty (an empty frame would refuse every framed input)."""
+    return Param("frame_id", "pcr_base", description, nonempty=True)
 
 
 def _qos(depth: int, reliable: bool):

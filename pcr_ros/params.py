@@ -33,6 +33,7 @@ class Param:
     choices: tuple | None = None  # allowed strings
     read_only: bool = False  # set at start-up only (e.g. QoS depth, robot)
     length: int | None = None  # a double array of this length (default None = unset)
+    nonempty: bool = False  # a string that must not be empty (e.g. a frame id)
 
     @property
     def type(self) -> type:
@@ -67,6 +68,8 @@ class Param:
             return f"{self.name}={value!r} outside [{self.range[0]}, {self.range[1]}]"
         if self.choices is not None and value not in self.choices:
             return f"{self.name}={value!r} is not one of {', '.join(map(repr, self.choices))}"
+        if self.nonempty and not value.strip():
+            return f"{self.name} must not be empty, got {value!r}"
         return None
 
     def descriptor(self):
@@ -99,6 +102,8 @@ class Param:
         else:
             rng = "-"
         ro = " (read-only: start-up only)" if self.read_only else ""
+        if self.nonempty:
+            rng = "non-empty"
         typ = f"double[{self.length}]" if self.length else self.type.__name__
         default = "unset" if self.default is None else f"`{self.default!r}`"
         return f"| `{self.name}` | {typ} | {default} | {rng} | {self.description}{ro} |"

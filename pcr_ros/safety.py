@@ -13,7 +13,9 @@ class TensionGuard:
     The allowed step is ``max_rate * min(time since the previous command, max_interval)``: idle time
     banks no step, so after any pause one command moves at most ``max_rate * max_interval`` (the
     node ramps the rest on a timer). The previous command starts at ``lo`` (a robot starts slack) at
-    construction time, so the first command is limited too. ``max_rate == 0`` disables the slew limit.
+    construction time, or at the actuator's measured tensions (:meth:`start_from`), so the first
+    command is limited too. The caller reads ``now_s`` at publication: the step is bounded by the
+    time between publications. ``max_rate == 0`` disables the slew limit.
     """
 
     def __init__(self, lo, hi, max_rate: float, now_s: float, max_interval: float = 0.02):
@@ -56,6 +58,15 @@ class TensionGuard:
     def clip(self, t: np.ndarray) -> np.ndarray:
         """``t`` within [lo, hi] (bounds win over the slew limit, e.g. after a bounds change)."""
         return np.minimum(np.maximum(np.asarray(t, float), self.lo), self.hi)
+
+    def start_from(self, t, now_s: float) -> None:
+        """Start the slew limit from the actuator's measured tensions ``t`` (N, finite) at ``now_s``
+        instead of ``lo``: a (re)started node ramps from where the actuator is. Outside [lo, hi] the
+        bounds win at the first command."""
+        t = np.asarray(t, float).reshape(-1)
+        if t.shape != self.lo.shape or not np.all(np.isfinite(t)):
+            raise ValueError(f"measured tensions must be {self.lo.size} finite values")
+        self.commit(t, now_s)
 
     def commit(self, t: np.ndarray, now_s: float) -> None:
         self.last = np.asarray(t, float).copy()

@@ -5,7 +5,9 @@ effort = tensions: inverse_node's stamped copy of each command, preferred while 
 command is solved warm-started from the previous equilibrium and published as ``platform_position``
 (geometry_msgs/PointStamped, header stamp = the command's stamp, i.e. the stamp of the target it
 answers; receive time for a plain ``tensions``; with the optional measurement noise), ``platform_pose``
-(geometry_msgs/PoseStamped, noise-free) and, at
+(geometry_msgs/PoseStamped, noise-free), ``measured_tensions`` (sensor_msgs/JointState, effort = the
+tensions the plant's tendons carry, N, after its lag and bias: what load cells report; on every plant
+step and, for a plant without dynamics, also at ``plant_rate_hz``) and, at
 ``marker_rate_hz``, ``robot_markers`` (visualization_msgs/MarkerArray: leg backbones + platform).
 Invalid arrays (wrong length, NaN/inf, outside the robot's tension bounds) and non-converged solves
 are rejected with a throttled warning; the last state stays. The simulated robot is a
@@ -72,6 +74,7 @@ COUNTS = (
     "skipped",
     "unstamped_ignored",
     "plant_ticks",
+    "measured_published",
 )
 
 
@@ -100,7 +103,8 @@ class SimulatorNode(Node):
         self.times = node_common.Window()
         self.skips = {"tensions": node_common.SkipCounter(), "tension_state": node_common.SkipCounter()}
         self._last_marker = -np.inf
-        self._last_stamped = -np.inf  # monotonic time of the last tension_state
+        self._last_stamped = -np.inf  # monotonic time of the last accepted tension_state
+        self._refusals_seen = 0  # refusal counts at the previous /diagnostics
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub_position = node_common.publisher(self, PointStamped, "platform_position", qout)
         self.pub_pose = node_common.publisher(self, PoseStamped, "platform_pose", qout)
@@ -108,6 +112,8 @@ class SimulatorNode(Node):
             messages.point_wire(v["frame_id"]),
             messages.pose_wire(v["frame_id"]),
         )
+        self.pub_measured = node_common.publisher(self, JointState, "measured_tensions", qout)
+        self._wire_measured = messages.tension_state_wire(v["frame_id"])
         self.pub_markers = node_common.publisher(
             self, MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH
         )
@@ -117,8 +123,9 @@ class SimulatorNode(Node):
         node_common.subscription(self, Float64MultiArray, "tensions", self._on_tensions, qin)
         node_common.subscription(self, JointState, "tension_state", self._on_state, qin)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
-        if self.plant.has_dynamics and v["plant_rate_hz"] > 0:
-            self.create_timer(1.0 / v["plant_rate_hz"], self._plant_tick)
+        if v["plant_rate_hz"] > 0:  # a plant with dynamics moves; one without still reports its tensions
+            tick = self._plant_tick if self.plant.has_dynamics else self._publish_measured
+            self.create_timer(1.0 / v["plant_rate_hz"], tick)
         p = self.plant
         self.get_logger().info(
             f"ready: robot {self.robot.fingerprint()[:12]}, slack platform at "
@@ -138,26 +145,27 @@ class SimulatorNode(Node):
         self.counts["received"] += 1
         try:
             t = messages.tension_array(msg)
+            messages.check_bounds(t, self.lo, self.hi)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
         self._command(t, self.get_clock().now().to_msg())
 
     def _on_state(self, msg, info):
-        """A stamped command (inverse_node's tension_state): the stamp goes on to platform_position."""
+        """A stamped command (inverse_node's tension_state): the stamp goes on to platform_position.
+        Only a valid one makes stamped commands win over plain ``tensions`` (a refused one changes
+        nothing)."""
         self.skips["tension_state"].update(info)
-        self._last_stamped = time.monotonic()
         self.counts["received"] += 1
         try:
             t = messages.joint_state_tensions(msg)
-        except messages.BadMessage as exc:
-            return self.report.reject("rejected", f"{exc}; keeping the last state")
-        self._command(t, msg.header.stamp)
-
-    def _command(self, t, stamp):
-        try:
             messages.check_bounds(t, self.lo, self.hi)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
+        self._last_stamped = time.monotonic()
+        self._command(t, msg.header.stamp)
+
+    def _command(self, t, stamp):
+        """A valid command (nine finite tensions within the robot's bounds)."""
         if np.array_equal(t, self.plant.commanded):  # the same command again (held, or sent twice)
             self.counts["repeated"] += 1
             noisy = self.params.values["noise_std"] or self._file_noise
@@ -179,12 +187,24 @@ class SimulatorNode(Node):
         except Exception as exc:  # never crash on a message
             return self.report.reject("not_converged", f"{type(exc).__name__}: {exc}; keeping the last state")
         self.times.add(time.perf_counter() - t0)
+        self._publish_measured()
         if not m.converged:
             return self.report.reject("not_converged", "statics did not converge; keeping the last state")
         self.eq = self.plant.equilibrium
         self.counts["solved" if t is not None else "plant_ticks"] += 1
         self._last_m = m
         self._publish(m, m.tag if m.tag is not None else self.get_clock().now().to_msg())
+
+    def _publish_measured(self):
+        """``measured_tensions``: what the plant's tendons carry now (lag, bias and clip applied), N,
+        stamped now (what a load cell reports)."""
+        if self.pub_measured.get_subscription_count():
+            v = self.params.values
+            now = self.get_clock().now().to_msg()
+            self.pub_measured.publish(
+                self._wire_measured.encode(self.plant.tensions.tolist(), now, v["frame_id"])
+            )
+            self.counts["measured_published"] += 1
 
     def _publish(self, m, stamp):
         v = self.params.values
@@ -203,7 +223,9 @@ class SimulatorNode(Node):
     def _diagnostics(self):
         c = self.counts
         c["skipped"] = sum(s.skipped for s in self.skips.values())
-        bad = c["rejected"] or c["not_converged"]
+        # the level follows this window (refusals since the previous /diagnostics); counts are cumulative
+        refusals = c["rejected"] + c["not_converged"]
+        bad, self._refusals_seen = refusals > self._refusals_seen, refusals
         values = dict(c)
         n = len(self.times)
         values.update(self.times.take("solve_ms"))
@@ -213,7 +235,7 @@ class SimulatorNode(Node):
             self.pub_diag,
             "simulator",
             "warn" if bad else "ok",
-            "some commands were rejected (see counts)" if bad else "running",
+            "commands were refused in this window (see counts)" if bad else "running",
             values,
         )
 

@@ -75,11 +75,22 @@ class Topics:
         self.probe, self.ns = probe, ns
         self.tensions, self.states, self.positions, self.diagnostics = [], [], [], []
         self.pub_target = n.create_publisher(Point, f"{ns}/target", qos)
-        self.pub_tensions = n.create_publisher(Float64MultiArray, f"{ns}/tensions", qos)
+        self._qos, self._pub_tensions = qos, None
         n.create_subscription(Float64MultiArray, f"{ns}/tensions", self.tensions.append, qos)
         n.create_subscription(JointState, f"{ns}/tension_state", self.states.append, qos)
         n.create_subscription(PointStamped, f"{ns}/platform_position", self.positions.append, qos)
         n.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 100)
+
+    @property
+    def pub_tensions(self):
+        """Created on first use: inverse_node reports any other publisher on its ``tensions``."""
+        from std_msgs.msg import Float64MultiArray
+
+        if self._pub_tensions is None:
+            self._pub_tensions = self.probe.node.create_publisher(
+                Float64MultiArray, f"{self.ns}/tensions", self._qos
+            )
+        return self._pub_tensions
 
     def target(self, p):
         from geometry_msgs.msg import Point

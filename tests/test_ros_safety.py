@@ -169,10 +169,16 @@ def test_command_timeout(domain, probe, model, action):
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
         n0 = len(topics.tensions)
-        # targets stop: WARN with timeouts >= 1 is published at once (not at the 5 s diagnostics period)
+        # targets stop: timeouts >= 1 is published at once (not at the 5 s diagnostics period); holding
+        # is the contract of a one-shot target (OK, logged at INFO), a release drops the load (WARN)
+        level = 0 if action == "hold" else 1
         assert probe.spin_until(
-            lambda: diag.latest()[0] == 1 and int(diag.latest()[2].get("timeouts", 0)) >= 1, 3.0
+            lambda: diag.latest()[0] == level and int(diag.latest()[2].get("timeouts", 0)) >= 1, 3.0
         ), (diag.all(), node.log)
+        assert diag.latest()[2]["timed_out_now"] == "True"
+        assert re.search(r"\[(INFO|WARN)\].*command timeout:", node.log).group(1) == (
+            "INFO" if level == 0 else "WARN"
+        )
         probe.spin_for(1.5)
         t = np.array([m.data for m in topics.tensions[n0 - 1 :]])
         assert len(t) >= 10  # re-published at hold_rate_hz while timed out

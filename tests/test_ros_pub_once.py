@@ -1,0 +1,56 @@
+"""The README's ``ros2 topic pub --once /target ...`` example (issue 20: 1 of 6 targets was lost without
+a trace): 20 fresh publisher processes emulating ros2topic exactly (tests/ros2topic_pub_once.py), one
+target each; every one is answered (paired by content: in mode ann without slew limit the command is the
+model's prediction for that target)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_ros_nodes import MODEL_PATH, Topics, _targets, domain, model, probe  # noqa: F401 (fixtures)
+
+from pcr_ros.harness import NodeProcess, ros_env
+
+pytestmark = pytest.mark.ros
+
+EMULATOR = Path(__file__).with_name("ros2topic_pub_once.py")
+N = 20
+
+
+def test_ros2_topic_pub_once_is_answered_every_time(domain, probe, model):
+    ns = "/pub_once"
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "max_slew_rate": 0.0, "command_timeout": 0.0, "startup_wait": 0.0},
+        namespace=ns,
+    ) as node:
+        topics = Topics(probe, ns)
+        assert probe.spin_until(lambda: probe.node.count_subscribers(f"{ns}/target") == 1, 120), node.log
+        targets = _targets(model, N)
+        expected = [np.clip(model.predict(p), 0.0, 20.0) for p in targets]
+        answered = []
+        for p, want in zip(targets, expected):
+            n0 = len(topics.tensions)
+            proc = subprocess.run(
+                [sys.executable, str(EMULATOR), f"{ns}/target", *(repr(float(c)) for c in p)],
+                env=ros_env(domain),
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
+            assert proc.returncode == 0, proc.stderr
+            end = time.monotonic() + 5.0
+
+            def got(n0=n0, want=want):
+                return any(np.allclose(m.data, want, rtol=0, atol=1e-9) for m in topics.tensions[n0:])
+
+            probe.spin_until(lambda: got() or time.monotonic() > end, 6.0)
+            answered.append(got())
+        assert all(answered), f"{sum(answered)} of {N} answered: {answered}\n{node.log}"
+        assert node.stop() == 0

@@ -1,0 +1,272 @@
+"""The slew limit in time and across restarts, and who else publishes (issue 20), over real DDS.
+
+Steps are checked against the DDS source timestamps of the publications (rclpy's MessageInfo
+``source_timestamp``, taken by the publisher's rmw when the message is written): each published step
+must be at most ``max_slew_rate`` x min(source-time interval + TOL_S, 1 / hold_rate_hz).
+
+TOL_S: the node reads its clock just before it computes a step and writes it, and records the time of
+a publication after the write returned; so the interval its limit uses is shorter than the interval
+between the two writes, whatever delays its process between a clock read and a write (a preemption
+on a loaded machine). What remains is the difference of the two clocks: source timestamps are the
+writer's CLOCK_REALTIME, the node's limit runs on CLOCK_MONOTONIC (NTP slews the former by at most
+500 ppm: 10 us over a 20 ms interval). TOL_S = 0.5 ms covers that with a wide margin and still catches
+the defect it guards against: a full 1 / hold_rate_hz step (20 ms of slew) published about 1 ms after
+the previous one.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import numpy as np
+import pytest
+from test_ros_nodes import MODEL_PATH, Topics, _answer, _targets, domain, model, probe  # noqa: F401 (fixtures)
+from test_ros_safety import Diagnostics
+
+from pcr_ros.harness import NodeProcess
+
+pytestmark = pytest.mark.ros
+
+TOL_S = 5e-4
+
+
+class Timed:
+    """Messages of one topic with their DDS source timestamps, s."""
+
+    def __init__(self, probe, msg_type, topic, field):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self.rows = []  # (source time s, values)
+        self._field = field
+        probe.node.create_subscription(
+            msg_type, topic, self._on, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        )
+
+    def _on(self, msg, info):
+        self.rows.append((info["source_timestamp"] * 1e-9, np.asarray(getattr(msg, self._field), float)))
+
+    def __len__(self):
+        return len(self.rows)
+
+
+def _violations(rows, rate, hold, tol=TOL_S):
+    """(interval s, step N, allowed N) of every consecutive pair whose step exceeds the limit."""
+    out = []
+    for (t0, a), (t1, b) in zip(rows, rows[1:]):
+        dt = t1 - t0
+        allowed = rate * min(max(dt, 0.0) + tol, 1.0 / hold) + 1e-9
+        step = float(np.abs(b - a).max())
+        if step > allowed:
+            out.append((dt, step, allowed))
+    return out
+
+
+def _pose_msg(p, tilt_rad):
+    from geometry_msgs.msg import PoseStamped
+
+    m = PoseStamped()
+    m.header.frame_id = "pcr_base"
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(c) for c in p)
+    m.pose.orientation.x = math.sin(0.5 * tilt_rad)
+    m.pose.orientation.w = math.cos(0.5 * tilt_rad)
+    return m
+
+
+def test_slew_limit_holds_in_time_around_slow_solves_timeouts_and_switches(domain, probe, model):
+    """Physics mode: pose targets take long solves (a ramp tick right after one used to publish a
+    full step ~1 ms after the previous publication); then a timeout with release, the recovery, a
+    mode switch and a bounds switch. No publication steps more than the limit allows in its time."""
+    from geometry_msgs.msg import PoseStamped
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+
+    ns = "/slew_time"
+    rate, hold = 200.0, 50.0
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {
+            "model_path": MODEL_PATH,
+            "mode": "physics",
+            "max_slew_rate": rate,
+            "hold_rate_hz": hold,
+            "max_solve_time": 2.0,
+            "command_timeout": 0.4,
+            "timeout_action": "release",
+            "diagnostics_period": 0.2,
+            "startup_wait": 0.0,
+        },
+        namespace=ns,
+    ) as node:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        timed = Timed(probe, Float64MultiArray, f"{ns}/tensions", "data")
+        pose = probe.node.create_publisher(
+            PoseStamped, f"{ns}/target_pose", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        )
+        setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
+        assert probe.wait_for_subscriber(topics.pub_target, 120) and probe.wait_for_subscriber(pose, 30)
+        a, b = _targets(model, 2)
+        _answer(topics, a, 60)
+
+        def drive(n):
+            for i in range(n):  # far targets, alternately as points and as slightly tilted poses
+                p = a if i % 2 else b
+                if i % 4 < 2:
+                    pose.publish(_pose_msg(p, math.radians(0.3)))
+                else:
+                    topics.target(p)
+                probe.spin_for(0.12)
+
+        def set_param(name, value):
+            req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+            assert probe.call(setc, req).results[0].successful, (name, value)
+
+        drive(16)
+        probe.spin_for(1.0)  # command timeout: the release ramps down
+        assert probe.spin_until(lambda: int(diag.latest()[2].get("timeouts", 0)) >= 1, 5), diag.latest()
+        drive(8)  # recovery
+        set_param("mode", "ann+refine")
+        drive(8)
+        set_param("mode", "physics")
+        drive(4)
+        set_param("tension_max", 19.5)  # a bounds switch (the commands stay below it: nothing clipped)
+        drive(8)
+        probe.spin_for(0.5)
+        d = diag.latest()[2]
+        assert int(d["slew_limited"]) >= 10, d  # the limit was really at work
+        assert int(d["clipped"]) == 0, d
+        assert len(timed) >= 50, len(timed)
+        bad = _violations(timed.rows, rate, hold)
+        assert not bad, f"{len(bad)} of {len(timed)} over the limit (dt s, step N, allowed N): {bad[:5]}"
+        assert node.stop() == 0
+
+
+def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, model):
+    """A holding plant (simulator_node, no lag) carries the killed inverse node's last command; the
+    restarted node starts its ramp from the plant's measured_tensions: no step above the limit at the
+    plant (measured_tensions' and tension_state's source timestamps)."""
+    from sensor_msgs.msg import JointState
+
+    ns = "/restart"
+    rate, hold = 20.0, 50.0
+    params = {
+        "model_path": MODEL_PATH,
+        "max_slew_rate": rate,
+        "hold_rate_hz": hold,
+        "command_timeout": 0.0,
+        "startup_wait": 10.0,
+        "diagnostics_period": 0.2,
+    }
+    sim = NodeProcess("simulator_node", domain, {"plant_rate_hz": 100.0}, namespace=ns)
+    first = NodeProcess("inverse_node", domain, params, namespace=ns)
+    second = None
+    try:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        plant = Timed(probe, JointState, f"{ns}/measured_tensions", "effort")
+        commands = Timed(probe, JointState, f"{ns}/tension_state", "effort")
+        assert probe.wait_for_subscriber(topics.pub_target, 120), first.log + sim.log
+        a, b = _targets(model, 2)
+        held = None
+        end = time.monotonic() + 60
+        while time.monotonic() < end:  # settle on a: the plant carries the command (several N)
+            topics.target(a)
+            probe.spin_for(0.3)
+            if len(commands) >= 2 and np.array_equal(commands.rows[-1][1], commands.rows[-2][1]):
+                held = commands.rows[-1][1]
+                if plant.rows and np.allclose(plant.rows[-1][1], held, atol=1e-9):
+                    break
+        assert held is not None and held.max() > 2.0, (held, first.log)
+        first.proc.send_signal(signal.SIGKILL)
+        first.proc.wait(10)
+        first.stop()
+        n_cmd = len(commands)
+        probe.spin_for(0.5)  # the plant holds
+        np.testing.assert_allclose(plant.rows[-1][1], held, atol=1e-9)
+        second = NodeProcess("inverse_node", domain, params, namespace=ns)
+        assert probe.spin_until(
+            lambda: len(commands) > n_cmd + 30, 120, lambda: (topics.target(b), probe.spin_for(0.1))
+        ), second.log + sim.log
+        # the restarted node's first command is a limited step from what the plant carried
+        c_first = commands.rows[n_cmd][1]
+        assert np.abs(c_first - held).max() <= rate / hold + 1e-9, (c_first, held)
+        assert not _violations(commands.rows[n_cmd:], rate, hold)
+        # at the plant: it carried `held` until the restarted node's first command (written at s0), and
+        # it moves away from it no faster than the limit from then on (one capped step, then the rate;
+        # the simulator may take two commands at once, which the total bounds too)
+        s0 = commands.rows[n_cmd][0]
+        before = [x for t, x in plant.rows if t < s0 and t > commands.rows[n_cmd - 1][0]]
+        assert before and all(np.allclose(x, held, atol=1e-9) for x in before)
+        bad = [
+            (t - s0, float(np.abs(x - held).max()))
+            for t, x in plant.rows
+            if t >= s0 and np.abs(x - held).max() > rate * (t - s0 + TOL_S + 1.0 / hold) + 1e-9
+        ]
+        assert not bad, bad[:5]
+        assert "starting the slew ramp from the measured tensions" in second.log, second.log
+        started = probe.spin_until(lambda: diag.latest()[2].get("start") == "measured_tensions", 10)
+        assert started, diag.latest()
+        assert second.stop() == 0 and sim.stop() == 0
+    finally:
+        first.stop()
+        if second is not None:
+            second.stop()
+        sim.stop()
+
+
+def test_without_measured_tensions_the_ramp_starts_from_tension_min_with_a_warning(domain, probe, model):
+    ns = "/no_measured"
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "startup_wait": 0.5, "diagnostics_period": 0.2},
+        namespace=ns,
+    ) as node:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        _answer(topics, _targets(model, 1)[0], 30)
+        assert "first step is unbounded relative to the actuator" in node.log, node.log
+        assert probe.spin_until(lambda: diag.latest()[2].get("start", "").startswith("tension_min"), 5)
+        assert node.stop() == 0
+
+
+def test_other_publishers_on_the_inputs_and_outputs_are_reported(domain, probe, model):
+    """Two publishers on one input topic, then another node on tensions: WARN with a count, the
+    publishers named; OK again once they are gone."""
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import Float64MultiArray
+
+    ns = "/publishers"
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {"model_path": MODEL_PATH, "diagnostics_period": 0.2, "startup_wait": 0.0},
+        namespace=ns,
+    ) as node:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        _answer(topics, _targets(model, 1)[0], 30)
+        assert probe.spin_until(lambda: diag.latest()[0] == 0, 10), diag.latest()
+        second = probe.node.create_publisher(Point, f"{ns}/target", 10)
+        assert probe.spin_until(
+            lambda: "2 publishers on " + f"{ns}/target" in diag.latest()[2].get("other_publishers", ""), 10
+        ), diag.latest()
+        assert diag.latest()[0] == 1 and int(diag.latest()[2]["publisher_conflicts"]) >= 1, diag.latest()
+        assert "[WARN]" in node.log and "publishers" in node.log, node.log
+        probe.node.destroy_publisher(second)
+        assert probe.spin_until(lambda: diag.latest()[2].get("other_publishers") == "none", 10), diag.latest()
+        intruder = probe.node.create_publisher(Float64MultiArray, f"{ns}/tensions", 10)
+        assert probe.spin_until(
+            lambda: f"also on {ns}/tensions" in diag.latest()[2].get("other_publishers", ""), 10
+        ), diag.latest()
+        assert probe.node.get_name() in diag.latest()[2]["other_publishers"]
+        probe.node.destroy_publisher(intruder)
+        assert probe.spin_until(lambda: diag.latest()[0] == 0, 10), diag.latest()
+        assert node.stop() == 0
