@@ -11,6 +11,7 @@ inverse_node:
     tension_min: 0.0          # N, lowest tension ever published
     tension_max: 20.0         # N, highest tension ever published
     max_slew_rate: 200.0      # N/s, 0 = no limit
+    startup_wait: 1.0         # s: start the slew ramp from measured_tensions if they arrive this soon
     max_target_distance: 0.2  # m from the rest position; farther targets are refused
     feedback_enabled: false   # integral correction from platform_position
     integral_gain: 20.0       # 1/s

@@ -127,18 +127,30 @@ def _answer(topics, p, timeout=10.0):
 
 
 def _settled(topics, p, timeout=20.0):
-    """Publish target p until the published command stops changing (the slew ramp is over); return it."""
+    """Publish target p until the command stops changing (the slew ramp is over); return it.
+
+    Paired by stamp, not by arrival: only ``tension_state`` messages stamped after p was sent count
+    (an answer carries its target's receive time, a ramp step its own publication time, and a held
+    command re-published while timed out keeps the stamp of the old target it answers, so a backlog
+    of those is never taken for p's answer)."""
     _answer(topics, p, timeout)
     end = time.monotonic() + timeout
+    sent = []  # clock times (ns) at which p was sent
     while time.monotonic() < end:
-        n0 = len(topics.tensions)
+        sent.append(topics.probe.node.get_clock().now().nanoseconds)
         topics.target(p)
         topics.probe.spin_for(0.2)
-        recent = [np.asarray(m.data) for m in topics.tensions[n0 - 1 :]]
+        if len(sent) < 2:
+            continue
+        recent = [
+            np.asarray(s.effort)
+            for s in topics.states
+            if s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec >= sent[-2]
+        ]
         # (a physics re-solve of the same target may move the last bits)
-        if len(recent) > 1 and all(np.abs(r - recent[0]).max() <= 1e-6 for r in recent):
+        if len(recent) > 1 and all(np.abs(r - recent[-1]).max() <= 1e-6 for r in recent):
             topics.probe.spin_for(0.05)
-            return np.asarray(topics.tensions[-1].data)
+            return recent[-1]
     raise AssertionError("the command did not settle")
 
 
@@ -450,10 +462,18 @@ def test_inverse_node_physics_real_time_options(domain, probe, model, robot):
         burst = [p0 + np.array([1e-5 * k, 0.0, 0.0]) for k in range(1, 9)]
         for p in burst:
             topics.target(p)
-        assert probe.spin_until(lambda: len(topics.tensions) >= n0 + 8, 30), node.log
-        got = [np.asarray(m.data) for m in topics.tensions[n0 : n0 + 8]]
-        for t, p in zip(got, burst):
-            assert np.linalg.norm(robot.solve(t).position - p) <= 1e-6
+        # paired by content, never by index (a re-publication of the previous answer may come first)
+        answers = {}
+
+        def all_answered():
+            for m in topics.tensions[n0:]:
+                t = np.asarray(m.data)
+                key = t.tobytes()
+                if key not in answers:
+                    answers[key] = robot.solve(t).position
+            return all(any(np.linalg.norm(x - p) <= 1e-6 for x in answers.values()) for p in burst)
+
+        assert probe.spin_until(all_answered, 30), node.log
         assert node.stop() == 0
     if writable:
         assert CpuLatencyRequest.current_us() == before
