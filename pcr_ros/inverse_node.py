@@ -260,11 +260,14 @@ class InverseNode(Node):
         self.pub_diag = node_common.publisher(
             self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH
         )
+        depth = v["qos_depth"]  # targets: reliable (a one-shot target is never lost), see CommandInput
         self._inputs = [
-            node_common.subscription(self, Point, "target", self._on_point, qin),
-            node_common.subscription(self, PointStamped, "target_stamped", self._on_stamped, qin),
-            node_common.subscription(self, PoseStamped, "target_pose", self._on_pose, qin),
+            node_common.CommandInput(self, Point, "target", self._on_point, depth),
+            node_common.CommandInput(self, PointStamped, "target_stamped", self._on_stamped, depth),
+            node_common.CommandInput(self, PoseStamped, "target_pose", self._on_pose, depth),
         ]
+        for target_input in self._inputs:  # best-effort publishers already there are heard at once
+            target_input.refresh()
         self._measured_sub = node_common.subscription(
             self, JointState, "measured_tensions", self._on_measured_tensions, qin
         )
@@ -670,13 +673,14 @@ class InverseNode(Node):
     # ---------------------------------------------------------------------- diagnostics
     def _check_publishers(self) -> str:
         """Other publishers on our topics (the ROS graph; Jazzy's message info has no publisher GID):
-        more than one on an input topic, or anyone else on tensions / tension_state. '' if none."""
+        more than one on a target topic, or anyone else on tensions / tension_state. '' if none.
+        Also refreshes the target inputs' best-effort companions."""
         me = (self.get_name(), self.get_namespace())
         found = []
-        for sub in self._inputs:
-            n = len(self.get_publishers_info_by_topic(sub.topic_name))
+        for target_input in self._inputs:
+            n = len(target_input.refresh())  # (and a best-effort companion while one publishes)
             if n > 1:
-                found.append(f"{n} publishers on {sub.topic_name}")
+                found.append(f"{n} publishers on {target_input.topic_name}")
         for pub in (self.pub, self.pub_state):
             others = sorted(
                 {

@@ -4,8 +4,9 @@ check, per-window statistics, skipped-message counts, /diagnostics and garbage-c
 QoS policy (msgs_doc/README.md, "QoS"): commands and measurements are *latest wins*. Their
 subscriptions are best-effort, volatile, keep-last ``qos_depth`` (default 1), so they match both
 reliable and best-effort (sensor-data) publishers and a busy node works on the newest message, never
-on a queue of stale ones. What the node's own publishers send is reliable keep-last ``qos_depth``
-(a reliable publisher serves reliable and best-effort subscribers).
+on a queue of stale ones; inverse_node's targets are reliable keep-last with a best-effort companion
+(:class:`CommandInput`: a one-shot target is never lost). What the node's own publishers send is
+reliable keep-last ``qos_depth`` (a reliable publisher serves reliable and best-effort subscribers).
 
 Garbage collection (measured with ``pcr bench jitter``; numbers in docs/ros.md, "Real-time behaviour"):
 after the nodes
@@ -125,6 +126,54 @@ def publisher(node, msg_type, topic: str, qos):
     return node.create_publisher(
         msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False)
     )
+
+
+class CommandInput:
+    """A command subscription that loses no one-shot message and still hears best-effort publishers.
+
+    A best-effort subscription drops whatever a new publisher writes before this side has matched it
+    (DDS discovery is asymmetric: ``ros2 topic pub --once`` publishes as soon as *its* side sees our
+    subscription, then exits 0.1 s later; measured: 3 of 20 such targets lost). So the subscription is
+    reliable, keep-last ``depth`` (still latest wins: a keep-last reliable reader is overwritten, never
+    queued, and never blocks the writer), and a best-effort companion subscription (same callback)
+    exists while :meth:`refresh` finds a best-effort publisher on the topic (it cannot match the
+    reliable one). A sample that arrives through both (a reliable publisher matches both) is delivered
+    once: recent (source timestamp, sequence number) pairs are remembered."""
+
+    RECENT = 16
+
+    def __init__(self, node, msg_type, topic: str, callback, depth: int):
+        self._node, self._type, self._callback, self._depth = node, msg_type, callback, int(depth)
+        self._recent = []
+        self.sub = subscription(node, msg_type, topic, self._on, _qos(depth, reliable=True))
+        self.topic_name = self.sub.topic_name
+        self._best_effort = None
+
+    def _on(self, msg, info):
+        if self._best_effort is not None:  # duplicates are possible only while both exist
+            key = (info.get("source_timestamp"), info.get("publication_sequence_number"))
+            if key in self._recent:
+                return
+            self._recent.append(key)
+            if len(self._recent) > self.RECENT:
+                del self._recent[0]
+        self._callback(msg, info)
+
+    def refresh(self) -> list:
+        """Create / destroy the best-effort companion after the ROS graph; returns the topic's
+        publishers (rclpy TopicEndpointInfo)."""
+        from rclpy.qos import ReliabilityPolicy
+
+        infos = self._node.get_publishers_info_by_topic(self.topic_name)
+        best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+        if best_effort and self._best_effort is None:
+            self._best_effort = subscription(
+                self._node, self._type, self.topic_name, self._on, _qos(self._depth, reliable=False)
+            )
+        elif not best_effort and self._best_effort is not None:
+            self._node.destroy_subscription(self._best_effort)
+            self._best_effort, self._recent = None, []
+        return infos
 
 
 def frame_ok(frame: str, expected: str) -> bool:
