@@ -3,7 +3,7 @@
 CLI: a fresh process and node (``_ros2cli_<pid>``, no parameter services) that spins 0.5 s first
 (DirectNode), a publisher with the ``default`` QoS preset (reliable, volatile, keep-last 10), a wait
 for one matching subscription polled every 0.1 s, one publication, then 0.1 s alive (``--keep-alive``)
-and exit. Usage: python ros2topic_pub_once.py TOPIC X Y Z
+and exit. Usage: python ros2topic_pub_once.py TOPIC X Y Z [KEEP_ALIVE_S] (``--keep-alive``, default 0.1)
 """
 
 import os
@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSPresetProfiles
 
 
-def main(topic: str, x: float, y: float, z: float) -> int:
+def main(topic: str, x: float, y: float, z: float, keep_alive: float = 0.1) -> int:
     rclpy.init()
     node = rclpy.create_node(
         f"_ros2cli_{os.getpid()}",
@@ -36,11 +36,11 @@ def main(topic: str, x: float, y: float, z: float) -> int:
     while pub.get_subscription_count() < 1:
         time.sleep(0.1)
     pub.publish(Point(x=x, y=y, z=z))
-    time.sleep(0.1)
+    time.sleep(keep_alive)
     node.destroy_node()
     rclpy.shutdown()
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], *(float(v) for v in sys.argv[2:5])))
+    sys.exit(main(sys.argv[1], *(float(v) for v in sys.argv[2:6])))
