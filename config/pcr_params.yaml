@@ -35,6 +35,7 @@ trajectory_node:
     rate_hz: 50.0             # Hz, setpoint rate
     exit_when_done: true      # end the process after the last cycle
     waypoints_file: ""        # shape waypoints: CSV (x,y,z rows, m) or YAML list of [x, y, z]
-    output_csv: ""            # tracking samples at the end ("" = none)
+    feedback_timeout: 1.0     # s without platform_position / tension_state -> /diagnostics WARN
+    output_csv: ""            # tracking samples, streamed while running ("" = none)
     output_plot: ""           # tracking figure (PNG) at the end ("" = none)
     frame_id: pcr_base

@@ -5,7 +5,7 @@ same setpoint with its publication stamp) at ``rate_hz`` along a periodic path (
 line, waypoints; see pcr_ros.trajectories). It holds the first setpoint until the first measurement
 arrives (``wait_for_measurement``) and for ``settle_time``, then runs ``cycles`` periods. Each
 ``platform_position`` (geometry_msgs/PointStamped) is compared with the latest setpoint and, through
-its header stamp, with the setpoint that produced it (pcr_ros.tracking): ``tracking_error``
+its header stamp, with the setpoint that produced it (pcr_ros.tracking_error): ``tracking_error``
 (geometry_msgs/Vector3Stamped, measured - latest setpoint, m) per sample, ``tracking_stats``
 (std_msgs/Float64MultiArray: [overall rms, max, cycle0 rms, max, ...], m) after every cycle, and a
 summary log line, CSV and PNG when the run ends: after the last cycle or on SIGINT/SIGTERM (written
@@ -13,7 +13,10 @@ after spinning stops, never in a callback); then the process exits (``exit_when_
 Pose paths (``shape:=tilt_circle``, or any shape with ``tilt_deg`` > 0) are published as
 geometry_msgs/PoseStamped on ``target_pose`` instead of ``target``/``target_stamped``, and each
 ``platform_pose`` gives an orientation error (deg, the angle of R_target^T R) against the latest and
-the stamp-paired setpoint, reported beside the position errors. Contract: msgs_doc/README.md.
+the stamp-paired setpoint, reported beside the position errors. Bounded in time and memory over an
+endless run: the statistics are streaming and the samples go to the CSV as they come (never kept).
+/diagnostics goes WARN while the loop is broken: no ``platform_position``, or (once seen) no
+``tension_state`` from inverse_node, for ``feedback_timeout``. Contract: msgs_doc/README.md.
 """
 
 from __future__ import annotations
@@ -25,16 +28,18 @@ from collections import OrderedDict
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PointStamped, PoseStamped, Vector3Stamped
+from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.task import Future
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
-from pcr_ros.pose_tracking import OrientationLog, pose_stamped, pose_target
+from pcr_ros.pose_tracking import pose_stamped, pose_target
 from pcr_ros.robot_source import default_robot
 from pcr_ros.runtime import StartupError, run_nodes
-from pcr_ros.tracking import TrackingLog
+from pcr_ros.tracking_error import OrientationStats, TrackingLog
 from pcr_ros.trajectories import POSE_SHAPES, load_waypoints, pose_path
 
 PARAMS = (
@@ -94,9 +99,18 @@ PARAMS = (
         range=(1e-4, 10.0),
     ),
     Param(
+        "feedback_timeout",
+        1.0,
+        "/diagnostics WARN (and a warning) while no platform_position, or (once one came) no "
+        "tension_state from inverse_node, arrived for this long after the first measurement; OK again "
+        "when they return, s (keep it above 1 / rate_hz)",
+        range=(0.01, 3600.0),
+    ),
+    Param(
         "output_csv",
         "",
-        "write the samples to this CSV file at the end, also when stopped by a signal ('' = no)",
+        "write the samples to this CSV file at the end, also when stopped by a signal ('' = no); while "
+        "running they are streamed to '<output_csv>.partial', moved into place at the end",
     ),
     Param(
         "output_plot",
@@ -146,8 +160,9 @@ class TrajectoryNode(Node):
         self.params = None
         self._apply(v, set())
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
-        self.log = TrackingLog()
-        self.orientation_log = OrientationLog()
+        self.log = TrackingLog()  # streaming statistics; samples spooled to a file (_open_spool)
+        self.orientation = OrientationStats()
+        self._spool_error = None
         self._sent_rot = OrderedDict()  # setpoint stamp (ns) -> rotation (pose paths), for pairing
         self.stage = "waiting" if v["wait_for_measurement"] else "settling"
         self.phase = 0.0  # cycles completed (fractional)
@@ -158,7 +173,10 @@ class TrajectoryNode(Node):
         self._target_cycle = 0
         self._cycles_reported = 0
         self._sent = OrderedDict()  # setpoint stamp (ns) -> setpoint, for pairing measurements
-        self.counts = dict.fromkeys(("rejected", "outliers", "unpaired", "skipped"), 0)
+        self.counts = dict.fromkeys(("rejected", "outliers", "unpaired", "skipped", "feedback_timeouts"), 0)
+        self._t_measured = None  # monotonic time of the last valid platform_position
+        self._t_state = None  # ... of the last tension_state (inverse_node's answer)
+        self._broken = ""  # what stopped, while the loop is broken ('' = fine)
         self.report = node_common.Reporter(self, self.counts)
         self.skips = node_common.SkipCounter()
         self.setpoints = 0  # published while running
@@ -190,6 +208,9 @@ class TrajectoryNode(Node):
             self._on_measurement,
             node_common.input_qos(v["qos_depth"]),
         )
+        node_common.subscription(
+            self, JointState, "tension_state", self._on_state, node_common.input_qos(v["qos_depth"])
+        )
         self.recorder = _recorder(self, v["bag_path"])
         self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
@@ -211,6 +232,8 @@ class TrajectoryNode(Node):
         return None
 
     def _apply(self, v: dict, changed: set) -> None:
+        if changed & {"output_csv", "output_plot"} and getattr(self, "stage", None) == "running":
+            self._open_spool(v)
         if v["shape"] == "waypoints":
             self._waypoints = getattr(self, "_pending_waypoints", None)
         self._direction = (1.0, 0.0, 0.0) if v["line_direction"] is None else tuple(v["line_direction"])
@@ -282,6 +305,9 @@ class TrajectoryNode(Node):
             return self._finish()
         if self.stage == "settling" and now - self._t_stage >= v["settle_time"]:
             self.stage, self._t0, self._t_last = "running", now, now
+            self._open_spool(v)
+        if self.stage in ("settling", "running"):
+            self._watch_feedback(now, v["feedback_timeout"])
         if self.stage == "running":
             self.phase += (now - self._t_last) / v["period"]
             self._t_last = now
@@ -324,8 +350,9 @@ class TrajectoryNode(Node):
             measured = messages.point_array(msg.point)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"measurement: {exc}")
+        self._t_measured = time.monotonic()
         if self.stage == "waiting":
-            self.stage, self._t_stage = "settling", time.monotonic()
+            self.stage, self._t_stage = "settling", self._t_measured
             return
         if self.stage != "running":
             return
@@ -345,7 +372,7 @@ class TrajectoryNode(Node):
             self.counts["unpaired"] += 1
         else:
             latency = node_common.stamp_s(self.get_clock().now().to_msg()) - node_common.stamp_s(st)
-        self.log.add(time.monotonic() - self._t0, self._target_cycle, self.target, measured, paired, latency)
+        self.log.add(self._t_measured - self._t0, self._target_cycle, self.target, measured, paired, latency)
         out = Vector3Stamped()
         out.header.stamp = st  # the measurement's stamp: pairs each error with its platform_position
         out.header.frame_id = v["frame_id"]
@@ -364,18 +391,42 @@ class TrajectoryNode(Node):
             return self.report.reject("rejected", f"platform_pose: {exc}")
         st = msg.header.stamp
         paired = self._sent_rot.get(st.sec * 1_000_000_000 + st.nanosec)
-        self.orientation_log.add(
-            time.monotonic() - self._t0, self._target_cycle, self.target_rotation, R, paired
-        )
+        self.orientation.add(self.target_rotation, R, paired)
+
+    def _on_state(self, msg, info=None):
+        """tension_state: inverse_node answers (only its arrival matters: the loop is alive)."""
+        self._t_state = time.monotonic()
+
+    def _watch_feedback(self, now: float, timeout: float) -> None:
+        """WARN (at once, and a warning) when measurements or the inverse's answers stop for longer than
+        ``timeout``; OK (and an info line) when they are back."""
+        broken = []
+        if self._t_measured is not None and now - self._t_measured > timeout:
+            broken.append(f"no platform_position for {now - self._t_measured:.1f} s")
+        if self._t_state is not None and now - self._t_state > timeout:
+            broken.append(f"no tension_state (inverse_node) for {now - self._t_state:.1f} s")
+        if bool(broken) == bool(self._broken):
+            if broken:
+                self._broken = "; ".join(broken)
+            return
+        self._broken = "; ".join(broken)
+        if broken:
+            self.counts["feedback_timeouts"] += 1
+            self.get_logger().warning(
+                f"loop broken: {self._broken} (feedback_timeout {timeout:g} s): is the simulator (or "
+                "robot) and inverse_node running?"
+            )
+        else:
+            self.get_logger().info("loop feedback back: platform_position and tension_state arrive again")
+        self._diagnostics()
 
     def _report_cycles(self, completed: int):
         if completed <= self._cycles_reported:
             return
         self._cycles_reported = completed
         s = self.log.summary()
-        just = [c for c in s["cycles"] if c["cycle"] == completed - 1]
-        if just:
-            c = just[0]
+        c = self.log.cycle(completed - 1)
+        if c is not None:
             paired = f", paired (model) RMS {c['model_rms_m'] * 1e3:.4f} mm" if "model_rms_m" in c else ""
             self.get_logger().info(
                 f"cycle {c['cycle']}: tracking RMS {c['rms_m'] * 1e3:.3f} mm, "
@@ -401,8 +452,10 @@ class TrajectoryNode(Node):
         self._diagnostics(s, completed)
 
     def _diagnostics(self, s: dict | None = None, completed: int | None = None):
-        s = self.log.summary() if s is None else s
+        t0 = time.perf_counter()
+        s = self.log.summary(cycles=False) if s is None else s
         self.counts["skipped"] = self.skips.skipped
+        now = time.monotonic()
         values = {
             "samples": s["samples"],
             "paired": s["paired"],
@@ -413,13 +466,21 @@ class TrajectoryNode(Node):
         }
         for key in ("rms_m", "max_m", "model_rms_m", "model_max_m"):
             if key in s:
-                values[key.replace("_m", "_mm")] = s[key] * 1e3
+                values[key[:-2] + "_mm"] = s[key] * 1e3  # rms_m -> rms_mm, model_max_m -> model_max_mm
         for key in ("latency_ms_p50", "latency_ms_p99"):
             if key in s:
                 values[key] = s[key]
+        if self._pose_path():
+            values.update(self.orientation.summary())
+        for key, t in (("measurement_age_s", self._t_measured), ("tension_state_age_s", self._t_state)):
+            if t is not None:
+                values[key] = now - t
         level, message = "ok", self.stage
-        if self.stage == "running" and not s["samples"] and time.monotonic() - self._t0 > 1.0:
+        if self.stage == "running" and not s["samples"] and now - self._t0 > 1.0:
             level, message = "warn", "running: no samples (no platform_position within measurement_gate)"
+        elif self._broken and self.stage in ("settling", "running"):
+            level, message = "warn", f"{self.stage}: loop broken: {self._broken}"
+        values["summary_ms"] = (time.perf_counter() - t0) * 1e3  # building this message's statistics
         node_common.publish_diagnostics(self, self.pub_diag, "tracking", level, message, values)
 
     def _finish(self):
@@ -436,6 +497,47 @@ class TrajectoryNode(Node):
         if getattr(self, "finished", None) is not None and not self.finished.done():
             self.finished.set_result(True)
 
+    def _open_spool(self, v: dict) -> None:
+        """Stream the samples to a spool file from now on, if an output wants them (output_csv: its
+        '.partial'; output_plot alone: a '.samples.partial' beside the PNG, deleted after the plot)."""
+        if self.log.spooling or self._spool_error or not (v["output_csv"] or v["output_plot"]):
+            return
+        spool = f"{v['output_csv']}.partial" if v["output_csv"] else f"{v['output_plot']}.samples.partial"
+        try:
+            self.log.open_spool(spool)
+        except OSError as exc:
+            self._spool_error = str(exc)
+            self.get_logger().error(f"cannot write outputs: {exc} (no CSV / PNG for this run)")
+
+    def _write_outputs(self, s: dict, log) -> None:
+        """The CSV (the spool moved into place) and the PNG (drawn from it); a spool nobody wants is
+        deleted. An unwritable output: an error line and exit code 1."""
+        v = self.params.values
+        if self._spool_error:
+            self.exit_code = 1
+            return
+        try:
+            if self.log.spooling and len(self.log):
+                if v["output_csv"]:
+                    s["csv"] = str(self.log.write_csv(v["output_csv"]))
+                if v["output_plot"]:
+                    title = f"{v['shape']} {v['size'] * 1e3:g} mm, {v['period']:g} s, {v['rate_hz']:g} Hz"
+                    s["plot"] = str(self.log.write_plot(v["output_plot"], title))
+        except (OSError, ValueError) as exc:
+            log.error(f"cannot write outputs: {exc}")
+            self.exit_code = 1
+        finally:
+            if "csv" not in s:
+                self.log.discard()
+
+    def _close_logger(self):
+        """The node's logger while its context is up; after a signal (the context is down, rosout
+        cannot be published to) a logger of the same name + '.close' that only writes the console and
+        the log file."""
+        if self.context.ok():
+            return self.get_logger()
+        return get_logger(f"{self.get_logger().name}.close")
+
     def close(self) -> int:
         """After spinning stopped (end of run, Ctrl-C, SIGTERM): summary line, CSV and PNG. Exit code."""
         if self._closed:
@@ -445,7 +547,8 @@ class TrajectoryNode(Node):
         interrupted = self.stage != "done"
         if interrupted:
             self.stage = "done"
-            self._report_cycles(int(self.phase))
+            if self.context.ok():  # after a signal nothing can be published any more
+                self._report_cycles(int(self.phase))
         s = self.log.summary()
         s.update(
             shape=v["shape"],
@@ -458,8 +561,8 @@ class TrajectoryNode(Node):
             interrupted=interrupted,
         )
         if self._pose_path(v):
-            s.update(self.orientation_log.summary(), tilt_deg=v["tilt_deg"])
-        log = self.get_logger()
+            s.update(self.orientation.summary(), tilt_deg=v["tilt_deg"])
+        log = self._close_logger()
         if not s["samples"]:
             log.warning("no samples: no tracking statistic" + (" (stopped)" if interrupted else ""))
         else:
@@ -490,19 +593,7 @@ class TrajectoryNode(Node):
                         else ""
                     )
                 )
-        try:
-            if v["output_csv"] and len(self.log):
-                s["csv"] = str(self.log.write_csv(v["output_csv"]))
-            if v["output_plot"] and len(self.log):
-                s["plot"] = str(
-                    self.log.write_plot(
-                        v["output_plot"],
-                        f"{v['shape']} {v['size'] * 1e3:g} mm, {v['period']:g} s, {v['rate_hz']:g} Hz",
-                    )
-                )
-        except OSError as exc:
-            log.error(f"cannot write outputs: {exc}")
-            self.exit_code = 1
+        self._write_outputs(s, log)
         if self.recorder is not None:
             log.info(f"recorded {sum(self.recorder.close().values())} messages to {self.recorder.path}")
             s["bag"] = str(self.recorder.path)

@@ -208,9 +208,9 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
 def test_trajectory_csv_and_figure_round_trip(tmp_path):
     """The trajectory node's CSV (TrackingLog, all its columns) is what plot-run reads back; the
     node's own figure is the same four-view figure."""
-    from pcr_ros.tracking import TrackingLog
+    from pcr_ros.tracking_error import TrackingLog
 
-    log = TrackingLog()
+    log = TrackingLog(tmp_path / "run.csv.partial")  # the node streams its samples like this
     t = np.linspace(0, 2, 41)
     for k, ti in enumerate(t):
         target = np.array([0.01 * np.cos(ti), 0.01 * np.sin(ti), 0.296 + 0.001 * ti])

@@ -12,7 +12,7 @@ import pytest
 from pcr_ros import inverse_node, messages, simulator_node, trajectory_node
 from pcr_ros.params import Param
 from pcr_ros.safety import TensionGuard
-from pcr_ros.tracking import TrackingLog
+from pcr_ros.tracking_error import LatencyHistogram, OrientationStats, TrackingLog
 from pcr_ros.trajectories import SHAPES, load_waypoints, path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -249,6 +249,8 @@ def test_waypoints_csv_yaml_and_bad_files(tmp_path):
 def test_tracking_log_without_samples_has_no_statistic():
     s = TrackingLog().summary()
     assert s == {"samples": 0, "paired": 0, "cycles": []}
+    assert OrientationStats().summary() == {"orientation_samples": 0}
+    assert math.isnan(LatencyHistogram().percentile(50))
 
 
 def test_tracking_log_paired_errors_and_latency():
@@ -266,11 +268,131 @@ def test_tracking_log_paired_errors_and_latency():
     s = log.summary()
     assert s["samples"] == 5 and s["paired"] == 4
     assert s["model_max_m"] == 0.0 and s["max_m"] == pytest.approx(0.001)
-    assert s["latency_ms_p50"] == pytest.approx(5.0) and s["latency_ms_p99"] <= 8.0
+    assert s["latency_ms_p50"] == pytest.approx(5.0, rel=0.01) and s["latency_ms_p99"] <= 8.0
+
+
+def _stream(rng, n, cycles, spool=None):
+    """A run of ``n`` random samples through TrackingLog; returns it and the arrays numpy sees."""
+    log = TrackingLog(spool)
+    t = np.cumsum(rng.uniform(0.001, 0.01, n))
+    cyc = np.sort(rng.integers(0, cycles, n))
+    target = rng.normal(0, 0.01, (n, 3)) + [0, 0, 0.29]
+    measured = target + rng.normal(0, 1e-3, (n, 3))
+    paired = target + rng.normal(0, 5e-4, (n, 3))
+    has = rng.random(n) < 0.8
+    lat = rng.lognormal(np.log(3.0), 0.6, n) * 1e-3  # s
+    for i in range(n):
+        log.add(t[i], int(cyc[i]), target[i], measured[i], paired[i] if has[i] else None, lat[i])
+    e = np.linalg.norm(measured - target, axis=1)
+    m = np.linalg.norm(measured - paired, axis=1)
+    return log, dict(t=t, cyc=cyc, target=target, measured=measured, e=e, m=m, has=has, lat=lat * 1e3)
+
+
+def test_streaming_statistics_match_numpy_on_the_same_data(tmp_path):
+    """TrackingLog's running sums and latency histogram against numpy on the whole arrays: RMS / max
+    overall and per cycle (latest and stamp-paired), the latency percentiles within the histogram's
+    half-bin (0.5 %) of numpy's, and the streamed CSV holds every sample."""
+    rng = np.random.default_rng(7)
+    log, d = _stream(rng, 5000, 4, tmp_path / "run.csv.partial")
+    s = log.summary()
+    e, m, has = d["e"], d["m"], d["has"]
+    assert s["samples"] == 5000 and s["paired"] == int(has.sum())
+    np.testing.assert_allclose([s["rms_m"], s["max_m"]], [np.sqrt(np.mean(e**2)), e.max()], rtol=1e-12)
+    np.testing.assert_allclose(
+        [s["model_rms_m"], s["model_max_m"]], [np.sqrt(np.mean(m[has] ** 2)), m[has].max()], rtol=1e-12
+    )
+    for q in (50, 99):
+        assert s[f"latency_ms_p{q}"] == pytest.approx(np.percentile(d["lat"][has], q), rel=0.005)
+    assert [c["cycle"] for c in s["cycles"]] == sorted(set(d["cyc"].tolist()))
+    for c in s["cycles"]:
+        sel = d["cyc"] == c["cycle"]
+        assert c["samples"] == int(sel.sum())
+        np.testing.assert_allclose(c["rms_m"], np.sqrt(np.mean(e[sel] ** 2)), rtol=1e-12)
+        np.testing.assert_allclose(c["model_max_m"], m[sel & has].max(), rtol=1e-12)
+        assert log.cycle(c["cycle"]) == c
+    assert log.summary(cycles=False) == {k: v for k, v in s.items() if k != "cycles"}
+    rows = np.loadtxt(log.write_csv(tmp_path / "run.csv"), delimiter=",", skiprows=1)
+    assert not (tmp_path / "run.csv.partial").exists()
+    assert rows.shape == (5000, 11)
+    np.testing.assert_allclose(rows[:, 8], e, rtol=1e-8)
+    np.testing.assert_allclose(rows[has, 9], m[has], rtol=1e-8)
+    assert np.isnan(rows[~has, 9]).all() and np.isnan(rows[~has, 10]).all()
+    np.testing.assert_allclose(rows[:, 5:8], d["measured"], rtol=1e-8)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 100, 1001])
+def test_latency_percentiles_lie_between_the_order_statistics(n):
+    """Whatever the sample count, the histogram's percentile lies between numpy's lower and higher
+    order statistic, widened by half a 1 % bin; ties and the exact min / max come out exact."""
+    rng = np.random.default_rng(n)
+    x = rng.lognormal(np.log(2.0), 1.0, n)
+    h = LatencyHistogram()
+    for v in x:
+        h.add(float(v))
+    for q in (0, 1, 50, 90, 99, 100):
+        lo, hi = np.percentile(x, q, method="lower"), np.percentile(x, q, method="higher")
+        assert lo / 1.006 <= h.percentile(q) <= hi * 1.006, q
+    assert h.percentile(0) == x.min() and h.percentile(100) == x.max()
+    same = LatencyHistogram()
+    for _ in range(5):
+        same.add(4.2)
+    assert same.percentile(50) == 4.2 and same.percentile(99) == 4.2
+
+
+def test_orientation_statistics_match_numpy():
+    from scipy.spatial.transform import Rotation
+
+    from pcr_ros.trajectories import orientation_error
+
+    rng = np.random.default_rng(3)
+    R_t = Rotation.from_rotvec(rng.normal(0, 0.2, (300, 3))).as_matrix()
+    R_m = R_t @ Rotation.from_rotvec(rng.normal(0, 0.01, (300, 3))).as_matrix()
+    R_p = R_t @ Rotation.from_rotvec(rng.normal(0, 0.005, (300, 3))).as_matrix()
+    has = rng.random(300) < 0.7
+    o = OrientationStats()
+    for i in range(300):
+        o.add(R_t[i], R_m[i], R_p[i] if has[i] else None)
+    s = o.summary()
+    e = np.degrees(orientation_error(R_t, R_m))
+    ep = np.degrees(orientation_error(R_p[has], R_m[has]))
+    assert s["orientation_samples"] == 300
+    np.testing.assert_allclose(
+        [s["orientation_rms_deg"], s["orientation_max_deg"]], [np.sqrt(np.mean(e**2)), e.max()], rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        [s["orientation_model_rms_deg"], s["orientation_model_max_deg"]],
+        [np.sqrt(np.mean(ep**2)), ep.max()],
+        rtol=1e-12,
+    )
+
+
+def test_tracking_log_keeps_no_samples_in_memory(tmp_path):
+    """The statistics' state does not grow with the samples (only with the cycles): 10x the samples
+    in the same cycles leave the same memory behind (a few larger ints aside)."""
+    import gc
+    import sys
+
+    def footprint(log):
+        gc.collect()
+        seen, todo, size = set(), [log], 0
+        while todo:
+            o = todo.pop()
+            if id(o) in seen or isinstance(o, type):
+                continue
+            seen.add(id(o))
+            size += sys.getsizeof(o)
+            todo.extend(gc.get_referents(o))
+        return size
+
+    rng = np.random.default_rng(1)
+    small, _ = _stream(rng, 200, 2, tmp_path / "a.partial")
+    large, _ = _stream(rng, 2000, 2, tmp_path / "b.partial")
+    small.flush(), large.flush()  # the file object's pending chunk is bounded, but not constant
+    assert abs(footprint(large) - footprint(small)) < 200  # a kept sample would cost > 100 bytes
 
 
 def test_tracking_log_statistics_and_outputs(tmp_path):
-    log = TrackingLog()
+    log = TrackingLog(tmp_path / "t.csv.partial")
     for i in range(10):
         log.add(0.1 * i, i // 5, np.zeros(3), np.array([0.003 if i < 5 else 0.004, 0.0, 0.0]))
     s = log.summary()
@@ -279,10 +401,14 @@ def test_tracking_log_statistics_and_outputs(tmp_path):
     assert [c["cycle"] for c in s["cycles"]] == [0, 1]
     assert math.isclose(s["cycles"][0]["rms_m"], 0.003)
     assert s["paired"] == 0 and "model_rms_m" not in s and "latency_ms_p50" not in s
-    csv = log.write_csv(tmp_path / "t.csv")
-    assert np.loadtxt(csv, delimiter=",", skiprows=1).shape == (10, 11)
-    png = log.write_plot(tmp_path / "t.png")
+    png = log.write_plot(tmp_path / "t.png")  # from the spool, before the CSV is in place
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    csv = log.write_csv(tmp_path / "out" / "t.csv")
+    assert np.loadtxt(csv, delimiter=",", skiprows=1).shape == (10, 11)
+    spool_only = TrackingLog(tmp_path / "p.samples.partial")
+    spool_only.add(0.0, 0, np.zeros(3), np.ones(3) * 1e-3)
+    spool_only.discard()
+    assert not (tmp_path / "p.samples.partial").exists()
 
 
 def test_cpu_latency_request_holds_the_lowest_value_and_releases():

@@ -369,6 +369,9 @@ def test_trajectory_node_writes_everything_on_sigint(domain, probe, tmp_path):
         rc = traj.stop()
     assert rc == 0, traj.log
     assert "Traceback" not in traj.log
+    # its closing lines come after the signal shut the context down: never through /rosout (issue 21)
+    assert "Failed to publish log message to rosout" not in traj.log, traj.log
+    assert not list(tmp_path.glob("*.partial"))  # the streamed samples were moved into place
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert len(rows) >= 100 and np.all(np.isfinite(rows))  # the probe answers with the setpoint's stamp
     np.testing.assert_allclose(rows[:, 9], 0.0005, rtol=1e-6)  # paired error = the probe's offset

@@ -135,3 +135,125 @@ def test_simulator_topics_can_be_remapped(probe):
         assert got[-1].point.z < 0.3
     finally:
         assert sim.stop() == 0
+
+
+class _Diag:
+    """/diagnostics statuses of one node (name prefix), in arrival order: (level, message, values)."""
+
+    def __init__(self, probe, prefix):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.prefix, self.got = prefix, []
+        probe.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 100)
+
+    def _on(self, arr):
+        for st in arr.status:
+            if st.name.startswith(self.prefix):
+                level = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
+                self.got.append((level, st.message, {kv.key: kv.value for kv in st.values}))
+
+
+def _answer_setpoints(probe, ns):
+    """The probe closes the loop: every target_stamped is answered at once by a platform_position with
+    its stamp, 0.5 mm off in x. Returns the count of answers."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position", qos)
+    count = [0]
+
+    def answer(msg):
+        count[0] += 1
+        m = PointStamped()
+        m.header = msg.header
+        m.point.x, m.point.y, m.point.z = msg.point.x + 0.0005, msg.point.y, msg.point.z
+        pub.publish(m)
+
+    probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
+    return count
+
+
+def test_diagnostics_cost_does_not_grow_with_the_samples(probe):
+    """An endless run at 1 kHz: the time the node spends on the statistics of one /diagnostics message
+    (its own ``summary_ms``) with 10x the samples stays what it was (it used to walk every sample:
+    linear in their number); the statistics stay right (the probe's 0.5 mm offset)."""
+    ns = "/traj_cost"
+    count = _answer_setpoints(probe, ns)
+    diag = _Diag(probe, f"{ns}/trajectory_node")
+    traj = NodeProcess(
+        "trajectory_node",
+        probe.context.get_domain_id(),
+        {"cycles": 0, "period": 2.0, "rate_hz": 1000.0, "settle_time": 0.1, "diagnostics_period": 0.1},
+        namespace=ns,
+    )
+
+    def samples(entry):
+        return int(entry[2]["samples"])
+
+    def window(lo, hi):
+        return [float(d[2]["summary_ms"]) for d in diag.got if lo <= samples(d) < hi]
+
+    try:
+        assert probe.spin_until(lambda: len(window(300, 10**9)) >= 10, 120), traj.log
+        early = [d for d in diag.got if samples(d) >= 300][:10]
+        n_early = samples(early[-1])
+        assert probe.spin_until(lambda: len(window(10 * n_early, 10**9)) >= 10, 300), (n_early, traj.log)
+    finally:
+        rc = traj.stop()
+    assert rc == 0, traj.log
+    t_early = float(np.median([float(d[2]["summary_ms"]) for d in early]))
+    late = window(10 * n_early, 10**9)[:10]
+    assert float(np.median(late)) <= 2.0 * t_early + 0.2, (t_early, late, n_early)
+    last = diag.got[-1][2]
+    assert float(last["model_rms_mm"]) == pytest.approx(0.5, rel=1e-5)
+    assert float(last["model_max_mm"]) == pytest.approx(0.5, rel=1e-5)  # the key msgs_doc names
+    assert int(last["paired"]) > 10 * n_early and count[0] >= int(last["samples"])
+
+
+def test_loop_reports_when_it_breaks_and_when_it_is_back(probe):
+    """The three nodes: killing simulator_node (no more platform_position) turns trajectory_node's
+    /diagnostics WARN within feedback_timeout, naming what stopped, and a new simulator_node makes it OK
+    again; likewise killing inverse_node (no more tension_state)."""
+    domain, ns = probe.context.get_domain_id(), "/traj_broken"
+    diag = _Diag(probe, f"{ns}/trajectory_node")
+    sim = NodeProcess("simulator_node", domain, namespace=ns)
+    inv = NodeProcess("inverse_node", domain, namespace=ns)
+    traj = NodeProcess(
+        "trajectory_node",
+        domain,
+        {"cycles": 0, "period": 4.0, "rate_hz": 50.0, "feedback_timeout": 0.5, "diagnostics_period": 0.2},
+        namespace=ns,
+    )
+    procs = [sim, inv, traj]
+
+    def seen(pred, since):
+        return any(pred(d) for d in diag.got[since:])
+
+    def healthy(d):
+        return d[0] == 0 and d[1] == "running" and "tension_state_age_s" in d[2] and int(d[2]["samples"]) > 0
+
+    def broken(what):
+        return lambda d: d[0] == 1 and "loop broken" in d[1] and what in d[1]
+
+    try:
+        assert probe.spin_until(lambda: seen(healthy, 0), 240), (traj.log, sim.log, inv.log)
+        for name, what in (("simulator_node", "no platform_position"), ("inverse_node", "no tension_state")):
+            old = sim if name == "simulator_node" else inv
+            mark = len(diag.got)
+            old.proc.kill()  # a crash: no goodbye
+            old.stop()
+            assert probe.spin_until(lambda: seen(broken(what), mark), 30), (name, diag.got[mark:], traj.log)
+            mark = len(diag.got)
+            new = NodeProcess(name, domain, namespace=ns)
+            procs.append(new)
+            if name == "simulator_node":
+                sim = new
+            else:
+                inv = new
+            assert probe.spin_until(lambda: seen(healthy, mark), 240), (name, diag.got[mark:], new.log)
+        assert int(diag.got[-1][2]["feedback_timeouts"]) >= 2
+        assert "loop broken" in traj.log and "loop feedback back" in traj.log
+    finally:
+        for p in reversed(procs):
+            p.stop()
