@@ -165,7 +165,7 @@ def run_nodes(
             finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
             _checkpoint()  # a signal arrived while the last node was being built
             if finishing:
-                ex.spin_until_future_complete(finishing[0].finished)
+                _spin_until_done(ex, finishing[0].finished)
                 rc = int(getattr(finishing[0], "exit_code", 0) or 0)
             else:
                 ex.spin()
@@ -209,6 +209,15 @@ def run_nodes(
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return rc
+
+
+def _spin_until_done(executor, future) -> None:
+    """Spin until ``future`` is done (a node's job: the trajectory's last cycle) or the context shuts
+    down. Not ``Executor.spin_until_future_complete``: in Jazzy's rclpy each of its wake-ups adds one
+    more done-callback to the future (ros2/rclpy#1374): an endless run's memory grows with every
+    message (found by scripts/soak.sh)."""
+    while executor.context.ok() and not future.done():
+        executor.spin_once(timeout_sec=0.5)  # returns after each callback: a finishing one ends the loop
 
 
 def _in_main_thread() -> bool:

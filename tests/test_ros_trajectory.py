@@ -257,3 +257,38 @@ def test_loop_reports_when_it_breaks_and_when_it_is_back(probe):
     finally:
         for p in reversed(procs):
             p.stop()
+
+
+def test_spinning_until_the_run_is_done_keeps_nothing_per_wake(probe):
+    """run_nodes spins a finishing node (trajectory_node's ``finished``) without rclpy's
+    spin_until_future_complete, which in Jazzy adds a done-callback to the future on every wake
+    (ros2/rclpy#1374: an endless run grew by every message). 500 timer wakes: none left on the future,
+    and the loop ends with the callback that completes it."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.task import Future
+
+    from pcr_ros.runtime import _spin_until_done
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=probe.context.get_domain_id())
+    try:
+        node = rclpy.create_node("spin_until_done_probe", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        done, ticks, kept = Future(), [0], []
+
+        def tick():
+            ticks[0] += 1
+            if ticks[0] == 499:
+                kept.append(len(done._callbacks))  # what the waiting loop has attached to the future
+            elif ticks[0] == 500:
+                done.set_result(True)
+
+        node.create_timer(0.001, tick)
+        _spin_until_done(ex, done)
+        assert ticks[0] == 500 and done.done()
+        assert kept == [0]
+    finally:
+        rclpy.try_shutdown(context=ctx)
