@@ -294,6 +294,8 @@ class TrajectoryNode(Node):
 
     # --------------------------------------------------------------------------------- loop
     def _tick(self):
+        if not self.context.ok():  # a signal shut the context down under the executor: no logging, no
+            return  # publishing any more (rosout would fail), the run ends in close()
         v = self.params.values
         now = time.monotonic()
         if self.stage == "waiting" and now - self._t_stage > v["measurement_timeout"]:
@@ -339,6 +341,8 @@ class TrajectoryNode(Node):
             self.setpoints += 1
 
     def _on_measurement(self, msg, info):
+        if not self.context.ok():  # see _tick
+            return
         self.skips.update(info)
         v = self.params.values
         frame = msg.header.frame_id
@@ -381,7 +385,7 @@ class TrajectoryNode(Node):
 
     def _on_pose(self, msg, info=None):
         """platform_pose on a pose path: orientation error vs the latest and the stamp-paired setpoint."""
-        if self.stage != "running" or not self._pose_path():
+        if self.stage != "running" or not self._pose_path() or not self.context.ok():
             return
         if not node_common.frame_ok(msg.header.frame_id, self.params.values["frame_id"]):
             return self.report.reject("rejected", lambda: f"platform_pose in frame {msg.header.frame_id!r}")
@@ -452,6 +456,8 @@ class TrajectoryNode(Node):
         self._diagnostics(s, completed)
 
     def _diagnostics(self, s: dict | None = None, completed: int | None = None):
+        if not self.context.ok():  # see _tick
+            return
         t0 = time.perf_counter()
         s = self.log.summary(cycles=False) if s is None else s
         self.counts["skipped"] = self.skips.skipped
