@@ -28,6 +28,7 @@ from collections import OrderedDict
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PointStamped, PoseStamped, Vector3Stamped
+from rclpy.executors import ExternalShutdownException
 from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.task import Future
@@ -154,6 +155,8 @@ class TrajectoryNode(Node):
             self._waypoints = None
             reason = self._check(v)
         except ValueError as exc:
+            if not self.context.ok():  # a signal shut the context down under the declarations: the
+                raise ExternalShutdownException() from None  # error is that, not a bad value (exit 0)
             raise StartupError(str(exc)) from None
         if reason:
             raise StartupError(reason)
