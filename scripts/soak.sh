@@ -13,7 +13,7 @@
 #   - every node's RSS flat within 5 MB (max - min over the rest of the run),
 #   - the setpoint rate (stamps received by the probe) within 1 % of --rate,
 #   - no gap between consecutive setpoint stamps over 50 ms,
-# prints the figures with the load average and exits 0 (PASS) or 1 (FAIL). It stops by itself: the
+# prints the figures with the load average and each node's CPU share and exits 0 (PASS) or 1 (FAIL). It stops by itself: the
 # nodes get SIGINT after MINUTES (SIGKILL if one hangs), and the whole run is under `timeout`.
 set -uo pipefail
 
@@ -33,6 +33,7 @@ cd "$ROOT"
 exec timeout -s INT -k 30 "$limit" "$PY" - "$MINUTES" "$@" <<'PYTHON'
 import argparse
 import json
+import os
 import signal
 import sys
 import tempfile
@@ -103,6 +104,18 @@ if stop or not ok_start or not all(n.alive for n in nodes.values()):
         n.stop()
     print("[soak] FAIL: the loop did not start:", {k: n.log[-2000:] for k, n in nodes.items()})
     sys.exit(1)
+
+
+def cpu_s(n):
+    """User + system CPU time of a node process so far, s (/proc/PID/stat), None if gone."""
+    try:
+        f = Path(f"/proc/{n.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+cpu0 = {k: cpu_s(n) for k, n in nodes.items()}
 t_start, wall_start = time.monotonic(), time.time()
 duration = a.minutes * 60.0
 settle = min(60.0, 0.2 * duration)
@@ -123,6 +136,7 @@ while not stop and time.monotonic() - t_start < duration and all(n.alive for n i
             print(f"[soak] {el / 60:5.1f} min: RSS MB {mem}; load {loads[-1]:.2f}; setpoints {len(stamps)}", flush=True)
 alive = {k: n.alive for k, n in nodes.items()}
 ran, wall_end = time.monotonic() - t_start, time.time()
+cpu1 = {k: cpu_s(n) for k, n in nodes.items()}
 probe.spin_for(0.5)
 final_diag = dict(diag)
 codes = {k: n.stop(30) for k, n in reversed(list(nodes.items()))}
@@ -185,6 +199,13 @@ print(
 print(
     "[soak] inverse: "
     + ", ".join(f"{k} {inv[k]}" for k in ("received", "published", "timed_out", "unreachable", "skipped") if k in inv)
+)
+print(
+    "[soak] CPU (share of one core over the run): "
+    + ", ".join(
+        f"{k} {100 * (cpu1[k] - cpu0[k]) / ran:.0f} %" if None not in (cpu0[k], cpu1[k]) else f"{k} ?"
+        for k in nodes
+    )
 )
 print("\n".join(lines))
 print(f"[soak] {'PASS' if passed else 'FAIL'} (CSV and node logs: {out})")
