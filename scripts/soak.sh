@@ -13,8 +13,9 @@
 #   - every node's RSS flat within 5 MB (max - min over the rest of the run),
 #   - the setpoint rate (stamps received by the probe) within 1 % of --rate,
 #   - no gap between consecutive setpoint stamps over 50 ms,
-# prints the figures with the load average and each node's CPU share and exits 0 (PASS) or 1 (FAIL). It stops by itself: the
-# nodes get SIGINT after MINUTES (SIGKILL if one hangs), and the whole run is under `timeout`.
+# prints the figures with the load average and each node's CPU share and exits 0 (PASS) or 1 (FAIL).
+# It stops by itself: the nodes get SIGINT after MINUTES (SIGKILL if one hangs), and the whole run is
+# under `timeout`.
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
