@@ -11,6 +11,8 @@ The orientation errors of a run are streamed by ``pcr_ros.tracking_error.Orienta
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pcr_ros import messages as M

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pcr_ros.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
 
 p = argparse.ArgumentParser(prog="soak.sh")
 p.add_argument("minutes", type=float)
