@@ -201,7 +201,11 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         # the simulator may take two commands at once, which the total bounds too)
         s0 = commands.rows[n_cmd][0]
         before = [x for t, x in plant.rows if t < s0 and t > commands.rows[n_cmd - 1][0]]
-        assert before and all(np.allclose(x, held, atol=1e-9) for x in before)
+        assert before and all(np.allclose(x, held, atol=1e-9) for x in before), (
+            held,
+            [(t - s0, x) for t, x in plant.rows if t < s0 and t > commands.rows[n_cmd - 1][0]][:4],
+            commands.rows[n_cmd - 3 : n_cmd + 2],
+        )
         bad = [
             (t - s0, float(np.abs(x - held).max()))
             for t, x in plant.rows
