@@ -43,7 +43,7 @@ from pcr_core.inverse import solve_inverse
 from pcr_core.lie import so3_exp, so3_exp_batch
 from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_offsets
 from pcr_core.strain_basis import StrainBasis
-from pcr_core.tensions import N_LEGS, N_TENSIONS, TENSION_NAMES
+from pcr_core.tensions import N_LEGS, TENDONS_PER_LEG
 
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
 BATCH_CHUNK = 512
@@ -151,31 +151,43 @@ class BatchEquilibrium:
 class ParallelRobot:
     """The three-leg tendon-driven parallel continuum robot (GVS legs, rigid platform)."""
 
-    n_legs = N_LEGS
-    n_tensions = N_TENSIONS
-
     def __init__(self, config: RobotConfig | None = None, tol: float = 1e-10, max_iter: int = 50):
         self.config = config if config is not None else RobotConfig()
         self.config.validate()
         c = self.config
+        _check_supported(c)
+        legs = c.leg_specs()
+        #: legs, tensions and their names (tension order: leg-major, each leg's tendon list)
+        self.n_legs = len(legs)
+        self.tension_names = c.tension_names
+        self.n_tensions = len(self.tension_names)
+        self.tendons_per_leg = tuple(len(leg.tendons) for leg in legs)
+        self._tension_layout = " + ".join(f"{k}" for k in self.tendons_per_leg) + " tendons by leg"
+        lo, hi = self.tension_bounds
+        uniform = bool(np.all(lo == lo[0]) and np.all(hi == hi[0]))
+        self._uniform_bounds = (float(lo[0]), float(hi[0])) if uniform else None
         self.tol, self.max_iter = float(tol), int(max_iter)
-        self.material = Material(c.rod_radius, c.youngs_modulus, c.poisson_ratio, c.density)
+        leg0 = legs[0]
+        self.material = Material(leg0.rod_radius, leg0.youngs_modulus, leg0.poisson_ratio, leg0.density)
         self.basis = StrainBasis.from_mapping(c.orders)
         self.rod = RodModel(
-            c.leg_length,
+            leg0.length,
             self.material,
             self.basis,
             int(c.n_gauss),
-            tendon_offsets(c.tendon_offset, c.tendon_angles_deg),
+            tendon_offsets(leg0.tendons[0].offset, [t.angle_deg for t in leg0.tendons]),
             c.gravity,
         )
-        phi = np.deg2rad(np.asarray(c.leg_angles_deg, dtype=float))
-        radial = np.stack([np.cos(phi), np.sin(phi), np.zeros(3)], axis=-1)
-        self.base_frames = np.tile(np.eye(4), (3, 1, 1))  # (3, 4, 4)
+        phi = np.deg2rad([leg.base_angle_deg for leg in legs])
+        radial = np.stack([np.cos(phi), np.sin(phi), np.zeros(phi.size)], axis=-1)
+        self.base_frames = np.tile(np.eye(4), (phi.size, 1, 1))  # (n_legs, 4, 4)
         self.base_frames[:, :3, 0] = radial
         self.base_frames[:, :3, 1] = np.cross([0.0, 0.0, 1.0], radial)
-        self.base_frames[:, :3, 3] = c.base_radius * radial
-        self.attachments = c.platform_radius * radial  # (3, 3) platform frame
+        self.base_frames[:, :3, 3] = np.array([leg.base_radius for leg in legs])[:, None] * radial
+        psi = np.deg2rad([leg.platform_angle_deg for leg in legs])
+        self.attachments = np.array([leg.platform_radius for leg in legs])[:, None] * np.stack(
+            [np.cos(psi), np.sin(psi), np.zeros(psi.size)], axis=-1
+        )  # (n_legs, 3) platform frame
         self.gravity = np.asarray(c.gravity, dtype=float)
         self.platform_force = np.asarray(c.external_force, dtype=float) + c.platform_mass * self.gravity
         self.platform_moment = np.asarray(c.external_moment, dtype=float)
@@ -185,7 +197,7 @@ class ParallelRobot:
         self.layout = StateLayout.for_legs(self.n_legs, n)
         self.nx = self.layout.nx
         EI = self.material.youngs_modulus * self.material.second_moment
-        L = c.leg_length
+        L = self._leg_length = leg0.length
         self.row_scale = np.concatenate(
             [
                 np.tile(1.0 / np.diag(self.rod.K), 3),
@@ -228,14 +240,16 @@ class ParallelRobot:
 
     @property
     def leg_length(self) -> float:
-        return self.config.leg_length
+        """The (first) leg's length, m: the length scale of the solver's rows and of the inverse."""
+        return self._leg_length
 
     @property
     def tension_bounds(self):
         """(lower (9,), upper (9,)) tension bounds in N (read-only arrays, built once)."""
         b = self.__dict__.get("_tension_bounds")
         if b is None:
-            b = tuple(np.full(9, float(v)) for v in (self.config.tension_min, self.config.tension_max))
+            specs = self.config.tendon_specs
+            b = tuple(np.array([float(getattr(t, k)) for t in specs]) for k in ("tension_min", "tension_max"))
             for a in b:
                 a.setflags(write=False)
             self._tension_bounds = b
@@ -260,7 +274,7 @@ class ParallelRobot:
                 "quadrature_points": int(self.config.n_gauss),
                 "rest_position_m": self.rest_position.tolist(),
             },
-            "tension_order": list(TENSION_NAMES),
+            "tension_order": list(self.tension_names),
         }
 
     def __getstate__(self):
@@ -281,27 +295,42 @@ class ParallelRobot:
                 T = np.array(tensions, dtype=float)
             except (TypeError, ValueError) as exc:
                 raise PCRInputError(f"tensions must be numbers: {exc}") from exc
+        m = self.n_tensions
         if batch:
-            if T.ndim != 2 or T.shape[1] != 9:
-                raise PCRInputError(f"tensions must have shape (N, 9), got {T.shape}")
+            if T.ndim != 2 or T.shape[1] != m:
+                raise PCRInputError(f"tensions must have shape (N, {m}), got {T.shape}")
             if T.shape[0] == 0:
                 return T
-        elif T.shape != (9,):
-            raise PCRInputError(f"expected 9 tensions (3 legs x 3 tendons), got shape {T.shape}")
-        lo, hi = self.config.tension_min, self.config.tension_max
-        eps = 1e-9 * max(1.0, hi)
+        elif T.shape != (m,):
+            raise PCRInputError(f"expected {m} tensions ({self._tension_layout}), got shape {T.shape}")
         if batch:
             t_min, t_max = T.min(), T.max()
             finite = np.isfinite(t_min) and np.isfinite(t_max)  # NaN propagates to min/max
-        else:  # 9 numbers: Python floats are faster
+        else:  # a few numbers: Python floats are faster
             t = T.tolist()
             t_min, t_max, finite = min(t), max(t), math.isfinite(sum(t))
         if not finite and not np.all(np.isfinite(T)):
             raise PCRInputError("tensions contain NaN or inf")
-        if t_min < lo - eps or t_max > hi + eps:
-            raise PCRInputError(f"tensions must lie in [{lo}, {hi}] N; got min {t_min:.6g}, max {t_max:.6g}")
-        if t_min < lo or t_max > hi:
-            np.clip(T, lo, hi, out=T)
+        if self._uniform_bounds is not None:
+            lo, hi = self._uniform_bounds
+            eps = 1e-9 * max(1.0, hi)
+            if t_min < lo - eps or t_max > hi + eps:
+                raise PCRInputError(
+                    f"tensions must lie in [{lo}, {hi}] N; got min {t_min:.6g}, max {t_max:.6g}"
+                )
+            if t_min < lo or t_max > hi:
+                np.clip(T, lo, hi, out=T)
+            return T
+        lo, hi = self.tension_bounds
+        eps = 1e-9 * np.maximum(1.0, hi)
+        bad = (T < lo - eps) | (T > hi + eps)
+        if np.any(bad):
+            idx = np.argwhere(bad)[0]
+            j = int(idx[-1])
+            raise PCRInputError(
+                f"tension {self.tension_names[j]} must lie in [{lo[j]}, {hi[j]}] N; got {T[tuple(idx)]:.6g}"
+            )
+        np.clip(T, lo, hi, out=T)
         return T
 
     def _guess_states(self, guess, N: int) -> np.ndarray:
@@ -635,6 +664,29 @@ def _sensitivity(jacobian, tension_jacobian) -> np.ndarray:
     out = np.empty(D.shape)
     _sensitivities(J, D, np.ones(nx), (nx - 15) // 3, out)
     return out[0] if single else out
+
+
+def _check_supported(c: RobotConfig) -> None:
+    """Refuse (one line) a valid robot file this solver cannot yet take: it solves the paper's family
+    (three identical legs of three straight tendons, spherical joints, a platform, gain 1, bias 0)."""
+    legs = c.leg_specs()
+    ok = (
+        len(legs) == N_LEGS
+        and c.platform
+        and c.platform_joint == "spherical"
+        and all(len(leg.tendons) == TENDONS_PER_LEG for leg in legs)
+        and all(t.straight and t.tension_gain == 1.0 and t.tension_bias == 0.0 for t in c.tendon_specs)
+        and len(
+            {(leg.length, leg.rod_radius, leg.youngs_modulus, leg.poisson_ratio, leg.density) for leg in legs}
+        )
+        == 1
+        and len({tuple((t.angle_deg, t.offset) for t in leg.tendons) for leg in legs}) == 1
+    )
+    if not ok:
+        raise PCRInputError(
+            "this robot file is valid, but the statics solver does not take it yet: it solves three "
+            "identical legs of three straight tendons with spherical joints"
+        )
 
 
 #: placeholder predictor Jacobians of a solve without predictor (never read)

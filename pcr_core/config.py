@@ -1,9 +1,15 @@
-"""Robot parameters (SI units), presets and configuration files.
+"""Robot parameters (SI units), presets and configuration files (the robot file).
 
 Base frame: z up, origin at the centre of the base. Leg i stands at base angle ``phi_i`` (deg) on a
 circle of ``base_radius``; its rest frame has body z = world +z and body x radially outward.
 The platform frame's origin is the platform centre; attachment i lies at ``platform_radius`` and
-the same angle ``phi_i``. Tension order: :mod:`pcr_core.tensions` (leg-major, ``TENSION_NAMES``).
+the angle ``platform_angle_deg`` (default ``phi_i``). Tension order: leg-major, then each leg's
+tendon list (``RobotConfig.tension_names``).
+
+The flat keys describe the paper's family (identical legs, straight tendons, spherical joints); the
+optional ``legs`` list (one mapping per leg, each key defaulting to the flat one; a leg's optional
+``tendons`` list of mappings) describes any robot; :meth:`RobotConfig.leg_specs` resolves both
+into frozen :class:`LegSpec` / :class:`TendonSpec` records, which is what the physics reads.
 """
 
 from __future__ import annotations
@@ -17,7 +23,6 @@ from dataclasses import dataclass, field
 from pcr_core.errors import PCRInputError
 from pcr_core.io import read_mapping_file
 from pcr_core.strain_basis import STRAIN_MODES
-from pcr_core.tensions import N_LEGS, TENDONS_PER_LEG
 
 #: the paper's discretisation (its Table II): order-0 bend x, bend y and elongation, 5 Gauss points
 PAPER_ORDERS = {"bend_x": 0, "bend_y": 0, "elongation": 0}
@@ -27,6 +32,124 @@ ACCURATE_ORDERS = {"bend_x": 1, "bend_y": 1, "torsion": 1, "shear_x": 1, "shear_
 
 
 _VECTORS = ("leg_angles_deg", "tendon_angles_deg", "gravity", "external_force", "external_moment")
+
+#: platform joints: spherical (tip position tied to the platform, moment free) | fixed (tip frame
+#: clamped to the platform in the leg's rest orientation)
+PLATFORM_JOINTS = ("spherical", "fixed")
+
+#: keys of one ``legs`` entry (each defaults to the flat key of the same meaning)
+LEG_KEYS = (
+    "base_angle_deg",
+    "base_radius",
+    "platform_angle_deg",
+    "platform_radius",
+    "length",
+    "rod_radius",
+    "youngs_modulus",
+    "poisson_ratio",
+    "density",
+    "tendons",
+)
+#: keys of one ``tendons`` entry of a leg
+TENDON_KEYS = (
+    "angle_deg",
+    "offset",
+    "tip_offset",
+    "helix_turns",
+    "name",
+    "tension_min",
+    "tension_max",
+    "tension_bias",
+    "tension_gain",
+)
+#: per-tendon tension model: applied tension (N) = tension_gain * command + tension_bias
+TENSION_BIAS_DEFAULT, TENSION_GAIN_DEFAULT = 0.0, 1.0
+
+
+@dataclass(frozen=True)
+class TendonSpec:
+    """One resolved tendon (leg body frame, m, rad via ``angle_deg``, N).
+
+    Path in the cross-section: radius ``rho(s) = offset + (tip_offset - offset) s / L`` at angle
+    ``psi(s) = angle_deg * pi / 180 + 2 pi helix_turns s / L`` from body x about body z. The tension
+    the tendon applies is ``tension_gain * command + tension_bias``; ``tension_min`` /
+    ``tension_max`` bound the command."""
+
+    name: str
+    angle_deg: float
+    offset: float
+    tip_offset: float
+    helix_turns: float
+    tension_min: float
+    tension_max: float
+    tension_bias: float
+    tension_gain: float
+
+    @property
+    def straight(self) -> bool:
+        """Parallel to the centreline at a constant offset (the kernel's straight routing)."""
+        return self.tip_offset == self.offset and self.helix_turns == 0.0
+
+
+@dataclass(frozen=True)
+class LegSpec:
+    """One resolved leg: base at ``base_radius`` (cos, sin, 0) of ``base_angle_deg`` (base frame,
+    body x radially outward, body z = +z), attachment at ``platform_radius`` (cos, sin, 0) of
+    ``platform_angle_deg`` (platform frame); solid circular rod (m, Pa, kg/m^3); its tendons."""
+
+    base_angle_deg: float
+    base_radius: float
+    platform_angle_deg: float
+    platform_radius: float
+    length: float
+    rod_radius: float
+    youngs_modulus: float
+    poisson_ratio: float
+    density: float
+    tendons: tuple
+
+    def physics(self) -> dict:
+        """The leg's physical parameters (names excluded), for fingerprints and comparisons."""
+        d = dataclasses.asdict(self)
+        d["tendons"] = [{k: v for k, v in t.items() if k != "name"} for t in d["tendons"]]
+        return d
+
+
+def _entry(where, value, keys):
+    if not isinstance(value, dict):
+        raise PCRInputError(f"{where} must be a mapping of {list(keys)}, got {value!r}")
+    unknown = sorted(set(map(str, value)) - set(keys))
+    if unknown:
+        raise PCRInputError(f"unknown keys {unknown} in {where}; known: {list(keys)}")
+    return {str(k): v for k, v in value.items()}
+
+
+def _coerce_legs(value):
+    """The ``legs`` list, type-checked: a tuple of mappings with numbers (tendons: tuple of mappings)."""
+    if not isinstance(value, (list, tuple)) or not value:
+        raise PCRInputError(f"legs must be a non-empty list of mappings (one per leg), got {value!r}")
+    legs = []
+    for i, raw in enumerate(value):
+        leg = _entry(f"legs[{i}]", raw, LEG_KEYS)
+        out = {}
+        for key, v in leg.items():
+            if key != "tendons":
+                out[key] = _number(f"legs[{i}].{key}", v)
+                continue
+            if not isinstance(v, (list, tuple)):
+                raise PCRInputError(f"legs[{i}].tendons must be a list of mappings, got {v!r}")
+            tendons = []
+            for k, traw in enumerate(v):
+                t = _entry(f"legs[{i}].tendons[{k}]", traw, TENDON_KEYS)
+                tendons.append(
+                    {
+                        tk: (str(tv) if tk == "name" else _number(f"legs[{i}].tendons[{k}].{tk}", tv))
+                        for tk, tv in t.items()
+                    }
+                )
+            out["tendons"] = tuple(tendons)
+        legs.append(out)
+    return tuple(legs)
 
 
 def _number(key, value, integer=False):
@@ -50,6 +173,16 @@ def _coerce(key, value):
     """Type-check and convert one configuration entry (raises PCRInputError)."""
     if key == "name":
         return str(value)
+    if key == "legs":
+        return None if value is None else _coerce_legs(value)
+    if key == "platform_joint":
+        if value not in PLATFORM_JOINTS:
+            raise PCRInputError(f"platform_joint must be one of {list(PLATFORM_JOINTS)}, got {value!r}")
+        return str(value)
+    if key == "platform":
+        if not isinstance(value, bool):
+            raise PCRInputError(f"platform must be true or false, got {value!r}")
+        return value
     if key in _VECTORS:
         if not isinstance(value, (list, tuple)):
             raise PCRInputError(f"{key} must be a list of 3 numbers, got {value!r}")
@@ -65,7 +198,8 @@ def _coerce(key, value):
 
 @dataclass
 class RobotConfig:
-    """All parameters of the three-leg tendon-driven PCR. Every field has the paper's default."""
+    """All parameters of a tendon-driven parallel (or single) continuum robot. Every field has the
+    paper's default; the flat keys are the defaults of every ``legs`` entry."""
 
     name: str = "accurate"
     # legs (SoRoSim defaults, Table I of the paper)
@@ -91,6 +225,10 @@ class RobotConfig:
     # discretisation
     orders: dict = field(default_factory=lambda: dict(ACCURATE_ORDERS))
     n_gauss: int = 5
+    # the general robot (module docstring); None: the flat keys' legs
+    legs: tuple = None
+    platform_joint: str = "spherical"
+    platform: bool = True
 
     def __post_init__(self):
         self.validate()
@@ -137,17 +275,22 @@ class RobotConfig:
 
     # ------------------------------------------------------------------ checks / export
     def validate(self) -> None:
-        positive = ("leg_length", "rod_radius", "youngs_modulus", "density", "base_radius", "platform_radius")
+        """Raise PCRInputError (one line naming the key) unless this is a valid robot."""
+        positive = ("leg_length", "rod_radius", "youngs_modulus", "density")
         for key in positive:
             value = getattr(self, key)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise PCRInputError(f"{key} must be a positive finite number, got {value!r}")
+        for key in ("base_radius", "platform_radius"):
+            value = getattr(self, key)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise PCRInputError(f"{key} must be a finite number >= 0, got {value!r}")
         if not -1.0 < self.poisson_ratio <= 0.5:
             raise PCRInputError(f"poisson_ratio must be in (-1, 0.5], got {self.poisson_ratio}")
-        if not 0 <= self.tendon_offset < self.rod_radius:
-            raise PCRInputError("tendon_offset must be in [0, rod_radius)")
-        if len(self.leg_angles_deg) != N_LEGS or len(self.tendon_angles_deg) != TENDONS_PER_LEG:
-            raise PCRInputError(f"the robot has {N_LEGS} legs with {TENDONS_PER_LEG} tendons each")
+        if not (math.isfinite(self.tendon_offset) and self.tendon_offset >= 0):
+            raise PCRInputError(f"tendon_offset must be a finite number >= 0, got {self.tendon_offset}")
+        if self.legs is None and len(self.leg_angles_deg) < 1:
+            raise PCRInputError("leg_angles_deg must list at least one leg")
         if not (
             math.isfinite(self.tension_min)
             and math.isfinite(self.tension_max)
@@ -169,19 +312,174 @@ class RobotConfig:
             raise PCRInputError("at least one strain mode must be enabled")
         if int(self.n_gauss) < 1:
             raise PCRInputError("n_gauss must be >= 1")
+        if self.platform_joint not in PLATFORM_JOINTS:
+            raise PCRInputError(f"platform_joint must be one of {list(PLATFORM_JOINTS)}")
+        if not isinstance(self.platform, bool):
+            raise PCRInputError("platform must be true or false")
+        self._check_legs(self.leg_specs())
+
+    def _check_legs(self, legs) -> None:
+        for i, leg in enumerate(legs):
+            where = f"legs[{i}]" if self.legs is not None else "the flat leg keys"
+            for key in ("length", "rod_radius", "youngs_modulus", "density"):
+                if getattr(leg, key) <= 0:
+                    raise PCRInputError(f"{where}: {key} must be > 0, got {getattr(leg, key)}")
+            for key in ("base_radius", "platform_radius"):
+                if getattr(leg, key) < 0:
+                    raise PCRInputError(f"{where}: {key} must be >= 0, got {getattr(leg, key)}")
+            if not -1.0 < leg.poisson_ratio <= 0.5:
+                raise PCRInputError(f"{where}: poisson_ratio must be in (-1, 0.5], got {leg.poisson_ratio}")
+            for k, t in enumerate(leg.tendons):
+                tw = f"{where} tendon {k} ({t.name})"
+                # rho is linear in s, so its extremes are the two ends
+                if not (0 <= t.offset < leg.rod_radius and 0 <= t.tip_offset < leg.rod_radius):
+                    raise PCRInputError(
+                        f"{tw}: offset {t.offset} m and tip_offset {t.tip_offset} m must lie in "
+                        f"[0, rod_radius {leg.rod_radius} m) along the whole leg"
+                    )
+                if not 0 <= t.tension_min < t.tension_max:
+                    raise PCRInputError(
+                        f"{tw}: tension bounds must satisfy 0 <= tension_min < tension_max (tendons only "
+                        f"pull), got [{t.tension_min}, {t.tension_max}] N"
+                    )
+                if not t.tension_gain > 0:
+                    raise PCRInputError(f"{tw}: tension_gain must be > 0, got {t.tension_gain}")
+        names = self.tension_names
+        if len(names) == 0:
+            raise PCRInputError("the robot has no tendons: give at least one (tendons or tendon_angles_deg)")
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise PCRInputError(f"tendon names must be unique, repeated: {dup}")
+        n = len(legs)
+        if not self.platform:
+            if n != 1:
+                raise PCRInputError(
+                    f"platform: false is a single continuum robot: give exactly one leg, got {n}"
+                )
+            return
+        if self.platform_joint == "spherical" and n < 3:
+            raise PCRInputError(
+                f"spherical platform joints need at least 3 legs to hold the platform, got {n} "
+                "(use platform_joint: fixed, or platform: false for one leg)"
+            )
+        base = [_circle(leg.base_radius, leg.base_angle_deg) for leg in legs]
+        tip = [_circle(leg.platform_radius, leg.platform_angle_deg) for leg in legs]
+        for i in range(n):
+            for j in range(i):
+                for what, pts in (("bases", base), ("platform attachments", tip)):
+                    if math.dist(pts[i], pts[j]) < 1e-9:
+                        raise PCRInputError(f"legs {j} and {i} coincide: their {what} are at the same point")
+
+    # ------------------------------------------------------------------ the resolved robot
+    def leg_specs(self) -> tuple:
+        """The resolved legs (tuple of :class:`LegSpec`), every missing key taken from the flat ones:
+        base angle 360 i / n deg, platform angle = the leg's base angle, tendons from
+        ``tendon_angles_deg`` / ``tendon_offset`` / the flat tension bounds, names ``leg{i}_t{k}``."""
+        raw = self.legs
+        if raw is None:
+            raw = tuple({"base_angle_deg": float(a)} for a in self.leg_angles_deg)
+        n = len(raw)
+        legs = []
+        for i, leg in enumerate(raw):
+            base_angle = float(leg.get("base_angle_deg", 360.0 * i / n))
+            tendons = leg.get("tendons")
+            if tendons is None:
+                tendons = tuple({"angle_deg": float(a)} for a in self.tendon_angles_deg)
+            specs = []
+            for k, t in enumerate(tendons):
+                offset = float(t.get("offset", self.tendon_offset))
+                specs.append(
+                    TendonSpec(
+                        name=str(t.get("name", f"leg{i}_t{k}")),
+                        angle_deg=float(t.get("angle_deg", 0.0)),
+                        offset=offset,
+                        tip_offset=float(t.get("tip_offset", offset)),
+                        helix_turns=float(t.get("helix_turns", 0.0)),
+                        tension_min=float(t.get("tension_min", self.tension_min)),
+                        tension_max=float(t.get("tension_max", self.tension_max)),
+                        tension_bias=float(t.get("tension_bias", TENSION_BIAS_DEFAULT)),
+                        tension_gain=float(t.get("tension_gain", TENSION_GAIN_DEFAULT)),
+                    )
+                )
+            legs.append(
+                LegSpec(
+                    base_angle_deg=base_angle,
+                    base_radius=float(leg.get("base_radius", self.base_radius)),
+                    platform_angle_deg=float(leg.get("platform_angle_deg", base_angle)),
+                    platform_radius=float(leg.get("platform_radius", self.platform_radius)),
+                    length=float(leg.get("length", self.leg_length)),
+                    rod_radius=float(leg.get("rod_radius", self.rod_radius)),
+                    youngs_modulus=float(leg.get("youngs_modulus", self.youngs_modulus)),
+                    poisson_ratio=float(leg.get("poisson_ratio", self.poisson_ratio)),
+                    density=float(leg.get("density", self.density)),
+                    tendons=tuple(specs),
+                )
+            )
+        return tuple(legs)
+
+    @property
+    def n_legs(self) -> int:
+        return len(self.legs) if self.legs is not None else len(self.leg_angles_deg)
+
+    @property
+    def tendon_specs(self) -> tuple:
+        """Every tendon (TendonSpec) in tension order (leg-major, then each leg's list)."""
+        return tuple(t for leg in self.leg_specs() for t in leg.tendons)
+
+    @property
+    def tension_names(self) -> tuple:
+        """Names of the tension vector's entries, in order (JointState names)."""
+        return tuple(t.name for t in self.tendon_specs)
+
+    @property
+    def n_tensions(self) -> int:
+        return len(self.tendon_specs)
 
     def to_dict(self) -> dict:
+        """The parameters as plain data (``from_dict`` takes it back); the general keys only where
+        they differ from their defaults, so every flat robot's dict is what it always was."""
         d = dataclasses.asdict(self)
         for key, value in d.items():
             if isinstance(value, tuple):
                 d[key] = list(value)
         d["orders"] = {m: int(self.orders[m]) for m in STRAIN_MODES if m in self.orders}
+        if self.legs is None:
+            d.pop("legs")
+        else:
+            d["legs"] = [
+                {k: ([dict(t) for t in v] if k == "tendons" else v) for k, v in leg.items()}
+                for leg in self.legs
+            ]
+        if self.platform_joint == "spherical":
+            d.pop("platform_joint")
+        if self.platform:
+            d.pop("platform")
         return d
 
     def fingerprint(self) -> str:
-        """SHA-256 of every parameter that changes the physics or its discretisation."""
+        """SHA-256 of every parameter that changes the physics or its discretisation.
+
+        The general keys enter only where they change the robot: ``legs`` only if the resolved legs
+        differ from those of the flat keys alone (names excluded), the joint and ``platform`` only if
+        not the defaults, so every flat robot keeps the fingerprint it always had."""
         d = self.to_dict()
         d.pop("name")
         d["orders"] = {m: int(self.orders.get(m, -1)) for m in STRAIN_MODES}
+        if "legs" in d:
+            try:
+                flat = dataclasses.replace(self, legs=None)
+                same = [leg.physics() for leg in flat.leg_specs()] == [
+                    leg.physics() for leg in self.leg_specs()
+                ]
+            except PCRInputError:
+                same = False
+            d["legs"] = None if same else [leg.physics() for leg in self.leg_specs()]
+            if same:
+                d.pop("legs")
         canon = json.dumps(d, sort_keys=True, separators=(",", ":"), default=float)
         return hashlib.sha256(canon.encode()).hexdigest()
+
+
+def _circle(radius: float, angle_deg: float) -> tuple:
+    a = math.radians(angle_deg)
+    return (radius * math.cos(a), radius * math.sin(a), 0.0)
