@@ -182,16 +182,19 @@ def block_solve(J, n, n_legs, ws, b, x):
 
 
 @njit(cache=True)
-def block_solve_tensions(J, n, n_legs, nt, ws, D, X):
-    """X = -J^-1 D (nx, n_legs nt) for the tension derivative D = dr/dT, with the factors of
-    :func:`block_factor`. Column j belongs to leg j // nt, and D is zero outside that leg's strain
-    rows (tendons load only their own leg), so the other legs' strain solves and every joint/platform
-    right-hand side vanish: one leg solve per column instead of three (D is left unchanged)."""
+def block_solve_tensions(J, n, n_legs, tension_start, ws, D, X):
+    """X = -J^-1 D (nx, M) for the tension derivative D = dr/dT, with the factors of
+    :func:`block_factor`. Column j belongs to the leg i with tension_start[i] <= j <
+    tension_start[i + 1], and D is zero outside that leg's strain rows (tendons load only their own
+    leg), so the other legs' strain solves and every joint/platform right-hand side vanish: one leg
+    solve per column instead of one per leg (D is left unchanged)."""
     LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, s = ws
     p0 = n_legs * n
     l0 = p0 + 6
-    for j in range(n_legs * nt):
-        leg = j // nt
+    leg = 0
+    for j in range(tension_start[n_legs]):
+        while j >= tension_start[leg + 1]:
+            leg += 1
         q0, c0 = leg * n, l0 + 3 * leg
         for i in range(n):  # u = A^-1 b_q, b = -D
             bq[i] = -D[q0 + i, j]

@@ -1,15 +1,15 @@
 """Compiled kernels of the closed-chain statics (numba; see :mod:`pcr_core.closed_chain` for the
 equations and the state layout).
 
-``model`` is the robot's ``ParallelRobot.kernel_model`` tuple: base frames (3, 4, 4), platform
-attachments a_i (3, 3) (platform frame, m), platform force (3,) N and moment (3,) N m (base frame),
-then the rod's quadrature data: interval lengths h, the basis at the two Zanna collocation points
-phi1 / phi2, at the quadrature points phi, L W_k Phi_k^T phiW, the stiffness K, the tendon offsets,
-the lumped weights and their distal-section map. Workspaces are allocated once per solve
+``model`` is the robot's ``ParallelRobot.kernel_model``, a :class:`ChainModel` (a named tuple of
+arrays, sized from the robot file: N legs of n strain coordinates and P quadrature points each, at
+most nt tendons per leg, M tensions in all). Workspaces are allocated once per solve
 (:func:`chain_workspace`, :func:`newton_workspace`); an evaluation allocates nothing.
 """
 
 from __future__ import annotations
+
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -18,6 +18,54 @@ from pcr_core.block_solve import block_factor, block_solve, block_workspace
 from pcr_core.lie import so3_exp_into, so3_log_into
 from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS
 from pcr_core.rod import rod_equations_into, rod_outputs, rod_workspace
+
+#: the compiled kernels' robot (every array float64 and C-contiguous unless said otherwise):
+#:
+#: - base_frames (N, 4, 4): each leg's clamped base pose (base frame); attachments (N, 3): the joint
+#:   points a_i in the platform frame, m; f_ext (3,) N, m_ext (3,) N m: the platform's dead wrench
+#:   (base frame, about the platform centre)
+#: - per leg: h (N, P - 1) interval lengths, m; phiW (N, P, n, 6) = L W_k Phi_k^T; K (N, n, n) the
+#:   generalised stiffness; offsets (N, nt, 3) tendon offsets (body frame, m; rows past a leg's count
+#:   unused); weights (N, P, 3) lumped weight, N
+#: - shared by the legs (one basis and quadrature): phi1, phi2 (P - 1, 6, n) the basis at the two
+#:   Zanna collocation points of each interval, phi (P, 6, n) at the quadrature points, distal (P, P)
+#:   the weight's distal-section map
+#: - tensions: tension_start (N + 1,) int64, leg i's tendons are tensions tension_start[i] ..
+#:   tension_start[i + 1] - 1; tension_gain, tension_bias (M,): applied tension (N) =
+#:   gain x command + bias (dr/dT is taken in the command)
+ChainModel = namedtuple(
+    "ChainModel",
+    (
+        "base_frames",
+        "attachments",
+        "f_ext",
+        "m_ext",
+        "h",
+        "phi1",
+        "phi2",
+        "phi",
+        "phiW",
+        "K",
+        "offsets",
+        "weights",
+        "distal",
+        "tension_start",
+        "tension_gain",
+        "tension_bias",
+    ),
+)
+
+
+@njit(cache=True)
+def model_sizes(model):
+    """(legs N, strain coordinates per leg n, tendon slots per leg nt, quadrature points P, tensions M)."""
+    return (
+        model.K.shape[0],
+        model.K.shape[1],
+        model.offsets.shape[1],
+        model.phi.shape[0],
+        model.tension_gain.size,
+    )
 
 
 @njit(cache=True)
@@ -64,54 +112,56 @@ def chain_workspace(n, nt, P):
 
 @njit(cache=True)
 def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
-    """Residual rows ri (nx,), Jacobian ji (nx, nx) and tension derivative di (nx, 9) of one
+    """Residual rows ri (nx,), Jacobian ji (nx, nx) and tension derivative di (nx, M) of one
     configuration (see the module docstring), with the scratch ``ws`` (:func:`chain_workspace`);
     no allocation, no BLAS. Without ``derivatives`` ji and di are left zero."""
-    base_frames, attachments, f_ext, m_ext, h, phi1, phi2, phi, phiW, K, offsets, weights, distal = model
     rws, rout, R, aw, lam, qv, Tl, zero3 = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
     rl, jqq, jqf, jqt, p_tip, _, C_tip = rout
-    n = K.shape[0]
-    nt = offsets.shape[0]
+    n_legs, n = model.K.shape[0], model.K.shape[1]
+    nt = model.offsets.shape[1]
+    t_start, gain, bias = model.tension_start, model.tension_gain, model.tension_bias
+    f_ext, m_ext = model.f_ext, model.m_ext
     nx = xs.size
     for a in range(nx):
         for b in range(nx):
             ji[a, b] = 0.0
         for b in range(di.shape[1]):
             di[a, b] = 0.0
-    p0, r0, l0 = 3 * n, 3 * n + 3, 3 * n + 6
+    p0, r0, l0 = n_legs * n, n_legs * n + 3, n_legs * n + 6
     so3_exp_into(xs[r0 : r0 + 3], R)
     for a in range(3):
         ri[p0 + a] = f_ext[a]
         ri[r0 + a] = m_ext[a]
-    for leg in range(3):
+    for leg in range(n_legs):
         q0 = leg * n
         c = l0 + 3 * leg
+        t0, nl = t_start[leg], t_start[leg + 1] - t_start[leg]
         for a in range(n):
             qv[a] = xs[q0 + a]
         for a in range(3):
             lam[a] = xs[c + a]
         for a in range(nt):
-            Tl[a] = Ti[nt * leg + a]
+            Tl[a] = gain[t0 + a] * Ti[t0 + a] + bias[t0 + a] if a < nl else 0.0
         rod_equations_into(
             qv,
-            base_frames[leg],
-            h,
-            phi1,
-            phi2,
-            phi,
-            phiW,
-            K,
-            offsets,
+            model.base_frames[leg],
+            model.h[leg],
+            model.phi1,
+            model.phi2,
+            model.phi,
+            model.phiW[leg],
+            model.K[leg],
+            model.offsets[leg],
             Tl,
             lam,
             zero3,
-            weights,
-            distal,
+            model.weights[leg],
+            model.distal,
             derivatives,
             rws,
             rout,
         )
-        at = attachments[leg]
+        at = model.attachments[leg]
         for a in range(3):
             aw[a] = R[a, 0] * at[0] + R[a, 1] * at[1] + R[a, 2] * at[2]
         for a in range(n):
@@ -133,8 +183,8 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
                 ji[q0 + a, q0 + b] = jqq[a, b]
             for b in range(3):
                 ji[q0 + a, c + b] = jqf[a, b]
-            for b in range(nt):
-                di[q0 + a, nt * leg + b] = jqt[a, b]
+            for b in range(nl):
+                di[q0 + a, t0 + b] = jqt[a, b] * gain[t0 + b]
         for a in range(3):
             ji[p0 + a, c + a] = -1.0
             ji[c + a, p0 + a] = -1.0
@@ -161,7 +211,7 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
 
 @njit(cache=True)
 def _chain_serial(x, T, model, r, jac, dT, derivatives):
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
+    _, n, nt, P, _ = model_sizes(model)
     ws = chain_workspace(n, nt, P)
     for i in range(x.shape[0]):
         chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
@@ -169,7 +219,7 @@ def _chain_serial(x, T, model, r, jac, dT, derivatives):
 
 @njit(cache=True, parallel=True)
 def _chain_parallel(x, T, model, r, jac, dT, derivatives):
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
+    _, n, nt, P, _ = model_sizes(model)
     for i in prange(x.shape[0]):
         ws = chain_workspace(n, nt, P)
         chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
@@ -187,27 +237,28 @@ def max_abs_scaled(r, scale):
 
 
 @njit(cache=True)
-def newton_workspace(nx, n, nt, P):
+def newton_workspace(nx, model):
     """Scratch of one Newton run: trial state/residual/derivatives, right-hand side, step, the
     chain workspace, the block factorisation."""
+    n_legs, n, nt, P, m = model_sizes(model)
     return (
         np.empty(nx),
         np.empty(nx),
         np.empty((nx, nx)),
-        np.empty((nx, 9)),
+        np.empty((nx, m)),
         np.empty(nx),
         np.empty(nx),
         chain_workspace(n, nt, P),
-        block_workspace(n, 3),
+        block_workspace(n, n_legs),
     )
 
 
 @njit(cache=True)
-def linear_step(jac, b, scale, dx, bws, n):
+def linear_step(jac, b, scale, dx, bws, n, n_legs):
     """dx = jac^-1 b: the block-condensed solve (pcr_core.block_solve); on a singular block, the
     dense LU of the row-scaled system. Returns False if no finite step was found."""
-    if block_factor(jac, n, 3, bws):
-        block_solve(jac, n, 3, bws, b, dx)
+    if block_factor(jac, n, n_legs, bws):
+        block_solve(jac, n, n_legs, bws, b, dx)
     else:
         nx = b.size
         js, rs = np.empty((nx, nx)), np.empty(nx)
@@ -238,7 +289,7 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
     and the start is the first-order predictor x + dx/dT (Ti - Tp), dx/dT = -Jp^-1 Dp. The linear
     steps are block-condensed (pcr_core.block_solve). Returns (converged, iterations, max |scaled r|).
     """
-    n = model[9].shape[0]
+    n_legs, n = model.K.shape[0], model.K.shape[1]
     xt, rt, jt, dTt, b, dx, cws, bws = ws
     if predict:
         for a in range(x.size):
@@ -246,7 +297,7 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
             for j in range(Ti.size):
                 acc -= Dp[a, j] * (Ti[j] - Tp[j])
             b[a] = acc
-        if linear_step(Jp, b, scale, dx, bws, n):
+        if linear_step(Jp, b, scale, dx, bws, n, n_legs):
             retract_one(x, dx, 1.0, r0, xt, cws)
             x[:] = xt
     chain_eval(x, Ti, model, r, jac, dT, True, cws)
@@ -255,7 +306,7 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
     while norm > tol and it < max_iter and np.isfinite(norm):
         for a in range(x.size):
             b[a] = -r[a]
-        if not linear_step(jac, b, scale, dx, bws, n):
+        if not linear_step(jac, b, scale, dx, bws, n, n_legs):
             break
         merit0 = 0.0
         for a in range(x.size):
@@ -292,8 +343,7 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
 def _solve_serial(
     X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, exact
 ):
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
-    ws = newton_workspace(X.shape[1], n, nt, P)
+    ws = newton_workspace(X.shape[1], model)
     _solve_range(
         0,
         X.shape[0],
@@ -375,12 +425,11 @@ def _solve_range(
 @njit(cache=True)
 def solve_one(x0, T, model, scale, r0, tol, max_iter, predict, Tp, Jp, Dp, exact):
     """The single-configuration solve of the warm path, everything allocated here: Newton from x0
-    (nx,) at tensions T (9,), with the first-order predictor from (Tp, Jp, Dp) if ``predict`` (see
+    (nx,) at tensions T (M,), with the first-order predictor from (Tp, Jp, Dp) if ``predict`` (see
     :func:`_newton_one`, also for ``exact``). Returns (x, r, dr/dx, dr/dT, converged, iterations,
     max |scaled r|, the platform rotation (3, 3))."""
     nx = x0.size
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
-    x, r, jac, dT = x0.copy(), np.empty(nx), np.empty((nx, nx)), np.empty((nx, 9))
+    x, r, jac, dT = x0.copy(), np.empty(nx), np.empty((nx, nx)), np.empty((nx, T.size))
     conv, it, norm = _newton_one(
         T,
         model,
@@ -396,7 +445,7 @@ def solve_one(x0, T, model, scale, r0, tol, max_iter, predict, Tp, Jp, Dp, exact
         Tp,
         Jp,
         Dp,
-        newton_workspace(nx, n, nt, P),
+        newton_workspace(nx, model),
         exact,
     )
     R = np.empty((3, 3))
@@ -412,11 +461,10 @@ PARALLEL_CHUNK = 16
 def _solve_parallel(
     X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, exact
 ):
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
     N = X.shape[0]
     n_chunks = (N + PARALLEL_CHUNK - 1) // PARALLEL_CHUNK
     for c in prange(n_chunks):
-        ws = newton_workspace(X.shape[1], n, nt, P)
+        ws = newton_workspace(X.shape[1], model)
         _solve_range(
             c * PARALLEL_CHUNK,
             min(N, (c + 1) * PARALLEL_CHUNK),

@@ -1,9 +1,9 @@
-"""Closed-chain statics of the parallel robot: three GVS legs, spherical joints, one rigid platform.
+"""Closed-chain statics of the parallel robot: N GVS legs, spherical joints, one rigid platform.
 
 Unknowns (the solver state, one row per configuration)::
 
-    x = [q_0, q_1, q_2 (leg strain coordinates), p (platform position, m),
-         phi (platform rotation vector), lambda_0, lambda_1, lambda_2 (force on each leg tip, N)]
+    x = [q_0 .. q_{N-1} (leg strain coordinates), p (platform position, m),
+         phi (platform rotation vector), lambda_0 .. lambda_{N-1} (force on each leg tip, N)]
 
 Residual rows (all in the base frame):
 
@@ -27,6 +27,7 @@ from numba import njit
 
 from pcr_core.block_solve import block_factor, block_solve, block_solve_tensions, block_workspace
 from pcr_core.chain_kernels import (
+    ChainModel,
     _chain_parallel,
     _chain_serial,
     _retract_kernel,
@@ -35,15 +36,15 @@ from pcr_core.chain_kernels import (
     chain_eval,
     chain_workspace,
     max_abs_scaled,
+    model_sizes,
     solve_one,
 )
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.inverse import solve_inverse
 from pcr_core.lie import so3_exp, so3_exp_batch
-from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_offsets
+from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel
 from pcr_core.strain_basis import StrainBasis
-from pcr_core.tensions import N_LEGS, TENDONS_PER_LEG
 
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
 BATCH_CHUNK = 512
@@ -90,16 +91,16 @@ class StateLayout:
 class Equilibrium:
     """Static equilibrium of the robot for one tension vector (SI units, base frame)."""
 
-    tensions: np.ndarray  # (9,) N
+    tensions: np.ndarray  # (M,) N, M = robot.n_tensions
     position: np.ndarray  # (3,) platform centre, m
     rotation: np.ndarray  # (3, 3) platform orientation
-    tip_forces: np.ndarray  # (3, 3) row i: force the platform applies on leg i's tip, N
+    tip_forces: np.ndarray  # (legs, 3) row i: force the platform applies on leg i's tip, N
     converged: bool
     iterations: int
     residual_norm: float  # max |scaled residual|
     state: np.ndarray  # (nx,) solver state; pass the Equilibrium as ``guess`` to warm-start
     solve_time_s: float = 0.0
-    # dr/dx (nx, nx) and dr/dT (nx, 9) of the solve's last linearisation (the start of its final,
+    # dr/dx (nx, nx) and dr/dT (nx, M) of the solve's last linearisation (the start of its final,
     # converged Newton step: within that step of the solution; robot.sensitivity(eq) and
     # solve_state give them at the solution): a warm start from this Equilibrium uses them for the
     # first-order predictor state + dx/dT (T - tensions)
@@ -122,10 +123,10 @@ class Equilibrium:
 class BatchEquilibrium:
     """Equilibria of N tension vectors (row i belongs to ``tensions[i]``)."""
 
-    tensions: np.ndarray  # (N, 9)
+    tensions: np.ndarray  # (N, M)
     positions: np.ndarray  # (N, 3)
     rotations: np.ndarray  # (N, 3, 3)
-    tip_forces: np.ndarray  # (N, 3, 3)
+    tip_forces: np.ndarray  # (N, legs, 3)
     converged: np.ndarray  # (N,) bool
     iterations: np.ndarray  # (N,)
     residual_norm: np.ndarray  # (N,)
@@ -149,7 +150,9 @@ class BatchEquilibrium:
 
 
 class ParallelRobot:
-    """The three-leg tendon-driven parallel continuum robot (GVS legs, rigid platform)."""
+    """A tendon-driven parallel continuum robot (GVS legs, rigid platform), sized from its robot
+    file (:class:`pcr_core.config.RobotConfig`): ``n_legs`` legs, ``n_tensions`` tensions named
+    ``tension_names``, per-tendon ``tension_bounds``."""
 
     def __init__(self, config: RobotConfig | None = None, tol: float = 1e-10, max_iter: int = 50):
         self.config = config if config is not None else RobotConfig()
@@ -168,16 +171,21 @@ class ParallelRobot:
         self._uniform_bounds = (float(lo[0]), float(hi[0])) if uniform else None
         self.tol, self.max_iter = float(tol), int(max_iter)
         leg0 = legs[0]
-        self.material = Material(leg0.rod_radius, leg0.youngs_modulus, leg0.poisson_ratio, leg0.density)
         self.basis = StrainBasis.from_mapping(c.orders)
-        self.rod = RodModel(
-            leg0.length,
-            self.material,
-            self.basis,
-            int(c.n_gauss),
-            tendon_offsets(leg0.tendons[0].offset, [t.angle_deg for t in leg0.tendons]),
-            c.gravity,
+        #: each leg's rod (its own length, section, material and tendons; one basis and quadrature)
+        self.rods = tuple(
+            RodModel(
+                leg.length,
+                Material(leg.rod_radius, leg.youngs_modulus, leg.poisson_ratio, leg.density),
+                self.basis,
+                int(c.n_gauss),
+                _straight_offsets(leg.tendons),
+                c.gravity,
+            )
+            for leg in legs
         )
+        self.rod = self.rods[0]
+        self.material = self.rod.material
         phi = np.deg2rad([leg.base_angle_deg for leg in legs])
         radial = np.stack([np.cos(phi), np.sin(phi), np.zeros(phi.size)], axis=-1)
         self.base_frames = np.tile(np.eye(4), (phi.size, 1, 1))  # (n_legs, 4, 4)
@@ -198,36 +206,47 @@ class ParallelRobot:
         self.nx = self.layout.nx
         EI = self.material.youngs_modulus * self.material.second_moment
         L = self._leg_length = leg0.length
+        lengths = np.array([leg.length for leg in legs])
         self.row_scale = np.concatenate(
             [
-                np.tile(1.0 / np.diag(self.rod.K), 3),
+                *(1.0 / np.diag(rod.K) for rod in self.rods),
                 np.full(3, L**2 / EI),
                 np.full(3, L / EI),
-                np.full(9, 1.0 / L),
+                np.repeat(1.0 / lengths, 3),
             ]
         )
-        self.rest_position = np.array([0.0, 0.0, L])
-        rod = self.rod
-        #: the compiled kernels' model, a positional tuple (numba), documented in
-        #: :mod:`pcr_core.chain_kernels`
-        self.kernel_model = (
-            self.base_frames,
-            self.attachments,
-            self.platform_force,
-            self.platform_moment,
-            rod.h,
-            rod.phi1,
-            rod.phi2,
-            rod.phi,
-            rod.phiW,
-            rod.K,
-            rod.offsets,
-            rod.weights,
-            rod.distal,
+        # the platform of straight legs (exact for equal legs with matching base and platform circles:
+        # the unloaded equilibrium; else the start of the solves)
+        rest = np.mean(self.base_frames[:, :3, 3] - self.attachments, axis=0)
+        rest[2] = L if np.all(lengths == L) else float(np.mean(lengths))
+        self.rest_position = rest
+        specs = c.tendon_specs
+        nt = max(max(self.tendons_per_leg), 1)
+        offsets = np.zeros((self.n_legs, nt, 3))
+        for i, rod in enumerate(self.rods):
+            offsets[i, : rod.offsets.shape[0]] = rod.offsets
+        #: the compiled kernels' model (pcr_core.chain_kernels.ChainModel)
+        self.kernel_model = ChainModel(
+            base_frames=self.base_frames,
+            attachments=np.ascontiguousarray(self.attachments),
+            f_ext=self.platform_force,
+            m_ext=self.platform_moment,
+            h=np.ascontiguousarray([rod.h for rod in self.rods]),
+            phi1=self.rod.phi1,
+            phi2=self.rod.phi2,
+            phi=self.rod.phi,
+            phiW=np.ascontiguousarray([rod.phiW for rod in self.rods]),
+            K=np.ascontiguousarray([rod.K for rod in self.rods]),
+            offsets=offsets,
+            weights=np.ascontiguousarray([rod.weights for rod in self.rods]),
+            distal=np.ascontiguousarray(self.rod.distal, dtype=float),
+            tension_start=np.concatenate([[0], np.cumsum(self.tendons_per_leg)]).astype(np.int64),
+            tension_gain=np.array([t.tension_gain for t in specs]),
+            tension_bias=np.array([t.tension_bias for t in specs]),
         )
         # load the compiled single-solve kernels now (from numba's disk cache, ~0.5 s once per
         # process) so that the first solve's time is the solve's
-        _batched_newton(self, self._guess_states(None, 1), np.zeros((1, 9)))
+        _batched_newton(self, self._guess_states(None, 1), np.zeros((1, self.n_tensions)))
 
     # ------------------------------------------------------------------ construction / info
     @classmethod
@@ -245,7 +264,7 @@ class ParallelRobot:
 
     @property
     def tension_bounds(self):
-        """(lower (9,), upper (9,)) tension bounds in N (read-only arrays, built once)."""
+        """(lower (M,), upper (M,)) per-tendon tension bounds in N (read-only arrays, built once)."""
         b = self.__dict__.get("_tension_bounds")
         if b is None:
             specs = self.config.tendon_specs
@@ -269,7 +288,7 @@ class ParallelRobot:
                 "ea_n": m.youngs_modulus * m.area,
                 "gi_x_nm2": m.shear_modulus * 2 * m.second_moment,
                 "dof_per_leg": self.n_dof,
-                "dof_total": 3 * self.n_dof + 6,
+                "dof_total": self.n_legs * self.n_dof + 6,
                 "unknowns": self.nx,
                 "quadrature_points": int(self.config.n_gauss),
                 "rest_position_m": self.rest_position.tolist(),
@@ -285,7 +304,8 @@ class ParallelRobot:
 
     # ------------------------------------------------------------------ input checks
     def check_tensions(self, tensions, batch: bool = False) -> np.ndarray:
-        """Validate tensions (9,) or (N, 9) in N; raise PCRInputError (nothing changes) if bad."""
+        """Validate tensions (M,) or (N, M) in N (M = n_tensions); raise PCRInputError (nothing changes)
+        if bad."""
         if type(tensions) is np.ndarray and tensions.dtype == np.float64:  # the control loop's case
             T = tensions.copy()
         elif np.iscomplexobj(tensions):
@@ -356,28 +376,29 @@ class ParallelRobot:
 
     # ------------------------------------------------------------------ residual
     def unpack(self, x: np.ndarray):
-        """State (N, nx) -> q (N, 3, n), p (N, 3), R (N, 3, 3), lambda (N, 3, 3)."""
+        """State (N, nx) -> q (N, legs, n), p (N, 3), R (N, 3, 3), lambda (N, legs, 3)."""
         N = x.shape[0]
         L = self.layout
         return (
-            x[:, L.q].reshape(N, 3, self.n_dof),
+            x[:, L.q].reshape(N, self.n_legs, self.n_dof),
             x[:, L.p],
             so3_exp(x[:, L.r]),
-            x[:, L.l].reshape(N, 3, 3),
+            x[:, L.l].reshape(N, self.n_legs, 3),
         )
 
     def residual(self, x: np.ndarray, tensions: np.ndarray, jacobian: bool = True):
-        """Unscaled residual (N, nx), Jacobian (N, nx, nx) and tension derivative (N, nx, 9).
+        """Unscaled residual (N, nx), Jacobian (N, nx, nx) and tension derivative (N, nx, M).
 
-        x (N, nx) states, tensions (N, 9) N. The Jacobian is with respect to the step coordinates
+        x (N, nx) states, tensions (N, M) N (M = ``n_tensions``; dr/dT is taken in the commanded
+        tensions, before each tendon's gain and bias). The Jacobian is with respect to the step coordinates
         (the rotation as a world-frame increment), see :meth:`retract`.
         """
         x = np.ascontiguousarray(x, dtype=float)
         N = x.shape[0]
         r = np.empty((N, self.nx))
         jac = np.empty((N, self.nx, self.nx))
-        dT = np.empty((N, self.nx, 9))
-        kernel = _chain_parallel if 3 * N >= PARALLEL_MIN_RODS else _chain_serial
+        dT = np.empty((N, self.nx, self.n_tensions))
+        kernel = _chain_parallel if self.n_legs * N >= PARALLEL_MIN_RODS else _chain_serial
         kernel(x, np.ascontiguousarray(tensions, dtype=float), self.kernel_model, r, jac, dT, bool(jacobian))
         if not jacobian:
             return r, None, None
@@ -392,7 +413,7 @@ class ParallelRobot:
             np.ascontiguousarray(alpha),
             self.layout.r.start,
             self.n_dof,
-            3,
+            self.kernel_model.offsets.shape[1],
             self.rod.n_points,
             out,
         )
@@ -400,7 +421,7 @@ class ParallelRobot:
 
     # ------------------------------------------------------------------ public solves
     def solve(self, tensions, guess=None, raise_on_failure: bool = False) -> Equilibrium:
-        """Equilibrium for one tension vector (9,) in N; warm-starts from ``guess`` if given.
+        """Equilibrium for one tension vector (n_tensions,) in N; warm-starts from ``guess`` if given.
 
         Without a guess the solve starts from the straight rest state. Non-convergence is reported
         in ``converged`` (or raised as ConvergenceError with ``raise_on_failure``).
@@ -413,7 +434,7 @@ class ParallelRobot:
             T,
             x[L.p].copy(),
             R,
-            x[L.l].reshape(3, 3).copy(),
+            x[L.l].reshape(self.n_legs, 3).copy(),
             bool(conv),
             int(it),
             float(norm),
@@ -431,7 +452,7 @@ class ParallelRobot:
         return eq
 
     def solve_batch(self, tensions, guess=None, chunk: int = BATCH_CHUNK) -> BatchEquilibrium:
-        """Equilibria for tensions (N, 9), vectorised over the batch (single process)."""
+        """Equilibria for tensions (N, n_tensions), vectorised over the batch (single process)."""
         T = self.check_tensions(tensions, batch=True)
         N = T.shape[0]
         x0 = self._guess_states(guess, N)
@@ -447,7 +468,7 @@ class ParallelRobot:
         return self._equilibria(res, elapsed)
 
     def solve_state(self, tensions, state=None) -> "StateSolution":
-        """Compiled solve of one tension vector (9,) N from a solver state (nx,) (or an Equilibrium,
+        """Compiled solve of one tension vector (n_tensions,) N from a solver state (nx,) (or an Equilibrium,
         or None: the straight rest state); the raw solution with its derivatives (one row).
 
         This is the statics' interface for the inverse: see :class:`StateSolution` and
@@ -488,20 +509,21 @@ class ParallelRobot:
         )
 
     def solve_states(self, tensions, states) -> "StateSolution":
-        """Compiled solves of tensions (N, 9) N from states (N, nx) (or one state (nx,) for all);
+        """Compiled solves of tensions (N, n_tensions) N from states (N, nx) (or one state (nx,) for all);
         in parallel on all cores for large batches. See :meth:`solve_state`."""
         T = self.check_tensions(tensions, batch=True)
         return _batched_newton(self, self._guess_states(states, T.shape[0]), T)
 
     def linearise(self, state, tensions) -> "StateSolution":
-        """The residual and its derivatives at a state (nx,) and tensions (9,) N, without solving:
+        """The residual and its derivatives at a state (nx,) and tensions (n_tensions,) N, without solving:
         a one-row StateSolution (iterations 0, ``converged`` if max |scaled r| <= tol, ``residual``
         set). For methods that move state and tensions together (the tracking inverse)."""
         x = np.array(state, dtype=float).reshape(1, -1)
         T = np.array(tensions, dtype=float).reshape(1, -1)
         nx = self.nx
-        r, jac, dT = np.empty((1, nx)), np.empty((1, nx, nx)), np.empty((1, nx, 9))
-        XA = np.empty((1, nx, 10))
+        m = self.n_tensions
+        r, jac, dT = np.empty((1, nx)), np.empty((1, nx, nx)), np.empty((1, nx, m))
+        XA = np.empty((1, nx, m + 1))
         norm = _linearise_kernel(x[0], T[0], self.kernel_model, self.row_scale, r[0], jac[0], dT[0], XA[0])
         return StateSolution(
             x,
@@ -512,8 +534,9 @@ class ParallelRobot:
             dT,
             T,
             r,
-            XA[:, :, :9],
-            XA[:, :, 9],
+            XA[:, :, :m],
+            XA[:, :, m],
+            self.kernel_model,
         )
 
     def state_solution(
@@ -534,6 +557,7 @@ class ParallelRobot:
             np.asarray(tension_jacobian, float)[None],
             np.asarray(tensions, float)[None],
             r[None],
+            model=self.kernel_model,
         )
 
     def equilibrium_at(
@@ -547,7 +571,7 @@ class ParallelRobot:
             tensions,
             state[L.p].copy(),
             rotation,
-            state[L.l].reshape(3, 3).copy(),
+            state[L.l].reshape(self.n_legs, 3).copy(),
             residual_norm <= self.tol,
             int(iterations),
             float(residual_norm),
@@ -570,7 +594,7 @@ class ParallelRobot:
             res.tensions[i].copy(),
             x[L.p].copy(),
             R[0],
-            x[L.l].reshape(3, 3).copy(),
+            x[L.l].reshape(self.n_legs, 3).copy(),
             bool(res.converged[i]),
             int(res.iterations[i]),
             float(res.residual_norm[i]),
@@ -590,7 +614,7 @@ class ParallelRobot:
             res.tensions.copy(),
             x[:, L.p].copy(),
             R,
-            x[:, L.l].reshape(N, 3, 3).copy(),
+            x[:, L.l].reshape(N, self.n_legs, 3).copy(),
             res.converged.copy(),
             res.iterations.copy(),
             res.residual_norm.copy(),
@@ -599,13 +623,13 @@ class ParallelRobot:
         )
 
     def state_sensitivity(self, jacobian: np.ndarray, tension_jacobian: np.ndarray) -> np.ndarray:
-        """d(state)/d(tensions) (nx, 9) or (N, nx, 9) by the implicit function theorem: -J^-1 dr/dT
+        """d(state)/d(tensions) (nx, M) or (N, nx, M) by the implicit function theorem: -J^-1 dr/dT
         (block-condensed, see pcr_core.block_solve)."""
-        return _sensitivity(jacobian, tension_jacobian)
+        return _sensitivity(jacobian, tension_jacobian, self.kernel_model)
 
     def sensitivity(self, eq: Equilibrium):
-        """Platform sensitivities at an equilibrium: d(position)/dT (3, 9) in m/N and
-        d(rotation)/dT (3, 9) in rad/N (world-frame rotation increments)."""
+        """Platform sensitivities at an equilibrium: d(position)/dT (3, M) in m/N and
+        d(rotation)/dT (3, M) in rad/N (world-frame rotation increments)."""
         _, jac, dT = self.residual(eq.state[None], eq.tensions[None])
         dx = self.state_sensitivity(jac[0], dT[0])
         return dx[self.layout.p], dx[self.layout.r]
@@ -617,11 +641,14 @@ class ParallelRobot:
         return solve_inverse(self, target, guess=guess, orientation=orientation, max_time=max_time, **options)
 
     def backbones(self, eq, n_points: int = 20) -> np.ndarray:
-        """Leg centrelines (3, n_points, 3), m, base frame, base to tip, for plots and RViz."""
+        """Leg centrelines (legs, n_points, 3), m, base frame, base to tip, for plots and RViz."""
         state = eq.state if isinstance(eq, Equilibrium) else np.asarray(eq, dtype=float)
-        q = state[self.layout.q].reshape(3, self.n_dof)
+        q = state[self.layout.q].reshape(self.n_legs, self.n_dof)
         return np.stack(
-            [self.rod.backbone(q[i], self.base_frames[i], max(2, int(n_points))) for i in range(3)]
+            [
+                rod.backbone(q[i], self.base_frames[i], max(2, int(n_points)))
+                for i, rod in enumerate(self.rods)
+            ]
         )
 
 
@@ -639,54 +666,58 @@ class StateSolution:
     iterations: np.ndarray  # (N,) Newton steps
     residual_norm: np.ndarray  # (N,) max |scaled residual|
     jacobian: np.ndarray  # (N, nx, nx) dr/dx at the solution
-    tension_jacobian: np.ndarray  # (N, nx, 9) dr/dT at the solution
-    tensions: np.ndarray  # (N, 9) N
+    tension_jacobian: np.ndarray  # (N, nx, M) dr/dT at the solution
+    tensions: np.ndarray  # (N, M) N
     residual: np.ndarray = None  # (N, nx) unscaled residual (set by ParallelRobot.linearise)
-    state_tension_sensitivity: np.ndarray = None  # (N, nx, 9) dx/dT = -J^-1 dr/dT (linearise)
+    state_tension_sensitivity: np.ndarray = None  # (N, nx, M) dx/dT = -J^-1 dr/dT (linearise)
     newton_step: np.ndarray = None  # (N, nx) -J^-1 r (linearise)
+    model: tuple = None  # the robot's kernel_model (its block structure, for sensitivity)
 
     def __len__(self):
         return self.x.shape[0]
 
     def sensitivity(self, i: int = 0) -> np.ndarray:
-        """d(state)/d(tensions) (nx, 9) of row i (implicit function theorem: -J^-1 dr/dT)."""
+        """d(state)/d(tensions) (nx, M) of row i (implicit function theorem: -J^-1 dr/dT)."""
         if self.state_tension_sensitivity is not None:
             return self.state_tension_sensitivity[i]
-        return _sensitivity(self.jacobian[i], self.tension_jacobian[i])
+        if self.model is None:
+            return -np.linalg.solve(self.jacobian[i], self.tension_jacobian[i])
+        return _sensitivity(self.jacobian[i], self.tension_jacobian[i], self.model)
 
 
-def _sensitivity(jacobian, tension_jacobian) -> np.ndarray:
+def _sensitivity(jacobian, tension_jacobian, model) -> np.ndarray:
     J = np.ascontiguousarray(jacobian, dtype=float)
     D = np.ascontiguousarray(tension_jacobian, dtype=float)
     single = J.ndim == 2
     J, D = (J[None], D[None]) if single else (J, D)
-    nx = J.shape[1]
     out = np.empty(D.shape)
-    _sensitivities(J, D, np.ones(nx), (nx - 15) // 3, out)
+    _sensitivities(J, D, model, out)
     return out[0] if single else out
 
 
 def _check_supported(c: RobotConfig) -> None:
-    """Refuse (one line) a valid robot file this solver cannot yet take: it solves the paper's family
-    (three identical legs of three straight tendons, spherical joints, a platform, gain 1, bias 0)."""
-    legs = c.leg_specs()
-    ok = (
-        len(legs) == N_LEGS
-        and c.platform
-        and c.platform_joint == "spherical"
-        and all(len(leg.tendons) == TENDONS_PER_LEG for leg in legs)
-        and all(t.straight and t.tension_gain == 1.0 and t.tension_bias == 0.0 for t in c.tendon_specs)
-        and len(
-            {(leg.length, leg.rod_radius, leg.youngs_modulus, leg.poisson_ratio, leg.density) for leg in legs}
-        )
-        == 1
-        and len({tuple((t.angle_deg, t.offset) for t in leg.tendons) for leg in legs}) == 1
-    )
-    if not ok:
+    """Refuse (one line) a valid robot file this solver cannot yet take: routed (converging or
+    helical) tendons, fixed platform joints and single robots (``platform: false``)."""
+    if not c.platform or c.platform_joint != "spherical":
         raise PCRInputError(
-            "this robot file is valid, but the statics solver does not take it yet: it solves three "
-            "identical legs of three straight tendons with spherical joints"
+            "this robot file is valid, but the statics solver does not take it yet: it solves spherical "
+            "platform joints (platform: true, platform_joint: spherical)"
         )
+    routed = [t.name for t in c.tendon_specs if not t.straight]
+    if routed:
+        raise PCRInputError(
+            f"this robot file is valid, but the statics solver does not take routed tendons yet "
+            f"(tip_offset != offset or helix_turns != 0): {routed}"
+        )
+
+
+def _straight_offsets(tendons) -> np.ndarray:
+    """Body-frame offsets (nt, 3) of straight tendons (offset at angle_deg from body x about body z)."""
+    if not tendons:
+        return np.zeros((0, 3))
+    psi = np.deg2rad([t.angle_deg for t in tendons])
+    rho = np.array([t.offset for t in tendons])
+    return np.stack([rho * np.cos(psi), rho * np.sin(psi), np.zeros_like(psi)], axis=-1)
 
 
 #: placeholder predictor Jacobians of a solve without predictor (never read)
@@ -698,7 +729,7 @@ def _batched_newton(
 ) -> StateSolution:
     """Newton on every configuration (compiled; in parallel for large batches).
 
-    ``predict``: None or (T_prev (N, 9), J_prev (N, nx, nx), dr/dT_prev (N, nx, 9)) of the
+    ``predict``: None or (T_prev (N, M), J_prev (N, nx, nx), dr/dT_prev (N, nx, M)) of the
     equilibria x0: the start is then the first-order prediction x0 + dx/dT (T - T_prev).
     Without ``jacobians`` the result's Jacobians are None (nothing of size N x nx x nx is written)."""
     N = x0.shape[0]
@@ -707,7 +738,7 @@ def _batched_newton(
     R = np.empty_like(X)
     rows = N if jacobians else 1
     JAC = np.empty((rows, nx, nx))
-    DT = np.empty((rows, nx, 9))
+    DT = np.empty((rows, nx, robot.n_tensions))
     conv = np.zeros(N, dtype=np.bool_)
     iters = np.zeros(N, dtype=np.int64)
     norms = np.zeros(N)
@@ -737,7 +768,7 @@ def _batched_newton(
         Dp,
         jacobians,
     )
-    if 3 * N < PARALLEL_MIN_RODS:
+    if robot.n_legs * N < PARALLEL_MIN_RODS:
         _solve_serial(*args)
     else:
         # work items handed out one at a time: the iteration counts differ, and a static split idles
@@ -749,7 +780,7 @@ def _batched_newton(
             numba.set_parallel_chunksize(previous)
     if not jacobians:
         JAC = DT = None
-    return StateSolution(X, conv, iters, norms, JAC, DT, T)
+    return StateSolution(X, conv, iters, norms, JAC, DT, T, model=robot.kernel_model)
 
 
 def _concat(parts) -> StateSolution:
@@ -769,49 +800,51 @@ def _concat(parts) -> StateSolution:
                 "tension_jacobian",
                 "tensions",
             )
-        )
+        ),
+        model=parts[0].model,
     )
 
 
 # ---------------------------------------------------------------------- compiled helpers
 @njit(cache=True)
-def _sensitivities(JAC, DT, scale, n, out):
+def _sensitivities(JAC, DT, model, out):
     """out[i] = -JAC[i]^-1 DT[i] (N, nx, k), block-condensed (one factorisation per row; the dense LU
-    if a block is singular); the first 9 columns are the tension derivative, solved leg by leg
+    if a block is singular); the first M columns are the tension derivative, solved leg by leg
     (block_solve_tensions)."""
+    n_legs, n, _, _, m = model_sizes(model)
     nx = JAC.shape[1]
-    bws = block_workspace(n, 3)
+    bws = block_workspace(n, n_legs)
     b, dx = np.empty(nx), np.empty(nx)
     for i in range(JAC.shape[0]):
-        if not block_factor(JAC[i], n, 3, bws):
+        if not block_factor(JAC[i], n, n_legs, bws):
             out[i] = -np.linalg.solve(JAC[i], DT[i])
         else:
             j0 = 0
-            if DT.shape[2] >= 9:  # the tension derivative: leg-local columns
-                block_solve_tensions(JAC[i], n, 3, 3, bws, DT[i, :, :9], out[i, :, :9])
-                j0 = 9
+            if DT.shape[2] >= m:  # the tension derivative: leg-local columns
+                block_solve_tensions(JAC[i], n, n_legs, model.tension_start, bws, DT[i, :, :m], out[i, :, :m])
+                j0 = m
             for j in range(j0, DT.shape[2]):
                 for a in range(nx):
                     b[a] = -DT[i, a, j]
-                block_solve(JAC[i], n, 3, bws, b, dx)
+                block_solve(JAC[i], n, n_legs, bws, b, dx)
                 for a in range(nx):
                     out[i, a, j] = dx[a]
 
 
 @njit(cache=True)
 def _linearise_kernel(x, T, model, scale, r, jac, dT, XA):
-    """Residual and Jacobians at (x, T), and XA = -jac^-1 [dT, r] (nx, 10); returns max |scaled r|."""
-    n, nt, P = model[9].shape[0], model[10].shape[0], model[4].size + 1
+    """Residual and Jacobians at (x, T), and XA = -jac^-1 [dT, r] (nx, M + 1); returns max |scaled r|."""
+    _, n, nt, P, m = model_sizes(model)
     chain_eval(x, T, model, r, jac, dT, True, chain_workspace(n, nt, P))
     nx = x.size
-    D = np.empty((1, nx, 10))
+    D = np.empty((1, nx, m + 1))
     for a in range(nx):
-        for j in range(9):
+        for j in range(m):
             D[0, a, j] = dT[a, j]
-        D[0, a, 9] = r[a]
-    out = np.empty((1, nx, 10))
+        D[0, a, m] = r[a]
+    out = np.empty((1, nx, m + 1))
     J = np.empty((1, nx, nx))
     J[0] = jac
-    _sensitivities(J, D, scale, n, out)
+    _sensitivities(J, D, model, out)
     XA[:, :] = out[0]
     return max_abs_scaled(r, scale)

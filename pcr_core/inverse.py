@@ -63,17 +63,29 @@ class EffortCost:
     """
 
     pretension: float = PRETENSION_N  # N
-    weights: np.ndarray = field(default_factory=lambda: np.ones(9))
+    #: one weight per tension (M,), or one for all (sized to the robot by :meth:`sized`)
+    weights: np.ndarray = field(default_factory=lambda: np.ones(1))
     twist_weight: float = 1e5  # N^2 / rad^2
 
     def __post_init__(self):
-        self.weights = np.broadcast_to(np.asarray(self.weights, dtype=float), (9,)).copy()
+        self.weights = np.atleast_1d(np.asarray(self.weights, dtype=float)).reshape(-1).copy()
         if not np.isfinite(self.pretension) or self.pretension < 0:
             raise PCRInputError("pretension must be a finite number >= 0 N")
-        if not np.all(np.isfinite(self.weights)) or np.any(self.weights <= 0):
-            raise PCRInputError("cost weights must be 9 positive finite numbers")
+        if self.weights.size == 0 or not np.all(np.isfinite(self.weights)) or np.any(self.weights <= 0):
+            raise PCRInputError("cost weights must be positive finite numbers (one, or one per tension)")
         if not np.isfinite(self.twist_weight) or self.twist_weight < 0:
             raise PCRInputError("twist_weight must be a finite number >= 0 N^2/rad^2")
+
+    def sized(self, m: int) -> "EffortCost":
+        """This cost with one weight per tension of an M-tension robot (self if it has them)."""
+        if self.weights.size == m:
+            return self
+        cache = self.__dict__.setdefault("_sized", {})
+        if m not in cache:
+            if self.weights.size != 1:
+                raise PCRInputError(f"cost weights: {self.weights.size} given, the robot has {m} tensions")
+            cache[m] = EffortCost(self.pretension, np.full(m, self.weights[0]), self.twist_weight)
+        return cache[m]
 
     def __call__(self, T: np.ndarray, twist: float = 0.0) -> float:
         d = T - self.pretension
@@ -89,7 +101,7 @@ class InverseResult:
     """Outcome of an inverse query; ``tensions`` are always within the bounds."""
 
     target: np.ndarray  # (3,) m
-    tensions: np.ndarray  # (9,) N
+    tensions: np.ndarray  # (M,) N
     position: np.ndarray  # (3,) achieved platform position, m
     rotation: np.ndarray  # (3, 3) achieved platform orientation
     error: float  # |position - target|, m
@@ -98,11 +110,11 @@ class InverseResult:
     converged: bool  # the SQP converged (to the target or to the closest point)
     iterations: int
     cost: float  # effort cost (incl. the twist penalty), N^2
-    active_lower: np.ndarray  # (9,) bool, tension at its lower bound
-    active_upper: np.ndarray  # (9,) bool, tension at its upper bound
+    active_lower: np.ndarray  # (M,) bool, tension at its lower bound
+    active_upper: np.ndarray  # (M,) bool, tension at its upper bound
     equilibrium: object  # the forward Equilibrium at ``tensions`` (warm start for the next query)
     solve_time_s: float = 0.0
-    hessian: np.ndarray = None  # (9, 9) Lagrangian Hessian model (carried to the next tracking query)
+    hessian: np.ndarray = None  # (M, M) Lagrangian Hessian model (carried to the next tracking query)
     # (nx, 9) d(state)/dT at the answer, or at the start of its last small correction (tracking; carried to
     # the next query)
     sensitivity: np.ndarray = None
@@ -144,7 +156,7 @@ def check_max_time(max_time) -> float:
 
 
 def _bounds(robot, cost: EffortCost):
-    """The query's tension bounds: (lower (9,) = max(robot's, pretension), upper (9,), and the two
+    """The query's tension bounds: (lower (M,) = max(robot's, pretension), upper (M,), and the two
     thresholds (1e-9 x upper inside them) at which a tension counts as at its bound); built once per
     robot and pretension (read-only arrays)."""
     cache = robot.__dict__.setdefault("_inverse_bounds", {})
@@ -152,7 +164,7 @@ def _bounds(robot, cost: EffortCost):
     b = cache.get(key)
     if b is None:
         lo_cfg, hi = robot.tension_bounds
-        lo = np.maximum(lo_cfg, min(key, hi[0]))
+        lo = np.minimum(np.maximum(lo_cfg, key), hi)
         eps = 1e-9 * hi
         b = (lo, hi, lo + eps, hi - eps)
         for a in b:
@@ -192,6 +204,9 @@ class _Problem:
     tol: float
     deadline: float = np.inf  # time.perf_counter() value at which the budget runs out
 
+    def __post_init__(self):
+        self.cost = self.cost.sized(np.asarray(self.lo).size)
+
     def out_of_time(self) -> bool:
         return time.perf_counter() > self.deadline
 
@@ -202,11 +217,11 @@ class _Run:
 
     T: np.ndarray
     sol: object  # StateSolution (closed_chain) at T
-    B: np.ndarray  # (9, 9) Hessian model of the Lagrangian
+    B: np.ndarray  # (M, M) Hessian model of the Lagrangian
     nu: np.ndarray  # equality multipliers (dcost / dconstraint)
     iterations: int = 0
     twist: float = 0.0  # platform rotation about z at T (rad)
-    twist_grad: np.ndarray = None  # d twist / dT (9,) rad/N
+    twist_grad: np.ndarray = None  # d twist / dT (M,) rad/N
     converged: bool = False
     feasible: bool = True
     timed_out: bool = False
@@ -248,7 +263,7 @@ def solve_inverse(
     if orientation is None:
         orientation = rotation
     R_star = None if orientation is None else rotation_from_orientation(orientation)
-    cost = cost or _DEFAULT_COST
+    cost = (cost or _DEFAULT_COST).sized(robot.n_tensions)
     bounds = _bounds(robot, cost)
     tracking = isinstance(guess, InverseResult)
     fast = tracking and guess.hessian is not None and guess.converged and not guess.timed_out
@@ -263,8 +278,8 @@ def solve_inverse(
         T, x_state, B = guess.tensions.copy(), guess.equilibrium.state, guess.hessian
     elif guess is not None:
         T = np.array(guess, dtype=float).reshape(-1)
-        if T.shape != (9,) or not np.all(np.isfinite(T)):
-            raise PCRInputError("guess must be an InverseResult or 9 finite tensions (N)")
+        if T.shape != (robot.n_tensions,) or not np.all(np.isfinite(T)):
+            raise PCRInputError(f"guess must be an InverseResult or {robot.n_tensions} finite tensions (N)")
     else:
         T = lo.copy()
     T = np.minimum(np.maximum(T, lo), hi)
@@ -373,18 +388,20 @@ def _track_answer(
     eq = guess.equilibrium
     if eq.jacobian is None or guess.hessian is None:
         return None
+    cost = cost.sized(robot.n_tensions)
     lo, hi, lo_eps, hi_eps = bounds
     nx = robot.nx
     x, T = eq.state.copy(), np.minimum(np.maximum(guess.tensions, lo), hi)
+    m = robot.n_tensions
     X0 = guess.sensitivity
-    has_X0 = X0 is not None and X0.shape == (nx, 9)
+    has_X0 = X0 is not None and X0.shape == (nx, m)
     if has_X0:  # the start's Jacobians are not read (dx/dT is known): fresh arrays for the answer's
-        J, D = np.empty((nx, nx)), np.empty((nx, 9))
+        J, D = np.empty((nx, nx)), np.empty((nx, m))
     else:
         J, D = eq.jacobian.copy(), eq.tension_jacobian.copy()
     r = np.empty(nx)
     has_R = R_star is not None
-    nu, out, X = np.empty(6 if has_R else 3), np.empty(6), np.empty((nx, 9))
+    nu, out, X = np.empty(6 if has_R else 3), np.empty(6), np.empty((nx, m))
     R = np.empty((3, 3))
     status = track(
         robot.kernel_model,
@@ -568,15 +585,16 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0, max_
 
 def _lagrangian_hessian(robot, prob: _Problem, run: _Run, h: float = 1e-3) -> np.ndarray:
     """W + k g g^T - d(S^T nu)/dT: the twist penalty by Gauss-Newton, the constraint curvature by
-    forward differences of the implicit-function sensitivities (9 solves)."""
+    forward differences of the implicit-function sensitivities (one solve per tension)."""
     T = run.T
-    Tp = T[None, :] + h * np.eye(9)
-    Tp = np.where(Tp > prob.hi, T[None, :] - h * np.eye(9), Tp)  # stay inside the box
+    m = T.size
+    Tp = T[None, :] + h * np.eye(m)
+    Tp = np.where(Tp > prob.hi, T[None, :] - h * np.eye(m), Tp)  # stay inside the box
     dh = (Tp - T[None, :]).sum(axis=1)
-    batch = robot.solve_states(Tp, np.repeat(run.sol.x, 9, axis=0))
+    batch = robot.solve_states(Tp, np.repeat(run.sol.x, m, axis=0))
     S0, _, _, g0 = _constraints(robot, prob, run.sol)
     H = np.diag(prob.cost.weights).astype(float) + _twist_model(prob, g0)
-    for j in range(9):
+    for j in range(m):
         Sj, _, _, _ = _constraints(robot, prob, batch, j)
         H[:, j] -= (Sj - S0).T @ run.nu / dh[j]
     return 0.5 * (H + H.T)
@@ -608,7 +626,7 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
     if not w0 < -1e-6 * np.max(prob.cost.weights):
         run.B = B
         return _sqp(robot, prob, run, max_iter, refresh=4)
-    v = np.zeros(9)
+    v = np.zeros(run.T.size)
     v[free] = Z @ V[:, 0]
     best = None
     for sign in (1.0, -1.0):

@@ -1,20 +1,22 @@
 """The robot's tension vector: its order and names, uniform samples in the bounds, and
 re-simulation (tensions applied to the forward statics, the platform compared with targets).
 
-Order everywhere (config files, arrays, datasets, models, ROS messages): leg-major,
-``[leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2]``; tendon k of a leg sits at
-``tendon_angles_deg[k]`` about its body z. Units: N (tensions), m (positions).
+Order everywhere (config files, arrays, datasets, models, ROS messages): leg-major, then each leg's
+tendon list (``RobotConfig.tension_names`` / ``ParallelRobot.tension_names``); for the paper robot
+``[leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2]``, tendon k of a leg at ``tendon_angles_deg[k]``
+about its body z. Units: N (tensions), m (positions). The constants below are the paper robot's
+(the presets); a robot file's sizes come from its ``RobotConfig``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-#: legs of the parallel robot
+#: legs of the paper robot (the presets)
 N_LEGS = 3
-#: tendons per leg
+#: tendons per leg of the paper robot
 TENDONS_PER_LEG = 3
-#: length of a tension vector
+#: length of the paper robot's tension vector
 N_TENSIONS = N_LEGS * TENDONS_PER_LEG
 #: names of the tension vector's entries, in order
 TENSION_NAMES = tuple(f"leg{i}_t{k}" for i in range(N_LEGS) for k in range(TENDONS_PER_LEG))
@@ -32,13 +34,13 @@ def uniform_tensions(lo, hi, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def random_tensions(robot, n: int, seed: int) -> np.ndarray:
-    """(n, 9) tensions uniform in ``robot.tension_bounds``, from ``numpy.random.default_rng(seed)``."""
+    """(n, M) tensions uniform in ``robot.tension_bounds``, from ``numpy.random.default_rng(seed)``."""
     lo, hi = robot.tension_bounds
     return uniform_tensions(lo, hi, n, np.random.default_rng(int(seed)))
 
 
 def resimulate(robot, tensions) -> tuple[np.ndarray, np.ndarray]:
-    """Apply tensions (N, 9) N, clipped to ``robot.tension_bounds``, to ``robot.solve_batch``;
+    """Apply tensions (N, M) N, clipped to ``robot.tension_bounds``, to ``robot.solve_batch``;
     -> (platform positions (N, 3) m, converged (N,) bool)."""
     lo, hi = robot.tension_bounds
     batch = robot.solve_batch(np.clip(np.asarray(tensions, float), lo, hi))
@@ -46,7 +48,7 @@ def resimulate(robot, tensions) -> tuple[np.ndarray, np.ndarray]:
 
 
 def resimulated_error(robot, targets, tensions) -> np.ndarray:
-    """Distance (m) between each target (N, 3) and the platform position its tensions (N, 9) reach
+    """Distance (m) between each target (N, 3) and the platform position its tensions (N, M) reach
     (see :func:`resimulate`); inf where the forward solve did not converge."""
     positions, converged = resimulate(robot, tensions)
     err = np.linalg.norm(positions - np.asarray(targets, float), axis=1)

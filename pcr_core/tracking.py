@@ -9,7 +9,8 @@ solves the equality-constrained QP
 
     min 1/2 d' B d + g' d   s.t.  S d = e,  d_i = bound_i - T_i on the previous active bounds
 
-through its KKT system (dense LU, at most 15 unknowns). The answer is accepted only if it keeps the
+through its KKT system (dense LU, at most M + 6 unknowns for M
+tensions). The answer is accepted only if it keeps the
 free tensions inside their bounds and the active bounds' multipliers have the right sign (the
 solution of the bounded QP then); otherwise the caller falls back (pcr_core.inverse's quadprog
 path). State and tensions then move together and the residual is re-evaluated. The convergence
@@ -30,7 +31,7 @@ from pcr_core.block_solve import (
     lu_factor,
     lu_solve,
 )
-from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, retract_one
+from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, model_sizes, retract_one
 from pcr_core.lie import so3_exp_into, so3_log_into
 from pcr_core.newton import FINAL_STEP_NORM
 
@@ -90,7 +91,7 @@ def _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
         d[free[a]] = rv[a]
     for c in range(m):
         nu[c] = rv[nf + c]
-    scale = 1e-9 * max(1.0, hi[0])
+    scale = 1e-9 * max(1.0, hi.max())
     for a in range(nf):
         i = free[a]
         if T[i] + d[i] < lo[i] - scale or T[i] + d[i] > hi[i] + scale:
@@ -149,23 +150,25 @@ def track(
     (rad) and, on CONVERGED, the cost (N^2, with the twist term), the position error (m) and the
     rotation error (rad, 0 without ``has_R``); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``):
     dx/dT at the start (kept from
-    the previous query), which saves the first factorisation; ``X`` (nx, 9) receives dx/dT for the
+    the previous query), which saves the first factorisation; ``X`` (nx, M) receives dx/dT for the
     next query, ``Rout`` (3, 3) the platform rotation at the answer. When the last step was a small
     correction (``FINAL_TENSION_STEP``), J, D and X are those of that step's start, one converged
     Newton correction from the answer (as the forward solver's final step, pcr_core.newton)."""
     nx = x.size
-    n = model[9].shape[0]
-    nt, P = model[10].shape[0], model[4].size + 1
-    r0 = 3 * n + 3
+    n_legs, n, nt, P, M = model_sizes(model)
+    t_start = model.tension_start
+    p0 = n_legs * n
+    r0 = p0 + 3
+    hmax = hi.max()
     cws = chain_workspace(n, nt, P)
-    bws = block_workspace(n, 3)
+    bws = block_workspace(n, n_legs)
     m = 6 if has_R else 3
     dxr, b, xn, dx = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
-    S, e, e0 = np.empty((m, 9)), np.empty(m), np.empty(m)
-    g, d = np.empty(9), np.empty(9)
-    K, rhs, piv = np.empty((9 + m, 9 + m)), np.empty(9 + m), np.empty(9 + m, np.int64)
+    S, e, e0 = np.empty((m, M)), np.empty(m), np.empty(m)
+    g, d = np.empty(M), np.empty(M)
+    K, rhs, piv = np.empty((M + m, M + m)), np.empty(M + m), np.empty(M + m, np.int64)
     Rp, Rr, rot = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
-    Jt, Dt = np.empty((nx, nx)), np.empty((nx, 9))  # scratch of evaluations without derivatives
+    Jt, Dt = np.empty((nx, nx)), np.empty((nx, M))  # scratch of evaluations without derivatives
     res_norm = res_norm0
     for a in range(nx):
         r[a] = 0.0
@@ -177,17 +180,16 @@ def track(
             dxr[:] = 0.0
         else:
             if not stale:
-                if not block_factor(J, n, 3, bws):
+                if not block_factor(J, n, n_legs, bws):
                     return FALLBACK
-                block_solve_tensions(J, n, 3, nt, bws, D, X)
+                block_solve_tensions(J, n, n_legs, t_start, bws, D, X)
             for a in range(nx):
                 b[a] = -r[a]
-            block_solve(J, n, 3, bws, b, dxr)
-        p0 = 3 * n
+            block_solve(J, n, n_legs, bws, b, dxr)
         for c in range(3):
             e0[c] = (p_star[c] - x[p0 + c]) / L
             e[c] = e0[c] - dxr[p0 + c] / L
-            for j in range(9):
+            for j in range(M):
                 S[c, j] = X[p0 + c, j] / L
         if has_R:
             so3_exp_into(x[r0 : r0 + 3], Rp)
@@ -198,27 +200,27 @@ def track(
             for c in range(3):
                 e0[3 + c] = rot[c]
                 e[3 + c] = rot[c] - dxr[r0 + c]
-                for j in range(9):
+                for j in range(M):
                     S[3 + c, j] = X[r0 + c, j]
         twist = x[r0 + 2] + dxr[r0 + 2]
         cost = 0.5 * kt * twist * twist
-        for j in range(9):
+        for j in range(M):
             g[j] = W[j] * (T[j] - Tp) + kt * twist * X[r0 + 2, j]
             cost += 0.5 * W[j] * (T[j] - Tp) ** 2
         if not _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
             return FALLBACK
         size, gain, err2 = 0.0, 0.0, 0.0
-        for j in range(9):
+        for j in range(M):
             size = max(size, abs(d[j]))
             bd = 0.0
-            for k in range(9):
+            for k in range(M):
                 bd += B[j, k] * d[k]
             gain -= g[j] * d[j] + 0.5 * d[j] * bd
         for c in range(m):
             err2 += e0[c] * e0[c]
         err = np.sqrt(err2) * L
         out[0], out[1], out[2] = it, res_norm, twist
-        if res_norm <= tol and err <= p_tol and (size <= 1e-7 * hi[0] or gain <= 1e-10 * max(cost, 1.0)):
+        if res_norm <= tol and err <= p_tol and (size <= 1e-7 * hmax or gain <= 1e-10 * max(cost, 1.0)):
             so3_exp_into(x[r0 : r0 + 3], Rout)
             out[3] = cost
             out[4] = np.sqrt(e0[0] * e0[0] + e0[1] * e0[1] + e0[2] * e0[2]) * L
@@ -232,17 +234,17 @@ def track(
             return FALLBACK
         for a in range(nx):
             acc = dxr[a]
-            for j in range(9):
+            for j in range(M):
                 acc += X[a, j] * d[j]
             dx[a] = acc
-        for j in range(9):
+        for j in range(M):
             T[j] = min(hi[j], max(lo[j], T[j] + d[j]))
         retract_one(x, dx, 1.0, r0, xn, cws)
         x[:] = xn
         # a small correction from a nearly converged iterate is the last one (FINAL_TENSION_STEP): its
         # result is evaluated without derivatives (the test and the answer keep this iterate's; from
         # iteration 1 on, bws holds the factors of J, which only a derivative evaluation rewrites)
-        stale = it > 0 and res_norm <= FINAL_STEP_NORM and size <= FINAL_TENSION_STEP * hi[0]
+        stale = it > 0 and res_norm <= FINAL_STEP_NORM and size <= FINAL_TENSION_STEP * hmax
         if stale:
             chain_eval(x, T, model, r, Jt, Dt, False, cws)
         else:

@@ -84,6 +84,18 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
         batch = robot.solve_batch(many)  # parallel batch kernel
         robot.residual(batch.states, many)  # parallel residual kernel
         times[f"statics_{preset}_s"] = time.perf_counter() - t
+    say("statics kernels (a four-leg, two-tendon robot with a tendon gain and bias)")
+    from pcr_core.config import RobotConfig
+
+    t = time.perf_counter()
+    legs = [
+        {"tendons": [{"angle_deg": 90, "tension_gain": 0.9, "tension_bias": 0.1}, {"angle_deg": 270}]}
+    ] * 4
+    general = ParallelRobot(RobotConfig.from_dict({"preset": "paper", "legs": legs}))
+    eq = general.solve(np.full(general.n_tensions, 2.0))
+    general.sensitivity(eq)
+    general.solve_batch(np.full((2, general.n_tensions), 2.0))
+    times["statics_general_s"] = time.perf_counter() - t
     say("single rod")
     from pcr_core.rod import Rod
 

@@ -1,0 +1,167 @@
+"""Statics of robots other than the paper's (issue 19): N legs, M tendons per leg, per-leg properties,
+per-tendon gain and bias; exact derivatives, balance, symmetry, the paper robot unchanged."""
+
+import numpy as np
+import pytest
+
+from pcr_core.closed_chain import ParallelRobot
+from pcr_core.config import RobotConfig
+from pcr_core.errors import PCRInputError
+from pcr_core.lie import so3_exp
+
+
+def _four_by_two(**leg_overrides):
+    """A four-leg robot with two opposite tendons per leg (each leg may override its keys)."""
+    legs = [{"tendons": [{"angle_deg": 90}, {"angle_deg": 270}]} for _ in range(4)]
+    for i, extra in leg_overrides.items():
+        legs[int(i[1:])].update(extra)
+    return RobotConfig.from_dict({"preset": "paper", "legs": legs})
+
+
+@pytest.fixture(scope="module")
+def four():
+    return ParallelRobot(_four_by_two())
+
+
+@pytest.fixture(scope="module")
+def mixed():
+    """Legs of different length, stiffness and tendon counts, with per-tendon gain and bias."""
+    c = RobotConfig.from_dict(
+        {
+            "preset": "paper",
+            "legs": [
+                {"length": 0.32, "tendons": [{"angle_deg": 0, "tension_gain": 0.8, "tension_bias": 0.3}]},
+                {
+                    "youngs_modulus": 1.5e6,
+                    "rod_radius": 0.025,
+                    "tendons": [{"angle_deg": 60}, {"angle_deg": 200}],
+                },
+                {"density": 1500, "tendons": [{"angle_deg": a, "offset": 0.015} for a in (0, 120, 240)]},
+            ],
+            "gravity": [0.0, 0.0, -9.81],
+            "platform_mass": 0.02,
+        }
+    )
+    return ParallelRobot(c)
+
+
+def test_sizes_from_the_robot_file(four, mixed):
+    assert (four.n_legs, four.n_tensions, four.tendons_per_leg) == (4, 8, (2, 2, 2, 2))
+    assert four.nx == 4 * four.n_dof + 6 + 12
+    assert mixed.tension_names == ("leg0_t0", "leg1_t0", "leg1_t1", "leg2_t0", "leg2_t1", "leg2_t2")
+    lo, hi = mixed.tension_bounds
+    assert lo.shape == hi.shape == (6,)
+    with pytest.raises(PCRInputError, match="expected 8 tensions"):
+        four.solve(np.ones(9))
+    with pytest.raises(PCRInputError, match=r"shape \(N, 6\)"):
+        mixed.solve_batch(np.ones((2, 9)))
+
+
+def test_equilibrium_balance_and_batch(four, mixed):
+    for robot in (four, mixed):
+        rng = np.random.default_rng(3)
+        T = rng.uniform(0.5, 6.0, robot.n_tensions)
+        eq = robot.solve(T)
+        assert eq.converged and eq.tip_forces.shape == (robot.n_legs, 3)
+        R = eq.rotation
+        arms = (R @ robot.attachments.T).T
+        f = robot.platform_force
+        # platform: the joint forces on the tips are minus those on the platform
+        np.testing.assert_allclose(eq.tip_forces.sum(axis=0), f, atol=1e-9 * max(1.0, np.abs(f).max()))
+        np.testing.assert_allclose(
+            np.cross(arms, eq.tip_forces).sum(axis=0), robot.platform_moment, atol=1e-10
+        )
+        batch = robot.solve_batch(np.stack([T, 0.5 * T]))
+        assert batch.converged.all()
+        np.testing.assert_allclose(batch.positions[0], eq.position, atol=1e-10)
+        assert robot.backbones(eq, 7).shape == (robot.n_legs, 7, 3)
+
+
+def test_jacobians_equal_finite_differences(mixed):
+    robot = mixed
+    rng = np.random.default_rng(0)
+    T = rng.uniform(1.0, 5.0, robot.n_tensions)
+    x = robot.solve(T).state + 1e-3 * rng.standard_normal(robot.nx)
+    r, J, D = robot.residual(x[None], T[None])
+    h = 1e-6
+    Jfd = np.empty_like(J[0])
+    for j in range(robot.nx):
+        dx = np.zeros(robot.nx)
+        dx[j] = h
+        rp = robot.residual(robot.retract(x[None], dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
+        rm = robot.residual(robot.retract(x[None], -dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
+        Jfd[:, j] = (rp - rm) / (2 * h)
+    assert np.abs(Jfd - J[0]).max() <= 1e-6 * np.abs(J[0]).max()
+    Dfd = np.empty_like(D[0])
+    for j in range(robot.n_tensions):
+        dT = np.zeros(robot.n_tensions)
+        dT[j] = h
+        rp = robot.residual(x[None], (T + dT)[None], jacobian=False)[0][0]
+        rm = robot.residual(x[None], (T - dT)[None], jacobian=False)[0][0]
+        Dfd[:, j] = (rp - rm) / (2 * h)
+    assert np.abs(Dfd - D[0]).max() <= 1e-6 * np.abs(D[0]).max()
+    # the implicit-function sensitivity (block-condensed) against the dense solve and finite differences
+    eq = robot.solve(T)
+    _, J, D = robot.residual(eq.state[None], T[None])
+    X = robot.state_sensitivity(J[0], D[0])
+    np.testing.assert_allclose(X, -np.linalg.solve(J[0], D[0]), atol=1e-10 * np.abs(X).max())
+    dp, _ = robot.sensitivity(eq)
+    j = 0
+    step = np.zeros(robot.n_tensions)
+    step[j] = 1e-2  # central differences of solutions converged to 1e-10 (scaled residual)
+    fd = (robot.solve(T + step, guess=eq).position - robot.solve(T - step, guess=eq).position) / 2e-2
+    np.testing.assert_allclose(dp[:, j], fd, atol=1e-5 * np.abs(dp).max())
+
+
+def test_gain_and_bias_are_the_applied_tension():
+    """A tendon with gain g and bias b commanded T acts as an ideal tendon at g T + b."""
+    legs = [{"tendons": [{"angle_deg": a} for a in (0, 120, 240)]} for _ in range(3)]
+    legs[1]["tendons"][2].update(tension_gain=0.7, tension_bias=0.4)
+    robot = ParallelRobot(RobotConfig.from_dict({"preset": "paper", "legs": legs}))
+    ideal = ParallelRobot.from_preset("paper")
+    T = np.linspace(1.0, 5.0, 9)
+    applied = T.copy()
+    applied[5] = 0.7 * T[5] + 0.4
+    a, b = robot.solve(T), ideal.solve(applied)
+    assert np.abs(a.position - b.position).max() < 1e-12 and np.abs(a.rotation - b.rotation).max() < 1e-12
+    dp_a, _ = robot.sensitivity(a)
+    dp_b, _ = ideal.sensitivity(b)
+    np.testing.assert_allclose(dp_a[:, 5], 0.7 * dp_b[:, 5], atol=1e-14)
+    np.testing.assert_allclose(dp_a[:, :5], dp_b[:, :5], atol=1e-14)
+
+
+def test_legs_spelled_out_give_the_paper_numbers_bit_for_bit():
+    flat = ParallelRobot.from_preset("accurate")
+    spelled = ParallelRobot(RobotConfig.from_dict({"legs": [{}, {}, {}]}))
+    T = np.linspace(0.5, 8.0, 9)
+    a, b = flat.solve(T), spelled.solve(T)
+    assert np.array_equal(a.state, b.state)
+
+
+def test_rotated_symmetric_robot_gives_the_rotated_pose(four):
+    """Four identical legs at 90 deg: turning the tension pattern by one leg turns the pose by 90 deg."""
+    T = np.array([1.0, 4.0, 2.5, 0.5, 3.0, 1.5, 0.8, 2.0])
+    eq = four.solve(T)
+    turned = four.solve(np.roll(T, 2))  # leg i's tensions on leg i + 1
+    Rz = so3_exp(np.array([[0.0, 0.0, np.pi / 2]]))[0]
+    assert eq.converged and turned.converged
+    np.testing.assert_allclose(turned.position, Rz @ eq.position, atol=1e-12)
+    np.testing.assert_allclose(turned.rotation, Rz @ eq.rotation @ Rz.T, atol=1e-11)
+
+
+def test_six_legs_solve():
+    legs = [{"tendons": [{"angle_deg": 90}]} for _ in range(6)]
+    robot = ParallelRobot(RobotConfig.from_dict({"preset": "paper", "legs": legs}))
+    eq = robot.solve(np.full(6, 3.0))
+    assert eq.converged and robot.n_tensions == 6
+    # equal tangential tendons twist the platform about z, keeping it centred
+    assert np.abs(eq.position[:2]).max() < 1e-12 and abs(eq.rotation[0, 1]) > 1e-3
+
+
+def test_not_yet_supported_robots_are_refused():
+    for data in (
+        {"platform_joint": "fixed"},
+        {"legs": [{"tendons": [{"helix_turns": 0.5}]}, {}, {}]},
+    ):
+        with pytest.raises(PCRInputError, match="does not take"):
+            ParallelRobot(RobotConfig.from_dict(data))
