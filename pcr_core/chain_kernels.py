@@ -25,8 +25,8 @@ from pcr_core.rod import rod_equations_into, rod_outputs, rod_workspace
 #:   points a_i in the platform frame, m; f_ext (3,) N, m_ext (3,) N m: the platform's dead wrench
 #:   (base frame, about the platform centre)
 #: - per leg: h (N, P - 1) interval lengths, m; phiW (N, P, n, 6) = L W_k Phi_k^T; K (N, n, n) the
-#:   generalised stiffness; offsets (N, nt, 3) tendon offsets (body frame, m; rows past a leg's count
-#:   unused); weights (N, P, 3) lumped weight, N
+#:   generalised stiffness; offsets (N, P, nt, 6) the tendon paths [d, d'] at the quadrature points
+#:   (body frame, m and m/m; tendons past a leg's count unused); weights (N, P, 3) lumped weight, N
 #: - shared by the legs (one basis and quadrature): phi1, phi2 (P - 1, 6, n) the basis at the two
 #:   Zanna collocation points of each interval, phi (P, 6, n) at the quadrature points, distal (P, P)
 #:   the weight's distal-section map
@@ -62,7 +62,7 @@ def model_sizes(model):
     return (
         model.K.shape[0],
         model.K.shape[1],
-        model.offsets.shape[1],
+        model.offsets.shape[2],
         model.phi.shape[0],
         model.tension_gain.size,
     )
@@ -118,7 +118,7 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
     rws, rout, R, aw, lam, qv, Tl, zero3 = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
     rl, jqq, jqf, jqt, p_tip, _, C_tip = rout
     n_legs, n = model.K.shape[0], model.K.shape[1]
-    nt = model.offsets.shape[1]
+    nt = model.offsets.shape[2]
     t_start, gain, bias = model.tension_start, model.tension_gain, model.tension_bias
     f_ext, m_ext = model.f_ext, model.m_ext
     nx = xs.size

@@ -43,7 +43,7 @@ from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.inverse import solve_inverse
 from pcr_core.lie import so3_exp, so3_exp_batch
-from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel
+from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_paths
 from pcr_core.strain_basis import StrainBasis
 
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
@@ -181,6 +181,7 @@ class ParallelRobot:
                 int(c.n_gauss),
                 _straight_offsets(leg.tendons),
                 c.gravity,
+                paths=_routing(leg),
             )
             for leg in legs
         )
@@ -222,9 +223,9 @@ class ParallelRobot:
         self.rest_position = rest
         specs = c.tendon_specs
         nt = max(max(self.tendons_per_leg), 1)
-        offsets = np.zeros((self.n_legs, nt, 3))
+        offsets = np.zeros((self.n_legs, self.rod.n_points, nt, 6))
         for i, rod in enumerate(self.rods):
-            offsets[i, : rod.offsets.shape[0]] = rod.offsets
+            offsets[i, :, : rod.paths.shape[1]] = rod.paths
         #: the compiled kernels' model (pcr_core.chain_kernels.ChainModel)
         self.kernel_model = ChainModel(
             base_frames=self.base_frames,
@@ -413,7 +414,7 @@ class ParallelRobot:
             np.ascontiguousarray(alpha),
             self.layout.r.start,
             self.n_dof,
-            self.kernel_model.offsets.shape[1],
+            self.kernel_model.offsets.shape[2],
             self.rod.n_points,
             out,
         )
@@ -696,19 +697,33 @@ def _sensitivity(jacobian, tension_jacobian, model) -> np.ndarray:
 
 
 def _check_supported(c: RobotConfig) -> None:
-    """Refuse (one line) a valid robot file this solver cannot yet take: routed (converging or
-    helical) tendons, fixed platform joints and single robots (``platform: false``)."""
+    """Refuse (one line) a valid robot file this solver cannot yet take: fixed platform joints and
+    single robots (``platform: false``)."""
     if not c.platform or c.platform_joint != "spherical":
         raise PCRInputError(
             "this robot file is valid, but the statics solver does not take it yet: it solves spherical "
             "platform joints (platform: true, platform_joint: spherical)"
         )
-    routed = [t.name for t in c.tendon_specs if not t.straight]
-    if routed:
-        raise PCRInputError(
-            f"this robot file is valid, but the statics solver does not take routed tendons yet "
-            f"(tip_offset != offset or helix_turns != 0): {routed}"
+
+
+def _routing(leg):
+    """None for a leg of straight tendons (RodModel's straight paths), else the function of X that
+    gives its tendons' paths (pcr_core.rod.tendon_paths)."""
+    if all(t.straight for t in leg.tendons) or not leg.tendons:
+        return None
+    ts = leg.tendons
+
+    def paths(X):
+        return tendon_paths(
+            X,
+            leg.length,
+            [t.angle_deg for t in ts],
+            [t.offset for t in ts],
+            [t.tip_offset for t in ts],
+            [t.helix_turns for t in ts],
         )
+
+    return paths
 
 
 def _straight_offsets(tendons) -> np.ndarray:

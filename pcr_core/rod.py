@@ -67,6 +67,35 @@ def tendon_offsets(offset: float, angles_deg) -> np.ndarray:
     return np.stack([offset * np.cos(psi), offset * np.sin(psi), np.zeros_like(psi)], axis=-1)
 
 
+def tendon_paths(X, length: float, angle_deg, offset, tip_offset=None, helix_turns=0.0) -> np.ndarray:
+    """Tendon paths at normalised positions X (P,): (P, nt, 6) = [d, d'] (body frame, m and m/m).
+
+    Tendon j: radius ``rho(s) = offset + (tip_offset - offset) s / L`` at angle
+    ``psi(s) = angle_deg + 2 pi helix_turns s / L`` (s = X L), ``d = rho (cos psi, sin psi, 0)``,
+    ``d' = rho' (cos psi, sin psi, 0) + rho psi' (-sin psi, cos psi, 0)``. Arguments broadcast over
+    the tendons (nt,). A straight tendon (tip_offset = offset, no turns) has d' = 0 exactly."""
+    X = np.asarray(X, dtype=float)[:, None]
+    psi0 = np.deg2rad(np.atleast_1d(np.asarray(angle_deg, dtype=float)))[None, :]
+    rho0 = np.broadcast_to(np.asarray(offset, dtype=float), psi0.shape[1:])[None, :]
+    rho1 = (
+        rho0
+        if tip_offset is None
+        else np.broadcast_to(np.asarray(tip_offset, float), psi0.shape[1:])[None, :]
+    )
+    turns = np.broadcast_to(np.asarray(helix_turns, dtype=float), psi0.shape[1:])[None, :]
+    L = float(length)
+    psi = psi0 + 2.0 * np.pi * turns * X
+    drho = rho1 - rho0
+    rho = rho0 + drho * X
+    c, s = np.cos(psi), np.sin(psi)
+    dpsi = 2.0 * np.pi * turns / L
+    out = np.zeros(X.shape[:1] + psi0.shape[1:] + (6,))
+    out[..., 0], out[..., 1] = rho * c, rho * s
+    out[..., 3] = drho / L * c - rho * dpsi * s
+    out[..., 4] = drho / L * s + rho * dpsi * c
+    return out
+
+
 @njit(cache=True)
 def _strain_into(phi_k, q, xi):
     """xi = Phi_k q + xi* for Phi_k (6, n)."""
@@ -220,7 +249,7 @@ def rod_equations(
 ):
     """Allocating form of :func:`rod_equations_into`: returns its outputs
     (r, dr/dq, dr/dforce, dr/dtensions, tip position, tip rotation, world tip-velocity Jacobian)."""
-    n, nt = q.size, offsets.shape[0]
+    n, nt = q.size, offsets.shape[1]
     out = rod_outputs(n, nt)
     rod_equations_into(
         q,
@@ -268,6 +297,7 @@ def rod_equations_into(
     with the scratch ``ws`` (:func:`rod_workspace`); no allocation (except with gravity, whose
     lumped-weight terms allocate).
 
+    Tendons: ``offsets`` (P, nt, 6) their paths [d, d'] at the quadrature points (:func:`tendon_paths`).
     Loads: tendon tensions (nt,) N; a world-frame dead wrench ``force``, ``moment`` (3,) at the tip;
     the weight lumped at the quadrature points ``weights`` (P, 3) N (zeros for none), section k
     carrying ``distal[k, m]`` of the lumped force at point m.
@@ -277,7 +307,7 @@ def rod_equations_into(
     ``derivatives`` only r and the tip pose are computed (the derivative outputs are zeros).
     """
     n = q.size
-    nt = offsets.shape[0]
+    nt = offsets.shape[1]
     rod_kinematics_into(q, g0, h, phi1, phi2, derivatives, ws)
     g, J = ws[0], ws[1]
     fxC, xi, F, dFxi, phia, dF, dFf = ws[10], ws[11], ws[12], ws[13], ws[14], ws[15], ws[16]
@@ -318,7 +348,7 @@ def rod_equations_into(
             for b in range(6):
                 dFxi[a, b] = 0.0
         _strain_into(phi[k], q, xi)
-        tendon_section(xi, offsets, tensions, F, dFxi, phia)
+        tendon_section(xi, offsets[k], tensions, F, dFxi, phia)
         # dead tip wrench: F = [R^T (r x f + m); R^T f], r = p_tip - p_k
         for i in range(3):
             rv[i] = p_tip[i] - g[k, i, 3]
@@ -439,10 +469,19 @@ class RodModel:
         n_gauss: int,
         offsets,
         gravity=(0.0, 0.0, 0.0),
+        paths=None,
     ):
         self.length, self.material, self.basis, self.n_gauss = float(length), material, basis, int(n_gauss)
+        #: tendon offsets at the base (nt, 3), body frame, m
         self.offsets = np.ascontiguousarray(np.atleast_2d(np.asarray(offsets, dtype=float)))
         self.X, self.W = quadrature(self.n_gauss)
+        #: tendon paths [d, d'] at the quadrature points (P, nt, 6): ``paths`` (a function of X (P,)
+        #: giving them, see tendon_paths) or straight at ``offsets``
+        if paths is None:
+            self.paths = np.zeros((self.X.size, self.offsets.shape[0], 6))
+            self.paths[:, :, :3] = self.offsets[None]
+        else:
+            self.paths = np.ascontiguousarray(paths(self.X), dtype=float)
         L = self.length
         self.phi = np.ascontiguousarray(basis.evaluate(self.X))  # (P, 6, n)
         self.h, self.phi1, self.phi2 = _zanna_grid(basis, self.X, L)
@@ -488,7 +527,7 @@ class RodModel:
         """
         q = np.ascontiguousarray(q, dtype=float)
         M, n = q.shape
-        nt = self.offsets.shape[0]
+        nt = self.paths.shape[1]
         g0 = np.ascontiguousarray(np.broadcast_to(g0, (M, 4, 4)), dtype=float)
         force = np.ascontiguousarray(force, dtype=float)
         moment = np.zeros((M, 3)) if moment is None else np.ascontiguousarray(moment, dtype=float)
@@ -510,7 +549,7 @@ class RodModel:
             self.phi,
             self.phiW,
             self.K,
-            self.offsets,
+            self.paths,
             np.ascontiguousarray(tensions, dtype=float),
             force,
             moment,
@@ -576,7 +615,9 @@ class Rod:
     """A clamped tendon-driven Cosserat rod (the leg of the robot on its own).
 
     The rod is clamped at the origin with its tangent along +z and body x along world x. Three
-    tendons (by default) at ``tendon_offset`` and angles ``tendon_angles_deg`` from body x. Tip loads
+    straight tendons (by default) at ``tendon_offset`` and angles ``tendon_angles_deg`` from body x,
+    or ``tendons``: mappings with ``angle_deg``, ``offset``, ``tip_offset``, ``helix_turns`` (routed,
+    see :func:`tendon_paths`). Tip loads
     are world-frame dead loads; ``gravity`` (m/s^2, world) adds the rod's own weight.
     """
 
@@ -592,6 +633,7 @@ class Rod:
         orders=None,
         n_gauss=None,
         gravity=(0.0, 0.0, 0.0),
+        tendons=None,
     ):
         basis = StrainBasis.from_mapping(orders or DEFAULT_ROD_ORDERS)
         if n_gauss is None:
@@ -599,13 +641,33 @@ class Rod:
         for name, value in (("length", length), ("radius", radius), ("youngs_modulus", youngs_modulus)):
             if not np.isfinite(value) or value <= 0:
                 raise PCRInputError(f"{name} must be a positive finite number, got {value}")
+        paths = None
+        if tendons is not None:  # routed: angle_deg, offset, tip_offset, helix_turns per tendon
+            ts = [dict(t) for t in tendons]
+            tendon_offset = [t.get("offset", tendon_offset) for t in ts]
+            tendon_angles_deg = [t.get("angle_deg", 0.0) for t in ts]
+            tips = [t.get("tip_offset", t.get("offset", 0.0)) for t in ts]
+            turns = [t.get("helix_turns", 0.0) for t in ts]
+
+            def paths(X):
+                return tendon_paths(X, length, tendon_angles_deg, tendon_offset, tips, turns)
+
+        offsets = np.asarray(tendon_offset, float)[..., None] * np.stack(
+            [
+                np.cos(np.deg2rad(tendon_angles_deg)),
+                np.sin(np.deg2rad(tendon_angles_deg)),
+                np.zeros(len(tendon_angles_deg)),
+            ],
+            axis=-1,
+        )
         self.model = RodModel(
             float(length),
             Material(radius, youngs_modulus, poisson_ratio, density),
             basis,
             int(n_gauss),
-            tendon_offsets(tendon_offset, tendon_angles_deg),
+            offsets if tendons is not None else tendon_offsets(tendon_offset, tendon_angles_deg),
             gravity,
+            paths=paths,
         )
 
     @property

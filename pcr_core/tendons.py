@@ -1,10 +1,12 @@
 """Ideal tendon actuation (SoRoSim's cable model): the internal wrench pulling tendons induce.
 
-A tendon at body-frame offset ``d`` in the cross-section (straight routing, d' = 0), terminating at
-the tip, runs along the unit tangent ``t = tang / |tang|``, ``tang = kappa x d + nu``. Cut at a
-section, its tension ``T >= 0`` acts on the distal part as the body-frame wrench ``-T [d x t; t]``
-(moment first). Projected on the strain basis this is SoRoSim's ``B(q) u`` with ``u = -T``: it
-bends the rod toward the tendon and shortens it.
+A tendon on a path ``d(s)`` in the cross-section (body frame; d' its derivative in arc length, m/m:
+0 for straight routing), terminating at the tip, runs along the unit tangent ``t = tang / |tang|``,
+``tang = kappa x d + nu + d'`` (the body-frame tangent of its path ``r = p + R d``). Cut at a section,
+its tension ``T >= 0`` acts on the distal part (rod and tendon beyond the cut, whose tendon-rod
+contact forces are internal) as the body-frame wrench ``-T [d x t; t]`` (moment first), whatever the
+routing. Projected on the strain basis this is SoRoSim's ``B(q) u`` with ``u = -T``: it bends the
+rod toward the tendon and shortens it.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ def tendon_section(xi, offsets, tensions, F, dF, phi):
     """Tendon wrench at one section and its derivatives, written into the given arrays.
 
     xi : (6,) strain twist [kappa; nu], body frame.
-    offsets : (nt, 3) tendon offsets d_j (m), body frame.
+    offsets : (nt, 6) tendon path at the section: offset d_j (m) and its arc-length derivative d_j'
+        (body frame).
     tensions : (nt,) tensions T_j (N), >= 0 pull.
     F (6,) += -sum_j T_j phi_j;  dF (6, 6) += its derivative in xi;
     phi (nt, 6) = the unit-tension wrenches ``phi_j = [d_j x t_j; t_j]`` (so dF/dT_j = -phi_j).
@@ -29,10 +32,10 @@ def tendon_section(xi, offsets, tensions, F, dF, phi):
     k0, k1, k2 = xi[0], xi[1], xi[2]
     for j in range(offsets.shape[0]):
         d0, d1, d2 = offsets[j, 0], offsets[j, 1], offsets[j, 2]
-        # tang = kappa x d + nu
-        a0 = k1 * d2 - k2 * d1 + xi[3]
-        a1 = k2 * d0 - k0 * d2 + xi[4]
-        a2 = k0 * d1 - k1 * d0 + xi[5]
+        # tang = kappa x d + nu + d'
+        a0 = k1 * d2 - k2 * d1 + xi[3] + offsets[j, 3]
+        a1 = k2 * d0 - k0 * d2 + xi[4] + offsets[j, 4]
+        a2 = k0 * d1 - k1 * d0 + xi[5] + offsets[j, 5]
         inv = 1.0 / np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         t0, t1, t2 = a0 * inv, a1 * inv, a2 * inv
         phi[j, 0] = d1 * t2 - d2 * t1

@@ -161,7 +161,7 @@ def test_six_legs_solve():
 def test_not_yet_supported_robots_are_refused():
     for data in (
         {"platform_joint": "fixed"},
-        {"legs": [{"tendons": [{"helix_turns": 0.5}]}, {}, {}]},
+        {"platform": False, "legs": [{}]},
     ):
         with pytest.raises(PCRInputError, match="does not take"):
             ParallelRobot(RobotConfig.from_dict(data))

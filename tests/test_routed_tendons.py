@@ -1,0 +1,165 @@
+"""Routed tendons (issue 19): converging (offset linear in s) and helical (psi linear in s) paths and
+their combination in the cable actuation; exact derivatives, symmetry, and John Till's helical
+tendon-robot example (tests/data/till_tendon_variants.json, recorded from his program)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcr_core.closed_chain import ParallelRobot
+from pcr_core.config import RobotConfig
+from pcr_core.lie import so3_exp
+from pcr_core.rod import Rod, tendon_paths
+
+TILL = Path(__file__).parent / "data" / "till_tendon_variants.json"
+
+
+def _routed(turns=0.25, tip_offset=0.012, preset="paper"):
+    legs = [
+        {"tendons": [{"angle_deg": a, "helix_turns": turns, "tip_offset": tip_offset} for a in (0, 120, 240)]}
+        for _ in range(3)
+    ]
+    return ParallelRobot(RobotConfig.from_dict({"preset": preset, "legs": legs}))
+
+
+@pytest.fixture(scope="module")
+def routed():
+    return _routed()
+
+
+def test_paths_and_their_derivative():
+    X = np.linspace(0.0, 1.0, 11)
+    p = tendon_paths(X, 0.4, [30.0, 200.0], [0.02, 0.01], [0.005, 0.01], [0.5, -1.25])
+    s = X * 0.4
+    for j, (a, r0, r1, n) in enumerate(((30.0, 0.02, 0.005, 0.5), (200.0, 0.01, 0.01, -1.25))):
+        psi = np.deg2rad(a) + 2 * np.pi * n * s / 0.4
+        rho = r0 + (r1 - r0) * s / 0.4
+        np.testing.assert_allclose(p[:, j, 0], rho * np.cos(psi), atol=1e-15)
+        np.testing.assert_allclose(p[:, j, 1], rho * np.sin(psi), atol=1e-15)
+        h = 1e-6
+        plus = tendon_paths(X + h / 0.4, 0.4, a, r0, r1, n)[:, 0, :3]
+        minus = tendon_paths(X - h / 0.4, 0.4, a, r0, r1, n)[:, 0, :3]
+        np.testing.assert_allclose(p[:, j, 3:], (plus - minus) / (2 * h), atol=1e-8)
+    straight = tendon_paths(X, 0.3, [0.0, 120.0], 0.02)
+    assert np.all(straight[..., 3:] == 0.0)
+
+
+def test_straight_routing_is_the_straight_kernel():
+    """tip_offset = offset and no turns is the straight tendon: the paper robot's numbers bit for bit."""
+    legs = [
+        {"tendons": [{"angle_deg": a, "tip_offset": 0.02, "helix_turns": 0.0} for a in (0, 120, 240)]}
+    ] * 3
+    robot = ParallelRobot(RobotConfig.from_dict({"legs": legs}))
+    flat = ParallelRobot.from_preset("accurate")
+    T = np.linspace(0.5, 9.0, 9)
+    assert np.array_equal(robot.solve(T).state, flat.solve(T).state)
+
+
+def test_routed_jacobians_equal_finite_differences(routed):
+    robot = routed
+    rng = np.random.default_rng(5)
+    T = rng.uniform(1.0, 6.0, robot.n_tensions)
+    eq = robot.solve(T)
+    assert eq.converged
+    x = eq.state + 1e-3 * rng.standard_normal(robot.nx)
+    _, J, D = robot.residual(x[None], T[None])
+    h = 1e-6
+    Jfd = np.empty_like(J[0])
+    for j in range(robot.nx):
+        dx = np.zeros(robot.nx)
+        dx[j] = h
+        rp = robot.residual(robot.retract(x[None], dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
+        rm = robot.residual(robot.retract(x[None], -dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
+        Jfd[:, j] = (rp - rm) / (2 * h)
+    assert np.abs(Jfd - J[0]).max() <= 1e-6 * np.abs(J[0]).max()
+    Dfd = np.empty_like(D[0])
+    for j in range(robot.n_tensions):
+        dT = np.zeros(robot.n_tensions)
+        dT[j] = h
+        rp = robot.residual(x[None], (T + dT)[None], jacobian=False)[0][0]
+        rm = robot.residual(x[None], (T - dT)[None], jacobian=False)[0][0]
+        Dfd[:, j] = (rp - rm) / (2 * h)
+    assert np.abs(Dfd - D[0]).max() <= 1e-6 * np.abs(D[0]).max()
+
+
+def test_routed_platform_balance(routed):
+    T = np.array([5.0, 1.0, 1.0, 1.0, 4.0, 1.0, 2.0, 2.0, 6.0])
+    eq = routed.solve(T)
+    assert eq.converged
+    arms = (eq.rotation @ routed.attachments.T).T
+    np.testing.assert_allclose(eq.tip_forces.sum(axis=0), 0.0, atol=1e-9 * np.abs(eq.tip_forces).max())
+    np.testing.assert_allclose(np.cross(arms, eq.tip_forces).sum(axis=0), 0.0, atol=1e-9 * np.abs(arms).max())
+
+
+def test_rotated_helical_robot_gives_the_rotated_pose(routed):
+    T = np.array([5.0, 1.0, 1.0, 1.0, 4.0, 1.0, 2.0, 2.0, 6.0])
+    eq = routed.solve(T)
+    turned = routed.solve(np.roll(T, 3))  # leg i's tensions on leg i + 1 (120 deg on)
+    Rz = so3_exp(np.array([[0.0, 0.0, 2 * np.pi / 3]]))[0]
+    np.testing.assert_allclose(turned.position, Rz @ eq.position, atol=1e-12)
+    np.testing.assert_allclose(turned.rotation, Rz @ eq.rotation @ Rz.T, atol=1e-11)
+
+
+def test_helical_tendons_twist_the_leg():
+    """Three equal helical tendons cancel in bending and shear and leave a torsional moment
+    -3 T rho^2 psi' / |tang| (d x d' along z): the rod twists by about that over G Ix, times L."""
+    T, rho, turns, L = 4.0, 0.02, 0.5, 0.3
+    ts = [{"angle_deg": a, "offset": rho, "helix_turns": turns} for a in (0.0, 120.0, 240.0)]
+    sol = Rod(length=L, tendons=ts).solve(np.full(3, T))
+    straight = Rod(length=L).solve(np.full(3, T))
+    dpsi = 2 * np.pi * turns / L
+    moment = -3 * T * rho**2 * dpsi / np.hypot(1.0, rho * dpsi)
+    GIx = 1e6 / 3.0 * np.pi * 0.03**4 / 2
+    twist = np.arctan2(sol.tip_rotation[1, 0], sol.tip_rotation[0, 0])
+    assert abs(np.arctan2(straight.tip_rotation[1, 0], straight.tip_rotation[0, 0])) < 1e-12
+    assert np.hypot(*sol.tip_position[:2]) < 1e-12  # no bending
+    np.testing.assert_allclose(twist, moment * L / GIx, rtol=0.02)
+
+
+@pytest.mark.skipif(not TILL.exists(), reason="Till's reference tips not recorded")
+def test_single_rod_matches_till_tendon_variants():
+    """Our clamped routed-tendon rod against John Till's program (his parameters) to 1e-6 of L.
+
+    With gravity the difference is our lumped weight (second order in the quadrature points: about
+    4.6e-7 m at 120 points, 1/4 of that at 240); without it (his closed-form case) the tips agree to
+    rounding, which checks the tendon physics on its own."""
+    data = json.loads(TILL.read_text())
+    par = data["his_parameters"]
+    L = par["L_m"]
+    E, G = par["E_pa"], par["G_pa"]
+    orders = {m: 10 for m in ("bend_x", "bend_y", "torsion", "shear_x", "shear_y", "elongation")}
+    rods = {}
+    worst = 0.0
+    for name, case in data["cases"].items():
+        route = data["routings"][case["routing"]]
+        key = case["routing"]
+        if key not in rods:
+            rods[key] = Rod(
+                length=L,
+                radius=par["rad_m"],
+                youngs_modulus=E,
+                poisson_ratio=E / (2 * G) - 1.0,
+                density=par["rho_kg_m3"],
+                tendons=[
+                    {
+                        "angle_deg": a,
+                        "offset": route["offset"],
+                        "tip_offset": route["tip_offset"],
+                        "helix_turns": route["helix_turns"],
+                    }
+                    for a in (0.0, 90.0, 180.0, 270.0)
+                ],
+                orders=orders,
+                n_gauss=240,
+                gravity=route["gravity"],
+            )
+        sol = rods[key].solve(case["tensions_n"])
+        assert sol.converged, name
+        err = float(np.linalg.norm(sol.tip_position - np.asarray(case["tip_m"])))
+        worst = max(worst, err)
+        assert err <= 1e-6 * L, (name, err)
+        if not any(route["gravity"]):
+            assert err <= 1e-10 * L, (name, err)
+    assert worst > 0.0
