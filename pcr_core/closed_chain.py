@@ -699,10 +699,15 @@ def _sensitivity(jacobian, tension_jacobian, model) -> np.ndarray:
 def _check_supported(c: RobotConfig) -> None:
     """Refuse (one line) a valid robot file this solver cannot yet take: fixed platform joints and
     single robots (``platform: false``)."""
-    if not c.platform or c.platform_joint != "spherical":
+    if not c.platform:
         raise PCRInputError(
-            "this robot file is valid, but the statics solver does not take it yet: it solves spherical "
-            "platform joints (platform: true, platform_joint: spherical)"
+            "this robot file is valid, but the statics solver does not take single robots (platform: "
+            "false) yet: it solves a platform on spherical joints (pcr_core.rod.Rod solves one rod)"
+        )
+    if c.platform_joint != "spherical":
+        raise PCRInputError(
+            "this robot file is valid, but the statics solver does not take fixed platform joints yet: "
+            "it solves a platform on spherical joints (platform_joint: spherical)"
         )
 
 

@@ -159,9 +159,10 @@ def test_six_legs_solve():
 
 
 def test_not_yet_supported_robots_are_refused():
-    for data in (
-        {"platform_joint": "fixed"},
-        {"platform": False, "legs": [{}]},
+    for data, words in (
+        ({"platform_joint": "fixed"}, "fixed platform joints"),
+        ({"platform": False, "legs": [{}]}, "single robots"),
     ):
-        with pytest.raises(PCRInputError, match="does not take"):
+        with pytest.raises(PCRInputError, match=f"does not take {words}") as err:
             ParallelRobot(RobotConfig.from_dict(data))
+        assert "\n" not in str(err.value)
