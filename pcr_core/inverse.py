@@ -173,6 +173,19 @@ def _bounds(robot, cost: EffortCost):
     return b
 
 
+def _check_actuation(robot, pose: bool) -> None:
+    """Refuse (PCRInputError, one line) a target with more degrees of freedom than the robot has
+    tensions: a pose (6) needs at least 6 tensions, a position (3) at least 3."""
+    m = robot.n_tensions
+    if m >= (6 if pose else 3):
+        return
+    can = "position targets (3 DOF) only, not a pose" if m >= 3 else "no position target (3 DOF)"
+    raise PCRInputError(
+        f"the robot has {m} tensions, too few for a {'pose (6 DOF)' if pose else 'position (3 DOF)'} "
+        f"target: it can take {can}"
+    )
+
+
 def check_target(target) -> np.ndarray:
     """A target position (3,) in m; NaN/inf or a wrong shape raise PCRInputError."""
     if type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64:  # the loop's case
@@ -263,6 +276,7 @@ def solve_inverse(
     if orientation is None:
         orientation = rotation
     R_star = None if orientation is None else rotation_from_orientation(orientation)
+    _check_actuation(robot, R_star is not None)
     cost = (cost or _DEFAULT_COST).sized(robot.n_tensions)
     bounds = _bounds(robot, cost)
     tracking = isinstance(guess, InverseResult)

@@ -166,3 +166,48 @@ def test_not_yet_supported_robots_are_refused():
         with pytest.raises(PCRInputError, match=f"does not take {words}") as err:
             ParallelRobot(RobotConfig.from_dict(data))
         assert "\n" not in str(err.value)
+
+
+def test_inverse_of_a_redundant_robot(four):
+    """Eight tensions for a position (3) or a pose (6): exact, bounded, tracking; re-simulated."""
+    rest = four.solve(np.full(8, 1.0))
+    res = four.inverse(rest.position + np.array([0.002, -0.001, -0.002]))
+    assert res.converged and res.reachable and res.tensions.shape == (8,)
+    lo, hi = four.tension_bounds
+    assert np.all(res.tensions >= lo) and np.all(res.tensions <= hi)
+    assert np.linalg.norm(four.solve(res.tensions).position - res.target) <= 1e-6
+    for k in range(1, 4):
+        res = four.inverse(res.target + np.array([2e-4 * k, 0.0, 0.0]), guess=res)
+        assert res.converged and np.linalg.norm(four.solve(res.tensions).position - res.target) <= 1e-6
+    pose = four.inverse(res.position, orientation=res.rotation, guess=res)
+    assert pose.converged and pose.error <= 1e-6
+
+
+def test_under_actuated_targets_are_refused_with_what_it_can_take():
+    legs = [{"tendons": [{"angle_deg": 90}]} for _ in range(3)]
+    robot = ParallelRobot(RobotConfig.from_dict({"preset": "paper", "legs": legs}))
+    eq = robot.solve(np.full(3, 2.0))
+    with pytest.raises(PCRInputError, match=r"3 tensions, too few for a pose \(6 DOF\).*position targets"):
+        robot.inverse(eq.position, orientation=np.eye(3))
+    res = robot.inverse(eq.position)  # square: the position is reached
+    assert res.converged and np.linalg.norm(robot.solve(res.tensions).position - eq.position) <= 1e-6
+
+
+def test_pcr_solve_takes_the_robot_files_tensions(tmp_path, capsys):
+    import json
+
+    import yaml
+
+    from pcr_core.cli.main import main
+
+    path = tmp_path / "four.yaml"
+    path.write_text(yaml.safe_dump(_four_by_two().to_dict()))
+    T = [1.0, 2.0, 0.5, 3.0, 1.5, 1.0, 2.5, 0.5]
+    assert main(["solve", "--robot", str(path), "--tensions", ",".join(map(str, T)), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    robot = ParallelRobot.from_file(path)
+    np.testing.assert_allclose(out["position_m"], robot.solve(T).position, atol=1e-12)
+    assert out["tensions_n"] == T and out["converged"] is True
+    assert main(["solve", "--robot", str(path), "--tensions", "1,2,3,4,5,6,7,8,9"]) == 2
+    err = capsys.readouterr().err
+    assert "--tensions needs 8 values (leg0_t0" in err and "Traceback" not in err

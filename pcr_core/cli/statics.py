@@ -27,8 +27,11 @@ def _robot(args):
     return robot_from_arg(args.robot, **kwargs)
 
 
-def _tensions(text: str):
-    return parse_floats(text, 9, "--tensions", "N", "values (leg0 t0..t2, leg1 t0..t2, leg2 t0..t2)")
+def _tensions(text: str, robot):
+    """The robot's tension vector from --tensions (as many values as the robot file has tendons)."""
+    names = robot.tension_names
+    order = ", ".join(names) if len(names) <= 12 else f"{names[0]} .. {names[-1]}"
+    return parse_floats(text, robot.n_tensions, "--tensions", "N", f"values ({order})")
 
 
 def _add_robot_args(p):
@@ -39,7 +42,7 @@ def _add_robot_args(p):
 # ------------------------------------------------------------------------------------ handlers
 def cmd_solve(args) -> int:
     robot = _robot(args)
-    eq = robot.solve(_tensions(args.tensions))
+    eq = robot.solve(_tensions(args.tensions, robot))
     out = {
         "tensions_n": eq.tensions.tolist(),
         "preset": robot.config.name,
@@ -74,7 +77,7 @@ def cmd_render(args) -> int:
     from pcr_core.render import plot_robot
 
     robot = _robot(args)
-    eq = robot.solve(_tensions(args.tensions))
+    eq = robot.solve(_tensions(args.tensions, robot))
     if not eq.converged:
         raise PCRInputError(f"no equilibrium for --tensions {args.tensions} (not converged)")
     out = plot_robot(robot, eq, args.out, args.title)
@@ -130,7 +133,8 @@ def register(subparsers) -> None:
         "--tensions",
         required=True,
         metavar="T0,...,T8",
-        help="nine tensions in N: leg0 t0,t1,t2, leg1 t0,t1,t2, leg2 t0,t1,t2",
+        help="the robot's tensions in N, in its tension order (pcr describe; nine for the paper robot: "
+        "leg0 t0,t1,t2, leg1 t0,t1,t2, leg2 t0,t1,t2)",
     )
     _add_robot_args(p)
     p.add_argument("--max-iter", type=int, default=None, help="Newton iteration limit (default 50)")
