@@ -48,6 +48,7 @@ LEG_KEYS = (
     "youngs_modulus",
     "poisson_ratio",
     "density",
+    "spacer_radius",
     "tendons",
 )
 #: keys of one ``tendons`` entry of a leg
@@ -95,7 +96,9 @@ class TendonSpec:
 class LegSpec:
     """One resolved leg: base at ``base_radius`` (cos, sin, 0) of ``base_angle_deg`` (base frame,
     body x radially outward, body z = +z), attachment at ``platform_radius`` (cos, sin, 0) of
-    ``platform_angle_deg`` (platform frame); solid circular rod (m, Pa, kg/m^3); its tendons."""
+    ``platform_angle_deg`` (platform frame); solid circular rod (m, Pa, kg/m^3); its tendons.
+    ``spacer_radius`` (m, 0 = none): tendons held outside the rod by spacer disks of this radius (their
+    mass and stiffness are not modelled); tendon offsets must stay below max(rod_radius, spacer_radius)."""
 
     base_angle_deg: float
     base_radius: float
@@ -107,6 +110,7 @@ class LegSpec:
     poisson_ratio: float
     density: float
     tendons: tuple
+    spacer_radius: float = 0.0
 
     def physics(self) -> dict:
         """The leg's physical parameters (names excluded), for fingerprints and comparisons."""
@@ -329,13 +333,22 @@ class RobotConfig:
                     raise PCRInputError(f"{where}: {key} must be >= 0, got {getattr(leg, key)}")
             if not -1.0 < leg.poisson_ratio <= 0.5:
                 raise PCRInputError(f"{where}: poisson_ratio must be in (-1, 0.5], got {leg.poisson_ratio}")
+            if not leg.spacer_radius >= 0:
+                raise PCRInputError(f"{where}: spacer_radius must be >= 0, got {leg.spacer_radius}")
+            reach = max(leg.rod_radius, leg.spacer_radius)
+            bound = (
+                f"rod_radius {leg.rod_radius} m"
+                if reach == leg.rod_radius
+                else f"spacer_radius {leg.spacer_radius} m"
+            )
             for k, t in enumerate(leg.tendons):
                 tw = f"{where} tendon {k} ({t.name})"
                 # rho is linear in s, so its extremes are the two ends
-                if not (0 <= t.offset < leg.rod_radius and 0 <= t.tip_offset < leg.rod_radius):
+                if not (0 <= t.offset < reach and 0 <= t.tip_offset < reach):
                     raise PCRInputError(
                         f"{tw}: offset {t.offset} m and tip_offset {t.tip_offset} m must lie in "
-                        f"[0, rod_radius {leg.rod_radius} m) along the whole leg"
+                        f"[0, {bound}) along the whole leg (tendons outside the rod: set the leg's "
+                        "spacer_radius)"
                     )
                 if not 0 <= t.tension_min < t.tension_max:
                     raise PCRInputError(
@@ -413,6 +426,7 @@ class RobotConfig:
                     poisson_ratio=float(leg.get("poisson_ratio", self.poisson_ratio)),
                     density=float(leg.get("density", self.density)),
                     tendons=tuple(specs),
+                    spacer_radius=float(leg.get("spacer_radius", 0.0)),
                 )
             )
         return tuple(legs)

@@ -149,3 +149,26 @@ def test_bad_robot_files_get_one_line(tmp_path, data, words):
 def test_fixed_joints_take_fewer_legs():
     c = RobotConfig.from_dict({"platform_joint": "fixed", "legs": [{}, {"base_angle_deg": 180}]})
     assert c.n_legs == 2 and math.isclose(c.leg_specs()[1].platform_angle_deg, 180.0)
+
+
+def test_spacer_disks_let_tendons_run_outside_the_rod():
+    """Tendons on spacer disks (Till's robot): an offset beyond the rod radius is refused with a hint,
+    accepted up to ``spacer_radius``, and refused again beyond it."""
+    leg = {"rod_radius": 0.001, "tendons": [{"angle_deg": a, "offset": 0.015} for a in (0, 120, 240)]}
+    legs = [dict(leg, base_angle_deg=a) for a in (0, 120, 240)]
+    with pytest.raises(PCRInputError, match="spacer_radius"):
+        RobotConfig.from_dict({"legs": legs})
+    ok = RobotConfig.from_dict({"legs": [dict(x, spacer_radius=0.02) for x in legs]})
+    assert [spec.spacer_radius for spec in ok.leg_specs()] == [0.02] * 3
+    with pytest.raises(PCRInputError, match=r"\[0, spacer_radius 0.01 m\)"):
+        RobotConfig.from_dict({"legs": [dict(x, spacer_radius=0.01) for x in legs]})
+    with pytest.raises(PCRInputError, match="spacer_radius must be >= 0"):
+        RobotConfig.from_dict({"legs": [dict(x, spacer_radius=-1.0) for x in legs]})
+
+
+def test_till_robot_file_loads_with_its_spacer_disks():
+    cfg = RobotConfig.from_file(
+        Path(__file__).resolve().parents[1] / "config" / "robots" / "till_helical.yaml"
+    )
+    assert cfg.n_tensions == 4 and cfg.platform is False
+    assert {t.offset for t in cfg.tendon_specs} == {0.01506}

@@ -4,8 +4,8 @@
 # winding one full turn about the rod over its length; gravity acts along base +x (the rod is
 # horizontal). His program's tip positions for several tensions: tests/data/till_tendon_variants.json
 # (made by tests/data/make_till_tendon_variants.py).
-# NOTE: the tendons run outside the 1 mm backbone (offset 15.06 mm > rod_radius 1 mm), as on his
-# disk-guided robot; the robot-file check "tendon offset < rod radius" refuses this as written.
+# The tendons run outside the 1 mm backbone, through spacer disks (spacer_radius: offsets up to it are
+# allowed; the disks' mass and stiffness are not modelled, as in his program).
 # Units SI. Base frame = his: origin at the rod's base, z along the unloaded rod, x = body x of the
 # rod (tendon leg0_t0 starts there). Tension order leg0_t0 .. leg0_t3 = his tau(0) .. tau(3).
 name: till_helical
@@ -19,6 +19,7 @@ legs:
     base_radius: 0.0           # the rod stands at the base origin
     length: 0.5                # m
     rod_radius: 0.001          # m, solid steel rod
+    spacer_radius: 0.02        # m, the spacer disks that carry the tendons at 15.06 mm
     youngs_modulus: 2.0e+11    # Pa (200 GPa)
     poisson_ratio: 0.25        # his G = 80 GPa = E / (2 (1 + nu))
     density: 8000              # kg/m^3
