@@ -41,7 +41,6 @@ from pcr_core.chain_kernels import (
 )
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
-from pcr_core.inverse import solve_inverse
 from pcr_core.lie import so3_exp, so3_exp_batch
 from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_paths
 from pcr_core.strain_basis import StrainBasis
@@ -639,6 +638,8 @@ class ParallelRobot:
         """Tensions that put the platform on ``target`` (3,) m (and, if given, at ``orientation``:
         a rotation (3, 3) or a quaternion (x, y, z, w)) with least effort, within ``max_time`` s;
         see :func:`pcr_core.inverse.solve_inverse` for the options and the result."""
+        from pcr_core.inverse import solve_inverse  # the statics load without the inverse (quadprog)
+
         return solve_inverse(self, target, guess=guess, orientation=orientation, max_time=max_time, **options)
 
     def backbones(self, eq, n_points: int = 20) -> np.ndarray:

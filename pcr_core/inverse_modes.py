@@ -28,6 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# loaded with the facade (its callers' start-up), never at the first physics solve or mode switch
+import pcr_core.inverse  # noqa: F401
+
 INVERSE_MODES = ("ann", "ann+refine", "physics")
 #: ann+refine: targets within this distance of the previous answer's target warm-start from it, m.
 WARM_RADIUS_M = 0.002

@@ -94,3 +94,17 @@ def test_loading_and_evaluating_a_model_does_not_load_the_generator():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.process
+def test_the_statics_load_without_the_inverse():
+    """Importing the closed-chain statics loads neither the inverse nor its QP solver; the inverse
+    facade (what nodes and the CLI use) loads them with itself, never at a first physics solve."""
+    code = (
+        "import sys; import pcr_core.closed_chain; a = {'pcr_core.inverse', 'quadprog'} & set(sys.modules); "
+        "import pcr_core.inverse_modes; b = {'pcr_core.inverse', 'quadprog'} <= set(sys.modules); "
+        "print(sorted(a), b)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["[]", "True"], out.stdout
