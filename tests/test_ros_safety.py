@@ -172,10 +172,16 @@ def test_command_timeout(domain, probe, model, action):
         # targets stop: timeouts >= 1 is published at once (not at the 5 s diagnostics period); holding
         # is the contract of a one-shot target (OK, logged at INFO), a release drops the load (WARN)
         level = 0 if action == "hold" else 1
+        # wait on timed_out_now itself: a hold is OK-level, so an earlier, recovered timeout of the
+        # settling targets (a loaded machine) also shows level OK with timeouts >= 1
         assert probe.spin_until(
-            lambda: diag.latest()[0] == level and int(diag.latest()[2].get("timeouts", 0)) >= 1, 3.0
+            lambda: (
+                diag.latest()[0] == level
+                and int(diag.latest()[2].get("timeouts", 0)) >= 1
+                and diag.latest()[2].get("timed_out_now") == "True"
+            ),
+            3.0,
         ), (diag.all(), node.log)
-        assert diag.latest()[2]["timed_out_now"] == "True"
         assert re.search(r"\[(INFO|WARN)\].*command timeout:", node.log).group(1) == (
             "INFO" if level == 0 else "WARN"
         )
