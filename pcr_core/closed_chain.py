@@ -543,7 +543,7 @@ class ParallelRobot:
         self, state, tensions, jacobian, tension_jacobian, residual, residual_norm=None
     ) -> "StateSolution":
         """Wrap a linearisation computed elsewhere (e.g. by the compiled tracking inverse,
-        pcr_core.tracking) as a one-row StateSolution; ``converged`` from ``residual_norm`` (max
+        pcr_core.inverse_tracking) as a one-row StateSolution; ``converged`` from ``residual_norm`` (max
         |scaled residual|; default: computed from ``residual``)."""
         r = np.asarray(residual, dtype=float)
         norm = float(np.abs(r * self.row_scale).max()) if residual_norm is None else float(residual_norm)

@@ -44,7 +44,7 @@ from pcr_core.dataset_file import (  # noqa: F401 (re-exported: the reader's nam
 from pcr_core.errors import PCRInputError
 from pcr_core.executors import open_executor, results_as_completed
 from pcr_core.io import code_version, file_sha256, read_json, read_npz, write_json, write_npz
-from pcr_core.tensions import N_TENSIONS, uniform_tensions
+from pcr_core.tension_vector import N_TENSIONS, uniform_tensions
 
 DEFAULT_N = 2000
 DEFAULT_CHUNK_SIZE = 250

@@ -45,9 +45,9 @@ import numpy as np
 import quadprog
 
 from pcr_core.errors import PCRInputError
+from pcr_core.inverse_tracking import CONVERGED, track
 from pcr_core.lie import rotation_from_orientation, so3_exp, so3_log
-from pcr_core.tensions import PRETENSION_N
-from pcr_core.tracking import CONVERGED, track
+from pcr_core.tension_vector import PRETENSION_N
 
 
 @dataclass
@@ -395,7 +395,7 @@ def _track_answer(
     max_iter: int = 6,
 ):
     """solve_inverse's tracking path without its general set-up: one call of the compiled KKT-Newton
-    iteration (pcr_core.tracking) from the previous answer ``guess`` (its equilibrium, Hessian model,
+    iteration (pcr_core.inverse_tracking) from the previous answer ``guess`` (its equilibrium, Hessian model,
     active set and, when carried, dx/dT), the InverseResult built from the kernel's outputs (cost and
     errors included). None when the kernel falls back (solve_inverse then runs the quadprog iteration
     and the SQP)."""

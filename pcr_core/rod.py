@@ -27,7 +27,7 @@ from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.lie import cross_cols_add, exp_tangent_into, mm_into
 from pcr_core.newton import newton_solve
 from pcr_core.strain_basis import XI_REF, StrainBasis, quadrature
-from pcr_core.tendons import tendon_section
+from pcr_core.tendon_actuation import tendon_section
 
 _C1 = 0.5 - np.sqrt(3.0) / 6.0
 _C2 = 0.5 + np.sqrt(3.0) / 6.0

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from pcr_core.errors import PCRInputError
-from pcr_core.tensions import PRETENSION_N
+from pcr_core.tension_vector import PRETENSION_N
 
 FORMAT = "pcr-workspace-1"
 #: default lower tension bound of the workspace: the inverse's pretension floor (N)

@@ -12,7 +12,7 @@ import struct
 
 import numpy as np
 
-from pcr_core.tensions import N_LEGS, N_TENSIONS, TENDONS_PER_LEG, TENSION_NAMES  # noqa: F401 (re-exported)
+from pcr_core.tension_vector import N_LEGS, N_TENSIONS, TENDONS_PER_LEG, TENSION_NAMES  # noqa: F401 (re-exported)
 
 _NAMES = list(TENSION_NAMES)
 

@@ -76,7 +76,7 @@ def test_shared_modules_import_neither_benchmarks_nor_learning(name):
     assert not any(n.startswith("pcr_core.learning") for n in names)
 
 
-@pytest.mark.parametrize("name", ["io.py", "dataset_file.py", "tensions.py"])
+@pytest.mark.parametrize("name", ["io.py", "dataset_file.py", "tension_vector.py"])
 def test_shared_helpers_do_not_import_the_generator(name):
     assert GENERATOR not in imported_modules(PKG / name)
 
@@ -101,7 +101,8 @@ def test_the_statics_load_without_the_inverse():
     """Importing the closed-chain statics loads neither the inverse nor its QP solver; the inverse
     facade (what nodes and the CLI use) loads them with itself, never at a first physics solve."""
     code = (
-        "import sys; import pcr_core.closed_chain; a = {'pcr_core.inverse', 'quadprog'} & set(sys.modules); "
+        "import sys; import pcr_core.closed_chain; "
+        "a = {'pcr_core.inverse', 'pcr_core.inverse_tracking', 'quadprog'} & set(sys.modules); "
         "import pcr_core.inverse_modes; b = {'pcr_core.inverse', 'quadprog'} <= set(sys.modules); "
         "print(sorted(a), b)"
     )

@@ -403,7 +403,7 @@ def test_repeated_tracking_target_returns_the_same_tensions(robot, samples):
 
 def test_fine_tracking_steps_end_without_derivatives(robot, samples):
     """A 1 kHz loop's steps (12.6 um along a 10 mm circle): the last correction of each query is
-    evaluated without derivatives (pcr_core.tracking.FINAL_TENSION_STEP). The answers equal a cold
+    evaluated without derivatives (pcr_core.inverse_tracking.FINAL_TENSION_STEP). The answers equal a cold
     SQP's to 1e-6 N, and the carried dx/dT and Jacobians are those of the last step's start: not
     the answer's own, but within 1e-6 of them (relative)."""
     _, targets = samples

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pcr_core import ConvergenceError, ParallelRobot, PCRInputError, RobotConfig
-from pcr_core.tensions import random_tensions
+from pcr_core.tension_vector import random_tensions
 
 PRESETS = ("paper", "accurate")
 

@@ -5,7 +5,7 @@ import pytest
 
 from pcr_core import InverseModel, ParallelRobot
 from pcr_core.models import WELLPOSED_MODEL_DIR
-from pcr_core.tensions import resimulated_error
+from pcr_core.tension_vector import resimulated_error
 from pcr_core.workspace import load_default_workspace
 
 #: Documented accuracy of the well-posed model (docs/inverse.md): distance (mm) from the target after

@@ -17,7 +17,7 @@ import numpy as np
 
 from pcr_core.bench.common import timing_stats
 from pcr_core.machine import load_line, machine_info
-from pcr_core.tensions import resimulated_error
+from pcr_core.tension_vector import resimulated_error
 
 TARGETS = {
     "physics_error_mm": 0.01,

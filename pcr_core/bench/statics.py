@@ -33,7 +33,7 @@ from pcr_core.config import RobotConfig
 from pcr_core.machine import load_line, machine_info
 from pcr_core.paper import PAPER_SOLVE_S
 from pcr_core.strain_basis import STRAIN_MODES
-from pcr_core.tensions import random_tensions
+from pcr_core.tension_vector import random_tensions
 
 TARGETS = (  # (key, description, limit, kind)
     ("accurate_cold_median_ms", "accurate cold median <= 5 ms", 5.0, "max"),

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcr_core.errors import PCRInputError
-from pcr_core.tensions import N_TENSIONS
+from pcr_core.tension_vector import N_TENSIONS
 
 #: Activations known to both the torch network and the numpy forward pass.
 ACTIVATIONS = ("relu", "sigmoid", "tanh", "identity")

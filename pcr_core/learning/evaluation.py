@@ -23,7 +23,7 @@ import numpy as np
 from pcr_core.errors import PCRInputError
 from pcr_core.machine import machine_info
 from pcr_core.paper import paper_timing_record
-from pcr_core.tensions import random_tensions, resimulate
+from pcr_core.tension_vector import random_tensions, resimulate
 
 
 def tension_errors(pred: np.ndarray, true: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> dict:
