@@ -151,7 +151,21 @@ class BatchEquilibrium:
 class ParallelRobot:
     """A tendon-driven parallel continuum robot (GVS legs, rigid platform), sized from its robot
     file (:class:`pcr_core.config.RobotConfig`): ``n_legs`` legs, ``n_tensions`` tensions named
-    ``tension_names``, per-tendon ``tension_bounds``."""
+    ``tension_names``, per-tendon ``tension_bounds``.
+
+    The entry points, each kept for the callers named:
+
+    - users (CLI, nodes, plant, learning, benchmarks): :meth:`solve` (one tension vector, an
+      :class:`Equilibrium`), :meth:`solve_batch` (many, a :class:`BatchEquilibrium`),
+      :meth:`inverse` (tensions for a target), :meth:`sensitivity` (platform d/dT at an
+      equilibrium), :meth:`backbones` (leg centrelines for plots and RViz);
+    - the inverse (:mod:`pcr_core.inverse`), on the raw :class:`StateSolution` with its
+      derivatives: :meth:`solve_state` (one solve from a state), :meth:`solve_states` (a batch, the
+      second-order check), :meth:`linearise` (the residual at a state without solving, the tracking
+      step), :meth:`retract` (a step on the state), :meth:`equilibrium` (a row as an Equilibrium),
+      :meth:`state_sensitivity` (dx/dT from the Jacobians; also the workspace's sensitivities);
+    - the residual itself, :meth:`residual` (the workspace map, benchmarks and the derivative tests).
+    """
 
     def __init__(self, config: RobotConfig | None = None, tol: float = 1e-10, max_iter: int = 50):
         self.config = config if config is not None else RobotConfig()
@@ -400,8 +414,6 @@ class ParallelRobot:
         dT = np.empty((N, self.nx, self.n_tensions))
         kernel = _chain_parallel if self.n_legs * N >= PARALLEL_MIN_RODS else _chain_serial
         kernel(x, np.ascontiguousarray(tensions, dtype=float), self.kernel_model, r, jac, dT, bool(jacobian))
-        if not jacobian:
-            return r, None, None
         return (r, jac, dT) if jacobian else (r, None, None)
 
     def retract(self, x: np.ndarray, dx: np.ndarray, alpha: np.ndarray) -> np.ndarray:
@@ -539,69 +551,24 @@ class ParallelRobot:
             self.kernel_model,
         )
 
-    def state_solution(
-        self, state, tensions, jacobian, tension_jacobian, residual, residual_norm=None
-    ) -> "StateSolution":
-        """Wrap a linearisation computed elsewhere (e.g. by the compiled tracking inverse,
-        pcr_core.inverse_tracking) as a one-row StateSolution; ``converged`` from ``residual_norm`` (max
-        |scaled residual|; default: computed from ``residual``)."""
-        r = np.asarray(residual, dtype=float)
-        norm = float(np.abs(r * self.row_scale).max()) if residual_norm is None else float(residual_norm)
-        norm = norm if np.isfinite(norm) else np.inf
-        return StateSolution(
-            np.asarray(state, float)[None],
-            np.array([norm <= self.tol]),
-            np.zeros(1, dtype=np.int64),
-            np.array([norm]),
-            np.asarray(jacobian, float)[None],
-            np.asarray(tension_jacobian, float)[None],
-            np.asarray(tensions, float)[None],
-            r[None],
-            model=self.kernel_model,
-        )
-
-    def equilibrium_at(
-        self, state, tensions, rotation, jacobian, tension_jacobian, residual_norm: float, iterations: int = 0
-    ) -> Equilibrium:
-        """Wrap a state solved elsewhere (e.g. by the compiled tracking inverse, which also gives the
-        platform rotation (3, 3) and the derivatives at the state) as an Equilibrium; the arrays are
-        kept, not copied. ``converged`` from ``residual_norm`` (max |scaled residual|)."""
-        L = self.layout
-        return Equilibrium(
-            tensions,
-            state[L.p].copy(),
-            rotation,
-            state[L.l].reshape(self.n_legs, 3).copy(),
-            residual_norm <= self.tol,
-            int(iterations),
-            float(residual_norm),
-            state,
-            0.0,
-            jacobian,
-            tension_jacobian,
-        )
-
     def equilibrium(self, sol: "StateSolution", i: int = 0, solve_time_s: float = 0.0) -> Equilibrium:
-        """The Equilibrium of row i of a :class:`StateSolution`."""
-        return self._equilibrium(sol, i, solve_time_s)
-
-    def _equilibrium(self, res, i, elapsed) -> Equilibrium:
-        x = res.x[i]
+        """The Equilibrium of row i of a :class:`StateSolution` (``solve_time_s``: its solve time)."""
+        x = sol.x[i]
         L = self.layout
         R = np.empty((1, 3, 3))
-        so3_exp_batch(res.x[i : i + 1, L.r], R)
+        so3_exp_batch(sol.x[i : i + 1, L.r], R)
         return Equilibrium(
-            res.tensions[i].copy(),
+            sol.tensions[i].copy(),
             x[L.p].copy(),
             R[0],
             x[L.l].reshape(self.n_legs, 3).copy(),
-            bool(res.converged[i]),
-            int(res.iterations[i]),
-            float(res.residual_norm[i]),
+            bool(sol.converged[i]),
+            int(sol.iterations[i]),
+            float(sol.residual_norm[i]),
             x.copy(),
-            elapsed,
-            res.jacobian[i],
-            res.tension_jacobian[i],
+            solve_time_s,
+            sol.jacobian[i],
+            sol.tension_jacobian[i],
         )
 
     def _equilibria(self, res, elapsed) -> BatchEquilibrium:

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import quadprog
 
+from pcr_core.closed_chain import Equilibrium, StateSolution
 from pcr_core.errors import PCRInputError
 from pcr_core.inverse_tracking import CONVERGED, track
 from pcr_core.lie import rotation_from_orientation, so3_exp, so3_log
@@ -251,12 +252,11 @@ def solve_inverse(
     reach_tol: float = 1e-6,
     max_iter: int = 60,
     second_order: bool = True,
-    rotation=None,
 ) -> InverseResult:
     """Least-effort tensions placing the platform at ``target`` (3,) m (and at ``orientation``).
 
     orientation : None, a rotation matrix (3, 3) or a quaternion (x, y, z, w) (normalised; see
-            :func:`pcr_core.lie.rotation_from_orientation`). ``rotation`` is its older name.
+            :func:`pcr_core.lie.rotation_from_orientation`).
     max_time : time budget in s (None: none); see the module docstring.
 
     guess : a previous InverseResult (tracking warm start: its tensions, equilibrium and Hessian
@@ -271,10 +271,6 @@ def solve_inverse(
     t0 = time.perf_counter()
     p_star = check_target(target)
     budget = check_max_time(max_time)
-    if orientation is not None and rotation is not None:
-        raise PCRInputError("give orientation or rotation, not both")
-    if orientation is None:
-        orientation = rotation
     R_star = None if orientation is None else rotation_from_orientation(orientation)
     _check_actuation(robot, R_star is not None)
     cost = (cost or _DEFAULT_COST).sized(robot.n_tensions)
@@ -297,39 +293,28 @@ def solve_inverse(
     else:
         T = lo.copy()
     T = np.minimum(np.maximum(T, lo), hi)
-    if fast:
-        sol = None  # _track_qp starts from the previous solution
-    else:
+    # the compiled iteration fell back above: the quadprog tracking step from the previous solution
+    run = _track_qp(robot, prob, guess, T) if fast else None
+    if run is None:
         sol = robot.solve_state(T, x_state)
         if not sol.converged[0]:  # bad warm start: fall back to a cold solve
             sol = robot.solve_state(T, None)
-    nu0 = np.zeros(3 if R_star is None else 6)
-    run = None
-    if fast:
-        run = _track_qp(robot, prob, guess, T)  # (the compiled iteration fell back above)
-    if run is not None:
-        pass
-    elif B is not None:  # tracking: the previous Hessian model
-        if sol is None:
-            sol = robot.solve_state(T, x_state)
-            if not sol.converged[0]:
-                sol = robot.solve_state(T, None)
-        run = _sqp(robot, prob, _Run(T, sol, B, nu0), max_iter, refresh=4)
-    else:
-        # Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model
-        g = _constraints(robot, prob, sol)[3]
-        run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights) + _twist_model(prob, g), nu0), 3)
-        if run.timed_out:
-            pass
-        elif run.feasible:
-            run.converged = False
-            run = (
-                _second_order(robot, prob, run, max_iter)
-                if second_order
-                else _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4)
-            )
-        elif not run.converged:
-            run = _sqp(robot, prob, run, max_iter)
+        nu0 = np.zeros(3 if R_star is None else 6)
+        if B is not None:  # tracking: the previous Hessian model
+            run = _sqp(robot, prob, _Run(T, sol, B, nu0), max_iter, refresh=4)
+        else:
+            # Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model
+            g = _constraints(robot, prob, sol)[3]
+            run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights) + _twist_model(prob, g), nu0), 3)
+            if run.feasible and not run.timed_out:
+                run.converged = False
+                run = (
+                    _second_order(robot, prob, run, max_iter)
+                    if second_order
+                    else _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4)
+                )
+            elif not (run.converged or run.timed_out):
+                run = _sqp(robot, prob, run, max_iter)
     eq = robot.equilibrium(run.sol)
     d = eq.position - p_star
     err = math.sqrt(float(d @ d))
@@ -402,7 +387,6 @@ def _track_answer(
     eq = guess.equilibrium
     if eq.jacobian is None or guess.hessian is None:
         return None
-    cost = cost.sized(robot.n_tensions)
     lo, hi, lo_eps, hi_eps = bounds
     nx = robot.nx
     x, T = eq.state.copy(), np.minimum(np.maximum(guess.tensions, lo), hi)
@@ -452,7 +436,7 @@ def _track_answer(
         return None
     if has_X0 and out[0] == 0:  # converged at the start (an unchanged target): J, D were not written
         J, D = eq.jacobian, eq.tension_jacobian
-    answer = robot.equilibrium_at(x, T, R, J, D, float(out[1]))
+    answer = _equilibrium_at(robot, x, T, R, J, D, float(out[1]))
     err, rot_err = float(out[4]), float(out[5])
     reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
     return InverseResult(
@@ -472,6 +456,44 @@ def _track_answer(
         time.perf_counter() - t0,
         hessian=guess.hessian,
         sensitivity=X,
+    )
+
+
+def _equilibrium_at(robot, state, tensions, rotation, jacobian, tension_jacobian, residual_norm: float):
+    """A state (nx,) solved by the compiled tracking step, with its platform rotation (3, 3) and the
+    derivatives at the state, as an Equilibrium of ``robot`` (arrays kept, not copied; ``converged``
+    from ``residual_norm``, the max |scaled residual|)."""
+    L = robot.layout
+    return Equilibrium(
+        tensions,
+        state[L.p].copy(),
+        rotation,
+        state[L.l].reshape(robot.n_legs, 3).copy(),
+        residual_norm <= robot.tol,
+        0,
+        float(residual_norm),
+        state,
+        0.0,
+        jacobian,
+        tension_jacobian,
+    )
+
+
+def _state_solution(robot, state, tensions, jacobian, tension_jacobian, residual, residual_norm: float):
+    """A linearisation known here (the previous answer's Jacobians) as a one-row StateSolution of
+    ``robot``; ``converged`` from ``residual_norm`` (max |scaled residual|)."""
+    norm = float(residual_norm)
+    norm = norm if np.isfinite(norm) else np.inf
+    return StateSolution(
+        np.asarray(state, float)[None],
+        np.array([norm <= robot.tol]),
+        np.zeros(1, dtype=np.int64),
+        np.array([norm]),
+        np.asarray(jacobian, float)[None],
+        np.asarray(tension_jacobian, float)[None],
+        np.asarray(tensions, float)[None],
+        np.asarray(residual, dtype=float)[None],
+        model=robot.kernel_model,
     )
 
 
@@ -497,9 +519,7 @@ def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_it
     x, B = eq.state.copy(), guess.hessian
     X, dxr = robot.state_sensitivity(eq.jacobian, eq.tension_jacobian), np.zeros(robot.nx)
     res_norm = float(eq.residual_norm)
-    lin = robot.state_solution(
-        x, T, eq.jacobian, eq.tension_jacobian, np.zeros(robot.nx), residual_norm=res_norm
-    )
+    lin = _state_solution(robot, x, T, eq.jacobian, eq.tension_jacobian, np.zeros(robot.nx), res_norm)
     for it in range(max_iter + 1):
         # X = dx/dT, dxr = -J^-1 r: the Newton correction of the equilibrium
         # e0: the error at the current state (position, L x angle), e: after the Newton correction

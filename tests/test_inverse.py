@@ -148,7 +148,7 @@ def test_unreachable_targets_flagged_with_closest_point(robot, small_workspace):
 def test_orientation_target(robot, samples):
     T_data, _ = samples
     eq = robot.solve(T_data[4])
-    res = robot.inverse(eq.position, rotation=eq.rotation)
+    res = robot.inverse(eq.position, orientation=eq.rotation)
     assert res.reachable
     assert res.error < 1e-8 and res.rotation_error < 1e-7
 
@@ -161,7 +161,7 @@ def test_bad_targets_raise(robot, bad):
 
 def test_bad_options_raise(robot):
     with pytest.raises(PCRInputError):
-        robot.inverse([0, 0, 0.298], rotation=np.ones((3, 3)))
+        robot.inverse([0, 0, 0.298], orientation=np.ones((3, 3)))
     with pytest.raises(PCRInputError):
         EffortCost(pretension=-1.0)
     with pytest.raises(PCRInputError):
