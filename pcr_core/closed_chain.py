@@ -258,8 +258,8 @@ class ParallelRobot:
             tension_gain=np.array([t.tension_gain for t in specs]),
             tension_bias=np.array([t.tension_bias for t in specs]),
         )
-        # load the compiled single-solve kernels now (from numba's disk cache, ~0.5 s once per
-        # process) so that the first solve's time is the solve's
+        # load the compiled single-solve kernels now (from numba's disk cache, once per process) so
+        # that the first solve's time is the solve's
         _batched_newton(self, self._guess_states(None, 1), np.zeros((1, self.n_tensions)))
 
     # ------------------------------------------------------------------ construction / info
@@ -760,7 +760,7 @@ def _batched_newton(
         _solve_serial(*args)
     else:
         # work items handed out one at a time: the iteration counts differ, and a static split idles
-        # the thread that drew the easy half (measured: 1.25-1.5x on 2 threads static, 1.9x dynamic)
+        # the thread that drew the easy half
         previous = numba.set_parallel_chunksize(1)
         try:
             _solve_parallel(*args)

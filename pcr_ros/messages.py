@@ -120,7 +120,7 @@ def point_stamped_msg(p: np.ndarray, stamp, frame_id: str):
 
 
 def quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method; ~10 us)."""
+    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
     R = np.asarray(R, float)
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     k = int(np.argmax([tr, R[0, 0], R[1, 1], R[2, 2]]))
@@ -220,8 +220,7 @@ class Serialized:
     ``build(values, stamp)`` (a builder above) runs once with sentinel values, and each
     :meth:`encode` patches the header stamp and the n float64 values into a copy of those bytes.
 
-    Measured (publish to another process, this machine): JointState 170-185 -> 86 us,
-    Float64MultiArray 124-130 -> 76-83 us; the message conversion is what is saved. The template is
+    What is saved is rclpy's message conversion (figures: docs/ros.md, "Real-time behaviour"). The template is
     written by rosbags' CDR codec (little-endian CDR, the bytes a Fast DDS publication carries: checked
     in the tests against a real subscription; ``rclpy.serialization`` pads empty double sequences that
     a publication does not). If the sentinels cannot be located unambiguously, or rosbags cannot

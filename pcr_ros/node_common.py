@@ -104,8 +104,8 @@ DIAGNOSTICS_DEPTH = 10
 
 def subscription(node, msg_type, topic: str, callback, qos):
     """``node.create_subscription`` without rclpy's default QoS-event handlers: each is a waitable
-    the executor walks on every wake (measured: 161 -> 102 us per wake for five subscriptions and
-    three publishers). Nothing is lost: a best-effort volatile subscription matches every publisher,
+    the executor walks on every wake (what that costs: docs/ros.md, "Real-time behaviour"). Nothing is
+    lost: a best-effort volatile subscription matches every publisher,
     and an incompatible peer reports the mismatch on its own side."""
     from rclpy.event_handler import SubscriptionEventCallbacks
 
@@ -346,8 +346,8 @@ class CpuLatencyRequest:
     """Process-wide PM QoS request on ``/dev/cpu_dma_latency`` (the kernel's cpuidle governor keeps
     every CPU out of idle states whose exit latency exceeds the value while the file stays open; the
     request ends with the process). On virtual machines a halted CPU also loses its caches to the
-    host: measured here, code that runs 0.15 ms back to back takes 0.44 ms after a 0.7 ms sleep, and
-    0.22 ms with a 0 us request (docs/ros.md, "Real-time behaviour"). Several nodes in one process
+    host, so code run after a sleep is slower (figures: docs/ros.md, "Real-time behaviour"). Several
+    nodes in one process
     share the file; the lowest value asked for is held."""
 
     PATH = "/dev/cpu_dma_latency"

@@ -321,7 +321,7 @@ def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
 
 
 #: words that belong to the project's tracker or this machine, not to a user's page
-INTERNAL = re.compile(r"\bissues? ?#?\d+\b|/work/|/root/|/home/\w+|shared/paper|shared/design", re.IGNORECASE)
+INTERNAL = re.compile(r"\bissues? ?#?\d+\b|/(?:work|root|home)/|shared/paper|shared/design", re.IGNORECASE)
 
 
 def _all_help_texts():

@@ -146,7 +146,7 @@ def test_nonconverged_samples_are_kept_flagged_and_counted(tmp_path):
 @pytest.mark.process
 def test_killed_cli_run_resumes_without_redoing_finished_chunks(tmp_path):
     """The run is killed once its manifest (rewritten every MANIFEST_INTERVAL_S = 1 s) lists 5
-    chunks; it must last several such intervals (about 8 s of solves for 30 000 samples)."""
+    chunks; it must last several such intervals (30 000 samples' solves)."""
     out = tmp_path / "big"
     n_chunks = 3000
     cmd = [

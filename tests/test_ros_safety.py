@@ -53,7 +53,7 @@ class Diagnostics:
 # --------------------------------------------------------------------------------------- signals
 def _catches_sigterm(pid: int) -> bool:
     """The process has a SIGTERM handler (Linux /proc SigCgt mask): pcr_ros code runs. Before that
-    (the bare interpreter's first ~0.1 s) a signal has its default action, which no Python code can
+    (the bare interpreter's start-up) a signal has its default action, which no Python code can
     change."""
     try:
         for line in open(f"/proc/{pid}/status"):

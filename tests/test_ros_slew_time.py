@@ -10,7 +10,7 @@ between the two writes, whatever delays its process between a clock read and a w
 on a loaded machine). What remains is the difference of the two clocks: source timestamps are the
 writer's CLOCK_REALTIME, the node's limit runs on CLOCK_MONOTONIC (NTP slews the former by at most
 500 ppm: 10 us over a 20 ms interval). TOL_S = 0.5 ms covers that with a wide margin and still catches
-the defect it guards against: a full 1 / hold_rate_hz step (20 ms of slew) published about 1 ms after
+the defect it guards against: a full 1 / hold_rate_hz step (20 ms of slew) published 1 ms after
 the previous one.
 """
 
@@ -76,7 +76,7 @@ def _pose_msg(p, tilt_rad):
 
 def test_slew_limit_holds_in_time_around_slow_solves_timeouts_and_switches(domain, probe, model):
     """Physics mode: pose targets take long solves (a ramp tick right after one used to publish a
-    full step ~1 ms after the previous publication); then a timeout with release, the recovery, a
+    full step right after the previous publication); then a timeout with release, the recovery, a
     mode switch and a bounds switch. No publication steps more than the limit allows in its time."""
     from geometry_msgs.msg import PoseStamped
     from rcl_interfaces.srv import SetParameters

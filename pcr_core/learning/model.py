@@ -65,7 +65,7 @@ _empty = np.empty
 
 #: Rows per block in batch inference: the hidden activations stay in cache, and the GEMMs stay
 #: below OpenBLAS's multithreading threshold, so a batch runs on the calling thread (on a loaded
-#: 2-core machine, threaded small GEMMs cost ~3x the CPU time for the same work).
+#: 2-core machine, threaded small GEMMs spend more CPU time for the same work).
 _BLOCK = 256
 
 

@@ -46,7 +46,7 @@ PATHS = {
     "circle": dict(shape="circle", size=0.01, period=4.0),
     "tilt_circle": dict(shape="tilt_circle", tilt_deg=1.0, period=4.0),
 }
-#: the first (cold) physics solve takes ~0.1 s on a loaded 2-core machine: a budget that lets it finish
+#: solve budget (s) that lets the first (cold) physics solve finish on a loaded 2-core machine
 MAX_SOLVE_TIME_S = 0.5
 #: hold the first setpoint this long before the cycles (the loop, and the integrator, settle), s
 SETTLE_S = 2.0

@@ -2,9 +2,11 @@
 (straight, helical and converging routing) solved by his own program, the reference issue 19 matches
 our statics to (1e-6 of L).
 
-    python tests/data/make_till_tendon_variants.py --peer-cmd /tmp/till-build/till_routing_n100 \
-        --fine-cmd /tmp/till-build/till_routing_n1000 --original-cmd /tmp/till-build/cpp2_precise_tight \
+    python tests/data/make_till_tendon_variants.py --peer-cmd BUILD/till_routing_n100 \
+        --fine-cmd BUILD/till_routing_n1000 --original-cmd BUILD/cpp2_precise_tight \
         [--out tests/data/till_tendon_variants.json]
+
+(BUILD: the folder you compiled the adapted copies in.)
 
 This script builds nothing: it runs an already-built, adapted copy of his program (``--peer-cmd``,
 like ``pcr bench statics --peer-cmd``), never stored in this repository.
