@@ -148,7 +148,7 @@ def test_unreachable_targets_flagged_with_closest_point(robot, small_workspace):
 def test_orientation_target(robot, samples):
     T_data, _ = samples
     eq = robot.solve(T_data[4])
-    res = robot.inverse(eq.position, rotation=eq.rotation)
+    res = robot.inverse(eq.position, orientation=eq.rotation)
     assert res.reachable
     assert res.error < 1e-8 and res.rotation_error < 1e-7
 
@@ -161,7 +161,7 @@ def test_bad_targets_raise(robot, bad):
 
 def test_bad_options_raise(robot):
     with pytest.raises(PCRInputError):
-        robot.inverse([0, 0, 0.298], rotation=np.ones((3, 3)))
+        robot.inverse([0, 0, 0.298], orientation=np.ones((3, 3)))
     with pytest.raises(PCRInputError):
         EffortCost(pretension=-1.0)
     with pytest.raises(PCRInputError):
@@ -403,7 +403,7 @@ def test_repeated_tracking_target_returns_the_same_tensions(robot, samples):
 
 def test_fine_tracking_steps_end_without_derivatives(robot, samples):
     """A 1 kHz loop's steps (12.6 um along a 10 mm circle): the last correction of each query is
-    evaluated without derivatives (pcr_core.tracking.FINAL_TENSION_STEP). The answers equal a cold
+    evaluated without derivatives (pcr_core.inverse_tracking.FINAL_TENSION_STEP). The answers equal a cold
     SQP's to 1e-6 N, and the carried dx/dT and Jacobians are those of the last step's start: not
     the answer's own, but within 1e-6 of them (relative)."""
     _, targets = samples
