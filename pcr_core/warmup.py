@@ -140,6 +140,40 @@ def ensure_compiled(log: Callable[[str], None]) -> bool:
         "takes minutes on 2 cores, cached afterwards; `pcr warmup` does it ahead) ..."
     )
     t = time.perf_counter()
-    compile_kernels()
+    compile_kernels_fresh(log)
     log(f"kernels compiled in {time.perf_counter() - t:.0f} s")
     return True
+
+
+def cache_files() -> list[Path]:
+    """numba's cache files of pcr_core (index ``.nbi`` and code ``.nbc``, in each ``__pycache__``)."""
+    return sorted(p for pattern in ("*.nbi", "*.nbc") for p in PACKAGE_DIR.rglob(f"__pycache__/{pattern}"))
+
+
+def _from_numba_cache(exc: BaseException) -> bool:
+    tb = exc.__traceback__
+    while tb is not None:
+        if tb.tb_frame.f_code.co_filename.replace("\\", "/").endswith("numba/core/caching.py"):
+            return True
+        tb = tb.tb_next
+    return False
+
+
+def compile_kernels_fresh(progress: Callable[[str], None] | None = None) -> dict:
+    """:func:`compile_kernels`; if numba fails to load a cached kernel (a module it refers to was
+    renamed or moved since it was cached: its cache index stays valid while its own source is
+    unchanged), remove pcr_core's numba cache files, say so, and compile once more."""
+    try:
+        return compile_kernels(progress)
+    except (ImportError, AttributeError, EOFError, ValueError) as exc:
+        if not _from_numba_cache(exc):
+            raise
+        files = cache_files()
+        for f in files:
+            f.unlink(missing_ok=True)
+        if progress:
+            progress(
+                f"a cached kernel refers to code that moved ({type(exc).__name__}: {exc}); "
+                f"removed {len(files)} stale numba cache files, compiling again"
+            )
+        return compile_kernels(progress)

@@ -8,7 +8,7 @@ from pcr_core.cli.common import print_json
 
 
 def cmd_warmup(args) -> int:
-    from pcr_core.warmup import compile_kernels, needs_compile
+    from pcr_core.warmup import compile_kernels_fresh, needs_compile
 
     needed = needs_compile()
     if args.if_needed and not needed:
@@ -16,7 +16,7 @@ def cmd_warmup(args) -> int:
     say = None if args.json else (lambda msg: print(f"pcr warmup: {msg}", file=sys.stderr, flush=True))
     if say:
         say("compiling (minutes on 2 cores)" if needed else "compiled already; loading the cache once")
-    times = compile_kernels(say)
+    times = compile_kernels_fresh(say)
     out = {"compiled": needed, "needs_compile_after": needs_compile(), **times}
     if args.json:
         print_json(out)
