@@ -39,4 +39,5 @@ trajectory_node:
     feedback_timeout: 1.0     # s without platform_position / tension_state -> /diagnostics WARN
     output_csv: ""            # tracking samples, streamed while running ("" = none)
     output_plot: ""           # tracking figure (PNG) at the end ("" = none)
+    plot_title: ""            # its title, e.g. the controller ("" = the path)
     frame_id: pcr_base

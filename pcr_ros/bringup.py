@@ -72,7 +72,8 @@ def demo(args, argv) -> int:
 
     args.out.mkdir(parents=True, exist_ok=True)
     results = {}
-    for name, feedback in (("ann", False), ("ann_integral", True)):
+    runs = (("ann", False, "ANN alone"), ("ann_integral", True, "ANN with the integral correction"))
+    for name, feedback, controller in runs:
         traj = [
             Parameter("shape", value="circle"),
             Parameter("size", value=float(args.radius)),
@@ -81,6 +82,7 @@ def demo(args, argv) -> int:
             Parameter("rate_hz", value=float(args.rate)),
             Parameter("output_csv", value=str(args.out / f"{name}.csv")),
             Parameter("output_plot", value=str(args.out / f"{name}.png")),
+            Parameter("plot_title", value=controller),
             Parameter("bag_path", value=str(_fresh(args.out / f"{name}_bag"))),
         ]
         inv = [Parameter("feedback_enabled", value=feedback)]

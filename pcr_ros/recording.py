@@ -221,6 +221,28 @@ def load_run(path) -> RunSamples:
 
 
 # ------------------------------------------------------------------------------------ figure
+def _hidden(a: np.ndarray, b: np.ndarray, fraction: float = 0.005) -> bool:
+    """True if line b lies under line a at plot scale (within ``fraction`` of the data's span)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    if not ok.any():
+        return False
+    span = float(np.ptp(np.concatenate([a[ok], b[ok]]))) or 1.0
+    return float(np.abs(a[ok] - b[ok]).max()) <= fraction * span
+
+
+def _target_and_achieved(a, xt, yt, xm, ym, diff) -> None:
+    """Target (dashed) and achieved lines with a legend that names no line hidden under another."""
+    span = max(float(np.ptp(np.concatenate([yt, ym]))), float(np.ptp(np.concatenate([xt, xm]))), 1e-12)
+    gap = float(np.abs(diff).max()) if np.size(diff) else 0.0
+    if gap <= 0.005 * span:  # achieved on the target at this scale: one line, one entry
+        a.plot(xm, ym, "C0", lw=1, label=f"achieved = target (within {gap:.3g} mm)")
+    else:
+        a.plot(xt, yt, "k--", lw=1, label="target")
+        a.plot(xm, ym, "C0", lw=1, label="achieved")
+    a.legend(loc="upper right", fontsize=8)
+
+
 def plot_run(run: RunSamples, file, title: str = "") -> Path:
     """The tracking figure: top view (x, y), height z over time, error norm and per-axis error over time."""
     from pcr_core.figures import pyplot, save_figure
@@ -231,21 +253,23 @@ def plot_run(run: RunSamples, file, title: str = "") -> Path:
     rms = float(np.sqrt(np.mean(norm**2)))
     fig, ax = plt.subplots(2, 2, figsize=(12, 8))
     a = ax[0, 0]
-    a.plot(tgt[:, 0], tgt[:, 1], "k--", lw=1, label="target")
-    a.plot(meas[:, 0], meas[:, 1], "C0", lw=1, label="achieved")
+    _target_and_achieved(a, tgt[:, 0], tgt[:, 1], meas[:, 0], meas[:, 1], meas[:, :2] - tgt[:, :2])
     a.set(xlabel="x [mm]", ylabel="y [mm]", title="platform path, top view (base frame)")
     a.axis("equal")
-    a.legend(loc="upper right", fontsize=8)
     a = ax[0, 1]
-    a.plot(t, tgt[:, 2], "k--", lw=1, label="target")
-    a.plot(t, meas[:, 2], "C0", lw=1, label="achieved")
+    _target_and_achieved(a, t, tgt[:, 2], t, meas[:, 2], meas[:, 2] - tgt[:, 2])
     a.set(xlabel="time [s]", ylabel="z [mm]", title="height over time")
-    a.legend(loc="upper right", fontsize=8)
     a = ax[1, 0]
-    a.plot(t, norm, "C3", lw=1, label="vs latest setpoint")
-    if run.model_error is not None and np.isfinite(run.model_error).any():
-        a.plot(t, run.model_error * 1e3, "C2", lw=1, label="vs its own setpoint (stamp-paired)")
+    paired = run.model_error * 1e3 if run.model_error is not None else None
+    if paired is not None and np.isfinite(paired).any():
+        if _hidden(norm, paired):  # one line under the other: one legend entry says both
+            a.plot(t, norm, "C3", lw=1, label="vs latest and vs its own setpoint (equal at this scale)")
+        else:
+            a.plot(t, norm, "C3", lw=1, label="vs latest setpoint")
+            a.plot(t, paired, "C2", lw=1, label="vs its own setpoint (stamp-paired)")
         a.legend(loc="upper right", fontsize=8)
+    else:
+        a.plot(t, norm, "C3", lw=1)
     a.set(
         xlabel="time [s]",
         ylabel="|error| [mm]",

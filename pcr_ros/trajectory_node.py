@@ -120,6 +120,12 @@ PARAMS = (
         "stopped by a signal ('' = no)",
     ),
     Param(
+        "plot_title",
+        "",
+        "title of the output_plot figure, e.g. the controller that ran ('' = the path: shape, size, "
+        "period, rate)",
+    ),
+    Param(
         "bag_path",
         "",
         "record the run to this new rosbag2 (MCAP) directory ('' = no; see pcr_ros.recording)",
@@ -530,7 +536,8 @@ class TrajectoryNode(Node):
                 if v["output_csv"]:
                     s["csv"] = str(self.log.write_csv(v["output_csv"]))
                 if v["output_plot"]:
-                    title = f"{v['shape']} {v['size'] * 1e3:g} mm, {v['period']:g} s, {v['rate_hz']:g} Hz"
+                    path = f"{v['shape']} {v['size'] * 1e3:g} mm, {v['period']:g} s, {v['rate_hz']:g} Hz"
+                    title = f"{v['plot_title']}: {path}" if v["plot_title"] else path
                     s["plot"] = str(self.log.write_plot(v["output_plot"], title))
         except (OSError, ValueError) as exc:
             log.error(f"cannot write outputs: {exc}")

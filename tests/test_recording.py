@@ -228,3 +228,20 @@ def test_trajectory_csv_and_figure_round_trip(tmp_path):
     np.testing.assert_allclose(run.time, t, atol=1e-9)
     assert run.model_error is not None
     assert log.write_plot(tmp_path / "run.png").read_bytes()[:8] == PNG
+
+
+def test_tracking_figure_names_no_line_hidden_under_another():
+    """A legend entry per visible line: achieved on the target (and a paired error equal to the
+    latest-setpoint error) is one line with one entry saying so; apart, each has its own."""
+    from pcr_core.figures import pyplot
+    from pcr_ros.recording import _hidden, _target_and_achieved
+
+    t = np.linspace(0.0, 1.0, 50)
+    y = np.sin(2 * np.pi * t)
+    assert _hidden(y, y + 1e-4) and not _hidden(y, y + 0.1)
+    fig, (on, off) = pyplot().subplots(1, 2)
+    _target_and_achieved(on, t, y, t, y + 1e-5, np.full(50, 1e-5))
+    _target_and_achieved(off, t, y, t, y + 0.2, np.full(50, 0.2))
+    assert [x.get_text() for x in on.get_legend().get_texts()] == ["achieved = target (within 1e-05 mm)"]
+    assert len(on.get_lines()) == 1
+    assert [x.get_text() for x in off.get_legend().get_texts()] == ["target", "achieved"]
