@@ -143,3 +143,117 @@ def ensure_compiled(log: Callable[[str], None]) -> bool:
     compile_kernels()
     log(f"kernels compiled in {time.perf_counter() - t:.0f} s")
     return True
+
+
+# ------------------------------------------------------------------ after start-up: nothing compiles
+def dispatchers(prefix: str = "pcr_core") -> list:
+    """Every numba dispatcher (``@njit`` function) alive in this process whose Python function is
+    defined in a module named ``prefix`` or ``prefix.*`` (also those built in closures, not only
+    module attributes)."""
+    import gc
+
+    from numba.core.dispatcher import Dispatcher
+
+    found = []
+    for obj in gc.get_objects():
+        if issubclass(type(obj), Dispatcher):  # type(): a dead weakproxy would raise on isinstance
+            module = getattr(obj.py_func, "__module__", "") or ""
+            if module == prefix or module.startswith(prefix + "."):
+                found.append(obj)
+    return found
+
+
+def _kernel_name(dispatcher) -> str:
+    f = dispatcher.py_func
+    return f"{f.__module__}.{f.__qualname__}"
+
+
+class LateWork:
+    """What a process compiles or imports after its start-up (nodes built and warmed up).
+
+    :meth:`arm` (just before spinning): every compiled dispatcher of ``prefix`` gets numba's
+    ``disable_compile()``, so a call that would need a new specialisation raises at once (TypeError
+    "No matching definition ...") instead of compiling in the caller for seconds; a
+    ``numba:compile`` event listener counts any compile that still happens (a dispatcher not yet
+    compiled at start-up, or one outside ``prefix``), and the names in ``sys.modules`` are noted, so
+    that :meth:`stats` counts the modules imported since. :meth:`disarm` undoes it all.
+    """
+
+    def __init__(self):
+        self.compiles = []  # "module.function(arg types)" of each compile after arm, in order
+        self.disabled = []  # dispatchers whose compilation arm() disabled
+        self._modules = None  # names in sys.modules at arm()
+        self._listener = None
+
+    @property
+    def armed(self) -> bool:
+        return self._modules is not None
+
+    def arm(self, prefix: str = "pcr_core") -> int:
+        """Disable late compilation and start counting; returns the number of dispatchers disabled
+        (those never compiled cannot be disabled: their first compile is counted instead)."""
+        import sys
+
+        from numba.core import event
+
+        self.disarm()
+        self.compiles = []
+        self.disabled = [d for d in dispatchers(prefix) if d.signatures]
+        for d in self.disabled:
+            d.disable_compile()
+        watch = self
+
+        class _OnCompile(event.Listener):
+            def on_start(self, ev):
+                data = ev.data or {}
+                d = data.get("dispatcher")
+                name = _kernel_name(d) if d is not None else "?"
+                args = ", ".join(str(a) for a in data.get("args", ()))
+                watch.compiles.append(f"{name}({args})")
+
+            def on_end(self, ev):
+                pass
+
+        self._listener = _OnCompile()
+        event.register("numba:compile", self._listener)
+        self._modules = set(sys.modules)
+        return len(self.disabled)
+
+    def disarm(self) -> None:
+        """Compilation allowed again, listener removed (tests; a second run_nodes in one process)."""
+        from numba.core import event
+
+        for d in self.disabled:
+            d.disable_compile(False)
+        self.disabled = []
+        if self._listener is not None:
+            event.unregister("numba:compile", self._listener)
+            self._listener = None
+        self._modules = None
+
+    def late_imports(self) -> list[str]:
+        """Modules imported since :meth:`arm`, in import order."""
+        import sys
+
+        if self._modules is None:
+            return []
+        return [name for name in list(sys.modules) if name not in self._modules]
+
+    def first(self) -> str:
+        """The first late compile or import ('' if none), for a warning."""
+        if self.compiles:
+            return f"compile of {self.compiles[0]}"
+        imports = self.late_imports()
+        return f"import of {imports[0]}" if imports else ""
+
+    def stats(self) -> dict:
+        """``late_compiles`` / ``late_imports`` since :meth:`arm` (0 before it), and the first one."""
+        return {
+            "late_compiles": len(self.compiles),
+            "late_imports": len(self.late_imports()),
+            "late_first": self.first() or "none",
+        }
+
+
+#: The process's watch (armed by pcr_ros.runtime.run_nodes once the nodes are up).
+LATE = LateWork()

@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from pcr_core.warmup import LATE
 from pcr_ros import messages
 from pcr_ros.params import Param
 
@@ -263,11 +264,28 @@ def stamp_s(stamp) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
+_late_warned = [""]  # the late compile / import last warned about (once each)
+
+
 def publish_diagnostics(node, pub, what: str, level: str, message: str, values: dict) -> None:
-    """One DiagnosticStatus named '<node fqn>: <what>' with ``values`` and the process's GC figures."""
+    """One DiagnosticStatus named '<node fqn>: <what>' with ``values``, the process's GC figures and
+    its late compiles / imports since start-up (``late_compiles``, ``late_imports``, ``late_first``:
+    any makes the status WARN, naming the first, and logs it once)."""
     values = dict(values)
     values.update(GC.stats())
     values.update(CPU_LATENCY.stats())
+    late = LATE.stats()
+    values.update(late)
+    if late["late_compiles"] or late["late_imports"]:
+        text = (
+            f"{late['late_compiles']} compiles and {late['late_imports']} imports after start-up, "
+            f"the first: {late['late_first']}"
+        )
+        if level == "ok":
+            level, message = "warn", text
+        if _late_warned[0] != late["late_first"]:
+            _late_warned[0] = late["late_first"]
+            node.get_logger().warning(text)
     pub.publish(
         messages.diagnostic_array_msg(
             node.get_clock().now().to_msg(),

@@ -221,6 +221,11 @@ def run_nodes(
                 nodes.append(make())
             for node in nodes:
                 ex.add_node(node)
+            from pcr_core.warmup import LATE
+
+            # built and warmed up: from here on nothing compiles (a call needing a new kernel
+            # specialisation fails at once) and any late compile or import shows in /diagnostics
+            LATE.arm()
             policy = os.environ.get(GC_ENV, "timer").strip().lower()
             GC.start(nodes[0] if nodes else None, policy)
             finishing = [n for n in nodes if getattr(n, "finished", None) is not None]
