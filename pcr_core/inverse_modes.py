@@ -30,6 +30,7 @@ import numpy as np
 
 # loaded with the facade (its callers' start-up), never at the first physics solve or mode switch
 import pcr_core.inverse  # noqa: F401
+from pcr_core.workspace import ReachableWorkspace
 
 INVERSE_MODES = ("ann", "ann+refine", "physics")
 #: ann+refine: targets within this distance of the previous answer's target warm-start from it, m.
@@ -88,8 +89,6 @@ class InverseSolver:
             if self.robot is None:
                 self.robot = model.make_robot()
             if self.workspace is None:
-                from pcr_core.workspace import ReachableWorkspace
-
                 self.workspace = ReachableWorkspace.load_or_compute(self.robot)
         self._last = None  # previous InverseResult (warm start)
         self._checked = None  # (point, signed distance) of the last workspace evaluation
@@ -98,17 +97,56 @@ class InverseSolver:
 
             self._outside_error = OutsideWorkspaceError
 
-    def warm_up(self, target) -> None:
-        """Solve ``target`` cold and two small steps from it warm, then forget them: the first real
-        messages do not pay for lazy imports, first-call kernel loads or cold caches of either branch
-        (a refused warm-up target is fine)."""
+    def warm_up(self, target, modes=None) -> None:
+        """Run every path a caller can reach, then forget it: the first real messages pay no lazy
+        import, first-call kernel load or cold cache. ``modes``: the modes to warm (default: this one;
+        a node that can switch warms ``INVERSE_MODES`` at start-up). Per physics mode: a point cold
+        and tracking, a pose after a point, a pose after a pose, a point after a pose, a pose cold and
+        a jump of more than ``WARM_RADIUS_M`` (refused warm-up targets are fine)."""
         target = np.asarray(target, float)
-        for p in (target, target + [1e-4, 0.0, 0.0], target + [2e-4, 0.0, 0.0]):  # cold, then tracking
+        for mode in (self.mode,) if modes is None else modes:
+            solver = self if mode == self.mode else self._sibling(mode)
+            solver._warm_paths(target)
+            solver.reset()
+
+    def _sibling(self, mode: str) -> InverseSolver:
+        """A solver of ``mode`` sharing this one's model, robot and workspace (loaded once)."""
+        other = InverseSolver(mode, self.model, self.robot, self.workspace, self.max_solve_time)
+        self.robot = self.robot if self.robot is not None else other.robot
+        self.workspace = self.workspace if self.workspace is not None else other.workspace
+        return other
+
+    def _warm_paths(self, target: np.ndarray) -> None:
+        dx = np.array([1e-4, 0.0, 0.0])
+        R = None
+        try:
+            R = self.solve(target).result  # cold point
+            self.solve(target + dx)  # tracking point
+        except Unreachable:
+            pass
+        R = getattr(R, "rotation", None)
+        if R is None:
+            R = np.eye(3)
+        c, s = math.cos(0.01), math.sin(0.01)
+        tilted = np.asarray(R, float) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+        jump = target + [1.5 * WARM_RADIUS_M, 0.0, 0.0]
+        steps = [
+            (target + 2 * dx, R),  # a pose after a point
+            (target + 3 * dx, tilted),  # a pose after a pose
+            (target + 2 * dx, None),  # a point after a pose
+            None,  # forget: a pose cold
+            (target, tilted),
+            (jump, None),  # a jump (ann+refine: from the ANN again)
+            (jump, tilted),
+        ]
+        for step in steps:
+            if step is None:
+                self.reset()
+                continue
             try:
-                self.solve(p)
+                self.solve(step[0], orientation=step[1])
             except Unreachable:
                 pass
-        self.reset()
 
     def reset(self) -> None:
         """Forget the warm start (next physics solve starts from the ANN or cold) and the last

@@ -117,6 +117,12 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     model.predict(centre)
     model.predict(np.tile(centre, (4, 1)))
     times["ann_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    say("inverse_node's paths (every mode: points, poses, tracking, jumps)")
+    from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver
+
+    InverseSolver("ann", model, max_solve_time=0.1).warm_up(centre, INVERSE_MODES)
+    times["inverse_modes_s"] = time.perf_counter() - t
     times["total_s"] = time.perf_counter() - t0
     try:
         path = stamp_path()

@@ -206,8 +206,9 @@ class InverseNode(Node):
             raise StartupError(str(exc)) from None
         if reason:
             raise StartupError(reason)
-        self.workspace = load_workspace(self.robot) if v["mode"] != "ann" else None
-        self.solver = self._make_solver(v)
+        # every mode is reachable by a parameter switch: its workspace and kernels are loaded now
+        self.workspace = load_workspace(self.robot)
+        self.solver = self._make_solver(v, INVERSE_MODES)
         now = time.monotonic()
         self.guard = TensionGuard(
             np.full(messages.N_TENSIONS, v["tension_min"]),
@@ -286,12 +287,11 @@ class InverseNode(Node):
             self._feedback_subs = []
 
     # ------------------------------------------------------------------------ parameters
-    def _make_solver(self, v: dict) -> InverseSolver:
-        if v["mode"] != "ann" and self.workspace is None:
-            self.workspace = load_workspace(self.robot)
+    def _make_solver(self, v: dict, modes=None) -> InverseSolver:
+        """The solver of ``v``'s mode, warmed up (``modes``: also warm these, at start-up)."""
         solver = InverseSolver(v["mode"], self.model, self.robot, self.workspace, v["max_solve_time"])
         lo, hi = self.model.domain.lo, self.model.domain.hi
-        solver.warm_up(0.5 * (lo + hi))  # no first-message stall
+        solver.warm_up(0.5 * (lo + hi), modes)  # no first-message stall, whatever the input path
         return solver
 
     def _check(self, v: dict) -> str | None:

@@ -13,6 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+# at module level: a node's first pose target pays no lazy scipy import
+from scipy.spatial.transform import Rotation
+
 SHAPES = ("circle", "figure8", "helix", "line", "waypoints")
 
 
@@ -117,8 +120,6 @@ def tilt_rotation(tilt, azimuth) -> np.ndarray:
     (rad) towards the horizontal direction at ``azimuth`` (rad from base x), with no twist: the rotation
     about the horizontal axis (-sin azimuth, cos azimuth, 0). Its normal is
     (sin tilt cos azimuth, sin tilt sin azimuth, cos tilt)."""
-    from scipy.spatial.transform import Rotation
-
     tilt, azimuth = np.broadcast_arrays(np.asarray(tilt, float), np.asarray(azimuth, float))
     rotvec = tilt[..., None] * np.stack([-np.sin(azimuth), np.cos(azimuth), np.zeros_like(azimuth)], -1)
     return Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(tilt.shape + (3, 3))
@@ -151,8 +152,6 @@ def pose_path(
 def orientation_error(R_target, R) -> np.ndarray:
     """Angle (rad, in [0, pi]) of ``R_target^T R`` for rotations (..., 3, 3): how far the achieved
     orientation is from the target (scipy's rotation magnitude, accurate at small angles too)."""
-    from scipy.spatial.transform import Rotation
-
     M = np.swapaxes(np.asarray(R_target, float), -1, -2) @ np.asarray(R, float)
     return Rotation.from_matrix(M.reshape(-1, 3, 3)).magnitude().reshape(M.shape[:-2])
 
@@ -160,8 +159,6 @@ def orientation_error(R_target, R) -> np.ndarray:
 def quaternion_rotation(q) -> np.ndarray:
     """Rotation matrix (3, 3) of a quaternion (x, y, z, w), normalised; ValueError if it is not finite
     or its norm is (numerically) zero."""
-    from scipy.spatial.transform import Rotation
-
     q = np.asarray(q, float).reshape(-1)
     if q.shape != (4,) or not np.all(np.isfinite(q)):
         raise ValueError(f"quaternion must be 4 finite numbers (x, y, z, w), got {q.tolist()}")
