@@ -321,6 +321,8 @@ def solve_inverse(
         run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights) + _twist_model(prob, g), nu0), 3)
         if run.timed_out:
             pass
+        elif run.feasible and prob.out_of_time():  # no time left for the exact Hessian model
+            run.timed_out, run.converged = True, False
         elif run.feasible:
             run.converged = False
             run = (
@@ -577,6 +579,9 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0, max_
         # halve the step while the forward statics fails to converge and, out of reach (the step
         # minimises the remaining error), while the error does not decrease
         for _ in range(8):
+            if prob.out_of_time():  # each trial is a forward solve: the budget is checked before each
+                run.timed_out, run.converged = True, False
+                break
             T_new = np.clip(run.T + step, prob.lo, prob.hi)
             new = robot.solve_state(T_new, run.sol)  # first-order predictor start
             if new.converged[0]:
@@ -586,6 +591,8 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0, max_
             step = 0.5 * step
         else:
             run.converged = not feasible  # no decrease left: the closest reachable point
+            break
+        if run.timed_out:
             break
         run.T, run.sol = T_new, new
         S, e, run.twist, run.twist_grad = S_new, e_new, tw, tw_grad
