@@ -190,6 +190,7 @@ class LateWork:
         self.disabled = []  # dispatchers whose compilation arm() disabled
         self._modules = None  # names in sys.modules at arm()
         self._listener = None
+        self._uncompiled = []  # dispatchers without any specialisation at arm()
 
     @property
     def armed(self) -> bool:
@@ -204,9 +205,13 @@ class LateWork:
 
         self.disarm()
         self.compiles = []
-        self.disabled = [d for d in dispatchers(prefix) if d.signatures]
+        found = dispatchers(prefix)
+        self.disabled = [d for d in found if d.signatures]
         for d in self.disabled:
             d.disable_compile()
+        # never called at start-up (kernels called only from other kernels, or forgotten): a first
+        # call may load it from numba's cache, which fires no compile event: counted by its signatures
+        self._uncompiled = [d for d in found if not d.signatures]
         watch = self
 
         class _OnCompile(event.Listener):
@@ -231,7 +236,7 @@ class LateWork:
 
         for d in self.disabled:
             d.disable_compile(False)
-        self.disabled = []
+        self.disabled, self._uncompiled = [], []
         if self._listener is not None:
             event.unregister("numba:compile", self._listener)
             self._listener = None
@@ -245,17 +250,29 @@ class LateWork:
             return []
         return [name for name in list(sys.modules) if name not in self._modules]
 
+    def late_compiles(self) -> list[str]:
+        """Kernel specialisations made since :meth:`arm`: compiled (in order), then those of
+        dispatchers uncompiled at arm() loaded from numba's cache."""
+        compiled = {c.split("(")[0] for c in self.compiles}
+        loaded = [
+            f"{_kernel_name(d)} (cache load)"
+            for d in self._uncompiled
+            if d.signatures and _kernel_name(d) not in compiled
+        ]
+        return self.compiles + loaded
+
     def first(self) -> str:
         """The first late compile or import ('' if none), for a warning."""
-        if self.compiles:
-            return f"compile of {self.compiles[0]}"
+        compiles = self.late_compiles()
+        if compiles:
+            return f"compile of {compiles[0]}"
         imports = self.late_imports()
         return f"import of {imports[0]}" if imports else ""
 
     def stats(self) -> dict:
         """``late_compiles`` / ``late_imports`` since :meth:`arm` (0 before it), and the first one."""
         return {
-            "late_compiles": len(self.compiles),
+            "late_compiles": len(self.late_compiles()),
             "late_imports": len(self.late_imports()),
             "late_first": self.first() or "none",
         }

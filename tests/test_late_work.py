@@ -74,3 +74,18 @@ def test_a_late_import_is_counted_and_named(watch, tmp_path, monkeypatch):
 def test_unarmed_counts_nothing():
     w = LateWork()
     assert w.stats() == {"late_compiles": 0, "late_imports": 0, "late_first": "none"}
+
+
+@njit(cache=True)
+def _cached_kernel(x):
+    return x - 1
+
+
+def test_a_late_cache_load_is_counted_too(watch):
+    """A kernel never called before arm() and found in numba's cache fires no compile event: its new
+    specialisation is counted all the same."""
+    _cached_kernel.py_func(1)  # (plain Python: nothing compiled yet)
+    watch.arm(__name__)
+    assert _cached_kernel(3) == 2
+    stats = watch.stats()
+    assert stats["late_compiles"] == 1 and "_cached_kernel" in stats["late_first"]
