@@ -117,6 +117,12 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     model.predict(centre)
     model.predict(np.tile(centre, (4, 1)))
     times["ann_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    say("inverse_node's paths (every mode: points, poses, tracking, jumps)")
+    from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver
+
+    InverseSolver("ann", model, max_solve_time=0.1).warm_up(centre, INVERSE_MODES)
+    times["inverse_modes_s"] = time.perf_counter() - t
     times["total_s"] = time.perf_counter() - t0
     try:
         path = stamp_path()
@@ -177,3 +183,134 @@ def compile_kernels_fresh(progress: Callable[[str], None] | None = None) -> dict
                 f"removed {len(files)} stale numba cache files, compiling again"
             )
         return compile_kernels(progress)
+
+
+# ------------------------------------------------------------------ after start-up: nothing compiles
+def dispatchers(prefix: str = "pcr_core") -> list:
+    """Every numba dispatcher (``@njit`` function) alive in this process whose Python function is
+    defined in a module named ``prefix`` or ``prefix.*`` (also those built in closures, not only
+    module attributes)."""
+    import gc
+
+    from numba.core.dispatcher import Dispatcher
+
+    found = []
+    for obj in gc.get_objects():
+        if issubclass(type(obj), Dispatcher):  # type(): a dead weakproxy would raise on isinstance
+            module = getattr(obj.py_func, "__module__", "") or ""
+            if module == prefix or module.startswith(prefix + "."):
+                found.append(obj)
+    return found
+
+
+def _kernel_name(dispatcher) -> str:
+    f = dispatcher.py_func
+    return f"{f.__module__}.{f.__qualname__}"
+
+
+class LateWork:
+    """What a process compiles or imports after its start-up (nodes built and warmed up).
+
+    :meth:`arm` (just before spinning): every compiled dispatcher of ``prefix`` gets numba's
+    ``disable_compile()``, so a call that would need a new specialisation raises at once (TypeError
+    "No matching definition ...") instead of compiling in the caller for seconds; a
+    ``numba:compile`` event listener counts any compile that still happens (a dispatcher not yet
+    compiled at start-up, or one outside ``prefix``), and the names in ``sys.modules`` are noted, so
+    that :meth:`stats` counts the modules imported since. :meth:`disarm` undoes it all.
+    """
+
+    def __init__(self):
+        self.compiles = []  # "module.function(arg types)" of each compile after arm, in order
+        self.disabled = []  # dispatchers whose compilation arm() disabled
+        self._modules = None  # names in sys.modules at arm()
+        self._listener = None
+        self._uncompiled = []  # dispatchers without any specialisation at arm()
+
+    @property
+    def armed(self) -> bool:
+        return self._modules is not None
+
+    def arm(self, prefix: str = "pcr_core") -> int:
+        """Disable late compilation and start counting; returns the number of dispatchers disabled
+        (those never compiled cannot be disabled: their first compile is counted instead)."""
+        import sys
+
+        from numba.core import event
+
+        self.disarm()
+        self.compiles = []
+        found = dispatchers(prefix)
+        self.disabled = [d for d in found if d.signatures]
+        for d in self.disabled:
+            d.disable_compile()
+        # never called at start-up (kernels called only from other kernels, or forgotten): a first
+        # call may load it from numba's cache, which fires no compile event: counted by its signatures
+        self._uncompiled = [d for d in found if not d.signatures]
+        watch = self
+
+        class _OnCompile(event.Listener):
+            def on_start(self, ev):
+                data = ev.data or {}
+                d = data.get("dispatcher")
+                name = _kernel_name(d) if d is not None else "?"
+                args = ", ".join(str(a) for a in data.get("args", ()))
+                watch.compiles.append(f"{name}({args})")
+
+            def on_end(self, ev):
+                pass
+
+        self._listener = _OnCompile()
+        event.register("numba:compile", self._listener)
+        self._modules = set(sys.modules)
+        return len(self.disabled)
+
+    def disarm(self) -> None:
+        """Compilation allowed again, listener removed (tests; a second run_nodes in one process)."""
+        from numba.core import event
+
+        for d in self.disabled:
+            d.disable_compile(False)
+        self.disabled, self._uncompiled = [], []
+        if self._listener is not None:
+            event.unregister("numba:compile", self._listener)
+            self._listener = None
+        self._modules = None
+
+    def late_imports(self) -> list[str]:
+        """Modules imported since :meth:`arm`, in import order."""
+        import sys
+
+        if self._modules is None:
+            return []
+        return [name for name in list(sys.modules) if name not in self._modules]
+
+    def late_compiles(self) -> list[str]:
+        """Kernel specialisations made since :meth:`arm`: compiled (in order), then those of
+        dispatchers uncompiled at arm() loaded from numba's cache."""
+        compiled = {c.split("(")[0] for c in self.compiles}
+        loaded = [
+            f"{_kernel_name(d)} (cache load)"
+            for d in self._uncompiled
+            if d.signatures and _kernel_name(d) not in compiled
+        ]
+        return self.compiles + loaded
+
+    def first(self) -> str:
+        """The first late compile or import ('' if none), for a warning."""
+        compiles = self.late_compiles()
+        if compiles:
+            return f"compile of {compiles[0]}"
+        imports = self.late_imports()
+        return f"import of {imports[0]}" if imports else ""
+
+    def stats(self) -> dict:
+        """``late_compiles`` / ``late_imports`` since :meth:`arm` (0 before it), and the first one."""
+        return {
+            "late_compiles": len(self.late_compiles()),
+            "late_imports": len(self.late_imports()),
+            "late_first": self.first() or "none",
+        }
+
+
+#: The process's watch (armed by pcr_ros.runtime.run_nodes once the nodes are up).
+LATE = LateWork()
