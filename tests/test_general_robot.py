@@ -3,6 +3,7 @@ per-tendon gain and bias; exact derivatives, balance, symmetry, the paper robot 
 
 import numpy as np
 import pytest
+from chain_checks import assert_jacobians_match_finite_differences
 
 from pcr_core.closed_chain import ParallelRobot
 from pcr_core.config import RobotConfig
@@ -82,24 +83,7 @@ def test_jacobians_equal_finite_differences(mixed):
     rng = np.random.default_rng(0)
     T = rng.uniform(1.0, 5.0, robot.n_tensions)
     x = robot.solve(T).state + 1e-3 * rng.standard_normal(robot.nx)
-    r, J, D = robot.residual(x[None], T[None])
-    h = 1e-6
-    Jfd = np.empty_like(J[0])
-    for j in range(robot.nx):
-        dx = np.zeros(robot.nx)
-        dx[j] = h
-        rp = robot.residual(robot.retract(x[None], dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
-        rm = robot.residual(robot.retract(x[None], -dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
-        Jfd[:, j] = (rp - rm) / (2 * h)
-    assert np.abs(Jfd - J[0]).max() <= 1e-6 * np.abs(J[0]).max()
-    Dfd = np.empty_like(D[0])
-    for j in range(robot.n_tensions):
-        dT = np.zeros(robot.n_tensions)
-        dT[j] = h
-        rp = robot.residual(x[None], (T + dT)[None], jacobian=False)[0][0]
-        rm = robot.residual(x[None], (T - dT)[None], jacobian=False)[0][0]
-        Dfd[:, j] = (rp - rm) / (2 * h)
-    assert np.abs(Dfd - D[0]).max() <= 1e-6 * np.abs(D[0]).max()
+    J, D = assert_jacobians_match_finite_differences(robot, x, T)
     # the implicit-function sensitivity (block-condensed) against the dense solve and finite differences
     eq = robot.solve(T)
     _, J, D = robot.residual(eq.state[None], T[None])

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from chain_checks import assert_jacobians_match_finite_differences
 
 from pcr_core.closed_chain import ParallelRobot
 from pcr_core.config import RobotConfig
@@ -64,24 +65,7 @@ def test_routed_jacobians_equal_finite_differences(routed):
     eq = robot.solve(T)
     assert eq.converged
     x = eq.state + 1e-3 * rng.standard_normal(robot.nx)
-    _, J, D = robot.residual(x[None], T[None])
-    h = 1e-6
-    Jfd = np.empty_like(J[0])
-    for j in range(robot.nx):
-        dx = np.zeros(robot.nx)
-        dx[j] = h
-        rp = robot.residual(robot.retract(x[None], dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
-        rm = robot.residual(robot.retract(x[None], -dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
-        Jfd[:, j] = (rp - rm) / (2 * h)
-    assert np.abs(Jfd - J[0]).max() <= 1e-6 * np.abs(J[0]).max()
-    Dfd = np.empty_like(D[0])
-    for j in range(robot.n_tensions):
-        dT = np.zeros(robot.n_tensions)
-        dT[j] = h
-        rp = robot.residual(x[None], (T + dT)[None], jacobian=False)[0][0]
-        rm = robot.residual(x[None], (T - dT)[None], jacobian=False)[0][0]
-        Dfd[:, j] = (rp - rm) / (2 * h)
-    assert np.abs(Dfd - D[0]).max() <= 1e-6 * np.abs(D[0]).max()
+    J, D = assert_jacobians_match_finite_differences(robot, x, T)
 
 
 def test_routed_platform_balance(routed):

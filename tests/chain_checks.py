@@ -1,0 +1,26 @@
+"""Checks of the closed-chain residual shared by the robot tests (not a test module)."""
+
+import numpy as np
+
+
+def assert_jacobians_match_finite_differences(robot, x, T, h=1e-6, rel=1e-6):
+    """dr/dx (through the state retraction) and dr/dT of ``robot.residual`` at (x, T) equal central
+    finite differences to ``rel`` of their largest entry; returns (J, D)."""
+    _, J, D = robot.residual(x[None], T[None])
+    Jfd = np.empty_like(J[0])
+    for j in range(robot.nx):
+        dx = np.zeros(robot.nx)
+        dx[j] = h
+        rp = robot.residual(robot.retract(x[None], dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
+        rm = robot.residual(robot.retract(x[None], -dx[None], np.ones(1)), T[None], jacobian=False)[0][0]
+        Jfd[:, j] = (rp - rm) / (2 * h)
+    assert np.abs(Jfd - J[0]).max() <= rel * np.abs(J[0]).max()
+    Dfd = np.empty_like(D[0])
+    for j in range(robot.n_tensions):
+        dT = np.zeros(robot.n_tensions)
+        dT[j] = h
+        rp = robot.residual(x[None], (T + dT)[None], jacobian=False)[0][0]
+        rm = robot.residual(x[None], (T - dT)[None], jacobian=False)[0][0]
+        Dfd[:, j] = (rp - rm) / (2 * h)
+    assert np.abs(Dfd - D[0]).max() <= rel * np.abs(D[0]).max()
+    return J, D
