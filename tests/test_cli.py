@@ -240,7 +240,9 @@ sys.exit(main(sys.argv[1:]))
         timeout=120,
         cwd=ROOT,
     )
-    one_line_error(proc, "pcr_ros[train]", "torch==2.13.0")
+    # any install (pip: pcr_ros / pcr-ros, colcon: pcr-ros, a clone on PYTHONPATH): the plain pip line and
+    # the rosdep key work everywhere, whatever the distribution is called
+    one_line_error(proc, "pip install torch==2.13.0", "python3-torch")
 
 
 # ---------------------------------------------------------------------------------- broken pipes

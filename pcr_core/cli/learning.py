@@ -45,8 +45,9 @@ def _torch_or_exit() -> None:
         import torch  # noqa: F401
     except ImportError:
         raise PCRInputError(
-            f"pcr train needs PyTorch, which this install left out: pip install "
-            f"'{_distribution()}[train]' (torch==2.13.0, CPU), or ./run.sh setup"
+            "pcr train needs PyTorch, which this install left out: pip install torch==2.13.0 (CPU; "
+            f"or pip install '{_distribution()}[train]', or rosdep key python3-torch in a ROS workspace, "
+            "or ./run.sh setup in a clone)"
         ) from None
 
 
