@@ -60,6 +60,9 @@ def needs_compile() -> bool:
         return True
 
 
+_STEPS = 6  # the say() calls of compile_kernels
+
+
 def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     """Run every kernel once (single and batched solves of both presets, the physics inverse, the
     ANN's inference) so that numba compiles and caches them. Returns timings, s."""
@@ -68,9 +71,14 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     from pcr_core.closed_chain import ParallelRobot
     from pcr_core.rod import PARALLEL_MIN_RODS
 
-    say = progress or (lambda _msg: None)
-    times = {}
     t0 = time.perf_counter()
+    steps = iter(range(1, _STEPS + 1))
+
+    def say(msg: str) -> None:  # "[step/steps, elapsed s] what compiles now": a compile is silent for minutes
+        if progress is not None:
+            progress(f"[{next(steps)}/{_STEPS}, {time.perf_counter() - t0:.0f} s] {msg}")
+
+    times = {}
     for preset in ("accurate", "paper"):
         t = time.perf_counter()
         say(f"statics kernels ({preset})")
