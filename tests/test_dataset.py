@@ -11,13 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import pcr_core
 from pcr_core import ParallelRobot, RobotConfig
 from pcr_core.dataset import chunk_seed, chunk_tensions, generate_dataset
 from pcr_core.dataset_file import ARRAY_NAMES, load_dataset
 from pcr_core.errors import PCRInputError
 from pcr_core.io import file_sha256
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
@@ -166,7 +165,8 @@ def test_killed_cli_run_resumes_without_redoing_finished_chunks(tmp_path):
         str(out),
         "--no-progress",
     ]
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    code = Path(pcr_core.__file__).absolute().parent.parent  # the copy under test (colcon: the install)
+    env = dict(os.environ, PYTHONPATH=str(code) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     done_before = 0
     deadline = time.time() + 120
