@@ -9,10 +9,15 @@ import json
 import os
 import subprocess
 import sys
+from importlib.util import find_spec
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+# a light install (colcon, pip without extras): pcr train says "needs PyTorch" before it reads its arguments
+NO_TORCH = pytest.mark.skipif(find_spec("torch") is None, reason="torch not installed")
+NO_DASK = pytest.mark.skipif(find_spec("distributed") is None, reason="dask[distributed] not installed")
 
 pytestmark = pytest.mark.process
 
@@ -109,7 +114,9 @@ UNWRITABLE = {
 }
 
 
-@pytest.mark.parametrize("command", sorted(UNWRITABLE))
+@pytest.mark.parametrize(
+    "command", [pytest.param(c, marks=NO_TORCH) if c == "train" else c for c in sorted(UNWRITABLE)]
+)
 def test_unwritable_output_is_refused_before_any_work(command, tmp_path):
     """--out below (or onto) a regular file: one line naming the flag, and no file written anywhere."""
     blocker = tmp_path / "a_file"
@@ -170,7 +177,7 @@ def test_unreadable_model_is_not_called_a_non_npz(tmp_path):
     assert "no zip archive" not in err
 
 
-@pytest.mark.parametrize("command", ["train", "evaluate"])
+@pytest.mark.parametrize("command", [pytest.param("train", marks=NO_TORCH), "evaluate"])
 def test_empty_folder_is_no_dataset(command, tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -211,6 +218,8 @@ def test_evaluate_fresh_zero_refused_before_any_work(tmp_path):
     assert not (tmp_path / "e").exists()
 
 
+@NO_TORCH
+@NO_DASK
 def test_failed_generate_leaves_no_folder_and_numbers_are_checked_first(tmp_path):
     """A scheduler that does not answer: the folders the run created are gone (no manifest of an
     unstarted dataset); --margin and the bench ann sizes are refused before any work."""
