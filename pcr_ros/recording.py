@@ -231,9 +231,13 @@ def _hidden(a: np.ndarray, b: np.ndarray, fraction: float = 0.005) -> bool:
     return float(np.abs(a[ok] - b[ok]).max()) <= fraction * span
 
 
-def _target_and_achieved(a, xt, yt, xm, ym, diff) -> None:
-    """Target (dashed) and achieved lines with a legend that names no line hidden under another."""
-    span = max(float(np.ptp(np.concatenate([yt, ym]))), float(np.ptp(np.concatenate([xt, xm]))), 1e-12)
+def _target_and_achieved(a, xt, yt, xm, ym, diff, xy: bool = False) -> None:
+    """Target (dashed) and achieved lines with a legend that names no line hidden under another;
+    the scale is the plotted data's span (both coordinates for a path ``xy``, else y only)."""
+    span = float(np.ptp(np.concatenate([yt, ym])))
+    if xy:
+        span = max(span, float(np.ptp(np.concatenate([xt, xm]))))
+    span = max(span, 1e-12)
     gap = float(np.abs(diff).max()) if np.size(diff) else 0.0
     if gap <= 0.005 * span:  # achieved on the target at this scale: one line, one entry
         a.plot(xm, ym, "C0", lw=1, label=f"achieved = target (within {gap:.3g} mm)")
@@ -253,7 +257,7 @@ def plot_run(run: RunSamples, file, title: str = "") -> Path:
     rms = float(np.sqrt(np.mean(norm**2)))
     fig, ax = plt.subplots(2, 2, figsize=(12, 8))
     a = ax[0, 0]
-    _target_and_achieved(a, tgt[:, 0], tgt[:, 1], meas[:, 0], meas[:, 1], meas[:, :2] - tgt[:, :2])
+    _target_and_achieved(a, tgt[:, 0], tgt[:, 1], meas[:, 0], meas[:, 1], meas[:, :2] - tgt[:, :2], xy=True)
     a.set(xlabel="x [mm]", ylabel="y [mm]", title="platform path, top view (base frame)")
     a.axis("equal")
     a = ax[0, 1]

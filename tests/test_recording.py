@@ -245,3 +245,7 @@ def test_tracking_figure_names_no_line_hidden_under_another():
     assert [x.get_text() for x in on.get_legend().get_texts()] == ["achieved = target (within 1e-05 mm)"]
     assert len(on.get_lines()) == 1
     assert [x.get_text() for x in off.get_legend().get_texts()] == ["target", "achieved"]
+    # over time: the scale is the values' span, not the time axis (0.02 mm apart on a 0.04 mm span)
+    z = pyplot().subplots(1, 1)[1]
+    _target_and_achieved(z, t, np.full(50, 296.48), t, 296.48 + 0.02 * y, 0.02 * y)
+    assert [x.get_text() for x in z.get_legend().get_texts()] == ["target", "achieved"]
