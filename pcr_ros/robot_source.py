@@ -16,6 +16,22 @@ def load_model(path: str = ""):
         raise ValueError(f"cannot load inverse model {path or '(shipped default)'}: {exc}") from None
 
 
+def node_robot(robot, spec: str):
+    """``robot`` (a ParallelRobot or its RobotConfig) if the nodes' messages can carry its tensions
+    (today the paper robot's layout: legs x tendons of ``pcr_ros.messages``), else ValueError saying
+    what the nodes take and what still works (pcr_core solves and inverts any robot file)."""
+    from pcr_ros import messages
+
+    if tuple(robot.tension_names) != tuple(messages.TENSION_NAMES):
+        raise ValueError(
+            f"robot {spec or '(from model)'} has {robot.n_tensions} tensions "
+            f"({robot.n_legs} legs); the nodes take {messages.N_TENSIONS} "
+            f"({messages.N_LEGS} legs x {messages.TENDONS_PER_LEG} tendons, {messages.TENSION_NAMES[0]} .. "
+            f"{messages.TENSION_NAMES[-1]}) for now: use pcr solve / pcr inverse --robot for this robot"
+        )
+    return robot
+
+
 def load_robot(spec: str = "", model=None):
     """``ParallelRobot``: '' = the robot the model was trained for (shipped model if ``model`` is None),
     a preset name ('accurate', 'paper') or a YAML/JSON config file."""
@@ -27,9 +43,10 @@ def load_robot(spec: str = "", model=None):
             return (model if model is not None else load_model("")).make_robot()
         if spec in PRESETS:
             return ParallelRobot.from_preset(spec)
-        return ParallelRobot.from_file(spec)
+        robot = ParallelRobot.from_file(spec)
     except (PCRError, OSError) as exc:
         raise ValueError(f"cannot build robot {spec or '(from model)'}: {exc}") from None
+    return node_robot(robot, spec)
 
 
 def default_robot(spec: str = ""):
@@ -126,6 +143,7 @@ def load_plant(spec: str, v: dict, noise_std: float = 0.0, seed: int = 0):
             robot, kw = read_plant_file(spec)
         else:
             robot, kw = default_robot(spec), {}
+        node_robot(robot, spec)  # before the plant sizes its effects from it
         kw["stiffness_scale"] = float(kw.get("stiffness_scale", 1.0)) * v["stiffness_scale"]
         if v["gravity"] is not None:
             kw["gravity"] = v["gravity"]
@@ -141,6 +159,7 @@ def load_plant(spec: str, v: dict, noise_std: float = 0.0, seed: int = 0):
             kw["measurement_noise_std"] = noise_std
         if seed:
             kw["seed"] = seed
-        return Plant(robot, **kw)
+        plant = Plant(robot, **kw)
     except (PCRError, OSError) as exc:
         raise ValueError(f"cannot build the simulated plant {spec or '(from model)'}: {exc}") from None
+    return plant
