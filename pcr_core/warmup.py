@@ -10,6 +10,7 @@ Ctrl-C is honoured meanwhile.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import re
 import time
 from pathlib import Path
@@ -60,7 +61,8 @@ def needs_compile() -> bool:
         return True
 
 
-_STEPS = 6  # the say() calls of compile_kernels
+#: the progress steps of compile_kernels (its say() calls: two presets, then five more)
+_STEPS = 7
 
 
 def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
@@ -72,11 +74,12 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     from pcr_core.rod import PARALLEL_MIN_RODS
 
     t0 = time.perf_counter()
-    steps = iter(range(1, _STEPS + 1))
+    steps = itertools.count(1)
 
     def say(msg: str) -> None:  # "[step/steps, elapsed s] what compiles now": a compile is silent for minutes
-        if progress is not None:
-            progress(f"[{next(steps)}/{_STEPS}, {time.perf_counter() - t0:.0f} s] {msg}")
+        if progress is not None:  # a miscounted _STEPS shows in the text, never stops the compile
+            k = next(steps)
+            progress(f"[{k}/{max(k, _STEPS)}, {time.perf_counter() - t0:.0f} s] {msg}")
 
     times = {}
     for preset in ("accurate", "paper"):

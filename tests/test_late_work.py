@@ -89,3 +89,16 @@ def test_a_late_cache_load_is_counted_too(watch):
     assert _cached_kernel(3) == 2
     stats = watch.stats()
     assert stats["late_compiles"] == 1 and "_cached_kernel" in stats["late_first"]
+
+
+def test_warmup_progress_counts_its_steps():
+    """`pcr warmup`'s progress lines number every step out of the right total (a wrong total once
+    ended a fresh compile with StopIteration)."""
+    from pcr_core import warmup
+
+    lines = []
+    warmup.compile_kernels(lines.append)
+    assert [line.split("]")[0] for line in lines] == [
+        f"[{k}/{warmup._STEPS}, {line.split(', ')[1].split(' s]')[0]} s" for k, line in enumerate(lines, 1)
+    ]
+    assert len(lines) == warmup._STEPS
