@@ -497,3 +497,117 @@ class RobotConfig:
 def _circle(radius: float, angle_deg: float) -> tuple:
     a = math.radians(angle_deg)
     return (radius * math.cos(a), radius * math.sin(a), 0.0)
+
+
+# ---------------------------------------------------------------------- robot specs (one resolver)
+#: robot presets (:meth:`RobotConfig.from_preset`)
+PRESETS = ("accurate", "paper")
+#: keys of a plant file (:mod:`pcr_core.plant`) besides ``robot``; any other key is a robot parameter
+PLANT_KEYS = (
+    "stiffness_scale",
+    "gravity",
+    "platform_mass",
+    "actuator_time_constant",
+    "tension_bias",
+    "measurement_noise_std",
+    "measurement_delay",
+    "seed",
+)
+_ROBOT_FIELDS = frozenset(f.name for f in dataclasses.fields(RobotConfig)) | {"preset"}
+#: keys that make a mapping a plant file: ``robot`` and the plant keys that are no robot parameter
+_PLANT_MARKERS = frozenset({"robot"} | (set(PLANT_KEYS) - _ROBOT_FIELDS))
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A resolved robot spec: the robot's configuration, the plant effects a plant file adds
+    (:class:`pcr_core.plant.Plant` keyword arguments; ``{}`` for anything else), what it was
+    (``kind``: preset | robot file | plant file | mapping | robot), where from (``source``: the preset
+    name or the file path) and, for a file, its text (recorded in datasets and models)."""
+
+    config: RobotConfig
+    plant: dict
+    kind: str
+    source: str
+    text: str | None = None
+
+    def record(self) -> dict:
+        """What a dataset or model records of where its robot came from (the file's text included)."""
+        out = {"kind": self.kind, "source": self.source}
+        if self.text is not None:
+            out.update(
+                file_name=self.source.replace("\\", "/").rsplit("/", 1)[-1],
+                sha256=hashlib.sha256(self.text.encode()).hexdigest(),
+                text=self.text,
+            )
+        return out
+
+
+def resolve_robot(spec, what: str = "robot", base_dir=None) -> RobotSpec:
+    """The one reader of a robot spec (CLI ``--robot``, the nodes' ``robot`` parameter, the plant).
+
+    ``spec``: a preset name (:data:`PRESETS`), a YAML/JSON robot file, a plant file (a mapping with a
+    ``robot`` key or a plant-only key of :data:`PLANT_KEYS`: ``robot`` is a preset, a robot file
+    relative to the plant file, or a mapping; its other robot keys override that robot's), a mapping
+    of either, a :class:`RobotConfig`, a ``ParallelRobot`` or a :class:`RobotSpec`. Relative paths in
+    a mapping are taken from ``base_dir`` (default: the working directory). ``what`` names the spec
+    in the one-line :class:`PCRInputError` on anything else (e.g. ``--robot``)."""
+    from pathlib import Path
+
+    if isinstance(spec, RobotSpec):
+        return spec
+    if isinstance(spec, RobotConfig):
+        return RobotSpec(dataclasses.replace(spec), {}, "robot", spec.name)
+    config = getattr(spec, "config", None)
+    if isinstance(config, RobotConfig):  # a ParallelRobot (not imported here: the statics load later)
+        return RobotSpec(dataclasses.replace(config), {}, "robot", config.name)
+    if isinstance(spec, dict):
+        return _resolve_mapping(spec, "mapping", "mapping", None, Path(base_dir or "."))
+    if not isinstance(spec, (str, Path)) or not str(spec):
+        raise PCRInputError(
+            f"{what} must be a preset ({', '.join(PRESETS)}), a robot or plant file or a mapping of "
+            f"robot parameters, got {spec!r}"
+        )
+    if isinstance(spec, str) and spec in PRESETS:
+        return RobotSpec(RobotConfig.from_preset(spec), {}, "preset", spec)
+    path = Path(spec)
+    if base_dir is not None and not path.is_absolute():
+        path = Path(base_dir) / path
+    if not path.is_file():
+        raise PCRInputError(
+            f"{what} {str(spec)!r} is neither a preset ({', '.join(PRESETS)}) nor an existing file"
+        )
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise PCRInputError(f"{what} {spec}: cannot read the file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise PCRInputError(f"{what} {spec}: not a YAML/JSON text file (binary content)") from None
+    if not text.strip():
+        raise PCRInputError(f"{what} {spec}: the file is empty (give at least 'preset: accurate')")
+    data = read_mapping_file(path, "robot configuration")
+    if not isinstance(data, dict):
+        raise PCRInputError(f"{what} {spec}: a robot file must be a mapping of parameter names to values")
+    return _resolve_mapping(data, "robot file", str(spec), text, path.parent)
+
+
+def _resolve_mapping(data: dict, kind: str, source: str, text, base_dir) -> RobotSpec:
+    if not data:
+        raise PCRInputError(
+            f"robot configuration {source} is empty: give at least one parameter "
+            "(for the default robot use the preset 'accurate')"
+        )
+    if not _PLANT_MARKERS & set(map(str, data)):
+        return RobotSpec(RobotConfig.from_dict(data), {}, kind, source, text)
+    data = dict(data)
+    plant = {k: data.pop(k) for k in PLANT_KEYS if k in data}
+    robot = data.pop("robot", "accurate")
+    inner = resolve_robot(robot, f"plant {source}: robot", base_dir=base_dir)
+    if inner.plant:
+        raise PCRInputError(f"plant {source}: its robot {robot!r} is itself a plant file (name a robot file)")
+    config = inner.config
+    if data:  # robot parameters at the top level override the named robot's
+        merged = config.to_dict()
+        merged.update(data)
+        config = RobotConfig.from_dict(merged)
+    return RobotSpec(config, plant, "plant file" if kind == "robot file" else kind, source, text)

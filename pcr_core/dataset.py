@@ -1,8 +1,9 @@
 """Datasets of platform positions and tensions: the paper's, and a well-posed one.
 
-Paper mode: ``n`` samples of nine tensions drawn uniformly in ``robot.tension_bounds`` and solved by
-``robot.solve_batch`` (``accurate`` preset by default). Every sample is kept; non-converged ones
-carry ``converged = False`` and are counted in the summary (training uses converged rows only).
+Paper mode: ``n`` samples of the robot's tensions (nine for the paper robot) drawn uniformly in
+``robot.tension_bounds`` and solved by ``robot.solve_batch`` (``accurate`` preset by default). Every
+sample is kept; non-converged ones carry ``converged = False`` and are counted in the summary
+(training uses converged rows only).
 
 Inverse mode: ``n`` targets drawn uniformly inside the reachable workspace (its hull shrunk by
 ``INVERSE_INSET``; :mod:`pcr_core.workspace`), each labelled with the least-effort tensions of the
@@ -44,7 +45,7 @@ from pcr_core.dataset_file import (  # noqa: F401 (re-exported: the reader's nam
 from pcr_core.errors import PCRInputError
 from pcr_core.executors import open_executor, results_as_completed
 from pcr_core.io import code_version, file_sha256, read_json, read_npz, write_json, write_npz
-from pcr_core.tension_vector import N_TENSIONS, uniform_tensions
+from pcr_core.tension_vector import uniform_tensions
 
 DEFAULT_N = 2000
 DEFAULT_CHUNK_SIZE = 250
@@ -63,7 +64,7 @@ def chunk_seed(seed: int, index: int) -> np.random.SeedSequence:
 
 
 def chunk_tensions(seed: int, index: int, size: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(size, 9) tensions (N), uniform in [lo, hi] per tendon, for chunk ``index``."""
+    """(size, M) tensions (N), uniform in [lo, hi] per tendon, for chunk ``index``."""
     return uniform_tensions(lo, hi, size, np.random.default_rng(chunk_seed(seed, index)))
 
 
@@ -93,7 +94,7 @@ def inverse_chunk(robot, index: int, size: int, seed: int, lo, hi, workspace=Non
     targets = workspace.sample(size, rng, margin=-INVERSE_INSET, batch=4 * size)
     rows = [robot.inverse(p) for p in targets]
     arrays = {
-        "tensions": np.array([r.tensions for r in rows]).reshape(size, N_TENSIONS),
+        "tensions": np.array([r.tensions for r in rows]).reshape(size, robot.n_tensions),
         "positions": np.array([r.position for r in rows]).reshape(size, 3),
         "rotations": np.array([r.rotation for r in rows]).reshape(size, 3, 3),
         "converged": np.array([r.reachable and r.converged for r in rows], dtype=bool).reshape(size),
@@ -104,22 +105,23 @@ def inverse_chunk(robot, index: int, size: int, seed: int, lo, hi, workspace=Non
 
 
 # ----------------------------------------------------------------------------------------- spec
-def _robot_record(robot, preset):
+def _robot_record(robot, preset, source=None):
+    """The dataset's (and its models') robot record; ``source``: where a robot from a file came from
+    (:meth:`pcr_core.config.RobotSpec.record`: the file's name, checksum and text)."""
     lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
-    return (
-        {
-            "preset": preset,
-            "fingerprint": robot.fingerprint(),
-            "config": robot.config.to_dict(),
-            "describe": robot.describe(),
-        },
-        lo,
-        hi,
-    )
+    record = {
+        "preset": preset,
+        "fingerprint": robot.fingerprint(),
+        "config": robot.config.to_dict(),
+        "describe": robot.describe(),
+    }
+    if source is not None:
+        record["source"] = dict(source)
+    return record, lo, hi
 
 
-def _spec(robot, preset, n, seed, chunk_size, mode):
-    record, lo, hi = _robot_record(robot, preset)
+def _spec(robot, preset, n, seed, chunk_size, mode, source=None):
+    record, lo, hi = _robot_record(robot, preset, source)
     return {
         "format": DATASET_FORMAT,
         "format_version": DATASET_FORMAT_VERSION,
@@ -335,15 +337,17 @@ def generate_dataset(
     scheduler=None,
     mode: str = "paper",
     progress: bool = True,
+    source: dict | None = None,
 ) -> GenerationSummary:
-    """Generate (or resume) a dataset in directory ``out``. See the module docstring."""
+    """Generate (or resume) a dataset in directory ``out``. See the module docstring. ``source``:
+    the robot file's record (:meth:`pcr_core.config.RobotSpec.record`), kept in the metadata."""
     n, chunk_size = _check_request(n, chunk_size, mode)
     if robot is None:
         from pcr_core import ParallelRobot
 
         robot = ParallelRobot.from_preset(preset)
     out = Path(out)
-    spec, robot_record = _spec(robot, preset, n, seed, chunk_size, mode)
+    spec, robot_record = _spec(robot, preset, n, seed, chunk_size, mode, source)
     lo = np.asarray(spec["tension_bounds"]["lo"])
     hi = np.asarray(spec["tension_bounds"]["hi"])
     done = _reusable_chunks(out, spec, lo, hi)

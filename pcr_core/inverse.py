@@ -174,16 +174,23 @@ def _bounds(robot, cost: EffortCost):
     return b
 
 
-def _check_actuation(robot, pose: bool) -> None:
+def check_actuation(robot, pose: bool, what: str = "") -> None:
     """Refuse (PCRInputError, one line) a target with more degrees of freedom than the robot has
-    tensions: a pose (6) needs at least 6 tensions, a position (3) at least 3."""
+    tensions: a pose (6) needs at least 6 tensions, a position (3) at least 3. The line says which
+    targets the robot can take; ``what`` names the request (default: the target)."""
     m = robot.n_tensions
     if m >= (6 if pose else 3):
         return
-    can = "position targets (3 DOF) only, not a pose" if m >= 3 else "no position target (3 DOF)"
+    can = (
+        "position targets (3 DOF) only, not a pose"
+        if m >= 3
+        else "no inverse target (a position needs at least 3 tensions, a pose 6): solve it forward"
+    )
+    asked = what or f"a {'pose (6 DOF)' if pose else 'position (3 DOF)'} target"
     raise PCRInputError(
-        f"the robot has {m} tensions, too few for a {'pose (6 DOF)' if pose else 'position (3 DOF)'} "
-        f"target: it can take {can}"
+        f"the robot has {m} tensions, too few for {asked}"
+        + (" (a pose: 6 DOF)" if what and pose else "")
+        + f": it can take {can}"
     )
 
 
@@ -272,7 +279,7 @@ def solve_inverse(
     p_star = check_target(target)
     budget = check_max_time(max_time)
     R_star = None if orientation is None else rotation_from_orientation(orientation)
-    _check_actuation(robot, R_star is not None)
+    check_actuation(robot, R_star is not None)
     cost = (cost or _DEFAULT_COST).sized(robot.n_tensions)
     bounds = _bounds(robot, cost)
     tracking = isinstance(guess, InverseResult)

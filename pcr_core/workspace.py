@@ -46,7 +46,7 @@ class ReachableWorkspace:
     """Convex-hull model of the platform positions the robot can reach (m, base frame)."""
 
     points: np.ndarray  # (M, 3) sampled equilibrium positions
-    tensions: np.ndarray  # (M, 9) their tensions
+    tensions: np.ndarray  # (K, M) their tensions (M: the robot's number of tendons)
     fingerprint: str  # robot fingerprint this workspace belongs to
     metadata: dict
 
@@ -146,21 +146,22 @@ class ReachableWorkspace:
 
 
 def tension_box(robot, min_tension=None):
-    """The tension box (lo (9,), hi (9,)) N; ``min_tension`` raises the lower bound (the inverse's
-    pretension floor, so that the workspace is the one the inverse can reach)."""
+    """The tension box (lo (M,), hi (M,)) N; ``min_tension`` raises the lower bound (the inverse's
+    pretension floor, so that the workspace is the one the inverse can reach), never above a
+    tendon's upper bound."""
     lo, hi = robot.tension_bounds
     if min_tension is not None:
-        lo = np.maximum(lo, min(float(min_tension), hi[0]))
+        lo = np.maximum(lo, np.minimum(float(min_tension), hi))
     return lo, hi
 
 
 def support_tensions(robot, directions: np.ndarray, lo, hi, max_iter: int = 8) -> np.ndarray:
-    """Box-vertex tensions maximising u . p(T) for each direction u (D, 3) -> (D, 9)."""
+    """Box-vertex tensions maximising u . p(T) for each direction u (D, 3) -> (D, M)."""
     T = np.tile(0.5 * (lo + hi), (directions.shape[0], 1))
     for _ in range(max_iter):
         batch = robot.solve_batch(T)
         _, jac, dT = robot.residual(batch.states, T)
-        dp = robot.state_sensitivity(jac, dT)[:, robot.layout.p]  # (D, 3, 9)
+        dp = robot.state_sensitivity(jac, dT)[:, robot.layout.p]  # (D, 3, M)
         grad = np.einsum("dk,dkj->dj", directions, dp)
         T_new = np.where(grad > 0, hi, lo)
         if np.array_equal(T_new, T):
@@ -185,7 +186,7 @@ def compute_workspace(
     rng = np.random.default_rng(seed)
     lo, hi = tension_box(robot, min_tension)
     T_support = support_tensions(robot, fibonacci_sphere(n_directions), lo, hi)
-    T_random = lo + (hi - lo) * rng.beta(0.3, 0.3, size=(n_random, 9))
+    T_random = lo + (hi - lo) * rng.beta(0.3, 0.3, size=(n_random, robot.n_tensions))
     T = np.vstack([T_support, T_random, 0.5 * (lo + hi)[None]])
     chunks = np.array_split(np.arange(T.shape[0]), max(1, T.shape[0] // 500))
     if progress:
@@ -203,7 +204,7 @@ def compute_workspace(
         "n_random": int(n_random),
         "seed": int(seed),
         "non_converged": int((~ok).sum()),
-        "tension_box_n": [float(lo[0]), float(hi[0])],
+        "tension_box_n": [float(lo.min()), float(hi.max())],
         "preset": robot.config.name,
     }
     return ReachableWorkspace(pos[ok], T[ok], robot.fingerprint(), meta)
@@ -330,15 +331,17 @@ def tilt_range(
 
 
 def default_tilt_positions(robot, ws=None) -> np.ndarray:
-    """Positions for :func:`tilt_range` (m): the platform centre at the rest height (all tensions
-    at the pretension), at the middle height of the workspace, and off-centre there by a quarter of
-    the workspace's x half-extent."""
-    rest = robot.solve(np.full(robot.n_tensions, max(DEFAULT_MIN_TENSION, robot.config.tension_min))).position
-    pts = [np.array([0.0, 0.0, rest[2]])]
+    """Positions for :func:`tilt_range` (m): the platform at rest (all tensions at the pretension),
+    above it at the middle height of the workspace, and off-centre there along x by a quarter of the
+    workspace's x half-extent (x, y of the rest pose to the nanometre: 0 for a symmetric robot)."""
+    lo_t, _ = tension_box(robot, DEFAULT_MIN_TENSION)
+    rest = robot.solve(lo_t).position
+    x0, y0 = (float(v) + 0.0 for v in np.round(rest[:2], 9))
+    pts = [np.array([x0, y0, rest[2]])]
     if ws is not None:
         lo, hi = ws.bounds
         mid = 0.5 * (lo[2] + hi[2])
-        pts += [np.array([0.0, 0.0, mid]), np.array([0.125 * (hi[0] - lo[0]), 0.0, mid])]
+        pts += [np.array([x0, y0, mid]), np.array([x0 + 0.125 * (hi[0] - lo[0]), y0, mid])]
     return np.array(pts)
 
 

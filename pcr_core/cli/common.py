@@ -14,10 +14,11 @@ import tempfile
 from pathlib import Path
 
 from pcr_core.bench.common import to_json
+from pcr_core.config import PRESETS
 from pcr_core.errors import PCRInputError
 
 #: presets accepted by ``--robot`` besides a file path
-ROBOT_PRESETS = ("accurate", "paper")
+ROBOT_PRESETS = PRESETS
 DEFAULT_ROBOT = "accurate"
 
 
@@ -33,38 +34,32 @@ def bench_subparsers(subparsers):
 
 
 # ----------------------------------------------------------------------------------------- robot
-def add_robot_arg(parser, default: str = DEFAULT_ROBOT, help_suffix: str = "") -> None:
-    """The one robot flag: ``--robot accurate|paper|FILE`` (FILE: YAML/JSON robot parameters)."""
+def add_robot_arg(parser, default: str | None = DEFAULT_ROBOT, help_suffix: str = "") -> None:
+    """The one robot flag: ``--robot accurate|paper|FILE`` (FILE: YAML/JSON robot parameters);
+    ``default`` None: not given (the command says what it then uses in ``help_suffix``)."""
+    shown = f"; default {default}" if default is not None else ""
     parser.add_argument(
         "--robot",
         default=default,
         metavar="PRESET|FILE",
-        help=f"robot preset ({' or '.join(ROBOT_PRESETS)}) or a YAML/JSON parameter file "
-        f"(a 'preset' key in the file selects its base); default {default}{help_suffix}",
+        help=f"robot preset ({' or '.join(ROBOT_PRESETS)}), a YAML/JSON robot file (config/robots/; a "
+        f"'preset' key in it selects its base) or a plant file (its robot){shown}{help_suffix}",
     )
 
 
+def robot_spec_from_arg(value: str | None):
+    """The resolved ``--robot`` value (:func:`pcr_core.config.resolve_robot`): a preset, a robot file
+    or a plant file (its robot; the plant effects are the simulator's)."""
+    from pcr_core.config import resolve_robot
+
+    return resolve_robot(value or DEFAULT_ROBOT, "--robot")
+
+
 def robot_from_arg(value: str | None, **kwargs):
-    """``ParallelRobot`` for a ``--robot`` value: a preset name or an existing, non-empty file."""
+    """``ParallelRobot`` for a ``--robot`` value (see :func:`robot_spec_from_arg`)."""
     from pcr_core.closed_chain import ParallelRobot
 
-    value = value or DEFAULT_ROBOT
-    if value in ROBOT_PRESETS:
-        return ParallelRobot.from_preset(value, **kwargs)
-    path = Path(value)
-    if not path.is_file():
-        raise PCRInputError(
-            f"--robot {value!r} is neither a preset ({', '.join(ROBOT_PRESETS)}) nor an existing file"
-        )
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise PCRInputError(f"--robot {value}: cannot read the file ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise PCRInputError(f"--robot {value}: not a YAML/JSON text file (binary content)") from None
-    if not text.strip():
-        raise PCRInputError(f"--robot {value}: the file is empty (give at least 'preset: accurate')")
-    return ParallelRobot.from_file(path, **kwargs)
+    return ParallelRobot(robot_spec_from_arg(value).config, **kwargs)
 
 
 # -------------------------------------------------------------------------------------- numbers

@@ -19,6 +19,7 @@ from pcr_core.cli.common import (
     parse_floats,
     print_json,
     robot_from_arg,
+    robot_spec_from_arg,
 )
 from pcr_core.errors import PCRInputError
 
@@ -72,9 +73,12 @@ def cmd_generate(args) -> int:
         new = out
         while not new.parent.exists():
             new = new.parent
-    robot = robot_from_arg(args.robot)
+    from pcr_core.closed_chain import ParallelRobot
+
+    spec = robot_spec_from_arg(args.robot)
+    robot = ParallelRobot(spec.config)
     try:
-        s = _generate(generate_dataset, args, robot)
+        s = _generate(generate_dataset, args, robot, spec.record() if spec.text is not None else None)
     except BaseException:
         if new is not None and new.exists():
             _remove_unstarted_dataset(out, new)
@@ -94,7 +98,7 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def _generate(generate_dataset, args, robot):
+def _generate(generate_dataset, args, robot, source=None):
     return generate_dataset(
         args.out,
         n=args.n,
@@ -106,6 +110,7 @@ def _generate(generate_dataset, args, robot):
         scheduler=args.scheduler,
         mode=args.mode,
         progress=not args.no_progress,
+        source=source,
     )
 
 
@@ -164,7 +169,9 @@ def cmd_train(args) -> int:
     )
     out = {
         "model": str(path),
-        "architecture": arch.describe(),
+        "architecture": meta["architecture_text"],
+        "robot": meta["robot"]["config"].get("name"),
+        "n_outputs": meta["architecture"]["n_outputs"],
         "best_val_mse_n2": res.best_val_mse,
         "best_epoch": res.best_epoch,
         "epochs_run": res.epochs_run,
@@ -186,11 +193,13 @@ def cmd_train(args) -> int:
     else:
         print(f"model {out['model']} ({out['architecture']})")
         from pcr_core.paper import PAPER
+        from pcr_core.tension_vector import TENSION_NAMES
 
+        paper = tuple(meta["robot"].get("describe", {}).get("tension_order", ())) == TENSION_NAMES
         print(
             f"best validation MSE {res.best_val_mse:.5g} N^2 at epoch {res.best_epoch} "
-            f"(paper: {PAPER['val_mse_n2']} at epoch {PAPER['best_epoch']}); predict-the-mean baseline "
-            f"{out['val_mse_predict_mean_baseline_n2']:.4g} N^2"
+            + (f"(paper: {PAPER['val_mse_n2']} at epoch {PAPER['best_epoch']}); " if paper else "")
+            + f"predict-the-mean baseline {out['val_mse_predict_mean_baseline_n2']:.4g} N^2"
         )
         print(
             f"split {out['split_sizes']}; {out['n_nonconverged_excluded']} non-converged samples excluded; "
@@ -200,6 +209,16 @@ def cmd_train(args) -> int:
 
 
 # ------------------------------------------------------------------------------------- evaluate
+def _model_robot(model, spec):
+    """The robot of an ANN command: the model's (rebuilt from its record); with ``--robot`` given, that
+    robot, refused in one line (ModelMismatchError) unless the model was trained for it."""
+    if spec is None:
+        return model.make_robot()
+    robot = robot_from_arg(spec)
+    model.check_robot(robot)
+    return robot
+
+
 def cmd_evaluate(args) -> int:
     from pathlib import Path
 
@@ -216,7 +235,7 @@ def cmd_evaluate(args) -> int:
     if args.plots_out and not args.no_plots:
         output_dir(args.plots_out, "--plots-out")
     model = InverseModel.load(args.model)
-    robot = model.make_robot()
+    robot = _model_robot(model, args.robot)
     ds = None
     data = args.data
     if data is None:
@@ -225,6 +244,12 @@ def cmd_evaluate(args) -> int:
             data = stored
     if data is not None:
         ds = load_dataset(data)
+        if ds.robot_fingerprint != model.robot_fingerprint:
+            name = ds.metadata.get("robot", {}).get("config", {}).get("name", "?")
+            raise PCRInputError(
+                f"--data {data} was generated for robot {name!r} (fingerprint {ds.robot_fingerprint[:12]}), "
+                f"the model {model.path} for {model.robot_summary()}"
+            )
     report, arrays = evaluate_model(
         model,
         robot,
@@ -262,7 +287,7 @@ def cmd_inverse(args) -> int:
 
     target = _target(args.target)
     model = None if args.mode == "physics" else InverseModel.load(args.model)
-    robot = robot_from_arg(args.robot) if model is None else model.make_robot()
+    robot = robot_from_arg(args.robot) if model is None else _model_robot(model, args.robot)
     out = {"mode": args.mode, "target_m": target.tolist()}
     if model is not None:
         out["model"] = str(model.path)
@@ -339,7 +364,9 @@ def cmd_bench_ann(args) -> int:
 def register(subparsers) -> None:
     from pcr_core.inverse_modes import INVERSE_MODES
 
-    g = subparsers.add_parser("generate", help="forward dataset: random tensions -> physics -> platform pose")
+    g = subparsers.add_parser(
+        "generate", help="forward dataset: random tensions -> physics -> platform pose (any robot file)"
+    )
     g.add_argument("--n", type=int, default=2000, help="number of samples (default 2000, as the paper)")
     g.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     g.add_argument(
@@ -369,7 +396,9 @@ def register(subparsers) -> None:
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate)
 
-    t = subparsers.add_parser("train", help="train the inverse ANN (x, y, z) -> nine tensions")
+    t = subparsers.add_parser(
+        "train", help="train the inverse ANN (x, y, z) -> the dataset robot's tensions (nine for the paper's)"
+    )
     t.add_argument("dataset", help="dataset directory from `pcr generate`")
     t.add_argument("--out", default="out/model", help="model directory or .npz file (default out/model)")
     t.add_argument("--seed", type=int, default=0, help="split + initialisation + shuffling seed (default 0)")
@@ -401,6 +430,9 @@ def register(subparsers) -> None:
         default=None,
         help="the training dataset (test split); default: the path stored in the model, if present",
     )
+    add_robot_arg(
+        e, default=None, help_suffix="; default the model's robot (a robot it was not trained for is refused)"
+    )
     e.add_argument("--fresh", type=int, default=500, help="fresh random targets, >= 1 (default 500)")
     e.add_argument("--seed", type=int, default=12345, help="seed of the fresh targets (default 12345)")
     e.add_argument("--timing-samples", type=int, default=100, help="samples for the paper-style timing (100)")
@@ -412,7 +444,7 @@ def register(subparsers) -> None:
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=cmd_evaluate)
 
-    i = subparsers.add_parser("inverse", help="nine tensions (N) for a platform target x,y,z (m)")
+    i = subparsers.add_parser("inverse", help="the robot's tensions (N) for a platform target x,y,z (m)")
     i.add_argument(
         "--target",
         required=True,
@@ -428,7 +460,12 @@ def register(subparsers) -> None:
         "started from the network's answer. Targets outside the workspace are refused "
         "(the network's training workspace for ann, the robot's reachable one otherwise)",
     )
-    add_robot_arg(i, help_suffix="; mode physics only (the ANN modes use the model's robot)")
+    add_robot_arg(
+        i,
+        default=None,
+        help_suffix="; mode physics: default accurate; the ANN modes: default the model's robot, and "
+        "a robot the model was not trained for is refused",
+    )
     i.add_argument("--check", action="store_true", help="re-simulate the tensions; print position + error")
     i.add_argument(
         "--allow-outside",

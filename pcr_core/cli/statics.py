@@ -17,6 +17,7 @@ from pcr_core.cli.common import (
     parse_floats,
     print_json,
     robot_from_arg,
+    robot_spec_from_arg,
 )
 from pcr_core.errors import PCRInputError
 
@@ -76,16 +77,43 @@ def cmd_solve(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from pcr_core.render import plot_robot
+    """Any robot file: at the equilibrium of ``--tensions`` (default: the robot's
+    :func:`pcr_core.render.default_tensions`), or unloaded for a file the statics solver does not
+    take yet (then ``--tensions`` is refused)."""
+    from pcr_core.closed_chain import ParallelRobot
+    from pcr_core.render import default_tensions, plot_robot
 
     out = output_file(args.out, default_name="robot.png", suffixes=FIGURE_SUFFIXES)
-    robot = _robot(args)
-    eq = robot.solve(_tensions(args.tensions, robot))
+    spec = robot_spec_from_arg(args.robot)
+    try:
+        robot = ParallelRobot(spec.config)
+    except PCRInputError as exc:  # a valid file the solver does not take: drawn unloaded
+        if args.tensions is not None:
+            raise PCRInputError(
+                f"--tensions: {exc} (without --tensions, pcr render draws it unloaded)"
+            ) from None
+        out = plot_robot(spec.config, None, out, args.title)
+        note = f"unloaded: {exc}"
+        if args.json:
+            print_json({"plot": str(out), "loaded": False, "note": note})
+        else:
+            print(f"{out}: {note}")
+        return 0
+    T = default_tensions(robot) if args.tensions is None else _tensions(args.tensions, robot)
+    eq = robot.solve(T)
     if not eq.converged:
-        raise PCRInputError(f"no equilibrium for --tensions {args.tensions} (not converged)")
+        shown = args.tensions or ",".join(f"{t:g}" for t in T)
+        raise PCRInputError(f"no equilibrium for --tensions {shown} (not converged)")
     out = plot_robot(robot, eq, out, args.title)
     if args.json:
-        print_json({"plot": str(out), "tensions_n": eq.tensions.tolist(), "position_m": eq.position.tolist()})
+        print_json(
+            {
+                "plot": str(out),
+                "loaded": True,
+                "tensions_n": eq.tensions.tolist(),
+                "position_m": eq.position.tolist(),
+            }
+        )
     else:
         print(f"{out}: platform at {(eq.position * 1e3).round(2).tolist()} mm")
     return 0
@@ -135,7 +163,7 @@ def cmd_bench_convergence(args) -> int:
 
 # ------------------------------------------------------------------------------------ register
 def register(subparsers) -> None:
-    p = subparsers.add_parser("solve", help="forward statics: nine tensions -> platform pose")
+    p = subparsers.add_parser("solve", help="forward statics: the robot's tensions -> platform pose")
     p.add_argument(
         "--tensions",
         required=True,
@@ -148,13 +176,15 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_solve)
 
     p = subparsers.add_parser(
-        "render", help="picture of the robot (legs, tendons, platform) for given tensions"
+        "render", help="picture of any robot (every leg, tendon and the platform) for given tensions"
     )
     p.add_argument(
         "--tensions",
-        default="6,0,0,0,2,0,0,0,2",
-        metavar="T0,...,T8",
-        help="nine tensions in N (default 6,0,0,0,2,0,0,0,2: bent towards leg 0's side)",
+        default=None,
+        metavar="T0,...",
+        help="the robot's tensions in N, in its tension order (default: leg 0's first tendon 6 N, on "
+        "every other leg i its tendon i mod its count 2 N, the rest 0; the paper robot: "
+        "6,0,0,0,2,0,0,0,2, bent towards leg 0's side)",
     )
     add_robot_arg(p)
     p.add_argument(

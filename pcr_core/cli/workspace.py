@@ -81,10 +81,15 @@ def run(args) -> int:
     out = output_dir(args.out)
     robot = robot_from_arg(args.robot)
     min_t = DEFAULT_MIN_TENSION if args.min_tension is None else args.min_tension
-    t_lo, t_hi = (float(b[0]) for b in robot.tension_bounds)
+    t_lo, t_hi = float(robot.tension_bounds[0].max()), float(robot.tension_bounds[1].min())
+    if args.orientation:
+        from pcr_core.inverse import check_actuation
+
+        check_actuation(robot, pose=True, what="--orientation (the tilt range)")
     if not (t_lo <= min_t < t_hi):  # also refuses NaN
         raise PCRInputError(
-            f"--min-tension must be in [{t_lo:g}, {t_hi:g}) N (the robot's tension range), got {min_t:g}"
+            f"--min-tension must be in [{t_lo:g}, {t_hi:g}) N (within every tendon's tension range), "
+            f"got {min_t:g}"
         )
     try:
         ws = compute_workspace(

@@ -14,7 +14,8 @@ hidden 4              9        Sigmoid
 output (tensions)     9        linear (identity), then de-normalised to N
 ====================  =======  ==========
 
-Other architectures are a flag: ``pcr train --hidden 64,64 --activations tanh,tanh``.
+Other architectures are a flag: ``pcr train --hidden 64,64 --activations tanh,tanh``. The output size is
+the robot's number of tensions (``pcr train`` takes it from the dataset; nine for the paper robot).
 """
 
 from __future__ import annotations
@@ -58,6 +59,12 @@ class Architecture:
             raise PCRInputError(f"unknown activation(s) {bad}; choose from {ACTIVATIONS}")
         if self.n_inputs < 1 or self.n_outputs < 1:
             raise PCRInputError("n_inputs and n_outputs must be >= 1")
+
+    def with_outputs(self, n_outputs: int) -> "Architecture":
+        """This architecture with ``n_outputs`` outputs (the robot's number of tensions)."""
+        if int(n_outputs) == self.n_outputs:
+            return self
+        return Architecture(self.hidden, self.activations, self.n_inputs, int(n_outputs))
 
     @property
     def layer_sizes(self) -> tuple:

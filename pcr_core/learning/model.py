@@ -1,11 +1,14 @@
-"""``InverseModel``: platform target (x, y, z) in m, base frame -> nine tendon tensions in N.
+"""``InverseModel``: platform target (x, y, z) in m, base frame -> the robot's tendon tensions in N
+(nine for the paper robot; the output size and the robot are recorded in the model file).
 
 Runtime inference needs no torch: the stored weights, with the input and output normalisation
 folded into the first and last layers, run in one compiled numba call for a single target
 (``kernels``; a few microseconds) and in blocked numpy BLAS for batches. Behaviour, by design:
 
-- ``predict((3,))`` -> (9,), ``predict((N, 3))`` -> (N, 9); tension order
-  [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2].
+- ``predict((3,))`` -> (M,), ``predict((N, 3))`` -> (N, M); M tensions in the robot's tension order
+  (the paper robot: [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2]).
+- The model file records its robot (``metadata["robot"]``: fingerprint, configuration and, for a robot
+  file, the file's name, checksum and text); ``check_robot`` refuses any other robot.
 - Outputs are clipped to the model's tension bounds (the robot's ``tension_bounds``), so a
   prediction is always a valid command.
 - NaN/inf, wrong shape or non-numeric targets raise ``PCRInputError``.
@@ -168,14 +171,25 @@ class InverseModel:
     def tension_bounds(self):
         return self.tension_lo.copy(), self.tension_hi.copy()
 
+    def robot_summary(self) -> str:
+        """The model's robot in a few words: name, tensions, fingerprint (and its file, if recorded)."""
+        rec = self.metadata.get("robot", {})
+        name = rec.get("config", {}).get("name", "?")
+        src = rec.get("source", {}).get("file_name")
+        return (
+            f"robot {name!r}{f' ({src})' if src else ''}, {self.architecture.n_outputs} tensions, "
+            f"fingerprint {str(self.robot_fingerprint)[:12]}"
+        )
+
     def check_robot(self, robot) -> None:
-        """Raise ``ModelMismatchError`` unless ``robot`` is the robot this model was trained for."""
+        """Raise ``ModelMismatchError`` (one line: which robot the model is for, which one is in use and
+        how to train a model for it) unless ``robot`` is the robot this model was trained for."""
         fp = robot.fingerprint()
         if fp != self.robot_fingerprint:
             raise ModelMismatchError(
-                f"inverse model {self.path or ''} was trained for robot fingerprint "
-                f"{str(self.robot_fingerprint)[:16]}..., but the robot in use has {fp[:16]}...; "
-                "retrain the model for this robot (pcr generate + pcr train)"
+                f"inverse model {self.path or ''} was trained for {self.robot_summary()}, but the robot in "
+                f"use is {robot.config.name!r}, {robot.n_tensions} tensions, fingerprint {fp[:12]}: train "
+                "a model for it (pcr generate --robot FILE --out DIR, then pcr train DIR)"
             )
         lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
         if not (np.array_equal(lo, self.tension_lo) and np.array_equal(hi, self.tension_hi)):

@@ -196,19 +196,37 @@ def train_model(
     )
 
 
+def _output_text(robot_record: dict, m: int) -> str:
+    """The model's output description: the tension order by name (the paper robot's as it always was)."""
+    from pcr_core.tension_vector import TENSION_NAMES
+
+    names = tuple(robot_record.get("describe", {}).get("tension_order", ()))
+    if not names:
+        return f"{m} tendon tensions, N, in the robot's tension order"
+    if names == TENSION_NAMES:
+        return "nine tendon tensions, N, order [leg0 t0..t2, leg1 t0..t2, leg2 t0..t2]"
+    return f"{m} tendon tensions, N, order [{', '.join(names)}]"
+
+
 def train_from_dataset(
     dataset, config: TrainConfig = TrainConfig(), out=None, progress=True, workspace_margin=None
 ):
     """Train on a loaded ``pcr_core.dataset.Dataset`` and (optionally) save the model to ``out``.
 
+    The network's output size is the dataset robot's number of tensions (``config``'s architecture
+    resized to it); the metadata records that robot (fingerprint, configuration, source file).
     Returns ``(TrainResult, metadata, model_path or None)``.
     """
+    import dataclasses
+
     from pcr_core.dataset_file import content_summary
     from pcr_core.io import code_version
     from pcr_core.learning.model_file import save_model_file
     from pcr_core.learning.workspace import DEFAULT_MARGIN_M, TrainingDomain
 
     arr = dataset.arrays
+    m = int(arr["tensions"].shape[1])
+    config = dataclasses.replace(config, architecture=config.architecture.with_outputs(m))
     res = train_model(arr["positions"], arr["tensions"], arr["converged"], config, progress=progress)
     train_pos = arr["positions"][res.rows[res.split.train]]
     ws = TrainingDomain.fit(train_pos, DEFAULT_MARGIN_M if workspace_margin is None else workspace_margin)
@@ -219,7 +237,7 @@ def train_from_dataset(
         "architecture": config.architecture.to_dict(),
         "architecture_text": config.architecture.describe(),
         "input": "platform position (x, y, z), m, base frame",
-        "output": "nine tendon tensions, N, order [leg0 t0..t2, leg1 t0..t2, leg2 t0..t2]",
+        "output": _output_text(dataset.metadata["robot"], m),
         "input_normalization": res.input_norm.to_dict(),
         "output_normalization": res.output_norm.to_dict(),
         "tension_bounds": {"lo": lo.tolist(), "hi": hi.tolist(), "unit": "N"},

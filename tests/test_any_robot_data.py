@@ -1,0 +1,279 @@
+"""Section 3 of issue 19 for the example robot files: the one robot-spec resolver, the exact inverse
+(position and pose, re-simulated), the reachable workspace and tilt range, the picture of every leg's
+tendons, and the ANN end to end (generate -> train -> a model that records its robot and refuses
+any other)."""
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcr_core.closed_chain import ParallelRobot
+from pcr_core.config import PAPER_ORDERS, PLANT_KEYS, RobotConfig, resolve_robot
+from pcr_core.errors import PCRInputError
+from pcr_core.inverse import EffortCost
+from pcr_core.lie import so3_log
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOTS = ROOT / "config" / "robots"
+#: the example files the statics solver takes (the others are valid files it refuses for now)
+SOLVED = ("four_leg_two_tendon", "helical_3x3", "paper", "six_leg_one_tendon")
+
+
+@pytest.fixture(scope="module")
+def robots():
+    return {name: ParallelRobot.from_file(ROBOTS / f"{name}.yaml") for name in SOLVED}
+
+
+def _one_line_error(capsys, rc, *words):
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.count("\n") == 0 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, (w, err)
+    return err
+
+
+# ------------------------------------------------------------------------------------ resolver
+def test_solved_examples_are_exactly_the_files_the_solver_takes():
+    taken = []
+    for path in sorted(ROBOTS.glob("*.yaml")):
+        config = RobotConfig.from_file(path)  # every example is a valid file
+        try:
+            ParallelRobot(config)
+        except PCRInputError as exc:
+            assert "does not take" in str(exc)
+            continue
+        taken.append(path.stem)
+    assert tuple(taken) == SOLVED
+
+
+def test_one_resolver_for_presets_robot_files_plant_files_and_mappings(tmp_path):
+    from pcr_core import plant
+
+    assert PLANT_KEYS == plant.PLANT_KEYS
+    s = resolve_robot("paper")
+    assert (s.kind, s.plant, s.text) == ("preset", {}, None)
+    assert s.config.fingerprint() == RobotConfig.from_preset("paper").fingerprint()
+    # a robot file with a preset key keeps that preset's discretisation
+    f = resolve_robot(ROBOTS / "paper.yaml")
+    assert f.kind == "robot file" and f.config.orders == PAPER_ORDERS and f.plant == {}
+    assert f.config.fingerprint() == s.config.fingerprint()
+    assert f.text == (ROBOTS / "paper.yaml").read_text()
+    rec = f.record()
+    assert rec["file_name"] == "paper.yaml" and rec["sha256"] == hashlib.sha256(f.text.encode()).hexdigest()
+    # a plant file: the same robot and effects as the plant module reads
+    mismatch = ROOT / "config" / "plant_mismatch.yaml"
+    p = resolve_robot(mismatch)
+    config, kwargs = plant.read_plant_file(mismatch)
+    assert p.kind == "plant file" and p.plant == kwargs
+    assert p.config.fingerprint() == config.fingerprint()
+    # a plant file naming a robot file beside it, with a robot key overridden
+    shutil.copy(ROBOTS / "four_leg_two_tendon.yaml", tmp_path / "four.yaml")
+    (tmp_path / "plant.yaml").write_text("robot: four.yaml\nstiffness_scale: 1.1\ntension_max: 15\n")
+    q = resolve_robot(tmp_path / "plant.yaml")
+    assert q.plant == {"stiffness_scale": 1.1} and q.config.n_tensions == 8
+    assert q.config.tension_max == 15 and q.config.name == "four_leg_two_tendon"
+    # mappings, configurations and robots
+    m = resolve_robot({"robot": "paper", "measurement_delay": 0.01})
+    assert m.kind == "mapping" and m.plant == {"measurement_delay": 0.01}
+    assert resolve_robot({"preset": "paper"}).config.fingerprint() == s.config.fingerprint()
+    robot = ParallelRobot.from_preset("paper")
+    assert resolve_robot(robot).config.fingerprint() == s.config.fingerprint()
+    assert resolve_robot(robot.config).kind == "robot"
+    # refusals: one line naming the spec
+    (tmp_path / "nested.yaml").write_text("robot: plant.yaml\n")
+    for spec, words in (
+        ("nonsense", "neither a preset"),
+        (tmp_path / "nested.yaml", "itself a plant file"),
+        (3, "must be a preset"),
+    ):
+        with pytest.raises(PCRInputError, match=words) as err:
+            resolve_robot(spec, "--robot")
+        assert "\n" not in str(err.value)
+
+
+def test_the_cli_reads_a_plant_file_as_its_robot(capsys):
+    from pcr_core.cli.main import main
+
+    mismatch = ROOT / "config" / "plant_mismatch.yaml"
+    assert main(["describe", "--robot", str(mismatch), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["fingerprint"] == resolve_robot(mismatch).config.fingerprint()
+
+
+# ------------------------------------------------------------------------------------- inverse
+@pytest.mark.parametrize("name", SOLVED)
+def test_exact_inverse_of_each_example_robot(robots, name):
+    """A target made by the forward statics from tensions in [1, 6] N: the inverse reaches it within
+    the bounds (re-simulated <= 1e-6 m) with no more effort than those tensions; with >= 6 tensions
+    also the pose (square robots: the tensions themselves), else a clear refusal."""
+    robot = robots[name]
+    T = np.random.default_rng(3).uniform(1.0, 6.0, robot.n_tensions)
+    eq = robot.solve(T)
+    assert eq.converged
+    res = robot.inverse(eq.position)
+    lo, hi = robot.tension_bounds
+    assert res.converged and res.reachable and res.tensions.shape == (robot.n_tensions,)
+    assert np.all(res.tensions >= lo) and np.all(res.tensions <= hi)
+    assert np.linalg.norm(robot.solve(res.tensions).position - eq.position) <= 1e-6
+    assert res.cost <= EffortCost().sized(robot.n_tensions)(T, float(so3_log(eq.rotation)[2])) + 1e-9
+    track = robot.inverse(eq.position + np.array([3e-4, -2e-4, 1e-4]), guess=res)
+    assert track.reachable and np.linalg.norm(robot.solve(track.tensions).position - track.target) <= 1e-6
+    if robot.n_tensions < 6:
+        with pytest.raises(PCRInputError, match="position targets"):
+            robot.inverse(eq.position, orientation=eq.rotation)
+        return
+    pose = robot.inverse(eq.position, orientation=eq.rotation)
+    assert pose.converged and pose.reachable
+    again = robot.solve(pose.tensions)
+    assert np.linalg.norm(again.position - eq.position) <= 1e-6
+    assert np.linalg.norm(so3_log(again.rotation @ eq.rotation.T)) * robot.leg_length <= 1e-6
+    if robot.n_tensions == 6:  # square for a pose: the inverse gives back the tensions
+        np.testing.assert_allclose(pose.tensions, T, atol=1e-6)
+
+
+def test_under_actuated_robots_say_which_targets_they_take():
+    legs = [{"tendons": [{"angle_deg": 90}]} for _ in range(4)]
+    four = ParallelRobot(RobotConfig.from_dict({"preset": "paper", "legs": legs}))
+    eq = four.solve(np.full(4, 2.0))
+    with pytest.raises(PCRInputError, match=r"4 tensions, too few for a pose .*position targets \(3 DOF\) only"):
+        four.inverse(eq.position, orientation=np.eye(3))
+    res = four.inverse(eq.position + np.array([0.0, 0.0, -5e-4]))
+    assert res.reachable and np.linalg.norm(four.solve(res.tensions).position - res.target) <= 1e-6
+    legs = [{"tendons": [{"angle_deg": 90}]}, {"tendons": [{"angle_deg": 90}]}, {"tendons": []}]
+    two = ParallelRobot(RobotConfig.from_dict({"preset": "paper", "legs": legs}))
+    with pytest.raises(PCRInputError, match="2 tensions, too few for a position.*no inverse target"):
+        two.inverse(two.solve([1.0, 1.0]).position)
+
+
+# ----------------------------------------------------------------------------------- workspace
+def test_workspace_of_a_four_leg_robot_holds_its_equilibria_and_the_inverse_reaches_inside(robots):
+    from pcr_core.workspace import DEFAULT_MIN_TENSION, compute_workspace, tension_box
+
+    robot = robots["four_leg_two_tendon"]
+    ws = compute_workspace(robot, n_directions=60, n_random=300, seed=1)
+    assert ws.tensions.shape[1] == 8 and ws.fingerprint == robot.fingerprint() and ws.volume > 0
+    lo, hi = tension_box(robot, DEFAULT_MIN_TENSION)
+    T = lo + (hi - lo) * np.random.default_rng(7).random((40, 8))
+    batch = robot.solve_batch(T)
+    assert batch.converged.all()
+    assert ws.contains(batch.positions, margin=5e-4).all()
+    for p in ws.sample(3, np.random.default_rng(2), margin=-1e-3):
+        res = robot.inverse(p)
+        assert res.reachable and np.linalg.norm(robot.solve(res.tensions).position - p) <= 1e-6
+
+
+@pytest.mark.parametrize("name", ["six_leg_one_tendon"])
+def test_pcr_workspace_and_tilt_range_of_a_non_paper_robot(tmp_path, capsys, name):
+    from pcr_core.cli.main import main
+
+    args = ["workspace", "--robot", str(ROBOTS / f"{name}.yaml"), "--out", str(tmp_path / "ws")]
+    args += ["--n-directions", "40", "--n-random", "100", "--orientation", "--json"]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["volume_mm3"] > 0 and out["fingerprint"] == ParallelRobot.from_file(args[2]).fingerprint()
+    rows = [r for r in out["tilt_range"] if r["position_m"][2] < out["max_mm"][2] * 1e-3 - 1e-4]
+    assert rows and all(r["level_reachable"] and r["min_deg"] < 0 < r["max_deg"] for r in rows)
+    assert {p.name for p in (tmp_path / "ws").iterdir()} >= {"workspace.npz", "workspace.png", "tilt_range.json"}
+
+
+def test_tilt_range_of_an_under_actuated_robot_is_refused_before_any_work(tmp_path, capsys):
+    import yaml
+
+    from pcr_core.cli.main import main
+
+    legs = [{"tendons": [{"angle_deg": 90}]} for _ in range(4)]
+    path = tmp_path / "four_one.yaml"
+    path.write_text(yaml.safe_dump({"preset": "paper", "legs": legs}))
+    rc = main(["workspace", "--robot", str(path), "--out", str(tmp_path / "ws"), "--orientation"])
+    _one_line_error(capsys, rc, "4 tensions", "position targets (3 DOF) only")
+    assert not (tmp_path / "ws").exists()
+
+
+# -------------------------------------------------------------------------------------- render
+def test_the_picture_draws_every_legs_tendons_on_their_paths(robots):
+    from pcr_core.render import default_tensions, geometry
+
+    for name in ("four_leg_two_tendon", "helical_3x3"):
+        robot = robots[name]
+        eq = robot.solve(default_tensions(robot))
+        geo = geometry(robot, eq, n_points=41)
+        legs = robot.config.leg_specs()
+        assert [t.shape[0] for t in geo.tendons] == list(robot.tendons_per_leg)
+        np.testing.assert_allclose([g[-1, :3, 3] for g in geo.frames], robot.backbones(eq, 41)[:, -1], atol=1e-12)
+        for leg, frames, tendons in zip(legs, geo.frames, geo.tendons):
+            for spec, path in zip(leg.tendons, tendons):
+                for end, rho, turn in ((0, spec.offset, 0.0), (-1, spec.tip_offset, spec.helix_turns)):
+                    d = frames[end, :3, :3].T @ (path[end] - frames[end, :3, 3])  # body frame
+                    psi = np.deg2rad(spec.angle_deg) + 2 * np.pi * turn
+                    np.testing.assert_allclose(d, rho * np.array([np.cos(psi), np.sin(psi), 0.0]), atol=1e-12)
+    # the paper robot's default tensions are the ones pcr render always used
+    assert default_tensions(robots["paper"]).tolist() == [6, 0, 0, 0, 2, 0, 0, 0, 2]
+
+
+def test_pcr_render_draws_every_example_robot(tmp_path, capsys):
+    from pcr_core.cli.main import main
+
+    for path in sorted(ROBOTS.glob("*.yaml")):
+        out = tmp_path / f"{path.stem}.png"
+        assert main(["render", "--robot", str(path), "--out", str(out), "--json"]) == 0
+        info = json.loads(capsys.readouterr().out)
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert info["loaded"] is (path.stem in SOLVED)
+    rc = main(["render", "--robot", str(ROBOTS / "single_four_tendon.yaml"), "--tensions", "1,1,1,1"])
+    _one_line_error(capsys, rc, "--tensions", "draws it unloaded")
+
+
+# ------------------------------------------------------------------------------------------ ANN
+def test_ann_for_a_four_leg_robot_end_to_end(tmp_path, capsys):
+    """pcr generate / train / evaluate --robot FILE: 8 outputs, the robot (fingerprint and file)
+    recorded in the model, and a model for another robot refused in one line (exit 2)."""
+    pytest.importorskip("torch")
+    from pcr_core.cli.main import main
+    from pcr_core.learning.model import InverseModel
+
+    robot_file = ROBOTS / "four_leg_two_tendon.yaml"
+    robot = ParallelRobot.from_file(robot_file)
+    data, model_dir = tmp_path / "data", tmp_path / "model"
+    gen = ["generate", "--robot", str(robot_file), "--n", "120", "--chunk-size", "60", "--workers", "1"]
+    assert main([*gen, "--out", str(data), "--no-progress", "--json"]) == 0
+    capsys.readouterr()
+    train = ["train", str(data), "--out", str(model_dir), "--epochs", "4", "--no-progress", "--json"]
+    assert main(train) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_outputs"] == 8 and out["architecture"].endswith("-> 8 linear")
+    model = InverseModel.load(out["model"])
+    assert model.architecture.n_outputs == robot.n_tensions == 8
+    rec = model.metadata["robot"]
+    assert model.robot_fingerprint == rec["fingerprint"] == robot.fingerprint()
+    assert rec["source"]["text"] == robot_file.read_text() and rec["source"]["file_name"] == robot_file.name
+    assert rec["describe"]["tension_order"] == list(robot.tension_names)
+    assert RobotConfig.from_dict(rec["config"]).fingerprint() == robot.fingerprint()
+    assert model.make_robot().fingerprint() == robot.fingerprint()
+    centre = 0.5 * (model.domain.lo + model.domain.hi)
+    assert model.predict(centre).shape == (8,)
+    # the model's own robot is taken; another robot is refused before anything is written
+    ev = ["evaluate", "--model", str(model_dir), "--fresh", "8", "--timing-samples", "3", "--batch", "20"]
+    ev += ["--no-plots", "--no-progress", "--json"]
+    assert main([*ev, "--robot", str(robot_file), "--out", str(tmp_path / "ev")]) == 0
+    assert json.loads(capsys.readouterr().out)["model"]["robot_fingerprint"] == robot.fingerprint()
+    rc = main([*ev, "--robot", "paper", "--out", str(tmp_path / "ev_paper")])
+    _one_line_error(capsys, rc, "four_leg_two_tendon.yaml", "8 tensions", "'paper', 9 tensions", "pcr train")
+    assert not (tmp_path / "ev_paper").exists()
+    target = ",".join(f"{v:.6f}" for v in centre)
+    rc = main(["inverse", "--model", str(model_dir), "--robot", str(ROBOTS / "helical_3x3.yaml"), "--target", target])
+    _one_line_error(capsys, rc, "was trained for robot 'four_leg_two_tendon'", "helical_3x3")
+    assert main(["inverse", "--model", str(model_dir), "--target", target, "--json"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["tensions_n"]) == 8
+    # the shipped model is for the paper's robot: refused for this one
+    rc = main(["inverse", "--robot", str(robot_file), "--target", "0,0,0.298"])
+    _one_line_error(capsys, rc, "9 tensions", "'four_leg_two_tendon', 8 tensions")
+    # a dataset of another robot is not this model's test split
+    other = tmp_path / "paper_data"
+    assert main(["generate", "--robot", "paper", "--n", "12", "--workers", "1", "--out", str(other), "--no-progress"]) == 0
+    capsys.readouterr()
+    rc = main([*ev, "--data", str(other), "--out", str(tmp_path / "ev_other")])
+    _one_line_error(capsys, rc, "--data", "generated for robot 'paper'")
