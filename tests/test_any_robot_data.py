@@ -139,7 +139,8 @@ def test_under_actuated_robots_say_which_targets_they_take():
     legs = [{"tendons": [{"angle_deg": 90}]} for _ in range(4)]
     four = ParallelRobot(RobotConfig.from_dict({"preset": "paper", "legs": legs}))
     eq = four.solve(np.full(4, 2.0))
-    with pytest.raises(PCRInputError, match=r"4 tensions, too few for a pose .*position targets \(3 DOF\) only"):
+    words = r"4 tensions, too few for a pose .*position targets \(3 DOF\) only"
+    with pytest.raises(PCRInputError, match=words):
         four.inverse(eq.position, orientation=np.eye(3))
     res = four.inverse(eq.position + np.array([0.0, 0.0, -5e-4]))
     assert res.reachable and np.linalg.norm(four.solve(res.tensions).position - res.target) <= 1e-6
@@ -177,7 +178,8 @@ def test_pcr_workspace_and_tilt_range_of_a_non_paper_robot(tmp_path, capsys, nam
     assert out["volume_mm3"] > 0 and out["fingerprint"] == ParallelRobot.from_file(args[2]).fingerprint()
     rows = [r for r in out["tilt_range"] if r["position_m"][2] < out["max_mm"][2] * 1e-3 - 1e-4]
     assert rows and all(r["level_reachable"] and r["min_deg"] < 0 < r["max_deg"] for r in rows)
-    assert {p.name for p in (tmp_path / "ws").iterdir()} >= {"workspace.npz", "workspace.png", "tilt_range.json"}
+    written = {p.name for p in (tmp_path / "ws").iterdir()}
+    assert written >= {"workspace.npz", "workspace.png", "tilt_range.json"}
 
 
 def test_tilt_range_of_an_under_actuated_robot_is_refused_before_any_work(tmp_path, capsys):
@@ -203,7 +205,8 @@ def test_the_picture_draws_every_legs_tendons_on_their_paths(robots):
         geo = geometry(robot, eq, n_points=41)
         legs = robot.config.leg_specs()
         assert [t.shape[0] for t in geo.tendons] == list(robot.tendons_per_leg)
-        np.testing.assert_allclose([g[-1, :3, 3] for g in geo.frames], robot.backbones(eq, 41)[:, -1], atol=1e-12)
+        tips = [g[-1, :3, 3] for g in geo.frames]
+        np.testing.assert_allclose(tips, robot.backbones(eq, 41)[:, -1], atol=1e-12)
         for leg, frames, tendons in zip(legs, geo.frames, geo.tendons):
             for spec, path in zip(leg.tendons, tendons):
                 for end, rho, turn in ((0, spec.offset, 0.0), (-1, spec.tip_offset, spec.helix_turns)):
@@ -242,7 +245,10 @@ def test_ann_for_a_four_leg_robot_end_to_end(tmp_path, capsys):
     assert main([*gen, "--out", str(data), "--no-progress", "--json"]) == 0
     capsys.readouterr()
     train = ["train", str(data), "--out", str(model_dir), "--epochs", "4", "--no-progress", "--json"]
-    assert main(train) == 0
+    rc = main([*train, "--robot", "paper"])
+    _one_line_error(capsys, rc, "generated for robot 'four_leg_two_tendon'", "pcr generate --robot paper")
+    assert not model_dir.exists()
+    assert main([*train, "--robot", str(robot_file)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["n_outputs"] == 8 and out["architecture"].endswith("-> 8 linear")
     model = InverseModel.load(out["model"])
@@ -264,7 +270,8 @@ def test_ann_for_a_four_leg_robot_end_to_end(tmp_path, capsys):
     _one_line_error(capsys, rc, "four_leg_two_tendon.yaml", "8 tensions", "'paper', 9 tensions", "pcr train")
     assert not (tmp_path / "ev_paper").exists()
     target = ",".join(f"{v:.6f}" for v in centre)
-    rc = main(["inverse", "--model", str(model_dir), "--robot", str(ROBOTS / "helical_3x3.yaml"), "--target", target])
+    helical = str(ROBOTS / "helical_3x3.yaml")
+    rc = main(["inverse", "--model", str(model_dir), "--robot", helical, "--target", target])
     _one_line_error(capsys, rc, "was trained for robot 'four_leg_two_tendon'", "helical_3x3")
     assert main(["inverse", "--model", str(model_dir), "--target", target, "--json"]) == 0
     assert len(json.loads(capsys.readouterr().out)["tensions_n"]) == 8
@@ -273,7 +280,54 @@ def test_ann_for_a_four_leg_robot_end_to_end(tmp_path, capsys):
     _one_line_error(capsys, rc, "9 tensions", "'four_leg_two_tendon', 8 tensions")
     # a dataset of another robot is not this model's test split
     other = tmp_path / "paper_data"
-    assert main(["generate", "--robot", "paper", "--n", "12", "--workers", "1", "--out", str(other), "--no-progress"]) == 0
+    gen_paper = ["generate", "--robot", "paper", "--n", "12", "--workers", "1", "--no-progress"]
+    assert main([*gen_paper, "--out", str(other)]) == 0
     capsys.readouterr()
     rc = main([*ev, "--data", str(other), "--out", str(tmp_path / "ev_other")])
     _one_line_error(capsys, rc, "--data", "generated for robot 'paper'")
+
+
+@pytest.mark.parametrize("name", SOLVED)
+def test_pcr_solve_and_inverse_take_each_example_robot(robots, name, capsys):
+    from pcr_core.cli.main import main
+
+    robot, path = robots[name], str(ROBOTS / f"{name}.yaml")
+    T = np.random.default_rng(5).uniform(1.0, 6.0, robot.n_tensions)
+    assert main(["solve", "--robot", path, "--tensions", ",".join(f"{t:.6f}" for t in T), "--json"]) == 0
+    solved = json.loads(capsys.readouterr().out)
+    assert {"position_m", "rotation", "converged", "tensions_n"} <= set(solved) and solved["converged"]
+    target = ",".join(f"{v:.9f}" for v in solved["position_m"])
+    assert main(["inverse", "--mode", "physics", "--robot", path, "--target", target, "--json"]) == 0
+    inv = json.loads(capsys.readouterr().out)
+    assert {"position_m", "rotation", "converged", "tensions_n", "reachable"} <= set(inv)
+    assert inv["reachable"] and inv["converged"] and len(inv["tensions_n"]) == robot.n_tensions
+    again = robot.solve(inv["tensions_n"]).position
+    assert np.linalg.norm(again - np.array(inv["target_m"])) <= 1e-6
+
+
+def test_routed_tendons_need_order_two_for_a_hundredth_of_a_millimetre():
+    """docs/model.md's conclusion on a subset of its study (scripts/convergence_routed.py's cases):
+    against the order-6 reference, all modes at order 2 are within 0.01 mm for the helical and the
+    converging robot, order 1 (the accurate preset) is not for the helical one."""
+    import dataclasses
+    import importlib.util
+
+    script = ROOT / "scripts" / "convergence_routed.py"
+    spec = importlib.util.spec_from_file_location("convergence_routed", script)
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    worst = {}
+    for name, path in study.ROBOTS.items():
+        base = RobotConfig.from_file(path)
+
+        def robot(order, n_gauss, base=base):
+            return ParallelRobot(dataclasses.replace(base, orders=study._all(order), n_gauss=n_gauss))
+
+        ref = robot(6, 10)
+        T = study.tensions(ref, 4, 0)
+        p_ref = ref.solve_batch(T).positions
+        for order in (1, 2):
+            d = robot(order, 5).solve_batch(T).positions - p_ref
+            worst[name, order] = np.linalg.norm(d, axis=1).max()
+    assert worst["helical_3x3", 2] <= 1e-5 and worst["four_leg_two_tendon", 2] <= 1e-5
+    assert worst["helical_3x3", 1] > 1e-5

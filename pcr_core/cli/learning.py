@@ -164,6 +164,15 @@ def cmd_train(args) -> int:
         weight_decay=args.weight_decay,
     )
     ds = load_dataset(args.dataset)
+    if args.robot is not None:
+        robot = robot_from_arg(args.robot)
+        if robot.fingerprint() != ds.robot_fingerprint:
+            name = ds.metadata.get("robot", {}).get("config", {}).get("name", "?")
+            raise PCRInputError(
+                f"dataset {args.dataset} was generated for robot {name!r} (fingerprint "
+                f"{ds.robot_fingerprint[:12]}), not for --robot {args.robot} ({robot.config.name!r}, "
+                f"fingerprint {robot.fingerprint()[:12]}): pcr generate --robot {args.robot} makes one"
+            )
     res, meta, path = train_from_dataset(
         ds, cfg, out=args.out, progress=not args.no_progress, workspace_margin=args.margin
     )
@@ -314,6 +323,7 @@ def cmd_inverse(args) -> int:
         if res is not None:
             out.update(
                 position_m=np.asarray(res.position).tolist(),
+                rotation=np.asarray(res.rotation).tolist(),
                 error_mm=float(res.error) * 1e3,
                 error_pct_leg=float(res.error) / robot.leg_length * 100,
                 converged=bool(res.converged),
@@ -323,6 +333,7 @@ def cmd_inverse(args) -> int:
         err = float(np.linalg.norm(np.asarray(eq.position) - target))
         out.update(
             position_m=np.asarray(eq.position).tolist(),
+            rotation=np.asarray(eq.rotation).tolist(),
             error_mm=err * 1e3,
             error_pct_leg=err / robot.leg_length * 100,
             converged=bool(eq.converged),
@@ -400,6 +411,12 @@ def register(subparsers) -> None:
         "train", help="train the inverse ANN (x, y, z) -> the dataset robot's tensions (nine for the paper's)"
     )
     t.add_argument("dataset", help="dataset directory from `pcr generate`")
+    add_robot_arg(
+        t,
+        default=None,
+        help_suffix="; default the dataset's robot (the network's output size is its number of tendons); "
+        "a dataset of another robot is refused",
+    )
     t.add_argument("--out", default="out/model", help="model directory or .npz file (default out/model)")
     t.add_argument("--seed", type=int, default=0, help="split + initialisation + shuffling seed (default 0)")
     t.add_argument(
