@@ -265,7 +265,9 @@ def test_ann_for_a_four_leg_robot_end_to_end(tmp_path, capsys):
     ev = ["evaluate", "--model", str(model_dir), "--fresh", "8", "--timing-samples", "3", "--batch", "20"]
     ev += ["--no-plots", "--no-progress", "--json"]
     assert main([*ev, "--robot", str(robot_file), "--out", str(tmp_path / "ev")]) == 0
-    assert json.loads(capsys.readouterr().out)["model"]["robot_fingerprint"] == robot.fingerprint()
+    report = json.loads(capsys.readouterr().out)["model"]
+    assert report["robot_fingerprint"] == robot.fingerprint() and report["layer_sizes"][-1] == 8
+    assert report["paper_robot"] is False  # the paper's figures are not set beside this robot's
     rc = main([*ev, "--robot", "paper", "--out", str(tmp_path / "ev_paper")])
     _one_line_error(capsys, rc, "four_leg_two_tendon.yaml", "8 tensions", "'paper', 9 tensions", "pcr train")
     assert not (tmp_path / "ev_paper").exists()

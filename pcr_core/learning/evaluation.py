@@ -3,7 +3,7 @@
 Two target sets: the held-out test split of the training dataset, and fresh targets (fresh random
 tensions solved by the physics; their platform positions become targets). For each:
 
-- tension error: MSE (N^2, mean over targets and the nine tensions) and RMSE as % of the tension
+- tension error: MSE (N^2, mean over targets and the robot's tensions) and RMSE as % of the tension
   range, against the tensions that generated the target;
 - position error after re-simulation: the predicted tensions (already clipped to the bounds) are
   applied to ``robot.solve_batch``; the distance from the target is reported as mean, median, p95
@@ -23,7 +23,7 @@ import numpy as np
 from pcr_core.errors import PCRInputError
 from pcr_core.machine import machine_info
 from pcr_core.paper import paper_timing_record
-from pcr_core.tension_vector import random_tensions, resimulate
+from pcr_core.tension_vector import TENSION_NAMES, random_tensions, resimulate
 
 
 def tension_errors(pred: np.ndarray, true: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> dict:
@@ -197,6 +197,8 @@ def evaluate_model(
         "model": {
             "path": shown,
             "architecture": model.architecture.describe(),
+            "layer_sizes": list(model.architecture.layer_sizes),
+            "paper_robot": tuple(robot.tension_names) == TENSION_NAMES,
             "robot_fingerprint": model.robot_fingerprint,
             "training": {
                 k: model.metadata.get("metrics", {}).get(k)

@@ -11,9 +11,15 @@ from pcr_core.paper import PAPER
 
 
 def loss_curves(
-    history: dict, best_epoch: int, path, paper=(PAPER["best_epoch"], PAPER["val_mse_n2"])
+    history: dict,
+    best_epoch: int,
+    path,
+    paper=(PAPER["best_epoch"], PAPER["val_mse_n2"]),
+    sizes: str = "3-40-30-20-9-9",
+    n_tensions: int = 9,
 ) -> Path:
-    """Training and validation MSE (N^2) vs epoch, best epoch marked (the paper's Fig. 5)."""
+    """Training and validation MSE (N^2) vs epoch, best epoch marked (the paper's Fig. 5); ``paper``
+    (epoch, MSE) or None; ``sizes``: the layer widths in the title; ``n_tensions``: the outputs."""
     plt = pyplot()
     tr = np.asarray(history["train_mse_n2"])
     va = np.asarray(history["val_mse_n2"])
@@ -33,8 +39,9 @@ def loss_curves(
         ax.plot([paper[0]], [paper[1]], "r*", ms=10, label=f"paper: {paper[1]} @ epoch {paper[0]}")
     ax.set_yscale("log")
     ax.set_xlabel("epoch")
-    ax.set_ylabel("MSE of the nine tensions (N$^2$)")
-    ax.set_title("Training of the inverse ANN (3-40-30-20-9-9)")
+    what = "nine tensions" if n_tensions == 9 else f"{n_tensions} tensions"
+    ax.set_ylabel(f"MSE of the {what} (N$^2$)")
+    ax.set_title(f"Training of the inverse ANN ({sizes})")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     return save_figure(fig, path)
@@ -62,7 +69,7 @@ def predicted_vs_simulated(targets: np.ndarray, achieved: np.ndarray, path, titl
 
 
 def tensions_pred_vs_true(pred: np.ndarray, true: np.ndarray, path, title: str) -> Path:
-    """Predicted vs generating tension, all nine tendons pooled (shows the ill-posedness)."""
+    """Predicted vs generating tension, all tendons pooled (shows the ill-posedness)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 5), dpi=100)
     ax.scatter(np.asarray(true).ravel(), np.asarray(pred).ravel(), s=3, alpha=0.3)
@@ -118,9 +125,12 @@ def evaluation_plots(report: dict, arrays: dict, out_dir) -> dict:
     paths = {}
     hist = report.get("history")
     if hist:
-        paths["loss_curves"] = loss_curves(
-            hist, report["model"]["training"]["best_epoch"], out / "loss_curves.png"
-        )
+        m = report["model"]
+        sizes = m.get("layer_sizes")
+        kw = {} if not sizes or m.get("paper_robot", True) else {"paper": None}
+        if sizes:
+            kw.update(sizes="-".join(map(str, sizes)), n_tensions=int(sizes[-1]))
+        paths["loss_curves"] = loss_curves(hist, m["training"]["best_epoch"], out / "loss_curves.png", **kw)
     errs = {}
     for key, label in (("test", "test split"), ("fresh", "fresh targets")):
         if key in arrays:

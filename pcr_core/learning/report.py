@@ -19,9 +19,15 @@ def _fmt(v, nd=4):
 
 
 def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str:
-    """Markdown summary; figure links are relative to directory ``rel_to`` (default: bare names)."""
+    """Markdown summary; figure links are relative to directory ``rel_to`` (default: bare names). The
+    paper's figures stand beside ours only for a model of the paper's robot (its nine tensions)."""
     m = report["model"]
     tr = m["training"]
+    paper = m.get("paper_robot", True)
+
+    def pp(text):
+        return text if paper else "-"
+
     lines = [
         "# Inverse ANN evaluation",
         "",
@@ -32,8 +38,8 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
         "",
         "| quantity | ours | paper |",
         "|---|---|---|",
-        f"| best validation MSE (N^2) | {_fmt(tr['best_val_mse_n2'])} | {PAPER['val_mse_n2']} |",
-        f"| at epoch | {_fmt(tr['best_epoch'])} | {PAPER['best_epoch']} |",
+        f"| best validation MSE (N^2) | {_fmt(tr['best_val_mse_n2'])} | {pp(PAPER['val_mse_n2'])} |",
+        f"| at epoch | {_fmt(tr['best_epoch'])} | {pp(PAPER['best_epoch'])} |",
         f"| predict-the-mean baseline MSE (N^2) | {_fmt(tr['val_mse_predict_mean_baseline_n2'])} | - |",
         "",
         "## Accuracy",
@@ -66,6 +72,9 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
     tm = report.get("timing")
     if tm:
         ps, pa = PAPER["sorosim_solve_s"], PAPER["ann_query_s"]
+        paper_solve = pp(f"{ps['mean']:.3f} +- {ps['std']:.3f} (SoRoSim)")
+        paper_query = pp(f"{pa['mean']:.3f} +- {pa['std']:.3f}")
+        paper_speedup = pp(f"{PAPER['speedup']:.0f}x")
         lines += [
             "",
             f"## Timing (mean +- std over {tm['n_samples']} samples, same run)",
@@ -74,10 +83,10 @@ def markdown_report(report: dict, plots: dict | None = None, rel_to=None) -> str
             "|---|---|---|",
             f"| physics solve from rest (s) | {tm['physics_solve_mean_s']:.4g} +- "
             f"{tm['physics_solve_std_s']:.2g} "
-            f"| {ps['mean']:.3f} +- {ps['std']:.3f} (SoRoSim) |",
+            f"| {paper_solve} |",
             f"| ANN single query (s) | {tm['ann_inference_mean_s']:.3g} +- {tm['ann_inference_std_s']:.2g} "
-            f"| {pa['mean']:.3f} +- {pa['std']:.3f} |",
-            f"| speed-up | {tm['speedup_mean']:.0f}x | {PAPER['speedup']:.0f}x |",
+            f"| {paper_query} |",
+            f"| speed-up | {tm['speedup_mean']:.0f}x | {paper_speedup} |",
             f"| ANN batch throughput (queries/s) | {tm['batch']['queries_per_s']:.3g} | - |",
         ]
         if tm.get("machine"):
