@@ -169,6 +169,7 @@ setup(
         + [f"{name}={target}" for name, target in EXECUTABLES.items()],
         # `pcr` sub-commands: each names a register(subparsers) function (see pcr_core/cli/main.py)
         "pcr.commands": [
+            "calibrate = pcr_core.cli.calibrate:register",
             "learning = pcr_core.cli.learning:register",
             "statics = pcr_core.cli.statics:register",
             "warmup = pcr_core.cli.warmup:register",
