@@ -169,7 +169,14 @@ def identifiability(J: np.ndarray, sigma: float, names, rcond: float = 1e-6) -> 
     orthonormal basis of the determined directions."""
     P = J.shape[1]
     if P == 0:
-        return {"singular_values": [], "weak_directions": [], "std": np.zeros(0), "strong": np.zeros((0, 0))}
+        empty = np.zeros((0, 0))
+        return {
+            "singular_values": [],
+            "weak_directions": [],
+            "std": np.zeros(0),
+            "strong": empty,
+            "weak_basis": empty,
+        }
     _, s, Vt = np.linalg.svd(J, full_matrices=False)
     V = Vt.T
     smax = float(s[0])
@@ -196,6 +203,7 @@ def identifiability(J: np.ndarray, sigma: float, names, rcond: float = 1e-6) -> 
         "weak_directions": weak,
         "std": np.sqrt(var),
         "strong": V[:, ~weak_mask],
+        "weak_basis": V[:, weak_mask],
     }
 
 
@@ -351,26 +359,31 @@ def fit(
 
         bar = tqdm(desc="calibrate", unit="solve", leave=False)
     # the exact null directions at the start are never moved along
-    info = identifiability(res.jac(u0), 0.0, names, rcond)
-    basis = info["strong"]
+    J0 = res.jac(u0)
+    basis = identifiability(J0, 0.0, names, rcond)["strong"]
     u = u0.copy()
     sigma = 0.0
     for _round in range(n_par + 1):
         u = _solve(res, u, basis, lo, hi, loss, f_scale, max_nfev, bar)
         e = res(u)
         sigma = float(np.sqrt(np.sum(e**2) / max(len(e) - basis.shape[1], 1)))
+        # weak at the solution or at the start (a parameter the poses depend on only to second
+        # order at the start, e.g. by symmetry, has two mirrored minima the solution cannot tell)
         info = identifiability(res.jac(u), sigma, names, rcond)
-        new = info["strong"]
+        info0 = identifiability(J0, sigma, names, rcond)
+        weak = [V for V in (_weak_vectors(info), _weak_vectors(info0)) if V.size]
+        new = _complement(np.hstack(weak), n_par) if weak else np.eye(n_par)
         if new.shape[1] >= basis.shape[1]:
             break
-        basis = new  # fewer determined directions at the solution: fit again in those
+        basis = new  # fewer determined directions: fit again in those
         u = basis @ (basis.T @ u)
     if bar is not None:
         bar.close()
+    std0 = info0["std"]
     values = res.values(u)
     fitted = apply(config, params, values)
     std_res = info["std"]
-    not_ident = [names[j] for j in range(n_par) if not std_res[j] <= 1.0]
+    not_ident = [names[j] for j in range(n_par) if not (std_res[j] <= 1.0 and std0[j] <= 1.0)]
     std = {n: (None if n in not_ident else float(std_res[j] * res.scale[j])) for j, n in enumerate(names)}
     known = [j for j in range(n_par) if names[j] not in not_ident]
     corr = []
@@ -403,7 +416,7 @@ def fit(
         start_values={n: float(v) for n, v in zip(names, res.start)},
         fitted_values={n: float(v) for n, v in zip(names, values)},
         not_identifiable=not_ident,
-        weak_directions=info["weak_directions"],
+        weak_directions=_merge_weak(info["weak_directions"], info0["weak_directions"]),
         singular_values=info["singular_values"],
         correlation=corr,
         fitted_names=[names[j] for j in known],
@@ -420,6 +433,28 @@ def fit(
         solves=res.n_solves,
         orientation=data_fit.quaternion is not None,
     )
+
+
+def _weak_vectors(info) -> np.ndarray:
+    """The weak directions of an identifiability result as columns (P, k), parameter order."""
+    return info["weak_basis"]
+
+
+def _complement(W: np.ndarray, n: int) -> np.ndarray:
+    """An orthonormal basis (n, r) of the directions orthogonal to the columns of W (n, k) (unit
+    vectors; nearly parallel ones, within about 10 degrees, count once)."""
+    u, s, _ = np.linalg.svd(W, full_matrices=True)
+    rank = int(np.sum(s > 0.2))
+    return u[:, rank:]
+
+
+def _merge_weak(at_solution: list, at_start: list) -> list:
+    """Weak directions at the solution, then those at the start not already among them."""
+    out = list(at_solution)
+    for d in at_start:
+        if all(set(d["direction"]) != set(o["direction"]) for o in out):
+            out.append({**d, "at": "start"})
+    return out
 
 
 def _solve(res: PoseResiduals, u, basis, lo, hi, loss, f_scale, max_nfev, bar):

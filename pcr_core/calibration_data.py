@@ -38,8 +38,12 @@ def load_recording(path, n_tensions: int) -> dict:
     """The settled samples of one recording file (see the module docstring), checked."""
     p = Path(path)
     if p.is_dir() or p.suffix.lower() == ".mcap":
-        from pcr_core.recordings import read_bag  # the bag reader (rosbag2 MCAP)
-
+        if not p.exists():
+            raise PCRInputError(f"recording {p}: no such file or folder")
+        try:
+            from pcr_core.recordings import read_bag  # the bag reader (rosbag2 MCAP)
+        except ImportError as exc:
+            raise PCRInputError(f"recording {p}: cannot read rosbag2 bags here ({exc})") from None
         rec = read_bag(str(p), n_tensions)
     elif not p.exists():
         raise PCRInputError(f"recording {p}: no such file or folder")

@@ -6,9 +6,11 @@ the implicit function theorem ``dx/dp = -(dR/dx)^-1 dR/dp``, solved with the sta
 factorisation (:meth:`ParallelRobot.state_sensitivity`, as the tension sensitivities). ``dR/dp`` at
 the fixed state is exact: from the tension derivative for the tension model (applied tension =
 gain x command + bias, so dR/d bias_k = dR/dT_k / gain_k and dR/d gain_k = dR/dT_k T_k / gain_k),
-else the central difference of the residual of the robot with the parameter moved (exact for the
-parameters the residual is linear in: E, the platform mass, gravity; second order in the step for
-the geometry). Positions are m (base frame), rotations world-frame increments (rad).
+in closed form for E (the leg rows K q, K proportional to E) and the platform mass (its weight in
+the platform force rows), else the central difference of the residual of the robot with the
+parameter moved (exact for the parameters the residual is linear in, such as gravity and density;
+second order in the step for the geometry). Positions are m (base frame), rotations world-frame
+increments (rad).
 """
 
 from __future__ import annotations
@@ -115,6 +117,16 @@ class PoseModel:
             elif p.key == "tension_gain":
                 cols = range(len(gain)) if p.index is None else [p.index]
                 out[:, :, j] = sum(dT[:, :, k] * (T[:, k] / gain[k])[:, None] for k in cols)
+            elif p.key == "youngs_modulus":  # the leg rows K q_i, with K proportional to E (and G)
+                L = robot.layout
+                out[:, :, j] = 0.0
+                for i in range(robot.n_legs) if p.index is None else [p.index]:
+                    q = states[:, L.leg(i)]
+                    E = robot.rods[i].material.youngs_modulus
+                    out[:, L.leg(i), j] = q @ robot.kernel_model.K[i].T / E
+            elif p.key == "platform_mass":  # the platform force rows: -sum lambda + f_ext + m g
+                out[:, :, j] = 0.0
+                out[:, robot.layout.p, j] = robot.gravity
             else:
                 h = FD_STEP * p.scale
                 up, down = values.copy(), values.copy()
