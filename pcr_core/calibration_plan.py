@@ -39,9 +39,13 @@ def candidate_targets(robot, n: int, rng, max_fraction: float = 0.6) -> np.ndarr
     return b.positions[b.converged]
 
 
-def inverse_states(robot, targets, progress: bool = False):
+def inverse_states(robot, targets, progress: bool = False, workers: int = 1):
     """(tensions (k, M) N, states (k, nx), kept indices (k,)) of the physics inverse of each target
-    (least effort), warm-started from the previous answer; unreachable targets are left out."""
+    (least effort), warm-started from the previous answer; unreachable targets are left out. With
+    ``workers`` > 1 the targets are split into chunks solved in worker processes
+    (:func:`pcr_core.executors.open_executor`)."""
+    if workers > 1 and len(targets) >= 2 * workers:
+        return _inverse_parallel(robot.config, targets, workers, progress)
     rows = range(len(targets))
     if progress:
         from tqdm import tqdm
@@ -64,6 +68,42 @@ def inverse_states(robot, targets, progress: bool = False):
     if not keep:
         raise PCRInputError("no reachable candidate targets: check the robot's tension bounds")
     return np.array(T), np.array(X), np.array(keep)
+
+
+def _inverse_chunk(config, targets, offset):
+    """Worker task: the inverse of a chunk of targets -> (offset, tensions, states, kept indices)."""
+    from pcr_core.closed_chain import ParallelRobot
+
+    try:
+        T, X, keep = inverse_states(ParallelRobot(config), targets)
+    except PCRInputError:  # no reachable target in this chunk
+        return offset, None, None, np.zeros(0, dtype=int)
+    return offset, T, X, keep
+
+
+def _inverse_parallel(config, targets, workers: int, progress: bool):
+    from pcr_core.executors import open_executor, results_as_completed
+
+    executor, close, _, n = open_executor(workers)
+    chunks = np.array_split(np.arange(len(targets)), 4 * (n or workers))
+    tasks = [(_inverse_chunk, (config, targets[c], int(c[0]))) for c in chunks if c.size]
+    parts = []
+    try:
+        done = results_as_completed(executor, tasks)
+        if progress:
+            from tqdm import tqdm
+
+            done = tqdm(done, total=len(tasks), desc="plan: inverse of candidates", unit="chunk", leave=False)
+        parts = [p for p in done if p[1] is not None]
+    finally:
+        close()
+    if not parts:
+        raise PCRInputError("no reachable candidate targets: check the robot's tension bounds")
+    parts.sort(key=lambda p: p[0])
+    T = np.concatenate([p[1] for p in parts])
+    X = np.concatenate([p[2] for p in parts])
+    keep = np.concatenate([p[3] + p[0] for p in parts])
+    return T, X, keep
 
 
 def scaled_sensitivities(config, params, tensions, states, rotation_length: float | None) -> np.ndarray:
@@ -122,6 +162,7 @@ def plan(
     orientation: bool = True,
     rotation_length: float | None = None,
     progress: bool = False,
+    workers: int = 1,
 ) -> dict:
     """``n`` excitation targets for ``params`` (module docstring): {"targets" (n, 3) m in tour
     order, "tensions" (n, M) N the inverse's commands, "log_det", "singular_values" of the plan's
@@ -136,7 +177,7 @@ def plan(
     robot = ParallelRobot(config)
     rng = np.random.default_rng(seed)
     targets = candidate_targets(robot, n_candidates, rng)
-    T, X, keep = inverse_states(robot, targets, progress)
+    T, X, keep = inverse_states(robot, targets, progress, workers)
     if rotation_length is None:
         rotation_length = (
             float(np.mean([leg.platform_radius for leg in config.leg_specs()])) or config.leg_length

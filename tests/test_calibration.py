@@ -335,3 +335,17 @@ def test_load_samples_merges_recordings_and_splits_each_by_time(tmp_path):
     fit_idx, test_idx = split_by_time(s, 0.2)
     assert len(test_idx) == 3 and set(test_idx) == {8, 9, 14}
     write_waypoints(tmp_path / "w.csv", np.zeros((2, 3)))
+
+
+@pytest.mark.process
+def test_plan_inverse_in_worker_processes_matches_inline():
+    from pcr_core.calibration_plan import candidate_targets, inverse_states
+
+    robot = ParallelRobot(START)
+    targets = candidate_targets(robot, 12, np.random.default_rng(2))
+
+    T1, X1, k1 = inverse_states(robot, targets)
+    T2, X2, k2 = inverse_states(robot, targets, workers=2)
+    np.testing.assert_array_equal(k1, k2)
+    # chunks restart the warm start: the same least-effort answers to the inverse's tolerance
+    np.testing.assert_allclose(T1, T2, atol=1e-6)

@@ -29,6 +29,7 @@ def cmd_plan(args) -> int:
 
     at_least("--n", args.n, 1)
     at_least("--candidates", args.candidates, 1)
+    at_least("--workers", args.workers, 1)
     if not (args.dwell > 0 and args.rate_hz > 0):
         raise PCRInputError(f"--dwell and --rate-hz must be > 0, got {args.dwell}, {args.rate_hz}")
     out = output_file(args.out, "--out", "waypoints.csv", suffixes=(".csv",))
@@ -41,6 +42,7 @@ def cmd_plan(args) -> int:
         seed=args.seed,
         orientation=not args.position_only,
         progress=not args.no_progress,
+        workers=args.workers,
     )
     comment = (
         f"pcr calibrate plan --robot {args.robot} --n {args.n} --params {args.params}\n"
@@ -179,6 +181,12 @@ def register(subparsers) -> None:
     p.add_argument("--dwell", type=float, default=0.5, help="time per target, s (default 0.5)")
     p.add_argument("--rate-hz", type=float, default=50.0, help="trajectory_node rate_hz (default 50)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the candidates")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes for the candidates' inverse solves (default 1: inline)",
+    )
     p.add_argument("--position-only", action="store_true", help="plan for position measurements only")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
