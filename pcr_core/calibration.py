@@ -364,7 +364,8 @@ def fit(
     u = u0.copy()
     sigma = 0.0
     for _round in range(n_par + 1):
-        u = _solve(res, u, basis, lo, hi, loss, f_scale, max_nfev, bar)
+        if basis.shape[1]:
+            u = _solve(res, u, basis, lo, hi, loss, f_scale, max_nfev, bar)
         e = res(u)
         sigma = float(np.sqrt(np.sum(e**2) / max(len(e) - basis.shape[1], 1)))
         # weak at the solution or at the start (a parameter the poses depend on only to second

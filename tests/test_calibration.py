@@ -166,6 +166,8 @@ def test_platform_mass_without_gravity_has_no_effect():
     r = fit(config, params, samples_of(synthetic(apply(config, params, [1.1e6, 0.0]), 12, seed=5)))
     assert r.not_identifiable == ["platform_mass"]
     assert r.values["youngs_modulus"] == pytest.approx(1.1e6, rel=1e-7)
+    alone = fit(config, params[1:], samples_of(synthetic(config, 6, seed=5)))  # nothing left to fit
+    assert alone.not_identifiable == ["platform_mass"] and alone.weak_directions[0]["exact"]
 
 
 # ------------------------------------------------------------------------------ bad input
