@@ -9,17 +9,20 @@ bounds, a robust loss), the measured minus model pose of every settled sample of
   the displacement it gives at that radius.
 
 Parameters are fitted in scaled units u = (p - p_start) / scale (:mod:`pcr_core.calibration_params`:
-a typical change, e.g. 1 N for a bias, the starting value for E), with the exact Jacobian of
+its resolution, e.g. 0.05 N for a bias, 1 % of the start for E), with the exact Jacobian of
 :mod:`pcr_core.calibration_sensitivity`. The first pass uses the linear loss; the robust pass then
 down-weights outliers (``loss``, ``f_scale`` = 3 x the residual scale of the first pass, MAD).
 
 What the data can tell (:func:`identifiability`): the singular values of the scaled sensitivity
-matrix J (rows mm, columns per typical change). A direction v is not identifiable when its singular
+matrix J (rows mm, columns per resolution of each parameter). A direction v is weak when its singular
 value is below ``rcond`` x the largest (the pose does not change along v) or when the standard error
-along it, sigma / s_k (sigma: the residual scale, mm), exceeds one typical change. The parameter with
-the largest share of v is then not given a number: it keeps its starting value, is listed in
-``not_identifiable`` with the direction (the combination of the others that is identified is the one
-orthogonal to v), and the rest is fitted again. Standard errors and correlations: sigma^2 (J^T J)^-1.
+along it, sigma / s_k (sigma: the residual scale, mm; the MAD scale with a robust loss), exceeds one
+resolution; checked at the start and at the solution. The parameters move along every direction
+but the exact null ones (so the determined ones do not absorb what the weak ones explain). A
+parameter whose standard error (weak directions included) exceeds its resolution is not
+identifiable: no value, listed in ``not_identifiable``, with the weak directions it takes part in
+(what is determined is the combination orthogonal to them). Standard errors and correlations:
+sigma^2 (J^T J)^-1.
 
 Validation: each recording's last ``holdout`` fraction (by time) is not fitted; the RMS of the 3D
 position error there (mm) before (starting robot) and after (fitted robot).
@@ -321,10 +324,10 @@ def fit(
 ) -> CalibrationResult:
     """Fit ``params`` of the starting robot ``config`` to ``samples`` (module docstring).
 
-    The parameters move only along the directions the data determine (the ``strong`` basis of
-    :func:`identifiability`, found at the start and again at each solution until it holds): along a
-    weak direction the robot keeps its starting values. A parameter whose standard error exceeds
-    its resolution is reported not identifiable (no value)."""
+    The parameters move along every direction but the exact null ones (found at the start and again
+    at each solution until it holds): along those the robot keeps its starting values. A parameter
+    whose standard error exceeds its resolution, at the start or at the solution, is reported not
+    identifiable (no value)."""
     if loss not in LOSSES:
         raise PCRInputError(f"--loss must be one of {list(LOSSES)}, got {loss!r}")
     t0 = time.perf_counter()
@@ -366,13 +369,15 @@ def fit(
     for _round in range(n_par + 1):
         if basis.shape[1]:
             u = _solve(res, u, basis, lo, hi, loss, f_scale, max_nfev, bar)
-        e = res(u)
-        sigma = float(np.sqrt(np.sum(e**2) / max(len(e) - basis.shape[1], 1)))
-        # weak at the solution or at the start (a parameter the poses depend on only to second
-        # order at the start, e.g. by symmetry, has two mirrored minima the solution cannot tell)
-        info = identifiability(res.jac(u), sigma, names, rcond)
+        sigma = _residual_scale(res(u), basis.shape[1], loss)
+        # reported: weak at the solution or at the start (a parameter the poses depend on only to
+        # second order at the start, e.g. by symmetry, has two mirrored minima the solution cannot
+        # tell); the fit leaves out only the exact null directions (the others it fits, so that the
+        # determined parameters do not absorb what the weak ones would explain)
+        J = res.jac(u)
+        info = identifiability(J, sigma, names, rcond)
         info0 = identifiability(J0, sigma, names, rcond)
-        weak = [V for V in (_weak_vectors(info), _weak_vectors(info0)) if V.size]
+        weak = [V for V in (_weak_vectors(identifiability(M, 0.0, names, rcond)) for M in (J, J0)) if V.size]
         new = _complement(np.hstack(weak), n_par) if weak else np.eye(n_par)
         if new.shape[1] >= basis.shape[1]:
             break
@@ -434,6 +439,14 @@ def fit(
         solves=res.n_solves,
         orientation=data_fit.quaternion is not None,
     )
+
+
+def _residual_scale(e: np.ndarray, n_free: int, loss: str) -> float:
+    """sigma (mm): the RMS residual over the degrees of freedom; with a robust loss the MAD scale
+    (1.4826 x the median absolute deviation), which outliers do not inflate."""
+    if loss == "linear":
+        return float(np.sqrt(np.sum(e**2) / max(len(e) - n_free, 1)))
+    return float(1.4826 * np.median(np.abs(e - np.median(e))) * np.sqrt(len(e) / max(len(e) - n_free, 1)))
 
 
 def _weak_vectors(info) -> np.ndarray:

@@ -139,7 +139,6 @@ def test_platform_radius_from_position_only_without_tilt_is_not_identifiable():
     assert r.not_identifiable == ["platform_radius"]
     assert r.values["platform_radius"] is None and r.std["platform_radius"] is None
     assert r.summary()["parameters"]["platform_radius"] == {"value": None, "std": None}
-    assert r.config.platform_radius == start.platform_radius  # not moved along an undetermined direction
     # the same recording without noise does determine it: the verdict comes from the data
     exact = fit(start, params, samples_of(synthetic(truth, 40, seed=3, orientation=False)))
     assert exact.values["platform_radius"] == pytest.approx(0.102, abs=1e-8)
@@ -351,3 +350,16 @@ def test_plan_inverse_in_worker_processes_matches_inline():
     np.testing.assert_array_equal(k1, k2)
     # chunks restart the warm start: the same least-effort answers to the inverse's tolerance
     np.testing.assert_allclose(T1, T2, atol=1e-6)
+
+
+def test_robust_loss_rejects_outliers():
+    config = RobotConfig.from_preset("paper")
+    params = parse_parameters("youngs_modulus", config)
+    rec = synthetic(apply(config, params, [1.1e6]), 24, seed=10, noise=1e-5, orientation=False)
+    rec["position"][[3, 11, 17]] += [0.004, -0.003, 0.005]  # three gross outliers (mm-sized)
+    robust = fit(config, params, samples_of(rec), holdout=0.0, loss="huber")
+    assert robust.values["youngs_modulus"] == pytest.approx(1.1e6, rel=5e-3)
+    assert robust.residual_scale_mm < 0.02  # the MAD scale: the outliers do not inflate it
+    # the plain least squares: the outliers swamp the residual scale, E is not resolved to 1 %
+    plain = fit(config, params, samples_of(rec), holdout=0.0, loss="linear")
+    assert plain.residual_scale_mm > 0.5 and plain.not_identifiable == ["youngs_modulus"]
