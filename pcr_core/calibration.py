@@ -121,6 +121,8 @@ class PoseResiduals:
         self.scale = np.array([p.scale for p in self.params])
         self._cache: dict = {}
         self.n_solves = 0
+        #: row weights (1 / the rows' residual scale, mm): position, orientation
+        self.w_pos, self.w_rot = 1.0, 1.0
 
     def values(self, u) -> np.ndarray:
         return self.start + self.scale * np.asarray(u, dtype=float)
@@ -147,18 +149,22 @@ class PoseResiduals:
     def __call__(self, u) -> np.ndarray:
         e_p, e_r, _ = self.parts(u)
         if e_r is None:
-            return e_p.reshape(-1)
-        return np.hstack([e_p, e_r * self.rotation_length / MM]).reshape(-1)
+            return (e_p * self.w_pos).reshape(-1)
+        return np.hstack([e_p * self.w_pos, e_r * (self.w_rot * self.rotation_length / MM)]).reshape(-1)
 
     def jac(self, u) -> np.ndarray:
         v, states, _ = self._solved(u)
         dp, dr = self.model.pose_sensitivity(v, states)
-        Jp = dp * self.scale[None, None, :] / MM
+        Jp = dp * self.scale[None, None, :] * (self.w_pos / MM)
         if self.R_meas is None:
             return Jp.reshape(-1, len(self.params))
         P, R = self.model.poses(v, states)
         Jl = left_jacobian_inverse(rotation_error(R, self.R_meas))
-        Jr = np.einsum("nab,nbp->nap", Jl, dr) * self.scale[None, None, :] * self.rotation_length / MM
+        Jr = (
+            np.einsum("nab,nbp->nap", Jl, dr)
+            * self.scale[None, None, :]
+            * (self.w_rot * self.rotation_length / MM)
+        )
         return np.concatenate([Jp, Jr], axis=1).reshape(-1, len(self.params))
 
 
@@ -260,7 +266,8 @@ class CalibrationResult:
     fit_rms_mm: tuple  # (before, after)
     validation_mm: tuple  # (before, after) held-out RMS 3D position error; None without hold-out
     residuals: dict  # "fit"/"holdout" -> {"before": (n, 3) mm, "after": (n, 3) mm}
-    residual_scale_mm: float
+    residual_scale_mm: float  # position rows (mm)
+    orientation_scale_mm: float | None  # orientation rows (mm at the rotation length)
     fit_time_s: float
     solves: int
     orientation: bool
@@ -299,7 +306,10 @@ class CalibrationResult:
             "dropped_by_reason": self.dropped,
             "split": {"fit": self.n_fit, "holdout": self.n_holdout},
             "fit_rms_mm": {"before": self.fit_rms_mm[0], "after": self.fit_rms_mm[1]},
-            "residual_scale_mm": self.residual_scale_mm,
+            "residual_scale_mm": {
+                "position": self.residual_scale_mm,
+                "orientation": self.orientation_scale_mm,
+            },
             "orientation_used": self.orientation,
             "statics_solves": self.solves,
         }
@@ -366,9 +376,16 @@ def fit(
     basis = identifiability(J0, 0.0, names, rcond)["strong"]
     u = u0.copy()
     sigma = 0.0
-    for _round in range(n_par + 1):
+    scales = None
+    for _round in range(n_par + 2):
         if basis.shape[1]:
             u = _solve(res, u, basis, lo, hi, loss, f_scale, max_nfev, bar)
+        if scales is None:  # weigh each kind of row by its own residual scale, then fit again
+            scales = _row_scales(res, u, basis.shape[1], loss)
+            res.w_pos, res.w_rot = 1.0 / scales[0], 1.0 / (scales[1] or 1.0)
+            if res.R_meas is not None and basis.shape[1]:
+                continue
+        J0 = res.jac(u0)
         sigma = _residual_scale(res(u), basis.shape[1], loss)
         # reported: weak at the solution or at the start (a parameter the poses depend on only to
         # second order at the start, e.g. by symmetry, has two mirrored minima the solution cannot
@@ -434,14 +451,28 @@ def fit(
         fit_rms_mm=(_rms3(e_fit_before), _rms3(e_fit_after)),
         validation_mm=validation,
         residuals=residuals,
-        residual_scale_mm=sigma,
+        residual_scale_mm=scales[0],
+        orientation_scale_mm=scales[1],
         fit_time_s=time.perf_counter() - t0,
         solves=res.n_solves,
         orientation=data_fit.quaternion is not None,
     )
 
 
-def _residual_scale(e: np.ndarray, n_free: int, loss: str) -> float:
+def _row_scales(res: PoseResiduals, u, n_free: int, loss: str):
+    """(position, orientation or None) residual scales in mm (orientation: at the rotation length),
+    floored at 1 nm and at 1e-3 of the other (noise-free rows would get unbounded weight)."""
+    e_p, e_r, _ = res.parts(u)
+    n = e_p.size + (0 if e_r is None else e_r.size)
+    share = n_free * e_p.size / n
+    s_p = max(_residual_scale(e_p.reshape(-1), share, loss), 1e-6)
+    if e_r is None:
+        return s_p, None
+    s_r = max(_residual_scale((e_r * res.rotation_length / MM).reshape(-1), n_free - share, loss), 1e-6)
+    return max(s_p, 1e-3 * s_r), max(s_r, 1e-3 * s_p)
+
+
+def _residual_scale(e: np.ndarray, n_free: float, loss: str) -> float:
     """sigma (mm): the RMS residual over the degrees of freedom; with a robust loss the MAD scale
     (1.4826 x the median absolute deviation), which outliers do not inflate."""
     if loss == "linear":

@@ -30,7 +30,9 @@ def comment_block(result: CalibrationResult, recordings=(), loss: str = "") -> l
         f"samples: {r.samples_used} used ({r.n_fit} fitted, {r.n_holdout} held out by time), "
         f"{r.samples_dropped} dropped {r.dropped or ''}".rstrip(),
         f"pose rows: position{' + orientation' if r.orientation else ''}; loss {loss or '-'}; "
-        f"residual scale {r.residual_scale_mm:.4g} mm; fit {r.fit_time_s:.1f} s",
+        f"residual scale {r.residual_scale_mm:.4g} mm"
+        + (f" (orientation {r.orientation_scale_mm:.4g} mm at the rim)" if r.orientation_scale_mm else "")
+        + f"; fit {r.fit_time_s:.1f} s",
         f"fit RMS 3D position error: {_fmt(r.fit_rms_mm[0], 'mm')} -> {_fmt(r.fit_rms_mm[1], 'mm')}",
     ]
     if r.validation_mm is not None:
