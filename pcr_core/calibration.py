@@ -11,7 +11,7 @@ bounds, a robust loss), the measured minus model pose of every settled sample of
 Parameters are fitted in scaled units u = (p - p_start) / scale (:mod:`pcr_core.calibration_params`:
 its resolution, e.g. 0.05 N for a bias, 1 % of the start for E), with the exact Jacobian of
 :mod:`pcr_core.calibration_sensitivity`. The first pass uses the linear loss; the robust pass then
-down-weights outliers (``loss``, ``f_scale`` = 3 x the residual scale of the first pass, MAD).
+down-weights outliers (``loss``; its scale ``f_scale`` (default 3) times the residuals' MAD scale).
 
 What the data can tell (:func:`identifiability`): the singular values of the scaled sensitivity
 matrix J (rows mm, columns per resolution of each parameter). A direction v is weak when its singular
@@ -123,6 +123,11 @@ class PoseResiduals:
         self.n_solves = 0
         #: row weights (1 / the rows' residual scale, mm): position, orientation
         self.w_pos, self.w_rot = 1.0, 1.0
+
+    @property
+    def rows_per_sample(self) -> int:
+        """Residual rows per sample: 3 (position) or 6 (position, orientation)."""
+        return 3 if self.R_meas is None else 6
 
     def values(self, u) -> np.ndarray:
         return self.start + self.scale * np.asarray(u, dtype=float)
@@ -386,7 +391,7 @@ def fit(
             if res.R_meas is not None and basis.shape[1]:
                 continue
         J0 = res.jac(u0)
-        sigma = _residual_scale(res(u), basis.shape[1], loss)
+        sigma = _pooled_scale(res(u), res.rows_per_sample, basis.shape[1], loss)
         # reported: weak at the solution or at the start (a parameter the poses depend on only to
         # second order at the start, e.g. by symmetry, has two mirrored minima the solution cannot
         # tell); the fit leaves out only the exact null directions (the others it fits, so that the
@@ -472,6 +477,17 @@ def _row_scales(res: PoseResiduals, u, n_free: int, loss: str):
     return max(s_p, 1e-3 * s_r), max(s_r, 1e-3 * s_p)
 
 
+def _pooled_scale(e: np.ndarray, rows_per_sample: int, n_free: float, loss: str) -> float:
+    """The scale of weighted residuals e (samples x [3 position, 3 orientation] rows): each kind's
+    scale (:func:`_residual_scale`), combined as the root mean square over the rows (a median over
+    both kinds at once would mix two distributions)."""
+    E = e.reshape(-1, rows_per_sample)
+    kinds = [E[:, :3]] + ([E[:, 3:]] if rows_per_sample > 3 else [])
+    n = E.size
+    sq = [_residual_scale(k.reshape(-1), n_free * k.size / n, loss) ** 2 * k.size for k in kinds]
+    return float(np.sqrt(sum(sq) / n))
+
+
 def _residual_scale(e: np.ndarray, n_free: float, loss: str) -> float:
     """sigma (mm): the RMS residual over the degrees of freedom; with a robust loss the MAD scale
     (1.4826 x the median absolute deviation), which outliers do not inflate."""
@@ -544,7 +560,7 @@ def _solve(res: PoseResiduals, u, basis, lo, hi, loss, f_scale, max_nfev, bar):
     z = out.x
     if loss != "linear":
         e = out.fun
-        scale = f_scale if f_scale is not None else 3.0 * 1.4826 * float(np.median(np.abs(e - np.median(e))))
+        scale = (f_scale or 3.0) * _pooled_scale(e, res.rows_per_sample, 0, "huber")
         if scale > 1e-6:  # mm: below, the data are exact and the linear pass is the answer
             z = least_squares(fun, z, loss=loss, f_scale=scale, **opts).x
     return np.clip(full(z), lo, hi)

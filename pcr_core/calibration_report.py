@@ -46,7 +46,7 @@ def comment_block(result: CalibrationResult, recordings=(), loss: str = "") -> l
         tag = (
             ""
             if std is not None
-            else "   NOT IDENTIFIABLE from this recording (moved only along determined combinations)"
+            else "   NOT IDENTIFIABLE from this recording (the least-squares value, not resolved)"
         )
         lines.append(
             f"  {p.name}: {_fmt(r.start_values[p.name], p.unit)} -> {_fmt(r.fitted_values[p.name], p.unit)}"

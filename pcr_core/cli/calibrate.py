@@ -89,7 +89,7 @@ def cmd_fit(args) -> int:
             output_file(f"{stem}_confidence.png", "--out"),
         )
     if args.f_scale is not None and not args.f_scale > 0:
-        raise PCRInputError(f"--f-scale must be > 0 (mm), got {args.f_scale}")
+        raise PCRInputError(f"--f-scale must be > 0 (residual scales), got {args.f_scale}")
     if args.rotation_length is not None and not args.rotation_length > 0:
         raise PCRInputError(f"--rotation-length must be > 0 (m), got {args.rotation_length}")
     at_least("--max-nfev", args.max_nfev, 1)
@@ -227,7 +227,7 @@ def register(subparsers) -> None:
         "--f-scale",
         type=float,
         default=None,
-        help="robust loss scale, mm (default 3 x the residuals' MAD scale)",
+        help="robust loss scale in residual scales (each kind of row's MAD scale; default 3)",
     )
     p.add_argument(
         "--rcond", type=float, default=1e-6, help="relative singular value of an exact null direction"
