@@ -326,6 +326,12 @@ def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
 INTERNAL = re.compile(r"\bissues? ?#?\d+\b|/(?:work|root|home)/|shared/paper|shared/design", re.IGNORECASE)
 
 
+def _groups() -> set:
+    """The commands that are groups of verbs (bench, ros, calibrate): their verbs take the options."""
+    choices = build_parser()._subparsers._group_actions[0].choices
+    return {name for name, sub in choices.items() if getattr(sub, "pcr_commands", None) is not None}
+
+
 def _all_help_texts():
     parser = build_parser()
     yield "pcr", parser.format_help()
@@ -447,7 +453,8 @@ def test_every_command_takes_json():
     missing = [
         name
         for name, text in _all_help_texts()
-        if name not in ("pcr", "bench", "ros") and "--json" not in text
+        if name != "pcr" and name not in _groups() and "--json" not in text
     ]
     assert not missing, missing
+    assert {"bench", "ros", "calibrate"} <= _groups()
     assert parser.parse_args(["render", "--json"]).json

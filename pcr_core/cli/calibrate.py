@@ -161,6 +161,7 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser("calibrate", help="identify the robot model from recordings (plan | fit)")
     group = parser.add_subparsers(dest="calibrate_command", metavar="VERB")
     group.required = True
+    parser.pcr_commands = group  # like bench's and ros's: the verbs of this group
 
     p = group.add_parser(
         "plan", help="excitation targets for identification, as a trajectory_node waypoints file"
