@@ -159,7 +159,12 @@ setup(
         "train": [TORCH_PIN],
         "cluster": ["dask[distributed]"],
         # ROS 2 Jazzy from PyPI wheels; users of an apt/colcon Jazzy install already have these.
-        "ros": ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp"],
+        "ros": [
+            "ros-jazzy-rclpy",
+            "ros-jazzy-common-interfaces",
+            "ros-jazzy-std-srvs",  # inverse_node's operator services
+            "ros-jazzy-rmw-fastrtps-cpp",
+        ],
         "test": ["pytest", "ruff==0.17.7"],
     },
     zip_safe=False,

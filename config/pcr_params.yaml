@@ -19,6 +19,7 @@ inverse_node:
     frame_id: pcr_base
     qos_depth: 1              # 1 = latest wins; 10 for a 1 kHz physics stream (queues bursts)
     cpu_dma_latency_us: -1    # -1 = system setting; 0 keeps the CPUs from halting (1 kHz; needs write access to /dev/cpu_dma_latency)
+    measured_tension_margin: 1.0  # N: measured_tensions beyond [tension_min, tension_max] by more -> WARN
 
 simulator_node:
   ros__parameters:

@@ -11,6 +11,8 @@ effort = tensions, header stamp = the stamp of the target the command answers: i
 ``/diagnostics``. The inverse itself is ``pcr_core.inverse_modes.InverseSolver``; this node adds the
 safety layer (bounds, slew limit, command timeout), the loop's correction of the targets
 (``pcr_core.loop_correction.LoopCorrection``: integral correction, feed-forward) and the bookkeeping.
+Operator services ``~/release``, ``~/reset_correction`` (std_srvs/Trigger), ``~/enable`` (std_srvs/SetBool);
+``measured_tensions`` is compared with the commands after start-up (``pcr_ros.tension_monitor``).
 Contract: msgs_doc/README.md.
 """
 
@@ -25,6 +27,7 @@ from geometry_msgs.msg import Point, PointStamped, PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
 
 from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver, Unreachable
 from pcr_core.loop_correction import CorrectionSettings, LoopCorrection, Step
@@ -34,6 +37,7 @@ from pcr_ros.pose_tracking import pose_target
 from pcr_ros.robot_source import load_model, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.safety import TensionGuard
+from pcr_ros.tension_monitor import OperatorGate, TensionMonitor, beyond
 
 PARAMS = (
     Param("model_path", "", "inverse model file (.npz or its directory); '' = the shipped default model"),
@@ -155,6 +159,13 @@ PARAMS = (
         range=(0.0, 60.0),
         read_only=True,
     ),
+    Param(
+        "measured_tension_margin",
+        1.0,
+        "a measured_tensions value outside [tension_min - margin, tension_max + margin] is "
+        "counted (measured_out_of_bounds) and raises a WARN, N",
+        range=(0.0, 1000.0),
+    ),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
     node_common.cpu_latency_param(),
@@ -187,6 +198,17 @@ COUNTS = (
     "publisher_conflicts",
     "integral_frozen",
     "correction_backoff",
+)
+#: Operator services and the measured-tension monitor (``_make_services``, ``_make_tension_monitor``).
+OPERATOR_COUNTS = (
+    "releases",
+    "correction_resets",
+    "enables",
+    "disables",
+    "refused_disabled",
+    "measured_samples",
+    "measured_rejected",
+    "measured_out_of_bounds",
 )
 
 
@@ -271,6 +293,8 @@ class InverseNode(Node):
             f"command timeout {v['command_timeout']:g} s ({v['timeout_action']}), "
             f"feedback {'on' if v['feedback_enabled'] else 'off'}"
         )
+        self._make_services()
+        self._make_tension_monitor()
 
     def _listen_to_measurements(self, on: bool) -> None:
         """platform_position / platform_pose are subscribed only while feedback_enabled (a measurement
@@ -403,6 +427,8 @@ class InverseNode(Node):
         t0 = time.perf_counter()
         now = time.monotonic()
         self.counts["received"] += 1
+        if not self.gate.enabled:
+            return self._refuse_disabled()
         try:
             target = messages.point_array(point)
         except messages.BadMessage as exc:
@@ -489,6 +515,7 @@ class InverseNode(Node):
         its write."""
         self.command = command
         values = command.tolist()
+        self.monitor.command(self.get_clock().now().nanoseconds * 1e-9, command)  # its time: before the write
         if self.pub.get_subscription_count():
             self.pub.publish(self._wire_tensions.encode(values))
         if self.pub_state.get_subscription_count():
@@ -498,6 +525,7 @@ class InverseNode(Node):
                 self.last_target is not None
                 and (command == self.goal).all()
                 and not (self.timed_out and v["timeout_action"] == "release")
+                and not self._held_off()
             )
             if answer and self.goal_stamp is None:  # a plain Point answered before anyone listened
                 self.goal_stamp = self.get_clock().now().to_msg()
@@ -538,7 +566,7 @@ class InverseNode(Node):
                 + ("holding the last tensions" if hold else "releasing to tension_min")
             )
             self._diagnostics()
-        if self.timed_out and v["timeout_action"] == "release":
+        if self._held_off() or (self.timed_out and v["timeout_action"] == "release"):
             self.goal = self.guard.lo.copy()
         if self.command is None or not np.array_equal(self.command, self.goal):
             self._step(v)
@@ -568,7 +596,7 @@ class InverseNode(Node):
             measured,
             (st.sec, st.nanosec),
             time.monotonic(),
-            timed_out=self.timed_out,
+            timed_out=self.timed_out or self._held_off(),
             settled=np.array_equal(self.command, self.goal),
         )
         if step is Step.OUTLIER:
@@ -595,7 +623,10 @@ class InverseNode(Node):
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"platform_pose: {exc}")
         self.control.measure_orientation(
-            R, time.monotonic(), timed_out=self.timed_out, settled=np.array_equal(self.command, self.goal)
+            R,
+            time.monotonic(),
+            timed_out=self.timed_out or self._held_off(),
+            settled=np.array_equal(self.command, self.goal),
         )  # as the position's: one step per answered target, none while slew-limited
 
     # ---------------------------------------------------------------------- diagnostics
@@ -659,7 +690,146 @@ class InverseNode(Node):
                 np.round(np.degrees(self.control.rotation_correction), 4).tolist()
             ),
         )
+        level, message = self._operator_diagnostics(values, level, message)
         node_common.publish_diagnostics(self, self.pub_diag, "inverse", level, message, values)
+
+    # ------------------------------------------------ operator services and measured tensions
+    def _make_services(self) -> None:
+        """``~/release``, ``~/reset_correction`` (std_srvs/Trigger) and ``~/enable`` (std_srvs/SetBool)."""
+        self.gate = OperatorGate()
+        self.counts.update(dict.fromkeys(OPERATOR_COUNTS, 0))
+        self._services = [
+            self.create_service(Trigger, "~/release", self._srv_release),
+            self.create_service(Trigger, "~/reset_correction", self._srv_reset_correction),
+            self.create_service(SetBool, "~/enable", self._srv_enable),
+        ]
+
+    def _make_tension_monitor(self) -> None:
+        """The measured-tension monitor (``pcr_ros.tension_monitor``) on its own ``measured_tensions``
+        subscription, kept after start-up (the start-up one is dropped once started)."""
+        self.monitor = TensionMonitor(messages.N_TENSIONS)
+        if self.command is not None:
+            self.monitor.command(self.get_clock().now().nanoseconds * 1e-9, self.command)
+        qin = node_common.input_qos(self.params.values["qos_depth"])
+        self._monitor_sub = node_common.subscription(
+            self, JointState, "measured_tensions", self._on_measured_monitor, qin
+        )
+
+    def _held_off(self) -> bool:
+        """Disabled (``~/enable`` false) or released (``~/release``) and no target accepted since."""
+        return self.gate.held_off(self.t_target)
+
+    def _release_output(self) -> None:
+        """The output ramps to tension_min at the slew limit (on the hold_rate_hz timer)."""
+        if self.goal is not None:
+            self.goal = self.guard.lo.copy()
+
+    def _refuse_disabled(self) -> None:
+        """A target while disabled: counted, nothing else changes."""
+        self.report.reject(
+            "refused_disabled", "target refused: inverse_node is disabled (~/enable false); output released"
+        )
+
+    def _operator_line(self, text: str, warn: bool = False) -> str:
+        if warn:  # one severity per call site (rclpy refuses a call site that changes its severity)
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
+        self._diagnostics()  # the action shows in /diagnostics at once
+        return text
+
+    def _srv_release(self, request, response):
+        """Ramp every tension to tension_min at the slew limit; held there until the next accepted target."""
+        self.counts["releases"] += 1
+        self.gate.release(self.t_target)
+        self._release_output()
+        v = self.params.values
+        response.success = True
+        response.message = self._operator_line(
+            f"~/release: ramping every tension to tension_min {v['tension_min']:g} N at the slew limit "
+            f"{v['max_slew_rate']:g} N/s, held there until the next accepted target",
+            warn=True,
+        )
+        return response
+
+    def _srv_reset_correction(self, request, response):
+        """Zero the loop's position and orientation corrections (``LoopCorrection.reset``)."""
+        was_mm = np.round(self.control.correction * 1e3, 3).tolist()
+        was_deg = np.round(np.degrees(self.control.rotation_correction), 4).tolist()
+        self.control.reset()
+        self.counts["correction_resets"] += 1
+        response.success = True
+        response.message = self._operator_line(
+            f"~/reset_correction: loop correction reset to zero (was {was_mm} mm, {was_deg} deg)"
+        )
+        return response
+
+    def _srv_enable(self, request, response):
+        """False: refuse (and count) targets and release the output; true: resume with the next target."""
+        on = bool(request.data)
+        changed = self.gate.set_enabled(on, self.t_target)
+        response.success = True
+        if not changed:
+            response.message = self._operator_line(
+                f"~/enable {str(on).lower()}: already {'enabled' if on else 'disabled'}"
+            )
+            return response
+        if on:
+            self.counts["enables"] += 1
+            text = "~/enable true: enabled; the output stays at tension_min until the next accepted target"
+        else:
+            self.counts["disables"] += 1
+            self._release_output()
+            text = (
+                "~/enable false: disabled; targets are refused (refused_disabled) and every tension ramps "
+                f"to tension_min {self.params.values['tension_min']:g} N at the slew limit"
+            )
+        response.message = self._operator_line(text, warn=not on)
+        return response
+
+    def _on_measured_monitor(self, msg, info=None):
+        """A measured_tensions sample (N, stamped at its sample time) after start-up: compared with the
+        commands, and checked against the bounds + measured_tension_margin."""
+        if self._startup_deadline is not None:
+            return  # starting: the start-up subscription takes it (no command to compare yet)
+        try:
+            t = messages.joint_state_tensions(msg)
+        except messages.BadMessage as exc:
+            return self.report.reject("measured_rejected", f"measured_tensions: {exc}")
+        self.counts["measured_samples"] += 1
+        st = msg.header.stamp
+        t_s = node_common.stamp_s(st) if st.sec or st.nanosec else self.get_clock().now().nanoseconds * 1e-9
+        margin = self.params.values["measured_tension_margin"]
+        out = beyond(t, self.guard.lo, self.guard.hi, margin)
+        self.monitor.measure(t_s, t, out_of_bounds=bool(out.size))
+        if out.size:
+            self.counts["measured_out_of_bounds"] += 1
+            lo, hi = self.guard.lo, self.guard.hi
+            self.report.warn(
+                "measured_out_of_bounds",
+                lambda: (
+                    "measured tensions beyond the bounds + measured_tension_margin "
+                    f"{margin:g} N: "
+                    + ", ".join(
+                        f"{messages.TENSION_NAMES[i]}={t[i]:.4g} N not in "
+                        f"[{lo[i] - margin:g}, {hi[i] + margin:g}]"
+                        for i in out
+                    )
+                ),
+            )
+
+    def _operator_diagnostics(self, values: dict, level: str, message: str) -> tuple[str, str]:
+        """The operator state and the measured-tension window into ``values``; the level they set."""
+        stats = self.monitor.take()
+        at_min = self.command is None or bool((self.command == self.guard.lo).all())
+        state = self.gate.state(self.t_target, at_min)
+        values.update(stats.values(), operator_state=state, enabled=self.gate.enabled)
+        if stats.beyond:
+            return "warn", f"measured tensions beyond the bounds + margin in this window ({stats.beyond})"
+        if state != "tracking":
+            how = "~/enable false" if not self.gate.enabled else "~/release"
+            return "warn", f"{state} by the operator ({how})"
+        return level, message
 
 
 def main(argv=None) -> int:

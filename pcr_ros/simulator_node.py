@@ -182,12 +182,13 @@ class SimulatorNode(Node):
         measurement shows, stamped with the stamp of the command it shows (``stamp`` travels with ``t``)."""
         t0 = time.perf_counter()
         self.plant.measurement_noise_std = self.params.values["noise_std"] or self._file_noise
+        sampled = self.get_clock().now().to_msg()  # the plant's time below, on the ROS clock
         try:
             m = self.plant.step(time.monotonic(), t, tag=stamp)
         except Exception as exc:  # never crash on a message
             return self.report.reject("not_converged", f"{type(exc).__name__}: {exc}; keeping the last state")
         self.times.add(time.perf_counter() - t0)
-        self._publish_measured()
+        self._publish_measured(sampled)
         if not m.converged:
             return self.report.reject("not_converged", "statics did not converge; keeping the last state")
         self.eq = self.plant.equilibrium
@@ -195,14 +196,16 @@ class SimulatorNode(Node):
         self._last_m = m
         self._publish(m, m.tag if m.tag is not None else self.get_clock().now().to_msg())
 
-    def _publish_measured(self):
-        """``measured_tensions``: what the plant's tendons carry now (lag, bias and clip applied), N,
-        stamped now (what a load cell reports)."""
+    def _publish_measured(self, sampled=None):
+        """``measured_tensions``: what the plant's tendons carry (``Plant.tensions``: the command through
+        the actuator lag, plus the bias, clipped to the bounds), N, stamped with the plant time they
+        belong to (``sampled``: taken beside the plant step's clock, before its statics solve; None =
+        now, a plant without dynamics), as a load cell stamps its sample."""
         if self.pub_measured.get_subscription_count():
             v = self.params.values
-            now = self.get_clock().now().to_msg()
+            stamp = sampled if sampled is not None else self.get_clock().now().to_msg()
             self.pub_measured.publish(
-                self._wire_measured.encode(self.plant.tensions.tolist(), now, v["frame_id"])
+                self._wire_measured.encode(self.plant.tensions.tolist(), stamp, v["frame_id"])
             )
             self.counts["measured_published"] += 1
 

@@ -307,7 +307,7 @@ def test_package_xml_declares_every_import():
         m
         for m in imports
         if m not in IMPORT_KEYS
-        and not m.endswith(("_msgs", "_interfaces"))
+        and not m.endswith(("_msgs", "_srvs", "_interfaces"))
         and m not in ("rclpy", "launch", "launch_ros", "ament_index_python")
     }
     assert not unknown, f"new third-party imports {unknown}: add their rosdep key to package.xml and here"
