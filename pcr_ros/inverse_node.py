@@ -698,7 +698,7 @@ class InverseNode(Node):
         """``~/release``, ``~/reset_correction`` (std_srvs/Trigger) and ``~/enable`` (std_srvs/SetBool)."""
         self.gate = OperatorGate()
         self.counts.update(dict.fromkeys(OPERATOR_COUNTS, 0))
-        self._services = [
+        self._operator_services = [  # (not rclpy Node._services: the executor reads that list)
             self.create_service(Trigger, "~/release", self._srv_release),
             self.create_service(Trigger, "~/reset_correction", self._srv_reset_correction),
             self.create_service(SetBool, "~/enable", self._srv_enable),
