@@ -63,6 +63,7 @@ def test_the_plants_bias_shows_on_exactly_its_tendons(domain, probe, model, robo
         np.testing.assert_allclose(mean[BIASED], expected, atol=0.01)
         np.testing.assert_allclose(rms[BIASED], expected, atol=0.01)
         assert np.abs(mean[others]).max() < 0.01 and rms[others].max() < 0.01, v
+        print(f"biased plant: mean error {v['tension_error_mean_N']} N, lag {v['tension_lag_ms']} ms")
         assert int(v["measured_samples"]) >= 10 and v["measured_out_of_bounds"] == "0"
         assert v["late_compiles"] == "0" and v["late_imports"] == "0", v.get("late_first")
         assert inv.stop() == 0 and sim.stop() == 0
