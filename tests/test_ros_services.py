@@ -220,16 +220,15 @@ def test_reset_correction_zeroes_the_loop_correction(domain, probe, model):
             probe.spin_for(0.1)  # its measurement comes back
             if np.abs(_correction_mm(ops.values())).max() > 0.2:
                 break
+        probe.spin_for(1.0)  # the last target's measurement has stepped (or was a repeat): settled
         before = _correction_mm(ops.values())
         assert np.abs(before).max() > 0.2, (before, inv.log[-2000:])
-        n0 = len(ops.diag.all())
         res = ops.trigger(ops.reset)
         assert res.success and "reset to zero" in res.message, res.message
-        # the service publishes /diagnostics at once: the first status after the call is zero
-        assert probe.spin_until(lambda: len(ops.diag.all()) > n0, 30)
-        first = ops.diag.all()[n0][2]
-        np.testing.assert_array_equal(_correction_mm(first), 0.0)
-        assert first["correction_resets"] == "1"
+        # the service publishes /diagnostics at once: the first status that counts the reset shows zero
+        reset = lambda: [st[2] for st in ops.diag.all() if st[2].get("correction_resets") == "1"]  # noqa: E731
+        assert probe.spin_until(lambda: reset(), 30), ops.values()
+        np.testing.assert_array_equal(_correction_mm(reset()[0]), 0.0)
         probe.spin_for(1.0)  # measurements keep coming (held command); no new target, no step
         v = ops.values()
         np.testing.assert_array_equal(_correction_mm(v), 0.0)
