@@ -32,6 +32,9 @@ EXECUTABLES = {
     "simulator_node": "pcr_ros.simulator_node:main",
     "trajectory_node": "pcr_ros.trajectory_node:main",
     "bringup": "pcr_ros.bringup:main",
+    # managed (lifecycle) versions: node names inverse_node / simulator_node
+    "inverse_lifecycle_node": "pcr_ros.inverse_lifecycle_node:main",
+    "simulator_lifecycle_node": "pcr_ros.simulator_lifecycle_node:main",
 }
 LAUNCHER_DIR = os.path.join("lib", PACKAGE)
 #: colcon layout only: bin/pcr forwards to lib/pcr_ros/pcr, so that `pcr` is on the PATH that
@@ -159,7 +162,13 @@ setup(
         "train": [TORCH_PIN],
         "cluster": ["dask[distributed]"],
         # ROS 2 Jazzy from PyPI wheels; users of an apt/colcon Jazzy install already have these.
-        "ros": ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp"],
+        "ros": [
+            "ros-jazzy-rclpy",
+            "ros-jazzy-common-interfaces",
+            "ros-jazzy-rmw-fastrtps-cpp",
+            "ros-jazzy-rcl-lifecycle",  # the managed nodes (rclpy.lifecycle)
+            "ros-jazzy-lifecycle-msgs",
+        ],
         "test": ["pytest", "ruff==0.17.7"],
     },
     zip_safe=False,

@@ -195,8 +195,24 @@ class InverseNode(Node):
 
     def __init__(self, node_name: str = "inverse_node", **kwargs):
         super().__init__(node_name, **kwargs)
+        # the phases, in sequence (the managed node, pcr_ros.inverse_lifecycle_node, runs them as
+        # lifecycle transitions)
+        self._configure(self._declare())
+        self._activate()
+
+    # ------------------------------------------------------------------------ phases
+    def _declare(self) -> dict:
+        """Declare PARAMS; their start-up values (StartupError with the reason if one is invalid)."""
         try:
-            v = declare(self, PARAMS)
+            return declare(self, PARAMS)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+
+    def _configure(self, v: dict) -> None:
+        """Configure: model, robot, workspace, the solver warmed up in every mode (every kernel path a
+        message or a parameter switch can take), the safety guard, parameter validation and the counts.
+        StartupError with the reason if the model or the robot is unusable. Publishes nothing."""
+        try:
             self.model = load_model(v["model_path"])
             self.robot = load_robot(v["robot"], self.model)
             self.model.check_robot(self.robot)
@@ -225,6 +241,14 @@ class InverseNode(Node):
         self.compute = node_common.Window()
         self.ages = node_common.Window()
         self.skips = {k: node_common.SkipCounter() for k in ("target", "target_stamped", "target_pose")}
+        # integral correction, orientation correction and feed-forward (times: time.monotonic, s)
+        self.control = LoopCorrection(CorrectionSettings.pick(v))
+
+    def _activate(self) -> None:
+        """Activate: the command state from scratch (the start-up wait for measured_tensions included),
+        then publishers, subscriptions and timers: from here on targets are answered."""
+        v = self.params.values
+        now = time.monotonic()
         self.last_target = None  # uncorrected, m
         self.goal = None  # command the node is heading to (bounded answer), N
         self.command = None  # last published command, N
@@ -238,8 +262,6 @@ class InverseNode(Node):
         self._refusals_seen = 0  # refusal counts at the previous /diagnostics (the level's window)
         self._conflicts = ""  # other publishers found on our topics at the last check
         self._clip_window = [now, 0, 0]  # start, commands, clipped
-        # integral correction, orientation correction and feed-forward (times: time.monotonic, s)
-        self.control = LoopCorrection(CorrectionSettings.pick(v))
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = node_common.publisher(self, Float64MultiArray, "tensions", qout)
         self.pub_state = node_common.publisher(self, JointState, "tension_state", qout)
@@ -271,6 +293,31 @@ class InverseNode(Node):
             f"command timeout {v['command_timeout']:g} s ({v['timeout_action']}), "
             f"feedback {'on' if v['feedback_enabled'] else 'off'}"
         )
+        # (the operator services are made here, last: they act on the command state above)
+
+    def _deactivate(self) -> None:
+        """Deactivate (managed node): ramp every tension to tension_min at the slew limit, one step per
+        1 / hold_rate_hz, each timed at its publication like every other step; nothing to do if no
+        command was published. The caller then destroys what _activate made (no more publications)."""
+        if self.command is None:
+            return
+        v = self.params.values
+        self.last_target = None  # the ramp's steps answer no target: they carry their own stamps
+        self.goal = self.guard.lo.copy()
+        period = 1.0 / v["hold_rate_hz"]
+        while not np.array_equal(self.command, self.goal) and self.context.ok():
+            time.sleep(period)
+            self._step(v)
+        self.get_logger().info(f"released: every tension at tension_min {v['tension_min']:g} N")
+        self._diagnostics()
+
+    def _cleanup(self) -> None:
+        """Cleanup (managed node): free what _configure made (model, robot, workspace, solver, guard,
+        correction) and stop validating parameters against them."""
+        self.remove_on_set_parameters_callback(self.params)
+        self.params = None
+        self.model = self.robot = self.workspace = self.solver = self._pending_model = None
+        self.guard = self.control = None
 
     def _listen_to_measurements(self, on: bool) -> None:
         """platform_position / platform_pose are subscribed only while feedback_enabled (a measurement

@@ -83,8 +83,23 @@ class SimulatorNode(Node):
 
     def __init__(self, node_name: str = "simulator_node", **kwargs):
         super().__init__(node_name, **kwargs)
+        # the phases, in sequence (the managed node, pcr_ros.simulator_lifecycle_node, runs them as
+        # lifecycle transitions)
+        self._configure(self._declare())
+        self._activate()
+
+    # ------------------------------------------------------------------------ phases
+    def _declare(self) -> dict:
+        """Declare PARAMS; their start-up values (StartupError with the reason if one is invalid)."""
         try:
-            v = declare(self, PARAMS)
+            return declare(self, PARAMS)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+
+    def _configure(self, v: dict) -> None:
+        """Configure: the plant (robot and effects), the kernels warmed up, parameter validation and
+        the counts. StartupError with the reason if the robot or plant file is unusable."""
+        try:
             self.plant = load_plant(v["robot"], v, v["noise_std"], v["seed"])
         except ValueError as exc:
             raise StartupError(str(exc)) from None
@@ -102,6 +117,10 @@ class SimulatorNode(Node):
         self.report = node_common.Reporter(self, self.counts)
         self.times = node_common.Window()
         self.skips = {"tensions": node_common.SkipCounter(), "tension_state": node_common.SkipCounter()}
+
+    def _activate(self) -> None:
+        """Activate: publishers, subscriptions and timers: from here on commands are solved."""
+        v = self.params.values
         self._last_marker = -np.inf
         self._last_stamped = -np.inf  # monotonic time of the last accepted tension_state
         self._refusals_seen = 0  # refusal counts at the previous /diagnostics
@@ -136,6 +155,16 @@ class SimulatorNode(Node):
             "bias "
             f"{np.round(p.tension_bias, 3).tolist()} N, delay {p.measurement_delay:g} s"
         )
+
+    def _deactivate(self) -> None:
+        """Deactivate (managed node): nothing to release (the plant keeps its state); the caller then
+        destroys what _activate made."""
+
+    def _cleanup(self) -> None:
+        """Cleanup (managed node): free what _configure made (the plant and its robot)."""
+        self.remove_on_set_parameters_callback(self.params)
+        self.params = None
+        self.plant = self.robot = self.eq = self._last_m = None
 
     def _on_tensions(self, msg, info):
         self.skips["tensions"].update(info)

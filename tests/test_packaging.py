@@ -20,7 +20,14 @@ import pytest
 pytestmark = pytest.mark.process
 
 ROOT = Path(__file__).resolve().parents[1]
-EXECUTABLES = ("inverse_node", "simulator_node", "trajectory_node", "bringup")
+EXECUTABLES = (
+    "inverse_node",
+    "simulator_node",
+    "trajectory_node",
+    "bringup",
+    "inverse_lifecycle_node",
+    "simulator_lifecycle_node",
+)
 PY_VER = f"python{sys.version_info.major}.{sys.version_info.minor}"
 IGNORE = shutil.ignore_patterns(
     ".git",
