@@ -111,6 +111,13 @@ PARAMS = (
     ),
     Param("feedback_enabled", False, "integral correction from the measured platform_position"),
     Param(
+        "position_from_pose",
+        False,
+        "feedback: the position of platform_pose is a position measurement too (a motion-capture "
+        "driver publishes PoseStamped only; launch/hardware.launch.py sets it); false: from "
+        "platform_position only",
+    ),
+    Param(
         "integral_gain",
         20.0,
         "integral gain of the correction, 1/s (the step per measurement is capped at "
@@ -633,6 +640,10 @@ class InverseNode(Node):
         """Orientation correction of pose targets (feedback_enabled), from platform_pose: the position's
         law on the rotation error log(R_target R_measured^T) (rotation vector, base frame)."""
         v = self.params.values
+        if v["position_from_pose"]:  # a motion-capture pose: its position feeds the position law
+            self._on_measurement(PointStamped(header=msg.header, point=msg.pose.position), info)
+            if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
+                return  # refused once, counted there
         if not v["feedback_enabled"] or self.control.last_rotation is None:
             return
         if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
