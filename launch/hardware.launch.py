@@ -128,11 +128,12 @@ def _inverse_node(context):
         ),
         condition=autostart,
     )
-    activate = RegisterEventHandler(  # once configured (not after a later deactivate)
+    activate = RegisterEventHandler(  # after the first configure only: later ones are the operator's
         OnStateTransition(
             target_lifecycle_node=node,
             start_state="configuring",
             goal_state="inactive",
+            handle_once=True,
             entities=[
                 EmitEvent(
                     event=ChangeState(
