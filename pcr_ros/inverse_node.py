@@ -638,7 +638,8 @@ class InverseNode(Node):
 
     def _on_pose_measurement(self, msg, info=None):
         """Orientation correction of pose targets (feedback_enabled), from platform_pose: the position's
-        law on the rotation error log(R_target R_measured^T) (rotation vector, base frame)."""
+        law on the rotation error log(R_target R_measured^T) (rotation vector, base frame). With
+        position_from_pose its position is also a measurement for the position law (_on_measurement)."""
         v = self.params.values
         if v["position_from_pose"]:  # a motion-capture pose: its position feeds the position law
             self._on_measurement(PointStamped(header=msg.header, point=msg.pose.position), info)

@@ -290,3 +290,92 @@ def test_lifecycle_executables_keep_the_plain_nodes_names_and_parameters():
         default = inspect.signature(cls.__init__).parameters["node_name"].default
         assert default in ("inverse_node", "simulator_node"), default
     assert os.path.basename(command("inverse_lifecycle_node")[-1]).endswith("inverse_lifecycle_node")
+
+
+def test_no_compile_and_no_import_on_any_input_path_after_a_re_configure(domain, probe, model):
+    """As tests/test_ros_no_late_compile.py for the plain node, on the managed one after configure,
+    cleanup and a second configure: point, stamped and pose targets in every mode (a mode switch
+    reaches each) and feedback on; the kernels stay armed since the first configure, so a path that
+    would need a new specialisation fails its target (``failed``) instead of compiling."""
+    import math
+
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    ns = "/lc_late"
+    mid = 0.5 * (model.domain.lo + model.domain.hi)
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    with NodeProcess(
+        "inverse_lifecycle_node",
+        domain,
+        {"model_path": MODEL_PATH, "diagnostics_period": 0.2, "command_timeout": 0.0, "startup_wait": 0.0},
+        namespace=ns,
+        command=command("inverse_lifecycle_node"),
+    ) as node:
+        topics = Topics(probe, ns)
+        lc = Lifecycle(probe, f"{ns}/inverse_node")
+        n = probe.node
+        pub_stamped = n.create_publisher(PointStamped, f"{ns}/target_stamped", qos)
+        pub_pose = n.create_publisher(PoseStamped, f"{ns}/target_pose", qos)
+        setp = n.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
+        for step in ("configure", "cleanup", "configure", "activate"):
+            assert lc.set(step), (step, node.log)
+        for pub in (topics.pub_target, pub_stamped, pub_pose):
+            assert probe.wait_for_subscriber(pub, 30)
+
+        def answered(stamp):
+            key = (stamp.sec, stamp.nanosec)
+            return any((s.header.stamp.sec, s.header.stamp.nanosec) == key for s in topics.states)
+
+        def send(p, tilt=None):
+            stamp = n.get_clock().now().to_msg()
+            if tilt is None:
+                msg = PointStamped()
+                msg.point.x, msg.point.y, msg.point.z = (float(c) for c in p)
+                pub = pub_stamped
+            else:
+                msg = PoseStamped()
+                msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(c) for c in p)
+                msg.pose.orientation.x, msg.pose.orientation.w = math.sin(tilt / 2), math.cos(tilt / 2)
+                pub = pub_pose
+            msg.header.stamp, msg.header.frame_id = stamp, "pcr_base"
+            pub.publish(msg)
+            assert probe.spin_until(lambda: answered(stamp), 30), node.log[-3000:]
+
+        def set_params(**values):
+            req = SetParameters.Request(
+                parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+            )
+            assert all(r.successful for r in probe.call(setp, req).results)
+
+        d = np.array([3e-4, 0.0, 0.0])
+        for mode in ("ann", "ann+refine", "physics"):
+            set_params(mode=mode)
+            send(mid)
+            send(mid + d)
+            send(mid, 0.0)
+            send(mid + d, 0.02)
+            send(mid + 2 * d, 0.02)
+            send(mid + d)
+            send(mid + np.array([0.003, 0.0, 0.0]))
+        set_params(feedback_enabled=True, mode="ann")
+        send(mid)
+        send(mid + d, 0.02)
+        n0 = len(topics.tensions)
+        assert probe.spin_until(lambda: len(topics.tensions) > n0, 30, lambda: topics.target(mid))
+        n_diag = len(topics.diagnostics)
+        assert probe.spin_until(lambda: len(topics.diagnostics) > n_diag + 6, 30)
+        values = lifecycle_status(topics, "inverse_node")[2]
+        assert values["late_compiles"] == "0" and values["late_imports"] == "0", values["late_first"]
+        own = next(
+            {kv.key: kv.value for kv in st.values}
+            for arr in reversed(topics.diagnostics)
+            for st in arr.status
+            if st.name == f"{ns}/inverse_node: inverse"
+        )
+        assert own["failed"] == "0" and own["late_compiles"] == "0", node.log[-3000:]
+        assert lc.set("deactivate") and lc.set("cleanup") and lc.set("shutdown")  # from unconfigured
+        assert lc.get() == "finalized"
+        assert node.stop() == 0, node.log
