@@ -32,6 +32,9 @@ EXECUTABLES = {
     "simulator_node": "pcr_ros.simulator_node:main",
     "trajectory_node": "pcr_ros.trajectory_node:main",
     "bringup": "pcr_ros.bringup:main",
+    # managed (lifecycle) versions: node names inverse_node / simulator_node
+    "inverse_lifecycle_node": "pcr_ros.inverse_lifecycle_node:main",
+    "simulator_lifecycle_node": "pcr_ros.simulator_lifecycle_node:main",
 }
 LAUNCHER_DIR = os.path.join("lib", PACKAGE)
 #: colcon layout only: bin/pcr forwards to lib/pcr_ros/pcr, so that `pcr` is on the PATH that
@@ -164,6 +167,8 @@ setup(
             "ros-jazzy-common-interfaces",
             "ros-jazzy-std-srvs",  # inverse_node's operator services
             "ros-jazzy-rmw-fastrtps-cpp",
+            "ros-jazzy-rcl-lifecycle",  # the managed nodes (rclpy.lifecycle)
+            "ros-jazzy-lifecycle-msgs",
         ],
         "test": ["pytest", "ruff==0.17.7"],
     },

@@ -115,6 +115,13 @@ PARAMS = (
     ),
     Param("feedback_enabled", False, "integral correction from the measured platform_position"),
     Param(
+        "position_from_pose",
+        False,
+        "feedback: the position of platform_pose is a position measurement too (a motion-capture "
+        "driver publishes PoseStamped only; launch/hardware.launch.py sets it); false: from "
+        "platform_position only",
+    ),
+    Param(
         "integral_gain",
         20.0,
         "integral gain of the correction, 1/s (the step per measurement is capped at "
@@ -217,8 +224,24 @@ class InverseNode(Node):
 
     def __init__(self, node_name: str = "inverse_node", **kwargs):
         super().__init__(node_name, **kwargs)
+        # the phases, in sequence (the managed node, pcr_ros.inverse_lifecycle_node, runs them as
+        # lifecycle transitions)
+        self._configure(self._declare())
+        self._activate()
+
+    # ------------------------------------------------------------------------ phases
+    def _declare(self) -> dict:
+        """Declare PARAMS; their start-up values (StartupError with the reason if one is invalid)."""
         try:
-            v = declare(self, PARAMS)
+            return declare(self, PARAMS)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+
+    def _configure(self, v: dict) -> None:
+        """Configure: model, robot, workspace, the solver warmed up in every mode (every kernel path a
+        message or a parameter switch can take), the safety guard, parameter validation and the counts.
+        StartupError with the reason if the model or the robot is unusable. Publishes nothing."""
+        try:
             self.model = load_model(v["model_path"])
             self.robot = load_robot(v["robot"], self.model)
             self.model.check_robot(self.robot)
@@ -247,6 +270,14 @@ class InverseNode(Node):
         self.compute = node_common.Window()
         self.ages = node_common.Window()
         self.skips = {k: node_common.SkipCounter() for k in ("target", "target_stamped", "target_pose")}
+        # integral correction, orientation correction and feed-forward (times: time.monotonic, s)
+        self.control = LoopCorrection(CorrectionSettings.pick(v))
+
+    def _activate(self) -> None:
+        """Activate: the command state from scratch (the start-up wait for measured_tensions included),
+        then publishers, subscriptions and timers: from here on targets are answered."""
+        v = self.params.values
+        now = time.monotonic()
         self.last_target = None  # uncorrected, m
         self.goal = None  # command the node is heading to (bounded answer), N
         self.command = None  # last published command, N
@@ -260,8 +291,6 @@ class InverseNode(Node):
         self._refusals_seen = 0  # refusal counts at the previous /diagnostics (the level's window)
         self._conflicts = ""  # other publishers found on our topics at the last check
         self._clip_window = [now, 0, 0]  # start, commands, clipped
-        # integral correction, orientation correction and feed-forward (times: time.monotonic, s)
-        self.control = LoopCorrection(CorrectionSettings.pick(v))
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub = node_common.publisher(self, Float64MultiArray, "tensions", qout)
         self.pub_state = node_common.publisher(self, JointState, "tension_state", qout)
@@ -293,8 +322,32 @@ class InverseNode(Node):
             f"command timeout {v['command_timeout']:g} s ({v['timeout_action']}), "
             f"feedback {'on' if v['feedback_enabled'] else 'off'}"
         )
-        self._make_services()
+        self._make_services()  # last: they act on the command state above
         self._make_tension_monitor()
+
+    def _deactivate(self) -> None:
+        """Deactivate (managed node): ramp every tension to tension_min at the slew limit, one step per
+        1 / hold_rate_hz, each timed at its publication like every other step; nothing to do if no
+        command was published. The caller then destroys what _activate made (no more publications)."""
+        if self.command is None:
+            return
+        v = self.params.values
+        self.last_target = None  # the ramp's steps answer no target: they carry their own stamps
+        self.goal = self.guard.lo.copy()
+        period = 1.0 / v["hold_rate_hz"]
+        while not np.array_equal(self.command, self.goal) and self.context.ok():
+            time.sleep(period)
+            self._step(v)
+        self.get_logger().info(f"released: every tension at tension_min {v['tension_min']:g} N")
+        self._diagnostics()
+
+    def _cleanup(self) -> None:
+        """Cleanup (managed node): free what _configure made (model, robot, workspace, solver, guard,
+        correction) and stop validating parameters against them."""
+        self.remove_on_set_parameters_callback(self.params)
+        self.params = None
+        self.model = self.robot = self.workspace = self.solver = self._pending_model = None
+        self.guard = self.control = None
 
     def _listen_to_measurements(self, on: bool) -> None:
         """platform_position / platform_pose are subscribed only while feedback_enabled (a measurement
@@ -612,8 +665,13 @@ class InverseNode(Node):
 
     def _on_pose_measurement(self, msg, info=None):
         """Orientation correction of pose targets (feedback_enabled), from platform_pose: the position's
-        law on the rotation error log(R_target R_measured^T) (rotation vector, base frame)."""
+        law on the rotation error log(R_target R_measured^T) (rotation vector, base frame). With
+        position_from_pose its position is also a measurement for the position law (_on_measurement)."""
         v = self.params.values
+        if v["position_from_pose"]:  # a motion-capture pose: its position feeds the position law
+            self._on_measurement(PointStamped(header=msg.header, point=msg.pose.position), info)
+            if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
+                return  # refused once, counted there
         if not v["feedback_enabled"] or self.control.last_rotation is None:
             return
         if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
