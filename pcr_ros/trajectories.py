@@ -4,7 +4,8 @@ All shapes are closed (the end of a cycle is its start), so cycles chain without
 circle (radius ``size`` in the horizontal plane through ``centre``), figure8 (Gerono lemniscate,
 half-width ``size``), helix (``turns`` circles of radius ``size`` per cycle while z goes up ``height``
 and back down), line (back and forth, amplitude ``size`` along ``direction``), waypoints (closed
-polyline through the points of a CSV/YAML file, constant speed; ``centre``/``size`` unused).
+polyline through the points of a CSV/YAML file, constant speed, a repeated row a dwell; ``centre``/``size``
+unused).
 """
 
 from __future__ import annotations
@@ -60,11 +61,15 @@ def path(
 
 
 def _polyline(pts: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Constant speed along the moving segments; a row repeated (a zero-length segment) holds its point
+    for 1 / rows of the cycle (a dwell: with ``period`` = rows / rate, one setpoint per repeat)."""
     closed = np.vstack([pts, pts[:1]])
     seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    if cum[-1] == 0:
+    if seg.sum() == 0:
         return np.repeat(pts[:1], u.size, axis=0)
+    held = seg == 0
+    share = np.where(held, 1.0 / seg.size, seg / seg.sum() * (1.0 - held.sum() / seg.size))
+    cum = np.concatenate([[0.0], np.cumsum(share)])
     return np.stack([np.interp(u * cum[-1], cum, closed[:, k]) for k in range(3)], axis=1)
 
 
