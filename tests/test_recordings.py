@@ -338,7 +338,8 @@ def test_a_repeated_waypoint_row_is_a_dwell():
     got = path("waypoints", s, None, 0.0, waypoints=rows)
     held = np.all(got[:, None, :] == pts[None], axis=2).any(axis=1)
     assert held.sum() == 12  # 4 of each point's 5 slots on the point itself
-    assert [int(np.flatnonzero(np.all(pts == g, axis=1))[0]) for g in got[held]] == [0] * 4 + [1] * 4 + [2] * 4
+    which = [int(np.flatnonzero(np.all(pts == g, axis=1))[0]) for g in got[held]]
+    assert which == [0] * 4 + [1] * 4 + [2] * 4
     plain = path("waypoints", np.linspace(0, 1, 301), None, 0.0, waypoints=pts)
     step = np.linalg.norm(np.diff(plain, axis=0), axis=1)
     np.testing.assert_allclose(step[step > 0], step.max(), rtol=0.3)  # corners cut only
