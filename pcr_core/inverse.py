@@ -395,6 +395,8 @@ def _track_answer(
     m = robot.n_tensions
     X0 = guess.sensitivity
     has_X0 = X0 is not None and X0.shape == (nx, m)
+    if has_X0:  # the kernel is compiled for C-contiguous arrays only (nothing compiles after start-up)
+        X0 = np.ascontiguousarray(X0)
     if has_X0:  # the start's Jacobians are not read (dx/dT is known): fresh arrays for the answer's
         J, D = np.empty((nx, nx)), np.empty((nx, m))
     else:

@@ -14,7 +14,8 @@ lie within the commands' time span (the same clock), and refuses anything else.
 
 Only settled samples are kept: a run of commands whose tensions stay within ``tolerance`` N of the
 run's first one is a dwell; a measurement of that run counts once ``settle_time`` s (recording
-time) have passed since the dwell's first command (after the plant's lag and the solve), and of those
+time) have passed since the dwell began (its first command recorded and its first measurement: a
+plant that received the command late settles late), and of those
 ``keep`` = ``last`` keeps the last of each dwell (the most settled; one row per dwell), ``mean`` their
 average (noise / sqrt(k)), ``all`` every one. Everything left out is counted by reason in
 ``dropped``. A recording that cannot give samples is one :class:`RecordingError` line.
@@ -244,7 +245,12 @@ def read_bag(
     run_start = c_log[np.r_[0, np.flatnonzero(np.diff(run)) + 1]]
     ok = cmd >= 0
     m_run = np.where(ok, run[np.maximum(cmd, 0)], -1)
-    settled = ok & (m_log - run_start[np.maximum(m_run, 0)] >= settle_time * 1e9)
+    # a dwell starts when its first command was recorded and, later if the plant (or the network) was
+    # late, when its first measurement was: the plant applies a command when it receives it
+    first_seen = np.full(len(run_start), np.iinfo(np.int64).max)
+    np.minimum.at(first_seen, m_run[ok], m_log[ok])
+    start = np.maximum(run_start, first_seen)
+    settled = ok & (m_log - start[np.maximum(m_run, 0)] >= settle_time * 1e9)
     dropped["not_settled"] = int((ok & ~settled).sum())
     idx = np.flatnonzero(settled)
     if not idx.size:
@@ -284,15 +290,18 @@ def _span(ns: np.ndarray) -> str:
 def _pose_for(m_stamp, m_log, q_stamp, q_log, q_all) -> np.ndarray | None:
     """The orientation of each position measurement: the platform_pose with the same stamp recorded
     nearest in time (the simulator publishes both from one solve); None if any has no such pose."""
-    by_stamp: dict[int, list[int]] = {}
-    for j, s in enumerate(q_stamp.tolist()):
-        by_stamp.setdefault(s, []).append(j)
+    order = np.lexsort((q_log, q_stamp))  # by stamp, then recording time
+    qs, ql = q_stamp[order], q_log[order]
+    lo, hi = np.searchsorted(qs, m_stamp, "left"), np.searchsorted(qs, m_stamp, "right")
+    if np.any(hi == lo):
+        return None
     out = np.empty((len(m_stamp), 4))
-    for i, (s, t) in enumerate(zip(m_stamp.tolist(), m_log.tolist())):
-        js = by_stamp.get(s)
-        if not js:
-            return None
-        out[i] = q_all[min(js, key=lambda j: abs(q_log[j] - t))]
+    for i in range(len(m_stamp)):
+        a, b = lo[i], hi[i]
+        j = a + int(np.searchsorted(ql[a:b], m_log[i]))
+        if j == b or (j > a and m_log[i] - ql[j - 1] <= ql[j] - m_log[i]):
+            j -= 1
+        out[i] = q_all[order[j]]
     return out
 
 

@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Issue 17's workflow on the simulated mismatched plant (config/plant_mismatch.yaml), as a user runs it:
+#
+#   scripts/calibration_demo.sh [OUT_DIR]      (default out/calibration)
+#
+#   1. plan     `pcr calibrate plan` (when installed; else 150 random targets in the uncalibrated
+#               robot's workspace), each target repeated for a 0.8 s dwell at trajectory_node's 50 Hz
+#   2. record   simulator_node (the plant, 0.05 mm noise on platform_position) <- inverse_node (physics
+#               mode, the uncalibrated robot) <- trajectory_node playing the plan with bag_path; the
+#               settled samples (pcr_core.recordings) -> OUT/record/samples.csv
+#   3. fit      `pcr calibrate fit` (when installed): E, the nine tension biases and the platform mass
+#               -> OUT/calibrated.yaml
+#   4. evaluate open loop (held-out points, the default circle with feedforward_time = the lag) and
+#               with the integral correction on the circle twice as fast, calibrated vs uncalibrated
+#               -> OUT/evaluate/report.json and fast_circle.png
+#
+# Needs the set-up venv (./run.sh setup) and, for ROS, the environment of CONTRIBUTING.md; the nodes run
+# on ROS_DOMAIN_ID (set it to keep the runs apart from other loops on this machine).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+OUT="${1:-out/calibration}"
+PY="${PCR_PYTHON:-python}"
+RUN="$PY $ROOT/scripts/calibration_run.py"
+mkdir -p "$OUT"
+start=$(date +%s)
+say() { printf '[calibration_demo] %s (%ss)\n' "$*" "$(($(date +%s) - start))" >&2; }
+
+plan_args=()
+if pcr calibrate plan --help >/dev/null 2>&1; then
+    say "excitation plan: pcr calibrate plan"
+    pcr calibrate plan --robot accurate --n 150 --out "$OUT/plan.csv"
+    plan_args=(--plan "$OUT/plan.csv")
+else
+    say "pcr calibrate plan is not installed: a random workspace plan"
+fi
+say "recording"
+$RUN record --out "$OUT/record" "${plan_args[@]}"
+
+robots=("uncalibrated=")
+if pcr calibrate fit --help >/dev/null 2>&1; then
+    say "fitting"
+    # the starting robot: the nominal one with gravity on (a platform mass acts only with gravity)
+    printf 'preset: accurate\ngravity: [0.0, 0.0, -9.81]\n' >"$OUT/start.yaml"
+    pcr calibrate fit "$OUT/record/bag" --robot "$OUT/start.yaml" \
+        --params 'youngs_modulus,tension_bias[*],platform_mass' --out "$OUT/calibrated.yaml" --json \
+        | tee "$OUT/fit.json"
+    robots=("calibrated=$OUT/calibrated.yaml" "${robots[@]}")
+else
+    say "pcr calibrate fit is not installed: evaluating the uncalibrated robot only"
+fi
+say "evaluating ${robots[*]}"
+$RUN evaluate --out "$OUT/evaluate" "${robots[@]}"
+say "done: $OUT"
