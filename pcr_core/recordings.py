@@ -95,11 +95,16 @@ def _ns(stamp) -> int:
 def _read_topics(src: Path) -> tuple[dict, list[str]]:
     """{name: [(log time ns, message), ...]} of the three calibration topics, and every topic seen."""
     from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 
+    store = get_typestore(Stores.ROS2_JAZZY)
     out: dict[str, list] = {}
     try:
-        with AnyReader([src], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        # a rosbag2 folder through the rosbag2 reader (AnyReader takes a folder named *.bag for ROS 1)
+        opened = Reader(src) if src.is_dir() else AnyReader([src], default_typestore=store)
+        with opened as reader:
+            deserialize = store.deserialize_cdr if src.is_dir() else reader.deserialize
             topics = sorted({c.topic for c in reader.connections})
             wanted = {}
             for name in (COMMAND_TOPIC, POSITION_TOPIC, POSE_TOPIC):
@@ -110,7 +115,7 @@ def _read_topics(src: Path) -> tuple[dict, list[str]]:
             conns = [c for c in reader.connections if c.topic in wanted]
             if conns:
                 for conn, t, raw in reader.messages(connections=conns):
-                    out[wanted[conn.topic]].append((t, reader.deserialize(raw, conn.msgtype)))
+                    out[wanted[conn.topic]].append((t, deserialize(raw, conn.msgtype)))
     except RecordingError:
         raise
     except OSError as exc:

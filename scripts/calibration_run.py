@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Issue 17's workflow on the simulated mismatched plant: record calibration data, evaluate a robot.
 
-    python scripts/calibration_run.py record   --out DIR [--plan FILE | --n 150 --dwell 0.6] [--noise 5e-5]
-    python scripts/calibration_run.py evaluate --out DIR NAME=ROBOT [NAME=ROBOT ...] [--ann NAME=MODEL]
+    python scripts/calibration_run.py record --out DIR [--plan FILE | --n 150 --dwell 0.8] [--noise 5e-5]
+    python scripts/calibration_run.py evaluate --out DIR NAME=ROBOT ... [--model NAME=MODEL]
+        [--ann NAME=MODEL]
 
 Every run is the three installed node executables in their own processes on ROS_DOMAIN_ID (as
 ``ros2 run`` starts them): simulator_node with the plant file (default config/plant_mismatch.yaml),
@@ -240,7 +241,11 @@ def evaluate(args) -> dict:
     sim = {"robot": str(args.plant), "noise_std": 0.0}
     lag = args.lag
     report = {"plant": str(args.plant), "heldout_points": int(len(points)), "feedforward_time_s": lag}
-    runs = [(name, {"mode": "physics", "robot": robot}) for name, robot in robots.items()]
+    models = dict(m.split("=", 1) for m in args.model)  # inverse_node needs a model for its robot
+    runs = []
+    for name, robot in robots.items():
+        extra = {"model_path": models[name]} if name in models else {}
+        runs.append((name, {"mode": "physics", "robot": robot, **extra}))
     runs += [(name, {"mode": "ann", "model_path": model}) for name, model in anns.items()]
     for name, inv in runs:
         r = report.setdefault(name, {"inverse": inv})
@@ -255,10 +260,10 @@ def evaluate(args) -> dict:
                 "waypoints_file": str(plan),
                 "period": n_rows / RATE_HZ,
                 "cycles": 1,
-                "bag_path": str(out / f"{name}_heldout.bag"),
+                "bag_path": str(out / f"{name}_heldout_bag"),
             },
         )
-        r["settled"] = stats_mm(settled_errors(out / f"{name}_heldout.bag"))
+        r["settled"] = stats_mm(settled_errors(out / f"{name}_heldout_bag"))
         r["settled"]["run_s"] = s["run_s"]
         for key, period, extra in (
             ("circle", 4.0, {"feedforward_time": lag}),
@@ -273,11 +278,11 @@ def evaluate(args) -> dict:
                     "shape": "circle",
                     "period": period,
                     "cycles": 3,
-                    "bag_path": str(out / f"{name}_{key}.bag"),
+                    "bag_path": str(out / f"{name}_{key}_bag"),
                     "output_csv": str(out / f"{name}_{key}.csv"),
                 },
             )
-            r[key] = stats_mm(running_errors(out / f"{name}_{key}.bag", 1.0))
+            r[key] = stats_mm(running_errors(out / f"{name}_{key}_bag", 1.0))
             r[key]["trajectory_rms_mm"] = round(1e3 * s["rms_m"], 4)  # vs the latest setpoint
         log(f"{name}: {json.dumps(r)}")
         (out / "report.json").write_text(json.dumps(report, indent=1))
@@ -294,7 +299,7 @@ def figure(out: Path, names: list[str], path: Path | None) -> Path:
     plt = pyplot()
     fig, ax = plt.subplots(2, len(names), figsize=(5.5 * len(names), 8), squeeze=False)
     for j, name in enumerate(names):
-        bag = out / f"{name}_circle_fast_integral.bag"
+        bag = out / f"{name}_circle_fast_integral_bag"
         p_log, k, err, t_log, targets = pose_errors(bag)
         keep = p_log >= t_log[0] + 1e9
         p_log, k, err = p_log[keep], k[keep], err[keep]
@@ -337,6 +342,13 @@ def main(argv=None) -> int:
     e = sub.add_parser("evaluate", help="open-loop and integral runs of robots on the plant")
     e.add_argument("robots", nargs="+", metavar="NAME=ROBOT", help="ROBOT: robot file or '' (uncalibrated)")
     e.add_argument("--ann", action="append", default=[], metavar="NAME=MODEL", help="also an ANN model")
+    e.add_argument(
+        "--model",
+        action="append",
+        default=[],
+        metavar="NAME=MODEL",
+        help="model_path of robot NAME's inverse_node (it refuses a model trained for another robot)",
+    )
     e.add_argument("--out", required=True)
     e.add_argument("--points", type=int, default=20, help="held-out points (default 20)")
     e.add_argument("--dwell", type=float, default=0.6)

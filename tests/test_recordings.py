@@ -101,7 +101,7 @@ def dwell_recording(n_dwells=4, per_dwell=20, dt=0.02, lag=0.004, noise=0.0, see
 
 def test_settled_samples_of_each_dwell_paired_by_stamp(tmp_path):
     cmds, pos, poses, levels, goal, truth = dwell_recording()
-    bag = write_bag(tmp_path / "bag", cmds, pos, poses)
+    bag = write_bag(tmp_path / "run.bag", cmds, pos, poses)  # a rosbag2 folder named like a ROS 1 bag
     s = read_bag(str(bag), M, settle_time=0.25)
     # one per dwell: the last measurement (age 19 * 0.02 + lag s), its own dwell's tensions and pose
     assert s["stamp"].shape == (4,) and s["tensions"].shape == (4, M) and s["position"].shape == (4, 3)
