@@ -9,7 +9,8 @@
 #               mode, the uncalibrated robot) <- trajectory_node playing the plan with bag_path; the
 #               settled samples (pcr_core.recordings) -> OUT/record/samples.csv
 #   3. fit      `pcr calibrate fit` (when installed): E, the nine tension biases and the platform mass
-#               -> OUT/calibrated.yaml
+#               -> OUT/calibrated.yaml; then the ANN for it (pcr generate + pcr train, ANN_N samples,
+#               default 20000): inverse_node takes a robot file only with a model trained for it
 #   4. evaluate open loop (held-out points, the default circle with feedforward_time = the lag) and
 #               with the integral correction on the circle twice as fast, calibrated vs uncalibrated
 #               -> OUT/evaluate/report.json and fast_circle.png
@@ -45,7 +46,13 @@ if pcr calibrate fit --help >/dev/null 2>&1; then
     pcr calibrate fit "$OUT/record/bag" --robot "$OUT/start.yaml" \
         --params 'youngs_modulus,tension_bias[*],platform_mass' --out "$OUT/calibrated.yaml" --json \
         | tee "$OUT/fit.json"
-    robots=("calibrated=$OUT/calibrated.yaml" "${robots[@]}")
+    # inverse_node takes a robot file only with a model trained for it (in every mode): retrain
+    say "retraining the ANN for the calibrated robot (${ANN_N:-20000} samples)"
+    pcr generate --robot "$OUT/calibrated.yaml" --n "${ANN_N:-20000}" --seed 5 --out "$OUT/ann_data" \
+        --json --no-progress >"$OUT/generate.json"
+    pcr train "$OUT/ann_data" --out "$OUT/ann_model" --json --no-progress >"$OUT/train.json"
+    robots=("calibrated=$OUT/calibrated.yaml" "${robots[@]}"
+        --model "calibrated=$OUT/ann_model/model.npz" --ann "calibrated_ann=$OUT/ann_model/model.npz")
 else
     say "pcr calibrate fit is not installed: evaluating the uncalibrated robot only"
 fi

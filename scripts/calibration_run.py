@@ -166,7 +166,14 @@ def settled_errors(bag: Path, settle_s: float = SETTLE_S) -> np.ndarray:
 
 def stats_mm(err: np.ndarray) -> dict:
     n = np.linalg.norm(err, axis=1) * 1e3
-    return {"n": int(n.size), "rms_mm": float(np.sqrt(np.mean(n**2))), "max_mm": float(n.max())}
+    p50, p95 = np.percentile(n, [50, 95])
+    return {
+        "n": int(n.size),
+        "rms_mm": float(np.sqrt(np.mean(n**2))),
+        "p50_mm": float(p50),
+        "p95_mm": float(p95),
+        "max_mm": float(n.max()),
+    }
 
 
 def running_errors(bag: Path, skip_s: float) -> np.ndarray:
@@ -291,6 +298,18 @@ def evaluate(args) -> dict:
     return report
 
 
+def report(args) -> dict:
+    """The figures of an ``evaluate`` folder again, from its bags (no run)."""
+    out = Path(args.out)
+    rep = {}
+    for name in args.names:
+        r = rep[name] = {"settled": stats_mm(settled_errors(out / f"{name}_heldout_bag"))}
+        for key in ("circle", "circle_fast_integral"):
+            r[key] = stats_mm(running_errors(out / f"{name}_{key}_bag", 1.0))
+    rep["figure"] = str(figure(out, args.names, Path(args.figure) if args.figure else None))
+    return rep
+
+
 def figure(out: Path, names: list[str], path: Path | None) -> Path:
     """Side by side per robot: the fast circle with the integral correction, top view and the
     stamp-paired error over time."""
@@ -356,8 +375,12 @@ def main(argv=None) -> int:
     e.add_argument("--lag", type=float, default=0.03, help="feedforward_time = the plant's lag, s (0.03)")
     e.add_argument("--plant", default=str(PLANT))
     e.add_argument("--figure", default=None, help="figure path (default OUT/fast_circle.png)")
+    f = sub.add_parser("report", help="the figures of an evaluate folder again, from its bags")
+    f.add_argument("names", nargs="+", metavar="NAME")
+    f.add_argument("--out", required=True)
+    f.add_argument("--figure", default=None)
     args = ap.parse_args(argv)
-    rep = record(args) if args.cmd == "record" else evaluate(args)
+    rep = {"record": record, "evaluate": evaluate, "report": report}[args.cmd](args)
     print(json.dumps(rep, indent=1))
     return 0
 
