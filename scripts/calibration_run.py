@@ -32,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PLANT = ROOT / "config" / "plant_mismatch.yaml"
 RATE_HZ = 50.0  # trajectory_node's default setpoint rate
 SETTLE_S = 0.25
+RUNS = ("heldout", "circle", "circle_fast_integral")
 
 
 def log(msg: str) -> None:
@@ -257,25 +258,14 @@ def evaluate(args) -> dict:
     for name, inv in runs:
         r = report.setdefault(name, {"inverse": inv})
         n_rows = len(np.loadtxt(plan, delimiter=",", skiprows=1))
-        s = run_loop(
-            out,
-            f"{name}_heldout",
-            sim,
-            inv,
-            {
-                "shape": "waypoints",
-                "waypoints_file": str(plan),
-                "period": n_rows / RATE_HZ,
-                "cycles": 1,
-                "bag_path": str(out / f"{name}_heldout_bag"),
-            },
-        )
-        r["settled"] = stats_mm(settled_errors(out / f"{name}_heldout_bag"))
-        r["settled"]["run_s"] = s["run_s"]
+        if "heldout" in args.runs:
+            r["settled"] = _heldout(out, name, sim, inv, plan, n_rows)
         for key, period, extra in (
             ("circle", 4.0, {"feedforward_time": lag}),
             ("circle_fast_integral", 2.0, {"feedforward_time": lag, "feedback_enabled": True}),
         ):
+            if key not in args.runs:
+                continue
             s = run_loop(
                 out,
                 f"{name}_{key}",
@@ -293,9 +283,28 @@ def evaluate(args) -> dict:
             r[key]["trajectory_rms_mm"] = round(1e3 * s["rms_m"], 4)  # vs the latest setpoint
         log(f"{name}: {json.dumps(r)}")
         (out / "report.json").write_text(json.dumps(report, indent=1))
-    report["figure"] = str(figure(out, [n for n, _ in runs], Path(args.figure) if args.figure else None))
+    if "circle_fast_integral" in args.runs:
+        report["figure"] = str(figure(out, [n for n, _ in runs], Path(args.figure) if args.figure else None))
     (out / "report.json").write_text(json.dumps(report, indent=1))
     return report
+
+
+def _heldout(out: Path, name: str, sim: dict, inv: dict, plan: Path, n_rows: int) -> dict:
+    """The held-out points with their dwell, open loop: the settled error statistics."""
+    s = run_loop(
+        out,
+        f"{name}_heldout",
+        sim,
+        inv,
+        {
+            "shape": "waypoints",
+            "waypoints_file": str(plan),
+            "period": n_rows / RATE_HZ,
+            "cycles": 1,
+            "bag_path": str(out / f"{name}_heldout_bag"),
+        },
+    )
+    return {**stats_mm(settled_errors(out / f"{name}_heldout_bag")), "run_s": s["run_s"]}
 
 
 def report(args) -> dict:
@@ -375,6 +384,12 @@ def main(argv=None) -> int:
     e.add_argument("--lag", type=float, default=0.03, help="feedforward_time = the plant's lag, s (0.03)")
     e.add_argument("--plant", default=str(PLANT))
     e.add_argument("--figure", default=None, help="figure path (default OUT/fast_circle.png)")
+    e.add_argument(
+        "--runs",
+        type=lambda v: v.split(","),
+        default=list(RUNS),
+        help=f"comma-separated subset of {','.join(RUNS)} (default all; the figure needs the last)",
+    )
     f = sub.add_parser("report", help="the figures of an evaluate folder again, from its bags")
     f.add_argument("names", nargs="+", metavar="NAME")
     f.add_argument("--out", required=True)
