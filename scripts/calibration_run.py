@@ -205,7 +205,7 @@ def record(args) -> dict:
         out,
         "record",
         {"robot": str(args.plant), "noise_std": args.noise, "seed": args.seed},
-        {"mode": "physics", "robot": args.robot},
+        {"mode": "physics", "robot": args.robot, "tension_max": args.tension_max},
         {
             "shape": "waypoints",
             "waypoints_file": str(plan),
@@ -365,6 +365,13 @@ def main(argv=None) -> int:
     r.add_argument("--dwell", type=float, default=0.8, help="random plan: dwell per point, s (0.8)")
     r.add_argument("--robot", default="", help="the robot inverse_node drives ('' = uncalibrated)")
     r.add_argument("--noise", type=float, default=5e-5, help="platform_position noise, m (5e-5)")
+    r.add_argument(
+        "--tension-max",
+        type=float,
+        default=19.0,
+        help="inverse_node tension_max, N (default 19: 1 N below the bound, so that a tendon's bias "
+        "never pushes a command past the bound, where the plant clips and the model does not)",
+    )
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--plant", default=str(PLANT))
     e = sub.add_parser("evaluate", help="open-loop and integral runs of robots on the plant")
