@@ -176,14 +176,27 @@ def _from_numba_cache(exc: BaseException) -> bool:
     return False
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """A signal's exception (KeyboardInterrupt, SystemExit, a node's Shutdown) among the causes of
+    ``exc``: raised inside an import that numba's cache load ran, Ctrl-C comes out as an ImportError."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if not isinstance(exc, Exception):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def compile_kernels_fresh(progress: Callable[[str], None] | None = None) -> dict:
     """:func:`compile_kernels`; if numba fails to load a cached kernel (a module it refers to was
     renamed or moved since it was cached: its cache index stays valid while its own source is
-    unchanged), remove pcr_core's numba cache files, say so, and compile once more."""
+    unchanged), remove pcr_core's numba cache files, say so, and compile once more. A failure that
+    a signal caused is raised as it is: the cache stays."""
     try:
         return compile_kernels(progress)
     except (ImportError, AttributeError, EOFError, ValueError) as exc:
-        if not _from_numba_cache(exc):
+        if not _from_numba_cache(exc) or _interrupted(exc):
             raise
         files = cache_files()
         for f in files:

@@ -126,6 +126,31 @@ def message_class(msgtype: str):
 
 
 # ----------------------------------------------------------------------------------- rclpy session
+def spin_until_deadline(executor, done, deadline: float, step=None, period: float = 0.05) -> bool:
+    """Spin ``executor`` until ``done()`` is true (True) or the monotonic ``deadline`` passes (False);
+    ``step()`` between spins (e.g. to re-publish), each spin waiting at most ``period`` s. Also used by
+    the test and benchmark harness (``pcr_ros.bench.harness.Probe``)."""
+    while True:
+        if done():
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        if step is not None:
+            step()
+        executor.spin_once(timeout_sec=min(period, max(deadline - time.monotonic(), 0.0)))
+
+
+def close_private_node(executor, node, context) -> None:
+    """Stop ``executor``, destroy ``node`` and shut its private ``context`` down (also if one fails)."""
+    import rclpy
+
+    try:
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 class _Session:
     """One rclpy node on a private context (domain from ROS_DOMAIN_ID, as any ROS tool), no signal
     handlers of rclpy's (Ctrl-C stays a KeyboardInterrupt)."""
@@ -158,23 +183,10 @@ class _Session:
 
     def spin_until(self, done, deadline: float, step=None) -> bool:
         """Spin until ``done()`` is true (True) or the monotonic ``deadline`` passes (False)."""
-        while True:
-            if done():
-                return True
-            if time.monotonic() >= deadline:
-                return False
-            if step is not None:
-                step()
-            self.executor.spin_once(timeout_sec=min(0.05, max(deadline - time.monotonic(), 0.0)))
+        return spin_until_deadline(self.executor, done, deadline, step)
 
     def close(self) -> None:
-        import rclpy
-
-        try:
-            self.executor.shutdown()
-            self.node.destroy_node()
-        finally:
-            rclpy.try_shutdown(context=self.context)
+        close_private_node(self.executor, self.node, self.context)
 
 
 def _domain() -> str:

@@ -94,6 +94,23 @@ def test_params_file_missing_folder_binary_and_valid(tmp_path):
     check_params_file(str(good))
 
 
+def test_params_file_unreadable_worded_like_every_other_file(tmp_path):
+    """A missing file, a folder or a path through a file: the model reader's words (pcr_core.io),
+    after ``--params-file``."""
+    from pcr_core.errors import PCRInputError
+    from pcr_core.io import read_npz
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    for bad in (tmp_path / "missing.yaml", tmp_path, plain / "p.yaml"):
+        with pytest.raises(PCRInputError) as npz:
+            read_npz(bad)
+        with pytest.raises(StartupError) as yml:
+            check_params_file(str(bad))
+        assert str(yml.value) == "--params-file " + str(npz.value).replace(".npz file", "YAML file")
+    assert str(yml.value) == f"--params-file {plain / 'p.yaml'}: cannot read the YAML file (Not a directory)"
+
+
 # ------------------------------------------------------------------------------ pcr ros helpers
 def test_namespace_and_topic_names():
     from pcr_ros.client import namespace, topic

@@ -16,6 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from pcr_ros.client import close_private_node, spin_until_deadline
+
 
 def executable(name: str) -> Path:
     """<prefix>/lib/pcr_ros/<name> via the ament index (AMENT_PREFIX_PATH, else this interpreter's prefix)."""
@@ -76,9 +78,11 @@ class NodeProcess:
         remaps: dict | None = None,
         extra_args=(),
         command=None,
+        env: dict | None = None,
     ):
         """``command``: argv to run instead of the installed executable ``name`` (e.g.
-        ``[sys.executable, "-m", "pcr_ros.bench.echo_node"]``)."""
+        ``[sys.executable, "-m", "pcr_ros.bench.echo_node"]``); ``env``: variables set on top of
+        :func:`ros_env`'s."""
         self.name = name
         exe = [str(executable(name))] if command is None else [str(c) for c in command]
         cmd = [*exe, *extra_args, "--ros-args"]
@@ -93,7 +97,7 @@ class NodeProcess:
         self.log_path = Path(self._logfile.name)
         self.proc = subprocess.Popen(
             cmd,
-            env=ros_env(domain_id),
+            env={**ros_env(domain_id), **(env or {})},
             stdout=self._logfile,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
@@ -164,14 +168,7 @@ class Probe:
     def spin_until(self, predicate, timeout: float, step=None) -> bool:
         """Spin until ``predicate()`` is true (returns True) or ``timeout`` s pass (False);
         ``step()`` is called between spins (e.g. to re-publish)."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if predicate():
-                return True
-            if step is not None:
-                step()
-            self.executor.spin_once(timeout_sec=0.02)
-        return bool(predicate())
+        return spin_until_deadline(self.executor, predicate, time.monotonic() + timeout, step, period=0.02)
 
     def wait_for_subscriber(self, publisher, timeout: float = 30.0) -> bool:
         return self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout)
@@ -188,10 +185,4 @@ class Probe:
         return future.result()
 
     def close(self) -> None:
-        import rclpy
-
-        try:
-            self.executor.shutdown()
-            self.node.destroy_node()
-        finally:
-            rclpy.try_shutdown(context=self.context)
+        close_private_node(self.executor, self.node, self.context)
