@@ -147,6 +147,9 @@ class InverseSolver:
                 self.solve(step[0], orientation=step[1])
             except Unreachable:
                 pass
+        if self.robot is not None:  # the tracking QP retracts only when its first iteration does not
+            nx = self.robot.nx  # converge: whether the paths above did depends on the machine's load
+            self.robot.retract(np.zeros((1, nx)), np.zeros((1, nx)), np.ones(1))
 
     def reset(self) -> None:
         """Forget the warm start (next physics solve starts from the ANN or cold) and the last
