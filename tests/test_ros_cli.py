@@ -190,7 +190,7 @@ def test_echo_once_yaml_and_json(domain, node):
 
 def test_echo_unknown_topic_is_one_line(domain, node):
     err = one_line_error(
-        pcr(domain, "ros", "echo", "/no_such_topic", "--once", "--timeout", "2"),
+        pcr(domain, "ros", "echo", "/no_such_topic", "--once", "--timeout", "10"),  # discovery at load 25+
         "no publisher of /no_such_topic",
     )
     assert "/diagnostics" in err  # the topics it did see

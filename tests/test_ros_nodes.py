@@ -541,6 +541,9 @@ def test_inverse_node_slew_rate_limit(domain, probe, model):
     ) as node:
         topics = Topics(probe, ns)
         assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        # the steps are taken from zero: the probe must hear the first command (the node publishes
+        # only to matched subscribers, and discovery is not symmetric under load)
+        assert probe.wait_for_publisher(f"{ns}/tensions", 120), node.log
         a, b = _targets(model, 2)
         for i in range(20):
             _answer(topics, a if i % 2 else b, timeout=30)  # re-sent until answered (best-effort input)
