@@ -5,6 +5,7 @@
     ros2 launch pcr_ros pcr.launch.py namespace:=pcr mode:=ann feedback:=true shape:=figure8
     ros2 launch pcr_ros pcr.launch.py shape:=waypoints waypoints_file:=/path/to/points.csv
     ros2 launch pcr_ros pcr.launch.py mode:=physics qos_depth:=10 cpu_dma_latency_us:=0 rate_hz:=1000.0
+    ros2 launch pcr_ros pcr.launch.py robot:=config/robots/four_leg_two_tendon.yaml mode:=physics
     ros2 launch pcr_ros pcr.launch.py --show-args
 
 Without ros2 launch (pip installs), ``ros2 run pcr_ros bringup`` runs the same three nodes in one
@@ -24,6 +25,14 @@ from launch_ros.parameter_descriptions import ParameterValue
 #: launch argument -> (default, description, value type, choices)
 ARGUMENTS = {
     "namespace": ("", "namespace of the three nodes", None, None),
+    "robot": (
+        "",
+        "robot of the three nodes: a preset (accurate, paper) or a robot file, e.g. "
+        "config/robots/four_leg_two_tendon.yaml ('' = the shipped model's robot; a robot no ANN "
+        "was trained for needs mode:=physics)",
+        str,
+        None,
+    ),
     "mode": ("ann", "inverse_node mode", str, ["ann", "ann+refine", "physics"]),
     "model_path": ("", "inverse model file or directory; '' = the shipped model", str, None),
     "feedback": ("false", "integral correction from platform_position", bool, ["true", "false"]),
@@ -80,6 +89,7 @@ def generate_launch_description():
         output="screen",
         parameters=[
             {
+                "robot": _value("robot"),
                 "mode": _value("mode"),
                 "model_path": _value("model_path"),
                 "feedback_enabled": _value("feedback"),
@@ -94,7 +104,13 @@ def generate_launch_description():
         name="simulator_node",
         namespace=namespace,
         output="screen",
-        parameters=[{"noise_std": _value("noise_std"), "cpu_dma_latency_us": _value("cpu_dma_latency_us")}],
+        parameters=[
+            {
+                "robot": _value("robot"),
+                "noise_std": _value("noise_std"),
+                "cpu_dma_latency_us": _value("cpu_dma_latency_us"),
+            }
+        ],
     )
     trajectory = Node(
         package="pcr_ros",
@@ -106,6 +122,7 @@ def generate_launch_description():
             {
                 name: _value(name)
                 for name in (
+                    "robot",
                     "shape",
                     "size",
                     "period",

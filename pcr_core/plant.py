@@ -4,15 +4,16 @@ The inverse (ANN or physics) is built from one :class:`~pcr_core.closed_chain.Pa
 plant is another one (its own preset or configuration file), changed by the effects below, and
 stepped in time (SI units, base frame; tension order as everywhere):
 
-- ``stiffness_scale``: E multiplied (G = E / (2 (1 + nu)) follows, so both scale).
+- ``stiffness_scale``: E multiplied (G = E / (2 (1 + nu)) follows, so both scale): one number for
+  every leg, or one per leg (leg order of the robot file).
 - ``gravity`` (m/s^2, 3-vector) and ``platform_mass`` (kg, platform + payload): loads the model may
   not have (``None`` keeps the robot's own values). Gravity acts on the legs too (their density).
 - ``actuator_time_constant`` tau (s): each applied tension follows its command as a first-order lag,
   ``dT/dt = (T_cmd - T) / tau``, the command held constant between steps (exact discretisation,
   ``T <- T_cmd + (T - T_cmd) exp(-dt / tau)``). With tau = 0 the tension is the command.
-- ``tension_bias`` (N, scalar or (9,)): added to every applied tension (a miscalibrated load cell:
-  the controller believes it commands T, the tendon carries T + bias); the sum is clipped to the
-  plant robot's tension bounds.
+- ``tension_bias`` (N, scalar or one per tendon, tension order): added to every applied tension (a
+  miscalibrated load cell: the controller believes it commands T, the tendon carries T + bias); the
+  sum is clipped to the plant robot's tension bounds.
 - ``measurement_noise_std`` (m): Gaussian noise per axis on the measured position (seeded by ``seed``).
 - ``measurement_delay`` (s): a measurement at time t reports the pose of the latest step at or
   before t - delay (the initial pose before that).
@@ -61,7 +62,7 @@ class Measurement:
     sample_time_s: float | None  # time of the step whose state is shown (<= time_s - delay); None = initial
     tag: object  # ``tag`` of the command that produced the state shown (e.g. its stamp;
     # through a lag, the one active just before sample_time_s)
-    tensions: np.ndarray  # (9,) tensions the tendons carry now (lag, bias, clip applied), N
+    tensions: np.ndarray  # (n,) tensions the tendons carry now (lag, bias, clip applied), N
     converged: bool  # this step's statics converged (else the last equilibrium stays)
     solve_time_s: float
 
@@ -84,6 +85,33 @@ def _vector(name, value, n) -> np.ndarray:
     if v.shape != (n,) or not np.all(np.isfinite(v)):
         raise PCRInputError(f"{name} must be {n} finite numbers, got {value!r}")
     return v
+
+
+def _leg_scales(value, n_legs: int) -> np.ndarray:
+    """(n_legs,) stiffness scales from one number or one per leg, each in [1e-3, 1e3]."""
+    if np.ndim(value) == 0:
+        return np.full(n_legs, _finite("stiffness_scale", value, 1e-3, 1e3))
+    v = _vector(f"stiffness_scale (one per leg, {n_legs} legs)", value, n_legs)
+    for x in v:
+        _finite("stiffness_scale", float(x), 1e-3, 1e3)
+    return v
+
+
+def _scaled_stiffness(config: RobotConfig, scales: np.ndarray) -> dict:
+    """The config changes that multiply leg i's Young's modulus by ``scales[i]`` (none if all 1): the
+    flat key for a flat robot scaled uniformly, else each leg's ``youngs_modulus`` entry."""
+    if np.all(scales == 1.0):
+        return {}
+    if config.legs is None and np.all(scales == scales[0]):
+        return {"youngs_modulus": config.youngs_modulus * float(scales[0])}
+    raw = config.legs
+    if raw is None:
+        raw = tuple({"base_angle_deg": float(a)} for a in config.leg_angles_deg)
+    legs = tuple(
+        dict(leg, youngs_modulus=spec.youngs_modulus * float(k))
+        for leg, spec, k in zip(raw, config.leg_specs(), scales)
+    )
+    return {"legs": legs}
 
 
 def _robot_config(robot) -> RobotConfig:
@@ -123,10 +151,10 @@ class Plant:
         from pcr_core.closed_chain import ParallelRobot
 
         config = _robot_config(robot)
-        self.stiffness_scale = _finite("stiffness_scale", stiffness_scale, 1e-3, 1e3)
-        changes = {}
-        if self.stiffness_scale != 1.0:
-            changes["youngs_modulus"] = config.youngs_modulus * self.stiffness_scale
+        scales = _leg_scales(stiffness_scale, config.n_legs)
+        #: float (every leg) or tuple of per-leg floats
+        self.stiffness_scale = float(scales[0]) if np.all(scales == scales[0]) else tuple(scales.tolist())
+        changes = _scaled_stiffness(config, scales)
         if gravity is not None:
             changes["gravity"] = tuple(_vector("gravity (m/s^2)", gravity, 3))
         if platform_mass is not None:
@@ -138,10 +166,11 @@ class Plant:
         self.measurement_noise_std = _finite("measurement_noise_std (m)", measurement_noise_std, 0.0, 0.1)
         self.measurement_delay = _finite("measurement_delay (s)", measurement_delay, 0.0, 60.0)
         self.lo, self.hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
+        n = self.robot.n_tensions
         bias = (
-            np.full(9, _finite("tension_bias (N)", tension_bias))
+            np.full(n, _finite("tension_bias (N)", tension_bias))
             if np.ndim(tension_bias) == 0
-            else _vector("tension_bias (N)", tension_bias, 9)
+            else _vector("tension_bias (N)", tension_bias, n)
         )
         if np.any(np.abs(bias) > self.hi - self.lo):
             raise PCRInputError(
@@ -205,7 +234,7 @@ class Plant:
 
     def step(self, t: float, commanded_tensions=None, tag=None) -> Measurement:
         """Advance to time ``t`` (s, non-decreasing) under the held command, then command
-        ``commanded_tensions`` (9,) N from ``t`` on (None keeps the held one); returns the measurement
+        ``commanded_tensions`` (n,) N from ``t`` on (None keeps the held one); returns the measurement
         at ``t``. ``tag`` travels with the command (e.g. its stamp) and comes back with the
         measurement that shows it."""
         t = _finite("t (s)", t)
@@ -274,7 +303,9 @@ def read_plant_file(path) -> tuple[RobotConfig, dict]:
         raise PCRInputError(f"plant file {path} must be a mapping of parameter names to values")
     data = dict(data)
     kwargs = {k: data.pop(k) for k in PLANT_KEYS if k in data}
-    robot = data.pop("robot", "accurate")
+    if "robot" not in data:  # the robot's parameters themselves (a robot file; its ``preset`` the base)
+        return (RobotConfig.from_dict(data) if data else RobotConfig.from_preset("accurate")), kwargs
+    robot = data.pop("robot")
     if isinstance(robot, str) and robot not in PRESETS:
         robot = path.parent / robot
     config = _robot_config(robot)

@@ -185,7 +185,7 @@ def compute_workspace(
     rng = np.random.default_rng(seed)
     lo, hi = tension_box(robot, min_tension)
     T_support = support_tensions(robot, fibonacci_sphere(n_directions), lo, hi)
-    T_random = lo + (hi - lo) * rng.beta(0.3, 0.3, size=(n_random, 9))
+    T_random = lo + (hi - lo) * rng.beta(0.3, 0.3, size=(n_random, lo.shape[0]))
     T = np.vstack([T_support, T_random, 0.5 * (lo + hi)[None]])
     chunks = np.array_split(np.arange(T.shape[0]), max(1, T.shape[0] // 500))
     if progress:

@@ -1,4 +1,4 @@
-"""inverse_node: platform targets (m, base frame) -> nine tendon tensions (N).
+"""inverse_node: platform targets (m, base frame) -> the robot's tendon tensions (N; nine: the paper's).
 
 Subscribes ``target`` (geometry_msgs/Point), ``target_stamped`` (geometry_msgs/PointStamped),
 ``target_pose`` (geometry_msgs/PoseStamped: position + orientation, met by the physics modes; mode ``ann``
@@ -6,7 +6,7 @@ maps the position only, counted ``orientation_ignored``; a non-finite or zero-no
 counted ``bad_orientation``, others are normalised) and, with ``feedback_enabled``, ``platform_position``
 (PointStamped) and ``platform_pose`` (PoseStamped, the orientation correction of pose targets); publishes
 ``tensions``
-(std_msgs/Float64MultiArray, layout [leg 3, tendon 3]), ``tension_state`` (sensor_msgs/JointState,
+(std_msgs/Float64MultiArray, layout [leg, tendon]), ``tension_state`` (sensor_msgs/JointState,
 effort = tensions, header stamp = the stamp of the target the command answers: its age) and
 ``/diagnostics``. The inverse itself is ``pcr_core.inverse_modes.InverseSolver``; this node adds the
 safety layer (bounds, slew limit, command timeout), the loop's correction of the targets
@@ -23,6 +23,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PointStamped, PoseStamped
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -31,7 +32,14 @@ from pcr_core.loop_correction import CorrectionSettings, LoopCorrection, Step
 from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.pose_tracking import pose_target
-from pcr_ros.robot_source import load_model, load_robot, load_workspace
+from pcr_ros.robot_source import (
+    command_bounds,
+    load_model,
+    load_workspace,
+    no_model_reason,
+    node_inverse_model,
+    overridden,
+)
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.safety import TensionGuard
 
@@ -159,7 +167,7 @@ PARAMS = (
     node_common.diagnostics_param(),
     node_common.cpu_latency_param(),
 )
-TITLE = "inverse_node: geometry_msgs/Point targets -> nine tendon tensions (std_msgs/Float64MultiArray)"
+TITLE = "inverse_node: geometry_msgs/Point targets -> tendon tensions (std_msgs/Float64MultiArray)"
 #: Stamped targets win: while target_stamped messages arrive (the last within this time, s), plain
 #: ``target`` messages are ignored (trajectory_node publishes each setpoint on both).
 STAMPED_PRIORITY_S = 0.5
@@ -197,22 +205,26 @@ class InverseNode(Node):
         super().__init__(node_name, **kwargs)
         try:
             v = declare(self, PARAMS)
-            self.model = load_model(v["model_path"])
-            self.robot = load_robot(v["robot"], self.model)
-            self.model.check_robot(self.robot)
+            # the model (None: no ANN for this robot) and the robot; all tension messages sized from it
+            self.model, self.robot, no_ann = node_inverse_model(v["model_path"], v["robot"])
+            self.layout = messages.TensionLayout.of(self.robot)
+            if self.model is None and not overridden(self, "mode"):  # an explicit ann is refused (_check)
+                v["mode"] = "physics"
+                self.set_parameters([Parameter("mode", value="physics")])
             self._pending_model = None
             reason = self._check(v)
         except ValueError as exc:
             raise StartupError(str(exc)) from None
         if reason:
             raise StartupError(reason)
+        if no_ann:
+            self.get_logger().info(no_ann)
         # every mode is reachable by a parameter switch: its workspace and kernels are loaded now
         self.workspace = load_workspace(self.robot)
         self.solver = self._make_solver(v, INVERSE_MODES)
         now = time.monotonic()
         self.guard = TensionGuard(
-            np.full(messages.N_TENSIONS, v["tension_min"]),
-            np.full(messages.N_TENSIONS, v["tension_max"]),
+            *command_bounds(self.robot, v["tension_min"], v["tension_max"]),
             v["max_slew_rate"],
             now,
             max_interval=1.0 / v["hold_rate_hz"],
@@ -244,8 +256,8 @@ class InverseNode(Node):
         self.pub = node_common.publisher(self, Float64MultiArray, "tensions", qout)
         self.pub_state = node_common.publisher(self, JointState, "tension_state", qout)
         self._wire_tensions, self._wire_state = (
-            messages.tension_wire(),
-            messages.tension_state_wire(v["frame_id"]),
+            messages.tension_wire(self.layout),
+            messages.tension_state_wire(v["frame_id"], self.layout),
         )
         self.pub_diag = node_common.publisher(
             self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH
@@ -266,7 +278,7 @@ class InverseNode(Node):
         self.create_timer(1.0 / v["hold_rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
-            f"ready: mode {v['mode']}, model {self.model.path}, tensions in "
+            f"ready: mode {v['mode']}, model {self.model.path if self.model else 'none'}, tensions in "
             f"[{v['tension_min']:g}, {v['tension_max']:g}] N, slew {v['max_slew_rate']:g} N/s, "
             f"command timeout {v['command_timeout']:g} s ({v['timeout_action']}), "
             f"feedback {'on' if v['feedback_enabled'] else 'off'}"
@@ -290,24 +302,27 @@ class InverseNode(Node):
     def _make_solver(self, v: dict, modes=None) -> InverseSolver:
         """The solver of ``v``'s mode, warmed up (``modes``: also warm these, at start-up)."""
         solver = InverseSolver(v["mode"], self.model, self.robot, self.workspace, v["max_solve_time"])
+        if self.model is None:  # physics only, warmed inside the robot's workspace (a mean of its points)
+            modes = None if modes is None else ("physics",)
+            solver.warm_up(self.workspace.points.mean(axis=0), modes)
+            return solver
         lo, hi = self.model.domain.lo, self.model.domain.hi
         solver.warm_up(0.5 * (lo + hi), modes)  # no first-message stall, whatever the input path
         return solver
 
     def _check(self, v: dict) -> str | None:
-        lo, hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
-        if not v["tension_min"] < v["tension_max"]:
-            return f"tension_min ({v['tension_min']:g}) must be < tension_max ({v['tension_max']:g})"
-        if v["tension_min"] < lo.max() or v["tension_max"] > hi.min():
-            return (
-                f"[tension_min, tension_max] = [{v['tension_min']:g}, {v['tension_max']:g}] N must lie "
-                f"within the robot's bounds [{lo.max():g}, {hi.min():g}] N"
-            )
+        try:
+            command_bounds(self.robot, v["tension_min"], v["tension_max"])
+        except ValueError as exc:
+            return str(exc)
         current = getattr(self, "params", None)
+        model = self.model
         if current is not None and v["model_path"] != current.values["model_path"]:
             model = load_model(v["model_path"])  # ValueError -> rejected with its reason
             model.check_robot(self.robot)
             self._pending_model = model
+        if model is None:  # no ANN for this robot
+            return no_model_reason(v["mode"], v["robot"]) or None
         return None
 
     def _apply(self, v: dict, changed: set) -> None:
@@ -315,11 +330,8 @@ class InverseNode(Node):
             self.model, self._pending_model = self._pending_model, None
         if changed & {"mode", "model_path", "max_solve_time"}:
             self.solver = self._make_solver(v)
-        self.guard.configure(
-            np.full(messages.N_TENSIONS, v["tension_min"]),
-            np.full(messages.N_TENSIONS, v["tension_max"]),
-            v["max_slew_rate"],
-        )
+        bounds = command_bounds(self.robot, v["tension_min"], v["tension_max"])
+        self.guard.configure(*bounds, v["max_slew_rate"])
         if "feedback_enabled" in changed:
             self._listen_to_measurements(v["feedback_enabled"])
         self.control.configure(CorrectionSettings.pick(v))  # resets on feedback / gain, re-clamps limits
@@ -387,7 +399,7 @@ class InverseNode(Node):
             return
         self.counts["measured_tensions"] += 1
         try:
-            t = messages.joint_state_tensions(msg)
+            t = messages.joint_state_tensions(msg, self.layout)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"measured_tensions: {exc}")
         self.guard.start_from(t, time.monotonic())
@@ -435,8 +447,8 @@ class InverseNode(Node):
             self.compute.add(time.perf_counter() - t0)
             return self.report.reject("failed", f"target: {type(exc).__name__}: {exc}")
         tensions = answer.tensions
-        # a sum of 9 values is finite iff every value is (an overflow would refuse, never pass)
-        if tensions.shape != (messages.N_TENSIONS,) or not math.isfinite(sum(tensions.tolist())):
+        # a sum of n values is finite iff every value is (an overflow would refuse, never pass)
+        if tensions.shape != (self.layout.n,) or not math.isfinite(sum(tensions.tolist())):
             return self.report.reject("failed", "target: inverse returned a non-finite command")
         if self.timed_out:
             self.timed_out = False
@@ -649,7 +661,7 @@ class InverseNode(Node):
         values.update(self.ages.take("command_age_ms"))
         values.update(
             mode=v["mode"],
-            model=self.model.path,
+            model=self.model.path if self.model else "none",
             messages_in_window=n,
             timed_out_now=self.timed_out,
             start=self._start,

@@ -1,7 +1,10 @@
 """Message conversion: numpy <-> ROS messages, tension layout, input checks (no node state here).
 
 Units: metres, newtons, seconds. Frames: positions in the robot base frame (``frame_id`` parameter,
-default ``pcr_base``). Tension order everywhere: [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2].
+default ``pcr_base``). Tension order everywhere: leg-major, then each leg's tendon list (the robot's
+``tension_names``; the paper robot's [leg0 t0, leg0 t1, leg0 t2, leg1 t0, ..., leg2 t2]). A node sizes
+its tension messages from its robot with :class:`TensionLayout`; every function below that takes a
+``layout`` defaults to the paper robot's (:data:`PAPER_LAYOUT`).
 """
 
 from __future__ import annotations
@@ -14,7 +17,60 @@ import numpy as np
 
 from pcr_core.tension_vector import N_LEGS, N_TENSIONS, TENDONS_PER_LEG, TENSION_NAMES  # noqa: F401 (re-exported)
 
-_NAMES = list(TENSION_NAMES)
+
+class TensionLayout:
+    """The tension vector a node's messages carry: ``names`` (JointState names, tension order) and
+    ``tendons_per_leg``. ``n`` tensions; the Float64MultiArray layout is ``dim`` [leg, tendon]
+    (row-major, ``data[k * leg + tendon]``) when every leg has the same number k of tendons, else one
+    flat ``tendon`` dim."""
+
+    def __init__(self, names, tendons_per_leg):
+        self.names = tuple(str(n) for n in names)
+        self.tendons_per_leg = tuple(int(k) for k in tendons_per_leg)
+        if sum(self.tendons_per_leg) != len(self.names) or not self.names:
+            raise ValueError(
+                f"tension layout: {len(self.names)} names for tendons per leg {list(self.tendons_per_leg)}"
+            )
+        self.n = len(self.names)
+        self.n_legs = len(self.tendons_per_leg)
+        self._names = list(self.names)
+        self._msg_layout = None
+
+    @classmethod
+    def of(cls, robot) -> "TensionLayout":
+        """The layout of a ParallelRobot (or anything with ``tension_names`` and ``tendons_per_leg``)."""
+        return cls(robot.tension_names, robot.tendons_per_leg)
+
+    @property
+    def uniform(self) -> bool:
+        """Every leg has the same number of tendons (the [leg, tendon] layout)."""
+        return len(set(self.tendons_per_leg)) == 1
+
+    def describe(self) -> str:
+        """E.g. '9 tensions (3 legs x 3 tendons)' or '8 tensions (by leg 3 + 3 + 2)'."""
+        k = self.tendons_per_leg
+        legs = f"{self.n_legs} legs x {k[0]} tendons" if self.uniform else "by leg " + " + ".join(map(str, k))
+        return f"{self.n} tensions ({legs})"
+
+    def msg_layout(self):
+        """std_msgs/MultiArrayLayout of the ``tensions`` message (built once, shared)."""
+        if self._msg_layout is None:
+            from std_msgs.msg import MultiArrayDimension, MultiArrayLayout
+
+            if self.uniform:
+                k = self.tendons_per_leg[0]
+                dim = [
+                    MultiArrayDimension(label="leg", size=self.n_legs, stride=self.n),
+                    MultiArrayDimension(label="tendon", size=k, stride=k),
+                ]
+            else:
+                dim = [MultiArrayDimension(label="tendon", size=self.n, stride=self.n)]
+            self._msg_layout = MultiArrayLayout(dim=dim, data_offset=0)
+        return self._msg_layout
+
+
+#: the paper robot's layout (3 legs x 3 tendons): the default of every function here
+PAPER_LAYOUT = TensionLayout(TENSION_NAMES, (TENDONS_PER_LEG,) * N_LEGS)
 
 
 class BadMessage(ValueError):
@@ -29,82 +85,78 @@ def point_array(msg) -> np.ndarray:
     return np.array((x, y, z))
 
 
-def tension_array(msg) -> np.ndarray:
-    """(9,) float array from a std_msgs Float64MultiArray; length and finiteness checked (not bounds)."""
+def tension_array(msg, layout: TensionLayout = PAPER_LAYOUT) -> np.ndarray:
+    """(n,) float array from a std_msgs Float64MultiArray (n = ``layout.n``); length and finiteness
+    checked (not bounds)."""
     t = np.asarray(msg.data, dtype=float)
     offset = int(getattr(getattr(msg, "layout", None), "data_offset", 0) or 0)
     if offset:
         t = t[offset:]
-    if t.shape != (N_TENSIONS,):
-        raise BadMessage(f"expected {N_TENSIONS} tensions, got {t.size}")
+    if t.shape != (layout.n,):
+        raise BadMessage(f"expected {layout.n} tensions, got {t.size}")
     if not np.all(np.isfinite(t)):
         raise BadMessage(f"tensions contain NaN/inf: {np.round(t, 6).tolist()}")
     return t
 
 
-def joint_state_tensions(msg) -> np.ndarray:
-    """(9,) tensions from a sensor_msgs JointState's ``effort`` (in TENSION_NAMES order; with ``name``
-    given in another order it is reordered); length, names and finiteness checked (not bounds)."""
+def joint_state_tensions(msg, layout: TensionLayout = PAPER_LAYOUT) -> np.ndarray:
+    """(n,) tensions from a sensor_msgs JointState's ``effort`` (in ``layout.names`` order; with
+    ``name`` given in another order it is reordered); length, names and finiteness checked (not
+    bounds)."""
     t = np.asarray(msg.effort, dtype=float)
     names = list(msg.name)
-    if t.shape != (N_TENSIONS,):
-        raise BadMessage(f"expected {N_TENSIONS} efforts (tensions), got {t.size}")
-    if names and names != _NAMES:
-        if sorted(names) != sorted(_NAMES):
-            raise BadMessage(f"joint names must be {', '.join(_NAMES)}, got {names}")
-        t = t[[names.index(n) for n in _NAMES]]
+    want = layout._names
+    if t.shape != (layout.n,):
+        raise BadMessage(f"expected {layout.n} efforts (tensions), got {t.size}")
+    if names and names != want:
+        if sorted(names) != sorted(want):
+            raise BadMessage(f"joint names must be {', '.join(want)}, got {names}")
+        t = t[[names.index(n) for n in want]]
     if not np.all(np.isfinite(t)):
         raise BadMessage(f"tensions contain NaN/inf: {np.round(t, 6).tolist()}")
     return t
 
 
-def check_bounds(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, what: str = "tensions") -> None:
-    """BadMessage unless lo <= t <= hi elementwise."""
+def check_bounds(
+    t: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    what: str = "tensions",
+    layout: TensionLayout = PAPER_LAYOUT,
+) -> None:
+    """BadMessage unless lo <= t <= hi elementwise (per-tendon bounds, N)."""
     bad = (t < lo) | (t > hi)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise BadMessage(
-            f"{what}: {TENSION_NAMES[i]}={t[i]:.6g} N outside "
+            f"{what}: {layout.names[i]}={t[i]:.6g} N outside "
             f"[{lo[i]:g}, {hi[i]:g}] N ({int(bad.sum())} value(s) out of bounds)"
         )
 
 
-def tension_layout():
-    """MultiArrayLayout [leg (3), tendon (3)], row-major: data[3 * leg + tendon]."""
-    from std_msgs.msg import MultiArrayDimension, MultiArrayLayout
-
-    return MultiArrayLayout(
-        dim=[
-            MultiArrayDimension(label="leg", size=N_LEGS, stride=N_TENSIONS),
-            MultiArrayDimension(label="tendon", size=TENDONS_PER_LEG, stride=TENDONS_PER_LEG),
-        ],
-        data_offset=0,
-    )
+def tension_layout(layout: TensionLayout = PAPER_LAYOUT):
+    """MultiArrayLayout of the tensions: [leg, tendon] row-major (the paper robot's [leg (3), tendon
+    (3)]: data[3 * leg + tendon]), or one flat ``tendon`` dim (see :class:`TensionLayout`)."""
+    return layout.msg_layout()
 
 
-_LAYOUT = None
-
-
-def tensions_msg(t: np.ndarray):
+def tensions_msg(t: np.ndarray, layout: TensionLayout = PAPER_LAYOUT):
     """Float64MultiArray with the tension layout (the layout object is built once and shared)."""
-    global _LAYOUT
     from std_msgs.msg import Float64MultiArray
 
-    if _LAYOUT is None:
-        _LAYOUT = tension_layout()
-    msg = Float64MultiArray(layout=_LAYOUT)
+    msg = Float64MultiArray(layout=layout.msg_layout())
     msg.data = t.tolist()
     return msg
 
 
-def joint_state_msg(t: np.ndarray, stamp, frame_id: str):
-    """sensor_msgs/JointState: name = TENSION_NAMES, effort = tensions (N)."""
+def joint_state_msg(t: np.ndarray, stamp, frame_id: str, layout: TensionLayout = PAPER_LAYOUT):
+    """sensor_msgs/JointState: name = the layout's tension names, effort = tensions (N)."""
     from sensor_msgs.msg import JointState
 
     msg = JointState()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
-    msg.name = _NAMES
+    msg.name = layout._names
     msg.effort = t.tolist()
     return msg
 
@@ -171,25 +223,27 @@ def robot_markers_msg(
     rod_diameter: float = 0.01,
     platform_diameter: float = 0.05,
 ):
-    """MarkerArray for RViz: one LINE_STRIP per leg backbone (ids 0..2) and a platform disc (id 3)."""
+    """MarkerArray for RViz: one LINE_STRIP per leg backbone (``backbones`` (legs, points, 3) m: ids
+    0 .. legs - 1) and a platform disc (id = legs)."""
     from geometry_msgs.msg import Point
     from visualization_msgs.msg import Marker, MarkerArray
 
     colours = ((0.85, 0.33, 0.1), (0.0, 0.45, 0.74), (0.47, 0.67, 0.19))
     markers = []
-    for i, pts in enumerate(np.asarray(backbones, float)):
+    backbones = np.asarray(backbones, float)
+    for i, pts in enumerate(backbones):
         m = Marker()
         m.header.stamp, m.header.frame_id = stamp, frame_id
         m.ns, m.id, m.type, m.action = "pcr_legs", i, Marker.LINE_STRIP, Marker.ADD
         m.pose.orientation.w = 1.0
         m.scale.x = rod_diameter
-        m.color.r, m.color.g, m.color.b = colours[i % 3]
+        m.color.r, m.color.g, m.color.b = colours[i % len(colours)]
         m.color.a = 1.0
         m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pts]
         markers.append(m)
     m = Marker()
     m.header.stamp, m.header.frame_id = stamp, frame_id
-    m.ns, m.id, m.type, m.action = "pcr_platform", N_LEGS, Marker.CYLINDER, Marker.ADD
+    m.ns, m.id, m.type, m.action = "pcr_platform", len(backbones), Marker.CYLINDER, Marker.ADD
     m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in platform_position)
     m.pose.orientation.w = 1.0
     m.scale.x = m.scale.y = platform_diameter
@@ -346,14 +400,14 @@ def _ZERO_STAMP():  # noqa: N802 - a constant built on demand (builtin_interface
     return Time()
 
 
-def tension_wire() -> Wire:
+def tension_wire(layout: TensionLayout = PAPER_LAYOUT) -> Wire:
     """``tensions`` (std_msgs/Float64MultiArray, the tension layout) sent serialized."""
-    return Wire(lambda v, _s, _f: tensions_msg(v), N_TENSIONS, stamped=False)
+    return Wire(lambda v, _s, _f: tensions_msg(v, layout), layout.n, stamped=False)
 
 
-def tension_state_wire(frame_id: str) -> Wire:
-    """``tension_state`` (sensor_msgs/JointState) sent serialized."""
-    return Wire(joint_state_msg, N_TENSIONS, frame_id=frame_id)
+def tension_state_wire(frame_id: str, layout: TensionLayout = PAPER_LAYOUT) -> Wire:
+    """``tension_state`` / ``measured_tensions`` (sensor_msgs/JointState) sent serialized."""
+    return Wire(lambda v, s, f: joint_state_msg(v, s, f, layout), layout.n, frame_id=frame_id)
 
 
 def point_wire(frame_id: str) -> Wire:

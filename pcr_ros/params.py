@@ -32,7 +32,7 @@ class Param:
     range: tuple | None = None  # inclusive (lo, hi) for int / float
     choices: tuple | None = None  # allowed strings
     read_only: bool = False  # set at start-up only (e.g. QoS depth, robot)
-    length: int | None = None  # a double array of this length (default None = unset)
+    length: int | None = None  # a double array of this length (0 = any length; None = not an array)
     nonempty: bool = False  # a string that must not be empty (e.g. a frame id)
 
     @property
@@ -51,12 +51,13 @@ class Param:
         if t is list:
             if value is None or len(value) == 0:
                 return None
+            count = f"{self.length} " if self.length else ""
             try:
                 arr = [float(x) for x in value]
             except (TypeError, ValueError):
-                return f"{self.name} must be a list of {self.length} numbers, got {value!r}"
-            if len(arr) != self.length or not all(math.isfinite(x) for x in arr):
-                return f"{self.name} must be {self.length} finite numbers, got {list(value)!r}"
+                return f"{self.name} must be a list of {count}numbers, got {value!r}"
+            if (self.length and len(arr) != self.length) or not all(math.isfinite(x) for x in arr):
+                return f"{self.name} must be {count}finite numbers, got {list(value)!r}"
             return None
         if t is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
@@ -104,7 +105,7 @@ class Param:
         ro = " (read-only: start-up only)" if self.read_only else ""
         if self.nonempty:
             rng = "non-empty"
-        typ = f"double[{self.length}]" if self.length else self.type.__name__
+        typ = f"double[{self.length or ''}]" if self.length is not None else self.type.__name__
         default = "unset" if self.default is None else f"`{self.default!r}`"
         return f"| `{self.name}` | {typ} | {default} | {rng} | {self.description}{ro} |"
 
@@ -113,7 +114,7 @@ def help_text(title: str, specs: Sequence[Param]) -> str:
     lines = [title, "", "ROS parameters (set with --ros-args -p name:=value):"]
     for p in specs:
         facts = [
-            f"double[{p.length}]" if p.length else p.type.__name__,
+            f"double[{p.length or ''}]" if p.length is not None else p.type.__name__,
             "unset" if p.default is None else f"default {p.default!r}",
         ]
         if p.choices:

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
+
 PRESETS = ("accurate", "paper")
 
 
@@ -16,22 +20,6 @@ def load_model(path: str = ""):
         raise ValueError(f"cannot load inverse model {path or '(shipped default)'}: {exc}") from None
 
 
-def node_robot(robot, spec: str):
-    """``robot`` (a ParallelRobot or its RobotConfig) if the nodes' messages can carry its tensions
-    (today the paper robot's layout: legs x tendons of ``pcr_ros.messages``), else ValueError saying
-    what the nodes take and what still works (pcr_core solves and inverts any robot file)."""
-    from pcr_ros import messages
-
-    if tuple(robot.tension_names) != tuple(messages.TENSION_NAMES):
-        raise ValueError(
-            f"robot {spec or '(from model)'} has {robot.n_tensions} tensions "
-            f"({robot.n_legs} legs); the nodes take {messages.N_TENSIONS} "
-            f"({messages.N_LEGS} legs x {messages.TENDONS_PER_LEG} tendons, {messages.TENSION_NAMES[0]} .. "
-            f"{messages.TENSION_NAMES[-1]}) for now: use pcr solve / pcr inverse --robot for this robot"
-        )
-    return robot
-
-
 def load_robot(spec: str = "", model=None):
     """``ParallelRobot``: '' = the robot the model was trained for (shipped model if ``model`` is None),
     a preset name ('accurate', 'paper') or a YAML/JSON config file."""
@@ -43,10 +31,90 @@ def load_robot(spec: str = "", model=None):
             return (model if model is not None else load_model("")).make_robot()
         if spec in PRESETS:
             return ParallelRobot.from_preset(spec)
-        robot = ParallelRobot.from_file(spec)
+        return ParallelRobot.from_file(spec)
     except (PCRError, OSError) as exc:
         raise ValueError(f"cannot build robot {spec or '(from model)'}: {exc}") from None
-    return node_robot(robot, spec)
+
+
+def train_hint(spec: str) -> str:
+    """The commands that train an ANN for the robot ``spec`` (a file or preset name)."""
+    name = Path(spec).stem if spec else "robot"
+    return (
+        f"train one with `pcr generate --robot {spec} --out out/data/{name}` then "
+        f"`pcr train out/data/{name} --robot {spec} --out out/model/{name}` and pass "
+        f"model_path:=out/model/{name}"
+    )
+
+
+def node_inverse_model(model_path: str, spec: str):
+    """(InverseModel or None, ParallelRobot, note) for inverse_node: the model of ``model_path`` ('' =
+    the shipped one) and the robot ``spec`` (as ``load_robot``; '' = the model's robot). A model
+    trained for another robot (its fingerprint differs) is refused when ``model_path`` names it; the
+    shipped one is dropped instead (None: the node runs mode physics) and ``note`` says so in one line
+    ('' when the model matches). ValueError with the reason on anything else."""
+    from pcr_core.learning.model import ModelMismatchError
+
+    if model_path or not spec:
+        model = load_model(model_path)
+        robot = load_robot(spec, model)
+    else:
+        robot = load_robot(spec)  # a bad robot file is the reason, whether a model is installed or not
+        try:
+            model = load_model("")
+        except ValueError:
+            model = None
+    if model is None:
+        return None, robot, f"no inverse model installed: mode physics (ann needs one: {train_hint(spec)})"
+    try:
+        model.check_robot(robot)
+    except ModelMismatchError as exc:
+        if model_path:
+            raise ValueError(f"model_path {model_path}: {exc}") from None
+        return (
+            None,
+            robot,
+            f"no ANN is trained for robot {spec} (the shipped model is for robot "
+            f"{str(model.robot_fingerprint)[:12]}, this one is {robot.fingerprint()[:12]}): running mode "
+            f"physics (mode ann / ann+refine need one: {train_hint(spec)})",
+        )
+    return model, robot, ""
+
+
+def no_model_reason(mode: str, spec: str) -> str:
+    """Why ``mode`` cannot run without an ANN for the robot (one line), or '' (mode physics)."""
+    if mode == "physics":
+        return ""
+    return f"mode {mode} needs an ANN trained for robot {spec}; {train_hint(spec)}; or use mode:=physics"
+
+
+def overridden(node, name: str) -> bool:
+    """True if parameter ``name`` was given at start-up (--ros-args -p, a params file, launch), not
+    left at its default."""
+    return name in getattr(node, "_parameter_overrides", {})
+
+
+def command_bounds(robot, tension_min: float, tension_max: float):
+    """Per-tendon bounds (lo (n,), hi (n,)) N of inverse_node's published commands: the robot's own
+    bounds (robot file, per tendon) intersected with [tension_min, tension_max]; ValueError unless
+    tension_min < tension_max, both lie within the robot's overall range [min lo, max hi] and every
+    tendon keeps a non-empty interval."""
+    lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
+    if not tension_min < tension_max:
+        raise ValueError(f"tension_min ({tension_min:g}) must be < tension_max ({tension_max:g})")
+    if tension_min < lo.min() or tension_max > hi.max():
+        raise ValueError(
+            f"[tension_min, tension_max] = [{tension_min:g}, {tension_max:g}] N must lie "
+            f"within the robot's bounds [{lo.min():g}, {hi.max():g}] N"
+        )
+    clo, chi = np.maximum(lo, tension_min), np.minimum(hi, tension_max)
+    empty = np.flatnonzero(clo >= chi)
+    if empty.size:
+        i = int(empty[0])
+        raise ValueError(
+            f"[tension_min, tension_max] = [{tension_min:g}, {tension_max:g}] N leaves no tension for "
+            f"{robot.tension_names[i]} (its bounds [{lo[i]:g}, {hi[i]:g}] N in the robot file)"
+        )
+    return clo, chi
 
 
 def default_robot(spec: str = ""):
@@ -60,12 +128,16 @@ def default_robot(spec: str = ""):
         return load_robot("accurate")
 
 
-def load_workspace(robot):
+def load_workspace(robot, **options):
     """Reachable workspace of ``robot`` (pcr_core.workspace): the shipped one when it matches the
-    robot's fingerprint, else computed now (a few seconds)."""
+    robot's fingerprint, else computed now (a few seconds; ``options``: of compute_workspace)."""
     from pcr_core.workspace import ReachableWorkspace
 
-    return ReachableWorkspace.load_or_compute(robot)
+    return ReachableWorkspace.load_or_compute(robot, **options)
+
+
+#: trajectory_node's workspace (it only places the path): fewer samples, a hull inside the inverse's
+PLACEMENT_WORKSPACE = {"n_directions": 100, "n_random": 500}
 
 
 def plant_params():
@@ -107,9 +179,9 @@ def plant_params():
         Param(
             "tension_bias",
             None,
-            "added to every applied tension (9 values, N, tension order; e.g. a "
-            "miscalibrated load cell); unset = the plant file's (none)",
-            length=9,
+            "added to every applied tension (one value per tendon, N, tension order: 9 for the paper "
+            "robot; e.g. a miscalibrated load cell); unset = the plant file's (none)",
+            length=0,
             read_only=True,
         ),
         Param(
@@ -143,8 +215,12 @@ def load_plant(spec: str, v: dict, noise_std: float = 0.0, seed: int = 0):
             robot, kw = read_plant_file(spec)
         else:
             robot, kw = default_robot(spec), {}
-        node_robot(robot, spec)  # before the plant sizes its effects from it
-        kw["stiffness_scale"] = float(kw.get("stiffness_scale", 1.0)) * v["stiffness_scale"]
+        if v["stiffness_scale"] != 1.0:  # on top of the file's: one number or one per leg
+            try:
+                scale = np.asarray(kw.get("stiffness_scale", 1.0), float) * v["stiffness_scale"]
+                kw["stiffness_scale"] = scale.tolist()
+            except (TypeError, ValueError):
+                pass  # not numbers: the plant refuses them with its reason
         if v["gravity"] is not None:
             kw["gravity"] = v["gravity"]
         if v["payload_mass"]:

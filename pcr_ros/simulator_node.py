@@ -1,4 +1,4 @@
-"""simulator_node: nine tendon tensions (N) -> platform pose, by the GVS forward statics of pcr_core.
+"""simulator_node: the robot's tendon tensions (N) -> platform pose, by the GVS forward statics of pcr_core.
 
 Subscribes ``tensions`` (std_msgs/Float64MultiArray) and ``tension_state`` (sensor_msgs/JointState,
 effort = tensions: inverse_node's stamped copy of each command, preferred while it arrives); each valid
@@ -9,7 +9,9 @@ answers; receive time for a plain ``tensions``; with the optional measurement no
 tensions the plant's tendons carry, N, after its lag and bias: what load cells report; on every plant
 step and, for a plant without dynamics, also at ``plant_rate_hz``) and, at
 ``marker_rate_hz``, ``robot_markers`` (visualization_msgs/MarkerArray: leg backbones + platform).
-Invalid arrays (wrong length, NaN/inf, outside the robot's tension bounds) and non-converged solves
+Every message is sized from the robot (``robot`` parameter: as many tensions as it has tendons, the
+JointState names its ``tension_names``, one marker per leg). Invalid arrays (wrong length, NaN/inf,
+outside the robot's per-tendon tension bounds) and non-converged solves
 are rejected with a throttled warning; the last state stays. The simulated robot is a
 ``pcr_core.plant.Plant``: its own robot (``robot``: a preset, a robot file or a plant file such as
 config/plant_mismatch.yaml) and effects the model does not have (stiffness scale, gravity and payload,
@@ -89,6 +91,7 @@ class SimulatorNode(Node):
         except ValueError as exc:
             raise StartupError(str(exc)) from None
         self.robot = self.plant.robot
+        self.layout = messages.TensionLayout.of(self.robot)  # every tension message is sized from it
         self.params = Validator(self, PARAMS, v)
         node_common.CPU_LATENCY.request(v["cpu_dma_latency_us"], self.get_logger())
         self.lo, self.hi = (np.asarray(b, float) for b in self.robot.tension_bounds)
@@ -113,7 +116,7 @@ class SimulatorNode(Node):
             messages.pose_wire(v["frame_id"]),
         )
         self.pub_measured = node_common.publisher(self, JointState, "measured_tensions", qout)
-        self._wire_measured = messages.tension_state_wire(v["frame_id"])
+        self._wire_measured = messages.tension_state_wire(v["frame_id"], self.layout)
         self.pub_markers = node_common.publisher(
             self, MarkerArray, "robot_markers", node_common.DIAGNOSTICS_DEPTH
         )
@@ -127,15 +130,23 @@ class SimulatorNode(Node):
             tick = self._plant_tick if self.plant.has_dynamics else self._publish_measured
             self.create_timer(1.0 / v["plant_rate_hz"], tick)
         p = self.plant
+        scale = p.stiffness_scale
+        scale = f"{scale:g}" if isinstance(scale, float) else "(" + ", ".join(f"{k:g}" for k in scale) + ")"
         self.get_logger().info(
-            f"ready: robot {self.robot.fingerprint()[:12]}, slack platform at "
+            f"ready: robot {self.robot.fingerprint()[:12]}{self._robot_label(v['robot'])}, slack platform at "
             f"{np.round(self.eq.position, 4).tolist()}"
-            f" m; plant: stiffness x{p.stiffness_scale:g}, gravity "
+            f" m; plant: stiffness x{scale}, gravity "
             f"{[float(g) for g in self.robot.config.gravity]} "
             f"m/s^2, platform {self.robot.config.platform_mass:g} kg, lag {p.actuator_time_constant:g} s, "
             "bias "
             f"{np.round(p.tension_bias, 3).tolist()} N, delay {p.measurement_delay:g} s"
         )
+
+    def _robot_label(self, spec: str) -> str:
+        """'' for the paper robot's layout, else ' (<spec>: 8 tensions (4 legs x 2 tendons))'."""
+        if self.layout.names == messages.PAPER_LAYOUT.names:
+            return ""
+        return f" ({spec or 'from model'}: {self.layout.describe()})"
 
     def _on_tensions(self, msg, info):
         self.skips["tensions"].update(info)
@@ -144,8 +155,8 @@ class SimulatorNode(Node):
             return
         self.counts["received"] += 1
         try:
-            t = messages.tension_array(msg)
-            messages.check_bounds(t, self.lo, self.hi)
+            t = messages.tension_array(msg, self.layout)
+            messages.check_bounds(t, self.lo, self.hi, layout=self.layout)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
         self._command(t, self.get_clock().now().to_msg())
@@ -157,15 +168,15 @@ class SimulatorNode(Node):
         self.skips["tension_state"].update(info)
         self.counts["received"] += 1
         try:
-            t = messages.joint_state_tensions(msg)
-            messages.check_bounds(t, self.lo, self.hi)
+            t = messages.joint_state_tensions(msg, self.layout)
+            messages.check_bounds(t, self.lo, self.hi, layout=self.layout)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
         self._last_stamped = time.monotonic()
         self._command(t, msg.header.stamp)
 
     def _command(self, t, stamp):
-        """A valid command (nine finite tensions within the robot's bounds)."""
+        """A valid command (the robot's number of finite tensions, within its bounds)."""
         if np.array_equal(t, self.plant.commanded):  # the same command again (held, or sent twice)
             self.counts["repeated"] += 1
             noisy = self.params.values["noise_std"] or self._file_noise

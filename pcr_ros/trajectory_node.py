@@ -38,7 +38,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.pose_tracking import pose_stamped, pose_target
-from pcr_ros.robot_source import default_robot
+from pcr_ros.robot_source import PLACEMENT_WORKSPACE, default_robot, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.tracking_error import OrientationStats, TrackingLog
 from pcr_ros.trajectories import POSE_SHAPES, load_waypoints, pose_path
@@ -138,6 +138,15 @@ PARAMS = (
         "inverse model whose workspace places the default centre ('' = the shipped model)",
         read_only=True,
     ),
+    Param(
+        "robot",
+        "",
+        "robot whose rest position and workspace place the default centre: '' = the model's robot, a "
+        "preset (accurate, paper) or a YAML/JSON robot file; without a model trained for it, its "
+        "reachable workspace (computed at start-up) places the path, scaled down with a warning when "
+        "it fits at no height",
+        read_only=True,
+    ),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
 )
@@ -156,8 +165,17 @@ class TrajectoryNode(Node):
         try:
             v = declare(self, PARAMS)
             self._model = _try_model(v["model_path"])
-            robot = default_robot("") if self._model is None else self._model.make_robot()
+            if v["robot"]:  # the model places the path only if it was trained for this robot
+                robot = load_robot(v["robot"])
+                if self._model is not None and self._model.robot_fingerprint != robot.fingerprint():
+                    self._model = None
+            else:
+                robot = default_robot("") if self._model is None else self._model.make_robot()
             self.rest = np.asarray(robot.rest_position, float)
+            # the robot's reachable workspace where no model's is (loaded now: never in a callback)
+            self._workspace = (
+                None if self._model is not None else load_workspace(robot, **PLACEMENT_WORKSPACE)
+            )
             self._waypoints = None
             reason = self._check(v)
         except ValueError as exc:
@@ -224,7 +242,7 @@ class TrajectoryNode(Node):
         self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
-            f"ready: {v['shape']} size {v['size'] * 1e3:g} mm about {np.round(self._centre, 4).tolist()} m, "
+            f"ready: {v['shape']} size {self._size * 1e3:g} mm about {np.round(self._centre, 4).tolist()} m, "
             f"period {v['period']:g} s, {v['cycles'] or 'endless'} cycles at {v['rate_hz']:g} Hz"
         )
 
@@ -246,37 +264,55 @@ class TrajectoryNode(Node):
         if v["shape"] == "waypoints":
             self._waypoints = getattr(self, "_pending_waypoints", None)
         self._direction = (1.0, 0.0, 0.0) if v["line_direction"] is None else tuple(v["line_direction"])
+        self._size = v["size"]  # the path's size, m (the default centre may scale it down)
         if v["centre"] is not None:
             self._centre = np.asarray(v["centre"], float)
         else:
             self._centre = self._workspace_centre(v)
 
     def _workspace_centre(self, v: dict) -> np.ndarray:
-        """Default centre: rest x, y; z mid-way in the heights where the whole path is in the workspace."""
-        if self._model is None or v["shape"] == "waypoints":
+        """Default centre: rest x, y; z mid-way in the heights where the whole path is in the workspace
+        (the model's training workspace, or the robot's reachable workspace without a model for it).
+        Where the path fits at no height in the robot's workspace, it is scaled down until it does."""
+        if (self._model is None and self._workspace is None) or v["shape"] == "waypoints":
             return self.rest
-        lo, hi = self._model.domain.lo[2], self._model.domain.hi[2]
+        if self._model is not None:
+            lo, hi = self._model.domain.lo[2], self._model.domain.hi[2]
+            inside, what, scales = self._model.in_workspace, "model's", (1.0,)
+        else:
+            (_, _, lo), (_, _, hi) = self._workspace.bounds
+            inside, what = self._workspace.contains, "robot's"
+            scales = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18, 0.12, 0.08, 0.05)
         s = np.linspace(0.0, 1.0, 200, endpoint=False)
         ok = []
-        for z in np.linspace(lo, hi, 41):
-            c = np.array([self.rest[0], self.rest[1], z])
-            pts, _ = pose_path(
-                v["shape"],
-                s,
-                c,
-                v["size"],
-                turns=v["helix_turns"],
-                height=v["helix_height"],
-                direction=self._direction,
-            )
-            if bool(np.all(self._model.in_workspace(pts))):
-                ok.append(z)
+        for scale in scales:
+            for z in np.linspace(lo, hi, 41):
+                c = np.array([self.rest[0], self.rest[1], z])
+                pts, _ = pose_path(
+                    v["shape"],
+                    s,
+                    c,
+                    v["size"] * scale,
+                    turns=v["helix_turns"],
+                    height=v["helix_height"] * scale,
+                    direction=self._direction,
+                )
+                if bool(np.all(inside(pts))):
+                    ok.append(z)
+            if ok:
+                break
         if not ok:
             self.get_logger().warn(
-                "no height puts the whole path inside the model's workspace; centring it "
+                f"no height puts the whole path inside the {what} workspace; centring it "
                 "on the rest position (targets outside will be refused by inverse_node)"
             )
             return self.rest
+        if scale < 1.0:
+            self._size = v["size"] * scale
+            self.get_logger().warn(
+                f"the {v['size'] * 1e3:g} mm {v['shape']} fits the robot's workspace at no height: "
+                f"scaled to {self._size * 1e3:g} mm"
+            )
         return np.array([self.rest[0], self.rest[1], 0.5 * (min(ok) + max(ok))])
 
     def _setpoint(self, phase: float, v: dict | None = None) -> np.ndarray:
@@ -286,7 +322,7 @@ class TrajectoryNode(Node):
             v["shape"],
             phase,
             self._centre,
-            v["size"],
+            self._size,
             tilt=np.radians(v["tilt_deg"]),
             tilt_azimuth=np.radians(v["tilt_azimuth_deg"]),
             turns=v["helix_turns"],
@@ -568,7 +604,7 @@ class TrajectoryNode(Node):
         s = self.log.summary()
         s.update(
             shape=v["shape"],
-            size_m=v["size"],
+            size_m=self._size,
             period_s=v["period"],
             rate_hz=v["rate_hz"],
             cycles_requested=v["cycles"],

@@ -438,15 +438,13 @@ def test_cpu_latency_request_holds_the_lowest_value_and_releases():
     assert CpuLatencyRequest.current_us() == before
 
 
-def test_nodes_refuse_a_robot_their_messages_cannot_carry_in_one_line():
-    """A valid robot file with another tension layout (four legs x two tendons): the simulator's
-    plant and the nodes' robot are refused with what the nodes take, before anything is sized."""
+def test_nodes_take_a_robot_of_another_tension_layout():
+    """A valid robot file with another tension layout (four legs x two tendons): the nodes' robot and
+    the simulator's plant are sized from it (they used to refuse it); the paper robot keeps nine."""
     from pcr_ros.robot_source import load_plant, load_robot, plant_params
 
     path = str(ROOT / "config" / "robots" / "four_leg_two_tendon.yaml")
     v = {p.name: p.default for p in plant_params()}
-    for build in (lambda: load_robot(path), lambda: load_plant(path, v)):
-        with pytest.raises(ValueError, match=r"has 8 tensions \(4 legs\); the nodes take 9") as err:
-            build()
-        assert "\n" not in str(err.value)
+    assert load_robot(path).n_tensions == 8
+    assert load_plant(path, v).robot.n_tensions == 8 and load_plant(path, v).tension_bias.shape == (8,)
     assert load_robot(str(ROOT / "config" / "robots" / "paper.yaml")).n_tensions == 9
