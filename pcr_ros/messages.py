@@ -49,7 +49,10 @@ class TensionLayout:
     def describe(self) -> str:
         """E.g. '9 tensions (3 legs x 3 tendons)' or '8 tensions (by leg 3 + 3 + 2)'."""
         k = self.tendons_per_leg
-        legs = f"{self.n_legs} legs x {k[0]} tendons" if self.uniform else "by leg " + " + ".join(map(str, k))
+        if self.uniform:
+            legs = f"{self.n_legs} legs x {k[0]} tendon{'s' if k[0] != 1 else ''}"
+        else:
+            legs = "by leg " + " + ".join(map(str, k))
         return f"{self.n} tensions ({legs})"
 
     def msg_layout(self):
