@@ -63,6 +63,7 @@ def node_inverse_model(model_path: str, spec: str):
             model = load_model("")
         except ValueError:
             model = None
+    warm_inverse_kernels(robot)
     if model is None:
         return None, robot, f"no inverse model installed: mode physics (ann needs one: {train_hint(spec)})"
     try:
@@ -78,6 +79,16 @@ def node_inverse_model(model_path: str, spec: str):
             f"physics (mode ann / ann+refine need one: {train_hint(spec)})",
         )
     return model, robot, ""
+
+
+def warm_inverse_kernels(robot) -> None:
+    """Load the statics kernels that the physics inverse's tracking step reaches only on some targets
+    (``retract`` and ``linearise`` of a state) for ``robot`` now: after start-up nothing may compile
+    or load (pcr_core.warmup.LateWork)."""
+    lo = np.array(robot.tension_bounds[0], float)
+    eq = robot.solve(lo)
+    x = robot.retract(eq.state[None], np.zeros((1, robot.nx)), np.ones(1))[0]
+    robot.linearise(x, lo)
 
 
 def no_model_reason(mode: str, spec: str) -> str:

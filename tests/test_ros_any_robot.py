@@ -333,9 +333,8 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     rms = float(np.sqrt(np.mean(rows[paired, 9] ** 2)))
     assert rms <= PHYSICS_RMS_BOUND_M, (rms, summary)
     # the path was the launch's 10 mm circle, scaled down (with a warning) where it fits nowhere
-    xy = rows[:, 2:4]
-    radius = np.linalg.norm(xy - 0.5 * (xy.max(axis=0) + xy.min(axis=0)), axis=1)
-    np.testing.assert_allclose(radius, radius.mean(), rtol=0.02)
+    radius = np.linalg.norm(rows[:, 2:4] - robot.rest_position[:2], axis=1)  # about the rest x, y
+    np.testing.assert_allclose(radius, radius.mean(), rtol=1e-9)
     assert 1e-3 <= radius.mean() <= 0.0101 and np.ptp(rows[:, 4]) < 1e-12
     assert ("scaled to" in traj.log) == (radius.mean() < 0.0099), traj.log
     # every message sized from the robot
