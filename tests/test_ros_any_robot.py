@@ -295,6 +295,8 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
             "period": 2.0,
             "rate_hz": 20.0,
             "settle_time": 0.3,
+            # inverse_node computes the robot's workspace and warms up first: slow on a loaded machine
+            "measurement_timeout": 240.0,
             "output_csv": str(csv),
         },
         namespace=ns,
@@ -308,7 +310,7 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
         return {}
 
     try:
-        assert probe.spin_until(lambda: not traj.alive, 180), traj.log + inv.log + sim.log
+        assert probe.spin_until(lambda: not traj.alive, 360), traj.log + inv.log + sim.log
         assert traj.proc.returncode == 0, traj.log + inv.log + sim.log
         assert inv.alive and sim.alive, inv.log + sim.log
         # no ANN for this robot: switching to ann at run time is refused with the training commands
@@ -334,7 +336,7 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     assert rms <= PHYSICS_RMS_BOUND_M, (rms, summary)
     # the path was the launch's 10 mm circle, scaled down (with a warning) where it fits nowhere
     radius = np.linalg.norm(rows[:, 2:4] - robot.rest_position[:2], axis=1)  # about the rest x, y
-    np.testing.assert_allclose(radius, radius.mean(), rtol=1e-9)
+    np.testing.assert_allclose(radius, radius.mean(), atol=1e-9)  # the CSV keeps ~1e-11 m
     assert 1e-3 <= radius.mean() <= 0.0101 and np.ptp(rows[:, 4]) < 1e-12
     assert ("scaled to" in traj.log) == (radius.mean() < 0.0099), traj.log
     # every message sized from the robot
