@@ -159,7 +159,12 @@ setup(
         "train": [TORCH_PIN],
         "cluster": ["dask[distributed]"],
         # ROS 2 Jazzy from PyPI wheels; users of an apt/colcon Jazzy install already have these.
-        "ros": ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp"],
+        "ros": [
+            "ros-jazzy-rclpy",
+            "ros-jazzy-common-interfaces",
+            "ros-jazzy-std-srvs",  # inverse_node's operator services
+            "ros-jazzy-rmw-fastrtps-cpp",
+        ],
         "test": ["pytest", "ruff==0.17.7"],
     },
     zip_safe=False,
@@ -169,6 +174,7 @@ setup(
         + [f"{name}={target}" for name, target in EXECUTABLES.items()],
         # `pcr` sub-commands: each names a register(subparsers) function (see pcr_core/cli/main.py)
         "pcr.commands": [
+            "calibrate = pcr_core.cli.calibrate:register",
             "learning = pcr_core.cli.learning:register",
             "statics = pcr_core.cli.statics:register",
             "warmup = pcr_core.cli.warmup:register",

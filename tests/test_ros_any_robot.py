@@ -200,7 +200,7 @@ def test_no_ann_for_the_robot_means_physics_and_a_model_for_another_robot_is_ref
     assert model is None and robot.n_tensions == 8
     assert "running mode physics" in note and "\n" not in note
     assert f"pcr generate --robot {FOUR_LEG}" in note and f"--robot {FOUR_LEG}" in note.split("pcr train")[1]
-    with pytest.raises(ValueError, match="was trained for robot fingerprint"):
+    with pytest.raises(ValueError, match=r"model_path .* was trained for robot"):
         node_inverse_model(shipped.path, str(FOUR_LEG))
     model, robot, note = node_inverse_model("", "")
     assert model is not None and note == "" and robot.fingerprint() == shipped.robot_fingerprint
