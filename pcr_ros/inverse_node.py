@@ -238,6 +238,7 @@ class InverseNode(Node):
         self._refusals_seen = 0  # refusal counts at the previous /diagnostics (the level's window)
         self._conflicts = ""  # other publishers found on our topics at the last check
         self._clip_window = [now, 0, 0]  # start, commands, clipped
+        self._diagnostics_due = False  # a parameter switch changed the timeout state: report at the tick
         # integral correction, orientation correction and feed-forward (times: time.monotonic, s)
         self.control = LoopCorrection(CorrectionSettings.pick(v))
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
@@ -326,12 +327,46 @@ class InverseNode(Node):
         bounds = bool(changed & {"tension_min", "tension_max"})
         if bounds or changed & {"mode", "model_path"}:
             self.control.reset()
+        if self.timed_out and changed & {"command_timeout", "timeout_action"}:
+            self._timeout_switched(v, changed)
         if bounds and self.command is not None:
             # the held command obeys the new bounds at once (bounds win over the slew limit)
             self.goal = self.guard.clip(self.goal)
             if self.timed_out and v["timeout_action"] == "release":
                 self.goal = self.guard.lo.copy()
             self._send(self.guard.clip(self.command), v)
+
+    def _timeout_switched(self, v: dict, changed: set) -> None:
+        """A timeout parameter switched while timed out (the timeout state follows the parameters, so a
+        later timeout is detected, counted and logged again). ``command_timeout`` 0 (off) or longer than
+        the silence so far: the timeout is over. ``timeout_action`` ``hold``: the command stays where it
+        is (a release under way stops there; holding never re-tensions); ``release``: the next tick
+        starts releasing. Either end holds the current command until the next valid target (the
+        integrator starts over: the held command answers no current target)."""
+        silence = time.monotonic() - self.t_target
+        timeout = v["command_timeout"]
+        here = (self.goal if self.command is None else self.command).copy()  # the current command
+        if "command_timeout" in changed and (timeout <= 0 or silence <= timeout):
+            self.timed_out = False
+            self.goal = here
+            self.control.reset()
+            self.get_logger().info(
+                f"command timeout over: command_timeout now {timeout:g} s "
+                f"({'off' if timeout <= 0 else f'no target for {silence:.3g} s'}); holding the current "
+                "tensions until the next target"
+            )
+        elif "timeout_action" in changed:
+            # one severity per call site (rclpy refuses a second one at the same line)
+            if v["timeout_action"] == "hold":
+                self.goal = here
+                self.get_logger().info(
+                    "command timeout: timeout_action now hold: holding the current tensions"
+                )
+            else:
+                self.get_logger().warning(
+                    "command timeout: timeout_action now release: releasing to tension_min"
+                )
+        self._diagnostics_due = True
 
     # -------------------------------------------------------------------------- targets
     def _on_point(self, msg, info):
@@ -511,6 +546,9 @@ class InverseNode(Node):
         """hold_rate_hz: start-up, command timeout, the slew ramp towards the goal, re-publication while
         timed out."""
         v = self.params.values
+        if self._diagnostics_due:  # (after the switch: the parameters are the new ones now)
+            self._diagnostics_due = False
+            self._diagnostics()
         if self._startup_deadline is not None:
             if time.monotonic() < self._startup_deadline:
                 return
@@ -531,12 +569,16 @@ class InverseNode(Node):
             self.timed_out = True
             self.counts["timeouts"] += 1
             hold = v["timeout_action"] == "hold"
-            # holding is the contract of a one-shot target: INFO; a release drops the load: WARN
-            (self.get_logger().info if hold else self.get_logger().warning)(
+            # holding is the contract of a one-shot target: INFO; a release drops the load: WARN (one
+            # severity per call site: rclpy refuses a second one at the same line)
+            what = (
                 f"command timeout: no valid target for {now - self.t_target:.3g} s (command_timeout "
                 f"{v['command_timeout']:g} s): "
-                + ("holding the last tensions" if hold else "releasing to tension_min")
             )
+            if hold:
+                self.get_logger().info(what + "holding the last tensions")
+            else:
+                self.get_logger().warning(what + "releasing to tension_min")
             self._diagnostics()
         if self.timed_out and v["timeout_action"] == "release":
             self.goal = self.guard.lo.copy()

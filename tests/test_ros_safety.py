@@ -204,6 +204,104 @@ def test_command_timeout(domain, probe, model, action):
         assert node.stop() == 0
 
 
+def test_timeout_parameters_switched_at_run_time(domain, probe, model):
+    """Every timeout parameter switched at run time, while tracking and while timed out: the timeout
+    state follows the parameters, so each later timeout is detected, counted and logged again (a switch
+    0 -> 0.3 s after an earlier timeout had produced none: the node never left that timeout). A switch
+    that ends a timeout, or turns a release into a hold, holds the current command (never re-tensions);
+    a switch to release releases at the slew limit."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    ns = "/timeout_switch"
+    rate, hold = 20.0, 50.0
+    with NodeProcess(
+        "inverse_node",
+        domain,
+        {
+            "model_path": MODEL_PATH,
+            "command_timeout": 0.0,
+            "max_slew_rate": rate,
+            "hold_rate_hz": hold,
+            "tension_min": 0.5,
+            "diagnostics_period": 0.2,
+            "startup_wait": 0.0,
+        },
+        namespace=ns,
+    ) as node:
+        topics = Topics(probe, ns)
+        diag = Diagnostics(topics, "inverse_node")
+        setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
+        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+
+        def set_param(name, value):
+            req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+            try:
+                ok = probe.call(setc, req).results[0].successful
+            except TimeoutError as exc:
+                raise AssertionError(node.log) from exc
+            assert ok, (name, value)
+
+        def state(timed_out: bool, timeouts: int, level: int | None = None):
+            """Wait until a /diagnostics status newer than now shows this timeout state."""
+            n0 = len(diag.all())
+
+            def seen():
+                for lvl, _, values in diag.all()[n0:]:
+                    if (
+                        values.get("timed_out_now") == str(timed_out)
+                        and int(values.get("timeouts", -1)) == timeouts
+                        and (level is None or lvl == level)
+                    ):
+                        return True
+                return False
+
+            assert probe.spin_until(seen, 5.0), (timed_out, timeouts, diag.all()[n0:], node.log)
+
+        p = _targets(model, 1)[0]
+        held = _settled(topics, p)
+        probe.spin_for(0.6)  # timeouts off: a silence is no timeout
+        state(False, 0)
+        set_param("command_timeout", 0.3)  # the silence is longer: a timeout at once
+        state(True, 1, level=0)
+        set_param("command_timeout", 0.0)  # off: the timeout is over, the command held
+        state(False, 1)
+        set_param("command_timeout", 0.3)  # on again: a new timeout (counted, logged)
+        state(True, 2, level=0)
+        assert node.log.count("command timeout: no valid target") == 2, node.log
+        n0 = len(topics.tensions)
+        set_param("timeout_action", "release")  # timed out: releasing now, WARN
+        state(True, 2, level=1)
+        assert probe.spin_until(
+            lambda: len(topics.tensions) > n0 + 5 and max(topics.tensions[-1].data) < held.max() - 0.3, 10.0
+        ), node.log
+        set_param("timeout_action", "hold")  # the release stops where it is
+        state(True, 2, level=0)
+        probe.spin_for(0.3)
+        n1 = len(topics.tensions)
+        assert probe.spin_until(lambda: len(topics.tensions) >= n1 + 10, 10.0), node.log
+        stopped = np.array([m.data for m in topics.tensions[n1:]])
+        np.testing.assert_array_equal(stopped, np.repeat(stopped[:1], len(stopped), axis=0))
+        assert 0.5 < stopped[0].max() < held.max()  # partly released, then held
+        set_param("command_timeout", 100.0)  # longer than the silence: over, still holding
+        state(False, 2)
+        set_param("command_timeout", 0.3)
+        state(True, 3, level=0)
+        t = np.array([m.data for m in topics.tensions[n0 - 1 :]])
+        steps = np.abs(np.diff(t, axis=0)).max(axis=1)
+        assert steps.max() <= rate / hold + 1e-12  # every switch within the slew limit
+        np.testing.assert_array_equal(t[-1], stopped[0])  # no switch re-tensioned
+        _answer(topics, p)  # the next target ends the timeout
+        state(False, 3)
+        # release switched while tracking: the next timeout releases (WARN) where the previous one held
+        # (INFO) from the same line of code (rclpy refused a second severity there: the node died)
+        set_param("timeout_action", "release")
+        state(True, 4, level=1)
+        assert probe.spin_until(lambda: max(topics.tensions[-1].data) <= 0.5 + 1e-12, 20.0), node.log
+        assert node.alive and "Traceback" not in node.log, node.log
+        assert node.stop() == 0
+
+
 # ------------------------------------------------------------------ bounds and saturation
 def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_counted(domain, probe, model):
     from rcl_interfaces.srv import SetParameters
