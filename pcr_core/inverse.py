@@ -29,10 +29,12 @@ L = 0.3 m). An unreachable pose converges to the closest pose in the metric
 |p - p*|^2 + (L angle)^2: one radian of orientation error weighs as much as L metres of position
 error (1 mrad ~ 0.3 mm for the default robot), flagged ``reachable = False``.
 
-Time budget: with ``max_time`` (s) the SQP stops at the first check after the budget is spent
-(checks sit between iterations, so the overrun is at most one iteration, about one forward solve
-or one Hessian refresh) and returns its current iterate, a converged forward equilibrium within the
-bounds, with ``reachable = False`` and ``timed_out = True``.
+Time budget: with ``max_time`` (s) the solve stops at the first check after the budget is spent and
+returns its current iterate, a converged forward equilibrium within the bounds (the warm start's when
+the tracking step is cut), with ``reachable = False`` and ``timed_out = True``. Checks sit before
+each unit of work, so the overrun is at most one: one forward solve, one Hessian refresh (its forward
+solves in one batch) or one iteration of the compiled tracking step (which reads the clock itself,
+pcr_core.inverse_tracking).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ import quadprog
 
 from pcr_core.closed_chain import Equilibrium, StateSolution
 from pcr_core.errors import PCRInputError
-from pcr_core.inverse_tracking import CONVERGED, track
+from pcr_core.inverse_tracking import CONVERGED, TIMED_OUT, track
 from pcr_core.lie import rotation_from_orientation, so3_exp, so3_log
 from pcr_core.tension_vector import PRETENSION_N
 
@@ -277,10 +279,12 @@ def solve_inverse(
     bounds = _bounds(robot, cost)
     tracking = isinstance(guess, InverseResult)
     fast = tracking and guess.hessian is not None and guess.converged and not guess.timed_out
+    kernel_timed_out = False
     if fast:  # the control loop's case: the compiled iteration first, without the general set-up
-        res = _track_answer(robot, p_star, R_star, cost, bounds, float(tol), reach_tol, guess, t0)
-        if res is not None:
+        res = _track_answer(robot, p_star, R_star, cost, bounds, float(tol), reach_tol, guess, t0, budget)
+        if isinstance(res, InverseResult):
             return res
+        kernel_timed_out = res is TIMED_OUT
     lo, hi, lo_eps, hi_eps = bounds
     prob = _Problem(p_star, R_star, cost, lo, hi, float(tol), t0 + budget)
     x_state, B = None, None
@@ -293,8 +297,13 @@ def solve_inverse(
     else:
         T = lo.copy()
     T = np.minimum(np.maximum(T, lo), hi)
-    # the compiled iteration fell back above: the quadprog tracking step from the previous solution
-    run = _track_qp(robot, prob, guess, T) if fast else None
+    # the compiled iteration fell back above: the quadprog tracking step from the previous solution;
+    # cut by the budget: the previous solution, timed out
+    run = None
+    if kernel_timed_out:
+        run = _at_guess(robot, prob, guess, T)
+    elif fast:
+        run = _track_qp(robot, prob, guess, T)
     if run is None:
         sol = robot.solve_state(T, x_state)
         if not sol.converged[0]:  # bad warm start: fall back to a cold solve
@@ -379,13 +388,14 @@ def _track_answer(
     reach_tol: float,
     guess: InverseResult,
     t0: float,
+    budget: float = math.inf,
     max_iter: int = 6,
 ):
     """solve_inverse's tracking path without its general set-up: one call of the compiled KKT-Newton
     iteration (pcr_core.inverse_tracking) from the previous answer ``guess`` (its equilibrium, Hessian model,
     active set and, when carried, dx/dT), the InverseResult built from the kernel's outputs (cost and
     errors included). None when the kernel falls back (solve_inverse then runs the quadprog iteration
-    and the SQP)."""
+    and the SQP), TIMED_OUT when it ran out of the ``budget`` (s from ``t0``, perf_counter)."""
     eq = guess.equilibrium
     if eq.jacobian is None or guess.hessian is None:
         return None
@@ -433,7 +443,10 @@ def _track_answer(
         has_X0,
         X,
         R,
+        max(0.0, t0 + budget - time.perf_counter()) if math.isfinite(budget) else math.inf,
     )
+    if status == TIMED_OUT:
+        return TIMED_OUT
     if status != CONVERGED:
         return None
     if has_X0 and out[0] == 0:  # converged at the start (an unchanged target): J, D were not written
@@ -499,6 +512,20 @@ def _state_solution(robot, state, tensions, jacobian, tension_jacobian, residual
     )
 
 
+def _at_guess(robot, prob: _Problem, guess: InverseResult, T: np.ndarray) -> _Run | None:
+    """The previous answer ``guess`` as a timed-out run at tensions ``T`` (its equilibrium, no new
+    work), or None when ``T`` is not the guess's (bounds changed since: no equilibrium known at T)."""
+    eq = guess.equilibrium
+    if eq.jacobian is None or not np.array_equal(T, guess.tensions):
+        return None
+    sol = _state_solution(
+        robot, eq.state, T, eq.jacobian, eq.tension_jacobian, np.zeros(robot.nx), float(eq.residual_norm)
+    )
+    nu0 = np.zeros(3 if prob.R_star is None else 6)
+    twist = float(np.asarray(eq.state)[robot.layout.r][2])
+    return _Run(T.copy(), sol, guess.hessian, nu0, twist=twist, timed_out=True)
+
+
 def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_iter: int = 6):
     """Tracking step: Newton on the KKT system of equilibrium + target + least effort, moving the
     state and the tensions together (no inner forward solve), the Lagrangian Hessian in tension
@@ -518,6 +545,7 @@ def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_it
     eq = guess.equilibrium
     if eq.jacobian is None:
         return None
+    T_start = T
     x, B = eq.state.copy(), guess.hessian
     X, dxr = robot.state_sensitivity(eq.jacobian, eq.tension_jacobian), np.zeros(robot.nx)
     res_norm = float(eq.residual_norm)
@@ -547,8 +575,10 @@ def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_it
             and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(T, twist), 1.0))
         ):
             return _Run(T, lin, B, nu, iterations=it, twist=twist, twist_grad=twist_grad, converged=True)
-        if it == max_iter or prob.out_of_time():
+        if it == max_iter:
             return None
+        if prob.out_of_time():  # the iterate is no equilibrium: the start, timed out
+            return _at_guess(robot, prob, guess, T_start)
         T = np.clip(T + step, prob.lo, prob.hi)
         x = robot.retract(x[None], (dxr + X @ step)[None], np.ones(1))[0]
         lin = robot.linearise(x, T)
@@ -671,6 +701,9 @@ def _second_order(robot, prob: _Problem, run: _Run, max_iter: int) -> _Run:
     v[free] = Z @ V[:, 0]
     best = None
     for sign in (1.0, -1.0):
+        if prob.out_of_time():  # each side starts with a forward solve: the budget is checked before
+            (run if best is None else best).timed_out = True
+            return run if best is None else best
         T0 = np.clip(run.T + sign * v / np.max(np.abs(v)), prob.lo, prob.hi)
         sol = robot.solve_state(T0, run.sol.x[0])
         if not sol.converged[0]:

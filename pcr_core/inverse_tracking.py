@@ -15,13 +15,19 @@ free tensions inside their bounds and the active bounds' multipliers have the ri
 solution of the bounded QP then); otherwise the caller falls back (pcr_core.inverse's quadprog
 path). State and tensions then move together and the residual is re-evaluated. The convergence
 test is the SQP's (pcr_core.inverse). Everything runs in one compiled call (no Python per
-iteration).
+iteration); the time budget is checked inside it, on the monotonic clock (:func:`monotonic_s`), at
+the start of each iteration.
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from pcr_core.block_solve import (
     block_factor,
@@ -35,8 +41,38 @@ from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, 
 from pcr_core.lie import so3_exp_into, so3_log_into
 from pcr_core.newton import FINAL_STEP_NORM
 
-#: status codes of :func:`track`
-CONVERGED, FALLBACK = 1, 0
+#: status codes of :func:`track` (TIMED_OUT: the budget ran out; the start is untouched only at
+#: iteration 0, see ``track``)
+CONVERGED, FALLBACK, TIMED_OUT = 1, 0, 2
+_CLOCK_MONOTONIC = time.CLOCK_MONOTONIC  # the clock of time.monotonic / time.perf_counter (Linux)
+
+
+@intrinsic
+def _clock_monotonic(typingctx):
+    """The monotonic clock, s, read in compiled code: a direct call of libc's clock_gettime (a symbol
+    resolved by name when the kernel is loaded, so the kernel stays cacheable)."""
+
+    def codegen(context, builder, signature, args):
+        i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
+        timespec = ir.LiteralStructType([i64, i64])
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(i32, [i32, timespec.as_pointer()]), "clock_gettime"
+        )
+        ts = cgutils.alloca_once(builder, timespec)
+        builder.call(fn, [ir.Constant(i32, _CLOCK_MONOTONIC), ts])
+        sec = builder.sitofp(builder.load(cgutils.gep_inbounds(builder, ts, 0, 0)), f64)
+        nsec = builder.sitofp(builder.load(cgutils.gep_inbounds(builder, ts, 0, 1)), f64)
+        return builder.fadd(sec, builder.fmul(nsec, ir.Constant(f64, 1e-9)))
+
+    return types.float64(), codegen
+
+
+@njit(cache=True)
+def monotonic_s() -> float:
+    """The kernels' clock, s (the same clock as ``time.monotonic``)."""
+    return _clock_monotonic()
+
+
 #: a correction step (the second or a later step of a query: the first moves the tensions to the new
 #: target) whose tension change is at most this fraction of the upper bound, taken from an iterate with
 #: max |scaled residual| <= FINAL_STEP_NORM, is expected to be the last: its result is evaluated without
@@ -141,6 +177,7 @@ def track(
     has_X0,
     X,
     Rout,
+    budget,
 ):
     """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D (read only
     without ``X0``) and residual norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its
@@ -153,7 +190,11 @@ def track(
     the previous query), which saves the first factorisation; ``X`` (nx, M) receives dx/dT for the
     next query, ``Rout`` (3, 3) the platform rotation at the answer. When the last step was a small
     correction (``FINAL_TENSION_STEP``), J, D and X are those of that step's start, one converged
-    Newton correction from the answer (as the forward solver's final step, pcr_core.newton)."""
+    Newton correction from the answer (as the forward solver's final step, pcr_core.newton).
+    ``budget`` (s, inf = none): the time this call may take; the clock is checked at the start of each
+    iteration and TIMED_OUT returned once it is spent (``out[0]``: the iterations done; after
+    iteration 0, x and T hold a moved iterate, not an equilibrium)."""
+    deadline = _clock_monotonic() + budget
     nx = x.size
     n_legs, n, nt, P, M = model_sizes(model)
     t_start = model.tension_start
@@ -174,7 +215,11 @@ def track(
         r[a] = 0.0
     it = 0
     stale = False  # J, D, X and the factors are the previous iterate's (last step taken from it)
+    out[0] = 0
     while True:
+        if _clock_monotonic() > deadline:
+            out[0] = it
+            return TIMED_OUT
         if it == 0 and has_X0:
             X[:, :] = X0
             dxr[:] = 0.0

@@ -159,7 +159,7 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         "max_slew_rate": rate,
         "hold_rate_hz": hold,
         "command_timeout": 0.0,
-        "startup_wait": 10.0,
+        "startup_wait": 60.0,  # generous: discovery of the plant by a fresh process on a loaded machine
         "diagnostics_period": 0.2,
     }
     sim = NodeProcess("simulator_node", domain, {"plant_rate_hz": 100.0}, namespace=ns)
@@ -185,13 +185,20 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         first.proc.send_signal(signal.SIGKILL)
         first.proc.wait(10)
         first.stop()
-        n_cmd = len(commands)
-        probe.spin_for(0.5)  # the plant holds
+        probe.spin_for(0.5)  # the plant holds (and what the killed node wrote has arrived)
         np.testing.assert_allclose(plant.rows[-1][1], held, atol=1e-9)
+        restart = time.time()  # the source timestamps' clock: every later command is the new node's
         second = NodeProcess("inverse_node", domain, params, namespace=ns)
+
+        def restarted() -> int:
+            return sum(t >= restart for t, _ in commands.rows)
+
         assert probe.spin_until(
-            lambda: len(commands) > n_cmd + 30, 120, lambda: (topics.target(b), probe.spin_for(0.1))
+            lambda: restarted() > 30, 120, lambda: (topics.target(b), probe.spin_for(0.1))
         ), second.log + sim.log
+        # in write order (source time), whatever order the two writers' messages were delivered in
+        commands.rows.sort(key=lambda row: row[0])
+        n_cmd = next(i for i, (t, _) in enumerate(commands.rows) if t >= restart)
         # the restarted node's first command is a limited step from what the plant carried
         c_first = commands.rows[n_cmd][1]
         assert np.abs(c_first - held).max() <= rate / hold + 1e-9, (c_first, held)
