@@ -74,7 +74,10 @@ def test_recorder_writes_every_topic_with_types_counts_and_stamps(probe, tmp_pat
             pubs[topic].publish(_message(mt, i, stamp))
             sent.setdefault(rec_node.resolve_topic_name(topic), []).append(stamp)
         probe.spin_for(0.005)
-    assert probe.spin_until(lambda: all(c == N for c in recorder.counts.values()), 30.0), recorder.counts
+    # /diagnostics is absolute: any other node of this domain (another test's, alive or lingering)
+    # publishes there too, so it is counted at least N and ours are picked out by their stamps below
+    assert probe.spin_until(lambda: all(c >= N for c in recorder.counts.values()), 30.0), recorder.counts
+    probe.spin_for(0.2)  # nothing of ours is still on its way (counted exactly below)
     counts = recorder.close()
     probe.executor.remove_node(rec_node)
     rec_node.destroy_node()
@@ -88,14 +91,24 @@ def test_recorder_writes_every_topic_with_types_counts_and_stamps(probe, tmp_pat
 
     from rosbags.highlevel import AnyReader
 
+    foreign = counts["/diagnostics"] - N
     with AnyReader([bag]) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
-        assert reader.message_count == N * len(RUN_TOPICS)
+        assert reader.message_count == N * len(RUN_TOPICS) + foreign
+    ours = {(s.sec, s.nanosec) for s in sent["/diagnostics"]}
     for topic, mt in RUN_TOPICS.items():
         name = "/diagnostics" if topic.startswith("/") else f"/rec/{topic}"
         assert types[name] == mt
         got = msgs[name]
-        assert len(got) == N == counts[name]
+        if name == "/diagnostics":  # ours: empty status lists with the stamps we sent
+            got = [
+                (t, m)
+                for t, m in got
+                if not m.status and (m.header.stamp.sec, m.header.stamp.nanosec) in ours
+            ]
+        else:
+            assert counts[name] == N, (name, counts[name])
+        assert len(got) == N
         log_times = [t for t, _ in got]
         assert log_times == sorted(log_times)
         if hasattr(got[0][1], "header"):
