@@ -60,30 +60,43 @@ class BagRecorder:
         self.counts: dict[str, int] = {}
         store = typestore()
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
-        self._subs = []
+        self._subs = []  # (subscription, connection)
         for topic, msgtype in (topics or RUN_TOPICS).items():
             name = node.resolve_topic_name(topic)
             conn = self._writer.add_connection(name, msgtype, typestore=store)
             self.counts[name] = 0
-            self._subs.append(
-                node.create_subscription(
-                    _message_class(msgtype), topic, lambda raw, c=conn: self._write(c, raw), qos, raw=True
-                )
+            sub = node.create_subscription(
+                _message_class(msgtype), topic, lambda raw, c=conn: self._write(c, raw), qos, raw=True
             )
+            self._subs.append((sub, conn))
         node.get_logger().info(f"recording {len(self._subs)} topics to {self.path} (rosbag2, MCAP)")
 
     def _write(self, connection, raw: bytes) -> None:
         with self._lock:
             if self._writer is None:
                 return
-            self._writer.write(connection, self._node.get_clock().now().nanoseconds, raw)
-            self.counts[connection.topic] += 1
+            self._write_locked(connection, raw)
+
+    def _write_locked(self, connection, raw: bytes) -> None:
+        self._writer.write(connection, self._node.get_clock().now().nanoseconds, raw)
+        self.counts[connection.topic] += 1
 
     def close(self) -> dict[str, int]:
-        """Stop recording and finish the bag; returns messages per topic."""
+        """Stop recording and finish the bag; returns messages per topic. Messages already delivered
+        to a subscription but not yet taken by the executor are written first (a node that records
+        its own topics closes right after its last publications: they must not be lost)."""
         with self._lock:
             if self._writer is not None:
-                for sub in self._subs:
+                for sub, conn in self._subs:
+                    while True:
+                        try:
+                            with sub.handle:
+                                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        except Exception:  # the context is shut down (a signal): nothing more to take
+                            break
+                        if taken is None:
+                            break
+                        self._write_locked(conn, taken[0])
                     self._node.destroy_subscription(sub)
                 self._writer.close()
                 self._writer = None

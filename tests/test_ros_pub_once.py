@@ -41,6 +41,16 @@ def test_ros2_topic_pub_once_is_answered_every_time(domain, probe, model):
     ) as node:
         topics = Topics(probe, ns)
         assert probe.spin_until(lambda: probe.node.count_subscribers(f"{ns}/target") == 1, 120), node.log
+        # the cause, deterministically: a best-effort reader drops for good the sample of a writer it
+        # has not matched yet (ros2topic publishes once *its* side matched); a reliable one has it sent
+        # again once matched. The node's target reader is reliable (with no best-effort publisher
+        # around, it has no best-effort companion)
+        from rclpy.qos import ReliabilityPolicy
+
+        readers = probe.node.get_subscriptions_info_by_topic(f"{ns}/target")
+        assert [r.qos_profile.reliability for r in readers] == [ReliabilityPolicy.RELIABLE], [
+            (r.node_name, r.qos_profile.reliability) for r in readers
+        ]
         targets = _targets(model, N)
         expected = [np.clip(model.predict(p), 0.0, 20.0) for p in targets]
         answered = []

@@ -188,7 +188,15 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         probe.spin_for(0.5)  # the plant holds (and what the killed node wrote has arrived)
         np.testing.assert_allclose(plant.rows[-1][1], held, atol=1e-9)
         restart = time.time()  # the source timestamps' clock: every later command is the new node's
+        n_diag = len(diag.all())
         second = NodeProcess("inverse_node", domain, params, namespace=ns)
+        # targets only once the new node has discovered this probe: it publishes tension_state only to
+        # matched readers, so a command sent before it matched ours would move the plant unseen here.
+        # Its /diagnostics reaching us means its side matched our readers; then discovery settles
+        assert probe.spin_until(
+            lambda: any(v.get("start") == "measured_tensions" for _, _, v in diag.all()[n_diag:]), 120
+        ), second.log + sim.log
+        probe.spin_for(1.0)
 
         def restarted() -> int:
             return sum(t >= restart for t, _ in commands.rows)
