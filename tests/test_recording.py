@@ -210,9 +210,14 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     for topic, got in msgs.items():
         log_times = [t for t, _ in got]
         assert log_times == sorted(log_times), topic
-        if topic.rsplit("/", 1)[-1] in ("tracking_error", "target_stamped"):  # stamped when sent
+        if topic.rsplit("/", 1)[-1] == "target_stamped":  # stamped when sent
             stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got]
             assert stamps == sorted(stamps) and stamps[0] > 0, topic
+    # a tracking error carries its measurement's stamp (which the loop carried from the command it
+    # answers: a ramp step's own time, or an older target's, so not in sending order): paired by it
+    measured = {(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in msgs[f"{ns}/platform_position"]}
+    errors = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in msgs[f"{ns}/tracking_error"]]
+    assert errors and all(st in measured for st in errors), sorted(set(errors) - measured)[:5]
     run = load_run(bag)
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     np.testing.assert_allclose(np.linalg.norm(run.error, axis=1), rows[:, 8], atol=1e-9)

@@ -204,8 +204,12 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         assert probe.spin_until(
             lambda: restarted() > 30, 120, lambda: (topics.target(b), probe.spin_for(0.1))
         ), second.log + sim.log
-        # in write order (source time), whatever order the two writers' messages were delivered in
+        # a sample our reader received before it had matched the new writer comes again with the
+        # writer's next heartbeat (reliable): wait for those, then take every row in write order
+        # (source time), whatever order they were delivered in
+        probe.spin_for(4.0)
         commands.rows.sort(key=lambda row: row[0])
+        plant.rows.sort(key=lambda row: row[0])
         n_cmd = next(i for i, (t, _) in enumerate(commands.rows) if t >= restart)
         # the restarted node's first command is a limited step from what the plant carried
         c_first = commands.rows[n_cmd][1]
