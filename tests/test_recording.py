@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -177,16 +178,31 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
         NodeProcess("inverse_node", domain, namespace=ns),
         NodeProcess("simulator_node", domain, namespace=ns),
     ]
-    traj = NodeProcess(
-        "trajectory_node",
-        domain,
-        {"cycles": 1, "period": 2.0, "rate_hz": 40.0, "bag_path": str(bag), "output_csv": str(csv)},
-        namespace=ns,
-    )
+    traj = None
     try:
+        # the loop's nodes first (their start-up takes long on a loaded machine), and a generous
+        # measurement_timeout: the run waits for the loop, not for a fixed time
+        end = time.monotonic() + 240
+        while not all("ready" in n.log for n in nodes) and time.monotonic() < end:
+            assert all(n.alive for n in nodes), [n.log for n in nodes]
+            time.sleep(0.2)
+        traj = NodeProcess(
+            "trajectory_node",
+            domain,
+            {
+                "cycles": 1,
+                "period": 2.0,
+                "rate_hz": 40.0,
+                "bag_path": str(bag),
+                "output_csv": str(csv),
+                "measurement_timeout": 120.0,
+            },
+            namespace=ns,
+        )
         assert traj.wait(240) == 0, traj.log
     finally:
-        traj.stop()
+        if traj is not None:
+            traj.stop()
         for n in nodes:
             n.stop()
     summary = json.loads(traj.log.split("summary ", 1)[1].splitlines()[0])
