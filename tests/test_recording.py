@@ -218,7 +218,7 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     assert (
         len(msgs[f"{ns}/tracking_error"])
         == summary["samples"]
-        == len(np.loadtxt(csv, delimiter=",", skiprows=1))
+        == len(np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2))
     )
     for topic in ("tensions", "tension_state", "platform_position", "platform_pose"):
         assert len(msgs[f"{ns}/{topic}"]) > 0, topic
@@ -235,7 +235,7 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     errors = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in msgs[f"{ns}/tracking_error"]]
     assert errors and all(st in measured for st in errors), sorted(set(errors) - measured)[:5]
     run = load_run(bag)
-    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
     np.testing.assert_allclose(np.linalg.norm(run.error, axis=1), rows[:, 8], atol=1e-9)
 
 
