@@ -404,7 +404,7 @@ def test_inverse_node_refuses_invalid_start_up_parameters(domain, override):
     proc = NodeProcess(
         "inverse_node", domain, {name: value if name in ("mode", "model_path") else float(value)}
     )
-    rc = proc.wait(60)
+    rc = proc.wait(300)  # generous: the imports before the check take minutes with every core busy
     assert rc == 2, proc.log
     assert name in proc.log or "model" in proc.log, proc.log
     proc.stop()
