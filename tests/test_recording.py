@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -74,7 +75,10 @@ def test_recorder_writes_every_topic_with_types_counts_and_stamps(probe, tmp_pat
             pubs[topic].publish(_message(mt, i, stamp))
             sent.setdefault(rec_node.resolve_topic_name(topic), []).append(stamp)
         probe.spin_for(0.005)
-    assert probe.spin_until(lambda: all(c == N for c in recorder.counts.values()), 30.0), recorder.counts
+    # /diagnostics is absolute: any other node of this domain (another test's, alive or lingering)
+    # publishes there too, so it is counted at least N and ours are picked out by their stamps below
+    assert probe.spin_until(lambda: all(c >= N for c in recorder.counts.values()), 30.0), recorder.counts
+    probe.spin_for(0.2)  # nothing of ours is still on its way (counted exactly below)
     counts = recorder.close()
     probe.executor.remove_node(rec_node)
     rec_node.destroy_node()
@@ -88,14 +92,24 @@ def test_recorder_writes_every_topic_with_types_counts_and_stamps(probe, tmp_pat
 
     from rosbags.highlevel import AnyReader
 
+    foreign = counts["/diagnostics"] - N
     with AnyReader([bag]) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
-        assert reader.message_count == N * len(RUN_TOPICS)
+        assert reader.message_count == N * len(RUN_TOPICS) + foreign
+    ours = {(s.sec, s.nanosec) for s in sent["/diagnostics"]}
     for topic, mt in RUN_TOPICS.items():
         name = "/diagnostics" if topic.startswith("/") else f"/rec/{topic}"
         assert types[name] == mt
         got = msgs[name]
-        assert len(got) == N == counts[name]
+        if name == "/diagnostics":  # ours: empty status lists with the stamps we sent
+            got = [
+                (t, m)
+                for t, m in got
+                if not m.status and (m.header.stamp.sec, m.header.stamp.nanosec) in ours
+            ]
+        else:
+            assert counts[name] == N, (name, counts[name])
+        assert len(got) == N
         log_times = [t for t, _ in got]
         assert log_times == sorted(log_times)
         if hasattr(got[0][1], "header"):
@@ -164,16 +178,31 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
         NodeProcess("inverse_node", domain, namespace=ns),
         NodeProcess("simulator_node", domain, namespace=ns),
     ]
-    traj = NodeProcess(
-        "trajectory_node",
-        domain,
-        {"cycles": 1, "period": 2.0, "rate_hz": 40.0, "bag_path": str(bag), "output_csv": str(csv)},
-        namespace=ns,
-    )
+    traj = None
     try:
+        # the loop's nodes first (their start-up takes long on a loaded machine), and a generous
+        # measurement_timeout: the run waits for the loop, not for a fixed time
+        end = time.monotonic() + 240
+        while not all("ready" in n.log for n in nodes) and time.monotonic() < end:
+            assert all(n.alive for n in nodes), [n.log for n in nodes]
+            time.sleep(0.2)
+        traj = NodeProcess(
+            "trajectory_node",
+            domain,
+            {
+                "cycles": 1,
+                "period": 2.0,
+                "rate_hz": 40.0,
+                "bag_path": str(bag),
+                "output_csv": str(csv),
+                "measurement_timeout": 120.0,
+            },
+            namespace=ns,
+        )
         assert traj.wait(240) == 0, traj.log
     finally:
-        traj.stop()
+        if traj is not None:
+            traj.stop()
         for n in nodes:
             n.stop()
     summary = json.loads(traj.log.split("summary ", 1)[1].splitlines()[0])
@@ -189,7 +218,7 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     assert (
         len(msgs[f"{ns}/tracking_error"])
         == summary["samples"]
-        == len(np.loadtxt(csv, delimiter=",", skiprows=1))
+        == len(np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2))
     )
     for topic in ("tensions", "tension_state", "platform_position", "platform_pose"):
         assert len(msgs[f"{ns}/{topic}"]) > 0, topic
@@ -197,11 +226,16 @@ def test_trajectory_node_records_the_closed_loop_run(probe, tmp_path):
     for topic, got in msgs.items():
         log_times = [t for t, _ in got]
         assert log_times == sorted(log_times), topic
-        if topic.rsplit("/", 1)[-1] in ("tracking_error", "target_stamped"):  # stamped when sent
+        if topic.rsplit("/", 1)[-1] == "target_stamped":  # stamped when sent
             stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got]
             assert stamps == sorted(stamps) and stamps[0] > 0, topic
+    # a tracking error carries its measurement's stamp (which the loop carried from the command it
+    # answers: a ramp step's own time, or an older target's, so not in sending order): paired by it
+    measured = {(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in msgs[f"{ns}/platform_position"]}
+    errors = [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in msgs[f"{ns}/tracking_error"]]
+    assert errors and all(st in measured for st in errors), sorted(set(errors) - measured)[:5]
     run = load_run(bag)
-    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
     np.testing.assert_allclose(np.linalg.norm(run.error, axis=1), rows[:, 8], atol=1e-9)
 
 
