@@ -275,6 +275,7 @@ IMPORT_KEYS = {
     "numpy": "python3-numpy",
     "scipy": "python3-scipy",
     "numba": "python3-numba",
+    "llvmlite": "python3-numba",  # numba's own code generator (a dependency of numba)
     "quadprog": "quadprog-pip",
     "yaml": "python3-yaml",
     "tqdm": "python3-tqdm",

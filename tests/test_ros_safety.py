@@ -206,8 +206,9 @@ def test_command_timeout(domain, probe, model, action):
 
 def test_timeout_parameters_switched_at_run_time(domain, probe, model):
     """Every timeout parameter switched at run time, while tracking and while timed out: the timeout
-    state follows the parameters, so each later timeout is detected, counted and logged again (a switch
-    0 -> 0.3 s after an earlier timeout had produced none: the node never left that timeout). A switch
+    state follows the parameters, so each later timeout is detected, counted and logged again (switching
+    the timeout off and on after an earlier timeout had produced none: the node never left that
+    timeout). A switch
     that ends a timeout, or turns a release into a hold, holds the current command (never re-tensions);
     a switch to release releases at the slew limit."""
     from rcl_interfaces.srv import SetParameters
