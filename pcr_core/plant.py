@@ -34,21 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pcr_core.config import RobotConfig
+from pcr_core.config import PLANT_KEYS, PRESETS, RobotConfig
 from pcr_core.errors import PCRInputError
-
-#: keys of a plant file besides ``robot`` (any other key is a robot parameter)
-PLANT_KEYS = (
-    "stiffness_scale",
-    "gravity",
-    "platform_mass",
-    "actuator_time_constant",
-    "tension_bias",
-    "measurement_noise_std",
-    "measurement_delay",
-    "seed",
-)
-PRESETS = ("accurate", "paper")
 
 
 @dataclass

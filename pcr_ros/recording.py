@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pcr_core.recordings import bag_source  # the one reader of a recording path
 from pcr_ros.messages import typestore
 
 #: topic -> message type recorded by default (relative names resolve in the node's namespace)
@@ -104,31 +105,6 @@ class BagRecorder:
 
 
 # ------------------------------------------------------------------------------------ reading
-def bag_source(path) -> Path:
-    """What rosbags reads for a recording ``path``: a rosbag2 folder (``metadata.yaml``), or its
-    ``.mcap`` file (also the one .mcap of a folder without ``metadata.yaml``: a recorder that was
-    killed before ``close()``). ValueError naming ``path`` for anything else."""
-    p = Path(path)
-    if p.is_dir():
-        if (p / "metadata.yaml").is_file():
-            return p
-        mcaps = sorted(p.glob("*.mcap"))
-        if len(mcaps) == 1:
-            return mcaps[0]
-        if not any(p.iterdir()):
-            raise ValueError(
-                f"{p}: an empty folder, not a recording (rosbag2 folder, .mcap or tracking .csv)"
-            )
-        raise ValueError(
-            f"{p}: not a rosbag2 folder (no metadata.yaml, {len(mcaps)} .mcap files; give the .mcap file)"
-        )
-    if p.is_file() and p.suffix == ".mcap":
-        return p
-    if not p.exists():
-        raise ValueError(f"{p}: no such bag folder, .mcap or .csv file")
-    raise ValueError(f"{p}: not a recording (a rosbag2 folder, its .mcap file or a tracking .csv)")
-
-
 def read_bag(path) -> dict[str, list[tuple[int, object]]]:
     """Messages of a rosbag2 bag by topic: [(log time ns, deserialized message), ...] in time order.
 
