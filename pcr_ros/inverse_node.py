@@ -33,7 +33,7 @@ from std_srvs.srv import SetBool, Trigger
 from pcr_core.inverse_modes import INVERSE_MODES, InverseSolver, Unreachable
 from pcr_core.loop_correction import CorrectionSettings, LoopCorrection, Step
 from pcr_ros import messages, node_common
-from pcr_ros.params import Param, Validator, declare
+from pcr_ros.params import Param, Validator
 from pcr_ros.pose_tracking import pose_target
 from pcr_ros.robot_source import (
     command_bounds,
@@ -43,7 +43,7 @@ from pcr_ros.robot_source import (
     node_inverse_model,
     overridden,
 )
-from pcr_ros.runtime import StartupError, run_nodes
+from pcr_ros.runtime import StartupError, run_nodes, startup_values
 from pcr_ros.safety import TensionGuard
 from pcr_ros.tension_monitor import OperatorGate, TensionMonitor, beyond
 
@@ -240,10 +240,7 @@ class InverseNode(Node):
     # ------------------------------------------------------------------------ phases
     def _declare(self) -> dict:
         """Declare PARAMS; their start-up values (StartupError with the reason if one is invalid)."""
-        try:
-            return declare(self, PARAMS)
-        except ValueError as exc:
-            raise StartupError(str(exc)) from None
+        return startup_values(self, PARAMS)
 
     def _configure(self, v: dict) -> None:
         """Configure: model, robot, workspace, the solver warmed up in every mode (every kernel path a

@@ -22,11 +22,20 @@ import sys
 from pathlib import Path
 from typing import Callable, Sequence
 
-from pcr_ros.params import Param, help_text
+from pcr_ros.params import Param, declare, help_text
 
 
 class StartupError(Exception):
     """A node cannot start (invalid start-up parameter, unreadable model file): exit 2 with the reason."""
+
+
+def startup_values(node, specs: Sequence[Param]) -> dict:
+    """Declare ``specs`` on ``node`` (:func:`pcr_ros.params.declare`); their start-up values, or
+    StartupError with the reason if one is invalid (the node exits 2 in one line)."""
+    try:
+        return declare(node, specs)
+    except ValueError as exc:
+        raise StartupError(str(exc)) from None
 
 
 class Shutdown(BaseException):

@@ -33,9 +33,9 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from pcr_ros import messages, node_common
-from pcr_ros.params import Param, Validator, declare
+from pcr_ros.params import Param, Validator
 from pcr_ros.robot_source import load_plant, plant_params
-from pcr_ros.runtime import StartupError, run_nodes
+from pcr_ros.runtime import StartupError, run_nodes, startup_values
 
 PARAMS = (
     Param(
@@ -93,10 +93,7 @@ class SimulatorNode(Node):
     # ------------------------------------------------------------------------ phases
     def _declare(self) -> dict:
         """Declare PARAMS; their start-up values (StartupError with the reason if one is invalid)."""
-        try:
-            return declare(self, PARAMS)
-        except ValueError as exc:
-            raise StartupError(str(exc)) from None
+        return startup_values(self, PARAMS)
 
     def _configure(self, v: dict) -> None:
         """Configure: the plant (robot and effects), the kernels warmed up, parameter validation and
