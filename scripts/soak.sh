@@ -14,6 +14,8 @@
 #   - the setpoint rate (stamps received by the probe) within 1 % of --rate,
 #   - no gap between consecutive setpoint stamps over 50 ms,
 # prints the figures with the load average and each node's CPU share and exits 0 (PASS) or 1 (FAIL).
+# Files in --out: the trajectory CSV, the node logs, rss.csv (RSS and load every 5 s), setpoints.csv
+# (setpoint rate and largest gap per 10 s window) and soak.png (the three over the run).
 # It stops by itself: the nodes get SIGINT after MINUTES (SIGKILL if one hangs), and the whole run is
 # under `timeout`.
 set -uo pipefail
@@ -66,14 +68,11 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
-stamps, feed = [], [0]
+stamps = []
 diag = {}
 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 probe.node.create_subscription(
     PointStamped, f"{ns}/target_stamped", lambda m: stamps.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec), qos
-)
-probe.node.create_subscription(
-    PointStamped, f"{ns}/platform_position", lambda m: feed.__setitem__(0, feed[0] + 1), QoSProfile(depth=100)
 )
 
 
@@ -190,7 +189,7 @@ ld = np.asarray(loads)
 print(f"[soak] {ran / 60:.1f} min, judged after the first {settle:.0f} s; exit codes {codes}")
 print(
     f"[soak] load average (1 min) mean {ld.mean():.2f}, min {ld.min():.2f}, max {ld.max():.2f}; "
-    f"measurement feed {feed[0] / max(ran, 1e-9):.0f} Hz at the probe"
+    f"measurements taken by trajectory_node {(summary.get('samples') or 0) / max(ran, 1e-9):.0f} Hz"
 )
 print(
     f"[soak] trajectory: {summary.get('samples')} samples, {summary.get('setpoints')} setpoints, RMS "
@@ -220,6 +219,48 @@ np.savetxt(
     comments="",
     fmt="%.6g",
 )
+# setpoint rate and largest gap per 10 s window (the probe's stamps), and the figure
+win = 10.0
+if st.size >= 2:
+    edges = wall_start + win * np.arange(int((wall_end - wall_start) // win) + 1)  # full windows only
+    idx = np.digitize(st[:-1], edges) - 1
+    gaps_all = np.diff(st)
+    rows = []
+    for w in range(edges.size - 1):
+        sel = idx == w
+        n_w = int(((st >= edges[w]) & (st < edges[w + 1])).sum())
+        rows.append([edges[w] - wall_start, n_w / win, gaps_all[sel].max() * 1e3 if sel.any() else np.nan])
+    rows = np.asarray(rows)
+    np.savetxt(out / "setpoints.csv", rows, delimiter=",", header="window_start_s,rate_hz,max_gap_ms", comments="", fmt="%.6g")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+        for k, v in rss.items():
+            ax[0].plot(t / 60, v, label=k)
+        ax[0].set_ylabel("RSS, MB")
+        ax[0].legend(fontsize=8)
+        ax[1].plot(rows[:, 0] / 60, rows[:, 1], ".-", ms=3)
+        ax[1].axhspan(a.rate * (1 - RATE_TOL), a.rate * (1 + RATE_TOL), color="g", alpha=0.15, label="+-1 %")
+        ax[1].set_ylabel("setpoints / s (10 s windows)")
+        ax[1].legend(fontsize=8)
+        ax[2].plot(rows[:, 0] / 60, rows[:, 2], ".-", ms=3, label="largest setpoint gap per window, ms")
+        ax[2].axhline(GAP_MAX_S * 1e3, color="r", lw=0.8, label="limit")
+        ax[2].set_ylabel("ms")
+        ax[2].set_xlabel("minutes")
+        ax[2].legend(fontsize=8, loc="upper left")
+        ax2 = ax[2].twinx()
+        ax2.plot(t / 60, ld, "k", lw=0.6)
+        ax2.set_ylabel("load average (1 min, black)")
+        fig.suptitle(f"soak {a.minutes:g} min, {a.rate:g} Hz, feed {a.feed:g} Hz: {'PASS' if passed else 'FAIL'}")
+        fig.tight_layout()
+        fig.savefig(out / "soak.png", dpi=110)
+        print(f"[soak] figure {out / 'soak.png'}")
+    except ImportError:
+        pass
 csv = out / "soak.csv"
 if csv.exists():
     print(f"[soak] CSV {csv}: {csv.stat().st_size / 1e6:.1f} MB")
