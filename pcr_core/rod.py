@@ -13,7 +13,10 @@ Equilibrium is the Galerkin projection of the internal wrench balance::
 where ``F(X)`` is the body-frame wrench that the loads distal to section X apply to it (tendons,
 a world-frame dead tip wrench, the rod's weight). In the continuum limit this equals SoRoSim's
 ``B u + J(L)^T F_tip``; in this form its derivative in q needs only the first-order Jacobians, so
-the Newton Jacobian is exact. The kernels are compiled with numba (cached on disk).
+the Newton Jacobian is exact. The weight's part of F(X_k) is integrated over the distal rod on the
+grid's own interpolating polynomial (:func:`distal_integration`: spectral, like the Gauss rule, and
+exact for polynomial shapes), so it converges with the quadrature as the other terms do. The
+kernels are compiled with numba (cached on disk); :func:`rod_newton` is one rod's whole solve.
 """
 
 from __future__ import annotations
@@ -22,10 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from numpy.polynomial import legendre
 
+from pcr_core.block_solve import lu_factor, lu_solve
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.lie import cross_cols_add, exp_tangent_into, mm_into
-from pcr_core.newton import newton_solve
+from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS
 from pcr_core.strain_basis import XI_REF, StrainBasis, quadrature
 from pcr_core.tendon_actuation import tendon_section
 
@@ -109,7 +114,8 @@ def _strain_into(phi_k, q, xi):
 @njit(cache=True)
 def rod_workspace(n, P, nt):
     """Scratch arrays of one rod's equations (allocated once per solve, reused by every
-    evaluation): poses g (P, 4, 4), body Jacobians J (P, 6, n), kinematics and section scratch."""
+    evaluation): poses g (P, 4, 4), body Jacobians J (P, 6, n), kinematics, section and weight
+    scratch."""
     return (
         np.empty((P, 4, 4)),
         np.zeros((P, 6, n)),
@@ -132,6 +138,9 @@ def rod_workspace(n, P, nt):
         np.empty(3),
         np.empty(3),
         np.empty(3),
+        np.empty((P, 3, n)),
+        np.empty((3, n)),
+        np.empty((4, 3)),
     )
 
 
@@ -294,13 +303,14 @@ def rod_equations_into(
     out,
 ):
     """Residual of one rod's equilibrium and its derivatives, into ``out`` (:func:`rod_outputs`),
-    with the scratch ``ws`` (:func:`rod_workspace`); no allocation (except with gravity, whose
-    lumped-weight terms allocate).
+    with the scratch ``ws`` (:func:`rod_workspace`); no allocation.
 
     Tendons: ``offsets`` (P, nt, 6) their paths [d, d'] at the quadrature points (:func:`tendon_paths`).
     Loads: tendon tensions (nt,) N; a world-frame dead wrench ``force``, ``moment`` (3,) at the tip;
-    the weight lumped at the quadrature points ``weights`` (P, 3) N (zeros for none), section k
-    carrying ``distal[k, m]`` of the lumped force at point m.
+    the distributed weight, ``weights`` (P, 3) N: L times the weight per unit length at each grid
+    point (zeros for none), integrated over the part distal to section k with the weights
+    ``distal[k, m]`` (:func:`distal_integration`): force sum_m distal[k, m] weights[m], moment
+    sum_m distal[k, m] (p_m - p_k) x weights[m] (world frame, about the section's centre p_k).
 
     out = (r (n,), dr/dq (n, n), dr/dforce (n, 3), dr/dtensions (n, nt), tip position (3,),
     tip rotation (3, 3), world tip-velocity Jacobian R_tip J_v,tip (3, n)). Without
@@ -338,6 +348,9 @@ def rod_equations_into(
     for m in range(P):
         if weights[m, 0] != 0.0 or weights[m, 1] != 0.0 or weights[m, 2] != 0.0:
             has_weight = True
+    wvel, wS, wvec = ws[21], ws[22], ws[23]
+    if has_weight and derivatives:
+        _weight_velocities(g, J, weights, wvel)
     for k in range(1, P - 1):  # the end points carry no quadrature weight
         wk = phiW[k]  # (n, 6) = L W_k Phi_k^T
         R = g[k, :3, :3]
@@ -362,7 +375,7 @@ def rod_equations_into(
             F[3 + i] += f_b[i]
         if not derivatives:
             if has_weight:
-                _add_weight(k, g, J, weights, distal, F, dF, False)
+                _add_weight(k, g, J, weights, distal, wvel, F, dF, False, wS, wvec)
             for a in range(n):
                 for c in range(6):
                     r[a] -= wk[a, c] * F[c]
@@ -383,7 +396,7 @@ def rod_equations_into(
             for j in range(3):
                 dFf[3 + i, j] = R[j, i]
         if has_weight:
-            _add_weight(k, g, J, weights, distal, F, dF, True)
+            _add_weight(k, g, J, weights, distal, wvel, F, dF, True, wS, wvec)
         # project: r -= wk F, jqq -= wk dF, jqf -= wk dFf, jqt += wk phia^T
         for a in range(n):
             for c in range(6):
@@ -400,47 +413,83 @@ def rod_equations_into(
 
 
 @njit(cache=True)
-def _add_weight(k, g, J, weights, distal, F, dF, derivatives):
-    """Add the internal wrench of the lumped weight at section k (and its q-derivative)."""
+def _weight_velocities(g, J, weights, out):
+    """out[m] = weights[m] x dp_m/dq (3, n) at every grid point m (dp_m = R_m J_v,m, world)."""
+    n = J.shape[2]
+    for m in range(g.shape[0]):
+        R, Jv, f = g[m, :3, :3], J[m, 3:], weights[m]
+        for j in range(n):
+            v0 = R[0, 0] * Jv[0, j] + R[0, 1] * Jv[1, j] + R[0, 2] * Jv[2, j]
+            v1 = R[1, 0] * Jv[0, j] + R[1, 1] * Jv[1, j] + R[1, 2] * Jv[2, j]
+            v2 = R[2, 0] * Jv[0, j] + R[2, 1] * Jv[1, j] + R[2, 2] * Jv[2, j]
+            out[m, 0, j] = f[1] * v2 - f[2] * v1
+            out[m, 1, j] = f[2] * v0 - f[0] * v2
+            out[m, 2, j] = f[0] * v1 - f[1] * v0
+
+
+@njit(cache=True)
+def _add_weight(k, g, J, weights, distal, wvel, F, dF, derivatives, S, vec):
+    """Add the internal wrench of the weight distal to section k, F += [R_k^T w; R_k^T G] with
+    G = sum_m c_m f_m and w = sum_m c_m (p_m - p_k) x f_m (c_m = distal[k, m], f_m = weights[m]),
+    and its exact q-derivative (``wvel`` from :func:`_weight_velocities`; scratch S (3, n), vec (4, 3))."""
     n = J.shape[2]
     P = g.shape[0]
     R = g[k, :3, :3]
-    pk = g[k, :3, 3]
-    G = np.zeros(3)
-    Hm = np.zeros(3)
-    S = np.zeros((3, n))
-    vel = np.empty((3, n))
+    G, H, mg, fg = vec[0], vec[1], vec[2], vec[3]
+    for i in range(3):
+        G[i] = 0.0
+        H[i] = 0.0
+    if derivatives:
+        for i in range(3):
+            for j in range(n):
+                S[i, j] = 0.0
     for m in range(P):
         c = distal[k, m]
         if c == 0.0:
             continue
         fm = weights[m]
         pm = g[m, :3, 3]
-        G += c * fm
-        Hm[0] += c * (pm[1] * fm[2] - pm[2] * fm[1])
-        Hm[1] += c * (pm[2] * fm[0] - pm[0] * fm[2])
-        Hm[2] += c * (pm[0] * fm[1] - pm[1] * fm[0])
+        G[0] += c * fm[0]
+        G[1] += c * fm[1]
+        G[2] += c * fm[2]
+        H[0] += c * (pm[1] * fm[2] - pm[2] * fm[1])
+        H[1] += c * (pm[2] * fm[0] - pm[0] * fm[2])
+        H[2] += c * (pm[0] * fm[1] - pm[1] * fm[0])
         if derivatives:
-            mm_into(g[m, :3, :3], J[m, 3:], vel)
-            cross_cols_add(fm, vel, S, c)  # sum_m c_km f_m x (dp_m)
-    w = Hm - np.array([pk[1] * G[2] - pk[2] * G[1], pk[2] * G[0] - pk[0] * G[2], pk[0] * G[1] - pk[1] * G[0]])
-    mg, fg = np.empty(3), np.empty(3)
-    _rotate_T(R, w, mg)
-    _rotate_T(R, G, fg)
-    F[:3] += mg
-    F[3:] += fg
+            wm = wvel[m]
+            for i in range(3):
+                for j in range(n):
+                    S[i, j] += c * wm[i, j]
+    pk = g[k, :3, 3]
+    w0 = H[0] - (pk[1] * G[2] - pk[2] * G[1])
+    w1 = H[1] - (pk[2] * G[0] - pk[0] * G[2])
+    w2 = H[2] - (pk[0] * G[1] - pk[1] * G[0])
+    for i in range(3):
+        mg[i] = R[0, i] * w0 + R[1, i] * w1 + R[2, i] * w2
+        fg[i] = R[0, i] * G[0] + R[1, i] * G[1] + R[2, i] * G[2]
+        F[i] += mg[i]
+        F[3 + i] += fg[i]
     if not derivatives:
         return
+    # d(R^T w) = R^T dw + (R^T w) x dtheta, dw = G x dp_k - sum_m c_m f_m x dp_m = G x dp_k - S;
+    # d(R^T G) = (R^T G) x dtheta  (dtheta = J_w dq, body; dp_k = R J_v dq, world)
     Jw, Jv = J[k, :3], J[k, 3:]
-    mm_into(R, Jv, vel)  # dp_k (world)
-    Gxv = np.zeros((3, n))
-    cross_cols_add(G, vel, Gxv, 1.0)
-    tmp = np.empty((3, n))
-    # d(w) = -sum_m c f_m x dp_m ... written as: sum_m c dp_m x f_m - dp_k x G = -S + G x dp_k
-    mm_into(R.T, Gxv - S, tmp)
-    cross_cols_add(mg, Jw, dF[:3], 1.0)
-    dF[:3] += tmp
-    cross_cols_add(fg, Jw, dF[3:], 1.0)
+    for j in range(n):
+        v0 = R[0, 0] * Jv[0, j] + R[0, 1] * Jv[1, j] + R[0, 2] * Jv[2, j]
+        v1 = R[1, 0] * Jv[0, j] + R[1, 1] * Jv[1, j] + R[1, 2] * Jv[2, j]
+        v2 = R[2, 0] * Jv[0, j] + R[2, 1] * Jv[1, j] + R[2, 2] * Jv[2, j]
+        u0 = G[1] * v2 - G[2] * v1 - S[0, j]
+        u1 = G[2] * v0 - G[0] * v2 - S[1, j]
+        u2 = G[0] * v1 - G[1] * v0 - S[2, j]
+        t0, t1, t2 = Jw[0, j], Jw[1, j], Jw[2, j]
+        for i in range(3):
+            dF[i, j] += R[0, i] * u0 + R[1, i] * u1 + R[2, i] * u2
+        dF[0, j] += mg[1] * t2 - mg[2] * t1
+        dF[1, j] += mg[2] * t0 - mg[0] * t2
+        dF[2, j] += mg[0] * t1 - mg[1] * t0
+        dF[3, j] += fg[1] * t2 - fg[2] * t1
+        dF[4, j] += fg[2] * t0 - fg[0] * t2
+        dF[5, j] += fg[0] * t1 - fg[1] * t0
 
 
 @njit(cache=True)
@@ -452,6 +501,131 @@ def _rods_serial(
             Q[i], G0[i], h, phi1, phi2, phi, phiW, K, offsets, Tn[i], Fo[i], Mo[i], weights, distal, True
         )
         r[i], jqq[i], jqf[i], jqt[i], pt[i], Rt[i], Ct[i] = out
+
+
+@njit(cache=True)
+def _max_abs_scaled(r, scale):
+    out = 0.0
+    for a in range(r.size):
+        v = abs(r[a] * scale[a])
+        if not np.isfinite(v):
+            return np.inf
+        out = max(out, v)
+    return out
+
+
+@njit(cache=True)
+def rod_newton(
+    q,
+    g0,
+    h,
+    phi1,
+    phi2,
+    phi,
+    phiW,
+    K,
+    offsets,
+    tensions,
+    force,
+    moment,
+    weights,
+    distal,
+    scale,
+    tol,
+    max_iter,
+):
+    """Equilibrium of one rod (the arguments of :func:`rod_equations_into`) by damped Newton in one
+    compiled call: Armijo backtracking on 0.5 |scale r|^2 with the constants of
+    :mod:`pcr_core.newton`; a step taken from max |scale r| <= FINAL_STEP_NORM has its trials
+    evaluated without derivatives. ``q`` (n,) holds the start on entry and the solution on exit.
+    Returns (converged: max |scale r| <= tol, Newton steps, max |scale r|)."""
+    n, nt = q.size, offsets.shape[1]
+    ws = rod_workspace(n, h.size + 1, nt)
+    out, trial = rod_outputs(n, nt), rod_outputs(n, nt)
+    qt, dx = np.empty(n), np.empty(n)
+    A, piv = np.empty((n, n)), np.empty(n, dtype=np.int64)
+    rod_equations_into(
+        q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment, weights, distal, True, ws, out
+    )
+    r, jac, rt, jt = out[0], out[1], trial[0], trial[1]
+    norm = _max_abs_scaled(r, scale)
+    it = 0
+    while norm > tol and it < max_iter and np.isfinite(norm):
+        merit0 = 0.0
+        for a in range(n):
+            dx[a] = -scale[a] * r[a]
+            merit0 += 0.5 * dx[a] * dx[a]
+            for b in range(n):
+                A[a, b] = scale[a] * jac[a, b]
+        if not lu_factor(A, piv):
+            break
+        lu_solve(A, piv, dx)
+        if not np.all(np.isfinite(dx)):
+            break
+        final = norm <= FINAL_STEP_NORM
+        alpha = 1.0
+        accepted = False
+        for _ in range(MAX_HALVINGS + 1):
+            for a in range(n):
+                qt[a] = q[a] + alpha * dx[a]
+            rod_equations_into(
+                qt,
+                g0,
+                h,
+                phi1,
+                phi2,
+                phi,
+                phiW,
+                K,
+                offsets,
+                tensions,
+                force,
+                moment,
+                weights,
+                distal,
+                not final,
+                ws,
+                trial,
+            )
+            merit = 0.0
+            for a in range(n):
+                merit += 0.5 * (scale[a] * rt[a]) ** 2
+            if np.isfinite(merit) and (
+                merit <= (1.0 - 2.0 * ARMIJO * alpha) * merit0 or np.sqrt(2.0 * merit) <= tol
+            ):
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            break
+        it += 1
+        q[:] = qt
+        r[:] = rt
+        norm = _max_abs_scaled(r, scale)
+        if final and norm <= tol:
+            break
+        if final:  # not the last step after all: its derivatives are needed
+            rod_equations_into(
+                q,
+                g0,
+                h,
+                phi1,
+                phi2,
+                phi,
+                phiW,
+                K,
+                offsets,
+                tensions,
+                force,
+                moment,
+                weights,
+                distal,
+                True,
+                ws,
+                trial,
+            )
+        jac[:, :] = jt
+    return norm <= tol, it, norm
 
 
 #: batches at least this large run the rod kernels on all cores
@@ -487,16 +661,17 @@ class RodModel:
         self.h, self.phi1, self.phi2 = _zanna_grid(basis, self.X, L)
         self.phiW = np.ascontiguousarray(L * self.W[:, None, None] * np.swapaxes(self.phi, 1, 2))
         self.set_section_stiffness(material.sigma())
-        # lumped weight: section k carries the points beyond it and half of its own
-        idx = np.arange(self.X.size)
-        self.distal = (idx[None, :] > idx[:, None]) + 0.5 * np.eye(self.X.size)
+        #: the weight's integration over the part distal to each grid point (distal_integration)
+        self.distal = distal_integration(self.X)
         self.set_gravity(gravity)
 
     def set_section_stiffness(self, sigma) -> None:
         """Section stiffness Sigma (6, 6) (for xi = [kappa; nu]) and the generalised stiffness
-        K = L sum_k W_k Phi_k^T Sigma Phi_k it gives."""
+        K = L sum_k W_k Phi_k^T Sigma Phi_k it gives (``row_scale`` = 1 / diag(K), the residual's
+        scaling in the solves)."""
         self.sigma = np.array(sigma, dtype=float)
         self.K = np.einsum("pna,ab,pbm->nm", self.phiW, self.sigma, self.phi)
+        self.row_scale = 1.0 / np.diag(self.K)
 
     def scale_section(self, bending=1.0, torsion=1.0, shear=1.0, axial=1.0) -> None:
         """Multiply the section stiffnesses (EI, G Ix, G A, E A) by the given factors, e.g.
@@ -505,11 +680,11 @@ class RodModel:
         self.set_section_stiffness(self.sigma * np.sqrt(np.outer(f, f)))
 
     def set_gravity(self, gravity) -> None:
-        """World gravity (3,) m/s^2 -> weight lumped at the quadrature points (P, 3) N."""
+        """World gravity (3,) m/s^2 -> ``weights`` (P, 3) N: L times the weight per unit length,
+        rho A g, at every grid point (the rod's whole weight at each point; ``distal`` integrates it)."""
         mat = self.material
-        self.weights = np.ascontiguousarray(
-            (mat.density * mat.area * self.length * self.W)[:, None] * np.asarray(gravity, dtype=float)
-        )
+        w = mat.density * mat.area * self.length * np.asarray(gravity, dtype=float)
+        self.weights = np.ascontiguousarray(np.broadcast_to(w, (self.X.size, 3)))
 
     @property
     def dof(self) -> int:
@@ -579,6 +754,22 @@ class RodModel:
         return g[:, :3, 3].copy()
 
 
+def distal_integration(X: np.ndarray) -> np.ndarray:
+    """Weights (P, P) of the integrals over the distal part of the rod from the grid's values:
+    ``sum_m A[k, m] f(X_m) = integral_{X_k}^1 f(X) dX`` for the polynomial of degree P - 1 through the
+    P grid points X (0, the Gauss points, 1), so exact for such polynomials and spectrally accurate
+    for smooth f (row 0 is the Gauss rule itself). Built in the Legendre basis (well conditioned)."""
+    X = np.asarray(X, dtype=float)
+    x = 2.0 * X - 1.0
+    P = X.size
+    V = legendre.legvander(x, P - 1)  # V[m, j] = P_j(x_m)
+    Q = legendre.legint(np.eye(P), axis=0)  # antiderivatives of P_0 .. P_{P-1}
+    B = 0.5 * (legendre.legval(1.0, Q)[:, None] - legendre.legval(x, Q)).T  # B[k, j] = int_{X_k}^1 P_j
+    A = np.linalg.solve(V.T, B.T).T
+    A[-1] = 0.0
+    return np.ascontiguousarray(A)
+
+
 def _zanna_grid(basis: StrainBasis, X: np.ndarray, length: float):
     """Interval lengths (m) and the basis at the two Zanna collocation points of each interval."""
     Xa, Xb = X[:-1], X[1:]
@@ -607,6 +798,8 @@ class RodSolution:
         g[:3, :3], g[:3, 3] = self.tip_rotation, self.tip_position
         return g
 
+
+_EYE4 = np.eye(4)
 
 DEFAULT_ROD_ORDERS = {"bend_x": 4, "bend_y": 4, "torsion": 2, "shear_x": 2, "shear_y": 2, "elongation": 2}
 
@@ -660,6 +853,11 @@ class Rod:
             ],
             axis=-1,
         )
+        #: the robot file of :meth:`from_config` (None otherwise), default tip loads (world frame, N
+        #: and N m) and the tension model (applied tension = gain * command + bias)
+        self.config = None
+        self.tip_force, self.tip_moment = np.zeros(3), np.zeros(3)
+        self.tension_gain, self.tension_bias = None, None
         self.model = RodModel(
             float(length),
             Material(radius, youngs_modulus, poisson_ratio, density),
@@ -669,6 +867,52 @@ class Rod:
             gravity,
             paths=paths,
         )
+
+    @classmethod
+    def from_config(cls, config) -> "Rod":
+        """The single robot of a robot file (``platform: false``, one leg; a RobotConfig): its leg's
+        rod, tendons, the file's orders and n_gauss, gravity, and as default tip loads the
+        ``platform_mass`` weight plus ``external_force`` / ``external_moment`` (at the free tip).
+        Frames: the leg's base frame (body x radially outward at ``base_angle_deg``); for a rod at
+        ``base_radius: 0``, ``base_angle_deg: 0`` (e.g. config/robots/till_helical.yaml) that is the
+        robot's base frame. Tensions are the robot's commands (``tension_gain`` / ``tension_bias``
+        applied)."""
+        if config.platform:
+            raise PCRInputError(
+                f"robot {config.name!r} has a platform: Rod.from_config takes a single robot "
+                "(platform: false); solve parallel robots with ParallelRobot"
+            )
+        (leg,) = config.leg_specs()
+        c, s = np.cos(np.deg2rad(leg.base_angle_deg)), np.sin(np.deg2rad(leg.base_angle_deg))
+        Rb = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # leg frame in the base frame
+        gravity = Rb.T @ np.asarray(config.gravity, dtype=float)
+        rod = cls(
+            length=leg.length,
+            radius=leg.rod_radius,
+            youngs_modulus=leg.youngs_modulus,
+            poisson_ratio=leg.poisson_ratio,
+            density=leg.density,
+            orders=dict(config.orders),
+            n_gauss=int(config.n_gauss),
+            gravity=tuple(gravity),
+            tendons=[
+                {
+                    "angle_deg": t.angle_deg,
+                    "offset": t.offset,
+                    "tip_offset": t.tip_offset,
+                    "helix_turns": t.helix_turns,
+                }
+                for t in leg.tendons
+            ],
+        )
+        rod.config = config
+        rod.tip_force = Rb.T @ (
+            np.asarray(config.external_force, dtype=float) + config.platform_mass * np.asarray(config.gravity)
+        )
+        rod.tip_moment = Rb.T @ np.asarray(config.external_moment, dtype=float)
+        rod.tension_gain = np.array([t.tension_gain for t in leg.tendons])
+        rod.tension_bias = np.array([t.tension_bias for t in leg.tendons])
+        return rod
 
     @property
     def n_tendons(self) -> int:
@@ -708,36 +952,38 @@ class Rod:
         T = self._vector(tensions, self.n_tendons, "tensions")
         if np.any(T < 0):
             raise PCRInputError(f"tendon tensions must be >= 0 (tendons only pull), got {T}")
-        f = self._vector(tip_force, 3, "tip_force")
-        mo = self._vector(tip_moment, 3, "tip_moment")
+        if self.tension_gain is not None:
+            T = self.tension_gain * T + self.tension_bias
+        f = self.tip_force if tip_force is None else self._vector(tip_force, 3, "tip_force")
+        mo = self.tip_moment if tip_moment is None else self._vector(tip_moment, 3, "tip_moment")
         m = self.model
-        scale = 1.0 / np.diag(m.K)
-
-        def fun(x, rows):
-            out = m.equations(
-                x,
-                np.eye(4),
-                np.broadcast_to(T, (len(rows), T.size)),
-                np.broadcast_to(f, (len(rows), 3)),
-                np.broadcast_to(mo, (len(rows), 3)),
-            )
-            return out["r"] * scale, out["dq"] * scale[:, None]
-
         if isinstance(guess, RodSolution):
             guess = guess.q
-        x0 = np.zeros((1, m.dof)) if guess is None else np.asarray(guess, dtype=float).reshape(1, -1)
-        if x0.shape != (1, m.dof) or not np.all(np.isfinite(x0)):
+        q = np.zeros(m.dof) if guess is None else np.array(guess, dtype=float).reshape(-1)
+        if q.shape != (m.dof,) or not np.all(np.isfinite(q)):
             raise PCRInputError(f"guess must be {m.dof} finite strain coordinates")
-        res = newton_solve(fun, lambda x, dx, a: x + a[:, None] * dx, x0, tol=tol, max_iter=max_iter)
-        q = res.x[0]
-        g, _ = m.kinematics(q, np.eye(4), jacobian=False)
-        sol = RodSolution(
-            g[-1, :3, 3].copy(),
-            g[-1, :3, :3].copy(),
+        converged, iterations, norm = rod_newton(
             q,
-            bool(res.converged[0]),
-            int(res.iterations[0]),
-            float(res.residual_norm[0]),
+            _EYE4,
+            m.h,
+            m.phi1,
+            m.phi2,
+            m.phi,
+            m.phiW,
+            m.K,
+            m.paths,
+            np.ascontiguousarray(T, dtype=float),
+            np.ascontiguousarray(f, dtype=float),
+            np.ascontiguousarray(mo, dtype=float),
+            m.weights,
+            m.distal,
+            m.row_scale,
+            float(tol),
+            int(max_iter),
+        )
+        g, _ = m.kinematics(q, _EYE4, jacobian=False)
+        sol = RodSolution(
+            g[-1, :3, 3].copy(), g[-1, :3, :3].copy(), q, bool(converged), int(iterations), float(norm)
         )
         if raise_on_failure and not sol.converged:
             raise ConvergenceError(

@@ -229,18 +229,68 @@ def test_galerkin_form_matches_sorosim_tip_projection():
     assert mismatch[0] < 1e-3 and all(b < 0.5 * a for a, b in zip(mismatch, mismatch[1:])), mismatch
 
 
-def test_self_weight_cantilever_converges_to_timoshenko():
-    """Horizontal cantilever under its own weight (small deflection): the weight is lumped at the
-    quadrature points, a first-order scheme that converges to q L^4/(8 EI) + q L^2/(2 GA)."""
+def test_self_weight_cantilever_matches_timoshenko():
+    """Horizontal cantilever under its own weight, small deflection (2e-6 L): the weight is
+    integrated over the distal part on the grid's interpolating polynomial, exact for this case's
+    polynomial strains, so five Gauss points give w L^4/(8 EI) + w L^2/(2 GA) to the solve's
+    tolerance (the former lumped weight, a second-order scheme, was 1.8 % off at 5 points)."""
     rho, L, r, E = 10.0, 0.3, 0.03, 1e6
     A, I, G = np.pi * r * r, np.pi * r**4 / 4, E / 3.0
-    q = rho * A * 9.81
-    ref = q * L**4 / (8 * E * I) + q * L**2 / (2 * G * A)
+    g = 9.81e-3
+    w = rho * A * g
+    ref = w * L**4 / (8 * E * I) + w * L**2 / (2 * G * A)
     orders = {"bend_x": 4, "bend_y": 4, "torsion": 2, "shear_x": 2, "shear_y": 2, "elongation": 2}
-    errs = []
     for ng in (5, 12, 40):
-        sol = Rod(density=rho, gravity=(-9.81, 0.0, 0.0), orders=orders, n_gauss=ng).solve()
+        sol = Rod(density=rho, gravity=(-g, 0.0, 0.0), orders=orders, n_gauss=ng).solve(tol=1e-13)
         assert sol.converged
-        errs.append(abs(-sol.tip_position[0] - ref) / ref)
-    assert errs[0] > errs[1] > errs[2]
-    assert errs[0] < 0.03 and errs[2] < 0.002
+        assert abs(-sol.tip_position[0] - ref) <= 1e-10 * ref, (ng, sol.tip_position[0], ref)
+
+
+def _lumped_weight(rod: Rod, gravity) -> None:
+    """The former scheme, as the reference it converges from: point m's weight rho A L W_m g at
+    point m, section k carrying the points beyond it and half of its own."""
+    m = rod.model
+    mat = m.material
+    m.weights = np.ascontiguousarray((mat.density * mat.area * m.length * m.W)[:, None] * np.asarray(gravity))
+    idx = np.arange(m.X.size)
+    m.distal = np.ascontiguousarray((idx[None, :] > idx[:, None]) + 0.5 * np.eye(m.X.size))
+
+
+def test_lumped_weight_converges_to_the_integrated_weight():
+    """A heavy cantilever (tip 6 % of L down, bent by a tendon too): with the integrated weight the
+    tip at 10 Gauss points is within 1e-7 L of the 80-point one (what is left converges at the
+    kinematics' fourth order); the former lumped weight is 1e-5 L off even at 40 points, and its
+    distance to the integrated weight at the same points shrinks at second order."""
+    rho, g = 400.0, (-9.81, 0.0, 0.0)
+    orders = all_modes(5)
+
+    def tip(ng, lumped):
+        rod = Rod(density=rho, gravity=g, orders=orders, n_gauss=ng)
+        if lumped:
+            _lumped_weight(rod, g)
+        sol = rod.solve(tensions=(0.0, 2.0, 0.0))
+        assert sol.converged
+        return sol.tip_position
+
+    ref = tip(80, False)
+    assert -ref[0] > 0.05 * L
+    np.testing.assert_allclose(tip(10, False), ref, atol=1e-7 * L)
+    gaps = [np.linalg.norm(tip(ng, True) - tip(ng, False)) for ng in (10, 20, 40)]
+    assert gaps[2] > 1e-5 * L
+    assert 3.0 < gaps[0] / gaps[1] < 5.0 and 3.0 < gaps[1] / gaps[2] < 5.0, gaps
+
+
+def test_rod_weight_jacobian_matches_finite_differences():
+    """The weight's derivative in the Newton Jacobian is exact (finite differences)."""
+    rod = Rod(density=400.0, gravity=(3.0, -9.81, 2.0), orders=all_modes(3), n_gauss=8)
+    rng = np.random.default_rng(4)
+    q = rng.normal(0.0, 0.3, rod.model.dof)
+    args = ((2.0, 0.5, 1.0), (0.1, 0.0, -0.2), (0.0, 0.01, 0.0))
+    _, jac = rod.residual(q, *args)
+    h = 1e-6
+    fd = np.empty_like(jac)
+    for j in range(q.size):
+        e = np.zeros_like(q)
+        e[j] = h
+        fd[:, j] = (rod.residual(q + e, *args)[0] - rod.residual(q - e, *args)[0]) / (2 * h)
+    np.testing.assert_allclose(jac, fd, atol=1e-7 * np.abs(jac).max())
