@@ -11,10 +11,12 @@ from chain_checks import assert_jacobians_match_finite_differences
 
 from pcr_core.closed_chain import ParallelRobot
 from pcr_core.config import RobotConfig
+from pcr_core.io import read_mapping_file
 from pcr_core.lie import so3_exp
 from pcr_core.rod import Rod, tendon_paths
 
 TILL = Path(__file__).parent / "data" / "till_tendon_variants.json"
+TILL_ROBOT = Path(__file__).parents[1] / "config" / "robots" / "till_helical.yaml"
 
 
 def _routed(turns=0.25, tip_offset=0.012, preset="paper"):
@@ -102,44 +104,47 @@ def test_helical_tendons_twist_the_leg():
     np.testing.assert_allclose(twist, moment * L / GIx, rtol=0.02)
 
 
+def _till_rods(data) -> dict:
+    """config/robots/till_helical.yaml as a single rod (Rod.from_config: its orders and n_gauss), and
+    the same file with the reference's other routings (straight, converging; gravity off)."""
+    base = read_mapping_file(TILL_ROBOT, "robot")
+    rods = {}
+    for key, route in data["routings"].items():
+        leg = dict(base["legs"][0])
+        leg["tendons"] = [
+            dict(t, offset=route["offset"], tip_offset=route["tip_offset"], helix_turns=route["helix_turns"])
+            for t in leg["tendons"]
+        ]
+        rods[key] = Rod.from_config(RobotConfig.from_dict(dict(base, legs=[leg], gravity=route["gravity"])))
+    return rods
+
+
 @pytest.mark.skipif(not TILL.exists(), reason="Till's reference tips not recorded")
 def test_single_rod_matches_till_tendon_variants():
-    """Our clamped routed-tendon rod against John Till's program (his parameters) to 1e-6 of L.
-
-    With gravity the difference is our lumped weight (second order in the quadrature points: about
-    4.6e-7 m at 120 points, 1/4 of that at 240); without it (his closed-form case) the tips agree to
-    rounding, which checks the tendon physics on its own."""
+    """config/robots/till_helical.yaml (its discretisation) against John Till's program (his
+    parameters) to 1e-6 of L in every case of the reference. The weight is integrated over the
+    distal part with the quadrature's own polynomial, so it converges with the Gauss points as the
+    tendon terms do (docs/robots.md has the convergence table); without gravity (his closed-form
+    case) the tips agree to rounding, which checks the tendon physics on its own."""
     data = json.loads(TILL.read_text())
     par = data["his_parameters"]
     L = par["L_m"]
-    E, G = par["E_pa"], par["G_pa"]
-    orders = {m: 10 for m in ("bend_x", "bend_y", "torsion", "shear_x", "shear_y", "elongation")}
-    rods = {}
+    cfg = RobotConfig.from_file(TILL_ROBOT)
+    (leg,) = cfg.leg_specs()
+    assert (leg.length, leg.rod_radius, leg.youngs_modulus, leg.density) == (
+        L,
+        par["rad_m"],
+        par["E_pa"],
+        par["rho_kg_m3"],
+    )
+    assert leg.youngs_modulus / (2 * (1 + leg.poisson_ratio)) == par["G_pa"]
+    assert list(cfg.gravity) == par["g_m_s2"]
+    assert all(t.offset == par["offset_m"] and t.helix_turns == 1.0 for t in leg.tendons)
+    rods = _till_rods(data)
     worst = 0.0
     for name, case in data["cases"].items():
         route = data["routings"][case["routing"]]
-        key = case["routing"]
-        if key not in rods:
-            rods[key] = Rod(
-                length=L,
-                radius=par["rad_m"],
-                youngs_modulus=E,
-                poisson_ratio=E / (2 * G) - 1.0,
-                density=par["rho_kg_m3"],
-                tendons=[
-                    {
-                        "angle_deg": a,
-                        "offset": route["offset"],
-                        "tip_offset": route["tip_offset"],
-                        "helix_turns": route["helix_turns"],
-                    }
-                    for a in (0.0, 90.0, 180.0, 270.0)
-                ],
-                orders=orders,
-                n_gauss=240,
-                gravity=route["gravity"],
-            )
-        sol = rods[key].solve(case["tensions_n"])
+        sol = rods[case["routing"]].solve(case["tensions_n"])
         assert sol.converged, name
         err = float(np.linalg.norm(sol.tip_position - np.asarray(case["tip_m"])))
         worst = max(worst, err)

@@ -175,6 +175,24 @@ def test_bench_statics_peer_pairs(capsys):
     assert "gave no 'Solution rate'" in capsys.readouterr().out
 
 
+def test_bench_statics_peer_robot_cold(capsys):
+    """--peer-robot FILE --peer-tensions LIST: our side is the cold solve of that robot (a single
+    robot file: its rod), reported against the cold target; bad tensions are one line, exit 2."""
+    peer = f"{sys.executable} -c \"print('Solution rate: 100 Hz')\""
+    robot = os.path.join(os.path.dirname(__file__), "..", "config", "robots", "till_helical.yaml")
+    args = ["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress", "--peer-cmd", peer]
+    assert main([*args, "--json", "--peer-robot", robot, "--peer-tensions", "15,0,0,0"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    m = res["peer"]["measured"]
+    assert m["ours"] == "till_helical cold" and m["converged"] and m["iterations"] >= 1
+    assert len(m["runs"]) == 3 and all(r["converged"] == r["solves"] >= 20 for r in m["runs"])
+    assert m["ratio_wall"] == pytest.approx(np.median([r["ours_wall_us"] / 1e4 for r in m["runs"]]))
+    assert [t["value"] for t in res["targets"] if t["key"] == "peer_ratio_cold_wall"] == [m["ratio_wall"]]
+    assert main([*args, "--peer-robot", robot, "--peer-tensions", "15,0,0"]) == 2
+    assert "--peer-tensions needs 4 tensions" in capsys.readouterr().err
+    assert main(["bench", "statics", "--peer-robot", robot, "--peer-tensions", "15,0,0,0"]) == 2
+
+
 def test_bench_convergence_structure(capsys):
     assert main(["bench", "convergence", "--n", "2", "--json", "--no-progress"]) == 0
     res = json.loads(capsys.readouterr().out)

@@ -12,6 +12,10 @@ name: till_helical
 platform: false                # a single continuum robot; the "platform" pose is the tip frame
 gravity: [9.81, 0.0, 0.0]      # m/s^2, base frame: his g = 9.81 along +x
 platform_mass: 0.0             # kg, nothing at the tip
+# Discretisation: the cheapest that matches his tips to 1e-6 L in every case of the reference (worst
+# 2.6e-7 L; the convergence table is in docs/robots.md, "Till's helical robot").
+orders: {bend_x: 8, bend_y: 8, torsion: 6, shear_x: 4, shear_y: 4, elongation: 4}
+n_gauss: 40
 tension_min: 0.0               # N
 tension_max: 20.0              # N (his example pulls tendon 0 with 15 N)
 legs:

@@ -300,13 +300,15 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000, robot=Non
     of the accurate preset (a tension random walk, 0.2 N steps, ``steps`` per lap) on the first, lap
     after lap until the peer exits. On one CPU they alternate. The ratio is ours / peer per solve,
     wall and thread CPU against the peer's std::clock rate; the median over pairs is the figure.
-    With ``robot`` (a ParallelRobot, e.g. from a robot file) and its ``tensions`` (N), our side is
-    instead the cold solve of that robot at those tensions (from rest, as a peer solving from its
-    zero guess), laps of 20 solves; the peer then times its cold solve of the same robot."""
+    With ``robot`` (a solver of a robot file, :func:`peer_solver`) and its ``tensions`` (N), our side
+    is instead the cold solve of that robot at those tensions (from rest, as a peer solving from its
+    zero guess), laps of 20 solves; the peer then times its cold solve of the same robot (the
+    result records our solve's Newton ``iterations``)."""
     import os
 
     from pcr_core.closed_chain import ParallelRobot
 
+    ours_info = {}
     if robot is None:
         ours = "accurate warm"
         robot = ParallelRobot.from_preset("accurate")
@@ -319,7 +321,8 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000, robot=Non
     else:
         ours = f"{robot.config.name} cold"
         T = np.asarray(tensions, dtype=float)
-        robot.solve(T)  # compiled (or loaded from the cache) before any timing
+        first = robot.solve(T)  # compiled (or loaded from the cache) before any timing
+        ours_info = {"iterations": int(first.iterations), "converged": bool(first.converged)}
 
         def lap():
             return cold_times(robot, T, 20)
@@ -369,6 +372,7 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000, robot=Non
             os.sched_setaffinity(0, mine)
     return {
         "ours": ours,
+        **ours_info,
         "runs": runs,
         "steps": int(steps),
         "side_by_side": side_by_side,
@@ -376,6 +380,19 @@ def peer_pairs(cmd: str, seed: int, pairs: int = 3, steps: int = 5000, robot=Non
         "ratio_cpu": float(np.median([r["ratio_cpu"] for r in runs])),
         "peer_us": float(np.median([r["peer_us"] for r in runs])),
     }
+
+
+def peer_solver(config):
+    """Our solver of a robot file for the peer's cold solve: a single robot (``platform: false``)
+    is one clamped rod, :meth:`pcr_core.rod.Rod.from_config` (its orders and n_gauss); a parallel
+    robot its :class:`~pcr_core.closed_chain.ParallelRobot`."""
+    if not config.platform:
+        from pcr_core.rod import Rod
+
+        return Rod.from_config(config)
+    from pcr_core.closed_chain import ParallelRobot
+
+    return ParallelRobot(config)
 
 
 def run_statics(
@@ -389,8 +406,9 @@ def run_statics(
 ) -> dict:
     """The statics benchmark (see the module docstring); returns a JSON-able dict. With
     ``peer_cmd`` the peer's executable is timed in the same run, between the two presets; with
-    ``peer_robot`` (a ParallelRobot) and ``peer_tensions`` too, against our cold solve of that robot
-    (:func:`peer_pairs`), e.g. Till's helical Cpp_2 against config/robots/till_helical.yaml."""
+    ``peer_robot`` (a solver of a robot file, :func:`peer_solver`) and ``peer_tensions`` too, against
+    our cold solve of that robot (:func:`peer_pairs`), e.g. Till's helical Cpp_2 against
+    config/robots/till_helical.yaml."""
     prog = _progress(progress)
     presets = {"accurate": _time_preset("accurate", n, seed, prog)}
     peer = {"published": PEERS["till_cpp5"]}

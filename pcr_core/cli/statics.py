@@ -143,8 +143,22 @@ def cmd_bench_statics(args) -> int:
     at_least("--batch-n", args.batch_n, 1)
     if args.out:
         output_file(args.out)
+    peer_robot = peer_tensions = None
+    if args.peer_robot is not None or args.peer_tensions is not None:
+        if args.peer_robot is None or args.peer_tensions is None or not args.peer_cmd:
+            raise PCRInputError("--peer-robot and --peer-tensions go together, with --peer-cmd")
+        config = robot_spec_from_arg(args.peer_robot).config
+        names = config.tension_names
+        peer_tensions = parse_floats(args.peer_tensions, len(names), "--peer-tensions", "N", "tensions")
+        peer_robot = bench_statics.peer_solver(config)
     res = bench_statics.run_statics(
-        n=args.n, seed=args.seed, batch_n=args.batch_n, progress=not args.no_progress, peer_cmd=args.peer_cmd
+        n=args.n,
+        seed=args.seed,
+        batch_n=args.batch_n,
+        progress=not args.no_progress,
+        peer_cmd=args.peer_cmd,
+        peer_robot=peer_robot,
+        peer_tensions=peer_tensions,
     )
     emit(res, bench_statics.format_statics(res), args.json, args.out)
     return 0
@@ -234,6 +248,19 @@ def register(subparsers) -> None:
                 help="an external benchmark executable timed in the same run (e.g. a "
                 "local build of Till's CSG IK Cpp_5; its 'Solution rate: <Hz>' line "
                 "is parsed)",
+            )
+            b.add_argument(
+                "--peer-robot",
+                default=None,
+                metavar="PRESET|FILE",
+                help="with --peer-cmd: time our cold solve of this robot against the peer's (e.g. "
+                "config/robots/till_helical.yaml against Till's helical Cpp_2 built with --repeat K)",
+            )
+            b.add_argument(
+                "--peer-tensions",
+                default=None,
+                metavar="T0,T1,...",
+                help="with --peer-robot: the tensions of that cold solve, N, one per tendon (e.g. 15,0,0,0)",
             )
         b.add_argument("--json", action="store_true", help="print JSON instead of the table")
         b.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
