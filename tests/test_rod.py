@@ -294,3 +294,22 @@ def test_rod_weight_jacobian_matches_finite_differences():
         e[j] = h
         fd[:, j] = (rod.residual(q + e, *args)[0] - rod.residual(q - e, *args)[0]) / (2 * h)
     np.testing.assert_allclose(jac, fd, atol=1e-7 * np.abs(jac).max())
+
+
+def test_rod_from_config_is_the_single_robot_in_its_leg_frame():
+    """Rod.from_config: a platform: false file's rod; gravity and tip loads enter in the leg's frame
+    (a leg at base_angle_deg 90 under gravity along -y is the leg at 0 under gravity along -x)."""
+    from pcr_core.config import RobotConfig
+
+    def single(angle, gravity):
+        tendons = [{"angle_deg": 0.0}, {"angle_deg": 180.0}]
+        leg = {"base_angle_deg": angle, "base_radius": 0.0, "tendons": tendons}
+        cfg = {"platform": False, "legs": [leg], "gravity": gravity, "platform_mass": 0.01, "density": 200.0}
+        return Rod.from_config(RobotConfig.from_dict(cfg))
+
+    a = single(0.0, [-9.81, 0.0, 0.0]).solve((1.0, 0.0))
+    b = single(90.0, [0.0, -9.81, 0.0]).solve((1.0, 0.0))
+    assert a.converged and b.converged and a.tip_position[0] < -1e-3
+    np.testing.assert_allclose(b.tip_position, a.tip_position, atol=1e-14)
+    with pytest.raises(PCRInputError, match="platform: false"):
+        Rod.from_config(RobotConfig.from_preset("accurate"))
