@@ -232,8 +232,8 @@ def test_pcr_render_draws_every_example_robot(tmp_path, capsys):
 
 # ------------------------------------------------------------------------------------------ ANN
 def test_ann_for_a_four_leg_robot_end_to_end(tmp_path, capsys):
-    """pcr generate / train / evaluate --robot FILE: 8 outputs, the robot (fingerprint and file)
-    recorded in the model, and a model for another robot refused in one line (exit 2)."""
+    """pcr generate / train / evaluate / bench ann --robot FILE: 8 outputs, the robot (fingerprint and
+    file) recorded in the model, and a model for another robot refused in one line (exit 2)."""
     pytest.importorskip("torch")
     from pcr_core.cli.main import main
     from pcr_core.learning.model import InverseModel
@@ -277,6 +277,33 @@ def test_ann_for_a_four_leg_robot_end_to_end(tmp_path, capsys):
     _one_line_error(capsys, rc, "was trained for robot 'four_leg_two_tendon'", "helical_3x3")
     assert main(["inverse", "--model", str(model_dir), "--target", target, "--json"]) == 0
     assert len(json.loads(capsys.readouterr().out)["tensions_n"]) == 8
+    # pcr bench ann: the warm physics baseline is the model's robot; --robot must be that robot
+    bench = [
+        "bench",
+        "ann",
+        "--model",
+        str(model_dir),
+        "--single",
+        "300",
+        "--batch",
+        "2000",
+        "--physics",
+        "3",
+    ]
+    assert main([*bench, "--robot", str(robot_file), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["robot"] == {
+        "name": "four_leg_two_tendon",
+        "fingerprint": robot.fingerprint(),
+        "n_tensions": 8,
+    }
+    assert res["warm_physics"]["n_solves"] == 3 and res["warm_physics"]["median_s"] > 0
+    assert res["single_query"]["median_us"] > 0 and res["batch"]["queries_per_s"] > 0
+    assert main(bench) == 0  # default: the model's robot, named in the table
+    assert "warm physics solve, robot four_leg_two_tendon" in capsys.readouterr().out
+    for other, words in ((helical, "helical_3x3"), ("paper", "'paper', 9 tensions")):
+        rc = main([*bench, "--robot", other, "--json"])
+        _one_line_error(capsys, rc, "was trained for robot 'four_leg_two_tendon'", words)
     # the shipped model is for the paper's robot: refused for this one
     rc = main(["inverse", "--robot", str(robot_file), "--target", "0,0,0.298"])
     _one_line_error(capsys, rc, "9 tensions", "'four_leg_two_tendon', 8 tensions")

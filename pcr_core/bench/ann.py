@@ -1,8 +1,9 @@
 """``pcr bench ann``: ANN single-query latency and batch throughput vs a warm physics solve.
 
-All numbers from the same process: the physics baseline is the ``accurate`` robot the model was
-trained for, solving a slowly varying tension sequence with each solve warm-started from the
-previous equilibrium (the best case for physics in a control loop).
+All numbers from the same process: the physics baseline is the robot the model was trained for (the
+shipped model's: the ``accurate`` preset; ``pcr bench ann --model DIR --robot FILE`` for any robot's
+model), solving a slowly varying tension sequence with each solve warm-started from the previous
+equilibrium (the best case for physics in a control loop).
 """
 
 from __future__ import annotations
@@ -34,8 +35,10 @@ def single_query_latency(model, n: int = 20000, seed: int = 0) -> dict:
     return {"n_calls": reps * len(xs), **timing_stats(per, 1e6, "us", keys=("mean", "median", "min", "p95"))}
 
 
-def warm_physics(robot, n: int = 50, seed: int = 0) -> dict:
-    """Warm-started ``robot.solve`` along a slowly varying tension path; seconds per solve."""
+def warm_physics(robot, n: int = 50, seed: int = 0, clock=time.perf_counter) -> dict:
+    """Warm-started ``robot.solve`` along a slowly varying tension path (seeded random walk of 0.2 % of
+    each tendon's range a step): seconds per solve on ``clock`` (wall time by default;
+    ``time.thread_time`` for the CPU time, which a loaded machine disturbs less)."""
     lo, hi = (np.asarray(b, float) for b in robot.tension_bounds)
     rng = np.random.default_rng(seed)
     t = lo + (hi - lo) * (0.3 + 0.4 * rng.random(robot.n_tensions))
@@ -44,9 +47,9 @@ def warm_physics(robot, n: int = 50, seed: int = 0) -> dict:
     times = []
     for _ in range(int(n)):
         t = np.clip(t + step * rng.standard_normal(robot.n_tensions), lo, hi)
-        t0 = time.perf_counter()
+        t0 = clock()
         eq = robot.solve(t, guess=eq)
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return {"n_solves": len(times), **timing_stats(times, unit="s", keys=("mean", "median", "std"))}
 
 
@@ -60,6 +63,11 @@ def bench_ann(model, robot, n_single: int = 20000, n_batch: int = 1_000_000, n_p
     machine = machine_info()
     res = {
         "model": model.path,
+        "robot": {
+            "name": robot.config.name,
+            "fingerprint": robot.fingerprint(),
+            "n_tensions": robot.n_tensions,
+        },
         "single_query": single,
         "batch": batch,
         "warm_physics": phys,
@@ -87,7 +95,12 @@ def format_table(res: dict) -> str:
     rows = [
         ("ANN single query (median)", f"{s['median_us']:.2f} us", "<= 20 us", mark(ok["single_query"])),
         ("ANN single query (mean / p95)", f"{s['mean_us']:.2f} / {s['p95_us']:.2f} us", "", ""),
-        ("warm accurate physics solve (median)", f"{p['median_s'] * 1e3:.3f} ms", "", ""),
+        (
+            f"warm physics solve, robot {res['robot']['name']} (median)",
+            f"{p['median_s'] * 1e3:.3f} ms",
+            "",
+            "",
+        ),
         (
             "speed-up vs warm physics",
             f"{res['speedup_vs_warm_physics']:.0f}x",

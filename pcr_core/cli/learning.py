@@ -362,7 +362,7 @@ def cmd_bench_ann(args) -> int:
     at_least("--batch", args.batch, 1)
     at_least("--physics", args.physics, 1)
     model = InverseModel.load(args.model)
-    robot = model.make_robot()
+    robot = _model_robot(model, args.robot)
     res = bench_ann(model, robot, n_single=args.single, n_batch=args.batch, n_physics=args.physics)
     if args.json:
         print_json(res)
@@ -496,6 +496,12 @@ def register(subparsers) -> None:
         "ann", help="ANN latency / throughput vs warm physics (same run)"
     )
     b.add_argument("--model", default=None, help="model file/directory (default: the shipped model)")
+    add_robot_arg(
+        b,
+        default=None,
+        help_suffix="; the robot of the warm physics baseline: default the model's robot (a robot the "
+        "model was not trained for is refused)",
+    )
     b.add_argument("--single", type=int, default=20000, help="single-query calls (default 20000)")
     b.add_argument("--batch", type=int, default=1_000_000, help="batch size (default 1e6)")
     b.add_argument("--physics", type=int, default=50, help="warm physics solves (default 50)")
