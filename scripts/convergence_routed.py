@@ -1,12 +1,16 @@
 #!/usr/bin/env python3
-"""Convergence study of routed-tendon robots (docs/model.md, "Convergence of routed tendons").
+"""Convergence study of the example robots (docs/model.md, "Convergence of routed tendons").
 
-For the helical robot (config/robots/helical_3x3.yaml) and the converging one
-(config/robots/four_leg_two_tendon.yaml): the platform position for each discretisation (strain
-orders, Gauss points) against a high-order reference (all modes order 6, 10 Gauss points), over
-seeded random tension vectors in the bounds plus extremes (all at the lower bound, all at the upper,
-each tendon alone at the upper, each leg's tendons at the upper). Writes the table (JSON) and the
-figure (max error against DOF per leg, the 0.01 mm line).
+For every example file the statics solver takes: the helical robot (config/robots/helical_3x3.yaml),
+the converging one (four_leg_two_tendon.yaml), the six-leg one (six_leg_one_tendon.yaml) and the
+paper robot's file (paper.yaml): the platform position for each discretisation (strain orders,
+Gauss points) against a high-order reference (all modes order 6, 10 Gauss points), over seeded
+random tension vectors in the bounds plus extremes (all at the lower bound, all at the upper, each
+tendon alone at the upper, each leg's tendons at the upper), and the cost of each discretisation:
+the thread-CPU time of one warm solve (median over interleaved rounds of warm solves along a slowly
+varying tension path, pcr_core.bench.ann.warm_physics). Writes the table (JSON) and the figure (max
+error against DOF per leg, the 0.01 mm line). Each file ships the lowest order that is within
+0.01 mm with a margin (docs/model.md).
 
     python scripts/convergence_routed.py --out docs        # docs/convergence_routed.{json,png}
 """
@@ -16,7 +20,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = {
     "helical_3x3": ROOT / "config" / "robots" / "helical_3x3.yaml",
     "four_leg_two_tendon": ROOT / "config" / "robots" / "four_leg_two_tendon.yaml",
+    "six_leg_one_tendon": ROOT / "config" / "robots" / "six_leg_one_tendon.yaml",
+    "paper": ROOT / "config" / "robots" / "paper.yaml",
 }
 TARGET_MM = 0.01
 
@@ -66,7 +74,19 @@ def tensions(robot, n_random: int, seed: int) -> np.ndarray:
     return np.vstack([lo + (hi - lo) * rng.random((n_random, robot.n_tensions)), np.array(ext)])
 
 
-def study(name: str, path: Path, n_random: int, seed: int) -> dict:
+def warm_solve_cpu(robots: list, rounds: int, n: int, seed: int) -> list:
+    """Thread-CPU seconds of one warm solve for each robot: ``rounds`` rounds, each robot in turn on
+    the same seeded tension path of ``n`` warm solves; the median of the rounds' medians."""
+    from pcr_core.bench.ann import warm_physics
+
+    per = [[] for _ in robots]
+    for k in range(rounds):
+        for times, r in zip(per, robots):
+            times.append(warm_physics(r, n, seed + k, clock=time.thread_time)["median_s"])
+    return [float(np.median(t)) for t in per]
+
+
+def study(name: str, path: Path, n_random: int, seed: int, warm: int = 40, rounds: int = 3) -> dict:
     from pcr_core.closed_chain import ParallelRobot
     from pcr_core.config import RobotConfig
 
@@ -78,9 +98,10 @@ def study(name: str, path: Path, n_random: int, seed: int) -> dict:
     ref_robot = robot(*REFERENCE[1:])
     T = tensions(ref_robot, n_random, seed)
     ref = ref_robot.solve_batch(T)
-    rows = []
+    rows, robots = [], []
     for label, orders, n_gauss in cases():
         r = robot(orders, n_gauss)
+        robots.append(r)
         b = r.solve_batch(T)
         good = ref.converged & b.converged
         d = np.linalg.norm(b.positions - ref.positions, axis=1)[good] * 1e3
@@ -96,6 +117,8 @@ def study(name: str, path: Path, n_random: int, seed: int) -> dict:
             }
         )
         print(f"{name:<20} {label:<38} {r.n_dof:>3} {d.max():10.2e} {np.median(d):10.2e}", file=sys.stderr)
+    for row, t in zip(rows, warm_solve_cpu(robots, rounds, warm, seed)):
+        row["warm_ms"] = t * 1e3
     return {
         "robot": name,
         "file": str(path.relative_to(ROOT)),
@@ -104,16 +127,26 @@ def study(name: str, path: Path, n_random: int, seed: int) -> dict:
         "seed": seed,
         "reference": REFERENCE[0],
         "reference_converged": int(ref.converged.sum()),
+        "file_orders": {m: int(o) for m, o in base.orders.items()},
+        "file_n_gauss": int(base.n_gauss),
+        "warm_timing": {
+            "clock": "thread CPU",
+            "rounds": rounds,
+            "solves_per_round": warm,
+            "load_average_1min": os.getloadavg()[0],
+        },
         "rows": rows,
     }
 
 
 def table(res: dict) -> str:
-    lines = [f"{'discretisation':<38} {'dof/leg':>7} {'max mm':>10} {'median mm':>10} {'conv':>7}"]
+    lines = [
+        f"{'discretisation':<38} {'dof/leg':>7} {'max mm':>10} {'median mm':>10} {'conv':>7} {'warm ms':>8}"
+    ]
     for r in res["rows"]:
         lines.append(
             f"{r['case']:<38} {r['dof_per_leg']:>7} {r['max_mm']:10.2e} {r['median_mm']:10.2e} "
-            f"{r['converged']:>3}/{res['n_tensions']}"
+            f"{r['converged']:>3}/{res['n_tensions']} {r['warm_ms']:8.3f}"
         )
     return "\n".join(lines)
 
@@ -145,10 +178,10 @@ def plot(results: list, path: Path) -> Path:
     ax.set(
         xlabel="strain coordinates per leg (paper: 3; all modes order n: 6 (n + 1))",
         ylabel="max platform position error (mm)",
-        title="routed tendons: platform position vs the order-6, 10-Gauss reference",
+        title="example robots: platform position vs the order-6, 10-Gauss reference",
     )
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, ncol=2)
     return save_figure(fig, path, dpi=110)
 
 
@@ -157,14 +190,19 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="docs", help="folder for convergence_routed.json and .png (default docs)")
     p.add_argument("--n", type=int, default=48, help="random tension vectors per robot (default 48)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--warm", type=int, default=40, help="warm solves per round and case (default 40)")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds (default 3)")
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results = [study(name, path, args.n, args.seed) for name, path in ROBOTS.items()]
+    results = [study(name, path, args.n, args.seed, args.warm, args.rounds) for name, path in ROBOTS.items()]
     (out / "convergence_routed.json").write_text(json.dumps(results, indent=1) + "\n")
     plot(results, out / "convergence_routed.png")
     for res in results:
-        print(f"\n{res['robot']} ({res['file']}), {res['n_tensions']} tension vectors\n{table(res)}")
+        print(
+            f"\n{res['robot']} ({res['file']}), {res['n_tensions']} tension vectors, warm solve: thread CPU, "
+            f"load {res['warm_timing']['load_average_1min']:.1f}\n{table(res)}"
+        )
     return 0
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pcr_core.closed_chain import ParallelRobot
-from pcr_core.config import PAPER_ORDERS, PLANT_KEYS, RobotConfig, resolve_robot
+from pcr_core.config import ACCURATE_ORDERS, PAPER_ORDERS, PLANT_KEYS, RobotConfig, resolve_robot
 from pcr_core.errors import PCRInputError
 from pcr_core.inverse import EffortCost
 from pcr_core.lie import so3_log
@@ -52,15 +52,22 @@ def test_solved_examples_are_exactly_the_files_the_solver_takes():
 
 def test_one_resolver_for_presets_robot_files_plant_files_and_mappings(tmp_path):
     from pcr_core import plant
+    from pcr_core.learning.model import InverseModel
 
     assert PLANT_KEYS == plant.PLANT_KEYS
     s = resolve_robot("paper")
     assert (s.kind, s.plant, s.text) == ("preset", {}, None)
     assert s.config.fingerprint() == RobotConfig.from_preset("paper").fingerprint()
-    # a robot file with a preset key keeps that preset's discretisation
+    # paper.yaml spells out the default robot leg by leg: the accurate preset's orders and fingerprint,
+    # the robot the shipped model is trained for
     f = resolve_robot(ROBOTS / "paper.yaml")
-    assert f.kind == "robot file" and f.config.orders == PAPER_ORDERS and f.plant == {}
-    assert f.config.fingerprint() == s.config.fingerprint()
+    assert f.kind == "robot file" and f.config.orders == ACCURATE_ORDERS and f.plant == {}
+    assert f.config.fingerprint() == RobotConfig.from_preset("accurate").fingerprint()
+    assert f.config.fingerprint() == InverseModel.load(None).robot_fingerprint
+    # a robot file with a preset key keeps that preset's discretisation
+    (tmp_path / "paper_preset.yaml").write_text("preset: paper\nname: mine\n")
+    g = resolve_robot(tmp_path / "paper_preset.yaml")
+    assert g.config.orders == PAPER_ORDERS and g.config.fingerprint() == s.config.fingerprint()
     assert f.text == (ROBOTS / "paper.yaml").read_text()
     rec = f.record()
     assert rec["file_name"] == "paper.yaml" and rec["sha256"] == hashlib.sha256(f.text.encode()).hexdigest()
@@ -334,10 +341,11 @@ def test_pcr_solve_and_inverse_take_each_example_robot(robots, name, capsys):
     assert np.linalg.norm(again - np.array(inv["target_m"])) <= 1e-6
 
 
-def test_routed_tendons_need_order_two_for_a_hundredth_of_a_millimetre():
-    """docs/model.md's conclusion on a subset of its study (scripts/convergence_routed.py's cases):
-    against the order-6 reference, all modes at order 2 are within 0.01 mm for the helical and the
-    converging robot, order 1 (the accurate preset) is not for the helical one."""
+def test_every_example_robot_is_within_a_hundredth_of_a_millimetre_of_its_converged_statics():
+    """docs/model.md's conclusion on a subset of its studies (scripts/convergence_routed.py's tension
+    vectors: 4 random plus the extremes): against the order-6, 10-Gauss reference, each example file
+    the solver takes is within 0.01 mm with the orders it ships; the routed ones need order 2 for it
+    (order 1, the accurate preset, is not enough for the helical robot)."""
     import dataclasses
     import importlib.util
 
@@ -345,18 +353,23 @@ def test_routed_tendons_need_order_two_for_a_hundredth_of_a_millimetre():
     spec = importlib.util.spec_from_file_location("convergence_routed", script)
     study = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(study)
+    assert sorted(study.ROBOTS) == sorted(SOLVED)
     worst = {}
     for name, path in study.ROBOTS.items():
-        base = RobotConfig.from_file(path)
+        shipped = RobotConfig.from_file(path)
 
-        def robot(order, n_gauss, base=base):
+        def robot(order, n_gauss, base=shipped):
             return ParallelRobot(dataclasses.replace(base, orders=study._all(order), n_gauss=n_gauss))
 
         ref = robot(6, 10)
         T = study.tensions(ref, 4, 0)
         p_ref = ref.solve_batch(T).positions
-        for order in (1, 2):
-            d = robot(order, 5).solve_batch(T).positions - p_ref
-            worst[name, order] = np.linalg.norm(d, axis=1).max()
-    assert worst["helical_3x3", 2] <= 1e-5 and worst["four_leg_two_tendon", 2] <= 1e-5
-    assert worst["helical_3x3", 1] > 1e-5
+        candidates = {"file": ParallelRobot(shipped)}
+        if name in ("helical_3x3", "four_leg_two_tendon"):
+            candidates[1] = robot(1, 5)
+        for key, r in candidates.items():
+            worst[name, key] = np.linalg.norm(r.solve_batch(T).positions - p_ref, axis=1).max()
+    assert all(worst[name, "file"] <= 1e-5 for name in SOLVED), worst
+    for name in ("helical_3x3", "four_leg_two_tendon"):
+        assert RobotConfig.from_file(ROBOTS / f"{name}.yaml").orders == study._all(2)
+    assert worst["helical_3x3", 1] > 1e-5, worst

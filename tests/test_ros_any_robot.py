@@ -254,7 +254,8 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     """``robot:=<file> mode:=physics cycles:=1 exit_when_done:=true`` (a shorter, slower-sampled
     cycle than the launch default): the loop closes with the stamp-paired RMS within the physics
     bound, every message sized from the robot, nothing compiled late. A robot the solver refuses is
-    refused by every node in one line (exit 2)."""
+    refused by every node in one line (exit 2). paper.yaml is the shipped model's robot: there mode
+    ann is taken at run time; every other robot has no ANN and refuses it with the training commands."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
@@ -270,7 +271,10 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
         lines = _refused_by_every_node(str(path), domain, tmp_path / "out")
         assert all("does not take" in line for line in lines), lines
         return
+    from pcr_core import InverseModel
+
     robot = ParallelRobot.from_file(path)
+    has_ann = robot.fingerprint() == InverseModel.load(None).robot_fingerprint
     ns = f"/any_{path.stem}"
     n = probe.node
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -313,19 +317,28 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
         assert probe.spin_until(lambda: not traj.alive, 360), traj.log + inv.log + sim.log
         assert traj.proc.returncode == 0, traj.log + inv.log + sim.log
         assert inv.alive and sim.alive, inv.log + sim.log
-        # no ANN for this robot: switching to ann at run time is refused with the training commands
+        # no ANN for this robot: switching to ann at run time is refused with the training commands;
+        # the shipped model's robot takes it (and goes back to physics)
         setp = n.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
-        res = probe.call(
-            setp, SetParameters.Request(parameters=[Parameter("mode", value="ann").to_parameter_msg()])
-        )
-        assert not res.results[0].successful and "pcr generate --robot" in res.results[0].reason
+
+        def set_mode(mode):
+            request = SetParameters.Request(parameters=[Parameter("mode", value=mode).to_parameter_msg()])
+            return probe.call(setp, request).results[0]
+
+        res = set_mode("ann")
+        if has_ann:
+            assert res.successful, res.reason
+            assert set_mode("physics").successful
+        else:
+            assert not res.successful and "pcr generate --robot" in res.reason
         n_diag = len(got["diag"])
         assert probe.spin_until(lambda: len(got["diag"]) >= n_diag + 4 and latest("simulator"), 30)
     finally:
         rc_inv, rc_sim = inv.stop(), sim.stop()
         traj.stop()
     assert rc_inv == 0 and rc_sim == 0, inv.log + sim.log
-    assert len(re.findall(r"no ANN is trained for robot", inv.log)) == 1, inv.log  # said once at start-up
+    # said once at start-up, for a robot with no ANN
+    assert len(re.findall(r"no ANN is trained for robot", inv.log)) == (0 if has_ann else 1), inv.log
     # the summary carries the stamp-paired RMS; the CSV's paired errors are within the physics bound
     summary = [line for line in traj.log.splitlines() if "paired (model) RMS" in line]
     assert summary, traj.log

@@ -8,6 +8,11 @@
 name: four_leg_two_tendon
 platform: true
 platform_joint: spherical
+# discretisation: all six strain modes at order 2 (18 per leg), 5 Gauss points: within 0.0001 mm
+# of the converged statics (docs/model.md, "Convergence of routed tendons"); order 1 (the accurate
+# preset) is 0.017 mm off for converging tendons
+orders: {bend_x: 2, bend_y: 2, torsion: 2, shear_x: 2, shear_y: 2, elongation: 2}
+n_gauss: 5
 # flat defaults for every leg (a leg entry may override any of them)
 leg_length: 0.3                # m
 rod_radius: 0.03               # m

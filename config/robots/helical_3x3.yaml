@@ -7,6 +7,11 @@
 name: helical_3x3
 platform: true
 platform_joint: spherical
+# discretisation: all six strain modes at order 2 (18 per leg), 5 Gauss points: within 0.006 mm
+# of the converged statics (docs/model.md, "Convergence of routed tendons"); order 1 (the accurate
+# preset) is 0.10 mm off for helical tendons
+orders: {bend_x: 2, bend_y: 2, torsion: 2, shear_x: 2, shear_y: 2, elongation: 2}
+n_gauss: 5
 leg_length: 0.3                # m
 rod_radius: 0.03               # m
 youngs_modulus: 1.0e+6         # Pa

@@ -1,12 +1,17 @@
 # The paper's robot (the seed paper's Table I; pcr_core/config.py's flat defaults, written out in the
 # per-leg form of issue 19): three identical soft legs 120 deg apart, three straight tendons per leg,
-# spherical joints at a rigid platform. Same physics as the preset 'paper'.
+# spherical joints at a rigid platform. Same physics and fingerprint as the preset 'accurate' (the
+# package's default robot, the one the shipped ANN is trained for).
 #   pcr render --robot config/robots/paper.yaml --out out/paper.png
 # Units: SI (m, Pa, kg/m^3, N, m/s^2). Frames: base frame z up, origin at the base centre; each leg's
 # body z along its unloaded centreline (+z), body x radially outward; tendon angles from body x about
 # body z. Tension order: leg-major, then each leg's tendon list (leg0_t0, leg0_t1, ..., leg2_t2).
 name: paper
-preset: paper                  # the paper's discretisation: order-0 bend x, bend y, elongation, 5 Gauss points
+# discretisation: all six strain modes at order 1 (the accurate preset, 12 per leg), 5 Gauss points:
+# within 0.0005 mm of the converged statics (docs/model.md, "Convergence study"). The paper's own
+# 3-strain basis (its Table II: order-0 bend x, bend y, elongation; 'preset: paper') is 0.047 mm off.
+orders: {bend_x: 1, bend_y: 1, torsion: 1, shear_x: 1, shear_y: 1, elongation: 1}
+n_gauss: 5
 platform: true
 platform_joint: spherical      # no moment through the leg-platform joints
 tension_min: 0.0               # N, every tendon (a tendon entry may override)

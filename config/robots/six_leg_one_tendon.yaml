@@ -10,6 +10,12 @@
 name: six_leg_one_tendon
 platform: true
 platform_joint: spherical
+# discretisation: all six strain modes at order 1 (the accurate preset, 12 per leg), 5 Gauss points:
+# within 0.00995 mm of the converged statics (docs/model.md, "Convergence of routed tendons"); order
+# 2 is within 0.0003 mm, but its 132 unknowns make the inverse's dense sensitivity solve slow on a
+# loaded machine (docs/model.md)
+orders: {bend_x: 1, bend_y: 1, torsion: 1, shear_x: 1, shear_y: 1, elongation: 1}
+n_gauss: 5
 leg_length: 0.3                # m
 rod_radius: 0.03               # m
 youngs_modulus: 1.0e+6         # Pa
