@@ -4,8 +4,9 @@
   <name>pcr_ros</name>
   <version>0.1.0</version>
   <description>
-    Real-time inverse statics of a tendon-driven parallel continuum robot (three Cosserat-rod legs,
-    nine tendons, one rigid platform): GVS statics, ANN and physics inverse models (pcr_core) and
+    Real-time inverse statics of tendon-driven parallel continuum robots (any number of Cosserat-rod
+    legs and tendons, straight or routed, one rigid platform; the paper's robot: three legs, nine
+    tendons) and single continuum robots: GVS statics, ANN and physics inverse models (pcr_core) and
     rclpy nodes (inverse, simulator, trajectory) for ROS 2 Jazzy.
   </description>
   <maintainer email="pcr@example.com">pcr_ros developers</maintainer>

@@ -128,7 +128,7 @@ def _readme():
 setup(
     name=PACKAGE,
     version="0.1.0",
-    description="Real-time inverse statics of a tendon-driven parallel continuum robot, with ROS 2 nodes",
+    description="Real-time inverse statics of tendon-driven parallel continuum robots, with ROS 2 nodes",
     long_description=_readme(),
     long_description_content_type="text/markdown",
     license="Apache-2.0",

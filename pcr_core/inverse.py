@@ -8,7 +8,8 @@ Problem (SI units, base frame)::
            max(T_min, T_pre) <= T_j <= T_max
 
 ``T_pre`` is a small pretension (default 0.5 N) that keeps every tendon taut; the cost is the
-effort above it. Nine tensions and three coordinates leave six degrees of redundancy: the cost
+effort above it. n tensions and three coordinates leave n - 3 degrees of redundancy (n - 6 for
+a pose target; six for the paper robot's nine tensions): the cost
 resolves them. The solver is an SQP: each iteration solves the forward statics (warm-started),
 gets ``dp/dT = -[dr/dx]^-1 dr/dT`` from the same Jacobian the forward solver uses (implicit
 function theorem), and solves the bounded, equality-constrained QP of the local model exactly
@@ -269,7 +270,8 @@ def solve_inverse(
     max_time : time budget in s (None: none); see the module docstring.
 
     guess : a previous InverseResult (tracking warm start: its tensions, equilibrium and Hessian
-            model), or tensions (9,) N (e.g. from the ANN), or None (cold: all at the pretension).
+            model), or tensions (n_tensions,) N (e.g. from the ANN), or None (cold: all at the
+            pretension).
     tol : position accuracy the SQP converges to (m); reach_tol : a final error above it marks the
           target unreachable (m).
     second_order : on starts without a previous result, check the second-order optimality condition
@@ -365,8 +367,8 @@ def solve_inverse(
 
 
 def _constraints(robot, prob: _Problem, sol, i=0):
-    """Constraint Jacobian S (m, 9) and error e (m,) in units of leg length at solution row i, the
-    platform twist psi (rad, rotation about base z) and d psi / dT (9,)."""
+    """Constraint Jacobian S (m, n_tensions) and error e (m,) in units of leg length at solution
+    row i, the platform twist psi (rad, rotation about base z) and d psi / dT (n_tensions,)."""
     x = sol.x[i]
     lay = robot.layout
     dx_dT = sol.sensitivity(i)

@@ -50,7 +50,7 @@ class Unreachable(Exception):
 
 @dataclass
 class InverseAnswer:
-    """Tensions (9,) N for a target. ``error_m`` / ``rotation_error_rad``: the physics inverse's own
+    """Tensions (n_tensions,) N for a target. ``error_m`` / ``rotation_error_rad``: the physics inverse's own
     residual (None in mode ann, which has no physics estimate); ``result``: the InverseResult (physics
     modes) or None."""
 

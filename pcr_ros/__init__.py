@@ -1,4 +1,4 @@
-"""rclpy nodes around pcr_core: inverse (target -> nine tensions), simulator (tensions -> pose),
+"""rclpy nodes around pcr_core: inverse (target -> the robot's tensions), simulator (tensions -> pose),
 trajectory (setpoints + tracking error), and a one-process bringup. See msgs_doc/ for the contract."""
 
 #: A signal arrived while the node executable was importing its modules; runtime.run_nodes checks

@@ -185,7 +185,7 @@ def register_ros(subparsers) -> None:
     r.pcr_commands = verbs  # like bench's: the verbs of this group
     s = verbs.add_parser(
         "send",
-        help="send one stamped target to a running inverse_node and print its answer (nine tensions)",
+        help="send one stamped target to a running inverse_node and print its answer (the robot's tensions)",
         description="Waits for inverse_node's input, sends one stamped target (target_stamped, or "
         "target_pose with --orientation) and prints the tension_state that answers it (paired by "
         "stamp: not a step of the slew ramp). A refused target: the reason from the node's "

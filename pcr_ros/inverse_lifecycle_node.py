@@ -18,7 +18,7 @@ from pcr_ros.runtime import run_nodes
 
 TITLE = (
     "inverse_lifecycle_node: managed inverse_node (lifecycle: configure, activate, deactivate = release "
-    "to tension_min at the slew limit, cleanup); geometry_msgs/Point targets -> nine tendon tensions"
+    "to tension_min at the slew limit, cleanup); geometry_msgs/Point targets -> the robot's tendon tensions"
 )
 
 

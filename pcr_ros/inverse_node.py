@@ -1,4 +1,4 @@
-"""inverse_node: platform targets (m, base frame) -> the robot's tendon tensions (N; nine: the paper's).
+"""inverse_node: platform targets (m, base frame) -> the robot's tendon tensions (N, one per tendon).
 
 Subscribes ``target`` (geometry_msgs/Point), ``target_stamped`` (geometry_msgs/PointStamped),
 ``target_pose`` (geometry_msgs/PoseStamped: position + orientation, met by the physics modes; mode ``ann``

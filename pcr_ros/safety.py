@@ -41,7 +41,7 @@ class TensionGuard:
 
     def limit(self, t: np.ndarray, now_s: float) -> tuple[np.ndarray, bool]:
         """(safe command, whether it was slew-limited). ``t`` must be finite (checked by the caller)."""
-        # np.minimum/np.maximum: a fraction of np.clip's overhead on 9 values (hot path)
+        # np.minimum/np.maximum: a fraction of np.clip's overhead on one value per tendon (hot path)
         lo, hi = self.lo, self.hi
         out = np.minimum(np.maximum(np.asarray(t, float), lo), hi)
         limited = False

@@ -1,4 +1,4 @@
-"""The ANN inverse model of the paper: (x, y, z) platform target -> nine tendon tensions.
+"""The ANN inverse model of the paper: (x, y, z) platform target -> the robot's tendon tensions.
 
 Modules, one concept each:
 

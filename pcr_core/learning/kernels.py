@@ -3,7 +3,7 @@
 The whole model lives in two flat arrays so a call passes few arguments:
 
 - ``params`` float64: for each layer ``W^T (in, out)`` row-major then ``b (out,)``; then the hull
-  ``[n | d]`` rows (F, 4) with the margin folded into ``d``; then the tension bounds lo (9,), hi (9,).
+  ``[n | d]`` rows (F, 4) with the margin folded into ``d``; then the tension bounds lo, hi (one per output).
 - ``meta`` int64: ``[n_layers, n_facets, hull_offset, lo_offset, hi_offset, max_width,
   (n_in, n_out, activation code, param offset) per layer]``.
 

@@ -293,7 +293,7 @@ class InverseModel:
         return out
 
     def _predict_many(self, x2: np.ndarray, need_clipped: bool = False):
-        """Clipped outputs (N, 9), hull distances (N,) and (optionally) per-row clipped flags.
+        """Clipped outputs (N, n_tensions), hull distances (N,) and (optionally) per-row clipped flags.
 
         Processed in row blocks so that the hidden activations stay in cache.
         """

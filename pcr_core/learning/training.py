@@ -3,7 +3,7 @@
 Recipe (defaults = the shipped model): converged samples only; seeded 70/15/15 split; inputs and
 outputs standardised with training-split statistics; MSE loss on the standardised outputs; Adam
 (lr 1e-3), mini-batches of 32 reshuffled each epoch by a seeded generator; after every epoch the
-train and validation MSE are evaluated in physical units (N^2, mean over samples and the nine
+train and validation MSE are evaluated in physical units (N^2, mean over samples and the robot's
 tensions); early stopping on the validation MSE with ``patience`` epochs; the weights of the best
 epoch are kept. Epochs are counted from 1. CPU, float64, one thread,
 ``torch.use_deterministic_algorithms(True)``: the same data + seed give the same weights.
@@ -97,7 +97,7 @@ def train_model(
     config: TrainConfig = TrainConfig(),
     progress: bool = True,
 ) -> TrainResult:
-    """Train on dataset arrays; see the module docstring. Positions (N, 3) m, tensions (N, 9) N."""
+    """Train on dataset arrays; see the module docstring. Positions (N, 3) m, tensions (N, n_tensions) N."""
     import torch
 
     from pcr_core.learning.network import build_network, extract_weights

@@ -290,7 +290,7 @@ def bench_simulator(
             raise RuntimeError("simulator_node did not come up:\n" + node.log)
         probe.spin_for(0.5)
         n = int(input_rate_hz * duration_s)
-        seq = np.resize(tensions, (n, 9))
+        seq = np.resize(tensions, (n, tensions.shape[1]))
 
         def send(i):
             msg = Float64MultiArray()
