@@ -17,17 +17,12 @@ from pathlib import Path
 
 import pytest
 
+from pcr_ros import NODE_EXECUTABLES
+
 pytestmark = pytest.mark.process
 
 ROOT = Path(__file__).resolve().parents[1]
-EXECUTABLES = (
-    "inverse_node",
-    "simulator_node",
-    "trajectory_node",
-    "bringup",
-    "inverse_lifecycle_node",
-    "simulator_lifecycle_node",
-)
+EXECUTABLES = NODE_EXECUTABLES  # the package's own list (its early set-up keys on these names)
 PY_VER = f"python{sys.version_info.major}.{sys.version_info.minor}"
 IGNORE = shutil.ignore_patterns(
     ".git",
@@ -182,6 +177,28 @@ def test_launchers_are_one_executable_per_entry_point():
     setup_py = (ROOT / "setup.py").read_text()
     for name in EXECUTABLES:
         assert f'"{name}": "pcr_ros.{name}:main"' in setup_py
+    block = setup_py.split("EXECUTABLES = {", 1)[1].split("}", 1)[0]
+    assert block.count(":main") == len(EXECUTABLES), "setup.py has an executable pcr_ros does not know"
+
+
+@pytest.mark.parametrize("exe", ["inverse_lifecycle_node", "trajectory_node", "pcr"])
+def test_node_processes_run_blas_on_one_thread(exe):
+    """A node executable's process sets OPENBLAS/OMP/MKL_NUM_THREADS to 1 before numpy loads (unless
+    the environment sets them); any other importer is left alone."""
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    code = (
+        "import sys; sys.argv[0] = sys.argv[1]; import pcr_ros, numpy, os; "
+        "print(os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('OMP_NUM_THREADS'))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, f"/some/bin/{exe}"], env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert out == (["1", "1"] if exe in EXECUTABLES else ["None", "None"]), out
+    env["OPENBLAS_NUM_THREADS"] = "2"
+    out = subprocess.run(
+        [sys.executable, "-c", code, f"/some/bin/{exe}"], env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert out[0] == "2", out
 
 
 def test_colcon_style_install(tmp_path):
