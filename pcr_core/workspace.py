@@ -18,7 +18,13 @@ distance is <= m, so m > 0 grows the hull (a tolerance) and m < 0 shrinks it (dr
 
 from __future__ import annotations
 
+import hashlib
+import inspect
 import json
+import os
+import re
+import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -102,7 +108,9 @@ class ReachableWorkspace:
         return out[:n]
 
     # ------------------------------------------------------------------ persistence
-    def save(self, path) -> Path:
+    def save(self, path, *, all_points: bool = False) -> Path:
+        """Write the workspace (.npz): the hull's vertices and their tensions, or with ``all_points``
+        every sample (the cache: a loaded workspace then equals the computed one)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(
@@ -112,7 +120,7 @@ class ReachableWorkspace:
             volume_m3=self.volume,
             bounds_m=[b.tolist() for b in self.bounds],
         )
-        v = self.hull.vertices  # the hull is all that is kept
+        v = slice(None) if all_points else self.hull.vertices
         with open(path, "wb") as fh:
             np.savez_compressed(
                 fh, points=self.points[v], tensions=self.tensions[v], metadata=np.array(json.dumps(meta))
@@ -139,10 +147,16 @@ class ReachableWorkspace:
         return ws
 
     @classmethod
-    def load_or_compute(cls, robot, **options) -> "ReachableWorkspace":
+    def load_or_compute(cls, robot, *, cache: bool = True, log=None, **options) -> "ReachableWorkspace":
         """The shipped workspace if it belongs to ``robot``, else :func:`compute_workspace` (robot,
-        ``options``)."""
-        return load_default_workspace(robot) or compute_workspace(robot, **options)
+        ``options``), through the on-disk cache (:func:`cached_workspace`) unless ``cache`` is False.
+        ``log``: a logger (``info``, ``warning``) for the cache's lines (default: this module's)."""
+        shipped = load_default_workspace(robot)
+        if shipped is not None:
+            return shipped
+        if not cache:
+            return compute_workspace(robot, **options)
+        return cached_workspace(robot, log=log, **options)
 
 
 def tension_box(robot, min_tension=None):
@@ -157,17 +171,35 @@ def tension_box(robot, min_tension=None):
 
 def support_tensions(robot, directions: np.ndarray, lo, hi, max_iter: int = 8) -> np.ndarray:
     """Box-vertex tensions maximising u . p(T) for each direction u (D, 3) -> (D, M)."""
-    T = np.tile(0.5 * (lo + hi), (directions.shape[0], 1))
+    return _support(robot, directions, lo, hi, max_iter)[0]
+
+
+def _support(robot, directions: np.ndarray, lo, hi, max_iter: int = 8):
+    """:func:`support_tensions` and what it solved on the way: (T (D, M), positions (D, 3) m,
+    converged (D,), final (D,) True where the row's equilibrium at its returned T is in positions).
+
+    A direction whose tensions did not change in an iteration keeps them from then on (the same T,
+    the same equilibrium, the same gradient), so each iteration solves only the rows that changed in
+    the one before: the same result as iterating every row."""
+    D = directions.shape[0]
+    T = np.tile(0.5 * (lo + hi), (D, 1))
+    pos, ok, final = np.zeros((D, 3)), np.zeros(D, bool), np.zeros(D, bool)
+    active = np.arange(D)
     for _ in range(max_iter):
-        batch = robot.solve_batch(T)
-        _, jac, dT = robot.residual(batch.states, T)
-        dp = robot.state_sensitivity(jac, dT)[:, robot.layout.p]  # (D, 3, M)
-        grad = np.einsum("dk,dkj->dj", directions, dp)
+        Ta = T[active]
+        batch = robot.solve_batch(Ta)
+        pos[active], ok[active] = batch.positions, batch.converged
+        _, jac, dT = robot.residual(batch.states, Ta)
+        dp = robot.state_sensitivity(jac, dT)[:, robot.layout.p]  # (A, 3, M)
+        grad = np.einsum("dk,dkj->dj", directions[active], dp)
         T_new = np.where(grad > 0, hi, lo)
-        if np.array_equal(T_new, T):
+        changed = np.any(T_new != Ta, axis=1)
+        final[active[~changed]] = True
+        if not changed.any():
             break
-        T = T_new
-    return T
+        active = active[changed]
+        T[active] = T_new[changed]
+    return T, pos, ok, final
 
 
 def compute_workspace(
@@ -185,20 +217,21 @@ def compute_workspace(
     """
     rng = np.random.default_rng(seed)
     lo, hi = tension_box(robot, min_tension)
-    T_support = support_tensions(robot, fibonacci_sphere(n_directions), lo, hi)
+    T_support, pos_support, ok_support, done = _support(robot, fibonacci_sphere(n_directions), lo, hi)
     T_random = lo + (hi - lo) * rng.beta(0.3, 0.3, size=(n_random, robot.n_tensions))
     T = np.vstack([T_support, T_random, 0.5 * (lo + hi)[None]])
-    chunks = np.array_split(np.arange(T.shape[0]), max(1, T.shape[0] // 500))
+    pos, ok = np.empty((T.shape[0], 3)), np.empty(T.shape[0], bool)
+    solved = np.flatnonzero(done)  # support rows solved at their final tensions: not again
+    pos[solved], ok[solved] = pos_support[solved], ok_support[solved]
+    todo = np.r_[np.flatnonzero(~done), np.arange(done.size, T.shape[0])]
+    chunks = np.array_split(todo, max(1, todo.size // 500))
     if progress:
         from tqdm import tqdm
 
         chunks = tqdm(chunks, desc="workspace", unit="chunk")
-    pos, ok = [], []
     for idx in chunks:
         b = robot.solve_batch(T[idx])
-        pos.append(b.positions)
-        ok.append(b.converged)
-    pos, ok = np.vstack(pos), np.concatenate(ok)
+        pos[idx], ok[idx] = b.positions, b.converged
     meta = {
         "n_directions": int(n_directions),
         "n_random": int(n_random),
@@ -208,6 +241,95 @@ def compute_workspace(
         "preset": robot.config.name,
     }
     return ReachableWorkspace(pos[ok], T[ok], robot.fingerprint(), meta)
+
+
+# ---------------------------------------------------------------------- cache of computed workspaces
+#: environment variable naming the cache folder (default: $XDG_CACHE_HOME/pcr_ros, ~/.cache/pcr_ros)
+CACHE_ENV = "PCR_CACHE_DIR"
+
+
+def cache_dir() -> Path:
+    """Folder of the cached workspaces: env PCR_CACHE_DIR, else $XDG_CACHE_HOME/pcr_ros/workspaces
+    (XDG_CACHE_HOME defaults to ~/.cache)."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser() / "workspaces"
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "pcr_ros" / "workspaces"
+
+
+def _code_fingerprint() -> str:
+    """What a computed workspace depends on besides the robot and the options: every pcr_core source
+    (the statics and this module) and the numerical libraries' versions."""
+    from importlib.metadata import version
+
+    h = hashlib.sha256(" ".join(f"{m} {version(m)}" for m in ("numba", "numpy", "scipy")).encode())
+    package = Path(__file__).resolve().parent
+    for path in sorted(package.rglob("*.py")):
+        h.update(path.relative_to(package).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def cache_key(robot, **options) -> str:
+    """Name of ``robot``'s workspace with :func:`compute_workspace` ``options`` in the cache: a hash
+    of the robot's fingerprint, every option (defaults filled in) and :func:`_code_fingerprint`."""
+    bound = inspect.signature(compute_workspace).bind(robot, **options)
+    bound.apply_defaults()
+    args = {k: v for k, v in bound.arguments.items() if k not in ("robot", "progress")}
+    text = json.dumps(
+        {"format": FORMAT, "robot": robot.fingerprint(), "options": args, "code": _code_fingerprint()},
+        sort_keys=True,
+        default=float,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def cache_path(robot, **options) -> Path:
+    """The cache file of ``robot``'s workspace with ``options`` (it may not exist)."""
+    name = re.sub(r"[^A-Za-z0-9_.]+", "_", str(robot.config.name or "robot"))[:40]
+    return cache_dir() / f"{name}-{cache_key(robot, **options)}.npz"
+
+
+def cached_workspace(robot, *, log=None, **options) -> ReachableWorkspace:
+    """``robot``'s workspace with :func:`compute_workspace` ``options``, from the cache when it holds
+    one, else computed and written there (atomically: a temporary file renamed). A cache file that
+    does not load or belongs to another robot or other options is ignored with one warning and
+    replaced; an unwritable cache folder is one warning (the computed workspace is used)."""
+    import logging
+
+    log = log or logging.getLogger(__name__)
+    path = cache_path(robot, **options)
+    key = path.stem.rsplit("-", 1)[1]
+    if path.exists():
+        try:
+            ws = ReachableWorkspace.load(path, robot)
+            if ws.metadata.get("cache_key") != key:
+                raise PCRInputError(f"{path} was computed with other options or another pcr_core")
+        except PCRInputError as exc:
+            log.warning(f"ignoring the cached workspace ({exc}); computing it again")
+        else:
+            log.info(f"reachable workspace of robot {robot.fingerprint()[:12]} loaded from {path}")
+            return ws
+    t = time.perf_counter()
+    ws = compute_workspace(robot, **options)
+    took = time.perf_counter() - t
+    ws.metadata["cache_key"] = key
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.stem, suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        ws.save(tmp, all_points=True)
+        os.replace(tmp, path)
+        log.info(
+            f"reachable workspace of robot {robot.fingerprint()[:12]} computed in {took:.1f} s "
+            f"({len(ws.points)} samples), cached in {path}"
+        )
+    except OSError as exc:
+        log.warning(f"cannot cache the computed workspace in {path.parent} ({exc}); using it uncached")
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+    return ws
 
 
 def default_workspace_path() -> Path:

@@ -262,7 +262,7 @@ class InverseNode(Node):
         if no_ann:
             self.get_logger().info(no_ann)
         # every mode is reachable by a parameter switch: its workspace and kernels are loaded now
-        self.workspace = load_workspace(self.robot)
+        self.workspace = load_workspace(self.robot, self.get_logger())
         self.solver = self._make_solver(v, INVERSE_MODES)
         now = time.monotonic()
         self.guard = TensionGuard(

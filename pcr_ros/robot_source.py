@@ -139,12 +139,14 @@ def default_robot(spec: str = ""):
         return load_robot("accurate")
 
 
-def load_workspace(robot, **options):
+def load_workspace(robot, log=None, **options):
     """Reachable workspace of ``robot`` (pcr_core.workspace): the shipped one when it matches the
-    robot's fingerprint, else computed now (a few seconds; ``options``: of compute_workspace)."""
+    robot's fingerprint, else the one cached on disk for this robot and ``options`` (of
+    compute_workspace), else computed now (seconds) and cached; ``log``: the node's logger, for the
+    cache's lines (loaded, computed, or why a cache file was ignored)."""
     from pcr_core.workspace import ReachableWorkspace
 
-    return ReachableWorkspace.load_or_compute(robot, **options)
+    return ReachableWorkspace.load_or_compute(robot, log=log, **options)
 
 
 #: trajectory_node's workspace (it only places the path): fewer samples, a hull inside the inverse's

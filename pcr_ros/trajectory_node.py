@@ -173,9 +173,9 @@ class TrajectoryNode(Node):
                 robot = default_robot("") if self._model is None else self._model.make_robot()
             self.rest = np.asarray(robot.rest_position, float)
             # the robot's reachable workspace where no model's is (loaded now: never in a callback)
-            self._workspace = (
-                None if self._model is not None else load_workspace(robot, **PLACEMENT_WORKSPACE)
-            )
+            self._workspace = None
+            if self._model is None:
+                self._workspace = load_workspace(robot, self.get_logger(), **PLACEMENT_WORKSPACE)
             self._waypoints = None
             reason = self._check(v)
         except ValueError as exc:

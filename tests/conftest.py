@@ -9,9 +9,12 @@ again there. Under colcon the suite imports the installed copy instead (its kern
 
 from __future__ import annotations
 
+import atexit
 import os
 import re
+import shutil
 import sys
+import tempfile
 from importlib.machinery import PathFinder
 from importlib.util import find_spec
 from pathlib import Path
@@ -38,6 +41,13 @@ def _installed_pcr_core() -> Path | None:
     folder = Path(spec.origin).absolute().parent.parent  # no resolve: symlinked files lead to ROOT
     return None if folder == ROOT else folder
 
+
+#: computed reachable workspaces (pcr_core.workspace.cached_workspace) go to a folder of this run, also
+#: for the nodes it starts: a cache left by an earlier run never stands in for the computation the
+#: tests cover (PCR_CACHE_DIR set by the caller is kept)
+if not os.environ.get("PCR_CACHE_DIR"):
+    os.environ["PCR_CACHE_DIR"] = tempfile.mkdtemp(prefix="pcr_test_cache_")
+    atexit.register(shutil.rmtree, os.environ["PCR_CACHE_DIR"], ignore_errors=True)
 
 INSTALLED = _installed_pcr_core()
 if INSTALLED is not None:
