@@ -61,8 +61,8 @@ def open_executor(workers=None, scheduler=None):
             from dask.distributed import Client
         except ImportError as exc:  # pragma: no cover
             raise PCRInputError(f"--scheduler needs dask[distributed]: {exc}") from None
-        try:
-            client = Client(scheduler, timeout=30)
+        try:  # connect timeout: dask's distributed.comm.timeouts.connect (30 s unless configured)
+            client = Client(scheduler)
         except (OSError, TimeoutError, ValueError) as exc:
             raise PCRInputError(f"cannot connect to Dask scheduler {scheduler!r}: {exc}") from None
         executor = client.get_executor(pure=False)

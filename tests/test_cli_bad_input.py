@@ -220,9 +220,10 @@ def test_evaluate_fresh_zero_refused_before_any_work(tmp_path):
 
 @NO_TORCH
 @NO_DASK
-def test_failed_generate_leaves_no_folder_and_numbers_are_checked_first(tmp_path):
+def test_failed_generate_leaves_no_folder_and_numbers_are_checked_first(tmp_path, monkeypatch):
     """A scheduler that does not answer: the folders the run created are gone (no manifest of an
     unstarted dataset); --margin and the bench ann sizes are refused before any work."""
+    monkeypatch.setenv("DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT", "2s")  # Dask's own setting (30 s)
     out = tmp_path / "new" / "data"
     one_line_error(
         pcr("generate", "--n", "4", "--out", out, "--scheduler", "tcp://127.0.0.1:1", "--no-progress"),
