@@ -9,8 +9,10 @@ Ctrl-C is honoured meanwhile.
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import itertools
+import json
 import re
 import time
 from pathlib import Path
@@ -53,10 +55,98 @@ def stamp_path() -> Path:
     return Path(tempfile.gettempdir()) / f"pcr_warmup_{os.getuid()}.stamp"
 
 
+def source_hashes(root: Path = PACKAGE_DIR) -> dict[str, str]:
+    """sha256 (16 hex digits) of every module under ``root``, by path relative to it."""
+    return {
+        p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+        for p in sorted(root.rglob("*.py"))
+        if "__pycache__" not in p.parts
+    }
+
+
+def _imported(path: Path, root: Path) -> set[str]:
+    """The modules of the package at ``root`` that the module at ``path`` imports (paths relative
+    to ``root``)."""
+    try:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+    except (OSError, SyntaxError, ValueError):
+        return set()
+    package = path.relative_to(root).parent.parts
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [a.name.split(".")[1:] for a in node.names if a.name.split(".")[0] == root.name]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = list(package[: len(package) - node.level + 1]) + (node.module or "").split(".")
+            elif (node.module or "").split(".")[0] == root.name:
+                base = node.module.split(".")[1:]
+            else:
+                continue
+            base = [b for b in base if b]
+            names.append(base)
+            names += [base + [a.name] for a in node.names]  # `from pcr_core.learning import kernels`
+    found = set()
+    for parts in names:
+        candidates = [Path(*parts, "__init__.py")] + ([Path(*parts).with_suffix(".py")] if parts else [])
+        found |= {rel.as_posix() for rel in candidates if (root / rel).is_file()}
+    return found
+
+
+def stale_cache_files(recorded: dict | None, root: Path = PACKAGE_DIR) -> list[Path]:
+    """numba cache files that numba itself would wrongly reuse: those of every module that changed
+    since ``recorded`` (:func:`source_hashes` at the last compile) and of every module importing one,
+    directly or not. numba checks only the source file of the kernel it loads, while a kernel's
+    compiled code contains the kernels it calls from other modules. ``recorded`` None (unknown):
+    every cache file under ``root``."""
+    files = sorted(p for pattern in ("*.nbi", "*.nbc") for p in root.rglob(f"__pycache__/{pattern}"))
+    if recorded is None:
+        return files
+    now = source_hashes(root)
+    stale = {k for k, v in now.items() if recorded.get(k) != v} | (set(recorded) - set(now))
+    importers: dict[str, set] = {}
+    for rel in now:
+        for dep in _imported(root / rel, root):
+            importers.setdefault(dep, set()).add(rel)
+    todo = list(stale)
+    while todo:
+        for rel in importers.get(todo.pop(), ()):
+            if rel not in stale:
+                stale.add(rel)
+                todo.append(rel)
+    keys = {((Path(rel).parent / "__pycache__").as_posix(), Path(rel).stem) for rel in stale}
+    return [f for f in files if (f.parent.relative_to(root).as_posix(), f.name.split(".", 1)[0]) in keys]
+
+
+def recorded_sources() -> dict | None:
+    """The module hashes the last ``pcr warmup`` compiled (its stamp's second line), None if unknown."""
+    try:
+        lines = stamp_path().read_text().splitlines()
+        return json.loads(lines[1]) if len(lines) > 1 else None
+    except (OSError, ValueError):
+        return None
+
+
+def remove_stale_caches(progress: Callable[[str], None] | None = None) -> int:
+    """Before a compile: remove the :func:`stale_cache_files` of the recorded sources; their count."""
+    files = stale_cache_files(recorded_sources())
+    for f in files:
+        try:
+            f.unlink()
+        except OSError:
+            pass
+    if files and progress:
+        progress(
+            f"removed {len(files)} cached kernels of changed modules and of the modules importing them "
+            "(numba checks only a kernel's own source file)"
+        )
+    return len(files)
+
+
 def needs_compile() -> bool:
     """True if the kernels have not been compiled since the sources (or numba) last changed."""
     try:
-        return stamp_path().read_text().strip() != kernels_fingerprint()
+        return stamp_path().read_text().split("\n", 1)[0].strip() != kernels_fingerprint()
     except OSError:
         return True
 
@@ -138,7 +228,7 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> dict:
     try:
         path = stamp_path()
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(kernels_fingerprint() + "\n")
+        path.write_text(kernels_fingerprint() + "\n" + json.dumps(source_hashes()) + "\n")
     except OSError:  # read-only install: compiles again next time, still correct
         pass
     return times
@@ -192,7 +282,10 @@ def compile_kernels_fresh(progress: Callable[[str], None] | None = None) -> dict
     """:func:`compile_kernels`; if numba fails to load a cached kernel (a module it refers to was
     renamed or moved since it was cached: its cache index stays valid while its own source is
     unchanged), remove pcr_core's numba cache files, say so, and compile once more. A failure that
-    a signal caused is raised as it is: the cache stays."""
+    a signal caused is raised as it is: the cache stays. When the sources changed since the last
+    compile, the cached kernels they invalidate are removed first (:func:`remove_stale_caches`)."""
+    if needs_compile():
+        remove_stale_caches(progress)
     try:
         return compile_kernels(progress)
     except (ImportError, AttributeError, EOFError, ValueError) as exc:
