@@ -31,12 +31,15 @@ def kernel_sources() -> list[Path]:
 
 
 def kernels_fingerprint() -> str:
-    """What the compiled code depends on: the kernel sources, numba and the interpreter."""
+    """What the compiled code depends on: the kernel sources and the modules they import (a kernel
+    freezes the globals it reads, e.g. newton.py's constants), numba and the interpreter."""
     import sys
     from importlib.metadata import version
 
     h = hashlib.sha256(f"{version('numba')} {sys.version}".encode())
-    for path in kernel_sources():
+    sources = kernel_sources()
+    deps = {PACKAGE_DIR / rel for path in sources for rel in _imported(path, PACKAGE_DIR)}
+    for path in sorted(set(sources) | deps):
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
 
