@@ -9,8 +9,8 @@
 #               mode, the uncalibrated robot) <- trajectory_node playing the plan with bag_path; the
 #               settled samples (pcr_core.recordings) -> OUT/record/samples.csv
 #   3. fit      `pcr calibrate fit` (when installed): E, the nine tension biases and the platform mass
-#               -> OUT/calibrated.yaml; then the ANN for it (pcr generate + pcr train, ANN_N samples,
-#               default 20000): inverse_node takes a robot file only with a model trained for it
+#               -> OUT/calibrated.yaml; then the ANN for it (pcr generate --mode inverse, ANN_N targets,
+#               default 8000, + pcr train): inverse_node takes a robot file only with a model trained for it
 #   4. evaluate open loop (held-out points, the default circle with feedforward_time = the lag) and
 #               with the integral correction on the circle twice as fast, calibrated vs uncalibrated
 #               -> OUT/evaluate/report.json and fast_circle.png
@@ -47,10 +47,12 @@ if pcr calibrate fit --help >/dev/null 2>&1; then
         --params 'youngs_modulus,tension_bias[*],platform_mass' --out "$OUT/calibrated.yaml" --json \
         | tee "$OUT/fit.json"
     # inverse_node takes a robot file only with a model trained for it (in every mode): retrain
-    say "retraining the ANN for the calibrated robot (${ANN_N:-20000} samples)"
-    pcr generate --robot "$OUT/calibrated.yaml" --n "${ANN_N:-20000}" --seed 5 --out "$OUT/ann_data" \
-        --json --no-progress >"$OUT/generate.json"
-    pcr train "$OUT/ann_data" --out "$OUT/ann_model" --json --no-progress >"$OUT/train.json"
+    # the well-posed recipe (docs/calibration.md, "4. Retrain the ANN"): physics-inverse labels
+    say "retraining the ANN for the calibrated robot (${ANN_N:-8000} physics-inverse labels)"
+    pcr generate --robot "$OUT/calibrated.yaml" --mode inverse --n "${ANN_N:-8000}" --seed 0 \
+        --out "$OUT/ann_data" --json --no-progress >"$OUT/generate.json"
+    pcr train "$OUT/ann_data" --robot "$OUT/calibrated.yaml" --seed 0 --out "$OUT/ann_model" --json \
+        --no-progress >"$OUT/train.json"
     robots=("calibrated=$OUT/calibrated.yaml" "${robots[@]}"
         --model "calibrated=$OUT/ann_model/model.npz" --ann "calibrated_ann=$OUT/ann_model/model.npz")
 else

@@ -4,6 +4,8 @@
     python scripts/calibration_run.py record --out DIR [--plan FILE | --n 150 --dwell 0.8] [--noise 5e-5]
     python scripts/calibration_run.py evaluate --out DIR NAME=ROBOT ... [--model NAME=MODEL]
         [--ann NAME=MODEL]
+    python scripts/calibration_run.py ann MODEL [--plant FILE]      (no ROS)
+    python scripts/calibration_run.py timing NAME=ROBOT ... [--ann NAME=MODEL]   (no ROS)
 
 Every run is the three installed node executables in their own processes on ROS_DOMAIN_ID (as
 ``ros2 run`` starts them): simulator_node with the plant file (default config/plant_mismatch.yaml),
@@ -14,14 +16,21 @@ mode, and writes the settled samples (pcr_core.recordings) as samples.csv next t
 ``evaluate`` runs, for each ROBOT (a robot file, or '' for the uncalibrated default robot), open loop
 (no integral correction) on a noise-free plant: held-out points with a dwell (settled error), the
 default circle with ``feedforward_time`` = the plant's lag (stamp-paired RMS), then with the integral
-correction on the circle twice as fast; and writes report.json and the side-by-side figure. Errors are
-taken on ``platform_pose`` (noise-free), paired with the setpoint by stamp.
+correction on the circle twice as fast; and writes report.json, report.md (the table) and the side-by-side
+figure. Errors are taken on ``platform_pose`` (noise-free), paired with the setpoint by stamp.
+
+``ann`` measures an ANN's own error where the evaluation runs it, without ROS: its tensions for the
+default circle's setpoints and the held-out points re-simulated with the statics of its own robot and of
+the plant (no lag). ``timing`` runs the open-loop circle on a simulated clock (:func:`replay`): the same
+pieces as the nodes (the inverse facade, the loop's feed-forward, the plant with its lag) with exact
+timing, so that its stamp-paired error is what the loop gives without any load.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -184,6 +193,203 @@ def running_errors(bag: Path, skip_s: float) -> np.ndarray:
     return err[p_log >= t_log[0] + skip_s * 1e9]
 
 
+# ------------------------------------------------------------------------- the default circle
+def default_circle(size: float = 0.01) -> tuple[np.ndarray, float]:
+    """(centre (3,) m, radius m) of trajectory_node's default circle as ``evaluate`` runs it (no
+    ``model_path`` / ``robot``: the shipped model places it): the model robot's rest x, y and the middle
+    of the heights where the whole circle is inside the model's training domain."""
+    from pcr_core.learning.model import InverseModel
+    from pcr_ros.trajectories import path
+
+    model = InverseModel.load()
+    rest = np.asarray(model.make_robot().rest_position, float)
+    s = np.linspace(0.0, 1.0, 200, endpoint=False)
+    ok = [
+        z
+        for z in np.linspace(model.domain.lo[2], model.domain.hi[2], 41)
+        if bool(np.all(model.in_workspace(path("circle", s, [rest[0], rest[1], z], size))))
+    ]
+    if not ok:
+        raise SystemExit("calibration: the default circle fits the shipped model's workspace at no height")
+    return np.array([rest[0], rest[1], 0.5 * (min(ok) + max(ok))]), size
+
+
+def circle_points(n: int = 400, size: float = 0.01) -> np.ndarray:
+    """``n`` setpoints (m) evenly along the default circle."""
+    from pcr_ros.trajectories import path
+
+    centre, size = default_circle(size)
+    return path("circle", np.linspace(0.0, 1.0, n, endpoint=False), centre, size)
+
+
+# ------------------------------------------------------------------------ the simulated clock
+def replay(
+    inverse,
+    plant,
+    *,
+    period: float = 4.0,
+    cycles: float = 3.0,
+    rate_hz: float = RATE_HZ,
+    plant_rate_hz: float = 100.0,
+    tick_phase: float = 0.005,
+    feedforward_time: float = 0.03,
+    integral: bool = False,
+    latency: float = 0.0,
+    publish_on_command: bool = True,
+    skip_s: float = 1.0,
+    centre=None,
+    size: float = 0.01,
+) -> dict:
+    """The open-loop circle on a simulated clock, with exact timing (no ROS, no load).
+
+    ``inverse``: a :class:`pcr_core.inverse_modes.InverseSolver` (what inverse_node runs); ``plant``: a
+    :class:`pcr_core.plant.Plant` (what simulator_node runs, noise off). Setpoint k is the circle at
+    t_k = k / ``rate_hz`` (s), stamped t_k; its target is led by the loop's velocity feed-forward
+    (:class:`pcr_core.loop_correction.LoopCorrection`, ``feedforward_time`` s, the stamps' clock; with
+    ``integral`` also corrected by inverse_node's integral law, default gain and limits, from every
+    measurement as it is taken) and answered by the inverse; the command reaches the plant ``latency``
+    s later. The plant is stepped at
+    each command (with ``publish_on_command``: a measurement then, as simulator_node publishes one) and
+    at ``plant_rate_hz`` from ``tick_phase`` s on; every measurement carries the tag of the command it
+    shows (:meth:`Plant.step`) and is paired with that setpoint, as the evaluation pairs stamps.
+
+    Returns the arrays (after ``skip_s``): ``error`` (n, 3) m (noise-free position - paired setpoint),
+    ``age`` (n,) s since the paired command reached the plant, ``tangent`` (n, 3) the unit direction
+    of motion at the setpoint, ``speed`` m/s; and ``commands``, ``largest_step_n`` (the largest tension
+    change between two commands, N, against inverse_node's slew limit).
+    """
+    from pcr_core.inverse_modes import Unreachable
+    from pcr_core.loop_correction import CorrectionSettings, LoopCorrection
+    from pcr_ros.trajectories import path
+
+    if centre is None:
+        centre, size = default_circle(size)
+    control = LoopCorrection(
+        CorrectionSettings(
+            feedback_enabled=integral,
+            integral_gain=20.0,
+            integral_limit=0.01,
+            feedback_timeout=0.5,
+            measurement_gate=0.02,
+            orientation_integral_limit=0.05,
+            feedforward_time=feedforward_time,
+        )
+    )
+    n_cmd = int(round(cycles * period * rate_hz))
+    t_cmd = np.arange(n_cmd) / rate_hz
+    targets = path("circle", t_cmd / period, centre, size)
+    eps = 1e-6
+    s_cmd = t_cmd / period
+    tangent = path("circle", s_cmd + eps, centre, size) - path("circle", s_cmd - eps, centre, size)
+    speed = np.linalg.norm(tangent, axis=1) / (2 * eps * period)
+    tangent /= np.linalg.norm(tangent, axis=1)[:, None]
+    first = inverse.solve(control.correct(targets[0], t_cmd[0], True).target).tensions
+    plant.reset(first)
+    events = [(t + latency, 0, k) for k, t in enumerate(t_cmd)]
+    if plant_rate_hz > 0:
+        n_ticks = int((t_cmd[-1] + latency - tick_phase) * plant_rate_hz) + 1
+        events += [(tick_phase + j / plant_rate_hz, 1, None) for j in range(max(0, n_ticks))]
+    events.sort(key=lambda e: (e[0], e[1]))
+    applied = np.full(n_cmd, np.nan)
+    rows, previous, largest, refused = [], first, 0.0, 0
+    for t, kind, k in events:
+        if kind == 0:
+            sent = control.correct(targets[k], t_cmd[k], True)
+            try:
+                tensions = inverse.solve(sent.target, fallback=sent.fallback).tensions
+            except Unreachable:  # refused: inverse_node keeps the last command, the plant gets nothing
+                refused += 1
+                control.unreachable()
+                continue
+            control.answered(targets[k], key=k)
+            largest = max(largest, float(np.abs(tensions - previous).max()))
+            previous = tensions
+            m = plant.step(t, tensions, tag=k)
+            applied[k] = t
+            if not publish_on_command:
+                continue
+        else:
+            m = plant.step(t, None)
+        control.measure(m.position, m.tag, t)  # (a no-op without the integral correction)
+        if m.tag is not None and t >= skip_s:
+            rows.append((t, m.tag, m.true_position))
+    tags = np.array([r[1] for r in rows], dtype=int)
+    return {
+        "error": np.array([r[2] for r in rows]) - targets[tags],
+        "age": np.array([r[0] for r in rows]) - applied[tags],
+        "tangent": tangent[tags],
+        "speed": float(np.median(speed)),
+        "tags": tags,
+        "commands": n_cmd,
+        "refused": refused,
+        "largest_step_n": largest,
+    }
+
+
+def zoh_lag_error(age, speed: float, tau: float, hold: float) -> np.ndarray:
+    """Along-path error (m) of a measurement ``age`` s after its command reached a first-order lag of
+    time constant ``tau`` s, commands held for ``hold`` s, each led by ``tau`` x the path's velocity,
+    in the periodic steady state of a path at ``speed`` m/s: ``speed (tau - r exp(-age / tau))`` with
+    ``r = hold / (1 - exp(-hold / tau))``. Its mean over a hold is zero (the lead cancels the lag); its
+    RMS over a hold is near ``speed hold / sqrt(12)`` (the hold's sawtooth)."""
+    if not tau > 0:
+        raise ValueError(f"tau must be > 0 s, got {tau}")
+    age = np.asarray(age, float)
+    r = hold / (1.0 - np.exp(-hold / tau))
+    return speed * (tau - r * np.exp(-age / tau))
+
+
+def replay_stats(run: dict) -> dict:
+    """Figures (mm) of a :func:`replay`: the stamp-paired statistics, the along-path (tangential) mean
+    and RMS, the rest (radial and vertical) RMS, and the RMS of each setpoint's mean error."""
+    err, tan = run["error"], run["tangent"]
+    along = np.sum(err * tan, axis=1)
+    rest = err - along[:, None] * tan
+    per = np.array([err[run["tags"] == k].mean(axis=0) for k in np.unique(run["tags"])])
+    return {
+        **stats_mm(err),
+        "along_mean_mm": float(1e3 * along.mean()),
+        "along_rms_mm": float(1e3 * np.sqrt(np.mean(along**2))),
+        "across_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(rest**2, axis=1)))),
+        "per_setpoint_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(per**2, axis=1)))),
+        "speed_mm_s": 1e3 * run["speed"],
+        "largest_step_n": run["largest_step_n"],
+        "refused": run["refused"],
+    }
+
+
+def make_inverse(robot: str = "", model: str | None = None, workspace=None):
+    """The inverse facade as inverse_node builds it: physics mode for ``robot`` ('' = uncalibrated), or
+    mode ann with ``model``."""
+    from pcr_core.inverse_modes import InverseSolver
+
+    if model:
+        from pcr_core.learning.model import InverseModel
+
+        return InverseSolver("ann", model=InverseModel.load(model))
+    return InverseSolver("physics", robot=make_robot(robot), workspace=workspace)
+
+
+# ------------------------------------------------------------------------- an ANN's own error
+def ann_errors(model_path: str, plant_file: Path, targets: np.ndarray) -> dict:
+    """An ANN's tensions for ``targets`` (m) re-simulated: with the statics of the robot it was trained
+    for (its own error) and of the plant (bias and clip applied, no lag: the settled open-loop error)."""
+    from pcr_core.learning.model import InverseModel
+    from pcr_core.plant import Plant
+
+    model = InverseModel.load(model_path)
+    tensions, info = model.predict(targets, return_info=True, outside="allow")
+    own = model.make_robot().solve_batch(tensions)
+    plant = Plant.from_file(plant_file, measurement_noise_std=0.0)
+    on_plant = plant.robot.solve_batch(np.clip(tensions + plant.tension_bias, plant.lo, plant.hi))
+    return {
+        "inside_training_domain": int(np.sum(info["in_workspace"])),
+        "own_robot": stats_mm(np.asarray(own.positions) - targets),
+        "plant": stats_mm(np.asarray(on_plant.positions) - targets),
+        "not_converged": int(np.sum(~np.asarray(own.converged)) + np.sum(~np.asarray(on_plant.converged))),
+    }
+
+
 # ------------------------------------------------------------------------------------ commands
 def record(args) -> dict:
     out = Path(args.out)
@@ -237,56 +443,138 @@ def record(args) -> dict:
     return report
 
 
+def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
+    """:func:`stats_mm` of a circle run's stamp-paired errors, with the along-path (tangential: the
+    circle is travelled anticlockwise seen from above) mean and RMS, the RMS across it (radial and
+    vertical) and the RMS of each setpoint's mean error (the poses that carry its stamp averaged)."""
+    p_log, k, err, t_log, targets = pose_errors(bag)
+    keep = p_log >= t_log[0] + skip_s * 1e9
+    k, err = k[keep], err[keep]
+    radial = targets[k] - targets.mean(axis=0)
+    radial[:, 2] = 0.0
+    radial /= np.linalg.norm(radial, axis=1)[:, None]
+    tangent = np.stack([-radial[:, 1], radial[:, 0], np.zeros(len(k))], axis=1)
+    along = np.sum(err * tangent, axis=1)
+    across = err - along[:, None] * tangent
+    per = np.array([err[k == i].mean(axis=0) for i in np.unique(k)])
+    return {
+        **stats_mm(err),
+        "along_mean_mm": float(1e3 * along.mean()),
+        "along_rms_mm": float(1e3 * np.sqrt(np.mean(along**2))),
+        "across_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(across**2, axis=1)))),
+        "per_setpoint_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(per**2, axis=1)))),
+    }
+
+
+CIRCLES = (
+    ("circle", 4.0, False),  # the default circle, open loop
+    ("circle_fast_integral", 2.0, True),  # twice as fast, with the integral correction
+)
+
+
 def evaluate(args) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     robots = dict(r.split("=", 1) for r in args.robots)
     anns = dict(a.split("=", 1) for a in args.ann)
-    plant = plant_robot(Path(args.plant))
-    everyone = [plant, *(make_robot(r) for r in robots.values())]
-    points = workspace_points(everyone, args.points, args.seed, 1e-3)
-    plan = write_plan(dwell_rows(points, args.dwell), out / "heldout.csv")
-    sim = {"robot": str(args.plant), "noise_std": 0.0}
-    lag = args.lag
-    report = {"plant": str(args.plant), "heldout_points": int(len(points)), "feedforward_time_s": lag}
     models = dict(m.split("=", 1) for m in args.model)  # inverse_node needs a model for its robot
     runs = []
     for name, robot in robots.items():
         extra = {"model_path": models[name]} if name in models else {}
         runs.append((name, {"mode": "physics", "robot": robot, **extra}))
     runs += [(name, {"mode": "ann", "model_path": model}) for name, model in anns.items()]
+    keys = [k for k in RUNS if k in args.runs]
+    taken = [f"{n}_{k}_bag" for n, _ in runs for k in keys if (out / f"{n}_{k}_bag").exists()]
+    if taken:
+        raise SystemExit(f"calibration: {out} holds runs already ({', '.join(taken)}); choose a new --out")
+    t_start = time.monotonic()
+    plant = plant_robot(Path(args.plant))
+    everyone = [plant, *(make_robot(r) for r in robots.values())]
+    points = workspace_points(everyone, args.points, args.seed, 1e-3)
+    plan = write_plan(dwell_rows(points, args.dwell), out / "heldout.csv")
+    n_rows = len(points) * max(2, int(round(args.dwell * RATE_HZ)))
+    sim = {"robot": str(args.plant), "noise_std": 0.0}
+    lag = args.lag
+    report = {"plant": str(args.plant), "heldout_points": int(len(points)), "feedforward_time_s": lag}
     for name, inv in runs:
         r = report.setdefault(name, {"inverse": inv})
-        n_rows = len(np.loadtxt(plan, delimiter=",", skiprows=1))
-        if "heldout" in args.runs:
-            r["settled"] = _heldout(out, name, sim, inv, plan, n_rows)
-        for key, period, extra in (
-            ("circle", 4.0, {"feedforward_time": lag}),
-            ("circle_fast_integral", 2.0, {"feedforward_time": lag, "feedback_enabled": True}),
-        ):
-            if key not in args.runs:
-                continue
-            s = run_loop(
-                out,
-                f"{name}_{key}",
-                sim,
-                {**inv, **extra},
-                {
-                    "shape": "circle",
-                    "period": period,
-                    "cycles": 3,
-                    "bag_path": str(out / f"{name}_{key}_bag"),
-                    "output_csv": str(out / f"{name}_{key}.csv"),
-                },
-            )
-            r[key] = stats_mm(running_errors(out / f"{name}_{key}_bag", 1.0))
-            r[key]["trajectory_rms_mm"] = round(1e3 * s["rms_m"], 4)  # vs the latest setpoint
-        log(f"{name}: {json.dumps(r)}")
-        (out / "report.json").write_text(json.dumps(report, indent=1))
-    if "circle_fast_integral" in args.runs:
-        report["figure"] = str(figure(out, [n for n, _ in runs], Path(args.figure) if args.figure else None))
+        for key in keys:
+            load0 = os.getloadavg()[0]
+            try:
+                if key == "heldout":
+                    r[key] = _heldout(out, name, sim, inv, plan, n_rows)
+                else:
+                    period, integral = next((p, i) for k, p, i in CIRCLES if k == key)
+                    r[key] = _circle(out, name, sim, inv, key, period, integral, lag)
+            except RuntimeError as exc:  # a run that failed is reported, the others still run
+                r[key] = {"error": str(exc).splitlines()[0]}
+                log(f"{name} {key}: FAILED: {r[key]['error']} (node logs in {out})")
+            r[key]["load_1min"] = [round(load0, 1), round(os.getloadavg()[0], 1)]
+            log(f"{name} {key}: {json.dumps(r[key])}")
+            (out / "report.json").write_text(json.dumps(report, indent=1))
+    fast = [n for n, _ in runs if (out / f"{n}_circle_fast_integral_bag").exists()]
+    if "circle_fast_integral" in keys and fast:
+        report["figure"] = str(figure(out, fast, Path(args.figure) if args.figure else None))
+    report["wall_time_s"] = round(time.monotonic() - t_start, 1)
     (out / "report.json").write_text(json.dumps(report, indent=1))
+    (out / "report.md").write_text(table(report, [n for n, _ in runs]))
     return report
+
+
+def _circle(out: Path, name: str, sim: dict, inv: dict, key: str, period: float, integral: bool, lag: float):
+    """One circle run (3 cycles of ``period`` s, feed-forward ``lag`` s, integral correction or not)."""
+    extra = {"feedforward_time": lag, "feedback_enabled": integral}
+    s = run_loop(
+        out,
+        f"{name}_{key}",
+        sim,
+        {**inv, **extra},
+        {
+            "shape": "circle",
+            "period": period,
+            "cycles": 3,
+            "bag_path": str(out / f"{name}_{key}_bag"),
+            "output_csv": str(out / f"{name}_{key}.csv"),
+        },
+    )
+    return {
+        **path_stats(out / f"{name}_{key}_bag", 1.0),
+        "trajectory_rms_mm": round(1e3 * s["rms_m"], 4),  # trajectory_node's own figure
+        "run_s": s["run_s"],
+    }
+
+
+def table(report: dict, names: list[str]) -> str:
+    """The evaluation as a markdown table: RMS / median / p95 / max (mm) per run, and the circles'
+    along-path mean and per-setpoint RMS, with the load average over each run."""
+    head = [
+        "| run (inverse_node) | settled, held-out points | circle 4 s, open loop, ff | "
+        "circle 2 s, integral + ff |",
+        "| --- | --- | --- | --- |",
+    ]
+    rows = []
+    for name in names:
+        r = report.get(name, {})
+        cells = []
+        for key in RUNS:
+            c = r.get(key)
+            if c is None:
+                cells.append("-")
+            elif "error" in c:
+                cells.append(f"failed: {c['error'][:60]}")
+            else:
+                text = f"{c['rms_mm']:.3f} / {c['p50_mm']:.3f} / {c['p95_mm']:.3f} / {c['max_mm']:.3f}"
+                if "along_mean_mm" in c:
+                    text += f" (along {c['along_mean_mm']:+.3f}, per setpoint {c['per_setpoint_rms_mm']:.3f})"
+                cells.append(f"{text}, load {c['load_1min'][0]:g}-{c['load_1min'][1]:g}")
+        mode = r.get("inverse", {}).get("mode", "?")
+        rows.append(f"| {name} ({mode}) | " + " | ".join(cells) + " |")
+    foot = (
+        f"\nRMS / median / p95 / max of the stamp-paired error on platform_pose, mm; along: the mean "
+        f"along the path; per setpoint: the RMS of each setpoint's mean error. feedforward_time "
+        f"{report.get('feedforward_time_s')} s; {report.get('wall_time_s', '?')} s in all.\n"
+    )
+    return "\n".join(head + rows) + "\n" + foot
 
 
 def _heldout(out: Path, name: str, sim: dict, inv: dict, plan: Path, n_rows: int) -> dict:
@@ -314,9 +602,89 @@ def report(args) -> dict:
     for name in args.names:
         r = rep[name] = {"settled": stats_mm(settled_errors(out / f"{name}_heldout_bag"))}
         for key in ("circle", "circle_fast_integral"):
-            r[key] = stats_mm(running_errors(out / f"{name}_{key}_bag", 1.0))
+            r[key] = path_stats(out / f"{name}_{key}_bag", 1.0)
     rep["figure"] = str(figure(out, args.names, Path(args.figure) if args.figure else None))
     return rep
+
+
+def ann(args) -> dict:
+    """An ANN's own error where ``evaluate`` runs it (no ROS): the default circle's setpoints and the
+    held-out points (the same seed and margin as ``evaluate`` with this model's robot and the
+    uncalibrated one)."""
+    from pcr_core.learning.model import InverseModel
+
+    t0 = time.monotonic()
+    model = InverseModel.load(args.model)
+    everyone = [plant_robot(Path(args.plant)), model.make_robot(), make_robot("")]
+    held = workspace_points(everyone, args.points, args.seed, 1e-3)
+    report = {
+        "model": str(args.model),
+        "robot": model.make_robot().config.name,
+        "circle": ann_errors(args.model, Path(args.plant), circle_points(args.n)),
+        "heldout": ann_errors(args.model, Path(args.plant), held),
+        "load_1min": round(os.getloadavg()[0], 1),
+    }
+    report["wall_time_s"] = round(time.monotonic() - t0, 1)
+    for where in ("circle", "heldout"):
+        for on in ("own_robot", "plant"):
+            c = report[where][on]
+            log(
+                f"{where:8s} on {on:9s}: RMS {c['rms_mm']:.3f} / median {c['p50_mm']:.3f} / p95 "
+                f"{c['p95_mm']:.3f} / max {c['max_mm']:.3f} mm ({c['n']} targets)"
+            )
+    return report
+
+
+#: the simulated-clock runs of ``timing``: (name, period s, integral correction, measurement at commands)
+REPLAYS = (
+    ("circle", 4.0, False, True),  # as simulator_node publishes: also a measurement at each command
+    ("circle_ticks_only", 4.0, False, False),  # measurements on the plant's clock only
+    ("circle_fast_integral", 2.0, True, True),
+    ("circle_fast_integral_ticks_only", 2.0, True, False),
+)
+
+
+def timing(args) -> dict:
+    """:func:`replay` of the evaluation's circles (``REPLAYS``) for each robot (physics mode) and ANN,
+    at each setpoint rate of ``--rate-hz``."""
+    from pcr_core.plant import Plant
+
+    robots = dict(r.split("=", 1) for r in args.robots)
+    anns = dict(a.split("=", 1) for a in args.ann)
+    report = {"plant": str(args.plant), "feedforward_time_s": args.lag, "tick_phase_s": args.tick_phase}
+    t0 = time.monotonic()
+    for name, spec in [*((n, ("", r)) for n, r in robots.items()), *((n, (m, "")) for n, m in anns.items())]:
+        inverse = make_inverse(robot=spec[1], model=spec[0] or None)
+        r = report[name] = {}
+        for rate in args.rate_hz:
+            for key, period, integral, on_command in REPLAYS:
+                inverse.reset()
+                plant = Plant.from_file(Path(args.plant), measurement_noise_std=0.0)
+                run = replay(
+                    inverse,
+                    plant,
+                    period=period,
+                    cycles=args.cycles,
+                    rate_hz=rate,
+                    plant_rate_hz=args.plant_rate_hz,
+                    tick_phase=args.tick_phase,
+                    feedforward_time=args.lag,
+                    integral=integral,
+                    latency=args.latency,
+                    publish_on_command=on_command,
+                )
+                key = key if rate == RATE_HZ else f"{key}_{rate:g}Hz"
+                r[key] = replay_stats(run)
+                c = r[key]
+                log(
+                    f"{name:14s} {key:24s} RMS {c['rms_mm']:.3f} / median {c['p50_mm']:.3f} / max "
+                    f"{c['max_mm']:.3f} mm, along mean {c['along_mean_mm']:+.3f} "
+                    f"rms {c['along_rms_mm']:.3f}, across {c['across_rms_mm']:.3f}, "
+                    f"per setpoint {c['per_setpoint_rms_mm']:.3f}"
+                )
+    report["load_1min"] = round(os.getloadavg()[0], 1)
+    report["wall_time_s"] = round(time.monotonic() - t0, 1)
+    return report
 
 
 def figure(out: Path, names: list[str], path: Path | None) -> Path:
@@ -401,9 +769,34 @@ def main(argv=None) -> int:
     f.add_argument("names", nargs="+", metavar="NAME")
     f.add_argument("--out", required=True)
     f.add_argument("--figure", default=None)
+    a = sub.add_parser(
+        "ann", help="an ANN's own error on the default circle and the held-out points (no ROS)"
+    )
+    a.add_argument("model", help="model file or directory (pcr train --out)")
+    a.add_argument("--n", type=int, default=400, help="setpoints along the circle (default 400)")
+    a.add_argument("--points", type=int, default=20, help="held-out points (default 20, as evaluate)")
+    a.add_argument("--seed", type=int, default=1234, help="held-out points' seed (default 1234, as evaluate)")
+    a.add_argument("--plant", default=str(PLANT))
+    t = sub.add_parser("timing", help="the open-loop circle on a simulated clock (no ROS)")
+    t.add_argument("robots", nargs="*", metavar="NAME=ROBOT", help="ROBOT: robot file or '' (uncalibrated)")
+    t.add_argument("--ann", action="append", default=[], metavar="NAME=MODEL", help="also an ANN model")
+    t.add_argument("--plant", default=str(PLANT))
+    t.add_argument("--lag", type=float, default=0.03, help="feedforward_time, s (0.03: the plant's lag)")
+    t.add_argument("--cycles", type=float, default=3.0)
+    t.add_argument(
+        "--rate-hz", type=lambda v: [float(x) for x in v.split(",")], default=[RATE_HZ], help="setpoint rates"
+    )
+    t.add_argument("--plant-rate-hz", type=float, default=100.0, help="simulator_node's plant_rate_hz (100)")
+    t.add_argument(
+        "--tick-phase", type=float, default=0.005, help="first plant tick, s after the first command"
+    )
+    t.add_argument("--latency", type=float, default=0.0, help="setpoint -> plant command delay, s (0)")
     args = ap.parse_args(argv)
-    rep = {"record": record, "evaluate": evaluate, "report": report}[args.cmd](args)
+    commands = {"record": record, "evaluate": evaluate, "report": report, "ann": ann, "timing": timing}
+    rep = commands[args.cmd](args)
     print(json.dumps(rep, indent=1))
+    if args.cmd == "evaluate":
+        print(table(rep, [n for n in rep if isinstance(rep[n], dict) and "inverse" in rep[n]]))
     return 0
 
 

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# The calibrated robot's figures on the mismatched plant in one command (docs/calibration.md, "3. Evaluate"):
+#
+#   scripts/calibration_figures.sh [OUT_DIR]      (default out/calibration_figures)
+#
+#   0. the ANN for config/calibrated_mismatch.yaml: MODEL (default out/calibration_ann/model.npz); when it
+#      is missing it is made with the documented recipe (pcr generate --mode inverse --n 8000 + pcr train)
+#   1. ann       the ANN's own error on the default circle's setpoints and the held-out points (no ROS)
+#   2. timing    the open-loop circle on a simulated clock: the loop's floor without load (no ROS)
+#   3. evaluate  over ROS, noise-free plant: calibrated (physics), uncalibrated (physics) and the
+#                calibrated ANN; held-out points, the default circle open loop with feedforward_time =
+#                the lag, the circle twice as fast with the integral correction; the side-by-side figure
+#                -> docs/calibration/fast_circle.png (FIGURE=... to write it elsewhere)
+#
+# Every step prints its table; OUT_DIR keeps the JSON reports, the bags and the node logs. Needs the
+# environment of CONTRIBUTING.md (the venv, ROS_DOMAIN_ID set to keep the runs apart from other loops).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+OUT="${1:-out/calibration_figures}"
+PY="${PCR_PYTHON:-python}"
+RUN="$PY $ROOT/scripts/calibration_run.py"
+ROBOT="$ROOT/config/calibrated_mismatch.yaml"
+MODEL="${MODEL:-$ROOT/out/calibration_ann/model.npz}"
+FIGURE="${FIGURE:-$ROOT/docs/calibration/fast_circle.png}"
+if [ -e "$OUT/evaluate" ]; then
+    echo "calibration_figures: $OUT/evaluate exists; choose a new OUT_DIR" >&2
+    exit 2
+fi
+mkdir -p "$OUT"
+start=$(date +%s)
+say() { printf '[calibration_figures] %s (%ss, load %s)\n' "$*" "$(($(date +%s) - start))" \
+    "$(cut -d' ' -f1 /proc/loadavg)" >&2; }
+
+if [ ! -f "$MODEL" ]; then
+    data="$(dirname "$MODEL")/data"
+    say "training the ANN for $ROBOT into $(dirname "$MODEL")"
+    pcr generate --robot "$ROBOT" --mode inverse --n 8000 --seed 0 --out "$data" --json --no-progress \
+        | tee "$OUT/generate.json"
+    pcr train "$data" --robot "$ROBOT" --seed 0 --out "$MODEL" --json --no-progress | tee "$OUT/train.json"
+fi
+say "1. the ANN's own error"
+$RUN ann "$MODEL" | tee "$OUT/ann.json"
+say "2. the open-loop circle on a simulated clock"
+$RUN timing "calibrated=$ROBOT" "uncalibrated=" --ann "calibrated_ann=$MODEL" | tee "$OUT/timing.json"
+say "3. the runs over ROS"
+$RUN evaluate --out "$OUT/evaluate" "calibrated=$ROBOT" "uncalibrated=" \
+    --model "calibrated=$MODEL" --ann "calibrated_ann=$MODEL" --figure "$FIGURE"
+say "done: $OUT (figure $FIGURE)"
