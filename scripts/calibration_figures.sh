@@ -42,7 +42,8 @@ fi
 say "1. the ANN's own error"
 $RUN ann "$MODEL" | tee "$OUT/ann.json"
 say "2. the open-loop circle on a simulated clock"
-$RUN timing "calibrated=$ROBOT" "uncalibrated=" --ann "calibrated_ann=$MODEL" | tee "$OUT/timing.json"
+$RUN timing "calibrated=$ROBOT" "uncalibrated=" --ann "calibrated_ann=$MODEL" \
+    --figure "$(dirname "$FIGURE")/fast_circle_simulated.png" | tee "$OUT/timing.json"
 say "3. the runs over ROS"
 $RUN evaluate --out "$OUT/evaluate" "calibrated=$ROBOT" "uncalibrated=" \
     --model "calibrated=$MODEL" --ann "calibrated_ann=$MODEL" --figure "$FIGURE"

@@ -159,9 +159,11 @@ def pose_errors(bag: Path):
     return p_log[ok], k[ok], poses[ok] - targets[k[ok]], t_log, targets
 
 
-def settled_errors(bag: Path, settle_s: float = SETTLE_S) -> np.ndarray:
+def settled_errors(bag: Path, settle_s: float = SETTLE_S, points: np.ndarray | None = None) -> np.ndarray:
     """Per dwell of the setpoint: the error (3,) m of the last pose paired with it that came at least
-    ``settle_s`` after the dwell began (the setpoint unchanged)."""
+    ``settle_s`` after the dwell began (the setpoint unchanged). With ``points`` (m), only the dwells
+    on those points count, the first one on each (not a setpoint that stood still because the
+    trajectory node was late, nor the return to the first point at the end)."""
     p_log, k, err, t_log, targets = pose_errors(bag)
     change = np.r_[True, np.any(np.abs(np.diff(targets, axis=0)) > 1e-12, axis=1)]
     dwell = np.cumsum(change) - 1
@@ -171,6 +173,13 @@ def settled_errors(bag: Path, settle_s: float = SETTLE_S) -> np.ndarray:
     last = {}
     for i in np.flatnonzero(ok):
         last[d[i]] = i
+    if points is not None:
+        first = {}
+        for i in (last[j] for j in sorted(last)):
+            on = np.flatnonzero(np.all(np.abs(points - targets[k[i]]) <= 1e-9, axis=1))
+            if on.size and on[0] not in first:
+                first[on[0]] = i
+        return err[sorted(first.values())]
     return err[sorted(last.values())]
 
 
@@ -253,7 +262,8 @@ def replay(
     at ``plant_rate_hz`` from ``tick_phase`` s on; every measurement carries the tag of the command it
     shows (:meth:`Plant.step`) and is paired with that setpoint, as the evaluation pairs stamps.
 
-    Returns the arrays (after ``skip_s``): ``error`` (n, 3) m (noise-free position - paired setpoint),
+    Returns the arrays (after ``skip_s``): ``time`` (n,) s, ``target`` (n, 3) m (the paired setpoint),
+    ``error`` (n, 3) m (noise-free position - paired setpoint),
     ``age`` (n,) s since the paired command reached the plant, ``tangent`` (n, 3) the unit direction
     of motion at the setpoint, ``speed`` m/s; and ``commands``, ``largest_step_n`` (the largest tension
     change between two commands, N, against inverse_node's slew limit).
@@ -315,6 +325,8 @@ def replay(
             rows.append((t, m.tag, m.true_position))
     tags = np.array([r[1] for r in rows], dtype=int)
     return {
+        "time": np.array([r[0] for r in rows]),
+        "target": targets[tags],
         "error": np.array([r[2] for r in rows]) - targets[tags],
         "age": np.array([r[0] for r in rows]) - applied[tags],
         "tangent": tangent[tags],
@@ -485,8 +497,11 @@ def evaluate(args) -> dict:
     runs += [(name, {"mode": "ann", "model_path": model}) for name, model in anns.items()]
     keys = [k for k in RUNS if k in args.runs]
     taken = [f"{n}_{k}_bag" for n, _ in runs for k in keys if (out / f"{n}_{k}_bag").exists()]
-    if taken:
-        raise SystemExit(f"calibration: {out} holds runs already ({', '.join(taken)}); choose a new --out")
+    if taken and not args.resume:
+        raise SystemExit(
+            f"calibration: {out} holds runs already ({', '.join(taken)}); choose a new --out, or --resume "
+            "to keep them and run the others"
+        )
     t_start = time.monotonic()
     plant = plant_robot(Path(args.plant))
     everyone = [plant, *(make_robot(r) for r in robots.values())]
@@ -496,10 +511,19 @@ def evaluate(args) -> dict:
     sim = {"robot": str(args.plant), "noise_std": 0.0}
     lag = args.lag
     report = {"plant": str(args.plant), "heldout_points": int(len(points)), "feedforward_time_s": lag}
+    if args.resume and (out / "report.json").exists():  # the runs kept, with their figures and load
+        kept = json.loads((out / "report.json").read_text())
+        report.update({k: v for k, v in kept.items() if isinstance(v, dict) and "inverse" in v})
     for name, inv in runs:
         r = report.setdefault(name, {"inverse": inv})
         for key in keys:
             load0 = os.getloadavg()[0]
+            bag = out / f"{name}_{key}_bag"
+            if bag.exists():  # --resume: the figures of the run already made
+                r[key] = {**r.get(key, {}), **(_settled(bag) if key == "heldout" else path_stats(bag))}
+                r[key].setdefault("load_1min", [None, None])
+                log(f"{name} {key}: kept from {bag}")
+                continue
             try:
                 if key == "heldout":
                     r[key] = _heldout(out, name, sim, inv, plan, n_rows)
@@ -508,6 +532,8 @@ def evaluate(args) -> dict:
                     r[key] = _circle(out, name, sim, inv, key, period, integral, lag)
             except RuntimeError as exc:  # a run that failed is reported, the others still run
                 r[key] = {"error": str(exc).splitlines()[0]}
+                if bag.exists():  # not kept by --resume
+                    bag.rename(bag.with_name(f"{bag.name}.failed{int(time.time())}"))
                 log(f"{name} {key}: FAILED: {r[key]['error']} (node logs in {out})")
             r[key]["load_1min"] = [round(load0, 1), round(os.getloadavg()[0], 1)]
             log(f"{name} {key}: {json.dumps(r[key])}")
@@ -592,7 +618,13 @@ def _heldout(out: Path, name: str, sim: dict, inv: dict, plan: Path, n_rows: int
             "bag_path": str(out / f"{name}_heldout_bag"),
         },
     )
-    return {**stats_mm(settled_errors(out / f"{name}_heldout_bag")), "run_s": s["run_s"]}
+    return {**_settled(out / f"{name}_heldout_bag"), "run_s": s["run_s"]}
+
+
+def _settled(bag: Path) -> dict:
+    """The held-out run's settled statistics: the dwells on the points of its plan (``heldout.csv``)."""
+    points = np.unique(np.loadtxt(bag.parent / "heldout.csv", delimiter=",", skiprows=1, ndmin=2), axis=0)
+    return stats_mm(settled_errors(bag, points=points))
 
 
 def report(args) -> dict:
@@ -600,7 +632,7 @@ def report(args) -> dict:
     out = Path(args.out)
     rep = {}
     for name in args.names:
-        r = rep[name] = {"settled": stats_mm(settled_errors(out / f"{name}_heldout_bag"))}
+        r = rep[name] = {"heldout": _settled(out / f"{name}_heldout_bag")}
         for key in ("circle", "circle_fast_integral"):
             r[key] = path_stats(out / f"{name}_{key}_bag", 1.0)
     rep["figure"] = str(figure(out, args.names, Path(args.figure) if args.figure else None))
@@ -653,6 +685,7 @@ def timing(args) -> dict:
     anns = dict(a.split("=", 1) for a in args.ann)
     report = {"plant": str(args.plant), "feedforward_time_s": args.lag, "tick_phase_s": args.tick_phase}
     t0 = time.monotonic()
+    fast = {}
     for name, spec in [*((n, ("", r)) for n, r in robots.items()), *((n, (m, "")) for n, m in anns.items())]:
         inverse = make_inverse(robot=spec[1], model=spec[0] or None)
         r = report[name] = {}
@@ -675,6 +708,8 @@ def timing(args) -> dict:
                 )
                 key = key if rate == RATE_HZ else f"{key}_{rate:g}Hz"
                 r[key] = replay_stats(run)
+                if key == "circle_fast_integral":
+                    fast[name] = run
                 c = r[key]
                 log(
                     f"{name:14s} {key:24s} RMS {c['rms_mm']:.3f} / median {c['p50_mm']:.3f} / max "
@@ -682,9 +717,44 @@ def timing(args) -> dict:
                     f"rms {c['along_rms_mm']:.3f}, across {c['across_rms_mm']:.3f}, "
                     f"per setpoint {c['per_setpoint_rms_mm']:.3f}"
                 )
+    if args.figure and fast:
+        report["figure"] = str(replay_figure(fast, Path(args.figure)))
     report["load_1min"] = round(os.getloadavg()[0], 1)
     report["wall_time_s"] = round(time.monotonic() - t0, 1)
     return report
+
+
+def replay_figure(runs: dict, path: Path) -> Path:
+    """Side by side per run of :func:`replay` (the fast circle with the integral correction on the
+    simulated clock): top view and the stamp-paired error over time."""
+    from pcr_core.figures import pyplot, save_figure
+
+    plt = pyplot()
+    fig, ax = plt.subplots(2, len(runs), figsize=(5.5 * len(runs), 8), squeeze=False)
+    for j, (name, run) in enumerate(runs.items()):
+        target, err = run["target"] * 1e3, run["error"] * 1e3
+        a = ax[0, j]
+        a.plot(target[:, 0], target[:, 1], "k--", lw=1, label="target")
+        a.plot(target[:, 0] + err[:, 0], target[:, 1] + err[:, 1], "C0", lw=1, label="platform")
+        a.set(xlabel="x [mm]", ylabel="y [mm]", title=f"{name}: 10 mm circle, 2 s, integral on")
+        a.axis("equal")
+        a.legend(loc="upper right", fontsize=8)
+        a = ax[1, j]
+        norm = np.linalg.norm(err, axis=1)
+        t = run["time"] - run["time"][0]
+        window = t <= 0.2  # ten setpoints: the hold's sawtooth is a band on a longer axis
+        a.plot(t[window], norm[window], "C3.-", lw=0.8, ms=4)
+        a.set(
+            xlabel="time [s] (simulated clock; the first 0.2 s of the run shown)",
+            ylabel="|error| [mm] (stamp-paired)",
+            title=f"RMS {np.sqrt(np.mean(norm**2)):.3f} mm, max {norm.max():.3f} mm",
+        )
+        for a in ax[:, j]:
+            a.grid(alpha=0.3)
+    ymax = max(a.get_ylim()[1] for a in ax[1])
+    for a in ax[1]:
+        a.set_ylim(0, ymax)
+    return save_figure(fig, path, dpi=100)
 
 
 def figure(out: Path, names: list[str], path: Path | None) -> Path:
@@ -760,6 +830,9 @@ def main(argv=None) -> int:
     e.add_argument("--plant", default=str(PLANT))
     e.add_argument("--figure", default=None, help="figure path (default OUT/fast_circle.png)")
     e.add_argument(
+        "--resume", action="store_true", help="keep the runs OUT holds already (their figures from the bags)"
+    )
+    e.add_argument(
         "--runs",
         type=lambda v: v.split(","),
         default=list(RUNS),
@@ -791,6 +864,7 @@ def main(argv=None) -> int:
         "--tick-phase", type=float, default=0.005, help="first plant tick, s after the first command"
     )
     t.add_argument("--latency", type=float, default=0.0, help="setpoint -> plant command delay, s (0)")
+    t.add_argument("--figure", default=None, help="the fast circles side by side, PNG (default none)")
     args = ap.parse_args(argv)
     commands = {"record": record, "evaluate": evaluate, "report": report, "ann": ann, "timing": timing}
     rep = commands[args.cmd](args)
