@@ -2,18 +2,22 @@
 
 The legs are coupled only through the platform. With the state ordered as in
 :class:`pcr_core.closed_chain.StateLayout` (leg strains q_i, platform y = (p, theta), joint forces
-lambda_i), the Jacobian's non-zero blocks are::
+lambda_i, nj each: 3 for spherical joints, the tip force; 6 for fixed ones, force and moment), the
+Jacobian's non-zero blocks are::
 
-    leg rows i:       A_i dq_i + B_i dlambda_i                 (A_i n x n, B_i n x 3)
-    joint rows i:     C_i dq_i + P_i dy                        (C_i 3 x n, P_i 3 x 6)
-    platform rows:    sum_i G_i dlambda_i + H dy               (G_i 6 x 3, H 6 x 6)
+    leg rows i:       A_i dq_i + B_i dlambda_i                 (A_i n x n, B_i n x nj)
+    joint rows i:     C_i dq_i + P_i dy                        (C_i nj x n, P_i nj x 6)
+    platform rows:    sum_i G_i dlambda_i + H dy               (G_i 6 x nj, H 6 x 6)
 
 Condensation: dq_i = A_i^-1 (b_qi - B_i dlambda_i); with V_i = A_i^-1 B_i and M_i = C_i V_i (the
-leg tip's compliance, 3 x 3), dlambda_i = M_i^-1 (C_i A_i^-1 b_qi + P_i dy - b_ci), and the platform
-rows become a 6 x 6 system (H + sum_i G_i M_i^-1 P_i) dy = b_y - sum_i G_i M_i^-1 (C_i A_i^-1 b_qi
-- b_ci). Three n x n LU factorisations (partial pivoting) replace one (3n + 15)^2 dense LU. Every
-block is read from the dense Jacobian, so only the zero pattern above is assumed. ``block_factor``
-returns False (and the caller falls back to a dense solve) on a zero or non-finite pivot.
+leg tip's compliance, nj x nj), dlambda_i = M_i^-1 (C_i A_i^-1 b_qi + P_i dy - b_ci), and the
+platform rows become a 6 x 6 system (H + sum_i G_i M_i^-1 P_i) dy = b_y - sum_i G_i M_i^-1 (C_i
+A_i^-1 b_qi - b_ci). N n x n LU factorisations (partial pivoting) replace one (N (n + nj) + 6)^2
+dense LU. Every block is read from the dense Jacobian, so only the zero pattern above is assumed;
+nj is read from the workspace (:func:`block_workspace`). ``block_factor`` returns False (and the
+caller falls back to a dense solve) on a zero or non-finite pivot, and on a pivot of M_i at most
+``SINGULAR_PIVOT`` of its largest entry (a leg whose strain basis cannot move its tip in every joint
+direction: M_i singular to rounding).
 """
 
 from __future__ import annotations
@@ -21,31 +25,35 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+#: a pivot of a leg's tip compliance M_i at most this fraction of its largest entry counts as zero
+SINGULAR_PIVOT = 1e-12
+
 
 @njit(cache=True)
-def block_workspace(n, n_legs):
-    """Factorisation storage for legs of n strain coordinates: per leg the LU of A_i (n, n) and its
-    pivots, V_i = A_i^-1 B_i (n, 3), the LU of M_i (3, 3) and its pivots, N_i = M_i^-1 P_i (3, 6);
-    the reduced 6 x 6 LU and pivots; scratch vectors."""
+def block_workspace(n, n_legs, nj=3):
+    """Factorisation storage for legs of n strain coordinates and joints of nj unknowns: per leg the
+    LU of A_i (n, n) and its pivots, V_i = A_i^-1 B_i (n, nj), the LU of M_i (nj, nj) and its pivots,
+    N_i = M_i^-1 P_i (nj, 6); the reduced 6 x 6 LU and pivots; scratch vectors."""
     return (
         np.empty((n_legs, n, n)),
         np.empty((n_legs, n), np.int64),
-        np.empty((n_legs, n, 3)),
-        np.empty((n_legs, 3, 3)),
-        np.empty((n_legs, 3), np.int64),
-        np.empty((n_legs, 3, 6)),
+        np.empty((n_legs, n, nj)),
+        np.empty((n_legs, nj, nj)),
+        np.empty((n_legs, nj), np.int64),
+        np.empty((n_legs, nj, 6)),
         np.empty((6, 6)),
         np.empty(6, np.int64),
         np.empty(n),
-        np.empty(3),
+        np.empty(nj),
         np.empty(6),
-        np.empty((n_legs, 3)),
+        np.empty((n_legs, nj)),
     )
 
 
 @njit(cache=True)
-def lu_factor(A, piv):
-    """In-place LU with partial pivoting of a small square A; False on a zero/non-finite pivot."""
+def lu_factor(A, piv, tiny=0.0):
+    """In-place LU with partial pivoting of a small square A; False on a non-finite pivot or one of
+    magnitude <= ``tiny`` (default: zero)."""
     m = A.shape[0]
     for k in range(m):
         p, big = k, abs(A[k, k])
@@ -53,7 +61,7 @@ def lu_factor(A, piv):
             v = abs(A[i, k])
             if v > big:
                 p, big = i, v
-        if not (big > 0.0) or not np.isfinite(big):
+        if not (big > tiny) or not np.isfinite(big):
             return False
         piv[k] = p
         if p != k:
@@ -93,44 +101,51 @@ def lu_solve(LU, piv, b):
 def block_factor(J, n, n_legs, ws):
     """Factor the chain Jacobian J (nx, nx) (see the module docstring) into ``ws``."""
     LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, _ = ws
+    nj = LM.shape[1]
     p0 = n_legs * n
     l0 = p0 + 6
     for i in range(6):
         for j in range(6):
             LH[i, j] = J[p0 + i, p0 + j]
     for leg in range(n_legs):
-        q0, c0 = leg * n, l0 + 3 * leg
+        q0, c0 = leg * n, l0 + nj * leg
         A = LA[leg]
         for i in range(n):
             for j in range(n):
                 A[i, j] = J[q0 + i, q0 + j]
         if not lu_factor(A, pA[leg]):
             return False
-        for c in range(3):  # V = A^-1 B
+        for c in range(nj):  # V = A^-1 B
             for i in range(n):
                 bq[i] = J[q0 + i, c0 + c]
             lu_solve(A, pA[leg], bq)
             for i in range(n):
                 V[leg, i, c] = bq[i]
         M = LM[leg]
-        for a in range(3):  # M = C V
-            for c in range(3):
+        for a in range(nj):  # M = C V
+            for c in range(nj):
                 acc = 0.0
                 for i in range(n):
                     acc += J[c0 + a, q0 + i] * V[leg, i, c]
                 M[a, c] = acc
-        if not lu_factor(M, pM[leg]):
+        # a tip compliance singular to rounding (a basis that cannot move the tip in every joint
+        # direction, e.g. a single robot of three strain modes): the caller's dense solve instead
+        mmax = 0.0
+        for a in range(nj):
+            for c in range(nj):
+                mmax = max(mmax, abs(M[a, c]))
+        if not lu_factor(M, pM[leg], SINGULAR_PIVOT * mmax):
             return False
         for c in range(6):  # N = M^-1 P
-            for a in range(3):
+            for a in range(nj):
                 b3[a] = J[c0 + a, p0 + c]
             lu_solve(M, pM[leg], b3)
-            for a in range(3):
+            for a in range(nj):
                 N[leg, a, c] = b3[a]
         for i in range(6):  # H += G N
             for c in range(6):
                 acc = 0.0
-                for a in range(3):
+                for a in range(nj):
                     acc += J[p0 + i, c0 + a] * N[leg, a, c]
                 LH[i, c] += acc
     return lu_factor(LH, pH)
@@ -140,43 +155,44 @@ def block_factor(J, n, n_legs, ws):
 def block_solve(J, n, n_legs, ws, b, x):
     """Solve J x = b (b, x (nx,)) with the factors of :func:`block_factor` (b is left unchanged)."""
     LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, s = ws
+    nj = LM.shape[1]
     p0 = n_legs * n
     l0 = p0 + 6
     for i in range(6):
         b6[i] = b[p0 + i]
     for leg in range(n_legs):
-        q0, c0 = leg * n, l0 + 3 * leg
+        q0, c0 = leg * n, l0 + nj * leg
         for i in range(n):  # u = A^-1 b_q  (kept in x's leg rows)
             bq[i] = b[q0 + i]
         lu_solve(LA[leg], pA[leg], bq)
         for i in range(n):
             x[q0 + i] = bq[i]
-        for a in range(3):  # s = M^-1 (C u - b_c)
+        for a in range(nj):  # s = M^-1 (C u - b_c)
             acc = -b[c0 + a]
             for i in range(n):
                 acc += J[c0 + a, q0 + i] * bq[i]
             b3[a] = acc
         lu_solve(LM[leg], pM[leg], b3)
-        for a in range(3):
+        for a in range(nj):
             s[leg, a] = b3[a]
         for i in range(6):  # b_y -= G s
             acc = 0.0
-            for a in range(3):
+            for a in range(nj):
                 acc += J[p0 + i, c0 + a] * b3[a]
             b6[i] -= acc
     lu_solve(LH, pH, b6)
     for i in range(6):
         x[p0 + i] = b6[i]
     for leg in range(n_legs):
-        q0, c0 = leg * n, l0 + 3 * leg
-        for a in range(3):  # dlambda = s + N dy
+        q0, c0 = leg * n, l0 + nj * leg
+        for a in range(nj):  # dlambda = s + N dy
             acc = s[leg, a]
             for c in range(6):
                 acc += N[leg, a, c] * b6[c]
             x[c0 + a] = acc
         for i in range(n):  # dq = u - V dlambda
             acc = x[q0 + i]
-            for c in range(3):
+            for c in range(nj):
                 acc -= V[leg, i, c] * x[c0 + c]
             x[q0 + i] = acc
 
@@ -189,17 +205,18 @@ def block_solve_tensions(J, n, n_legs, tension_start, ws, D, X):
     leg), so the other legs' strain solves and every joint/platform right-hand side vanish: one leg
     solve per column instead of one per leg (D is left unchanged)."""
     LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, s = ws
+    nj = LM.shape[1]
     p0 = n_legs * n
     l0 = p0 + 6
     leg = 0
     for j in range(tension_start[n_legs]):
         while j >= tension_start[leg + 1]:
             leg += 1
-        q0, c0 = leg * n, l0 + 3 * leg
+        q0, c0 = leg * n, l0 + nj * leg
         for i in range(n):  # u = A^-1 b_q, b = -D
             bq[i] = -D[q0 + i, j]
         lu_solve(LA[leg], pA[leg], bq)
-        for a in range(3):  # s = M^-1 C u  (b_c = 0)
+        for a in range(nj):  # s = M^-1 C u  (b_c = 0)
             acc = 0.0
             for i in range(n):
                 acc += J[c0 + a, q0 + i] * bq[i]
@@ -207,21 +224,21 @@ def block_solve_tensions(J, n, n_legs, tension_start, ws, D, X):
         lu_solve(LM[leg], pM[leg], b3)
         for i in range(6):  # dy = LH^-1 (0 - G s)
             acc = 0.0
-            for a in range(3):
+            for a in range(nj):
                 acc += J[p0 + i, c0 + a] * b3[a]
             b6[i] = -acc
         lu_solve(LH, pH, b6)
         for i in range(6):
             X[p0 + i, j] = b6[i]
         for k in range(n_legs):
-            qk, ck = k * n, l0 + 3 * k
-            for a in range(3):  # dlambda = s (own leg only) + N dy
+            qk, ck = k * n, l0 + nj * k
+            for a in range(nj):  # dlambda = s (own leg only) + N dy
                 acc = b3[a] if k == leg else 0.0
                 for c in range(6):
                     acc += N[k, a, c] * b6[c]
                 X[ck + a, j] = acc
             for i in range(n):  # dq = u (own leg only) - V dlambda
                 acc = bq[i] if k == leg else 0.0
-                for c in range(3):
+                for c in range(nj):
                     acc -= V[k, i, c] * X[ck + c, j]
                 X[qk + i, j] = acc

@@ -33,6 +33,10 @@ from pcr_core.rod import rod_equations_into, rod_outputs, rod_workspace
 #: - tensions: tension_start (N + 1,) int64, leg i's tendons are tensions tension_start[i] ..
 #:   tension_start[i + 1] - 1; tension_gain, tension_bias (M,): applied tension (N) =
 #:   gain x command + bias (dr/dT is taken in the command)
+#: - the joints: joint_rotations (N, 3, 3) for fixed joints, R0_i: tip frame i = R_platform R0_i
+#:   (the leg's rest orientation in the platform frame); (0, 3, 3) for spherical joints. Its shape
+#:   gives the joint size (:func:`joint_size`): 3 unknowns per joint (the tip force) or 6 (force and
+#:   moment), so one compiled kernel serves both
 ChainModel = namedtuple(
     "ChainModel",
     (
@@ -52,6 +56,7 @@ ChainModel = namedtuple(
         "tension_start",
         "tension_gain",
         "tension_bias",
+        "joint_rotations",
     ),
 )
 
@@ -66,6 +71,13 @@ def model_sizes(model):
         model.phi.shape[0],
         model.tension_gain.size,
     )
+
+
+@njit(cache=True)
+def joint_size(model):
+    """Unknowns (and rows) per platform joint: 3 for spherical joints (the tip force), 6 for fixed
+    ones (tip force, then tip moment)."""
+    return 6 if model.joint_rotations.shape[0] > 0 else 3
 
 
 @njit(cache=True)
@@ -95,7 +107,8 @@ def _retract_kernel(x, dx, alpha, r0, n, nt, P, out):
 @njit(cache=True)
 def chain_workspace(n, nt, P):
     """Scratch of one configuration's evaluations (allocated once per solve): the rod workspace and
-    outputs, the platform rotation, 3-vectors, the leg's strains and tensions, 3x3 scratch."""
+    outputs, the platform rotation, 3-vectors, the leg's strains and tensions, 3x3 scratch, the tip
+    moment (zero unless the joints are fixed) and the fixed joint's 3x3 scratch."""
     return (
         rod_workspace(n, P, nt),
         rod_outputs(n, nt),
@@ -107,18 +120,29 @@ def chain_workspace(n, nt, P):
         np.zeros(3),
         np.empty((3, 3)),
         np.empty((3, 3)),
+        np.zeros(3),
+        np.empty((3, 3)),
+        np.empty((3, 3)),
+        np.empty((3, 3)),
     )
 
 
 @njit(cache=True)
 def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
     """Residual rows ri (nx,), Jacobian ji (nx, nx) and tension derivative di (nx, M) of one
-    configuration (see the module docstring), with the scratch ``ws`` (:func:`chain_workspace`);
-    no allocation, no BLAS. Without ``derivatives`` ji and di are left zero."""
-    rws, rout, R, aw, lam, qv, Tl, zero3 = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
-    rl, jqq, jqf, jqt, p_tip, _, C_tip = rout
+    configuration (see :mod:`pcr_core.closed_chain`), with the scratch ``ws`` (:func:`chain_workspace`);
+    no allocation, no BLAS. Without ``derivatives`` ji and di are left zero.
+
+    Joint i's rows (at l0 + nj i, nj = :func:`joint_size`): p_tip - (p + R a) (3), and for a fixed
+    joint the rotation rows e = vee(E - E^T) / 2 of E = (R R0_i)^T R_tip (3, zero iff the tip frame
+    is R R0_i; de = (tr(E) I - E) / 2 (R R0_i)^T (dw_tip - dtheta) for world increments)."""
+    rws, rout, R, aw, lam, qv, Tl = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
+    mt, D, E, Q = ws[10], ws[11], ws[12], ws[13]
+    rl, jqq, jqf, jqt, p_tip, R_tip, C_tip, jqm, C_rot = rout
     n_legs, n = model.K.shape[0], model.K.shape[1]
     nt = model.offsets.shape[2]
+    nj = joint_size(model)
+    fixed = nj == 6
     t_start, gain, bias = model.tension_start, model.tension_gain, model.tension_bias
     f_ext, m_ext = model.f_ext, model.m_ext
     nx = xs.size
@@ -134,12 +158,15 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
         ri[r0 + a] = m_ext[a]
     for leg in range(n_legs):
         q0 = leg * n
-        c = l0 + 3 * leg
+        c = l0 + nj * leg
         t0, nl = t_start[leg], t_start[leg + 1] - t_start[leg]
         for a in range(n):
             qv[a] = xs[q0 + a]
         for a in range(3):
             lam[a] = xs[c + a]
+        if fixed:  # else mt stays zero: a spherical joint carries no moment
+            for a in range(3):
+                mt[a] = xs[c + 3 + a]
         for a in range(nt):
             Tl[a] = gain[t0 + a] * Ti[t0 + a] + bias[t0 + a] if a < nl else 0.0
         rod_equations_into(
@@ -154,10 +181,11 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
             model.offsets[leg],
             Tl,
             lam,
-            zero3,
+            mt,
             model.weights[leg],
             model.distal,
             derivatives,
+            fixed,
             rws,
             rout,
         )
@@ -166,7 +194,7 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
             aw[a] = R[a, 0] * at[0] + R[a, 1] * at[1] + R[a, 2] * at[2]
         for a in range(n):
             ri[q0 + a] = rl[a]
-        # platform: -sum lambda + f_ext = 0;  -sum (R a) x lambda + m_ext = 0
+        # platform: -sum lambda + f_ext = 0;  -sum ((R a) x lambda + m) + m_ext = 0
         ri[p0 + 0] -= lam[0]
         ri[p0 + 1] -= lam[1]
         ri[p0 + 2] -= lam[2]
@@ -176,6 +204,18 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
         # joint: p_tip - (p + R a) = 0
         for a in range(3):
             ri[c + a] = p_tip[a] - xs[p0 + a] - aw[a]
+        if fixed:
+            R0 = model.joint_rotations[leg]
+            for a in range(3):
+                ri[r0 + a] -= mt[a]
+                for b in range(3):
+                    D[a, b] = R[a, 0] * R0[0, b] + R[a, 1] * R0[1, b] + R[a, 2] * R0[2, b]
+            for a in range(3):
+                for b in range(3):
+                    E[a, b] = D[0, a] * R_tip[0, b] + D[1, a] * R_tip[1, b] + D[2, a] * R_tip[2, b]
+            ri[c + 3] = 0.5 * (E[2, 1] - E[1, 2])
+            ri[c + 4] = 0.5 * (E[0, 2] - E[2, 0])
+            ri[c + 5] = 0.5 * (E[1, 0] - E[0, 1])
         if not derivatives:
             continue
         for a in range(n):
@@ -207,6 +247,26 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
             for j in range(3):
                 ji[r0 + i, r0 + j] -= aw[i] * lam[j]
             ji[r0 + i, r0 + i] += la
+        if fixed:
+            for a in range(n):
+                for b in range(3):
+                    ji[q0 + a, c + 3 + b] = jqm[a, b]
+            # Q = (tr(E) I - E) D^T / 2: d(rotation rows) = Q (C_rot dq - dtheta)
+            tr = E[0, 0] + E[1, 1] + E[2, 2]
+            for i in range(3):
+                ji[r0 + i, c + 3 + i] = -1.0
+                for j in range(3):
+                    acc = tr * D[j, i]
+                    for k in range(3):
+                        acc -= E[i, k] * D[j, k]
+                    Q[i, j] = 0.5 * acc
+            for i in range(3):
+                for j in range(3):
+                    ji[c + 3 + i, r0 + j] = -Q[i, j]
+                for b in range(n):
+                    ji[c + 3 + i, q0 + b] = (
+                        Q[i, 0] * C_rot[0, b] + Q[i, 1] * C_rot[1, b] + Q[i, 2] * C_rot[2, b]
+                    )
 
 
 @njit(cache=True)
@@ -249,7 +309,7 @@ def newton_workspace(nx, model):
         np.empty(nx),
         np.empty(nx),
         chain_workspace(n, nt, P),
-        block_workspace(n, n_legs),
+        block_workspace(n, n_legs, joint_size(model)),
     )
 
 

@@ -1,15 +1,25 @@
-"""Closed-chain statics of the parallel robot: N GVS legs, spherical joints, one rigid platform.
+"""Closed-chain statics of the parallel robot: N GVS legs, spherical or fixed joints, one rigid
+platform; or a single continuum robot (one leg, free tip).
 
 Unknowns (the solver state, one row per configuration)::
 
     x = [q_0 .. q_{N-1} (leg strain coordinates), p (platform position, m),
-         phi (platform rotation vector), lambda_0 .. lambda_{N-1} (force on each leg tip, N)]
+         phi (platform rotation vector), lambda_0 .. lambda_{N-1} (joint i's wrench on leg tip i)]
+
+lambda_i is the force f_i (N, base frame) the platform applies on tip i for a spherical joint
+(3 unknowns), and (f_i, m_i) (N, N m, base frame) for a fixed joint (6 unknowns).
 
 Residual rows (all in the base frame):
 
-- leg i:       K q_i - L sum_k W_k Phi_k^T (F_tendon + F_tip(lambda_i) + F_weight) = 0
-- platform:    -sum_i lambda_i + f_ext = 0,   -sum_i (R a_i) x lambda_i + m_ext = 0
-- joint i:     p_tip,i - (p + R a_i) = 0   (spherical joint: position only, rotations free)
+- leg i:       K q_i - L sum_k W_k Phi_k^T (F_tendon + F_tip(f_i, m_i) + F_weight) = 0
+- platform:    -sum_i f_i + f_ext = 0,   -sum_i ((R a_i) x f_i + m_i) + m_ext = 0
+- joint i:     p_tip,i - (p + R a_i) = 0   (spherical joint: position only, rotations free, m_i = 0)
+- fixed joint: also vee(E_i - E_i^T) / 2 = 0, E_i = (R R0_i)^T R_tip,i: the tip frame is clamped to
+  the platform in the leg's rest orientation R0_i (the base frame's rotation: tip frame = R R0_i)
+
+A single robot (``platform: false``) is one fixed-joint leg with the attachment at the platform
+centre and R0 = I: the "platform" pose (p, R) is the tip frame, and its rows say f = f_ext,
+m = m_ext (the platform mass and the external wrench are a dead load on the tip).
 
 Rows are scaled to be dimensionless for the convergence test; Newton uses the exact Jacobian, with
 the platform rotation updated on SO(3) (``R <- exp(skew(dtheta)) R``).
@@ -35,6 +45,7 @@ from pcr_core.chain_kernels import (
     _solve_serial,
     chain_eval,
     chain_workspace,
+    joint_size,
     max_abs_scaled,
     model_sizes,
     solve_one,
@@ -55,7 +66,9 @@ class StateLayout:
 
     q : all leg strain coordinates, leg i at ``leg(i)`` (n_dof each); p : platform position (m);
     r : platform rotation vector (rad, base frame; Newton steps on it are world-frame increments);
-    l : the joint forces, leg i's (N, the force the platform applies on its tip) at ``tip_force(i)``.
+    l : the joint wrenches, ``joint_size`` each, leg i's at ``tip_wrench(i)``: the force the platform
+    applies on its tip (N) at ``tip_force(i)``, for fixed joints then the moment (N m) at
+    ``tip_moment(i)`` (an empty slice for spherical joints).
     """
 
     n_legs: int
@@ -65,25 +78,44 @@ class StateLayout:
     r: slice
     l: slice
     nx: int
+    joint_size: int = 3  # unknowns per joint: 3 (spherical) or 6 (fixed)
 
     @classmethod
-    def for_legs(cls, n_legs: int, n_dof: int) -> "StateLayout":
+    def for_legs(cls, n_legs: int, n_dof: int, joint_size: int = 3) -> "StateLayout":
         nq = n_legs * n_dof
+        nl = joint_size * n_legs
         return cls(
             n_legs,
             n_dof,
             slice(0, nq),
             slice(nq, nq + 3),
             slice(nq + 3, nq + 6),
-            slice(nq + 6, nq + 6 + 3 * n_legs),
-            nq + 6 + 3 * n_legs,
+            slice(nq + 6, nq + 6 + nl),
+            nq + 6 + nl,
+            joint_size,
         )
 
     def leg(self, i: int) -> slice:
         return slice(i * self.n_dof, (i + 1) * self.n_dof)
 
+    def tip_wrench(self, i: int) -> slice:
+        c = self.l.start + self.joint_size * i
+        return slice(c, c + self.joint_size)
+
     def tip_force(self, i: int) -> slice:
-        return slice(self.l.start + 3 * i, self.l.start + 3 * i + 3)
+        c = self.l.start + self.joint_size * i
+        return slice(c, c + 3)
+
+    def tip_moment(self, i: int) -> slice:
+        c = self.l.start + self.joint_size * i + 3
+        return slice(c, c + self.joint_size - 3)
+
+    def tip_loads(self, x: np.ndarray):
+        """Tip forces (..., legs, 3) and tip moments (..., legs, 3) (zeros for spherical joints) of
+        states x (..., nx) (copies)."""
+        w = x[..., self.l].reshape(x.shape[:-1] + (self.n_legs, self.joint_size))
+        m = w[..., 3:].copy() if self.joint_size == 6 else np.zeros(w.shape[:-1] + (3,))
+        return w[..., :3].copy(), m
 
 
 @dataclass
@@ -105,6 +137,13 @@ class Equilibrium:
     # first-order predictor state + dx/dT (T - tensions)
     jacobian: np.ndarray = None
     tension_jacobian: np.ndarray = None
+    # (legs, 3) row i: moment the platform applies on leg i's tip (fixed joints), N m; zeros for
+    # spherical joints (None on construction: zeros)
+    tip_moments: np.ndarray = None
+
+    def __post_init__(self):
+        if self.tip_moments is None:
+            self.tip_moments = np.zeros(np.shape(self.tip_forces))
 
     def to_dict(self) -> dict:
         return {
@@ -114,6 +153,7 @@ class Equilibrium:
             "iterations": self.iterations,
             "residual_norm": self.residual_norm,
             "tip_forces": self.tip_forces.tolist(),
+            "tip_moments": self.tip_moments.tolist(),
             "solve_time_s": self.solve_time_s,
         }
 
@@ -131,6 +171,11 @@ class BatchEquilibrium:
     residual_norm: np.ndarray  # (N,)
     states: np.ndarray  # (N, nx)
     solve_time_s: float = 0.0
+    tip_moments: np.ndarray = None  # (N, legs, 3) N m (zeros for spherical joints)
+
+    def __post_init__(self):
+        if self.tip_moments is None:
+            self.tip_moments = np.zeros(np.shape(self.tip_forces))
 
     def __len__(self):
         return self.positions.shape[0]
@@ -145,13 +190,16 @@ class BatchEquilibrium:
             int(self.iterations[i]),
             float(self.residual_norm[i]),
             self.states[i],
+            tip_moments=self.tip_moments[i],
         )
 
 
 class ParallelRobot:
-    """A tendon-driven parallel continuum robot (GVS legs, rigid platform), sized from its robot
-    file (:class:`pcr_core.config.RobotConfig`): ``n_legs`` legs, ``n_tensions`` tensions named
-    ``tension_names``, per-tendon ``tension_bounds``.
+    """A tendon-driven parallel continuum robot (GVS legs, rigid platform), or a single continuum
+    robot (``single``: one leg, its tip frame the "platform"), sized from its robot file
+    (:class:`pcr_core.config.RobotConfig`): ``n_legs`` legs, ``n_tensions`` tensions named
+    ``tension_names``, per-tendon ``tension_bounds``; ``platform_joint`` "spherical" or "fixed" (a
+    single robot: "fixed"), ``joint_size`` 3 or 6 unknowns per joint (see the module docstring).
 
     The entry points, each kept for the callers named:
 
@@ -171,8 +219,11 @@ class ParallelRobot:
         self.config = config if config is not None else RobotConfig()
         self.config.validate()
         c = self.config
-        _check_supported(c)
         legs = c.leg_specs()
+        #: platform joints: "spherical" or "fixed"; a single robot (platform: false) is one fixed joint
+        #: at the platform centre (its "platform" pose is the tip frame)
+        self.single = not c.platform
+        self.platform_joint = "fixed" if self.single else c.platform_joint
         #: legs, tensions and their names (tension order: leg-major, each leg's tendon list)
         self.n_legs = len(legs)
         self.tension_names = c.tension_names
@@ -210,30 +261,53 @@ class ParallelRobot:
         self.attachments = np.array([leg.platform_radius for leg in legs])[:, None] * np.stack(
             [np.cos(psi), np.sin(psi), np.zeros(psi.size)], axis=-1
         )  # (n_legs, 3) platform frame
+        # fixed joints: tip frame i = R R0_i with R0_i the leg's rest orientation (its base frame's
+        # rotation); the platform's rest rotation is I, a single robot's its base frame's (R0 = I)
+        self.rest_rotation = np.eye(3)
+        fixed = self.platform_joint == "fixed"
+        if self.single:
+            self.attachments = np.zeros((1, 3))
+            self.rest_rotation = self.base_frames[0, :3, :3].copy()
+            joint_rotations = np.eye(3)[None]
+        elif fixed:
+            joint_rotations = np.ascontiguousarray(self.base_frames[:, :3, :3])
+        else:
+            joint_rotations = np.zeros((0, 3, 3))
+        self.joint_size = 6 if fixed else 3
         self.gravity = np.asarray(c.gravity, dtype=float)
         self.platform_force = np.asarray(c.external_force, dtype=float) + c.platform_mass * self.gravity
         self.platform_moment = np.asarray(c.external_moment, dtype=float)
         n = self.rod.dof
         self.n_dof = n
         #: the solver state's named slices (see StateLayout)
-        self.layout = StateLayout.for_legs(self.n_legs, n)
+        self.layout = StateLayout.for_legs(self.n_legs, n, self.joint_size)
         self.nx = self.layout.nx
         EI = self.material.youngs_modulus * self.material.second_moment
         L = self._leg_length = leg0.length
         lengths = np.array([leg.length for leg in legs])
+        # joint rows: positions in units of the leg's length, rotation rows (fixed joints) in rad
+        joint_scale = np.repeat(1.0 / lengths, 3)
+        if fixed:
+            joint_scale = np.stack([joint_scale.reshape(-1, 3), np.ones((self.n_legs, 3))], axis=1).ravel()
         self.row_scale = np.concatenate(
             [
                 *(1.0 / np.diag(rod.K) for rod in self.rods),
                 np.full(3, L**2 / EI),
                 np.full(3, L / EI),
-                np.repeat(1.0 / lengths, 3),
+                joint_scale,
             ]
         )
         # the platform of straight legs (exact for equal legs with matching base and platform circles:
-        # the unloaded equilibrium; else the start of the solves)
+        # the unloaded equilibrium; else the start of the solves); a single robot's: its straight tip
         rest = np.mean(self.base_frames[:, :3, 3] - self.attachments, axis=0)
         rest[2] = L if np.all(lengths == L) else float(np.mean(lengths))
+        if self.single:
+            rest = self.base_frames[0, :3, 3] + L * self.base_frames[0, :3, 2]
         self.rest_position = rest
+        # the rest rotation vector (base frames turn about z only: angle atan2(R_10, R_00) about z)
+        self._rest_phi = np.array([0.0, 0.0, math.atan2(self.rest_rotation[1, 0], self.rest_rotation[0, 0])])
+        if fixed:
+            _check_fixed_joint_basis(self.rods, self.base_frames, self.single)
         specs = c.tendon_specs
         nt = max(max(self.tendons_per_leg), 1)
         offsets = np.zeros((self.n_legs, self.rod.n_points, nt, 6))
@@ -257,6 +331,7 @@ class ParallelRobot:
             tension_start=np.concatenate([[0], np.cumsum(self.tendons_per_leg)]).astype(np.int64),
             tension_gain=np.array([t.tension_gain for t in specs]),
             tension_bias=np.array([t.tension_bias for t in specs]),
+            joint_rotations=joint_rotations,
         )
         # load the compiled single-solve kernels now (from numba's disk cache, once per process) so
         # that the first solve's time is the solve's
@@ -371,6 +446,8 @@ class ParallelRobot:
         if guess is None:
             x = np.zeros((N, self.nx))
             x[:, self.layout.p] = self.rest_position
+            if self.single:
+                x[:, self.layout.r] = self._rest_phi
             return x
         if isinstance(guess, Equilibrium):
             guess = guess.state
@@ -390,14 +467,15 @@ class ParallelRobot:
 
     # ------------------------------------------------------------------ residual
     def unpack(self, x: np.ndarray):
-        """State (N, nx) -> q (N, legs, n), p (N, 3), R (N, 3, 3), lambda (N, legs, 3)."""
+        """State (N, nx) -> q (N, legs, n), p (N, 3), R (N, 3, 3), lambda (N, legs, joint_size)
+        (each joint's force, then for fixed joints its moment)."""
         N = x.shape[0]
         L = self.layout
         return (
             x[:, L.q].reshape(N, self.n_legs, self.n_dof),
             x[:, L.p],
             so3_exp(x[:, L.r]),
-            x[:, L.l].reshape(N, self.n_legs, 3),
+            x[:, L.l].reshape(N, self.n_legs, self.joint_size),
         )
 
     def residual(self, x: np.ndarray, tensions: np.ndarray, jacobian: bool = True):
@@ -442,11 +520,12 @@ class ParallelRobot:
         t0 = time.perf_counter()
         x, _, jac, dT, conv, it, norm, R = self._solve_one(T, guess, exact=False)
         L = self.layout
+        forces, moments = L.tip_loads(x)
         eq = Equilibrium(
             T,
             x[L.p].copy(),
             R,
-            x[L.l].reshape(self.n_legs, 3).copy(),
+            forces,
             bool(conv),
             int(it),
             float(norm),
@@ -454,6 +533,7 @@ class ParallelRobot:
             time.perf_counter() - t0,
             jac,
             dT,
+            moments,
         )
         if raise_on_failure and not eq.converged:
             raise ConvergenceError(
@@ -557,11 +637,12 @@ class ParallelRobot:
         L = self.layout
         R = np.empty((1, 3, 3))
         so3_exp_batch(sol.x[i : i + 1, L.r], R)
+        forces, moments = L.tip_loads(x)
         return Equilibrium(
             sol.tensions[i].copy(),
             x[L.p].copy(),
             R[0],
-            x[L.l].reshape(self.n_legs, 3).copy(),
+            forces,
             bool(sol.converged[i]),
             int(sol.iterations[i]),
             float(sol.residual_norm[i]),
@@ -569,6 +650,7 @@ class ParallelRobot:
             solve_time_s,
             sol.jacobian[i],
             sol.tension_jacobian[i],
+            moments,
         )
 
     def _equilibria(self, res, elapsed) -> BatchEquilibrium:
@@ -577,16 +659,18 @@ class ParallelRobot:
         L = self.layout
         R = np.empty((N, 3, 3))
         so3_exp_batch(np.ascontiguousarray(x[:, L.r]), R)
+        forces, moments = L.tip_loads(x)
         return BatchEquilibrium(
             res.tensions.copy(),
             x[:, L.p].copy(),
             R,
-            x[:, L.l].reshape(N, self.n_legs, 3).copy(),
+            forces,
             res.converged.copy(),
             res.iterations.copy(),
             res.residual_norm.copy(),
             x.copy(),
             elapsed,
+            moments,
         )
 
     def state_sensitivity(self, jacobian: np.ndarray, tension_jacobian: np.ndarray) -> np.ndarray:
@@ -664,19 +748,21 @@ def _sensitivity(jacobian, tension_jacobian, model) -> np.ndarray:
     return out[0] if single else out
 
 
-def _check_supported(c: RobotConfig) -> None:
-    """Refuse (one line) a valid robot file this solver cannot yet take: fixed platform joints and
-    single robots (``platform: false``)."""
-    if not c.platform:
-        raise PCRInputError(
-            "this robot file is valid, but the statics solver does not take single robots (platform: "
-            "false) yet: it solves a platform on spherical joints (pcr_core.rod.Rod solves one rod)"
-        )
-    if c.platform_joint != "spherical":
-        raise PCRInputError(
-            "this robot file is valid, but the statics solver does not take fixed platform joints yet: "
-            "it solves a platform on spherical joints (platform_joint: spherical)"
-        )
+def _check_fixed_joint_basis(rods, base_frames, single: bool) -> None:
+    """Refuse (one line) fixed platform joints on legs whose strain basis cannot move the tip in all
+    six directions (rank of the straight leg's tip Jacobian < 6): the clamped platform would then be
+    statically indeterminate (a singular Jacobian). A single robot's free tip needs no such check."""
+    if single:
+        return
+    for i, rod in enumerate(rods):
+        _, J = rod.kinematics(np.zeros(rod.dof), base_frames[i])
+        rank = int(np.linalg.matrix_rank(J[-1], tol=1e-9 * max(1.0, np.abs(J[-1]).max())))
+        if rank < 6:
+            raise PCRInputError(
+                f"fixed platform joints need legs whose strains can move the tip in all 6 directions; "
+                f"leg {i}'s basis (orders) moves it in {rank}: give every strain mode an order "
+                "(e.g. the accurate orders) or use platform_joint: spherical"
+            )
 
 
 def _routing(leg):
@@ -801,7 +887,7 @@ def _sensitivities(JAC, DT, model, out):
     (block_solve_tensions)."""
     n_legs, n, _, _, m = model_sizes(model)
     nx = JAC.shape[1]
-    bws = block_workspace(n, n_legs)
+    bws = block_workspace(n, n_legs, joint_size(model))
     b, dx = np.empty(nx), np.empty(nx)
     for i in range(JAC.shape[0]):
         if not block_factor(JAC[i], n, n_legs, bws):

@@ -488,11 +488,12 @@ def _equilibrium_at(robot, state, tensions, rotation, jacobian, tension_jacobian
     derivatives at the state, as an Equilibrium of ``robot`` (arrays kept, not copied; ``converged``
     from ``residual_norm``, the max |scaled residual|)."""
     L = robot.layout
+    forces, moments = L.tip_loads(state)
     return Equilibrium(
         tensions,
         state[L.p].copy(),
         rotation,
-        state[L.l].reshape(robot.n_legs, 3).copy(),
+        forces,
         residual_norm <= robot.tol,
         0,
         float(residual_norm),
@@ -500,6 +501,7 @@ def _equilibrium_at(robot, state, tensions, rotation, jacobian, tension_jacobian
         0.0,
         jacobian,
         tension_jacobian,
+        moments,
     )
 
 

@@ -37,7 +37,14 @@ from pcr_core.block_solve import (
     lu_factor,
     lu_solve,
 )
-from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, model_sizes, retract_one
+from pcr_core.chain_kernels import (
+    chain_eval,
+    chain_workspace,
+    joint_size,
+    max_abs_scaled,
+    model_sizes,
+    retract_one,
+)
 from pcr_core.lie import so3_exp_into, so3_log_into
 from pcr_core.newton import FINAL_STEP_NORM
 
@@ -202,7 +209,7 @@ def track(
     r0 = p0 + 3
     hmax = hi.max()
     cws = chain_workspace(n, nt, P)
-    bws = block_workspace(n, n_legs)
+    bws = block_workspace(n, n_legs, joint_size(model))
     m = 6 if has_R else 3
     dxr, b, xn, dx = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
     S, e, e0 = np.empty((m, M)), np.empty(m), np.empty(m)

@@ -138,7 +138,8 @@ def rod_workspace(n, P, nt):
 @njit(cache=True)
 def rod_outputs(n, nt):
     """Output arrays of :func:`rod_equations_into`: r (n,), dr/dq (n, n), dr/dforce (n, 3),
-    dr/dtensions (n, nt), tip position (3,), tip rotation (3, 3), world tip-velocity Jacobian (3, n)."""
+    dr/dtensions (n, nt), tip position (3,), tip rotation (3, 3), world tip-velocity Jacobian (3, n),
+    dr/dmoment (n, 3), world tip angular-velocity Jacobian (3, n)."""
     return (
         np.empty(n),
         np.empty((n, n)),
@@ -147,6 +148,8 @@ def rod_outputs(n, nt):
         np.empty(3),
         np.empty((3, 3)),
         np.empty((3, n)),
+        np.zeros((n, 3)),
+        np.zeros((3, n)),
     )
 
 
@@ -247,8 +250,9 @@ def _rotate_T(R, v, out):
 def rod_equations(
     q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment, weights, distal, derivatives=True
 ):
-    """Allocating form of :func:`rod_equations_into`: returns its outputs
-    (r, dr/dq, dr/dforce, dr/dtensions, tip position, tip rotation, world tip-velocity Jacobian)."""
+    """Allocating form of :func:`rod_equations_into` (with the tip-moment derivatives): returns its
+    outputs (r, dr/dq, dr/dforce, dr/dtensions, tip position, tip rotation, world tip-velocity
+    Jacobian, dr/dmoment, world tip angular-velocity Jacobian)."""
     n, nt = q.size, offsets.shape[1]
     out = rod_outputs(n, nt)
     rod_equations_into(
@@ -266,6 +270,7 @@ def rod_equations(
         moment,
         weights,
         distal,
+        derivatives,
         derivatives,
         rod_workspace(n, h.size + 1, nt),
         out,
@@ -290,6 +295,7 @@ def rod_equations_into(
     weights,
     distal,
     derivatives,
+    moment_derivatives,
     ws,
     out,
 ):
@@ -303,8 +309,11 @@ def rod_equations_into(
     carrying ``distal[k, m]`` of the lumped force at point m.
 
     out = (r (n,), dr/dq (n, n), dr/dforce (n, 3), dr/dtensions (n, nt), tip position (3,),
-    tip rotation (3, 3), world tip-velocity Jacobian R_tip J_v,tip (3, n)). Without
-    ``derivatives`` only r and the tip pose are computed (the derivative outputs are zeros).
+    tip rotation (3, 3), world tip-velocity Jacobian R_tip J_v,tip (3, n), dr/dmoment (n, 3), world
+    tip angular-velocity Jacobian R_tip J_w,tip (3, n); delta omega_tip = R_tip J_w,tip delta q).
+    Without ``derivatives`` only r and the tip pose are computed (the derivative outputs are zeros);
+    the last two are written only with ``derivatives`` and ``moment_derivatives`` (a clamped tip's
+    joint needs them; a spherical joint carries no moment), else left as they are.
     """
     n = q.size
     nt = offsets.shape[1]
@@ -312,8 +321,9 @@ def rod_equations_into(
     g, J = ws[0], ws[1]
     fxC, xi, F, dFxi, phia, dF, dFf = ws[10], ws[11], ws[12], ws[13], ws[14], ws[15], ws[16]
     mom, m_b, f_b, rv = ws[17], ws[18], ws[19], ws[20]
-    r, jqq, jqf, jqt, p_tip, R_tip, C_tip = out
+    r, jqq, jqf, jqt, p_tip, R_tip, C_tip, jqm, C_rot = out
     P = g.shape[0]
+    wrench = derivatives and moment_derivatives
     for i in range(n):
         acc = 0.0
         for j in range(n):
@@ -334,6 +344,11 @@ def rod_equations_into(
     if derivatives:
         mm_into(R_tip, J[P - 1, 3:], C_tip)
         cross_cols_add(force, C_tip, fxC, 1.0)
+    if wrench:
+        mm_into(R_tip, J[P - 1, :3], C_rot)
+        for i in range(n):
+            for j in range(3):
+                jqm[i, j] = 0.0
     has_weight = False
     for m in range(P):
         if weights[m, 0] != 0.0 or weights[m, 1] != 0.0 or weights[m, 2] != 0.0:
@@ -397,6 +412,12 @@ def rod_equations_into(
                     jqf[a, j] -= w * dFf[c, j]
                 for j in range(nt):
                     jqt[a, j] += w * phia[j, c]
+        if wrench:  # dF/dmoment = [R^T; 0]: jqm -= wk[:, :3] R^T
+            for a in range(n):
+                for c in range(3):
+                    w = wk[a, c]
+                    for j in range(3):
+                        jqm[a, j] -= w * R[j, c]
 
 
 @njit(cache=True)
@@ -445,13 +466,35 @@ def _add_weight(k, g, J, weights, distal, F, dF, derivatives):
 
 @njit(cache=True)
 def _rods_serial(
-    Q, G0, h, phi1, phi2, phi, phiW, K, offsets, Tn, Fo, Mo, weights, distal, r, jqq, jqf, jqt, pt, Rt, Ct
+    Q,
+    G0,
+    h,
+    phi1,
+    phi2,
+    phi,
+    phiW,
+    K,
+    offsets,
+    Tn,
+    Fo,
+    Mo,
+    weights,
+    distal,
+    r,
+    jqq,
+    jqf,
+    jqt,
+    pt,
+    Rt,
+    Ct,
+    jqm,
+    Cw,
 ):
     for i in range(Q.shape[0]):
         out = rod_equations(
             Q[i], G0[i], h, phi1, phi2, phi, phiW, K, offsets, Tn[i], Fo[i], Mo[i], weights, distal, True
         )
-        r[i], jqq[i], jqf[i], jqt[i], pt[i], Rt[i], Ct[i] = out
+        r[i], jqq[i], jqf[i], jqt[i], pt[i], Rt[i], Ct[i], jqm[i], Cw[i] = out
 
 
 #: batches at least this large run the rod kernels on all cores
@@ -523,7 +566,8 @@ class RodModel:
         """Residuals and derivatives of M rods at once (all arrays with leading axis M).
 
         Returns a dict: r (M, n), dq (M, n, n), dforce (M, n, 3), dtension (M, n, nt),
-        tip_position (M, 3), tip_rotation (M, 3, 3), tip_velocity (M, 3, n).
+        tip_position (M, 3), tip_rotation (M, 3, 3), tip_velocity (M, 3, n) (world, d p_tip / dq),
+        dmoment (M, n, 3), tip_angular_velocity (M, 3, n) (world, d omega_tip / dq).
         """
         q = np.ascontiguousarray(q, dtype=float)
         M, n = q.shape
@@ -539,6 +583,8 @@ class RodModel:
             tip_position=np.empty((M, 3)),
             tip_rotation=np.empty((M, 3, 3)),
             tip_velocity=np.empty((M, 3, n)),
+            dmoment=np.empty((M, n, 3)),
+            tip_angular_velocity=np.empty((M, 3, n)),
         )
         _rods_serial(
             q,

@@ -19,8 +19,16 @@ from pcr_core.lie import so3_log
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ROOT / "config" / "robots"
-#: the example files the statics solver takes (the others are valid files it refuses for now)
-SOLVED = ("four_leg_two_tendon", "helical_3x3", "paper", "six_leg_one_tendon")
+#: the example files the statics solver takes: all of them (fixed joints and single robots included)
+SOLVED = (
+    "fixed_joints_3x3",
+    "four_leg_two_tendon",
+    "helical_3x3",
+    "paper",
+    "single_four_tendon",
+    "six_leg_one_tendon",
+    "till_helical",
+)
 
 
 @pytest.fixture(scope="module")
@@ -43,8 +51,8 @@ def test_solved_examples_are_exactly_the_files_the_solver_takes():
         config = RobotConfig.from_file(path)  # every example is a valid file
         try:
             ParallelRobot(config)
-        except PCRInputError as exc:
-            assert "does not take" in str(exc)
+        except PCRInputError as exc:  # e.g. fixed joints on legs that cannot move their tips in 6 DOF
+            assert "\n" not in str(exc)
             continue
         taken.append(path.stem)
     assert tuple(taken) == SOLVED
@@ -120,7 +128,9 @@ def test_exact_inverse_of_each_example_robot(robots, name):
     assert np.all(res.tensions >= lo) and np.all(res.tensions <= hi)
     assert np.linalg.norm(robot.solve(res.tensions).position - eq.position) <= 1e-6
     assert res.cost <= EffortCost().sized(robot.n_tensions)(T, float(so3_log(eq.rotation)[2])) + 1e-9
-    track = robot.inverse(eq.position + np.array([3e-4, -2e-4, 1e-4]), guess=res)
+    # a nearby target the forward statics reach (a single robot's reachable set can be a thin shell)
+    near = robot.solve(T + np.linspace(-0.3, 0.3, robot.n_tensions), guess=eq).position
+    track = robot.inverse(near, guess=res)
     assert track.reachable and np.linalg.norm(robot.solve(track.tensions).position - track.target) <= 1e-6
     if robot.n_tensions < 6:
         with pytest.raises(PCRInputError, match="position targets"):
@@ -226,7 +236,12 @@ def test_pcr_render_draws_every_example_robot(tmp_path, capsys):
         info = json.loads(capsys.readouterr().out)
         assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert info["loaded"] is (path.stem in SOLVED)
-    rc = main(["render", "--robot", str(ROBOTS / "single_four_tendon.yaml"), "--tensions", "1,1,1,1"])
+    # a valid file the solver refuses (fixed joints on the paper's three-mode legs) is drawn unloaded
+    refused = tmp_path / "fixed_paper.yaml"
+    refused.write_text("preset: paper\nplatform_joint: fixed\n")
+    assert main(["render", "--robot", str(refused), "--out", str(tmp_path / "r.png"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["loaded"] is False
+    rc = main(["render", "--robot", str(refused), "--tensions", ",".join(["1"] * 9)])
     _one_line_error(capsys, rc, "--tensions", "draws it unloaded")
 
 

@@ -142,14 +142,11 @@ def test_six_legs_solve():
     assert np.abs(eq.position[:2]).max() < 1e-12 and abs(eq.rotation[0, 1]) > 1e-3
 
 
-def test_not_yet_supported_robots_are_refused():
-    for data, words in (
-        ({"platform_joint": "fixed"}, "fixed platform joints"),
-        ({"platform": False, "legs": [{}]}, "single robots"),
-    ):
-        with pytest.raises(PCRInputError, match=f"does not take {words}") as err:
-            ParallelRobot(RobotConfig.from_dict(data))
-        assert "\n" not in str(err.value)
+def test_fixed_joints_and_single_robots_are_solved():
+    """No longer refused (their physics: tests/test_fixed_joints.py, tests/test_single_robot.py)."""
+    for data in ({"platform_joint": "fixed"}, {"platform": False, "legs": [{}]}):
+        robot = ParallelRobot(RobotConfig.from_dict(data))
+        assert robot.solve(np.linspace(0.5, 3.0, robot.n_tensions)).converged
 
 
 def test_inverse_of_a_redundant_robot(four):

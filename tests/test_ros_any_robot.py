@@ -7,9 +7,10 @@ per leg), and the choice of the inverse when no ANN is trained for the robot.
 
 Over DDS (installed executables, three processes, the equivalent of ``ros2 launch pcr_ros
 pcr.launch.py robot:=<file> mode:=physics cycles:=1 exit_when_done:=true``): the closed loop for every
-example robot in config/robots/ the solver accepts, with the stamp-paired RMS in the summary; each
-robot the solver refuses, and each bad robot file, is refused by every node in one line, exit code 2,
-nothing written; ``mode:=ann`` without an ANN for the robot is refused with the training commands.
+example robot in config/robots/ (fixed joints and the single robot included; Till's helical steel rod
+excepted, see LOOP_EXCEPTIONS), with the stamp-paired RMS in the summary; each bad robot file is
+refused by every node in one line, exit code 2, nothing written; ``mode:=ann`` without an ANN for the
+robot is refused with the training commands.
 """
 
 from __future__ import annotations
@@ -27,6 +28,14 @@ from pcr_ros.robot_source import command_bounds, load_plant, node_inverse_model,
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT_FILES = sorted((ROOT / "config" / "robots").glob("*.yaml"))
+#: example robots without a closed-loop test, and why
+LOOP_EXCEPTIONS = {
+    # a 1 mm steel rod barely shortens (20 N compress it by 16 um): its reachable tip positions are a
+    # thin shell, tilted by gravity, so the launch's horizontal circle (placed in the convex hull of the
+    # workspace) lies off it; its statics are checked against Till's program in tests/test_single_robot.py
+    "till_helical": "reachable set is a thin shell: no horizontal circle to track",
+}
+LOOP_FILES = [p for p in ROBOT_FILES if p.stem not in LOOP_EXCEPTIONS]
 FOUR_LEG = ROOT / "config" / "robots" / "four_leg_two_tendon.yaml"
 SIX_LEG = ROOT / "config" / "robots" / "six_leg_one_tendon.yaml"
 PHYSICS_RMS_BOUND_M = 1e-6  # the inverse and the simulator share the statics: exact up to tolerances
@@ -40,14 +49,6 @@ UNEVEN = {
         {"tendons": [{"angle_deg": 90, "name": "left"}, {"angle_deg": 270, "name": "right"}]},
     ]
 }
-
-
-def _solver_accepts(path: Path) -> bool:
-    try:
-        ParallelRobot.from_file(path)
-    except PCRInputError:
-        return False
-    return True
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +128,14 @@ def test_markers_for_n_legs():
     legs = [m for m in msg.markers if m.ns == "pcr_legs"]
     assert [m.id for m in legs] == list(range(6)) and all(len(m.points) == 7 for m in legs)
     assert [m.id for m in msg.markers if m.ns == "pcr_platform"] == [6]
+
+
+@pytest.mark.parametrize("path", ROBOT_FILES, ids=lambda p: p.stem)
+def test_the_solver_takes_every_example_robot(path):
+    robot = ParallelRobot.from_file(path)
+    lo, hi = robot.tension_bounds
+    eq = robot.solve(lo + 0.1 * (hi - lo))
+    assert eq.converged and eq.tip_forces.shape == eq.tip_moments.shape == (robot.n_legs, 3)
 
 
 # --------------------------------------------------------------------------- bounds (unit)
@@ -249,12 +258,11 @@ def probe():
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("path", ROBOT_FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", LOOP_FILES, ids=lambda p: p.stem)
 def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     """``robot:=<file> mode:=physics cycles:=1 exit_when_done:=true`` (a shorter, slower-sampled
     cycle than the launch default): the loop closes with the stamp-paired RMS within the physics
-    bound, every message sized from the robot, nothing compiled late. A robot the solver refuses is
-    refused by every node in one line (exit 2)."""
+    bound, every message sized from the robot, nothing compiled late."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
@@ -266,10 +274,6 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     from pcr_ros.bench.harness import NodeProcess
 
     domain = probe.context.get_domain_id()
-    if not _solver_accepts(path):
-        lines = _refused_by_every_node(str(path), domain, tmp_path / "out")
-        assert all("does not take" in line for line in lines), lines
-        return
     robot = ParallelRobot.from_file(path)
     ns = f"/any_{path.stem}"
     n = probe.node
