@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 # loaded with the facade (its callers' start-up), never at the first physics solve or mode switch
-import pcr_core.inverse  # noqa: F401
+import pcr_core.inverse
+from pcr_core.errors import PCRInputError
 from pcr_core.workspace import ReachableWorkspace
 
 INVERSE_MODES = ("ann", "ann+refine", "physics")
@@ -61,6 +62,16 @@ class InverseAnswer:
     solve_time_s: float
     timed_out: bool = False
     result: object = None
+
+
+def _takes_poses(robot) -> bool:
+    """Whether the physics inverse takes pose targets on ``robot`` (enough tensions, see
+    :func:`pcr_core.inverse.check_actuation`)."""
+    try:
+        pcr_core.inverse.check_actuation(robot, pose=True)
+    except PCRInputError:
+        return False
+    return True
 
 
 class InverseSolver:
@@ -102,7 +113,8 @@ class InverseSolver:
         import, first-call kernel load or cold cache. ``modes``: the modes to warm (default: this one;
         a node that can switch warms ``INVERSE_MODES`` at start-up). Per physics mode: a point cold
         and tracking, a pose after a point, a pose after a pose, a point after a pose, a pose cold and
-        a jump of more than ``WARM_RADIUS_M`` (refused warm-up targets are fine)."""
+        a jump of more than ``WARM_RADIUS_M`` (refused warm-up targets are fine; no poses for a robot
+        with fewer than six tensions, which takes position targets only)."""
         target = np.asarray(target, float)
         for mode in (self.mode,) if modes is None else modes:
             solver = self if mode == self.mode else self._sibling(mode)
@@ -139,9 +151,13 @@ class InverseSolver:
             (jump, None),  # a jump (ann+refine: from the ANN again)
             (jump, tilted),
         ]
+        # a robot with too few tensions for a pose (e.g. a single robot of four tendons) takes none
+        poses = self.robot is None or _takes_poses(self.robot)
         for step in steps:
             if step is None:
                 self.reset()
+                continue
+            if step[1] is not None and not poses:
                 continue
             try:
                 self.solve(step[0], orientation=step[1])
