@@ -588,7 +588,24 @@ def rod_newton(
     qt, dx = np.empty(n), np.empty(n)
     A, piv = np.empty((n, n)), np.empty(n, dtype=np.int64)
     rod_equations_into(
-        q, g0, h, phi1, phi2, phi, phiW, K, offsets, tensions, force, moment, weights, distal, True, ws, out
+        q,
+        g0,
+        h,
+        phi1,
+        phi2,
+        phi,
+        phiW,
+        K,
+        offsets,
+        tensions,
+        force,
+        moment,
+        weights,
+        distal,
+        True,
+        False,
+        ws,
+        out,
     )
     r, jac, rt, jt = out[0], out[1], trial[0], trial[1]
     norm = _max_abs_scaled(r, scale)
@@ -627,6 +644,7 @@ def rod_newton(
                 weights,
                 distal,
                 not final,
+                False,
                 ws,
                 trial,
             )
@@ -664,6 +682,7 @@ def rod_newton(
                 weights,
                 distal,
                 True,
+                False,
                 ws,
                 trial,
             )
