@@ -3,7 +3,12 @@ equations and the state layout).
 
 ``model`` is the robot's ``ParallelRobot.kernel_model``, a :class:`ChainModel` (a named tuple of
 arrays, sized from the robot file: N legs of n strain coordinates and P quadrature points each, at
-most nt tendons per leg, M tensions in all). Workspaces are allocated once per solve
+most nt tendons per leg, M tensions in all). The entry points called from Python (``solve_one``,
+``_solve_serial`` / ``_solve_parallel``, ``_chain_serial`` / ``_chain_parallel``, and those of
+:mod:`pcr_core.closed_chain` and :mod:`pcr_core.inverse_tracking`) take its fields as a plain tuple,
+``arrays`` (:func:`model_arrays`, the robot's ``kernel_arrays``), and rebuild the named tuple in
+compiled code (:func:`chain_model`): numba's dispatcher types a plain tuple of arrays in C, a named
+one in Python, array by array, on every call. Workspaces are allocated once per solve
 (:func:`chain_workspace`, :func:`newton_workspace`); an evaluation allocates nothing.
 """
 
@@ -54,6 +59,18 @@ ChainModel = namedtuple(
         "tension_bias",
     ),
 )
+
+
+def model_arrays(model: ChainModel) -> tuple:
+    """The fields of a :class:`ChainModel` as a plain tuple (the same arrays, not copied): what the
+    compiled entry points take as ``arrays``."""
+    return tuple(model)
+
+
+@njit(cache=True)
+def chain_model(arrays):
+    """The :class:`ChainModel` of its fields' plain tuple (:func:`model_arrays`), in compiled code."""
+    return ChainModel(*arrays)
 
 
 @njit(cache=True)
@@ -210,7 +227,8 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
 
 
 @njit(cache=True)
-def _chain_serial(x, T, model, r, jac, dT, derivatives):
+def _chain_serial(x, T, arrays, r, jac, dT, derivatives):
+    model = chain_model(arrays)
     _, n, nt, P, _ = model_sizes(model)
     ws = chain_workspace(n, nt, P)
     for i in range(x.shape[0]):
@@ -218,9 +236,11 @@ def _chain_serial(x, T, model, r, jac, dT, derivatives):
 
 
 @njit(cache=True, parallel=True)
-def _chain_parallel(x, T, model, r, jac, dT, derivatives):
-    _, n, nt, P, _ = model_sizes(model)
+def _chain_parallel(x, T, arrays, r, jac, dT, derivatives):
+    _, n, nt, P, _ = model_sizes(chain_model(arrays))
     for i in prange(x.shape[0]):
+        # rebuilt in the loop body: numba's parallel region cannot take a named tuple made outside it
+        model = chain_model(arrays)
         ws = chain_workspace(n, nt, P)
         chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
 
@@ -341,8 +361,9 @@ def _newton_one(Ti, model, scale, r0, tol, max_iter, x, r, jac, dT, predict, Tp,
 
 @njit(cache=True)
 def _solve_serial(
-    X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, exact
+    X, T, arrays, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, exact
 ):
+    model = chain_model(arrays)
     ws = newton_workspace(X.shape[1], model)
     _solve_range(
         0,
@@ -423,11 +444,12 @@ def _solve_range(
 
 
 @njit(cache=True)
-def solve_one(x0, T, model, scale, r0, tol, max_iter, predict, Tp, Jp, Dp, exact):
+def solve_one(x0, T, arrays, scale, r0, tol, max_iter, predict, Tp, Jp, Dp, exact):
     """The single-configuration solve of the warm path, everything allocated here: Newton from x0
-    (nx,) at tensions T (M,), with the first-order predictor from (Tp, Jp, Dp) if ``predict`` (see
-    :func:`_newton_one`, also for ``exact``). Returns (x, r, dr/dx, dr/dT, converged, iterations,
-    max |scaled r|, the platform rotation (3, 3))."""
+    (nx,) at tensions T (M,) for the robot ``arrays`` (:func:`model_arrays`), with the first-order
+    predictor from (Tp, Jp, Dp) if ``predict`` (see :func:`_newton_one`, also for ``exact``). Returns
+    (x, r, dr/dx, dr/dT, converged, iterations, max |scaled r|, the platform rotation (3, 3))."""
+    model = chain_model(arrays)
     nx = x0.size
     x, r, jac, dT = x0.copy(), np.empty(nx), np.empty((nx, nx)), np.empty((nx, T.size))
     conv, it, norm = _newton_one(
@@ -459,11 +481,12 @@ PARALLEL_CHUNK = 16
 
 @njit(cache=True, parallel=True)
 def _solve_parallel(
-    X, T, model, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, exact
+    X, T, arrays, scale, r0, tol, max_iter, R, JAC, DT, conv, iters, norms, predict, Tp, Jp, Dp, exact
 ):
     N = X.shape[0]
     n_chunks = (N + PARALLEL_CHUNK - 1) // PARALLEL_CHUNK
     for c in prange(n_chunks):
+        model = chain_model(arrays)  # in the loop body (see _chain_parallel)
         ws = newton_workspace(X.shape[1], model)
         _solve_range(
             c * PARALLEL_CHUNK,

@@ -17,6 +17,7 @@ the platform rotation updated on SO(3) (``R <- exp(skew(dtheta)) R``).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -34,8 +35,10 @@ from pcr_core.chain_kernels import (
     _solve_parallel,
     _solve_serial,
     chain_eval,
+    chain_model,
     chain_workspace,
     max_abs_scaled,
+    model_arrays,
     model_sizes,
     solve_one,
 )
@@ -258,6 +261,8 @@ class ParallelRobot:
             tension_gain=np.array([t.tension_gain for t in specs]),
             tension_bias=np.array([t.tension_bias for t in specs]),
         )
+        #: its fields as a plain tuple, what the compiled entry points take (model_arrays)
+        self.kernel_arrays = model_arrays(self.kernel_model)
         # load the compiled single-solve kernels now (from numba's disk cache, once per process) so
         # that the first solve's time is the solve's
         _batched_newton(self, self._guess_states(None, 1), np.zeros((1, self.n_tensions)))
@@ -413,7 +418,7 @@ class ParallelRobot:
         jac = np.empty((N, self.nx, self.nx))
         dT = np.empty((N, self.nx, self.n_tensions))
         kernel = _chain_parallel if self.n_legs * N >= PARALLEL_MIN_RODS else _chain_serial
-        kernel(x, np.ascontiguousarray(tensions, dtype=float), self.kernel_model, r, jac, dT, bool(jacobian))
+        kernel(x, np.ascontiguousarray(tensions, dtype=float), self.kernel_arrays, r, jac, dT, bool(jacobian))
         return (r, jac, dT) if jacobian else (r, None, None)
 
     def retract(self, x: np.ndarray, dx: np.ndarray, alpha: np.ndarray) -> np.ndarray:
@@ -502,7 +507,7 @@ class ParallelRobot:
         Jacobians at the solution, else at the final step's start). Warm starts from
         a converged Equilibrium or StateSolution (which carry their Jacobians) begin at the
         first-order predictor; if that run fails, the plain warm start is retried."""
-        args = (self.kernel_model, self.row_scale, self.layout.r.start, self.tol, self.max_iter)
+        args = (self.kernel_arrays, self.row_scale, self.layout.r.start, self.tol, self.max_iter)
         if isinstance(guess, Equilibrium) and guess.jacobian is not None and guess.converged:
             x0, predict = guess.state, (guess.tensions, guess.jacobian, guess.tension_jacobian)
         elif isinstance(guess, StateSolution) and guess.converged[0] and guess.jacobian is not None:
@@ -536,7 +541,7 @@ class ParallelRobot:
         m = self.n_tensions
         r, jac, dT = np.empty((1, nx)), np.empty((1, nx, nx)), np.empty((1, nx, m))
         XA = np.empty((1, nx, m + 1))
-        norm = _linearise_kernel(x[0], T[0], self.kernel_model, self.row_scale, r[0], jac[0], dT[0], XA[0])
+        norm = _linearise_kernel(x[0], T[0], self.kernel_arrays, self.row_scale, r[0], jac[0], dT[0], XA[0])
         return StateSolution(
             x,
             np.array([norm <= self.tol]),
@@ -592,7 +597,7 @@ class ParallelRobot:
     def state_sensitivity(self, jacobian: np.ndarray, tension_jacobian: np.ndarray) -> np.ndarray:
         """d(state)/d(tensions) (nx, M) or (N, nx, M) by the implicit function theorem: -J^-1 dr/dT
         (block-condensed, see pcr_core.block_solve)."""
-        return _sensitivity(jacobian, tension_jacobian, self.kernel_model)
+        return _sensitivity(jacobian, tension_jacobian, self.kernel_arrays)
 
     def sensitivity(self, eq: Equilibrium):
         """Platform sensitivities at an equilibrium: d(position)/dT (3, M) in m/N and
@@ -605,9 +610,9 @@ class ParallelRobot:
         """Tensions that put the platform on ``target`` (3,) m (and, if given, at ``orientation``:
         a rotation (3, 3) or a quaternion (x, y, z, w)) with least effort, within ``max_time`` s;
         see :func:`pcr_core.inverse.solve_inverse` for the options and the result."""
-        from pcr_core.inverse import solve_inverse  # the statics load without the inverse (quadprog)
-
-        return solve_inverse(self, target, guess=guess, orientation=orientation, max_time=max_time, **options)
+        return _solve_inverse()(
+            self, target, guess=guess, orientation=orientation, max_time=max_time, **options
+        )
 
     def backbones(self, eq, n_points: int = 20) -> np.ndarray:
         """Leg centrelines (legs, n_points, 3), m, base frame, base to tip, for plots and RViz."""
@@ -655,13 +660,23 @@ class StateSolution:
 
 
 def _sensitivity(jacobian, tension_jacobian, model) -> np.ndarray:
+    """-J^-1 dr/dT (nx, M) or (N, nx, M) (``_sensitivities``) for a ChainModel or its model_arrays."""
     J = np.ascontiguousarray(jacobian, dtype=float)
     D = np.ascontiguousarray(tension_jacobian, dtype=float)
     single = J.ndim == 2
     J, D = (J[None], D[None]) if single else (J, D)
     out = np.empty(D.shape)
-    _sensitivities(J, D, model, out)
+    _sensitivities(J, D, model_arrays(model), out)
     return out[0] if single else out
+
+
+@functools.cache
+def _solve_inverse():
+    """:func:`pcr_core.inverse.solve_inverse`, imported on the first inverse (the statics load without
+    the inverse's quadprog) and kept: an import statement in ``inverse`` would run on every query."""
+    from pcr_core.inverse import solve_inverse
+
+    return solve_inverse
 
 
 def _check_supported(c: RobotConfig) -> None:
@@ -739,7 +754,7 @@ def _batched_newton(
     args = (
         X,
         T,
-        robot.kernel_model,
+        robot.kernel_arrays,
         robot.row_scale,
         robot.layout.r.start,
         robot.tol,
@@ -795,10 +810,11 @@ def _concat(parts) -> StateSolution:
 
 # ---------------------------------------------------------------------- compiled helpers
 @njit(cache=True)
-def _sensitivities(JAC, DT, model, out):
+def _sensitivities(JAC, DT, arrays, out):
     """out[i] = -JAC[i]^-1 DT[i] (N, nx, k), block-condensed (one factorisation per row; the dense LU
     if a block is singular); the first M columns are the tension derivative, solved leg by leg
-    (block_solve_tensions)."""
+    (block_solve_tensions). ``arrays``: the robot's model_arrays."""
+    model = chain_model(arrays)
     n_legs, n, _, _, m = model_sizes(model)
     nx = JAC.shape[1]
     bws = block_workspace(n, n_legs)
@@ -820,8 +836,10 @@ def _sensitivities(JAC, DT, model, out):
 
 
 @njit(cache=True)
-def _linearise_kernel(x, T, model, scale, r, jac, dT, XA):
-    """Residual and Jacobians at (x, T), and XA = -jac^-1 [dT, r] (nx, M + 1); returns max |scaled r|."""
+def _linearise_kernel(x, T, arrays, scale, r, jac, dT, XA):
+    """Residual and Jacobians at (x, T), and XA = -jac^-1 [dT, r] (nx, M + 1); returns max |scaled r|.
+    ``arrays``: the robot's model_arrays."""
+    model = chain_model(arrays)
     _, n, nt, P, m = model_sizes(model)
     chain_eval(x, T, model, r, jac, dT, True, chain_workspace(n, nt, P))
     nx = x.size
@@ -833,6 +851,6 @@ def _linearise_kernel(x, T, model, scale, r, jac, dT, XA):
     out = np.empty((1, nx, m + 1))
     J = np.empty((1, nx, nx))
     J[0] = jac
-    _sensitivities(J, D, model, out)
+    _sensitivities(J, D, arrays, out)
     XA[:, :] = out[0]
     return max_abs_scaled(r, scale)

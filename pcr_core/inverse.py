@@ -425,7 +425,7 @@ def _track_answer(
     nu, out, X = np.empty(6 if has_R else 3), np.empty(6), np.empty((nx, m))
     R = np.empty((3, 3))
     status = track(
-        robot.kernel_model,
+        robot.kernel_arrays,
         robot.row_scale,
         robot.tol,
         x,

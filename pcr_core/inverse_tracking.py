@@ -37,7 +37,14 @@ from pcr_core.block_solve import (
     lu_factor,
     lu_solve,
 )
-from pcr_core.chain_kernels import chain_eval, chain_workspace, max_abs_scaled, model_sizes, retract_one
+from pcr_core.chain_kernels import (
+    chain_eval,
+    chain_model,
+    chain_workspace,
+    max_abs_scaled,
+    model_sizes,
+    retract_one,
+)
 from pcr_core.lie import so3_exp_into, so3_log_into
 from pcr_core.newton import FINAL_STEP_NORM
 
@@ -148,7 +155,7 @@ def _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
 
 @njit(cache=True)
 def track(
-    model,
+    arrays,
     scale,
     tol,
     x,
@@ -193,8 +200,10 @@ def track(
     Newton correction from the answer (as the forward solver's final step, pcr_core.newton).
     ``budget`` (s, inf = none): the time this call may take; the clock is checked at the start of each
     iteration and TIMED_OUT returned once it is spent (``out[0]``: the iterations done; after
-    iteration 0, x and T hold a moved iterate, not an equilibrium)."""
+    iteration 0, x and T hold a moved iterate, not an equilibrium). ``arrays``: the robot's
+    ``kernel_arrays`` (its ChainModel as a plain tuple, pcr_core.chain_kernels.model_arrays)."""
     deadline = _clock_monotonic() + budget
+    model = chain_model(arrays)
     nx = x.size
     n_legs, n, nt, P, M = model_sizes(model)
     t_start = model.tension_start

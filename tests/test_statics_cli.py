@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -151,6 +152,28 @@ def test_bench_statics_structure(tmp_path, capsys):
     table = capsys.readouterr().out
     assert "fsolve" in table and "targets:" in table and ("PASS" in table or "FAIL" in table)
     assert main(["bench", "statics", "--n", "0"]) == 2
+
+
+def test_bench_statics_robots_in_turn(capsys):
+    """--robot (repeatable): those robots instead of the presets, each against the first; no targets
+    (they are the paper robot's); with --peer-cmd or a bad file: one line, exit 2."""
+    six = str(Path(__file__).resolve().parents[1] / "config" / "robots" / "six_leg_one_tendon.yaml")
+    args = ["bench", "statics", "--n", "2", "--batch-n", "4", "--json", "--no-progress"]
+    assert main(args + ["--robot", "paper", "--robot", six]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert list(res["presets"]) == ["paper", "six_leg_one_tendon"]
+    paper, six_leg = res["presets"].values()
+    assert (paper["legs"], paper["tensions"], six_leg["legs"], six_leg["tensions"]) == (3, 9, 6, 6)
+    assert paper["warm_vs_first"]["median"] == 1.0 and six_leg["warm_vs_first"]["median"] > 0
+    assert six_leg["warm"]["converged"] == 2 and six_leg["cold"]["converged"] == 2
+    assert res["targets"] == [] and res["all_pass"] is None and res["batch"]["preset"] == "paper"
+    assert main(["bench", "statics", "--n", "2", "--batch-n", "4", "--no-progress", "--robot", six]) == 0
+    assert "targets: none" in capsys.readouterr().out
+    peer = f"{sys.executable} -c \"print('Solution rate: 2000 Hz')\""
+    assert main(args + ["--robot", "paper", "--peer-cmd", peer]) == 2
+    assert main(args + ["--robot", "no_such_robot.yaml"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "--peer-cmd" in err[0] and "--robot" in err[1]
 
 
 def test_bench_statics_peer_pairs(capsys):

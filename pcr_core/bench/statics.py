@@ -71,13 +71,15 @@ def _stats(times_s) -> dict:
 
 
 def tension_path(robot, n: int, seed: int, step: float = 0.2) -> np.ndarray:
-    """A random walk of ``n`` tension vectors with steps uniform in [-step, step] N, in the bounds."""
+    """A random walk of ``n`` tension vectors (n, M) with steps uniform in [-step, step] N, in the
+    bounds (M = robot.n_tensions; the same walk for the same M and seed)."""
     lo, hi = robot.tension_bounds
+    m = robot.n_tensions
     rng = np.random.default_rng(seed + 1)
-    path = np.empty((int(n), 9))
+    path = np.empty((int(n), m))
     path[0] = rng.uniform(lo, hi)
     for i in range(1, int(n)):
-        path[i] = np.clip(path[i - 1] + rng.uniform(-step, step, 9), lo, hi)
+        path[i] = np.clip(path[i - 1] + rng.uniform(-step, step, m), lo, hi)
     return path
 
 
@@ -93,7 +95,7 @@ def _warm_up(robot) -> None:
 
 def rest_state(robot) -> np.ndarray:
     """The solver state of the straight rest pose (q = 0, platform at rest, no tip forces)."""
-    return robot.solve(np.full(9, robot.tension_bounds[0][0])).state.copy()
+    return robot.solve(robot.tension_bounds[0].copy()).state.copy()
 
 
 def fsolve_baseline(robot, T: np.ndarray, x0: np.ndarray):
@@ -140,10 +142,12 @@ def cold_times(robot, tensions, n: int):
     return wall, cpu, ok
 
 
-def _time_preset(name: str, n: int, seed: int, progress) -> dict:
+def _time_preset(name: str, n: int, seed: int, progress, robot=None) -> dict:
+    """Cold, warm and fsolve timings of the preset ``name``, or of ``robot`` (a ParallelRobot, e.g.
+    from a robot file) labelled ``name``."""
     from pcr_core.closed_chain import ParallelRobot
 
-    robot = ParallelRobot.from_preset(name)
+    robot = ParallelRobot.from_preset(name) if robot is None else robot
     _warm_up(robot)
     Ts = random_tensions(robot, n, seed)
     cold_t, cold = [], []
@@ -171,7 +175,9 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
     return {
         "preset": name,
         "unknowns": robot.nx,
-        "dof": 3 * robot.n_dof + 6,
+        "dof": robot.n_legs * robot.n_dof + 6,
+        "legs": robot.n_legs,
+        "tensions": robot.n_tensions,
         "cold": {
             **cold_stats,
             "converged": int(sum(e.converged for e in cold)),
@@ -201,15 +207,15 @@ def _time_preset(name: str, n: int, seed: int, progress) -> dict:
     }
 
 
-def _batch_throughput(name: str, n: int, seed: int, repeats: int = 5) -> dict:
+def _batch_throughput(name: str, n: int, seed: int, repeats: int = 5, robot=None) -> dict:
     """``solve_batch`` on ``n`` random configurations on all threads and on one, and a pure-compute
     loop the same way (this machine's ceiling for that thread count: :func:`parallel_compute_probe`),
     the four runs back to back ``repeats`` times (the machine's speed drifts): solves/s of the median
     run, the scalings as medians of the per-repeat ratios, and their share (ours / the loop's) as the
-    median of the per-repeat shares."""
+    median of the per-repeat shares. ``robot``: a ParallelRobot labelled ``name`` instead of the preset."""
     from pcr_core.closed_chain import ParallelRobot
 
-    robot = ParallelRobot.from_preset(name)
+    robot = ParallelRobot.from_preset(name) if robot is None else robot
     _warm_up(robot)
     parallel_compute_probe(4, 10)
     Ts = random_tensions(robot, n, seed + 2)
@@ -403,13 +409,20 @@ def run_statics(
     peer_cmd: str | None = None,
     peer_robot=None,
     peer_tensions=None,
+    robots=None,
 ) -> dict:
     """The statics benchmark (see the module docstring); returns a JSON-able dict. With
     ``peer_cmd`` the peer's executable is timed in the same run, between the two presets; with
     ``peer_robot`` (a solver of a robot file, :func:`peer_solver`) and ``peer_tensions`` too, against
     our cold solve of that robot (:func:`peer_pairs`), e.g. Till's helical Cpp_2 against
-    config/robots/till_helical.yaml."""
+    config/robots/till_helical.yaml.
+
+    ``robots``: a list of (label, ParallelRobot) timed in turn instead of the two presets (e.g. a
+    robot file, or robots of three and six legs for the scaling with legs), the batch throughput
+    that of the first; the speed targets, set for the paper's robot, are then not checked (none)."""
     prog = _progress(progress)
+    if robots:
+        return _run_robots(robots, n, seed, batch_n, prog)
     presets = {"accurate": _time_preset("accurate", n, seed, prog)}
     peer = {"published": PEERS["till_cpp5"]}
     presets["paper"] = _time_preset("paper", n, seed, prog)
@@ -458,6 +471,35 @@ def run_statics(
     }
 
 
+def _run_robots(robots, n: int, seed: int, batch_n: int, prog) -> dict:
+    """run_statics for the given (label, ParallelRobot) list: their timings, the first one's batch
+    throughput, no targets; each robot's warm median relative to the first's (``warm_vs_first``)."""
+    presets = {}
+    for label, robot in robots:
+        if label in presets:
+            label = f"{label} ({len(presets)})"
+        presets[label] = _time_preset(label, n, seed, prog, robot=robot)
+    first = next(iter(presets.values()))
+    for p in presets.values():
+        p["warm_vs_first"] = {
+            "median": p["warm"]["median_ms"] / first["warm"]["median_ms"],
+            "cpu_median": p["warm"]["cpu_median_ms"] / first["warm"]["cpu_median_ms"],
+        }
+    label, robot = next(iter(presets)), robots[0][1]
+    return {
+        "benchmark": "statics",
+        "n": int(n),
+        "seed": int(seed),
+        "presets": presets,
+        "batch": _batch_throughput(label, batch_n, seed, robot=robot),
+        "paper_reference_s": PAPER_SOLVE_S,
+        "peer": None,
+        "targets": [],
+        "all_pass": None,
+        "machine": machine_info(),
+    }
+
+
 def format_statics(res: dict) -> str:
     """A readable table of :func:`run_statics` results."""
     lines = [
@@ -485,6 +527,12 @@ def format_statics(res: dict) -> str:
             f"warm {p['warm']['per_iteration_median_ms']:.3f} ms; warm thread CPU median "
             f"{p['warm']['cpu_median_ms']:.3f} ms"
         )
+        if "warm_vs_first" in p:
+            rel = p["warm_vs_first"]
+            lines.append(
+                f"{'':<9} {p['legs']} legs, {p['tensions']} tensions, {p['unknowns']} unknowns; warm / the "
+                f"first robot's: {rel['median']:.2f}x (wall median), {rel['cpu_median']:.2f}x (thread CPU)"
+            )
         fs = p["fsolve"]
         lines.append(
             f"{'':<9} speed-up vs fsolve: {p['speedup_vs_fsolve']['median']:.1f}x (median), "
@@ -496,7 +544,7 @@ def format_statics(res: dict) -> str:
         f"{'paper':<9} {'SoRoSim (reported)':<22} {PAPER_SOLVE_S['mean'] * 1e3:9.3f} "
         f"{PAPER_SOLVE_S['std'] * 1e3:9.3f}"
     )
-    peer = res["peer"]
+    peer = res["peer"] or {"published": PEERS["till_cpp5"], "ratio_warm_vs_published": None}
     pub = peer["published"]
     lo_hz, hi_hz = pub["rate_hz"]
     lines.append(
@@ -504,7 +552,8 @@ def format_statics(res: dict) -> str:
         f"(published {lo_hz:.0f}-{hi_hz:.0f} Hz, {pub['unknowns']} unknowns, warm)"
     )
     ratio = peer["ratio_warm_vs_published"]
-    lines.append(f"{'':<9} ours accurate warm / peer published: {min(ratio):.2f}-{max(ratio):.2f}x")
+    if ratio:
+        lines.append(f"{'':<9} ours accurate warm / peer published: {min(ratio):.2f}-{max(ratio):.2f}x")
     if "measured" in peer:
         m = peer["measured"]
         if "failed" in m:
@@ -526,7 +575,7 @@ def format_statics(res: dict) -> str:
         f"{b['one_thread_solves_per_s']:.0f}/s, scaling {b['scaling_vs_one_thread']:.2f}x (a pure-compute "
         f"loop: {b['machine_scaling']:.2f}x)",
         "",
-        "targets:",
+        "targets:" if res["targets"] else "targets: none (they are the paper robot's; run without --robot)",
     ]
     for t in res["targets"]:
         lines.append(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['target']:<55} {t['value']:.4g}")

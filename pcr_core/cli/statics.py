@@ -141,6 +141,8 @@ def cmd_bench_statics(args) -> int:
 
     at_least("--n", args.n, 1)
     at_least("--batch-n", args.batch_n, 1)
+    if args.robot and args.peer_cmd:
+        raise PCRInputError("--peer-cmd times the presets or --peer-robot: give it without --robot")
     if args.out:
         output_file(args.out)
     peer_robot = peer_tensions = None
@@ -151,6 +153,8 @@ def cmd_bench_statics(args) -> int:
         names = config.tension_names
         peer_tensions = parse_floats(args.peer_tensions, len(names), "--peer-tensions", "N", "tensions")
         peer_robot = bench_statics.peer_solver(config)
+    robots = [robot_from_arg(r) for r in args.robot or ()]
+    robots = [(robot.config.name or r, robot) for r, robot in zip(args.robot or (), robots)]
     res = bench_statics.run_statics(
         n=args.n,
         seed=args.seed,
@@ -159,6 +163,7 @@ def cmd_bench_statics(args) -> int:
         peer_cmd=args.peer_cmd,
         peer_robot=peer_robot,
         peer_tensions=peer_tensions,
+        robots=robots,
     )
     emit(res, bench_statics.format_statics(res), args.json, args.out)
     return 0
@@ -240,6 +245,15 @@ def register(subparsers) -> None:
                 type=int,
                 default=2000,
                 help="configurations for the solve_batch throughput (default 2000)",
+            )
+            b.add_argument(
+                "--robot",
+                action="append",
+                default=None,
+                metavar="PRESET|FILE",
+                help="a preset or robot file timed instead of the two presets (repeatable: the robots "
+                "are timed in turn and compared with the first, e.g. three and six legs; the batch "
+                "throughput is the first one's; no speed targets)",
             )
             b.add_argument(
                 "--peer-cmd",
