@@ -1,25 +1,26 @@
 #!/usr/bin/env python3
 """Interleaved A/B of the paper robot's speed between two source trees (issue 19, "Speed").
 
-Each round runs one fresh worker process per tree (``PYTHONPATH`` = the tree; the order alternates
-from round to round, so that a drift of the machine's speed reaches both alike). A worker times, with
-the benchmarks' own code of its tree:
+One long-lived worker process per tree (``PYTHONPATH`` = the tree), both warmed up first; then, round
+after round, each task runs one lap in the base worker and one in the new worker, the order
+alternating from round to round, so that the machine's speed drifts (tens of percent over seconds on
+a shared machine) reach both alike. A lap, with the benchmarks' own code of its tree:
 
-- the warm forward solve of the ``paper`` and ``accurate`` presets: ``pcr bench statics``' warm path
+- ``paper`` / ``accurate``: the warm forward solve, ``pcr bench statics``' warm path
   (``pcr_core.bench.statics.tension_path`` / ``warm_times``: a seeded random walk of 0.2 N steps,
-  each solve warm-started from the previous equilibrium), per-solve wall and thread CPU time;
-- the tracking inverse: ``pcr bench inverse``' tracking circle (``pcr_core.bench.inverse.run``, the
-  default robot, each query warm-started from the previous answer), with the warm forward solves of
-  the same tension steps timed interleaved.
+  each solve warm-started from the previous equilibrium); the lap's median wall and thread CPU time
+  per solve;
+- ``track``: ``pcr bench inverse``' tracking circle (the default robot, the circle through the middle
+  of its shipped workspace, each query warm-started from the previous answer), with the warm forward
+  solve of the same tension step timed after each query (as the benchmark does); the lap's medians.
 
-Printed: every round's medians per tree, the per-round ratio new / base, and the median of those
-ratios, with the load average before and after; ``--json FILE`` writes everything. Both trees must
-have their numba kernels compiled (``PYTHONPATH=TREE pcr warmup``, or one run of this script: the
-first round of a tree with a cold cache is then not a timing). A digest of the warm paths' platform
-positions per preset tells whether the two trees' forward results are bit-identical.
+Printed: per figure the median over the rounds of each tree's lap medians and the median of the
+per-round ratios new / base, with the load average; ``--json FILE`` writes every lap. Both trees
+must have their numba kernels compiled (``PYTHONPATH=TREE pcr warmup``). A digest of the warm paths'
+platform positions per preset tells whether the two trees' forward results are bit-identical.
 
     git -C /work/main worktree add /tmp/base0d2 0d2f710
-    python scripts/ab_speed.py --base /tmp/base0d2 --rounds 5
+    python scripts/ab_speed.py --base /tmp/base0d2 --rounds 15
 
 ``--scaling``: instead, the warm forward solve against the number of legs in this tree, one process,
 the robots alternated lap by lap (:data:`SCALING`): six legs against three with the same legs
@@ -34,19 +35,20 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1]
 PRESETS = ("paper", "accurate")
-#: per worker: (key, label) of the figures compared
+TASKS = ("paper", "accurate", "track")
+#: the laps' figures compared: (task, key, label)
 FIGURES = (
-    ("paper_warm_cpu_us", "paper warm forward, thread CPU"),
-    ("paper_warm_wall_us", "paper warm forward, wall"),
-    ("accurate_warm_cpu_us", "accurate warm forward, thread CPU"),
-    ("accurate_warm_wall_us", "accurate warm forward, wall"),
-    ("track_wall_us", "tracking inverse (accurate), wall"),
-    ("track_forward_wall_us", "warm forward in the tracking run, wall"),
+    ("paper", "cpu_us", "paper warm forward, thread CPU"),
+    ("paper", "wall_us", "paper warm forward, wall"),
+    ("accurate", "cpu_us", "accurate warm forward, thread CPU"),
+    ("accurate", "wall_us", "accurate warm forward, wall"),
+    ("track", "cpu_us", "tracking inverse (accurate), thread CPU"),
+    ("track", "wall_us", "tracking inverse (accurate), wall"),
+    ("track", "forward_wall_us", "warm forward in the tracking run, wall"),
 )
 
 
@@ -99,61 +101,103 @@ def scaling(n: int, seed: int, rounds: int) -> dict:
     return out
 
 
-def worker(n: int, seed: int, track_points: int, laps: int) -> dict:
-    """The timings of the tree on ``sys.path`` (run in a fresh process)."""
+def serve(n: int, seed: int, track_points: int) -> None:
+    """The worker: warm up, print the warm paths' digests, then run one lap per task name read from
+    stdin and print its result, one JSON line each (until stdin closes)."""
     import hashlib
+    import time
 
     import numpy as np
 
-    import pcr_core
-    from pcr_core.bench import inverse as bench_inverse
     from pcr_core.bench.statics import _warm_up, tension_path, warm_times
     from pcr_core.closed_chain import ParallelRobot
+    from pcr_core.workspace import ReachableWorkspace
 
-    out = {"pcr_core": str(Path(pcr_core.__file__).parent)}
+    paths, robots, digests = {}, {}, {}
     for preset in PRESETS:
-        robot = ParallelRobot.from_preset(preset)
+        robot = robots[preset] = ParallelRobot.from_preset(preset)
         _warm_up(robot)
-        path = tension_path(robot, n + 1, seed)
-        wall, cpu, iters, ok = warm_times(robot, path)
+        path = paths[preset] = tension_path(robot, n + 1, seed)
         prev, positions = robot.solve(path[0]), []
         for T in path[1:]:
             prev = robot.solve(T, guess=prev)
             positions.append(prev.position)
-        out[f"{preset}_warm_wall_us"] = float(np.median(wall)) * 1e6
-        out[f"{preset}_warm_cpu_us"] = float(np.median(cpu)) * 1e6
-        out[f"{preset}_warm_iterations"] = float(np.mean(iters))
-        out[f"{preset}_warm_converged"] = int(sum(ok))
-        out[f"{preset}_digest"] = hashlib.sha256(np.ascontiguousarray(positions).tobytes()).hexdigest()[:16]
-    robot = ParallelRobot.from_preset("accurate")
-    res = bench_inverse.run(robot, (), n=3, seed=seed, track_points=track_points, laps=laps)
-    tr = res["tracking"]
-    out["track_wall_us"] = tr["time_ms"]["median"] * 1e3
-    out["track_forward_wall_us"] = tr["forward_warm_time_ms"]["median"] * 1e3
-    out["track_max_error_mm"] = tr["error_mm"]["max"]
-    out["track_iterations"] = tr["iterations_mean"]
-    return out
+        digests[preset] = hashlib.sha256(np.ascontiguousarray(positions).tobytes()).hexdigest()[:16]
+    robot = robots["accurate"]
+    lo, hi = ReachableWorkspace.load_or_compute(robot).bounds  # pcr bench inverse's circle
+    centre = np.array([0.0, 0.0, 0.5 * (lo[2] + hi[2])])
+    radius = 0.25 * min(hi[0] - lo[0], hi[1] - lo[1])
+    th = np.linspace(0.0, 2.0 * np.pi, track_points, endpoint=False)
+    circle = centre + radius * np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
+    state = {"inv": robot.inverse(circle[0])}
+    state["eq"] = robot.solve(state["inv"].tensions)
+
+    def track_lap() -> dict:
+        wall, cpu, fwd, err = [], [], [], []
+        for p in circle:
+            c0, t0 = time.thread_time(), time.perf_counter()
+            state["inv"] = robot.inverse(p, guess=state["inv"])
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
+            err.append(state["inv"].error)
+            t0 = time.perf_counter()
+            state["eq"] = robot.solve(state["inv"].tensions, guess=state["eq"])
+            fwd.append(time.perf_counter() - t0)
+        return {
+            "wall_us": float(np.median(wall)) * 1e6,
+            "cpu_us": float(np.median(cpu)) * 1e6,
+            "forward_wall_us": float(np.median(fwd)) * 1e6,
+            "max_error_m": float(max(err)),
+        }
+
+    track_lap()  # a lap of warm-up
+    print(json.dumps({"ready": True, "digests": digests}), flush=True)
+    for line in sys.stdin:
+        task = line.strip()
+        if task == "track":
+            out = track_lap()
+        else:
+            wall, cpu, iters, ok = warm_times(robots[task], paths[task])
+            out = {
+                "wall_us": float(np.median(wall)) * 1e6,
+                "cpu_us": float(np.median(cpu)) * 1e6,
+                "iterations": float(np.mean(iters)),
+                "converged": int(sum(ok)),
+            }
+        print(json.dumps(out), flush=True)
 
 
-def run_worker(tree: Path, args) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(tree), PYTHONUNBUFFERED="1")
-    cmd = [
-        sys.executable,
-        str(Path(__file__).resolve()),
-        "--worker",
-        "--n",
-        str(args.n),
-        "--seed",
-        str(args.seed),
-        "--track-points",
-        str(args.track_points),
-        "--laps",
-        str(args.laps),
-    ]
-    proc = subprocess.run(cmd, env=env, cwd=str(tree), capture_output=True, text=True, timeout=args.timeout)
-    if proc.returncode != 0:
-        raise SystemExit(f"worker for {tree} failed (exit {proc.returncode}):\n{proc.stderr[-2000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+class Worker:
+    """The serving worker process of one tree."""
+
+    def __init__(self, tree: Path, args):
+        env = dict(os.environ, PYTHONPATH=str(tree), PYTHONUNBUFFERED="1")
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--serve", "--n", str(args.n)]
+        cmd += ["--seed", str(args.seed), "--track-points", str(args.track_points)]
+        self.tree = tree
+        self.proc = subprocess.Popen(
+            cmd, env=env, cwd=str(tree), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
+
+    def read(self) -> dict:
+        line = self.proc.stdout.readline()
+        if not line:
+            raise SystemExit(f"the worker of {self.tree} ended (exit {self.proc.wait()})")
+        return json.loads(line)
+
+    def lap(self, task: str) -> dict:
+        self.proc.stdin.write(task + "\n")
+        self.proc.stdin.flush()
+        return self.read()
+
+    def close(self) -> None:
+        if self.proc.stdin and not self.proc.stdin.closed:
+            self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
 
 
 def median(values):
@@ -166,16 +210,17 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--base", type=Path, default=Path("/tmp/base0d2"), help="the reference tree (A)")
     ap.add_argument("--new", type=Path, default=HERE, help="the tree measured against it (B; this one)")
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--n", type=int, default=300, help="warm solves per preset and worker")
+    ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument("--n", type=int, default=300, help="warm solves per lap")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--track-points", type=int, default=200)
-    ap.add_argument("--laps", type=int, default=3)
-    ap.add_argument("--timeout", type=float, default=1800.0, help="s per worker")
+    ap.add_argument("--track-points", type=int, default=200, help="tracking queries per lap")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     ap.add_argument("--scaling", action="store_true", help="the scaling with legs (this tree only)")
-    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.serve:
+        serve(args.n, args.seed, args.track_points)
+        return 0
     if args.scaling:
         load0 = os.getloadavg()
         res = scaling(args.n, args.seed, args.rounds)
@@ -192,47 +237,42 @@ def main() -> int:
         if args.json:
             args.json.write_text(json.dumps(res, indent=2))
         return 0
-    if args.worker:
-        print(json.dumps(worker(args.n, args.seed, args.track_points, args.laps)))
-        return 0
     trees = {"base": args.base.resolve(), "new": args.new.resolve()}
-    rounds = []
-    for i in range(args.rounds):
-        order = ("base", "new") if i % 2 == 0 else ("new", "base")
+    workers = {}
+    try:
+        for name, tree in trees.items():
+            workers[name] = Worker(tree, args)
+        ready = {name: w.read() for name, w in workers.items()}
         load0 = os.getloadavg()
-        t0 = time.time()
-        r = {name: run_worker(trees[name], args) for name in order}
-        r["order"], r["load_before"], r["load_after"] = order, load0, os.getloadavg()
-        r["seconds"] = time.time() - t0
-        rounds.append(r)
-        cells = "  ".join(
-            f"{key[:-3]} {r['base'][key]:.1f}/{r['new'][key]:.1f} ({r['new'][key] / r['base'][key]:.3f}x)"
-            for key, _ in FIGURES
-        )
-        print(f"round {i + 1} ({'-'.join(order)}, load {load0[0]:.1f}->{r['load_after'][0]:.1f}): {cells}")
-        sys.stdout.flush()
-    print(f"\nmedians over {len(rounds)} interleaved rounds (us; ratio = median of per-round new/base):")
+        laps = {task: {"base": [], "new": []} for task in TASKS}
+        for i in range(args.rounds):
+            order = ("base", "new") if i % 2 == 0 else ("new", "base")
+            for task in TASKS:
+                for name in order:
+                    laps[task][name].append(workers[name].lap(task))
+            print(
+                f"round {i + 1}/{args.rounds} ({'-'.join(order)}, load {os.getloadavg()[0]:.1f})", flush=True
+            )
+        load1 = os.getloadavg()
+    finally:
+        for w in workers.values():
+            w.close()
+    print(f"\nmedians over {args.rounds} interleaved rounds (us; ratio = median of per-round new/base):")
     summary = {}
-    for key, label in FIGURES:
-        b = median([r["base"][key] for r in rounds])
-        n = median([r["new"][key] for r in rounds])
-        ratio = median([r["new"][key] / r["base"][key] for r in rounds])
-        summary[key] = {"base": b, "new": n, "ratio": ratio}
-        print(f"  {label:<42} base {b:8.1f}  new {n:8.1f}  ratio {ratio:.3f}x")
+    for task, key, label in FIGURES:
+        b = [lap[key] for lap in laps[task]["base"]]
+        n = [lap[key] for lap in laps[task]["new"]]
+        ratio = median([y / x for x, y in zip(b, n)])
+        summary[f"{task}_{key}"] = {"base": median(b), "new": median(n), "ratio": ratio}
+        print(f"  {label:<42} base {median(b):8.1f}  new {median(n):8.1f}  ratio {ratio:.3f}x")
     for preset in PRESETS:
-        same = all(r["base"][f"{preset}_digest"] == r["new"][f"{preset}_digest"] for r in rounds)
+        same = ready["base"]["digests"][preset] == ready["new"]["digests"][preset]
         summary[f"{preset}_bit_identical"] = same
         print(f"  {preset} warm-path positions bit-identical between the trees: {same}")
-    loads = [r["load_before"][0] for r in rounds] + [rounds[-1]["load_after"][0]]
-    span = f"{min(loads):.1f}-{max(loads):.1f}"
-    print(f"  load average (1 min) during the run: {span} on {os.cpu_count()} CPUs")
+    print(f"  load average (1 min) {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} CPUs")
     if args.json:
-        args.json.write_text(
-            json.dumps(
-                {"trees": {k: str(v) for k, v in trees.items()}, "rounds": rounds, "summary": summary},
-                indent=2,
-            )
-        )
+        result = {"trees": {k: str(v) for k, v in trees.items()}, "laps": laps, "summary": summary}
+        args.json.write_text(json.dumps(result, indent=2))
     return 0
 
 
