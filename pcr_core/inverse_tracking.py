@@ -39,6 +39,7 @@ from pcr_core.block_solve import (
 )
 from pcr_core.chain_kernels import (
     chain_eval,
+    chain_model,
     chain_workspace,
     joint_size,
     max_abs_scaled,
@@ -155,7 +156,7 @@ def _eq_qp(B, g, S, e, T, lo, hi, act_lo, act_hi, d, nu, K, rhs, piv):
 
 @njit(cache=True)
 def track(
-    model,
+    arrays,
     scale,
     tol,
     x,
@@ -200,8 +201,10 @@ def track(
     Newton correction from the answer (as the forward solver's final step, pcr_core.newton).
     ``budget`` (s, inf = none): the time this call may take; the clock is checked at the start of each
     iteration and TIMED_OUT returned once it is spent (``out[0]``: the iterations done; after
-    iteration 0, x and T hold a moved iterate, not an equilibrium)."""
+    iteration 0, x and T hold a moved iterate, not an equilibrium). ``arrays``: the robot's
+    ``kernel_arrays`` (its ChainModel as a plain tuple, pcr_core.chain_kernels.model_arrays)."""
     deadline = _clock_monotonic() + budget
+    model = chain_model(arrays)
     nx = x.size
     n_legs, n, nt, P, M = model_sizes(model)
     t_start = model.tension_start
