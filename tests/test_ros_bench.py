@@ -16,7 +16,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.process]
 PCR = [sys.executable, "-m", "pcr_core.cli.main"]
 
 
-def _pcr(*args, timeout=300):
+def _pcr(*args, timeout=1800):  # generous: two node start-ups at load 30 take minutes
     return subprocess.run(
         PCR + list(args),
         capture_output=True,
@@ -47,7 +47,7 @@ def test_bench_ros_short_run_json():
 
 @pytest.mark.parametrize("args", [["--rates", "fast"], ["--rates", "0"], ["--duration", "-1"]])
 def test_bench_ros_refuses_bad_options(args):
-    res = _pcr("bench", "ros", *args, timeout=60)
+    res = _pcr("bench", "ros", *args, timeout=600)
     assert res.returncode == 2 and "pcr: error" in res.stderr, res.stderr
 
 
@@ -68,5 +68,5 @@ def test_bench_jitter_short_run_json():
 
 @pytest.mark.parametrize("args", [["--duration", "0"], ["--rate", "-5"], ["--mode", "magic"]])
 def test_bench_jitter_refuses_bad_options(args):
-    res = _pcr("bench", "jitter", *args, timeout=60)
+    res = _pcr("bench", "jitter", *args, timeout=600)
     assert res.returncode == 2 and "error" in res.stderr, res.stderr

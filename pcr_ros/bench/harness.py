@@ -7,6 +7,7 @@ it with ``--ros-args``; ``Probe`` is an in-process rclpy node on its own context
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import signal
@@ -17,6 +18,13 @@ import time
 from pathlib import Path
 
 from pcr_ros.client import close_private_node, spin_until_deadline
+
+#: Deadlines for the ROS tests and benchmarks, s. A wait ends as soon as its condition holds, so these
+#: only bound a failure; they are generous because with every core busy (load 30 on 2 cores) a node's
+#: imports and start-up take minutes and one answer can take seconds. ``STARTUP_S``: a node process up
+#: and its endpoints discovered; ``ANSWER_S``: an answer, a count or a state change after a message.
+STARTUP_S = 600.0
+ANSWER_S = 120.0
 
 
 def executable(name: str) -> Path:
@@ -170,11 +178,28 @@ class Probe:
         ``step()`` is called between spins (e.g. to re-publish)."""
         return spin_until_deadline(self.executor, predicate, time.monotonic() + timeout, step, period=0.02)
 
-    def wait_for_subscriber(self, publisher, timeout: float = 30.0) -> bool:
+    def wait_for_subscriber(self, publisher, timeout: float = STARTUP_S) -> bool:
+        """``publisher`` has matched a subscription (this side of the discovery)."""
         return self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout)
 
-    def wait_for_publisher(self, subscription_topic: str, timeout: float = 30.0) -> bool:
+    def wait_for_publisher(self, subscription_topic: str, timeout: float = STARTUP_S) -> bool:
+        """Someone publishes ``subscription_topic`` (the ROS graph)."""
         return self.spin_until(lambda: self.node.count_publishers(subscription_topic) > 0, timeout)
+
+    def handshake(self, publish, answered, timeout: float = STARTUP_S, period: float = 1.0) -> bool:
+        """``publish()`` every ``period`` s until ``answered()`` (True), or ``timeout`` s (False): the
+        path out and back is matched on both sides. Discovery is asymmetric: a publisher that sees a
+        subscription may still write before that subscription has matched it (lost on a best-effort
+        input), and a node publishes only once its writer has matched our reader; only an answer proves
+        both."""
+        last = [-math.inf]
+
+        def step():
+            if time.monotonic() - last[0] >= period:
+                last[0] = time.monotonic()
+                publish()
+
+        return self.spin_until(answered, timeout, step)
 
     def call(self, client, request, timeout: float = 60.0):
         if not client.wait_for_service(timeout_sec=timeout):

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id
 
 STREAMS = ("inverse_node", "simulator_node", "echo")
 
@@ -160,7 +160,7 @@ def run(
                 and node.count_publishers(f"{ns}/platform_position")
             )
 
-        if not probe.spin_until(ready, 120):
+        if not probe.spin_until(ready, STARTUP_S):
             raise RuntimeError("nodes did not come up:\n" + "\n".join(p.log for p in procs.values()))
         n = max(int(duration_s * rate_hz), 10)
         targets = _circle_targets(model, max(int(4.0 * rate_hz), 10))  # one turn every 4 s
@@ -178,9 +178,21 @@ def run(
             echo.header.stamp = stamp
             pub_e.publish(echo)
 
-        for i in range(int(rate_hz)):  # 1 s warm-up, not recorded
-            send(i)
+        # warm-up, not recorded: 1 s, and until every stream answered (matched out and back)
+        sent_warm = [0]
+
+        def warm_step():
+            send(sent_warm[0])
+            sent_warm[0] += 1
             probe.spin_for(1.0 / rate_hz)
+
+        if not probe.spin_until(
+            lambda: sent_warm[0] >= rate_hz and all(arrivals.values()), ANSWER_S, warm_step
+        ):
+            raise RuntimeError(
+                f"no answer on {[k for k, v in arrivals.items() if not v]}:\n"
+                + "\n".join(p.log for p in procs.values())
+            )
         for k in arrivals:
             arrivals[k].clear()
         rss0 = {k: procs[k].rss_mb for k in ("inverse_node", "simulator_node")}

@@ -12,7 +12,10 @@ Latency is measured two ways, both over DDS on this machine, at each send rate:
   stamp: exact per message, drops counted exactly.
 
 Sender and receiver are one rclpy node of this process, single-threaded: between two sends it
-waits in the executor, so an answer is timestamped as soon as it arrives (no GIL hand-off).
+waits in the executor, so an answer is timestamped as soon as it arrives (no GIL hand-off). Before
+each burst one message is answered (the path matched out and back, on both sides of the discovery);
+after it the run drains until the node's /diagnostics have accounted for every message sent (taken,
+overwritten or ignored) and the last answer is in: no result depends on how loaded the machine is.
 
 ``--qos-depth`` and ``--cpu-dma-latency`` set inverse_node's ``qos_depth`` (1: latest wins, a
 target that arrives while the node is busy overwrites the waiting one; the sender's own hiccups send
@@ -27,7 +30,10 @@ import time
 
 import numpy as np
 
-from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id
+
+#: (sec, nanosec) stamp of the stamped path's first target, answered before the measured ones (1, i)
+HELLO_ID = (2, 0)
 
 
 def _circle_targets(model, n: int) -> np.ndarray:
@@ -51,27 +57,45 @@ class _Receiver:
 
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.plain, self.stamped = [], {}
-        self._node = probe.node
+        self._node, self.path = probe.node, path
         if path == "point":
             self._sub = probe.node.create_subscription(
                 Float64MultiArray, f"{ns}/tensions", lambda m: self.plain.append(time.perf_counter()), qos
             )
         else:
             self._sub = probe.node.create_subscription(JointState, f"{ns}/tension_state", self._on_state, qos)
-        # matched both ways before the first send
-        probe.spin_until(lambda: self._sub.get_publisher_count() > 0, 10)
-        probe.spin_for(0.3)
 
     def _on_state(self, msg):
         self.stamped[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = time.perf_counter()
+
+    def hello(self, probe: Probe, publish) -> bool:
+        """``publish()`` a message that is not measured until its answer arrives here (plain: any
+        tensions; stamped: the one stamped ``HELLO_ID``), then wait until its slew ramp is over."""
+        if self.path == "point":
+            answered = lambda: bool(self.plain)  # noqa: E731
+        else:
+            answered = lambda: HELLO_ID in self.stamped  # noqa: E731
+        return probe.handshake(lambda: answered() or publish(), answered, ANSWER_S) and probe.spin_until(
+            lambda: self.quiet(0.5), ANSWER_S
+        )
+
+    def quiet(self, seconds: float) -> bool:
+        """Something arrived, and nothing for ``seconds`` s since (a slew ramp is over)."""
+        last = max([*self.plain, *self.stamped.values()], default=None)
+        return last is not None and time.perf_counter() - last > seconds
+
+    def clear(self) -> None:
+        self.plain.clear()
+        self.stamped.clear()
 
     def close(self):
         self._node.destroy_subscription(self._sub)
 
 
-def _send(probe: Probe, publish, n: int, rate_hz: float, drain_s: float = 1.0):
+def _send(probe: Probe, publish, n: int, rate_hz: float, done=None, drain_s: float = 1.0):
     """Publish n messages at rate_hz, handling arrivals in between (executor waits until the next send
-    is due); then drain. Returns the send times (perf_counter)."""
+    is due); then drain: until ``done()``, at most ``drain_s`` s (no ``done``: ``drain_s`` s). Returns
+    the send times (perf_counter)."""
     period = 1.0 / rate_hz
     t0 = time.perf_counter() + 0.05
     sent = np.empty(n)
@@ -85,9 +109,10 @@ def _send(probe: Probe, publish, n: int, rate_hz: float, drain_s: float = 1.0):
             spin(timeout_sec=left)
         sent[i] = time.perf_counter()
         publish(i)
-    end = time.perf_counter() + drain_s
-    while time.perf_counter() < end:
-        spin(timeout_sec=0.05)
+    if done is None:
+        probe.spin_for(drain_s)
+    else:
+        probe.spin_until(done, drain_s)
     return sent
 
 
@@ -139,7 +164,8 @@ def bench_inverse(
     probe = Probe(domain, "pcr_bench")
     rows = []
     diag = []  # (compute_ms_mean, messages) windows of our inverse_node
-    counts = {"skipped": 0}  # the node's cumulative counts, from its latest /diagnostics
+    # the node's cumulative counts from its latest /diagnostics, and how many of those arrived
+    counts = {"skipped": 0, "received": 0, "unstamped_ignored": 0, "reports": 0}
     try:
         from diagnostic_msgs.msg import DiagnosticArray
 
@@ -147,7 +173,9 @@ def bench_inverse(
             for st in arr.status:
                 if st.name.startswith(f"{ns}/inverse_node"):
                     kv = {k.key: k.value for k in st.values}
-                    counts["skipped"] = int(kv.get("skipped", counts["skipped"]))
+                    for key in ("skipped", "received", "unstamped_ignored"):
+                        counts[key] = int(kv.get(key, counts[key]))
+                    counts["reports"] += 1
                     status["cpu_dma_latency"] = kv.get("cpu_dma_latency", "n/a")
                     n = int(kv.get("messages_in_window", 0))
                     if n:
@@ -160,6 +188,15 @@ def bench_inverse(
                             )
                         )
 
+        def accounted() -> int:
+            """Targets the node has taken, found overwritten (latest wins) or ignored, so far."""
+            return counts["received"] + counts["skipped"] + counts["unstamped_ignored"]
+
+        def fresh_report() -> None:
+            """Wait for a /diagnostics published after this call (counts of the current state)."""
+            seen = counts["reports"]
+            probe.spin_until(lambda: counts["reports"] > seen + 1, ANSWER_S)
+
         probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         pub_p = probe.node.create_publisher(Point, f"{ns}/target", qos)
@@ -171,33 +208,55 @@ def bench_inverse(
                 and probe.node.count_publishers(f"{ns}/tensions")
                 and probe.node.count_publishers(f"{ns}/tension_state")
             ),
-            60,
+            STARTUP_S,
         ):
             raise RuntimeError("inverse_node did not come up:\n" + node.log)
-        probe.spin_for(0.5)
+
+        def stamped(stamp, p):
+            m = PointStamped()
+            m.header.stamp = stamp
+            m.header.frame_id = "pcr_base"
+            m.point.x, m.point.y, m.point.z = (float(v) for v in p)
+            return m
+
         for rate in rates:
             n = max(int(rate * duration_s), 10)
             targets = _circle_targets(model, n)
             for path in ("point", "stamped"):
                 rx = _Receiver(probe, ns, path)
-                diag.clear()
-                skipped0 = counts["skipped"]
+                # one target answered on this path first: matched out and back, on both sides (the
+                # node publishes only to subscriptions its writer has matched), then its ramp is over
                 if path == "point":
 
                     def pub(i, _t=targets):
                         pub_p.publish(Point(x=float(_t[i, 0]), y=float(_t[i, 1]), z=float(_t[i, 2])))
+
+                    def hello(_pub=pub):
+                        _pub(0)
                 else:
 
                     def pub(i, _t=targets):
-                        m = PointStamped()
-                        m.header.stamp = Time(sec=1, nanosec=i)  # an id, echoed back
-                        m.header.frame_id = "pcr_base"
-                        m.point.x, m.point.y, m.point.z = (float(v) for v in _t[i])
-                        pub_s.publish(m)
+                        pub_s.publish(stamped(Time(sec=1, nanosec=i), _t[i]))  # an id, echoed back
 
-                sent = _send(probe, pub, n, rate)
+                    def hello(_t=targets):
+                        pub_s.publish(stamped(Time(sec=HELLO_ID[0], nanosec=HELLO_ID[1]), _t[0]))
+
+                if not rx.hello(probe, hello):
+                    raise RuntimeError(f"inverse_node did not answer on the {path} path:\n" + node.log)
+                fresh_report()
+                rx.clear()
+                diag.clear()
+                skipped0, accounted0 = counts["skipped"], accounted()
+
+                def done(_n=n, _path=path, _rx=rx, _a0=accounted0):
+                    # every target of the burst accounted for by the node, and its answers here: the
+                    # last target is never overwritten, so its answer is the last one
+                    if accounted() - _a0 < _n:
+                        return False
+                    return _rx.quiet(0.3) if _path == "point" else (1, _n - 1) in _rx.stamped
+
+                sent = _send(probe, pub, n, rate, done, ANSWER_S)
                 rx.close()
-                probe.spin_for(0.6)  # last diagnostics window
                 if path == "point":
                     # plain tensions cannot be paired with their targets (and slew-ramp steps add
                     # some): the node's own count of overwritten targets is the drop count
@@ -229,7 +288,6 @@ def bench_inverse(
                 rows.append(row)
                 if progress:
                     progress(row)
-                probe.spin_for(0.3)
     finally:
         probe.close()
         node.stop()
@@ -271,24 +329,42 @@ def bench_simulator(
 
     domain = random_domain_id()
     ns = "/bench_sim"
-    node = NodeProcess("simulator_node", domain, {"marker_rate_hz": 10.0}, namespace=ns)
+    node = NodeProcess(
+        "simulator_node", domain, {"marker_rate_hz": 10.0, "diagnostics_period": 0.5}, namespace=ns
+    )
     probe = Probe(domain, "pcr_bench_sim")
     try:
+        from diagnostic_msgs.msg import DiagnosticArray
+
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         pub = probe.node.create_publisher(Float64MultiArray, f"{ns}/tensions", qos)
-        got = []
+        answers = []  # (header stamp ns: the command's receive time, perf_counter arrival)
         probe.node.create_subscription(
-            PointStamped, f"{ns}/platform_position", lambda m: got.append(time.perf_counter()), qos
+            PointStamped,
+            f"{ns}/platform_position",
+            lambda m: answers.append(
+                (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, time.perf_counter())
+            ),
+            qos,
         )
+        counts = {"accounted": 0, "reports": 0}  # commands the node took or found overwritten
+
+        def on_diag(arr):
+            for st in arr.status:
+                if st.name.startswith(f"{ns}/simulator_node"):
+                    kv = {k.key: k.value for k in st.values}
+                    counts["accounted"] = sum(int(kv.get(k, 0)) for k in ("received", "skipped"))
+                    counts["reports"] += 1
+
+        probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         if not probe.spin_until(
             lambda: (
                 pub.get_subscription_count() > 0
                 and probe.node.count_publishers(f"{ns}/platform_position") > 0
             ),
-            60,
+            STARTUP_S,
         ):
             raise RuntimeError("simulator_node did not come up:\n" + node.log)
-        probe.spin_for(0.5)
         n = int(input_rate_hz * duration_s)
         seq = np.resize(tensions, (n, 9))
 
@@ -297,7 +373,22 @@ def bench_simulator(
             msg.data = seq[i].tolist()
             pub.publish(msg)
 
-        sent = _send(probe, send, n, input_rate_hz)
+        # one command answered first (matched out and back: the node's input is best-effort), then quiet
+        if not (
+            probe.handshake(lambda: answers or send(0), lambda: bool(answers), ANSWER_S)
+            and probe.spin_until(lambda: time.perf_counter() - answers[-1][1] > 0.5, ANSWER_S)
+        ):
+            raise RuntimeError("simulator_node did not answer a command:\n" + node.log)
+        reports = counts["reports"]  # a /diagnostics published after the hello was answered
+        probe.spin_until(lambda: counts["reports"] > reports + 1, ANSWER_S)
+        start_ns = probe.node.get_clock().now().nanoseconds  # answers of the burst: received after it
+        accounted0 = counts["accounted"]
+
+        def done():
+            return counts["accounted"] - accounted0 >= n and time.perf_counter() - answers[-1][1] > 0.3
+
+        sent = _send(probe, send, n, input_rate_hz, done, ANSWER_S)
+        got = [t for stamp, t in answers if stamp >= start_ns]
         span = (got[-1] - sent[0]) if got else float("nan")
         out.update(
             node_input_rate_hz=input_rate_hz,
