@@ -381,6 +381,10 @@ def _send(session, target, orientation, ns, deadline, timeout, frame_id) -> Answ
         why = " (its /diagnostics says nothing refused)" if before is not None else ""
         raise RosCommandError(f"no answer from {fqn or 'inverse_node'} within {timeout:g} s{why}")
     msg, key = got
+    # under load the node's name (discovered after its endpoints) and its first /diagnostics can come
+    # after the answer: both are waited for within what is left of the deadline
+    session.spin_until(lambda: listener() is not None and counts() is not None, deadline)
+    fqn = fqn or listener()
     notes = []
     now = counts() or {}
     mode = (now or before or {}).get("mode")

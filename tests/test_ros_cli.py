@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id, ros_env
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id, ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.process]
 
@@ -22,6 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 NS = "/cli_send"
 NAMES = [f"leg{leg}_t{t}" for leg in range(3) for t in range(3)]
 SLEW = 20.0  # N/s: a ramp of many 0.4 N steps at 50 Hz before the answer
+#: ``pcr ros send --timeout``: discovery and the answer, generous (the default 10 s is a user's wait on
+#: a quiet machine; with every core busy the discovery alone can take longer)
+SEND_TIMEOUT = str(int(ANSWER_S))
 
 
 @pytest.fixture(scope="module")
@@ -42,16 +45,16 @@ def node(domain):
     with NodeProcess("inverse_node", domain, params, namespace=NS) as proc:
         probe = Probe(domain, "pcr_cli_probe")
         try:
-            assert probe.spin_until(lambda: probe.node.count_subscribers(f"{NS}/target_stamped") > 0, 600), (
-                proc.log
-            )
+            assert probe.spin_until(
+                lambda: probe.node.count_subscribers(f"{NS}/target_stamped") > 0, STARTUP_S
+            ), proc.log
         finally:
             probe.close()
         yield proc
         assert proc.alive, proc.log
 
 
-def pcr(domain, *args, timeout=120):
+def pcr(domain, *args, timeout=ANSWER_S + 480):  # + the CLI's imports at load 30
     entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
     return subprocess.run(
         [sys.executable, "-c", entry, *map(str, args)],
@@ -91,7 +94,7 @@ def test_send_prints_the_answer_not_a_slew_step(domain, node, model):
     seen = []
     try:
         probe.node.create_subscription(JointState, f"{NS}/tension_state", seen.append, 100)
-        assert probe.spin_until(lambda: probe.node.count_publishers(f"{NS}/tension_state") > 0, 60)
+        assert probe.spin_until(lambda: probe.node.count_publishers(f"{NS}/tension_state") > 0, STARTUP_S)
         for offset in ((0.0, 0.0, 0.0), (0.004, -0.003, 0.0)):
             p = inside(model, offset)
             res = pcr(
@@ -102,16 +105,22 @@ def test_send_prints_the_answer_not_a_slew_step(domain, node, model):
                 ",".join(map(repr, p.tolist())),
                 "--namespace",
                 NS,
+                "--timeout",
+                SEND_TIMEOUT,
                 "--json",
             )
             assert res.returncode == 0, (res.stderr, node.log[-2000:])
             out = json.loads(res.stdout)
             assert out["names"] == NAMES and out["node"] == f"{NS}/inverse_node" and out["mode"] == "ann"
             np.testing.assert_allclose(out["tensions_n"], expected(model, p), atol=1e-9)
-            probe.spin_for(0.3)
             stamp = (out["stamp"]["sec"], out["stamp"]["nanosec"])
-            paired = [m for m in seen if (m.header.stamp.sec, m.header.stamp.nanosec) == stamp]
-            assert paired, "the printed stamp is not one the node published"
+
+            def paired():
+                return [m for m in seen if (m.header.stamp.sec, m.header.stamp.nanosec) == stamp]
+
+            # the probe hears the same publication (it may come later than the CLI's copy)
+            assert probe.spin_until(paired, ANSWER_S), "the printed stamp is not one the node published"
+            paired = paired()
             steps = seen[: seen.index(paired[0])]
             # the ramp towards this target: steps of its own stamps with other tensions came first
             assert steps and not np.allclose(steps[-1].effort, out["tensions_n"], atol=1e-6)
@@ -122,7 +131,7 @@ def test_send_prints_the_answer_not_a_slew_step(domain, node, model):
 def test_send_text_output_and_pose(domain, node, model):
     p = inside(model, (0.0, 0.002, 0.0))
     target = ",".join(map(repr, p.tolist()))
-    res = pcr(domain, "ros", "send", "--target", target, "--namespace", NS)
+    res = pcr(domain, "ros", "send", "--target", target, "--namespace", NS, "--timeout", SEND_TIMEOUT)
     assert res.returncode == 0, res.stderr
     lines = res.stdout.strip().splitlines()
     assert lines[0].startswith(f"tensions (N) from {NS}/inverse_node (mode ann)")
@@ -131,7 +140,18 @@ def test_send_text_output_and_pose(domain, node, model):
     np.testing.assert_allclose([float(r[1]) for r in rows], expected(model, p), atol=1e-4)
     # a pose target on target_pose: mode ann answers the position and says the orientation was ignored
     res = pcr(
-        domain, "ros", "send", "--target", target, "--orientation", "0,0,0,1", "--namespace", NS, "--json"
+        domain,
+        "ros",
+        "send",
+        "--target",
+        target,
+        "--orientation",
+        "0,0,0,1",
+        "--namespace",
+        NS,
+        "--timeout",
+        SEND_TIMEOUT,
+        "--json",
     )
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
@@ -142,7 +162,7 @@ def test_send_text_output_and_pose(domain, node, model):
 def test_refused_targets_say_why(domain, node, model):
     rest = np.array([0.0, 0.0, 0.3])
     far = one_line_error(
-        pcr(domain, "ros", "send", "--target", "0.5,0,0.3", "--namespace", NS),
+        pcr(domain, "ros", "send", "--target", "0.5,0,0.3", "--namespace", NS, "--timeout", SEND_TIMEOUT),
         "max_target_distance",
         "rejected +1",
     )
@@ -153,7 +173,17 @@ def test_refused_targets_say_why(domain, node, model):
         if not model.in_workspace(rest + np.array([dx, 0.0, -0.01]))
     )
     one_line_error(
-        pcr(domain, "ros", "send", "--target", ",".join(map(repr, outside.tolist())), "--namespace", NS),
+        pcr(
+            domain,
+            "ros",
+            "send",
+            "--target",
+            ",".join(map(repr, outside.tolist())),
+            "--namespace",
+            NS,
+            "--timeout",
+            SEND_TIMEOUT,
+        ),
         "unreachable",
     )
     # refused here, never sent: not a quaternion
@@ -173,7 +203,7 @@ def test_send_without_a_node_is_one_line(domain, node):
 
 
 def test_echo_once_yaml_and_json(domain, node):
-    res = pcr(domain, "ros", "echo", "/diagnostics", "--once")
+    res = pcr(domain, "ros", "echo", "/diagnostics", "--once", "--timeout", SEND_TIMEOUT)
     assert res.returncode == 0, res.stderr
     text = res.stdout
     assert text.rstrip().endswith("---") and text.count("\n---") == 1
@@ -181,7 +211,7 @@ def test_echo_once_yaml_and_json(domain, node):
     assert {"header", "status"} <= set(msg) and msg["status"][0]["name"] == f"{NS}/inverse_node: inverse"
     keys = {kv["key"] for kv in msg["status"][0]["values"]}
     assert {"received", "published", "rejected", "unreachable"} <= keys
-    res = pcr(domain, "ros", "echo", "/diagnostics", "--once", "--json")
+    res = pcr(domain, "ros", "echo", "/diagnostics", "--once", "--json", "--timeout", SEND_TIMEOUT)
     assert res.returncode == 0, res.stderr
     assert len(res.stdout.strip().splitlines()) == 1  # one JSON object a line
     out = json.loads(res.stdout)
