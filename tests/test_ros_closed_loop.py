@@ -14,8 +14,9 @@ import os
 
 import numpy as np
 import pytest
+from test_ros_nodes import UNHURRIED_SOLVE_S
 
-from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id
 
 pytestmark = pytest.mark.ros
 
@@ -55,15 +56,17 @@ def _loop(probe, tmp_path, ns, inverse_params):
             "settle_time": 0.5,
             "output_csv": str(csv),
             "model_path": MODEL_PATH,
+            # the three start-ups run in parallel: at load 30 the others may need minutes
+            "measurement_timeout": STARTUP_S,
         },
         namespace=ns,
     )
     try:
-        done = probe.spin_until(lambda: not traj.alive, 120)
+        done = probe.spin_until(lambda: not traj.alive, 2 * STARTUP_S)
         assert done, traj.log
-        assert traj.proc.returncode == 0, traj.log
+        assert traj.proc.returncode == 0, traj.log + inv.log + sim.log
         assert inv.alive and sim.alive, inv.log + sim.log
-        probe.spin_until(lambda: stats and len(stats[-1].data) == 2 * (CYCLES + 1), 5)
+        probe.spin_until(lambda: stats and len(stats[-1].data) == 2 * (CYCLES + 1), ANSWER_S)
     finally:
         rc_inv, rc_sim = inv.stop(), sim.stop()
         traj.stop()
@@ -77,15 +80,17 @@ def _loop(probe, tmp_path, ns, inverse_params):
     assert paired.mean() >= 0.5, paired.mean()
     model = rows[paired, 9]
     assert np.all(rows[paired, 10] > 0)  # latency, ms
-    # the target really was the 10 mm circle, and nearly every setpoint got a measurement back
+    # the target really was the 10 mm circle
     xy = rows[:, 2:4]
     centre = 0.5 * (xy.max(axis=0) + xy.min(axis=0))
     np.testing.assert_allclose(np.linalg.norm(xy - centre, axis=1), RADIUS_M, rtol=0.01)
     assert np.ptp(rows[:, 4]) < 1e-12  # horizontal circle
     expected = CYCLES * PERIOD_S * RATE_HZ
-    # latest wins: under load some measurements are skipped (counted by the nodes), never duplicated
-    assert 0.2 * expected <= len(rows) <= 1.1 * expected, len(rows)
-    assert set(rows[:, 1].astype(int)) == set(range(CYCLES))
+    # latest wins: under load some measurements are skipped (counted by the nodes), never duplicated;
+    # how many depends on the machine's load, so only a floor for the statistics: 10 per cycle
+    per_cycle = np.bincount(rows[:, 1].astype(int), minlength=CYCLES)
+    assert len(per_cycle) == CYCLES and per_cycle.min() >= 10, per_cycle
+    assert len(rows) <= 1.1 * expected, len(rows)
     rms = float(np.sqrt(np.mean(model**2)))
     last = float(np.sqrt(np.mean(model[rows[paired, 1] == CYCLES - 1] ** 2)))
     final = np.asarray(stats[-1].data)
@@ -118,5 +123,6 @@ def test_integral_correction_tightens_tracking(probe, tmp_path, ann_loop):
 
 
 def test_closed_loop_physics_inverse(probe, tmp_path):
-    res = _loop(probe, tmp_path, "/loop_physics", {"mode": "physics"})
+    # (every setpoint's solve finishes, at any load: the budget is not what this test is about)
+    res = _loop(probe, tmp_path, "/loop_physics", {"mode": "physics", "max_solve_time": UNHURRIED_SOLVE_S})
     assert res["rms"] <= PHYSICS_RMS_BOUND_M, res

@@ -11,16 +11,22 @@ import math
 import os
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id
+from pcr_ros.node_common import WARN_THROTTLE_S
 
 pytestmark = pytest.mark.ros
 
 MODEL_PATH = os.environ.get("PCR_TEST_MODEL_PATH", "")  # '' = the shipped model (what we ship is tested)
 POSITION_TOL_M = 2e-3
+#: max_solve_time (s) of the physics modes where a test is about the answer, not the budget: the
+#: budget is wall time, and with every core busy a solve's wall time is many times its CPU time (a
+#: target the default 0.1 s refuses as timed_out under load would never be answered)
+UNHURRIED_SOLVE_S = 10.0
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +118,7 @@ class Topics:
         return {}
 
 
-def _answer(topics, p, timeout=10.0):
+def _answer(topics, p, timeout=ANSWER_S):
     """Publish target p until one tensions message arrives; return it as an array."""
     n0 = len(topics.tensions)
     last = [0.0]
@@ -126,7 +132,7 @@ def _answer(topics, p, timeout=10.0):
     return np.asarray(topics.tensions[-1].data)
 
 
-def _settled(topics, p, timeout=20.0):
+def _settled(topics, p, timeout=ANSWER_S):
     """Publish target p until the command stops changing (the slew ramp is over); return it.
 
     Paired by stamp, not by arrival: only ``tension_state`` messages stamped after p was sent count
@@ -165,7 +171,7 @@ def test_inverse_node_answers_with_bounded_tensions_that_reach_the_target(domain
     ns = "/inv_answer"
     with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH}, namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         for p in _targets(model):
             t = _settled(topics, p)  # after the slew ramp
             msg = topics.tensions[-1]
@@ -175,7 +181,7 @@ def test_inverse_node_answers_with_bounded_tensions_that_reach_the_target(domain
             assert eq.converged
             err = np.linalg.norm(eq.position - p)
             assert err <= POSITION_TOL_M, f"target {p}: re-simulated error {err * 1e3:.3f} mm"
-        probe.spin_until(lambda: len(topics.states) >= len(topics.tensions), 15)
+        probe.spin_until(lambda: len(topics.states) >= len(topics.tensions), ANSWER_S)
         st = topics.states[-1]
         assert list(st.name) == [f"leg{i}_t{j}" for i in range(3) for j in range(3)]
         np.testing.assert_array_equal(st.effort, topics.tensions[-1].data)
@@ -190,7 +196,7 @@ def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
         "inverse_node", domain, {"model_path": MODEL_PATH, "diagnostics_period": 0.2}, namespace=ns
     ) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         good = _targets(model, 1)[0]
         held = _settled(topics, good)
         n_before = len(topics.tensions)
@@ -204,33 +210,34 @@ def test_inverse_node_rejects_bad_targets_and_recovers(domain, probe, model):
         ]
         rest = np.asarray(model.make_robot().rest_position)
         unreachable = [rest + [0.0, 0.0, 0.05], rest + [0.08, 0.0, -0.02], rest + [0.0, -0.1, -0.05]]
+        sent = 5 * (len(invalid) + len(unreachable))
+        t_burst = time.monotonic()
         for _ in range(5):
             for p in invalid + unreachable:
                 topics.target(p)
                 probe.spin_for(0.005)  # paced: "latest wins" (depth 1) may still skip a few
-        probe.spin_for(1.5)
+
+        def refused(d):  # latest wins: a message overwritten before the node took it is skipped instead
+            return int(d.get("unreachable", 0)) + int(d.get("rejected", 0)) + int(d.get("skipped", 0))
+
+        # every bad target accounted for by the node, then: nothing but the held command was published
+        assert probe.spin_until(lambda: refused(topics.latest_diag("inverse_node")) >= sent, ANSWER_S), (
+            topics.latest_diag("inverse_node")
+        )
+        elapsed = time.monotonic() - t_burst
         for m in topics.tensions[n_before:]:  # only the held command (timeout hold) was re-published
             np.testing.assert_array_equal(m.data, held, "a bad target changed the command")
         assert node.alive, node.log
         t = _answer(topics, good)
         assert np.all(np.isfinite(t))
         _assert_safe(topics.tensions)
-        probe.spin_until(
-            lambda: (
-                int(topics.latest_diag("inverse_node").get("received", 0))
-                + int(topics.latest_diag("inverse_node").get("skipped", 0))
-                >= 5 * 9 + 2
-            ),
-            15,
-        )
         d = topics.latest_diag("inverse_node")
-        sent = 5 * (len(invalid) + len(unreachable))
-        # latest wins: a message overwritten before the node took it is counted as skipped instead
-        assert int(d["unreachable"]) + int(d["rejected"]) + int(d["skipped"]) >= sent, d
         assert int(d["unreachable"]) >= 1 and int(d["rejected"]) >= 1, d  # both paths taken
         log = node.log
         warnings = len(re.findall(r"\[WARN\].*(rejected|unreachable) target", log))
-        assert 1 <= warnings < 10, f"warnings not throttled ({warnings}):\n{log}"
+        # throttled: at most one line per kind every WARN_THROTTLE_S (however long the burst took)
+        most = 2 * (math.ceil(elapsed / WARN_THROTTLE_S) + 1)
+        assert 1 <= warnings <= min(most, sent - 1), f"warnings not throttled ({warnings}):\n{log}"
         assert node.stop() == 0
 
 
@@ -238,7 +245,7 @@ def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe,
     ns = "/sim_bad"
     with NodeProcess("simulator_node", domain, {"diagnostics_period": 0.2}, namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_tensions, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_tensions), node.log
         good = np.array([3.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0])
         last = [0.0]
 
@@ -247,14 +254,14 @@ def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe,
                 last[0] = time.monotonic()
                 topics.send_tensions(good)
 
-        assert probe.spin_until(lambda: topics.positions, 60, resend), node.log  # first solve compiles
+        assert probe.spin_until(lambda: topics.positions, ANSWER_S, resend), node.log
         p_good = topics.positions[-1].point
         expected = robot.solve(good).position
         np.testing.assert_allclose([p_good.x, p_good.y, p_good.z], expected, atol=1e-6)
         assert topics.positions[-1].header.frame_id == "pcr_base"
         # idle again (its diagnostics timer ran after the solve) before the burst of bad arrays
         assert probe.spin_until(
-            lambda: topics.latest_diag("simulator_node").get("solved") not in (None, "0"), 10
+            lambda: topics.latest_diag("simulator_node").get("solved") not in (None, "0"), ANSWER_S
         )
         n_before = len(topics.positions)
         bad = [
@@ -267,29 +274,36 @@ def test_simulator_rejects_bad_tension_arrays_and_keeps_its_state(domain, probe,
             [1.0] * 4 + [25.0] + [1.0] * 4,
             [1e308] * 9,
         ]
+        t_burst = time.monotonic()
         for _ in range(5):
             for b in bad:
                 topics.send_tensions(b)
                 probe.spin_for(0.005)
-        probe.spin_for(1.5)
-        assert len(topics.positions) == n_before, "a bad tension array moved the simulated robot"
-        assert node.alive, node.log
 
         def accounted(d):  # latest wins: an overwritten message is counted as skipped
             return int(d.get("rejected", 0)) + int(d.get("skipped", 0))
 
-        probe.spin_until(lambda: accounted(topics.latest_diag("simulator_node")) >= 5 * len(bad), 15)
+        # every bad array accounted for by the node, then: none moved the simulated robot
+        assert probe.spin_until(
+            lambda: accounted(topics.latest_diag("simulator_node")) >= 5 * len(bad), ANSWER_S
+        ), topics.latest_diag("simulator_node")
+        elapsed = time.monotonic() - t_burst
+        assert len(topics.positions) == n_before, "a bad tension array moved the simulated robot"
+        assert node.alive, node.log
         d = topics.latest_diag("simulator_node")
-        assert accounted(d) >= 5 * len(bad) and int(d["rejected"]) >= 1, d
+        assert int(d["rejected"]) >= 1, d
         other = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0])
-        topics.send_tensions(other)
-        assert probe.spin_until(lambda: len(topics.positions) > n_before, 10)
+        # (best-effort input: re-sent until answered)
+        assert probe.handshake(
+            lambda: topics.send_tensions(other), lambda: len(topics.positions) > n_before, ANSWER_S
+        )
         p = topics.positions[-1].point
         np.testing.assert_allclose([p.x, p.y, p.z], robot.solve(other).position, atol=1e-6)
         for m in topics.positions:
             assert all(math.isfinite(v) for v in (m.point.x, m.point.y, m.point.z))
         warnings = len(re.findall(r"\[WARN\].*rejected", node.log))
-        assert 1 <= warnings < 10, node.log
+        # throttled: one line every WARN_THROTTLE_S at most (however long the burst took)
+        assert 1 <= warnings <= math.ceil(elapsed / WARN_THROTTLE_S) + 1, node.log
         assert node.stop() == 0
 
 
@@ -338,9 +352,9 @@ def test_inverse_node_listens_to_measurements_only_with_feedback(domain, probe):
             probe.node.create_client(SetParametersAtomically, f"{ns}/inverse_node/set_parameters_atomically"),
         )
         assert all(r.successful for r in _set(probe, setc, feedback_enabled=True))
-        assert probe.spin_until(lambda: count() == (1, 1), 30), count()
+        assert probe.spin_until(lambda: count() == (1, 1), ANSWER_S), count()
         assert all(r.successful for r in _set(probe, setc, feedback_enabled=False))
-        assert probe.spin_until(lambda: count() == (0, 0), 30), count()
+        assert probe.spin_until(lambda: count() == (0, 0), ANSWER_S), count()
         assert node.stop() == 0
 
 
@@ -413,15 +427,30 @@ def test_inverse_node_refuses_invalid_start_up_parameters(domain, override):
 @pytest.mark.parametrize("mode", ["ann+refine", "physics"])
 def test_inverse_node_physics_modes_reach_the_target(domain, probe, model, robot, mode):
     ns = "/inv_" + mode.replace("+", "_")
-    with NodeProcess("inverse_node", domain, {"model_path": MODEL_PATH, "mode": mode}, namespace=ns) as node:
+    params = {"model_path": MODEL_PATH, "mode": mode, "max_solve_time": UNHURRIED_SOLVE_S}
+    with NodeProcess("inverse_node", domain, params, namespace=ns) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         for p in _targets(model, 3):
             t = _settled(topics, p)
             assert np.all((t >= 0) & (t <= 20))
             err = np.linalg.norm(robot.solve(t).position - p)
             assert err <= 1e-5, f"{mode}: {err * 1e3:.4f} mm"
         assert node.stop() == 0
+
+
+def _cpu_latency_holders() -> list[int]:
+    """Pids of the processes that hold /dev/cpu_dma_latency open (a PM QoS request each)."""
+    from pcr_ros.node_common import CpuLatencyRequest
+
+    pids = []
+    for fd_dir in Path("/proc").glob("[0-9]*/fd"):
+        try:
+            if any(os.readlink(fd) == CpuLatencyRequest.PATH for fd in fd_dir.iterdir()):
+                pids.append(int(fd_dir.parent.name))
+        except OSError:  # gone, or not ours to read
+            continue
+    return pids
 
 
 def test_inverse_node_physics_real_time_options(domain, probe, model, robot):
@@ -443,14 +472,17 @@ def test_inverse_node_physics_real_time_options(domain, probe, model, robot):
             "cpu_dma_latency_us": 0,
             "max_slew_rate": 0.0,
             "diagnostics_period": 0.2,
+            "max_solve_time": UNHURRIED_SOLVE_S,  # (every target of the burst answered, at any load)
         },
         namespace=ns,
     ) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         p0 = _targets(model, 1)[0]
-        _answer(topics, p0, 60)
-        assert probe.spin_until(lambda: "cpu_dma_latency" in topics.latest_diag("inverse_node"), 10), node.log
+        _answer(topics, p0)
+        assert probe.spin_until(lambda: "cpu_dma_latency" in topics.latest_diag("inverse_node"), ANSWER_S), (
+            node.log
+        )
         held = topics.latest_diag("inverse_node")["cpu_dma_latency"]
         if writable:
             assert held == "0 us held" and CpuLatencyRequest.current_us() == 0
@@ -473,10 +505,15 @@ def test_inverse_node_physics_real_time_options(domain, probe, model, robot):
                     answers[key] = robot.solve(t).position
             return all(any(np.linalg.norm(x - p) <= 1e-6 for x in answers.values()) for p in burst)
 
-        assert probe.spin_until(all_answered, 30), node.log
+        assert probe.spin_until(all_answered, ANSWER_S), (topics.latest_diag("inverse_node"), node.log)
         assert node.stop() == 0
     if writable:
-        assert CpuLatencyRequest.current_us() == before
+        # released with the process: the system's value again, unless another process on this
+        # machine holds a request of its own now or held one before (any other test run beside this)
+        assert CpuLatencyRequest.current_us() == before or _cpu_latency_holders() or before == 0, (
+            before,
+            CpuLatencyRequest.current_us(),
+        )
 
 
 def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, probe, model, robot):
@@ -497,11 +534,16 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
     with NodeProcess(
         "inverse_node",
         domain,
-        {"model_path": MODEL_PATH, "mode": "physics", "diagnostics_period": 0.2},
+        {
+            "model_path": MODEL_PATH,
+            "mode": "physics",
+            "diagnostics_period": 0.2,
+            "max_solve_time": UNHURRIED_SOLVE_S,  # (the good targets answered at any load)
+        },
         namespace=ns,
     ) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         good = _targets(model, 1)[0]
         held = _settled(topics, good)
         n_before = len(topics.tensions)
@@ -517,7 +559,7 @@ def test_inverse_node_physics_classifies_targets_outside_the_workspace(domain, p
                     last[0] = time.monotonic()
                     topics.target(p)
 
-            assert probe.spin_until(lambda: unreachable() >= i + 1, 10, resend), topics.latest_diag(
+            assert probe.spin_until(lambda: unreachable() >= i + 1, ANSWER_S, resend), topics.latest_diag(
                 "inverse_node"
             )
         for m in topics.tensions[n_before:]:  # only the held command was re-published
@@ -540,20 +582,22 @@ def test_inverse_node_slew_rate_limit(domain, probe, model):
         namespace=ns,
     ) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         # the steps are taken from zero: the probe must hear the first command (the node publishes
         # only to matched subscribers, and discovery is not symmetric under load)
-        assert probe.wait_for_publisher(f"{ns}/tensions", 120), node.log
+        assert probe.wait_for_publisher(f"{ns}/tensions"), node.log
         a, b = _targets(model, 2)
         for i in range(20):
-            _answer(topics, a if i % 2 else b, timeout=30)  # re-sent until answered (best-effort input)
+            _answer(topics, a if i % 2 else b)  # re-sent until answered
             probe.spin_for(0.05)
         t = np.array([m.data for m in topics.tensions])
         steps = np.abs(np.diff(np.vstack([np.zeros(9), t]), axis=0)).max(axis=1)
         assert steps.max() <= rate / hold + 1e-12, steps.max()
         free = [model.predict(a), model.predict(b)]
         assert min(np.abs(t[-1] - f).max() for f in free) > 0.1  # really limited, not converged
-        probe.spin_until(lambda: int(topics.latest_diag("inverse_node").get("slew_limited", 0)) >= 15, 15)
+        probe.spin_until(
+            lambda: int(topics.latest_diag("inverse_node").get("slew_limited", 0)) >= 15, ANSWER_S
+        )
         assert int(topics.latest_diag("inverse_node")["slew_limited"]) >= 15
         assert node.stop() == 0
 
@@ -566,14 +610,19 @@ def test_inverse_node_slew_limit_holds_after_a_pause(domain, probe, model):
         "inverse_node", domain, {"model_path": MODEL_PATH, "max_slew_rate": 1.0}, namespace=ns
     ) as node:
         topics = Topics(probe, ns)
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         a, b = _targets(model, 2)
         _answer(topics, a)
         probe.spin_for(3.0)  # the pause (held, then timed out: hold keeps re-publishing)
         n0 = len(topics.tensions)
-        for _ in range(4):  # the far target, re-sent (a best-effort input may drop one message)
-            topics.target(b)
-            probe.spin_for(0.25)
+        # the far target, re-sent, until the command has moved towards it on the ramp (1 N/s: 0.2 N
+        # take 0.2 s of the node's ticks, however long this machine makes them wait)
+        assert probe.handshake(
+            lambda: topics.target(b),
+            lambda: np.abs(np.asarray(topics.tensions[-1].data) - topics.tensions[n0 - 1].data).max() > 0.2,
+            ANSWER_S,
+            period=0.25,
+        ), node.log
         t = np.array([m.data for m in topics.tensions])
         steps = np.abs(np.diff(np.vstack([np.zeros(9), t]), axis=0)).max(axis=1)
         assert steps.max() <= 0.1, steps.max()
@@ -596,15 +645,23 @@ def test_simulator_measurement_noise(domain, probe, robot):
             poses.append,
             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
         )
-        assert probe.wait_for_subscriber(topics.pub_tensions, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_tensions), node.log
         t = np.array([2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0])
+        assert probe.handshake(lambda: topics.send_tensions(t), lambda: topics.positions, ANSWER_S), node.log
+        # 150 measurements of the same command (each solved again: a fresh noise sample), whatever the
+        # pace: the next command goes out when the previous one is answered (latest wins would merge
+        # commands sent faster than the node takes them), or after a second without an answer
+        n = 150
+        last = [len(topics.positions), time.monotonic()]
+
+        def next_command():
+            if len(topics.positions) > last[0] or time.monotonic() - last[1] > 1.0:
+                last[:] = [len(topics.positions), time.monotonic()]
+                topics.send_tensions(t)
+
         assert probe.spin_until(
-            lambda: topics.positions, 30, lambda: (topics.send_tensions(t), probe.spin_for(0.3))
-        )
-        for _ in range(200):
-            topics.send_tensions(t)
-            probe.spin_for(0.005)
-        probe.spin_until(lambda: len(topics.positions) >= 150 and len(poses) >= 150, 10)
+            lambda: len(topics.positions) >= n and len(poses) >= n, STARTUP_S, next_command
+        ), (len(topics.positions), len(poses), node.log)
         meas = np.array([[m.point.x, m.point.y, m.point.z] for m in topics.positions])
         true = robot.solve(t).position
         pose = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in poses])
