@@ -22,6 +22,8 @@ import pytest
 from test_ros_lifecycle import Lifecycle, command
 from test_ros_nodes import MODEL_PATH, Topics, _targets, domain, model, probe  # noqa: F401 (fixtures)
 
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S
+
 ROOT = Path(__file__).resolve().parents[1]
 HARDWARE = ROOT / "launch" / "hardware.launch.py"
 
@@ -170,9 +172,18 @@ def test_hardware_wiring_converges_with_a_stand_in_controller_and_mocap(domain, 
         assert lc.set("configure") and lc.set("activate"), node.log  # what autostart does
         timer_mocap = n.create_timer(0.01, mocap)
         timer_target = n.create_timer(0.05, lambda: topics.target(target))
+
+        def converged():
+            """12 s of the loop at least, and its last 2 s within the bounds asserted below (the
+            loop's own time: at load 30 its ticks are fewer per second than here)"""
+            if not errors or errors[-1][0] - errors[0][0] < 12.0:
+                return False
+            late = [e for t, e in errors if t > errors[-1][0] - 2.0]
+            return max(late) < 0.1 * open_loop and max(late) < 0.1e-3
+
         try:
-            assert probe.spin_until(lambda: len(received) > 0, 60), node.log
-            probe.spin_for(12.0)
+            assert probe.spin_until(lambda: len(received) > 0, STARTUP_S), node.log
+            probe.spin_until(converged, STARTUP_S)
         finally:
             n.destroy_timer(timer_target)
             n.destroy_timer(timer_mocap)
@@ -198,11 +209,12 @@ def test_hardware_wiring_converges_with_a_stand_in_controller_and_mocap(domain, 
         for _ in range(5):
             mocap("pcr_base")
             probe.spin_for(0.05)
-        assert probe.spin_until(lambda: int(_inverse_status(topics)["rejected"]) > before, 10)
+        assert probe.spin_until(lambda: int(_inverse_status(topics)["rejected"]) > before, ANSWER_S)
         assert "measurement in frame 'pcr_base', expected 'world'" in node.log, node.log
         assert lc.set("deactivate"), node.log
-        probe.spin_for(0.3)
-        np.testing.assert_array_equal(received[-1], np.zeros(9))  # released to tension_min (0 N)
+        # released to tension_min (0 N) before the transition returned: the last command is zeros
+        probe.spin_until(lambda: not np.any(received[-1]), ANSWER_S)
+        np.testing.assert_array_equal(received[-1], np.zeros(9))
         assert node.stop() == 0, node.log
 
 

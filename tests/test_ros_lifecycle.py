@@ -22,7 +22,7 @@ import pytest
 from test_ros_nodes import MODEL_PATH, Topics, _targets, domain, model, probe  # noqa: F401 (fixtures)
 from test_ros_slew_time import Timed, _violations
 
-from pcr_ros.bench.harness import NodeProcess, executable
+from pcr_ros.bench.harness import ANSWER_S, NodeProcess, executable
 
 pytestmark = pytest.mark.ros
 
@@ -129,28 +129,31 @@ def test_inverse_lifecycle_every_transition_and_the_release_at_the_slew_limit(do
         lc = Lifecycle(probe, f"{ns}/inverse_node")
         target = _targets(model, 1)[0]
         assert lc.get() == "unconfigured", node.log
-        assert probe.spin_until(lambda: lifecycle_status(topics, "inverse_node") is not None, 30), node.log
+        assert probe.spin_until(lambda: lifecycle_status(topics, "inverse_node") is not None, ANSWER_S), (
+            node.log
+        )
         assert lifecycle_status(topics, "inverse_node")[2]["lifecycle_state"] == "unconfigured"
         assert _quiet(topics, probe, target)
 
         assert lc.set("configure"), node.log
         assert lc.get() == "inactive"
         # the rehearsal of activate (type supports loaded) left nothing behind
-        assert probe.spin_until(lambda: probe.node.count_publishers(f"{ns}/tensions") == 0, 10)
+        assert probe.spin_until(lambda: probe.node.count_publishers(f"{ns}/tensions") == 0, ANSWER_S)
         assert _quiet(topics, probe, target), "an inactive node published"
         assert probe.spin_until(
-            lambda: lifecycle_status(topics, "inverse_node")[2]["lifecycle_state"] == "inactive", 10
+            lambda: lifecycle_status(topics, "inverse_node")[2]["lifecycle_state"] == "inactive", ANSWER_S
         )
 
         assert lc.set("activate"), node.log
         assert lc.get() == "active"
-        assert probe.wait_for_subscriber(topics.pub_target, 30)
+        assert probe.wait_for_subscriber(topics.pub_target)
         _, loaded = _settle_loaded(topics, probe, model)
         n_before = len(timed)
 
         assert lc.set("deactivate"), node.log  # returns once the ramp is done
         assert lc.get() == "inactive"
-        probe.spin_for(0.5)  # the last ramp messages arrive
+        # the last ramp messages arrive (the ramp ended before the transition returned)
+        probe.spin_until(lambda: np.array_equal(timed.rows[-1][1], np.full(9, t_min)), ANSWER_S)
         ramp = timed.rows[n_before - 1 :]  # from the settled command on
         np.testing.assert_array_equal(ramp[-1][1], np.full(9, t_min))  # released to tension_min
         bad = _violations(ramp, rate, hold)
@@ -160,26 +163,26 @@ def test_inverse_lifecycle_every_transition_and_the_release_at_the_slew_limit(do
         steps = int(np.ceil((loaded.max() - t_min) / (rate / hold)))
         assert len(ramp) - 1 >= steps, (len(ramp), steps, loaded)  # ramped, not stepped
         assert "released: every tension at tension_min" in node.log, node.log
-        assert probe.spin_until(lambda: probe.node.count_publishers(f"{ns}/tensions") == 0, 10)
+        assert probe.spin_until(lambda: probe.node.count_publishers(f"{ns}/tensions") == 0, ANSWER_S)
         assert _quiet(topics, probe, target), "a deactivated node published"
 
         assert lc.set("activate") and lc.get() == "active"  # again: it answers again
-        assert probe.wait_for_subscriber(topics.pub_target, 30)
+        assert probe.wait_for_subscriber(topics.pub_target)
         n0 = len(topics.tensions)
-        assert probe.spin_until(lambda: len(topics.tensions) > n0, 30, lambda: topics.target(target))
+        assert probe.spin_until(lambda: len(topics.tensions) > n0, ANSWER_S, lambda: topics.target(target))
         assert lc.set("deactivate") and lc.get() == "inactive"
 
         assert lc.set("cleanup") and lc.get() == "unconfigured"
         assert _quiet(topics, probe, target)
         assert lc.set("configure") and lc.get() == "inactive", node.log  # a re-configure
         assert lc.set("activate") and lc.get() == "active"
-        assert probe.wait_for_subscriber(topics.pub_target, 30)
+        assert probe.wait_for_subscriber(topics.pub_target)
         n0 = len(topics.tensions)
-        assert probe.spin_until(lambda: len(topics.tensions) > n0, 30, lambda: topics.target(target))
+        assert probe.spin_until(lambda: len(topics.tensions) > n0, ANSWER_S, lambda: topics.target(target))
         # nothing compiled or imported after the first configure (activate, deactivate, cleanup and
         # the re-configure included)
         n_diag = len(topics.diagnostics)
-        assert probe.spin_until(lambda: len(topics.diagnostics) > n_diag + 4, 10)
+        assert probe.spin_until(lambda: len(topics.diagnostics) > n_diag + 4, ANSWER_S)
         level, _, values = lifecycle_status(topics, "inverse_node")
         assert values["lifecycle_state"] == "active" and level == 0, values
         assert values["late_compiles"] == "0" and values["late_imports"] == "0", values["late_first"]
@@ -188,7 +191,9 @@ def test_inverse_lifecycle_every_transition_and_the_release_at_the_slew_limit(do
         n_before = len(timed)
         assert lc.set("shutdown"), node.log  # from active: released first
         assert lc.get() == "finalized"
-        probe.spin_for(0.5)
+        probe.spin_until(
+            lambda: len(timed) > n_before and np.array_equal(timed.rows[-1][1], np.full(9, t_min)), ANSWER_S
+        )
         assert len(timed) > n_before and np.array_equal(timed.rows[-1][1], np.full(9, t_min))
         assert not _violations(timed.rows[n_before - 1 :], rate, hold)
         assert _quiet(topics, probe, target)
@@ -212,7 +217,9 @@ def test_configure_fails_on_a_bad_robot_file_with_the_reason(domain, probe, tmp_
         assert lc.get() == "unconfigured", node.log
         assert lc.set("configure") is False  # the transition's result: FAILURE
         assert lc.get() == "unconfigured"
-        assert probe.spin_until(lambda: "configure failed: cannot build robot" in node.log, 10), node.log
+        assert probe.spin_until(lambda: "configure failed: cannot build robot" in node.log, ANSWER_S), (
+            node.log
+        )
         line = next(x for x in node.log.splitlines() if "configure failed" in x)
         assert str(robot_file) in line and "[ERROR]" in line, line
         assert "Traceback" not in node.log, node.log
@@ -221,7 +228,7 @@ def test_configure_fails_on_a_bad_robot_file_with_the_reason(domain, probe, tmp_
             st = lifecycle_status(topics, "inverse_node")
             return st is not None and st[2]["configure_error"] != "none"
 
-        assert probe.spin_until(failed, 10)
+        assert probe.spin_until(failed, ANSWER_S)
         level, message, values = lifecycle_status(topics, "inverse_node")
         assert level == 2 and str(robot_file) in message, (level, message)
         assert (
@@ -231,7 +238,7 @@ def test_configure_fails_on_a_bad_robot_file_with_the_reason(domain, probe, tmp_
 
         robot_file.write_text("preset: accurate\n")  # fixed on disk: the next configure succeeds
         assert lc.set("configure") and lc.get() == "inactive", node.log
-        assert probe.spin_until(lambda: lifecycle_status(topics, "inverse_node")[0] == 0, 10)
+        assert probe.spin_until(lambda: lifecycle_status(topics, "inverse_node")[0] == 0, ANSWER_S)
         assert lc.set("shutdown") and lc.get() == "finalized"
         assert node.stop() == 0, node.log
 
@@ -249,7 +256,7 @@ def test_simulator_lifecycle_transitions(domain, probe):
         lc = Lifecycle(probe, f"{ns}/simulator_node")
         tensions = np.full(9, 2.0)
 
-        def answered(timeout=30.0):
+        def answered(timeout=ANSWER_S):
             n0 = len(topics.positions)
             return probe.spin_until(
                 lambda: len(topics.positions) > n0, timeout, lambda: topics.send_tensions(tensions)
@@ -258,7 +265,7 @@ def test_simulator_lifecycle_transitions(domain, probe):
         assert lc.get() == "unconfigured", node.log
         assert not answered(1.0)
         assert lc.set("configure") and lc.get() == "inactive", node.log
-        assert probe.spin_until(lambda: probe.node.count_publishers(f"{ns}/platform_position") == 0, 10)
+        assert probe.spin_until(lambda: probe.node.count_publishers(f"{ns}/platform_position") == 0, ANSWER_S)
         assert not answered(1.0), "an inactive simulator published"
         assert lc.set("activate") and lc.get() == "active"
         assert answered(), node.log
@@ -270,7 +277,7 @@ def test_simulator_lifecycle_transitions(domain, probe):
         assert lc.set("configure") and lc.set("activate") and lc.get() == "active"
         assert answered(), node.log
         n_diag = len(topics.diagnostics)
-        assert probe.spin_until(lambda: len(topics.diagnostics) > n_diag + 4, 10)
+        assert probe.spin_until(lambda: len(topics.diagnostics) > n_diag + 4, ANSWER_S)
         values = lifecycle_status(topics, "simulator_node")[2]
         assert values["late_compiles"] == "0" and values["late_imports"] == "0", values["late_first"]
         assert lc.set("shutdown") and lc.get() == "finalized"
@@ -323,7 +330,7 @@ def test_no_compile_and_no_import_on_any_input_path_after_a_re_configure(domain,
         for step in ("configure", "cleanup", "configure", "activate"):
             assert lc.set(step), (step, node.log)
         for pub in (topics.pub_target, pub_stamped, pub_pose):
-            assert probe.wait_for_subscriber(pub, 30)
+            assert probe.wait_for_subscriber(pub)
 
         def answered(stamp):
             key = (stamp.sec, stamp.nanosec)
@@ -342,7 +349,7 @@ def test_no_compile_and_no_import_on_any_input_path_after_a_re_configure(domain,
                 pub = pub_pose
             msg.header.stamp, msg.header.frame_id = stamp, "pcr_base"
             pub.publish(msg)
-            assert probe.spin_until(lambda: answered(stamp), 30), node.log[-3000:]
+            assert probe.spin_until(lambda: answered(stamp), ANSWER_S), node.log[-3000:]
 
         def set_params(**values):
             req = SetParameters.Request(
@@ -366,7 +373,7 @@ def test_no_compile_and_no_import_on_any_input_path_after_a_re_configure(domain,
         n0 = len(topics.tensions)
         assert probe.spin_until(lambda: len(topics.tensions) > n0, 30, lambda: topics.target(mid))
         n_diag = len(topics.diagnostics)
-        assert probe.spin_until(lambda: len(topics.diagnostics) > n_diag + 6, 30)
+        assert probe.spin_until(lambda: len(topics.diagnostics) > n_diag + 6, ANSWER_S)
         values = lifecycle_status(topics, "inverse_node")[2]
         assert values["late_compiles"] == "0" and values["late_imports"] == "0", values["late_first"]
         own = next(

@@ -15,7 +15,7 @@ from test_ros_nodes import MODEL_PATH, _targets, domain, model, probe, robot  # 
 from test_ros_services import Ops
 
 from pcr_ros import messages
-from pcr_ros.bench.harness import NodeProcess
+from pcr_ros.bench.harness import ANSWER_S, NodeProcess
 
 pytestmark = pytest.mark.ros
 
@@ -44,7 +44,7 @@ def test_the_plants_bias_shows_on_exactly_its_tendons(domain, probe, model, robo
     inv, sim = _pair(domain, ns)
     try:
         ops = Ops(probe, ns)
-        assert probe.wait_for_subscriber(ops.pub, 120), inv.log
+        assert probe.wait_for_subscriber(ops.pub), inv.log
         assert probe.spin_until(lambda: ops.topics.latest_diag("simulator_node"), 120), sim.log
         p = _targets(model, 1)[0]
         command = ops.answer(ops.send(p))
@@ -81,7 +81,7 @@ def test_the_lag_of_a_first_order_actuator_is_reported(domain, probe, model):
     inv, sim = _pair(domain, ns, {"max_slew_rate": 20.0}, {"actuator_time_constant": tau})
     try:
         ops = Ops(probe, ns)
-        assert probe.wait_for_subscriber(ops.pub, 120), inv.log
+        assert probe.wait_for_subscriber(ops.pub), inv.log
         assert probe.spin_until(lambda: ops.topics.latest_diag("simulator_node"), 120), sim.log
         a, b = _targets(model, 2)
         ops.answer(ops.send(a))
@@ -132,7 +132,7 @@ def test_a_measured_tension_beyond_the_bounds_and_margin_warns_and_counts(domain
             f"{ns}/measured_tensions",
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
         )
-        assert probe.wait_for_subscriber(pub, 120), inv.log
+        assert probe.wait_for_subscriber(pub), inv.log
 
         def load_cells(values):
             msg = JointState()
@@ -180,7 +180,7 @@ def test_a_measured_tension_beyond_the_bounds_and_margin_warns_and_counts(domain
         short.effort = [1.0] * (messages.N_TENSIONS - 1)
         n2, oob = count("measured_samples"), count("measured_out_of_bounds")
         pub.publish(short)
-        assert probe.spin_until(lambda: count("measured_rejected") >= 1, 30), ops.values()
+        assert probe.spin_until(lambda: count("measured_rejected") >= 1, ANSWER_S), ops.values()
         probe.spin_for(0.5)
         assert count("measured_samples") == n2 and count("measured_out_of_bounds") == oob
         assert "measured_rejected measured_tensions: expected" in inv.log

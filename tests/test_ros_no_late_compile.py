@@ -12,7 +12,7 @@ import os
 import numpy as np
 import pytest
 
-from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id
 from pcr_ros.inverse_node import STAMPED_PRIORITY_S
 
 pytestmark = pytest.mark.ros
@@ -55,7 +55,14 @@ def test_no_compile_and_no_import_after_start_up_on_any_input_path():
         NodeProcess(
             "inverse_node",
             domain,
-            {"model_path": MODEL_PATH, "mode": "ann", "diagnostics_period": 0.2, "command_timeout": 0.0},
+            {
+                "model_path": MODEL_PATH,
+                "mode": "ann",
+                "diagnostics_period": 0.2,
+                "command_timeout": 0.0,
+                # every target answered at any load (a late compile is counted whatever the budget)
+                "max_solve_time": 10.0,
+            },
             namespace=NS,
         ),
         NodeProcess("simulator_node", domain, {"diagnostics_period": 0.2}, namespace=NS),
@@ -106,9 +113,11 @@ def test_no_compile_and_no_import_after_start_up_on_any_input_path():
             probe.spin_for(STAMPED_PRIORITY_S + 0.3)
             before = int(latest("inverse_node").get("received", "0"))
             pub_point.publish(Point(x=float(p[0]), y=float(p[1]), z=float(p[2])))
-            assert probe.spin_until(lambda: int(latest("inverse_node").get("received", "0")) > before, 30)
+            assert probe.spin_until(
+                lambda: int(latest("inverse_node").get("received", "0")) > before, ANSWER_S
+            )
             return
-        assert probe.spin_until(lambda: answered(stamp), 30), procs[0].log[-3000:]
+        assert probe.spin_until(lambda: answered(stamp), ANSWER_S), procs[0].log[-3000:]
 
     sent = [0]
 
@@ -120,7 +129,7 @@ def test_no_compile_and_no_import_after_start_up_on_any_input_path():
         assert all(r.successful for r in res.results), [r.reason for r in res.results]
 
     try:
-        assert probe.spin_until(lambda: all(latest(x) for x in NODES), 120), "\n".join(
+        assert probe.spin_until(lambda: all(latest(x) for x in NODES), STARTUP_S), "\n".join(
             p.log[-2000:] for p in procs
         )
         for pub in (pub_point, pub_stamped, pub_pose):
@@ -152,7 +161,7 @@ def test_no_compile_and_no_import_after_start_up_on_any_input_path():
         send(mid)
         probe.spin_for(1.0)  # the measurements of the last answers reach the simulator and trajectory
         n_diag = len(diags)
-        assert probe.spin_until(lambda: len(diags) >= n_diag + 6, 30)
+        assert probe.spin_until(lambda: len(diags) >= n_diag + 6, ANSWER_S)
         for node in NODES:
             d = latest(node)
             assert d.get("late_compiles") == "0" and d.get("late_imports") == "0", (node, d.get("late_first"))

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id
 
 pytestmark = pytest.mark.ros
 
@@ -123,12 +123,12 @@ def test_pose_target_reaches_its_pose_in_physics_mode(probe, robot):
         },
         namespace=ns,
     ) as inv:
-        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 60), inv.log
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, STARTUP_S), inv.log
         for i, (p, R) in enumerate(poses):
             stamp = 10_000_000_000 + i
             q = 2.5 * Rotation.from_matrix(R).as_quat()  # not unit: the node normalises
             assert probe.spin_until(
-                lambda: stamp in watch.states, 30, step=lambda: pub.publish(_pose_msg(p, q, stamp))
+                lambda: stamp in watch.states, ANSWER_S, step=lambda: pub.publish(_pose_msg(p, q, stamp))
             ), inv.log
             T = watch.states[stamp]
             lo, hi = robot.tension_bounds
@@ -162,22 +162,28 @@ def test_malformed_quaternions_are_refused_and_counted(probe, robot):
     with NodeProcess(
         "inverse_node",
         domain,
-        {"model_path": MODEL_PATH, "mode": "physics", "diagnostics_period": 0.2, "command_timeout": 0.0},
+        {
+            "model_path": MODEL_PATH,
+            "mode": "physics",
+            "diagnostics_period": 0.2,
+            "command_timeout": 0.0,
+            "max_solve_time": 5.0,  # the good pose answered at any load (the budget is wall time)
+        },
         namespace=ns,
     ) as inv:
-        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 60), inv.log
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, STARTUP_S), inv.log
         # inputs are latest-wins (keep-last 1): send each bad pose until the node has counted it
         for i, q in enumerate(bad):
             msg = _pose_msg(c, q, 20_000_000_000 + i)
             assert probe.spin_until(
                 lambda: int(watch.counts.get("bad_orientation", 0)) > i,
-                30,
+                ANSWER_S,
                 step=_every(0.3, lambda: pub.publish(msg)),
             ), watch.counts
         good = 20_000_000_100
         assert probe.spin_until(
             lambda: good in watch.states,
-            30,
+            ANSWER_S,
             step=_every(0.3, lambda: pub.publish(_pose_msg(c, (0.0, 0.0, 0.0, 1.0), good))),
         ), inv.log
         assert int(watch.counts.get("rejected", 0)) == 0 and int(watch.counts.get("unreachable", 0)) == 0
@@ -229,8 +235,8 @@ def _settled_error(probe, ns, robot, target, feedback: bool) -> float:
         return float(np.ptp(w, axis=0).max()) < 1e-7
 
     try:
-        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 60), inv.log
-        ok = probe.spin_until(settled, 60, step=step)
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, STARTUP_S), inv.log
+        ok = probe.spin_until(settled, STARTUP_S, step=step)  # (the simulator's start-up included)
         assert ok, (len(meas), inv.log[-2000:], sim.log[-2000:])
         assert inv.alive and sim.alive
     finally:

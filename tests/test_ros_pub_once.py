@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from test_ros_nodes import MODEL_PATH, Topics, _targets, domain, model, probe  # noqa: F401 (fixtures)
 
-from pcr_ros.bench.harness import NodeProcess, ros_env
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, ros_env
 
 pytestmark = pytest.mark.ros
 
@@ -40,7 +39,9 @@ def test_ros2_topic_pub_once_is_answered_every_time(domain, probe, model):
         namespace=ns,
     ) as node:
         topics = Topics(probe, ns)
-        assert probe.spin_until(lambda: probe.node.count_subscribers(f"{ns}/target") == 1, 120), node.log
+        assert probe.spin_until(lambda: probe.node.count_subscribers(f"{ns}/target") == 1, STARTUP_S), (
+            node.log
+        )
         # the cause, deterministically: a best-effort reader drops for good the sample of a writer it
         # has not matched yet (ros2topic publishes once *its* side matched); a reliable one has it sent
         # again once matched. The node's target reader is reliable (with no best-effort publisher
@@ -64,12 +65,12 @@ def test_ros2_topic_pub_once_is_answered_every_time(domain, probe, model):
                 timeout=120,
             )
             assert proc.returncode == 0, proc.stderr
-            end = time.monotonic() + 5.0
 
             def got(n0=n0, want=want):
                 return any(np.allclose(m.data, want, rtol=0, atol=1e-9) for m in topics.tensions[n0:])
 
-            probe.spin_until(lambda: got() or time.monotonic() > end, 6.0)
+            # taken before the publisher exited (or lost for good): its answer may still take a while
+            probe.spin_until(got, ANSWER_S / 4)
             answered.append(got())
         assert all(answered), f"{sum(answered)} of {N} answered: {answered}\n{node.log}"
         assert node.stop() == 0

@@ -18,28 +18,50 @@ import pytest
 from test_ros_nodes import MODEL_PATH, Topics, _settled, _targets, domain, model, probe  # noqa: F401 (fixtures)
 from test_ros_safety import Diagnostics
 
-from pcr_ros.bench.harness import NodeProcess
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess
 
 pytestmark = pytest.mark.ros
 
 #: A refused input every REFUSED_PERIOD s while valid plain inputs arrive every PLAIN_PERIOD s, for PHASE s.
 REFUSED_PERIOD, PLAIN_PERIOD, PHASE = 0.1, 0.05, 1.5
+COMMAND_TIMEOUT = 1.0  # s, the inverse node's (release on timeout)
 
 
 def _count(diag, key) -> int:
     return int(diag.latest()[2].get(key, 0))
 
 
-def _run_phase(probe, send_plain, send_refused) -> None:
-    end = time.monotonic() + PHASE
-    last = {"plain": 0.0, "refused": 0.0}
-    while time.monotonic() < end:
+def _fresh(probe, diag, step=None) -> dict:
+    """The counts of a /diagnostics published after this call (two statuses later)."""
+    n = len(diag.all())
+    assert probe.spin_until(lambda: len(diag.all()) > n + 1, ANSWER_S, step), diag.latest()
+    return dict(diag.latest()[2])
+
+
+class _Pacer:
+    """A step for the spin loops: ``send()`` every PLAIN_PERIOD s; ``gap``: the longest time between
+    two sends, s (a stall of this process is a real silence of the inputs, not the defect)."""
+
+    def __init__(self, send):
+        self.send, self.last, self.gap = send, None, 0.0
+
+    def __call__(self):
         now = time.monotonic()
-        if now - last["plain"] >= PLAIN_PERIOD:
-            last["plain"] = now
-            send_plain()
-        if now - last["refused"] >= REFUSED_PERIOD:
-            last["refused"] = now
+        if self.last is None or now - self.last >= PLAIN_PERIOD:
+            if self.last is not None:
+                self.gap = max(self.gap, now - self.last)
+            self.last = now
+            self.send()
+
+
+def _run_phase(probe, plain: _Pacer, send_refused) -> None:
+    """PHASE s of both streams: the valid plain inputs, a refused one every REFUSED_PERIOD s."""
+    end = time.monotonic() + PHASE
+    last = 0.0
+    while time.monotonic() < end:
+        plain()
+        if time.monotonic() - last >= REFUSED_PERIOD:
+            last = time.monotonic()
             send_refused()
         probe.spin_for(0.01)
 
@@ -58,7 +80,7 @@ def inverse(domain, probe, model):
         domain,
         {
             "model_path": MODEL_PATH,
-            "command_timeout": 1.0,
+            "command_timeout": COMMAND_TIMEOUT,
             "timeout_action": "release",
             "diagnostics_period": 0.2,
             "startup_wait": 0.0,
@@ -70,8 +92,8 @@ def inverse(domain, probe, model):
     topics.pub_stamped = probe.node.create_publisher(PointStamped, f"{ns}/target_stamped", qos)
     topics.pub_pose = probe.node.create_publisher(PoseStamped, f"{ns}/target_pose", qos)
     try:
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
-        assert probe.wait_for_subscriber(topics.pub_stamped, 30) and probe.wait_for_subscriber(
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
+        assert probe.wait_for_subscriber(topics.pub_stamped) and probe.wait_for_subscriber(
             topics.pub_pose, 30
         )
         _settled(topics, _targets(model, 1)[0], 60)
@@ -120,20 +142,31 @@ def test_inverse_node_refused_stamped_targets_change_nothing(inverse, probe, mod
     topic, build, counter = INVERSE_REFUSALS[kind]
     p = _targets(model, 1)[0]
     pub = topics.pub_stamped if topic == "stamped" else topics.pub_pose
-    # the window before: settled counts (a /diagnostics after the last answer)
-    assert probe.spin_until(lambda: diag.latest()[0] is not None, 10)
-    probe.spin_for(0.45)
-    before = dict(diag.latest()[2])
-    n0 = len(topics.tensions)
-    _run_phase(probe, lambda: topics.target(p), lambda: pub.publish(build(p)))
     sent = int(PHASE / REFUSED_PERIOD)
 
-    def refused():
+    def refused(before):
         return _count(diag, counter) + _count(diag, "skipped") - int(before[counter]) - int(before["skipped"])
 
-    # latest wins may merge a few messages (counted as skipped), never all
-    assert probe.spin_until(lambda: refused() >= sent // 2, 10), (kind, diag.latest(), node.log)
-    d = diag.latest()[2]
+    # settled on p; the counts before; the phase; the counts after: with the valid plain targets
+    # arriving all along (a silence of command_timeout is a real timeout, with release a release).
+    # Run again (at most 5 times) if this process stalled the plain targets for half of that.
+    for _ in range(5):
+        _settled(topics, p)
+        n0 = len(topics.tensions)
+        keep = _Pacer(lambda: topics.target(p))
+        before = _fresh(probe, diag, keep)
+        _run_phase(probe, keep, lambda: pub.publish(build(p)))
+        # latest wins may merge a few messages (counted as skipped), never all
+        assert probe.spin_until(lambda: refused(before) >= sent // 2, ANSWER_S, keep), (
+            kind,
+            diag.latest(),
+            node.log,
+        )
+        d = diag.latest()[2]
+        if keep.gap < 0.5 * COMMAND_TIMEOUT:
+            break
+    else:
+        raise AssertionError("the plain targets could not be sent at their pace (this machine is too loaded)")
     assert int(d[counter]) > int(before[counter]), (kind, d)
     # the valid plain targets were never ignored as "the same setpoints arriving stamped"
     assert int(d["unstamped_ignored"]) == int(before["unstamped_ignored"]), (kind, d)
@@ -144,7 +177,7 @@ def test_inverse_node_refused_stamped_targets_change_nothing(inverse, probe, mod
     for m in topics.tensions[n0:]:
         np.testing.assert_array_equal(m.data, held, f"{kind} changed the command")
     # the level follows the window: WARN while refusals arrive, OK again after, counts cumulative
-    assert probe.spin_until(lambda: diag.latest()[0] == 0, 5), diag.latest()
+    assert probe.spin_until(lambda: diag.latest()[0] == 0, ANSWER_S, keep), diag.latest()
     assert int(diag.latest()[2][counter]) >= int(d[counter])
     assert node.alive, node.log
 
@@ -157,26 +190,23 @@ def test_inverse_node_normalises_a_huge_finite_quaternion(inverse, probe, model)
     node, topics, diag = inverse
     p = _targets(model, 1)[0]
     stamp = Time(sec=1234, nanosec=5678)
-    assert probe.spin_until(lambda: diag.latest()[0] is not None, 10)
-    probe.spin_for(0.45)
-    bad_before = _count(diag, "bad_orientation")
+    bad_before = int(_fresh(probe, diag).get("bad_orientation", 0))
     assert probe.spin_until(
         lambda: any(s.header.stamp == stamp for s in topics.states),
-        20,
+        ANSWER_S,
         lambda: (
             topics.pub_pose.publish(_pose(p, (0.0, 0.0, 1e308, 1e308), stamp=stamp)),
             probe.spin_for(0.2),
         ),
     ), (diag.latest(), node.log)
-    probe.spin_for(0.45)
-    assert _count(diag, "bad_orientation") == bad_before, diag.latest()
+    assert int(_fresh(probe, diag).get("bad_orientation", 0)) == bad_before, diag.latest()
 
 
 @pytest.mark.parametrize("exe", ["inverse_node", "simulator_node"])
 def test_an_empty_frame_id_is_refused_with_a_reason(domain, exe):
     proc = NodeProcess(exe, domain, {"frame_id": ""}, namespace=f"/empty_frame_{exe}")
     try:
-        rc = proc.wait(120)
+        rc = proc.wait(STARTUP_S)
     finally:
         proc.stop()
     assert rc == 2, proc.log
@@ -207,11 +237,11 @@ def simulator(domain, probe):
         JointState, f"{ns}/tension_state", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     )
     try:
-        assert probe.wait_for_subscriber(topics.pub_tensions, 120), node.log
-        assert probe.wait_for_subscriber(topics.pub_state, 30)
+        assert probe.wait_for_subscriber(topics.pub_tensions), node.log
+        assert probe.wait_for_subscriber(topics.pub_state)
         good = [2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0]
         assert probe.spin_until(
-            lambda: topics.positions, 60, lambda: (topics.send_tensions(good), probe.spin_for(0.3))
+            lambda: topics.positions, ANSWER_S, lambda: (topics.send_tensions(good), probe.spin_for(0.3))
         ), node.log
         yield node, topics, Diagnostics(topics, "simulator_node"), good
     finally:
@@ -241,14 +271,9 @@ SIMULATOR_REFUSALS = {
 @pytest.mark.parametrize("kind", list(SIMULATOR_REFUSALS))
 def test_simulator_refused_tension_states_change_nothing(simulator, probe, kind):
     node, topics, diag, good = simulator
-    assert probe.spin_until(lambda: diag.latest()[0] is not None, 10)
-    probe.spin_for(0.45)
-    before = dict(diag.latest()[2])
-    _run_phase(
-        probe,
-        lambda: topics.send_tensions(good),
-        lambda: topics.pub_state.publish(SIMULATOR_REFUSALS[kind]()),
-    )
+    keep = _Pacer(lambda: topics.send_tensions(good))
+    before = _fresh(probe, diag, keep)
+    _run_phase(probe, keep, lambda: topics.pub_state.publish(SIMULATOR_REFUSALS[kind]()))
     sent = int(PHASE / REFUSED_PERIOD)
 
     def refused():
@@ -259,12 +284,14 @@ def test_simulator_refused_tension_states_change_nothing(simulator, probe, kind)
             - int(before["skipped"])
         )
 
-    assert probe.spin_until(lambda: refused() >= sent // 2, 10), (kind, diag.latest(), node.log)
+    assert probe.spin_until(lambda: refused() >= sent // 2, ANSWER_S, keep), (kind, diag.latest(), node.log)
     d = diag.latest()[2]
     assert int(d["rejected"]) > int(before["rejected"]), d
     assert int(d["unstamped_ignored"]) == int(before["unstamped_ignored"]), (kind, d)
     # the plain commands kept being taken (the same tensions again: counted as repeated)
     assert int(d["repeated"]) + int(d["solved"]) > int(before["repeated"]) + int(before["solved"]), d
-    assert probe.spin_until(lambda: diag.latest()[0] == 0, 5), diag.latest()  # the level follows the window
+    assert probe.spin_until(lambda: diag.latest()[0] == 0, ANSWER_S), (
+        diag.latest()
+    )  # the level follows the window
     assert int(diag.latest()[2]["rejected"]) >= int(d["rejected"])
     assert node.alive, node.log

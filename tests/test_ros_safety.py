@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from test_ros_nodes import MODEL_PATH, Topics, _answer, _settled, _targets, domain, model, probe  # noqa: F401 (fixtures)
 
-from pcr_ros.bench.harness import NodeProcess
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess
 
 pytestmark = pytest.mark.ros
 
@@ -85,12 +85,12 @@ def test_sigint_and_sigterm_at_any_moment_exit_0_without_traceback(domain, exe):
         )
         try:
             if delay is None:  # after start-up: wait for its ready line
-                end = time.monotonic() + 90
+                end = time.monotonic() + STARTUP_S
                 while "ready" not in node.log and node.alive and time.monotonic() < end:
                     time.sleep(0.05)
                 assert "ready" in node.log, node.log
             else:  # start-up: `delay` s after pcr_ros code runs (its SIGTERM handler is installed)
-                end = time.monotonic() + 60
+                end = time.monotonic() + STARTUP_S
                 while not _catches_sigterm(node.proc.pid) and node.alive and time.monotonic() < end:
                     time.sleep(0.01)
                 time.sleep(delay)
@@ -124,9 +124,7 @@ def test_best_effort_publishers_are_heard(domain, probe, model):
         sim_topics = Topics(probe, ns + "_sim")
         pub = probe.node.create_publisher(Point, f"{ns}/target", qos_profile_sensor_data)
         pub_t = probe.node.create_publisher(Float64MultiArray, f"{ns}_sim/tensions", qos_profile_sensor_data)
-        assert probe.wait_for_subscriber(pub, 120) and probe.wait_for_subscriber(pub_t, 120), (
-            inv.log + sim.log
-        )
+        assert probe.wait_for_subscriber(pub) and probe.wait_for_subscriber(pub_t), inv.log + sim.log
         p = _targets(model, 1)[0]
         assert probe.spin_until(
             lambda: topics.tensions,
@@ -165,7 +163,7 @@ def test_command_timeout(domain, probe, model, action):
     ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
         n0 = len(topics.tensions)
@@ -180,14 +178,22 @@ def test_command_timeout(domain, probe, model, action):
                 and int(diag.latest()[2].get("timeouts", 0)) >= 1
                 and diag.latest()[2].get("timed_out_now") == "True"
             ),
-            3.0,
+            ANSWER_S,
         ), (diag.all(), node.log)
         assert re.search(r"\[(INFO|WARN)\].*command timeout:", node.log).group(1) == (
             "INFO" if level == 0 else "WARN"
         )
-        probe.spin_for(1.5)
+        # re-published at hold_rate_hz while timed out (the release: until every tension is at
+        # tension_min), however many of its ticks this machine lets run per second
+        assert probe.spin_until(
+            lambda: (
+                len(topics.tensions) >= n0 + 9
+                and (action == "hold" or np.allclose(topics.tensions[-1].data, 0.5, atol=1e-12))
+            ),
+            ANSWER_S,
+        ), node.log
         t = np.array([m.data for m in topics.tensions[n0 - 1 :]])
-        assert len(t) >= 10  # re-published at hold_rate_hz while timed out
+        assert len(t) >= 10
         steps = np.abs(np.diff(t, axis=0)).max(axis=1)
         assert steps.max() <= rate / hold + 1e-12
         if action == "hold":
@@ -199,7 +205,7 @@ def test_command_timeout(domain, probe, model, action):
         # targets exceed the timeout (a real timeout, recovered), so count episodes, not lines
         assert node.log.count("command timeout:") == node.log.count("command timeout over") + 1
         _answer(topics, p)  # recovery on the next valid target
-        assert probe.spin_until(lambda: diag.latest()[0] == 0, 3.0), diag.all()
+        assert probe.spin_until(lambda: diag.latest()[0] == 0, ANSWER_S), diag.all()
         assert "command timeout over" in node.log
         assert node.stop() == 0
 
@@ -233,7 +239,7 @@ def test_timeout_parameters_switched_at_run_time(domain, probe, model):
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
 
         def set_param(name, value):
             req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
@@ -257,7 +263,7 @@ def test_timeout_parameters_switched_at_run_time(domain, probe, model):
                         return True
                 return False
 
-            assert probe.spin_until(seen, 5.0), (timed_out, timeouts, diag.all()[n0:], node.log)
+            assert probe.spin_until(seen, ANSWER_S), (timed_out, timeouts, diag.all()[n0:], node.log)
 
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
@@ -280,7 +286,7 @@ def test_timeout_parameters_switched_at_run_time(domain, probe, model):
         state(True, 2, level=0)
         probe.spin_for(0.3)
         n1 = len(topics.tensions)
-        assert probe.spin_until(lambda: len(topics.tensions) >= n1 + 10, 10.0), node.log
+        assert probe.spin_until(lambda: len(topics.tensions) >= n1 + 10, ANSWER_S), node.log
         stopped = np.array([m.data for m in topics.tensions[n1:]])
         np.testing.assert_array_equal(stopped, np.repeat(stopped[:1], len(stopped), axis=0))
         assert 0.5 < stopped[0].max() < held.max()  # partly released, then held
@@ -298,7 +304,7 @@ def test_timeout_parameters_switched_at_run_time(domain, probe, model):
         # (INFO) from the same line of code (rclpy refused a second severity there: the node died)
         set_param("timeout_action", "release")
         state(True, 4, level=1)
-        assert probe.spin_until(lambda: max(topics.tensions[-1].data) <= 0.5 + 1e-12, 20.0), node.log
+        assert probe.spin_until(lambda: max(topics.tensions[-1].data) <= 0.5 + 1e-12, ANSWER_S), node.log
         assert node.alive and "Traceback" not in node.log, node.log
         assert node.stop() == 0
 
@@ -318,7 +324,7 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
         assert held.max() > 4.0, held
@@ -327,7 +333,7 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
         req = SetParameters.Request(parameters=[Parameter("tension_max", value=new_max).to_parameter_msg()])
         assert probe.call(setc, req).results[0].successful
         # no new target: the held command is re-published within the new bounds
-        assert probe.spin_until(lambda: len(topics.tensions) > n0, 3.0), node.log
+        assert probe.spin_until(lambda: len(topics.tensions) > n0, ANSWER_S), node.log
         np.testing.assert_array_equal(topics.tensions[n0].data, np.minimum(held, new_max))
         # tension_min 16: every command saturates: counted, and a warning
         req = SetParameters.Request(
@@ -337,10 +343,12 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
             ]
         )
         assert all(r.successful for r in probe.call(setc, req).results)
-        for _ in range(60):
-            topics.target(p)
-            probe.spin_for(0.03)
-        assert probe.spin_until(lambda: int(diag.latest()[2].get("clipped", 0)) >= 30, 3.0), diag.latest()
+        # targets until 30 commands were clipped (latest wins may merge some of those sent back to back)
+        assert probe.spin_until(
+            lambda: int(diag.latest()[2].get("clipped", 0)) >= 30,
+            ANSWER_S,
+            lambda: (topics.target(p), probe.spin_for(0.03)),
+        ), diag.latest()
         assert all(min(m.data) >= 16.0 for m in topics.tensions[-5:])
         assert re.search(r"\[WARN\].*clipped .* commands were clipped", node.log), node.log
         assert node.stop() == 0
@@ -372,7 +380,7 @@ def test_integrator_does_not_wind_up_without_targets_and_gates_outliers(domain, 
             f"{ns}/platform_position",
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
         )
-        assert probe.wait_for_subscriber(topics.pub_target, 120) and probe.wait_for_subscriber(pub, 30)
+        assert probe.wait_for_subscriber(topics.pub_target) and probe.wait_for_subscriber(pub)
         p = _targets(model, 1)[0]
         _answer(topics, p)
 
@@ -387,7 +395,8 @@ def test_integrator_does_not_wind_up_without_targets_and_gates_outliers(domain, 
             probe.spin_for(0.02)
         measure(p + [1e300, 0.0, 0.0])
         measure(p + [0.0, 1e300, 0.0])
-        probe.spin_for(0.5)
+        # the last one is never overwritten: gated, counted in a /diagnostics after it
+        probe.spin_until(lambda: int(diag.latest()[2].get("outliers", 0)) >= 1, ANSWER_S)
         d = diag.latest()[2]
         corr = np.array(eval(d["correction_mm"]))  # "[x, y, z]" in mm
         # at most one integration step per answered target (here: one target): |step| <= 0.5 x 3 mm
@@ -415,7 +424,7 @@ def test_physics_time_budget_classifies_slow_targets_unreachable(domain, probe, 
     ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         i = [0]
 
         def send_next():
@@ -473,9 +482,9 @@ def test_trajectory_node_writes_everything_on_sigint(domain, probe, tmp_path):
         namespace=ns,
     )
     try:
-        assert probe.spin_until(lambda: count[0] >= 150, 90), traj.log
+        assert probe.spin_until(lambda: count[0] >= 150, STARTUP_S), traj.log
         traj.proc.send_signal(signal.SIGINT)
-        probe.spin_until(lambda: not traj.alive, 60)
+        probe.spin_until(lambda: not traj.alive, STARTUP_S)
     finally:
         rc = traj.stop()
     assert rc == 0, traj.log
@@ -515,7 +524,7 @@ def test_trajectory_node_never_publishes_non_finite_statistics(domain, probe):
         namespace=ns,
     )
     try:
-        assert probe.spin_until(lambda: not traj.alive, 60), traj.log
+        assert probe.spin_until(lambda: not traj.alive, STARTUP_S), traj.log
         probe.spin_for(0.3)
     finally:
         rc = traj.stop()

@@ -18,7 +18,7 @@ import pytest
 from test_ros_nodes import MODEL_PATH, Topics, _targets, domain, model, probe  # noqa: F401 (fixtures)
 from test_ros_safety import Diagnostics
 
-from pcr_ros.bench.harness import NodeProcess
+from pcr_ros.bench.harness import ANSWER_S, NodeProcess
 
 pytestmark = pytest.mark.ros
 
@@ -120,16 +120,19 @@ def test_release_ramps_to_tension_min_at_the_slew_limit_and_holds_until_the_next
     ns = "/ops_release"
     with _node(domain, ns, command_timeout=0.5) as node:
         ops = Ops(probe, ns)
-        assert probe.wait_for_subscriber(ops.pub, 120), node.log
+        assert probe.wait_for_subscriber(ops.pub), node.log
         p = _targets(model, 1)[0]
         held = ops.answer(ops.send(p))
         assert held.max() > T_MIN + 10 * RATE / HOLD, held  # a ramp of many steps
         since = ops.states[-1][0]
         res = ops.trigger(ops.release)
         assert res.success and "~/release" in res.message, res.message
-        assert probe.spin_until(lambda: np.allclose(ops.states[-1][2], T_MIN, atol=1e-12), 60), ops.states[-1]
+        assert probe.spin_until(lambda: np.allclose(ops.states[-1][2], T_MIN, atol=1e-12), ANSWER_S), (
+            ops.states[-1]
+        )
         n_at_min = len(ops.states)
-        probe.spin_for(1.5)  # hold: the command timeout re-publishes tension_min at hold_rate_hz
+        # hold: the command timeout re-publishes tension_min at hold_rate_hz
+        probe.spin_until(lambda: len(ops.states) - n_at_min >= 10, ANSWER_S)
         t, e = _assert_ramp_to_min(ops.states, since)
         assert len(ops.states) - n_at_min >= 10  # still published, all at tension_min (checked above)
         # at the slew limit: the largest drop takes at least drop / rate between source timestamps
@@ -154,7 +157,7 @@ def test_enable_false_refuses_and_counts_targets_and_releases_true_resumes_with_
     ns = "/ops_enable"
     with _node(domain, ns, command_timeout=0.0) as node:
         ops = Ops(probe, ns)
-        assert probe.wait_for_subscriber(ops.pub, 120), node.log
+        assert probe.wait_for_subscriber(ops.pub), node.log
         a, b = _targets(model, 2)
         held = ops.answer(ops.send(a))
         since = ops.states[-1][0]
@@ -164,10 +167,12 @@ def test_enable_false_refuses_and_counts_targets_and_releases_true_resumes_with_
         refused = []
         for k in range(4):  # each waited for by its count (a keep-last reader may overwrite one)
             refused.append(ops.send(b if k % 2 else a))
-            assert probe.spin_until(lambda: int(ops.values().get("refused_disabled", 0)) == k + 1, 30), (
-                ops.values()
-            )
-        assert probe.spin_until(lambda: np.allclose(ops.states[-1][2], T_MIN, atol=1e-12), 60), ops.states[-1]
+            assert probe.spin_until(
+                lambda: int(ops.values().get("refused_disabled", 0)) == k + 1, ANSWER_S
+            ), ops.values()
+        assert probe.spin_until(lambda: np.allclose(ops.states[-1][2], T_MIN, atol=1e-12), ANSWER_S), (
+            ops.states[-1]
+        )
         probe.spin_for(0.5)
         _assert_ramp_to_min(ops.states, since)
         assert not {s[1] for s in ops.states} & set(refused)  # no refused target was answered
@@ -212,7 +217,7 @@ def test_reset_correction_zeroes_the_loop_correction(domain, probe, model):
     )
     try:
         ops = Ops(probe, ns)
-        assert probe.wait_for_subscriber(ops.pub, 120), inv.log
+        assert probe.wait_for_subscriber(ops.pub), inv.log
         assert probe.spin_until(lambda: ops.topics.latest_diag("simulator_node"), 120), sim.log
         p = _targets(model, 1)[0]
         for _ in range(40):  # one integration step per answered target
@@ -227,7 +232,7 @@ def test_reset_correction_zeroes_the_loop_correction(domain, probe, model):
         assert res.success and "reset to zero" in res.message, res.message
         # the service publishes /diagnostics at once: the first status that counts the reset shows zero
         reset = lambda: [st[2] for st in ops.diag.all() if st[2].get("correction_resets") == "1"]  # noqa: E731
-        assert probe.spin_until(lambda: reset(), 30), ops.values()
+        assert probe.spin_until(lambda: reset(), ANSWER_S), ops.values()
         np.testing.assert_array_equal(_correction_mm(reset()[0]), 0.0)
         probe.spin_for(1.0)  # measurements keep coming (held command); no new target, no step
         v = ops.values()

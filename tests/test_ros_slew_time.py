@@ -25,7 +25,7 @@ import pytest
 from test_ros_nodes import MODEL_PATH, Topics, _answer, _targets, domain, model, probe  # noqa: F401 (fixtures)
 from test_ros_safety import Diagnostics
 
-from pcr_ros.bench.harness import NodeProcess
+from pcr_ros.bench.harness import ANSWER_S, NodeProcess
 
 pytestmark = pytest.mark.ros
 
@@ -109,7 +109,7 @@ def test_slew_limit_holds_in_time_around_slow_solves_timeouts_and_switches(domai
             PoseStamped, f"{ns}/target_pose", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         )
         setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
-        assert probe.wait_for_subscriber(topics.pub_target, 120) and probe.wait_for_subscriber(pose, 30)
+        assert probe.wait_for_subscriber(topics.pub_target) and probe.wait_for_subscriber(pose)
         a, b = _targets(model, 2)
         _answer(topics, a, 60)
 
@@ -128,7 +128,9 @@ def test_slew_limit_holds_in_time_around_slow_solves_timeouts_and_switches(domai
 
         drive(16)
         probe.spin_for(1.0)  # command timeout: the release ramps down
-        assert probe.spin_until(lambda: int(diag.latest()[2].get("timeouts", 0)) >= 1, 5), diag.latest()
+        assert probe.spin_until(lambda: int(diag.latest()[2].get("timeouts", 0)) >= 1, ANSWER_S), (
+            diag.latest()
+        )
         drive(8)  # recovery
         set_param("mode", "ann+refine")
         drive(8)
@@ -170,7 +172,7 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         diag = Diagnostics(topics, "inverse_node")
         plant = Timed(probe, JointState, f"{ns}/measured_tensions", "effort")
         commands = Timed(probe, JointState, f"{ns}/tension_state", "effort")
-        assert probe.wait_for_subscriber(topics.pub_target, 120), first.log + sim.log
+        assert probe.wait_for_subscriber(topics.pub_target), first.log + sim.log
         a, b = _targets(model, 2)
         held = None
         end = time.monotonic() + 60
@@ -252,10 +254,10 @@ def test_without_measured_tensions_the_ramp_starts_from_tension_min_with_a_warni
     ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         _answer(topics, _targets(model, 1)[0], 30)
         assert "first step is unbounded relative to the actuator" in node.log, node.log
-        assert probe.spin_until(lambda: diag.latest()[2].get("start", "").startswith("tension_min"), 5)
+        assert probe.spin_until(lambda: diag.latest()[2].get("start", "").startswith("tension_min"), ANSWER_S)
         assert node.stop() == 0
 
 
@@ -274,9 +276,9 @@ def test_other_publishers_on_the_inputs_and_outputs_are_reported(domain, probe, 
     ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
-        assert probe.wait_for_subscriber(topics.pub_target, 120), node.log
+        assert probe.wait_for_subscriber(topics.pub_target), node.log
         _answer(topics, _targets(model, 1)[0], 30)
-        assert probe.spin_until(lambda: diag.latest()[0] == 0, 10), diag.latest()
+        assert probe.spin_until(lambda: diag.latest()[0] == 0, ANSWER_S), diag.latest()
         second = probe.node.create_publisher(Point, f"{ns}/target", 10)
         assert probe.spin_until(
             lambda: "2 publishers on " + f"{ns}/target" in diag.latest()[2].get("other_publishers", ""), 10
@@ -284,12 +286,14 @@ def test_other_publishers_on_the_inputs_and_outputs_are_reported(domain, probe, 
         assert diag.latest()[0] == 1 and int(diag.latest()[2]["publisher_conflicts"]) >= 1, diag.latest()
         assert "[WARN]" in node.log and "publishers" in node.log, node.log
         probe.node.destroy_publisher(second)
-        assert probe.spin_until(lambda: diag.latest()[2].get("other_publishers") == "none", 10), diag.latest()
+        assert probe.spin_until(lambda: diag.latest()[2].get("other_publishers") == "none", ANSWER_S), (
+            diag.latest()
+        )
         intruder = probe.node.create_publisher(Float64MultiArray, f"{ns}/tensions", 10)
         assert probe.spin_until(
             lambda: f"also on {ns}/tensions" in diag.latest()[2].get("other_publishers", ""), 10
         ), diag.latest()
         assert probe.node.get_name() in diag.latest()[2]["other_publishers"]
         probe.node.destroy_publisher(intruder)
-        assert probe.spin_until(lambda: diag.latest()[0] == 0, 10), diag.latest()
+        assert probe.spin_until(lambda: diag.latest()[0] == 0, ANSWER_S), diag.latest()
         assert node.stop() == 0

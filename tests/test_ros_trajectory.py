@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from pcr_ros.bench.harness import NodeProcess, Probe, random_domain_id
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id
 
 pytestmark = pytest.mark.ros
 
@@ -70,7 +70,7 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
         namespace=ns,
     )
     try:
-        assert probe.spin_until(lambda: not traj.alive, 60), traj.log
+        assert probe.spin_until(lambda: not traj.alive, STARTUP_S), traj.log
         probe.spin_for(0.3)
     finally:
         traj.stop()
@@ -105,7 +105,7 @@ def test_trajectory_node_without_measurements_gives_up_with_exit_code_1(probe):
         {"measurement_timeout": 1.0, "cycles": 1},
         namespace="/traj_alone",
     )
-    rc = traj.wait(60)
+    rc = traj.wait(STARTUP_S)
     assert rc == 1, traj.log
     assert "no platform_position" in traj.log
     traj.stop()
@@ -127,10 +127,12 @@ def test_simulator_topics_can_be_remapped(probe):
         remaps={"tensions": "/remapped/command", "platform_position": "/remapped/measured"},
     )
     try:
-        assert probe.wait_for_subscriber(pub, 120), sim.log
+        assert probe.wait_for_subscriber(pub), sim.log
         msg = Float64MultiArray()
         msg.data = [2.0] + [0.0] * 8
-        assert probe.spin_until(lambda: got, 30, lambda: (pub.publish(msg), probe.spin_for(0.3))), sim.log
+        assert probe.spin_until(lambda: got, ANSWER_S, lambda: (pub.publish(msg), probe.spin_for(0.3))), (
+            sim.log
+        )
         assert got[-1].header.frame_id == "robot_base"
         assert got[-1].point.z < 0.3
     finally:
@@ -243,7 +245,11 @@ def test_loop_reports_when_it_breaks_and_when_it_is_back(probe):
             mark = len(diag.got)
             old.proc.kill()  # a crash: no goodbye
             old.stop()
-            assert probe.spin_until(lambda: seen(broken(what), mark), 30), (name, diag.got[mark:], traj.log)
+            assert probe.spin_until(lambda: seen(broken(what), mark), ANSWER_S), (
+                name,
+                diag.got[mark:],
+                traj.log,
+            )
             mark = len(diag.got)
             new = NodeProcess(name, domain, namespace=ns)
             procs.append(new)
