@@ -4,8 +4,8 @@ separate processes (installed executables), a 10 mm circle at 50 Hz for three pe
 Documented bounds (README "ROS 2 nodes") on the stamp-paired ("model") error, the measurement against
 the setpoint that produced it, which does not depend on scheduling: RMS <= ANN_RMS_BOUND_M with the ANN
 alone, <= INTEGRAL_RMS_BOUND_M and, in the last cycle, clearly below the ANN alone with the integral
-correction, and <= PHYSICS_RMS_BOUND_M with the physics-consistent inverse. The error against the latest setpoint (lag
-included) is checked for consistency only.
+correction, and <= PHYSICS_RMS_BOUND_M with the physics-consistent inverse. The error against the
+latest setpoint (lag included) is checked for consistency only.
 """
 
 from __future__ import annotations
