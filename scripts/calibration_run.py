@@ -724,13 +724,29 @@ def timing(args) -> dict:
     return report
 
 
+def _finish_error_figure(fig, ax, path: Path, norms: list) -> Path:
+    """Side-by-side runs (columns; row 0 the path, row 1 the error): each error panel titled with the
+    RMS and max of its run's errors ``norms[j]`` (mm), one shared error scale, grids; saved to ``path``."""
+    from pcr_core.figures import save_figure
+
+    for a, norm in zip(ax[1], norms):
+        a.set_title(f"RMS {np.sqrt(np.mean(norm**2)):.3f} mm, max {norm.max():.3f} mm")
+    for a in ax.ravel():
+        a.grid(alpha=0.3)
+    ymax = max(a.get_ylim()[1] for a in ax[1])
+    for a in ax[1]:
+        a.set_ylim(0, ymax)
+    return save_figure(fig, path, dpi=100)
+
+
 def replay_figure(runs: dict, path: Path) -> Path:
     """Side by side per run of :func:`replay` (the fast circle with the integral correction on the
     simulated clock): top view and the stamp-paired error over time."""
-    from pcr_core.figures import pyplot, save_figure
+    from pcr_core.figures import pyplot
 
     plt = pyplot()
     fig, ax = plt.subplots(2, len(runs), figsize=(5.5 * len(runs), 8), squeeze=False)
+    norms = []
     for j, (name, run) in enumerate(runs.items()):
         target, err = run["target"] * 1e3, run["error"] * 1e3
         a = ax[0, j]
@@ -744,26 +760,22 @@ def replay_figure(runs: dict, path: Path) -> Path:
         t = run["time"] - run["time"][0]
         window = t <= 0.2  # ten setpoints: the hold's sawtooth is a band on a longer axis
         a.plot(t[window], norm[window], "C3.-", lw=0.8, ms=4)
+        norms.append(norm)
         a.set(
             xlabel="time [s] (simulated clock; the first 0.2 s of the run shown)",
             ylabel="|error| [mm] (stamp-paired)",
-            title=f"RMS {np.sqrt(np.mean(norm**2)):.3f} mm, max {norm.max():.3f} mm",
         )
-        for a in ax[:, j]:
-            a.grid(alpha=0.3)
-    ymax = max(a.get_ylim()[1] for a in ax[1])
-    for a in ax[1]:
-        a.set_ylim(0, ymax)
-    return save_figure(fig, path, dpi=100)
+    return _finish_error_figure(fig, ax, path, norms)
 
 
 def figure(out: Path, names: list[str], path: Path | None) -> Path:
     """Side by side per robot: the fast circle with the integral correction, top view and the
     stamp-paired error over time."""
-    from pcr_core.figures import pyplot, save_figure
+    from pcr_core.figures import pyplot
 
     plt = pyplot()
     fig, ax = plt.subplots(2, len(names), figsize=(5.5 * len(names), 8), squeeze=False)
+    norms = []
     for j, name in enumerate(names):
         bag = out / f"{name}_circle_fast_integral_bag"
         p_log, k, err, t_log, targets = pose_errors(bag)
@@ -780,17 +792,9 @@ def figure(out: Path, names: list[str], path: Path | None) -> Path:
         a = ax[1, j]
         norm = np.linalg.norm(err, axis=1) * 1e3
         a.plot(t, norm, "C3", lw=1)
-        a.set(
-            xlabel="time [s]",
-            ylabel="|error| [mm] (stamp-paired, platform_pose)",
-            title=f"RMS {np.sqrt(np.mean(norm**2)):.3f} mm, max {norm.max():.3f} mm",
-        )
-        for a in ax[:, j]:
-            a.grid(alpha=0.3)
-    ymax = max(a.get_ylim()[1] for a in ax[1])
-    for a in ax[1]:
-        a.set_ylim(0, ymax)
-    return save_figure(fig, path or out / "fast_circle.png", dpi=100)
+        norms.append(norm)
+        a.set(xlabel="time [s]", ylabel="|error| [mm] (stamp-paired, platform_pose)")
+    return _finish_error_figure(fig, ax, path or out / "fast_circle.png", norms)
 
 
 def main(argv=None) -> int:
