@@ -131,7 +131,14 @@ def recorded_sources() -> dict | None:
 
 
 def remove_stale_caches(progress: Callable[[str], None] | None = None) -> int:
-    """Before a compile: remove the :func:`stale_cache_files` of the recorded sources; their count."""
+    """Before a compile: remove the :func:`stale_cache_files` of the recorded sources; their count.
+    Nothing is removed without a stamp (never compiled here: nothing to compare) or with numba's cache
+    elsewhere (``NUMBA_CACHE_DIR``); a stamp without the sources (an older version's) removes every
+    cache file of the package."""
+    import os
+
+    if os.environ.get("NUMBA_CACHE_DIR") or not stamp_path().is_file():
+        return 0
     files = stale_cache_files(recorded_sources())
     for f in files:
         try:

@@ -310,16 +310,17 @@ def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
     assert out["needs_compile_after"] is False and out["total_s"] > 0
     assert not warmup.needs_compile()
     assert {p.name for p in warmup.kernel_sources()} >= {"closed_chain.py", "rod.py", "kernels.py"}
+    # another fingerprint, the same module sources: a compile is due, no cache file is stale
     stamp = tmp_path / "stamp"
-    stamp.write_text("0000\n")
+    stamp.write_text("0000\n" + json.dumps(warmup.source_hashes()) + "\n")
     monkeypatch.setattr(warmup, "stamp_path", lambda: stamp)
-    assert warmup.needs_compile()
+    assert warmup.needs_compile() and warmup.stale_cache_files(warmup.recorded_sources()) == []
     logs = []
     monkeypatch.setattr(
         warmup, "compile_kernels", lambda progress=None: stamp.write_text(warmup.kernels_fingerprint())
     )
     assert warmup.ensure_compiled(logs.append) is True and "compiling the numba kernels" in logs[0]
-    assert warmup.ensure_compiled(logs.append) is False and len(logs) == 2
+    assert warmup.ensure_compiled(logs.append) is False and len(logs) == 2, logs
 
 
 #: words that belong to the project's tracker or this machine, not to a user's page

@@ -75,3 +75,20 @@ def test_the_stamp_records_the_sources_and_a_change_removes_the_stale_caches(tmp
     left = _stems(p for p in pkg.rglob("__pycache__/*") if p.suffix in (".nbi", ".nbc"))
     assert left == ["d"] and len(compiled) == 2
     assert "removed 8 cached kernels" in logs[0], logs
+
+
+def test_no_stamp_or_a_foreign_numba_cache_removes_nothing(tmp_path, monkeypatch):
+    """Without a stamp (never compiled here) or with NUMBA_CACHE_DIR (numba caches elsewhere) nothing
+    is removed; an older version's stamp (no sources line) removes every cache file."""
+    pkg = _package(tmp_path)
+    stamp = tmp_path / "stamp"
+    monkeypatch.setattr(warmup, "stamp_path", lambda: stamp)
+    monkeypatch.setattr(warmup.stale_cache_files, "__defaults__", (pkg,))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    assert warmup.remove_stale_caches() == 0
+    stamp.write_text("an-older-fingerprint\n")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert warmup.remove_stale_caches() == 0
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    assert warmup.remove_stale_caches() == 10
+    assert not list(pkg.rglob("__pycache__/*.nb?"))
