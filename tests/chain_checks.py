@@ -24,3 +24,17 @@ def assert_jacobians_match_finite_differences(robot, x, T, h=1e-6, rel=1e-6):
         Dfd[:, j] = (rp - rm) / (2 * h)
     assert np.abs(Dfd - D[0]).max() <= rel * np.abs(D[0]).max()
     return J, D
+
+
+def assert_derivatives_near_an_equilibrium(robot, T, rng):
+    """At a state 1e-3 off the equilibrium of tensions ``T``: the Jacobians equal finite differences
+    (:func:`assert_jacobians_match_finite_differences`); at the equilibrium the block-condensed
+    sensitivity dx/dT equals the dense solve. Returns the equilibrium."""
+    eq = robot.solve(T)
+    assert eq.converged
+    x = eq.state + 1e-3 * rng.standard_normal(robot.nx)
+    assert_jacobians_match_finite_differences(robot, x, T)
+    _, J, D = robot.residual(eq.state[None], T[None])
+    X = robot.state_sensitivity(J[0], D[0])
+    np.testing.assert_allclose(X, -np.linalg.solve(J[0], D[0]), atol=1e-10 * np.abs(X).max())
+    return eq

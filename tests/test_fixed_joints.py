@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from chain_balance import leg_balance_residuals, platform_balance
-from chain_checks import assert_jacobians_match_finite_differences
+from chain_checks import assert_derivatives_near_an_equilibrium
 
 from pcr_core.closed_chain import ParallelRobot
 from pcr_core.config import RobotConfig
@@ -72,14 +72,7 @@ def test_jacobians_equal_finite_differences(name, request):
     robot = request.getfixturevalue(name)
     rng = np.random.default_rng(2)
     T = rng.uniform(1.0, 6.0, robot.n_tensions)
-    eq = robot.solve(T)
-    assert eq.converged
-    x = eq.state + 1e-3 * rng.standard_normal(robot.nx)
-    assert_jacobians_match_finite_differences(robot, x, T)
-    # the block-condensed sensitivity (6 x 6 joint blocks) against the dense solve
-    _, J, D = robot.residual(eq.state[None], T[None])
-    X = robot.state_sensitivity(J[0], D[0])
-    np.testing.assert_allclose(X, -np.linalg.solve(J[0], D[0]), atol=1e-10 * np.abs(X).max())
+    eq = assert_derivatives_near_an_equilibrium(robot, T, rng)  # 6 x 6 joint blocks in the condensation
     dp, _ = robot.sensitivity(eq)
     step = np.zeros(robot.n_tensions)
     step[1] = 1e-2
