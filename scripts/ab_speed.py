@@ -19,8 +19,8 @@ per-round ratios new / base, with the load average; ``--json FILE`` writes every
 must have their numba kernels compiled (``PYTHONPATH=TREE pcr warmup``). A digest of the warm paths'
 platform positions per preset tells whether the two trees' forward results are bit-identical.
 
-    git -C /work/main worktree add /tmp/base0d2 0d2f710
-    python scripts/ab_speed.py --base /tmp/base0d2 --rounds 15
+    git worktree add ../base0d2 0d2f710        # the reference tree, outside this one
+    python scripts/ab_speed.py --base ../base0d2 --rounds 15
 
 ``--scaling``: instead, the warm forward solve against the number of legs in this tree, one process,
 the robots alternated lap by lap (:data:`SCALING`): six legs against three with the same legs
@@ -208,7 +208,7 @@ def median(values):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--base", type=Path, default=Path("/tmp/base0d2"), help="the reference tree (A)")
+    ap.add_argument("--base", type=Path, help="the reference tree (A), e.g. a worktree of 0d2f710")
     ap.add_argument("--new", type=Path, default=HERE, help="the tree measured against it (B; this one)")
     ap.add_argument("--rounds", type=int, default=15)
     ap.add_argument("--n", type=int, default=300, help="warm solves per lap")
@@ -237,6 +237,8 @@ def main() -> int:
         if args.json:
             args.json.write_text(json.dumps(res, indent=2))
         return 0
+    if args.base is None:
+        ap.error("--base TREE is needed (the reference tree), except with --scaling")
     trees = {"base": args.base.resolve(), "new": args.new.resolve()}
     workers = {}
     try:

@@ -6,7 +6,7 @@
 #   -k EXPR         only the tests pytest's -k selects (e.g. -k "cli and send")
 #   --tests FILES   the test files (a quoted list or glob; default tests/test_ros_*.py)
 #   --heavy CMD     a second heavy process beside the runs: CMD (a shell command, e.g.
-#                   "pcr generate --n 2000 --out /tmp/stress_gen.npz") is started with the first run
+#                   "pcr generate --n 2000 --out out/stress/gen.npz") is started with the first run
 #                   and started again whenever it ends, until the last run is over
 #   --hogs K        CPU hogs (busy loops, nice 0 like any other load); default: one per core; 0 = none
 #   --no-setup      do not call ./run.sh setup: use the interpreter of PCR_VENV, else the active
@@ -15,7 +15,7 @@
 #
 #   e.g. scripts/stress-tests.sh 3 -x
 #        scripts/stress-tests.sh 10 -k "real_time or noise" --tests tests/test_ros_nodes.py
-#        scripts/stress-tests.sh 10 --heavy "pcr generate --n 5000 --out /tmp/g.npz"
+#        scripts/stress-tests.sh 10 --heavy "pcr generate --n 5000 --out out/stress/gen.npz"
 #
 # The hogs and the heavy command are started before the first run and stopped at the end (also on
 # Ctrl-C; the heavy command with its whole process group). Each run is one pytest process; a run

@@ -615,8 +615,8 @@ def test_inverse_node_slew_limit_holds_after_a_pause(domain, probe, model):
         _answer(topics, a)
         probe.spin_for(3.0)  # the pause (held, then timed out: hold keeps re-publishing)
         n0 = len(topics.tensions)
-        # the far target, re-sent, until the command has moved towards it on the ramp (1 N/s: 0.2 N
-        # take 0.2 s of the node's ticks, however long this machine makes them wait)
+        # the far target, re-sent, until the command has moved towards it on the ramp (at 1 N/s a
+        # few ticks of the node, however long this machine makes them wait)
         assert probe.handshake(
             lambda: topics.target(b),
             lambda: np.abs(np.asarray(topics.tensions[-1].data) - topics.tensions[n0 - 1].data).max() > 0.2,
