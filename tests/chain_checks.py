@@ -38,3 +38,14 @@ def assert_derivatives_near_an_equilibrium(robot, T, rng):
     X = robot.state_sensitivity(J[0], D[0])
     np.testing.assert_allclose(X, -np.linalg.solve(J[0], D[0]), atol=1e-10 * np.abs(X).max())
     return eq
+
+
+def assert_exact_inverse(robot, target):
+    """``robot.inverse(target)``: converged, reachable, within the per-tendon bounds, and its tensions
+    re-simulated put the platform within 1e-6 m of the target. Returns the result."""
+    res = robot.inverse(target)
+    assert res.converged and res.reachable
+    lo, hi = robot.tension_bounds
+    assert np.all(res.tensions >= lo) and np.all(res.tensions <= hi)
+    assert np.linalg.norm(robot.solve(res.tensions).position - res.target) <= 1e-6
+    return res

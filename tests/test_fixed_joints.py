@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from chain_balance import leg_balance_residuals, platform_balance
-from chain_checks import assert_derivatives_near_an_equilibrium
+from chain_checks import assert_derivatives_near_an_equilibrium, assert_exact_inverse
 
 from pcr_core.closed_chain import ParallelRobot
 from pcr_core.config import RobotConfig
@@ -148,11 +148,7 @@ def test_a_basis_that_cannot_move_the_tip_in_six_directions_is_refused():
 
 def test_exact_inverse_position_and_pose(fixed):
     rest = fixed.solve(np.full(9, 1.0))
-    res = fixed.inverse(rest.position + np.array([0.002, -0.001, -0.002]))
-    assert res.converged and res.reachable
-    lo, hi = fixed.tension_bounds
-    assert np.all(res.tensions >= lo) and np.all(res.tensions <= hi)
-    assert np.linalg.norm(fixed.solve(res.tensions).position - res.target) <= 1e-6
+    res = assert_exact_inverse(fixed, rest.position + np.array([0.002, -0.001, -0.002]))
     for k in range(1, 4):  # tracking: the compiled KKT step with 6 x 6 joint blocks
         res = fixed.inverse(res.target + np.array([2e-4 * k, 0.0, 0.0]), guess=res)
         assert res.converged and np.linalg.norm(fixed.solve(res.tensions).position - res.target) <= 1e-6

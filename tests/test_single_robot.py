@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from chain_balance import leg_balance_residuals, platform_balance
-from chain_checks import assert_derivatives_near_an_equilibrium
+from chain_checks import assert_derivatives_near_an_equilibrium, assert_exact_inverse
 
 from pcr_core.closed_chain import ParallelRobot
 from pcr_core.config import ACCURATE_ORDERS, PAPER_ORDERS, RobotConfig
@@ -174,11 +174,7 @@ def test_till_helical_robot_file_matches_his_program():
 
 def test_exact_inverse_of_positions_and_the_refused_pose(single):
     rest = single.solve(np.full(4, 1.0))
-    res = single.inverse(rest.position + np.array([0.01, -0.005, -0.002]))
-    assert res.converged and res.reachable
-    lo, hi = single.tension_bounds
-    assert np.all(res.tensions >= lo) and np.all(res.tensions <= hi)
-    assert np.linalg.norm(single.solve(res.tensions).position - res.target) <= 1e-6
+    res = assert_exact_inverse(single, rest.position + np.array([0.01, -0.005, -0.002]))
     for k in range(1, 4):
         res = single.inverse(res.target + np.array([0.0, 1e-3 * k, 0.0]), guess=res)
         assert res.converged and np.linalg.norm(single.solve(res.tensions).position - res.target) <= 1e-6
