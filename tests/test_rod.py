@@ -163,19 +163,24 @@ def test_tip_force_along_axis_compresses_linearly():
     np.testing.assert_allclose(sol.tip_position, [0.0, 0.0, L * (1.0 - 5.0 / EA)], atol=1e-12)
 
 
-def test_rod_jacobian_matches_finite_differences():
-    rod = Rod(orders={"bend_x": 2, "bend_y": 3, "torsion": 1, "shear_x": 1, "shear_y": 2, "elongation": 1})
-    rng = np.random.default_rng(3)
-    q = rng.normal(0.0, 0.3, rod.model.dof)
-    args = ((6.0, 2.0, 0.5), (0.4, -0.3, -1.0), (0.01, -0.02, 0.005))
+def _assert_residual_jacobian_matches_finite_differences(rod, q, args, h=1e-6):
+    """The Newton Jacobian of ``rod.residual`` at q (tendon tensions, tip force, tip moment ``args``)
+    against central differences with step h, within 1e-7 of its largest entry."""
     _, jac = rod.residual(q, *args)
-    h = 1e-6
     fd = np.empty_like(jac)
     for j in range(q.size):
         e = np.zeros_like(q)
         e[j] = h
         fd[:, j] = (rod.residual(q + e, *args)[0] - rod.residual(q - e, *args)[0]) / (2 * h)
     np.testing.assert_allclose(jac, fd, atol=1e-7 * np.abs(jac).max())
+
+
+def test_rod_jacobian_matches_finite_differences():
+    rod = Rod(orders={"bend_x": 2, "bend_y": 3, "torsion": 1, "shear_x": 1, "shear_y": 2, "elongation": 1})
+    rng = np.random.default_rng(3)
+    q = rng.normal(0.0, 0.3, rod.model.dof)
+    args = ((6.0, 2.0, 0.5), (0.4, -0.3, -1.0), (0.01, -0.02, 0.005))
+    _assert_residual_jacobian_matches_finite_differences(rod, q, args)
 
 
 def test_warm_start_reaches_same_equilibrium():
@@ -286,14 +291,7 @@ def test_rod_weight_jacobian_matches_finite_differences():
     rng = np.random.default_rng(4)
     q = rng.normal(0.0, 0.3, rod.model.dof)
     args = ((2.0, 0.5, 1.0), (0.1, 0.0, -0.2), (0.0, 0.01, 0.0))
-    _, jac = rod.residual(q, *args)
-    h = 1e-6
-    fd = np.empty_like(jac)
-    for j in range(q.size):
-        e = np.zeros_like(q)
-        e[j] = h
-        fd[:, j] = (rod.residual(q + e, *args)[0] - rod.residual(q - e, *args)[0]) / (2 * h)
-    np.testing.assert_allclose(jac, fd, atol=1e-7 * np.abs(jac).max())
+    _assert_residual_jacobian_matches_finite_differences(rod, q, args)
 
 
 def test_rod_from_config_is_the_single_robot_in_its_leg_frame():
