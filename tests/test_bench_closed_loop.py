@@ -1,5 +1,6 @@
 """``pcr bench closed-loop`` runs end to end (one short run) and reports what it claims; bad options are
-refused. No accuracy or timing thresholds here: the numbers live in the benchmark (docs/closed_loop.md)."""
+refused (the CLI's entry function in this process: cli_run.pcr_inline). No accuracy or timing
+thresholds here: the numbers live in the benchmark (docs/closed_loop.md)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_run import pcr_inline
 
 pytestmark = pytest.mark.process
 
@@ -59,6 +61,6 @@ def test_bench_closed_loop_short_run_json(tmp_path):
     "args", [["--controllers", "pid"], ["--paths", "square"], ["--plants", "nowhere.yaml"], ["--cycles", "0"]]
 )
 def test_bench_closed_loop_refuses_bad_options(args, tmp_path):
-    res = _pcr("bench", "closed-loop", "--out", str(tmp_path), *args, timeout=60)
+    res = pcr_inline("bench", "closed-loop", "--out", str(tmp_path), *args)
     assert res.returncode == 2, res.stdout + res.stderr
     assert "error" in res.stderr

@@ -1,6 +1,8 @@
 """The ``pcr`` command line as a user meets it: command discovery, the layering (pcr_core knows no ROS),
-and the rough edges (negative numbers, units, broken pipes, early refusals): real subprocesses where
-the exit code, stderr or the imported modules are the point."""
+and the rough edges (negative numbers, units, broken pipes, early refusals). The CLI's answers (exit
+code, stderr, files) come from its entry function in this process (cli_run.pcr_inline); real
+processes (the installed console script) where the process is the point: start-up imports, pipes,
+signals, and one command of each family as a user runs it."""
 
 from __future__ import annotations
 
@@ -14,20 +16,13 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 import pytest
+from cli_run import console_script, pcr_inline, pcr_process
 
 from pcr_core.cli.main import ENTRY_POINT_GROUP, build_parser, join_negative_values, main
 
 pytestmark = pytest.mark.process
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def pcr(*args, timeout=300, **kw):
-    """``pcr ARGS`` in a fresh interpreter (the installed entry points, this checkout's sources)."""
-    entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    return subprocess.run(
-        [sys.executable, "-c", entry, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT, **kw
-    )
 
 
 def one_line_error(proc, *words):
@@ -119,12 +114,14 @@ print(json.dumps({"n": len(mods), "loaded": sorted(k for k in ("rclpy", "pcr_ros
 
 
 def test_version_and_help_are_fast_and_light():
-    proc = pcr("--version")
+    """--version from the entry function; --help from the installed console script (a real process:
+    every command family discovered and registered at its start-up, nothing on stderr)."""
+    proc = pcr_inline("--version")
     assert proc.returncode == 0 and proc.stdout.startswith("pcr ")
     from pcr_core import __version__
 
     assert __version__ in proc.stdout
-    proc = pcr("--help")
+    proc = pcr_process("--help")
     assert proc.returncode == 0 and "inverse" in proc.stdout and proc.stderr == ""
 
 
@@ -147,7 +144,8 @@ def test_leading_minus_values_join_their_option():
 
 
 def test_inverse_physics_leading_minus_target_json():
-    proc = pcr("inverse", "--target", "-0.004,-0.003,0.297", "--mode", "physics", "--json")
+    """The installed console script (the learning family's real process), a leading-minus target."""
+    proc = pcr_process("inverse", "--target", "-0.004,-0.003,0.297", "--mode", "physics", "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert out["target_m"] == [-0.004, -0.003, 0.297]
@@ -156,12 +154,12 @@ def test_inverse_physics_leading_minus_target_json():
 
 
 def test_solve_negative_tension_is_a_clear_error_not_an_option():
-    one_line_error(pcr("solve", "--tensions", "-1,0,0,0,0,0,0,0,0"), "tension")
+    one_line_error(pcr_inline("solve", "--tensions", "-1,0,0,0,0,0,0,0,0"), "tension")
 
 
 @pytest.mark.parametrize("target", ["4,-3,297", "1e6,0,0.296"])
 def test_target_in_millimetres_gets_a_units_hint(target):
-    err = one_line_error(pcr("inverse", "--target", target, "--mode", "physics"), "metres")
+    err = one_line_error(pcr_inline("inverse", "--target", target, "--mode", "physics"), "metres")
     if target == "4,-3,297":
         assert "--target 0.004,-0.003,0.297" in err
     else:  # a million metres is no millimetre typo: no conversion suggested
@@ -171,27 +169,28 @@ def test_target_in_millimetres_gets_a_units_hint(target):
 @pytest.mark.parametrize("mode", ["physics", "ann+refine", "ann"])
 def test_far_target_refused_with_its_distance(mode):
     """As inverse_node (same facade): outside the workspace -> refused, saying how far outside."""
-    err = one_line_error(pcr("inverse", "--target", "0.1,0,0.296", "--mode", mode), "outside", mode)
+    err = one_line_error(pcr_inline("inverse", "--target", "0.1,0,0.296", "--mode", mode), "outside", mode)
     if mode != "ann":
         assert "mm outside the reachable workspace" in err
 
 
 def test_workspace_min_tension_outside_the_box_is_refused_at_once(tmp_path):
-    for value in ("30", "20", "-5"):
-        one_line_error(pcr("workspace", "--min-tension", value, "--out", str(tmp_path)), "--min-tension")
+    """The first through the installed console script (the workspace family's real process)."""
+    for value, run in (("30", pcr_process), ("20", pcr_inline), ("-5", pcr_inline)):
+        one_line_error(run("workspace", "--min-tension", value, "--out", str(tmp_path)), "--min-tension")
         assert not (tmp_path / "workspace.npz").exists()
 
 
 def test_empty_robot_file_and_unknown_robot(tmp_path):
     empty = tmp_path / "empty.yaml"
     empty.write_text("\n")
-    one_line_error(pcr("describe", "--robot", str(empty)), "empty")
-    one_line_error(pcr("describe", "--robot", "nonsense"), "neither a preset")
+    one_line_error(pcr_inline("describe", "--robot", str(empty)), "empty")
+    one_line_error(pcr_inline("describe", "--robot", "nonsense"), "neither a preset")
 
 
 def test_generate_workers_zero_refused(tmp_path):
     one_line_error(
-        pcr("generate", "--n", "10", "--workers", "0", "--out", str(tmp_path / "d"), "--no-progress"),
+        pcr_inline("generate", "--n", "10", "--workers", "0", "--out", str(tmp_path / "d"), "--no-progress"),
         "--workers",
     )
     assert not (tmp_path / "d").exists()
@@ -200,7 +199,7 @@ def test_generate_workers_zero_refused(tmp_path):
 def test_evaluate_negative_fresh_refused_before_any_work(tmp_path):
     """Refused before the model is even loaded: the message is about --fresh, not the missing file."""
     one_line_error(
-        pcr(
+        pcr_inline(
             "evaluate",
             "--fresh",
             "-3",
@@ -217,7 +216,7 @@ def test_evaluate_negative_fresh_refused_before_any_work(tmp_path):
 def test_garbage_model_file_is_one_clear_line(tmp_path):
     bad = tmp_path / "garbage.npz"
     bad.write_bytes(b"this is not a model" * 20)
-    err = one_line_error(pcr("inverse", "--target", "0,0,0.297", "--model", str(bad)))
+    err = one_line_error(pcr_inline("inverse", "--target", "0,0,0.297", "--model", str(bad)))
     assert "allow_pickle" not in err
 
 
@@ -253,7 +252,7 @@ def test_output_into_a_closed_pipe_ends_quietly(args):
     os.close(read_end)
     try:
         proc = subprocess.run(
-            [sys.executable, "-c", "import sys; from pcr_core.cli.main import main; sys.exit(main())", *args],
+            [*console_script(), *args],
             stdout=write_end,
             stderr=subprocess.PIPE,
             text=True,
@@ -304,7 +303,7 @@ def test_warmup_compiles_once_and_notes_it(tmp_path, monkeypatch):
     """`pcr warmup` leaves a stamp of what it compiled; a changed kernel source invalidates it."""
     from pcr_core import warmup
 
-    proc = pcr("warmup", "--json", timeout=900)
+    proc = pcr_process("warmup", "--json", timeout=900)  # the installed console script
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert out["needs_compile_after"] is False and out["total_s"] > 0
@@ -395,7 +394,7 @@ def test_documented_regeneration_command_reproduces_the_shipped_models_dataset(t
         recorded["mode"],
         recorded["preset"],
     )
-    proc = pcr(*generate, "--no-progress", timeout=900)
+    proc = pcr_inline(*generate, "--no-progress")
     assert proc.returncode == 0, proc.stderr
     how = check_training_dataset(model, load_dataset(tmp_path / "data"))
     assert how.startswith(("fingerprint", "content")), how

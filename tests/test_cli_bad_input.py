@@ -1,19 +1,21 @@
 """Bad input on the ``pcr`` command line (issue 20): unwritable outputs, unreadable, binary or empty
 input files, a truncated recording, out-of-range numbers. Each is one clear line on stderr, exit
-code 2, and nothing written: real subprocesses, since the exit code, stderr and the files left
-behind are the point."""
+code 2, and nothing written. The exit code, stderr and the files left behind come from the CLI's
+entry function in this process (cli_run.pcr_inline: warnings and log records on stderr as in a
+fresh interpreter); the Dask case runs the installed console script, since Dask reads its
+connect timeout from the environment once, when it is first imported."""
 
 from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from importlib.util import find_spec
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import pcr_inline as pcr
+from cli_run import pcr_process
 
 # a light install (colcon, pip without extras): pcr train says "needs PyTorch" before it reads its arguments
 NO_TORCH = pytest.mark.skipif(find_spec("torch") is None, reason="torch not installed")
@@ -21,20 +23,7 @@ NO_DASK = pytest.mark.skipif(find_spec("distributed") is None, reason="dask[dist
 
 pytestmark = pytest.mark.process
 
-ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
-
-
-def pcr(*args, timeout=600):
-    """``pcr ARGS`` in a fresh interpreter (the installed entry points, this checkout's sources)."""
-    entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    return subprocess.run(
-        [sys.executable, "-c", entry, *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-    )
 
 
 def one_line_error(proc, *words):
@@ -226,7 +215,9 @@ def test_failed_generate_leaves_no_folder_and_numbers_are_checked_first(tmp_path
     monkeypatch.setenv("DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT", "2s")  # Dask's own setting (30 s)
     out = tmp_path / "new" / "data"
     one_line_error(
-        pcr("generate", "--n", "4", "--out", out, "--scheduler", "tcp://127.0.0.1:1", "--no-progress"),
+        pcr_process(
+            "generate", "--n", "4", "--out", out, "--scheduler", "tcp://127.0.0.1:1", "--no-progress"
+        ),
         "tcp://127.0.0.1:1",
     )
     assert list(tmp_path.iterdir()) == []

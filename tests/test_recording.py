@@ -4,13 +4,12 @@ is read back with rosbags (topics, types, counts, stamps); ``pcr plot-run`` redr
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import pcr_inline, pcr_process
 
 pytest.importorskip("rclpy")
 pytest.importorskip("rosbags")
@@ -18,7 +17,6 @@ pytest.importorskip("rosbags")
 from pcr_ros.bench.harness import Probe, random_domain_id  # noqa: E402
 from pcr_ros.recording import RUN_TOPICS, BagRecorder, load_run, read_bag, samples_from_csv  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
 N = 25
 
@@ -140,14 +138,7 @@ def test_plot_run_from_csv_and_bad_input(tmp_path):
     )
     run = samples_from_csv(csv)
     np.testing.assert_allclose(run.error, 1e-4)
-    entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    res = subprocess.run(
-        [sys.executable, "-c", entry, "plot-run", str(csv), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=ROOT,
-    )
+    res = pcr_process("plot-run", csv, "--json")  # the installed console script
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["samples"] == 81 and out["rms_mm"] == pytest.approx(np.sqrt(3) * 0.1, rel=1e-6)
@@ -155,13 +146,7 @@ def test_plot_run_from_csv_and_bad_input(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("a,b\n1,2\n")
     for arg in (str(bad), str(tmp_path / "missing")):
-        res = subprocess.run(
-            [sys.executable, "-c", entry, "plot-run", arg],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            cwd=ROOT,
-        )
+        res = pcr_inline("plot-run", arg)  # the entry function in this process
         assert res.returncode == 2 and res.stderr.startswith("pcr: error:") and "Traceback" not in res.stderr
 
 

@@ -9,12 +9,11 @@ known by construction, and every bad input's one line.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import run_inline
 
 pytest.importorskip("rosbags")
 
@@ -224,13 +223,9 @@ def test_csv_has_the_agreed_columns_and_round_trips(tmp_path):
 def test_command_line_counts_and_refuses_in_one_line(tmp_path):
     cmds, pos, *_ = dwell_recording()
     bag = write_bag(tmp_path / "b", cmds, pos)
-    run = lambda *a: subprocess.run(  # noqa: E731
-        [sys.executable, "-m", "pcr_core.recordings", *a],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=ROOT,
-    )
+    from pcr_core.recordings import main
+
+    run = lambda *a: run_inline(main, "pcr_core.recordings", *a)  # noqa: E731  (its entry function)
     res = run(str(bag), "--json", "--csv", str(tmp_path / "s.csv"))
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)

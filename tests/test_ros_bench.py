@@ -1,5 +1,6 @@
-"""``pcr bench ros`` runs end to end (short) and reports what it claims; bad options are refused.
-No timing thresholds here: the numbers live in the benchmark (README)."""
+"""``pcr bench ros`` runs end to end (short) and reports what it claims; bad options are refused (the
+CLI's entry function in this process: cli_run.pcr_inline). No timing thresholds here: the numbers
+live in the benchmark (README)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_run import pcr_inline
 
 pytestmark = [pytest.mark.ros, pytest.mark.process]
 
@@ -47,7 +49,7 @@ def test_bench_ros_short_run_json():
 
 @pytest.mark.parametrize("args", [["--rates", "fast"], ["--rates", "0"], ["--duration", "-1"]])
 def test_bench_ros_refuses_bad_options(args):
-    res = _pcr("bench", "ros", *args, timeout=600)
+    res = pcr_inline("bench", "ros", *args)
     assert res.returncode == 2 and "pcr: error" in res.stderr, res.stderr
 
 
@@ -68,5 +70,5 @@ def test_bench_jitter_short_run_json():
 
 @pytest.mark.parametrize("args", [["--duration", "0"], ["--rate", "-5"], ["--mode", "magic"]])
 def test_bench_jitter_refuses_bad_options(args):
-    res = _pcr("bench", "jitter", *args, timeout=600)
+    res = pcr_inline("bench", "jitter", *args)
     assert res.returncode == 2 and "error" in res.stderr, res.stderr

@@ -5,14 +5,13 @@ our independent one-rod solver (pcr_core.rod.Rod) and John Till's program, the e
 CLI."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from chain_balance import leg_balance_residuals, platform_balance
 from chain_checks import assert_derivatives_near_an_equilibrium, assert_exact_inverse
+from cli_run import pcr_inline
 
 from pcr_core.closed_chain import ParallelRobot
 from pcr_core.config import ACCURATE_ORDERS, PAPER_ORDERS, RobotConfig
@@ -203,14 +202,7 @@ def test_a_base_angle_turns_the_tip_frame():
 
 
 # ------------------------------------------------------------------------------ the CLI
-def _pcr(*args):
-    """``pcr ARGS`` in a fresh interpreter (this checkout's sources)."""
-    entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    return subprocess.run(
-        [sys.executable, "-c", entry, *args], capture_output=True, text=True, timeout=600, cwd=ROOT
-    )
-
-
+# (its entry function in this process: exit code, output and files as a subprocess would give them)
 @pytest.mark.process
 @pytest.mark.parametrize(
     "path", [SINGLE, ROOT / "config" / "robots" / "fixed_joints_3x3.yaml"], ids=lambda p: p.stem
@@ -218,7 +210,7 @@ def _pcr(*args):
 def test_cli_solve_workspace_and_render(tmp_path, path):
     robot = ParallelRobot.from_file(path)
     T = np.linspace(3.0, 0.5, robot.n_tensions)
-    proc = _pcr("solve", "--robot", str(path), "--tensions", ",".join(map(str, T)), "--json")
+    proc = pcr_inline("solve", "--robot", str(path), "--tensions", ",".join(map(str, T)), "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     eq = robot.solve(T)
@@ -226,7 +218,7 @@ def test_cli_solve_workspace_and_render(tmp_path, path):
     np.testing.assert_allclose(out["rotation"], eq.rotation, atol=1e-12)
     assert out["converged"] is True and out["tensions_n"] == T.tolist()
     ws = tmp_path / "ws"
-    proc = _pcr(
+    proc = pcr_inline(
         "workspace",
         "--robot",
         str(path),
@@ -241,6 +233,6 @@ def test_cli_solve_workspace_and_render(tmp_path, path):
     assert proc.returncode == 0, proc.stderr
     assert (ws / "workspace.npz").exists()
     png = tmp_path / "robot.png"
-    proc = _pcr("render", "--robot", str(path), "--out", str(png))
+    proc = pcr_inline("render", "--robot", str(path), "--out", str(png))
     assert proc.returncode == 0, proc.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,7 +1,8 @@
 """The physics CLI: ``pcr solve``, ``pcr describe``, ``pcr bench statics|convergence``.
 
-Real subprocesses for the torch-free check and the exit codes; the benchmarks run in-process with
-tiny sizes to check their output structure only (numbers live in the benchmark, not in tests).
+Real subprocesses for the torch-free check; the exit codes and messages of bad input from the CLI's
+entry function in this process (cli_run.pcr_inline); the benchmarks run in-process with tiny sizes to
+check their output structure only (numbers live in the benchmark, not in tests).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import pcr_inline
 
 from pcr_core import ParallelRobot
 from pcr_core.cli.main import main
@@ -70,13 +72,7 @@ def test_physics_commands_import_no_torch(command):
     ["1,2,3", "1,2,3,4,5,6,7,8,nan", "1,2,3,4,5,6,7,8,25", "1,2,3,4,5,6,7,8,-1", "1,2,3,4,5,6,7,8,x"],
 )
 def test_solve_bad_input_exits_2_with_message(tensions):
-    entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    proc = subprocess.run(
-        [sys.executable, "-c", entry, "solve", f"--tensions={tensions}"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc = pcr_inline("solve", f"--tensions={tensions}")
     assert proc.returncode == 2
     assert proc.stderr.startswith("pcr: error:") and "Traceback" not in proc.stderr
     assert proc.stdout == ""
