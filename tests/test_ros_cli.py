@@ -1,7 +1,10 @@
 """``pcr ros send`` / ``pcr ros echo`` (issue 21: a pip-only user without the ``ros2`` CLI) against a
 real inverse_node process over DDS: the answer is the tension_state paired with the sent target by
 stamp (not a step of the slew ramp), refusals are explained from the node's /diagnostics, no node
-or no topic is one clear line."""
+or no topic is one clear line. The verbs run through the CLI's entry function in this process
+(cli_run.pcr_inline, on the test's domain); real processes (the installed console script) for one
+send as a user runs it, what parsing imports, and the domain ids the middleware would end a
+process for."""
 
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from cli_run import environment, pcr_inline, pcr_process
 
 from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, Probe, random_domain_id, ros_env
 
@@ -54,16 +58,16 @@ def node(domain):
         assert proc.alive, proc.log
 
 
-def pcr(domain, *args, timeout=ANSWER_S + 480):  # + the CLI's imports at load 30
-    entry = "import sys; from pcr_core.cli.main import main; sys.exit(main())"
-    return subprocess.run(
-        [sys.executable, "-c", entry, *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-        env=ros_env(domain),
-    )
+def pcr(domain, *args):
+    """``pcr ARGS`` through the CLI's entry function in this process, on DDS domain ``domain``."""
+    env = ros_env(domain)
+    with environment(**{k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}):
+        return pcr_inline(*args)
+
+
+def pcr_real(domain, *args):
+    """``pcr ARGS`` as the installed console script in its own process, on DDS domain ``domain``."""
+    return pcr_process(*args, timeout=ANSWER_S + 480, env=ros_env(domain))  # + its imports at load 30
 
 
 def one_line_error(proc, *words) -> str:
@@ -129,9 +133,10 @@ def test_send_prints_the_answer_not_a_slew_step(domain, node, model):
 
 
 def test_send_text_output_and_pose(domain, node, model):
+    """The text answer from the installed console script (a real process); the pose answer inline."""
     p = inside(model, (0.0, 0.002, 0.0))
     target = ",".join(map(repr, p.tolist()))
-    res = pcr(domain, "ros", "send", "--target", target, "--namespace", NS, "--timeout", SEND_TIMEOUT)
+    res = pcr_real(domain, "ros", "send", "--target", target, "--namespace", NS, "--timeout", SEND_TIMEOUT)
     assert res.returncode == 0, res.stderr
     lines = res.stdout.strip().splitlines()
     assert lines[0].startswith(f"tensions (N) from {NS}/inverse_node (mode ann)")
@@ -249,13 +254,7 @@ def test_bad_names_and_domain_are_one_line(domain):
         "--namespace",
     )
     for bad in ("999", "abc"):
-        res = subprocess.run(
-            [sys.executable, "-c", "import sys; from pcr_core.cli.main import main; sys.exit(main())"]
-            + ["ros", "echo", "/x", "--once", "--timeout", "1"],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            cwd=ROOT,
-            env={**ros_env(domain), "ROS_DOMAIN_ID": bad},
-        )
+        env = {**ros_env(domain), "ROS_DOMAIN_ID": bad}
+        # its own process: were the check missing, the middleware would end it from C++
+        res = pcr_process("ros", "echo", "/x", "--once", "--timeout", "1", timeout=120, env=env)
         one_line_error(res, f"ROS_DOMAIN_ID='{bad}'")
