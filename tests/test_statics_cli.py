@@ -1,8 +1,9 @@
 """The physics CLI: ``pcr solve``, ``pcr describe``, ``pcr bench statics|convergence``.
 
-Real subprocesses for the torch-free check; the exit codes and messages of bad input from the CLI's
-entry function in this process (cli_run.pcr_inline); the benchmarks run in-process with tiny sizes to
-check their output structure only (numbers live in the benchmark, not in tests).
+A real subprocess for the torch-free check (the commands in turn in one fresh interpreter); the exit
+codes and messages of bad input from the CLI's entry function in this process (cli_run.pcr_inline);
+the benchmarks run in-process with tiny sizes to check their output structure only (numbers live in
+the benchmark, not in tests).
 """
 
 from __future__ import annotations
@@ -22,49 +23,64 @@ from pcr_core.cli.main import main
 
 pytestmark = pytest.mark.process
 
-#: runs the CLI in a fresh interpreter and reports whether torch (or rclpy) got imported
+#: the tensions of the solve compared with the library
+T_SOLVE = [5.0, 0.0, 1.0, 0.0, 2.0, 0.0, 3.0, 0.0, 0.0]
+#: the physics commands whose imports are checked
+PHYSICS_COMMANDS = [
+    ("solve", "--tensions", ",".join(map(str, T_SOLVE)), "--json"),
+    ("describe", "--json"),
+    ("describe", "--robot", "paper"),
+    ("solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--robot", "paper"),
+]
+
+#: runs the CLI's commands (argv lists, JSON) in turn in one fresh interpreter; after each one, its
+#: exit code, stdout and whether torch (or rclpy) is imported by then: a command that imported one
+#: shows in its own report (and in every later one)
 WRAPPER = """
-import json, sys
+import contextlib, io, json, sys
 from pcr_core.cli.main import main
-rc = main(sys.argv[1:])
-sys.stdout.flush()
-print(json.dumps({"rc": rc, "torch": "torch" in sys.modules, "rclpy": "rclpy" in sys.modules}),
-      file=sys.stderr)
+reports = []
+for argv in json.loads(sys.argv[1]):
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        rc = main(argv)
+    reports.append({"rc": rc, "stdout": out.getvalue(), "torch": "torch" in sys.modules,
+                    "rclpy": "rclpy" in sys.modules})
+print(json.dumps(reports))
 """
 
 
-def run_cli(*args):
-    proc = subprocess.run([sys.executable, "-c", WRAPPER, *args], capture_output=True, text=True, timeout=300)
-    report = json.loads(proc.stderr.strip().splitlines()[-1]) if proc.returncode == 0 else None
-    return proc, report
-
-
-def test_solve_json_matches_library_and_imports_no_torch():
-    T = [5.0, 0.0, 1.0, 0.0, 2.0, 0.0, 3.0, 0.0, 0.0]
-    proc, report = run_cli("solve", "--tensions", ",".join(map(str, T)), "--json")
+@pytest.fixture(scope="module")
+def physics_runs():
+    """{command: report} of PHYSICS_COMMANDS, run in that order in one fresh interpreter."""
+    proc = subprocess.run(
+        [sys.executable, "-c", WRAPPER, json.dumps(PHYSICS_COMMANDS)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
-    assert report == {"rc": 0, "torch": False, "rclpy": False}
-    out = json.loads(proc.stdout)
+    reports = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert len(reports) == len(PHYSICS_COMMANDS), reports
+    return dict(zip(PHYSICS_COMMANDS, reports))
+
+
+def test_solve_json_matches_library_and_imports_no_torch(physics_runs):
+    report = physics_runs[PHYSICS_COMMANDS[0]]
+    assert {k: report[k] for k in ("rc", "torch", "rclpy")} == {"rc": 0, "torch": False, "rclpy": False}
+    out = json.loads(report["stdout"])
     for key in ("position_m", "rotation", "converged", "iterations", "residual_norm", "solve_time_s"):
         assert key in out
-    eq = ParallelRobot.from_preset("accurate").solve(T)
+    eq = ParallelRobot.from_preset("accurate").solve(T_SOLVE)
     np.testing.assert_allclose(out["position_m"], eq.position, atol=1e-12)
     np.testing.assert_allclose(out["rotation"], eq.rotation, atol=1e-12)
     assert out["converged"] is True
 
 
-@pytest.mark.parametrize(
-    "command",
-    [
-        ["describe", "--json"],
-        ["describe", "--robot", "paper"],
-        ["solve", "--tensions", "0,0,0,0,0,0,0,0,0", "--robot", "paper"],
-    ],
-)
-def test_physics_commands_import_no_torch(command):
-    proc, report = run_cli(*command)
-    assert proc.returncode == 0, proc.stderr
-    assert report["rc"] == 0 and not report["torch"] and not report["rclpy"]
+@pytest.mark.parametrize("command", PHYSICS_COMMANDS[1:], ids=" ".join)
+def test_physics_commands_import_no_torch(physics_runs, command):
+    report = physics_runs[command]
+    assert report["rc"] == 0 and not report["torch"] and not report["rclpy"], report
 
 
 @pytest.mark.parametrize(
