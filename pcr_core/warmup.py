@@ -76,7 +76,7 @@ def _imported(path: Path, root: Path) -> set[str]:
         return set()
     package = path.relative_to(root).parent.parts
     names = []
-    for node in ast.walk(tree):
+    for node in _import_statements(tree):
         if isinstance(node, ast.Import):
             names += [a.name.split(".")[1:] for a in node.names if a.name.split(".")[0] == root.name]
         elif isinstance(node, ast.ImportFrom):
@@ -94,6 +94,26 @@ def _imported(path: Path, root: Path) -> set[str]:
         candidates = [Path(*parts, "__init__.py")] + ([Path(*parts).with_suffix(".py")] if parts else [])
         found |= {rel.as_posix() for rel in candidates if (root / rel).is_file()}
     return found
+
+
+#: the fields of a statement that hold statements (bodies, branches, handlers, match cases)
+_BLOCK_FIELDS = ("body", "orelse", "finalbody", "handlers", "cases")
+
+
+def _import_statements(tree: ast.AST):
+    """Every ``import`` / ``from ... import`` statement in ``tree``, at any depth (functions, classes,
+    branches, handlers, match cases). Only the blocks are followed: no expression holds a statement,
+    so the expressions (most of a module's nodes) are not walked."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+            continue
+        for field in _BLOCK_FIELDS:
+            block = getattr(node, field, None)
+            if isinstance(block, list):
+                todo.extend(block)
 
 
 def stale_cache_files(recorded: dict | None, root: Path = PACKAGE_DIR) -> list[Path]:

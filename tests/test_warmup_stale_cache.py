@@ -92,3 +92,61 @@ def test_no_stamp_or_a_foreign_numba_cache_removes_nothing(tmp_path, monkeypatch
     monkeypatch.delenv("NUMBA_CACHE_DIR")
     assert warmup.remove_stale_caches() == 10
     assert not list(pkg.rglob("__pycache__/*.nb?"))
+
+
+NESTED = '''
+import a
+from b import c
+class K:
+    import d
+    def f(self):
+        from .e import g
+        if x:
+            import h
+        elif y:
+            import i
+        else:
+            import j
+        for _ in z:
+            import k
+        else:
+            import l
+        while w:
+            import m
+        with ctx() as v:
+            import n
+        try:
+            import o
+        except ImportError:
+            import p
+        else:
+            import q
+        finally:
+            import r
+        match v:
+            case 1:
+                import s
+        return lambda: __import__("not_a_statement")
+'''
+
+
+def _walked(tree):
+    import ast
+
+    return sorted(id(n) for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom)))
+
+
+def test_the_import_scan_finds_every_import_statement():
+    """The statement-only scan behind the kernels' fingerprint and the stale caches finds exactly the
+    import statements a walk of every node finds: in each block kind, and in every module of pcr_core."""
+    import ast
+
+    tree = ast.parse(NESTED)
+    assert sorted(id(n) for n in warmup._import_statements(tree)) == _walked(tree)
+    assert len(_walked(tree)) == 16
+    found = 0
+    for path in sorted(warmup.PACKAGE_DIR.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        assert sorted(id(n) for n in warmup._import_statements(tree)) == _walked(tree), path
+        found += len(_walked(tree))
+    assert found > 100
