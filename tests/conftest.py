@@ -19,6 +19,9 @@ from importlib.machinery import PathFinder
 from importlib.util import find_spec
 from pathlib import Path
 
+# PCR_TEST_CPU_REPORT=FILE: CPU seconds per test (JSON lines) and per test file (the summary)
+from cpu_report import pytest_runtest_protocol, pytest_terminal_summary  # noqa: F401 (hooks)
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
