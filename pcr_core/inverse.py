@@ -58,7 +58,8 @@ from pcr_core.tension_vector import PRETENSION_N
 class EffortCost:
     """Effort cost 1/2 sum_j w_j (T_j - pretension)^2 (N^2) + 1/2 twist_weight psi^2.
 
-    Tensions are kept >= pretension. ``psi`` (rad) is the platform rotation about the base z axis.
+    Tensions are kept >= pretension. ``psi`` (rad) is the platform rotation about the base z axis,
+    relative to its rest orientation (a single robot's: its leg's base frame).
     Pure effort minimisation (twist_weight = 0) twists the platform: lowering it by bending the
     legs tangentially is cheaper than compressing them, so on-axis targets have two mirror-image
     minima and the least-effort map jumps between them. The default twist weight (1e5 N^2/rad^2,
@@ -244,7 +245,7 @@ class _Run:
     B: np.ndarray  # (M, M) Hessian model of the Lagrangian
     nu: np.ndarray  # equality multipliers (dcost / dconstraint)
     iterations: int = 0
-    twist: float = 0.0  # platform rotation about z at T (rad)
+    twist: float = 0.0  # platform rotation about z from the rest at T (rad, _twist)
     twist_grad: np.ndarray = None  # d twist / dT (M,) rad/N
     converged: bool = False
     feasible: bool = True
@@ -368,7 +369,8 @@ def solve_inverse(
 
 def _constraints(robot, prob: _Problem, sol, i=0):
     """Constraint Jacobian S (m, n_tensions) and error e (m,) in units of leg length at solution
-    row i, the platform twist psi (rad, rotation about base z) and d psi / dT (n_tensions,)."""
+    row i, the platform twist psi (rad, rotation about base z from the rest, :func:`_twist`) and
+    d psi / dT (n_tensions,)."""
     x = sol.x[i]
     lay = robot.layout
     dx_dT = sol.sensitivity(i)
@@ -379,11 +381,33 @@ def _constraints(robot, prob: _Problem, sol, i=0):
         Rp = so3_exp(phi)
         S = np.vstack([S, dx_dT[lay.r] * L])
         e = np.concatenate([e, so3_log(prob.R_star @ Rp.T) * L])
-    # psi = phi_z; world-frame increments dtheta change it as dpsi = dtheta_z (small tilts)
-    return S / L, e / L, float(phi[2]), dx_dT[lay.r][2].copy()
+    # world-frame increments dtheta change psi as dpsi = dtheta_z (small tilts; the rest turns about z)
+    return S / L, e / L, _twist(robot, phi), dx_dT[lay.r][2].copy()
 
 
-#: placeholder target rotation of position-only queries (never read by the kernel)
+def _rest_inverse(robot):
+    """R_rest^T (3, 3) of the platform's rest orientation (``robot.rest_rotation``: the identity for a
+    platform, a single robot's leg base frame), or None when it is the identity; once per robot."""
+    cache = robot.__dict__
+    if "_inverse_rest" not in cache:
+        R = getattr(robot, "rest_rotation", None)
+        rest = None if R is None or np.array_equal(R, np.eye(3)) else np.ascontiguousarray(np.asarray(R).T)
+        cache["_inverse_rest"] = rest
+    return cache["_inverse_rest"]
+
+
+def _twist(robot, phi) -> float:
+    """The platform twist psi (rad) at rotation vector ``phi`` (base frame): its rotation about base z
+    relative to the rest orientation, the z component of log(R_rest^T exp(phi)) (``phi[2]`` itself for
+    a rest at the identity). A single robot whose leg stands at ``base_angle_deg`` is thus untwisted at
+    rest, and the robot turned about z is the same problem turned."""
+    rest = _rest_inverse(robot)
+    if rest is None:
+        return float(phi[2])
+    return float(so3_log(rest @ so3_exp(np.asarray(phi, float)))[2])
+
+
+#: placeholder rotation of position-only queries and of a rest at the identity (never read by the kernel)
 _NO_ROTATION = np.eye(3)
 
 
@@ -424,6 +448,7 @@ def _track_answer(
     has_R = R_star is not None
     nu, out, X = np.empty(6 if has_R else 3), np.empty(6), np.empty((nx, m))
     R = np.empty((3, 3))
+    rest = _rest_inverse(robot)
     status = track(
         robot.kernel_arrays,
         robot.row_scale,
@@ -455,6 +480,8 @@ def _track_answer(
         X,
         R,
         max(0.0, t0 + budget - time.perf_counter()) if math.isfinite(budget) else math.inf,
+        _NO_ROTATION if rest is None else rest,
+        rest is not None,
     )
     if status == TIMED_OUT:
         return TIMED_OUT
@@ -535,7 +562,7 @@ def _at_guess(robot, prob: _Problem, guess: InverseResult, T: np.ndarray) -> _Ru
         robot, eq.state, T, eq.jacobian, eq.tension_jacobian, np.zeros(robot.nx), float(eq.residual_norm)
     )
     nu0 = np.zeros(3 if prob.R_star is None else 6)
-    twist = float(np.asarray(eq.state)[robot.layout.r][2])
+    twist = _twist(robot, np.asarray(eq.state)[robot.layout.r])
     return _Run(T.copy(), sol, guess.hessian, nu0, twist=twist, timed_out=True)
 
 
@@ -574,7 +601,7 @@ def _track_qp(robot, prob: _Problem, guess: InverseResult, T: np.ndarray, max_it
             e = np.concatenate([e, (rot - dxr[lay.r]) * L])
             e0 = np.concatenate([e0, rot * L])
         S, e, e0 = S / L, e / L, e0 / L
-        twist, twist_grad = float(x[lay.r][2] + dxr[lay.r][2]), X[lay.r][2].copy()
+        twist, twist_grad = _twist(robot, x[lay.r]) + float(dxr[lay.r][2]), X[lay.r][2].copy()
         grad = W * (T - Tp) + k * twist * twist_grad
         step, nu, feasible = _qp_step(B, grad, S, e, T, prob.lo, prob.hi)
         if not feasible:

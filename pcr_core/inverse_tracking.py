@@ -186,6 +186,8 @@ def track(
     X,
     Rout,
     budget,
+    rest_T,
+    has_rest,
 ):
     """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D (read only
     without ``X0``) and residual norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its
@@ -202,7 +204,9 @@ def track(
     ``budget`` (s, inf = none): the time this call may take; the clock is checked at the start of each
     iteration and TIMED_OUT returned once it is spent (``out[0]``: the iterations done; after
     iteration 0, x and T hold a moved iterate, not an equilibrium). ``arrays``: the robot's
-    ``kernel_arrays`` (its ChainModel as a plain tuple, pcr_core.chain_kernels.model_arrays)."""
+    ``kernel_arrays`` (its ChainModel as a plain tuple, pcr_core.chain_kernels.model_arrays). The twist
+    psi (weight ``kt``) is the z component of log(``rest_T`` R) with ``rest_T`` the transposed rest
+    orientation (``has_rest``; else psi is the rotation vector's z component, the rest at identity)."""
     deadline = _clock_monotonic() + budget
     model = chain_model(arrays)
     nx = x.size
@@ -246,6 +250,14 @@ def track(
             e[c] = e0[c] - dxr[p0 + c] / L
             for j in range(M):
                 S[c, j] = X[p0 + c, j] / L
+        psi = x[r0 + 2]  # the twist at x: phi_z, or from the rest (Rp, Rr, rot as scratch)
+        if has_rest:
+            so3_exp_into(x[r0 : r0 + 3], Rp)
+            for i in range(3):
+                for k in range(3):
+                    Rr[i, k] = rest_T[i, 0] * Rp[0, k] + rest_T[i, 1] * Rp[1, k] + rest_T[i, 2] * Rp[2, k]
+            so3_log_into(Rr, rot)
+            psi = rot[2]
         if has_R:
             so3_exp_into(x[r0 : r0 + 3], Rp)
             for i in range(3):
@@ -257,7 +269,7 @@ def track(
                 e[3 + c] = rot[c] - dxr[r0 + c]
                 for j in range(M):
                     S[3 + c, j] = X[r0 + c, j]
-        twist = x[r0 + 2] + dxr[r0 + 2]
+        twist = psi + dxr[r0 + 2]
         cost = 0.5 * kt * twist * twist
         for j in range(M):
             g[j] = W[j] * (T[j] - Tp) + kt * twist * X[r0 + 2, j]

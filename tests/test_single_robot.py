@@ -202,6 +202,31 @@ def test_a_base_angle_turns_the_tip_frame():
     np.testing.assert_allclose(b.rotation, Rz @ a.rotation, atol=1e-11)
 
 
+def test_the_twist_is_measured_from_the_rest_orientation():
+    """The inverse's twist term measures the tip's rotation about base z from its rest orientation (the
+    leg's base frame): a single robot standing at base_angle_deg 30 takes the turned targets of the same
+    robot at 0 with the same tensions, cold and tracking. Six helical tendons winding both ways give the
+    least-effort problem room to twist the tip: with the twist about world z, the base angle counted as
+    a twist of 0.52 rad and moved the tensions by up to 2 N."""
+    tendons = [{"angle_deg": 60 * i, "offset": 0.02, "helix_turns": 0.5 * (-1) ** i} for i in range(6)]
+    leg = {**read_mapping_file(SINGLE, "robot file")["legs"][0], "tendons": tendons}
+    plain, turned = _single(legs=[leg]), _single(legs=[{**leg, "base_angle_deg": 30.0}])
+    c, s = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(turned.rest_rotation, Rz, atol=1e-15)
+    a = b = None
+    for k, T in enumerate(
+        ([3.0, 2.0, 2.5, 1.5, 2.0, 3.0], [3.2, 2.1, 2.5, 1.8, 2.2, 2.9], [2.5, 1.5, 1.0, 3.0, 2.0, 2.0])
+    ):
+        target = plain.solve(T).position
+        a = plain.inverse(target, guess=a)
+        b = turned.inverse(Rz @ target, guess=b)
+        assert a.reachable and b.reachable, (k, a.error, b.error)
+        np.testing.assert_allclose(b.tensions, a.tensions, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(b.rotation, Rz @ a.rotation, atol=1e-9)
+        np.testing.assert_allclose(b.cost, a.cost, rtol=1e-9)
+
+
 # ------------------------------------------------------------------------------ the CLI
 def _pcr(*args):
     """``pcr ARGS`` in a fresh interpreter (this checkout's sources)."""
