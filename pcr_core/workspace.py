@@ -202,6 +202,74 @@ def _support(robot, directions: np.ndarray, lo, hi, max_iter: int = 8):
     return T, pos, ok, final
 
 
+#: the reachable set is a thin shell where dp/dT's smallest singular value is below this fraction of its
+#: largest: its thickness (along the last left singular vector) is under that fraction of its extent
+#: (a stiff rod that barely shortens: Till's steel rod is thin, the example soft robots are not)
+THIN_RATIO = 1e-2
+
+
+@dataclass
+class TangentFrame:
+    """The reachable set's local linear model at the tensions ``tensions`` (M,) N: the equilibrium
+    ``position`` (3,) m and ``jacobian`` dp/dT (3, M) m/N, with its singular values (3,) m/N
+    (descending) and left singular vectors ``directions`` (3, 3), columns: the set's widest to its
+    thinnest direction (base frame)."""
+
+    tensions: np.ndarray
+    position: np.ndarray
+    jacobian: np.ndarray
+    singular_values: np.ndarray
+    directions: np.ndarray
+
+    @property
+    def thinness(self) -> float:
+        """Smallest / largest singular value of dp/dT: about the set's thickness over its extent."""
+        s = self.singular_values
+        return float(s[2] / s[0]) if s[0] > 0 else 0.0
+
+    @property
+    def thin(self) -> bool:
+        """The set is a thin shell here (``thinness`` < THIN_RATIO)."""
+        return self.thinness < THIN_RATIO
+
+    def plane_axes(self) -> np.ndarray:
+        """(2, 3) orthonormal axes of the shell's tangent plane (the two widest directions): the first
+        the plane's direction closest to base x (base y if x is normal to it), the second the normal
+        x the first, turned to have a non-negative base y component."""
+        n = self.directions[:, 2]
+        for axis in np.eye(3)[:2]:
+            a = axis - (axis @ n) * n
+            if np.linalg.norm(a) > 1e-6:
+                break
+        a /= np.linalg.norm(a)
+        b = np.cross(n, a)
+        if b[1] < 0 or (b[1] == 0 and b[0] < 0):
+            b = -b
+        return np.stack([a, b])
+
+    def loop_tensions(self, offsets) -> np.ndarray:
+        """Tensions (K, M) N whose linearised positions are ``position`` + the in-plane ``offsets``
+        (K, 2) m along :meth:`plane_axes`: the least-norm tension change per axis (the pseudo-inverse of
+        dp/dT), so a closed curve of offsets gives a closed loop of tensions."""
+        steps = np.linalg.pinv(self.jacobian) @ self.plane_axes().T  # (M, 2) N per m
+        return self.tensions[None, :] + np.asarray(offsets, float).reshape(-1, 2) @ steps.T
+
+
+def tangent_frame(robot, tensions=None, min_tension=DEFAULT_MIN_TENSION) -> TangentFrame:
+    """:class:`TangentFrame` of ``robot`` at ``tensions`` (N; default the middle of its tension box,
+    the lower bound raised to ``min_tension``): one equilibrium and its implicit-function sensitivity."""
+    lo, hi = tension_box(robot, min_tension)
+    T = 0.5 * (lo + hi) if tensions is None else np.asarray(tensions, float).reshape(-1)
+    batch = robot.solve_batch(T[None])
+    if not batch.converged[0]:
+        raise PCRInputError(f"the statics did not converge at tensions {np.round(T, 3).tolist()} N")
+    _, jac, dT = robot.residual(batch.states, T[None])
+    J = robot.state_sensitivity(jac, dT)[0, robot.layout.p]  # (3, M)
+    U, s, _ = np.linalg.svd(J)
+    s = np.pad(s, (0, 3 - s.size))  # fewer than three tensions: a set of no thickness
+    return TangentFrame(T.copy(), batch.positions[0].copy(), J, s, U)
+
+
 def compute_workspace(
     robot,
     n_directions: int = 400,

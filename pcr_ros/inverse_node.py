@@ -42,6 +42,7 @@ from pcr_ros.robot_source import (
     no_model_reason,
     node_inverse_model,
     overridden,
+    pose_refusal,
 )
 from pcr_ros.runtime import StartupError, run_nodes, startup_values
 from pcr_ros.safety import TensionGuard
@@ -272,6 +273,7 @@ class InverseNode(Node):
             max_interval=1.0 / v["hold_rate_hz"],
         )
         self._rest = np.asarray(self.robot.rest_position, float).tolist()  # m
+        self._no_pose = pose_refusal(self.robot)  # '' if the robot takes pose targets
         self.params = Validator(self, PARAMS, v, cross_check=self._check, apply=self._apply)
         node_common.CPU_LATENCY.request(v["cpu_dma_latency_us"], self.get_logger())
         self.counts = dict.fromkeys(COUNTS, 0)
@@ -497,6 +499,9 @@ class InverseNode(Node):
             if self.params.values["mode"] == "ann":
                 self.counts["orientation_ignored"] += 1  # the ANN maps positions only
                 R = None
+            elif self._no_pose:  # too few tensions for a pose: refused, nothing changes
+                self.counts["received"] += 1
+                return self.report.reject("rejected", f"target_pose: {self._no_pose}")
         else:
             R = None  # refused as "rejected" by _handle's position check, before any use of R
         self._handle(p, msg.header.stamp, R, stamped=True)
@@ -795,6 +800,7 @@ class InverseNode(Node):
             start=self._start,
             other_publishers=self._conflicts or "none",
             correction_mm=str(np.round(self.control.correction * 1e3, 3).tolist()),
+            pose_targets=self._no_pose or "taken",
             orientation_correction_deg=str(
                 np.round(np.degrees(self.control.rotation_correction), 4).tolist()
             ),

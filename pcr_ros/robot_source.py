@@ -83,12 +83,28 @@ def node_inverse_model(model_path: str, spec: str):
 
 def warm_inverse_kernels(robot) -> None:
     """Load the statics kernels that the physics inverse's tracking step reaches only on some targets
-    (``retract`` and ``linearise`` of a state) for ``robot`` now: after start-up nothing may compile
-    or load (pcr_core.warmup.LateWork)."""
-    lo = np.array(robot.tension_bounds[0], float)
+    (``retract`` and ``linearise`` of a state) and its compiled tracking step for ``robot`` now: after
+    start-up nothing may compile or load (pcr_core.warmup.LateWork). The tracking step is reached by a
+    point at an equilibrium (reachable on any robot, a thin reachable shell too), solved cold and then
+    tracked without a time budget: a node's budgeted warm-up may be cut short on a loaded machine."""
+    lo, hi = (np.array(b, float) for b in robot.tension_bounds)
     eq = robot.solve(lo)
     x = robot.retract(eq.state[None], np.zeros((1, robot.nx)), np.ones(1))[0]
     robot.linearise(x, lo)
+    target = robot.solve(0.5 * (lo + hi)).position
+    robot.inverse(target + np.array([1e-5, 0.0, 0.0]), guess=robot.inverse(target))
+
+
+def pose_refusal(robot) -> str:
+    """Why ``robot`` takes no pose targets (one line: too few tensions for six DOF), or '' if it does."""
+    from pcr_core.errors import PCRInputError
+    from pcr_core.inverse import check_actuation
+
+    try:
+        check_actuation(robot, pose=True)
+    except PCRInputError as exc:
+        return str(exc)
+    return ""
 
 
 def no_model_reason(mode: str, spec: str) -> str:

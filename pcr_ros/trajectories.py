@@ -5,7 +5,8 @@ circle (radius ``size`` in the horizontal plane through ``centre``), figure8 (Ge
 half-width ``size``), helix (``turns`` circles of radius ``size`` per cycle while z goes up ``height``
 and back down), line (back and forth, amplitude ``size`` along ``direction``), waypoints (closed
 polyline through the points of a CSV/YAML file, constant speed, a repeated row a dwell; ``centre``/``size``
-unused).
+unused). :class:`SampledPath`: a closed path through sampled points (trajectory_node's path on a thin
+reachable shell, the forward equilibria of a loop of tensions).
 """
 
 from __future__ import annotations
@@ -15,9 +16,12 @@ from pathlib import Path
 import numpy as np
 
 # at module level: a node's first pose target pays no lazy scipy import
+from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 SHAPES = ("circle", "figure8", "helix", "line", "waypoints")
+#: shapes whose offsets from the centre lie in the horizontal plane (the x, y components of ``path``)
+PLANAR_SHAPES = ("circle", "figure8")
 
 
 def path(
@@ -58,6 +62,23 @@ def path(
     else:
         raise ValueError(f"unknown shape {shape!r}; one of {', '.join(SHAPES)}")
     return (c[None, :] + off).reshape(np.shape(s_arr) + (3,))
+
+
+class SampledPath:
+    """A closed path through ``points`` (K, 3) m at the phases k / K of a cycle (k = 0 .. K - 1): a
+    periodic cubic spline between them (K >= 4). Called with phases ``s`` (cycles; only the fraction
+    matters) it returns (N, 3), or (3,) for scalar ``s``."""
+
+    def __init__(self, points):
+        pts = np.asarray(points, float)
+        if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 4 or not np.all(np.isfinite(pts)):
+            raise ValueError(f"a sampled path needs at least 4 finite points (K, 3), got shape {pts.shape}")
+        k = pts.shape[0]
+        self.points = pts
+        self._spline = CubicSpline(np.arange(k + 1) / k, np.vstack([pts, pts[:1]]), bc_type="periodic")
+
+    def __call__(self, s) -> np.ndarray:
+        return self._spline(np.mod(np.asarray(s, float), 1.0))
 
 
 def _polyline(pts: np.ndarray, u: np.ndarray) -> np.ndarray:

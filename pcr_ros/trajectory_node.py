@@ -2,8 +2,9 @@
 
 Publishes ``target`` (geometry_msgs/Point, m, base frame) and ``target_stamped`` (PointStamped, the
 same setpoint with its publication stamp) at ``rate_hz`` along a periodic path (circle, figure8, helix,
-line, waypoints; see pcr_ros.trajectories). It holds the first setpoint until the first measurement
-arrives (``wait_for_measurement``) and for ``settle_time``, then runs ``cycles`` periods. Each
+line, waypoints; see pcr_ros.trajectories; on a robot whose reachable set is a thin shell the default
+circle / figure8 is laid on the shell, ``_shell_path``). It holds the first setpoint until the first
+measurement arrives (``wait_for_measurement``) and for ``settle_time``, then runs ``cycles`` periods. Each
 ``platform_position`` (geometry_msgs/PointStamped) is compared with the latest setpoint and, through
 its header stamp, with the setpoint that produced it (pcr_ros.tracking_error): ``tracking_error``
 (geometry_msgs/Vector3Stamped, measured - latest setpoint, m) per sample, ``tracking_stats``
@@ -35,13 +36,14 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from pcr_core.workspace import DEFAULT_MIN_TENSION, tangent_frame, tension_box
 from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
 from pcr_ros.pose_tracking import pose_stamped, pose_target
 from pcr_ros.robot_source import PLACEMENT_WORKSPACE, default_robot, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.tracking_error import OrientationStats, TrackingLog
-from pcr_ros.trajectories import POSE_SHAPES, load_waypoints, pose_path
+from pcr_ros.trajectories import PLANAR_SHAPES, POSE_SHAPES, SampledPath, load_waypoints, path, pose_path
 
 PARAMS = (
     Param(
@@ -151,6 +153,11 @@ PARAMS = (
     node_common.diagnostics_param(),
 )
 TITLE = "trajectory_node: setpoints on target (geometry_msgs/Point), tracking error from platform_position"
+#: The factors the path's size is scaled down by, in turn, where it fits the robot's workspace at no
+#: height (or its loop of tensions leaves the box on a thin shell).
+PATH_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18, 0.12, 0.08, 0.05)
+#: Forward equilibria along a path on a thin shell (a periodic spline between them).
+SHELL_SAMPLES = 128
 #: Setpoints remembered for stamp pairing (at 2 kHz: 2 s of history).
 PAIRING_HISTORY = 4096
 #: Results depth of tracking_error / tracking_stats (every sample and every cycle's statistics count).
@@ -174,8 +181,11 @@ class TrajectoryNode(Node):
             self.rest = np.asarray(robot.rest_position, float)
             # the robot's reachable workspace where no model's is (loaded now: never in a callback)
             self._workspace = None
+            self._robot, self._frame = robot, None  # the frame: is the reachable set a thin shell?
             if self._model is None:
                 self._workspace = load_workspace(robot, self.get_logger(), **PLACEMENT_WORKSPACE)
+                self._frame = tangent_frame(robot)
+            self._sampled = None  # the path on a thin shell (SampledPath), else None
             self._waypoints = None
             reason = self._check(v)
         except ValueError as exc:
@@ -265,6 +275,7 @@ class TrajectoryNode(Node):
             self._waypoints = getattr(self, "_pending_waypoints", None)
         self._direction = (1.0, 0.0, 0.0) if v["line_direction"] is None else tuple(v["line_direction"])
         self._size = v["size"]  # the path's size, m (the default centre may scale it down)
+        self._sampled = None
         if v["centre"] is not None:
             self._centre = np.asarray(v["centre"], float)
         else:
@@ -276,13 +287,20 @@ class TrajectoryNode(Node):
         Where the path fits at no height in the robot's workspace, it is scaled down until it does."""
         if (self._model is None and self._workspace is None) or v["shape"] == "waypoints":
             return self.rest
+        if self._frame is not None and self._frame.thin:
+            if v["shape"] in PLANAR_SHAPES:
+                return self._shell_path(v)
+            self.get_logger().warn(
+                f"the robot's reachable set is a thin shell (thickness / extent {self._frame.thinness:.2g}): "
+                f"a {v['shape']} about a centre in its hull may leave it (circle and figure8 are laid on it)"
+            )
         if self._model is not None:
             lo, hi = self._model.domain.lo[2], self._model.domain.hi[2]
             inside, what, scales = self._model.in_workspace, "model's", (1.0,)
         else:
             (_, _, lo), (_, _, hi) = self._workspace.bounds
             inside, what = self._workspace.contains, "robot's"
-            scales = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18, 0.12, 0.08, 0.05)
+            scales = PATH_SCALES
         s = np.linspace(0.0, 1.0, 200, endpoint=False)
         ok = []
         for scale in scales:
@@ -315,6 +333,46 @@ class TrajectoryNode(Node):
             )
         return np.array([self.rest[0], self.rest[1], 0.5 * (min(ok) + max(ok))])
 
+    def _shell_path(self, v: dict) -> np.ndarray:
+        """The default path of a robot whose reachable set is a thin shell (``TangentFrame.thin``): the
+        shape's horizontal offsets laid in the shell's tangent plane at the middle of the tension box
+        (x along the plane's direction closest to base x), turned into a closed loop of tensions by
+        the pseudo-inverse of dp/dT, and the forward equilibria of that loop (SHELL_SAMPLES of them,
+        a periodic spline between): every setpoint is a reachable position. Scaled down (with a
+        warning) until the loop's tensions stay in the box. Returns the centre (the equilibrium at the
+        middle of the box); sets ``_sampled`` and ``_size``."""
+        frame, log = self._frame, self.get_logger()
+        lo, hi = tension_box(self._robot, DEFAULT_MIN_TENSION)
+        offsets = path(v["shape"], np.arange(SHELL_SAMPLES) / SHELL_SAMPLES, np.zeros(3), v["size"])[:, :2]
+        for scale in PATH_SCALES:
+            T = frame.loop_tensions(scale * offsets)
+            if np.all((T >= lo) & (T <= hi)):
+                break
+        else:
+            log.warn(
+                "no loop of tensions within the box lays the path on the robot's thin reachable shell; "
+                "centring it on the rest position (targets off the shell will be refused by inverse_node)"
+            )
+            return self.rest
+        batch = self._robot.solve_batch(T)
+        if not np.all(batch.converged):
+            log.warn("the statics did not converge along the path on the thin shell; centring it on the rest")
+            return self.rest
+        self._sampled = SampledPath(batch.positions)
+        self._size = v["size"] * scale
+        axes = np.round(frame.plane_axes(), 3).tolist()
+        log.info(
+            f"the robot's reachable set is a thin shell (thickness / extent {frame.thinness:.2g}): the "
+            f"{v['shape']} is laid on it, in its tangent plane (axes {axes}) at the middle of the tension "
+            f"box, as the forward equilibria of a loop of tensions"
+        )
+        if scale < 1.0:
+            log.warn(
+                f"the {v['size'] * 1e3:g} mm {v['shape']} leaves the tension box on the robot's thin "
+                f"shell: scaled to {self._size * 1e3:g} mm"
+            )
+        return frame.position.copy()
+
     def _setpoint(self, phase: float, v: dict | None = None) -> np.ndarray:
         """Setpoint position (3,) m; the orientation (pose paths) goes to ``self.target_rotation``."""
         v = self.params.values if v is None else v
@@ -330,7 +388,7 @@ class TrajectoryNode(Node):
             direction=self._direction,
             waypoints=self._waypoints,
         )
-        return p
+        return p if self._sampled is None else self._sampled(phase)
 
     def _pose_path(self, v: dict | None = None) -> bool:
         """Pose paths go out on target_pose (position + orientation)."""

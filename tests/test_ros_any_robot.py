@@ -7,8 +7,9 @@ per leg), and the choice of the inverse when no ANN is trained for the robot.
 
 Over DDS (installed executables, three processes, the equivalent of ``ros2 launch pcr_ros
 pcr.launch.py robot:=<file> mode:=physics cycles:=1 exit_when_done:=true``): the closed loop for every
-example robot in config/robots/ (fixed joints and the single robot included; Till's helical steel rod
-excepted, see LOOP_EXCEPTIONS), with the stamp-paired RMS in the summary; each bad robot file is
+example robot in config/robots/ (fixed joints, the single robot and Till's helical steel rod, whose
+reachable set is a thin shell, included), with the stamp-paired RMS in the summary; a pose target on
+a robot with too few tensions for a pose is rejected, with its reason; each bad robot file is
 refused by every node in one line, exit code 2, nothing written; ``mode:=ann`` without an ANN for the
 robot is refused with the training commands.
 """
@@ -23,19 +24,15 @@ import pytest
 
 from pcr_core import ParallelRobot, PCRInputError
 from pcr_core.plant import Plant
+from pcr_core.workspace import tangent_frame
 from pcr_ros import messages
 from pcr_ros.robot_source import command_bounds, load_plant, node_inverse_model, plant_params
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT_FILES = sorted((ROOT / "config" / "robots").glob("*.yaml"))
-#: example robots without a closed-loop test, and why
-LOOP_EXCEPTIONS = {
-    # a 1 mm steel rod barely shortens (20 N compress it by 16 um): its reachable tip positions are a
-    # thin shell, tilted by gravity, so the launch's horizontal circle (placed in the convex hull of the
-    # workspace) lies off it; its statics are checked against Till's program in tests/test_single_robot.py
-    "till_helical": "reachable set is a thin shell: no horizontal circle to track",
-}
-LOOP_FILES = [p for p in ROBOT_FILES if p.stem not in LOOP_EXCEPTIONS]
+#: the example robots whose reachable set is a thin shell (trajectory_node lays its path on it)
+THIN_ROBOTS = ("till_helical",)
+SINGLE = ROOT / "config" / "robots" / "single_four_tendon.yaml"
 FOUR_LEG = ROOT / "config" / "robots" / "four_leg_two_tendon.yaml"
 SIX_LEG = ROOT / "config" / "robots" / "six_leg_one_tendon.yaml"
 PHYSICS_RMS_BOUND_M = 1e-6  # the inverse and the simulator share the statics: exact up to tolerances
@@ -258,7 +255,7 @@ def probe():
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("path", LOOP_FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", ROBOT_FILES, ids=lambda p: p.stem)
 def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     """``robot:=<file> mode:=physics cycles:=1 exit_when_done:=true`` (a shorter, slower-sampled
     cycle than the launch default): the loop closes with the stamp-paired RMS within the physics
@@ -352,11 +349,23 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     assert paired.sum() >= 10, rows.shape
     rms = float(np.sqrt(np.mean(rows[paired, 9] ** 2)))
     assert rms <= PHYSICS_RMS_BOUND_M, (rms, summary)
-    # the path was the launch's 10 mm circle, scaled down (with a warning) where it fits nowhere
-    radius = np.linalg.norm(rows[:, 2:4] - robot.rest_position[:2], axis=1)  # about the rest x, y
-    np.testing.assert_allclose(radius, radius.mean(), atol=1e-9)  # the CSV keeps ~1e-11 m
-    assert 1e-3 <= radius.mean() <= 0.0101 and np.ptp(rows[:, 4]) < 1e-12
-    assert ("scaled to" in traj.log) == (radius.mean() < 0.0099), traj.log
+    assert latest("inverse")["unreachable"] == "0", latest("inverse")
+    frame = tangent_frame(robot)
+    assert frame.thin == (path.stem in THIN_ROBOTS), frame.thinness
+    if frame.thin:
+        # the 10 mm circle laid on the thin shell: a closed loop of reachable positions about the
+        # equilibrium at the middle of the tension box, in the shell's tangent plane to first order
+        assert "is a thin shell" in traj.log and "scaled to" not in traj.log, traj.log
+        offsets = rows[:, 2:5] - frame.position
+        radius = np.linalg.norm(offsets @ frame.plane_axes().T, axis=1)
+        assert 0.007 <= radius.min() and radius.max() <= 0.013, (radius.min(), radius.max())
+        assert np.abs(offsets @ frame.directions[:, 2]).max() <= 1e-3
+    else:
+        # the launch's 10 mm circle, scaled down (with a warning) where it fits nowhere
+        radius = np.linalg.norm(rows[:, 2:4] - robot.rest_position[:2], axis=1)  # about the rest x, y
+        np.testing.assert_allclose(radius, radius.mean(), atol=1e-9)  # the CSV keeps ~1e-11 m
+        assert 1e-3 <= radius.mean() <= 0.0101 and np.ptp(rows[:, 4]) < 1e-12
+        assert ("scaled to" in traj.log) == (radius.mean() < 0.0099), traj.log
     # every message sized from the robot
     assert got["tensions"] and got["state"] and got["markers"]
     assert all(len(m.data) == robot.n_tensions for m in got["tensions"])
@@ -371,7 +380,7 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     assert len(got["markers"][-1].markers) == robot.n_legs + 1
     for node in ("inverse", "simulator"):
         d = latest(node)
-        assert d.get("late_compiles") == "0" and d.get("late_imports") == "0", (node, d)
+        assert d.get("late_compiles") == "0" and d.get("late_imports") == "0", (node, d.get("late_first"), d)
     assert latest("inverse")["failed"] == "0" and latest("inverse")["mode"] == "physics"
     print(
         f"{path.stem}: {robot.n_tensions} tensions, {int(paired.sum())} paired, RMS {rms:.3g} m; {summary[0]}"
@@ -414,3 +423,89 @@ def test_explicit_ann_without_a_model_for_the_robot_is_refused_with_the_training
     assert (
         f"pcr generate --robot {FOUR_LEG}" in line and f"pcr train out/data/{FOUR_LEG.stem} --robot" in line
     )
+
+
+@pytest.mark.ros
+def test_a_pose_target_on_a_robot_with_too_few_tensions_is_rejected(probe):
+    """single_four_tendon takes position targets only (four tensions, a pose needs six): each
+    ``target_pose`` is counted ``rejected`` (not ``failed``), with one log line that says why and the
+    reason in /diagnostics (``pose_targets``); nothing is published for it, and the position targets
+    before and after are answered (paired with their answers by stamp)."""
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess
+
+    robot = ParallelRobot.from_file(SINGLE)
+    domain = probe.context.get_domain_id()
+    ns, n = "/any_pose_refused", probe.node
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    states, diags = [], []
+    n.create_subscription(JointState, f"{ns}/tension_state", states.append, qos)
+    n.create_subscription(DiagnosticArray, "/diagnostics", diags.append, qos)
+    pub_point = n.create_publisher(PointStamped, f"{ns}/target_stamped", qos)
+    pub_pose = n.create_publisher(PoseStamped, f"{ns}/target_pose", qos)
+    params = {"robot": str(SINGLE), "mode": "physics", "diagnostics_period": 0.2, "startup_wait": 0.0}
+    inv = NodeProcess("inverse_node", domain, {**params, "max_solve_time": 10.0}, namespace=ns)
+
+    def counts() -> dict:
+        for arr in reversed(diags):
+            for st in arr.status:
+                if st.name.startswith(f"{ns}/inverse_node"):
+                    return {kv.key: kv.value for kv in st.values}
+        return {}
+
+    def stamped(msg, sec: int):
+        msg.header.frame_id, msg.header.stamp = "pcr_base", Time(sec=sec)
+        return msg
+
+    def point(p, sec: int) -> PointStamped:
+        m = stamped(PointStamped(), sec)
+        m.point.x, m.point.y, m.point.z = (float(c) for c in p)
+        return m
+
+    def answered(sec: int) -> bool:
+        return any(s.header.stamp.sec == sec for s in states)
+
+    p1 = robot.solve([2.0, 1.0, 0.5, 1.0]).position
+    p2 = robot.solve([1.0, 2.0, 1.0, 0.5]).position
+    try:
+        assert probe.wait_for_subscriber(pub_point, STARTUP_S), inv.log
+        assert probe.wait_for_subscriber(pub_pose), inv.log
+        assert probe.handshake(lambda: pub_point.publish(point(p1, 1)), lambda: answered(1)), inv.log
+        assert probe.spin_until(lambda: counts().get("pose_targets"), ANSWER_S), inv.log
+        assert counts()["rejected"] == "0", counts()
+
+        def pose_at(sec: int) -> PoseStamped:  # a reachable position, the rest orientation (identity)
+            pose = stamped(PoseStamped(), sec)
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(c) for c in p1)
+            pose.pose.orientation.w = 1.0
+            return pose
+
+        # the pose path proven (a refusal counted), then five more poses, each refused in turn
+        assert probe.handshake(lambda: pub_pose.publish(pose_at(10)), lambda: int(counts()["rejected"]) >= 1)
+        n_diag = len(diags)
+        assert probe.spin_until(lambda: len(diags) >= n_diag + 4, ANSWER_S)  # fresh counts
+        first = int(counts()["rejected"])
+        for k in range(5):  # one at a time (keep-last inputs: a burst would be skipped, not refused)
+            pub_pose.publish(pose_at(11 + k))
+            assert probe.spin_until(lambda: int(counts()["rejected"]) >= first + k + 1, ANSWER_S), inv.log
+        assert probe.handshake(lambda: pub_point.publish(point(p2, 2)), lambda: answered(2)), inv.log
+        n_diag = len(diags)
+        assert probe.spin_until(lambda: len(diags) >= n_diag + 4, ANSWER_S)  # fresh counts
+        after = counts()
+    finally:
+        rc = inv.stop()
+    assert rc == 0, inv.log
+    assert int(after["rejected"]) == first + 5, (first, after)
+    for key in ("failed", "unreachable", "timed_out", "bad_orientation"):
+        assert after[key] == "0", (key, after)
+    assert not any(10 <= s.header.stamp.sec < 16 for s in states)  # nothing published for a pose
+    reason = "the robot has 4 tensions, too few for a pose (6 DOF) target: it can take position targets"
+    assert after["pose_targets"].startswith(reason), after["pose_targets"]
+    lines = [line for line in inv.log.splitlines() if "target_pose:" in line]
+    assert lines and all(f"rejected target_pose: {reason}" in line for line in lines), inv.log
+    assert "failed target" not in inv.log and "Traceback" not in inv.log, inv.log
