@@ -91,8 +91,9 @@ def warm_inverse_kernels(robot) -> None:
     eq = robot.solve(lo)
     x = robot.retract(eq.state[None], np.zeros((1, robot.nx)), np.ones(1))[0]
     robot.linearise(x, lo)
-    target = robot.solve(0.5 * (lo + hi)).position
-    robot.inverse(target + np.array([1e-5, 0.0, 0.0]), guess=robot.inverse(target))
+    if robot.n_tensions >= 3:  # a robot that takes position targets
+        target = robot.solve(0.5 * (lo + hi)).position
+        robot.inverse(target + np.array([1e-5, 0.0, 0.0]), guess=robot.inverse(target))
 
 
 def pose_refusal(robot) -> str:
