@@ -14,7 +14,9 @@ leg tip's compliance, nj x nj), dlambda_i = M_i^-1 (C_i A_i^-1 b_qi + P_i dy - b
 platform rows become a 6 x 6 system (H + sum_i G_i M_i^-1 P_i) dy = b_y - sum_i G_i M_i^-1 (C_i
 A_i^-1 b_qi - b_ci). N n x n LU factorisations (partial pivoting) replace one (N (n + nj) + 6)^2
 dense LU. Every block is read from the dense Jacobian, so only the zero pattern above is assumed;
-nj is read from the workspace (:func:`block_workspace`). ``block_factor`` returns False (and the
+nj is read from the workspace (:func:`block_workspace`), and each entry point runs a kernel compiled
+for that joint size (nj a compile-time constant: the nj x nj and 6 x 6 loops have fixed trip counts;
+one source, two specialisations). ``block_factor`` returns False (and the
 caller falls back to a dense solve) on a zero or non-finite pivot, and on a pivot of M_i at most
 ``SINGULAR_PIVOT`` of its largest entry (a leg whose strain basis cannot move its tip in every joint
 direction: M_i singular to rounding).
@@ -25,36 +27,52 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from pcr_core.scratch import cube, matrix, vector
+
 #: a pivot of a leg's tip compliance M_i at most this fraction of its largest entry counts as zero
 SINGULAR_PIVOT = 1e-12
+#: the joint sizes nj (unknowns per platform joint) the kernels are specialised for: a spherical
+#: joint's tip force, a fixed joint's tip force and moment
+SPHERICAL_JOINT, FIXED_JOINT = 3, 6
+#: the platform's unknowns (position and rotation)
+PLATFORM = 6
 
 
 @njit(cache=True)
-def block_workspace(n, n_legs, nj=3):
+def block_workspace(n, n_legs, nj=SPHERICAL_JOINT):
     """Factorisation storage for legs of n strain coordinates and joints of nj unknowns: per leg the
     LU of A_i (n, n) and its pivots, V_i = A_i^-1 B_i (n, nj), the LU of M_i (nj, nj) and its pivots,
-    N_i = M_i^-1 P_i (nj, 6); the reduced 6 x 6 LU and pivots; scratch vectors."""
-    return (
-        np.empty((n_legs, n, n)),
-        np.empty((n_legs, n), np.int64),
-        np.empty((n_legs, n, nj)),
-        np.empty((n_legs, nj, nj)),
-        np.empty((n_legs, nj), np.int64),
-        np.empty((n_legs, nj, 6)),
-        np.empty((6, 6)),
-        np.empty(6, np.int64),
-        np.empty(n),
-        np.empty(nj),
-        np.empty(6),
-        np.empty((n_legs, nj)),
-    )
+    N_i = M_i^-1 P_i (nj, 6); the reduced 6 x 6 LU and pivots; scratch vectors (the float arrays
+    views of one buffer, the pivots of another: :mod:`pcr_core.scratch`)."""
+    buf = np.zeros(n_legs * (n * n + n * nj + nj * nj + 7 * nj) + n + nj + 42)
+    LA, o = cube(buf, 0, n_legs, n, n)
+    V, o = cube(buf, o, n_legs, n, nj)
+    LM, o = cube(buf, o, n_legs, nj, nj)
+    N, o = cube(buf, o, n_legs, nj, 6)
+    LH, o = matrix(buf, o, 6, 6)
+    bq, o = vector(buf, o, n)
+    b3, o = vector(buf, o, nj)
+    b6, o = vector(buf, o, 6)
+    s, o = matrix(buf, o, n_legs, nj)
+    assert o == buf.size
+    piv = np.zeros(n_legs * (n + nj) + 6, np.int64)
+    pA, o = matrix(piv, 0, n_legs, n)
+    pM, o = matrix(piv, o, n_legs, nj)
+    pH, o = vector(piv, o, 6)
+    return LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, s
 
 
 @njit(cache=True)
 def lu_factor(A, piv, tiny=0.0):
     """In-place LU with partial pivoting of a small square A; False on a non-finite pivot or one of
     magnitude <= ``tiny`` (default: zero)."""
-    m = A.shape[0]
+    return _lu_factor(A, piv, tiny, A.shape[0])
+
+
+@njit(cache=True)
+def _lu_factor(A, piv, tiny, m):
+    """:func:`lu_factor` of the leading m x m block of A (m, a literal in the callers that know it,
+    is a compile-time constant there)."""
     for k in range(m):
         p, big = k, abs(A[k, k])
         for i in range(k + 1, m):
@@ -80,7 +98,12 @@ def lu_factor(A, piv, tiny=0.0):
 @njit(cache=True)
 def lu_solve(LU, piv, b):
     """Solve in place (b (m,) -> x) with the factors of :func:`lu_factor`."""
-    m = LU.shape[0]
+    _lu_solve(LU, piv, b, LU.shape[0])
+
+
+@njit(cache=True)
+def _lu_solve(LU, piv, b, m):
+    """:func:`lu_solve` with the factors of :func:`_lu_factor` of size m."""
     for k in range(m):
         p = piv[k]
         if p != k:
@@ -100,8 +123,15 @@ def lu_solve(LU, piv, b):
 @njit(cache=True)
 def block_factor(J, n, n_legs, ws):
     """Factor the chain Jacobian J (nx, nx) (see the module docstring) into ``ws``."""
+    if ws[3].shape[1] == SPHERICAL_JOINT:
+        return _block_factor(J, n, n_legs, ws, SPHERICAL_JOINT)
+    return _block_factor(J, n, n_legs, ws, FIXED_JOINT)
+
+
+@njit(cache=True)
+def _block_factor(J, n, n_legs, ws, nj):
+    """:func:`block_factor` for joints of nj unknowns (the workspace's; a literal: a constant here)."""
     LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, _ = ws
-    nj = LM.shape[1]
     p0 = n_legs * n
     l0 = p0 + 6
     for i in range(6):
@@ -134,12 +164,12 @@ def block_factor(J, n, n_legs, ws):
         for a in range(nj):
             for c in range(nj):
                 mmax = max(mmax, abs(M[a, c]))
-        if not lu_factor(M, pM[leg], SINGULAR_PIVOT * mmax):
+        if not _lu_factor(M, pM[leg], SINGULAR_PIVOT * mmax, nj):
             return False
         for c in range(6):  # N = M^-1 P
             for a in range(nj):
                 b3[a] = J[c0 + a, p0 + c]
-            lu_solve(M, pM[leg], b3)
+            _lu_solve(M, pM[leg], b3, nj)
             for a in range(nj):
                 N[leg, a, c] = b3[a]
         for i in range(6):  # H += G N
@@ -148,14 +178,22 @@ def block_factor(J, n, n_legs, ws):
                 for a in range(nj):
                     acc += J[p0 + i, c0 + a] * N[leg, a, c]
                 LH[i, c] += acc
-    return lu_factor(LH, pH)
+    return _lu_factor(LH, pH, 0.0, PLATFORM)
 
 
 @njit(cache=True)
 def block_solve(J, n, n_legs, ws, b, x):
     """Solve J x = b (b, x (nx,)) with the factors of :func:`block_factor` (b is left unchanged)."""
+    if ws[3].shape[1] == SPHERICAL_JOINT:
+        _block_solve(J, n, n_legs, ws, b, x, SPHERICAL_JOINT)
+    else:
+        _block_solve(J, n, n_legs, ws, b, x, FIXED_JOINT)
+
+
+@njit(cache=True)
+def _block_solve(J, n, n_legs, ws, b, x, nj):
+    """:func:`block_solve` for joints of nj unknowns (a literal)."""
     LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, s = ws
-    nj = LM.shape[1]
     p0 = n_legs * n
     l0 = p0 + 6
     for i in range(6):
@@ -172,7 +210,7 @@ def block_solve(J, n, n_legs, ws, b, x):
             for i in range(n):
                 acc += J[c0 + a, q0 + i] * bq[i]
             b3[a] = acc
-        lu_solve(LM[leg], pM[leg], b3)
+        _lu_solve(LM[leg], pM[leg], b3, nj)
         for a in range(nj):
             s[leg, a] = b3[a]
         for i in range(6):  # b_y -= G s
@@ -180,7 +218,7 @@ def block_solve(J, n, n_legs, ws, b, x):
             for a in range(nj):
                 acc += J[p0 + i, c0 + a] * b3[a]
             b6[i] -= acc
-    lu_solve(LH, pH, b6)
+    _lu_solve(LH, pH, b6, PLATFORM)
     for i in range(6):
         x[p0 + i] = b6[i]
     for leg in range(n_legs):
@@ -204,8 +242,16 @@ def block_solve_tensions(J, n, n_legs, tension_start, ws, D, X):
     tension_start[i + 1], and D is zero outside that leg's strain rows (tendons load only their own
     leg), so the other legs' strain solves and every joint/platform right-hand side vanish: one leg
     solve per column instead of one per leg (D is left unchanged)."""
+    if ws[3].shape[1] == SPHERICAL_JOINT:
+        _block_solve_tensions(J, n, n_legs, tension_start, ws, D, X, SPHERICAL_JOINT)
+    else:
+        _block_solve_tensions(J, n, n_legs, tension_start, ws, D, X, FIXED_JOINT)
+
+
+@njit(cache=True)
+def _block_solve_tensions(J, n, n_legs, tension_start, ws, D, X, nj):
+    """:func:`block_solve_tensions` for joints of nj unknowns (a literal)."""
     LA, pA, V, LM, pM, N, LH, pH, bq, b3, b6, s = ws
-    nj = LM.shape[1]
     p0 = n_legs * n
     l0 = p0 + 6
     leg = 0
@@ -221,13 +267,13 @@ def block_solve_tensions(J, n, n_legs, tension_start, ws, D, X):
             for i in range(n):
                 acc += J[c0 + a, q0 + i] * bq[i]
             b3[a] = acc
-        lu_solve(LM[leg], pM[leg], b3)
+        _lu_solve(LM[leg], pM[leg], b3, nj)
         for i in range(6):  # dy = LH^-1 (0 - G s)
             acc = 0.0
             for a in range(nj):
                 acc += J[p0 + i, c0 + a] * b3[a]
             b6[i] = -acc
-        lu_solve(LH, pH, b6)
+        _lu_solve(LH, pH, b6, PLATFORM)
         for i in range(6):
             X[p0 + i, j] = b6[i]
         for k in range(n_legs):

@@ -21,8 +21,9 @@ from numba import njit, prange
 
 from pcr_core.block_solve import block_factor, block_solve, block_workspace
 from pcr_core.lie import so3_exp_into, so3_log_into
-from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS
+from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS, max_abs_scaled
 from pcr_core.rod import rod_equations_into, rod_outputs, rod_workspace
+from pcr_core.scratch import matrix, vector
 
 #: the compiled kernels' robot (every array float64 and C-contiguous unless said otherwise):
 #:
@@ -125,23 +126,23 @@ def _retract_kernel(x, dx, alpha, r0, n, nt, P, out):
 def chain_workspace(n, nt, P):
     """Scratch of one configuration's evaluations (allocated once per solve): the rod workspace and
     outputs, the platform rotation, 3-vectors, the leg's strains and tensions, 3x3 scratch, the tip
-    moment (zero unless the joints are fixed) and the fixed joint's 3x3 scratch."""
-    return (
-        rod_workspace(n, P, nt),
-        rod_outputs(n, nt),
-        np.empty((3, 3)),
-        np.empty(3),
-        np.empty(3),
-        np.empty(n),
-        np.empty(nt),
-        np.zeros(3),
-        np.empty((3, 3)),
-        np.empty((3, 3)),
-        np.zeros(3),
-        np.empty((3, 3)),
-        np.empty((3, 3)),
-        np.empty((3, 3)),
-    )
+    moment (zero unless the joints are fixed) and the fixed joint's 3x3 scratch (views of one zeroed
+    buffer, :mod:`pcr_core.scratch`)."""
+    buf = np.zeros(66 + n + nt)
+    R, o = matrix(buf, 0, 3, 3)
+    aw, o = vector(buf, o, 3)
+    lam, o = vector(buf, o, 3)
+    qv, o = vector(buf, o, n)
+    Tl, o = vector(buf, o, nt)
+    zero3, o = vector(buf, o, 3)
+    Rd, o = matrix(buf, o, 3, 3)
+    Rn, o = matrix(buf, o, 3, 3)
+    mt, o = vector(buf, o, 3)
+    D, o = matrix(buf, o, 3, 3)
+    E, o = matrix(buf, o, 3, 3)
+    Q, o = matrix(buf, o, 3, 3)
+    assert o == buf.size
+    return (rod_workspace(n, P, nt), rod_outputs(n, nt), R, aw, lam, qv, Tl, zero3, Rd, Rn, mt, D, E, Q)
 
 
 @njit(cache=True)
@@ -306,31 +307,19 @@ def _chain_parallel(x, T, arrays, r, jac, dT, derivatives):
 
 
 @njit(cache=True)
-def max_abs_scaled(r, scale):
-    m = 0.0
-    for j in range(r.size):
-        v = abs(r[j] * scale[j])
-        if not np.isfinite(v):
-            return np.inf
-        m = max(m, v)
-    return m
-
-
-@njit(cache=True)
 def newton_workspace(nx, model):
-    """Scratch of one Newton run: trial state/residual/derivatives, right-hand side, step, the
-    chain workspace, the block factorisation."""
+    """Scratch of one Newton run: trial state/residual/derivatives, right-hand side, step (views of
+    one zeroed buffer), the chain workspace, the block factorisation."""
     n_legs, n, nt, P, m = model_sizes(model)
-    return (
-        np.empty(nx),
-        np.empty(nx),
-        np.empty((nx, nx)),
-        np.empty((nx, m)),
-        np.empty(nx),
-        np.empty(nx),
-        chain_workspace(n, nt, P),
-        block_workspace(n, n_legs, joint_size(model)),
-    )
+    buf = np.zeros(nx * (nx + m + 4))
+    xt, o = vector(buf, 0, nx)
+    rt, o = vector(buf, o, nx)
+    jt, o = matrix(buf, o, nx, nx)
+    dTt, o = matrix(buf, o, nx, m)
+    b, o = vector(buf, o, nx)
+    dx, o = vector(buf, o, nx)
+    assert o == buf.size
+    return xt, rt, jt, dTt, b, dx, chain_workspace(n, nt, P), block_workspace(n, n_legs, joint_size(model))
 
 
 @njit(cache=True)

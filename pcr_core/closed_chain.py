@@ -48,7 +48,6 @@ from pcr_core.chain_kernels import (
     chain_model,
     chain_workspace,
     joint_size,
-    max_abs_scaled,
     model_arrays,
     model_sizes,
     solve_one,
@@ -56,6 +55,7 @@ from pcr_core.chain_kernels import (
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.lie import so3_exp, so3_exp_batch
+from pcr_core.newton import max_abs_scaled
 from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_paths
 from pcr_core.strain_basis import StrainBasis
 
@@ -116,9 +116,13 @@ class StateLayout:
     def tip_loads(self, x: np.ndarray):
         """Tip forces (..., legs, 3) and tip moments (..., legs, 3) (zeros for spherical joints) of
         states x (..., nx) (copies)."""
-        w = x[..., self.l].reshape(x.shape[:-1] + (self.n_legs, self.joint_size))
-        m = w[..., 3:].copy() if self.joint_size == 6 else np.zeros(w.shape[:-1] + (3,))
-        return w[..., :3].copy(), m
+        if x.ndim == 1:  # one state (robot.solve): plain slicing is cheaper
+            w = x[self.l].reshape(self.n_legs, self.joint_size)
+        else:
+            w = x[..., self.l].reshape(x.shape[:-1] + (self.n_legs, self.joint_size))
+        if self.joint_size == 6:
+            return w[..., :3].copy(), w[..., 3:].copy()
+        return w.copy(), np.zeros(w.shape)
 
 
 @dataclass

@@ -4,7 +4,9 @@ Solves N independent square systems r(x) = 0 at once. ``fun(x, rows)`` maps the 
 of batch rows ``rows`` to the (scaled) residuals and their Jacobians (len(rows), nx, nx) with
 respect to the step coordinates;
 ``retract(x, dx, alpha)`` applies the step (a plain ``x + alpha dx`` on vector spaces, a group
-update for rotations). A sample has converged when ``max |r| <= tol``.
+update for rotations). A sample has converged when ``max |r| <= tol``. The line-search constants and
+the scaled residual norm (:func:`max_abs_scaled`) are shared with the compiled solvers (the closed
+chain's and the single rod's).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 #: Newton's line-search constants, used by this module and the compiled solvers (closed_chain)
 #: step halvings tried before a step is rejected (so 1 + MAX_HALVINGS trial steps)
@@ -24,6 +27,19 @@ ARMIJO = 1e-4
 #: so its trial states are evaluated without derivatives and the returned Jacobians are those of the
 #: step's start; if that trial does not converge after all, it is re-evaluated with derivatives
 FINAL_STEP_NORM = 1e-3
+
+
+@njit(cache=True)
+def max_abs_scaled(r, scale):
+    """max_j |r_j scale_j| of the residual r (nx,) with the row scales ``scale`` (nx,); inf if any
+    scaled entry is not finite (the compiled solvers' convergence measure)."""
+    m = 0.0
+    for j in range(r.size):
+        v = abs(r[j] * scale[j])
+        if not np.isfinite(v):
+            return np.inf
+        m = max(m, v)
+    return m
 
 
 @dataclass

@@ -30,7 +30,8 @@ from numpy.polynomial import legendre
 from pcr_core.block_solve import lu_factor, lu_solve
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.lie import cross_cols_add, exp_tangent_into, mm_into
-from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS
+from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS, max_abs_scaled
+from pcr_core.scratch import cube, matrix, vector
 from pcr_core.strain_basis import XI_REF, StrainBasis, quadrature
 from pcr_core.tendon_actuation import tendon_section
 
@@ -115,32 +116,58 @@ def _strain_into(phi_k, q, xi):
 def rod_workspace(n, P, nt):
     """Scratch arrays of one rod's equations (allocated once per solve, reused by every
     evaluation): poses g (P, 4, 4), body Jacobians J (P, 6, n), kinematics, section and weight
-    scratch."""
+    scratch; views of one zeroed buffer (:mod:`pcr_core.scratch`)."""
+    buf = np.zeros(P * (16 + 9 * n) + 24 * n + 6 * nt + 304)
+    g, o = cube(buf, 0, P, 4, 4)
+    J, o = cube(buf, o, P, 6, n)
+    xi1, o = vector(buf, o, 6)
+    xi2, o = vector(buf, o, 6)
+    omega, o = vector(buf, o, 6)
+    E, o = matrix(buf, o, 4, 4)
+    T, o = matrix(buf, o, 6, 6)
+    work, o = cube(buf, o, 4, 6, 6)
+    Z, o = matrix(buf, o, 6, n)
+    A, o = matrix(buf, o, 6, n)
+    fxC, o = matrix(buf, o, 3, n)
+    xi, o = vector(buf, o, 6)
+    F, o = vector(buf, o, 6)
+    dFxi, o = matrix(buf, o, 6, 6)
+    phia, o = matrix(buf, o, nt, 6)
+    dF, o = matrix(buf, o, 6, n)
+    dFf, o = matrix(buf, o, 6, 3)
+    mom, o = vector(buf, o, 3)
+    m_b, o = vector(buf, o, 3)
+    f_b, o = vector(buf, o, 3)
+    rv, o = vector(buf, o, 3)
+    wvel, o = cube(buf, o, P, 3, n)
+    wS, o = matrix(buf, o, 3, n)
+    wvec, o = matrix(buf, o, 4, 3)
+    assert o == buf.size
     return (
-        np.empty((P, 4, 4)),
-        np.zeros((P, 6, n)),
-        np.empty(6),
-        np.empty(6),
-        np.empty(6),
-        np.empty((4, 4)),
-        np.empty((6, 6)),
-        np.empty((4, 6, 6)),
-        np.empty((6, n)),
-        np.empty((6, n)),
-        np.empty((3, n)),
-        np.empty(6),
-        np.empty(6),
-        np.empty((6, 6)),
-        np.empty((nt, 6)),
-        np.empty((6, n)),
-        np.empty((6, 3)),
-        np.empty(3),
-        np.empty(3),
-        np.empty(3),
-        np.empty(3),
-        np.empty((P, 3, n)),
-        np.empty((3, n)),
-        np.empty((4, 3)),
+        g,
+        J,
+        xi1,
+        xi2,
+        omega,
+        E,
+        T,
+        work,
+        Z,
+        A,
+        fxC,
+        xi,
+        F,
+        dFxi,
+        phia,
+        dF,
+        dFf,
+        mom,
+        m_b,
+        f_b,
+        rv,
+        wvel,
+        wS,
+        wvec,
     )
 
 
@@ -148,18 +175,19 @@ def rod_workspace(n, P, nt):
 def rod_outputs(n, nt):
     """Output arrays of :func:`rod_equations_into`: r (n,), dr/dq (n, n), dr/dforce (n, 3),
     dr/dtensions (n, nt), tip position (3,), tip rotation (3, 3), world tip-velocity Jacobian (3, n),
-    dr/dmoment (n, 3), world tip angular-velocity Jacobian (3, n)."""
-    return (
-        np.empty(n),
-        np.empty((n, n)),
-        np.empty((n, 3)),
-        np.empty((n, nt)),
-        np.empty(3),
-        np.empty((3, 3)),
-        np.empty((3, n)),
-        np.zeros((n, 3)),
-        np.zeros((3, n)),
-    )
+    dr/dmoment (n, 3), world tip angular-velocity Jacobian (3, n); views of one zeroed buffer."""
+    buf = np.zeros(n * (n + nt + 13) + 12)
+    r, o = vector(buf, 0, n)
+    jqq, o = matrix(buf, o, n, n)
+    jqf, o = matrix(buf, o, n, 3)
+    jqt, o = matrix(buf, o, n, nt)
+    p_tip, o = vector(buf, o, 3)
+    R_tip, o = matrix(buf, o, 3, 3)
+    C_tip, o = matrix(buf, o, 3, n)
+    jqm, o = matrix(buf, o, n, 3)
+    C_rot, o = matrix(buf, o, 3, n)
+    assert o == buf.size
+    return r, jqq, jqf, jqt, p_tip, R_tip, C_tip, jqm, C_rot
 
 
 @njit(cache=True)
@@ -547,17 +575,6 @@ def _rods_serial(
 
 
 @njit(cache=True)
-def _max_abs_scaled(r, scale):
-    out = 0.0
-    for a in range(r.size):
-        v = abs(r[a] * scale[a])
-        if not np.isfinite(v):
-            return np.inf
-        out = max(out, v)
-    return out
-
-
-@njit(cache=True)
 def rod_newton(
     q,
     g0,
@@ -587,28 +604,32 @@ def rod_newton(
     out, trial = rod_outputs(n, nt), rod_outputs(n, nt)
     qt, dx = np.empty(n), np.empty(n)
     A, piv = np.empty((n, n)), np.empty(n, dtype=np.int64)
-    rod_equations_into(
-        q,
-        g0,
-        h,
-        phi1,
-        phi2,
-        phi,
-        phiW,
-        K,
-        offsets,
-        tensions,
-        force,
-        moment,
-        weights,
-        distal,
-        True,
-        False,
-        ws,
-        out,
-    )
+
+    def evaluate(qe, derivatives, res):  # a free tip: no tip-moment derivatives
+        rod_equations_into(
+            qe,
+            g0,
+            h,
+            phi1,
+            phi2,
+            phi,
+            phiW,
+            K,
+            offsets,
+            tensions,
+            force,
+            moment,
+            weights,
+            distal,
+            derivatives,
+            False,
+            ws,
+            res,
+        )
+
+    evaluate(q, True, out)
     r, jac, rt, jt = out[0], out[1], trial[0], trial[1]
-    norm = _max_abs_scaled(r, scale)
+    norm = max_abs_scaled(r, scale)
     it = 0
     while norm > tol and it < max_iter and np.isfinite(norm):
         merit0 = 0.0
@@ -628,26 +649,7 @@ def rod_newton(
         for _ in range(MAX_HALVINGS + 1):
             for a in range(n):
                 qt[a] = q[a] + alpha * dx[a]
-            rod_equations_into(
-                qt,
-                g0,
-                h,
-                phi1,
-                phi2,
-                phi,
-                phiW,
-                K,
-                offsets,
-                tensions,
-                force,
-                moment,
-                weights,
-                distal,
-                not final,
-                False,
-                ws,
-                trial,
-            )
+            evaluate(qt, not final, trial)
             merit = 0.0
             for a in range(n):
                 merit += 0.5 * (scale[a] * rt[a]) ** 2
@@ -662,30 +664,11 @@ def rod_newton(
         it += 1
         q[:] = qt
         r[:] = rt
-        norm = _max_abs_scaled(r, scale)
+        norm = max_abs_scaled(r, scale)
         if final and norm <= tol:
             break
         if final:  # not the last step after all: its derivatives are needed
-            rod_equations_into(
-                q,
-                g0,
-                h,
-                phi1,
-                phi2,
-                phi,
-                phiW,
-                K,
-                offsets,
-                tensions,
-                force,
-                moment,
-                weights,
-                distal,
-                True,
-                False,
-                ws,
-                trial,
-            )
+            evaluate(q, True, trial)
         jac[:, :] = jt
     return norm <= tol, it, norm
 
