@@ -44,7 +44,7 @@ def block_workspace(n, n_legs, nj=SPHERICAL_JOINT):
     LU of A_i (n, n) and its pivots, V_i = A_i^-1 B_i (n, nj), the LU of M_i (nj, nj) and its pivots,
     N_i = M_i^-1 P_i (nj, 6); the reduced 6 x 6 LU and pivots; scratch vectors (the float arrays
     views of one buffer, the pivots of another: :mod:`pcr_core.scratch`)."""
-    buf = np.zeros(n_legs * (n * n + n * nj + nj * nj + 7 * nj) + n + nj + 42)
+    buf = np.empty(n_legs * (n * n + n * nj + nj * nj + 7 * nj) + n + nj + 42)
     LA, o = cube(buf, 0, n_legs, n, n)
     V, o = cube(buf, o, n_legs, n, nj)
     LM, o = cube(buf, o, n_legs, nj, nj)
@@ -55,7 +55,7 @@ def block_workspace(n, n_legs, nj=SPHERICAL_JOINT):
     b6, o = vector(buf, o, 6)
     s, o = matrix(buf, o, n_legs, nj)
     assert o == buf.size
-    piv = np.zeros(n_legs * (n + nj) + 6, np.int64)
+    piv = np.empty(n_legs * (n + nj) + 6, np.int64)
     pA, o = matrix(piv, 0, n_legs, n)
     pM, o = matrix(piv, o, n_legs, nj)
     pH, o = vector(piv, o, 6)

@@ -126,9 +126,9 @@ def _retract_kernel(x, dx, alpha, r0, n, nt, P, out):
 def chain_workspace(n, nt, P):
     """Scratch of one configuration's evaluations (allocated once per solve): the rod workspace and
     outputs, the platform rotation, 3-vectors, the leg's strains and tensions, 3x3 scratch, the tip
-    moment (zero unless the joints are fixed) and the fixed joint's 3x3 scratch (views of one zeroed
-    buffer, :mod:`pcr_core.scratch`)."""
-    buf = np.zeros(66 + n + nt)
+    moment (zero unless the joints are fixed) and the fixed joint's 3x3 scratch (views of one buffer,
+    :mod:`pcr_core.scratch`)."""
+    buf = np.empty(66 + n + nt)
     R, o = matrix(buf, 0, 3, 3)
     aw, o = vector(buf, o, 3)
     lam, o = vector(buf, o, 3)
@@ -142,6 +142,8 @@ def chain_workspace(n, nt, P):
     E, o = matrix(buf, o, 3, 3)
     Q, o = matrix(buf, o, 3, 3)
     assert o == buf.size
+    zero3[:] = 0.0
+    mt[:] = 0.0
     return (rod_workspace(n, P, nt), rod_outputs(n, nt), R, aw, lam, qv, Tl, zero3, Rd, Rn, mt, D, E, Q)
 
 
@@ -309,9 +311,9 @@ def _chain_parallel(x, T, arrays, r, jac, dT, derivatives):
 @njit(cache=True)
 def newton_workspace(nx, model):
     """Scratch of one Newton run: trial state/residual/derivatives, right-hand side, step (views of
-    one zeroed buffer), the chain workspace, the block factorisation."""
+    one buffer), the chain workspace, the block factorisation."""
     n_legs, n, nt, P, m = model_sizes(model)
-    buf = np.zeros(nx * (nx + m + 4))
+    buf = np.empty(nx * (nx + m + 4))
     xt, o = vector(buf, 0, nx)
     rt, o = vector(buf, o, nx)
     jt, o = matrix(buf, o, nx, nx)

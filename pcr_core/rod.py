@@ -116,8 +116,8 @@ def _strain_into(phi_k, q, xi):
 def rod_workspace(n, P, nt):
     """Scratch arrays of one rod's equations (allocated once per solve, reused by every
     evaluation): poses g (P, 4, 4), body Jacobians J (P, 6, n), kinematics, section and weight
-    scratch; views of one zeroed buffer (:mod:`pcr_core.scratch`)."""
-    buf = np.zeros(P * (16 + 9 * n) + 24 * n + 6 * nt + 304)
+    scratch (J zeroed); views of one buffer (:mod:`pcr_core.scratch`)."""
+    buf = np.empty(P * (16 + 9 * n) + 24 * n + 6 * nt + 304)
     g, o = cube(buf, 0, P, 4, 4)
     J, o = cube(buf, o, P, 6, n)
     xi1, o = vector(buf, o, 6)
@@ -143,6 +143,7 @@ def rod_workspace(n, P, nt):
     wS, o = matrix(buf, o, 3, n)
     wvec, o = matrix(buf, o, 4, 3)
     assert o == buf.size
+    J[:] = 0.0
     return (
         g,
         J,
@@ -175,8 +176,9 @@ def rod_workspace(n, P, nt):
 def rod_outputs(n, nt):
     """Output arrays of :func:`rod_equations_into`: r (n,), dr/dq (n, n), dr/dforce (n, 3),
     dr/dtensions (n, nt), tip position (3,), tip rotation (3, 3), world tip-velocity Jacobian (3, n),
-    dr/dmoment (n, 3), world tip angular-velocity Jacobian (3, n); views of one zeroed buffer."""
-    buf = np.zeros(n * (n + nt + 13) + 12)
+    dr/dmoment (n, 3), world tip angular-velocity Jacobian (3, n) (the last two zeroed); views of one
+    buffer."""
+    buf = np.empty(n * (n + nt + 13) + 12)
     r, o = vector(buf, 0, n)
     jqq, o = matrix(buf, o, n, n)
     jqf, o = matrix(buf, o, n, 3)
@@ -187,6 +189,8 @@ def rod_outputs(n, nt):
     jqm, o = matrix(buf, o, n, 3)
     C_rot, o = matrix(buf, o, 3, n)
     assert o == buf.size
+    jqm[:] = 0.0
+    C_rot[:] = 0.0
     return r, jqq, jqf, jqt, p_tip, R_tip, C_tip, jqm, C_rot
 
 

@@ -2,8 +2,9 @@
 
 A solve's workspaces (:func:`pcr_core.rod.rod_workspace`, :func:`pcr_core.rod.rod_outputs`,
 :func:`pcr_core.chain_kernels.chain_workspace`, :func:`pcr_core.block_solve.block_workspace`) hold
-some sixty small arrays (poses, Jacobians, 3-vectors). Each is carved from one zeroed float64 buffer
-(``np.zeros(size)``) in turn: one allocation per workspace instead of one per array. A view is
+some sixty small arrays (poses, Jacobians, 3-vectors). Each is carved from one float64 buffer
+(``np.empty(size)``; a workspace zeroes the arrays that must start at zero) in turn: one allocation
+per workspace instead of one per array. A view is
 C-contiguous like a separately allocated array, so the kernels that take it compile to the same code.
 The helpers return the view and the next free offset; a workspace checks at the end that it used
 its buffer exactly (a wrong size formula fails at once instead of overlapping two arrays).
