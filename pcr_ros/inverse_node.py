@@ -44,7 +44,7 @@ from pcr_ros.robot_source import (
     overridden,
 )
 from pcr_ros.runtime import StartupError, run_nodes, startup_values
-from pcr_ros.safety import TensionGuard
+from pcr_ros.safety import AwakeClock, Silence, TensionGuard
 from pcr_ros.tension_monitor import OperatorGate, TensionMonitor, beyond
 
 PARAMS = (
@@ -213,6 +213,7 @@ COUNTS = (
     "publisher_conflicts",
     "integral_frozen",
     "correction_backoff",
+    "stalls",
 )
 #: Operator services and the measured-tension monitor (``_make_services``, ``_make_tension_monitor``).
 OPERATOR_COUNTS = (
@@ -293,9 +294,12 @@ class InverseNode(Node):
         self.goal_stamp = None  # stamp of the target that produced the goal
         self.t_target = None  # monotonic time of the last valid target
         self.timed_out = False
-        self._last_stamped = -np.inf  # monotonic time of the last accepted target_stamped / target_pose
-        # start-up: commands wait (until this monotonic time) for measured_tensions to start the ramp from
-        self._startup_deadline = now + v["startup_wait"]
+        # the timeouts are judged on the time the node was awake to hear its inputs (ticked by _tick)
+        self._awake = AwakeClock(1.0 / v["hold_rate_hz"], (v["command_timeout"], STAMPED_PRIORITY_S))
+        self._target_silence = Silence(self._awake)  # since the last valid target
+        self._stamped_silence = Silence(self._awake)  # since the last accepted target_stamped / target_pose
+        # start-up: commands wait (until this awake time) for measured_tensions to start the ramp from
+        self._startup_deadline = self._awake.read(now) + v["startup_wait"]
         self._start = "waiting for measured_tensions"  # where the slew ramp started (/diagnostics)
         self._refusals_seen = 0  # refusal counts at the previous /diagnostics (the level's window)
         self._conflicts = ""  # other publishers found on our topics at the last check
@@ -409,6 +413,8 @@ class InverseNode(Node):
         self.guard.configure(*bounds, v["max_slew_rate"])
         if "feedback_enabled" in changed:
             self._listen_to_measurements(v["feedback_enabled"])
+        if "command_timeout" in changed and getattr(self, "_awake", None) is not None:
+            self._awake.judge(v["command_timeout"], STAMPED_PRIORITY_S)
         self.control.configure(CorrectionSettings.pick(v))  # resets on feedback / gain, re-clamps limits
         bounds = bool(changed & {"tension_min", "tension_max"})
         if bounds or changed & {"mode", "model_path"}:
@@ -429,7 +435,7 @@ class InverseNode(Node):
         is (a release under way stops there; holding never re-tensions); ``release``: the next tick
         starts releasing. Either end holds the current command until the next valid target (the
         integrator starts over: the held command answers no current target)."""
-        silence = time.monotonic() - self.t_target
+        silence = self._target_silence.seconds(time.monotonic())
         timeout = v["command_timeout"]
         here = (self.goal if self.command is None else self.command).copy()  # the current command
         if "command_timeout" in changed and (timeout <= 0 or silence <= timeout):
@@ -457,7 +463,7 @@ class InverseNode(Node):
     # -------------------------------------------------------------------------- targets
     def _on_point(self, msg, info):
         self.skips["target"].update(info)
-        if time.monotonic() - self._last_stamped < STAMPED_PRIORITY_S:
+        if self._stamped_silence.seconds(time.monotonic()) < STAMPED_PRIORITY_S:
             self.counts["unstamped_ignored"] += 1  # the same setpoints arrive stamped
             return
         self._handle(msg, None)
@@ -541,7 +547,7 @@ class InverseNode(Node):
                 ),
             )
         if stamped:  # stamped targets win over plain ones: only accepted messages count
-            self._last_stamped = now
+            self._stamped_silence.heard(now)
         feedback = v["feedback_enabled"]
         t_lead = node_common.stamp_s(stamp) if stamp is not None else now  # the feed-forward's clock
         sent = self.control.correct(target, t_lead, stamp is not None, orientation)
@@ -566,6 +572,7 @@ class InverseNode(Node):
             self.get_logger().info("command timeout over: tracking targets again")
             self._diagnostics()
         self.last_target, self.t_target = target, now
+        self._target_silence.heard(now)
         if stamp is None and (feedback or self.pub_state.get_subscription_count()):
             stamp = self.get_clock().now().to_msg()  # a plain Point's answer: its receive time
         self.goal_stamp = stamp  # None: a plain Point nobody pairs (stamped in _send if that changes)
@@ -636,11 +643,13 @@ class InverseNode(Node):
         """hold_rate_hz: start-up, command timeout, the slew ramp towards the goal, re-publication while
         timed out."""
         v = self.params.values
+        now = time.monotonic()
+        node_common.tick_awake(self._awake, now, self.report, "command_timeout")
         if self._diagnostics_due:  # (after the switch: the parameters are the new ones now)
             self._diagnostics_due = False
             self._diagnostics()
         if self._startup_deadline is not None:
-            if time.monotonic() < self._startup_deadline:
+            if self._awake.read(now) < self._startup_deadline:
                 return
             self._startup_deadline = None
             self._start = "tension_min (no measured_tensions)"
@@ -654,15 +663,15 @@ class InverseNode(Node):
             self._measured_sub = None
         if self.goal is None:
             return
-        now = time.monotonic()
-        if v["command_timeout"] > 0 and not self.timed_out and now - self.t_target > v["command_timeout"]:
+        if not self.timed_out and self._target_silence.exceeds(v["command_timeout"], now):
+            silence = self._target_silence.seconds(now)
             self.timed_out = True
             self.counts["timeouts"] += 1
             hold = v["timeout_action"] == "hold"
             # holding is the contract of a one-shot target: INFO; a release drops the load: WARN (one
             # severity per call site: rclpy refuses a second one at the same line)
             what = (
-                f"command timeout: no valid target for {now - self.t_target:.3g} s (command_timeout "
+                f"command timeout: no valid target for {silence:.3g} s (command_timeout "
                 f"{v['command_timeout']:g} s): "
             )
             if hold:
@@ -792,6 +801,9 @@ class InverseNode(Node):
             model=self.model.path if self.model else "none",
             messages_in_window=n,
             timed_out_now=self.timed_out,
+            longest_stall_s=self._awake.longest_stall_s,
+            tensions_subscribers=self.pub.get_subscription_count(),
+            tension_state_subscribers=self.pub_state.get_subscription_count(),
             start=self._start,
             other_publishers=self._conflicts or "none",
             correction_mm=str(np.round(self.control.correction * 1e3, 3).tolist()),

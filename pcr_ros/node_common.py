@@ -211,6 +211,21 @@ class Reporter:
         self._logger.warning(f"{key} {text}{suffix}")
 
 
+def tick_awake(clock, now_s: float, report: Reporter, timeouts: str) -> None:
+    """The node's periodic tick on its :class:`pcr_ros.safety.AwakeClock` (monotonic ``now_s``, s): a
+    stall is counted (``stalls``) and logged (throttled); ``timeouts`` names what it does not count for."""
+    gap = clock.tick(now_s)
+    if gap:
+        report.reject(
+            "stalls",
+            lambda: (
+                f"(no timer tick for {gap:.3g} s: the process did not run, e.g. not scheduled, a long "
+                f"callback, a GC pause or SIGSTOP): only {clock.max_gap:.3g} s of it counts as input "
+                f"silence ({timeouts})"
+            ),
+        )
+
+
 class Window:
     """Durations (or any samples) of one diagnostics window; ``take()`` returns stats in ms and resets."""
 

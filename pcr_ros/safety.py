@@ -1,4 +1,5 @@
-"""Last gate before a tension command leaves the node: finite, within bounds, slew-rate limited."""
+"""Last gate before a tension command leaves the node (finite, within bounds, slew-rate limited), and
+the judge of input timeouts on the time a node was awake to hear its inputs (``AwakeClock``)."""
 
 from __future__ import annotations
 
@@ -71,3 +72,77 @@ class TensionGuard:
     def commit(self, t: np.ndarray, now_s: float) -> None:
         self.last = np.asarray(t, float).copy()
         self.last_time = float(now_s)
+
+
+class AwakeClock:
+    """Monotonic time minus the node's own stalls, s: the time the node was awake to hear its inputs.
+
+    A timeout means an input went silent while the node was listening. When the process itself does
+    not run (not scheduled, a long callback, a GC pause, SIGSTOP), what is published to it waits unread
+    in its queues, and rclpy runs a ready timer before the subscriptions of the same wake: the first
+    tick after a stall would judge a silence the node never heard. So the node's periodic timer calls
+    :meth:`tick` every ``period_s``, and a gap between two ticks longer than :attr:`max_gap` is a
+    stall: only ``max_gap`` of it counts as awake time. :attr:`max_gap` is half the shortest input
+    timeout judged on this clock (:meth:`judge`), at least two periods: after a stall of any length
+    the node stays awake for the rest of the timeout (at least half of it, less the silence before
+    the stall) to take what was queued before a verdict; a silence without a stall times out within
+    its timeout + one tick, and one spanning a stall at most ``timeout - max_gap`` after it ends.
+    :meth:`read` also discounts a stall no tick has counted yet (an input callback that runs before
+    the first tick after it). The clock starts at the first tick (the time a node takes to start
+    spinning is no stall)."""
+
+    def __init__(self, period_s: float, timeouts_s=()):
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError("period_s must be > 0 s")
+        self.period = float(period_s)
+        self.judge(*timeouts_s)
+        self._t_tick = None  # the previous tick, monotonic s (None: no tick yet)
+        self._stalled = 0.0  # stall time counted so far, s
+        self.stalls = 0  # tick gaps taken for stalls
+        self.longest_stall_s = 0.0  # the longest such gap, s
+
+    def judge(self, *timeouts_s: float) -> None:
+        """The input timeouts judged on this clock, s (0 = off): :attr:`max_gap` follows them."""
+        on = [float(t) for t in timeouts_s if t > 0]
+        self.max_gap = max(2.0 * self.period, 0.5 * min(on)) if on else 2.0 * self.period
+
+    def _uncounted(self, now_s: float) -> float:
+        return 0.0 if self._t_tick is None else max(0.0, now_s - self._t_tick - self.max_gap)
+
+    def read(self, now_s: float) -> float:
+        """Awake time at monotonic ``now_s``, s (non-decreasing between readings at one ``max_gap``)."""
+        return now_s - self._stalled - self._uncounted(now_s)
+
+    def tick(self, now_s: float) -> float:
+        """The node's periodic tick at ``now_s``: the gap since the previous tick if it was a stall
+        (counted), else 0.0."""
+        stall = self._uncounted(now_s)
+        gap = 0.0 if self._t_tick is None else now_s - self._t_tick
+        self._t_tick = float(now_s)
+        if stall <= 0.0:
+            return 0.0
+        self._stalled += stall
+        self.stalls += 1
+        self.longest_stall_s = max(self.longest_stall_s, gap)
+        return gap
+
+
+class Silence:
+    """Awake time since an input was last heard, s, on an :class:`AwakeClock`."""
+
+    __slots__ = ("clock", "_heard")
+
+    def __init__(self, clock: AwakeClock):
+        self.clock = clock
+        self._heard = None  # awake time of the last input (None: never heard)
+
+    def heard(self, now_s: float) -> None:
+        self._heard = self.clock.read(now_s)
+
+    def seconds(self, now_s: float) -> float:
+        """Awake seconds since the last input (inf if none came)."""
+        return math.inf if self._heard is None else max(0.0, self.clock.read(now_s) - self._heard)
+
+    def exceeds(self, timeout_s: float, now_s: float) -> bool:
+        """An input was heard, and none for longer than ``timeout_s`` (> 0; 0 = off) of awake time."""
+        return timeout_s > 0 and self._heard is not None and self.seconds(now_s) > timeout_s

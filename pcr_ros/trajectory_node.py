@@ -40,6 +40,7 @@ from pcr_ros.params import Param, Validator, declare
 from pcr_ros.pose_tracking import pose_stamped, pose_target
 from pcr_ros.robot_source import PLACEMENT_WORKSPACE, default_robot, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
+from pcr_ros.safety import AwakeClock, Silence
 from pcr_ros.tracking_error import OrientationStats, TrackingLog
 from pcr_ros.trajectories import POSE_SHAPES, load_waypoints, pose_path
 
@@ -200,7 +201,9 @@ class TrajectoryNode(Node):
         self._target_cycle = 0
         self._cycles_reported = 0
         self._sent = OrderedDict()  # setpoint stamp (ns) -> setpoint, for pairing measurements
-        self.counts = dict.fromkeys(("rejected", "outliers", "unpaired", "skipped", "feedback_timeouts"), 0)
+        self.counts = dict.fromkeys(
+            ("rejected", "outliers", "unpaired", "skipped", "feedback_timeouts", "stalls"), 0
+        )
         self._t_measured = None  # monotonic time of the last valid platform_position
         self._t_state = None  # ... of the last tension_state (inverse_node's answer)
         self._broken = ""  # what stopped, while the loop is broken ('' = fine)
@@ -239,6 +242,12 @@ class TrajectoryNode(Node):
             self, JointState, "tension_state", self._on_state, node_common.input_qos(v["qos_depth"])
         )
         self.recorder = _recorder(self, v["bag_path"])
+        # the timeouts are judged on the time the node was awake to hear its inputs (ticked by _tick)
+        self._awake = AwakeClock(1.0 / v["rate_hz"], self._timeouts(v))
+        self._measured_silence = Silence(self._awake)  # since the last valid platform_position
+        self._state_silence = Silence(self._awake)  # since the last tension_state
+        self._waiting_silence = Silence(self._awake)  # since start-up (measurement_timeout)
+        self._waiting_silence.heard(self._t_stage)
         self.timer = self.create_timer(1.0 / v["rate_hz"], self._tick)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
         self.get_logger().info(
@@ -258,7 +267,14 @@ class TrajectoryNode(Node):
             return "rate_hz is fixed after start-up"
         return None
 
+    @staticmethod
+    def _timeouts(v: dict) -> tuple:
+        """The input timeouts judged on the awake clock, s."""
+        return (v["feedback_timeout"], v["measurement_timeout"])
+
     def _apply(self, v: dict, changed: set) -> None:
+        if getattr(self, "_awake", None) is not None:
+            self._awake.judge(*self._timeouts(v))
         if changed & {"output_csv", "output_plot"} and getattr(self, "stage", None) == "running":
             self._open_spool(v)
         if v["shape"] == "waypoints":
@@ -343,7 +359,8 @@ class TrajectoryNode(Node):
             return  # publishing any more (rosout would fail), the run ends in close()
         v = self.params.values
         now = time.monotonic()
-        if self.stage == "waiting" and now - self._t_stage > v["measurement_timeout"]:
+        node_common.tick_awake(self._awake, now, self.report, "feedback_timeout, measurement_timeout")
+        if self.stage == "waiting" and self._waiting_silence.exceeds(v["measurement_timeout"], now):
             self.get_logger().error(
                 f"no platform_position within {v['measurement_timeout']:g} s: is the "
                 "simulator (or robot) running and connected?"
@@ -400,6 +417,7 @@ class TrajectoryNode(Node):
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"measurement: {exc}")
         self._t_measured = time.monotonic()
+        self._measured_silence.heard(self._t_measured)
         if self.stage == "waiting":
             self.stage, self._t_stage = "settling", self._t_measured
             return
@@ -445,15 +463,16 @@ class TrajectoryNode(Node):
     def _on_state(self, msg, info=None):
         """tension_state: inverse_node answers (only its arrival matters: the loop is alive)."""
         self._t_state = time.monotonic()
+        self._state_silence.heard(self._t_state)
 
     def _watch_feedback(self, now: float, timeout: float) -> None:
         """WARN (at once, and a warning) when measurements or the inverse's answers stop for longer than
         ``timeout``; OK (and an info line) when they are back."""
-        broken = []
-        if self._t_measured is not None and now - self._t_measured > timeout:
-            broken.append(f"no platform_position for {now - self._t_measured:.1f} s")
-        if self._t_state is not None and now - self._t_state > timeout:
-            broken.append(f"no tension_state (inverse_node) for {now - self._t_state:.1f} s")
+        broken = []  # (silences in awake time: a stall of this node is no silence of its inputs)
+        if self._measured_silence.exceeds(timeout, now):
+            broken.append(f"no platform_position for {self._measured_silence.seconds(now):.1f} s")
+        if self._state_silence.exceeds(timeout, now):
+            broken.append(f"no tension_state (inverse_node) for {self._state_silence.seconds(now):.1f} s")
         if bool(broken) == bool(self._broken):
             if broken:
                 self._broken = "; ".join(broken)
@@ -526,6 +545,7 @@ class TrajectoryNode(Node):
         for key, t in (("measurement_age_s", self._t_measured), ("tension_state_age_s", self._t_state)):
             if t is not None:
                 values[key] = now - t
+        values["longest_stall_s"] = self._awake.longest_stall_s
         level, message = "ok", self.stage
         if self.stage == "running" and not s["samples"] and now - self._t0 > 1.0:
             level, message = "warn", "running: no samples (no platform_position within measurement_gate)"

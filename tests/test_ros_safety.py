@@ -16,9 +16,11 @@ import time
 
 import numpy as np
 import pytest
+from slew_checks import Timed, _violations, hear_the_first_command
 from test_ros_nodes import MODEL_PATH, Topics, _answer, _settled, _targets, domain, model, probe  # noqa: F401 (fixtures)
 
 from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess
+from pcr_ros.robot_source import command_bounds
 
 pytestmark = pytest.mark.ros
 
@@ -145,6 +147,8 @@ def test_best_effort_publishers_are_heard(domain, probe, model):
 # ------------------------------------------------------------------------------ command timeout
 @pytest.mark.parametrize("action", ["hold", "release"])
 def test_command_timeout(domain, probe, model, action):
+    from std_msgs.msg import Float64MultiArray
+
     ns = f"/timeout_{action}"
     timeout, rate, hold = 0.3, 20.0, 50.0
     with NodeProcess(
@@ -163,7 +167,9 @@ def test_command_timeout(domain, probe, model, action):
     ) as node:
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
+        timed = Timed(probe, Float64MultiArray, f"{ns}/tensions", "data")
         assert probe.wait_for_subscriber(topics.pub_target), node.log
+        hear_the_first_command(probe, diag, timed, readers=2)  # Topics' and ours: every step is checked
         p = _targets(model, 1)[0]
         held = _settled(topics, p)
         n0 = len(topics.tensions)
@@ -207,6 +213,10 @@ def test_command_timeout(domain, probe, model, action):
         _answer(topics, p)  # recovery on the next valid target
         assert probe.spin_until(lambda: diag.latest()[0] == 0, ANSWER_S), diag.all()
         assert "command timeout over" in node.log
+        # every step in time, from the first command (the ramp from tension_min) to the recovery
+        assert timed.heard_every_publication(), timed.seqs[:5]
+        lo = command_bounds(model.make_robot(), 0.5, 20.0)[0]
+        assert not _violations(timed.rows, rate, hold, start=lo)
         assert node.stop() == 0
 
 
@@ -219,6 +229,7 @@ def test_timeout_parameters_switched_at_run_time(domain, probe, model):
     a switch to release releases at the slew limit."""
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64MultiArray
 
     ns = "/timeout_switch"
     rate, hold = 20.0, 50.0
@@ -239,7 +250,9 @@ def test_timeout_parameters_switched_at_run_time(domain, probe, model):
         topics = Topics(probe, ns)
         diag = Diagnostics(topics, "inverse_node")
         setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
+        timed = Timed(probe, Float64MultiArray, f"{ns}/tensions", "data")
         assert probe.wait_for_subscriber(topics.pub_target), node.log
+        hear_the_first_command(probe, diag, timed, readers=2)  # Topics' and ours: every step is checked
 
         def set_param(name, value):
             req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
@@ -306,6 +319,10 @@ def test_timeout_parameters_switched_at_run_time(domain, probe, model):
         state(True, 4, level=1)
         assert probe.spin_until(lambda: max(topics.tensions[-1].data) <= 0.5 + 1e-12, ANSWER_S), node.log
         assert node.alive and "Traceback" not in node.log, node.log
+        # every step in time, from the first command (the ramp from tension_min) through every switch
+        assert timed.heard_every_publication(), timed.seqs[:5]
+        lo = command_bounds(model.make_robot(), 0.5, 20.0)[0]
+        assert not _violations(timed.rows, rate, hold, start=lo)
         assert node.stop() == 0
 
 
@@ -503,33 +520,54 @@ def test_trajectory_node_writes_everything_on_sigint(domain, probe, tmp_path):
 
 
 def test_trajectory_node_never_publishes_non_finite_statistics(domain, probe):
+    """A run without a single sample (its only measurement, the one that starts it, comes before the
+    first cycle): no tracking_stats and nothing non-finite in /diagnostics, exit code 1. The run
+    starts only once the probe is discovered (that measurement) and hears the node (its /diagnostics
+    and tracking_stats writers matched), and the verdict is the node's own last status (4 cycles)."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
     ns = "/traj_alone_nan"
     stats = []
-    probe.node.create_subscription(Float64MultiArray, f"{ns}/tracking_stats", stats.append, 10)
+    stats_sub = probe.node.create_subscription(Float64MultiArray, f"{ns}/tracking_stats", stats.append, 10)
+    measure = probe.node.create_publisher(
+        PointStamped, f"{ns}/platform_position", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    )
     topics = Topics(probe, ns)
     diag = Diagnostics(topics, "trajectory_node")
-    # a 4 s run: the probe discovers the node's /diagnostics well before it exits, also under load
     traj = NodeProcess(
         "trajectory_node",
         domain,
+        # it waits for a measurement (as long as the probe may take to discover it on a loaded machine)
         {
-            "wait_for_measurement": False,
             "cycles": 4,
             "period": 1.0,
             "settle_time": 0.0,
             "diagnostics_period": 0.2,
+            "measurement_timeout": STARTUP_S,
         },
         namespace=ns,
     )
     try:
+        assert probe.spin_until(
+            lambda: diag.all() and stats_sub.get_publisher_count() and measure.get_subscription_count(),
+            STARTUP_S,
+        ), traj.log
+        m = PointStamped()
+        m.header.frame_id = "pcr_base"  # valid, 10 m from any setpoint: it starts the run, never a sample
+        m.point.z = 10.0
+        assert probe.handshake(
+            lambda: measure.publish(m), lambda: any(msg.startswith("running") for _, msg, _ in diag.all())
+        ), (diag.all()[-1:], traj.log)
         assert probe.spin_until(lambda: not traj.alive, STARTUP_S), traj.log
-        probe.spin_for(0.3)
+        # the node's last status, written before it exited: every cycle run, no sample
+        assert probe.spin_until(lambda: diag.latest()[2].get("cycles_completed") == "4", ANSWER_S), diag.all()
     finally:
         rc = traj.stop()
     assert rc == 1, traj.log  # nothing tracked
+    assert diag.latest()[2]["samples"] == "0", diag.latest()
     assert not stats  # no samples -> no statistic
     values = [v for _, _, d in diag.all() for v in d.values()]
-    assert diag.all() and not any(v in ("nan", "inf", "-inf") for v in values), diag.all()
+    assert not any(v in ("nan", "inf", "-inf") for v in values), diag.all()
     assert "no samples" in traj.log or "nothing tracked" in traj.log

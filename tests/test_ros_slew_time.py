@@ -1,17 +1,7 @@
 """The slew limit in time and across restarts, and who else publishes (issue 20), over real DDS.
 
-Steps are checked against the DDS source timestamps of the publications (rclpy's MessageInfo
-``source_timestamp``, taken by the publisher's rmw when the message is written): each published step
-must be at most ``max_slew_rate`` x min(source-time interval + TOL_S, 1 / hold_rate_hz).
-
-TOL_S: the node reads its clock just before it computes a step and writes it, and records the time of
-a publication after the write returned; so the interval its limit uses is shorter than the interval
-between the two writes, whatever delays its process between a clock read and a write (a preemption
-on a loaded machine). What remains is the difference of the two clocks: source timestamps are the
-writer's CLOCK_REALTIME, the node's limit runs on CLOCK_MONOTONIC (NTP slews the former by at most
-500 ppm: 10 us over a 20 ms interval). TOL_S = 0.5 ms covers that with a wide margin and still catches
-the defect it guards against: a full 1 / hold_rate_hz step (20 ms of slew) published 1 ms after
-the previous one.
+Steps are checked against the DDS source timestamps of the publications, every step from the node's
+first command on (tests/slew_checks.py says how, and why within TOL_S).
 """
 
 from __future__ import annotations
@@ -22,45 +12,14 @@ import time
 
 import numpy as np
 import pytest
+from slew_checks import TOL_S, Timed, _violations, hear_the_first_command, writers  # noqa: F401 (re-exported)
 from test_ros_nodes import MODEL_PATH, Topics, _answer, _targets, domain, model, probe  # noqa: F401 (fixtures)
 from test_ros_safety import Diagnostics
 
 from pcr_ros.bench.harness import ANSWER_S, NodeProcess
+from pcr_ros.robot_source import command_bounds
 
 pytestmark = pytest.mark.ros
-
-TOL_S = 5e-4
-
-
-class Timed:
-    """Messages of one topic with their DDS source timestamps, s."""
-
-    def __init__(self, probe, msg_type, topic, field):
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-        self.rows = []  # (source time s, values)
-        self._field = field
-        probe.node.create_subscription(
-            msg_type, topic, self._on, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        )
-
-    def _on(self, msg, info):
-        self.rows.append((info["source_timestamp"] * 1e-9, np.asarray(getattr(msg, self._field), float)))
-
-    def __len__(self):
-        return len(self.rows)
-
-
-def _violations(rows, rate, hold, tol=TOL_S):
-    """(interval s, step N, allowed N) of every consecutive pair whose step exceeds the limit."""
-    out = []
-    for (t0, a), (t1, b) in zip(rows, rows[1:]):
-        dt = t1 - t0
-        allowed = rate * min(max(dt, 0.0) + tol, 1.0 / hold) + 1e-9
-        step = float(np.abs(b - a).max())
-        if step > allowed:
-            out.append((dt, step, allowed))
-    return out
 
 
 def _pose_msg(p, tilt_rad):
@@ -110,6 +69,7 @@ def test_slew_limit_holds_in_time_around_slow_solves_timeouts_and_switches(domai
         )
         setc = probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters")
         assert probe.wait_for_subscriber(topics.pub_target) and probe.wait_for_subscriber(pose)
+        hear_the_first_command(probe, diag, timed, readers=2)  # Topics' and ours
         a, b = _targets(model, 2)
         _answer(topics, a, 60)
 
@@ -143,7 +103,9 @@ def test_slew_limit_holds_in_time_around_slow_solves_timeouts_and_switches(domai
         assert int(d["slew_limited"]) >= 10, d  # the limit was really at work
         assert int(d["clipped"]) == 0, d
         assert len(timed) >= 50, len(timed)
-        bad = _violations(timed.rows, rate, hold)
+        assert timed.heard_every_publication(), timed.seqs[:5]
+        lo = command_bounds(model.make_robot(), 0.0, 20.0)[0]  # where the slew limit starts (no plant)
+        bad = _violations(timed.rows, rate, hold, start=lo)
         assert not bad, f"{len(bad)} of {len(timed)} over the limit (dt s, step N, allowed N): {bad[:5]}"
         assert node.stop() == 0
 
@@ -191,14 +153,14 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         np.testing.assert_allclose(plant.rows[-1][1], held, atol=1e-9)
         restart = time.time()  # the source timestamps' clock: every later command is the new node's
         n_diag = len(diag.all())
+        old_writers = writers(probe, commands.topic)
         second = NodeProcess("inverse_node", domain, params, namespace=ns)
-        # targets only once the new node has discovered this probe: it publishes tension_state only to
-        # matched readers, so a command sent before it matched ours would move the plant unseen here.
-        # Its /diagnostics reaching us means its side matched our readers; then discovery settles
         assert probe.spin_until(
             lambda: any(v.get("start") == "measured_tensions" for _, _, v in diag.all()[n_diag:]), 120
         ), second.log + sim.log
-        probe.spin_for(1.0)
+        # targets only once the new node's tension_state writer has matched every reader (Topics', ours,
+        # the simulator's) and ours has matched it: its first command is heard here
+        hear_the_first_command(probe, diag, commands, readers=3, since=n_diag, known=old_writers)
 
         def restarted() -> int:
             return sum(t >= restart for t, _ in commands.rows)
@@ -206,23 +168,26 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         assert probe.spin_until(
             lambda: restarted() > 30, 120, lambda: (topics.target(b), probe.spin_for(0.1))
         ), second.log + sim.log
-        # a sample our reader received before it had matched the new writer comes again with the
-        # writer's next heartbeat (reliable): wait for those, then take every row in write order
-        # (source time), whatever order they were delivered in
-        probe.spin_for(4.0)
-        commands.rows.sort(key=lambda row: row[0])
-        plant.rows.sort(key=lambda row: row[0])
+        # every row in write order (source time), whatever order they were delivered in
+        commands.sort()
+        plant.sort()
         n_cmd = next(i for i, (t, _) in enumerate(commands.rows) if t >= restart)
+        assert commands.heard_every_publication(since=n_cmd), commands.seqs[n_cmd : n_cmd + 5]
         # the restarted node's first command is a limited step from what the plant carried
         c_first = commands.rows[n_cmd][1]
         assert np.abs(c_first - held).max() <= rate / hold + 1e-9, (c_first, held)
         assert not _violations(commands.rows[n_cmd:], rate, hold)
         # at the plant: it carried `held` until the restarted node's first command (written at s0), and
         # it moves away from it no faster than the limit from then on (one capped step, then the rate;
-        # the simulator may take two commands at once, which the total bounds too)
+        # the simulator may take two commands at once, which the total bounds too). The node writes
+        # each command on tensions just before tension_state, and the simulator takes the plain copy
+        # while no tension_state came for 0.5 s: a plant sample between the two writes carries the
+        # first command already
         s0 = commands.rows[n_cmd][0]
         before = [x for t, x in plant.rows if t < s0 and t > commands.rows[n_cmd - 1][0]]
-        assert before and all(np.allclose(x, held, atol=1e-9) for x in before), (
+        assert before and all(
+            np.allclose(x, held, atol=1e-9) or np.allclose(x, c_first, atol=1e-9) for x in before
+        ), (
             held,
             [(t - s0, x) for t, x in plant.rows if t < s0 and t > commands.rows[n_cmd - 1][0]][:4],
             commands.rows[n_cmd - 3 : n_cmd + 2],
