@@ -245,9 +245,6 @@ def test_inverse_node_stopped_while_targets_arrive_is_no_timeout_a_real_silence_
         stream_a, stream_b = target(a), target(b)
         assert probe.spin_until(settled, ANSWER_S, lambda: _stream(probe, 0.1, stream_a)), node.log
         at_a = timed.rows[-1][1]
-        # (compared with the counts before the stop: the probe itself may pause on a loaded machine)
-        d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, stream_a))
-        n_stall, lines = len(timed), node.log.count("command timeout")
 
         def more_b():
             _stream(probe, 0.1, stream_b)
@@ -255,7 +252,10 @@ def test_inverse_node_stopped_while_targets_arrive_is_no_timeout_a_real_silence_
         def stalled(v):  # a status after the stop: the node counted it
             return int(v["stalls"]) > int(d0["stalls"])
 
-        with _no_collector_pauses():
+        with _no_collector_pauses():  # (its collection first, then the inputs stream again)
+            # compared with the counts before the stop: the probe itself may pause on a loaded machine
+            d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, stream_a))
+            n_stall, lines = len(timed), node.log.count("command timeout")
             _stopped(node, STALL_S, probe, stream_b)
             assert probe.spin_until(lambda: settled(unlike=at_a), ANSWER_S, more_b), node.log
             d = _fresh(probe, diag, stalled, more_b)
@@ -351,14 +351,14 @@ def test_trajectory_node_stopped_while_feedback_arrives_is_no_broken_loop_a_real
             STARTUP_S,
             lambda: _stream(probe, 0.1, both),
         ), (diag.all()[-1:], traj.log)
-        # (compared with the counts before the stop: the probe itself may pause on a loaded machine)
-        d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, both))
-        lines = traj.log.count("loop broken")
 
         def stalled(v):  # a status after the stop: the node counted it
             return int(v["stalls"]) > int(d0["stalls"])
 
-        with _no_collector_pauses():
+        with _no_collector_pauses():  # (its collection first, then the inputs stream again)
+            # compared with the counts before the stop: the probe itself may pause on a loaded machine
+            d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, both))
+            lines = traj.log.count("loop broken")
             _stopped(traj, STALL_S, probe, both)
             d = _fresh(probe, diag, stalled, lambda: _stream(probe, 0.1, both))
         assert d["feedback_timeouts"] == d0["feedback_timeouts"], (d0, d, traj.log)
