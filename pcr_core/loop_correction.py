@@ -6,21 +6,29 @@ in the base frame; the contract is msgs_doc/README.md ("inverse_node", integral 
 feedback, anti-windup, velocity feed-forward):
 
 - **Integral correction**: a measurement is paired by its key (the stamp of the target whose command
-  produced it) with that target, any other key with the latest answered target; with
-  ``e = target - measured``, ``correction += min(integral_gain * dt, MAX_INTEGRAL_STEP) * e`` (dt: time
-  since the previous integration step), clamped per axis to ``±integral_limit`` (anti-windup,
-  re-clamped when the limit changes). The target sent is ``target + correction``.
-- **Gate**: a measurement more than ``measurement_gate`` (per axis) from its target is an outlier.
-- **One step per answered target**, none while the loop is timed out or the command is still
-  slew-limited on its way to the answer (frozen: the plant is not getting it yet), none when the
-  previous step is older than ``feedback_timeout`` (timeout freeze; the target a step integrates was
-  answered after the previous step, so a stale target freezes it too).
+  produced it) with that target, any other key with the latest answered target, and its error is
+  ``e = target - measured``. A step integrates ``e_mean``, the mean error of every measurement since
+  the previous step (this one included): ``correction += min(integral_gain * dt, MAX_INTEGRAL_STEP) *
+  e_mean`` (dt: time since the previous step), clamped per axis to ``±integral_limit`` (anti-windup,
+  re-clamped when the limit changes). The target sent is ``target + correction``. On a moving path
+  each measurement lies somewhere in its command's hold (behind the path early in the hold, ahead at
+  its end); the mean over the interval is the time average a continuous integrator sees, where any
+  single measurement (the first after an answer, say) carries the bias of its place in the hold.
+- **Gate**: a measurement more than ``measurement_gate`` (per axis) from its target is an outlier
+  (not counted in the mean).
+- **One step per answered target**, at the first measurement after the answer; the measurements
+  after a step and before the next answer only count in the next step's mean. No step while the loop
+  is timed out or the command is still slew-limited on its way to the answer (frozen: the plant is not
+  getting it yet; those measurements are dropped from the mean, with the ones before them), none when
+  the previous step is older than ``feedback_timeout`` (timeout freeze, the mean dropped; the target a
+  step integrates was answered after the previous step, so a stale target freezes it too).
 - **Back-calculation**: a corrected target that was unreachable halves both corrections.
 - **Reset** when ``feedback_enabled`` or ``integral_gain`` change (the caller resets on its own
   reasons too: inverse_node on mode, model and tension bounds).
 - **Orientation** (pose targets): the rotation error ``log(R_target R_measured^T)`` (rotation vector,
-  rad) integrated by the same law, clamped per component to ``orientation_integral_limit``; the
-  orientation sent is ``exp(rotation_correction) R_target``.
+  rad; against the last answered pose target's orientation) integrated by the same law (its own mean
+  and steps), clamped per component to ``orientation_integral_limit``; the orientation sent is
+  ``exp(rotation_correction) R_target``.
 - **Velocity feed-forward** (``feedforward_time`` > 0): the target is led by
   ``feedforward_time * v``, ``v`` the finite difference of the last two targets (both stamped or both
   not; not across a gap longer than ``feedback_timeout``), the lead capped per axis at
@@ -70,10 +78,14 @@ class Step(enum.Enum):
     NO_TARGET = "no_target"  # no target answered yet
     OUTLIER = "outlier"  # farther than measurement_gate from its target
     TIMED_OUT = "timed_out"  # the caller's command timeout is on
-    REPEAT = "repeat"  # this answered target had its step already
-    FROZEN = "frozen"  # the command is still slew-limited
+    REPEAT = "repeat"  # this answered target had its step already: counted in the next step's mean
+    FROZEN = "frozen"  # the command is still slew-limited (the mean so far is dropped)
     FIRST = "first"  # the first step starts the clock (no dt yet)
-    STALE = "stale"  # the previous step is older than feedback_timeout
+    STALE = "stale"  # the previous step is older than feedback_timeout (the mean is dropped)
+
+
+#: What a step of the clock is (the step clock restarts at it): the others leave it running.
+_STEPS = (Step.FIRST, Step.STALE, Step.INTEGRATED)
 
 
 class Corrected(NamedTuple):
@@ -83,6 +95,28 @@ class Corrected(NamedTuple):
     target: np.ndarray
     orientation: np.ndarray | None
     fallback: np.ndarray | None
+
+
+class _MeanError:
+    """The running mean of the errors (3,) since it was last taken (O(1) memory)."""
+
+    def __init__(self):
+        self.sum = np.zeros(3)
+        self.n = 0
+
+    def add(self, error: np.ndarray) -> None:
+        self.sum += error
+        self.n += 1
+
+    def take(self) -> np.ndarray:
+        """The mean so far (at least one error added); starts a new mean."""
+        mean = self.sum / self.n
+        self.clear()
+        return mean
+
+    def clear(self) -> None:
+        self.sum[:] = 0.0
+        self.n = 0
 
 
 class LoopCorrection:
@@ -106,6 +140,8 @@ class LoopCorrection:
         self._last_rotation_step = None  # the same for the orientation
         self._stepped = 0  # value of ``answers`` at the last position step
         self._stepped_rotation = 0  # the same for the orientation
+        self._mean = _MeanError()  # position errors since the previous step, m
+        self._rotation_mean = _MeanError()  # rotation errors since the previous step, rad
         self._prev_target = None  # (target, time s, stamped) of the previous target (feed-forward)
 
     # ------------------------------------------------------------------------------ settings
@@ -120,11 +156,14 @@ class LoopCorrection:
         self.rotation_correction = np.clip(self.rotation_correction, -lim, lim)
 
     def reset(self) -> None:
-        """Forget both corrections and the step clocks (the pairing history stays)."""
+        """Forget both corrections, the step clocks and the errors since the last steps (the pairing
+        history stays)."""
         self.correction[:] = 0.0
         self.rotation_correction[:] = 0.0
         self._last_step = None
         self._last_rotation_step = None
+        self._mean.clear()
+        self._rotation_mean.clear()
 
     # ------------------------------------------------------------------------------- targets
     def lead(self, target: np.ndarray, t: float, stamped: bool) -> np.ndarray:
@@ -195,16 +234,15 @@ class LoopCorrection:
         error = target - measured
         if float(np.abs(error).max()) > s.measurement_gate:
             return Step.OUTLIER
-        blocked = self._blocked(self._stepped, timed_out, settled)
-        if blocked:
-            return blocked
-        prev, self._last_step, self._stepped = self._last_step, now, self.answers
-        stale = self._stale(prev, now)
-        if stale:
-            return stale
-        lim = s.integral_limit
-        self.correction = np.clip(self.correction + self._gain(now - prev) * error, -lim, lim)
-        return Step.INTEGRATED
+        step, increment = self._step(
+            self._mean, error, self._stepped, self._last_step, now, timed_out, settled
+        )
+        if step in _STEPS:
+            self._last_step, self._stepped = now, self.answers
+        if increment is not None:
+            lim = s.integral_limit
+            self.correction = np.clip(self.correction + increment, -lim, lim)
+        return step
 
     def measure_orientation(
         self, R: np.ndarray, now: float, *, timed_out: bool = False, settled: bool = True
@@ -216,28 +254,37 @@ class LoopCorrection:
             return Step.OFF
         if self.last_rotation is None:
             return Step.NO_TARGET
-        blocked = self._blocked(self._stepped_rotation, timed_out, settled)
-        if blocked:
-            return blocked
-        prev, self._last_rotation_step, self._stepped_rotation = self._last_rotation_step, now, self.answers
+        error = Rotation.from_matrix(self.last_rotation @ R.T).as_rotvec()
+        step, increment = self._step(
+            self._rotation_mean,
+            error,
+            self._stepped_rotation,
+            self._last_rotation_step,
+            now,
+            timed_out,
+            settled,
+        )
+        if step in _STEPS:
+            self._last_rotation_step, self._stepped_rotation = now, self.answers
+        if increment is not None:
+            lim = s.orientation_integral_limit
+            self.rotation_correction = np.clip(self.rotation_correction + increment, -lim, lim)
+        return step
+
+    def _step(self, mean: _MeanError, error, stepped: int, prev, now: float, timed_out: bool, settled: bool):
+        """The law for one accepted (gated) ``error``: (what it did, the correction's increment or None).
+        ``mean`` holds the errors since the previous step (at ``prev`` s, after ``stepped`` answers)."""
+        if timed_out or not settled:
+            mean.clear()  # the plant is not tracking the answers: none of it is the loop's error
+            return (Step.TIMED_OUT if timed_out else Step.FROZEN), None
+        mean.add(error)
+        if stepped == self.answers:
+            return Step.REPEAT, None  # one step per answered target: no new target, no wind-up
+        e_mean = mean.take()
         stale = self._stale(prev, now)
         if stale:
-            return stale
-        error = Rotation.from_matrix(self.last_rotation @ R.T).as_rotvec()
-        lim = s.orientation_integral_limit
-        self.rotation_correction = np.clip(
-            self.rotation_correction + self._gain(now - prev) * error, -lim, lim
-        )
-        return Step.INTEGRATED
-
-    def _blocked(self, stepped: int, timed_out: bool, settled: bool) -> Step | None:
-        if timed_out:
-            return Step.TIMED_OUT
-        if stepped == self.answers:
-            return Step.REPEAT  # one step per answered target: no new target, no wind-up
-        if not settled:
-            return Step.FROZEN
-        return None
+            return stale, None
+        return Step.INTEGRATED, self._gain(now - prev) * e_mean
 
     def _stale(self, prev: float | None, now: float) -> Step | None:
         if prev is None:

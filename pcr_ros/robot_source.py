@@ -208,8 +208,9 @@ def plant_params():
         Param(
             "plant_rate_hz",
             100.0,
-            "a plant with a lag or a delay is also stepped and published at this "
-            "rate between commands, Hz (0 = on commands only)",
+            "a plant with a lag or a delay runs on this clock: stepped at each command and at this "
+            "rate, measured (platform_position, platform_pose, measured_tensions) at this rate only, Hz "
+            "(0 = stepped and measured at each command only)",
             range=(0.0, 2000.0),
             read_only=True,
         ),

@@ -2,22 +2,24 @@
 
 Subscribes ``tensions`` (std_msgs/Float64MultiArray) and ``tension_state`` (sensor_msgs/JointState,
 effort = tensions: inverse_node's stamped copy of each command, preferred while it arrives); each valid
-command is solved warm-started from the previous equilibrium and published as ``platform_position``
-(geometry_msgs/PointStamped, header stamp = the command's stamp, i.e. the stamp of the target it
-answers; receive time for a plain ``tensions``; with the optional measurement noise), ``platform_pose``
-(geometry_msgs/PoseStamped, noise-free), ``measured_tensions`` (sensor_msgs/JointState, effort = the
-tensions the plant's tendons carry, N, after its lag and bias: what load cells report; on every plant
-step and, for a plant without dynamics, also at ``plant_rate_hz``) and, at
-``marker_rate_hz``, ``robot_markers`` (visualization_msgs/MarkerArray: leg backbones + platform).
+command is applied to the plant and solved warm-started from the previous equilibrium. A measurement
+is ``platform_position`` (geometry_msgs/PointStamped, with the optional noise), ``platform_pose``
+(geometry_msgs/PoseStamped, noise-free) and ``measured_tensions`` (sensor_msgs/JointState, effort = the
+tensions the plant's tendons carry, N, after its lag and bias: what load cells report), taken at one
+plant instant; the poses carry the stamp of the command whose effect they show (the stamp of the
+target it answers; receive time for a plain ``tensions``). When measurements are published: a plant
+with a lag or a delay and ``plant_rate_hz`` > 0 runs on its own clock, stepped and measured at
+``plant_rate_hz`` only (a command changes the plant at its arrival and publishes nothing, as a motion
+capture samples on its own clock); otherwise one measurement per command (a plant without dynamics
+also publishes ``measured_tensions`` at ``plant_rate_hz``). ``robot_markers``
+(visualization_msgs/MarkerArray: leg backbones + platform) go with the poses, at most at ``marker_rate_hz``.
 Every message is sized from the robot (``robot`` parameter: as many tensions as it has tendons, the
 JointState names its ``tension_names``, one marker per leg). Invalid arrays (wrong length, NaN/inf,
 outside the robot's per-tendon tension bounds) and non-converged solves
 are rejected with a throttled warning; the last state stays. The simulated robot is a
 ``pcr_core.plant.Plant``: its own robot (``robot``: a preset, a robot file or a plant file such as
 config/plant_mismatch.yaml) and effects the model does not have (stiffness scale, gravity and payload,
-actuator lag, tension bias, measurement delay); a plant with a lag or a delay is also stepped at
-``plant_rate_hz`` between commands, and a measurement carries the stamp of the command it shows.
-Contract: msgs_doc/README.md.
+actuator lag, tension bias, measurement delay). Contract: msgs_doc/README.md.
 """
 
 from __future__ import annotations
@@ -77,6 +79,7 @@ COUNTS = (
     "unstamped_ignored",
     "plant_ticks",
     "measured_published",
+    "poses_published",
 )
 
 
@@ -142,7 +145,10 @@ class SimulatorNode(Node):
         node_common.subscription(self, Float64MultiArray, "tensions", self._on_tensions, qin)
         node_common.subscription(self, JointState, "tension_state", self._on_state, qin)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
-        if v["plant_rate_hz"] > 0:  # a plant with dynamics moves; one without still reports its tensions
+        # a plant with dynamics runs on its own clock: measured there only; one without still reports its
+        # tensions on the clock and measures its pose at each command
+        self._clocked = v["plant_rate_hz"] > 0 and self.plant.has_dynamics
+        if v["plant_rate_hz"] > 0:
             tick = self._plant_tick if self.plant.has_dynamics else self._publish_measured
             self.create_timer(1.0 / v["plant_rate_hz"], tick)
         p = self.plant
@@ -211,12 +217,13 @@ class SimulatorNode(Node):
         self._step(t, stamp)
 
     def _plant_tick(self):
-        """A plant with a lag or a delay moves between commands: step it on the clock."""
+        """A plant with a lag or a delay moves between commands: step and measure it on its clock."""
         self._step(None, None)
 
     def _step(self, t, stamp):
-        """Advance the plant to now (command ``t`` from now on, None = hold it) and publish what the
-        measurement shows, stamped with the stamp of the command it shows (``stamp`` travels with ``t``)."""
+        """Advance the plant to now (command ``t`` from now on, None = hold it: a tick of its clock) and,
+        on a tick or for a plant measured at each command (not ``_clocked``), publish the measurement:
+        the poses stamped with the stamp of the command they show (``stamp`` travels with ``t``)."""
         t0 = time.perf_counter()
         self.plant.measurement_noise_std = self.params.values["noise_std"] or self._file_noise
         sampled = self.get_clock().now().to_msg()  # the plant's time below, on the ROS clock
@@ -225,13 +232,16 @@ class SimulatorNode(Node):
         except Exception as exc:  # never crash on a message
             return self.report.reject("not_converged", f"{type(exc).__name__}: {exc}; keeping the last state")
         self.times.add(time.perf_counter() - t0)
-        self._publish_measured(sampled)
+        measure = t is None or not self._clocked
+        if measure:
+            self._publish_measured(sampled)
         if not m.converged:
             return self.report.reject("not_converged", "statics did not converge; keeping the last state")
         self.eq = self.plant.equilibrium
         self.counts["solved" if t is not None else "plant_ticks"] += 1
         self._last_m = m
-        self._publish(m, m.tag if m.tag is not None else self.get_clock().now().to_msg())
+        if measure:
+            self._publish(m, m.tag if m.tag is not None else self.get_clock().now().to_msg())
 
     def _publish_measured(self, sampled=None):
         """``measured_tensions``: what the plant's tendons carry (``Plant.tensions``: the command through
@@ -247,12 +257,14 @@ class SimulatorNode(Node):
             self.counts["measured_published"] += 1
 
     def _publish(self, m, stamp):
+        """The measurement ``m``'s platform_position and platform_pose (stamped ``stamp``), the markers."""
         v = self.params.values
         eq = self.eq
         self.pub_position.publish(self._wire_position.encode(m.position.tolist(), stamp, v["frame_id"]))
         self.pub_pose.publish(
             self._wire_pose.encode(messages.pose_values(m.true_position, m.rotation), stamp, v["frame_id"])
         )
+        self.counts["poses_published"] += 1
         rate = v["marker_rate_hz"]
         now = time.monotonic()
         if rate > 0 and now - self._last_marker >= 1.0 / rate:
@@ -270,6 +282,8 @@ class SimulatorNode(Node):
         n = len(self.times)
         values.update(self.times.take("solve_ms"))
         values.update(solves_in_window=n, position_m=str(np.round(self.eq.position, 6).tolist()))
+        rate = self.params.values["plant_rate_hz"]
+        values["measured_on"] = f"plant clock ({rate:g} Hz)" if self._clocked else "each command"
         node_common.publish_diagnostics(
             self,
             self.pub_diag,

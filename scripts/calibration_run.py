@@ -244,7 +244,7 @@ def replay(
     feedforward_time: float = 0.03,
     integral: bool = False,
     latency: float = 0.0,
-    publish_on_command: bool = True,
+    publish_on_command: bool | None = None,
     skip_s: float = 1.0,
     centre=None,
     size: float = 0.01,
@@ -258,9 +258,12 @@ def replay(
     ``integral`` also corrected by inverse_node's integral law, default gain and limits, from every
     measurement as it is taken) and answered by the inverse; the command reaches the plant ``latency``
     s later. The plant is stepped at
-    each command (with ``publish_on_command``: a measurement then, as simulator_node publishes one) and
-    at ``plant_rate_hz`` from ``tick_phase`` s on; every measurement carries the tag of the command it
-    shows (:meth:`Plant.step`) and is paired with that setpoint, as the evaluation pairs stamps.
+    each command and at ``plant_rate_hz`` from ``tick_phase`` s on, and measured as simulator_node
+    measures it (``publish_on_command`` None): on its ticks only when it has a lag or a delay and
+    ``plant_rate_hz`` > 0, else at each command; True adds a measurement at each command to the ticks
+    (simulator_node before its measurements ran on the plant's clock). Every measurement carries the
+    tag of the command it shows (:meth:`Plant.step`) and is paired with that setpoint, as the
+    evaluation pairs stamps.
 
     Returns the arrays (after ``skip_s``): ``time`` (n,) s, ``target`` (n, 3) m (the paired setpoint),
     ``error`` (n, 3) m (noise-free position - paired setpoint),
@@ -295,6 +298,8 @@ def replay(
     tangent /= np.linalg.norm(tangent, axis=1)[:, None]
     first = inverse.solve(control.correct(targets[0], t_cmd[0], True).target).tensions
     plant.reset(first)
+    if publish_on_command is None:  # as simulator_node: a plant with dynamics is measured on its clock
+        publish_on_command = not (plant_rate_hz > 0 and plant.has_dynamics)
     events = [(t + latency, 0, k) for k, t in enumerate(t_cmd)]
     if plant_rate_hz > 0:
         n_ticks = int((t_cmd[-1] + latency - tick_phase) * plant_rate_hz) + 1
@@ -455,12 +460,46 @@ def record(args) -> dict:
     return report
 
 
-def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
+def command_ages(bag: Path) -> tuple[np.ndarray, np.ndarray]:
+    """For each stamp-paired ``platform_pose`` (in :func:`pose_errors`' order): its age, s (its log time
+    minus that of the first ``tension_state`` carrying its stamp: the command's arrival as the recorder
+    saw it, beside the simulator's), and that command's transport, s (the arrival minus the stamp:
+    trajectory_node -> inverse_node's solve -> the recorder). NaN where the bag has no such command."""
+    from pcr_ros.recording import read_bag
+
+    msgs = read_bag(bag)
+    t_log, t_stamp, _ = stamped(msgs, "target_stamped")
+    p_log, p_stamp, _ = stamped(msgs, "platform_pose")
+    setpoints = set(t_stamp.tolist())
+    c_log, c_stamp = (np.array(x, dtype=np.int64) for x in _command_log(msgs))
+    arrival = {}
+    for log_ns, st in zip(c_log.tolist(), c_stamp.tolist()):
+        arrival.setdefault(st, log_ns)
+    ok = np.array([st in setpoints for st in p_stamp.tolist()], dtype=bool)
+    got = np.array([arrival.get(st, -1) for st in p_stamp[ok].tolist()], dtype=np.int64)
+    age = np.where(got >= 0, 1e-9 * (p_log[ok] - got), np.nan)
+    transport = np.where(got >= 0, 1e-9 * (got - p_stamp[ok]), np.nan)
+    return age, transport
+
+
+def _command_log(msgs: dict) -> tuple[list, list]:
+    from pcr_ros.recording import _topic
+
+    got = _topic(msgs, "tension_state")
+    return [t for t, _ in got], [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in got]
+
+
+def path_stats(bag: Path, skip_s: float = 1.0, tau: float = 0.03) -> dict:
     """:func:`stats_mm` of a circle run's stamp-paired errors, with the along-path (tangential: the
     circle is travelled anticlockwise seen from above) mean and RMS, the RMS across it (radial and
-    vertical) and the RMS of each setpoint's mean error (the poses that carry its stamp averaged)."""
+    vertical) and the RMS of each setpoint's mean error (the poses that carry its stamp averaged).
+    The loop's timing (:func:`command_ages`): the median age of the poses and transport of the
+    commands (ms), and ``timing_rms_mm``, the RMS along-path error that timing alone gives an exact
+    model, feed-forward ``tau`` s against a lag ``tau``: the hold's sawtooth at the poses' ages
+    (:func:`zoh_lag_error`) minus speed x transport."""
     p_log, k, err, t_log, targets = pose_errors(bag)
     keep = p_log >= t_log[0] + skip_s * 1e9
+    age, transport = (x[keep] for x in command_ages(bag))
     k, err = k[keep], err[keep]
     radial = targets[k] - targets.mean(axis=0)
     radial[:, 2] = 0.0
@@ -469,12 +508,19 @@ def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
     along = np.sum(err * tangent, axis=1)
     across = err - along[:, None] * tangent
     per = np.array([err[k == i].mean(axis=0) for i in np.unique(k)])
+    step = np.linalg.norm(np.diff(targets, axis=0), axis=1)
+    speed = float(np.median(step)) * RATE_HZ  # m/s at trajectory_node's default rate
+    known = np.isfinite(age)
+    timing = zoh_lag_error(age[known], speed, tau, 1.0 / RATE_HZ) - speed * transport[known]
     return {
         **stats_mm(err),
         "along_mean_mm": float(1e3 * along.mean()),
         "along_rms_mm": float(1e3 * np.sqrt(np.mean(along**2))),
         "across_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(across**2, axis=1)))),
         "per_setpoint_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(per**2, axis=1)))),
+        "age_ms_p50": float(1e3 * np.median(age[known])),
+        "transport_ms_p50": float(1e3 * np.median(transport[known])),
+        "timing_rms_mm": float(1e3 * np.sqrt(np.mean(timing**2))),
     }
 
 
@@ -591,13 +637,17 @@ def table(report: dict, names: list[str]) -> str:
             else:
                 text = f"{c['rms_mm']:.3f} / {c['p50_mm']:.3f} / {c['p95_mm']:.3f} / {c['max_mm']:.3f}"
                 if "along_mean_mm" in c:
-                    text += f" (along {c['along_mean_mm']:+.3f}, per setpoint {c['per_setpoint_rms_mm']:.3f})"
+                    text += f" (along {c['along_mean_mm']:+.3f}, per setpoint {c['per_setpoint_rms_mm']:.3f}"
+                    if "timing_rms_mm" in c:
+                        text += f", timing alone {c['timing_rms_mm']:.3f}"
+                    text += ")"
                 cells.append(f"{text}, load {c['load_1min'][0]:g}-{c['load_1min'][1]:g}")
         mode = r.get("inverse", {}).get("mode", "?")
         rows.append(f"| {name} ({mode}) | " + " | ".join(cells) + " |")
     foot = (
         f"\nRMS / median / p95 / max of the stamp-paired error on platform_pose, mm; along: the mean "
-        f"along the path; per setpoint: the RMS of each setpoint's mean error. feedforward_time "
+        f"along the path; per setpoint: the RMS of each setpoint's mean error; timing alone: the RMS an "
+        f"exact model gives at the poses' ages and the commands' transport (path_stats). feedforward_time "
         f"{report.get('feedforward_time_s')} s; {report.get('wall_time_s', '?')} s in all.\n"
     )
     return "\n".join(head + rows) + "\n" + foot
@@ -667,30 +717,60 @@ def ann(args) -> dict:
     return report
 
 
-#: the simulated-clock runs of ``timing``: (name, period s, integral correction, measurement at commands)
+#: the simulated-clock runs of ``timing``: (name, period s, integral correction, measurement at commands:
+#: None = as simulator_node measures, on the plant's clock; True = also at each command, as it did before)
 REPLAYS = (
-    ("circle", 4.0, False, True),  # as simulator_node publishes: also a measurement at each command
-    ("circle_ticks_only", 4.0, False, False),  # measurements on the plant's clock only
-    ("circle_fast_integral", 2.0, True, True),
-    ("circle_fast_integral_ticks_only", 2.0, True, False),
+    ("circle", 4.0, False, None),
+    ("circle_at_commands", 4.0, False, True),
+    ("circle_fast", 2.0, False, None),  # twice as fast, open loop: what the integral must not worsen
+    ("circle_fast_integral", 2.0, True, None),
+    ("circle_fast_integral_at_commands", 2.0, True, True),
 )
+
+
+def _numbers(v: str) -> list[float]:
+    return [float(x) for x in v.split(",")]
 
 
 def timing(args) -> dict:
     """:func:`replay` of the evaluation's circles (``REPLAYS``) for each robot (physics mode) and ANN,
-    at each setpoint rate of ``--rate-hz``."""
+    at each setpoint rate of ``--rate-hz``, plant rate of ``--plant-rate-hz`` and first tick of
+    ``--tick-phase`` (keys suffixed with the values that are not the first of their list)."""
     from pcr_core.plant import Plant
 
     robots = dict(r.split("=", 1) for r in args.robots)
     anns = dict(a.split("=", 1) for a in args.ann)
-    report = {"plant": str(args.plant), "feedforward_time_s": args.lag, "tick_phase_s": args.tick_phase}
+    report = {
+        "plant": str(args.plant),
+        "feedforward_time_s": args.lag,
+        "rate_hz": args.rate_hz,
+        "plant_rate_hz": args.plant_rate_hz,
+        "tick_phase_s": args.tick_phase,
+    }
     t0 = time.monotonic()
     fast = {}
+    grid = [
+        (rate, plant_rate, phase)
+        for rate in args.rate_hz
+        for plant_rate in args.plant_rate_hz
+        for phase in args.tick_phase
+    ]
     for name, spec in [*((n, ("", r)) for n, r in robots.items()), *((n, (m, "")) for n, m in anns.items())]:
         inverse = make_inverse(robot=spec[1], model=spec[0] or None)
         r = report[name] = {}
-        for rate in args.rate_hz:
+        for rate, plant_rate, phase in grid:
+            suffix = "".join(
+                f"_{label}{v * scale:g}{unit}"
+                for label, v, first, scale, unit in (
+                    ("", rate, args.rate_hz[0], 1, "Hz"),
+                    ("plant", plant_rate, args.plant_rate_hz[0], 1, "Hz"),
+                    ("tick", phase, args.tick_phase[0], 1e3, "ms"),
+                )
+                if v != first
+            )
             for key, period, integral, on_command in REPLAYS:
+                if key not in args.runs:
+                    continue
                 inverse.reset()
                 plant = Plant.from_file(Path(args.plant), measurement_noise_std=0.0)
                 run = replay(
@@ -699,20 +779,20 @@ def timing(args) -> dict:
                     period=period,
                     cycles=args.cycles,
                     rate_hz=rate,
-                    plant_rate_hz=args.plant_rate_hz,
-                    tick_phase=args.tick_phase,
+                    plant_rate_hz=plant_rate,
+                    tick_phase=phase,
                     feedforward_time=args.lag,
                     integral=integral,
                     latency=args.latency,
                     publish_on_command=on_command,
                 )
-                key = key if rate == RATE_HZ else f"{key}_{rate:g}Hz"
+                key += suffix
                 r[key] = replay_stats(run)
                 if key == "circle_fast_integral":
                     fast[name] = run
                 c = r[key]
                 log(
-                    f"{name:14s} {key:24s} RMS {c['rms_mm']:.3f} / median {c['p50_mm']:.3f} / max "
+                    f"{name:14s} {key:40s} RMS {c['rms_mm']:.3f} / median {c['p50_mm']:.3f} / max "
                     f"{c['max_mm']:.3f} mm, along mean {c['along_mean_mm']:+.3f} "
                     f"rms {c['along_rms_mm']:.3f}, across {c['across_rms_mm']:.3f}, "
                     f"per setpoint {c['per_setpoint_rms_mm']:.3f}"
@@ -860,14 +940,23 @@ def main(argv=None) -> int:
     t.add_argument("--plant", default=str(PLANT))
     t.add_argument("--lag", type=float, default=0.03, help="feedforward_time, s (0.03: the plant's lag)")
     t.add_argument("--cycles", type=float, default=3.0)
+    t.add_argument("--rate-hz", type=_numbers, default=[RATE_HZ], help="setpoint rates, Hz (comma-separated)")
     t.add_argument(
-        "--rate-hz", type=lambda v: [float(x) for x in v.split(",")], default=[RATE_HZ], help="setpoint rates"
+        "--plant-rate-hz", type=_numbers, default=[100.0], help="simulator_node's plant_rate_hz (100; a list)"
     )
-    t.add_argument("--plant-rate-hz", type=float, default=100.0, help="simulator_node's plant_rate_hz (100)")
     t.add_argument(
-        "--tick-phase", type=float, default=0.005, help="first plant tick, s after the first command"
+        "--tick-phase",
+        type=_numbers,
+        default=[0.005],
+        help="first plant tick, s after the first command (0.005; a list)",
     )
     t.add_argument("--latency", type=float, default=0.0, help="setpoint -> plant command delay, s (0)")
+    t.add_argument(
+        "--runs",
+        type=lambda v: v.split(","),
+        default=[r[0] for r in REPLAYS],
+        help=f"comma-separated subset of {','.join(r[0] for r in REPLAYS)} (default all)",
+    )
     t.add_argument("--figure", default=None, help="the fast circles side by side, PNG (default none)")
     args = ap.parse_args(argv)
     commands = {"record": record, "evaluate": evaluate, "report": report, "ann": ann, "timing": timing}

@@ -50,19 +50,20 @@ def oracle_inverse(script, tmp_path_factory):
     return script.make_inverse(str(path), workspace=workspace)  # (a small hull: its check only)
 
 
-def _run(script, inverse, **options):
+def _run(script, inverse, period=4.0, **options):
     from pcr_core.plant import Plant
 
     inverse.reset()
     plant = Plant.from_file(PLANT, measurement_noise_std=0.0)
-    return script.replay(inverse, plant, cycles=1.6, **options)
+    return script.replay(inverse, plant, period=period, cycles=6.4 / period, **options)
 
 
 def test_the_oracle_loop_error_is_the_hold_through_the_lag(script, oracle_inverse):
     """With the true model and exact timing, each pose's along-path error is the zero-order hold's
     (the feed-forward of tau cancels the lag on average), the error across the path is the circle's
-    curvature only, and the measurement at a new command (age = one hold) still shows the previous one."""
-    run = _run(script, oracle_inverse)
+    curvature only, and a measurement at a new command (age = one hold; simulator_node took one there
+    before its measurements ran on the plant's clock) still shows the previous one."""
+    run = _run(script, oracle_inverse, publish_on_command=True)
     assert run["refused"] == 0 and run["largest_step_n"] < 200.0 / 50.0  # inverse_node's slew step
     along = np.sum(run["error"] * run["tangent"], axis=1)
     predicted = script.zoh_lag_error(run["age"], run["speed"], 0.03, 1 / 50.0)
@@ -85,3 +86,26 @@ def test_without_the_measurement_at_each_command_the_floor_is_the_hold(script, o
     floor = run["speed"] * (1 / 50.0) / np.sqrt(12.0) * 1e3
     assert abs(stats["along_mean_mm"]) <= 0.01
     assert stats["rms_mm"] == pytest.approx(floor, rel=0.1)
+
+
+def test_as_simulator_node_measures_a_lagged_plant_only_its_clock_measures(script, oracle_inverse):
+    """The plant with its lag, ticks at 100 Hz from 5 ms: every measurement is a tick (ages 5 and 15 ms
+    into the 20 ms holds, none at a command), symmetric about the hold's middle: the along-path mean
+    is near zero and the RMS below the hold's sawtooth with the measurement at each command."""
+    run = _run(script, oracle_inverse)
+    assert np.allclose(np.sort(np.unique(np.round(run["age"], 6))), [0.005, 0.015])
+    stats = script.replay_stats(run)
+    at_commands = script.replay_stats(_run(script, oracle_inverse, publish_on_command=True))
+    assert abs(stats["along_mean_mm"]) <= 0.01 < at_commands["along_mean_mm"]
+    assert stats["rms_mm"] < at_commands["rms_mm"]
+
+
+def test_the_integral_adds_no_bias_on_the_fast_circle(script, oracle_inverse):
+    """The true model, the circle twice as fast, measured on the plant's clock: without a mismatch the
+    integral correction has nothing to remove, and stepping on the mean error since its previous step
+    it adds nothing either (a step on the first measurement after each answer, 5 ms into the hold and
+    behind the path, integrated that lag into a lead of about 0.15 mm)."""
+    open_loop = script.replay_stats(_run(script, oracle_inverse, period=2.0))
+    integral = script.replay_stats(_run(script, oracle_inverse, period=2.0, integral=True))
+    assert abs(integral["along_mean_mm"]) <= 0.03, integral
+    assert integral["rms_mm"] <= 1.05 * open_loop["rms_mm"], (integral, open_loop)

@@ -98,6 +98,73 @@ def test_one_step_per_answered_target_no_wind_up_on_a_static_target():
     np.testing.assert_allclose(c.correction, 0.4 * e, rtol=1e-12)
 
 
+def test_a_step_integrates_the_mean_error_since_the_previous_step():
+    """Measurements after a step and before the next answer count in the next step, with the one that
+    makes it: the mean of every error since the previous step (not the first after the answer alone)."""
+    c = started()
+    c.answered(T, key=("k", 1))
+    e1, e2, e3 = np.array([1e-3, 0.0, 0.0]), np.array([0.0, 2e-3, 0.0]), np.array([3e-3, 0.0, -1e-3])
+    assert c.measure(T - e1, ("k", 1), 0.01) is Step.INTEGRATED  # only e1 since the first step
+    assert c.measure(T - e2, ("k", 1), 0.02) is Step.REPEAT  # counted in the next step's mean
+    c.answered(T, key=("k", 2))
+    assert c.measure(T - e3, ("k", 2), 0.03) is Step.INTEGRATED
+    np.testing.assert_allclose(c.correction, 20.0 * 0.01 * e1 + 20.0 * 0.02 * (e2 + e3) / 2, rtol=1e-12)
+
+
+def test_the_mean_is_unbiased_where_the_first_measurement_after_an_answer_is_not():
+    """A moving path through a lag: two measurements per command, the first after each answer early in
+    the hold (behind the path, -a), the second late (ahead, +a): the loop's mean error is zero. A step
+    on the first measurement after each answer would integrate -a every time and drift (it did: 0.2 x
+    a per step); the mean since the previous step stays at zero."""
+    c = started()
+    a = np.array([0.1e-3, -0.05e-3, 0.0])
+    t = 0.0
+    for k in range(1, 40):
+        c.answered(T, key=("k", k))
+        t += 0.01
+        assert c.measure(T + a, ("k", k), t) is Step.INTEGRATED  # error -a (behind), the first after
+        t += 0.01
+        assert c.measure(T - a, ("k", k), t) is Step.REPEAT  # error +a (ahead)
+        if k == 1:  # the first step saw -a alone (nothing before it since the clock started)
+            first = c.correction.copy()
+            np.testing.assert_allclose(first, -20.0 * 0.01 * a, rtol=1e-12)
+    np.testing.assert_allclose(c.correction, first, atol=1e-18)  # every later step's mean: 0
+
+
+def test_measurements_while_timed_out_or_slew_limited_leave_the_mean():
+    c = started()
+    c.answered(T, key=("k", 1))
+    e, far = np.array([1e-3, 0.0, 0.0]), np.array([0.0, 5e-3, 0.0])
+    assert c.measure(T - e, ("k", 1), 0.01) is Step.INTEGRATED
+    assert c.measure(T - far, ("k", 1), 0.015) is Step.REPEAT  # in the mean ...
+    assert c.measure(T - far, ("k", 1), 0.02, settled=False) is Step.FROZEN  # ... dropped with it
+    assert c.measure(T - far, ("k", 1), 0.025, timed_out=True) is Step.TIMED_OUT
+    c.answered(T, key=("k", 2))
+    assert c.measure(T - e, ("k", 2), 0.03) is Step.INTEGRATED  # e alone
+    np.testing.assert_allclose(c.correction, 20.0 * 0.01 * e + 20.0 * 0.02 * e, rtol=1e-12)
+
+
+def test_a_stale_step_and_a_reset_drop_the_mean():
+    c = started()
+    e, far = np.array([1e-3, 0.0, 0.0]), np.array([0.0, 5e-3, 0.0])
+    c.answered(T, key=("k", 1))
+    assert c.measure(T - e, ("k", 1), 0.01) is Step.INTEGRATED
+    before = c.correction.copy()
+    assert c.measure(T - far, ("k", 1), 0.02) is Step.REPEAT
+    c.answered(T, key=("k", 2))
+    assert c.measure(T - far, ("k", 2), 0.9) is Step.STALE  # 0.89 s since the step: not integrated
+    c.answered(T, key=("k", 3))
+    assert c.measure(T - e, ("k", 3), 0.92) is Step.INTEGRATED  # e alone, dt 0.02 s
+    np.testing.assert_allclose(c.correction, before + 0.4 * e, rtol=1e-12)
+    assert c.measure(T - far, ("k", 3), 0.93) is Step.REPEAT
+    c.reset()
+    c.answered(T, key=("k", 4))
+    assert c.measure(T - e, ("k", 4), 0.94) is Step.FIRST
+    c.answered(T, key=("k", 5))
+    assert c.measure(T - e, ("k", 5), 0.96) is Step.INTEGRATED  # e alone: the reset dropped `far`
+    np.testing.assert_allclose(c.correction, 0.4 * e, rtol=1e-12)
+
+
 def test_timeout_freeze_after_a_gap_longer_than_feedback_timeout():
     c = started()
     e = np.array([1e-3, 0.0, 0.0])
@@ -252,6 +319,10 @@ def test_orientation_integrates_the_rotation_error_and_turns_the_next_target():
     sent = c.correct(T, 0.04, stamped=True, orientation=R_t)
     np.testing.assert_allclose(sent.orientation, rot_z(0.014), atol=1e-12)
     assert not c.correction.any()  # the position's correction is its own
+    # the next step takes the mean since this one: the repeat's 0.01 rad and a measurement on target
+    c.answered(T, key=3, orientation=R_t)
+    assert c.measure_orientation(R_t, 0.04) is Step.INTEGRATED
+    np.testing.assert_allclose(c.rotation_correction, [0.0, 0.0, 0.004 + 0.4 * 0.005], atol=1e-15, rtol=1e-9)
 
 
 def test_orientation_correction_clamp_freeze_and_timeout():
