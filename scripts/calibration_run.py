@@ -489,14 +489,16 @@ def _command_log(msgs: dict) -> tuple[list, list]:
     return [t for t, _ in got], [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in got]
 
 
-def path_stats(bag: Path, skip_s: float = 1.0, tau: float = 0.03) -> dict:
+def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
     """:func:`stats_mm` of a circle run's stamp-paired errors, with the along-path (tangential: the
     circle is travelled anticlockwise seen from above) mean and RMS, the RMS across it (radial and
     vertical) and the RMS of each setpoint's mean error (the poses that carry its stamp averaged).
     The loop's timing (:func:`command_ages`): the median age of the poses and transport of the
-    commands (ms), and ``timing_rms_mm``, the RMS along-path error that timing alone gives an exact
-    model, feed-forward ``tau`` s against a lag ``tau``: the hold's sawtooth at the poses' ages
-    (:func:`zoh_lag_error`) minus speed x transport."""
+    commands, ms (the feed-forward leads by the plant's lag only: a transport of d ms puts the path
+    d ms x the speed behind), and the RMS over the poses on time (``on_time_rms_mm``, their share
+    ``on_time``): those whose command came within half a setpoint period of its stamp and that show it
+    less than 1.5 periods after it came (the next command was not late): the loop without the stalls a
+    loaded machine adds."""
     p_log, k, err, t_log, targets = pose_errors(bag)
     keep = p_log >= t_log[0] + skip_s * 1e9
     age, transport = (x[keep] for x in command_ages(bag))
@@ -508,10 +510,9 @@ def path_stats(bag: Path, skip_s: float = 1.0, tau: float = 0.03) -> dict:
     along = np.sum(err * tangent, axis=1)
     across = err - along[:, None] * tangent
     per = np.array([err[k == i].mean(axis=0) for i in np.unique(k)])
-    step = np.linalg.norm(np.diff(targets, axis=0), axis=1)
-    speed = float(np.median(step)) * RATE_HZ  # m/s at trajectory_node's default rate
     known = np.isfinite(age)
-    timing = zoh_lag_error(age[known], speed, tau, 1.0 / RATE_HZ) - speed * transport[known]
+    hold = 1.0 / RATE_HZ
+    on_time = known & (transport <= 0.5 * hold) & (age <= 1.5 * hold)
     return {
         **stats_mm(err),
         "along_mean_mm": float(1e3 * along.mean()),
@@ -520,7 +521,8 @@ def path_stats(bag: Path, skip_s: float = 1.0, tau: float = 0.03) -> dict:
         "per_setpoint_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(per**2, axis=1)))),
         "age_ms_p50": float(1e3 * np.median(age[known])),
         "transport_ms_p50": float(1e3 * np.median(transport[known])),
-        "timing_rms_mm": float(1e3 * np.sqrt(np.mean(timing**2))),
+        "on_time": float(on_time.mean()),
+        "on_time_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(err[on_time] ** 2, axis=1)))),
     }
 
 
@@ -638,17 +640,20 @@ def table(report: dict, names: list[str]) -> str:
                 text = f"{c['rms_mm']:.3f} / {c['p50_mm']:.3f} / {c['p95_mm']:.3f} / {c['max_mm']:.3f}"
                 if "along_mean_mm" in c:
                     text += f" (along {c['along_mean_mm']:+.3f}, per setpoint {c['per_setpoint_rms_mm']:.3f}"
-                    if "timing_rms_mm" in c:
-                        text += f", timing alone {c['timing_rms_mm']:.3f}"
+                    if "transport_ms_p50" in c:
+                        text += f", transport {c['transport_ms_p50']:.0f} ms"
+                    if "on_time_rms_mm" in c:
+                        text += f", on time {c['on_time_rms_mm']:.3f} ({100 * c['on_time']:.0f} %)"
                     text += ")"
                 cells.append(f"{text}, load {c['load_1min'][0]:g}-{c['load_1min'][1]:g}")
         mode = r.get("inverse", {}).get("mode", "?")
         rows.append(f"| {name} ({mode}) | " + " | ".join(cells) + " |")
     foot = (
         f"\nRMS / median / p95 / max of the stamp-paired error on platform_pose, mm; along: the mean "
-        f"along the path; per setpoint: the RMS of each setpoint's mean error; timing alone: the RMS an "
-        f"exact model gives at the poses' ages and the commands' transport (path_stats). feedforward_time "
-        f"{report.get('feedforward_time_s')} s; {report.get('wall_time_s', '?')} s in all.\n"
+        f"along the path; per setpoint: the RMS of each setpoint's mean error; transport: the median "
+        f"time from a setpoint's stamp to its command's arrival (not led by the feed-forward); on time: "
+        f"the RMS over the poses of commands that came and held on time (their share). "
+        f"feedforward_time {report.get('feedforward_time_s')} s; {report.get('wall_time_s', '?')} s in all.\n"
     )
     return "\n".join(head + rows) + "\n" + foot
 
