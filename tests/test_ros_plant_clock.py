@@ -105,10 +105,12 @@ def _delta(first, last, key) -> int:
 
 
 def _stamps(sent, poses, positions):
-    """The measurements stamped since ``sent[0]``: the same stamps on both topics (published together),
-    every one a command's that the probe sent, never going back."""
-    tagged = [s for s in poses if s >= sent[0]]
-    assert tagged == [s for s in positions if s >= sent[0]]
+    """The measurements stamped since ``sent[0]``: the same stamps on both topics (published together;
+    the node stopped between the two of its last measurement at most), every one a command's that the
+    probe sent, never going back."""
+    tagged, also = [s for s in poses if s >= sent[0]], [s for s in positions if s >= sent[0]]
+    n = min(len(tagged), len(also))
+    assert tagged[:n] == also[:n] and abs(len(tagged) - len(also)) <= 1
     assert tagged and set(tagged) <= set(sent)
     assert np.all(np.diff(tagged) >= 0)
     return tagged
