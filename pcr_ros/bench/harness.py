@@ -7,6 +7,7 @@ it with ``--ros-args``; ``Probe`` is an in-process rclpy node on its own context
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import random
@@ -162,6 +163,10 @@ class Probe:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
 
+        # What the process holds so far moves to the permanent generation: the collections that run
+        # while the probe listens only walk what came after (a full one can pause it for longer than
+        # a node's input timeout when a test session has built up many objects).
+        gc.freeze()
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(f"{name}_{os.getpid()}", context=self.context)
