@@ -38,6 +38,7 @@ from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator
 from pcr_ros.robot_source import load_plant, plant_params
 from pcr_ros.runtime import StartupError, run_nodes, startup_values
+from pcr_ros.safety import AwakeClock, Silence
 
 PARAMS = (
     Param(
@@ -69,6 +70,8 @@ TITLE = (
 #: While stamped commands (tension_state) arrive, plain ``tensions`` are the same commands a second time:
 #: they are ignored until no tension_state came for this long, s.
 STAMPED_PRIORITY_S = 0.5
+#: Period of the tick of the node's awake clock (the stamped priority is judged on it), s.
+AWAKE_TICK_S = 0.05
 COUNTS = (
     "received",
     "solved",
@@ -80,6 +83,7 @@ COUNTS = (
     "plant_ticks",
     "measured_published",
     "poses_published",
+    "stalls",
 )
 
 
@@ -125,7 +129,10 @@ class SimulatorNode(Node):
         """Activate: publishers, subscriptions and timers: from here on commands are solved."""
         v = self.params.values
         self._last_marker = -np.inf
-        self._last_stamped = -np.inf  # monotonic time of the last accepted tension_state
+        # the stamped priority is judged on the time the node was awake to hear tension_state (a stall
+        # of this process is no silence of its inputs: see pcr_ros.safety.AwakeClock)
+        self._awake = AwakeClock(AWAKE_TICK_S, (STAMPED_PRIORITY_S,))
+        self._stamped_silence = Silence(self._awake)  # since the last accepted tension_state
         self._refusals_seen = 0  # refusal counts at the previous /diagnostics
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub_position = node_common.publisher(self, PointStamped, "platform_position", qout)
@@ -145,6 +152,7 @@ class SimulatorNode(Node):
         node_common.subscription(self, Float64MultiArray, "tensions", self._on_tensions, qin)
         node_common.subscription(self, JointState, "tension_state", self._on_state, qin)
         self.create_timer(v["diagnostics_period"], self._diagnostics)
+        self.create_timer(AWAKE_TICK_S, self._tick)
         # a plant with dynamics runs on its own clock: measured there only; one without still reports its
         # tensions on the clock and measures its pose at each command
         self._clocked = v["plant_rate_hz"] > 0 and self.plant.has_dynamics
@@ -182,7 +190,7 @@ class SimulatorNode(Node):
 
     def _on_tensions(self, msg, info):
         self.skips["tensions"].update(info)
-        if time.monotonic() - self._last_stamped < STAMPED_PRIORITY_S:
+        if self._stamped_silence.seconds(time.monotonic()) < STAMPED_PRIORITY_S:
             self.counts["unstamped_ignored"] += 1
             return
         self.counts["received"] += 1
@@ -204,7 +212,7 @@ class SimulatorNode(Node):
             messages.check_bounds(t, self.lo, self.hi, layout=self.layout)
         except messages.BadMessage as exc:
             return self.report.reject("rejected", f"{exc}; keeping the last state")
-        self._last_stamped = time.monotonic()
+        self._stamped_silence.heard(time.monotonic())
         self._command(t, msg.header.stamp)
 
     def _command(self, t, stamp):
@@ -215,6 +223,10 @@ class SimulatorNode(Node):
             if not self.plant.has_dynamics and not noisy and self._last_m is not None:  # nothing moves
                 return self._publish(self._last_m, stamp)  # not re-solved
         self._step(t, stamp)
+
+    def _tick(self):
+        """The awake clock's tick (a gap between two ticks is a stall of this process: counted)."""
+        node_common.tick_awake(self._awake, time.monotonic(), self.report, "the stamped-command priority")
 
     def _plant_tick(self):
         """A plant with a lag or a delay moves between commands: step and measure it on its clock."""
@@ -282,6 +294,7 @@ class SimulatorNode(Node):
         n = len(self.times)
         values.update(self.times.take("solve_ms"))
         values.update(solves_in_window=n, position_m=str(np.round(self.eq.position, 6).tolist()))
+        values["longest_stall_s"] = self._awake.longest_stall_s
         rate = self.params.values["plant_rate_hz"]
         values["measured_on"] = f"plant clock ({rate:g} Hz)" if self._clocked else "each command"
         node_common.publish_diagnostics(

@@ -2,7 +2,9 @@
 (``pcr_ros.safety.AwakeClock`` / ``Silence``) on exact clocks, then inverse_node and trajectory_node
 SIGSTOPped for twice their input timeout while their inputs keep arriving (no timeout, nothing held or
 released, the slew limit held: DDS source timestamps), against a real silence of the same length
-(a timeout). Assertions are on the nodes' own counts and on stamps, never on this machine's speed.
+(a timeout); simulator_node SIGSTOPped for longer than its stamped-command priority takes no plain
+copy of a command after it. Assertions are on the nodes' own counts and on stamps, never on this
+machine's speed.
 """
 
 from __future__ import annotations
@@ -377,3 +379,86 @@ def test_trajectory_node_stopped_while_feedback_arrives_is_no_broken_loop_a_real
     finally:
         rc = traj.stop()
     assert rc == 0, traj.log
+
+
+SIM_STOP_S = 0.8  # > the 0.5 s stamped priority, < Fast DDS's 1 s shared-memory health check
+
+
+@pytest.mark.ros
+def test_simulator_node_stopped_while_commands_arrive_takes_no_plain_copy(domain, probe):
+    """The probe streams each command twice, as inverse_node does: stamped (tension_state) and plain
+    (tensions). SIGSTOP simulator_node for longer than its 0.5 s stamped priority, SIGCONT: its queue
+    holds both copies, the plain one first; a judge on wall time took that plain copy (a measurement
+    stamped with the simulator's clock instead of the command's stamp). On the awake clock every
+    measurement after the stall carries the stamp of a stamped command, and the stall is counted."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    ns = "/stall_sim"
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub_state = probe.node.create_publisher(JointState, f"{ns}/tension_state", qos)
+    topics = Topics(probe, ns)
+    diag = Diagnostics(topics, "simulator_node")
+    sent = set()  # (sec, nanosec) of every stamped command
+    gaps = [0.0]  # the probe's own longest gap between two publications, s
+    last = [None]
+    k = [0]
+
+    def both():
+        now = time.monotonic()
+        if last[0] is not None:
+            gaps[0] = max(gaps[0], now - last[0])
+        last[0] = now
+        k[0] += 1
+        t = [1.0 + 0.5 * math.sin(0.05 * k[0] + i) for i in range(9)]
+        s = JointState()
+        s.header.stamp = probe.node.get_clock().now().to_msg()
+        s.effort = t
+        sent.add((s.header.stamp.sec, s.header.stamp.nanosec))
+        pub_state.publish(s)
+        topics.pub_tensions.publish(Float64MultiArray(data=t))
+
+    sim = NodeProcess("simulator_node", domain, {"diagnostics_period": 0.2}, namespace=ns)
+    try:
+        assert probe.wait_for_subscriber(pub_state), sim.log
+        assert probe.wait_for_subscriber(topics.pub_tensions), sim.log
+        # the stamped copies win (plain ones ignored) and the measurements carry their stamps
+        assert probe.spin_until(
+            lambda: (
+                int(diag.latest()[2].get("unstamped_ignored", 0)) > 0
+                and any((p.header.stamp.sec, p.header.stamp.nanosec) in sent for p in topics.positions)
+            ),
+            STARTUP_S,
+            lambda: _stream(probe, 0.1, both),
+        ), sim.log
+        # The stop is shorter than Fast DDS's shared-memory health check (1 s): a stopped reader whose
+        # port fills is declared dead after it, and the port is re-created without it (the process then
+        # hears that writer no more); the stall judge's half-timeout here is 0.25 s.
+        for _ in range(3):  # a phase in which the probe itself paused after the stop is no test: again
+            with _no_collector_pauses():
+                d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, both))
+                n0 = len(topics.positions)
+                _stopped(sim, SIM_STOP_S, probe, both)
+                gaps[0], last[0] = 0.0, None
+                # a status after the stop and after what it queued (the overdue timers run first)
+                _stream(probe, 0.5, both)
+                d = _fresh(
+                    probe,
+                    diag,
+                    lambda v: (
+                        int(v["stalls"]) > int(d0["stalls"]) and int(v["received"]) > int(d0["received"]) + 10
+                    ),
+                    lambda: _stream(probe, 0.1, both),
+                )
+            if gaps[0] < 0.3:
+                break
+        assert gaps[0] < 0.3, f"the probe paused for {gaps[0]:.3f} s after the stop in every try"
+        after = topics.positions[n0:]
+        foreign = [p.header.stamp for p in after if (p.header.stamp.sec, p.header.stamp.nanosec) not in sent]
+        assert after and not foreign, (len(after), foreign[:3], sim.log)
+        assert float(d["longest_stall_s"]) >= 0.9 * SIM_STOP_S, d  # the node saw the stop
+        assert int(d["unstamped_ignored"]) > int(d0["unstamped_ignored"]), (d0, d)
+    finally:
+        rc = sim.stop()
+    assert rc == 0, sim.log
