@@ -381,7 +381,7 @@ def test_trajectory_node_stopped_while_feedback_arrives_is_no_broken_loop_a_real
     assert rc == 0, traj.log
 
 
-SIM_STOP_S = 0.8  # > the 0.5 s stamped priority, < Fast DDS's 1 s shared-memory health check
+SIM_STOP_S = 0.8  # > the 0.5 s stamped priority (the stall judge's half-timeout: 0.25 s), < 1 s
 
 
 @pytest.mark.ros
@@ -432,9 +432,8 @@ def test_simulator_node_stopped_while_commands_arrive_takes_no_plain_copy(domain
             STARTUP_S,
             lambda: _stream(probe, 0.1, both),
         ), sim.log
-        # The stop is shorter than Fast DDS's shared-memory health check (1 s): a stopped reader whose
-        # port fills is declared dead after it, and the port is re-created without it (the process then
-        # hears that writer no more); the stall judge's half-timeout here is 0.25 s.
+        # The stop is shorter than 1 s: a publication to a stopped process was seen to block the probe for
+        # 1 s (Fast DDS's shared-memory transport checks whether the reader of a full port is alive).
         for _ in range(3):  # a phase in which the probe itself paused after the stop is no test: again
             with _no_collector_pauses():
                 d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, both))
