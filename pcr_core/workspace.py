@@ -176,7 +176,8 @@ def support_tensions(robot, directions: np.ndarray, lo, hi, max_iter: int = 8) -
 
 def _support(robot, directions: np.ndarray, lo, hi, max_iter: int = 8):
     """:func:`support_tensions` and what it solved on the way: (T (D, M), positions (D, 3) m,
-    converged (D,), final (D,) True where the row's equilibrium at its returned T is in positions).
+    converged (D,), final (D,) True where the row's equilibrium at its returned T is in positions,
+    rotations (D, 3, 3) of those equilibria).
 
     A direction whose tensions did not change in an iteration keeps them from then on (the same T,
     the same equilibrium, the same gradient), so each iteration solves only the rows that changed in
@@ -184,11 +185,12 @@ def _support(robot, directions: np.ndarray, lo, hi, max_iter: int = 8):
     D = directions.shape[0]
     T = np.tile(0.5 * (lo + hi), (D, 1))
     pos, ok, final = np.zeros((D, 3)), np.zeros(D, bool), np.zeros(D, bool)
+    rot = np.tile(np.eye(3), (D, 1, 1))
     active = np.arange(D)
     for _ in range(max_iter):
         Ta = T[active]
         batch = robot.solve_batch(Ta)
-        pos[active], ok[active] = batch.positions, batch.converged
+        pos[active], ok[active], rot[active] = batch.positions, batch.converged, batch.rotations
         _, jac, dT = robot.residual(batch.states, Ta)
         dp = robot.state_sensitivity(jac, dT)[:, robot.layout.p]  # (A, 3, M)
         grad = np.einsum("dk,dkj->dj", directions[active], dp)
@@ -199,7 +201,7 @@ def _support(robot, directions: np.ndarray, lo, hi, max_iter: int = 8):
             break
         active = active[changed]
         T[active] = T_new[changed]
-    return T, pos, ok, final
+    return T, pos, ok, final, rot
 
 
 #: the reachable set is a thin shell where dp/dT's smallest singular value is below this fraction of its
@@ -285,12 +287,15 @@ def compute_workspace(
     """
     rng = np.random.default_rng(seed)
     lo, hi = tension_box(robot, min_tension)
-    T_support, pos_support, ok_support, done = _support(robot, fibonacci_sphere(n_directions), lo, hi)
+    T_support, pos_support, ok_support, done, rot_support = _support(
+        robot, fibonacci_sphere(n_directions), lo, hi
+    )
     T_random = lo + (hi - lo) * rng.beta(0.3, 0.3, size=(n_random, robot.n_tensions))
     T = np.vstack([T_support, T_random, 0.5 * (lo + hi)[None]])
     pos, ok = np.empty((T.shape[0], 3)), np.empty(T.shape[0], bool)
+    rot = np.tile(np.eye(3), (T.shape[0], 1, 1))
     solved = np.flatnonzero(done)  # support rows solved at their final tensions: not again
-    pos[solved], ok[solved] = pos_support[solved], ok_support[solved]
+    pos[solved], ok[solved], rot[solved] = pos_support[solved], ok_support[solved], rot_support[solved]
     todo = np.r_[np.flatnonzero(~done), np.arange(done.size, T.shape[0])]
     chunks = np.array_split(todo, max(1, todo.size // 500))
     if progress:
@@ -299,7 +304,8 @@ def compute_workspace(
         chunks = tqdm(chunks, desc="workspace", unit="chunk")
     for idx in chunks:
         b = robot.solve_batch(T[idx])
-        pos[idx], ok[idx] = b.positions, b.converged
+        pos[idx], ok[idx], rot[idx] = b.positions, b.converged, b.rotations
+    tilt = tilt_over_workspace(robot, min_tension, samples=(T[ok], rot[ok]))
     meta = {
         "n_directions": int(n_directions),
         "n_random": int(n_random),
@@ -307,6 +313,7 @@ def compute_workspace(
         "non_converged": int((~ok).sum()),
         "tension_box_n": [float(lo.min()), float(hi.max())],
         "preset": robot.config.name,
+        "tilt_over_workspace": tilt,
     }
     return ReachableWorkspace(pos[ok], T[ok], robot.fingerprint(), meta)
 
@@ -456,15 +463,17 @@ def axis_rotation(axis: str, angle: float) -> np.ndarray:
     return R
 
 
-def _tilt_limit(robot, p, axis: str, sign: float, step: float, max_angle: float, tol: float, start, max_time):
-    """Largest reachable |angle| (rad) of the pose (p, Rot(axis, sign angle)): continuation in
+def _tilt_limit(
+    robot, p, axis: str, sign: float, step: float, max_angle: float, tol: float, start, max_time, R0
+):
+    """Largest reachable |angle| (rad) of the pose (p, Rot(axis, sign angle) R0): continuation in
     ``step`` increments (each query warm-started from the last reachable one), then bisection
     to ``tol``. Returns (angle, inverse queries)."""
     lo, prev, n = 0.0, start, 0
     hi = None
     a = step
     while a <= max_angle + 1e-12:
-        res = robot.inverse(p, guess=prev, orientation=axis_rotation(axis, sign * a), max_time=max_time)
+        res = robot.inverse(p, guess=prev, orientation=axis_rotation(axis, sign * a) @ R0, max_time=max_time)
         n += 1
         if not res.reachable:
             hi = a
@@ -475,7 +484,8 @@ def _tilt_limit(robot, p, axis: str, sign: float, step: float, max_angle: float,
         return lo, n
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        res = robot.inverse(p, guess=prev, orientation=axis_rotation(axis, sign * mid), max_time=max_time)
+        R = axis_rotation(axis, sign * mid) @ R0
+        res = robot.inverse(p, guess=prev, orientation=R, max_time=max_time)
         n += 1
         if res.reachable:
             lo, prev = mid, res
@@ -493,31 +503,124 @@ def tilt_range(
     tol_deg: float = 0.01,
     max_time: float | None = 2.0,
 ) -> list:
-    """Reachable tilt range of the platform about the base x and y axes at given positions.
+    """Reachable tilt range of the platform about the base x and y axes at given positions (a pose
+    target: at least six tensions).
 
-    For each position p (m, base frame) and axis, the poses (p, Rot(axis, angle)) are tried with
+    For each position p (m, base frame) and axis, the poses (p, Rot(axis, angle) R0) are tried with
     the physics inverse (``robot.inverse(p, orientation=...)``, tensions within the bounds and
-    above the pretension): starting from the level pose (angle 0), the angle grows in ``step_deg``
-    steps in each direction until the inverse reports the pose unreachable, then the boundary is
-    bisected to ``tol_deg``. Each query has the time budget ``max_time`` s (a timed-out query
-    counts as unreachable). Returns one dict per position and axis: ``position_m``, ``axis``,
-    ``level_reachable`` and, if the level pose is reachable, ``min_deg`` / ``max_deg`` (the
-    reachable interval containing 0, to ``tol_deg``) and ``queries``.
+    above the pretension). The reference orientation R0 is level (identity) where the level pose is
+    reachable, else the orientation the position-only inverse (least effort) gives there (a robot
+    whose orientation follows its position, such as clamped legs, is never level off-centre).
+    Starting from R0 (angle 0), the angle grows in ``step_deg`` steps in each direction until the
+    inverse reports the pose unreachable, then the boundary is bisected to ``tol_deg``. Each query
+    has the time budget ``max_time`` s (a timed-out query counts as unreachable). Returns one dict
+    per position and axis: ``position_m``, ``axis``, ``level_reachable``, ``reference`` ("level",
+    "least_effort", or "unreachable" where even the position is not), and where the reference is
+    reachable ``reference_tilt_deg`` (:func:`normal_tilt` of R0, about x and y), ``min_deg`` /
+    ``max_deg`` (the reachable interval of angles containing 0, to ``tol_deg``) and ``queries``.
     """
     out = []
     step, top, tol = np.radians(step_deg), np.radians(max_deg), np.radians(tol_deg)
     for p in np.atleast_2d(np.asarray(positions, dtype=float)):
         level = robot.inverse(p, orientation=np.eye(3), max_time=max_time)
+        start, reference, n0 = level, "level", 1
+        if not level.reachable:
+            start, reference, n0 = robot.inverse(p, max_time=max_time), "least_effort", 2
+            if not start.reachable:
+                reference = "unreachable"
+        R0 = start.rotation if reference == "least_effort" else np.eye(3)
         for axis in axes:
-            row = {"position_m": p.tolist(), "axis": axis, "level_reachable": bool(level.reachable)}
-            if level.reachable:
-                a_pos, n1 = _tilt_limit(robot, p, axis, 1.0, step, top, tol, level, max_time)
-                a_neg, n2 = _tilt_limit(robot, p, axis, -1.0, step, top, tol, level, max_time)
+            row = {
+                "position_m": p.tolist(),
+                "axis": axis,
+                "level_reachable": bool(level.reachable),
+                "reference": reference,
+            }
+            if reference != "unreachable":
+                a_pos, n1 = _tilt_limit(robot, p, axis, 1.0, step, top, tol, start, max_time, R0)
+                a_neg, n2 = _tilt_limit(robot, p, axis, -1.0, step, top, tol, start, max_time, R0)
                 row.update(
-                    min_deg=-float(np.degrees(a_neg)), max_deg=float(np.degrees(a_pos)), queries=1 + n1 + n2
+                    reference_tilt_deg=np.degrees(normal_tilt(R0)).tolist(),
+                    min_deg=-float(np.degrees(a_neg)),
+                    max_deg=float(np.degrees(a_pos)),
+                    queries=n0 + n1 + n2,
                 )
             out.append(row)
     return out
+
+
+def normal_tilt(rotations) -> np.ndarray:
+    """Tilt (..., 2) rad of the platform normal n (body z, the rotations' (..., 3, 3) third column)
+    about base x and base y: atan2(-n_y, n_z) and atan2(n_x, n_z), the angles Rot(x, .) and
+    Rot(y, .) that turn base z into n's projection on the y-z and the x-z plane."""
+    n = np.asarray(rotations, float)[..., :, 2]
+    return np.stack([np.arctan2(-n[..., 1], n[..., 2]), np.arctan2(n[..., 0], n[..., 2])], axis=-1)
+
+
+def _normal_tilt_gradient(rotations, d_rot) -> np.ndarray:
+    """d(normal_tilt)/dT (N, 2, M) rad/N from the rotations (N, 3, 3) and their world-frame rotation
+    increments per tension d_rot (N, 3, M) (dn = omega x n)."""
+    n = rotations[:, :, 2]
+    dn = np.cross(d_rot, n[:, :, None], axisa=1, axisb=1, axisc=1)  # (N, 3, M)
+    nx, ny, nz = (n[:, k, None] for k in range(3))
+    gx = (ny * dn[:, 2] - nz * dn[:, 1]) / (ny**2 + nz**2)
+    gy = (nz * dn[:, 0] - nx * dn[:, 2]) / (nx**2 + nz**2)
+    return np.stack([gx, gy], axis=1)
+
+
+def tilt_over_workspace(robot, min_tension=DEFAULT_MIN_TENSION, max_iter: int = 8, samples=None) -> dict:
+    """How far the platform (a single robot: its tip) tilts as it moves over the tension box: the
+    extremes of :func:`normal_tilt` about base x and base y, each from box-vertex support iterations
+    like the workspace's positions (T_j = T_max where the tilt's sensitivity to T_j has the sign of
+    the extreme sought, else T_min, until it stops changing; the best equilibrium seen is kept),
+    started from the middle of the box and, with ``samples`` (tensions (K, M) N, rotations (K, 3, 3)
+    of converged equilibria: the workspace's), from the sample at each extreme; the extremes are over
+    the samples and the iterations. Any number of tensions: this is the tilt that comes with the
+    positions (a lower bound on the true extremes), not a pose target.
+
+    Returns ``about_x_deg`` and ``about_y_deg`` ([min, max] deg), ``rest_deg`` (the tilt about x and
+    y at the lower tension bounds), ``extreme_tensions_n`` (the tensions of [x min, x max, y min,
+    y max], N) and ``converged`` (every extreme's statics converged)."""
+    lo, hi = tension_box(robot, min_tension)
+    signs = np.tile([-1.0, 1.0], 2)  # objectives: x min, x max, y min, y max
+    axis = np.repeat([0, 1], 2)
+    T = np.tile(0.5 * (lo + hi), (4, 1))
+    best = np.full(4, -np.inf)
+    best_T, ok = T.copy(), np.ones(4, bool)
+    if samples is not None and len(samples[0]):
+        values = signs * normal_tilt(samples[1])[:, axis]  # (K, 4)
+        k = values.argmax(axis=0)
+        best, best_T = values[k, np.arange(4)], np.asarray(samples[0], float)[k].copy()
+        T = np.vstack([T, best_T])
+        signs, axis = np.tile(signs, 2), np.tile(axis, 2)
+    rows = np.arange(T.shape[0])
+    goal = rows % 4  # the objective each row seeks
+    for _ in range(max_iter):
+        batch = robot.solve_batch(T[rows])
+        value = signs[rows] * normal_tilt(batch.rotations)[np.arange(rows.size), axis[rows]]
+        for i in np.flatnonzero(batch.converged):
+            g = goal[rows[i]]
+            if value[i] > best[g]:
+                best[g], best_T[g] = value[i], T[rows[i]]
+        ok[goal[rows[~batch.converged]]] = False
+        _, jac, dT = robot.residual(batch.states, T[rows])
+        d_rot = robot.state_sensitivity(jac, dT)[:, robot.layout.r]
+        grad = _normal_tilt_gradient(batch.rotations, d_rot)[np.arange(rows.size), axis[rows]]
+        T_new = np.where(signs[rows, None] * grad > 0, hi, lo)
+        changed = np.any(T_new != T[rows], axis=1)
+        if not changed.any():
+            break
+        rows = rows[changed]
+        T[rows] = T_new[changed]
+    rest = normal_tilt(robot.solve(lo).rotation)
+    ext = np.degrees(signs[:4] * best)
+    return {
+        "about_x_deg": [float(ext[0]), float(ext[1])],
+        "about_y_deg": [float(ext[2]), float(ext[3])],
+        "rest_deg": np.degrees(rest).tolist(),
+        "extreme_tensions_n": best_T.tolist(),
+        "converged": bool(ok.all() and np.isfinite(best).all()),
+    }
 
 
 def default_tilt_positions(robot, ws=None) -> np.ndarray:
@@ -545,7 +648,7 @@ def plot_tilt_range(rows: list, path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 1.0 + 0.8 * len(labels)))
     for k, pos in enumerate(labels):
         for r in rows:
-            if tuple(r["position_m"]) != pos or not r["level_reachable"]:
+            if tuple(r["position_m"]) != pos or "min_deg" not in r:
                 continue
             off = -0.15 if r["axis"] == "x" else 0.15
             ax.plot(

@@ -20,8 +20,6 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 SHAPES = ("circle", "figure8", "helix", "line", "waypoints")
-#: shapes whose offsets from the centre lie in the horizontal plane (the x, y components of ``path``)
-PLANAR_SHAPES = ("circle", "figure8")
 
 
 def path(

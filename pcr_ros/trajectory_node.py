@@ -2,8 +2,9 @@
 
 Publishes ``target`` (geometry_msgs/Point, m, base frame) and ``target_stamped`` (PointStamped, the
 same setpoint with its publication stamp) at ``rate_hz`` along a periodic path (circle, figure8, helix,
-line, waypoints; see pcr_ros.trajectories; on a robot whose reachable set is a thin shell the default
-circle / figure8 is laid on the shell, ``_shell_path``). It holds the first setpoint until the first
+line, waypoints; see pcr_ros.trajectories; placed by pcr_ros.path_placement: on a robot whose reachable
+set is a thin shell the default circle, figure8, helix and line are laid on the shell; waypoints are
+the user's, each unreachable one is named at start-up). It holds the first setpoint until the first
 measurement arrives (``wait_for_measurement``) and for ``settle_time``, then runs ``cycles`` periods. Each
 ``platform_position`` (geometry_msgs/PointStamped) is compared with the latest setpoint and, through
 its header stamp, with the setpoint that produced it (pcr_ros.tracking_error): ``tracking_error``
@@ -36,15 +37,16 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from pcr_core.workspace import DEFAULT_MIN_TENSION, tangent_frame, tension_box
+from pcr_core.workspace import tangent_frame
 from pcr_ros import messages, node_common
 from pcr_ros.params import Param, Validator, declare
+from pcr_ros.path_placement import default_placement, unreachable_waypoints
 from pcr_ros.pose_tracking import pose_stamped, pose_target
 from pcr_ros.robot_source import PLACEMENT_WORKSPACE, default_robot, load_robot, load_workspace
 from pcr_ros.runtime import StartupError, run_nodes
 from pcr_ros.safety import AwakeClock, Silence
 from pcr_ros.tracking_error import OrientationStats, TrackingLog
-from pcr_ros.trajectories import PLANAR_SHAPES, POSE_SHAPES, SampledPath, load_waypoints, path, pose_path
+from pcr_ros.trajectories import POSE_SHAPES, load_waypoints, pose_path
 
 PARAMS = (
     Param(
@@ -93,7 +95,10 @@ PARAMS = (
     Param("helix_height", 0.01, "helix: height climbed and descended per cycle, m", range=(0.0, 0.1)),
     Param("line_direction", None, "line: direction (x, y, z); unset = x axis", length=3),
     Param(
-        "waypoints_file", "", "waypoints: CSV (x,y,z rows, m) or YAML (list of [x, y, z]) file, base frame"
+        "waypoints_file",
+        "",
+        "waypoints: CSV (x,y,z rows, m) or YAML (list of [x, y, z]) file, base frame; never moved: each "
+        "unreachable waypoint is one warning at start-up",
     ),
     node_common.frame_param("base frame; measurements in another non-empty frame are rejected"),
     Param(
@@ -146,19 +151,16 @@ PARAMS = (
         "",
         "robot whose rest position and workspace place the default centre: '' = the model's robot, a "
         "preset (accurate, paper) or a YAML/JSON robot file; without a model trained for it, its "
-        "reachable workspace (computed at start-up) places the path, scaled down with a warning when "
-        "it fits at no height",
+        "reachable workspace (computed at start-up) places the path (on a thin reachable shell: laid on "
+        "the shell); scaled down with a warning when it fits at no height",
         read_only=True,
     ),
     node_common.qos_depth_param(),
     node_common.diagnostics_param(),
 )
 TITLE = "trajectory_node: setpoints on target (geometry_msgs/Point), tracking error from platform_position"
-#: The factors the path's size is scaled down by, in turn, where it fits the robot's workspace at no
-#: height (or its loop of tensions leaves the box on a thin shell).
-PATH_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18, 0.12, 0.08, 0.05)
-#: Forward equilibria along a path on a thin shell (a periodic spline between them).
-SHELL_SAMPLES = 128
+#: Waypoints checked for reachability at most (the physics inverse, one solve per distinct point).
+MAX_CHECKED_WAYPOINTS = 200
 #: Setpoints remembered for stamp pairing (at 2 kHz: 2 s of history).
 PAIRING_HISTORY = 4096
 #: Results depth of tracking_error / tracking_stats (every sample and every cycle's statistics count).
@@ -188,6 +190,7 @@ class TrajectoryNode(Node):
                 self._frame = tangent_frame(robot)
             self._sampled = None  # the path on a thin shell (SampledPath), else None
             self._waypoints = None
+            self._waypoints_checked, self._statics_used = None, False  # the file last checked for reach
             reason = self._check(v)
         except ValueError as exc:
             if not self.context.ok():  # a signal shut the context down under the declarations: the
@@ -289,105 +292,62 @@ class TrajectoryNode(Node):
             self._open_spool(v)
         if v["shape"] == "waypoints":
             self._waypoints = getattr(self, "_pending_waypoints", None)
+            self._check_waypoints(v["waypoints_file"])
         self._direction = (1.0, 0.0, 0.0) if v["line_direction"] is None else tuple(v["line_direction"])
         self._size = v["size"]  # the path's size, m (the default centre may scale it down)
+        self._height = v["helix_height"]  # the helix's height, m (scaled with the size)
         self._sampled = None
         if v["centre"] is not None:
             self._centre = np.asarray(v["centre"], float)
         else:
             self._centre = self._workspace_centre(v)
 
-    def _workspace_centre(self, v: dict) -> np.ndarray:
-        """Default centre: rest x, y; z mid-way in the heights where the whole path is in the workspace
-        (the model's training workspace, or the robot's reachable workspace without a model for it).
-        Where the path fits at no height in the robot's workspace, it is scaled down until it does."""
-        if (self._model is None and self._workspace is None) or v["shape"] == "waypoints":
-            return self.rest
-        if self._frame is not None and self._frame.thin:
-            if v["shape"] in PLANAR_SHAPES:
-                return self._shell_path(v)
-            self.get_logger().warn(
-                f"the robot's reachable set is a thin shell (thickness / extent {self._frame.thinness:.2g}): "
-                f"a {v['shape']} about a centre in its hull may leave it (circle and figure8 are laid on it)"
-            )
-        if self._model is not None:
-            lo, hi = self._model.domain.lo[2], self._model.domain.hi[2]
-            inside, what, scales = self._model.in_workspace, "model's", (1.0,)
-        else:
-            (_, _, lo), (_, _, hi) = self._workspace.bounds
-            inside, what = self._workspace.contains, "robot's"
-            scales = PATH_SCALES
-        s = np.linspace(0.0, 1.0, 200, endpoint=False)
-        ok = []
-        for scale in scales:
-            for z in np.linspace(lo, hi, 41):
-                c = np.array([self.rest[0], self.rest[1], z])
-                pts, _ = pose_path(
-                    v["shape"],
-                    s,
-                    c,
-                    v["size"] * scale,
-                    turns=v["helix_turns"],
-                    height=v["helix_height"] * scale,
-                    direction=self._direction,
-                )
-                if bool(np.all(inside(pts))):
-                    ok.append(z)
-            if ok:
-                break
-        if not ok:
-            self.get_logger().warn(
-                f"no height puts the whole path inside the {what} workspace; centring it "
-                "on the rest position (targets outside will be refused by inverse_node)"
-            )
-            return self.rest
-        if scale < 1.0:
-            self._size = v["size"] * scale
-            self.get_logger().warn(
-                f"the {v['size'] * 1e3:g} mm {v['shape']} fits the robot's workspace at no height: "
-                f"scaled to {self._size * 1e3:g} mm"
-            )
-        return np.array([self.rest[0], self.rest[1], 0.5 * (min(ok) + max(ok))])
-
-    def _shell_path(self, v: dict) -> np.ndarray:
-        """The default path of a robot whose reachable set is a thin shell (``TangentFrame.thin``): the
-        shape's horizontal offsets laid in the shell's tangent plane at the middle of the tension box
-        (x along the plane's direction closest to base x), turned into a closed loop of tensions by
-        the pseudo-inverse of dp/dT, and the forward equilibria of that loop (SHELL_SAMPLES of them,
-        a periodic spline between): every setpoint is a reachable position. Scaled down (with a
-        warning) until the loop's tensions stay in the box. Returns the centre (the equilibrium at the
-        middle of the box); sets ``_sampled`` and ``_size``."""
-        frame, log = self._frame, self.get_logger()
-        lo, hi = tension_box(self._robot, DEFAULT_MIN_TENSION)
-        offsets = path(v["shape"], np.arange(SHELL_SAMPLES) / SHELL_SAMPLES, np.zeros(3), v["size"])[:, :2]
-        for scale in PATH_SCALES:
-            T = frame.loop_tensions(scale * offsets)
-            if np.all((T >= lo) & (T <= hi)):
-                break
-        else:
+    def _check_waypoints(self, file: str) -> None:
+        """One WARN line per waypoint the robot cannot reach (which, how far off): at start-up, and
+        for a new file later when the robot's statics were loaded at start-up (nothing compiles in a
+        callback). The waypoints are the user's: never moved."""
+        if file == self._waypoints_checked:
+            return
+        self._waypoints_checked = file
+        log = self.get_logger()
+        if self.params is not None and self._frame is None and not self._statics_used:
             log.warn(
-                "no loop of tensions within the box lays the path on the robot's thin reachable shell; "
-                "centring it on the rest position (targets off the shell will be refused by inverse_node)"
+                f"waypoints {file}: not checked for reachability (the robot's statics were not loaded "
+                "at start-up); inverse_node reports each unreachable target"
             )
-            return self.rest
-        batch = self._robot.solve_batch(T)
-        if not np.all(batch.converged):
-            log.warn("the statics did not converge along the path on the thin shell; centring it on the rest")
-            return self.rest
-        self._sampled = SampledPath(batch.positions)
-        self._size = v["size"] * scale
-        axes = np.round(frame.plane_axes(), 3).tolist()
+            return
+        pts = self._waypoints[:MAX_CHECKED_WAYPOINTS]
+        lines = unreachable_waypoints(self._robot, pts)
+        self._statics_used = True
+        for line in lines:
+            log.warn(f"{file}: {line}")
+        rest = len(self._waypoints) - len(pts)
         log.info(
-            f"the robot's reachable set is a thin shell (thickness / extent {frame.thinness:.2g}): the "
-            f"{v['shape']} is laid on it, in its tangent plane (axes {axes}) at the middle of the tension "
-            f"box, as the forward equilibria of a loop of tensions"
+            f"waypoints {file}: {len(pts) - len(lines)} of {len(pts)} checked reachable"
+            + (f" ({rest} rows after the first {MAX_CHECKED_WAYPOINTS} not checked)" if rest > 0 else "")
         )
-        if scale < 1.0:
-            log.warn(
-                f"the {v['size'] * 1e3:g} mm {v['shape']} leaves the tension box on the robot's thin "
-                f"shell: scaled to {self._size * 1e3:g} mm"
-            )
-        return frame.position.copy()
+
+    def _workspace_centre(self, v: dict) -> np.ndarray:
+        """Default centre (pcr_ros.path_placement.default_placement): in the workspace (the model's
+        training workspace, or the robot's reachable workspace without a model for it), scaled down
+        where it fits at no height, or on the robot's thin reachable shell. Sets ``_size``,
+        ``_height`` and ``_sampled``; logs the placement's notes."""
+        place = default_placement(
+            v["shape"],
+            v["size"],
+            self.rest,
+            model=self._model,
+            workspace=self._workspace,
+            robot=self._robot,
+            frame=self._frame,
+            turns=v["helix_turns"],
+            height=v["helix_height"],
+            direction=self._direction,
+        )
+        for level, line in place.notes:
+            (self.get_logger().info if level == "info" else self.get_logger().warn)(line)
+        self._size, self._height, self._sampled = place.size, place.height, place.sampled
+        return place.centre
 
     def _setpoint(self, phase: float, v: dict | None = None) -> np.ndarray:
         """Setpoint position (3,) m; the orientation (pose paths) goes to ``self.target_rotation``."""
@@ -400,7 +360,7 @@ class TrajectoryNode(Node):
             tilt=np.radians(v["tilt_deg"]),
             tilt_azimuth=np.radians(v["tilt_azimuth_deg"]),
             turns=v["helix_turns"],
-            height=v["helix_height"],
+            height=self._height,
             direction=self._direction,
             waypoints=self._waypoints,
         )

@@ -184,8 +184,11 @@ def test_workspace_of_a_four_leg_robot_holds_its_equilibria_and_the_inverse_reac
         assert res.reachable and np.linalg.norm(robot.solve(res.tensions).position - p) <= 1e-6
 
 
-@pytest.mark.parametrize("name", ["six_leg_one_tendon"])
+@pytest.mark.parametrize("name", ["six_leg_one_tendon", "fixed_joints_3x3"])
 def test_pcr_workspace_and_tilt_range_of_a_non_paper_robot(tmp_path, capsys, name):
+    """The tilt over the workspace (every robot) and at a held position (--orientation): the
+    clamped-leg robot tilts as it moves but, at a held position, only within the inverse's tolerance
+    (its orientation follows its position; off-centre its reference is its least-effort tilt)."""
     from pcr_core.cli.main import main
 
     args = ["workspace", "--robot", str(ROBOTS / f"{name}.yaml"), "--out", str(tmp_path / "ws")]
@@ -193,8 +196,16 @@ def test_pcr_workspace_and_tilt_range_of_a_non_paper_robot(tmp_path, capsys, nam
     assert main(args) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["volume_mm3"] > 0 and out["fingerprint"] == ParallelRobot.from_file(args[2]).fingerprint()
+    for axis in ("about_x_deg", "about_y_deg"):
+        lo, hi = out["tilt_over_workspace"][axis]
+        assert -30 < lo < -0.3 and 0.3 < hi < 30, out["tilt_over_workspace"]
     rows = [r for r in out["tilt_range"] if r["position_m"][2] < out["max_mm"][2] * 1e-3 - 1e-4]
-    assert rows and all(r["level_reachable"] and r["min_deg"] < 0 < r["max_deg"] for r in rows)
+    assert rows and all("min_deg" in r and r["min_deg"] <= 0 <= r["max_deg"] for r in rows)
+    if name == "fixed_joints_3x3":
+        assert all(r["max_deg"] - r["min_deg"] < 0.01 for r in rows), rows
+        assert {r["reference"] for r in rows} == {"level", "least_effort"}, rows
+    else:
+        assert all(r["level_reachable"] and r["min_deg"] < 0 < r["max_deg"] for r in rows)
     written = {p.name for p in (tmp_path / "ws").iterdir()}
     assert written >= {"workspace.npz", "workspace.png", "tilt_range.json"}
 

@@ -387,6 +387,72 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
     )
 
 
+@pytest.mark.ros
+def test_the_line_on_a_thin_shell_closes_the_loop(probe, tmp_path):
+    """``shape:=line`` on Till's steel rod (a thin reachable shell): the line is laid on the shell
+    (pcr_ros.path_placement, the forward equilibria of a loop of tensions), every setpoint reached
+    (no unreachable, no failed solve) and the stamp-paired RMS within the physics bound."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from pcr_ros.bench.harness import NodeProcess
+
+    path = ROOT / "config" / "robots" / "till_helical.yaml"
+    robot = ParallelRobot.from_file(path)
+    domain, ns, diag = probe.context.get_domain_id(), "/thin_line", []
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", diag.append, qos)
+    csv, common = tmp_path / "line.csv", {"robot": str(path)}
+    inv = NodeProcess(
+        "inverse_node", domain, {**common, "mode": "physics", "diagnostics_period": 0.5}, namespace=ns
+    )
+    sim = NodeProcess("simulator_node", domain, common, namespace=ns)
+    traj = NodeProcess(
+        "trajectory_node",
+        domain,
+        {
+            **common,
+            "shape": "line",
+            "cycles": 1,
+            "period": 2.0,
+            "rate_hz": 20.0,
+            "settle_time": 0.3,
+            "measurement_timeout": 240.0,
+            "output_csv": str(csv),
+        },
+        namespace=ns,
+    )
+
+    def latest() -> dict:
+        for arr in reversed(diag):
+            for st in arr.status:
+                if st.name.startswith(f"{ns}/inverse"):
+                    return {kv.key: kv.value for kv in st.values}
+        return {}
+
+    try:
+        assert probe.spin_until(lambda: not traj.alive, 360), traj.log + inv.log + sim.log
+        assert traj.proc.returncode == 0, traj.log + inv.log + sim.log
+        n_diag = len(diag)
+        assert probe.spin_until(lambda: len(diag) >= n_diag + 4 and latest(), 30)
+    finally:
+        inv.stop(), sim.stop(), traj.stop()
+    assert "the line is laid on it" in traj.log and "scaled to" not in traj.log, traj.log
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
+    paired = np.isfinite(rows[:, 9])
+    assert paired.sum() >= 10, rows.shape
+    rms = float(np.sqrt(np.mean(rows[paired, 9] ** 2)))
+    assert rms <= PHYSICS_RMS_BOUND_M, rms
+    assert latest()["unreachable"] == "0" and latest()["failed"] == "0", latest()
+    # the 10 mm line along the shell's first tangent axis (the one closest to base x)
+    frame = tangent_frame(robot)
+    offsets = rows[:, 2:5] - frame.position
+    along = offsets @ frame.plane_axes().T
+    assert 0.007 <= np.abs(along[:, 0]).max() <= 0.0101, np.abs(along[:, 0]).max()
+    assert np.abs(along[:, 1]).max() <= 1e-3 and np.abs(offsets @ frame.directions[:, 2]).max() <= 1e-3
+    print(f"till_helical line: {int(paired.sum())} paired, RMS {rms:.3g} m")
+
+
 BAD_ROBOTS = {
     "unknown_key": "leg_lenght: 0.3\n",
     "nan": "leg_length: .nan\n",

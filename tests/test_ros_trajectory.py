@@ -25,7 +25,8 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
-    waypoints = np.array([[0.0, 0.0, 0.296], [0.004, 0.0, 0.296], [0.004, 0.004, 0.297]])
+    # the last one lies 5 mm above the default robot's workspace: named at start-up, never moved
+    waypoints = np.array([[0.0, 0.0, 0.296], [0.004, 0.0, 0.296], [0.004, 0.004, 0.297], [0.0, 0.0, 0.305]])
     wp = tmp_path / "wp.yaml"
     wp.write_text("waypoints:\n" + "".join(f"  - [{x}, {y}, {z}]\n" for x, y, z in waypoints))
     ns = "/traj_wp"
@@ -96,6 +97,9 @@ def test_waypoints_trajectory_rejects_bad_measurements_and_reports(probe, tmp_pa
     e = rows[:, 8]
     np.testing.assert_allclose(final[:2], [np.sqrt(np.mean(e**2)), e.max()], rtol=1e-6)
     assert "rejected measurement" in traj.log and "NaN" in traj.log
+    unreachable = [line for line in traj.log.splitlines() if "is unreachable: the closest position" in line]
+    assert len(unreachable) == 1 and "waypoint 4 [0.0, 0.0, 305.0] mm" in unreachable[0], traj.log
+    assert "3 of 4 checked reachable" in traj.log, traj.log
 
 
 def test_trajectory_node_without_measurements_gives_up_with_exit_code_1(probe):

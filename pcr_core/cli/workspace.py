@@ -35,8 +35,9 @@ def register(sub) -> None:
     p.add_argument(
         "--orientation",
         action="store_true",
-        help="also the reachable tilt range about x and y at a few positions "
-        "(tilt_range.json, tilt_range.png)",
+        help="also the reachable tilt range about x and y at a few held positions (pose targets: six "
+        "tensions or more; tilt_range.json, tilt_range.png); the tilt over the workspace "
+        "(tilt_over_workspace) is always reported",
     )
     p.set_defaults(func=run)
     b = bench_subparsers(sub).add_parser(
@@ -118,6 +119,12 @@ def run(args) -> int:
         "files": {"workspace": str(npz), "plot": str(png)},
         **ws.metadata,
     }
+    if not args.orientation:  # a pose at a held position: --orientation (six tensions or more)
+        summary["tilt_range_note"] = (
+            "tilt at a held position: --orientation"
+            if robot.n_tensions >= 6
+            else f"no tilt at a held position: {robot.n_tensions} tensions take position targets only"
+        )
     if args.orientation:
         from pcr_core.workspace import default_tilt_positions, plot_tilt_range, tilt_range
 
@@ -140,13 +147,25 @@ def run(args) -> int:
         for axis, a, b in zip("xyz", summary["min_mm"], summary["max_mm"]):
             print(f"  {axis}: {a:9.3f} .. {b:9.3f} mm")
         print(f"  volume: {summary['volume_mm3']:.1f} mm^3")
+        tw = ws.metadata["tilt_over_workspace"]
+        print(
+            "  platform tilt over the workspace (as it moves): about x "
+            f"{tw['about_x_deg'][0]:+.2f} .. {tw['about_x_deg'][1]:+.2f} deg, about y "
+            f"{tw['about_y_deg'][0]:+.2f} .. {tw['about_y_deg'][1]:+.2f} deg"
+        )
         for r in summary.get("tilt_range", []):
             p = ", ".join(f"{v * 1e3:.1f}" for v in r["position_m"])
-            rng = (
-                f"{r['min_deg']:+.2f} .. {r['max_deg']:+.2f} deg"
-                if r["level_reachable"]
-                else "level pose unreachable"
-            )
-            print(f"  tilt about {r['axis']} at ({p}) mm: {rng}")
+            if r["reference"] == "unreachable":
+                rng = "position unreachable"
+            else:
+                rng = f"{r['min_deg']:+.2f} .. {r['max_deg']:+.2f} deg"
+                if r["max_deg"] - r["min_deg"] < 0.01:
+                    rng += " (none: at a held position its orientation follows its position)"
+                if r["reference"] != "level":
+                    ref = ", ".join(f"{v:+.2f}" for v in r["reference_tilt_deg"])
+                    rng += f" about its least-effort tilt ({ref}) deg (the level pose is unreachable)"
+            print(f"  tilt about {r['axis']} at ({p}) mm, position held: {rng}")
+        if "tilt_range_note" in summary:
+            print(f"  {summary['tilt_range_note']}")
         print(f"  saved {npz}, {png}")
     return 0
