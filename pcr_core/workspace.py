@@ -568,12 +568,41 @@ def _normal_tilt_gradient(rotations, d_rot) -> np.ndarray:
     return np.stack([gx, gy], axis=1)
 
 
+def _tilt_ascent(robot, axis: int, sign: float, T0, lo, hi, value0: float, max_iter: int = 30):
+    """Maximise sign * normal_tilt(T)[axis] over the box [lo, hi] from T0 (value value0): L-BFGS-B
+    with the implicit-function gradient. Returns (value, tensions, every statics converged)."""
+    # here, not at module level: only computing a workspace needs it (the nodes compute theirs at
+    # start-up, or load it from the cache; a node's start-up should not pay for the import otherwise)
+    from scipy.optimize import minimize
+
+    ok = [True]
+
+    def f(T):
+        batch = robot.solve_batch(T[None])
+        if not batch.converged[0]:
+            ok[0] = False
+            return np.inf, np.zeros_like(T)
+        _, jac, dT = robot.residual(batch.states, T[None])
+        d_rot = robot.state_sensitivity(jac, dT)[:, robot.layout.r]
+        value = sign * normal_tilt(batch.rotations)[0, axis]
+        grad = sign * _normal_tilt_gradient(batch.rotations, d_rot)[0, axis]
+        return -value, -grad
+
+    res = minimize(
+        f, T0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)), options={"maxiter": max_iter}
+    )
+    if np.isfinite(res.fun) and -res.fun > value0:
+        return float(-res.fun), np.clip(res.x, lo, hi), ok[0]
+    return float(value0), np.asarray(T0, float), ok[0]
+
+
 def tilt_over_workspace(robot, min_tension=DEFAULT_MIN_TENSION, max_iter: int = 8, samples=None) -> dict:
     """How far the platform (a single robot: its tip) tilts as it moves over the tension box: the
     extremes of :func:`normal_tilt` about base x and base y, each from box-vertex support iterations
     like the workspace's positions (T_j = T_max where the tilt's sensitivity to T_j has the sign of
-    the extreme sought, else T_min, until it stops changing; the best equilibrium seen is kept),
-    started from the middle of the box and, with ``samples`` (tensions (K, M) N, rotations (K, 3, 3)
+    the extreme sought, else T_min, until it stops changing; the best equilibrium seen is kept,
+    then a bounded ascent from it, L-BFGS-B: an extreme need not be a vertex), started from the
+    middle of the box and, with ``samples`` (tensions (K, M) N, rotations (K, 3, 3)
     of converged equilibria: the workspace's), from the sample at each extreme; the extremes are over
     the samples and the iterations. Any number of tensions: this is the tilt that comes with the
     positions (a lower bound on the true extremes), not a pose target.
@@ -612,6 +641,9 @@ def tilt_over_workspace(robot, min_tension=DEFAULT_MIN_TENSION, max_iter: int = 
             break
         rows = rows[changed]
         T[rows] = T_new[changed]
+    for g in range(4):  # the extremes need not be box vertices: a bounded ascent from the best one
+        best[g], best_T[g], fine = _tilt_ascent(robot, axis[g], signs[g], best_T[g], lo, hi, best[g])
+        ok[g] &= fine
     rest = normal_tilt(robot.solve(lo).rotation)
     ext = np.degrees(signs[:4] * best)
     return {
