@@ -190,7 +190,7 @@ class TrajectoryNode(Node):
                 self._frame = tangent_frame(robot)
             self._sampled = None  # the path on a thin shell (SampledPath), else None
             self._waypoints = None
-            self._waypoints_checked, self._statics_used = None, False  # the file last checked for reach
+            self._waypoints_checked = None  # the waypoints file last seen by _check_waypoints
             reason = self._check(v)
         except ValueError as exc:
             if not self.context.ok():  # a signal shut the context down under the declarations: the
@@ -303,22 +303,21 @@ class TrajectoryNode(Node):
             self._centre = self._workspace_centre(v)
 
     def _check_waypoints(self, file: str) -> None:
-        """One WARN line per waypoint the robot cannot reach (which, how far off): at start-up, and
-        for a new file later when the robot's statics were loaded at start-up (nothing compiles in a
-        callback). The waypoints are the user's: never moved."""
+        """At start-up, one WARN line per waypoint the robot cannot reach (which, how far off; the
+        physics inverse, one solve per distinct point). A file set later is not checked (the solves
+        would hold the setpoint stream): one WARN says so. The waypoints are the user's: never moved."""
         if file == self._waypoints_checked:
             return
         self._waypoints_checked = file
         log = self.get_logger()
-        if self.params is not None and self._frame is None and not self._statics_used:
+        if self.params is not None:
             log.warn(
-                f"waypoints {file}: not checked for reachability (the robot's statics were not loaded "
-                "at start-up); inverse_node reports each unreachable target"
+                f"waypoints {file}: not checked for reachability (set after start-up); inverse_node "
+                "reports each unreachable target"
             )
             return
         pts = self._waypoints[:MAX_CHECKED_WAYPOINTS]
         lines = unreachable_waypoints(self._robot, pts)
-        self._statics_used = True
         for line in lines:
             log.warn(f"{file}: {line}")
         rest = len(self._waypoints) - len(pts)
