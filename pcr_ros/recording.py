@@ -26,6 +26,7 @@ RUN_TOPICS = {
     "tension_state": "sensor_msgs/msg/JointState",
     "platform_position": "geometry_msgs/msg/PointStamped",
     "platform_pose": "geometry_msgs/msg/PoseStamped",
+    "platform_position_sampled": "geometry_msgs/msg/PointStamped",
     "tracking_error": "geometry_msgs/msg/Vector3Stamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }

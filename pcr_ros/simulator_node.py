@@ -7,7 +7,9 @@ is ``platform_position`` (geometry_msgs/PointStamped, with the optional noise), 
 (geometry_msgs/PoseStamped, noise-free) and ``measured_tensions`` (sensor_msgs/JointState, effort = the
 tensions the plant's tendons carry, N, after its lag and bias: what load cells report), taken at one
 plant instant; the poses carry the stamp of the command whose effect they show (the stamp of the
-target it answers; receive time for a plain ``tensions``). When measurements are published: a plant
+target it answers; receive time for a plain ``tensions``), and ``platform_position_sampled`` the same
+point stamped with the instant it shows (that stamp plus the time the command had acted on the
+plant). When measurements are published: a plant
 with a lag or a delay and ``plant_rate_hz`` > 0 runs on its own clock, stepped and measured at
 ``plant_rate_hz`` only (a command changes the plant at its arrival and publishes nothing, as a motion
 capture samples on its own clock); otherwise one measurement per command (a plant without dynamics
@@ -27,6 +29,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.node import Node
@@ -130,6 +133,7 @@ class SimulatorNode(Node):
         qin, qout = node_common.input_qos(v["qos_depth"]), node_common.output_qos(v["qos_depth"])
         self.pub_position = node_common.publisher(self, PointStamped, "platform_position", qout)
         self.pub_pose = node_common.publisher(self, PoseStamped, "platform_pose", qout)
+        self.pub_sampled = node_common.publisher(self, PointStamped, "platform_position_sampled", qout)
         self._wire_position, self._wire_pose = (
             messages.point_wire(v["frame_id"]),
             messages.pose_wire(v["frame_id"]),
@@ -213,7 +217,7 @@ class SimulatorNode(Node):
             self.counts["repeated"] += 1
             noisy = self.params.values["noise_std"] or self._file_noise
             if not self.plant.has_dynamics and not noisy and self._last_m is not None:  # nothing moves
-                return self._publish(self._last_m, stamp)  # not re-solved
+                return self._publish(self._last_m, stamp, 0.0)  # not re-solved
         self._step(t, stamp)
 
     def _plant_tick(self):
@@ -227,8 +231,9 @@ class SimulatorNode(Node):
         t0 = time.perf_counter()
         self.plant.measurement_noise_std = self.params.values["noise_std"] or self._file_noise
         sampled = self.get_clock().now().to_msg()  # the plant's time below, on the ROS clock
-        try:
-            m = self.plant.step(time.monotonic(), t, tag=stamp)
+        now = time.monotonic()
+        try:  # the tag: the command's stamp and when it reached the plant (platform_position_sampled)
+            m = self.plant.step(now, t, tag=None if t is None else (stamp, now))
         except Exception as exc:  # never crash on a message
             return self.report.reject("not_converged", f"{type(exc).__name__}: {exc}; keeping the last state")
         self.times.add(time.perf_counter() - t0)
@@ -241,7 +246,15 @@ class SimulatorNode(Node):
         self.counts["solved" if t is not None else "plant_ticks"] += 1
         self._last_m = m
         if measure:
-            self._publish(m, m.tag if m.tag is not None else self.get_clock().now().to_msg())
+            self._publish(m, *self._shown(m))
+
+    def _shown(self, m) -> tuple:
+        """(stamp, age s) of measurement ``m``: the stamp of the command it shows (now for the slack
+        initial state) and how long that command had acted on the plant at the instant shown."""
+        if m.tag is None or m.sample_time_s is None:
+            return self.get_clock().now().to_msg(), 0.0
+        stamp, applied = m.tag
+        return stamp, max(0.0, m.sample_time_s - applied)
 
     def _publish_measured(self, sampled=None):
         """``measured_tensions``: what the plant's tendons carry (``Plant.tensions``: the command through
@@ -256,11 +269,16 @@ class SimulatorNode(Node):
             )
             self.counts["measured_published"] += 1
 
-    def _publish(self, m, stamp):
-        """The measurement ``m``'s platform_position and platform_pose (stamped ``stamp``), the markers."""
+    def _publish(self, m, stamp, age: float):
+        """The measurement ``m``'s platform_position and platform_pose (stamped ``stamp``), its
+        platform_position_sampled (stamped ``stamp`` + ``age`` s: the instant shown on the stamps'
+        clock), the markers."""
         v = self.params.values
         eq = self.eq
         self.pub_position.publish(self._wire_position.encode(m.position.tolist(), stamp, v["frame_id"]))
+        ns = stamp.sec * 1_000_000_000 + stamp.nanosec + int(round(age * 1e9))
+        shown = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        self.pub_sampled.publish(self._wire_position.encode(m.position.tolist(), shown, v["frame_id"]))
         self.pub_pose.publish(
             self._wire_pose.encode(messages.pose_values(m.true_position, m.rotation), stamp, v["frame_id"])
         )

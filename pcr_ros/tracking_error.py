@@ -3,8 +3,11 @@
 Two errors per measurement: ``error`` against the *latest* setpoint (what a user sees, the loop's lag
 included) and ``model_error`` against the setpoint whose stamp the measurement carries (the setpoint
 that produced it: the inverse's own error, independent of scheduling); ``latency`` = receive time -
-that stamp. Unpaired measurements (no known stamp) have NaN there and are left out of the paired
-statistics. Statistics without samples are absent, never NaN.
+that stamp. A third, ``path`` error (:meth:`TrackingLog.add_path`), compares a measurement with the
+path at the instant it shows (its command's stamp plus the time that command had acted): a platform
+that moves smoothly between two held setpoints is not charged for the hold. Unpaired measurements
+(no known stamp) have NaN there and are left out of the paired statistics. Statistics without samples
+are absent, never NaN.
 
 Every statistic is streaming, O(1) per sample and in memory: RMS and max from running sums
 (:class:`ErrorStats`), latency percentiles from a fixed log-spaced histogram (:class:`LatencyHistogram`,
@@ -120,6 +123,7 @@ class TrackingLog:
     def __init__(self, spool=None):
         self.error = ErrorStats()
         self.model = ErrorStats()
+        self.path_error = ErrorStats()
         self.latency = LatencyHistogram()
         self._cycles: dict[int, tuple[ErrorStats, ErrorStats]] = {}
         self._file = None  # the open spool
@@ -175,17 +179,25 @@ class TrackingLog:
             )
         return err
 
+    def add_path(self, error: np.ndarray) -> float:
+        """One measurement minus the path at the instant it shows, (3,) m; returns its norm, m."""
+        e = math.sqrt(float(error[0]) ** 2 + float(error[1]) ** 2 + float(error[2]) ** 2)
+        self.path_error.add(e)
+        return e
+
     def __len__(self):
         return self.error.n
 
     # -------------------------------------------------------------------------- statistics
     def summary(self, cycles: bool = True) -> dict:
-        """samples, paired, rms_m/max_m, model_rms_m/model_max_m, latency_ms_p50/p99 (those with samples
-        only) and, with ``cycles``, per-cycle entries (``cycles``: the only part that grows, by one
-        entry per cycle)."""
+        """samples, paired, rms_m/max_m, model_rms_m/model_max_m, path_samples, path_rms_m/path_max_m,
+        latency_ms_p50/p99 (those with samples only) and, with ``cycles``, per-cycle entries (``cycles``:
+        the only part that grows, by one entry per cycle)."""
         out = dict(samples=self.error.n, paired=self.model.n)
         out.update(self.error.as_dict())
         out.update(self.model.as_dict("model_"))
+        if self.path_error.n:
+            out.update(path_samples=self.path_error.n, **self.path_error.as_dict("path_"))
         if self.latency.n:
             out.update(latency_ms_p50=self.latency.percentile(50), latency_ms_p99=self.latency.percentile(99))
         if cycles:

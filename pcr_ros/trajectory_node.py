@@ -6,7 +6,10 @@ line, waypoints; see pcr_ros.trajectories; on a robot whose reachable set is a t
 circle / figure8 is laid on the shell, ``_shell_path``). It holds the first setpoint until the first
 measurement arrives (``wait_for_measurement``) and for ``settle_time``, then runs ``cycles`` periods. Each
 ``platform_position`` (geometry_msgs/PointStamped) is compared with the latest setpoint and, through
-its header stamp, with the setpoint that produced it (pcr_ros.tracking_error): ``tracking_error``
+its header stamp, with the setpoint that produced it (pcr_ros.tracking_error); each
+``platform_position_sampled`` (stamped with the instant it shows) with the path at that instant
+(``path_rms_mm``: no charge for the hold of a setpoint; each setpoint leads its stamp by half a period,
+``hold_lead``): ``tracking_error``
 (geometry_msgs/Vector3Stamped, measured - latest setpoint, m) per sample, ``tracking_stats``
 (std_msgs/Float64MultiArray: [overall rms, max, cycle0 rms, max, ...], m) after every cycle, and a
 summary log line, CSV and PNG when the run ends: after the last cycle or on SIGINT/SIGTERM (written
@@ -22,9 +25,11 @@ endless run: the statistics are streaming and the samples go to the CSV as they 
 
 from __future__ import annotations
 
+import bisect
 import json
+import math
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -79,6 +84,12 @@ PARAMS = (
     Param("period", 4.0, "duration of one cycle, s", range=(0.1, 3600.0)),
     Param("cycles", 3, "cycles to run (0 = until stopped)", range=(0, 1000000)),
     Param("rate_hz", 50.0, "setpoint publish rate, Hz", range=(1.0, 2000.0)),
+    Param(
+        "hold_lead",
+        True,
+        "while running, each setpoint is the path half a setpoint period (0.5 / rate_hz) after its "
+        "stamp: the held stream is centred on the path instead of half a period behind it",
+    ),
     Param(
         "settle_time", 1.0, "hold the first setpoint this long before the first cycle, s", range=(0.0, 60.0)
     ),
@@ -211,6 +222,7 @@ class TrajectoryNode(Node):
         self._target_cycle = 0
         self._cycles_reported = 0
         self._sent = OrderedDict()  # setpoint stamp (ns) -> setpoint, for pairing measurements
+        self._timeline = deque(maxlen=PAIRING_HISTORY)  # (stamp ns, phase) of the running setpoints
         self.counts = dict.fromkeys(
             ("rejected", "outliers", "unpaired", "skipped", "feedback_timeouts", "stalls"), 0
         )
@@ -246,6 +258,13 @@ class TrajectoryNode(Node):
             PointStamped,
             "platform_position",
             self._on_measurement,
+            node_common.input_qos(v["qos_depth"]),
+        )
+        node_common.subscription(
+            self,
+            PointStamped,
+            "platform_position_sampled",
+            self._on_sampled,
             node_common.input_qos(v["qos_depth"]),
         )
         node_common.subscription(
@@ -438,7 +457,8 @@ class TrajectoryNode(Node):
             self._report_cycles(int(self.phase))
         if self.stage == "done":
             return
-        self.target = self._setpoint(self.phase)
+        lead = 0.5 / (v["rate_hz"] * v["period"]) if v["hold_lead"] and self.stage == "running" else 0.0
+        self.target = self._setpoint(self.phase + lead)
         self._target_cycle = int(self.phase)
         stamp = self.get_clock().now().to_msg()
         key = stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -459,6 +479,7 @@ class TrajectoryNode(Node):
             self._sent.popitem(last=False)
         if self.stage == "running":
             self.setpoints += 1
+            self._timeline.append((key, self.phase))
 
     def _on_measurement(self, msg, info):
         if not self.context.ok():  # see _tick
@@ -503,6 +524,42 @@ class TrajectoryNode(Node):
         out.header.frame_id = v["frame_id"]
         out.vector.x, out.vector.y, out.vector.z = (float(e) for e in err)
         self.pub_error.publish(out)
+
+    def _on_sampled(self, msg, info=None):
+        """platform_position_sampled (stamp = the instant it shows on the setpoints' clock): the error
+        against the path at that instant (``path_error``), the platform between two setpoints included."""
+        if self.stage != "running" or not self.context.ok():
+            return
+        v = self.params.values
+        if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
+            return  # counted once, on its platform_position
+        try:
+            measured = messages.point_array(msg.point)
+        except messages.BadMessage:
+            return
+        st = msg.header.stamp
+        phase = path_phase(self._timeline, st.sec * 1_000_000_000 + st.nanosec, v["period"], 1 / v["rate_hz"])
+        if phase is None or (v["cycles"] and phase >= v["cycles"]):
+            return
+        self.log.add_path(measured - self._path_at(phase, v))
+
+    def _path_at(self, phase: float, v: dict) -> np.ndarray:
+        """The path's position (3,) m at ``phase`` (cycles), without the setpoint's side effects."""
+        if self._sampled is not None:
+            return self._sampled(phase)
+        p, _ = pose_path(
+            v["shape"],
+            phase,
+            self._centre,
+            self._size,
+            tilt=np.radians(v["tilt_deg"]),
+            tilt_azimuth=np.radians(v["tilt_azimuth_deg"]),
+            turns=v["helix_turns"],
+            height=v["helix_height"],
+            direction=self._direction,
+            waypoints=self._waypoints,
+        )
+        return p
 
     def _on_pose(self, msg, info=None):
         """platform_pose on a pose path: orientation error vs the latest and the stamp-paired setpoint."""
@@ -592,10 +649,10 @@ class TrajectoryNode(Node):
             "rejected_measurements": self.counts["rejected"],
             **self.counts,
         }
-        for key in ("rms_m", "max_m", "model_rms_m", "model_max_m"):
+        for key in ("rms_m", "max_m", "model_rms_m", "model_max_m", "path_rms_m", "path_max_m"):
             if key in s:
                 values[key[:-2] + "_mm"] = s[key] * 1e3  # rms_m -> rms_mm, model_max_m -> model_max_mm
-        for key in ("latency_ms_p50", "latency_ms_p99"):
+        for key in ("path_samples", "latency_ms_p50", "latency_ms_p99"):
             if key in s:
                 values[key] = s[key]
         if self._pose_path():
@@ -707,6 +764,8 @@ class TrajectoryNode(Node):
                 if "model_rms_m" in s
                 else ""
             )
+            if "path_rms_m" in s:
+                paired += f", vs the path RMS {s['path_rms_m'] * 1e3:.4f} mm ({s['path_samples']} samples)"
             log.info(
                 f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
                 f"{s['max_m'] * 1e3:.3f} mm{paired}; per cycle RMS [mm]: "
@@ -730,6 +789,19 @@ class TrajectoryNode(Node):
         log.info("summary " + json.dumps({k: s[k] for k in s if k != "cycles"}))
         self.summary = s
         return self.exit_code
+
+
+def path_phase(timeline, stamp_ns: int, period: float, hold: float) -> float | None:
+    """The path's phase (cycles) at ``stamp_ns`` (ns, the setpoints' clock) from ``timeline``, the
+    (stamp ns, phase) of the setpoints sent while running, oldest first: the phase of the latest one at
+    or before it, advanced by the time since at 1 / ``period`` (s), but by one setpoint period ``hold``
+    (s) at most: where the next setpoint was due (a stream that came late told no more of the path).
+    None before the first one."""
+    i = bisect.bisect_right(timeline, (stamp_ns, math.inf)) - 1
+    if i < 0:
+        return None
+    key, phase = timeline[i]
+    return phase + min(1e-9 * (stamp_ns - key), hold) / period
 
 
 def _recorder(node, path: str):

@@ -248,12 +248,14 @@ def replay(
     skip_s: float = 1.0,
     centre=None,
     size: float = 0.01,
+    hold_lead: bool = True,
 ) -> dict:
     """The open-loop circle on a simulated clock, with exact timing (no ROS, no load).
 
     ``inverse``: a :class:`pcr_core.inverse_modes.InverseSolver` (what inverse_node runs); ``plant``: a
     :class:`pcr_core.plant.Plant` (what simulator_node runs, noise off). Setpoint k is the circle at
-    t_k = k / ``rate_hz`` (s), stamped t_k; its target is led by the loop's velocity feed-forward
+    t_k = k / ``rate_hz`` (s) (with ``hold_lead``, as trajectory_node's default, at t_k + 0.5 /
+    ``rate_hz``), stamped t_k; its target is led by the loop's velocity feed-forward
     (:class:`pcr_core.loop_correction.LoopCorrection`, ``feedforward_time`` s, the stamps' clock; with
     ``integral`` also corrected by inverse_node's integral law, default gain and limits, from every
     measurement as it is taken) and answered by the inverse; the command reaches the plant ``latency``
@@ -267,9 +269,10 @@ def replay(
 
     Returns the arrays (after ``skip_s``): ``time`` (n,) s, ``target`` (n, 3) m (the paired setpoint),
     ``error`` (n, 3) m (noise-free position - paired setpoint),
-    ``age`` (n,) s since the paired command reached the plant, ``tangent`` (n, 3) the unit direction
-    of motion at the setpoint, ``speed`` m/s; and ``commands``, ``largest_step_n`` (the largest tension
-    change between two commands, N, against inverse_node's slew limit).
+    ``age`` (n,) s since the paired command reached the plant, ``path_error`` (n, 3) m (noise-free
+    position - the circle at t_k + age: trajectory_node's error against the path), ``tangent`` (n, 3)
+    the unit direction of motion at the setpoint, ``speed`` m/s; and ``commands``, ``largest_step_n``
+    (the largest tension change between two commands, N, against inverse_node's slew limit).
     """
     from pcr_core.inverse_modes import Unreachable
     from pcr_core.loop_correction import CorrectionSettings, LoopCorrection
@@ -290,7 +293,8 @@ def replay(
     )
     n_cmd = int(round(cycles * period * rate_hz))
     t_cmd = np.arange(n_cmd) / rate_hz
-    targets = path("circle", t_cmd / period, centre, size)
+    lead = 0.5 / rate_hz if hold_lead else 0.0
+    targets = path("circle", (t_cmd + lead) / period, centre, size)
     eps = 1e-6
     s_cmd = t_cmd / period
     tangent = path("circle", s_cmd + eps, centre, size) - path("circle", s_cmd - eps, centre, size)
@@ -329,11 +333,14 @@ def replay(
         if m.tag is not None and t >= skip_s:
             rows.append((t, m.tag, m.true_position))
     tags = np.array([r[1] for r in rows], dtype=int)
+    times, shown = np.array([r[0] for r in rows]), np.array([r[2] for r in rows])
+    age = times - applied[tags]
     return {
-        "time": np.array([r[0] for r in rows]),
+        "time": times,
         "target": targets[tags],
-        "error": np.array([r[2] for r in rows]) - targets[tags],
-        "age": np.array([r[0] for r in rows]) - applied[tags],
+        "error": shown - targets[tags],
+        "path_error": shown - path("circle", (t_cmd[tags] + age) / period, centre, size),
+        "age": age,
         "tangent": tangent[tags],
         "speed": float(np.median(speed)),
         "tags": tags,
@@ -365,6 +372,7 @@ def replay_stats(run: dict) -> dict:
     per = np.array([err[run["tags"] == k].mean(axis=0) for k in np.unique(run["tags"])])
     return {
         **stats_mm(err),
+        "path_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(run["path_error"] ** 2, axis=1)))),
         "along_mean_mm": float(1e3 * along.mean()),
         "along_rms_mm": float(1e3 * np.sqrt(np.mean(along**2))),
         "across_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(rest**2, axis=1)))),
@@ -498,7 +506,8 @@ def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
     d ms x the speed behind), and the RMS over the poses on time (``on_time_rms_mm``, their share
     ``on_time``): those whose command came within half a setpoint period of its stamp and that show it
     less than 1.5 periods after it came (the next command was not late): the loop without the stalls a
-    loaded machine adds."""
+    loaded machine adds; the largest gap between two setpoints (ms) and the share of gaps over 1.5
+    setpoint periods (``setpoints_late``: trajectory_node itself was late)."""
     p_log, k, err, t_log, targets = pose_errors(bag)
     keep = p_log >= t_log[0] + skip_s * 1e9
     age, transport = (x[keep] for x in command_ages(bag))
@@ -513,6 +522,8 @@ def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
     known = np.isfinite(age)
     hold = 1.0 / RATE_HZ
     on_time = known & (transport <= 0.5 * hold) & (age <= 1.5 * hold)
+    running = t_log[t_log >= t_log[0] + skip_s * 1e9]
+    gaps = 1e-9 * np.diff(running)  # between setpoints, as the recorder in trajectory_node logged them
     return {
         **stats_mm(err),
         "along_mean_mm": float(1e3 * along.mean()),
@@ -523,6 +534,8 @@ def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
         "transport_ms_p50": float(1e3 * np.median(transport[known])),
         "on_time": float(on_time.mean()),
         "on_time_rms_mm": float(1e3 * np.sqrt(np.mean(np.sum(err[on_time] ** 2, axis=1)))),
+        "setpoint_gap_ms_max": float(1e3 * gaps.max()) if len(gaps) else None,
+        "setpoints_late": float(np.mean(gaps > 1.5 * hold)) if len(gaps) else None,
     }
 
 
@@ -614,6 +627,9 @@ def _circle(out: Path, name: str, sim: dict, inv: dict, key: str, period: float,
     return {
         **path_stats(out / f"{name}_{key}_bag", 1.0),
         "trajectory_rms_mm": round(1e3 * s["rms_m"], 4),  # trajectory_node's own figure
+        # trajectory_node's error against the path at the instant each measurement shows
+        "path_rms_mm": round(1e3 * s["path_rms_m"], 4) if "path_rms_m" in s else None,
+        "path_max_mm": round(1e3 * s["path_max_m"], 4) if "path_max_m" in s else None,
         "run_s": s["run_s"],
     }
 
@@ -638,6 +654,8 @@ def table(report: dict, names: list[str]) -> str:
                 cells.append(f"failed: {c['error'][:60]}")
             else:
                 text = f"{c['rms_mm']:.3f} / {c['p50_mm']:.3f} / {c['p95_mm']:.3f} / {c['max_mm']:.3f}"
+                if c.get("path_rms_mm") is not None:
+                    text = f"**{c['path_rms_mm']:.3f}** vs path; " + text
                 if "along_mean_mm" in c:
                     text += f" (along {c['along_mean_mm']:+.3f}, per setpoint {c['per_setpoint_rms_mm']:.3f}"
                     if "transport_ms_p50" in c:
@@ -649,7 +667,9 @@ def table(report: dict, names: list[str]) -> str:
         mode = r.get("inverse", {}).get("mode", "?")
         rows.append(f"| {name} ({mode}) | " + " | ".join(cells) + " |")
     foot = (
-        f"\nRMS / median / p95 / max of the stamp-paired error on platform_pose, mm; along: the mean "
+        f"\nvs path: trajectory_node's RMS error against the path at the instant each measurement "
+        f"shows (platform_position_sampled), mm; then "
+        f"RMS / median / p95 / max of the stamp-paired error on platform_pose, mm; along: the mean "
         f"along the path; per setpoint: the RMS of each setpoint's mean error; transport: the median "
         f"time from a setpoint's stamp to its command's arrival (not led by the feed-forward); on time: "
         f"the RMS over the poses of commands that came and held on time (their share). "
@@ -797,7 +817,8 @@ def timing(args) -> dict:
                     fast[name] = run
                 c = r[key]
                 log(
-                    f"{name:14s} {key:40s} RMS {c['rms_mm']:.3f} / median {c['p50_mm']:.3f} / max "
+                    f"{name:14s} {key:40s} vs path {c['path_rms_mm']:.3f}, RMS {c['rms_mm']:.3f} / median "
+                    f"{c['p50_mm']:.3f} / max "
                     f"{c['max_mm']:.3f} mm, along mean {c['along_mean_mm']:+.3f} "
                     f"rms {c['along_rms_mm']:.3f}, across {c['across_rms_mm']:.3f}, "
                     f"per setpoint {c['per_setpoint_rms_mm']:.3f}"

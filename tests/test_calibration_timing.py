@@ -109,3 +109,20 @@ def test_the_integral_adds_no_bias_on_the_fast_circle(script, oracle_inverse):
     integral = script.replay_stats(_run(script, oracle_inverse, period=2.0, integral=True))
     assert abs(integral["along_mean_mm"]) <= 0.03, integral
     assert integral["rms_mm"] <= 1.05 * open_loop["rms_mm"], (integral, open_loop)
+
+
+def test_against_the_path_at_the_instant_shown_the_hold_is_no_error(script, oracle_inverse):
+    """The true model: against the path at each pose's instant (its command's stamp plus the time that
+    command had acted, as trajectory_node takes it from platform_position_sampled) the error is the
+    hold's ripple through the lag only, whatever the phase of the plant's ticks, with each setpoint
+    leading its stamp by half a period (trajectory_node's ``hold_lead``); without that lead the platform
+    is half a period behind the path (speed x hold / 2 along it)."""
+    hold = 1 / 50.0
+    for phase in (0.0, 0.0025, 0.005):
+        run = _run(script, oracle_inverse, tick_phase=phase)
+        stats = script.replay_stats(run)
+        assert stats["path_rms_mm"] <= 0.02, (phase, stats)
+        assert stats["rms_mm"] > 3 * stats["path_rms_mm"]  # the held setpoint: the hold's sawtooth
+    late = _run(script, oracle_inverse, hold_lead=False)
+    along = np.sum(late["path_error"] * late["tangent"], axis=1)
+    assert np.mean(along) == pytest.approx(-late["speed"] * hold / 2, rel=0.1)

@@ -2,7 +2,10 @@
 its own clock, measured at ``plant_rate_hz`` only (a command changes the plant and publishes nothing);
 with ``plant_rate_hz`` 0 it is measured once per command. Judged on the node's own counts between two
 of its /diagnostics (exact, whatever the load) and on the stamps the probe receives: each measurement
-carries the stamp of a command the probe sent, the latest applied before it (never going back)."""
+carries the stamp of a command the probe sent, the latest applied before it (never going back); its
+platform_position_sampled copy (the same point) is stamped that stamp plus the time the command had
+acted on the plant at the instant shown: never negative, never more than the probe's own time from
+sending that command to receiving the copy, and growing over the ticks that show one command."""
 
 from __future__ import annotations
 
@@ -40,7 +43,9 @@ def _ns(stamp) -> int:
 def _run(probe, domain: int, ns: str, plant_rate_hz: float):
     """Stamped commands, each different, at up to 100 Hz until the node has solved ``COMMANDS`` more
     between two of its /diagnostics; returns (those two diagnostics' values, the stamps (ns) sent since
-    the first of them, the platform_pose and platform_position stamps (ns) received, in order)."""
+    the first of them, the platform_pose and platform_position stamps (ns) received, in order, and the
+    platform_position_sampled checks' inputs: (sent stamp ns -> monotonic send time, the platform_position
+    (stamp ns, point), the platform_position_sampled (stamp ns, point, monotonic receive time)))."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped, PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -48,12 +53,21 @@ def _run(probe, domain: int, ns: str, plant_rate_hz: float):
 
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     n = probe.node
-    poses, positions, diags = [], [], []
+    poses, positions, diags, points, sampled, sent_at = [], [], [], [], [], {}
     n.create_subscription(
         PoseStamped, f"{ns}/platform_pose", lambda m: poses.append(_ns(m.header.stamp)), qos
     )
+
+    def on_position(m):
+        positions.append(_ns(m.header.stamp))
+        points.append((_ns(m.header.stamp), (m.point.x, m.point.y, m.point.z)))
+
+    n.create_subscription(PointStamped, f"{ns}/platform_position", on_position, qos)
     n.create_subscription(
-        PointStamped, f"{ns}/platform_position", lambda m: positions.append(_ns(m.header.stamp)), qos
+        PointStamped,
+        f"{ns}/platform_position_sampled",
+        lambda m: sampled.append((_ns(m.header.stamp), (m.point.x, m.point.y, m.point.z), time.monotonic())),
+        qos,
     )
     n.create_subscription(JointState, f"{ns}/measured_tensions", lambda m: None, qos)
 
@@ -73,6 +87,7 @@ def _run(probe, domain: int, ns: str, plant_rate_hz: float):
         k = len(sent)
         stamp = n.get_clock().now()
         sent.append(stamp.nanoseconds)
+        sent_at[stamp.nanoseconds] = time.monotonic()
         tensions = 2.0 + 0.5 * np.sin(0.3 * k + np.arange(messages.N_TENSIONS))
         pub.publish(messages.joint_state_msg(tensions, stamp.to_msg(), "pcr_base"))
 
@@ -97,7 +112,24 @@ def _run(probe, domain: int, ns: str, plant_rate_hz: float):
         assert sim.alive and sim.stop() == 0, sim.log
     finally:
         sim.stop()
-    return first, last, sent[i0:], poses, positions
+    return first, last, sent[i0:], poses, positions, (sent_at, points, sampled)
+
+
+def _sampled_ages(sent, checks) -> list[tuple[int, float]]:
+    """(command stamp ns, age s) of each platform_position_sampled since ``sent[0]``, paired with its
+    platform_position by content (the same point, published together); the bounds of the docstring."""
+    sent_at, points, sampled = checks
+    stamp_of = {p: st for st, p in points}  # a point -> the stamp of the platform_position carrying it
+    out = []
+    for st, p, received in sampled:
+        command = stamp_of.get(p)
+        if command is None or command < sent[0]:
+            continue
+        age = 1e-9 * (st - command)
+        assert 0.0 <= age <= received - sent_at[command], (age, received - sent_at[command])
+        out.append((command, age))
+    assert len(out) >= 0.9 * len([1 for st, _ in points if st >= sent[0]])
+    return out
 
 
 def _delta(first, last, key) -> int:
@@ -117,7 +149,7 @@ def _stamps(sent, poses, positions):
 
 
 def test_a_lagged_plant_is_measured_on_its_clock_only(domain, probe):
-    first, last, sent, poses, positions = _run(probe, domain, "/clock_25", 25.0)
+    first, last, sent, poses, positions, checks = _run(probe, domain, "/clock_25", 25.0)
     assert last["measured_on"] == "plant clock (25 Hz)"
     solved, ticks = _delta(first, last, "solved"), _delta(first, last, "plant_ticks")
     assert solved >= COMMANDS and ticks > 0
@@ -125,12 +157,16 @@ def test_a_lagged_plant_is_measured_on_its_clock_only(domain, probe):
     assert _delta(first, last, "poses_published") == ticks == _delta(first, last, "measured_published")
     tagged = _stamps(sent, poses, positions)
     assert len(set(tagged)) < len(sent)  # commands at up to 100 Hz, measured at 25 Hz
+    ages = _sampled_ages(sent, checks)
+    for command in {c for c, _ in ages}:  # ticks showing one command: each later than the previous
+        assert np.all(np.diff([a for c, a in ages if c == command]) > 0)
 
 
 def test_without_a_plant_clock_each_command_is_measured_once(domain, probe):
-    first, last, sent, poses, positions = _run(probe, domain, "/clock_0", 0.0)
+    first, last, sent, poses, positions, checks = _run(probe, domain, "/clock_0", 0.0)
     assert last["measured_on"] == "each command" and last["plant_ticks"] == "0"
     solved = _delta(first, last, "solved")
     assert solved >= COMMANDS
     assert _delta(first, last, "poses_published") == solved == _delta(first, last, "measured_published")
     _stamps(sent, poses, positions)
+    _sampled_ages(sent, checks)

@@ -298,3 +298,63 @@ def test_spinning_until_the_run_is_done_keeps_nothing_per_wake(probe):
         assert kept == [0]
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_platform_moving_along_the_path_between_setpoints_is_on_it(probe):
+    """The probe is a robot that moves smoothly along the circle: each setpoint (stamp S) is answered by
+    the path's position AGE s after S, as platform_position (stamped S: the setpoint held then is 0.094 mm
+    away, AGE against half a setpoint period) and as platform_position_sampled (stamped S + AGE, the
+    instant it shows). trajectory_node's error against the path is zero (to rounding), its stamp-paired
+    error against the held setpoint is speed x (0.5 / rate_hz - AGE): each setpoint leads its stamp by
+    half a period (``hold_lead``)."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    ns, rate, period, size, age = "/traj_path", 50.0, 2.0, 0.01, 0.007
+    centre = np.array([0.0, 0.0, 0.29])
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {
+        t: probe.node.create_publisher(PointStamped, f"{ns}/{t}", qos)
+        for t in ("platform_position", "platform_position_sampled")
+    }
+    lead = 0.5 / rate  # s: the setpoint is the path this long after its stamp (while running)
+
+    def answer(msg):
+        angle = math.atan2(msg.point.y - centre[1], msg.point.x - centre[0])
+        angle += 2.0 * math.pi * (age - lead) / period  # the path at S + age
+        point = centre + size * np.array([math.cos(angle), math.sin(angle), 0.0])
+        for topic, shift in (("platform_position", 0), ("platform_position_sampled", round(age * 1e9))):
+            m = PointStamped()
+            m.header.frame_id = msg.header.frame_id
+            ns_ = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + shift
+            m.header.stamp.sec, m.header.stamp.nanosec = ns_ // 1_000_000_000, ns_ % 1_000_000_000
+            m.point.x, m.point.y, m.point.z = (float(c) for c in point)
+            pubs[topic].publish(m)
+
+    probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
+    diag = _Diag(probe, f"{ns}/trajectory_node")
+    traj = NodeProcess(
+        "trajectory_node",
+        probe.context.get_domain_id(),
+        {
+            "shape": "circle",
+            "centre": centre.tolist(),
+            "size": size,
+            "period": period,
+            "cycles": 2,
+            "rate_hz": rate,
+            "settle_time": 0.2,
+        },
+        namespace=ns,
+    )
+    try:
+        assert probe.spin_until(lambda: not traj.alive, STARTUP_S + 2 * period), traj.log
+        probe.spin_for(0.3)
+    finally:
+        traj.stop()
+    assert traj.proc.returncode == 0, traj.log
+    last = diag.got[-1][2]
+    speed_mm = 2.0 * math.pi * size * 1e3 / period
+    assert int(last["path_samples"]) >= 0.9 * int(last["paired"]) > 50
+    assert float(last["path_rms_mm"]) <= 1e-5 and float(last["path_max_mm"]) <= 1e-5, last
+    assert float(last["model_rms_mm"]) == pytest.approx(speed_mm * (lead - age), rel=0.01), last
