@@ -249,10 +249,11 @@ class SimulatorNode(Node):
             self._publish(m, *self._shown(m))
 
     def _shown(self, m) -> tuple:
-        """(stamp, age s) of measurement ``m``: the stamp of the command it shows (now for the slack
-        initial state) and how long that command had acted on the plant at the instant shown."""
+        """(stamp, age s) of measurement ``m``: the stamp of the command it shows and how long that
+        command had acted on the plant at the instant shown; (now, None) for a state no command made
+        (the slack start)."""
         if m.tag is None or m.sample_time_s is None:
-            return self.get_clock().now().to_msg(), 0.0
+            return self.get_clock().now().to_msg(), None
         stamp, applied = m.tag
         return stamp, max(0.0, m.sample_time_s - applied)
 
@@ -269,16 +270,17 @@ class SimulatorNode(Node):
             )
             self.counts["measured_published"] += 1
 
-    def _publish(self, m, stamp, age: float):
+    def _publish(self, m, stamp, age: float | None):
         """The measurement ``m``'s platform_position and platform_pose (stamped ``stamp``), its
         platform_position_sampled (stamped ``stamp`` + ``age`` s: the instant shown on the stamps'
-        clock), the markers."""
+        clock; none for a state no command made, ``age`` None), the markers."""
         v = self.params.values
         eq = self.eq
         self.pub_position.publish(self._wire_position.encode(m.position.tolist(), stamp, v["frame_id"]))
-        ns = stamp.sec * 1_000_000_000 + stamp.nanosec + int(round(age * 1e9))
-        shown = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-        self.pub_sampled.publish(self._wire_position.encode(m.position.tolist(), shown, v["frame_id"]))
+        if age is not None:
+            ns = stamp.sec * 1_000_000_000 + stamp.nanosec + int(round(age * 1e9))
+            shown = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+            self.pub_sampled.publish(self._wire_position.encode(m.position.tolist(), shown, v["frame_id"]))
         self.pub_pose.publish(
             self._wire_pose.encode(messages.pose_values(m.true_position, m.rotation), stamp, v["frame_id"])
         )

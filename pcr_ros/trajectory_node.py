@@ -216,6 +216,7 @@ class TrajectoryNode(Node):
         self.stage = "waiting" if v["wait_for_measurement"] else "settling"
         self.phase = 0.0  # cycles completed (fractional)
         self._t_stage = time.monotonic()
+        self._answered_at = None  # when a measurement first showed the loop's answer (see _loop_settled)
         self._t_last = None
         self._t0 = None  # start of the first cycle
         self.target = self._setpoint(0.0)
@@ -444,7 +445,7 @@ class TrajectoryNode(Node):
             )
             self.exit_code = 1
             return self._finish()
-        if self.stage == "settling" and now - self._t_stage >= v["settle_time"]:
+        if self.stage == "settling" and self._loop_settled(now, v):
             self.stage, self._t0, self._t_last = "running", now, now
             self._open_spool(v)
         if self.stage in ("settling", "running"):
@@ -497,6 +498,10 @@ class TrajectoryNode(Node):
             return self.report.reject("rejected", f"measurement: {exc}")
         self._t_measured = time.monotonic()
         self._measured_silence.heard(self._t_measured)
+        st = msg.header.stamp
+        key = st.sec * 1_000_000_000 + st.nanosec
+        if self._answered_at is None and (key in self._sent or self._t_state is not None):
+            self._answered_at = self._t_measured  # it shows a command that answered our setpoints
         if self.stage == "waiting":
             self.stage, self._t_stage = "settling", self._t_measured
             return
@@ -511,8 +516,7 @@ class TrajectoryNode(Node):
                     f"{v['measurement_gate']:g} m from the setpoint"
                 ),
             )
-        st = msg.header.stamp
-        paired = self._sent.get(st.sec * 1_000_000_000 + st.nanosec)
+        paired = self._sent.get(key)
         latency = None
         if paired is None:
             self.counts["unpaired"] += 1
@@ -524,6 +528,21 @@ class TrajectoryNode(Node):
         out.header.frame_id = v["frame_id"]
         out.vector.x, out.vector.y, out.vector.z = (float(e) for e in err)
         self.pub_error.publish(out)
+
+    def _loop_settled(self, now: float, v: dict) -> bool:
+        """Settling is over: ``settle_time`` after the first measurement that shows the loop's answer
+        (its stamp is a setpoint's, or it came after inverse_node's first ``tension_state``), not after
+        the first measurement (under load the plant can still be at rest then, the inverse's answer
+        not yet there); a loop whose measurements never show it (own stamps, no inverse_node) settles
+        ``feedback_timeout`` later than the first measurement's ``settle_time``; without
+        ``wait_for_measurement``, ``settle_time`` after start-up."""
+        if now - self._t_stage < v["settle_time"]:
+            return False
+        if not v["wait_for_measurement"]:
+            return True
+        if self._answered_at is not None:
+            return now - self._answered_at >= v["settle_time"]
+        return now - self._t_stage >= v["settle_time"] + v["feedback_timeout"]
 
     def _on_sampled(self, msg, info=None):
         """platform_position_sampled (stamp = the instant it shows on the setpoints' clock): the error

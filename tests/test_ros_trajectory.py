@@ -358,3 +358,49 @@ def test_a_platform_moving_along_the_path_between_setpoints_is_on_it(probe):
     assert int(last["path_samples"]) >= 0.9 * int(last["paired"]) > 50
     assert float(last["path_rms_mm"]) <= 1e-5 and float(last["path_max_mm"]) <= 1e-5, last
     assert float(last["model_rms_mm"]) == pytest.approx(speed_mm * (lead - age), rel=0.01), last
+
+
+def test_the_run_starts_once_the_measurements_show_the_loops_answer(probe):
+    """Measurements that show no answer to the setpoints (their stamps are none of the setpoints' and
+    no inverse_node answers: a plant still at rest, under load, before the inverse's first command
+    came) keep trajectory_node settling however long they come; once they carry the setpoints'
+    stamps it settles ``settle_time`` and runs, and no sample of the run is unpaired."""
+    import json
+
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    ns = "/traj_answer"
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position", qos)
+    answering = [False]
+
+    def answer(msg):
+        m = PointStamped()
+        m.header.frame_id = msg.header.frame_id
+        m.header.stamp = msg.header.stamp if answering[0] else probe.node.get_clock().now().to_msg()
+        m.point = msg.point
+        pub.publish(m)
+
+    probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
+    diag = _Diag(probe, f"{ns}/trajectory_node")
+    traj = NodeProcess(
+        "trajectory_node",
+        probe.context.get_domain_id(),
+        {"period": 0.5, "cycles": 1, "settle_time": 0.2, "feedback_timeout": 60.0, "diagnostics_period": 0.1},
+        namespace=ns,
+    )
+    try:
+        assert probe.spin_until(lambda: any(d[1] == "settling" for d in diag.got), STARTUP_S), traj.log
+        n0 = len(diag.got)
+        assert probe.spin_until(lambda: len(diag.got) >= n0 + 20, 60), traj.log  # 20 x settle_time at least
+        assert {d[1] for d in diag.got[n0:]} == {"settling"}, diag.got[-1]
+        assert all(int(d[2]["setpoints"]) == 0 for d in diag.got)
+        answering[0] = True
+        assert probe.spin_until(lambda: not traj.alive, STARTUP_S), traj.log
+    finally:
+        traj.stop()
+    assert traj.proc.returncode == 0, traj.log
+    summary = json.loads(traj.log.split("summary ", 1)[1].splitlines()[0])
+    assert summary["samples"] > 5
+    assert summary["paired"] == summary["samples"], summary
