@@ -497,8 +497,10 @@ def _command_log(msgs: dict) -> tuple[list, list]:
     return [t for t, _ in got], [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in got]
 
 
-def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
-    """:func:`stats_mm` of a circle run's stamp-paired errors, with the along-path (tangential: the
+def path_stats(bag: Path, skip_s: float = 0.0) -> dict:
+    """:func:`stats_mm` of a circle run's stamp-paired errors from ``skip_s`` s after its first moving
+    setpoint (the waiting and settling at the first point left out: under load the loop can take
+    longer than a second to answer), with the along-path (tangential: the
     circle is travelled anticlockwise seen from above) mean and RMS, the RMS across it (radial and
     vertical) and the RMS of each setpoint's mean error (the poses that carry its stamp averaged).
     The loop's timing (:func:`command_ages`): the median age of the poses and transport of the
@@ -509,7 +511,9 @@ def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
     loaded machine adds; the largest gap between two setpoints (ms) and the share of gaps over 1.5
     setpoint periods (``setpoints_late``: trajectory_node itself was late)."""
     p_log, k, err, t_log, targets = pose_errors(bag)
-    keep = p_log >= t_log[0] + skip_s * 1e9
+    moved = np.flatnonzero(np.any(targets != targets[0], axis=1))  # the run began: the path moves
+    t_run = t_log[moved[0]] if len(moved) else t_log[0]
+    keep = p_log >= t_run + skip_s * 1e9
     age, transport = (x[keep] for x in command_ages(bag))
     k, err = k[keep], err[keep]
     radial = targets[k] - targets.mean(axis=0)
@@ -522,7 +526,7 @@ def path_stats(bag: Path, skip_s: float = 1.0) -> dict:
     known = np.isfinite(age)
     hold = 1.0 / RATE_HZ
     on_time = known & (transport <= 0.5 * hold) & (age <= 1.5 * hold)
-    running = t_log[t_log >= t_log[0] + skip_s * 1e9]
+    running = t_log[t_log >= t_run + skip_s * 1e9]
     gaps = 1e-9 * np.diff(running)  # between setpoints, as the recorder in trajectory_node logged them
     return {
         **stats_mm(err),
@@ -625,7 +629,7 @@ def _circle(out: Path, name: str, sim: dict, inv: dict, key: str, period: float,
         },
     )
     return {
-        **path_stats(out / f"{name}_{key}_bag", 1.0),
+        **path_stats(out / f"{name}_{key}_bag"),
         "trajectory_rms_mm": round(1e3 * s["rms_m"], 4),  # trajectory_node's own figure
         # trajectory_node's error against the path at the instant each measurement shows
         "path_rms_mm": round(1e3 * s["path_rms_m"], 4) if "path_rms_m" in s else None,
@@ -709,7 +713,7 @@ def report(args) -> dict:
     for name in args.names:
         r = rep[name] = {"heldout": _settled(out / f"{name}_heldout_bag")}
         for key in ("circle", "circle_fast_integral"):
-            r[key] = path_stats(out / f"{name}_{key}_bag", 1.0)
+            r[key] = path_stats(out / f"{name}_{key}_bag")
     rep["figure"] = str(figure(out, args.names, Path(args.figure) if args.figure else None))
     return rep
 
