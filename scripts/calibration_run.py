@@ -889,7 +889,8 @@ def figure(out: Path, names: list[str], path: Path | None) -> Path:
     for j, name in enumerate(names):
         bag = out / f"{name}_circle_fast_integral_bag"
         p_log, k, err, t_log, targets = pose_errors(bag)
-        keep = p_log >= t_log[0] + 1e9
+        moved = np.flatnonzero(np.any(targets != targets[0], axis=1))  # from the first moving setpoint
+        keep = p_log >= (t_log[moved[0]] if len(moved) else t_log[0])
         p_log, k, err = p_log[keep], k[keep], err[keep]
         t = 1e-9 * (p_log - p_log[0])
         a = ax[0, j]
