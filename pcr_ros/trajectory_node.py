@@ -7,7 +7,10 @@ set is a thin shell the default circle, figure8, helix and line are laid on the 
 the user's, each unreachable one is named at start-up). It holds the first setpoint until the first
 measurement arrives (``wait_for_measurement``) and for ``settle_time``, then runs ``cycles`` periods. Each
 ``platform_position`` (geometry_msgs/PointStamped) is compared with the latest setpoint and, through
-its header stamp, with the setpoint that produced it (pcr_ros.tracking_error): ``tracking_error``
+its header stamp, with the setpoint that produced it (pcr_ros.tracking_error); each
+``platform_position_sampled`` (stamped with the instant it shows) with the path at that instant
+(``path_rms_mm``: no charge for the hold of a setpoint; each setpoint leads its stamp by half a period,
+``hold_lead``): ``tracking_error``
 (geometry_msgs/Vector3Stamped, measured - latest setpoint, m) per sample, ``tracking_stats``
 (std_msgs/Float64MultiArray: [overall rms, max, cycle0 rms, max, ...], m) after every cycle, and a
 summary log line, CSV and PNG when the run ends: after the last cycle or on SIGINT/SIGTERM (written
@@ -23,9 +26,11 @@ endless run: the statistics are streaming and the samples go to the CSV as they 
 
 from __future__ import annotations
 
+import bisect
 import json
+import math
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -81,6 +86,12 @@ PARAMS = (
     Param("period", 4.0, "duration of one cycle, s", range=(0.1, 3600.0)),
     Param("cycles", 3, "cycles to run (0 = until stopped)", range=(0, 1000000)),
     Param("rate_hz", 50.0, "setpoint publish rate, Hz", range=(1.0, 2000.0)),
+    Param(
+        "hold_lead",
+        True,
+        "while running, each setpoint is the path half a setpoint period (0.5 / rate_hz) after its "
+        "stamp: the held stream is centred on the path instead of half a period behind it",
+    ),
     Param(
         "settle_time", 1.0, "hold the first setpoint this long before the first cycle, s", range=(0.0, 60.0)
     ),
@@ -208,12 +219,14 @@ class TrajectoryNode(Node):
         self.stage = "waiting" if v["wait_for_measurement"] else "settling"
         self.phase = 0.0  # cycles completed (fractional)
         self._t_stage = time.monotonic()
+        self._answered_at = None  # when a measurement first showed the loop's answer (see _loop_settled)
         self._t_last = None
         self._t0 = None  # start of the first cycle
         self.target = self._setpoint(0.0)
         self._target_cycle = 0
         self._cycles_reported = 0
         self._sent = OrderedDict()  # setpoint stamp (ns) -> setpoint, for pairing measurements
+        self._timeline = deque(maxlen=PAIRING_HISTORY)  # (stamp ns, phase) of the running setpoints
         self.counts = dict.fromkeys(
             ("rejected", "outliers", "unpaired", "skipped", "feedback_timeouts", "stalls"), 0
         )
@@ -249,6 +262,13 @@ class TrajectoryNode(Node):
             PointStamped,
             "platform_position",
             self._on_measurement,
+            node_common.input_qos(v["qos_depth"]),
+        )
+        node_common.subscription(
+            self,
+            PointStamped,
+            "platform_position_sampled",
+            self._on_sampled,
             node_common.input_qos(v["qos_depth"]),
         )
         node_common.subscription(
@@ -384,7 +404,7 @@ class TrajectoryNode(Node):
             )
             self.exit_code = 1
             return self._finish()
-        if self.stage == "settling" and now - self._t_stage >= v["settle_time"]:
+        if self.stage == "settling" and self._loop_settled(now, v):
             self.stage, self._t0, self._t_last = "running", now, now
             self._open_spool(v)
         if self.stage in ("settling", "running"):
@@ -397,7 +417,8 @@ class TrajectoryNode(Node):
             self._report_cycles(int(self.phase))
         if self.stage == "done":
             return
-        self.target = self._setpoint(self.phase)
+        lead = 0.5 / (v["rate_hz"] * v["period"]) if v["hold_lead"] and self.stage == "running" else 0.0
+        self.target = self._setpoint(self.phase + lead)
         self._target_cycle = int(self.phase)
         stamp = self.get_clock().now().to_msg()
         key = stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -418,6 +439,7 @@ class TrajectoryNode(Node):
             self._sent.popitem(last=False)
         if self.stage == "running":
             self.setpoints += 1
+            self._timeline.append((key, self.phase))
 
     def _on_measurement(self, msg, info):
         if not self.context.ok():  # see _tick
@@ -435,6 +457,10 @@ class TrajectoryNode(Node):
             return self.report.reject("rejected", f"measurement: {exc}")
         self._t_measured = time.monotonic()
         self._measured_silence.heard(self._t_measured)
+        st = msg.header.stamp
+        key = st.sec * 1_000_000_000 + st.nanosec
+        if self._answered_at is None and (key in self._sent or self._t_state is not None):
+            self._answered_at = self._t_measured  # it shows a command that answered our setpoints
         if self.stage == "waiting":
             self.stage, self._t_stage = "settling", self._t_measured
             return
@@ -449,8 +475,7 @@ class TrajectoryNode(Node):
                     f"{v['measurement_gate']:g} m from the setpoint"
                 ),
             )
-        st = msg.header.stamp
-        paired = self._sent.get(st.sec * 1_000_000_000 + st.nanosec)
+        paired = self._sent.get(key)
         latency = None
         if paired is None:
             self.counts["unpaired"] += 1
@@ -462,6 +487,57 @@ class TrajectoryNode(Node):
         out.header.frame_id = v["frame_id"]
         out.vector.x, out.vector.y, out.vector.z = (float(e) for e in err)
         self.pub_error.publish(out)
+
+    def _loop_settled(self, now: float, v: dict) -> bool:
+        """Settling is over: ``settle_time`` after the first measurement that shows the loop's answer
+        (its stamp is a setpoint's, or it came after inverse_node's first ``tension_state``), not after
+        the first measurement (under load the plant can still be at rest then, the inverse's answer
+        not yet there); a loop whose measurements never show it (own stamps, no inverse_node) settles
+        ``feedback_timeout`` later than the first measurement's ``settle_time``; without
+        ``wait_for_measurement``, ``settle_time`` after start-up."""
+        if now - self._t_stage < v["settle_time"]:
+            return False
+        if not v["wait_for_measurement"]:
+            return True
+        if self._answered_at is not None:
+            return now - self._answered_at >= v["settle_time"]
+        return now - self._t_stage >= v["settle_time"] + v["feedback_timeout"]
+
+    def _on_sampled(self, msg, info=None):
+        """platform_position_sampled (stamp = the instant it shows on the setpoints' clock): the error
+        against the path at that instant (``path_error``), the platform between two setpoints included."""
+        if self.stage != "running" or not self.context.ok():
+            return
+        v = self.params.values
+        if not node_common.frame_ok(msg.header.frame_id, v["frame_id"]):
+            return  # counted once, on its platform_position
+        try:
+            measured = messages.point_array(msg.point)
+        except messages.BadMessage:
+            return
+        st = msg.header.stamp
+        phase = path_phase(self._timeline, st.sec * 1_000_000_000 + st.nanosec, v["period"], 1 / v["rate_hz"])
+        if phase is None or (v["cycles"] and phase >= v["cycles"]):
+            return
+        self.log.add_path(measured - self._path_at(phase, v))
+
+    def _path_at(self, phase: float, v: dict) -> np.ndarray:
+        """The path's position (3,) m at ``phase`` (cycles), without the setpoint's side effects."""
+        if self._sampled is not None:
+            return self._sampled(phase)
+        p, _ = pose_path(
+            v["shape"],
+            phase,
+            self._centre,
+            self._size,
+            tilt=np.radians(v["tilt_deg"]),
+            tilt_azimuth=np.radians(v["tilt_azimuth_deg"]),
+            turns=v["helix_turns"],
+            height=v["helix_height"],
+            direction=self._direction,
+            waypoints=self._waypoints,
+        )
+        return p
 
     def _on_pose(self, msg, info=None):
         """platform_pose on a pose path: orientation error vs the latest and the stamp-paired setpoint."""
@@ -551,10 +627,10 @@ class TrajectoryNode(Node):
             "rejected_measurements": self.counts["rejected"],
             **self.counts,
         }
-        for key in ("rms_m", "max_m", "model_rms_m", "model_max_m"):
+        for key in ("rms_m", "max_m", "model_rms_m", "model_max_m", "path_rms_m", "path_max_m"):
             if key in s:
                 values[key[:-2] + "_mm"] = s[key] * 1e3  # rms_m -> rms_mm, model_max_m -> model_max_mm
-        for key in ("latency_ms_p50", "latency_ms_p99"):
+        for key in ("path_samples", "latency_ms_p50", "latency_ms_p99"):
             if key in s:
                 values[key] = s[key]
         if self._pose_path():
@@ -666,6 +742,8 @@ class TrajectoryNode(Node):
                 if "model_rms_m" in s
                 else ""
             )
+            if "path_rms_m" in s:
+                paired += f", vs the path RMS {s['path_rms_m'] * 1e3:.4f} mm ({s['path_samples']} samples)"
             log.info(
                 f"done: {s['samples']} samples, tracking RMS {s['rms_m'] * 1e3:.3f} mm, max "
                 f"{s['max_m'] * 1e3:.3f} mm{paired}; per cycle RMS [mm]: "
@@ -689,6 +767,19 @@ class TrajectoryNode(Node):
         log.info("summary " + json.dumps({k: s[k] for k in s if k != "cycles"}))
         self.summary = s
         return self.exit_code
+
+
+def path_phase(timeline, stamp_ns: int, period: float, hold: float) -> float | None:
+    """The path's phase (cycles) at ``stamp_ns`` (ns, the setpoints' clock) from ``timeline``, the
+    (stamp ns, phase) of the setpoints sent while running, oldest first: the phase of the latest one at
+    or before it, advanced by the time since at 1 / ``period`` (s), but by one setpoint period ``hold``
+    (s) at most: where the next setpoint was due (a stream that came late told no more of the path).
+    None before the first one."""
+    i = bisect.bisect_right(timeline, (stamp_ns, math.inf)) - 1
+    if i < 0:
+        return None
+    key, phase = timeline[i]
+    return phase + min(1e-9 * (stamp_ns - key), hold) / period
 
 
 def _recorder(node, path: str):

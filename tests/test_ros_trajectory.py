@@ -302,3 +302,109 @@ def test_spinning_until_the_run_is_done_keeps_nothing_per_wake(probe):
         assert kept == [0]
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_platform_moving_along_the_path_between_setpoints_is_on_it(probe):
+    """The probe is a robot that moves smoothly along the circle: each setpoint (stamp S) is answered by
+    the path's position AGE s after S, as platform_position (stamped S: the setpoint held then is 0.094 mm
+    away, AGE against half a setpoint period) and as platform_position_sampled (stamped S + AGE, the
+    instant it shows). trajectory_node's error against the path is zero (to rounding), its stamp-paired
+    error against the held setpoint is speed x (0.5 / rate_hz - AGE): each setpoint leads its stamp by
+    half a period (``hold_lead``)."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    ns, rate, period, size, age = "/traj_path", 50.0, 2.0, 0.01, 0.007
+    centre = np.array([0.0, 0.0, 0.29])
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {
+        t: probe.node.create_publisher(PointStamped, f"{ns}/{t}", qos)
+        for t in ("platform_position", "platform_position_sampled")
+    }
+    lead = 0.5 / rate  # s: the setpoint is the path this long after its stamp (while running)
+
+    def answer(msg):
+        angle = math.atan2(msg.point.y - centre[1], msg.point.x - centre[0])
+        angle += 2.0 * math.pi * (age - lead) / period  # the path at S + age
+        point = centre + size * np.array([math.cos(angle), math.sin(angle), 0.0])
+        for topic, shift in (("platform_position", 0), ("platform_position_sampled", round(age * 1e9))):
+            m = PointStamped()
+            m.header.frame_id = msg.header.frame_id
+            ns_ = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + shift
+            m.header.stamp.sec, m.header.stamp.nanosec = ns_ // 1_000_000_000, ns_ % 1_000_000_000
+            m.point.x, m.point.y, m.point.z = (float(c) for c in point)
+            pubs[topic].publish(m)
+
+    probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
+    diag = _Diag(probe, f"{ns}/trajectory_node")
+    traj = NodeProcess(
+        "trajectory_node",
+        probe.context.get_domain_id(),
+        {
+            "shape": "circle",
+            "centre": centre.tolist(),
+            "size": size,
+            "period": period,
+            "cycles": 2,
+            "rate_hz": rate,
+            "settle_time": 0.2,
+        },
+        namespace=ns,
+    )
+    try:
+        assert probe.spin_until(lambda: not traj.alive, STARTUP_S + 2 * period), traj.log
+        probe.spin_for(0.3)
+    finally:
+        traj.stop()
+    assert traj.proc.returncode == 0, traj.log
+    last = diag.got[-1][2]
+    speed_mm = 2.0 * math.pi * size * 1e3 / period
+    assert int(last["path_samples"]) >= 0.9 * int(last["paired"]) > 50
+    assert float(last["path_rms_mm"]) <= 1e-5 and float(last["path_max_mm"]) <= 1e-5, last
+    assert float(last["model_rms_mm"]) == pytest.approx(speed_mm * (lead - age), rel=0.01), last
+
+
+def test_the_run_starts_once_the_measurements_show_the_loops_answer(probe):
+    """Measurements that show no answer to the setpoints (their stamps are none of the setpoints' and
+    no inverse_node answers: a plant still at rest, under load, before the inverse's first command
+    came) keep trajectory_node settling however long they come; once they carry the setpoints'
+    stamps it settles ``settle_time`` and runs, and no sample of the run is unpaired."""
+    import json
+
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    ns = "/traj_answer"
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pub = probe.node.create_publisher(PointStamped, f"{ns}/platform_position", qos)
+    answering = [False]
+
+    def answer(msg):
+        m = PointStamped()
+        m.header.frame_id = msg.header.frame_id
+        m.header.stamp = msg.header.stamp if answering[0] else probe.node.get_clock().now().to_msg()
+        m.point = msg.point
+        pub.publish(m)
+
+    probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
+    diag = _Diag(probe, f"{ns}/trajectory_node")
+    traj = NodeProcess(
+        "trajectory_node",
+        probe.context.get_domain_id(),
+        {"period": 0.5, "cycles": 1, "settle_time": 0.2, "feedback_timeout": 60.0, "diagnostics_period": 0.1},
+        namespace=ns,
+    )
+    try:
+        assert probe.spin_until(lambda: any(d[1] == "settling" for d in diag.got), STARTUP_S), traj.log
+        n0 = len(diag.got)
+        assert probe.spin_until(lambda: len(diag.got) >= n0 + 20, 60), traj.log  # 20 x settle_time at least
+        assert {d[1] for d in diag.got[n0:]} == {"settling"}, diag.got[-1]
+        assert all(int(d[2]["setpoints"]) == 0 for d in diag.got)
+        answering[0] = True
+        assert probe.spin_until(lambda: not traj.alive, STARTUP_S), traj.log
+    finally:
+        traj.stop()
+    assert traj.proc.returncode == 0, traj.log
+    summary = json.loads(traj.log.split("summary ", 1)[1].splitlines()[0])
+    assert summary["samples"] > 5
+    assert summary["paired"] == summary["samples"], summary
