@@ -371,7 +371,12 @@ class TrajectoryNode(Node):
     def _setpoint(self, phase: float, v: dict | None = None) -> np.ndarray:
         """Setpoint position (3,) m; the orientation (pose paths) goes to ``self.target_rotation``."""
         v = self.params.values if v is None else v
-        p, self.target_rotation = pose_path(
+        p, self.target_rotation = self._path_pose(phase, v)
+        return p if self._sampled is None else self._sampled(phase)
+
+    def _path_pose(self, phase: float, v: dict):
+        """The placed shape's position (3,) m and orientation at ``phase`` (cycles)."""
+        return pose_path(
             v["shape"],
             phase,
             self._centre,
@@ -383,7 +388,6 @@ class TrajectoryNode(Node):
             direction=self._direction,
             waypoints=self._waypoints,
         )
-        return p if self._sampled is None else self._sampled(phase)
 
     def _pose_path(self, v: dict | None = None) -> bool:
         """Pose paths go out on target_pose (position + orientation)."""
@@ -525,19 +529,7 @@ class TrajectoryNode(Node):
         """The path's position (3,) m at ``phase`` (cycles), without the setpoint's side effects."""
         if self._sampled is not None:
             return self._sampled(phase)
-        p, _ = pose_path(
-            v["shape"],
-            phase,
-            self._centre,
-            self._size,
-            tilt=np.radians(v["tilt_deg"]),
-            tilt_azimuth=np.radians(v["tilt_azimuth_deg"]),
-            turns=v["helix_turns"],
-            height=v["helix_height"],
-            direction=self._direction,
-            waypoints=self._waypoints,
-        )
-        return p
+        return self._path_pose(phase, v)[0]
 
     def _on_pose(self, msg, info=None):
         """platform_pose on a pose path: orientation error vs the latest and the stamp-paired setpoint."""
