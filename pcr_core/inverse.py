@@ -322,20 +322,8 @@ def solve_inverse(
         if B is not None:  # tracking: the previous Hessian model
             run = _sqp(robot, prob, _Run(T, sol, B, nu0), max_iter, refresh=4)
         else:
-            # Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model
-            g = _constraints(robot, prob, sol)[3]
-            run = _sqp(robot, prob, _Run(T, sol, np.diag(cost.weights) + _twist_model(prob, g), nu0), 3)
-            if run.feasible and not run.timed_out and prob.out_of_time():
-                run.timed_out, run.converged = True, False  # no time left for the exact Hessian model
-            elif run.feasible and not run.timed_out:
-                run.converged = False
-                run = (
-                    _second_order(robot, prob, run, max_iter)
-                    if second_order
-                    else _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4)
-                )
-            elif not (run.converged or run.timed_out):
-                run = _sqp(robot, prob, run, max_iter)
+            run = _cold(robot, prob, T, sol, max_iter, second_order)
+    run = _restarted(robot, prob, run, reach_tol, max_iter, second_order)
     eq = robot.equilibrium(run.sol)
     d = eq.position - p_star
     err = math.sqrt(float(d @ d))
@@ -365,6 +353,73 @@ def solve_inverse(
         if run.sol.state_tension_sensitivity is None
         else run.sol.state_tension_sensitivity[0],
     )
+
+
+def _cold(robot, prob: _Problem, T: np.ndarray, sol, max_iter: int, second_order: bool) -> _Run:
+    """The SQP from tensions ``T`` (N) with no Hessian model, its forward solution ``sol`` known: a
+    Gauss-Newton start (Hessian model = the cost's), then the exact Hessian model (and, with
+    ``second_order``, the saddle check of :func:`_second_order`)."""
+    nu0 = np.zeros(3 if prob.R_star is None else 6)
+    g = _constraints(robot, prob, sol)[3]
+    run = _sqp(robot, prob, _Run(T, sol, np.diag(prob.cost.weights) + _twist_model(prob, g), nu0), 3)
+    if run.feasible and not run.timed_out and prob.out_of_time():
+        run.timed_out, run.converged = True, False  # no time left for the exact Hessian model
+    elif run.feasible and not run.timed_out:
+        run.converged = False
+        run = (
+            _second_order(robot, prob, run, max_iter)
+            if second_order
+            else _sqp(robot, prob, _refreshed(robot, prob, run), max_iter, refresh=4)
+        )
+    elif not (run.converged or run.timed_out):
+        run = _sqp(robot, prob, run, max_iter)
+    return run
+
+
+def _restarted(robot, prob: _Problem, run: _Run, reach_tol: float, max_iter: int, second_order: bool) -> _Run:
+    """``run``, or where it ended short of a position target on a thin shell, the better of it and one
+    restart.
+
+    On a thin shell (dp/dT's smallest singular value below THIN_RATIO of its largest at the end) a
+    step's normal part is out of all proportion to its tangential one, and the iteration can end
+    microns off a reachable target, in a local minimum of the position error at the bounds (Till's
+    rod: every tendon pulled hard, the rod compressed past the target). The restart starts halfway
+    from the end to the tension box's face along dp/dT's weakest direction, the way that lowers the
+    effort: the same tangential position, the normal one moved back. Only one, only when the run
+    ended (not timed out) farther than ``reach_tol`` (m) from a position target, and only when the
+    budget's clock check before it finds time left (else the answer is timed out). A well-conditioned
+    robot never restarts; an unreachable target is solved at most twice."""
+    if run.timed_out or prob.R_star is not None or _error(robot, prob, run) <= reach_tol:
+        return run
+    _, sv, Vt = np.linalg.svd(run.sol.sensitivity(0)[robot.layout.p])
+    if not sv[-1] < THIN_RATIO * sv[0]:
+        return run
+    v = Vt[sv.size - 1]  # the weakest direction in tension space (the rows after it: dp/dT's null space)
+    v = v if v @ (prob.cost.weights * (run.T - prob.cost.pretension)) < 0 else -v
+    with np.errstate(divide="ignore", invalid="ignore"):
+        reach = np.where(v < 0, (prob.lo - run.T) / v, np.where(v > 0, (prob.hi - run.T) / v, np.inf))
+    T = np.clip(run.T + 0.5 * float(reach.min()) * v, prob.lo, prob.hi)
+    if np.array_equal(T, run.T):  # already at the face: nowhere to restart from
+        return run
+    if prob.out_of_time():
+        run.timed_out, run.converged = True, False
+        return run
+    sol = robot.solve_state(T, None)
+    if not sol.converged[0]:
+        return run
+    again = _cold(robot, prob, T, sol, max_iter, second_order)
+    again.iterations += run.iterations
+    if again.timed_out:  # the closer equilibrium of the two, timed out
+        best = run if _error(robot, prob, run) <= _error(robot, prob, again) else again
+        best.timed_out, best.converged = True, False
+        return best
+    return again if _error(robot, prob, again) < _error(robot, prob, run) else run
+
+
+def _error(robot, prob: _Problem, run: _Run) -> float:
+    """|p - p*| (m) at the run's equilibrium."""
+    d = prob.p_star - run.sol.x[0][robot.layout.p]
+    return float(np.sqrt(d @ d))
 
 
 def _constraints(robot, prob: _Problem, sol, i=0):
@@ -406,6 +461,10 @@ def _twist(robot, phi) -> float:
         return float(phi[2])
     return float(so3_log(rest @ so3_exp(np.asarray(phi, float)))[2])
 
+
+#: a thin shell: dp/dT's smallest singular value below this fraction of its largest (as
+#: pcr_core.workspace.THIN_RATIO; Till's steel rod: 2.6e-4, every other example robot 0.098-0.49)
+THIN_RATIO = 1e-2
 
 #: placeholder rotation of position-only queries and of a rest at the identity (never read by the kernel)
 _NO_ROTATION = np.eye(3)
@@ -657,8 +716,12 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0, max_
                 and (size <= 1e-7 * prob.hi[0] or gain <= 1e-10 * max(prob.cost(run.T, run.twist), 1.0))
             )
             or (size <= 1e-7 * prob.hi[0] and (not feasible or err >= last_err * 0.999))
-            or (not feasible and last_err - err < max(1e-9, 1e-6 * err))
-        ):  # closest point
+            or (
+                not feasible
+                and last_err - err < max(1e-9, 1e-6 * err)
+                and _model_error(S, step, e, robot.leg_length) > _CLOSER * err
+            )
+        ):  # closest point (no decrease, and the local model sees none either)
             run.converged = True
             break
         if prob.out_of_time():
@@ -692,6 +755,19 @@ def _sqp(robot, prob: _Problem, run: _Run, max_iter: int, refresh: int = 0, max_
             run.B = _positive_model(_lagrangian_hessian(robot, prob, run), S)
             since_refresh = 0
     return run
+
+
+#: an out-of-reach step that did not decrease the error ends the SQP (the closest point) unless its
+#: linearised error is below this fraction of the error: then the model still sees the target (on a
+#: thin shell an SQP step can overshoot the shell's normal and the next step be nearly, not exactly,
+#: feasible), and the iteration goes on
+_CLOSER = 0.5
+
+
+def _model_error(S, step, e, scale: float) -> float:
+    """|S step - e| x scale: the error the linearised constraints predict after ``step`` (m)."""
+    r = S @ step - e
+    return float(np.sqrt(r @ r)) * scale
 
 
 def _lagrangian_hessian(robot, prob: _Problem, run: _Run, h: float = 1e-3) -> np.ndarray:
@@ -783,6 +859,12 @@ def _positive_model(H, S, floor=1e-3):
 
 _BOUND_BLOCKS = {}
 
+#: a position target's out-of-reach step weighs its effort term by 1e-8 of min(trace(S'S), this x the
+#: smallest squared singular value of S): the trace where dp/dT is well conditioned (singular values
+#: less than 1e-2 apart, every example robot but a thin shell: the same step as with the trace
+#: alone), the weakest direction on a thin shell
+_WEAK_DIRECTION_SCALE = 1e5
+
 
 def _bound_block(n: int) -> np.ndarray:
     """[I, -I] (n, 2n): the bound constraints' columns of the QP (cached)."""
@@ -810,8 +892,18 @@ def _qp_step(B, grad, S, e, T, lo, hi):
         return sol[0], sol[4][:m].copy(), True
     except ValueError:  # constraints inconsistent: the linearised target is out of reach
         pass
-    mu = 1e-8 * np.trace(S.T @ S) / max(np.trace(B), 1e-300)
-    G = S.T @ S + mu * B
-    a = S.T @ e - mu * grad
-    d = quadprog.solve_qp(G, a, C[:, m:], b[m:], 0)[0]
+    StS = S.T @ S
+    mu_trace = 1e-8 * np.trace(StS) / max(np.trace(B), 1e-300)
+    mu = mu_trace
+    if m == 3:  # a position target: the effort term far below the weakest direction's |S d|^2 (on a
+        # thin shell, the normal: 1e-8 of the trace would match it and stop the step short of the shell)
+        weakest = np.linalg.svd(S, compute_uv=False)[-1] ** 2
+        mu = max(min(1.0, _WEAK_DIRECTION_SCALE * weakest / max(np.trace(StS), 1e-300)), 1e-10) * mu_trace
+    while mu < mu_trace:  # raised where |S d|^2 + mu d'Bd is not numerically positive definite
+        try:
+            d = quadprog.solve_qp(StS + mu * B, S.T @ e - mu * grad, C[:, m:], b[m:], 0)[0]
+            return d, np.zeros(m), False
+        except ValueError:
+            mu *= 100.0
+    d = quadprog.solve_qp(StS + mu_trace * B, S.T @ e - mu_trace * grad, C[:, m:], b[m:], 0)[0]
     return d, np.zeros(m), False

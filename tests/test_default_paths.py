@@ -4,9 +4,8 @@
   trajectory_node's defaults: 10 mm, 2 helix turns, 10 mm helix height, line along x), the path as
   trajectory_node places it (pcr_ros.path_placement.default_placement: the shipped model's training
   workspace for its robot, the thin shell for Till's steel rod, the reachable hull otherwise) is
-  reached by the physics inverse at phases between the shell's samples: re-simulated <= 1e-6 m
-  (cold, or where the cold start stops short, as it does at some points of Till's shell, from the
-  middle of the tension box).
+  reached by the physics inverse from a cold start at phases between the shell's samples:
+  re-simulated <= 1e-6 m.
 - Waypoints are never moved; each unreachable one is named with how far off it is.
 - The clamped-leg robot (fixed_joints_3x3): its tilt over the workspace is finite and non-zero, and
   a tilted pose inside it is reached (re-simulated <= 1e-6 m, the orientation to the inverse's
@@ -66,17 +65,13 @@ def _placements(file: Path):
 def test_every_default_path_of_every_example_robot_is_reachable(file):
     robot, frame, places = _placements(file)
     thin = frame is not None and frame.thin
-    lo, hi = tension_box(robot, DEFAULT_MIN_TENSION)
-    mid = 0.5 * (lo + hi)
     for shape, place in places.items():
         assert (place.sampled is not None) == thin, (shape, place.notes)
         assert not [n for n in place.notes if "centring it" in n[1]], (shape, place.notes)
         pts = place.positions(shape, PHASES, turns=TURNS, direction=DIRECTION)
         assert np.ptp(pts, axis=0).max() > 1e-3, (shape, pts)  # a path, not a point
         for p in pts:
-            res = robot.inverse(p)
-            if not res.reachable:  # the cold start (every tension at the pretension) can stop short
-                res = robot.inverse(p, guess=mid)  # on a thin shell: from the middle of the box
+            res = robot.inverse(p)  # cold: every tension at the pretension
             off = np.linalg.norm(robot.solve(res.tensions).position - p)
             assert res.reachable and off <= REACH_M, (file.stem, shape, p, res.error, off, place.notes)
     if thin:  # Till's rod: the helix's climb points off the shell and is dropped, with a warning
