@@ -36,6 +36,10 @@ the tracking step is cut), with ``reachable = False`` and ``timed_out = True``. 
 each unit of work, so the overrun is at most one: one forward solve, one Hessian refresh (its forward
 solves in one batch) or one iteration of the compiled tracking step (which reads the clock itself,
 pcr_core.inverse_tracking).
+
+Thin shells (dp/dT's smallest singular value below THIN_RATIO of its largest, e.g. a stiff rod that
+barely shortens): a position target whose run ends short, not timed out, gets one restart (after a
+clock check) along dp/dT's weakest direction; see :func:`_restarted` and docs/inverse.md.
 """
 
 from __future__ import annotations
@@ -860,9 +864,9 @@ def _positive_model(H, S, floor=1e-3):
 _BOUND_BLOCKS = {}
 
 #: a position target's out-of-reach step weighs its effort term by 1e-8 of min(trace(S'S), this x the
-#: smallest squared singular value of S): the trace where dp/dT is well conditioned (singular values
-#: less than 1e-2 apart, every example robot but a thin shell: the same step as with the trace
-#: alone), the weakest direction on a thin shell
+#: smallest squared singular value of S): the trace where dp/dT is well conditioned (the smallest
+#: singular value at least 1e-2 of the largest, every example robot but a thin shell: the same step
+#: as with the trace alone), the weakest direction on a thin shell
 _WEAK_DIRECTION_SCALE = 1e5
 
 
