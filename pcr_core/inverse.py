@@ -870,6 +870,15 @@ _BOUND_BLOCKS = {}
 _WEAK_DIRECTION_SCALE = 1e5
 
 
+def _well_conditioned(S) -> bool:
+    """_WEAK_DIRECTION_SCALE x the smallest eigenvalue of S S^T (3, 3) is surely >= its trace, from
+    the determinant alone (no decomposition): the smallest eigenvalue is >= 4 det / trace^2."""
+    (a, b, c), (_, d, e), (_, _, f) = (S @ S.T).tolist()
+    tr = a + d + f
+    det = a * (d * f - e * e) - b * (b * f - c * e) + c * (b * e - c * d)
+    return 4.0 * _WEAK_DIRECTION_SCALE * det >= tr**3
+
+
 def _bound_block(n: int) -> np.ndarray:
     """[I, -I] (n, 2n): the bound constraints' columns of the QP (cached)."""
     if n not in _BOUND_BLOCKS:
@@ -899,8 +908,9 @@ def _qp_step(B, grad, S, e, T, lo, hi):
     StS = S.T @ S
     mu_trace = 1e-8 * np.trace(StS) / max(np.trace(B), 1e-300)
     mu = mu_trace
-    if m == 3:  # a position target: the effort term far below the weakest direction's |S d|^2 (on a
-        # thin shell, the normal: 1e-8 of the trace would match it and stop the step short of the shell)
+    if m == 3 and not _well_conditioned(S):  # a position target: the effort term far below the weakest
+        # direction's |S d|^2 (on a thin shell, the normal: 1e-8 of the trace would match it and stop
+        # the step short of the shell)
         weakest = np.linalg.svd(S, compute_uv=False)[-1] ** 2
         mu = max(min(1.0, _WEAK_DIRECTION_SCALE * weakest / max(np.trace(StS), 1e-300)), 1e-10) * mu_trace
     while mu < mu_trace:  # raised where |S d|^2 + mu d'Bd is not numerically positive definite
