@@ -5,11 +5,14 @@ equations and the state layout).
 arrays, sized from the robot file: N legs of n strain coordinates and P quadrature points each, at
 most nt tendons per leg, M tensions in all). The entry points called from Python (``solve_one``,
 ``_solve_serial`` / ``_solve_parallel``, ``_chain_serial`` / ``_chain_parallel``, and those of
-:mod:`pcr_core.closed_chain` and :mod:`pcr_core.inverse_tracking`) take its fields as a plain tuple,
-``arrays`` (:func:`model_arrays`, the robot's ``kernel_arrays``), and rebuild the named tuple in
-compiled code (:func:`chain_model`): numba's dispatcher types a plain tuple of arrays in C, a named
-one in Python, array by array, on every call. Workspaces are allocated once per solve
-(:func:`chain_workspace`, :func:`newton_workspace`); an evaluation allocates nothing.
+:mod:`pcr_core.closed_chain` and :mod:`pcr_core.inverse_tracking`) take it packed, ``arrays``
+(:func:`model_arrays`, the robot's ``kernel_arrays``): every float field in one float64 array and
+the sizes with ``tension_start`` in one int64 array, a plain pair that numba's dispatcher types and
+unboxes in two steps on every call (a named tuple it types in Python, and a tuple of the seventeen
+fields costs an unboxing each). :func:`chain_model` rebuilds the named tuple in compiled code as
+views of the pair; the robot's ``kernel_model`` holds the same views on the Python side.
+Workspaces are allocated once per solve (:func:`chain_workspace`, :func:`newton_workspace`); an
+evaluation allocates nothing.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pcr_core.block_solve import block_factor, block_solve, block_workspace
 from pcr_core.lie import so3_exp_into, so3_log_into
 from pcr_core.newton import ARMIJO, FINAL_STEP_NORM, MAX_HALVINGS, max_abs_scaled
 from pcr_core.rod import rod_equations_into, rod_outputs, rod_workspace
-from pcr_core.scratch import matrix, vector
+from pcr_core.scratch import block4, cube, matrix, vector
 
 #: the compiled kernels' robot (every array float64 and C-contiguous unless said otherwise):
 #:
@@ -43,6 +46,8 @@ from pcr_core.scratch import matrix, vector
 #:   (the leg's rest orientation in the platform frame); (0, 3, 3) for spherical joints. Its shape
 #:   gives the joint size (:func:`joint_size`): 3 unknowns per joint (the tip force) or 6 (force and
 #:   moment), so one compiled kernel serves both
+#: - strain_rows (n,) int64: the strain row of each basis column (pcr_core.rod.basis_rows; the
+#:   evaluations' strain sums take one product per column)
 ChainModel = namedtuple(
     "ChainModel",
     (
@@ -63,20 +68,103 @@ ChainModel = namedtuple(
         "tension_gain",
         "tension_bias",
         "joint_rotations",
+        "strain_rows",
     ),
 )
 
 
+#: the model's integer fields, packed after the sizes in ``dims`` (:func:`model_arrays`)
+INT_FIELDS = ("tension_start", "strain_rows")
+#: the packed model's float fields, in the order of :func:`chain_model`
+PACKED_FIELDS = tuple(f for f in ChainModel._fields if f not in INT_FIELDS)
+#: the packed model's sizes: dims[:6] = (N, n, P, nt, M, fixed-joint rotations), then tension_start
+#: (N + 1) and strain_rows (n)
+N_DIMS = 6
+
+
 def model_arrays(model: ChainModel) -> tuple:
-    """The fields of a :class:`ChainModel` as a plain tuple (the same arrays, not copied): what the
-    compiled entry points take as ``arrays``."""
-    return tuple(model)
+    """Pack a :class:`ChainModel` for the compiled entry points: ``(values, dims)``, every float
+    field of ``model`` flattened into ``values`` (float64, in :data:`PACKED_FIELDS` order) and
+    ``dims`` (int64) = (N, n, P, nt, M, joint_rotations.shape[0]) followed by ``tension_start``
+    (N + 1) and ``strain_rows`` (n). Returns ``(view, arrays)``: the ChainModel of views of
+    ``values`` and ``dims`` (the same numbers) and the pair that :func:`chain_model` unpacks."""
+    n_legs, P, nt = model.offsets.shape[:3]
+    n = model.K.shape[1]
+    dims = np.concatenate(
+        [
+            [n_legs, n, P, nt, model.tension_gain.size, model.joint_rotations.shape[0]],
+            model.tension_start,
+            model.strain_rows,
+        ]
+    ).astype(np.int64)
+    values = np.concatenate([np.asarray(getattr(model, f), dtype=float).ravel() for f in PACKED_FIELDS])
+    t0 = N_DIMS + n_legs + 1
+    view, o = {"tension_start": dims[N_DIMS:t0], "strain_rows": dims[t0:]}, 0
+    for f in PACKED_FIELDS:
+        shape = np.shape(getattr(model, f))
+        size = int(np.prod(shape))
+        view[f] = values[o : o + size].reshape(shape)
+        o += size
+    return ChainModel(**view), (values, dims)
+
+
+def packed_arrays(model) -> tuple:
+    """The packed pair (:func:`model_arrays`) of a robot's ``kernel_model`` (the arrays its fields
+    view), of any other :class:`ChainModel` (packed now), or ``model`` itself if it is a pair."""
+    if not isinstance(model, ChainModel):
+        return model
+    values, dims = model.f_ext.base, model.tension_start.base
+    if (
+        isinstance(values, np.ndarray)
+        and isinstance(dims, np.ndarray)
+        and all(np.shares_memory(getattr(model, f), values) for f in ("base_frames", "distal", "K"))
+    ):
+        return values, dims
+    return model_arrays(model)[1]
 
 
 @njit(cache=True)
 def chain_model(arrays):
-    """The :class:`ChainModel` of its fields' plain tuple (:func:`model_arrays`), in compiled code."""
-    return ChainModel(*arrays)
+    """The :class:`ChainModel` of a packed model (:func:`model_arrays`), views of its arrays, in
+    compiled code."""
+    values, dims = arrays
+    n_legs, n, P, nt, m, nr = dims[0], dims[1], dims[2], dims[3], dims[4], dims[5]
+    base_frames, o = cube(values, 0, n_legs, 4, 4)
+    attachments, o = matrix(values, o, n_legs, 3)
+    f_ext, o = vector(values, o, 3)
+    m_ext, o = vector(values, o, 3)
+    h, o = matrix(values, o, n_legs, P - 1)
+    phi1, o = cube(values, o, P - 1, 6, n)
+    phi2, o = cube(values, o, P - 1, 6, n)
+    phi, o = cube(values, o, P, 6, n)
+    phiW, o = block4(values, o, n_legs, P, n, 6)
+    K, o = cube(values, o, n_legs, n, n)
+    offsets, o = block4(values, o, n_legs, P, nt, 6)
+    weights, o = cube(values, o, n_legs, P, 3)
+    distal, o = matrix(values, o, P, P)
+    gain, o = vector(values, o, m)
+    bias, o = vector(values, o, m)
+    joint_rotations, o = cube(values, o, nr, 3, 3)
+    return ChainModel(
+        base_frames,
+        attachments,
+        f_ext,
+        m_ext,
+        h,
+        phi1,
+        phi2,
+        phi,
+        phiW,
+        K,
+        offsets,
+        weights,
+        distal,
+        dims[N_DIMS : N_DIMS + n_legs + 1],
+        gain,
+        bias,
+        joint_rotations,
+        dims[N_DIMS + n_legs + 1 : N_DIMS + n_legs + 1 + n],
+    )
 
 
 @njit(cache=True)
@@ -145,6 +233,16 @@ def chain_workspace(n, nt, P):
     zero3[:] = 0.0
     mt[:] = 0.0
     return (rod_workspace(n, P, nt), rod_outputs(n, nt), R, aw, lam, qv, Tl, zero3, Rd, Rn, mt, D, E, Q)
+
+
+@njit(cache=True)
+def model_workspace(model):
+    """:func:`chain_workspace` for ``model``, its basis' strain rows written in (the evaluations'
+    strain sums one product per column)."""
+    _, n, nt, P, _ = model_sizes(model)
+    ws = chain_workspace(n, nt, P)
+    ws[0][24][:] = model.strain_rows
+    return ws
 
 
 @njit(cache=True)
@@ -292,19 +390,17 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
 @njit(cache=True)
 def _chain_serial(x, T, arrays, r, jac, dT, derivatives):
     model = chain_model(arrays)
-    _, n, nt, P, _ = model_sizes(model)
-    ws = chain_workspace(n, nt, P)
+    ws = model_workspace(model)
     for i in range(x.shape[0]):
         chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
 
 
 @njit(cache=True, parallel=True)
 def _chain_parallel(x, T, arrays, r, jac, dT, derivatives):
-    _, n, nt, P, _ = model_sizes(chain_model(arrays))
     for i in prange(x.shape[0]):
         # rebuilt in the loop body: numba's parallel region cannot take a named tuple made outside it
         model = chain_model(arrays)
-        ws = chain_workspace(n, nt, P)
+        ws = model_workspace(model)
         chain_eval(x[i], T[i], model, r[i], jac[i], dT[i], derivatives, ws)
 
 
@@ -321,7 +417,7 @@ def newton_workspace(nx, model):
     b, o = vector(buf, o, nx)
     dx, o = vector(buf, o, nx)
     assert o == buf.size
-    return xt, rt, jt, dTt, b, dx, chain_workspace(n, nt, P), block_workspace(n, n_legs, joint_size(model))
+    return xt, rt, jt, dTt, b, dx, model_workspace(model), block_workspace(n, n_legs, joint_size(model))
 
 
 @njit(cache=True)

@@ -46,17 +46,18 @@ from pcr_core.chain_kernels import (
     _solve_serial,
     chain_eval,
     chain_model,
-    chain_workspace,
     joint_size,
     model_arrays,
     model_sizes,
+    model_workspace,
+    packed_arrays,
     solve_one,
 )
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.lie import so3_exp, so3_exp_batch
 from pcr_core.newton import max_abs_scaled
-from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_paths
+from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, basis_rows, tendon_paths
 from pcr_core.strain_basis import StrainBasis
 
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
@@ -117,6 +118,9 @@ class StateLayout:
         """Tip forces (..., legs, 3) and tip moments (..., legs, 3) (zeros for spherical joints) of
         states x (..., nx) (copies)."""
         if x.ndim == 1:  # one state (robot.solve): plain slicing is cheaper
+            if self.joint_size == 3:
+                w = x[self.l].reshape(self.n_legs, 3)
+                return w.copy(), np.zeros(w.shape)
             w = x[self.l].reshape(self.n_legs, self.joint_size)
         else:
             w = x[..., self.l].reshape(x.shape[:-1] + (self.n_legs, self.joint_size))
@@ -320,28 +324,32 @@ class ParallelRobot:
         offsets = np.zeros((self.n_legs, self.rod.n_points, nt, 6))
         for i, rod in enumerate(self.rods):
             offsets[i, :, : rod.paths.shape[1]] = rod.paths
-        #: the compiled kernels' model (pcr_core.chain_kernels.ChainModel)
-        self.kernel_model = ChainModel(
-            base_frames=self.base_frames,
-            attachments=np.ascontiguousarray(self.attachments),
-            f_ext=self.platform_force,
-            m_ext=self.platform_moment,
-            h=np.ascontiguousarray([rod.h for rod in self.rods]),
-            phi1=self.rod.phi1,
-            phi2=self.rod.phi2,
-            phi=self.rod.phi,
-            phiW=np.ascontiguousarray([rod.phiW for rod in self.rods]),
-            K=np.ascontiguousarray([rod.K for rod in self.rods]),
-            offsets=offsets,
-            weights=np.ascontiguousarray([rod.weights for rod in self.rods]),
-            distal=np.ascontiguousarray(self.rod.distal, dtype=float),
-            tension_start=np.concatenate([[0], np.cumsum(self.tendons_per_leg)]).astype(np.int64),
-            tension_gain=np.array([t.tension_gain for t in specs]),
-            tension_bias=np.array([t.tension_bias for t in specs]),
-            joint_rotations=joint_rotations,
+        #: the compiled kernels' model (pcr_core.chain_kernels.ChainModel, views of kernel_arrays) and
+        #: its packed arrays, what the compiled entry points take (model_arrays)
+        self.kernel_model, self.kernel_arrays = model_arrays(
+            ChainModel(
+                base_frames=self.base_frames,
+                attachments=np.ascontiguousarray(self.attachments),
+                f_ext=self.platform_force,
+                m_ext=self.platform_moment,
+                h=np.ascontiguousarray([rod.h for rod in self.rods]),
+                phi1=self.rod.phi1,
+                phi2=self.rod.phi2,
+                phi=self.rod.phi,
+                phiW=np.ascontiguousarray([rod.phiW for rod in self.rods]),
+                K=np.ascontiguousarray([rod.K for rod in self.rods]),
+                offsets=offsets,
+                weights=np.ascontiguousarray([rod.weights for rod in self.rods]),
+                distal=np.ascontiguousarray(self.rod.distal, dtype=float),
+                tension_start=np.concatenate([[0], np.cumsum(self.tendons_per_leg)]).astype(np.int64),
+                tension_gain=np.array([t.tension_gain for t in specs]),
+                tension_bias=np.array([t.tension_bias for t in specs]),
+                joint_rotations=joint_rotations,
+                strain_rows=basis_rows(self.rod.phi, self.rod.phi1, self.rod.phi2),
+            )
         )
-        #: its fields as a plain tuple, what the compiled entry points take (model_arrays)
-        self.kernel_arrays = model_arrays(self.kernel_model)
+        km = self.kernel_model  # the robot's loads and frames are the kernel's (the same arrays)
+        self.base_frames, self.platform_force, self.platform_moment = km.base_frames, km.f_ext, km.m_ext
         # load the compiled single-solve kernels now (from numba's disk cache, once per process) so
         # that the first solve's time is the solve's
         _batched_newton(self, self._guess_states(None, 1), np.zeros((1, self.n_tensions)))
@@ -599,9 +607,11 @@ class ParallelRobot:
         else:
             x0, predict = self._guess_states(guess, 1)[0], None
         if predict is not None:
-            x0 = np.ascontiguousarray(x0, dtype=float)
+            c = np.ascontiguousarray
+            x0 = c(x0, dtype=float)
+            Tp, Jp, Dp = predict
             out = solve_one(
-                x0, T, *args, True, *(np.ascontiguousarray(a, dtype=float) for a in predict), exact
+                x0, T, *args, True, c(Tp, dtype=float), c(Jp, dtype=float), c(Dp, dtype=float), exact
             )
             if out[4]:
                 return out
@@ -754,7 +764,7 @@ def _sensitivity(jacobian, tension_jacobian, model) -> np.ndarray:
     single = J.ndim == 2
     J, D = (J[None], D[None]) if single else (J, D)
     out = np.empty(D.shape)
-    _sensitivities(J, D, model_arrays(model), out)
+    _sensitivities(J, D, packed_arrays(model), out)
     return out[0] if single else out
 
 
@@ -931,7 +941,7 @@ def _linearise_kernel(x, T, arrays, scale, r, jac, dT, XA):
     ``arrays``: the robot's model_arrays."""
     model = chain_model(arrays)
     _, n, nt, P, m = model_sizes(model)
-    chain_eval(x, T, model, r, jac, dT, True, chain_workspace(n, nt, P))
+    chain_eval(x, T, model, r, jac, dT, True, model_workspace(model))
     nx = x.size
     D = np.empty((1, nx, m + 1))
     for a in range(nx):

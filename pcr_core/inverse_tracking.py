@@ -40,10 +40,10 @@ from pcr_core.block_solve import (
 from pcr_core.chain_kernels import (
     chain_eval,
     chain_model,
-    chain_workspace,
     joint_size,
     max_abs_scaled,
     model_sizes,
+    model_workspace,
     retract_one,
 )
 from pcr_core.lie import so3_exp_into, so3_log_into
@@ -215,7 +215,7 @@ def track(
     p0 = n_legs * n
     r0 = p0 + 3
     hmax = hi.max()
-    cws = chain_workspace(n, nt, P)
+    cws = model_workspace(model)
     bws = block_workspace(n, n_legs, joint_size(model))
     m = 6 if has_R else 3
     dxr, b, xn, dx = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)

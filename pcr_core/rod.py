@@ -102,21 +102,39 @@ def tendon_paths(X, length: float, angle_deg, offset, tip_offset=None, helix_tur
     return out
 
 
+def basis_rows(*phis) -> np.ndarray:
+    """The strain row of each basis column (n,) int64: the one row of xi that column j of every
+    given basis array (..., 6, n) can make non-zero (its strain mode), or -1 where there are several
+    (any row; what :func:`_strain_into` then sums in full)."""
+    nz = np.zeros(np.shape(phis[0])[-2:], dtype=bool)
+    for phi in phis:
+        nz |= np.any(np.asarray(phi) != 0.0, axis=tuple(range(np.ndim(phi) - 2)))
+    return np.where(nz.sum(axis=0) == 1, nz.argmax(axis=0), -1).astype(np.int64)
+
+
 @njit(cache=True)
-def _strain_into(phi_k, q, xi):
-    """xi = Phi_k q + xi* for Phi_k (6, n)."""
+def _strain_into(phi_k, q, xi, rows):
+    """xi = Phi_k q + xi* for Phi_k (6, n), summed column by column; a column j with one strain row
+    ``rows[j]`` (:func:`basis_rows`; -1: any) adds its one product there. The same numbers as the
+    full sum (the other rows' terms are zeros), with a sixth of the products for the Legendre basis
+    (one mode per column)."""
     for a in range(6):
-        acc = XI_REF[a]
-        for j in range(q.size):
-            acc += phi_k[a, j] * q[j]
-        xi[a] = acc
+        xi[a] = XI_REF[a]
+    for j in range(q.size):
+        r, qj = rows[j], q[j]
+        if r >= 0:
+            xi[r] += phi_k[r, j] * qj
+        else:
+            for a in range(6):
+                xi[a] += phi_k[a, j] * qj
 
 
 @njit(cache=True)
 def rod_workspace(n, P, nt):
     """Scratch arrays of one rod's equations (allocated once per solve, reused by every
     evaluation): poses g (P, 4, 4), body Jacobians J (P, 6, n), kinematics, section and weight
-    scratch (J zeroed); views of one buffer (:mod:`pcr_core.scratch`)."""
+    scratch (J zeroed); views of one buffer (:mod:`pcr_core.scratch`); last, the strain row of each
+    basis column (-1: unknown; a caller that knows the basis writes :func:`basis_rows` there)."""
     buf = np.empty(P * (16 + 9 * n) + 24 * n + 6 * nt + 304)
     g, o = cube(buf, 0, P, 4, 4)
     J, o = cube(buf, o, P, 6, n)
@@ -144,6 +162,7 @@ def rod_workspace(n, P, nt):
     wvec, o = matrix(buf, o, 4, 3)
     assert o == buf.size
     J[:] = 0.0
+    rows = np.full(n, -1, np.int64)  # the basis' strain rows (basis_rows; -1: none known, full sums)
     return (
         g,
         J,
@@ -169,6 +188,7 @@ def rod_workspace(n, P, nt):
         wvel,
         wS,
         wvec,
+        rows,
     )
 
 
@@ -215,6 +235,7 @@ def rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws):
         ws[8],
         ws[9],
     )
+    rows = ws[24]
     n = q.size
     P = h.size + 1
     for i in range(4):
@@ -227,8 +248,8 @@ def rod_kinematics_into(q, g0, h, phi1, phi2, jacobian, ws):
     for k in range(P - 1):
         hk = h[k]
         c2 = _ZANNA * hk * hk
-        _strain_into(phi1[k], q, xi1)
-        _strain_into(phi2[k], q, xi2)
+        _strain_into(phi1[k], q, xi1, rows)
+        _strain_into(phi2[k], q, xi2, rows)
         # Omega = h/2 (xi1 + xi2) + c h^2 ad(xi1) xi2
         for i in range(3):
             i1, i2 = (i + 1) % 3, (i + 2) % 3
@@ -407,7 +428,7 @@ def rod_equations_into(
             F[a] = 0.0
             for b in range(6):
                 dFxi[a, b] = 0.0
-        _strain_into(phi[k], q, xi)
+        _strain_into(phi[k], q, xi, ws[24])
         tendon_section(xi, offsets[k], tensions, F, dFxi, phia)
         # dead tip wrench: F = [R^T (r x f + m); R^T f], r = p_tip - p_k
         for i in range(3):

@@ -31,3 +31,9 @@ def matrix(buf, o, a, b):
 def cube(buf, o, a, b, c):
     """(buf[o : o + a b c] as an (a, b, c) array, o + a b c)."""
     return buf[o : o + a * b * c].reshape((a, b, c)), o + a * b * c
+
+
+@njit(cache=True)
+def block4(buf, o, a, b, c, d):
+    """(buf[o : o + a b c d] as an (a, b, c, d) array, o + a b c d)."""
+    return buf[o : o + a * b * c * d].reshape((a, b, c, d)), o + a * b * c * d

@@ -1,8 +1,9 @@
-"""How the compiled entry points receive the robot (pcr_core.chain_kernels): the fields of its named
-``ChainModel`` as a plain tuple (``ParallelRobot.kernel_arrays``, numba types it in C on every call),
-the named tuple rebuilt inside. The same arrays, the same numbers as the named model's evaluation,
-no entry point specialised for a named tuple on any path of the statics and the tracking inverse, and
-a fresh process loads them from numba's disk cache (compiles nothing)."""
+"""How the compiled entry points receive the robot (pcr_core.chain_kernels): its named ``ChainModel``
+packed into a plain pair of arrays (``ParallelRobot.kernel_arrays``: the float fields in one array,
+the sizes and tension_start in another), the named tuple rebuilt inside as views of the pair. The
+robot's ``kernel_model`` views the same memory, the same numbers as the named model's evaluation, no
+entry point specialised for a named tuple on any path of the statics and the tracking inverse, and a
+fresh process loads them from numba's disk cache (compiles nothing)."""
 
 import json
 import subprocess
@@ -36,20 +37,56 @@ def robot(request):
     return ParallelRobot.from_preset(request.param)
 
 
-def test_kernel_arrays_are_the_named_models_fields_and_rebuild_it(robot):
+def test_kernel_arrays_pack_the_named_model_and_rebuild_it(robot):
     model, arrays = robot.kernel_model, robot.kernel_arrays
-    assert type(model) is ck.ChainModel and type(arrays) is tuple
-    assert len(arrays) == len(ck.ChainModel._fields)
-    assert all(a is b for a, b in zip(arrays, model))  # the same arrays, not copies
+    assert type(model) is ck.ChainModel and type(arrays) is tuple and len(arrays) == 2
+    values, dims = arrays
+    assert values.dtype == np.float64 and dims.dtype == np.int64 and values.flags.c_contiguous
+    for name in ck.ChainModel._fields:  # the robot's model views the packed arrays (no copies)
+        field = getattr(model, name)
+        assert np.shares_memory(field, dims if name in ck.INT_FIELDS else values) or field.size == 0, name
+    sizes = sum(getattr(model, name).size for name in ck.PACKED_FIELDS)
+    assert sizes == values.size  # every value belongs to exactly one field
     rebuilt = ck.chain_model(arrays)  # the compiled rebuild, boxed back
     assert type(rebuilt) is ck.ChainModel
     for name in ck.ChainModel._fields:
         a, b = getattr(rebuilt, name), getattr(model, name)
         assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b), name
+    # the Python-side loads and frames are the kernel's arrays
+    assert robot.platform_force is model.f_ext and robot.base_frames is model.base_frames
+
+
+def test_packing_keeps_every_field_of_a_fixed_joint_robot():
+    """Field by field through the pack and the compiled rebuild: a robot with fixed joints (rotations
+    present), unequal tendon counts per leg and a tendon gain and bias."""
+    from pcr_core.config import RobotConfig
+
+    legs = [
+        {"tendons": [{"angle_deg": 90, "tension_gain": 0.9, "tension_bias": 0.1}, {"angle_deg": 270}]},
+        {"tendons": [{"angle_deg": 0}, {"angle_deg": 120}, {"angle_deg": 240}]},
+        {},
+        {"tendons": [{"angle_deg": 45}]},
+    ]
+    spec = {"preset": "accurate", "legs": legs, "platform_joint": "fixed"}
+    robot = ParallelRobot(RobotConfig.from_dict(spec))
+    model = robot.kernel_model
+    assert model.joint_rotations.shape == (4, 3, 3)
+    assert list(model.tension_start) == [0, 2, 5, 8, 9]
+    rebuilt = ck.chain_model(robot.kernel_arrays)
+    for name in ck.ChainModel._fields:
+        a, b = getattr(rebuilt, name), getattr(model, name)
+        assert a.shape == b.shape and np.array_equal(a, b), name
+
+
+def test_strain_rows_are_the_modes_of_the_basis_columns(robot):
+    """Each strain coordinate belongs to one strain mode (a Legendre polynomial of one row of xi)."""
+    cols = robot.basis.columns()
+    assert list(robot.kernel_model.strain_rows) == [m for m, _ in cols]
 
 
 def test_entry_point_gives_the_named_models_numbers_bit_for_bit(robot):
-    """robot.residual (the plain-tuple entry point) against chain_eval called with the named model."""
+    """robot.residual (the packed entry point, the strain sums one product per column) against
+    chain_eval called with the named model and a plain workspace (no strain rows: full sums)."""
     rng = np.random.default_rng(3)
     lo, hi = robot.tension_bounds
     T = rng.uniform(lo, hi)
@@ -86,7 +123,7 @@ def test_no_entry_point_is_specialised_for_a_named_tuple(robot):
         for sig in d.signatures:
             named = [t for t in sig if isinstance(t, types.BaseNamedTuple)]
             assert not named, f"{name} specialised for a named tuple: {named}"
-            assert any(isinstance(t, types.BaseTuple) and len(t) == len(ck.ChainModel._fields) for t in sig)
+            assert any(isinstance(t, types.BaseTuple) and len(t) == 2 for t in sig)  # the packed pair
 
 
 _FRESH = """
