@@ -60,6 +60,8 @@ from pcr_core.newton import max_abs_scaled
 from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, basis_rows, tendon_paths
 from pcr_core.strain_basis import StrainBasis
 
+#: the dtype of float64 arrays (an identity test is cheaper than ``==``)
+_F64 = np.dtype(np.float64)
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
 BATCH_CHUNK = 512
 
@@ -412,7 +414,15 @@ class ParallelRobot:
     def check_tensions(self, tensions, batch: bool = False) -> np.ndarray:
         """Validate tensions (M,) or (N, M) in N (M = n_tensions); raise PCRInputError (nothing changes)
         if bad."""
-        if type(tensions) is np.ndarray and tensions.dtype == np.float64:  # the control loop's case
+        ub = self._uniform_bounds
+        if not batch and ub is not None and type(tensions) is np.ndarray and tensions.ndim == 1:
+            # the control loop's case, decided on Python floats: finite and in the bounds (else the
+            # checks below, which clip or raise)
+            t = tensions.tolist()
+            ok = tensions.dtype is _F64 and len(t) == self.n_tensions
+            if ok and ub[0] <= min(t) and max(t) <= ub[1] and math.isfinite(sum(t)):
+                return tensions.copy()
+        if type(tensions) is np.ndarray and tensions.dtype == np.float64:
             T = tensions.copy()
         elif np.iscomplexobj(tensions):
             raise PCRInputError("tensions must be real numbers")
