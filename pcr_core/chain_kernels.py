@@ -595,10 +595,18 @@ def solve_one(x0, T, arrays, scale, r0, tol, max_iter, predict, Tp, Jp, Dp, exac
     """The single-configuration solve of the warm path, everything allocated here: Newton from x0
     (nx,) at tensions T (M,) for the robot ``arrays`` (:func:`model_arrays`), with the first-order
     predictor from (Tp, Jp, Dp) if ``predict`` (see :func:`_newton_one`, also for ``exact``). Returns
-    (x, r, dr/dx, dr/dT, converged, iterations, max |scaled r|, the platform rotation (3, 3))."""
+    (out, converged, iterations, max |scaled r|): ``out`` holds, one after the other, x (nx,), r (nx,),
+    dr/dx (nx, nx), dr/dT (nx, M) and the platform rotation (3, 3) (:func:`solve_one_parts`; one array
+    to box instead of five)."""
     model = chain_model(arrays)
     nx = x0.size
-    x, r, jac, dT = x0.copy(), np.empty(nx), np.empty((nx, nx)), np.empty((nx, T.size))
+    out = np.empty(nx * (2 + nx + T.size) + 9)
+    x, o = vector(out, 0, nx)
+    r, o = vector(out, o, nx)
+    jac, o = matrix(out, o, nx, nx)
+    dT, o = matrix(out, o, nx, T.size)
+    R, o = matrix(out, o, 3, 3)
+    x[:] = x0
     conv, it, norm = _newton_one(
         T,
         model,
@@ -617,9 +625,20 @@ def solve_one(x0, T, arrays, scale, r0, tol, max_iter, predict, Tp, Jp, Dp, exac
         newton_workspace(nx, model),
         exact,
     )
-    R = np.empty((3, 3))
     so3_exp_into(x[r0 : r0 + 3], R)
-    return x, r, jac, dT, conv, it, norm, R
+    return out, conv, it, norm
+
+
+def solve_one_parts(nx: int, m: int) -> tuple:
+    """Where :func:`solve_one`'s ``out`` holds its parts, for nx unknowns and M tensions: ((slice,
+    shape) of x, r, dr/dx, dr/dT and the rotation)."""
+    sizes = ((nx,), (nx,), (nx, nx), (nx, m), (3, 3))
+    parts, o = [], 0
+    for shape in sizes:
+        size = int(np.prod(shape))
+        parts.append((slice(o, o + size), shape))
+        o += size
+    return tuple(parts)
 
 
 #: configurations per work item of the parallel solve (one workspace each)

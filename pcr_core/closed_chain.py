@@ -52,6 +52,7 @@ from pcr_core.chain_kernels import (
     model_workspace,
     packed_arrays,
     solve_one,
+    solve_one_parts,
 )
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
@@ -350,6 +351,8 @@ class ParallelRobot:
                 strain_rows=basis_rows(self.rod.phi, self.rod.phi1, self.rod.phi2),
             )
         )
+        #: where solve_one's output array holds x, r, dr/dx, dr/dT and R ((slice, shape) each)
+        self._solve_parts = solve_one_parts(self.nx, self.n_tensions)
         km = self.kernel_model  # the robot's loads and frames are the kernel's (the same arrays)
         self.base_frames, self.platform_force, self.platform_moment = km.base_frames, km.f_ext, km.m_ext
         # load the compiled single-solve kernels now (from numba's disk cache, once per process) so
@@ -545,7 +548,9 @@ class ParallelRobot:
         """
         T = self.check_tensions(tensions)
         t0 = time.perf_counter()
-        x, _, jac, dT, conv, it, norm, R = self._solve_one(T, guess, exact=False)
+        out, conv, it, norm = self._solve_one(T, guess, exact=False)
+        (sx, _), _, (sj, shj), (sd, shd), (sr, _) = self._solve_parts
+        x, jac, dT, R = out[sx], out[sj].reshape(shj), out[sd].reshape(shd), out[sr].reshape(3, 3)
         L = self.layout
         forces, moments = L.tip_loads(x)
         eq = Equilibrium(
@@ -593,7 +598,9 @@ class ParallelRobot:
         This is the statics' interface for the inverse: see :class:`StateSolution` and
         :attr:`layout` for what the rows hold."""
         T = self.check_tensions(tensions)
-        x, r, jac, dT, conv, it, norm, _ = self._solve_one(T, state, exact=True)
+        out, conv, it, norm = self._solve_one(T, state, exact=True)
+        (sx, _), _, (sj, shj), (sd, shd), _ = self._solve_parts
+        x, jac, dT = out[sx], out[sj].reshape(shj), out[sd].reshape(shd)
         return StateSolution(
             x[None],
             np.array([conv]),
@@ -605,7 +612,8 @@ class ParallelRobot:
         )
 
     def _solve_one(self, T, guess, exact: bool):
-        """One compiled solve (:func:`pcr_core.chain_kernels.solve_one`; its tuple; ``exact``: the
+        """One compiled solve (:func:`pcr_core.chain_kernels.solve_one`: (out, converged, iterations,
+        norm), ``out``'s parts at ``_solve_parts``; ``exact``: the
         Jacobians at the solution, else at the final step's start). Warm starts from
         a converged Equilibrium or StateSolution (which carry their Jacobians) begin at the
         first-order predictor; if that run fails, the plain warm start is retried."""
@@ -623,7 +631,7 @@ class ParallelRobot:
             out = solve_one(
                 x0, T, *args, True, c(Tp, dtype=float), c(Jp, dtype=float), c(Dp, dtype=float), exact
             )
-            if out[4]:
+            if out[1]:
                 return out
         return solve_one(
             np.ascontiguousarray(x0, dtype=float), T, *args, False, T, _NO_JACOBIAN, _NO_JACOBIAN, exact
