@@ -46,19 +46,23 @@ from pcr_core.chain_kernels import (
     _solve_serial,
     chain_eval,
     chain_model,
-    chain_workspace,
     joint_size,
     model_arrays,
     model_sizes,
+    model_workspace,
+    packed_arrays,
     solve_one,
+    solve_one_parts,
 )
 from pcr_core.config import RobotConfig
 from pcr_core.errors import ConvergenceError, PCRInputError
 from pcr_core.lie import so3_exp, so3_exp_batch
 from pcr_core.newton import max_abs_scaled
-from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, tendon_paths
+from pcr_core.rod import PARALLEL_MIN_RODS, Material, RodModel, basis_rows, tendon_paths
 from pcr_core.strain_basis import StrainBasis
 
+#: the dtype of float64 arrays (an identity test is cheaper than ``==``)
+_F64 = np.dtype(np.float64)
 #: configurations solved together in one vectorised Newton run by ``solve_batch``
 BATCH_CHUNK = 512
 
@@ -117,6 +121,9 @@ class StateLayout:
         """Tip forces (..., legs, 3) and tip moments (..., legs, 3) (zeros for spherical joints) of
         states x (..., nx) (copies)."""
         if x.ndim == 1:  # one state (robot.solve): plain slicing is cheaper
+            if self.joint_size == 3:
+                w = x[self.l].reshape(self.n_legs, 3)
+                return w.copy(), np.zeros(w.shape)
             w = x[self.l].reshape(self.n_legs, self.joint_size)
         else:
             w = x[..., self.l].reshape(x.shape[:-1] + (self.n_legs, self.joint_size))
@@ -320,28 +327,34 @@ class ParallelRobot:
         offsets = np.zeros((self.n_legs, self.rod.n_points, nt, 6))
         for i, rod in enumerate(self.rods):
             offsets[i, :, : rod.paths.shape[1]] = rod.paths
-        #: the compiled kernels' model (pcr_core.chain_kernels.ChainModel)
-        self.kernel_model = ChainModel(
-            base_frames=self.base_frames,
-            attachments=np.ascontiguousarray(self.attachments),
-            f_ext=self.platform_force,
-            m_ext=self.platform_moment,
-            h=np.ascontiguousarray([rod.h for rod in self.rods]),
-            phi1=self.rod.phi1,
-            phi2=self.rod.phi2,
-            phi=self.rod.phi,
-            phiW=np.ascontiguousarray([rod.phiW for rod in self.rods]),
-            K=np.ascontiguousarray([rod.K for rod in self.rods]),
-            offsets=offsets,
-            weights=np.ascontiguousarray([rod.weights for rod in self.rods]),
-            distal=np.ascontiguousarray(self.rod.distal, dtype=float),
-            tension_start=np.concatenate([[0], np.cumsum(self.tendons_per_leg)]).astype(np.int64),
-            tension_gain=np.array([t.tension_gain for t in specs]),
-            tension_bias=np.array([t.tension_bias for t in specs]),
-            joint_rotations=joint_rotations,
+        #: the compiled kernels' model (pcr_core.chain_kernels.ChainModel, views of kernel_arrays) and
+        #: its packed arrays, what the compiled entry points take (model_arrays)
+        self.kernel_model, self.kernel_arrays = model_arrays(
+            ChainModel(
+                base_frames=self.base_frames,
+                attachments=np.ascontiguousarray(self.attachments),
+                f_ext=self.platform_force,
+                m_ext=self.platform_moment,
+                h=np.ascontiguousarray([rod.h for rod in self.rods]),
+                phi1=self.rod.phi1,
+                phi2=self.rod.phi2,
+                phi=self.rod.phi,
+                phiW=np.ascontiguousarray([rod.phiW for rod in self.rods]),
+                K=np.ascontiguousarray([rod.K for rod in self.rods]),
+                offsets=offsets,
+                weights=np.ascontiguousarray([rod.weights for rod in self.rods]),
+                distal=np.ascontiguousarray(self.rod.distal, dtype=float),
+                tension_start=np.concatenate([[0], np.cumsum(self.tendons_per_leg)]).astype(np.int64),
+                tension_gain=np.array([t.tension_gain for t in specs]),
+                tension_bias=np.array([t.tension_bias for t in specs]),
+                joint_rotations=joint_rotations,
+                strain_rows=basis_rows(self.rod.phi, self.rod.phi1, self.rod.phi2),
+            )
         )
-        #: its fields as a plain tuple, what the compiled entry points take (model_arrays)
-        self.kernel_arrays = model_arrays(self.kernel_model)
+        #: where solve_one's output array holds x, r, dr/dx, dr/dT and R ((slice, shape) each)
+        self._solve_parts = solve_one_parts(self.nx, self.n_tensions)
+        km = self.kernel_model  # the robot's loads and frames are the kernel's (the same arrays)
+        self.base_frames, self.platform_force, self.platform_moment = km.base_frames, km.f_ext, km.m_ext
         # load the compiled single-solve kernels now (from numba's disk cache, once per process) so
         # that the first solve's time is the solve's
         _batched_newton(self, self._guess_states(None, 1), np.zeros((1, self.n_tensions)))
@@ -404,7 +417,15 @@ class ParallelRobot:
     def check_tensions(self, tensions, batch: bool = False) -> np.ndarray:
         """Validate tensions (M,) or (N, M) in N (M = n_tensions); raise PCRInputError (nothing changes)
         if bad."""
-        if type(tensions) is np.ndarray and tensions.dtype == np.float64:  # the control loop's case
+        ub = self._uniform_bounds
+        if not batch and ub is not None and type(tensions) is np.ndarray and tensions.ndim == 1:
+            # the control loop's case, decided on Python floats: finite and in the bounds (else the
+            # checks below, which clip or raise)
+            t = tensions.tolist()
+            ok = tensions.dtype is _F64 and len(t) == self.n_tensions
+            if ok and ub[0] <= min(t) and max(t) <= ub[1] and math.isfinite(sum(t)):
+                return tensions.copy()
+        if type(tensions) is np.ndarray and tensions.dtype == np.float64:
             T = tensions.copy()
         elif np.iscomplexobj(tensions):
             raise PCRInputError("tensions must be real numbers")
@@ -527,7 +548,9 @@ class ParallelRobot:
         """
         T = self.check_tensions(tensions)
         t0 = time.perf_counter()
-        x, _, jac, dT, conv, it, norm, R = self._solve_one(T, guess, exact=False)
+        out, conv, it, norm = self._solve_one(T, guess, exact=False)
+        (sx, _), _, (sj, shj), (sd, shd), (sr, _) = self._solve_parts
+        x, jac, dT, R = out[sx], out[sj].reshape(shj), out[sd].reshape(shd), out[sr].reshape(3, 3)
         L = self.layout
         forces, moments = L.tip_loads(x)
         eq = Equilibrium(
@@ -575,7 +598,9 @@ class ParallelRobot:
         This is the statics' interface for the inverse: see :class:`StateSolution` and
         :attr:`layout` for what the rows hold."""
         T = self.check_tensions(tensions)
-        x, r, jac, dT, conv, it, norm, _ = self._solve_one(T, state, exact=True)
+        out, conv, it, norm = self._solve_one(T, state, exact=True)
+        (sx, _), _, (sj, shj), (sd, shd), _ = self._solve_parts
+        x, jac, dT = out[sx], out[sj].reshape(shj), out[sd].reshape(shd)
         return StateSolution(
             x[None],
             np.array([conv]),
@@ -587,7 +612,8 @@ class ParallelRobot:
         )
 
     def _solve_one(self, T, guess, exact: bool):
-        """One compiled solve (:func:`pcr_core.chain_kernels.solve_one`; its tuple; ``exact``: the
+        """One compiled solve (:func:`pcr_core.chain_kernels.solve_one`: (out, converged, iterations,
+        norm), ``out``'s parts at ``_solve_parts``; ``exact``: the
         Jacobians at the solution, else at the final step's start). Warm starts from
         a converged Equilibrium or StateSolution (which carry their Jacobians) begin at the
         first-order predictor; if that run fails, the plain warm start is retried."""
@@ -599,11 +625,13 @@ class ParallelRobot:
         else:
             x0, predict = self._guess_states(guess, 1)[0], None
         if predict is not None:
-            x0 = np.ascontiguousarray(x0, dtype=float)
+            c = np.ascontiguousarray
+            x0 = c(x0, dtype=float)
+            Tp, Jp, Dp = predict
             out = solve_one(
-                x0, T, *args, True, *(np.ascontiguousarray(a, dtype=float) for a in predict), exact
+                x0, T, *args, True, c(Tp, dtype=float), c(Jp, dtype=float), c(Dp, dtype=float), exact
             )
-            if out[4]:
+            if out[1]:
                 return out
         return solve_one(
             np.ascontiguousarray(x0, dtype=float), T, *args, False, T, _NO_JACOBIAN, _NO_JACOBIAN, exact
@@ -754,7 +782,7 @@ def _sensitivity(jacobian, tension_jacobian, model) -> np.ndarray:
     single = J.ndim == 2
     J, D = (J[None], D[None]) if single else (J, D)
     out = np.empty(D.shape)
-    _sensitivities(J, D, model_arrays(model), out)
+    _sensitivities(J, D, packed_arrays(model), out)
     return out[0] if single else out
 
 
@@ -931,7 +959,7 @@ def _linearise_kernel(x, T, arrays, scale, r, jac, dT, XA):
     ``arrays``: the robot's model_arrays."""
     model = chain_model(arrays)
     _, n, nt, P, m = model_sizes(model)
-    chain_eval(x, T, model, r, jac, dT, True, chain_workspace(n, nt, P))
+    chain_eval(x, T, model, r, jac, dT, True, model_workspace(model))
     nx = x.size
     D = np.empty((1, nx, m + 1))
     for a in range(nx):
