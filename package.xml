@@ -48,6 +48,7 @@
        "dask[distributed]". -->
   <test_depend>python3-torch</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

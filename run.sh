@@ -6,13 +6,15 @@
 #   ./run.sh demo [args]    setup, then the main job: closed-loop demo (trajectory -> inverse ->
 #                           simulator) tracking a 10 mm circle on the shipped model; prints the
 #                           tracking RMS and writes out/demo/ (plots, CSV, rosbag2 recordings)
-#   ./run.sh test [args]    setup, then the whole test suite (pytest; extra args go to pytest)
+#   ./run.sh test [args]    setup, then the whole test suite (pytest; extra args go to pytest), on
+#                           parallel workers (pytest-xdist, one per core, at most 4, whole test files
+#                           per worker, each worker on a DDS domain of its own: CONTRIBUTING.md)
 #   ./run.sh test --fast    the fast tier: core and unit tests, no DDS, no subprocesses or installs
 #   ./run.sh lint [--fix]   ruff lint + format check (ruff.toml); --fix rewrites the files
 #   ./run.sh pcr ...        setup, then the `pcr` CLI (e.g. ./run.sh pcr bench ros)
 #
 # Environment: PCR_VENV (default: <repo>/.venv), PCR_PYTHON (interpreter used to create the venv,
-# default python3.11 or python3). ROS 2 Jazzy comes from PyPI wheels inside the venv; nothing has to be
+# default python3.11 or python3), PCR_TEST_WORKERS (test workers; 1 = one serial pytest process). ROS 2 Jazzy comes from PyPI wheels inside the venv; nothing has to be
 # sourced. DDS discovery is kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless set.
 set -euo pipefail
 
@@ -77,6 +79,27 @@ warm() {
     "$VENV/bin/pcr" warmup --if-needed || { log "pcr warmup failed"; exit 1; }
 }
 
+# pytest-xdist options for `./run.sh test`: PCR_TEST_WORKERS, else one worker per core (at most 4);
+# none for one worker or when the caller passed -n / --numprocesses / -p no:xdist itself. The suite
+# mostly waits (DDS discovery, node start-ups), so a second worker uses the idle core.
+test_workers() {
+    local a n="${PCR_TEST_WORKERS:-}"
+    for a in "$@"; do
+        case "$a" in -n|-n[0-9]*|--numprocesses*|no:xdist|--pdb|--trace) return 0 ;; esac
+    done
+    if [ -z "$n" ]; then
+        n="$(nproc 2>/dev/null || echo 1)"
+        [ "$n" -gt 4 ] && n=4
+    fi
+    [[ "$n" =~ ^[0-9]+$ ]] || { log "PCR_TEST_WORKERS must be a number, got '$n'"; exit 2; }
+    [ "$n" -gt 1 ] || return 0
+    if ! "$PY" -c "import xdist" 2>/dev/null; then
+        log "pytest-xdist missing (pip install pytest-xdist): running the tests in one process"
+        return 0
+    fi
+    echo "-n $n --dist loadfile"
+}
+
 ros_env() {
     export PATH="$VENV/bin:$PATH"
     # ament index lookups (ros2 run / get_package_prefix) find this venv
@@ -111,7 +134,7 @@ case "$cmd" in
             tier=(-m "not ros and not process")
         fi
         set +e
-        "$PY" -m pytest -q -ra "${tier[@]}" "$@"
+        "$PY" -m pytest -q -ra "${tier[@]}" $(test_workers "$@") "$@"
         rc=$?
         set -e
         if [ "$rc" -eq 5 ]; then

@@ -170,7 +170,7 @@ setup(
             "ros-jazzy-rcl-lifecycle",  # the managed nodes (rclpy.lifecycle)
             "ros-jazzy-lifecycle-msgs",
         ],
-        "test": ["pytest", "ruff==0.17.7"],
+        "test": ["pytest", "pytest-xdist", "ruff==0.17.7"],  # xdist: ./run.sh test's parallel workers
     },
     zip_safe=False,
     cmdclass=CMDCLASS,

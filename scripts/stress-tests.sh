@@ -9,6 +9,9 @@
 #                   "pcr generate --n 2000 --out out/stress/gen.npz") is started with the first run
 #                   and started again whenever it ends, until the last run is over
 #   --hogs K        CPU hogs (busy loops, nice 0 like any other load); default: one per core; 0 = none
+#   --workers K     pytest-xdist workers of each run (one pytest process, whole files per worker,
+#                   a DDS domain per worker); default: what ./run.sh test uses (PCR_TEST_WORKERS,
+#                   else one per core, at most 4); 1 = one serial pytest process
 #   --no-setup      do not call ./run.sh setup: use the interpreter of PCR_VENV, else the active
 #                   venv's (a worktree on a shared venv, a colcon install)
 #   --keep-going    (default) every run goes to its end; -x among the pytest args stops a run early
@@ -18,14 +21,14 @@
 #        scripts/stress-tests.sh 10 --heavy "pcr generate --n 5000 --out out/stress/gen.npz"
 #
 # The hogs and the heavy command are started before the first run and stopped at the end (also on
-# Ctrl-C; the heavy command with its whole process group). Each run is one pytest process; a run
-# passes when pytest exits 0. Output: one line per run (pass/FAIL with the failed tests, time, load
-# average), then the totals and how often each test failed; the logs of failed runs are kept in
-# out/stress/.
+# Ctrl-C; the heavy command with its whole process group). Each run is one pytest process (with
+# --workers K: K workers in it); a run passes when pytest exits 0. Output: one line per run
+# (pass/FAIL with the failed tests, time, load average), then the totals and how often each test
+# failed; the logs of failed runs are kept in out/stress/.
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-usage() { sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '2,23p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 
 N=10
 if [ $# -gt 0 ] && [[ "$1" =~ ^[0-9]+$ ]]; then
@@ -37,7 +40,7 @@ elif [ $# -gt 0 ] && [[ "$1" != -* ]]; then
 fi
 [ "$N" -ge 1 ] 2>/dev/null || { echo "$0: N must be >= 1, got $N" >&2; exit 2; }
 
-KEXPR="" TESTS="" HEAVY="" HOGS="$(nproc)" SETUP=1
+KEXPR="" TESTS="" HEAVY="" HOGS="$(nproc)" SETUP=1 WORKERS="${PCR_TEST_WORKERS:-}"
 PYTEST_ARGS=()
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -47,6 +50,9 @@ while [ $# -gt 0 ]; do
         --hogs)
             [ $# -ge 2 ] && [[ "$2" =~ ^[0-9]+$ ]] || { echo "$0: --hogs takes a count" >&2; exit 2; }
             HOGS="$2"; shift 2 ;;
+        --workers)
+            [ $# -ge 2 ] && [[ "$2" =~ ^[1-9][0-9]*$ ]] || { echo "$0: --workers takes a count >= 1" >&2; exit 2; }
+            WORKERS="$2"; shift 2 ;;
         --no-setup) SETUP=0; shift ;;
         --keep-going) shift ;;
         -h|--help) usage ;;
@@ -69,6 +75,17 @@ export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:-$(dirname "$(dirname "$PY")")}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}" MPLBACKEND=Agg
 OUT="$ROOT/out/stress"
 mkdir -p "$OUT"
+
+if [ -z "$WORKERS" ]; then  # ./run.sh test's default
+    WORKERS="$(nproc 2>/dev/null || echo 1)"
+    [ "$WORKERS" -gt 4 ] && WORKERS=4
+fi
+PARALLEL=()
+if [ "$WORKERS" -gt 1 ]; then
+    "$PY" -c "import xdist" 2>/dev/null \
+        || { echo "$0: --workers $WORKERS needs pytest-xdist in $PY (or --workers 1)" >&2; exit 2; }
+    PARALLEL=(-n "$WORKERS" --dist loadfile)
+fi
 
 cd "$ROOT"
 # shellcheck disable=SC2206  # a glob or a list of files, expanded here
@@ -100,7 +117,7 @@ if [ -n "$HEAVY" ]; then
     heavy_pid=$!
 fi
 what="${FILES[*]}${KEXPR:+ -k \"$KEXPR\"}"
-echo "[stress] $N runs of $what with $HOGS CPU hogs${hogs[*]:+ (pids ${hogs[*]})}${HEAVY:+ and the heavy command \"$HEAVY\" (pid $heavy_pid, log $OUT/heavy.log)}"
+echo "[stress] $N runs of $what ($WORKERS pytest workers) with $HOGS CPU hogs${hogs[*]:+ (pids ${hogs[*]})}${HEAVY:+ and the heavy command \"$HEAVY\" (pid $heavy_pid, log $OUT/heavy.log)}"
 
 passed=0
 failures="$OUT/failures.txt"
@@ -108,7 +125,7 @@ failures="$OUT/failures.txt"
 for i in $(seq "$N"); do
     t0=$(date +%s)
     log="$OUT/run_$i.log"
-    if "$PY" -m pytest "${FILES[@]}" "${SELECT[@]}" -q -p no:cacheprovider "${PYTEST_ARGS[@]}" >"$log" 2>&1
+    if "$PY" -m pytest "${FILES[@]}" "${SELECT[@]}" -q -p no:cacheprovider "${PARALLEL[@]}" "${PYTEST_ARGS[@]}" >"$log" 2>&1
     then
         passed=$((passed + 1)); verdict=pass; rm -f "$log"
     else

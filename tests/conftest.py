@@ -10,6 +10,7 @@ again there. Under colcon the suite imports the installed copy instead (its kern
 from __future__ import annotations
 
 import atexit
+import hashlib
 import os
 import re
 import shutil
@@ -20,7 +21,7 @@ from importlib.util import find_spec
 from pathlib import Path
 
 # PCR_TEST_CPU_REPORT=FILE: CPU seconds per test (JSON lines) and per test file (the summary)
-from cpu_report import pytest_runtest_protocol, pytest_terminal_summary  # noqa: F401 (hooks)
+from cpu_report import pytest_runtest_protocol, pytest_sessionstart, pytest_terminal_summary  # noqa: F401 (hooks)
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -44,6 +45,41 @@ def _installed_pcr_core() -> Path | None:
     folder = Path(spec.origin).absolute().parent.parent  # no resolve: symlinked files lead to ROOT
     return None if folder == ROOT else folder
 
+
+#: Fast DDS's port formula (7400 + 250 * domain + offsets up to 11 + 2 * participant) leaves domains
+#: 0..232 on a 16-bit port
+MAX_DOMAIN_ID = 232
+#: worker k of a parallel run (pytest-xdist) uses the domain ROS_DOMAIN_ID + DOMAIN_STRIDE * k
+DOMAIN_STRIDE = 100
+
+
+def worker_domain(base: int | None, worker: int, run_id: str = "") -> int:
+    """The DDS domain of parallel worker ``worker`` (0, 1, ...): ``base + 100 * worker``, wrapped into
+    0..232 (``base`` the caller's ROS_DOMAIN_ID; None: one from ``run_id``, in 20..99, the same for
+    every worker of one run). Runs on one domain each (30, 41, ...) keep their serial domain on
+    worker 0 and meet no other run's worker as long as they differ by anything but a multiple of
+    100, modulo 233."""
+    if base is None:
+        digest = hashlib.sha256(run_id.encode()).digest() if run_id else os.urandom(8)
+        base = 20 + int.from_bytes(digest[:8], "big") % 80
+    return (base + DOMAIN_STRIDE * worker) % (MAX_DOMAIN_ID + 1)
+
+
+def _own_domain() -> None:
+    """Set ROS_DOMAIN_ID for this pytest process before any test module imports rclpy (the probes
+    and the node processes started by the tests read it): each pytest-xdist worker in a domain of
+    its own (:func:`worker_domain`), so two workers' nodes never discover each other; a serial run
+    keeps ROS_DOMAIN_ID, or picks one for the whole session when it is unset."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    own = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    base = int(own) if own.isdigit() and int(own) <= MAX_DOMAIN_ID else None
+    if base is not None and not worker:
+        return
+    k = int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else 0
+    os.environ["ROS_DOMAIN_ID"] = str(worker_domain(base, k, os.environ.get("PYTEST_XDIST_TESTRUNUID", "")))
+
+
+_own_domain()
 
 #: computed reachable workspaces (pcr_core.workspace.cached_workspace) go to a folder of this run, also
 #: for the nodes it starts: a cache left by an earlier run never stands in for the computation the
@@ -69,6 +105,12 @@ collect_ignore = (
 
 def pytest_report_header(config):
     lines = []
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        workers = getattr(config.option, "numprocesses", None)
+        line = f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '(per worker)')}"
+        if workers:
+            line += f"; worker k: ROS_DOMAIN_ID + {DOMAIN_STRIDE} k (mod {MAX_DOMAIN_ID + 1})"
+        lines.append(line)
     if INSTALLED is not None:
         lines.append(f"pcr_core from the install {INSTALLED} (kernels compiled by the build), not {ROOT}")
     if collect_ignore:

@@ -17,6 +17,25 @@ import pytest
 
 ENV = "PCR_TEST_CPU_REPORT"
 _rows: list[dict] = []
+_start = [0]  # FILE's size when this session started: a parallel run's controller reads its workers' rows
+
+
+def pytest_sessionstart(session):
+    if os.environ.get(ENV) and not os.environ.get("PYTEST_XDIST_WORKER"):
+        try:
+            _start[0] = os.path.getsize(os.environ[ENV])
+        except OSError:
+            _start[0] = 0
+
+
+def _workers_rows() -> list[dict]:
+    """The rows the pytest-xdist workers of this session appended to FILE (none in a serial run)."""
+    try:
+        with open(os.environ[ENV], encoding="utf-8") as f:
+            f.seek(_start[0])
+            return [json.loads(line) for line in f if line.strip()]
+    except (OSError, ValueError):
+        return []
 
 
 def _cpu_s() -> tuple[float, float]:
@@ -41,6 +60,7 @@ def pytest_runtest_protocol(item, nextitem):
         "children_cpu_s": children1 - children0,
         "wall_s": time.perf_counter() - wall0,
         "load": load,
+        "worker": os.environ.get("PYTEST_XDIST_WORKER", ""),
     }
     _rows.append(row)
     with open(os.environ[ENV], "a", encoding="utf-8") as f:
@@ -48,10 +68,13 @@ def pytest_runtest_protocol(item, nextitem):
 
 
 def pytest_terminal_summary(terminalreporter):
-    if not _rows:
+    if not os.environ.get(ENV):
+        return
+    rows = _rows or _workers_rows()
+    if not rows:
         return
     files = defaultdict(lambda: [0.0, 0.0, 0.0, 0])
-    for row in _rows:
+    for row in rows:
         f = files[row["file"]]
         f[0] += row["cpu_s"]
         f[1] += row["children_cpu_s"]
@@ -63,4 +86,4 @@ def pytest_terminal_summary(terminalreporter):
     for name, (cpu, children, wall, n) in sorted(files.items(), key=lambda kv: -kv[1][0]):
         write(f"  {cpu:8.1f} {children:8.1f} {wall:8.1f} {n:5d}  {name}")
     total = [sum(f[i] for f in files.values()) for i in range(3)]
-    write(f"  {total[0]:8.1f} {total[1]:8.1f} {total[2]:8.1f} {len(_rows):5d}  (all)")
+    write(f"  {total[0]:8.1f} {total[1]:8.1f} {total[2]:8.1f} {len(rows):5d}  (all)")
