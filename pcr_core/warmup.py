@@ -308,15 +308,197 @@ def _interrupted(exc: BaseException) -> bool:
     return False
 
 
-def compile_kernels_fresh(progress: Callable[[str], None] | None = None) -> dict:
+# ------------------------------------------------------------- the parallel pre-fill of `pcr warmup`
+def _prefill_statics_single() -> None:
+    """The single-solve kernels of the accurate preset (solve, sensitivity, retraction)."""
+    import numpy as np
+
+    from pcr_core.closed_chain import ParallelRobot
+
+    robot = ParallelRobot.from_preset("accurate")
+    eq = robot.solve(np.full(9, 2.0))
+    robot.sensitivity(eq)
+    robot.retract(eq.state[None], np.zeros((1, robot.nx)), np.ones(1))
+
+
+def _prefill_statics_batch() -> None:
+    """The batched kernels of the accurate preset (serial and parallel batch, parallel residual)."""
+    import numpy as np
+
+    from pcr_core.closed_chain import ParallelRobot
+    from pcr_core.rod import PARALLEL_MIN_RODS
+
+    robot = ParallelRobot.from_preset("accurate")
+    T = np.full(9, 2.0)
+    many = np.tile(T, (PARALLEL_MIN_RODS // 3 + 1, 1))
+    batch = robot.solve_batch(many)
+    robot.residual(batch.states, many)
+    robot.solve_batch(np.tile(T, (2, 1)))
+
+
+def _prefill_rod_and_ann() -> None:
+    """The single rod and the ANN's inference (kernels of their own)."""
+    import numpy as np
+
+    from pcr_core.learning.model import InverseModel
+    from pcr_core.rod import Rod
+
+    rod = Rod()
+    rod.solve(np.ones(rod.model.offsets.shape[0]))
+    model = InverseModel.load()
+    centre = 0.5 * (model.domain.lo + model.domain.hi)
+    model.predict(centre)
+    model.predict(np.tile(centre, (4, 1)))
+
+
+#: independent parts of compile_kernels, the longest first (a pool of 2 runs the third after either)
+_PREFILL = (_prefill_statics_single, _prefill_statics_batch, _prefill_rod_and_ann)
+
+
+class _CacheLock:
+    """numba's cache index of a function is read, extended and written back by each save (the index
+    first, then the code file): two processes saving different specialisations of one function at
+    once may drop an index entry, or leave an entry naming the other's code file. While this is
+    active, every save of this process holds an exclusive ``flock`` on ``path`` and every cache load
+    a shared one, so the processes of one ``pcr warmup`` see each index whole."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self._saved = None
+
+    def __enter__(self):
+        import fcntl
+
+        from numba.core.caching import IndexDataCacheFile
+
+        path = self.path
+        save, load = IndexDataCacheFile.save, IndexDataCacheFile.load
+
+        def locked(method, mode):
+            def call(cache_file, *args):
+                with open(path, "a") as lock:
+                    fcntl.flock(lock, mode)
+                    try:
+                        return method(cache_file, *args)
+                    finally:
+                        fcntl.flock(lock, fcntl.LOCK_UN)
+
+            return call
+
+        self._saved = (save, load)
+        IndexDataCacheFile.save = locked(save, fcntl.LOCK_EX)
+        IndexDataCacheFile.load = locked(load, fcntl.LOCK_SH)
+        return self
+
+    def __exit__(self, *exc):
+        from numba.core.caching import IndexDataCacheFile
+
+        IndexDataCacheFile.save, IndexDataCacheFile.load = self._saved
+
+
+class _CompileLog:
+    """The kernel specialisations compiled (not loaded from the cache) while active: "module.f(args)"."""
+
+    def __enter__(self):
+        from numba.core import event
+
+        compiled = self.compiled = []
+
+        class _Listener(event.Listener):
+            def on_start(self, ev):
+                data = ev.data or {}
+                d = data.get("dispatcher")
+                if d is not None:
+                    compiled.append(f"{_kernel_name(d)}({', '.join(str(a) for a in data.get('args', ()))})")
+
+            def on_end(self, ev):
+                pass
+
+        self._listener = _Listener()
+        event.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc):
+        from numba.core import event
+
+        event.unregister("numba:compile", self._listener)
+
+
+def _prefill_part(index: int, lock_path: str) -> tuple[str, float, list[str]]:
+    """Run ``_PREFILL[index]`` in this (spawned) process under the cache lock: (its name, wall s,
+    the specialisations it compiled)."""
+    t = time.perf_counter()
+    with _CacheLock(lock_path), _CompileLog() as log:
+        _PREFILL[index]()
+    return _PREFILL[index].__name__.removeprefix("_prefill_"), time.perf_counter() - t, log.compiled
+
+
+def default_workers() -> int:
+    """Compile processes of ``pcr warmup``: one per core, at most one per independent part."""
+    import os
+
+    return max(1, min(len(os.sched_getaffinity(0)), len(_PREFILL)))
+
+
+def compile_kernels_parallel(workers: int, progress: Callable[[str], None] | None = None) -> dict:
+    """:func:`compile_kernels` with its independent, longest parts compiled first in ``workers``
+    spawned processes (:data:`_PREFILL`), then the whole of :func:`compile_kernels` in this process:
+    it loads what the parts cached and compiles the rest, so whatever a part left out (or a lost
+    cache entry) is compiled here as in a serial warmup. Returns compile_kernels' timings (of that
+    last pass) plus ``prefill_s`` and ``check_recompiled`` (specialisations a part had compiled and
+    this process compiled again: 0 unless the cache lost an entry)."""
+    import multiprocessing
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+
+    t0 = time.perf_counter()
+    compiled = set()
+    with tempfile.TemporaryDirectory(prefix="pcr_warmup_") as tmp:
+        lock = str(Path(tmp) / "numba_cache.lock")
+        if progress:
+            progress(f"compiling {len(_PREFILL)} independent parts in {workers} processes")
+        ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked numba/LLVM state
+        try:
+            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                parts = pool.map(_prefill_part, range(len(_PREFILL)), [lock] * len(_PREFILL))
+                for name, dt, done in parts:
+                    compiled |= set(done)
+                    if progress:
+                        progress(f"part {name}: {len(done)} specialisations in {dt:.0f} s")
+        except Exception as exc:  # noqa: BLE001 (the serial pass below compiles it all, or fails clearly)
+            if progress:
+                progress(
+                    f"the parallel compile failed ({type(exc).__name__}: {exc}); compiling in one process"
+                )
+        prefill = time.perf_counter() - t0
+        with _CacheLock(lock), _CompileLog() as log:
+            times = compile_kernels(progress)
+    again = sorted(compiled & set(log.compiled))
+    if again and progress:
+        progress(
+            f"{len(again)} specialisations were missing from the cache and compiled again: {again[0]}, ..."
+        )
+    return {
+        **times,
+        "prefill_s": prefill,
+        "check_recompiled": len(again),
+        "total_s": time.perf_counter() - t0,
+    }
+
+
+def compile_kernels_fresh(progress: Callable[[str], None] | None = None, workers: int = 1) -> dict:
     """:func:`compile_kernels`; if numba fails to load a cached kernel (a module it refers to was
     renamed or moved since it was cached: its cache index stays valid while its own source is
     unchanged), remove pcr_core's numba cache files, say so, and compile once more. A failure that
     a signal caused is raised as it is: the cache stays. When the sources changed since the last
-    compile, the cached kernels they invalidate are removed first (:func:`remove_stale_caches`)."""
-    if needs_compile():
+    compile, the cached kernels they invalidate are removed first (:func:`remove_stale_caches`).
+    ``workers`` > 1 and something to compile: :func:`compile_kernels_parallel` (the retry serial)."""
+    fresh = needs_compile()
+    if fresh:
         remove_stale_caches(progress)
     try:
+        if workers > 1 and fresh:
+            return compile_kernels_parallel(workers, progress)
         return compile_kernels(progress)
     except (ImportError, AttributeError, EOFError, ValueError) as exc:
         if not _from_numba_cache(exc) or _interrupted(exc):
