@@ -309,20 +309,10 @@ def _interrupted(exc: BaseException) -> bool:
 
 
 # ------------------------------------------------------------- the parallel pre-fill of `pcr warmup`
-def _prefill_statics_single() -> None:
-    """The single-solve kernels of the accurate preset (solve, sensitivity, retraction)."""
-    import numpy as np
-
-    from pcr_core.closed_chain import ParallelRobot
-
-    robot = ParallelRobot.from_preset("accurate")
-    eq = robot.solve(np.full(9, 2.0))
-    robot.sensitivity(eq)
-    robot.retract(eq.state[None], np.zeros((1, robot.nx)), np.ones(1))
-
-
-def _prefill_statics_batch() -> None:
-    """The batched kernels of the accurate preset (serial and parallel batch, parallel residual)."""
+def _prefill_statics() -> None:
+    """The accurate preset's statics kernels (single and batched solves, sensitivity, retraction,
+    residual). One part: the single and the batched kernels share most of their callees (the rod
+    and chain kernels), which two processes would each compile."""
     import numpy as np
 
     from pcr_core.closed_chain import ParallelRobot
@@ -330,10 +320,13 @@ def _prefill_statics_batch() -> None:
 
     robot = ParallelRobot.from_preset("accurate")
     T = np.full(9, 2.0)
+    eq = robot.solve(T)
+    robot.sensitivity(eq)
+    robot.retract(eq.state[None], np.zeros((1, robot.nx)), np.ones(1))
+    robot.solve_batch(np.tile(T, (2, 1)))
     many = np.tile(T, (PARALLEL_MIN_RODS // 3 + 1, 1))
     batch = robot.solve_batch(many)
     robot.residual(batch.states, many)
-    robot.solve_batch(np.tile(T, (2, 1)))
 
 
 def _prefill_rod_and_ann() -> None:
@@ -351,8 +344,8 @@ def _prefill_rod_and_ann() -> None:
     model.predict(np.tile(centre, (4, 1)))
 
 
-#: independent parts of compile_kernels, the longest first (a pool of 2 runs the third after either)
-_PREFILL = (_prefill_statics_single, _prefill_statics_batch, _prefill_rod_and_ann)
+#: the independent parts of compile_kernels (no kernel of one calls a kernel of another), longest first
+_PREFILL = (_prefill_statics, _prefill_rod_and_ann)
 
 
 class _CacheLock:
@@ -397,7 +390,8 @@ class _CacheLock:
 
 
 class _CompileLog:
-    """The kernel specialisations compiled (not loaded from the cache) while active: "module.f(args)"."""
+    """The pcr_core kernel specialisations compiled (not loaded from the cache) while active:
+    "module.f(args)"."""
 
     def __enter__(self):
         from numba.core import event
@@ -408,7 +402,7 @@ class _CompileLog:
             def on_start(self, ev):
                 data = ev.data or {}
                 d = data.get("dispatcher")
-                if d is not None:
+                if d is not None and _kernel_name(d).startswith("pcr_core."):  # numba's own: never cached
                     compiled.append(f"{_kernel_name(d)}({', '.join(str(a) for a in data.get('args', ()))})")
 
             def on_end(self, ev):

@@ -83,10 +83,16 @@ _own_domain()
 
 #: computed reachable workspaces (pcr_core.workspace.cached_workspace) go to a folder of this run, also
 #: for the nodes it starts: a cache left by an earlier run never stands in for the computation the
-#: tests cover (PCR_CACHE_DIR set by the caller is kept)
+#: tests cover (PCR_CACHE_DIR set by the caller is kept); the workers of a parallel run, which inherit the
+#: controller's folder, each take a folder of their own inside it, as one serial run would have
+_worker = os.environ.get("PYTEST_XDIST_WORKER", "")
 if not os.environ.get("PCR_CACHE_DIR"):
     os.environ["PCR_CACHE_DIR"] = tempfile.mkdtemp(prefix="pcr_test_cache_")
+    os.environ["PCR_TEST_OWN_CACHE"] = os.environ["PCR_CACHE_DIR"]
     atexit.register(shutil.rmtree, os.environ["PCR_CACHE_DIR"], ignore_errors=True)
+elif _worker and os.environ["PCR_CACHE_DIR"] == os.environ.get("PCR_TEST_OWN_CACHE"):
+    os.environ["PCR_CACHE_DIR"] = os.path.join(os.environ["PCR_CACHE_DIR"], _worker)
+    os.makedirs(os.environ["PCR_CACHE_DIR"], exist_ok=True)
 
 INSTALLED = _installed_pcr_core()
 if INSTALLED is not None:
@@ -116,3 +122,15 @@ def pytest_report_header(config):
     if collect_ignore:
         lines.append(f"torch not installed (pip install torch==2.13.0): skipped {', '.join(collect_ignore)}")
     return lines or None
+
+
+#: the longest test files (wall time, measured with PCR_TEST_CPU_REPORT), which a parallel run starts
+#: first so that no worker is left with one of them at the end; a scheduling hint only
+LONG_FILES = ("test_ros_safety.py", "test_ros_any_robot.py", "test_ros_nodes.py", "test_ros_trajectory.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    rank = {name: k for k, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order

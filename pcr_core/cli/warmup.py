@@ -43,7 +43,7 @@ def register(subparsers) -> None:
         "--workers",
         type=int,
         default=None,
-        help="compile processes for the independent kernels (default: one per core, at most 3; "
+        help="compile processes for the independent kernels (default: one per core, at most 2; "
         "1 = all in this process)",
     )
     p.set_defaults(func=cmd_warmup)
