@@ -8,7 +8,7 @@ from pcr_core.cli.common import print_json
 
 
 def cmd_warmup(args) -> int:
-    from pcr_core.warmup import compile_kernels_fresh, default_workers, needs_compile
+    from pcr_core.warmup import compile_kernels_fresh, needs_compile
 
     needed = needs_compile()
     if args.if_needed and not needed:
@@ -16,11 +16,7 @@ def cmd_warmup(args) -> int:
     say = None if args.json else (lambda msg: print(f"pcr warmup: {msg}", file=sys.stderr, flush=True))
     if say:
         say("compiling (minutes on 2 cores)" if needed else "compiled already; loading the cache once")
-    workers = args.workers if args.workers is not None else default_workers()
-    if workers < 1:
-        print(f"pcr warmup: --workers must be >= 1, got {workers}", file=sys.stderr)
-        return 2
-    times = compile_kernels_fresh(say, workers=workers)
+    times = compile_kernels_fresh(say)
     out = {"compiled": needed, "needs_compile_after": needs_compile(), **times}
     if args.json:
         print_json(out)
@@ -38,12 +34,5 @@ def register(subparsers) -> None:
         "--if-needed",
         action="store_true",
         help="do nothing when the kernels were compiled since the sources last changed",
-    )
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="compile processes for the independent kernels (default: one per core, at most 2; "
-        "1 = all in this process)",
     )
     p.set_defaults(func=cmd_warmup)
