@@ -133,8 +133,10 @@ case "$cmd" in
             shift
             tier=(-m "not ros and not process")
         fi
+        parallel="$(test_workers "$@")" || exit 2
         set +e
-        "$PY" -m pytest -q -ra "${tier[@]}" $(test_workers "$@") "$@"
+        # shellcheck disable=SC2086  # "-n K --dist loadfile", or nothing
+        "$PY" -m pytest -q -ra "${tier[@]}" $parallel "$@"
         rc=$?
         set -e
         if [ "$rc" -eq 5 ]; then
