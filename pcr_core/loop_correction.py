@@ -14,6 +14,23 @@ feedback, anti-windup, velocity feed-forward):
   each measurement lies somewhere in its command's hold (behind the path early in the hold, ahead at
   its end); the mean over the interval is the time average a continuous integrator sees, where any
   single measurement (the first after an answer, say) carries the bias of its place in the hold.
+- **Against the path** (:meth:`measure_sampled`: a measurement stamped with the instant it shows on
+  the targets' clock, simulator_node's ``platform_position_sampled``): the step is taken per *hold*,
+  the samples showing one answered target (the stamped target of the latest stamp at or before the
+  instant; ``a`` = instant - its stamp, the sample's age in the hold, capped at the hold ``h`` =
+  that stamp - the previous target's). A held target stands for the path at the middle of its hold,
+  so the hold's mean error is ``e = target + beta v (mean(a) - h / 2) - mean(p)`` (``v`` the targets'
+  velocity over the hold before), where ``beta`` in [0, 1] is how much of the path's motion the
+  platform itself showed within the hold: the least-squares slope of its samples along ``v`` over
+  their ages, divided by ``|v|``, from two or more samples spread over at least a quarter of the hold;
+  0 from one sample. A smooth (lagged) plant moves with the path within a hold (``beta`` ~ 1: the error
+  against the path at the samples' instants); a staircase (no lag, or only a delay) holds the target
+  (``beta`` = 0: the error against the target itself, whatever the phase its samples are taken at); a
+  single sample stands for its whole hold. A hold steps once, at the first sample of a later hold
+  (the same gain, clamp and freezes as below); a sample of a hold already stepped is dropped
+  (``Step.LATE``). While these samples arrive (the last within ``feedback_timeout``), :meth:`measure`
+  integrates nothing (``Step.SUPERSEDED``): a system that publishes only stamp-paired measurements
+  keeps the law above.
 - **Gate**: a measurement more than ``measurement_gate`` (per axis) from its target is an outlier
   (not counted in the mean).
 - **One step per answered target**, at the first measurement after the answer; the measurements
@@ -37,6 +54,7 @@ feedback, anti-windup, velocity feed-forward):
 
 from __future__ import annotations
 
+import bisect
 import enum
 from collections import OrderedDict
 from collections.abc import Hashable, Mapping
@@ -82,6 +100,8 @@ class Step(enum.Enum):
     FROZEN = "frozen"  # the command is still slew-limited (the mean so far is dropped)
     FIRST = "first"  # the first step starts the clock (no dt yet)
     STALE = "stale"  # the previous step is older than feedback_timeout (the mean is dropped)
+    LATE = "late"  # a sample against the path of a hold already stepped (dropped)
+    SUPERSEDED = "superseded"  # a stamp-paired measurement while samples against the path arrive
 
 
 #: What a step of the clock is (the step clock restarts at it): the others leave it running.
@@ -119,6 +139,44 @@ class _MeanError:
         self.n = 0
 
 
+class _Hold:
+    """The samples against the path of one answered target's hold: its stamp (s), target (m), the
+    targets' velocity before it (m/s, or None) and hold length (s, or None); the samples' ages (s) and
+    positions (m) as running sums (O(1) memory however long the hold)."""
+
+    def __init__(self, stamp: float, target: np.ndarray, velocity, hold: float | None):
+        self.stamp, self.target, self.velocity, self.hold = stamp, target, velocity, hold
+        self.n = 0
+        self.sum_a = self.sum_aa = self.sum_av = 0.0  # ages, squared ages, age x (position . v)
+        self.sum_p = np.zeros(3)
+        self.a_min, self.a_max = np.inf, -np.inf
+
+    def add(self, age: float, point: np.ndarray) -> None:
+        if self.hold is not None:
+            age = min(age, self.hold)
+        self.n += 1
+        self.sum_a += age
+        self.sum_aa += age * age
+        self.sum_p += point
+        if self.velocity is not None:
+            self.sum_av += age * float(point @ self.velocity)
+        self.a_min, self.a_max = min(self.a_min, age), max(self.a_max, age)
+
+    def error(self) -> np.ndarray:
+        """The hold's mean error against the path (``e`` of the module docstring), m."""
+        mean_a, mean_p = self.sum_a / self.n, self.sum_p / self.n
+        v = self.velocity
+        if v is None or self.n < 2 or self.a_max - self.a_min < 0.25 * self.hold:
+            return self.target - mean_p
+        speed2 = float(v @ v)
+        var_a = self.sum_aa - self.n * mean_a * mean_a  # sum of (a - mean a)^2, s^2
+        if speed2 <= 0.0 or var_a <= 0.0:
+            return self.target - mean_p
+        cov = self.sum_av - self.n * mean_a * float(mean_p @ v)  # sum of (a - mean a) (p - mean p) . v
+        beta = float(np.clip(cov / (speed2 * var_a), 0.0, 1.0))
+        return self.target + beta * v * (mean_a - 0.5 * self.hold) - mean_p
+
+
 class LoopCorrection:
     """Integral correction (position and orientation) and velocity feed-forward of the loop's targets.
 
@@ -143,6 +201,10 @@ class LoopCorrection:
         self._mean = _MeanError()  # position errors since the previous step, m
         self._rotation_mean = _MeanError()  # rotation errors since the previous step, rad
         self._prev_target = None  # (target, time s, stamped) of the previous target (feed-forward)
+        self._stamps: list[float] = []  # stamps (s) of answered stamped targets, in order (against the path)
+        self._stamped: list[np.ndarray] = []  # those targets (uncorrected), m
+        self._hold: _Hold | None = None  # the hold whose samples are coming in (against the path)
+        self._last_sampled = None  # time the last sample against the path was received, s
 
     # ------------------------------------------------------------------------------ settings
     def configure(self, settings: CorrectionSettings) -> None:
@@ -164,6 +226,7 @@ class LoopCorrection:
         self._last_rotation_step = None
         self._mean.clear()
         self._rotation_mean.clear()
+        self._hold = None
 
     # ------------------------------------------------------------------------------- targets
     def lead(self, target: np.ndarray, t: float, stamped: bool) -> np.ndarray:
@@ -189,15 +252,28 @@ class LoopCorrection:
             orientation = Rotation.from_rotvec(self.rotation_correction).as_matrix() @ orientation
         return Corrected(led + self.correction, orientation, led)
 
-    def answered(self, target: np.ndarray, key: Hashable = None, orientation=None) -> None:
+    def answered(
+        self, target: np.ndarray, key: Hashable = None, orientation=None, stamp_s: float | None = None
+    ) -> None:
         """``target`` (uncorrected, m; with its ``orientation``, or None) was answered; measurements
-        carrying ``key`` (its stamp; None: none will) pair with it."""
+        carrying ``key`` (its stamp; None: none will) pair with it, samples against the path by its stamp
+        ``stamp_s`` (s, the targets' clock; None: unstamped). A stamp not after the previous one restarts
+        the history of stamps (a new clock)."""
         self.last_target, self.last_rotation = target, orientation
         self.answers += 1
         if key is not None:
             self._answered[key] = target
             if len(self._answered) > PAIRING_HISTORY:
                 self._answered.popitem(last=False)
+        if stamp_s is not None:
+            if self._stamps and stamp_s <= self._stamps[-1]:
+                self._stamps.clear()
+                self._stamped.clear()
+                self._hold = None
+            self._stamps.append(float(stamp_s))
+            self._stamped.append(target)
+            if len(self._stamps) > 2 * PAIRING_HISTORY:
+                del self._stamps[:PAIRING_HISTORY], self._stamped[:PAIRING_HISTORY]
 
     def unreachable(self) -> bool:
         """The corrected target was unreachable: back-calculation, both corrections halved (True if there
@@ -228,6 +304,8 @@ class LoopCorrection:
         s = self.settings
         if not s.feedback_enabled:
             return Step.OFF
+        if self._last_sampled is not None and now - self._last_sampled <= s.feedback_timeout:
+            return Step.SUPERSEDED
         target = self.paired_target(key)
         if target is None:
             return Step.NO_TARGET
@@ -242,6 +320,51 @@ class LoopCorrection:
         if increment is not None:
             lim = s.integral_limit
             self.correction = np.clip(self.correction + increment, -lim, lim)
+        return step
+
+    def measure_sampled(
+        self,
+        measured: np.ndarray,
+        instant: float,
+        now: float,
+        *,
+        timed_out: bool = False,
+        settled: bool = True,
+    ) -> Step:
+        """A measured platform position (m) stamped with the ``instant`` it shows (s, the targets' clock),
+        received at ``now`` (s): the law against the path (module docstring)."""
+        s = self.settings
+        if not s.feedback_enabled:
+            return Step.OFF
+        self._last_sampled = now
+        i = bisect.bisect_right(self._stamps, instant) - 1
+        if i < 0:
+            return Step.NO_TARGET
+        stamp, target = self._stamps[i], self._stamped[i]
+        if float(np.abs(target - measured).max()) > s.measurement_gate:
+            return Step.OUTLIER
+        if timed_out or not settled:
+            self._hold = None  # the plant is not tracking the answers: none of it is the loop's error
+            return Step.TIMED_OUT if timed_out else Step.FROZEN
+        hold = self._hold
+        if hold is not None and stamp < hold.stamp:
+            return Step.LATE
+        step = Step.REPEAT
+        if hold is None or stamp > hold.stamp:
+            if hold is not None:  # the previous hold is complete: its step
+                step = self._stale(self._last_step, now)
+                if step is None:
+                    step = Step.INTEGRATED
+                    lim = s.integral_limit
+                    increment = self._gain(now - self._last_step) * hold.error()
+                    self.correction = np.clip(self.correction + increment, -lim, lim)
+                self._last_step = now
+            velocity = h = None
+            if i > 0 and 0.0 < stamp - self._stamps[i - 1] <= s.feedback_timeout:
+                h = stamp - self._stamps[i - 1]
+                velocity = (target - self._stamped[i - 1]) / h
+            hold = self._hold = _Hold(stamp, target, velocity, h)
+        hold.add(instant - stamp, np.asarray(measured, dtype=float))
         return step
 
     def measure_orientation(

@@ -207,6 +207,7 @@ COUNTS = (
     "timeouts",
     "skipped",
     "measurements",
+    "path_measurements",
     "outliers",
     "bad_orientation",
     "orientation_ignored",
@@ -372,6 +373,9 @@ class InverseNode(Node):
             qin = node_common.input_qos(self.get_parameter("qos_depth").value)
             self._feedback_subs = [
                 node_common.subscription(self, PointStamped, "platform_position", self._on_measurement, qin),
+                node_common.subscription(
+                    self, PointStamped, "platform_position_sampled", self._on_sampled, qin
+                ),
                 node_common.subscription(self, PoseStamped, "platform_pose", self._on_pose_measurement, qin),
             ]
         elif not on:
@@ -582,7 +586,9 @@ class InverseNode(Node):
             stamp = self.get_clock().now().to_msg()  # a plain Point's answer: its receive time
         self.goal_stamp = stamp  # None: a plain Point nobody pairs (stamped in _send if that changes)
         key = None if stamp is None else (stamp.sec, stamp.nanosec)  # measurements carry it back
-        self.control.answered(target, key, orientation)
+        self.control.answered(
+            target, key, orientation, stamp_s=None if stamp is None else stamp.sec + 1e-9 * stamp.nanosec
+        )
         self.goal = self.guard.clip(tensions)
         self._count_clipped(not (self.goal == tensions).all(), now)
         self._step(v)
@@ -717,6 +723,11 @@ class InverseNode(Node):
             timed_out=self.timed_out or self._held_off(),
             settled=np.array_equal(self.command, self.goal),
         )
+        self._count_step(step, measured, v)
+
+    def _count_step(self, step: Step, measured: np.ndarray, v: dict) -> None:
+        """What a position measurement did, counted: an outlier refused (one throttled line), a step
+        frozen while slew-limited (the plant is not getting the answer yet)."""
         if step is Step.OUTLIER:
             return self.report.reject(
                 "outliers",
@@ -726,7 +737,34 @@ class InverseNode(Node):
                 ),
             )
         if step is Step.FROZEN:
-            self.counts["integral_frozen"] += 1  # slew-limited: the plant is not getting the answer yet
+            self.counts["integral_frozen"] += 1
+
+    def _on_sampled(self, msg, info=None):
+        """platform_position_sampled (feedback_enabled): the measured position stamped with the instant it
+        shows on the targets' clock, integrated against the path (``LoopCorrection.measure_sampled``);
+        while these arrive, platform_position is not integrated."""
+        v = self.params.values
+        if not v["feedback_enabled"]:
+            return
+        self.counts["path_measurements"] += 1
+        frame = msg.header.frame_id
+        if not node_common.frame_ok(frame, v["frame_id"]):
+            return self.report.reject(
+                "rejected", lambda: f"sampled measurement in frame {frame!r}, expected {v['frame_id']!r}"
+            )
+        try:
+            measured = messages.point_array(msg.point)
+        except messages.BadMessage as exc:
+            return self.report.reject("rejected", f"platform_position_sampled: {exc}")
+        st = msg.header.stamp
+        step = self.control.measure_sampled(
+            measured,
+            st.sec + 1e-9 * st.nanosec,
+            time.monotonic(),
+            timed_out=self.timed_out or self._held_off(),
+            settled=np.array_equal(self.command, self.goal),
+        )
+        self._count_step(step, measured, v)
 
     def _on_pose_measurement(self, msg, info=None):
         """Orientation correction of pose targets (feedback_enabled), from platform_pose: the position's

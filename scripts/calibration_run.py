@@ -249,6 +249,7 @@ def replay(
     centre=None,
     size: float = 0.01,
     hold_lead: bool = True,
+    against_path: bool = True,
 ) -> dict:
     """The open-loop circle on a simulated clock, with exact timing (no ROS, no load).
 
@@ -265,7 +266,10 @@ def replay(
     ``plant_rate_hz`` > 0, else at each command; True adds a measurement at each command to the ticks
     (simulator_node before its measurements ran on the plant's clock). Every measurement carries the
     tag of the command it shows (:meth:`Plant.step`) and is paired with that setpoint, as the
-    evaluation pairs stamps.
+    evaluation pairs stamps. The integral steps on each measurement as inverse_node does: with
+    ``against_path`` (simulator_node's ``platform_position_sampled``) stamped with the instant it shows
+    (:meth:`LoopCorrection.measure_sampled`), else paired by its command's stamp
+    (:meth:`LoopCorrection.measure`).
 
     Returns the arrays (after ``skip_s``): ``time`` (n,) s, ``target`` (n, 3) m (the paired setpoint),
     ``error`` (n, 3) m (noise-free position - paired setpoint),
@@ -320,7 +324,7 @@ def replay(
                 refused += 1
                 control.unreachable()
                 continue
-            control.answered(targets[k], key=k)
+            control.answered(targets[k], key=k, stamp_s=t_cmd[k])
             largest = max(largest, float(np.abs(tensions - previous).max()))
             previous = tensions
             m = plant.step(t, tensions, tag=k)
@@ -329,7 +333,10 @@ def replay(
                 continue
         else:
             m = plant.step(t, None)
-        control.measure(m.position, m.tag, t)  # (a no-op without the integral correction)
+        if not against_path:  # (a no-op without the integral correction)
+            control.measure(m.position, m.tag, t)
+        elif m.tag is not None:  # the instant shown: its command's stamp + how long it had acted
+            control.measure_sampled(m.position, t_cmd[m.tag] + t - applied[m.tag], t)
         if m.tag is not None and t >= skip_s:
             rows.append((t, m.tag, m.true_position))
     tags = np.array([r[1] for r in rows], dtype=int)
@@ -775,6 +782,7 @@ def timing(args) -> dict:
         "rate_hz": args.rate_hz,
         "plant_rate_hz": args.plant_rate_hz,
         "tick_phase_s": args.tick_phase,
+        "integral_law": args.law,
     }
     t0 = time.monotonic()
     fast = {}
@@ -814,6 +822,7 @@ def timing(args) -> dict:
                     integral=integral,
                     latency=args.latency,
                     publish_on_command=on_command,
+                    against_path=args.law == "path",
                 )
                 key += suffix
                 r[key] = replay_stats(run)
@@ -980,6 +989,12 @@ def main(argv=None) -> int:
         type=_numbers,
         default=[0.005],
         help="first plant tick, s after the first command (0.005; a list)",
+    )
+    t.add_argument(
+        "--law",
+        choices=("path", "stamp"),
+        default="path",
+        help="the integral's input: path = platform_position_sampled (default), stamp = platform_position",
     )
     t.add_argument("--latency", type=float, default=0.0, help="setpoint -> plant command delay, s (0)")
     t.add_argument(

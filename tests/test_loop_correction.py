@@ -338,3 +338,89 @@ def test_orientation_correction_clamp_freeze_and_timeout():
     c.answered(T, key=3, orientation=R_t)
     assert c.measure_orientation(np.eye(3), 0.7) is Step.STALE  # 0.6 s since the previous step
     np.testing.assert_allclose(c.rotation_correction, [0.0, 0.0, 0.003], atol=1e-15)
+
+
+# ----------------------------------------------------------------------- against the path
+H = 0.02  # setpoint period, s (trajectory_node's default 50 Hz)
+V = np.array([0.031, 0.0, 0.0])  # path velocity, m/s (the fast circle's speed)
+BIAS = np.array([4e-4, -3e-4, 2e-4])  # what the plant adds to every command (a model error), m
+
+
+def run_loop(*, lag: float, tick_phase: float | None, sampled: bool = True, seconds: float = 3.0):
+    """The integral on a straight path at ``V`` on exact clocks: setpoints every ``H`` (stamped t_k, each
+    the path at t_k + H / 2, as trajectory_node's ``hold_lead``), led by ``feedforward_time`` = ``lag``;
+    the plant follows command + ``BIAS`` through a first-order ``lag`` (s; 0: a staircase). Measured at
+    each command (``tick_phase`` None) or on a 100 Hz clock from ``tick_phase`` s; each measurement goes to
+    :meth:`measure_sampled` (the instant it shows: t_k + its age) or, ``sampled`` False, to :meth:`measure`
+    by its command's key. Returns the correction."""
+    c = LoopCorrection(settings(feedforward_time=lag))
+    n = int(seconds / H)
+    events = [(k * H, 0, k) for k in range(n)]
+    if tick_phase is not None:
+        events += [(tick_phase + j * 0.01, 1, None) for j in range(int(seconds / 0.01))]
+    events.sort(key=lambda e: (e[0], e[1]))
+    p, command, shown = None, None, None
+    t_prev = 0.0
+    for t, kind, k in events:
+        if command is not None and lag > 0:  # the lag between events, exactly
+            p = command + (p - command) * np.exp(-(t - t_prev) / lag)
+        t_prev = t
+        if kind == 0:
+            target = T + V * (k * H + H / 2)
+            command = c.correct(target, k * H, stamped=True).target + BIAS
+            c.answered(target, key=k, stamp_s=k * H)
+            p = command.copy() if p is None or lag == 0 else p
+            shown = k
+            if tick_phase is not None:
+                continue
+        if shown is None:
+            continue
+        if sampled:
+            c.measure_sampled(p, shown * H + (t - shown * H), t)
+        else:
+            c.measure(p, shown, t)
+    return c.correction
+
+
+@pytest.mark.parametrize("phase", [0.0, 0.0025, 0.005, 0.0075])
+def test_a_smooth_plant_settles_at_zero_error_against_the_path(phase):
+    """A lagged plant on a 100 Hz clock locked to the setpoints (two samples per hold at fixed phases):
+    the correction cancels the plant's bias, so the platform follows the path (the hold's mean on it);
+    the stamp-paired law settles a sampling bias of v (h/2 - the samples' mean age) off at most phases."""
+    corr = run_loop(lag=0.03, tick_phase=phase)
+    assert np.abs(corr + BIAS).max() < 1.5e-5, (corr + BIAS) * 1e3  # 0.015 mm; v h / 2 = 0.31 mm
+    if phase != 0.005:  # (at 5 ms the two samples are symmetric in the hold: no bias either way)
+        old = run_loop(lag=0.03, tick_phase=phase, sampled=False)
+        assert np.abs(old + BIAS).max() > 4e-5, (old + BIAS) * 1e3
+
+
+@pytest.mark.parametrize("phase", [None, 0.0, 0.0025, 0.0075])
+def test_a_staircase_settles_at_zero_error_against_the_target(phase):
+    """A plant with no lag holds each command (a staircase), measured at each command (age 0, one sample
+    standing for its hold) or on a clock at two fixed phases: the error against the target itself, the
+    bias cancelled exactly (against the path it would pull every step back by up to half a period)."""
+    corr = run_loop(lag=0.0, tick_phase=phase)
+    np.testing.assert_allclose(corr, -BIAS, atol=1e-9)
+
+
+def test_a_hold_steps_once_at_the_first_sample_of_a_later_hold():
+    c = LoopCorrection(SETTINGS)
+    assert c.measure_sampled(T, 0.0, 0.0) is Step.NO_TARGET
+    for k in range(3):
+        c.answered(T + V * k * H, key=k, stamp_s=k * H)
+    e = np.array([1e-4, 0.0, 0.0])
+    assert c.measure_sampled(T + V * H - e, 1.5 * H, 0.03) is Step.REPEAT  # hold 1 opens
+    assert c.measure_sampled(T + V * 2 * H, 2.0 * H, 0.04) is Step.FIRST  # hold 1 done: the clock starts
+    assert c.measure_sampled(T + V * H, 1.9 * H, 0.045) is Step.LATE  # a sample of a stepped hold
+    c.answered(T + V * 3 * H, key=3, stamp_s=3 * H)
+    # hold 2: one sample at age 0 stands for its whole hold: the error against the target itself (0)
+    assert c.measure_sampled(T + V * 3 * H - e, 3.25 * H, 0.065) is Step.INTEGRATED
+    assert not c.correction.any()
+    assert c.measure_sampled(T + V * 3 * H, 3.75 * H, 0.075) is Step.REPEAT
+    c.answered(T + V * 4 * H, key=4, stamp_s=4 * H)
+    # hold 3: two samples whose mean age is the middle of the hold: the mean error e / 2, dt 0.02 s
+    assert c.measure_sampled(T + V * 4 * H, 4.0 * H, 0.085) is Step.INTEGRATED
+    np.testing.assert_allclose(c.correction, 20.0 * 0.02 * e / 2, rtol=1e-9)
+    # while samples against the path arrive the stamp-paired input integrates nothing
+    assert c.measure(T, 4, 0.09) is Step.SUPERSEDED
+    assert c.measure(T, 4, 0.08 + SETTINGS.feedback_timeout + 0.01) is not Step.SUPERSEDED

@@ -328,8 +328,9 @@ def _get(probe, client, *names):
 
 
 def test_inverse_node_listens_to_measurements_only_with_feedback(domain, probe):
-    """platform_position / platform_pose are subscribed while feedback_enabled, and follow the
-    parameter at run time (no executor wake per measurement that nobody integrates)."""
+    """platform_position / platform_position_sampled / platform_pose are subscribed while
+    feedback_enabled, and follow the parameter at run time (no executor wake per measurement that
+    nobody integrates)."""
     from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 
     ns = "/inv_listen"
@@ -338,6 +339,7 @@ def test_inverse_node_listens_to_measurements_only_with_feedback(domain, probe):
         def count():
             return (
                 probe.node.count_subscribers(f"{ns}/platform_position"),
+                probe.node.count_subscribers(f"{ns}/platform_position_sampled"),
                 probe.node.count_subscribers(f"{ns}/platform_pose"),
             )
 
@@ -346,15 +348,15 @@ def test_inverse_node_listens_to_measurements_only_with_feedback(domain, probe):
             node.log
         )
         probe.spin_for(0.3)
-        assert count() == (0, 0)
+        assert count() == (0, 0, 0)
         setc = (
             probe.node.create_client(SetParameters, f"{ns}/inverse_node/set_parameters"),
             probe.node.create_client(SetParametersAtomically, f"{ns}/inverse_node/set_parameters_atomically"),
         )
         assert all(r.successful for r in _set(probe, setc, feedback_enabled=True))
-        assert probe.spin_until(lambda: count() == (1, 1), ANSWER_S), count()
+        assert probe.spin_until(lambda: count() == (1, 1, 1), ANSWER_S), count()
         assert all(r.successful for r in _set(probe, setc, feedback_enabled=False))
-        assert probe.spin_until(lambda: count() == (0, 0), ANSWER_S), count()
+        assert probe.spin_until(lambda: count() == (0, 0, 0), ANSWER_S), count()
         assert node.stop() == 0
 
 
