@@ -15,20 +15,20 @@ feedback, anti-windup, velocity feed-forward):
   its end); the mean over the interval is the time average a continuous integrator sees, where any
   single measurement (the first after an answer, say) carries the bias of its place in the hold.
 - **Against the path** (:meth:`measure_sampled`: a measurement stamped with the instant it shows on
-  the targets' clock, simulator_node's ``platform_position_sampled``): the step is taken per *hold*,
-  the samples showing one answered target (the stamped target of the latest stamp at or before the
-  instant; ``a`` = instant - its stamp, the sample's age in the hold, capped at the hold ``h`` =
-  that stamp - the previous target's). A held target stands for the path at the middle of its hold,
-  so the hold's mean error is ``e = target + beta v (mean(a) - h / 2) - mean(p)`` (``v`` the targets'
-  velocity over the hold before), where ``beta`` in [0, 1] is how much of the path's motion the
-  platform itself showed within the hold: the least-squares slope of its samples along ``v`` over
-  their ages, divided by ``|v|``, from two or more samples spread over at least a quarter of the hold;
-  0 from one sample. A smooth (lagged) plant moves with the path within a hold (``beta`` ~ 1: the error
-  against the path at the samples' instants); a staircase (no lag, or only a delay) holds the target
-  (``beta`` = 0: the error against the target itself, whatever the phase its samples are taken at); a
-  single sample stands for its whole hold. A hold steps once, at the first sample of a later hold
-  (the same gain, clamp and freezes as below); a sample of a hold already stepped is dropped
-  (``Step.LATE``). While these samples arrive (the last within ``feedback_timeout``), :meth:`measure`
+  the targets' clock, simulator_node's ``platform_position_sampled``): a sample belongs to the hold of
+  the stamped target with the latest stamp at or before its instant (its age ``a`` = instant - that
+  stamp, capped at the hold ``h`` = that stamp - the previous target's, ``v`` the targets' velocity
+  over that hold). A held target stands for the path at the middle of its hold, so its error is
+  ``e = target + beta v (a - h / 2) - measured``, stepped on by the law above (the mean since the
+  previous step, one step per answered target). ``beta`` in [0, 1] is what the samples say about the
+  plant: the running mean (weight ``BETA_WEIGHT`` per hold, from 0) of each completed hold's
+  least-squares slope of its samples along ``v`` over their ages, divided by ``|v|``, from holds with
+  two or more samples spread over at least a quarter of the hold. A smooth (lagged) plant moves with
+  the path within a hold (``beta`` ~ 1: the error against the path at the sample's instant); a
+  staircase (no lag, or only a delay) holds the target (``beta`` 0: the error against the target
+  itself, whatever the phase its samples are taken at); a plant measured once per hold (at each
+  command) gives no evidence and one sample stands for its whole hold (``beta`` stays 0: the law
+  above). While these samples arrive (the last within ``feedback_timeout``), :meth:`measure`
   integrates nothing (``Step.SUPERSEDED``): a system that publishes only stamp-paired measurements
   keeps the law above.
 - **Gate**: a measurement more than ``measurement_gate`` (per axis) from its target is an outlier
@@ -100,7 +100,6 @@ class Step(enum.Enum):
     FROZEN = "frozen"  # the command is still slew-limited (the mean so far is dropped)
     FIRST = "first"  # the first step starts the clock (no dt yet)
     STALE = "stale"  # the previous step is older than feedback_timeout (the mean is dropped)
-    LATE = "late"  # a sample against the path of a hold already stepped (dropped)
     SUPERSEDED = "superseded"  # a stamp-paired measurement while samples against the path arrive
 
 
@@ -162,19 +161,25 @@ class _Hold:
             self.sum_av += age * float(point @ self.velocity)
         self.a_min, self.a_max = min(self.a_min, age), max(self.a_max, age)
 
-    def error(self) -> np.ndarray:
-        """The hold's mean error against the path (``e`` of the module docstring), m."""
-        mean_a, mean_p = self.sum_a / self.n, self.sum_p / self.n
+    def beta(self) -> float | None:
+        """How much of the targets' motion the platform showed within this hold: the least-squares slope
+        of its samples along the velocity over their ages, divided by the speed, clipped to [0, 1]; None
+        when the samples cannot tell (fewer than two, spread over less than a quarter of the hold, or no
+        velocity)."""
         v = self.velocity
         if v is None or self.n < 2 or self.a_max - self.a_min < 0.25 * self.hold:
-            return self.target - mean_p
+            return None
         speed2 = float(v @ v)
+        mean_a = self.sum_a / self.n
         var_a = self.sum_aa - self.n * mean_a * mean_a  # sum of (a - mean a)^2, s^2
         if speed2 <= 0.0 or var_a <= 0.0:
-            return self.target - mean_p
-        cov = self.sum_av - self.n * mean_a * float(mean_p @ v)  # sum of (a - mean a) (p - mean p) . v
-        beta = float(np.clip(cov / (speed2 * var_a), 0.0, 1.0))
-        return self.target + beta * v * (mean_a - 0.5 * self.hold) - mean_p
+            return None
+        cov = self.sum_av - mean_a * float(self.sum_p @ v)  # sum of (a - mean a) (p - mean p) . v
+        return float(np.clip(cov / (speed2 * var_a), 0.0, 1.0))
+
+
+#: Weight of the latest hold in the running estimate of ``beta`` (the plant's motion within a hold).
+BETA_WEIGHT = 0.25
 
 
 class LoopCorrection:
@@ -204,6 +209,7 @@ class LoopCorrection:
         self._stamps: list[float] = []  # stamps (s) of answered stamped targets, in order (against the path)
         self._stamped: list[np.ndarray] = []  # those targets (uncorrected), m
         self._hold: _Hold | None = None  # the hold whose samples are coming in (against the path)
+        self.beta = 0.0  # running estimate of the plant's motion within a hold (0 staircase, 1 path)
         self._last_sampled = None  # time the last sample against the path was received, s
 
     # ------------------------------------------------------------------------------ settings
@@ -312,13 +318,17 @@ class LoopCorrection:
         error = target - measured
         if float(np.abs(error).max()) > s.measurement_gate:
             return Step.OUTLIER
+        return self._integrate(error, now, timed_out, settled)
+
+    def _integrate(self, error: np.ndarray, now: float, timed_out: bool, settled: bool) -> Step:
+        """The position law for one accepted (gated) ``error`` (m) received at ``now`` (s)."""
         step, increment = self._step(
             self._mean, error, self._stepped, self._last_step, now, timed_out, settled
         )
         if step in _STEPS:
             self._last_step, self._stepped = now, self.answers
         if increment is not None:
-            lim = s.integral_limit
+            lim = self.settings.integral_limit
             self.correction = np.clip(self.correction + increment, -lim, lim)
         return step
 
@@ -344,28 +354,21 @@ class LoopCorrection:
         if float(np.abs(target - measured).max()) > s.measurement_gate:
             return Step.OUTLIER
         if timed_out or not settled:
-            self._hold = None  # the plant is not tracking the answers: none of it is the loop's error
-            return Step.TIMED_OUT if timed_out else Step.FROZEN
-        hold = self._hold
-        if hold is not None and stamp < hold.stamp:
-            return Step.LATE
-        step = Step.REPEAT
-        if hold is None or stamp > hold.stamp:
-            if hold is not None:  # the previous hold is complete: its step
-                step = self._stale(self._last_step, now)
-                if step is None:
-                    step = Step.INTEGRATED
-                    lim = s.integral_limit
-                    increment = self._gain(now - self._last_step) * hold.error()
-                    self.correction = np.clip(self.correction + increment, -lim, lim)
-                self._last_step = now
-            velocity = h = None
-            if i > 0 and 0.0 < stamp - self._stamps[i - 1] <= s.feedback_timeout:
-                h = stamp - self._stamps[i - 1]
-                velocity = (target - self._stamped[i - 1]) / h
+            self._hold = None  # the plant is not tracking the answers: no evidence of its motion
+        velocity = h = None  # the targets' velocity over the hold before this one, and the hold's length
+        if i > 0 and 0.0 < stamp - self._stamps[i - 1] <= s.feedback_timeout:
+            h = stamp - self._stamps[i - 1]
+            velocity = (target - self._stamped[i - 1]) / h
+        hold, age = self._hold, instant - stamp
+        if hold is None or stamp > hold.stamp:  # a new hold: the one before it is complete
+            beta = None if hold is None else hold.beta()
+            if beta is not None:
+                self.beta += BETA_WEIGHT * (beta - self.beta)
             hold = self._hold = _Hold(stamp, target, velocity, h)
-        hold.add(instant - stamp, np.asarray(measured, dtype=float))
-        return step
+        if stamp == hold.stamp:  # (not a late sample of an older hold)
+            hold.add(age, np.asarray(measured, dtype=float))
+        reference = target if velocity is None else target + self.beta * velocity * (min(age, h) - 0.5 * h)
+        return self._integrate(reference - measured, now, timed_out, settled)
 
     def measure_orientation(
         self, R: np.ndarray, now: float, *, timed_out: bool = False, settled: bool = True

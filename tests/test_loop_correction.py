@@ -8,6 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pcr_core.loop_correction import (
+    BETA_WEIGHT,
     MAX_INTEGRAL_STEP,
     PAIRING_HISTORY,
     CorrectionSettings,
@@ -403,24 +404,41 @@ def test_a_staircase_settles_at_zero_error_against_the_target(phase):
     np.testing.assert_allclose(corr, -BIAS, atol=1e-9)
 
 
-def test_a_hold_steps_once_at_the_first_sample_of_a_later_hold():
+def _holds(c, samples_of, n=12):
+    """Answer ``n`` targets moving at ``V`` (stamps k H) and feed each hold the samples
+    ``samples_of(k)`` ((age s, position m) pairs) against the path; returns the last step."""
+    step = None
+    for k in range(n):
+        c.answered(T + V * (k * H + H / 2), key=k, stamp_s=k * H)
+        for age, p in samples_of(k):
+            step = c.measure_sampled(p, k * H + age, k * H + age)
+    return step
+
+
+def test_beta_is_what_the_samples_show_of_the_plants_motion_within_a_hold():
+    path = lambda k, a: T + V * (k * H + a)  # noqa: E731 (a platform on the path)
+    held = lambda k, a: T + V * (k * H + H / 2)  # noqa: E731 (a staircase: the target all hold long)
     c = LoopCorrection(SETTINGS)
-    assert c.measure_sampled(T, 0.0, 0.0) is Step.NO_TARGET
-    for k in range(3):
-        c.answered(T + V * k * H, key=k, stamp_s=k * H)
-    e = np.array([1e-4, 0.0, 0.0])
-    assert c.measure_sampled(T + V * H - e, 1.5 * H, 0.03) is Step.REPEAT  # hold 1 opens
-    assert c.measure_sampled(T + V * 2 * H, 2.0 * H, 0.04) is Step.FIRST  # hold 1 done: the clock starts
-    assert c.measure_sampled(T + V * H, 1.9 * H, 0.045) is Step.LATE  # a sample of a stepped hold
-    c.answered(T + V * 3 * H, key=3, stamp_s=3 * H)
-    # hold 2: one sample at age 0 stands for its whole hold: the error against the target itself (0)
-    assert c.measure_sampled(T + V * 3 * H - e, 3.25 * H, 0.065) is Step.INTEGRATED
+    _holds(c, lambda k: [(0.005, path(k, 0.005)), (0.015, path(k, 0.015))])
+    # holds 1-10 completed (hold 0 has no velocity yet, hold 11 is open), each saying 1
+    assert c.beta == pytest.approx(1 - (1 - BETA_WEIGHT) ** 10, abs=1e-9)
+    np.testing.assert_allclose(c.correction, 0.0, atol=0.2 * np.abs(V).max() * H)  # from beta 0 up
+    c = LoopCorrection(SETTINGS)
+    _holds(c, lambda k: [(0.0, held(k, 0.0)), (0.01, held(k, 0.01))])
+    assert c.beta == 0.0
+    assert not c.correction.any()  # against the target itself: no error
+    c = LoopCorrection(SETTINGS)  # one sample per hold (at each command): no evidence, beta stays 0
+    _holds(c, lambda k: [(0.0, path(k, 0.0))])
+    assert c.beta == 0.0
+    c = LoopCorrection(SETTINGS)  # two samples 1 ms apart: less than a quarter of the hold, no evidence
+    _holds(c, lambda k: [(0.0, path(k, 0.0)), (0.001, path(k, 0.001))])
+    assert c.beta == 0.0
+
+
+def test_samples_against_the_path_supersede_the_stamp_paired_input():
+    c = LoopCorrection(SETTINGS)
+    assert c.measure_sampled(T, 0.0, 0.0) is Step.NO_TARGET  # no stamped target yet
+    _holds(c, lambda k: [(0.0, T + V * (k * H + H / 2))], n=3)
+    assert c.measure(T, 2, 0.05) is Step.SUPERSEDED
     assert not c.correction.any()
-    assert c.measure_sampled(T + V * 3 * H, 3.75 * H, 0.075) is Step.REPEAT
-    c.answered(T + V * 4 * H, key=4, stamp_s=4 * H)
-    # hold 3: two samples whose mean age is the middle of the hold: the mean error e / 2, dt 0.02 s
-    assert c.measure_sampled(T + V * 4 * H, 4.0 * H, 0.085) is Step.INTEGRATED
-    np.testing.assert_allclose(c.correction, 20.0 * 0.02 * e / 2, rtol=1e-9)
-    # while samples against the path arrive the stamp-paired input integrates nothing
-    assert c.measure(T, 4, 0.09) is Step.SUPERSEDED
-    assert c.measure(T, 4, 0.08 + SETTINGS.feedback_timeout + 0.01) is not Step.SUPERSEDED
+    assert c.measure(T, 2, 0.04 + SETTINGS.feedback_timeout + 0.01) is not Step.SUPERSEDED
