@@ -17,8 +17,8 @@ feedback, anti-windup, velocity feed-forward):
 - **Against the path** (:meth:`measure_sampled`: a measurement stamped with the instant it shows on
   the targets' clock, simulator_node's ``platform_position_sampled``): a sample belongs to the hold of
   the stamped target with the latest stamp at or before its instant (its age ``a`` = instant - that
-  stamp, capped at the hold ``h`` = that stamp - the previous target's, ``v`` the targets' velocity
-  over that hold). A held target stands for the path at the middle of its hold, so its error is
+  stamp, capped at the hold ``h`` = that stamp - the previous target's, ``v`` = (target - previous
+  target) / ``h``). A held target stands for the path at the middle of its hold, so its error is
   ``e = target + beta v (a - h / 2) - measured``, stepped on by the law above (the mean since the
   previous step, one step per answered target). ``beta`` in [0, 1] is what the samples say about the
   plant: the running mean (weight ``BETA_WEIGHT`` per hold, from 0) of each completed hold's
@@ -139,12 +139,12 @@ class _MeanError:
 
 
 class _Hold:
-    """The samples against the path of one answered target's hold: its stamp (s), target (m), the
-    targets' velocity before it (m/s, or None) and hold length (s, or None); the samples' ages (s) and
-    positions (m) as running sums (O(1) memory however long the hold)."""
+    """The samples against the path of one answered target's hold: its stamp (s), the targets' velocity
+    over it (m/s, or None) and its length (s, or None); the samples' ages (s) and positions (m) as
+    running sums (O(1) memory however long the hold)."""
 
-    def __init__(self, stamp: float, target: np.ndarray, velocity, hold: float | None):
-        self.stamp, self.target, self.velocity, self.hold = stamp, target, velocity, hold
+    def __init__(self, stamp: float, velocity, hold: float | None):
+        self.stamp, self.velocity, self.hold = stamp, velocity, hold
         self.n = 0
         self.sum_a = self.sum_aa = self.sum_av = 0.0  # ages, squared ages, age x (position . v)
         self.sum_p = np.zeros(3)
@@ -364,7 +364,7 @@ class LoopCorrection:
             beta = None if hold is None else hold.beta()
             if beta is not None:
                 self.beta += BETA_WEIGHT * (beta - self.beta)
-            hold = self._hold = _Hold(stamp, target, velocity, h)
+            hold = self._hold = _Hold(stamp, velocity, h)
         if stamp == hold.stamp:  # (not a late sample of an older hold)
             hold.add(age, np.asarray(measured, dtype=float))
         reference = target if velocity is None else target + self.beta * velocity * (min(age, h) - 0.5 * h)

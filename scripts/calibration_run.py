@@ -860,7 +860,7 @@ def _finish_error_figure(fig, ax, path: Path, norms: list) -> Path:
 
 def replay_figure(runs: dict, path: Path) -> Path:
     """Side by side per run of :func:`replay` (the fast circle with the integral correction on the
-    simulated clock): top view and the stamp-paired error over time."""
+    simulated clock): top view and the error against the path (the criterion's measure) over time."""
     from pcr_core.figures import pyplot
 
     plt = pyplot()
@@ -875,14 +875,14 @@ def replay_figure(runs: dict, path: Path) -> Path:
         a.axis("equal")
         a.legend(loc="upper right", fontsize=8)
         a = ax[1, j]
-        norm = np.linalg.norm(err, axis=1)
+        norm = np.linalg.norm(run["path_error"] * 1e3, axis=1)
         t = run["time"] - run["time"][0]
         window = t <= 0.2  # ten setpoints: the hold's sawtooth is a band on a longer axis
         a.plot(t[window], norm[window], "C3.-", lw=0.8, ms=4)
         norms.append(norm)
         a.set(
             xlabel="time [s] (simulated clock; the first 0.2 s of the run shown)",
-            ylabel="|error| [mm] (stamp-paired)",
+            ylabel="|error| [mm] (against the path at the instant shown)",
         )
     return _finish_error_figure(fig, ax, path, norms)
 
