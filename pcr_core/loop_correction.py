@@ -14,6 +14,23 @@ feedback, anti-windup, velocity feed-forward):
   each measurement lies somewhere in its command's hold (behind the path early in the hold, ahead at
   its end); the mean over the interval is the time average a continuous integrator sees, where any
   single measurement (the first after an answer, say) carries the bias of its place in the hold.
+- **Against the path** (:meth:`measure_sampled`: a measurement stamped with the instant it shows on
+  the targets' clock, simulator_node's ``platform_position_sampled``): a sample belongs to the hold of
+  the stamped target with the latest stamp at or before its instant (its age ``a`` = instant - that
+  stamp, capped at the hold ``h`` = that stamp - the previous target's, ``v`` = (target - previous
+  target) / ``h``). A held target stands for the path at the middle of its hold, so its error is
+  ``e = target + beta v (a - h / 2) - measured``, stepped on by the law above (the mean since the
+  previous step, one step per answered target). ``beta`` in [0, 1] is what the samples say about the
+  plant: the running mean (weight ``BETA_WEIGHT`` per hold, from 0) of each completed hold's
+  least-squares slope of its samples along ``v`` over their ages, divided by ``|v|``, from holds with
+  two or more samples spread over at least a quarter of the hold. A smooth (lagged) plant moves with
+  the path within a hold (``beta`` ~ 1: the error against the path at the sample's instant); a
+  staircase (no lag, or only a delay) holds the target (``beta`` 0: the error against the target
+  itself, whatever the phase its samples are taken at); a plant measured once per hold (at each
+  command) gives no evidence and one sample stands for its whole hold (``beta`` stays 0: the law
+  above). While these samples arrive (the last within ``feedback_timeout``), :meth:`measure`
+  integrates nothing (``Step.SUPERSEDED``): a system that publishes only stamp-paired measurements
+  keeps the law above.
 - **Gate**: a measurement more than ``measurement_gate`` (per axis) from its target is an outlier
   (not counted in the mean).
 - **One step per answered target**, at the first measurement after the answer; the measurements
@@ -37,6 +54,7 @@ feedback, anti-windup, velocity feed-forward):
 
 from __future__ import annotations
 
+import bisect
 import enum
 from collections import OrderedDict
 from collections.abc import Hashable, Mapping
@@ -82,6 +100,7 @@ class Step(enum.Enum):
     FROZEN = "frozen"  # the command is still slew-limited (the mean so far is dropped)
     FIRST = "first"  # the first step starts the clock (no dt yet)
     STALE = "stale"  # the previous step is older than feedback_timeout (the mean is dropped)
+    SUPERSEDED = "superseded"  # a stamp-paired measurement while samples against the path arrive
 
 
 #: What a step of the clock is (the step clock restarts at it): the others leave it running.
@@ -119,6 +138,50 @@ class _MeanError:
         self.n = 0
 
 
+class _Hold:
+    """The samples against the path of one answered target's hold: its stamp (s), the targets' velocity
+    over it (m/s, or None) and its length (s, or None); the samples' ages (s) and positions (m) as
+    running sums (O(1) memory however long the hold)."""
+
+    def __init__(self, stamp: float, velocity, hold: float | None):
+        self.stamp, self.velocity, self.hold = stamp, velocity, hold
+        self.n = 0
+        self.sum_a = self.sum_aa = self.sum_av = 0.0  # ages, squared ages, age x (position . v)
+        self.sum_p = np.zeros(3)
+        self.a_min, self.a_max = np.inf, -np.inf
+
+    def add(self, age: float, point: np.ndarray) -> None:
+        if self.hold is not None:
+            age = min(age, self.hold)
+        self.n += 1
+        self.sum_a += age
+        self.sum_aa += age * age
+        self.sum_p += point
+        if self.velocity is not None:
+            self.sum_av += age * float(point @ self.velocity)
+        self.a_min, self.a_max = min(self.a_min, age), max(self.a_max, age)
+
+    def beta(self) -> float | None:
+        """How much of the targets' motion the platform showed within this hold: the least-squares slope
+        of its samples along the velocity over their ages, divided by the speed, clipped to [0, 1]; None
+        when the samples cannot tell (fewer than two, spread over less than a quarter of the hold, or no
+        velocity)."""
+        v = self.velocity
+        if v is None or self.n < 2 or self.a_max - self.a_min < 0.25 * self.hold:
+            return None
+        speed2 = float(v @ v)
+        mean_a = self.sum_a / self.n
+        var_a = self.sum_aa - self.n * mean_a * mean_a  # sum of (a - mean a)^2, s^2
+        if speed2 <= 0.0 or var_a <= 0.0:
+            return None
+        cov = self.sum_av - mean_a * float(self.sum_p @ v)  # sum of (a - mean a) (p - mean p) . v
+        return float(np.clip(cov / (speed2 * var_a), 0.0, 1.0))
+
+
+#: Weight of the latest hold in the running estimate of ``beta`` (the plant's motion within a hold).
+BETA_WEIGHT = 0.25
+
+
 class LoopCorrection:
     """Integral correction (position and orientation) and velocity feed-forward of the loop's targets.
 
@@ -143,6 +206,11 @@ class LoopCorrection:
         self._mean = _MeanError()  # position errors since the previous step, m
         self._rotation_mean = _MeanError()  # rotation errors since the previous step, rad
         self._prev_target = None  # (target, time s, stamped) of the previous target (feed-forward)
+        self._stamps: list[float] = []  # stamps (s) of answered stamped targets, in order (against the path)
+        self._stamped: list[np.ndarray] = []  # those targets (uncorrected), m
+        self._hold: _Hold | None = None  # the hold whose samples are coming in (against the path)
+        self.beta = 0.0  # running estimate of the plant's motion within a hold (0 staircase, 1 path)
+        self._last_sampled = None  # time the last sample against the path was received, s
 
     # ------------------------------------------------------------------------------ settings
     def configure(self, settings: CorrectionSettings) -> None:
@@ -164,6 +232,7 @@ class LoopCorrection:
         self._last_rotation_step = None
         self._mean.clear()
         self._rotation_mean.clear()
+        self._hold = None
 
     # ------------------------------------------------------------------------------- targets
     def lead(self, target: np.ndarray, t: float, stamped: bool) -> np.ndarray:
@@ -189,15 +258,28 @@ class LoopCorrection:
             orientation = Rotation.from_rotvec(self.rotation_correction).as_matrix() @ orientation
         return Corrected(led + self.correction, orientation, led)
 
-    def answered(self, target: np.ndarray, key: Hashable = None, orientation=None) -> None:
+    def answered(
+        self, target: np.ndarray, key: Hashable = None, orientation=None, stamp_s: float | None = None
+    ) -> None:
         """``target`` (uncorrected, m; with its ``orientation``, or None) was answered; measurements
-        carrying ``key`` (its stamp; None: none will) pair with it."""
+        carrying ``key`` (its stamp; None: none will) pair with it, samples against the path by its stamp
+        ``stamp_s`` (s, the targets' clock; None: unstamped). A stamp not after the previous one restarts
+        the history of stamps (a new clock)."""
         self.last_target, self.last_rotation = target, orientation
         self.answers += 1
         if key is not None:
             self._answered[key] = target
             if len(self._answered) > PAIRING_HISTORY:
                 self._answered.popitem(last=False)
+        if stamp_s is not None:
+            if self._stamps and stamp_s <= self._stamps[-1]:
+                self._stamps.clear()
+                self._stamped.clear()
+                self._hold = None
+            self._stamps.append(float(stamp_s))
+            self._stamped.append(target)
+            if len(self._stamps) > 2 * PAIRING_HISTORY:
+                del self._stamps[:PAIRING_HISTORY], self._stamped[:PAIRING_HISTORY]
 
     def unreachable(self) -> bool:
         """The corrected target was unreachable: back-calculation, both corrections halved (True if there
@@ -228,21 +310,65 @@ class LoopCorrection:
         s = self.settings
         if not s.feedback_enabled:
             return Step.OFF
+        if self._last_sampled is not None and now - self._last_sampled <= s.feedback_timeout:
+            return Step.SUPERSEDED
         target = self.paired_target(key)
         if target is None:
             return Step.NO_TARGET
         error = target - measured
         if float(np.abs(error).max()) > s.measurement_gate:
             return Step.OUTLIER
+        return self._integrate(error, now, timed_out, settled)
+
+    def _integrate(self, error: np.ndarray, now: float, timed_out: bool, settled: bool) -> Step:
+        """The position law for one accepted (gated) ``error`` (m) received at ``now`` (s)."""
         step, increment = self._step(
             self._mean, error, self._stepped, self._last_step, now, timed_out, settled
         )
         if step in _STEPS:
             self._last_step, self._stepped = now, self.answers
         if increment is not None:
-            lim = s.integral_limit
+            lim = self.settings.integral_limit
             self.correction = np.clip(self.correction + increment, -lim, lim)
         return step
+
+    def measure_sampled(
+        self,
+        measured: np.ndarray,
+        instant: float,
+        now: float,
+        *,
+        timed_out: bool = False,
+        settled: bool = True,
+    ) -> Step:
+        """A measured platform position (m) stamped with the ``instant`` it shows (s, the targets' clock),
+        received at ``now`` (s): the law against the path (module docstring)."""
+        s = self.settings
+        if not s.feedback_enabled:
+            return Step.OFF
+        self._last_sampled = now
+        i = bisect.bisect_right(self._stamps, instant) - 1
+        if i < 0:
+            return Step.NO_TARGET
+        stamp, target = self._stamps[i], self._stamped[i]
+        if float(np.abs(target - measured).max()) > s.measurement_gate:
+            return Step.OUTLIER
+        if timed_out or not settled:
+            self._hold = None  # the plant is not tracking the answers: no evidence of its motion
+        velocity = h = None  # the targets' velocity over the hold before this one, and the hold's length
+        if i > 0 and 0.0 < stamp - self._stamps[i - 1] <= s.feedback_timeout:
+            h = stamp - self._stamps[i - 1]
+            velocity = (target - self._stamped[i - 1]) / h
+        hold, age = self._hold, instant - stamp
+        if hold is None or stamp > hold.stamp:  # a new hold: the one before it is complete
+            beta = None if hold is None else hold.beta()
+            if beta is not None:
+                self.beta += BETA_WEIGHT * (beta - self.beta)
+            hold = self._hold = _Hold(stamp, velocity, h)
+        if stamp == hold.stamp:  # (not a late sample of an older hold)
+            hold.add(age, np.asarray(measured, dtype=float))
+        reference = target if velocity is None else target + self.beta * velocity * (min(age, h) - 0.5 * h)
+        return self._integrate(reference - measured, now, timed_out, settled)
 
     def measure_orientation(
         self, R: np.ndarray, now: float, *, timed_out: bool = False, settled: bool = True

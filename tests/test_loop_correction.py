@@ -8,6 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pcr_core.loop_correction import (
+    BETA_WEIGHT,
     MAX_INTEGRAL_STEP,
     PAIRING_HISTORY,
     CorrectionSettings,
@@ -338,3 +339,106 @@ def test_orientation_correction_clamp_freeze_and_timeout():
     c.answered(T, key=3, orientation=R_t)
     assert c.measure_orientation(np.eye(3), 0.7) is Step.STALE  # 0.6 s since the previous step
     np.testing.assert_allclose(c.rotation_correction, [0.0, 0.0, 0.003], atol=1e-15)
+
+
+# ----------------------------------------------------------------------- against the path
+H = 0.02  # setpoint period, s (trajectory_node's default 50 Hz)
+V = np.array([0.031, 0.0, 0.0])  # path velocity, m/s (the fast circle's speed)
+BIAS = np.array([4e-4, -3e-4, 2e-4])  # what the plant adds to every command (a model error), m
+
+
+def run_loop(*, lag: float, tick_phase: float | None, sampled: bool = True, seconds: float = 3.0):
+    """The integral on a straight path at ``V`` on exact clocks: setpoints every ``H`` (stamped t_k, each
+    the path at t_k + H / 2, as trajectory_node's ``hold_lead``), led by ``feedforward_time`` = ``lag``;
+    the plant follows command + ``BIAS`` through a first-order ``lag`` (s; 0: a staircase). Measured at
+    each command (``tick_phase`` None) or on a 100 Hz clock from ``tick_phase`` s; each measurement goes to
+    :meth:`measure_sampled` (the instant it shows: t_k + its age) or, ``sampled`` False, to :meth:`measure`
+    by its command's key. Returns the correction."""
+    c = LoopCorrection(settings(feedforward_time=lag))
+    n = int(seconds / H)
+    events = [(k * H, 0, k) for k in range(n)]
+    if tick_phase is not None:
+        events += [(tick_phase + j * 0.01, 1, None) for j in range(int(seconds / 0.01))]
+    events.sort(key=lambda e: (e[0], e[1]))
+    p, command, shown = None, None, None
+    t_prev = 0.0
+    for t, kind, k in events:
+        if command is not None and lag > 0:  # the lag between events, exactly
+            p = command + (p - command) * np.exp(-(t - t_prev) / lag)
+        t_prev = t
+        if kind == 0:
+            target = T + V * (k * H + H / 2)
+            command = c.correct(target, k * H, stamped=True).target + BIAS
+            c.answered(target, key=k, stamp_s=k * H)
+            p = command.copy() if p is None or lag == 0 else p
+            shown = k
+            if tick_phase is not None:
+                continue
+        if shown is None:
+            continue
+        if sampled:
+            c.measure_sampled(p, shown * H + (t - shown * H), t)
+        else:
+            c.measure(p, shown, t)
+    return c.correction
+
+
+@pytest.mark.parametrize("phase", [0.0, 0.0025, 0.005, 0.0075])
+def test_a_smooth_plant_settles_at_zero_error_against_the_path(phase):
+    """A lagged plant on a 100 Hz clock locked to the setpoints (two samples per hold at fixed phases):
+    the correction cancels the plant's bias, so the platform follows the path (the hold's mean on it);
+    the stamp-paired law settles a sampling bias of v (h/2 - the samples' mean age) off at most phases."""
+    corr = run_loop(lag=0.03, tick_phase=phase)
+    assert np.abs(corr + BIAS).max() < 1.5e-5, (corr + BIAS) * 1e3  # 0.015 mm; v h / 2 = 0.31 mm
+    if phase != 0.005:  # (at 5 ms the two samples are symmetric in the hold: no bias either way)
+        old = run_loop(lag=0.03, tick_phase=phase, sampled=False)
+        assert np.abs(old + BIAS).max() > 4e-5, (old + BIAS) * 1e3
+
+
+@pytest.mark.parametrize("phase", [None, 0.0, 0.0025, 0.0075])
+def test_a_staircase_settles_at_zero_error_against_the_target(phase):
+    """A plant with no lag holds each command (a staircase), measured at each command (age 0, one sample
+    standing for its hold) or on a clock at two fixed phases: the error against the target itself, the
+    bias cancelled exactly (against the path it would pull every step back by up to half a period)."""
+    corr = run_loop(lag=0.0, tick_phase=phase)
+    np.testing.assert_allclose(corr, -BIAS, atol=1e-9)
+
+
+def _holds(c, samples_of, n=12):
+    """Answer ``n`` targets moving at ``V`` (stamps k H) and feed each hold the samples
+    ``samples_of(k)`` ((age s, position m) pairs) against the path; returns the last step."""
+    step = None
+    for k in range(n):
+        c.answered(T + V * (k * H + H / 2), key=k, stamp_s=k * H)
+        for age, p in samples_of(k):
+            step = c.measure_sampled(p, k * H + age, k * H + age)
+    return step
+
+
+def test_beta_is_what_the_samples_show_of_the_plants_motion_within_a_hold():
+    path = lambda k, a: T + V * (k * H + a)  # noqa: E731 (a platform on the path)
+    held = lambda k, a: T + V * (k * H + H / 2)  # noqa: E731 (a staircase: the target all hold long)
+    c = LoopCorrection(SETTINGS)
+    _holds(c, lambda k: [(0.005, path(k, 0.005)), (0.015, path(k, 0.015))])
+    # holds 1-10 completed (hold 0 has no velocity yet, hold 11 is open), each saying 1
+    assert c.beta == pytest.approx(1 - (1 - BETA_WEIGHT) ** 10, abs=1e-9)
+    np.testing.assert_allclose(c.correction, 0.0, atol=0.2 * np.abs(V).max() * H)  # from beta 0 up
+    c = LoopCorrection(SETTINGS)
+    _holds(c, lambda k: [(0.0, held(k, 0.0)), (0.01, held(k, 0.01))])
+    assert c.beta == 0.0
+    assert not c.correction.any()  # against the target itself: no error
+    c = LoopCorrection(SETTINGS)  # one sample per hold (at each command): no evidence, beta stays 0
+    _holds(c, lambda k: [(0.0, path(k, 0.0))])
+    assert c.beta == 0.0
+    c = LoopCorrection(SETTINGS)  # two samples 1 ms apart: less than a quarter of the hold, no evidence
+    _holds(c, lambda k: [(0.0, path(k, 0.0)), (0.001, path(k, 0.001))])
+    assert c.beta == 0.0
+
+
+def test_samples_against_the_path_supersede_the_stamp_paired_input():
+    c = LoopCorrection(SETTINGS)
+    assert c.measure_sampled(T, 0.0, 0.0) is Step.NO_TARGET  # no stamped target yet
+    _holds(c, lambda k: [(0.0, T + V * (k * H + H / 2))], n=3)
+    assert c.measure(T, 2, 0.05) is Step.SUPERSEDED
+    assert not c.correction.any()
+    assert c.measure(T, 2, 0.04 + SETTINGS.feedback_timeout + 0.01) is not Step.SUPERSEDED
