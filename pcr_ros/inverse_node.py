@@ -704,15 +704,9 @@ class InverseNode(Node):
         if not v["feedback_enabled"]:
             return
         self.counts["measurements"] += 1
-        frame = msg.header.frame_id
-        if not node_common.frame_ok(frame, v["frame_id"]):
-            return self.report.reject(
-                "rejected", lambda: f"measurement in frame {frame!r}, expected {v['frame_id']!r}"
-            )
-        try:
-            measured = messages.point_array(msg.point)
-        except messages.BadMessage as exc:
-            return self.report.reject("rejected", f"measurement: {exc}")
+        measured = node_common.framed_point(msg, v["frame_id"], self.report, "measurement")
+        if measured is None:
+            return
         # paired by stamp with the target it answers (its stamp travelled target -> tension_state ->
         # simulator); an unknown stamp (another clock, no stamp) is compared with the latest target
         st = msg.header.stamp
@@ -747,15 +741,9 @@ class InverseNode(Node):
         if not v["feedback_enabled"]:
             return
         self.counts["path_measurements"] += 1
-        frame = msg.header.frame_id
-        if not node_common.frame_ok(frame, v["frame_id"]):
-            return self.report.reject(
-                "rejected", lambda: f"sampled measurement in frame {frame!r}, expected {v['frame_id']!r}"
-            )
-        try:
-            measured = messages.point_array(msg.point)
-        except messages.BadMessage as exc:
-            return self.report.reject("rejected", f"platform_position_sampled: {exc}")
+        measured = node_common.framed_point(msg, v["frame_id"], self.report, "platform_position_sampled")
+        if measured is None:
+            return
         st = msg.header.stamp
         step = self.control.measure_sampled(
             measured,

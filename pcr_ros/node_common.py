@@ -182,6 +182,21 @@ def frame_ok(frame: str, expected: str) -> bool:
     return not frame or frame == expected
 
 
+def framed_point(msg, expected_frame: str, report: "Reporter", what: str):
+    """A PointStamped input's point (3,) m, or None after ``report`` refused it (counted ``rejected``,
+    one throttled line naming ``what``): a frame other than ``expected_frame`` (:func:`frame_ok`), or
+    not three finite numbers."""
+    frame = msg.header.frame_id
+    if not frame_ok(frame, expected_frame):
+        report.reject("rejected", lambda: f"{what} in frame {frame!r}, expected {expected_frame!r}")
+        return None
+    try:
+        return messages.point_array(msg.point)
+    except messages.BadMessage as exc:
+        report.reject("rejected", f"{what}: {exc}")
+        return None
+
+
 class Reporter:
     """Counts and throttled warnings for refused inputs and notable events.
 

@@ -450,15 +450,9 @@ class TrajectoryNode(Node):
             return
         self.skips.update(info)
         v = self.params.values
-        frame = msg.header.frame_id
-        if not node_common.frame_ok(frame, v["frame_id"]):
-            return self.report.reject(
-                "rejected", lambda: f"measurement in frame {frame!r}, expected {v['frame_id']!r}"
-            )
-        try:
-            measured = messages.point_array(msg.point)
-        except messages.BadMessage as exc:
-            return self.report.reject("rejected", f"measurement: {exc}")
+        measured = node_common.framed_point(msg, v["frame_id"], self.report, "measurement")
+        if measured is None:
+            return
         self._t_measured = time.monotonic()
         self._measured_silence.heard(self._t_measured)
         st = msg.header.stamp
