@@ -164,8 +164,9 @@ def read_bag(
 
     Returns ``{"stamp": (n,) s (the measurement's header stamp), "tensions": (n, n_tensions) N
     commanded, "position": (n, 3) m measured (``platform_position``, else ``platform_pose``'s
-    position), "quaternion": (n, 4) x, y, z, w (``platform_pose`` with the same stamp) or None,
-    "dropped": {reason: count}}`` in time order. :class:`RecordingError` (a ValueError) for a missing or
+    position), "quaternion": (n, 4) x, y, z, w (``platform_pose`` with the same stamp; a dwell's
+    measurements whose pose the recorder lost are skipped) or None (no poses, or a kept dwell without
+    one), "dropped": {reason: count}}`` in time order. :class:`RecordingError` (a ValueError) for a missing or
     unreadable bag, a bag without the commands or the measurements, commands of another length,
     NaN/inf samples, measurement stamps that match neither the commands' stamps nor their clock, or
     no settled sample.
@@ -268,15 +269,11 @@ def read_bag(
     if keep == "all":
         sel = idx
         position = pos[idx]
-        q = None if quat is None else quat[idx]
-    elif keep == "last":
-        sel = np.array([g[-1] for g in groups])
-        position = pos[sel]
-        q = None if quat is None else quat[sel]
+        q = None if quat is None or np.isnan(quat[idx]).any() else quat[idx]
     else:
         sel = np.array([g[-1] for g in groups])
-        position = np.array([pos[g].mean(axis=0) for g in groups])
-        q = None if quat is None else np.array([_mean_quaternion(quat[g]) for g in groups])
+        position = pos[sel] if keep == "last" else np.array([pos[g].mean(axis=0) for g in groups])
+        q = None if quat is None else _group_quaternions(quat, groups, keep)
     dropped["dwell_repeats"] = int(idx.size - sel.size)
     order_t = np.argsort(m_stamp[sel], kind="stable")
     return {
@@ -294,20 +291,35 @@ def _span(ns: np.ndarray) -> str:
 
 def _pose_for(m_stamp, m_log, q_stamp, q_log, q_all) -> np.ndarray | None:
     """The orientation of each position measurement: the platform_pose with the same stamp recorded
-    nearest in time (the simulator publishes both from one solve); None if any has no such pose."""
+    nearest in time (the simulator publishes both from one solve); a NaN row where none has its stamp
+    (a pose the recorder lost), None if none has."""
     order = np.lexsort((q_log, q_stamp))  # by stamp, then recording time
     qs, ql = q_stamp[order], q_log[order]
     lo, hi = np.searchsorted(qs, m_stamp, "left"), np.searchsorted(qs, m_stamp, "right")
-    if np.any(hi == lo):
+    if np.all(hi == lo):
         return None
-    out = np.empty((len(m_stamp), 4))
+    out = np.full((len(m_stamp), 4), np.nan)
     for i in range(len(m_stamp)):
         a, b = lo[i], hi[i]
+        if a == b:
+            continue
         j = a + int(np.searchsorted(ql[a:b], m_log[i]))
         if j == b or (j > a and m_log[i] - ql[j - 1] <= ql[j] - m_log[i]):
             j -= 1
         out[i] = q_all[order[j]]
     return out
+
+
+def _group_quaternions(quat: np.ndarray, groups, keep: str) -> np.ndarray | None:
+    """Each dwell's orientation from the measurements of it that have a pose (``keep`` 'last': the
+    latest of them, 'mean': their mean); None if a dwell has none."""
+    out = []
+    for g in groups:
+        rows = quat[g][~np.isnan(quat[g][:, 0])]
+        if not len(rows):
+            return None
+        out.append(rows[-1] if keep == "last" else _mean_quaternion(rows))
+    return np.array(out)
 
 
 def _mean_quaternion(q: np.ndarray) -> np.ndarray:

@@ -336,17 +336,26 @@ def compile_kernels_fresh(progress: Callable[[str], None] | None = None) -> dict
 def dispatchers(prefix: str = "pcr_core") -> list:
     """Every numba dispatcher (``@njit`` function) alive in this process whose Python function is
     defined in a module named ``prefix`` or ``prefix.*`` (also those built in closures, not only
-    module attributes)."""
+    module attributes). Objects in gc's permanent generation (``gc.freeze()``, as the nodes freeze
+    their start-up heap) are not listed by ``gc.get_objects()``: they are unfrozen for the walk and
+    frozen again with what is alive now."""
     import gc
 
     from numba.core.dispatcher import Dispatcher
 
-    found = []
-    for obj in gc.get_objects():
-        if issubclass(type(obj), Dispatcher):  # type(): a dead weakproxy would raise on isinstance
-            module = getattr(obj.py_func, "__module__", "") or ""
-            if module == prefix or module.startswith(prefix + "."):
-                found.append(obj)
+    frozen = gc.get_freeze_count()
+    if frozen:
+        gc.unfreeze()
+    try:
+        found = []
+        for obj in gc.get_objects():
+            if issubclass(type(obj), Dispatcher):  # type(): a dead weakproxy would raise on isinstance
+                module = getattr(obj.py_func, "__module__", "") or ""
+                if module == prefix or module.startswith(prefix + "."):
+                    found.append(obj)
+    finally:
+        if frozen:
+            gc.freeze()
     return found
 
 

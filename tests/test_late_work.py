@@ -34,6 +34,20 @@ def test_dispatchers_finds_the_kernels_of_a_module_only():
     assert all(d.py_func.__module__.startswith("pcr_core") for d in core)
 
 
+def test_dispatchers_finds_kernels_in_a_frozen_heap():
+    """A node freezes its start-up heap (gc.freeze) before a lifecycle configure arms the kernels:
+    gc.get_objects() alone does not list the permanent generation."""
+    import gc
+
+    gc.freeze()
+    try:
+        n = gc.get_freeze_count()
+        assert n > 0 and _twice in dispatchers(__name__)
+        assert gc.get_freeze_count() >= n  # frozen again
+    finally:
+        gc.unfreeze()
+
+
 def test_an_armed_kernel_refuses_a_new_specialisation_and_keeps_its_own(watch):
     assert _twice(1.5) == 3.0  # float64 specialisation compiled before arm
     assert watch.arm(__name__) >= 1

@@ -127,6 +127,22 @@ def test_settled_samples_of_each_dwell_paired_by_stamp(tmp_path):
     assert np.abs(raw["position"] - goal.repeat(20, axis=0)).max() > 5e-4
 
 
+def test_a_pose_the_recorder_lost_costs_its_measurement_not_the_orientations(tmp_path):
+    """A loaded recorder can lose a platform_pose: the dwell's orientation comes from its measurements
+    that have one (the last of them, or their mean); only a dwell without any loses them all."""
+    cmds, pos, poses, levels, goal, truth = dwell_recording()
+    lost = [p for i, p in enumerate(poses) if i % 20 != 19]  # each dwell's last pose lost
+    s = read_bag(str(write_bag(tmp_path / "a.bag", cmds, pos, lost)), M, settle_time=0.25)
+    np.testing.assert_allclose(s["position"], [r[3] for r in truth if r[1] == 19], atol=1e-12)
+    np.testing.assert_allclose(s["quaternion"], [r[4] for r in truth if r[1] == 18], atol=1e-12)
+    mean = read_bag(str(write_bag(tmp_path / "b.bag", cmds, pos, lost)), M, settle_time=0.25, keep="mean")
+    np.testing.assert_allclose(mean["quaternion"], [r[4] for r in truth if r[1] == 18], atol=1e-12)
+    assert read_bag(str(tmp_path / "b.bag"), M, settle_time=0.25, keep="all")["quaternion"] is None
+    none_in_dwell_1 = [p for i, p in enumerate(poses) if i // 20 != 1]
+    s = read_bag(str(write_bag(tmp_path / "c.bag", cmds, pos, none_in_dwell_1)), M, settle_time=0.25)
+    assert s["quaternion"] is None and s["position"].shape == (4, 3)
+
+
 def test_unpaired_measurements_and_capture_time_pairing(tmp_path):
     """Measurements whose stamp is no command's are dropped as unpaired; a motion-capture recording
     (stamps = capture times on the same clock, none a command stamp) is paired by time."""
