@@ -83,7 +83,14 @@ class Ops:
         return self.diag.latest()[2]
 
     def wait_diag(self, predicate, timeout=30.0):
-        assert self.probe.spin_until(lambda: predicate(*self.diag.latest()), timeout), self.diag.latest()
+        """The latest status once ``predicate(level, message, values)`` holds; judged only after the
+        first status arrived (before it ``latest()`` is ``(None, "", {})``)."""
+
+        def holds():
+            level, message, values = self.diag.latest()
+            return level is not None and predicate(level, message, values)
+
+        assert self.probe.spin_until(holds, timeout), self.diag.latest()
         return self.diag.latest()
 
 
