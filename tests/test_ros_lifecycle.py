@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -48,21 +49,45 @@ class Lifecycle:
         self._available = n.create_client(GetAvailableTransitions, f"{node}/get_available_transitions")
 
     def get(self) -> str:
-        """``ros2 lifecycle get``: the current state's label."""
+        """``ros2 lifecycle get``: the current state's label (a query: re-sent after 10 s unanswered,
+        see ``Probe.call``)."""
         from lifecycle_msgs.srv import GetState
 
-        return self.probe.call(self._get, GetState.Request(), timeout=120).current_state.label
+        return self.probe.call(
+            self._get, GetState.Request(), timeout=120, resend_after=10
+        ).current_state.label
 
     def set(self, label: str) -> bool:
         """``ros2 lifecycle set``: the available transition of that label, then ChangeState; its
-        success."""
+        success.
+
+        A ChangeState is never sent twice blindly: unanswered for 20 s, the node's state is asked. At
+        the transition's goal, the answer was lost and the transition succeeded; still at the start
+        state, the request was lost and is sent again; a transition state means it is still running."""
         from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions
 
-        res = self.probe.call(self._available, GetAvailableTransitions.Request(), timeout=120)
+        res = self.probe.call(
+            self._available, GetAvailableTransitions.Request(), timeout=120, resend_after=10
+        )
         labels = [d.transition.label for d in res.available_transitions]
         assert label in labels, (label, labels)
-        transition = next(d.transition for d in res.available_transitions if d.transition.label == label)
-        return self.probe.call(self._change, ChangeState.Request(transition=transition), timeout=120).success
+        found = next(d for d in res.available_transitions if d.transition.label == label)
+        start, goal = found.start_state.label, found.goal_state.label
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                window = max(1.0, min(20.0, deadline - time.monotonic()))
+                return self.probe.call(
+                    self._change, ChangeState.Request(transition=found.transition), timeout=window
+                ).success
+            except TimeoutError:
+                if time.monotonic() >= deadline:
+                    raise
+            while (state := self.get()) not in (start, goal):  # a transition state: still running
+                assert time.monotonic() < deadline, (label, state)
+                self.probe.spin_for(0.5)
+            if state == goal:
+                return True
 
 
 def lifecycle_status(topics, node: str):

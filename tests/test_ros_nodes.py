@@ -323,7 +323,7 @@ def _get(probe, client, *names):
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
 
-    res = probe.call(client, GetParameters.Request(names=list(names)))
+    res = probe.call(client, GetParameters.Request(names=list(names)), resend_after=10)
     return dict(zip(names, (parameter_value_to_python(v) for v in res.values)))
 
 

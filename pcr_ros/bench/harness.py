@@ -206,13 +206,31 @@ class Probe:
 
         return self.spin_until(answered, timeout, step)
 
-    def call(self, client, request, timeout: float = 60.0):
+    def call(self, client, request, timeout: float = 60.0, resend_after: float | None = None):
+        """The response of one service call, spinning the probe; within ``timeout`` s in all.
+
+        ``resend_after``: for a request that may be sent twice (a query, a set to the same value):
+        after that many seconds without an answer the pending request is dropped and sent again. A
+        request sent right after ``wait_for_service`` can go unanswered: the server may not yet have
+        discovered the client's response reader (ROS 2 services over DDS match each side's reader
+        independently), and its answer is then lost for good."""
+        deadline = time.monotonic() + timeout
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {client.srv_name} not available")
-        future = client.call_async(request)
-        if not self.spin_until(future.done, timeout):
-            raise TimeoutError(f"service {client.srv_name} did not answer")
-        return future.result()
+        sent = 0
+        while True:
+            future = client.call_async(request)
+            sent += 1
+            window = deadline - time.monotonic()
+            if resend_after is not None:
+                window = min(window, resend_after)
+            if self.spin_until(future.done, max(window, 0.0)):
+                return future.result()
+            client.remove_pending_request(future)
+            if time.monotonic() >= deadline:
+                raise TimeoutError(
+                    f"service {client.srv_name} did not answer ({sent} requests in {timeout:g} s)"
+                )
 
     def close(self) -> None:
         close_private_node(self.executor, self.node, self.context)
