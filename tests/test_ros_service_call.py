@@ -54,7 +54,8 @@ def test_a_query_is_sent_again_when_its_answer_was_lost(domain, probe):
     lossy = LosesFirstAnswer(domain, name)
     try:
         client = probe.node.create_client(Trigger, name)
-        res = probe.call(client, Trigger.Request(), timeout=120, resend_after=1.0)
+        with pytest.warns(UserWarning, match="request sent again"):  # said in the test log
+            res = probe.call(client, Trigger.Request(), timeout=120, resend_after=1.0)
         assert res.success and res.message == f"answer {lossy.taken}" and lossy.taken >= 2, (res, lossy.taken)
     finally:
         lossy.close()

@@ -16,6 +16,7 @@ import subprocess
 import sysconfig
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 from pcr_ros.client import close_private_node, spin_until_deadline
@@ -227,7 +228,12 @@ class Probe:
             if self.spin_until(future.done, max(window, 0.0)):
                 return future.result()
             client.remove_pending_request(future)
-            if time.monotonic() >= deadline:
+            if time.monotonic() < deadline:  # in the test log's warnings summary: how often it happens
+                warnings.warn(
+                    f"service {client.srv_name}: no answer in {window:.3g} s, request sent again",
+                    stacklevel=2,
+                )
+            else:
                 raise TimeoutError(
                     f"service {client.srv_name} did not answer ({sent} requests in {timeout:g} s)"
                 )
