@@ -325,7 +325,7 @@ def test_closed_loop_on_every_example_robot(probe, tmp_path, path):
 
         def set_mode(mode):
             request = SetParameters.Request(parameters=[Parameter("mode", value=mode).to_parameter_msg()])
-            return probe.call(setp, request).results[0]
+            return probe.call(setp, request, resend_after=10).results[0]
 
         res = set_mode("ann")
         if has_ann:

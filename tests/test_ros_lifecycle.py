@@ -380,7 +380,7 @@ def test_no_compile_and_no_import_on_any_input_path_after_a_re_configure(domain,
             req = SetParameters.Request(
                 parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
             )
-            assert all(r.successful for r in probe.call(setp, req).results)
+            assert all(r.successful for r in probe.call(setp, req, resend_after=10).results)
 
         d = np.array([3e-4, 0.0, 0.0])
         for mode in ("ann", "ann+refine", "physics"):

@@ -125,7 +125,7 @@ def test_no_compile_and_no_import_after_start_up_on_any_input_path():
         req = SetParameters.Request(
             parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
         )
-        res = probe.call(setp, req)
+        res = probe.call(setp, req, resend_after=10)
         assert all(r.successful for r in res.results), [r.reason for r in res.results]
 
     try:

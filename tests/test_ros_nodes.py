@@ -315,7 +315,7 @@ def _set(probe, clients, **values):
     single = len(values) == 1
     req = SetParameters.Request() if single else SetParametersAtomically.Request()
     req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-    res = probe.call(clients[0] if single else clients[1], req)
+    res = probe.call(clients[0] if single else clients[1], req, resend_after=10)
     return res.results if single else [res.result]
 
 

@@ -220,7 +220,7 @@ def test_an_empty_frame_id_is_refused_at_run_time(inverse, probe):
     node, topics, diag = inverse
     setc = probe.node.create_client(SetParameters, f"{topics.ns}/inverse_node/set_parameters")
     req = SetParameters.Request(parameters=[Parameter("frame_id", value="").to_parameter_msg()])
-    res = probe.call(setc, req).results[0]
+    res = probe.call(setc, req, resend_after=10).results[0]
     assert not res.successful and "must not be empty" in res.reason, res
 
 

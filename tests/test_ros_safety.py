@@ -257,7 +257,7 @@ def test_timeout_parameters_switched_at_run_time(domain, probe, model):
         def set_param(name, value):
             req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
             try:
-                ok = probe.call(setc, req).results[0].successful
+                ok = probe.call(setc, req, resend_after=10).results[0].successful
             except TimeoutError as exc:
                 raise AssertionError(node.log) from exc
             assert ok, (name, value)
@@ -348,7 +348,7 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
         new_max = float(np.round(0.5 * held.max(), 3))
         n0 = len(topics.tensions)
         req = SetParameters.Request(parameters=[Parameter("tension_max", value=new_max).to_parameter_msg()])
-        assert probe.call(setc, req).results[0].successful
+        assert probe.call(setc, req, resend_after=10).results[0].successful
         # no new target: the held command is re-published within the new bounds
         assert probe.spin_until(lambda: len(topics.tensions) > n0, ANSWER_S), node.log
         np.testing.assert_array_equal(topics.tensions[n0].data, np.minimum(held, new_max))
@@ -359,7 +359,7 @@ def test_bounds_change_applies_to_the_held_command_at_once_and_clipping_is_count
                 Parameter("tension_min", value=16.0).to_parameter_msg(),
             ]
         )
-        assert all(r.successful for r in probe.call(setc, req).results)
+        assert all(r.successful for r in probe.call(setc, req, resend_after=10).results)
         # targets until 30 commands were clipped (latest wins may merge some of those sent back to back)
         assert probe.spin_until(
             lambda: int(diag.latest()[2].get("clipped", 0)) >= 30,

@@ -77,7 +77,7 @@ class Ops:
     def set_enabled(self, on: bool):
         from std_srvs.srv import SetBool
 
-        return self.probe.call(self.enable, SetBool.Request(data=on))
+        return self.probe.call(self.enable, SetBool.Request(data=on), resend_after=10)
 
     def values(self):
         return self.diag.latest()[2]

@@ -84,7 +84,7 @@ def test_slew_limit_holds_in_time_around_slow_solves_timeouts_and_switches(domai
 
         def set_param(name, value):
             req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-            assert probe.call(setc, req).results[0].successful, (name, value)
+            assert probe.call(setc, req, resend_after=10).results[0].successful, (name, value)
 
         drive(16)
         probe.spin_for(1.0)  # command timeout: the release ramps down
