@@ -214,7 +214,9 @@ class Probe:
         after that many seconds without an answer the pending request is dropped and sent again. A
         request sent right after ``wait_for_service`` can go unanswered: the server may not yet have
         discovered the client's response reader (ROS 2 services over DDS match each side's reader
-        independently), and its answer is then lost for good."""
+        independently); rmw_fastrtps waits a moment for it, then drops the answer for good (the
+        server's process prints "failed to send response (timeout): client will not receive
+        response")."""
         deadline = time.monotonic() + timeout
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {client.srv_name} not available")
