@@ -19,13 +19,9 @@
 # on ROS_DOMAIN_ID (set it to keep the runs apart from other loops on this machine).
 set -euo pipefail
 
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+source "$(dirname "${BASH_SOURCE[0]}")/calibration_env.sh"
 OUT="${1:-out/calibration}"
-PY="${PCR_PYTHON:-python}"
-RUN="$PY $ROOT/scripts/calibration_run.py"
 mkdir -p "$OUT"
-start=$(date +%s)
-say() { printf '[calibration_demo] %s (%ss)\n' "$*" "$(($(date +%s) - start))" >&2; }
 
 plan_args=()
 if pcr calibrate plan --help >/dev/null 2>&1; then
@@ -36,7 +32,7 @@ else
     say "pcr calibrate plan is not installed: a random workspace plan"
 fi
 say "recording"
-$RUN record --out "$OUT/record" "${plan_args[@]}"
+calibration_run record --out "$OUT/record" "${plan_args[@]}"
 
 robots=("uncalibrated=")
 if pcr calibrate fit --help >/dev/null 2>&1; then
@@ -59,5 +55,5 @@ else
     say "pcr calibrate fit is not installed: evaluating the uncalibrated robot only"
 fi
 say "evaluating ${robots[*]}"
-$RUN evaluate --out "$OUT/evaluate" "${robots[@]}"
+calibration_run evaluate --out "$OUT/evaluate" "${robots[@]}"
 say "done: $OUT"

@@ -16,21 +16,11 @@
 # environment of CONTRIBUTING.md (the venv, ROS_DOMAIN_ID set to keep the runs apart from other loops).
 set -euo pipefail
 
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+source "$(dirname "${BASH_SOURCE[0]}")/calibration_env.sh"
 OUT="${1:-out/calibration_figures}"
-PY="${PCR_PYTHON:-python}"
-RUN="$PY $ROOT/scripts/calibration_run.py"
-ROBOT="$ROOT/config/calibrated_mismatch.yaml"
 MODEL="${MODEL:-$ROOT/out/calibration_ann/model.npz}"
 FIGURE="${FIGURE:-$ROOT/docs/calibration/fast_circle.png}"
-if [ -e "$OUT/evaluate" ]; then
-    echo "calibration_figures: $OUT/evaluate exists; choose a new OUT_DIR" >&2
-    exit 2
-fi
-mkdir -p "$OUT"
-start=$(date +%s)
-say() { printf '[calibration_figures] %s (%ss, load %s)\n' "$*" "$(($(date +%s) - start))" \
-    "$(cut -d' ' -f1 /proc/loadavg)" >&2; }
+fresh_out "$OUT" "$OUT/evaluate"
 
 if [ ! -f "$MODEL" ]; then
     data="$(dirname "$MODEL")/data"
@@ -40,11 +30,11 @@ if [ ! -f "$MODEL" ]; then
     pcr train "$data" --robot "$ROBOT" --seed 0 --out "$MODEL" --json --no-progress | tee "$OUT/train.json"
 fi
 say "1. the ANN's own error"
-$RUN ann "$MODEL" | tee "$OUT/ann.json"
+calibration_run ann "$MODEL" | tee "$OUT/ann.json"
 say "2. the open-loop circle on a simulated clock"
-$RUN timing "calibrated=$ROBOT" "uncalibrated=" --ann "calibrated_ann=$MODEL" \
+calibration_run timing "calibrated=$ROBOT" "uncalibrated=" --ann "calibrated_ann=$MODEL" \
     --figure "$(dirname "$FIGURE")/fast_circle_simulated.png" | tee "$OUT/timing.json"
 say "3. the runs over ROS"
-$RUN evaluate --out "$OUT/evaluate" "calibrated=$ROBOT" "uncalibrated=" \
+calibration_run evaluate --out "$OUT/evaluate" "calibrated=$ROBOT" "uncalibrated=" \
     --model "calibrated=$MODEL" --ann "calibrated_ann=$MODEL" --figure "$FIGURE"
 say "done: $OUT (figure $FIGURE)"

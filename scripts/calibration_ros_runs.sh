@@ -11,19 +11,13 @@
 # setpoint, mm, with the 1-minute load averages. Needs the environment of CONTRIBUTING.md (ROS_DOMAIN_ID set).
 set -euo pipefail
 
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+source "$(dirname "${BASH_SOURCE[0]}")/calibration_env.sh"
 N="${1:-3}"
 OUT="${2:-out/calibration_ros_runs}"
-PY="${PCR_PYTHON:-python}"
-if [ -e "$OUT" ]; then
-    echo "calibration_ros_runs: $OUT exists; choose a new OUT_DIR" >&2
-    exit 2
-fi
-mkdir -p "$OUT"
+fresh_out "$OUT"
 for i in $(seq 1 "$N"); do
-    echo "[calibration_ros_runs] run $i of $N, $(uptime)" >&2
-    "$PY" "$ROOT/scripts/calibration_run.py" evaluate --out "$OUT/run_$i" \
-        "calibrated=$ROOT/config/calibrated_mismatch.yaml" "uncalibrated=" \
+    say "run $i of $N"
+    calibration_run evaluate --out "$OUT/run_$i" "calibrated=$ROBOT" "uncalibrated=" \
         --runs circle,circle_fast_integral >"$OUT/run_$i.log" 2>&1
 done
 "$PY" - "$OUT" "$N" <<'PYEOF'
