@@ -7,8 +7,9 @@
 #
 # Each run is `scripts/calibration_run.py evaluate --runs circle,circle_fast_integral` in OUT_DIR/run_<i>
 # (bags, node logs, report.json with the load average over each run). The table: trajectory_node's RMS
-# against the path (path_rms_mm, the criterion's measure) and the stamp-paired RMS against the held
-# setpoint, mm, with the 1-minute load averages. Needs the environment of CONTRIBUTING.md (ROS_DOMAIN_ID set).
+# against the path (path_rms_mm, the criterion's measure), the same over every sample the bag recorded
+# (recorded_path_rms_mm) and the stamp-paired RMS against the held setpoint, mm, with the 1-minute load
+# averages. Needs the environment of CONTRIBUTING.md (ROS_DOMAIN_ID set).
 set -euo pipefail
 
 source "$(dirname "${BASH_SOURCE[0]}")/calibration_env.sh"
@@ -41,6 +42,8 @@ for i in range(1, n + 1):
         path = c.get("path_rms_mm")
         path = "-" if path is None else f"**{path:.3f}**"
         load = "-".join(f"{x:g}" for x in c.get("load_1min", []))
-        cells.append(f"{path} vs path ({c['rms_mm']:.3f} stamp-paired), load {load}")
+        every = c.get("recorded_path_rms_mm")
+        every = "" if every is None else f"every recorded sample {every:.3f}; "
+        cells.append(f"{path} vs path ({every}{c['rms_mm']:.3f} stamp-paired), load {load}")
     print(f"| {i} | " + " | ".join(cells) + " |")
 PYEOF

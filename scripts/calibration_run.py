@@ -202,6 +202,83 @@ def running_errors(bag: Path, skip_s: float) -> np.ndarray:
     return err[p_log >= t_log[0] + skip_s * 1e9]
 
 
+# ------------------------------------------------------------------------ against the path
+def fit_circle(points: np.ndarray, tolerance: float = 1e-7) -> tuple[np.ndarray, float]:
+    """(centre (3,) m, radius m) of the horizontal circle through ``points`` (n, 3) m (a least-squares
+    fit, exact for points on one); a ValueError when they are not on one within ``tolerance`` m."""
+    xy, z = points[:, :2], points[:, 2]
+    a = np.column_stack([xy, np.ones(len(xy))])
+    sol = np.linalg.lstsq(a, np.sum(xy**2, axis=1), rcond=None)[0]
+    centre = np.array([0.5 * sol[0], 0.5 * sol[1], float(np.mean(z))])
+    radius = float(np.sqrt(sol[2] + centre[0] ** 2 + centre[1] ** 2))
+    off = np.abs(np.linalg.norm(xy - centre[:2], axis=1) - radius).max()
+    if off > tolerance or np.ptp(z) > tolerance:
+        raise ValueError(f"the setpoints are not on one horizontal circle ({1e3 * off:.3g} mm off)")
+    return centre, radius
+
+
+def circle_path_errors(
+    t_stamp: np.ndarray,
+    targets: np.ndarray,
+    s_stamp: np.ndarray,
+    sampled: np.ndarray,
+    period: float,
+    cycles: float,
+    rate_hz: float = RATE_HZ,
+    hold_lead: bool = True,
+) -> dict:
+    """trajectory_node's error against the path (``path_rms_mm``) again, from what a circle run
+    recorded: each sampled point (``platform_position_sampled``: ``s_stamp`` (m,) ns, the instant it
+    shows, ``sampled`` (m, 3) m) against the circle at that instant.
+
+    The path's phase at a stamp is :func:`pcr_ros.trajectory_node.path_phase` over the running
+    setpoints' timeline (``t_stamp`` (n,) ns, ``targets`` (n, 3) m from ``target_stamped``: those from
+    the first that moves, the held first point before it left out), each setpoint's phase read from its
+    angle on the circle (:func:`fit_circle`) less the half-period lead of ``hold_lead`` (``rate_hz``
+    Hz, ``period`` s); samples before the first running setpoint or from ``cycles`` on are left out, as
+    trajectory_node leaves them. Returns ``stamp_ns`` (k,), ``phase`` (k,) cycles, ``error`` (k, 3) m
+    (sampled - path), ``path`` (k, 3) m and the circle's ``centre`` (3,) m and ``radius`` m."""
+    from pcr_ros.trajectories import path
+    from pcr_ros.trajectory_node import path_phase
+
+    moved = np.flatnonzero(np.any(np.abs(targets - targets[0]) > 1e-12, axis=1))
+    if not moved.size:
+        raise ValueError("the setpoints never move: not a path run")
+    stamps, running = t_stamp[moved[0] :], targets[moved[0] :]
+    centre, radius = fit_circle(running)
+    turn = np.unwrap(np.arctan2(running[:, 1] - centre[1], running[:, 0] - centre[0])) / (2 * np.pi)
+    phase = turn - (0.5 / (rate_hz * period) if hold_lead else 0.0)
+    phase -= np.round(phase[0])  # the first running setpoint is at phase 0
+    timeline = list(zip(stamps.tolist(), phase.tolist()))
+    at = np.array([path_phase(timeline, int(s), period, 1.0 / rate_hz) for s in s_stamp.tolist()], float)
+    keep = np.isfinite(at) & (at < cycles)
+    on_path = path("circle", at[keep], centre, radius).reshape(-1, 3)
+    return {
+        "stamp_ns": s_stamp[keep],
+        "phase": at[keep],
+        "error": sampled[keep] - on_path,
+        "path": on_path,
+        "centre": centre,
+        "radius": radius,
+    }
+
+
+def bag_path_errors(bag: Path, period: float, cycles: float = 3.0) -> dict:
+    """:func:`circle_path_errors` of a circle run's bag (``target_stamped`` and
+    ``platform_position_sampled``, read with :func:`pcr_ros.recording.read_bag`), with the run's first
+    setpoint stamp ``t0_ns``."""
+    from pcr_ros.recording import read_bag
+
+    msgs = read_bag(bag)
+    _, t_stamp, targets = stamped(msgs, "target_stamped")
+    _, s_stamp, sampled = stamped(msgs, "platform_position_sampled")
+    if not len(s_stamp):
+        raise ValueError(f"{bag}: no platform_position_sampled recorded")
+    got = circle_path_errors(t_stamp, targets, s_stamp, sampled, period, cycles)
+    moved = np.flatnonzero(np.any(np.abs(targets - targets[0]) > 1e-12, axis=1))
+    return {**got, "t0_ns": int(t_stamp[moved[0]])}
+
+
 # ------------------------------------------------------------------------- the default circle
 def default_circle(size: float = 0.01) -> tuple[np.ndarray, float]:
     """(centre (3,) m, radius m) of trajectory_node's default circle as ``evaluate`` runs it (no
@@ -556,6 +633,21 @@ CIRCLES = (
 )
 
 
+def recorded_path_stats(bag: Path, key: str) -> dict:
+    """The error against the path over every ``platform_position_sampled`` the bag recorded
+    (:func:`bag_path_errors`; the recorder's subscription is reliable with a deep queue, while
+    trajectory_node's own ``path_rms_mm`` counts the samples its keep-last ``qos_depth`` subscription
+    took: after a stall of trajectory_node only the latest of those that queued), mm, of circle run
+    ``key`` of :data:`CIRCLES`."""
+    period = next(p for k, p, _ in CIRCLES if k == key)
+    norm = 1e3 * np.linalg.norm(bag_path_errors(bag, period)["error"], axis=1)
+    return {
+        "recorded_path_rms_mm": round(float(np.sqrt(np.mean(norm**2))), 4),
+        "recorded_path_max_mm": round(float(norm.max()), 4),
+        "recorded_path_samples": int(norm.size),
+    }
+
+
 def evaluate(args) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -592,7 +684,12 @@ def evaluate(args) -> dict:
             load0 = os.getloadavg()[0]
             bag = out / f"{name}_{key}_bag"
             if bag.exists():  # --resume: the figures of the run already made
-                r[key] = {**r.get(key, {}), **(_settled(bag) if key == "heldout" else path_stats(bag))}
+                got = (
+                    _settled(bag)
+                    if key == "heldout"
+                    else {**path_stats(bag), **recorded_path_stats(bag, key)}
+                )
+                r[key] = {**r.get(key, {}), **got}
                 r[key].setdefault("load_1min", [None, None])
                 log(f"{name} {key}: kept from {bag}")
                 continue
@@ -637,6 +734,7 @@ def _circle(out: Path, name: str, sim: dict, inv: dict, key: str, period: float,
     )
     return {
         **path_stats(out / f"{name}_{key}_bag"),
+        **recorded_path_stats(out / f"{name}_{key}_bag", key),
         "trajectory_rms_mm": round(1e3 * s["rms_m"], 4),  # trajectory_node's own figure
         # trajectory_node's error against the path at the instant each measurement shows
         "path_rms_mm": round(1e3 * s["path_rms_m"], 4) if "path_rms_m" in s else None,
@@ -666,7 +764,9 @@ def table(report: dict, names: list[str]) -> str:
             else:
                 text = f"{c['rms_mm']:.3f} / {c['p50_mm']:.3f} / {c['p95_mm']:.3f} / {c['max_mm']:.3f}"
                 if c.get("path_rms_mm") is not None:
-                    text = f"**{c['path_rms_mm']:.3f}** vs path; " + text
+                    every = c.get("recorded_path_rms_mm")
+                    every = "" if every is None else f" (every recorded sample {every:.3f})"
+                    text = f"**{c['path_rms_mm']:.3f}** vs path{every}; " + text
                 if "along_mean_mm" in c:
                     text += f" (along {c['along_mean_mm']:+.3f}, per setpoint {c['per_setpoint_rms_mm']:.3f}"
                     if "transport_ms_p50" in c:
@@ -679,7 +779,8 @@ def table(report: dict, names: list[str]) -> str:
         rows.append(f"| {name} ({mode}) | " + " | ".join(cells) + " |")
     foot = (
         f"\nvs path: trajectory_node's RMS error against the path at the instant each measurement "
-        f"shows (platform_position_sampled), mm; then "
+        f"shows (platform_position_sampled), mm (every recorded sample: the same from the bag, with those "
+        f"trajectory_node's keep-last subscription dropped after a stall); then "
         f"RMS / median / p95 / max of the stamp-paired error on platform_pose, mm; along: the mean "
         f"along the path; per setpoint: the RMS of each setpoint's mean error; transport: the median "
         f"time from a setpoint's stamp to its command's arrival (not led by the feed-forward); on time: "
@@ -720,7 +821,10 @@ def report(args) -> dict:
     for name in args.names:
         r = rep[name] = {"heldout": _settled(out / f"{name}_heldout_bag")}
         for key in ("circle", "circle_fast_integral"):
-            r[key] = path_stats(out / f"{name}_{key}_bag")
+            r[key] = {
+                **path_stats(out / f"{name}_{key}_bag"),
+                **recorded_path_stats(out / f"{name}_{key}_bag", key),
+            }
     rep["figure"] = str(figure(out, args.names, Path(args.figure) if args.figure else None))
     return rep
 
@@ -843,13 +947,14 @@ def timing(args) -> dict:
     return report
 
 
-def _finish_error_figure(fig, ax, path: Path, norms: list) -> Path:
+def _finish_error_figure(fig, ax, path: Path, norms: list, notes: list | None = None) -> Path:
     """Side-by-side runs (columns; row 0 the path, row 1 the error): each error panel titled with the
-    RMS and max of its run's errors ``norms[j]`` (mm), one shared error scale, grids; saved to ``path``."""
+    RMS and max of its run's errors ``norms[j]`` (mm) and ``notes[j]``, one shared error scale, grids;
+    saved to ``path``."""
     from pcr_core.figures import save_figure
 
-    for a, norm in zip(ax[1], norms):
-        a.set_title(f"RMS {np.sqrt(np.mean(norm**2)):.3f} mm, max {norm.max():.3f} mm")
+    for a, norm, note in zip(ax[1], norms, notes or [""] * len(norms)):
+        a.set_title(f"RMS {np.sqrt(np.mean(norm**2)):.3f} mm, max {norm.max():.3f} mm{note}")
     for a in ax.ravel():
         a.grid(alpha=0.3)
     ymax = max(a.get_ylim()[1] for a in ax[1])
@@ -888,33 +993,46 @@ def replay_figure(runs: dict, path: Path) -> Path:
 
 
 def figure(out: Path, names: list[str], path: Path | None) -> Path:
-    """Side by side per robot: the fast circle with the integral correction, top view and the
-    stamp-paired error over time."""
+    """Side by side per robot: the fast circle with the integral correction over ROS, top view and the
+    error against the path at each sample's instant over time (:func:`bag_path_errors`: what
+    trajectory_node's ``path_rms_mm`` measures), the stamp-paired RMS against the held setpoint named
+    in each title beside it."""
     from pcr_core.figures import pyplot
 
     plt = pyplot()
-    fig, ax = plt.subplots(2, len(names), figsize=(5.5 * len(names), 8), squeeze=False)
-    norms = []
+    fig, ax = plt.subplots(2, len(names), figsize=(5.5 * len(names), 8.4), squeeze=False)
+    norms, notes = [], []
     for j, name in enumerate(names):
         bag = out / f"{name}_circle_fast_integral_bag"
-        p_log, k, err, t_log, targets = pose_errors(bag)
-        moved = np.flatnonzero(np.any(targets != targets[0], axis=1))  # from the first moving setpoint
-        keep = p_log >= (t_log[moved[0]] if len(moved) else t_log[0])
-        p_log, k, err = p_log[keep], k[keep], err[keep]
-        t = 1e-9 * (p_log - p_log[0])
+        period, cycles = next((p, 3.0) for k, p, _ in CIRCLES if k == "circle_fast_integral")
+        got = bag_path_errors(bag, period, cycles)
         a = ax[0, j]
-        a.plot(targets[k, 0] * 1e3, targets[k, 1] * 1e3, "k--", lw=1, label="target")
-        reached = (targets[k] + err) * 1e3
-        a.plot(reached[:, 0], reached[:, 1], "C0", lw=1, label="platform")
+        ring = got["path"] * 1e3
+        a.plot(ring[:, 0], ring[:, 1], "k--", lw=1, label="path")
+        reached = (got["path"] + got["error"]) * 1e3
+        a.plot(reached[:, 0], reached[:, 1], "C0", lw=1, label="platform (platform_position_sampled)")
         a.set(xlabel="x [mm]", ylabel="y [mm]", title=f"{name}: 10 mm circle, 2 s, integral on")
         a.axis("equal")
         a.legend(loc="upper right", fontsize=8)
         a = ax[1, j]
-        norm = np.linalg.norm(err, axis=1) * 1e3
-        a.plot(t, norm, "C3", lw=1)
+        norm = np.linalg.norm(got["error"], axis=1) * 1e3
+        a.plot(1e-9 * (got["stamp_ns"] - got["t0_ns"]), norm, "C3", lw=1)
         norms.append(norm)
-        a.set(xlabel="time [s]", ylabel="|error| [mm] (stamp-paired, platform_pose)")
-    return _finish_error_figure(fig, ax, path or out / "fast_circle.png", norms)
+        notes.append(f"\n(stamp-paired vs the held setpoint: RMS {path_stats(bag)['rms_mm']:.3f} mm)")
+        a.set(
+            xlabel="time [s] (the sample's stamp: the instant it shows)",
+            ylabel="|error| [mm] against the path at the sample's instant",
+        )
+        log(
+            f"{name} circle_fast_integral figure: vs path RMS {np.sqrt(np.mean(norm**2)):.4f} mm over "
+            f"{norm.size} samples (from the bag)"
+        )
+    fig.suptitle(
+        "Over ROS: each platform_position_sampled point against the path at its stamp (trajectory_node's "
+        "path_rms_mm)",
+        fontsize=10,
+    )
+    return _finish_error_figure(fig, ax, path or out / "fast_circle.png", norms, notes)
 
 
 def main(argv=None) -> int:
