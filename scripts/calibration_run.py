@@ -1013,7 +1013,7 @@ def figure(out: Path, names: list[str], path: Path | None) -> Path:
         a.plot(reached[:, 0], reached[:, 1], "C0", lw=1, label="platform (platform_position_sampled)")
         a.set(xlabel="x [mm]", ylabel="y [mm]", title=f"{name}: 10 mm circle, 2 s, integral on")
         a.axis("equal")
-        a.legend(loc="upper right", fontsize=8)
+        a.legend(loc="center", fontsize=8)
         a = ax[1, j]
         norm = np.linalg.norm(got["error"], axis=1) * 1e3
         a.plot(1e-9 * (got["stamp_ns"] - got["t0_ns"]), norm, "C3", lw=1)
