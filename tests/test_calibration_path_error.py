@@ -10,23 +10,12 @@ setpoint's phase, the lead and the pairing by stamp are all right.
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from calibration_script import script  # noqa: F401 (the fixture)
 
-ROOT = Path(__file__).resolve().parents[1]
 RATE_HZ, PERIOD, CYCLES = 50.0, 2.0, 3.0
 CENTRE, SIZE = np.array([0.001, -0.002, 0.2965]), 0.01
-
-
-@pytest.fixture(scope="module")
-def script():
-    spec = importlib.util.spec_from_file_location("calibration_run", ROOT / "scripts" / "calibration_run.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _stream(seed: int = 0, lead: bool = True):

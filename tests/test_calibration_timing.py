@@ -11,11 +11,11 @@ a tenth of a millimetre or more.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
+from calibration_script import script  # noqa: F401 (the fixture)
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANT = ROOT / "config" / "plant_mismatch.yaml"
@@ -30,14 +30,6 @@ legs:
   - tendons: [{angle_deg: 0}, {angle_deg: 120, tension_bias: 0.5}, {angle_deg: 240}]
   - tendons: [{angle_deg: 0}, {angle_deg: 120}, {angle_deg: 240}]
 """
-
-
-@pytest.fixture(scope="module")
-def script():
-    spec = importlib.util.spec_from_file_location("calibration_run", ROOT / "scripts" / "calibration_run.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
