@@ -7,23 +7,18 @@
 #
 # Each run is `scripts/calibration_run.py evaluate --runs circle,circle_fast_integral` in OUT_DIR/run_<i>
 # (bags, node logs, report.json with the load average over each run). The table: trajectory_node's RMS
-# against the path (path_rms_mm, the criterion's measure) and the stamp-paired RMS against the held
-# setpoint, mm, with the 1-minute load averages. Needs the environment of CONTRIBUTING.md (ROS_DOMAIN_ID set).
+# against the path (path_rms_mm, the criterion's measure), the same over every sample the bag recorded
+# (recorded_path_rms_mm) and the stamp-paired RMS against the held setpoint, mm, with the 1-minute load
+# averages. Needs the environment of CONTRIBUTING.md (ROS_DOMAIN_ID set).
 set -euo pipefail
 
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+source "$(dirname "${BASH_SOURCE[0]}")/calibration_env.sh"
 N="${1:-3}"
 OUT="${2:-out/calibration_ros_runs}"
-PY="${PCR_PYTHON:-python}"
-if [ -e "$OUT" ]; then
-    echo "calibration_ros_runs: $OUT exists; choose a new OUT_DIR" >&2
-    exit 2
-fi
-mkdir -p "$OUT"
+fresh_out "$OUT"
 for i in $(seq 1 "$N"); do
-    echo "[calibration_ros_runs] run $i of $N, $(uptime)" >&2
-    "$PY" "$ROOT/scripts/calibration_run.py" evaluate --out "$OUT/run_$i" \
-        "calibrated=$ROOT/config/calibrated_mismatch.yaml" "uncalibrated=" \
+    say "run $i of $N"
+    calibration_run evaluate --out "$OUT/run_$i" "calibrated=$ROBOT" "uncalibrated=" \
         --runs circle,circle_fast_integral >"$OUT/run_$i.log" 2>&1
 done
 "$PY" - "$OUT" "$N" <<'PYEOF'
@@ -47,6 +42,8 @@ for i in range(1, n + 1):
         path = c.get("path_rms_mm")
         path = "-" if path is None else f"**{path:.3f}**"
         load = "-".join(f"{x:g}" for x in c.get("load_1min", []))
-        cells.append(f"{path} vs path ({c['rms_mm']:.3f} stamp-paired), load {load}")
+        every = c.get("recorded_path_rms_mm")
+        every = "" if every is None else f"every recorded sample {every:.3f}; "
+        cells.append(f"{path} vs path ({every}{c['rms_mm']:.3f} stamp-paired), load {load}")
     print(f"| {i} | " + " | ".join(cells) + " |")
 PYEOF
