@@ -474,6 +474,23 @@ THIN_RATIO = 1e-2
 _NO_ROTATION = np.eye(3)
 
 
+def _track_layout(robot):
+    """The robot's constants of :func:`_track_answer`, derived once per robot: (nx, M, the shape
+    (nx, M) of dx/dT, the state's platform position and joint-wrench slices, the tip forces' shape
+    (legs, 3) for spherical joints or None (fixed joints: ``layout.tip_loads``), the transposed rest
+    rotation and whether it is not the identity)."""
+    c = robot.__dict__.get("_track_layout")
+    if c is None:
+        lay = robot.layout
+        rest = _rest_inverse(robot)
+        spherical = (lay.n_legs, 3) if lay.joint_size == 3 else None
+        nx, m = robot.nx, robot.n_tensions
+        rest_T = _NO_ROTATION if rest is None else rest
+        c = (nx, m, (nx, m), lay.p, lay.l, spherical, rest_T, rest is not None)
+        robot._track_layout = c
+    return c
+
+
 def _track_answer(
     robot,
     p_star,
@@ -496,29 +513,24 @@ def _track_answer(
     if eq.jacobian is None or guess.hessian is None:
         return None
     lo, hi, lo_eps, hi_eps = bounds
-    nx = robot.nx
-    x, T = eq.state.copy(), np.minimum(np.maximum(guess.tensions, lo), hi)
-    m = robot.n_tensions
+    nx, m, x_shape, p_slice, l_slice, forces_shape, rest, has_rest = _track_layout(robot)
+    x, T = eq.state.copy(), guess.tensions.copy()  # T: clipped to [lo, hi] by the kernel
     X0 = guess.sensitivity
-    has_X0 = X0 is not None and X0.shape == (nx, m)
-    if has_X0:  # the kernel is compiled for C-contiguous arrays only (nothing compiles after start-up)
-        X0 = np.ascontiguousarray(X0)
+    has_X0 = X0 is not None and X0.shape == x_shape
     if has_X0:  # the start's Jacobians are not read (dx/dT is known): fresh arrays for the answer's
-        J, D = np.empty((nx, nx)), np.empty((nx, m))
+        # (the kernel is compiled for C-contiguous arrays only: nothing compiles after start-up)
+        X0 = np.ascontiguousarray(X0)
+        J, D = np.empty((nx, nx)), np.empty(x_shape)
     else:
         J, D = eq.jacobian.copy(), eq.tension_jacobian.copy()
-    r = np.empty(nx)
     has_R = R_star is not None
-    nu, out, X = np.empty(6 if has_R else 3), np.empty(6), np.empty((nx, m))
-    R = np.empty((3, 3))
-    rest = _rest_inverse(robot)
+    out, X, R = np.empty(6), np.empty(x_shape), np.empty((3, 3))
     status = track(
         robot.kernel_arrays,
         robot.row_scale,
         robot.tol,
         x,
         T,
-        r,
         J,
         D,
         np.ascontiguousarray(guess.hessian),
@@ -535,7 +547,6 @@ def _track_answer(
         guess.active_upper,
         tol,
         max_iter,
-        nu,
         out,
         float(eq.residual_norm),
         X0 if has_X0 else X,
@@ -543,27 +554,44 @@ def _track_answer(
         X,
         R,
         max(0.0, t0 + budget - time.perf_counter()) if math.isfinite(budget) else math.inf,
-        _NO_ROTATION if rest is None else rest,
-        rest is not None,
+        rest,
+        has_rest,
     )
-    if status == TIMED_OUT:
-        return TIMED_OUT
     if status != CONVERGED:
-        return None
+        return TIMED_OUT if status == TIMED_OUT else None
     if has_X0 and out[0] == 0:  # converged at the start (an unchanged target): J, D were not written
         J, D = eq.jacobian, eq.tension_jacobian
-    answer = _equilibrium_at(robot, x, T, R, J, D, float(out[1]))
+    res_norm = float(out[1])
+    if forces_shape is None:
+        forces, moments = robot.layout.tip_loads(x)
+    else:
+        forces, moments = x[l_slice].reshape(forces_shape), np.zeros(forces_shape)
+    position = x[p_slice]
+    answer = Equilibrium(
+        T,
+        position.copy(),
+        R,
+        forces.copy() if forces_shape else forces,
+        res_norm <= robot.tol,
+        0,
+        res_norm,
+        x,
+        0.0,
+        J,
+        D,
+        moments,
+    )
     err, rot_err = float(out[4]), float(out[5])
-    reachable = err <= reach_tol and (R_star is None or rot_err <= reach_tol / robot.leg_length)
+    reachable = err <= reach_tol and (not has_R or rot_err <= reach_tol / robot.leg_length)
     return InverseResult(
         p_star,
         T.copy(),
-        answer.position.copy(),
+        position.copy(),
         R.copy(),
         err,
         rot_err,
         bool(reachable),
-        bool(answer.converged),
+        answer.converged,
         int(out[0]),
         float(out[3]),
         T <= lo_eps,
@@ -572,28 +600,6 @@ def _track_answer(
         time.perf_counter() - t0,
         hessian=guess.hessian,
         sensitivity=X,
-    )
-
-
-def _equilibrium_at(robot, state, tensions, rotation, jacobian, tension_jacobian, residual_norm: float):
-    """A state (nx,) solved by the compiled tracking step, with its platform rotation (3, 3) and the
-    derivatives at the state, as an Equilibrium of ``robot`` (arrays kept, not copied; ``converged``
-    from ``residual_norm``, the max |scaled residual|)."""
-    L = robot.layout
-    forces, moments = L.tip_loads(state)
-    return Equilibrium(
-        tensions,
-        state[L.p].copy(),
-        rotation,
-        forces,
-        residual_norm <= robot.tol,
-        0,
-        float(residual_norm),
-        state,
-        0.0,
-        jacobian,
-        tension_jacobian,
-        moments,
     )
 
 

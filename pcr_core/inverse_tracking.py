@@ -161,7 +161,6 @@ def track(
     tol,
     x,
     T,
-    r,
     J,
     D,
     B,
@@ -178,7 +177,6 @@ def track(
     act_hi,
     p_tol,
     max_iter,
-    nu,
     out,
     res_norm0,
     X0,
@@ -190,9 +188,9 @@ def track(
     has_rest,
 ):
     """KKT-Newton iterations from the converged equilibrium (x, T) with Jacobians J, D (read only
-    without ``X0``) and residual norm ``res_norm0`` (in place: on CONVERGED they hold the answer, r its
-    residual; the residual
-    of the start is taken as zero). An unchanged target converges at iteration 0 with the start
+    without ``X0``) and residual norm ``res_norm0`` (in place: on CONVERGED they hold the answer; the
+    residual of the start is taken as zero). T is first clipped to [lo, hi] (the previous answer's
+    tensions under this query's bounds). An unchanged target converges at iteration 0 with the start
     returned bit for bit. ``out`` (6,) receives the iterations, the residual norm, the twist psi
     (rad) and, on CONVERGED, the cost (N^2, with the twist term), the position error (m) and the
     rotation error (rad, 0 without ``has_R``); returns CONVERGED or FALLBACK. ``X0`` (with ``has_X0``):
@@ -224,9 +222,10 @@ def track(
     K, rhs, piv = np.empty((M + m, M + m)), np.empty(M + m), np.empty(M + m, np.int64)
     Rp, Rr, rot = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     Jt, Dt = np.empty((nx, nx)), np.empty((nx, M))  # scratch of evaluations without derivatives
+    r, nu = np.zeros(nx), np.empty(m)  # the residual (the start's taken as zero), the QP's multipliers
+    for j in range(M):  # the start within the bounds
+        T[j] = min(hi[j], max(lo[j], T[j]))
     res_norm = res_norm0
-    for a in range(nx):
-        r[a] = 0.0
     it = 0
     stale = False  # J, D, X and the factors are the previous iterate's (last step taken from it)
     out[0] = 0

@@ -69,7 +69,7 @@ class Trace:
 
         def track_spy(*args):
             status = track(*args)
-            self.events.append(("track", int(status), int(args[23][0])))  # out[0]: its iterations
+            self.events.append(("track", int(status), int(args[21][0])))  # out[0]: its iterations
             return status
 
         monkeypatch.setattr(inverse, "track", track_spy)
