@@ -101,6 +101,10 @@ class EffortCost:
         return 0.5 * float(np.dot(self.weights * d, d)) + 0.5 * self.twist_weight * twist**2
 
 
+#: the dtype of float64 arrays (an identity test is cheaper than ``==``; another byte order takes the
+#: general path)
+_F64 = np.dtype(np.float64)
+
 #: the default cost, validated once (solve_inverse never modifies its cost)
 _DEFAULT_COST = EffortCost()
 
@@ -204,7 +208,7 @@ def check_actuation(robot, pose: bool, what: str = "") -> None:
 
 def check_target(target) -> np.ndarray:
     """A target position (3,) in m; NaN/inf or a wrong shape raise PCRInputError."""
-    if type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64:  # the loop's case
+    if type(target) is np.ndarray and target.shape == (3,) and target.dtype is _F64:  # the loop's case
         if not all(map(math.isfinite, target.tolist())):
             raise PCRInputError("target contains NaN or inf")
         return target.copy()
@@ -598,8 +602,8 @@ def _track_answer(
         T >= hi_eps,
         answer,
         time.perf_counter() - t0,
-        hessian=guess.hessian,
-        sensitivity=X,
+        guess.hessian,
+        X,
     )
 
 
