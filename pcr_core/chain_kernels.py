@@ -235,10 +235,11 @@ def chain_workspace(n, nt, P):
     return (rod_workspace(n, P, nt), rod_outputs(n, nt), R, aw, lam, qv, Tl, zero3, Rd, Rn, mt, D, E, Q)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def model_workspace(model):
     """:func:`chain_workspace` for ``model``, its basis' strain rows written in (the evaluations'
-    strain sums one product per column)."""
+    strain sums one product per column). Inlined into its callers (numba IR): a call would pass the
+    model's eighteen arrays by value."""
     _, n, nt, P, _ = model_sizes(model)
     ws = chain_workspace(n, nt, P)
     ws[0][24][:] = model.strain_rows
@@ -249,7 +250,7 @@ def model_workspace(model):
 def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
     """Residual rows ri (nx,), Jacobian ji (nx, nx) and tension derivative di (nx, M) of one
     configuration (see :mod:`pcr_core.closed_chain`), with the scratch ``ws`` (:func:`chain_workspace`);
-    no allocation, no BLAS. Without ``derivatives`` ji and di are left zero.
+    no allocation, no BLAS. Without ``derivatives`` ji and di are not written (scratch).
 
     Joint i's rows (at l0 + nj i, nj = :func:`joint_size`): p_tip - (p + R a) (3), and for a fixed
     joint the rotation rows e = vee(E - E^T) / 2 of E = (R R0_i)^T R_tip (3, zero iff the tip frame
@@ -264,11 +265,12 @@ def chain_eval(xs, Ti, model, ri, ji, di, derivatives, ws):
     t_start, gain, bias = model.tension_start, model.tension_gain, model.tension_bias
     f_ext, m_ext = model.f_ext, model.m_ext
     nx = xs.size
-    for a in range(nx):
-        for b in range(nx):
-            ji[a, b] = 0.0
-        for b in range(di.shape[1]):
-            di[a, b] = 0.0
+    if derivatives:
+        for a in range(nx):
+            for b in range(nx):
+                ji[a, b] = 0.0
+            for b in range(di.shape[1]):
+                di[a, b] = 0.0
     p0, r0, l0 = n_legs * n, n_legs * n + 3, n_legs * n + 6
     so3_exp_into(xs[r0 : r0 + 3], R)
     for a in range(3):
