@@ -117,8 +117,9 @@ def exp_tangent_into(omega, E, T, work, tangent=True):
     With ad(omega) = [[W, 0], [V, W]], its powers are [[W^k, 0], [Q_k, W^k]] with Q_1 = V and
     Q_{k+1} = Q_k W + W^k V; W^2 = w w^T - theta^2 I, W^3 = -theta^2 W, W^4 = -theta^2 W^2, so
     T = I + f1 ad + f2 ad^2 + f3 ad^3 + f4 ad^4 is assembled from 3x3 blocks (no 6x6 products).
-    ``work`` is a (4, 6, 6) scratch array. Below 1e-2 rad the coefficients use their Taylor
-    series to second order.
+    ``work`` is a (4, 6, 6) scratch array (its 3x3 blocks hold W, W^2, V and Q2, Q3, Q4, W^3, indexed
+    in place: a view per block would cost a reference count each call). Below 1e-2 rad the
+    coefficients use their Taylor series to second order.
     """
     theta = np.sqrt(omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
     t2 = theta * theta
@@ -136,71 +137,82 @@ def exp_tangent_into(omega, E, T, work, tangent=True):
         f2 = (4.0 * theta - 5.0 * s + theta * c) / (2.0 * t2 * theta)
         f3 = (2.0 - 2.0 * c - theta * s) / (2.0 * t2 * t2)
         f4 = (2.0 * theta - 3.0 * s + theta * c) / (2.0 * t2 * t2 * theta)
-    W, W2, V = work[0, :3, :3], work[0, :3, 3:], work[0, 3:, :3]
-    Q2, Q3, Q4, W3 = work[1, :3, :3], work[1, :3, 3:], work[1, 3:, :3], work[1, 3:, 3:]
-    skew_into(omega[:3], W)
+    # blocks of work: W = work[0, :3, :3], W^2 = work[0, :3, 3:], V = work[0, 3:, :3],
+    # Q2 = work[1, :3, :3], Q3 = work[1, :3, 3:], Q4 = work[1, 3:, :3], W^3 = work[1, 3:, 3:]
+    _skew_3x3(work, 0, 0, 0, omega[0], omega[1], omega[2])  # W
     for i in range(3):
         for j in range(3):
-            W2[i, j] = omega[i] * omega[j]
-        W2[i, i] -= t2
+            work[0, i, 3 + j] = omega[i] * omega[j]
+        work[0, i, 3 + i] -= t2
     # exp: rotation I + (1 - theta^2 a2) W + a1 W^2; translation (I + a1 W + a2 W^2) v
     b1 = 1.0 - t2 * a2
     for i in range(3):
         for j in range(3):
-            E[i, j] = b1 * W[i, j] + a1 * W2[i, j]
+            E[i, j] = b1 * work[0, i, j] + a1 * work[0, i, 3 + j]
         E[i, i] += 1.0
     for i in range(3):
         acc = omega[3 + i]
         for j in range(3):
-            acc += (a1 * W[i, j] + a2 * W2[i, j]) * omega[3 + j]
+            acc += (a1 * work[0, i, j] + a2 * work[0, i, 3 + j]) * omega[3 + j]
         E[i, 3] = acc
     E[3, 0], E[3, 1], E[3, 2], E[3, 3] = 0.0, 0.0, 0.0, 1.0
     if not tangent:
         return
-    skew_into(omega[3:], V)
+    _skew_3x3(work, 0, 3, 0, omega[3], omega[4], omega[5])  # V
     for i in range(3):
         for j in range(3):
-            W3[i, j] = -t2 * W[i, j]
+            work[1, 3 + i, 3 + j] = -t2 * work[0, i, j]
     for i in range(3):  # Q2 = V W + W V
         for j in range(3):
-            Q2[i, j] = (
-                V[i, 0] * W[0, j]
-                + V[i, 1] * W[1, j]
-                + V[i, 2] * W[2, j]
-                + W[i, 0] * V[0, j]
-                + W[i, 1] * V[1, j]
-                + W[i, 2] * V[2, j]
+            work[1, i, j] = (
+                work[0, 3 + i, 0] * work[0, 0, j]
+                + work[0, 3 + i, 1] * work[0, 1, j]
+                + work[0, 3 + i, 2] * work[0, 2, j]
+                + work[0, i, 0] * work[0, 3, j]
+                + work[0, i, 1] * work[0, 4, j]
+                + work[0, i, 2] * work[0, 5, j]
             )
     for i in range(3):  # Q3 = Q2 W + W^2 V
         for j in range(3):
-            Q3[i, j] = (
-                Q2[i, 0] * W[0, j]
-                + Q2[i, 1] * W[1, j]
-                + Q2[i, 2] * W[2, j]
-                + W2[i, 0] * V[0, j]
-                + W2[i, 1] * V[1, j]
-                + W2[i, 2] * V[2, j]
+            work[1, i, 3 + j] = (
+                work[1, i, 0] * work[0, 0, j]
+                + work[1, i, 1] * work[0, 1, j]
+                + work[1, i, 2] * work[0, 2, j]
+                + work[0, i, 3] * work[0, 3, j]
+                + work[0, i, 4] * work[0, 4, j]
+                + work[0, i, 5] * work[0, 5, j]
             )
     for i in range(3):  # Q4 = Q3 W + W^3 V
         for j in range(3):
-            Q4[i, j] = (
-                Q3[i, 0] * W[0, j]
-                + Q3[i, 1] * W[1, j]
-                + Q3[i, 2] * W[2, j]
-                + W3[i, 0] * V[0, j]
-                + W3[i, 1] * V[1, j]
-                + W3[i, 2] * V[2, j]
+            work[1, 3 + i, j] = (
+                work[1, i, 3] * work[0, 0, j]
+                + work[1, i, 4] * work[0, 1, j]
+                + work[1, i, 5] * work[0, 2, j]
+                + work[1, 3 + i, 3] * work[0, 3, j]
+                + work[1, 3 + i, 4] * work[0, 4, j]
+                + work[1, 3 + i, 5] * work[0, 5, j]
             )
     g1, g2 = f1 - t2 * f3, f2 - t2 * f4
     for i in range(3):
         for j in range(3):
-            tw = g1 * W[i, j] + g2 * W2[i, j]
+            tw = g1 * work[0, i, j] + g2 * work[0, i, 3 + j]
             T[i, j] = tw
             T[3 + i, 3 + j] = tw
             T[i, 3 + j] = 0.0
-            T[3 + i, j] = f1 * V[i, j] + f2 * Q2[i, j] + f3 * Q3[i, j] + f4 * Q4[i, j]
+            T[3 + i, j] = (
+                f1 * work[0, 3 + i, j] + f2 * work[1, i, j] + f3 * work[1, i, 3 + j] + f4 * work[1, 3 + i, j]
+            )
         T[i, i] += 1.0
         T[3 + i, 3 + i] += 1.0
+
+
+@njit(cache=True)
+def _skew_3x3(out, s, ro, co, x, y, z):
+    """out[s, ro:ro + 3, co:co + 3] = skew((x, y, z)) (diagonal included)."""
+    out[s, ro + 0, co + 0], out[s, ro + 1, co + 1], out[s, ro + 2, co + 2] = 0.0, 0.0, 0.0
+    out[s, ro + 0, co + 1], out[s, ro + 0, co + 2] = -z, y
+    out[s, ro + 1, co + 0], out[s, ro + 1, co + 2] = z, -x
+    out[s, ro + 2, co + 0], out[s, ro + 2, co + 1] = -y, x
 
 
 @njit(cache=True)
