@@ -3,7 +3,8 @@
 
     python scripts/calibration_run.py record --out DIR [--plan FILE | --n 150 --dwell 0.8] [--noise 5e-5]
     python scripts/calibration_run.py evaluate --out DIR NAME=ROBOT ... [--model NAME=MODEL]
-        [--ann NAME=MODEL]
+        [--ann NAME=MODEL] [--runs LIST] [--rate-hz 50]
+    python scripts/calibration_run.py report NAME ... --out DIR     (an evaluate folder again, no run)
     python scripts/calibration_run.py ann MODEL [--plant FILE]      (no ROS)
     python scripts/calibration_run.py timing NAME=ROBOT ... [--ann NAME=MODEL]   (no ROS)
 
@@ -17,7 +18,10 @@ mode, and writes the settled samples (pcr_core.recordings) as samples.csv next t
 (no integral correction) on a noise-free plant: held-out points with a dwell (settled error), the
 default circle with ``feedforward_time`` = the plant's lag (stamp-paired RMS), then with the integral
 correction on the circle twice as fast; and writes report.json, report.md (the table) and the side-by-side
-figure. Errors are taken on ``platform_pose`` (noise-free), paired with the setpoint by stamp.
+figure. The circles play at trajectory_node's ``rate_hz`` ``--rate-hz`` (default 50, its default: the
+hold, the on-time test and the path's phase follow it; report.json records it and ``report`` reads it
+back), the held-out plan at the default rate. Errors are taken on ``platform_pose`` (noise-free),
+paired with the setpoint by stamp.
 
 ``ann`` measures an ANN's own error where the evaluation runs it, without ROS: its tensions for the
 default circle's setpoints and the held-out points re-simulated with the statics of its own robot and of
@@ -58,9 +62,42 @@ def wait_ready(node, timeout: float) -> bool:
     return "ready:" in node.log
 
 
+def _proc_cpu(pid: int) -> tuple[str, float] | None:
+    """(state, user + system CPU time s) of process ``pid`` from /proc/PID/stat (Linux; an exited
+    child not yet reaped still shows its totals), None where unknown."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return fields[0], (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _wait_run(node, others: list, timeout: float) -> tuple[int, dict]:
+    """Wait for trajectory_node ``node`` (a NodeProcess) to exit: (its return code, the CPU s each of
+    it and ``others`` spent from its ``ready:`` line (its start-up done: the run begins) to its exit,
+    read before it is reaped; None where /proc does not tell)."""
+    end, first, last = time.monotonic() + timeout, None, {}
+    while time.monotonic() < end:
+        got = {n.name: _proc_cpu(n.proc.pid) for n in [node, *others]}
+        if got[node.name] is None:
+            break
+        last = got
+        if first is None and "ready:" in node.log:
+            first = got
+        if got[node.name][0] in "ZX":
+            break
+        time.sleep(0.1)
+    rc = node.wait(max(1.0, end - time.monotonic()))
+    return rc, {
+        k: round(last[k][1] - first[k][1], 2) if first and first.get(k) and last.get(k) else None
+        for k in [node.name, *(n.name for n in others)]
+    }
+
+
 def run_loop(out: Path, name: str, sim: dict, inv: dict, traj: dict, timeout: float = 1200.0) -> dict:
     """simulator_node + inverse_node, then trajectory_node until it ends; returns its summary with the
-    wall times (start-up, run) and the node logs saved in ``out``."""
+    wall times (start-up, run), ``cpu_s``: each node's user + system CPU s from trajectory_node's
+    start-up done to its exit (:func:`_wait_run`), and the node logs saved in ``out``."""
     from pcr_ros.bench.harness import NodeProcess, random_domain_id
 
     out.mkdir(parents=True, exist_ok=True)
@@ -77,7 +114,7 @@ def run_loop(out: Path, name: str, sim: dict, inv: dict, traj: dict, timeout: fl
                 raise RuntimeError(f"{n.name} did not start:\n{n.log[-2000:]}")
         t1 = time.monotonic()
         traj_node = NodeProcess("trajectory_node", domain, traj, namespace=ns)
-        rc = traj_node.wait(timeout)
+        rc, cpu = _wait_run(traj_node, nodes, timeout)
         t2 = time.monotonic()
     finally:
         for n in [traj_node, *nodes]:
@@ -88,7 +125,7 @@ def run_loop(out: Path, name: str, sim: dict, inv: dict, traj: dict, timeout: fl
     if rc != 0 or "summary " not in text:
         raise RuntimeError(f"trajectory_node exited {rc}:\n{text[-2000:]}")
     summary = json.loads(text.split("summary ", 1)[1].splitlines()[0])
-    summary.update(startup_s=round(t1 - t0, 1), run_s=round(t2 - t1, 1))
+    summary.update(startup_s=round(t1 - t0, 1), run_s=round(t2 - t1, 1), cpu_s=cpu)
     return summary
 
 
@@ -263,10 +300,10 @@ def circle_path_errors(
     }
 
 
-def bag_path_errors(bag: Path, period: float, cycles: float = 3.0) -> dict:
+def bag_path_errors(bag: Path, period: float, cycles: float = 3.0, rate_hz: float = RATE_HZ) -> dict:
     """:func:`circle_path_errors` of a circle run's bag (``target_stamped`` and
-    ``platform_position_sampled``, read with :func:`pcr_ros.recording.read_bag`), with the run's first
-    setpoint stamp ``t0_ns``."""
+    ``platform_position_sampled``, read with :func:`pcr_ros.recording.read_bag`) played at trajectory_node's
+    ``rate_hz`` (Hz), with the run's first setpoint stamp ``t0_ns``."""
     from pcr_ros.recording import read_bag
 
     msgs = read_bag(bag)
@@ -274,7 +311,7 @@ def bag_path_errors(bag: Path, period: float, cycles: float = 3.0) -> dict:
     _, s_stamp, sampled = stamped(msgs, "platform_position_sampled")
     if not len(s_stamp):
         raise ValueError(f"{bag}: no platform_position_sampled recorded")
-    got = circle_path_errors(t_stamp, targets, s_stamp, sampled, period, cycles)
+    got = circle_path_errors(t_stamp, targets, s_stamp, sampled, period, cycles, rate_hz=rate_hz)
     moved = np.flatnonzero(np.any(np.abs(targets - targets[0]) > 1e-12, axis=1))
     return {**got, "t0_ns": int(t_stamp[moved[0]])}
 
@@ -581,7 +618,7 @@ def _command_log(msgs: dict) -> tuple[list, list]:
     return [t for t, _ in got], [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in got]
 
 
-def path_stats(bag: Path, skip_s: float = 0.0) -> dict:
+def path_stats(bag: Path, skip_s: float = 0.0, rate_hz: float = RATE_HZ) -> dict:
     """:func:`stats_mm` of a circle run's stamp-paired errors from ``skip_s`` s after its first moving
     setpoint (the waiting and settling at the first point left out: under load the loop can take
     longer than a second to answer), with the along-path (tangential: the
@@ -593,7 +630,8 @@ def path_stats(bag: Path, skip_s: float = 0.0) -> dict:
     ``on_time``): those whose command came within half a setpoint period of its stamp and that show it
     less than 1.5 periods after it came (the next command was not late): the loop without the stalls a
     loaded machine adds; the largest gap between two setpoints (ms) and the share of gaps over 1.5
-    setpoint periods (``setpoints_late``: trajectory_node itself was late)."""
+    setpoint periods (``setpoints_late``: trajectory_node itself was late); the setpoint period is
+    1 / ``rate_hz``, trajectory_node's rate in that run (Hz)."""
     p_log, k, err, t_log, targets = pose_errors(bag)
     moved = np.flatnonzero(np.any(targets != targets[0], axis=1))  # the run began: the path moves
     t_run = t_log[moved[0]] if len(moved) else t_log[0]
@@ -608,7 +646,7 @@ def path_stats(bag: Path, skip_s: float = 0.0) -> dict:
     across = err - along[:, None] * tangent
     per = np.array([err[k == i].mean(axis=0) for i in np.unique(k)])
     known = np.isfinite(age)
-    hold = 1.0 / RATE_HZ
+    hold = 1.0 / rate_hz
     on_time = known & (transport <= 0.5 * hold) & (age <= 1.5 * hold)
     running = t_log[t_log >= t_run + skip_s * 1e9]
     gaps = 1e-9 * np.diff(running)  # between setpoints, as the recorder in trajectory_node logged them
@@ -633,19 +671,37 @@ CIRCLES = (
 )
 
 
-def recorded_path_stats(bag: Path, key: str) -> dict:
+def recorded_path_stats(bag: Path, key: str, rate_hz: float = RATE_HZ) -> dict:
     """The error against the path over every ``platform_position_sampled`` the bag recorded
     (:func:`bag_path_errors`; the recorder's subscription is reliable with a deep queue, while
     trajectory_node's own ``path_rms_mm`` counts the samples its keep-last ``qos_depth`` subscription
     took: after a stall of trajectory_node only the latest of those that queued), mm, of circle run
-    ``key`` of :data:`CIRCLES`."""
+    ``key`` of :data:`CIRCLES` played at ``rate_hz`` (Hz)."""
     period = next(p for k, p, _ in CIRCLES if k == key)
-    norm = 1e3 * np.linalg.norm(bag_path_errors(bag, period)["error"], axis=1)
+    norm = 1e3 * np.linalg.norm(bag_path_errors(bag, period, rate_hz=rate_hz)["error"], axis=1)
     return {
         "recorded_path_rms_mm": round(float(np.sqrt(np.mean(norm**2))), 4),
         "recorded_path_max_mm": round(float(norm.max()), 4),
         "recorded_path_samples": int(norm.size),
     }
+
+
+def circle_stats(bag: Path, key: str, rate_hz: float = RATE_HZ) -> dict:
+    """:func:`path_stats` and :func:`recorded_path_stats` of circle run ``key``'s bag, the run played at
+    trajectory_node's ``rate_hz`` (Hz): its hold, on-time test and path phase."""
+    return {**path_stats(bag, rate_hz=rate_hz), **recorded_path_stats(bag, key, rate_hz=rate_hz)}
+
+
+def folder_rate_hz(out: Path) -> float:
+    """The circles' setpoint rate (Hz) of the ``evaluate`` folder ``out``, from its report.json
+    (``rate_hz``; a folder from before ``--rate-hz``, or without a report yet, ran at the default)."""
+    try:
+        kept = json.loads((out / "report.json").read_text())
+    except FileNotFoundError:
+        return RATE_HZ
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"calibration: {out / 'report.json'}: cannot read it ({exc})") from None
+    return float(kept.get("rate_hz", RATE_HZ))
 
 
 def evaluate(args) -> dict:
@@ -673,9 +729,19 @@ def evaluate(args) -> dict:
     plan = write_plan(dwell_rows(points, args.dwell), out / "heldout.csv")
     n_rows = len(points) * max(2, int(round(args.dwell * RATE_HZ)))
     sim = {"robot": str(args.plant), "noise_std": 0.0}
-    lag = args.lag
-    report = {"plant": str(args.plant), "heldout_points": int(len(points)), "feedforward_time_s": lag}
+    lag, rate = args.lag, args.rate_hz
+    report = {
+        "plant": str(args.plant),
+        "heldout_points": int(len(points)),
+        "feedforward_time_s": lag,
+        "rate_hz": rate,  # trajectory_node's on the circles (the held-out plan plays at its default)
+    }
     if args.resume and (out / "report.json").exists():  # the runs kept, with their figures and load
+        if folder_rate_hz(out) != rate:
+            raise SystemExit(
+                f"calibration: {out} holds runs at rate_hz {folder_rate_hz(out):g}, not {rate:g}; "
+                "resume with that --rate-hz, or choose a new --out"
+            )
         kept = json.loads((out / "report.json").read_text())
         report.update({k: v for k, v in kept.items() if isinstance(v, dict) and "inverse" in v})
     for name, inv in runs:
@@ -684,11 +750,7 @@ def evaluate(args) -> dict:
             load0 = os.getloadavg()[0]
             bag = out / f"{name}_{key}_bag"
             if bag.exists():  # --resume: the figures of the run already made
-                got = (
-                    _settled(bag)
-                    if key == "heldout"
-                    else {**path_stats(bag), **recorded_path_stats(bag, key)}
-                )
+                got = _settled(bag) if key == "heldout" else circle_stats(bag, key, rate)
                 r[key] = {**r.get(key, {}), **got}
                 r[key].setdefault("load_1min", [None, None])
                 log(f"{name} {key}: kept from {bag}")
@@ -698,7 +760,7 @@ def evaluate(args) -> dict:
                     r[key] = _heldout(out, name, sim, inv, plan, n_rows)
                 else:
                     period, integral = next((p, i) for k, p, i in CIRCLES if k == key)
-                    r[key] = _circle(out, name, sim, inv, key, period, integral, lag)
+                    r[key] = _circle(out, name, sim, inv, key, period, integral, lag, rate)
             except RuntimeError as exc:  # a run that failed is reported, the others still run
                 r[key] = {"error": str(exc).splitlines()[0]}
                 if bag.exists():  # not kept by --resume
@@ -709,15 +771,26 @@ def evaluate(args) -> dict:
             (out / "report.json").write_text(json.dumps(report, indent=1))
     fast = [n for n, _ in runs if (out / f"{n}_circle_fast_integral_bag").exists()]
     if "circle_fast_integral" in keys and fast:
-        report["figure"] = str(figure(out, fast, Path(args.figure) if args.figure else None))
+        report["figure"] = str(figure(out, fast, Path(args.figure) if args.figure else None, rate))
     report["wall_time_s"] = round(time.monotonic() - t_start, 1)
     (out / "report.json").write_text(json.dumps(report, indent=1))
     (out / "report.md").write_text(table(report, [n for n, _ in runs]))
     return report
 
 
-def _circle(out: Path, name: str, sim: dict, inv: dict, key: str, period: float, integral: bool, lag: float):
-    """One circle run (3 cycles of ``period`` s, feed-forward ``lag`` s, integral correction or not)."""
+def _circle(
+    out: Path,
+    name: str,
+    sim: dict,
+    inv: dict,
+    key: str,
+    period: float,
+    integral: bool,
+    lag: float,
+    rate_hz: float = RATE_HZ,
+) -> dict:
+    """One circle run (3 cycles of ``period`` s at trajectory_node's ``rate_hz`` Hz, feed-forward ``lag``
+    s, integral correction or not)."""
     extra = {"feedforward_time": lag, "feedback_enabled": integral}
     s = run_loop(
         out,
@@ -728,18 +801,19 @@ def _circle(out: Path, name: str, sim: dict, inv: dict, key: str, period: float,
             "shape": "circle",
             "period": period,
             "cycles": 3,
+            "rate_hz": rate_hz,
             "bag_path": str(out / f"{name}_{key}_bag"),
             "output_csv": str(out / f"{name}_{key}.csv"),
         },
     )
     return {
-        **path_stats(out / f"{name}_{key}_bag"),
-        **recorded_path_stats(out / f"{name}_{key}_bag", key),
+        **circle_stats(out / f"{name}_{key}_bag", key, rate_hz),
         "trajectory_rms_mm": round(1e3 * s["rms_m"], 4),  # trajectory_node's own figure
         # trajectory_node's error against the path at the instant each measurement shows
         "path_rms_mm": round(1e3 * s["path_rms_m"], 4) if "path_rms_m" in s else None,
         "path_max_mm": round(1e3 * s["path_max_m"], 4) if "path_max_m" in s else None,
         "run_s": s["run_s"],
+        "cpu_s": s["cpu_s"],  # each node's CPU over the run (trajectory_node's start-up left out)
     }
 
 
@@ -774,6 +848,9 @@ def table(report: dict, names: list[str]) -> str:
                     if "on_time_rms_mm" in c:
                         text += f", on time {c['on_time_rms_mm']:.3f} ({100 * c['on_time']:.0f} %)"
                     text += ")"
+                cpu = c.get("cpu_s") or {}
+                if cpu and None not in cpu.values():
+                    text += f", CPU {sum(cpu.values()):.1f} s"
                 cells.append(f"{text}, load {c['load_1min'][0]:g}-{c['load_1min'][1]:g}")
         mode = r.get("inverse", {}).get("mode", "?")
         rows.append(f"| {name} ({mode}) | " + " | ".join(cells) + " |")
@@ -784,7 +861,9 @@ def table(report: dict, names: list[str]) -> str:
         f"RMS / median / p95 / max of the stamp-paired error on platform_pose, mm; along: the mean "
         f"along the path; per setpoint: the RMS of each setpoint's mean error; transport: the median "
         f"time from a setpoint's stamp to its command's arrival (not led by the feed-forward); on time: "
-        f"the RMS over the poses of commands that came and held on time (their share). "
+        f"the RMS over the poses of commands that came and held on time (their share); CPU: the three "
+        f"nodes' CPU time over the run (from trajectory_node's start-up done to its exit). "
+        f"Circles at rate_hz {report.get('rate_hz', RATE_HZ):g}; "
         f"feedforward_time {report.get('feedforward_time_s')} s; {report.get('wall_time_s', '?')} s in all.\n"
     )
     return "\n".join(head + rows) + "\n" + foot
@@ -801,6 +880,7 @@ def _heldout(out: Path, name: str, sim: dict, inv: dict, plan: Path, n_rows: int
             "shape": "waypoints",
             "waypoints_file": str(plan),
             "period": n_rows / RATE_HZ,
+            "rate_hz": RATE_HZ,  # the plan's rows are counted at this rate
             "cycles": 1,
             "bag_path": str(out / f"{name}_heldout_bag"),
         },
@@ -815,17 +895,22 @@ def _settled(bag: Path) -> dict:
 
 
 def report(args) -> dict:
-    """The figures of an ``evaluate`` folder again, from its bags (no run)."""
+    """The figures of an ``evaluate`` folder again, from the bags it holds (no run), the circles analysed
+    at the setpoint rate its report.json records (:func:`folder_rate_hz`); the figure when every name
+    has its fast circle."""
     out = Path(args.out)
-    rep = {}
+    rate = folder_rate_hz(out)
+    rep = {"rate_hz": rate}
     for name in args.names:
-        r = rep[name] = {"heldout": _settled(out / f"{name}_heldout_bag")}
-        for key in ("circle", "circle_fast_integral"):
-            r[key] = {
-                **path_stats(out / f"{name}_{key}_bag"),
-                **recorded_path_stats(out / f"{name}_{key}_bag", key),
-            }
-    rep["figure"] = str(figure(out, args.names, Path(args.figure) if args.figure else None))
+        r = rep[name] = {}
+        for key in RUNS:
+            bag = out / f"{name}_{key}_bag"
+            if bag.exists():
+                r[key] = _settled(bag) if key == "heldout" else circle_stats(bag, key, rate)
+        if not r:
+            raise SystemExit(f"calibration: {out} holds no run of {name} ({name}_<run>_bag)")
+    if all((out / f"{n}_circle_fast_integral_bag").exists() for n in args.names):
+        rep["figure"] = str(figure(out, args.names, Path(args.figure) if args.figure else None, rate))
     return rep
 
 
@@ -870,6 +955,17 @@ REPLAYS = (
 
 def _numbers(v: str) -> list[float]:
     return [float(x) for x in v.split(",")]
+
+
+def _rate_hz(v: str) -> float:
+    """A setpoint rate, Hz, within trajectory_node's ``rate_hz`` range."""
+    try:
+        rate = float(v)
+    except ValueError:
+        rate = float("nan")
+    if not 1.0 <= rate <= 2000.0:
+        raise argparse.ArgumentTypeError(f"{v!r}: a setpoint rate in [1, 2000] Hz (trajectory_node's range)")
+    return rate
 
 
 def timing(args) -> dict:
@@ -992,11 +1088,11 @@ def replay_figure(runs: dict, path: Path) -> Path:
     return _finish_error_figure(fig, ax, path, norms)
 
 
-def figure(out: Path, names: list[str], path: Path | None) -> Path:
-    """Side by side per robot: the fast circle with the integral correction over ROS, top view and the
-    error against the path at each sample's instant over time (:func:`bag_path_errors`: what
-    trajectory_node's ``path_rms_mm`` measures), the stamp-paired RMS against the held setpoint named
-    in each title beside it."""
+def figure(out: Path, names: list[str], path: Path | None, rate_hz: float = RATE_HZ) -> Path:
+    """Side by side per robot: the fast circle with the integral correction over ROS (played at
+    ``rate_hz`` Hz), top view and the error against the path at each sample's instant over time
+    (:func:`bag_path_errors`: what trajectory_node's ``path_rms_mm`` measures), the stamp-paired RMS
+    against the held setpoint named in each title beside it."""
     from pcr_core.figures import pyplot
 
     plt = pyplot()
@@ -1005,7 +1101,7 @@ def figure(out: Path, names: list[str], path: Path | None) -> Path:
     for j, name in enumerate(names):
         bag = out / f"{name}_circle_fast_integral_bag"
         period, cycles = next((p, 3.0) for k, p, _ in CIRCLES if k == "circle_fast_integral")
-        got = bag_path_errors(bag, period, cycles)
+        got = bag_path_errors(bag, period, cycles, rate_hz)
         a = ax[0, j]
         ring = got["path"] * 1e3
         a.plot(ring[:, 0], ring[:, 1], "k--", lw=1, label="path")
@@ -1018,7 +1114,8 @@ def figure(out: Path, names: list[str], path: Path | None) -> Path:
         norm = np.linalg.norm(got["error"], axis=1) * 1e3
         a.plot(1e-9 * (got["stamp_ns"] - got["t0_ns"]), norm, "C3", lw=1)
         norms.append(norm)
-        notes.append(f"\n(stamp-paired vs the held setpoint: RMS {path_stats(bag)['rms_mm']:.3f} mm)")
+        paired = path_stats(bag, rate_hz=rate_hz)["rms_mm"]
+        notes.append(f"\n(stamp-paired vs the held setpoint: RMS {paired:.3f} mm)")
         a.set(
             xlabel="time [s] (the sample's stamp: the instant it shows)",
             ylabel="|error| [mm] against the path at the sample's instant",
@@ -1071,6 +1168,13 @@ def main(argv=None) -> int:
     e.add_argument("--lag", type=float, default=0.03, help="feedforward_time = the plant's lag, s (0.03)")
     e.add_argument("--plant", default=str(PLANT))
     e.add_argument("--figure", default=None, help="figure path (default OUT/fast_circle.png)")
+    e.add_argument(
+        "--rate-hz",
+        type=_rate_hz,
+        default=RATE_HZ,
+        help=f"trajectory_node's rate_hz on the circles, Hz (default {RATE_HZ:g}, its default; recorded "
+        "in report.json, read back by report)",
+    )
     e.add_argument(
         "--resume", action="store_true", help="keep the runs OUT holds already (their figures from the bags)"
     )
