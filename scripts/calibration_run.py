@@ -809,6 +809,9 @@ def _circle(
     return {
         **circle_stats(out / f"{name}_{key}_bag", key, rate_hz),
         "trajectory_rms_mm": round(1e3 * s["rms_m"], 4),  # trajectory_node's own figure
+        # trajectory_node's stamp-paired RMS / max (on platform_position; rms_mm: the same on platform_pose)
+        "model_rms_mm": round(1e3 * s["model_rms_m"], 4) if "model_rms_m" in s else None,
+        "model_max_mm": round(1e3 * s["model_max_m"], 4) if "model_max_m" in s else None,
         # trajectory_node's error against the path at the instant each measurement shows
         "path_rms_mm": round(1e3 * s["path_rms_m"], 4) if "path_rms_m" in s else None,
         "path_max_mm": round(1e3 * s["path_max_m"], 4) if "path_max_m" in s else None,
