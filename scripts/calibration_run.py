@@ -722,6 +722,12 @@ def evaluate(args) -> dict:
             f"calibration: {out} holds runs already ({', '.join(taken)}); choose a new --out, or --resume "
             "to keep them and run the others"
         )
+    kept_rate = folder_rate_hz(out)
+    if args.resume and (taken or (out / "report.json").exists()) and kept_rate != args.rate_hz:
+        raise SystemExit(
+            f"calibration: {out} holds runs at rate_hz {kept_rate:g}, not {args.rate_hz:g}; resume with "
+            "that --rate-hz, or choose a new --out"
+        )
     t_start = time.monotonic()
     plant = plant_robot(Path(args.plant))
     everyone = [plant, *(make_robot(r) for r in robots.values())]
@@ -737,11 +743,6 @@ def evaluate(args) -> dict:
         "rate_hz": rate,  # trajectory_node's on the circles (the held-out plan plays at its default)
     }
     if args.resume and (out / "report.json").exists():  # the runs kept, with their figures and load
-        if folder_rate_hz(out) != rate:
-            raise SystemExit(
-                f"calibration: {out} holds runs at rate_hz {folder_rate_hz(out):g}, not {rate:g}; "
-                "resume with that --rate-hz, or choose a new --out"
-            )
         kept = json.loads((out / "report.json").read_text())
         report.update({k: v for k, v in kept.items() if isinstance(v, dict) and "inverse" in v})
     for name, inv in runs:

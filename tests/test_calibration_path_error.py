@@ -213,3 +213,18 @@ def test_a_bad_rate_is_refused_before_anything_runs(script, tmp_path, capsys, ra
     assert stop.value.code == 2
     assert "a setpoint rate in [1, 2000] Hz" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_resuming_a_folder_at_another_rate_is_refused(script, tmp_path, capsys):
+    """``evaluate --resume`` never mixes rates in one folder: one line, nothing run or written."""
+    import json
+
+    out = tmp_path / "runs"
+    (out / "calibrated_circle_bag").mkdir(parents=True)
+    (out / "report.json").write_text(json.dumps({"rate_hz": 100.0}))
+    before = sorted(p.name for p in out.rglob("*"))
+    with pytest.raises(SystemExit) as stop:
+        script.main(["evaluate", "calibrated=", "--out", str(out), "--runs", "circle", "--resume"])
+    assert "holds runs at rate_hz 100, not 50" in str(stop.value.code)
+    assert sorted(p.name for p in out.rglob("*")) == before
+    assert json.loads((out / "report.json").read_text()) == {"rate_hz": 100.0}
