@@ -18,19 +18,26 @@ shutdown``):
   it, a re-configure after cleanup included;
 * activate: ``_activate``; every entity it creates (and any made while active) is recorded;
 * deactivate: ``_deactivate``, then those entities are destroyed: an inactive node publishes
-  nothing (but its lifecycle status);
+  nothing (but its lifecycle status). Before its publishers go, each waits (at most ``DELIVERY_S``
+  for all together) until every reliable subscriber has acknowledged what it published: a DDS writer
+  destroyed with samples in flight drops them, and the last ones are inverse_node's release to
+  ``tension_min``. What was not acknowledged in time is a WARN in the log and counted
+  (``unacknowledged_deactivations``);
 * cleanup: ``_cleanup``; shutdown: deactivate and cleanup as needed, then *finalized*.
 
 ``/diagnostics`` carries, beside the node's own status (while active), a status ``<node>: lifecycle``
 every ``diagnostics_period`` and at each transition, in every state: ``lifecycle_state``,
-``transitions``, ``last_transition``, ``configure_error``; ERROR while the last configure failed.
+``transitions``, ``last_transition``, ``configure_error``, ``unacknowledged_deactivations``; ERROR
+while the last configure failed.
 """
 
 from __future__ import annotations
 
 import gc
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.logging import LoggingSeverity
@@ -42,6 +49,9 @@ from pcr_ros.params import Validator
 from pcr_ros.runtime import StartupError
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+#: how long deactivate waits, at most, for the reliable subscribers to acknowledge the last
+#: publications (the release ramp's end) before its publishers are destroyed, s
+DELIVERY_S = 2.0
 #: what each entity kind is destroyed with (rclpy.node.Node)
 _KINDS = (
     ("publishers", "destroy_publisher"),
@@ -72,6 +82,7 @@ class ManagedPhases(LifecycleNodeMixin):
         self._transitions = 0
         self._last_transition = "none"
         self._error = ""  # why the last configure failed ('' = it did not)
+        self._unacknowledged = 0  # deactivations whose last publications were not all acknowledged
         self._permanent = None  # entities that existed before activate (kept by deactivate)
         self._lc_pub = node_common.publisher(
             self, DiagnosticArray, "/diagnostics", node_common.DIAGNOSTICS_DEPTH
@@ -194,9 +205,27 @@ class ManagedPhases(LifecycleNodeMixin):
         """The node's own deactivate work (inverse_node: the release ramp), then no more publications."""
         try:
             self._deactivate()
+            self._await_delivery()
         finally:
             self._active = False
             self._destroy_active()
+
+    def _await_delivery(self) -> None:
+        """Wait until every reliable subscriber acknowledged what the publishers made since activate
+        published, at most DELIVERY_S for all of them; a WARN (and the count) if some did not."""
+        keep = self._permanent["publishers"] if self._permanent else set()
+        deadline = time.monotonic() + DELIVERY_S
+        late = []
+        for pub in [p for p in self.publishers if p not in keep]:
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                late.append(pub.topic_name)
+        if late:
+            self._unacknowledged += 1
+            self.get_logger().warning(
+                f"deactivate: not every subscriber acknowledged the last publications on {', '.join(late)} "
+                f"within {DELIVERY_S:g} s (a subscriber stalled or gone); they may not have arrived"
+            )
 
     def _free(self) -> None:
         self._cleanup()
@@ -239,6 +268,7 @@ class ManagedPhases(LifecycleNodeMixin):
             "transitions": self._transitions,
             "last_transition": self._last_transition,
             "configure_error": self._error or "none",
+            "unacknowledged_deactivations": self._unacknowledged,
         }
         level, message = ("error", f"configure failed: {self._error}") if self._error else ("ok", "")
         message = message or {

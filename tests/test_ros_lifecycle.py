@@ -181,6 +181,11 @@ def test_inverse_lifecycle_every_transition_and_the_release_at_the_slew_limit(do
         probe.spin_until(lambda: np.array_equal(timed.rows[-1][1], np.full(9, t_min)), ANSWER_S)
         ramp = timed.rows[n_before - 1 :]  # from the settled command on
         np.testing.assert_array_equal(ramp[-1][1], np.full(9, t_min))  # released to tension_min
+        # our reliable readers acknowledged the release before the writers went (lifecycle._await_delivery)
+        assert probe.spin_until(
+            lambda: lifecycle_status(topics, "inverse_node")[2]["lifecycle_state"] == "inactive", ANSWER_S
+        )
+        assert lifecycle_status(topics, "inverse_node")[2]["unacknowledged_deactivations"] == "0", node.log
         bad = _violations(ramp, rate, hold)
         assert not bad, (
             f"{len(bad)} of {len(ramp)} ramp steps over the limit (dt s, step N, allowed N): {bad}"
