@@ -51,7 +51,8 @@ from pcr_ros.runtime import StartupError
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 #: how long deactivate waits, at most, for the reliable subscribers to acknowledge the last
 #: publications (the release ramp's end) before its publishers are destroyed, s
-DELIVERY_S = 2.0
+DELIVERY_S = 3.0
+_NOW = Duration(seconds=0)  # wait_for_all_acked: only ask
 #: what each entity kind is destroyed with (rclpy.node.Node)
 _KINDS = (
     ("publishers", "destroy_publisher"),
@@ -214,12 +215,14 @@ class ManagedPhases(LifecycleNodeMixin):
         """Wait until every reliable subscriber acknowledged what the publishers made since activate
         published, at most DELIVERY_S for all of them; a WARN (and the count) if some did not."""
         keep = self._permanent["publishers"] if self._permanent else set()
+        pending = [p for p in self.publishers if p not in keep]
         deadline = time.monotonic() + DELIVERY_S
-        late = []
-        for pub in [p for p in self.publishers if p not in keep]:
-            left = max(0.0, deadline - time.monotonic())
-            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-                late.append(pub.topic_name)
+        while True:  # polled: a blocking wait_for_all_acked holds up the writer's own repairs
+            pending = [p for p in pending if not p.wait_for_all_acked(_NOW)]
+            if not pending or time.monotonic() >= deadline:
+                break
+            time.sleep(0.01)
+        late = [p.topic_name for p in pending]
         if late:
             self._unacknowledged += 1
             self.get_logger().warning(
