@@ -480,17 +480,14 @@ _NO_ROTATION = np.eye(3)
 
 def _track_layout(robot):
     """The robot's constants of :func:`_track_answer`, derived once per robot: (nx, M, the shape
-    (nx, M) of dx/dT, the state's platform position and joint-wrench slices, the tip forces' shape
-    (legs, 3) for spherical joints or None (fixed joints: ``layout.tip_loads``), the transposed rest
-    rotation and whether it is not the identity)."""
+    (nx, M) of dx/dT, the state's platform position slice, the transposed rest rotation and whether
+    it is not the identity)."""
     c = robot.__dict__.get("_track_layout")
     if c is None:
-        lay = robot.layout
         rest = _rest_inverse(robot)
-        spherical = (lay.n_legs, 3) if lay.joint_size == 3 else None
         nx, m = robot.nx, robot.n_tensions
         rest_T = _NO_ROTATION if rest is None else rest
-        c = (nx, m, (nx, m), lay.p, lay.l, spherical, rest_T, rest is not None)
+        c = (nx, m, (nx, m), robot.layout.p, rest_T, rest is not None)
         robot._track_layout = c
     return c
 
@@ -517,7 +514,7 @@ def _track_answer(
     if eq.jacobian is None or guess.hessian is None:
         return None
     lo, hi, lo_eps, hi_eps = bounds
-    nx, m, x_shape, p_slice, l_slice, forces_shape, rest, has_rest = _track_layout(robot)
+    nx, m, x_shape, p_slice, rest, has_rest = _track_layout(robot)
     x, T = eq.state.copy(), guess.tensions.copy()  # T: clipped to [lo, hi] by the kernel
     X0 = guess.sensitivity
     has_X0 = X0 is not None and X0.shape == x_shape
@@ -566,16 +563,13 @@ def _track_answer(
     if has_X0 and out[0] == 0:  # converged at the start (an unchanged target): J, D were not written
         J, D = eq.jacobian, eq.tension_jacobian
     res_norm = float(out[1])
-    if forces_shape is None:
-        forces, moments = robot.layout.tip_loads(x)
-    else:
-        forces, moments = x[l_slice].reshape(forces_shape), np.zeros(forces_shape)
+    forces, moments = robot.layout.tip_loads(x)  # copies
     position = x[p_slice]
     answer = Equilibrium(
         T,
         position.copy(),
         R,
-        forces.copy() if forces_shape else forces,
+        forces,
         res_norm <= robot.tol,
         0,
         res_norm,
