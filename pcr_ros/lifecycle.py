@@ -214,8 +214,7 @@ class ManagedPhases(LifecycleNodeMixin):
     def _await_delivery(self) -> None:
         """Wait until every reliable subscriber acknowledged what the publishers made since activate
         published, at most DELIVERY_S for all of them; a WARN (and the count) if some did not."""
-        keep = self._permanent["publishers"] if self._permanent else set()
-        pending = [p for p in self.publishers if p not in keep]
+        pending = self._since_activate("publishers")
         deadline = time.monotonic() + DELIVERY_S
         while True:  # polled: a blocking wait_for_all_acked holds up the writer's own repairs
             pending = [p for p in pending if not p.wait_for_all_acked(_NOW)]
@@ -242,11 +241,15 @@ class ManagedPhases(LifecycleNodeMixin):
     def _destroy_active(self) -> None:
         """Destroy every entity made since activate began (publishers, subscriptions, timers, services,
         clients); the lifecycle services, the parameter services and the process timers stay."""
-        keep = self._permanent or {kind: set() for kind, _ in _KINDS}
         for kind, destroy in _KINDS:
-            for entity in [e for e in getattr(self, kind) if e not in keep[kind]]:
+            for entity in self._since_activate(kind):
                 getattr(self, destroy)(entity)
         self._permanent = None
+
+    def _since_activate(self, kind: str) -> list:
+        """The node's entities of ``kind`` (an attribute of _KINDS) made since activate began."""
+        keep = self._permanent[kind] if self._permanent else set()
+        return [e for e in getattr(self, kind) if e not in keep]
 
     @staticmethod
     def _freeze_heap() -> None:
