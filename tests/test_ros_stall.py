@@ -176,13 +176,41 @@ def _fresh(probe, diag, pred=lambda values: True, step=None) -> dict:
     return found[0]
 
 
-def _stopped(node, seconds, probe, publish):
-    """SIGSTOP ``node`` for ``seconds`` while ``publish()`` keeps streaming, then SIGCONT."""
+def _stopped(node, seconds, probe, publish) -> float:
+    """SIGSTOP ``node`` for ``seconds`` while ``publish()`` keeps streaming, then SIGCONT; the monotonic
+    time of the SIGCONT."""
     node.proc.send_signal(signal.SIGSTOP)
     try:
         _stream(probe, seconds, publish)
     finally:
         node.proc.send_signal(signal.SIGCONT)
+    return time.monotonic()
+
+
+#: the probe's longest feed gap that still tests a stopped node: its inputs kept arriving
+FEED_GAP_S = 0.3
+#: a publication to a stopped process was seen to block the probe for 1 s (Fast DDS's shared-memory
+#: transport checks whether the reader of a full port is alive): an episode in which the probe itself
+#: paused is no test of the node, and is run again, at most this many times in all
+EPISODES = 3
+
+
+class Feed:
+    """``publish()`` with the monotonic time of each call: whether the probe itself paused."""
+
+    def __init__(self, publish):
+        self.publish, self.times = publish, []
+
+    def __call__(self):
+        self.times.append(time.monotonic())
+        self.publish()
+
+    def longest_gap(self, since: float) -> float:
+        """The longest gap between calls from ``since`` (monotonic s) to now, s: the gap spanning
+        ``since`` and the one up to now included."""
+        t = [x for x in self.times if x >= since]
+        before = [x for x in self.times if x < since]
+        return float(np.diff(before[-1:] + t + [time.monotonic()]).max())
 
 
 @pytest.mark.ros
@@ -334,9 +362,11 @@ def test_trajectory_node_stopped_while_feedback_arrives_is_no_broken_loop_a_real
         s.header.stamp = probe.node.get_clock().now().to_msg()
         pub_s.publish(s)
 
-    def both():
+    def both_now():
         measurement()
         state()
+
+    both = Feed(both_now)
 
     def fresh(pred):  # a status newer than now satisfies pred
         n0 = len(diag.all())
@@ -357,13 +387,20 @@ def test_trajectory_node_stopped_while_feedback_arrives_is_no_broken_loop_a_real
         def stalled(v):  # a status after the stop: the node counted it
             return int(v["stalls"]) > int(d0["stalls"])
 
-        with _no_collector_pauses():  # (its collection first, then the inputs stream again)
-            # compared with the counts before the stop: the probe itself may pause on a loaded machine
-            d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, both))
-            lines = traj.log.count("loop broken")
-            _stopped(traj, STALL_S, probe, both)
-            d = _fresh(probe, diag, stalled, lambda: _stream(probe, 0.1, both))
-        assert d["feedback_timeouts"] == d0["feedback_timeouts"], (d0, d, traj.log)
+        for _ in range(EPISODES):
+            with _no_collector_pauses():  # (its collection first, then the inputs stream again)
+                # compared with the counts before the stop: the probe itself may pause on a loaded machine
+                d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, both))
+                lines = traj.log.count("loop broken")
+                resumed = _stopped(traj, STALL_S, probe, both)
+                # on for longer than the silence the judge allows after a stall (timeout - max_gap = 0.5 s)
+                _stream(probe, 0.8 * TIMEOUT_S, both)
+                d = _fresh(probe, diag, stalled, lambda: _stream(probe, 0.1, both))
+            gap = both.longest_gap(resumed)
+            if gap < FEED_GAP_S:
+                break
+        assert gap < FEED_GAP_S, f"the probe paused for {gap:.3f} s after the stop in every episode"
+        assert d["feedback_timeouts"] == d0["feedback_timeouts"], (d0, d, traj.log[-2000:])
         assert traj.log.count("loop broken") == lines, traj.log
         assert float(d["longest_stall_s"]) >= 0.9 * STALL_S, d  # the node saw the stop
         # a real silence of platform_position, the node awake: the loop is broken within that length
@@ -401,15 +438,9 @@ def test_simulator_node_stopped_while_commands_arrive_takes_no_plain_copy(domain
     topics = Topics(probe, ns)
     diag = Diagnostics(topics, "simulator_node")
     sent = set()  # (sec, nanosec) of every stamped command
-    gaps = [0.0]  # the probe's own longest gap between two publications, s
-    last = [None]
     k = [0]
 
-    def both():
-        now = time.monotonic()
-        if last[0] is not None:
-            gaps[0] = max(gaps[0], now - last[0])
-        last[0] = now
+    def both_now():
         k[0] += 1
         t = [1.0 + 0.5 * math.sin(0.05 * k[0] + i) for i in range(9)]
         s = JointState()
@@ -419,6 +450,7 @@ def test_simulator_node_stopped_while_commands_arrive_takes_no_plain_copy(domain
         pub_state.publish(s)
         topics.pub_tensions.publish(Float64MultiArray(data=t))
 
+    both = Feed(both_now)
     sim = NodeProcess("simulator_node", domain, {"diagnostics_period": 0.2}, namespace=ns)
     try:
         assert probe.wait_for_subscriber(pub_state), sim.log
@@ -432,14 +464,11 @@ def test_simulator_node_stopped_while_commands_arrive_takes_no_plain_copy(domain
             STARTUP_S,
             lambda: _stream(probe, 0.1, both),
         ), sim.log
-        # The stop is shorter than 1 s: a publication to a stopped process was seen to block the probe for
-        # 1 s (Fast DDS's shared-memory transport checks whether the reader of a full port is alive).
-        for _ in range(3):  # a phase in which the probe itself paused after the stop is no test: again
+        for _ in range(EPISODES):  # (the stop is shorter than the probe's 1 s blocks, see FEED_GAP_S)
             with _no_collector_pauses():
                 d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, both))
                 n0 = len(topics.positions)
-                _stopped(sim, SIM_STOP_S, probe, both)
-                gaps[0], last[0] = 0.0, None
+                resumed = _stopped(sim, SIM_STOP_S, probe, both)
                 # a status after the stop and after what it queued (the overdue timers run first)
                 _stream(probe, 0.5, both)
                 d = _fresh(
@@ -450,9 +479,10 @@ def test_simulator_node_stopped_while_commands_arrive_takes_no_plain_copy(domain
                     ),
                     lambda: _stream(probe, 0.1, both),
                 )
-            if gaps[0] < 0.3:
+            gap = both.longest_gap(resumed)
+            if gap < FEED_GAP_S:
                 break
-        assert gaps[0] < 0.3, f"the probe paused for {gaps[0]:.3f} s after the stop in every try"
+        assert gap < FEED_GAP_S, f"the probe paused for {gap:.3f} s after the stop in every episode"
         after = topics.positions[n0:]
         foreign = [p.header.stamp for p in after if (p.header.stamp.sec, p.header.stamp.nanosec) not in sent]
         assert after and not foreign, (len(after), foreign[:3], sim.log)
