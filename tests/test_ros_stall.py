@@ -272,23 +272,30 @@ def test_inverse_node_stopped_while_targets_arrive_is_no_timeout_a_real_silence_
                 and (like is None or np.array_equal(last, like))
             )
 
-        stream_a, stream_b = target(a), target(b)
-        assert probe.spin_until(settled, ANSWER_S, lambda: _stream(probe, 0.1, stream_a)), node.log
-        at_a = timed.rows[-1][1]
-
-        def more_b():
-            _stream(probe, 0.1, stream_b)
+        streams = (target(a), target(b))
+        assert probe.spin_until(settled, ANSWER_S, lambda: _stream(probe, 0.1, streams[0])), node.log
 
         def stalled(v):  # a status after the stop: the node counted it
             return int(v["stalls"]) > int(d0["stalls"])
 
-        with _no_collector_pauses():  # (its collection first, then the inputs stream again)
-            # compared with the counts before the stop: the probe itself may pause on a loaded machine
-            d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, stream_a))
-            n_stall, lines = len(timed), node.log.count("command timeout")
-            _stopped(node, STALL_S, probe, stream_b)
-            assert probe.spin_until(lambda: settled(unlike=at_a), ANSWER_S, more_b), node.log
-            d = _fresh(probe, diag, stalled, more_b)
+        for k in range(EPISODES):  # a to b, (b to a, a to b, if the probe paused: see FEED_GAP_S)
+            here, there = streams[k % 2], Feed(streams[(k + 1) % 2])
+            at_a = timed.rows[-1][1]  # (the command before the stop, whichever target it is)
+
+            def more_b():
+                _stream(probe, 0.1, there)
+
+            with _no_collector_pauses():  # (its collection first, then the inputs stream again)
+                # compared with the counts before the stop: the probe itself may pause on a loaded machine
+                d0 = _fresh(probe, diag, step=lambda: _stream(probe, 0.1, here))
+                n_stall, lines = len(timed), node.log.count("command timeout")
+                resumed = _stopped(node, STALL_S, probe, there)
+                assert probe.spin_until(lambda: settled(unlike=at_a), ANSWER_S, more_b), node.log
+                d = _fresh(probe, diag, stalled, more_b)
+            gap = there.longest_gap(resumed)
+            if gap < FEED_GAP_S:
+                break
+        assert gap < FEED_GAP_S, f"the probe paused for {gap:.3f} s after the stop in every episode"
         at_b = timed.rows[-1][1]
         assert np.abs(at_b - at_a).max() > 2 * rate / hold, (at_a, at_b)  # b is a ramp away
         assert (d["timeouts"], d["held"]) == (d0["timeouts"], d0["held"]), (d0, d, node.log)
