@@ -18,8 +18,9 @@ shutdown``):
   it, a re-configure after cleanup included;
 * activate: ``_activate``; every entity it creates (and any made while active) is recorded;
 * deactivate: ``_deactivate``, then those entities are destroyed: an inactive node publishes
-  nothing (but its lifecycle status). Before its publishers go, each waits (at most ``DELIVERY_S``
-  for all together) until every reliable subscriber has acknowledged what it published: a DDS writer
+  nothing (but its lifecycle status). Before its publishers go, each (but ``/diagnostics``) waits (at
+  most ``DELIVERY_S`` for all together) until every reliable subscriber has acknowledged what it
+  published: a DDS writer
   destroyed with samples in flight drops them, and the last ones are inverse_node's release to
   ``tension_min``. What was not acknowledged in time is a WARN in the log and counted
   (``unacknowledged_deactivations``);
@@ -52,6 +53,10 @@ SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FA
 #: how long deactivate waits, at most, for the reliable subscribers to acknowledge the last
 #: publications (the release ramp's end) before its publishers are destroyed, s
 DELIVERY_S = 3.0
+#: publishers deactivate does not wait for: a status is superseded by the next one (the lifecycle
+#: status goes on in every state), and a monitor slow to acknowledge (a busy rqt, a probe reading a
+#: 500 Hz stream) must neither hold up a deactivate nor make it warn
+NOT_AWAITED = frozenset({"/diagnostics"})
 _NOW = Duration(seconds=0)  # wait_for_all_acked: only ask
 #: what each entity kind is destroyed with (rclpy.node.Node)
 _KINDS = (
@@ -214,7 +219,7 @@ class ManagedPhases(LifecycleNodeMixin):
     def _await_delivery(self) -> None:
         """Wait until every reliable subscriber acknowledged what the publishers made since activate
         published, at most DELIVERY_S for all of them; a WARN (and the count) if some did not."""
-        pending = self._since_activate("publishers")
+        pending = [p for p in self._since_activate("publishers") if p.topic_name not in NOT_AWAITED]
         deadline = time.monotonic() + DELIVERY_S
         while True:  # polled: a blocking wait_for_all_acked holds up the writer's own repairs
             pending = [p for p in pending if not p.wait_for_all_acked(_NOW)]
