@@ -22,11 +22,10 @@ import time
 
 import numpy as np
 import pytest
-from slew_checks import Timed
-from test_ros_lifecycle import Lifecycle, _settle_loaded, command, lifecycle_status
+from test_ros_lifecycle import _settle_loaded, lifecycle_status, managed_inverse
 from test_ros_nodes import MODEL_PATH, Topics, domain, model, probe  # noqa: F401 (fixtures)
 
-from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, NodeProcess, ros_env
+from pcr_ros.bench.harness import ANSWER_S, STARTUP_S, ros_env
 from pcr_ros.lifecycle import DELIVERY_S
 
 pytestmark = pytest.mark.ros
@@ -112,7 +111,6 @@ class Driver:
 
 def test_a_driver_stalled_during_the_release_still_gets_its_last_command(domain, probe, model, tmp_path):
     from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions
-    from std_msgs.msg import Float64MultiArray
 
     ns = "/lc_delivery"
     t_min = 0.5
@@ -130,12 +128,7 @@ def test_a_driver_stalled_during_the_release_still_gets_its_last_command(domain,
     profile.write_text(SMALL_UDP)
     driver = Driver(domain, f"{ns}/tensions", str(profile))
     try:
-        with NodeProcess(
-            "inverse_lifecycle_node", domain, params, namespace=ns, command=command("inverse_lifecycle_node")
-        ) as node:
-            topics = Topics(probe, ns)
-            timed = Timed(probe, Float64MultiArray, f"{ns}/tensions", "data")
-            lc = Lifecycle(probe, f"{ns}/inverse_node")
+        with managed_inverse(domain, probe, ns, params) as (node, topics, timed, lc):
             assert lc.set("configure"), node.log
             release = np.full(9, t_min)
             for _ in range(EPISODES):

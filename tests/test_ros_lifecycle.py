@@ -14,6 +14,7 @@ nothing compiles or imports after the first configure, a re-configure after clea
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -114,6 +115,23 @@ def _quiet(topics, probe, target, seconds=1.0):
     return len(topics.tensions) == n0 and len(topics.states) == s0 and graph == 0
 
 
+@contextlib.contextmanager
+def managed_inverse(domain, probe, ns: str, params: dict):
+    """inverse_lifecycle_node (the installed executable) in ``ns``, unconfigured: its process, the probe's
+    Topics of ``ns``, its ``tensions`` with DDS source times (Timed) and its Lifecycle services."""
+    from std_msgs.msg import Float64MultiArray
+
+    with NodeProcess(
+        "inverse_lifecycle_node", domain, params, namespace=ns, command=command("inverse_lifecycle_node")
+    ) as node:
+        yield (
+            node,
+            Topics(probe, ns),
+            Timed(probe, Float64MultiArray, f"{ns}/tensions", "data"),
+            Lifecycle(probe, f"{ns}/inverse_node"),
+        )
+
+
 def _settle_loaded(topics, probe, model, timeout=60.0):
     """Send targets until the command has settled with its largest tension above 2 N; return it."""
     for p in _targets(model, 6):
@@ -133,8 +151,6 @@ def _settle_loaded(topics, probe, model, timeout=60.0):
 
 
 def test_inverse_lifecycle_every_transition_and_the_release_at_the_slew_limit(domain, probe, model):
-    from std_msgs.msg import Float64MultiArray
-
     ns = "/lc_inv"
     rate, hold, t_min = 40.0, 50.0, 0.5
     params = {
@@ -146,12 +162,7 @@ def test_inverse_lifecycle_every_transition_and_the_release_at_the_slew_limit(do
         "command_timeout": 0.0,
         "diagnostics_period": 0.2,
     }
-    with NodeProcess(
-        "inverse_lifecycle_node", domain, params, namespace=ns, command=command("inverse_lifecycle_node")
-    ) as node:
-        topics = Topics(probe, ns)
-        timed = Timed(probe, Float64MultiArray, f"{ns}/tensions", "data")
-        lc = Lifecycle(probe, f"{ns}/inverse_node")
+    with managed_inverse(domain, probe, ns, params) as (node, topics, timed, lc):
         target = _targets(model, 1)[0]
         assert lc.get() == "unconfigured", node.log
         assert probe.spin_until(lambda: lifecycle_status(topics, "inverse_node") is not None, ANSWER_S), (
