@@ -110,8 +110,6 @@ class Driver:
 
 
 def test_a_driver_stalled_during_the_release_still_gets_its_last_command(domain, probe, model, tmp_path):
-    from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions
-
     ns = "/lc_delivery"
     t_min = 0.5
     params = {
@@ -141,18 +139,11 @@ def test_a_driver_stalled_during_the_release_still_gets_its_last_command(domain,
                     node.log,
                 )
                 os.kill(driver.proc.pid, signal.SIGSTOP)
-                res = probe.call(
-                    lc._available, GetAvailableTransitions.Request(), timeout=120, resend_after=10
-                )
-                tr = next(
-                    d.transition for d in res.available_transitions if d.transition.label == "deactivate"
-                )
-                answer = lc._change.call_async(ChangeState.Request(transition=tr))
+                answer = lc.start("deactivate")
                 released = lambda: len(timed) and np.array_equal(timed.rows[-1][1], release)  # noqa: E731
                 assert probe.spin_until(released, ANSWER_S), node.log  # the ramp has ended (we heard it)
-                os.kill(
-                    driver.proc.pid, signal.SIGCONT
-                )  # while the transition waits for the acknowledgements
+                # resumed while the transition waits for the acknowledgements
+                os.kill(driver.proc.pid, signal.SIGCONT)
                 late = time.time() - timed.rows[-1][0]  # since the release was published (its source time)
                 assert probe.spin_until(answer.done, ANSWER_S) and answer.result().success, node.log
                 assert lc.get() == "inactive"

@@ -58,6 +58,25 @@ class Lifecycle:
             self._get, GetState.Request(), timeout=120, resend_after=10
         ).current_state.label
 
+    def available(self, label: str):
+        """The available transition of that label (a lifecycle_msgs TransitionDescription; a query,
+        re-sent after 10 s unanswered)."""
+        from lifecycle_msgs.srv import GetAvailableTransitions
+
+        res = self.probe.call(
+            self._available, GetAvailableTransitions.Request(), timeout=120, resend_after=10
+        )
+        labels = [d.transition.label for d in res.available_transitions]
+        assert label in labels, (label, labels)
+        return next(d for d in res.available_transitions if d.transition.label == label)
+
+    def start(self, label: str):
+        """ChangeState to the available transition of that label, sent once, not waited for: its
+        future (for a test that acts while the transition runs; ``set`` otherwise)."""
+        from lifecycle_msgs.srv import ChangeState
+
+        return self._change.call_async(ChangeState.Request(transition=self.available(label).transition))
+
     def set(self, label: str) -> bool:
         """``ros2 lifecycle set``: the available transition of that label, then ChangeState; its
         success.
@@ -65,14 +84,9 @@ class Lifecycle:
         A ChangeState is never sent twice blindly: unanswered for 20 s, the node's state is asked. At
         the transition's goal, the answer was lost and the transition succeeded; still at the start
         state, the request was lost and is sent again; a transition state means it is still running."""
-        from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions
+        from lifecycle_msgs.srv import ChangeState
 
-        res = self.probe.call(
-            self._available, GetAvailableTransitions.Request(), timeout=120, resend_after=10
-        )
-        labels = [d.transition.label for d in res.available_transitions]
-        assert label in labels, (label, labels)
-        found = next(d for d in res.available_transitions if d.transition.label == label)
+        found = self.available(label)
         start, goal = found.start_state.label, found.goal_state.label
         deadline = time.monotonic() + 120
         while True:
