@@ -211,8 +211,15 @@ def test_command_timeout(domain, probe, model, action):
         # targets exceed the timeout (a real timeout, recovered), so count episodes, not lines
         assert node.log.count("command timeout:") == node.log.count("command timeout over") + 1
         _answer(topics, p)  # recovery on the next valid target
-        assert probe.spin_until(lambda: diag.latest()[0] == 0, ANSWER_S), diag.all()
-        assert "command timeout over" in node.log
+        # a hold is OK-level already: wait on timed_out_now (published at the recovery) and the log line
+        assert probe.spin_until(
+            lambda: (
+                diag.latest()[0] == 0
+                and diag.latest()[2].get("timed_out_now") == "False"
+                and "command timeout over" in node.log
+            ),
+            ANSWER_S,
+        ), (diag.all(), node.log)
         # every step in time, from the first command (the ramp from tension_min) to the recovery
         assert timed.heard_every_publication(), timed.seqs[:5]
         lo = command_bounds(model.make_robot(), 0.5, 20.0)[0]
