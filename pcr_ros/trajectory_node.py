@@ -1,10 +1,11 @@
 """trajectory_node: streams setpoints on ``target`` and measures how well ``platform_position`` tracks them.
 
 Publishes ``target`` (geometry_msgs/Point, m, base frame) and ``target_stamped`` (PointStamped, the
-same setpoint with its publication stamp) at ``rate_hz`` along a periodic path (circle, figure8, helix,
-line, waypoints; see pcr_ros.trajectories; placed by pcr_ros.path_placement: on a robot whose reachable
-set is a thin shell the default circle, figure8, helix and line are laid on the shell; waypoints are
-the user's, each unreachable one is named at start-up). It holds the first setpoint until the first
+same setpoint, stamped with the tick's instant: the path advances on these stamps) at ``rate_hz``
+along a periodic path (circle, figure8, helix, line, waypoints; see pcr_ros.trajectories; placed by
+pcr_ros.path_placement: on a robot whose reachable set is a thin shell the default circle, figure8,
+helix and line are laid on the shell; waypoints are the user's, each unreachable one is named at
+start-up). It holds the first setpoint until the first
 measurement arrives (``wait_for_measurement``) and for ``settle_time``, then runs ``cycles`` periods. Each
 ``platform_position`` (geometry_msgs/PointStamped) is compared with the latest setpoint and, through
 its header stamp, with the setpoint that produced it (pcr_ros.tracking_error); each
@@ -220,7 +221,7 @@ class TrajectoryNode(Node):
         self.phase = 0.0  # cycles completed (fractional)
         self._t_stage = time.monotonic()
         self._answered_at = None  # when a measurement first showed the loop's answer (see _loop_settled)
-        self._t_last = None
+        self._stamp_last = None  # ns, the setpoints' clock: the running phase's last advance
         self._t0 = None  # start of the first cycle
         self.target = self._setpoint(0.0)
         self._target_cycle = 0
@@ -400,6 +401,11 @@ class TrajectoryNode(Node):
             return  # publishing any more (rosout would fail), the run ends in close()
         v = self.params.values
         now = time.monotonic()
+        # the setpoint's stamp and the phase it is taken at are one instant of one clock (the setpoints'):
+        # path_phase() reads the path back from any (stamp, phase) pair of the timeline, so a pair whose
+        # stamp was read later than its phase (a preemption in between) would shift the path it tells
+        stamp = self.get_clock().now().to_msg()
+        key = stamp.sec * 1_000_000_000 + stamp.nanosec
         node_common.tick_awake(self._awake, now, self.report, "feedback_timeout, measurement_timeout")
         if self.stage == "waiting" and self._waiting_silence.exceeds(v["measurement_timeout"], now):
             self.get_logger().error(
@@ -409,13 +415,14 @@ class TrajectoryNode(Node):
             self.exit_code = 1
             return self._finish()
         if self.stage == "settling" and self._loop_settled(now, v):
-            self.stage, self._t0, self._t_last = "running", now, now
+            self.stage, self._t0, self._stamp_last = "running", now, key
             self._open_spool(v)
         if self.stage in ("settling", "running"):
             self._watch_feedback(now, v["feedback_timeout"])
         if self.stage == "running":
-            self.phase += (now - self._t_last) / v["period"]
-            self._t_last = now
+            # on the setpoints' clock, never backwards (a system clock stepped back: no advance that tick)
+            self.phase += max(key - self._stamp_last, 0) * 1e-9 / v["period"]
+            self._stamp_last = key
             if v["cycles"] and self.phase >= v["cycles"]:
                 return self._finish()
             self._report_cycles(int(self.phase))
@@ -424,8 +431,6 @@ class TrajectoryNode(Node):
         lead = 0.5 / (v["rate_hz"] * v["period"]) if v["hold_lead"] and self.stage == "running" else 0.0
         self.target = self._setpoint(self.phase + lead)
         self._target_cycle = int(self.phase)
-        stamp = self.get_clock().now().to_msg()
-        key = stamp.sec * 1_000_000_000 + stamp.nanosec
         if self._pose_path(v):
             self.pub_pose.publish(pose_stamped(self.target, self.target_rotation, stamp, v["frame_id"]))
             self._sent_rot[key] = self.target_rotation

@@ -308,9 +308,19 @@ def test_a_platform_moving_along_the_path_between_setpoints_is_on_it(probe):
     """The probe is a robot that moves smoothly along the circle: each setpoint (stamp S) is answered by
     the path's position AGE s after S, as platform_position (stamped S: the setpoint held then is 0.094 mm
     away, AGE against half a setpoint period) and as platform_position_sampled (stamped S + AGE, the
-    instant it shows). trajectory_node's error against the path is zero (to rounding), its stamp-paired
-    error against the held setpoint is speed x (0.5 / rate_hz - AGE): each setpoint leads its stamp by
-    half a period (``hold_lead``)."""
+    instant it shows), both published at S + AGE, not before (no measurement from the future).
+    trajectory_node's error against the path is zero (to rounding), its stamp-paired error against the
+    held setpoint is speed x (0.5 / rate_hz - AGE): each setpoint leads its stamp by half a period
+    (``hold_lead``). While it runs, trajectory_node is SIGSTOPped for 30-60 ms again and again: its timer
+    then ticks at the SIGCONT and again at the next period boundary, so two setpoints come closer than
+    AGE and a sample is read back against the later one's (stamp, phase) (path_phase): exact only when
+    every setpoint's stamp and phase are one instant (a load-made preemption between the two once gave
+    0.026 mm)."""
+    import random
+    import signal
+    import time
+    from collections import deque
+
     from geometry_msgs.msg import PointStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -322,20 +332,34 @@ def test_a_platform_moving_along_the_path_between_setpoints_is_on_it(probe):
         for t in ("platform_position", "platform_position_sampled")
     }
     lead = 0.5 / rate  # s: the setpoint is the path this long after its stamp (while running)
+    due = deque()  # (publication time ns, topic, message), in stamp order
+    moving_since, last_point = [None], [None]
 
     def answer(msg):
+        xy = (msg.point.x, msg.point.y)
+        if moving_since[0] is None and last_point[0] is not None and xy != last_point[0]:
+            moving_since[0] = time.monotonic()  # running: the setpoints move
+        last_point[0] = xy
         angle = math.atan2(msg.point.y - centre[1], msg.point.x - centre[0])
         angle += 2.0 * math.pi * (age - lead) / period  # the path at S + age
         point = centre + size * np.array([math.cos(angle), math.sin(angle), 0.0])
+        s_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         for topic, shift in (("platform_position", 0), ("platform_position_sampled", round(age * 1e9))):
             m = PointStamped()
             m.header.frame_id = msg.header.frame_id
-            ns_ = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + shift
+            ns_ = s_ns + shift
             m.header.stamp.sec, m.header.stamp.nanosec = ns_ // 1_000_000_000, ns_ % 1_000_000_000
             m.point.x, m.point.y, m.point.z = (float(c) for c in point)
+            due.append((s_ns + round(age * 1e9), topic, m))
+
+    def publish_due():
+        now = probe.node.get_clock().now().nanoseconds  # the setpoints' clock (both on system time)
+        while due and due[0][0] <= now:
+            _, topic, m = due.popleft()
             pubs[topic].publish(m)
 
     probe.node.create_subscription(PointStamped, f"{ns}/target_stamped", answer, qos)
+    probe.node.create_timer(0.001, publish_due)
     diag = _Diag(probe, f"{ns}/trajectory_node")
     traj = NodeProcess(
         "trajectory_node",
@@ -351,12 +375,24 @@ def test_a_platform_moving_along_the_path_between_setpoints_is_on_it(probe):
         },
         namespace=ns,
     )
+    rng, pauses = random.Random(7), 0
     try:
-        assert probe.spin_until(lambda: not traj.alive, STARTUP_S + 2 * period), traj.log
+        end = time.monotonic() + STARTUP_S + 2 * period
+        while traj.alive and time.monotonic() < end:
+            probe.spin_for(0.2)
+            if moving_since[0] is not None and time.monotonic() - moving_since[0] > 0.3 and traj.alive:
+                traj.proc.send_signal(signal.SIGSTOP)
+                try:
+                    time.sleep(rng.uniform(0.03, 0.06))
+                finally:
+                    traj.proc.send_signal(signal.SIGCONT)
+                pauses += 1
+        assert not traj.alive, traj.log
         probe.spin_for(0.3)
     finally:
         traj.stop()
     assert traj.proc.returncode == 0, traj.log
+    assert pauses >= 8, pauses
     last = diag.got[-1][2]
     speed_mm = 2.0 * math.pi * size * 1e3 / period
     assert int(last["path_samples"]) >= 0.9 * int(last["paired"]) > 50
