@@ -105,3 +105,26 @@ def _violations(rows, rate, hold, tol=TOL_S, start=None):
         if step > allowed:
             out.append((dt, step, allowed))
     return out
+
+
+def _same(a, b) -> bool:
+    return bool(np.allclose(a, b, atol=1e-9))
+
+
+def plant_before_first_command(plant_rows, old_commands, first, t_old: float, s0: float) -> list:
+    """The plant samples (source time s, tensions N) written in (``t_old``, ``s0``) that break "the
+    plant carries the killed node's last command until the restarted node's first": ``t_old`` is
+    when the killed node wrote its last command (``old_commands[-1]``, held), ``s0`` when the new
+    node wrote its first (``first``) on tension_state. The plant takes a command when it arrives, so
+    the first samples of that window may still show earlier commands of the killed node (written
+    before ``t_old``, not yet applied); from the first sample that carries the held command on,
+    every sample is that command or ``first`` (its plain copy, taken between the node's two writes).
+    No sample of the held command in the window counts as a break (the empty list is only returned
+    when it is there)."""
+    held = old_commands[-1]
+    window = [(t, x) for t, x in plant_rows if t_old < t < s0]
+    i = next((k for k, (_, x) in enumerate(window) if _same(x, held)), None)
+    if i is None:
+        return window or [(t_old, None)]
+    lagging = [(t, x) for t, x in window[:i] if not any(_same(x, c) for c in old_commands)]
+    return lagging + [(t, x) for t, x in window[i:] if not (_same(x, held) or _same(x, first))]

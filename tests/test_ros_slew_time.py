@@ -12,7 +12,15 @@ import time
 
 import numpy as np
 import pytest
-from slew_checks import TOL_S, Timed, _violations, hear_the_first_command, writers  # noqa: F401 (re-exported)
+from slew_checks import (  # noqa: F401 (re-exported)
+    TOL_S,
+    Timed,
+    _same,
+    _violations,
+    hear_the_first_command,
+    plant_before_first_command,
+    writers,
+)
 from test_ros_nodes import MODEL_PATH, Topics, _answer, _targets, domain, model, probe  # noqa: F401 (fixtures)
 from test_ros_safety import Diagnostics
 
@@ -20,6 +28,29 @@ from pcr_ros.bench.harness import ANSWER_S, NodeProcess
 from pcr_ros.robot_source import command_bounds
 
 pytestmark = pytest.mark.ros
+
+
+def _plant_report(held, c_first, commands, plant, n_cmd, odd, probe) -> str:
+    """Why the plant carried something else before the restarted node's first command (a str: pytest
+    shows it whole): each odd sample's time, values and what it equals among the commands heard."""
+    s0, t_old = commands.rows[n_cmd][0], commands.rows[n_cmd - 1][0]
+    fmt = lambda v: np.array2string(np.asarray(v), precision=8, max_line_width=200)  # noqa: E731
+    lines = [
+        f"held {fmt(held)}",
+        f"first command {fmt(c_first)} at s0; the killed node's last at s0 - {s0 - t_old:.6f} s",
+        f"writers on {plant.topic}: {len(writers(probe, plant.topic))}, plant samples {len(plant.rows)}",
+    ]
+    for t, x in odd[:6]:
+        if x is None:
+            lines.append("  no plant sample in the window carries the killed node's last command")
+            continue
+        equal = [(i - n_cmd, round(tc - s0, 6)) for i, (tc, c) in enumerate(commands.rows) if _same(x, c)]
+        mix = all(_same(x[j], held[j]) or _same(x[j], c_first[j]) for j in range(len(x)))
+        lines.append(
+            f"  t = s0 - {s0 - t:.6f} s: {fmt(x)}; x - held {fmt(x - held)}; equals commands "
+            f"(index from the first, t - s0) {equal[:5]}; element-wise held/first mix: {mix}"
+        )
+    return "\n".join(lines)
 
 
 def _pose_msg(p, tilt_rad):
@@ -179,19 +210,16 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
         assert not _violations(commands.rows[n_cmd:], rate, hold)
         # at the plant: it carried `held` until the restarted node's first command (written at s0), and
         # it moves away from it no faster than the limit from then on (one capped step, then the rate;
-        # the simulator may take two commands at once, which the total bounds too). The node writes
-        # each command on tensions just before tension_state, and the simulator takes the plain copy
-        # while no tension_state came for 0.5 s: a plant sample between the two writes carries the
-        # first command already
-        s0 = commands.rows[n_cmd][0]
-        before = [x for t, x in plant.rows if t < s0 and t > commands.rows[n_cmd - 1][0]]
-        assert before and all(
-            np.allclose(x, held, atol=1e-9) or np.allclose(x, c_first, atol=1e-9) for x in before
-        ), (
-            held,
-            [(t - s0, x) for t, x in plant.rows if t < s0 and t > commands.rows[n_cmd - 1][0]][:4],
-            commands.rows[n_cmd - 3 : n_cmd + 2],
-        )
+        # the simulator may take two commands at once, which the total bounds too). Before s0 the
+        # plant may still show the killed node's earlier commands (the last one had not arrived when it
+        # was written, t_old); and the node writes each command on tensions just before
+        # tension_state, and the simulator takes the plain copy while no tension_state came for 0.5 s:
+        # a plant sample between the two writes carries the first command already
+        s0, t_old = commands.rows[n_cmd][0], commands.rows[n_cmd - 1][0]
+        old = [c for _, c in commands.rows[:n_cmd]]  # the killed node's commands, in write order
+        assert _same(old[-1], held), (old[-1], held)
+        odd = plant_before_first_command(plant.rows, old, c_first, t_old, s0)
+        assert not odd, _plant_report(held, c_first, commands, plant, n_cmd, odd, probe)
         bad = [
             (t - s0, float(np.abs(x - held).max()))
             for t, x in plant.rows
