@@ -427,8 +427,9 @@ def test_the_run_starts_once_the_measurements_show_the_loops_answer(probe):
     traj = NodeProcess(
         "trajectory_node",
         probe.context.get_domain_id(),
-        # a 2 s run: a 0.5 s one had no sample once (the heavy stress set, load 7), all of it inside one
-        # stall of the probe or the node; at 50 Hz any run with 6 of its 100 setpoints answered passes
+        # a 2 s run: a 0.5 s one had no sample once (a loop of the ROS tests beside the CPU hogs, load
+        # 7), probably all of it inside one stall of the probe or the node; at 50 Hz any run with 6 of
+        # its 100 setpoints answered passes
         {"period": 2.0, "cycles": 1, "settle_time": 0.2, "feedback_timeout": 60.0, "diagnostics_period": 0.1},
         namespace=ns,
     )
