@@ -174,7 +174,7 @@ def test_restarted_inverse_node_ramps_from_the_measured_tensions(domain, probe, 
             probe.spin_for(0.3)
             if len(commands) >= 2 and np.array_equal(commands.rows[-1][1], commands.rows[-2][1]):
                 held = commands.rows[-1][1]
-                if plant.rows and np.allclose(plant.rows[-1][1], held, atol=1e-9):
+                if plant.rows and _same(plant.rows[-1][1], held):
                     break
         assert held is not None and held.max() > 2.0, (held, first.log)
         first.proc.send_signal(signal.SIGKILL)
